@@ -1,0 +1,146 @@
+"""The point cloud: nodes, boundary flags and the boundary quadrature Γ (SPEC §1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Cloud"]
+
+
+@dataclass(frozen=True, eq=False)
+class Cloud:
+    """A cloud C of N nodes in d = 2 or 3 dimensions.
+
+    Attributes
+    ----------
+    points : (N, d) float64
+        Node positions x_i.
+    boundary : (N,) bool
+        True on the boundary nodes ∂C.
+    surface : (N, d) float64
+        Boundary quadrature vectors Γ_i (outward normal times the boundary length in
+        2D, area in 3D, carried by node i); zero on interior nodes. The quadrature is
+        ∮_∂C f = Σ_{i∈∂C} f_i Γ_i.
+    dx : float
+        Nominal node spacing (the smoothing length is h = hfac · dx).
+    measure : float
+        |Ω|, the area (2D) or volume (3D) enclosed by the boundary quadrature. When
+        not given it is computed as Σ_i Γ_i · x_i / d, exact for a quadrature that
+        integrates linear fields exactly.
+    name : str
+        A short description of the domain and generator, for tables and plots.
+    """
+
+    points: np.ndarray
+    boundary: np.ndarray
+    surface: np.ndarray
+    dx: float
+    measure: float = field(default=float("nan"))
+    name: str = "cloud"
+
+    def __post_init__(self) -> None:
+        points = np.ascontiguousarray(self.points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] not in (2, 3):
+            raise InputError(
+                f"points must have shape (N, 2) or (N, 3), got {np.shape(self.points)}",
+                argument="points",
+            )
+        n, d = points.shape
+        if n == 0:
+            raise InputError("points is empty: a cloud needs at least one node", argument="points")
+        _check_finite(points, "points")
+        boundary = np.asarray(self.boundary)
+        if boundary.shape != (n,):
+            raise InputError(
+                f"boundary must have shape ({n},), got {boundary.shape}", argument="boundary"
+            )
+        if boundary.dtype != np.bool_:
+            raise InputError(
+                f"boundary must be a boolean mask, got dtype {boundary.dtype}",
+                argument="boundary",
+            )
+        surface = np.ascontiguousarray(self.surface, dtype=np.float64)
+        if surface.shape != (n, d):
+            raise InputError(
+                f"surface (Γ) must have shape ({n}, {d}), got {surface.shape}",
+                argument="surface",
+            )
+        _check_finite(surface, "surface")
+        magnitude = np.linalg.norm(surface, axis=1)
+        missing = np.flatnonzero(boundary & (magnitude == 0.0))
+        if missing.size:
+            raise InputError(
+                f"boundary node {missing[0]} has no boundary quadrature vector Γ "
+                f"(surface[{missing[0]}] = 0; {missing.size} boundary nodes in all)",
+                argument="surface",
+                node=int(missing[0]),
+            )
+        stray = np.flatnonzero(~boundary & (magnitude != 0.0))
+        if stray.size:
+            raise InputError(
+                f"interior node {stray[0]} carries a nonzero Γ (surface[{stray[0]}] = "
+                f"{surface[stray[0]].tolist()}); Γ must vanish off the boundary",
+                argument="surface",
+                node=int(stray[0]),
+            )
+        dx = float(self.dx)
+        if not np.isfinite(dx) or dx <= 0.0:
+            raise InputError(f"dx must be positive and finite, got {self.dx}", argument="dx")
+        measure = float(self.measure)
+        if np.isnan(measure):
+            measure = float(np.einsum("ij,ij->", surface, points) / d)
+        if not np.isfinite(measure) or measure <= 0.0:
+            raise InputError(
+                f"measure |Ω| must be positive and finite, got {measure} (from Σ Γ·x / d "
+                "when not given: is Γ oriented outwards?)",
+                argument="measure",
+            )
+        points.setflags(write=False)
+        surface.setflags(write=False)
+        boundary = boundary.copy()
+        boundary.setflags(write=False)
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "boundary", boundary)
+        object.__setattr__(self, "surface", surface)
+        object.__setattr__(self, "dx", dx)
+        object.__setattr__(self, "measure", measure)
+
+    @property
+    def n_nodes(self) -> int:
+        """N, the number of nodes."""
+        return self.points.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """d, the space dimension (2 or 3)."""
+        return self.points.shape[1]
+
+    @property
+    def interior(self) -> np.ndarray:
+        """(N,) bool mask of the interior nodes C \\ ∂C."""
+        return ~self.boundary
+
+    def with_points(self, points: np.ndarray) -> Cloud:
+        """The same cloud (boundary, Γ, dx, |Ω|) with new node positions."""
+        return Cloud(points, self.boundary, self.surface, self.dx, self.measure, self.name)
+
+    def __repr__(self) -> str:
+        return (
+            f"Cloud({self.name!r}, N={self.n_nodes}, d={self.dim}, "
+            f"boundary={int(self.boundary.sum())}, dx={self.dx:.4g}, |Ω|={self.measure:.6g})"
+        )
+
+
+def _check_finite(array: np.ndarray, argument: str) -> None:
+    bad = ~np.isfinite(array)
+    if bad.any():
+        node, axis = np.argwhere(bad)[0]
+        raise InputError(
+            f"{argument}[{node}, {axis}] is {array[node, axis]}: every value must be finite",
+            argument=argument,
+            node=int(node),
+        )

@@ -1,0 +1,367 @@
+"""Cloud generators (SPEC §1): boundary nodes with their quadrature, then interior nodes.
+
+Every generator returns a :class:`~compatcloud.cloud.Cloud` whose nodes come in two
+blocks: first the B boundary nodes (in the order of the domain's ``boundary_nodes``:
+counterclockwise from the first vertex in 2D), then the interior nodes (in the order the
+sampler drew them). ``cloud.boundary`` is True exactly on the first B rows, and
+``cloud.surface`` holds Γ there and zeros below.
+
+The resolution is ``n`` nodes per unit length (dx = 1/n) or ``dx`` itself: give exactly
+one. Interior nodes come from ``interior`` = ``"halton"`` | ``"grid"`` | ``"jittered"`` |
+``"random"`` and are kept only at distance ≥ margin·dx from the discretised boundary:
+
+* halton, random: round(|B'| / dx^d) points drawn in the bounding box B shrunk by
+  margin·dx on every side (|B'| its volume), then filtered by the domain;
+* grid, jittered: the lattice lower + k·dx (k ≥ 1) of the bounding box, jittered by
+  U[−jitter·dx, jitter·dx] per coordinate for ``"jittered"``, then filtered.
+
+The talk's reference cloud is ``unit_square(n)``: 4n boundary nodes evenly spaced on
+the edges and exactly (n − 1)² Halton interior nodes at least dx/2 from the boundary.
+
+>>> cloud = unit_square(16)
+>>> int(cloud.boundary.sum()), int(cloud.interior.sum())
+(64, 225)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import sampling
+from .cloud import Cloud
+from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
+from .errors import InputError
+from .sampling import _float_array, _fraction, _positive
+
+__all__ = [
+    "INTERIOR_KINDS",
+    "ball",
+    "box",
+    "disc",
+    "from_arrays",
+    "l_shape",
+    "polygon",
+    "rectangle",
+    "unit_cube",
+    "unit_square",
+]
+
+INTERIOR_KINDS = ("halton", "grid", "jittered", "random")
+"""The interior samplers, by name."""
+
+L_SHAPE_VERTICES = ((0.0, 0.0), (1.0, 0.0), (1.0, 0.5), (0.5, 0.5), (0.5, 1.0), (0.0, 1.0))
+"""[0, 1]² minus [0.5, 1] × [0.5, 1], counterclockwise."""
+
+_ROUNDING = 32.0 * np.finfo(np.float64).eps
+
+
+def unit_square(
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The unit square [0, 1]²: 4n boundary nodes, (n−1)² interior nodes (halton, grid).
+
+    With the defaults this is the talk's reference cloud. See the module docstring for
+    the arguments.
+    """
+    domain = Rectangle((0.0, 0.0), (1.0, 1.0))
+    return _generate(domain, "unit_square", n, dx, interior, seed, jitter, margin)
+
+
+def rectangle(
+    lower=(0.0, 0.0),
+    upper=(1.0, 1.0),
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The rectangle [lower, upper]; each edge of length L gets max(1, round(L/dx)) segments."""
+    domain = Rectangle(_point(lower, "lower"), _point(upper, "upper"))
+    return _generate(domain, "rectangle", n, dx, interior, seed, jitter, margin)
+
+
+def disc(
+    center=(0.5, 0.5),
+    radius: float = 0.5,
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The disc |x − center| < radius, bounded by its inscribed regular M-gon.
+
+    M = max(8, round(2π·radius/dx)) boundary nodes on the circle; |Ω_h| is the M-gon's
+    area (M/2)·radius²·sin(2π/M), and interior nodes keep margin·dx from its edges.
+    """
+    domain = Disc(_point(center, "center"), radius)
+    return _generate(domain, "disc", n, dx, interior, seed, jitter, margin)
+
+
+def polygon(
+    vertices,
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """A simple polygon with ``vertices`` (V, 2), convex or not, clockwise or not.
+
+    Each edge of length ℓ gets max(1, round(ℓ/dx)) segments; boundary nodes run
+    counterclockwise from the first vertex.
+    """
+    domain = Polygon(vertices)
+    return _generate(domain, "polygon", n, dx, interior, seed, jitter, margin)
+
+
+def l_shape(
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The L-shaped polygon [0, 1]² minus [0.5, 1] × [0.5, 1] (|Ω| = 3/4)."""
+    domain = Polygon(L_SHAPE_VERTICES)
+    return _generate(domain, "l_shape", n, dx, interior, seed, jitter, margin)
+
+
+def box(
+    lower=(0.0, 0.0, 0.0),
+    upper=(1.0, 1.0, 1.0),
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The box [lower, upper] in 3D; its boundary nodes are the surface of a lattice.
+
+    Axis k gets max(1, round(L_k/dx)) segments; Γ is the trapezoidal rule on each face.
+    """
+    domain = Box(_point(lower, "lower"), _point(upper, "upper"))
+    return _generate(domain, "box", n, dx, interior, seed, jitter, margin)
+
+
+def unit_cube(
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The unit cube [0, 1]³: 6n² + 2 boundary nodes, (n−1)³ interior (halton, grid)."""
+    domain = Box((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    return _generate(domain, "unit_cube", n, dx, interior, seed, jitter, margin)
+
+
+def ball(
+    center=(0.5, 0.5, 0.5),
+    radius: float = 0.5,
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """The ball |x − center| < radius, bounded by a triangulated Fibonacci polyhedron.
+
+    M = max(12, round(4π·radius²/dx²)) boundary nodes on the sphere; |Ω_h| is the
+    polyhedron's volume, and interior nodes keep margin·dx from its faces.
+    """
+    domain = Ball(_point(center, "center"), radius)
+    return _generate(domain, "ball", n, dx, interior, seed, jitter, margin)
+
+
+def from_arrays(
+    points,
+    boundary,
+    surface,
+    dx: float | None = None,
+    measure: float | None = None,
+    name: str = "user",
+) -> Cloud:
+    """A cloud from the user's own arrays: points (N, d), boundary (N,) bool, Γ (N, d).
+
+    ``dx`` defaults to the median over the nodes of the distance to the nearest other
+    node; ``measure`` defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`).
+    """
+    if dx is None:
+        dx = _median_spacing(points)
+    measure = float("nan") if measure is None else measure
+    return Cloud(points, boundary, surface, dx, measure, name)
+
+
+def _generate(
+    domain: Domain,
+    label: str,
+    n: float | None,
+    dx: float | None,
+    interior: str,
+    seed: int | None,
+    jitter: float,
+    margin: float,
+) -> Cloud:
+    """Boundary nodes of ``domain``, then its interior nodes, as a Cloud named ``label``."""
+    spacing, resolution = _spacing(n, dx)
+    kind = _interior_kind(interior)
+    jitter = _fraction(jitter)
+    margin = _margin(margin)
+    positions, surface, measure = domain.boundary_nodes(spacing)
+    inner = _interior_nodes(domain, spacing, kind, seed, jitter, margin)
+    if len(inner) == 0:
+        raise InputError(
+            f"no interior node of {label} lies at distance ≥ margin·dx = {margin * spacing:g} "
+            f"from the boundary: {resolution} is too coarse (or margin = {margin:g} too wide)",
+            argument="n" if n is not None else "dx",
+        )
+    points = np.concatenate([positions, inner])
+    boundary = np.arange(len(points)) < len(positions)
+    surface = np.concatenate([surface, np.zeros_like(inner)])
+    name = _name(label, kind, resolution, seed, jitter, margin)
+    return Cloud(points, boundary, surface, spacing, measure, name)
+
+
+def _interior_nodes(
+    domain: Domain, dx: float, kind: str, seed: int | None, jitter: float, margin: float
+) -> np.ndarray:
+    """The candidates of ``kind`` at distance ≥ margin·dx from ∂Ω_h (and > 0).
+
+    A slack of 32 ulp of the domain's largest coordinate absorbs the rounding of the
+    samplers' affine maps, so that a point drawn on the face of the shrunk box is kept.
+    """
+    candidates = _candidates(domain, dx, kind, seed, jitter, margin)
+    lower, upper = domain.bounds()
+    slack = _ROUNDING * max(np.abs(lower).max(), np.abs(upper).max(), dx)
+    distance = domain.distance_to_boundary(candidates, dx)
+    keep = (distance >= margin * dx - slack) & (distance > slack)
+    return candidates[keep]
+
+
+def _candidates(
+    domain: Domain, dx: float, kind: str, seed: int | None, jitter: float, margin: float
+) -> np.ndarray:
+    """The sampler's points for the bounding box of ``domain`` (see the module docstring)."""
+    lower, upper = domain.bounds()
+    if kind == "grid":
+        return sampling.grid(lower, upper, dx)
+    if kind == "jittered":
+        return sampling.jittered(lower, upper, dx, jitter, _seed_or_zero(seed))
+    inner_lower, inner_upper = lower + margin * dx, upper - margin * dx
+    if np.any(inner_upper <= inner_lower):
+        return np.empty((0, domain.dim))
+    count = int(np.rint(np.prod(inner_upper - inner_lower) / dx**domain.dim))
+    if kind == "halton":
+        return sampling.halton(count, inner_lower, inner_upper, seed)
+    return sampling.random(count, inner_lower, inner_upper, _seed_or_zero(seed))
+
+
+def _point(value, argument: str):
+    """``value`` unchanged, unless it is a number where a point is expected.
+
+    Catches ``disc(64)``, which would set the center: the resolution is by keyword.
+    """
+    if np.ndim(value) == 0:
+        raise InputError(
+            f"{argument} must be a point (a sequence of coordinates), got {value!r}; "
+            "pass the resolution by keyword, e.g. n=64",
+            argument=argument,
+        )
+    return value
+
+
+def _spacing(n: float | None, dx: float | None) -> tuple[float, str]:
+    """dx from exactly one of n (dx = 1/n) and dx, and the resolution as text."""
+    if (n is None) == (dx is None):
+        given = "both" if n is not None else "neither"
+        raise InputError(
+            f"give exactly one of n (nodes per unit length) and dx (node spacing); got {given}",
+            argument="n",
+        )
+    if n is not None:
+        return 1.0 / _positive(n, "n"), f"n={n:g}"
+    return _positive(dx, "dx"), f"dx={dx:g}"
+
+
+def _interior_kind(interior: str) -> str:
+    """``interior`` if it names a sampler of INTERIOR_KINDS."""
+    if interior not in INTERIOR_KINDS:
+        raise InputError(
+            f"unknown interior sampler {interior!r}; valid names: {', '.join(INTERIOR_KINDS)}",
+            argument="interior",
+        )
+    return interior
+
+
+def _margin(margin: float) -> float:
+    """``margin`` as a finite float ≥ 0."""
+    try:
+        number = float(margin)
+    except (TypeError, ValueError):
+        raise InputError(f"margin must be a number, got {margin!r}", argument="margin") from None
+    if not np.isfinite(number) or number < 0.0:
+        raise InputError(
+            f"margin must be finite and ≥ 0 (a fraction of dx), got {margin!r}", argument="margin"
+        )
+    return number
+
+
+def _seed_or_zero(seed: int | None) -> int:
+    """The seed of the jittered and random samplers: 0 unless given."""
+    return 0 if seed is None else seed
+
+
+def _name(
+    label: str, kind: str, resolution: str, seed: int | None, jitter: float, margin: float
+) -> str:
+    """A readable name, e.g. ``"unit_square/halton n=64"``, with non-default settings."""
+    parts = [f"{label}/{kind}", resolution]
+    if kind in ("jittered", "random") or (kind == "halton" and seed is not None):
+        parts.append(f"seed={_seed_or_zero(seed)}")
+    if kind == "jittered" and jitter != 0.25:
+        parts.append(f"jitter={jitter:g}")
+    if margin != 0.5:
+        parts.append(f"margin={margin:g}")
+    return " ".join(parts)
+
+
+def _median_spacing(points) -> float:
+    """The median over the nodes of the distance to the nearest other node."""
+    points = _float_array(points, "points")
+    if points.ndim != 2 or len(points) < 2 or not np.all(np.isfinite(points)):
+        raise InputError(
+            "dx cannot be inferred: points must be a finite (N, d) array with N ≥ 2 "
+            f"(got shape {points.shape}); pass dx",
+            argument="dx",
+        )
+    distance, _ = cKDTree(points).query(points, k=2)
+    spacing = float(np.median(distance[:, 1]))
+    if spacing <= 0.0:
+        raise InputError(
+            "dx cannot be inferred: more than half of the nodes coincide with another node",
+            argument="dx",
+        )
+    return spacing

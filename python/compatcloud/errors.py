@@ -1,0 +1,52 @@
+"""Exceptions raised by compatcloud.
+
+Bad input raises :class:`InputError` (a :class:`ValueError`) whose message names the
+argument and, where it applies, the node; numerical failures raise
+:class:`ConvergenceError` (a :class:`RuntimeError`). The Rust core maps its own errors
+onto these classes, so no panic or silent NaN crosses into Python.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+
+class CompatCloudError(Exception):
+    """Base class of every error raised by compatcloud."""
+
+
+class InputError(CompatCloudError, ValueError):
+    """Bad input: a wrong shape, a non-finite value, an unknown name, a value out of range.
+
+    ``argument`` names the offending argument (or ``None``); ``node`` is the index of the
+    offending node when one node is to blame.
+    """
+
+    def __init__(self, message: str, *, argument: str | None = None, node: int | None = None):
+        super().__init__(message)
+        self.argument = argument
+        self.node = node
+
+
+class DegenerateNodesError(InputError):
+    """Nodes where an operator cannot be built: too few neighbours, or a singular or
+    badly conditioned renormalisation (R1 ``B_i``) or moment (MLS) matrix.
+
+    ``nodes`` holds the indices of every offending node, in increasing order.
+    """
+
+    def __init__(self, message: str, *, nodes: Sequence[int], argument: str | None = None):
+        nodes = [int(i) for i in nodes]
+        super().__init__(message, argument=argument, node=nodes[0] if nodes else None)
+        self.nodes = nodes
+
+
+class ConvergenceError(CompatCloudError, RuntimeError):
+    """An iterative computation stopped before reaching its tolerance.
+
+    ``residual`` is the relative residual reached.
+    """
+
+    def __init__(self, message: str, *, residual: float | None = None):
+        super().__init__(message)
+        self.residual = residual

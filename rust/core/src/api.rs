@@ -1,0 +1,271 @@
+//! The flat entry points: row-major `f64` arrays with `dim` values per node, validated,
+//! dispatched to the dimension-generic implementations. This is what the Python binding
+//! calls; each function states the formula it evaluates.
+
+use crate::csr::{Csr, CsrRef};
+use crate::error::{check_finite, CoreError, Result};
+use crate::gradient::Family;
+use crate::kernel::Kernel;
+use crate::neighbours::TreeNeighbours;
+use crate::renormalisation::NodeMatrices;
+use crate::{as_points, by_dim};
+
+pub use crate::neighbours::{brute_force_neighbours, neighbours};
+
+/// Where the nodal volumes come from.
+#[derive(Clone, Copy, Debug)]
+pub enum Volumes<'a> {
+    /// V_i = 1/Σ_j W_ij, computed.
+    Shepard,
+    /// Given by the caller, one per node.
+    Given(&'a [f64]),
+}
+
+/// (W(r), dW/dr) at the distances `r` (all ≥ 0).
+pub fn kernel_values(kernel: &Kernel, r: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+    if let Some(k) = r.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(CoreError::InvalidArgument {
+            argument: "r",
+            message: format!(
+                "distances must be finite and non-negative, r[{k}] = {}",
+                r[k]
+            ),
+        });
+    }
+    Ok((
+        r.iter().map(|&x| kernel.value_r2(x * x)).collect(),
+        r.iter().map(|&x| kernel.derivative(x)).collect(),
+    ))
+}
+
+fn check_points(points: &[f64], dim: usize, kernel: &Kernel) -> Result<usize> {
+    if dim != 2 && dim != 3 {
+        return Err(crate::bad_dim(dim));
+    }
+    if kernel.dim() != dim {
+        return Err(CoreError::InvalidArgument {
+            argument: "kernel",
+            message: format!(
+                "the kernel is normalised in {}D but the points are {dim}D",
+                kernel.dim()
+            ),
+        });
+    }
+    if points.len() % dim != 0 {
+        return Err(CoreError::InvalidArgument {
+            argument: "points",
+            message: format!("{} values do not make whole {dim}D points", points.len()),
+        });
+    }
+    check_finite("points", points, dim)?;
+    Ok(points.len() / dim)
+}
+
+fn check_per_node(argument: &'static str, values: &[f64], n: usize, width: usize) -> Result<()> {
+    if values.len() != n * width {
+        return Err(CoreError::InvalidArgument {
+            argument,
+            message: format!(
+                "expected {} values ({n} nodes × {width}), got {}",
+                n * width,
+                values.len()
+            ),
+        });
+    }
+    check_finite(argument, values, width)
+}
+
+fn check_volumes(volumes: &[f64], n: usize) -> Result<()> {
+    check_per_node("volumes", volumes, n, 1)?;
+    match volumes.iter().position(|&v| v <= 0.0) {
+        None => Ok(()),
+        Some(i) => Err(CoreError::InvalidArgument {
+            argument: "volumes",
+            message: format!("volumes must be positive, volumes[{i}] = {}", volumes[i]),
+        }),
+    }
+}
+
+/// Shepard volumes V_i = 1/Σ_j W(x_i − x_j) over the neighbour lists (self included).
+pub fn shepard_volumes(
+    points: &[f64],
+    dim: usize,
+    nbrs: &Csr,
+    kernel: &Kernel,
+) -> Result<Vec<f64>> {
+    shepard_volumes_ref(points, dim, nbrs.view(), kernel)
+}
+
+/// [`shepard_volumes`] over a borrowed CSR (validated against N).
+pub fn shepard_volumes_ref(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+) -> Result<Vec<f64>> {
+    let n = check_points(points, dim, kernel)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    by_dim!(dim, |D, P| crate::volumes::shepard_volumes::<D>(
+        as_points::<D>(points)?,
+        nbrs,
+        kernel
+    ))
+}
+
+/// The node matrices of `family`, row-major: R1 B_i as (N, d, d), MLS G_i as
+/// (N, d, d + 1), empty for SPH, R0 and Adami. Degenerate nodes are an error naming them.
+pub fn node_matrices(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    family: Family,
+    max_condition: f64,
+) -> Result<Vec<f64>> {
+    let n = check_points(points, dim, kernel)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    check_volumes(volumes, n)?;
+    check_max_condition(max_condition)?;
+    by_dim!(dim, |D, P| crate::renormalisation::node_matrices::<D, P>(
+        as_points::<D>(points)?,
+        nbrs,
+        kernel,
+        volumes,
+        family,
+        max_condition
+    )
+    .map(|m| m.to_row_major()))
+}
+
+fn check_max_condition(max_condition: f64) -> Result<()> {
+    if max_condition.is_nan() || max_condition < 1.0 {
+        return Err(CoreError::InvalidArgument {
+            argument: "max_condition",
+            message: format!("must be at least 1, got {max_condition}"),
+        });
+    }
+    Ok(())
+}
+
+/// The gradient coefficients A_ij (row-major (nnz, d), aligned with the CSR) of
+/// V_i ∇_i f = Σ_j A_ij f_j. `node_matrices` as returned by [`node_matrices`].
+pub fn gradient_coefficients(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    family: Family,
+    node_matrices: &[f64],
+) -> Result<Vec<f64>> {
+    let n = check_points(points, dim, kernel)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    check_volumes(volumes, n)?;
+    by_dim!(dim, |D, P| {
+        let mats = NodeMatrices::<D, P>::from_row_major(family, node_matrices, n)?;
+        crate::gradient::gradient_coefficients::<D, P>(
+            as_points::<D>(points)?,
+            nbrs,
+            kernel,
+            volumes,
+            family,
+            &mats,
+        )
+    })
+}
+
+/// The defect ∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i, row-major (N, d), matrix-free. The
+/// neighbour relation must be symmetric (as [`neighbours`] returns it).
+#[allow(clippy::too_many_arguments)]
+pub fn defect(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    surface: &[f64],
+    family: Family,
+    node_matrices: &[f64],
+) -> Result<Vec<f64>> {
+    let n = check_points(points, dim, kernel)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    check_volumes(volumes, n)?;
+    check_per_node("surface", surface, n, dim)?;
+    by_dim!(dim, |D, P| {
+        let mats = NodeMatrices::<D, P>::from_row_major(family, node_matrices, n)?;
+        let g = crate::defect::defect::<D, P>(
+            as_points::<D>(points)?,
+            nbrs,
+            kernel,
+            volumes,
+            as_points::<D>(surface)?,
+            family,
+            &mats,
+        );
+        Ok(g.into_iter().flatten().collect())
+    })
+}
+
+/// ∇*1 from positions alone: neighbours within 2h, volumes, node matrices and the defect,
+/// all computed in kd-tree order (for memory locality) and returned in input order.
+pub fn defect_from_positions(
+    points: &[f64],
+    dim: usize,
+    surface: &[f64],
+    kernel: &Kernel,
+    family: Family,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+) -> Result<Vec<f64>> {
+    let n = check_points(points, dim, kernel)?;
+    check_per_node("surface", surface, n, dim)?;
+    if let Volumes::Given(v) = volumes {
+        check_volumes(v, n)?;
+    }
+    check_max_condition(max_condition)?;
+    by_dim!(dim, |D, P| {
+        let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
+        let pts = &tn.tree.points;
+        let nbrs = tn.csr.view();
+        let volumes = match volumes {
+            Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
+                .map_err(|e| in_input_order(e, &tn.tree.perm))?,
+            Volumes::Given(v) => tn.to_tree_order(v, 1),
+        };
+        let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
+        let mats = crate::renormalisation::node_matrices::<D, P>(
+            pts,
+            nbrs,
+            kernel,
+            &volumes,
+            family,
+            max_condition,
+        )
+        .map_err(|e| in_input_order(e, &tn.tree.perm))?;
+        let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &volumes, &surface, family, &mats);
+        Ok(tn.to_input_order(&g, 1).into_iter().flatten().collect())
+    })
+}
+
+/// Maps the node indices of an error from tree order back to input order.
+pub fn in_input_order(error: CoreError, perm: &[u32]) -> CoreError {
+    match error {
+        CoreError::DegenerateNodes {
+            operator,
+            nodes,
+            first,
+            detail,
+        } => {
+            let mut nodes: Vec<usize> = nodes.iter().map(|&s| perm[s] as usize).collect();
+            nodes.sort_unstable();
+            CoreError::DegenerateNodes {
+                operator,
+                nodes,
+                first: perm[first] as usize,
+                detail,
+            }
+        }
+        other => other,
+    }
+}

@@ -1,0 +1,173 @@
+//! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (SPEC §3), as per-pair coefficients
+//! aligned with the neighbour CSR. With W_ij = W(x_i − x_j), ∇W_ij = ∇W(x_i − x_j):
+//!
+//! - SPH:   A_ij = V_i V_j ∇W_ij
+//! - R0:    A_ij = V_i V_j ∇W_ij (j ≠ i), A_ii = −Σ_{j≠i} A_ij
+//! - R1:    A_ij = V_i V_j B_i ∇W_ij (j ≠ i), A_ii = −Σ_{j≠i} A_ij,
+//!   B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i)
+//! - MLS:   A_ij = V_i W_ij G_i P_j, the gradient of the linear moving-least-squares fit
+//!   at x_i with weights W_ij (the "diffuse" derivative), P_j = [1, (x_j − x_i)/h],
+//!   G_i = rows 1..d of M_i⁻¹ divided by h, M_i = Σ_j W_ij P_j P_jᵀ
+//! - Adami: A_ij = (V_i² + V_j²) ∇W_ij (Adami et al. 2013 pressure gradient)
+//!
+//! R1 and MLS are exact for linear fields (∇x = I); SPH and R0 are not.
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::csr::{Csr, CsrRef};
+use crate::error::{CoreError, Result};
+use crate::kernel::Kernel;
+use crate::neighbours::dist_sq;
+use crate::renormalisation::NodeMatrices;
+
+/// The gradient families.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Family {
+    Sph,
+    R0,
+    R1,
+    Mls,
+    Adami,
+}
+
+/// The names accepted by [`Family::from_name`].
+pub const FAMILY_NAMES: &str = "sph, r0, r1, mls, adami";
+
+impl Family {
+    /// Parses `sph`, `r0`, `r1`, `mls`, `adami` (any case).
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name.to_ascii_lowercase().as_str() {
+            "sph" => Ok(Self::Sph),
+            "r0" => Ok(Self::R0),
+            "r1" => Ok(Self::R1),
+            "mls" => Ok(Self::Mls),
+            "adami" => Ok(Self::Adami),
+            _ => Err(CoreError::UnknownName {
+                what: "gradient",
+                given: name.to_string(),
+                expected: FAMILY_NAMES,
+            }),
+        }
+    }
+}
+
+/// r = x_i − x_j as a vector.
+#[inline(always)]
+pub(crate) fn diff<const D: usize>(a: &[f64; D], b: &[f64; D]) -> SVector<f64, D> {
+    SVector::<f64, D>::from_fn(|k, _| a[k] - b[k])
+}
+
+/// Checks that every row lists its own node (R0 and R1 store their diagonal there).
+pub fn check_self_pairs(nbrs: CsrRef<'_>) -> Result<()> {
+    match (0..nbrs.n_rows()).find(|&i| !nbrs.row(i).contains(&(i as u32))) {
+        None => Ok(()),
+        Some(i) => Err(CoreError::InvalidArgument {
+            argument: "neighbours",
+            message: format!("row {i} does not list node {i} itself"),
+        }),
+    }
+}
+
+/// The coefficients A_ij, `D` values per stored pair (row-major `(nnz, D)`).
+pub fn gradient_coefficients<const D: usize, const P: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    family: Family,
+    mats: &NodeMatrices<D, P>,
+) -> Result<Vec<f64>> {
+    check_self_pairs(nbrs)?;
+    let mut data = vec![0.0; nbrs.nnz() * D];
+    Csr::par_rows_mut(nbrs.offsets, &mut data, D, |i, out| {
+        let xi = &points[i];
+        let vi = volumes[i];
+        let row = nbrs.row(i);
+        let mut diagonal = SVector::<f64, D>::zeros();
+        let mut self_slot = 0;
+        for (slot, &j) in row.iter().enumerate() {
+            let j = j as usize;
+            if j == i {
+                self_slot = slot;
+            }
+            let r = diff(xi, &points[j]);
+            let a: SVector<f64, D> = match (family, mats) {
+                (Family::Sph, _) | (Family::R0, _) => {
+                    r * (vi * volumes[j] * kernel.grad_factor_r2(r.norm_squared()))
+                }
+                (Family::Adami, _) => {
+                    r * ((vi * vi + volumes[j] * volumes[j])
+                        * kernel.grad_factor_r2(r.norm_squared()))
+                }
+                (Family::R1, NodeMatrices::R1(b)) => {
+                    b[i] * r * (vi * volumes[j] * kernel.grad_factor_r2(r.norm_squared()))
+                }
+                (Family::Mls, NodeMatrices::Mls(g)) => {
+                    let w = kernel.value_r2(dist_sq(xi, &points[j]));
+                    let p = SVector::<f64, P>::from_fn(|k, _| {
+                        if k == 0 {
+                            1.0
+                        } else {
+                            -r[k - 1] / kernel.h()
+                        }
+                    });
+                    g[i] * p * (vi * w)
+                }
+                _ => unreachable!("node matrices are checked by the caller"),
+            };
+            if j != i {
+                diagonal -= a;
+            }
+            out[slot * D..(slot + 1) * D].copy_from_slice(a.as_slice());
+        }
+        if matches!(family, Family::R0 | Family::R1) {
+            out[self_slot * D..(self_slot + 1) * D].copy_from_slice(diagonal.as_slice());
+        }
+    });
+    Ok(data)
+}
+
+/// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ.
+#[inline]
+pub(crate) fn r1_moment<const D: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &Kernel,
+    volumes: &[f64],
+) -> SMatrix<f64, D, D> {
+    let xi = &points[i];
+    let mut m = SMatrix::<f64, D, D>::zeros();
+    for &j in row {
+        let r = diff(xi, &points[j as usize]);
+        let f = kernel.grad_factor_r2(r.norm_squared());
+        m -= (r * r.transpose()) * (volumes[j as usize] * f);
+    }
+    m
+}
+
+/// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h].
+#[inline]
+pub(crate) fn mls_moment<const D: usize, const P: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &Kernel,
+) -> SMatrix<f64, P, P> {
+    let xi = &points[i];
+    let mut m = SMatrix::<f64, P, P>::zeros();
+    let inv_h = 1.0 / kernel.h();
+    for &j in row {
+        let xj = &points[j as usize];
+        let w = kernel.value_r2(dist_sq(xi, xj));
+        let p = SVector::<f64, P>::from_fn(|k, _| {
+            if k == 0 {
+                1.0
+            } else {
+                (xj[k - 1] - xi[k - 1]) * inv_h
+            }
+        });
+        m += (p * p.transpose()) * w;
+    }
+    m
+}

@@ -1,0 +1,418 @@
+//! Invariants of the operators, checked on seeded random clouds.
+
+use crate::api::{self, Volumes};
+use crate::csr::Csr;
+use crate::error::CoreError;
+use crate::gradient::Family;
+use crate::kernel::{Kernel, KernelKind};
+use crate::renormalisation::DEFAULT_MAX_CONDITION;
+use crate::testing::Lcg;
+
+const FAMILIES: [Family; 5] = [
+    Family::Sph,
+    Family::R0,
+    Family::R1,
+    Family::Mls,
+    Family::Adami,
+];
+
+/// A jittered lattice of m^dim points in the unit box, spacing 1/m.
+fn jittered(m: usize, dim: usize, seed: u64) -> Vec<f64> {
+    let mut rng = Lcg::new(seed);
+    let count = m.pow(dim as u32);
+    let mut points = Vec::with_capacity(count * dim);
+    for idx in 0..count {
+        let mut r = idx;
+        for _ in 0..dim {
+            points.push(((r % m) as f64 + 0.5 + 0.6 * (rng.uniform() - 0.5)) / m as f64);
+            r /= m;
+        }
+    }
+    points
+}
+
+struct Setup {
+    points: Vec<f64>,
+    dim: usize,
+    nbrs: Csr,
+    kernel: Kernel,
+    volumes: Vec<f64>,
+}
+
+fn setup(m: usize, dim: usize, seed: u64) -> Setup {
+    let points = jittered(m, dim, seed);
+    let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / m as f64, dim).unwrap();
+    let nbrs = api::neighbours(&points, dim, kernel.support()).unwrap();
+    let volumes = api::shepard_volumes(&points, dim, &nbrs, &kernel).unwrap();
+    Setup {
+        points,
+        dim,
+        nbrs,
+        kernel,
+        volumes,
+    }
+}
+
+fn coefficients(s: &Setup, family: Family) -> (Vec<f64>, Vec<f64>) {
+    let mats = api::node_matrices(
+        &s.points,
+        s.dim,
+        s.nbrs.view(),
+        &s.kernel,
+        &s.volumes,
+        family,
+        DEFAULT_MAX_CONDITION,
+    )
+    .unwrap();
+    let a = api::gradient_coefficients(
+        &s.points,
+        s.dim,
+        s.nbrs.view(),
+        &s.kernel,
+        &s.volumes,
+        family,
+        &mats,
+    )
+    .unwrap();
+    (a, mats)
+}
+
+/// ∇_i f = (1/V_i) Σ_j A_ij f_j.
+fn apply(s: &Setup, a: &[f64], f: &[f64]) -> Vec<f64> {
+    let d = s.dim;
+    let mut out = vec![0.0; f.len() * d];
+    for i in 0..f.len() {
+        for (slot, &j) in (s.nbrs.offsets[i]..).zip(s.nbrs.row(i)) {
+            for k in 0..d {
+                out[i * d + k] += a[slot * d + k] * f[j as usize] / s.volumes[i];
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn r1_and_mls_are_exact_for_linear_fields_and_sph_r0_are_not() {
+    for dim in [2, 3] {
+        let s = setup(if dim == 2 { 24 } else { 9 }, dim, 5);
+        let n = s.points.len() / dim;
+        let g = [0.7, -1.3, 2.1];
+        let f: Vec<f64> = (0..n)
+            .map(|i| 0.4 + (0..dim).map(|k| g[k] * s.points[i * dim + k]).sum::<f64>())
+            .collect();
+        for family in FAMILIES {
+            let (a, _) = coefficients(&s, family);
+            let grad = apply(&s, &a, &f);
+            let worst = (0..n * dim)
+                .map(|c| (grad[c] - g[c % dim]).abs())
+                .fold(0.0, f64::max)
+                / 2.1;
+            match family {
+                Family::R1 | Family::Mls => assert!(
+                    worst < 1e-12,
+                    "{family:?} {dim}D: linear field error {worst:e}"
+                ),
+                _ => assert!(
+                    worst > 1e-3,
+                    "{family:?} {dim}D should not be linearly exact, error {worst:e}"
+                ),
+            }
+        }
+    }
+}
+
+#[test]
+fn matrix_free_defect_equals_column_sums() {
+    for dim in [2, 3] {
+        let s = setup(if dim == 2 { 20 } else { 8 }, dim, 9);
+        let n = s.points.len() / dim;
+        let mut rng = Lcg::new(1);
+        let surface: Vec<f64> = (0..n * dim)
+            .map(|c| {
+                if (c / dim) % 7 == 0 {
+                    rng.uniform() - 0.5
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        for family in FAMILIES {
+            let (a, mats) = coefficients(&s, family);
+            let g = api::defect(
+                &s.points,
+                dim,
+                s.nbrs.view(),
+                &s.kernel,
+                &s.volumes,
+                &surface,
+                family,
+                &mats,
+            )
+            .unwrap();
+            let mut column = surface.clone();
+            for i in 0..n {
+                for (slot, &j) in (s.nbrs.offsets[i]..).zip(s.nbrs.row(i)) {
+                    for k in 0..dim {
+                        column[j as usize * dim + k] -= a[slot * dim + k];
+                    }
+                }
+            }
+            let scale = g.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            for c in 0..n * dim {
+                let expect = column[c] / s.volumes[c / dim];
+                assert!(
+                    (g[c] - expect).abs() <= 1e-11 * scale,
+                    "{family:?} {dim}D node {}: {} vs {expect}",
+                    c / dim,
+                    g[c]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn volume_weighted_defect_sums_to_the_boundary_sum_for_zero_row_sum_gradients() {
+    let s = setup(18, 2, 4);
+    let n = s.points.len() / 2;
+    let mut rng = Lcg::new(8);
+    let surface: Vec<f64> = (0..n * 2)
+        .map(|c| {
+            if (c / 2) % 5 == 0 {
+                rng.uniform() - 0.5
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    for family in [Family::R0, Family::R1, Family::Mls] {
+        let (_, mats) = coefficients(&s, family);
+        let g = api::defect(
+            &s.points,
+            2,
+            s.nbrs.view(),
+            &s.kernel,
+            &s.volumes,
+            &surface,
+            family,
+            &mats,
+        )
+        .unwrap();
+        for k in 0..2 {
+            let lhs: f64 = (0..n).map(|i| s.volumes[i] * g[i * 2 + k]).sum();
+            let rhs: f64 = (0..n).map(|i| surface[i * 2 + k]).sum();
+            let scale: f64 = (0..n).map(|i| (s.volumes[i] * g[i * 2 + k]).abs()).sum();
+            assert!(
+                (lhs - rhs).abs() < 1e-12 * scale,
+                "{family:?}: Σ V ∇*1 = {lhs}, Σ Γ = {rhs}"
+            );
+        }
+    }
+}
+
+#[test]
+fn defect_from_positions_matches_the_stepwise_computation_and_is_reproducible() {
+    for dim in [2, 3] {
+        let s = setup(if dim == 2 { 30 } else { 10 }, dim, 2);
+        let n = s.points.len() / dim;
+        let surface = vec![0.0; n * dim];
+        for family in FAMILIES {
+            let (_, mats) = coefficients(&s, family);
+            let stepwise = api::defect(
+                &s.points,
+                dim,
+                s.nbrs.view(),
+                &s.kernel,
+                &s.volumes,
+                &surface,
+                family,
+                &mats,
+            )
+            .unwrap();
+            let direct = api::defect_from_positions(
+                &s.points,
+                dim,
+                &surface,
+                &s.kernel,
+                family,
+                Volumes::Shepard,
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
+            let again = api::defect_from_positions(
+                &s.points,
+                dim,
+                &surface,
+                &s.kernel,
+                family,
+                Volumes::Shepard,
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
+            assert_eq!(direct, again, "{family:?}: not reproducible");
+            let scale = stepwise.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            let worst = stepwise
+                .iter()
+                .zip(&direct)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                worst <= 1e-12 * scale,
+                "{family:?} {dim}D: {worst:e} vs scale {scale:e}"
+            );
+            let given = api::defect_from_positions(
+                &s.points,
+                dim,
+                &surface,
+                &s.kernel,
+                family,
+                Volumes::Given(&s.volumes),
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
+            let worst = stepwise
+                .iter()
+                .zip(&given)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(worst <= 1e-12 * scale);
+        }
+    }
+}
+
+#[test]
+fn isolated_and_collinear_nodes_are_reported_by_index() {
+    // node 3 is far from everybody: no neighbour but itself
+    let mut points = jittered(10, 2, 3);
+    points.extend_from_slice(&[5.0, 5.0]);
+    let far = points.len() / 2 - 1;
+    let kernel = Kernel::new(KernelKind::WendlandC2, 0.13, 2).unwrap();
+    let nbrs = api::neighbours(&points, 2, kernel.support()).unwrap();
+    let volumes = api::shepard_volumes(&points, 2, &nbrs, &kernel).unwrap();
+    for family in [Family::R1, Family::Mls] {
+        match api::node_matrices(
+            &points,
+            2,
+            nbrs.view(),
+            &kernel,
+            &volumes,
+            family,
+            DEFAULT_MAX_CONDITION,
+        ) {
+            Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
+                assert_eq!(nodes, vec![far]);
+                assert_eq!(first, far);
+            }
+            other => panic!("{family:?}: expected DegenerateNodes, got {other:?}"),
+        }
+        let surface = vec![0.0; points.len()];
+        match api::defect_from_positions(
+            &points,
+            2,
+            &surface,
+            &kernel,
+            family,
+            Volumes::Shepard,
+            DEFAULT_MAX_CONDITION,
+        ) {
+            Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
+                assert_eq!((nodes, first), (vec![far], far))
+            }
+            other => panic!("{family:?}: expected DegenerateNodes, got {other:?}"),
+        }
+    }
+    // collinear: all nodes on a line
+    let line: Vec<f64> = (0..20).flat_map(|i| [i as f64 * 0.1, 0.5]).collect();
+    let nbrs = api::neighbours(&line, 2, kernel.support()).unwrap();
+    let volumes = api::shepard_volumes(&line, 2, &nbrs, &kernel).unwrap();
+    for family in [Family::R1, Family::Mls] {
+        match api::node_matrices(
+            &line,
+            2,
+            nbrs.view(),
+            &kernel,
+            &volumes,
+            family,
+            DEFAULT_MAX_CONDITION,
+        ) {
+            Err(CoreError::DegenerateNodes { nodes, .. }) => assert_eq!(nodes.len(), 20),
+            other => panic!("{family:?}: expected DegenerateNodes, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn bad_arrays_are_errors_not_panics() {
+    let s = setup(6, 2, 1);
+    let n = s.points.len() / 2;
+    let surface = vec![0.0; n * 2];
+    let short = &s.volumes[..n - 1];
+    assert!(api::defect(
+        &s.points,
+        2,
+        s.nbrs.view(),
+        &s.kernel,
+        short,
+        &surface,
+        Family::Sph,
+        &[]
+    )
+    .is_err());
+    let mut bad_v = s.volumes.clone();
+    bad_v[3] = -1.0;
+    assert!(matches!(
+        api::defect(
+            &s.points,
+            2,
+            s.nbrs.view(),
+            &s.kernel,
+            &bad_v,
+            &surface,
+            Family::Sph,
+            &[]
+        ),
+        Err(CoreError::InvalidArgument {
+            argument: "volumes",
+            ..
+        })
+    ));
+    assert!(api::defect(
+        &s.points,
+        2,
+        s.nbrs.view(),
+        &s.kernel,
+        &s.volumes,
+        &surface,
+        Family::R1,
+        &[]
+    )
+    .is_err());
+    let mut bad_idx = s.nbrs.indices.clone();
+    bad_idx[0] = n as u32 + 5;
+    let view = crate::csr::CsrRef {
+        offsets: &s.nbrs.offsets,
+        indices: &bad_idx,
+    };
+    assert!(api::defect(
+        &s.points,
+        2,
+        view,
+        &s.kernel,
+        &s.volumes,
+        &surface,
+        Family::Sph,
+        &[]
+    )
+    .is_err());
+    let k3 = Kernel::new(KernelKind::WendlandC2, 0.2, 3).unwrap();
+    assert!(api::defect_from_positions(
+        &s.points,
+        2,
+        &surface,
+        &k3,
+        Family::Sph,
+        Volumes::Shepard,
+        1e10
+    )
+    .is_err());
+}

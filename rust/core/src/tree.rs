@@ -1,0 +1,213 @@
+//! A balanced kd-tree over a permuted copy of the points, for fixed-radius queries.
+//!
+//! The tree is implicit and complete: depth L is the smallest with N / 2^L ≤ the leaf
+//! size; every internal node splits its index range at the middle (count median) along
+//! the widest extent of its points, so node k has children 2k + 1 and 2k + 2 and the
+//! leaves cover consecutive ranges of the permuted order. Bounding boxes are tight.
+//! The build is deterministic (no randomness; `select_nth_unstable_by` is
+//! deterministic), so the permutation — and every result computed in tree order — is
+//! reproducible bit for bit.
+
+use rayon::prelude::*;
+
+/// Target number of points per leaf.
+pub const LEAF_SIZE: usize = 24;
+
+/// An axis-aligned box.
+#[derive(Clone, Copy, Debug)]
+pub struct Bounds<const D: usize> {
+    pub lo: [f64; D],
+    pub hi: [f64; D],
+}
+
+impl<const D: usize> Bounds<D> {
+    fn empty() -> Self {
+        Self {
+            lo: [f64::INFINITY; D],
+            hi: [f64::NEG_INFINITY; D],
+        }
+    }
+
+    fn of_points(points: &[[f64; D]]) -> Self {
+        let mut b = Self::empty();
+        for p in points {
+            b.include(p);
+        }
+        b
+    }
+
+    fn include(&mut self, p: &[f64; D]) {
+        for k in 0..D {
+            self.lo[k] = self.lo[k].min(p[k]);
+            self.hi[k] = self.hi[k].max(p[k]);
+        }
+    }
+
+    fn union(a: &Self, b: &Self) -> Self {
+        let mut u = *a;
+        for k in 0..D {
+            u.lo[k] = u.lo[k].min(b.lo[k]);
+            u.hi[k] = u.hi[k].max(b.hi[k]);
+        }
+        u
+    }
+
+    /// Squared distance between two boxes, computed so that it never exceeds the
+    /// squared distance `Σ_k (p_k − q_k)²` of any two points p ∈ self, q ∈ other as the
+    /// same floating-point expression evaluates it (rounding is monotone).
+    #[inline]
+    pub fn gap_sq(&self, other: &Self) -> f64 {
+        let mut s = 0.0;
+        for k in 0..D {
+            let g = if other.lo[k] > self.hi[k] {
+                other.lo[k] - self.hi[k]
+            } else if self.lo[k] > other.hi[k] {
+                self.lo[k] - other.hi[k]
+            } else {
+                0.0
+            };
+            s += g * g;
+        }
+        s
+    }
+
+    /// Squared distance from a point to the box, with the same guarantee as `gap_sq`.
+    #[inline]
+    pub fn point_gap_sq(&self, p: &[f64; D]) -> f64 {
+        let mut s = 0.0;
+        for k in 0..D {
+            let g = if p[k] < self.lo[k] {
+                self.lo[k] - p[k]
+            } else if p[k] > self.hi[k] {
+                p[k] - self.hi[k]
+            } else {
+                0.0
+            };
+            s += g * g;
+        }
+        s
+    }
+
+    fn widest_axis(&self) -> usize {
+        let mut best = 0;
+        for k in 1..D {
+            if self.hi[k] - self.lo[k] > self.hi[best] - self.lo[best] {
+                best = k;
+            }
+        }
+        best
+    }
+}
+
+/// The kd-tree: points in tree order, the permutation back to the input order, and the
+/// bounds and index ranges of every node.
+pub struct KdTree<const D: usize> {
+    /// Points in tree order.
+    pub points: Vec<[f64; D]>,
+    /// `perm[s]` is the input index of the point at tree position s.
+    pub perm: Vec<u32>,
+    /// Tree depth L (2^L leaves).
+    pub depth: u32,
+    /// Bounds of the nodes, implicit layout (root 0, children 2k+1, 2k+2).
+    pub bounds: Vec<Bounds<D>>,
+    /// Range [start, end) of tree positions covered by each node.
+    pub ranges: Vec<(usize, usize)>,
+}
+
+impl<const D: usize> KdTree<D> {
+    /// Builds the tree over `points` (input order). N must fit in u32.
+    pub fn build(points: &[[f64; D]]) -> Self {
+        let n = points.len();
+        let mut depth = 0u32;
+        while (n >> depth) > LEAF_SIZE {
+            depth += 1;
+        }
+        let mut items: Vec<([f64; D], u32)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| (*p, i as u32))
+            .collect();
+        split(&mut items, depth);
+        let (points, perm): (Vec<_>, Vec<_>) = items.into_par_iter().unzip();
+        let n_nodes = (1usize << (depth + 1)) - 1;
+        let mut ranges = vec![(0usize, 0usize); n_nodes];
+        ranges[0] = (0, n);
+        for k in 0..(n_nodes - (1usize << depth)) {
+            let (s, e) = ranges[k];
+            let mid = s + (e - s) / 2;
+            ranges[2 * k + 1] = (s, mid);
+            ranges[2 * k + 2] = (mid, e);
+        }
+        let mut bounds = vec![Bounds::empty(); n_nodes];
+        let first_leaf = (1usize << depth) - 1;
+        bounds[first_leaf..]
+            .par_iter_mut()
+            .zip(ranges[first_leaf..].par_iter())
+            .for_each(|(b, &(s, e))| *b = Bounds::of_points(&points[s..e]));
+        for k in (0..first_leaf).rev() {
+            bounds[k] = Bounds::union(&bounds[2 * k + 1], &bounds[2 * k + 2]);
+        }
+        Self {
+            points,
+            perm,
+            depth,
+            bounds,
+            ranges,
+        }
+    }
+
+    /// Index of the first leaf in the implicit layout.
+    pub fn first_leaf(&self) -> usize {
+        (1usize << self.depth) - 1
+    }
+
+    /// Number of leaves.
+    pub fn n_leaves(&self) -> usize {
+        1usize << self.depth
+    }
+
+    /// Pushes onto `out` the leaves whose box lies closer than √radius_sq to `query`.
+    pub fn leaves_near(&self, query: &Bounds<D>, radius_sq: f64, out: &mut Vec<usize>) {
+        let first_leaf = self.first_leaf();
+        let mut stack = [0usize; 64];
+        let mut top = 1usize;
+        stack[0] = 0;
+        while top > 0 {
+            top -= 1;
+            let k = stack[top];
+            if self.bounds[k].gap_sq(query) >= radius_sq {
+                continue;
+            }
+            if k >= first_leaf {
+                out.push(k);
+            } else {
+                stack[top] = 2 * k + 2;
+                stack[top + 1] = 2 * k + 1;
+                top += 2;
+            }
+        }
+    }
+}
+
+/// Recursively partitions `items` at the middle along the widest axis, `levels` times.
+fn split<const D: usize>(items: &mut [([f64; D], u32)], levels: u32) {
+    if levels == 0 || items.len() < 2 {
+        return;
+    }
+    let bounds = items.iter().fold(Bounds::empty(), |mut b, (p, _)| {
+        b.include(p);
+        b
+    });
+    let axis = bounds.widest_axis();
+    let mid = items.len() / 2;
+    items.select_nth_unstable_by(mid, |a, b| {
+        a.0[axis].total_cmp(&b.0[axis]).then(a.1.cmp(&b.1))
+    });
+    let (left, right) = items.split_at_mut(mid);
+    if left.len() > 4096 {
+        rayon::join(|| split(left, levels - 1), || split(right, levels - 1));
+    } else {
+        split(left, levels - 1);
+        split(right, levels - 1);
+    }
+}

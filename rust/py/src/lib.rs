@@ -1,0 +1,340 @@
+//! `compatcloud._core`: thin bindings of compatcloud-core. Every function converts its
+//! arguments, releases the GIL around the numerical work, calls the core and maps its
+//! error onto the Python exceptions of `compatcloud.errors`.
+
+use compatcloud_core::api::{self, Volumes};
+use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
+use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::PyRuntimeError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+
+/// Maps a core error onto `compatcloud.errors.InputError` / `DegenerateNodesError`.
+fn to_py(py: Python<'_>, error: CoreError) -> PyErr {
+    let message = error.to_string();
+    let build = || -> PyResult<PyErr> {
+        let errors = py.import("compatcloud.errors")?;
+        let kwargs = PyDict::new(py);
+        let class = match &error {
+            CoreError::DegenerateNodes { nodes, .. } => {
+                kwargs.set_item("nodes", nodes.clone())?;
+                errors.getattr("DegenerateNodesError")?
+            }
+            CoreError::InvalidArgument { argument, .. } => {
+                kwargs.set_item("argument", *argument)?;
+                errors.getattr("InputError")?
+            }
+            CoreError::NonFinite { argument, node, .. } => {
+                kwargs.set_item("argument", *argument)?;
+                kwargs.set_item("node", *node)?;
+                errors.getattr("InputError")?
+            }
+            CoreError::UnknownName { what, .. } => {
+                kwargs.set_item("argument", *what)?;
+                errors.getattr("InputError")?
+            }
+        };
+        Ok(PyErr::from_value(
+            class.call((message.clone(),), Some(&kwargs))?,
+        ))
+    };
+    build()
+        .unwrap_or_else(|e| PyRuntimeError::new_err(format!("{message} (while raising it: {e})")))
+}
+
+fn slice<'a, T: numpy::Element>(
+    py: Python<'_>,
+    argument: &'static str,
+    array: &'a numpy::PyReadonlyArray<'_, T, impl numpy::ndarray::Dimension>,
+) -> PyResult<&'a [T]> {
+    array.as_slice().map_err(|_| {
+        to_py(
+            py,
+            CoreError::InvalidArgument {
+                argument,
+                message: "the array must be C-contiguous".into(),
+            },
+        )
+    })
+}
+
+fn points_of<'a>(
+    py: Python<'_>,
+    points: &'a PyReadonlyArray2<'_, f64>,
+) -> PyResult<(&'a [f64], usize)> {
+    let dim = points.shape()[1];
+    Ok((slice(py, "points", points)?, dim))
+}
+
+fn kernel_of(py: Python<'_>, name: &str, h: f64, dim: usize) -> PyResult<Kernel> {
+    KernelKind::from_name(name)
+        .and_then(|kind| Kernel::new(kind, h, dim))
+        .map_err(|e| to_py(py, e))
+}
+
+fn family_of(py: Python<'_>, name: &str) -> PyResult<Family> {
+    Family::from_name(name).map_err(|e| to_py(py, e))
+}
+
+fn csr_of<'a>(
+    py: Python<'_>,
+    offsets: &'a PyReadonlyArray1<'_, usize>,
+    indices: &'a PyReadonlyArray1<'_, u32>,
+) -> PyResult<CsrRef<'a>> {
+    Ok(CsrRef {
+        offsets: slice(py, "offsets", offsets)?,
+        indices: slice(py, "indices", indices)?,
+    })
+}
+
+fn matrices_of<'a>(
+    py: Python<'_>,
+    node_matrices: &'a Option<PyReadonlyArray3<'_, f64>>,
+) -> PyResult<&'a [f64]> {
+    match node_matrices {
+        Some(m) => slice(py, "node_matrices", m),
+        None => Ok(&[]),
+    }
+}
+
+fn rows<'py>(
+    py: Python<'py>,
+    values: Vec<f64>,
+    width: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let n = values.len() / width.max(1);
+    PyArray1::from_vec(py, values).reshape([n, width])
+}
+
+/// neighbours(points, radius) -> (offsets uint64 (N+1,), indices uint32 (nnz,))
+///
+/// All pairs with |x_i − x_j| < radius (strict; self included), rows sorted.
+#[pyfunction]
+fn neighbours<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    radius: f64,
+) -> PyResult<(Bound<'py, PyArray1<usize>>, Bound<'py, PyArray1<u32>>)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let csr = py
+        .detach(|| api::neighbours(pts, dim, radius))
+        .map_err(|e| to_py(py, e))?;
+    Ok((
+        PyArray1::from_vec(py, csr.offsets),
+        PyArray1::from_vec(py, csr.indices),
+    ))
+}
+
+/// brute_force_neighbours(points, radius): the O(N²) oracle of `neighbours`.
+#[pyfunction]
+fn brute_force_neighbours<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    radius: f64,
+) -> PyResult<(Bound<'py, PyArray1<usize>>, Bound<'py, PyArray1<u32>>)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let csr = py
+        .detach(|| api::brute_force_neighbours(pts, dim, radius))
+        .map_err(|e| to_py(py, e))?;
+    Ok((
+        PyArray1::from_vec(py, csr.offsets),
+        PyArray1::from_vec(py, csr.indices),
+    ))
+}
+
+/// kernel_values(kernel, r, h, dim) -> (W(r), dW/dr)
+#[pyfunction]
+fn kernel_values<'py>(
+    py: Python<'py>,
+    kernel: &str,
+    r: PyReadonlyArray1<'py, f64>,
+    h: f64,
+    dim: usize,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    let k = kernel_of(py, kernel, h, dim)?;
+    let r = slice(py, "r", &r)?;
+    let (w, dw) = api::kernel_values(&k, r).map_err(|e| to_py(py, e))?;
+    Ok((PyArray1::from_vec(py, w), PyArray1::from_vec(py, dw)))
+}
+
+/// shepard_volumes(points, offsets, indices, kernel, h) -> V (N,)
+#[pyfunction]
+fn shepard_volumes<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let v = py
+        .detach(|| api::shepard_volumes_ref(pts, dim, nbrs, &k))
+        .map_err(|e| to_py(py, e))?;
+    Ok(PyArray1::from_vec(py, v))
+}
+
+/// node_matrices(points, offsets, indices, kernel, h, volumes, gradient, max_condition)
+/// -> R1: B (N, d, d); MLS: G (N, d, d+1); None for sph, r0, adami.
+#[pyfunction]
+#[pyo3(signature = (points, offsets, indices, kernel, h, volumes, gradient, max_condition = DEFAULT_MAX_CONDITION))]
+#[allow(clippy::too_many_arguments)]
+fn node_matrices<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+    volumes: PyReadonlyArray1<'py, f64>,
+    gradient: &str,
+    max_condition: f64,
+) -> PyResult<Option<Bound<'py, PyAny>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let family = family_of(py, gradient)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let v = slice(py, "volumes", &volumes)?;
+    let values = py
+        .detach(|| api::node_matrices(pts, dim, nbrs, &k, v, family, max_condition))
+        .map_err(|e| to_py(py, e))?;
+    let cols = match family {
+        Family::R1 => dim,
+        Family::Mls => dim + 1,
+        _ => return Ok(None),
+    };
+    let n = pts.len() / dim;
+    Ok(Some(
+        PyArray1::from_vec(py, values)
+            .reshape([n, dim, cols])?
+            .into_any(),
+    ))
+}
+
+/// gradient_coefficients(points, offsets, indices, kernel, h, volumes, gradient,
+/// node_matrices=None) -> A (nnz, d), aligned with the CSR: V_i ∇_i f = Σ_j A_ij f_j.
+#[pyfunction]
+#[pyo3(signature = (points, offsets, indices, kernel, h, volumes, gradient, node_matrices = None))]
+#[allow(clippy::too_many_arguments)]
+fn gradient_coefficients<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+    volumes: PyReadonlyArray1<'py, f64>,
+    gradient: &str,
+    node_matrices: Option<PyReadonlyArray3<'py, f64>>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let family = family_of(py, gradient)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let v = slice(py, "volumes", &volumes)?;
+    let m = matrices_of(py, &node_matrices)?;
+    let a = py
+        .detach(|| api::gradient_coefficients(pts, dim, nbrs, &k, v, family, m))
+        .map_err(|e| to_py(py, e))?;
+    rows(py, a, dim)
+}
+
+/// defect(points, offsets, indices, kernel, h, volumes, surface, gradient,
+/// node_matrices=None) -> ∇*1 (N, d), matrix-free.
+#[pyfunction]
+#[pyo3(signature = (points, offsets, indices, kernel, h, volumes, surface, gradient, node_matrices = None))]
+#[allow(clippy::too_many_arguments)]
+fn defect<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+    volumes: PyReadonlyArray1<'py, f64>,
+    surface: PyReadonlyArray2<'py, f64>,
+    gradient: &str,
+    node_matrices: Option<PyReadonlyArray3<'py, f64>>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let family = family_of(py, gradient)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let v = slice(py, "volumes", &volumes)?;
+    let s = slice(py, "surface", &surface)?;
+    let m = matrices_of(py, &node_matrices)?;
+    let g = py
+        .detach(|| api::defect(pts, dim, nbrs, &k, v, s, family, m))
+        .map_err(|e| to_py(py, e))?;
+    rows(py, g, dim)
+}
+
+/// defect_from_positions(points, surface, kernel, h, gradient, volumes="shepard",
+/// max_condition) -> ∇*1 (N, d): neighbours, volumes, node matrices and defect in one call.
+/// `volumes` is "shepard" or an array of N positive volumes.
+#[pyfunction]
+#[pyo3(signature = (points, surface, kernel, h, gradient, volumes = None, max_condition = DEFAULT_MAX_CONDITION))]
+#[allow(clippy::too_many_arguments)]
+fn defect_from_positions<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    surface: PyReadonlyArray2<'py, f64>,
+    kernel: &str,
+    h: f64,
+    gradient: &str,
+    volumes: Option<Bound<'py, PyAny>>,
+    max_condition: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let family = family_of(py, gradient)?;
+    let s = slice(py, "surface", &surface)?;
+    let given: Option<PyReadonlyArray1<'py, f64>> = match &volumes {
+        None => None,
+        Some(obj) if obj.is_instance_of::<PyString>() => {
+            let name: String = obj.extract()?;
+            if name != "shepard" {
+                return Err(to_py(
+                    py,
+                    CoreError::UnknownName {
+                        what: "volumes",
+                        given: name,
+                        expected: "shepard, or an array of volumes",
+                    },
+                ));
+            }
+            None
+        }
+        Some(obj) => Some(obj.extract()?),
+    };
+    let vols = match &given {
+        None => Volumes::Shepard,
+        Some(v) => Volumes::Given(slice(py, "volumes", v)?),
+    };
+    let g = py
+        .detach(|| api::defect_from_positions(pts, dim, s, &k, family, vols, max_condition))
+        .map_err(|e| to_py(py, e))?;
+    rows(py, g, dim)
+}
+
+/// The extension module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(neighbours, m)?)?;
+    m.add_function(wrap_pyfunction!(brute_force_neighbours, m)?)?;
+    m.add_function(wrap_pyfunction!(kernel_values, m)?)?;
+    m.add_function(wrap_pyfunction!(shepard_volumes, m)?)?;
+    m.add_function(wrap_pyfunction!(node_matrices, m)?)?;
+    m.add_function(wrap_pyfunction!(gradient_coefficients, m)?)?;
+    m.add_function(wrap_pyfunction!(defect, m)?)?;
+    m.add_function(wrap_pyfunction!(defect_from_positions, m)?)?;
+    m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
