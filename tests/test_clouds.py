@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
+
 from compatcloud import sampling
 from compatcloud.cloud import Cloud
 from compatcloud.clouds import (
@@ -20,7 +22,6 @@ from compatcloud.clouds import (
 )
 from compatcloud.domains import Ball, Box, Disc, Polygon, Rectangle
 from compatcloud.errors import InputError
-from scipy.spatial import ConvexHull
 
 ARROW = ((0.0, 0.0), (1.0, 0.3), (0.4, 0.45), (0.9, 1.0), (0.1, 0.8))
 """A nonconvex pentagon, counterclockwise."""

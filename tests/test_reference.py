@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
+
 from compatcloud import reference as ref
 from compatcloud.errors import InputError
-from scipy.integrate import quad
 
 
 def _random_cloud(n: int, dim: int, seed: int) -> np.ndarray:

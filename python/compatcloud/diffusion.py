@@ -1,0 +1,175 @@
+"""The diffusion (Poisson) problem in nodal integration (SPEC §5).
+
+Find u with u_i = u0_i on ∂C and, for every interior node i,
+
+    Σ_k A_ki · ∇_k u = V_i s_i      (⇔ −∇*_i · ∇u = s_i).
+
+With K = Σ_d (A^d)ᵀ diag(1/V) A^d (symmetric positive semi-definite) and the split into
+interior nodes I and boundary nodes B, the interior unknowns solve the symmetric
+positive definite system
+
+    K_II u_I = V_I s_I − K_IB u0_B.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import ConvergenceError, InputError
+from .operators import Operators
+
+__all__ = [
+    "SOLVERS",
+    "ManufacturedCase",
+    "talk_case",
+    "diffusion_matrix",
+    "solve_spd",
+    "solve_diffusion",
+]
+
+SOLVERS = ("auto", "direct", "cg")
+"""``direct``: sparse LU (SuperLU) of K_II; ``cg``: conjugate gradients preconditioned by
+smoothed-aggregation algebraic multigrid (pyamg); ``auto``: direct up to
+AUTO_DIRECT_LIMIT unknowns, cg beyond."""
+
+AUTO_DIRECT_LIMIT = 5_000
+
+
+class ManufacturedCase(NamedTuple):
+    """A diffusion problem with a known solution: −Δu = s, u = exact on ∂Ω."""
+
+    name: str
+    source: Callable[[np.ndarray], np.ndarray]
+    exact: Callable[[np.ndarray], np.ndarray]
+
+
+def talk_case() -> ManufacturedCase:
+    """The talk's case: s = 20π² sin(2πx) sin(4πy), u = sin(2πx) sin(4πy)."""
+
+    def exact(points: np.ndarray) -> np.ndarray:
+        return np.sin(2 * np.pi * points[:, 0]) * np.sin(4 * np.pi * points[:, 1])
+
+    def source(points: np.ndarray) -> np.ndarray:
+        return 20 * np.pi**2 * exact(points)
+
+    return ManufacturedCase("sin(2πx)sin(4πy)", source, exact)
+
+
+def diffusion_matrix(ops: Operators) -> sp.csr_matrix:
+    """K = Σ_d (A^d)ᵀ diag(1/V) A^d (N×N CSR, symmetric positive semi-definite)."""
+    inverse_volumes = sp.diags(1.0 / ops.volumes)
+    k = sum(a.T @ (inverse_volumes @ a) for a in ops.A)
+    return sp.csr_matrix(k)
+
+
+def solve_spd(
+    matrix: sp.spmatrix,
+    rhs: np.ndarray,
+    solver: str = "auto",
+    rtol: float = 1e-10,
+    maxiter: int | None = None,
+) -> np.ndarray:
+    """Solves the symmetric positive definite system ``matrix @ x = rhs``.
+
+    ``solver``: see SOLVERS. ``rtol`` and ``maxiter`` apply to cg, which raises
+    ConvergenceError (with the relative residual reached) when it stops short.
+    """
+    if solver not in SOLVERS:
+        raise InputError(
+            f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}", argument="solver"
+        )
+    n = matrix.shape[0]
+    if n == 0:
+        return np.zeros(0)
+    if solver == "auto":
+        solver = "direct" if n <= AUTO_DIRECT_LIMIT else "cg"
+    if solver == "direct":
+        lu = spla.splu(
+            sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}
+        )
+        solution = lu.solve(rhs)
+    else:
+        solution = _amg_cg(sp.csr_matrix(matrix), rhs, rtol, maxiter)
+    if not np.all(np.isfinite(solution)):
+        raise ConvergenceError("the linear solve produced non-finite values (singular K_II?)")
+    return solution
+
+
+def _amg_cg(matrix: sp.csr_matrix, rhs: np.ndarray, rtol: float, maxiter: int | None):
+    import pyamg
+
+    hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric")
+    preconditioner = hierarchy.aspreconditioner(cycle="V")
+    solution, info = spla.cg(matrix, rhs, rtol=rtol, maxiter=maxiter or 1000, M=preconditioner)
+    residual = float(np.linalg.norm(rhs - matrix @ solution) / max(np.linalg.norm(rhs), 1e-300))
+    if info != 0:
+        raise ConvergenceError(
+            f"cg stopped after {info} iterations at relative residual {residual:.3e} "
+            f"(rtol {rtol:g})",
+            residual=residual,
+        )
+    return solution
+
+
+def _nodal(values, ops: Operators, argument: str) -> np.ndarray:
+    if callable(values):
+        values = values(ops.cloud.points)
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (ops.cloud.n_nodes,):
+        raise InputError(
+            f"{argument} must have shape ({ops.cloud.n_nodes},) or be a callable of the "
+            f"points returning that, got {values.shape}",
+            argument=argument,
+        )
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise InputError(
+            f"{argument}[{bad[0]}] is {values[bad[0]]}: values must be finite",
+            argument=argument,
+            node=int(bad[0]),
+        )
+    return values
+
+
+def solve_diffusion(
+    ops: Operators,
+    source,
+    dirichlet,
+    *,
+    solver: str = "auto",
+    rtol: float = 1e-10,
+    matrix: sp.spmatrix | None = None,
+) -> np.ndarray:
+    """The nodal solution u (N,) of the diffusion problem with the operators ``ops``.
+
+    ``source`` s and ``dirichlet`` u0: arrays of N nodal values or callables of the
+    (N, d) points; only the boundary values of u0 are used. ``matrix``: K if already
+    assembled (see :func:`diffusion_matrix`). Returns u with u = u0 on ∂C.
+    """
+    s = _nodal(source, ops, "source")
+    u0 = _nodal(dirichlet, ops, "dirichlet")
+    k = diffusion_matrix(ops) if matrix is None else sp.csr_matrix(matrix)
+    interior = np.flatnonzero(ops.cloud.interior)
+    boundary = np.flatnonzero(ops.cloud.boundary)
+    k_ii = k[interior][:, interior]
+    k_ib = k[interior][:, boundary]
+    rhs = ops.volumes[interior] * s[interior] - k_ib @ u0[boundary]
+    u = u0.copy()
+    u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol)
+    return u
+
+
+def fitted_order(h, values) -> float:
+    """The slope p of log(values) ≈ p log(h) + c (least squares), NaN with < 2 points."""
+    h = np.asarray(h, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    keep = (h > 0) & (values > 0) & np.isfinite(values)
+    if keep.sum() < 2:
+        return math.nan
+    return float(np.polyfit(np.log(h[keep]), np.log(values[keep]), 1)[0])

@@ -1,0 +1,363 @@
+"""Meshless gradient operators, their duals and the compatibility defect (SPEC §3, §4).
+
+``operators(cloud, gradient="r1")`` returns an :class:`Operators` object that computes
+what is asked of it, when it is asked, once: the neighbour lists, the nodal volumes, the
+R1 renormalisation B_i (R1 only) or the MLS moments (MLS only), the sparse matrices A^k
+of V_i ∇_i f = Σ_j A_ij f_j (only when a matrix is needed), and the defect ∇*1
+(matrix-free unless the matrices already exist).
+
+Gradient families, with ∇W_ij = ∇W(x_i − x_j):
+
+* ``"sph"``:   ∇_i f = Σ_j V_j f_j ∇W_ij — not exact for linear fields;
+* ``"r0"``:    ∇_i f = Σ_j V_j (f_j − f_i) ∇W_ij — exact for constants only;
+* ``"r1"``:    ∇_i f = Σ_j V_j (f_j − f_i) B_i ∇W_ij, B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i)
+  — exact for linear fields (the renormalised SPH gradient);
+* ``"mls"``:   the gradient of the linear moving-least-squares fit at x_i with weights
+  W_ij (diffuse derivative) — exact for linear fields;
+* ``"adami"``: ∇_i f = (1/V_i) Σ_j (V_i² + V_j²) f_j ∇W_ij (Adami et al. 2013), whose
+  dual of 1 is the background-pressure force.
+
+The dual gradient is V_i ∇*_i f = Σ_j (−A_ji + δ_ij Γ_i) f_j, so that the discrete
+integration by parts ∮ f ∇·v + v·∇*f = ∮_∂ f v holds exactly; its value on the constant,
+∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i, is the compatibility defect.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import _core
+from .cloud import Cloud
+from .errors import InputError
+from .kernels import DEFAULT_KERNEL, check_kernel
+from .neighbours import Neighbours
+from .norms import interior_rms
+
+__all__ = [
+    "GRADIENTS",
+    "VOLUMES",
+    "Operators",
+    "operators",
+    "uniform_volumes",
+    "defect",
+]
+
+GRADIENTS = ("sph", "r0", "r1", "mls", "adami")
+"""The gradient families, by name (case-insensitive)."""
+
+VOLUMES = ("shepard", "uniform")
+"""The nodal volume quadratures, by name (or pass an array)."""
+
+DEFAULT_HFAC = 1.3
+DEFAULT_MAX_CONDITION = _core.DEFAULT_MAX_CONDITION
+
+
+def check_gradient(name: str) -> str:
+    """The lower-case gradient name, or InputError listing the valid ones."""
+    lowered = str(name).lower()
+    if lowered not in GRADIENTS:
+        raise InputError(
+            f"unknown gradient {name!r}; expected one of {', '.join(GRADIENTS)}",
+            argument="gradient",
+        )
+    return lowered
+
+
+def check_hfac(hfac: float) -> float:
+    """hfac as a positive finite float, or InputError."""
+    value = float(hfac)
+    if not np.isfinite(value) or value <= 0.0:
+        raise InputError(f"hfac must be positive and finite, got {hfac}", argument="hfac")
+    return value
+
+
+def uniform_volumes(cloud: Cloud) -> np.ndarray:
+    """V_i = |Ω| w_i / Σ_k w_k with w = 1 on interior and 1/2 on boundary nodes.
+
+    Independent of the node positions; a boundary node stands for half a cell (the
+    trapezoidal weight on a flat boundary). Units: length^d.
+    """
+    weights = np.where(cloud.boundary, 0.5, 1.0)
+    return cloud.measure * weights / weights.sum()
+
+
+def _check_volumes_array(volumes, n: int) -> np.ndarray:
+    values = np.ascontiguousarray(volumes, dtype=np.float64)
+    if values.shape != (n,):
+        raise InputError(f"volumes must have shape ({n},), got {values.shape}", argument="volumes")
+    bad = np.flatnonzero(~np.isfinite(values) | (values <= 0.0))
+    if bad.size:
+        raise InputError(
+            f"volumes[{bad[0]}] = {values[bad[0]]}: volumes must be positive and finite",
+            argument="volumes",
+            node=int(bad[0]),
+        )
+    return values
+
+
+class Operators:
+    """The operators of one gradient family on one cloud, computed lazily.
+
+    Attributes set at construction: ``cloud``, ``gradient`` (lower-case name),
+    ``kernel``, ``hfac``, ``h`` = hfac·dx (smoothing length; support radius 2h),
+    ``volume_kind`` ("shepard", "uniform" or "given"), ``max_condition``.
+    ``timings`` maps each computed stage ("neighbours", "volumes", "node_matrices",
+    "coefficients", "assembly", "defect") to the seconds it took; each stage runs at
+    most once.
+    """
+
+    def __init__(
+        self,
+        cloud: Cloud,
+        gradient: str = "r1",
+        kernel: str = DEFAULT_KERNEL,
+        hfac: float = DEFAULT_HFAC,
+        volumes="shepard",
+        max_condition: float = DEFAULT_MAX_CONDITION,
+    ):
+        if not isinstance(cloud, Cloud):
+            raise InputError(
+                f"cloud must be a compatcloud.Cloud, got {type(cloud).__name__}", argument="cloud"
+            )
+        self.cloud = cloud
+        self.gradient = check_gradient(gradient)
+        self.kernel = check_kernel(kernel)
+        self.hfac = check_hfac(hfac)
+        self.h = self.hfac * cloud.dx
+        self.max_condition = float(max_condition)
+        if isinstance(volumes, str):
+            if volumes not in VOLUMES:
+                raise InputError(
+                    f"unknown volumes {volumes!r}; expected one of {', '.join(VOLUMES)} "
+                    "or an array of N volumes",
+                    argument="volumes",
+                )
+            self.volume_kind = volumes
+            self._given_volumes = None
+        else:
+            self.volume_kind = "given"
+            self._given_volumes = _check_volumes_array(volumes, cloud.n_nodes)
+        self.timings: dict[str, float] = {}
+
+    def _timed(self, stage: str, compute):
+        start = time.perf_counter()
+        value = compute()
+        self.timings[stage] = time.perf_counter() - start
+        return value
+
+    # --- the stages, each computed at most once -------------------------------------
+
+    @cached_property
+    def neighbours(self) -> Neighbours:
+        """Neighbour lists within the support radius 2h."""
+        points = self.cloud.points
+        radius = 2.0 * self.h
+        return self._timed("neighbours", lambda: Neighbours(*_core.neighbours(points, radius)))
+
+    @cached_property
+    def volumes(self) -> np.ndarray:
+        """Nodal volumes V_i (N,), in length^d."""
+        if self.volume_kind == "given":
+            return self._given_volumes
+        if self.volume_kind == "uniform":
+            return self._timed("volumes", lambda: uniform_volumes(self.cloud))
+        nbrs = self.neighbours
+        return self._timed(
+            "volumes",
+            lambda: _core.shepard_volumes(
+                self.cloud.points, nbrs.offsets, nbrs.indices, self.kernel, self.h
+            ),
+        )
+
+    @cached_property
+    def node_matrices(self) -> np.ndarray | None:
+        """R1: B_i (N, d, d); MLS: the inverse moment rows G_i (N, d, d+1); else None.
+
+        Raises DegenerateNodesError naming the nodes where they do not exist.
+        """
+        if self.gradient not in ("r1", "mls"):
+            return None
+        nbrs, volumes = self.neighbours, self.volumes
+        return self._timed(
+            "node_matrices",
+            lambda: _core.node_matrices(
+                self.cloud.points,
+                nbrs.offsets,
+                nbrs.indices,
+                self.kernel,
+                self.h,
+                volumes,
+                self.gradient,
+                self.max_condition,
+            ),
+        )
+
+    @property
+    def B(self) -> np.ndarray:  # noqa: N802 (the SPEC's name)
+        """The R1 renormalisation matrices B_i (N, d, d) (R1 only)."""
+        if self.gradient != "r1":
+            raise InputError(f"B_i exists for the r1 gradient only, not {self.gradient}")
+        return self.node_matrices
+
+    @cached_property
+    def coefficients(self) -> np.ndarray:
+        """A_ij (nnz, d), aligned with the neighbour lists."""
+        nbrs, volumes, mats = self.neighbours, self.volumes, self.node_matrices
+        return self._timed(
+            "coefficients",
+            lambda: _core.gradient_coefficients(
+                self.cloud.points,
+                nbrs.offsets,
+                nbrs.indices,
+                self.kernel,
+                self.h,
+                volumes,
+                self.gradient,
+                mats,
+            ),
+        )
+
+    @cached_property
+    def A(self) -> tuple[sp.csr_matrix, ...]:  # noqa: N802 (the SPEC's name)
+        """The d sparse matrices A^k (CSR, N×N) of V_i ∂_k f(x_i) = Σ_j A^k_ij f_j."""
+        data = self.coefficients
+        nbrs = self.neighbours
+
+        def assemble():
+            indptr, indices = nbrs.scipy_index_arrays()
+            n = self.cloud.n_nodes
+            return tuple(
+                sp.csr_matrix((np.ascontiguousarray(data[:, k]), indices, indptr), shape=(n, n))
+                for k in range(self.cloud.dim)
+            )
+
+        return self._timed("assembly", assemble)
+
+    @cached_property
+    def dual_matrices(self) -> tuple[sp.csr_matrix, ...]:
+        """The d matrices D^k = −(A^k)ᵀ + diag(Γ^k) of V_i ∇*_i f = Σ_j D^k_ij f_j."""
+        surface = self.cloud.surface
+        return tuple((sp.diags(surface[:, k]) - a.T).tocsr() for k, a in enumerate(self.A))
+
+    # --- fields -------------------------------------------------------------------
+
+    def gradient_of(self, f) -> np.ndarray:
+        """∇_i f (N, d) of a nodal scalar field f (N,)."""
+        f = self._field(f, "f")
+        return np.stack([a @ f for a in self.A], axis=1) / self.volumes[:, None]
+
+    def divergence(self, v) -> np.ndarray:
+        """∇·v (N,) of a nodal vector field v (N, d): Σ_k (1/V_i) Σ_j A^k_ij v^k_j."""
+        v = self._vector_field(v, "v")
+        return sum(a @ v[:, k] for k, a in enumerate(self.A)) / self.volumes
+
+    def dual(self, f) -> np.ndarray:
+        """∇*_i f (N, d) = (Γ_i f_i − Σ_j A_ji f_j) / V_i of a nodal scalar field f."""
+        f = self._field(f, "f")
+        surface = self.cloud.surface
+        return (
+            np.stack([surface[:, k] * f - a.T @ f for k, a in enumerate(self.A)], axis=1)
+            / self.volumes[:, None]
+        )
+
+    def dual_divergence(self, v) -> np.ndarray:
+        """∇*·v (N,): the dual of the divergence, Σ_k ∇*_k v^k."""
+        v = self._vector_field(v, "v")
+        surface = self.cloud.surface
+        total = sum(surface[:, k] * v[:, k] - a.T @ v[:, k] for k, a in enumerate(self.A))
+        return total / self.volumes
+
+    @cached_property
+    def _defect(self) -> np.ndarray:
+        if "A" in self.__dict__:
+            # the matrices exist: the column sums cost one sparse product
+            ones = np.ones(self.cloud.n_nodes)
+            return self._timed("defect", lambda: self.dual(ones))
+        nbrs, volumes, mats = self.neighbours, self.volumes, self.node_matrices
+        return self._timed(
+            "defect",
+            lambda: _core.defect(
+                self.cloud.points,
+                nbrs.offsets,
+                nbrs.indices,
+                self.kernel,
+                self.h,
+                volumes,
+                self.cloud.surface,
+                self.gradient,
+                mats,
+            ),
+        )
+
+    def defect(self) -> np.ndarray:
+        """∇*_i 1 (N, d) in 1/length; computed once, matrix-free unless A exists."""
+        return self._defect
+
+    def defect_norm(self) -> float:
+        """‖∇*1‖ = sqrt(Σ_{i∉∂C} V_i |∇*_i 1|² / Σ_{i∉∂C} V_i) (SPEC §4), in 1/length."""
+        return interior_rms(self.defect(), self.volumes, self.cloud.interior)
+
+    # --- helpers ------------------------------------------------------------------
+
+    def _field(self, f, argument: str) -> np.ndarray:
+        f = np.asarray(f, dtype=np.float64)
+        if f.shape != (self.cloud.n_nodes,):
+            raise InputError(
+                f"{argument} must have shape ({self.cloud.n_nodes},), got {f.shape}",
+                argument=argument,
+            )
+        return f
+
+    def _vector_field(self, v, argument: str) -> np.ndarray:
+        v = np.asarray(v, dtype=np.float64)
+        shape = (self.cloud.n_nodes, self.cloud.dim)
+        if v.shape != shape:
+            raise InputError(
+                f"{argument} must have shape {shape}, got {v.shape}", argument=argument
+            )
+        return v
+
+    def __repr__(self) -> str:
+        return (
+            f"Operators({self.gradient}, kernel={self.kernel}, hfac={self.hfac}, "
+            f"volumes={self.volume_kind}, cloud={self.cloud!r})"
+        )
+
+
+def operators(
+    cloud: Cloud,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes="shepard",
+    max_condition: float = DEFAULT_MAX_CONDITION,
+) -> Operators:
+    """The operators of ``gradient`` on ``cloud`` (nothing is computed until asked).
+
+    ``kernel``: one of KERNELS; ``hfac``: h = hfac·dx (support radius 2h);
+    ``volumes``: "shepard" (V_i = 1/Σ_j W_ij), "uniform" (see :func:`uniform_volumes`)
+    or an array of N positive volumes; ``max_condition``: the bound on the condition
+    number of B_i⁻¹ (R1) or of the MLS moment matrix beyond which a node is degenerate.
+    """
+    return Operators(cloud, gradient, kernel, hfac, volumes, max_condition)
+
+
+def defect(
+    cloud: Cloud,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes="shepard",
+    max_condition: float = DEFAULT_MAX_CONDITION,
+) -> np.ndarray:
+    """∇*1 (N, d) straight from the positions, in one call to the core (no matrix, no
+    neighbour list kept): the fastest way to measure a cloud."""
+    ops = Operators(cloud, gradient, kernel, hfac, volumes, max_condition)
+    vols = ops.volume_kind if ops.volume_kind == "shepard" else ops.volumes
+    return _core.defect_from_positions(
+        cloud.points, cloud.surface, ops.kernel, ops.h, ops.gradient, vols, ops.max_condition
+    )

@@ -1,0 +1,77 @@
+"""The diffusion solve: the talk's uncorrected convergence order, solvers, invariants."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import compatcloud as cc
+from compatcloud.study import diffusion_study
+
+
+def test_uncorrected_r1_converges_at_the_talks_order_on_halton_clouds():
+    study = diffusion_study([20, 25, 32, 40, 50, 63, 80], progress=False)
+    order = study["orders"]["uncorrected"]
+    assert 0.3 <= order <= 0.6, order
+    errors = [r["error"] for r in study["runs"]]
+    assert errors[-1] < errors[0]
+    assert -1.25 < study["defect_orders"]["uncorrected"] < -0.75
+
+
+def test_solvers_agree_and_dirichlet_values_are_kept():
+    cloud = cc.unit_square(n=20)
+    ops = cc.operators(cloud, "r1")
+    case = cc.talk_case()
+    direct = cc.solve_diffusion(ops, case.source, case.exact, solver="direct")
+    cg = cc.solve_diffusion(ops, case.source, case.exact, solver="cg", rtol=1e-12)
+    np.testing.assert_allclose(cg, direct, atol=1e-8)
+    exact = case.exact(cloud.points)
+    np.testing.assert_array_equal(direct[cloud.boundary], exact[cloud.boundary])
+
+
+def test_diffusion_matrix_is_symmetric_positive_semidefinite():
+    ops = cc.operators(cc.unit_square(n=12), "r1")
+    k = cc.diffusion_matrix(ops).toarray()
+    np.testing.assert_allclose(k, k.T, atol=1e-10 * np.abs(k).max())
+    eig = np.linalg.eigvalsh(k)
+    assert eig.min() > -1e-9 * eig.max()
+    # constants are in the kernel of K (R1 differentiates them to zero)
+    assert np.abs(k @ np.ones(k.shape[0])).max() < 1e-9 * np.abs(k).max()
+
+
+def test_linear_solution_is_exact_when_the_cloud_is_compatible():
+    """u = a + g·x solves −Δu = 0; on a regular grid with R1, the interior rows of K
+    annihilate linear fields only where ∇*1 = 0, so compare with the compatible case:
+    with s = 0 and linear Dirichlet data the residual is the defect's footprint."""
+    cloud = cc.unit_square(n=16, interior="grid")
+    ops = cc.operators(cloud, "r1")
+    u_lin = 0.3 + cloud.points @ np.array([1.0, -2.0])
+    k = cc.diffusion_matrix(ops)
+    residual = (k @ u_lin)[cloud.interior]
+    # K u = A^T V^-1 A u = A^T g = -V ∇*·(g) = -(V ∇*1)·g per node
+    expected = -(ops.volumes[:, None] * ops.defect() @ np.array([1.0, -2.0]))[cloud.interior]
+    np.testing.assert_allclose(residual, expected, atol=1e-10)
+
+
+def test_bad_solver_and_fields_are_input_errors():
+    ops = cc.operators(cc.unit_square(n=8), "r1")
+    case = cc.talk_case()
+    with pytest.raises(cc.InputError, match="solver"):
+        cc.solve_diffusion(ops, case.source, case.exact, solver="magic")
+    with pytest.raises(cc.InputError, match="source"):
+        cc.solve_diffusion(ops, np.ones(3), case.exact)
+    bad = case.exact(ops.cloud.points)
+    bad[5] = np.nan
+    with pytest.raises(cc.InputError, match=r"dirichlet\[5\]"):
+        cc.solve_diffusion(ops, case.source, bad)
+
+
+def test_cg_that_cannot_converge_raises_convergence_error():
+    ops = cc.operators(cc.unit_square(n=16), "r1")
+    k = cc.diffusion_matrix(ops)
+    interior = np.flatnonzero(ops.cloud.interior)
+    with pytest.raises(cc.ConvergenceError) as info:
+        from compatcloud.diffusion import _amg_cg
+
+        _amg_cg(k[interior][:, interior], np.ones(interior.size), rtol=1e-30, maxiter=2)
+    assert info.value.residual > 0

@@ -1,0 +1,136 @@
+"""Bad input gets a clear InputError naming the argument and node, never a panic or NaN."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import compatcloud as cc
+from compatcloud import _core
+
+
+def _square():
+    return cc.unit_square(n=8)
+
+
+def test_non_finite_positions_name_the_node():
+    cloud = _square()
+    points = cloud.points.copy()
+    points[17, 1] = np.inf
+    with pytest.raises(cc.InputError, match=r"points\[17, 1\]") as info:
+        cc.Cloud(points, cloud.boundary, cloud.surface, cloud.dx)
+    assert info.value.node == 17 and info.value.argument == "points"
+    points[17, 1] = np.nan
+    with pytest.raises(cc.InputError, match=r"points\[17, 1\]"):
+        _core.neighbours(points, 0.1)
+    with pytest.raises(cc.InputError, match=r"points\[17, 1\]"):
+        _core.defect_from_positions(points, cloud.surface, "wendland_c2", 0.1, "r1")
+
+
+def test_wrong_shapes_and_dimensions():
+    cloud = _square()
+    with pytest.raises(cc.InputError, match="shape"):
+        cc.Cloud(np.zeros((5, 4)), np.zeros(5, bool), np.zeros((5, 4)), 0.1)
+    with pytest.raises(cc.InputError, match="boundary"):
+        cc.Cloud(cloud.points, cloud.boundary[:-1], cloud.surface, cloud.dx)
+    with pytest.raises(cc.InputError, match="surface"):
+        cc.Cloud(cloud.points, cloud.boundary, cloud.surface[:, :1], cloud.dx)
+    ops = cc.operators(cloud, "r1")
+    with pytest.raises(cc.InputError, match="f must have shape"):
+        ops.gradient_of(np.ones(3))
+    with pytest.raises(cc.InputError, match="v must have shape"):
+        ops.divergence(np.ones((cloud.n_nodes, 3)))
+
+
+@pytest.mark.parametrize("hfac", [0.0, -1.0, np.nan, np.inf])
+def test_bad_hfac(hfac):
+    with pytest.raises(cc.InputError, match="hfac"):
+        cc.operators(_square(), "r1", hfac=hfac)
+
+
+def test_unknown_names():
+    with pytest.raises(cc.InputError, match="gradient"):
+        cc.operators(_square(), "r2")
+    with pytest.raises(cc.InputError, match="kernel"):
+        cc.operators(_square(), "r1", kernel="gauss")
+    with pytest.raises(cc.InputError, match="volumes"):
+        cc.operators(_square(), "r1", volumes="voronoi")
+    with pytest.raises(cc.InputError, match="gradient"):
+        _core.defect_from_positions(_square().points, _square().surface, "wendland_c2", 0.1, "xx")
+
+
+def test_bad_volumes_array_names_the_node():
+    cloud = _square()
+    volumes = np.full(cloud.n_nodes, 0.01)
+    volumes[4] = -1.0
+    with pytest.raises(cc.InputError, match=r"volumes\[4\]") as info:
+        cc.operators(cloud, "r1", volumes=volumes)
+    assert info.value.node == 4
+
+
+@pytest.mark.parametrize("gradient", ["r1", "mls"])
+def test_node_with_too_few_neighbours_is_named(gradient):
+    cloud = _square()
+    far = np.array([[5.0, 5.0]])
+    lonely = cc.Cloud(
+        np.vstack([cloud.points, far]),
+        np.append(cloud.boundary, False),
+        np.vstack([cloud.surface, np.zeros((1, 2))]),
+        cloud.dx,
+        cloud.measure,
+    )
+    with pytest.raises(cc.DegenerateNodesError, match=f"node {cloud.n_nodes}") as info:
+        cc.operators(lonely, gradient).defect()
+    assert info.value.nodes == [cloud.n_nodes]
+    with pytest.raises(cc.DegenerateNodesError) as info:
+        cc.defect(lonely, gradient)
+    assert info.value.nodes == [cloud.n_nodes]
+    # SPH needs no renormalisation: no error, finite values
+    assert np.all(np.isfinite(cc.operators(lonely, "sph").defect()))
+
+
+def test_collinear_neighbours_are_degenerate_for_r1():
+    x = np.linspace(0, 1, 30)
+    points = np.stack([x, np.full_like(x, 0.5)], axis=1)
+    boundary = np.zeros(30, bool)
+    boundary[[0, -1]] = True
+    surface = np.zeros((30, 2))
+    surface[0] = [-1.0, 0.0]
+    surface[-1] = [1.0, 0.0]
+    cloud = cc.Cloud(points, boundary, surface, dx=1 / 29, measure=1.0)
+    with pytest.raises(cc.DegenerateNodesError, match="condition") as info:
+        cc.operators(cloud, "r1").defect()
+    assert len(info.value.nodes) == 30
+
+
+def test_boundary_nodes_without_gamma_are_named():
+    cloud = _square()
+    surface = cloud.surface.copy()
+    surface[3] = 0.0
+    with pytest.raises(cc.InputError, match="boundary node 3") as info:
+        cc.Cloud(cloud.points, cloud.boundary, surface, cloud.dx)
+    assert info.value.node == 3
+
+
+def test_core_rejects_malformed_neighbour_lists():
+    cloud = _square()
+    ops = cc.operators(cloud, "sph")
+    nb = ops.neighbours
+    bad = nb.indices.copy()
+    bad[10] = cloud.n_nodes + 3
+    with pytest.raises(cc.InputError, match="names node"):
+        _core.shepard_volumes(cloud.points, nb.offsets, bad, "wendland_c2", ops.h)
+    with pytest.raises(cc.InputError, match="offsets"):
+        _core.shepard_volumes(cloud.points, nb.offsets[:-1], nb.indices, "wendland_c2", ops.h)
+    with pytest.raises(cc.InputError, match="node_matrices"):
+        _core.defect(
+            cloud.points,
+            nb.offsets,
+            nb.indices,
+            "wendland_c2",
+            ops.h,
+            ops.volumes,
+            cloud.surface,
+            "r1",
+            np.zeros((2, 2, 2)),
+        )
