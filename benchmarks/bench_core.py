@@ -15,7 +15,7 @@ Each Rust result is checked against the reference before its time counts; every 
 measurement is skipped, with a message, when ``compatcloud._core`` (or the function) is
 missing. Times are the best of ``--repeat`` runs after one checked warm-up run.
 
-Run:  PYTHONPATH=python python benchmarks/bench_core.py --n 1000000 --repeat 3
+Run (after `pip install .`):  python benchmarks/bench_core.py --n 1000000 --repeat 3
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ import datetime
 import gc
 import os
 import platform
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,9 +36,7 @@ import numpy as np
 import scipy
 from scipy.spatial import cKDTree
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
-
-from compatcloud import reference  # noqa: E402
+from compatcloud import reference
 
 HFAC = 1.3
 PAIR_TOLERANCE = 1e-12  # pairs this close to the radius may differ between implementations

@@ -99,6 +99,21 @@ def _check_volumes_array(volumes, n: int) -> np.ndarray:
     return values
 
 
+_SHARED_STATE = (
+    "cloud",
+    "gradient",
+    "kernel",
+    "hfac",
+    "h",
+    "max_condition",
+    "volume_kind",
+    "_given_volumes",
+    "neighbours",
+    "volumes",
+    "node_matrices",
+)
+
+
 class Operators:
     """The operators of one gradient family on one cloud, computed lazily.
 
@@ -142,6 +157,19 @@ class Operators:
             self.volume_kind = "given"
             self._given_volumes = _check_volumes_array(volumes, cloud.n_nodes)
         self.timings: dict[str, float] = {}
+        self.label = self.gradient
+        self._matrix_only = False
+
+    def with_coefficients(self, coefficients: np.ndarray, label: str) -> Operators:
+        """The same cloud, neighbours and volumes with other coefficients A_ij (nnz, d),
+        e.g. a corrected gradient; its defect is computed from the matrices."""
+        derived = Operators.__new__(Operators)
+        derived.__dict__.update({k: v for k, v in self.__dict__.items() if k in _SHARED_STATE})
+        derived.timings = {}
+        derived.label = label
+        derived._matrix_only = True
+        derived.__dict__["coefficients"] = np.ascontiguousarray(coefficients, dtype=np.float64)
+        return derived
 
     def _timed(self, stage: str, compute):
         start = time.perf_counter()
@@ -273,7 +301,7 @@ class Operators:
 
     @cached_property
     def _defect(self) -> np.ndarray:
-        if "A" in self.__dict__:
+        if "A" in self.__dict__ or self._matrix_only:
             # the matrices exist: the column sums cost one sparse product
             ones = np.ones(self.cloud.n_nodes)
             return self._timed("defect", lambda: self.dual(ones))
@@ -323,7 +351,7 @@ class Operators:
 
     def __repr__(self) -> str:
         return (
-            f"Operators({self.gradient}, kernel={self.kernel}, hfac={self.hfac}, "
+            f"Operators({self.label}, kernel={self.kernel}, hfac={self.hfac}, "
             f"volumes={self.volume_kind}, cloud={self.cloud!r})"
         )
 

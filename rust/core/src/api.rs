@@ -269,3 +269,78 @@ pub fn in_input_order(error: CoreError, perm: &[u32]) -> CoreError {
         other => other,
     }
 }
+
+fn check_coefficients(coefficients: &[f64], nbrs: CsrRef<'_>, dim: usize) -> Result<()> {
+    check_per_node("coefficients", coefficients, nbrs.nnz(), dim)
+}
+
+/// M Mᵀ of the least-norm correction (see [`crate::correction`]) as an N × N CSR
+/// pattern and its values; `coefficients` are the A_ij (nnz × d) of the gradient.
+pub fn correction_normal_matrix(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    coefficients: &[f64],
+    volumes: &[f64],
+) -> Result<(Csr, Vec<f64>)> {
+    let n = points_only(points, dim)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    check_volumes(volumes, n)?;
+    check_coefficients(coefficients, nbrs, dim)?;
+    crate::gradient::check_self_pairs(nbrs)?;
+    by_dim!(dim, |D, P| {
+        let blocks = crate::correction::gram_blocks::<D>(
+            as_points::<D>(points)?,
+            nbrs,
+            coefficients,
+            volumes,
+        );
+        Ok(crate::correction::normal_matrix(nbrs, &blocks, volumes))
+    })
+}
+
+/// The corrected coefficients A + ΔA (nnz × d) for the multipliers `y` (N × d).
+pub fn corrected_coefficients(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    coefficients: &[f64],
+    volumes: &[f64],
+    y: &[f64],
+) -> Result<Vec<f64>> {
+    let n = points_only(points, dim)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    check_volumes(volumes, n)?;
+    check_coefficients(coefficients, nbrs, dim)?;
+    check_per_node("y", y, n, dim)?;
+    crate::gradient::check_self_pairs(nbrs)?;
+    by_dim!(dim, |D, P| {
+        let blocks = crate::correction::gram_blocks::<D>(
+            as_points::<D>(points)?,
+            nbrs,
+            coefficients,
+            volumes,
+        );
+        Ok(crate::correction::corrected_coefficients::<D>(
+            nbrs,
+            coefficients,
+            &blocks,
+            volumes,
+            as_points::<D>(y)?,
+        ))
+    })
+}
+
+fn points_only(points: &[f64], dim: usize) -> Result<usize> {
+    if dim != 2 && dim != 3 {
+        return Err(crate::bad_dim(dim));
+    }
+    if points.len() % dim != 0 {
+        return Err(CoreError::InvalidArgument {
+            argument: "points",
+            message: format!("{} values do not make whole {dim}D points", points.len()),
+        });
+    }
+    check_finite("points", points, dim)?;
+    Ok(points.len() / dim)
+}

@@ -127,7 +127,8 @@ pub fn gradient_coefficients<const D: usize, const P: usize>(
     Ok(data)
 }
 
-/// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ.
+/// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ,
+/// and the number of neighbours other than i.
 #[inline]
 pub(crate) fn r1_moment<const D: usize>(
     points: &[[f64; D]],
@@ -135,31 +136,37 @@ pub(crate) fn r1_moment<const D: usize>(
     i: usize,
     kernel: &Kernel,
     volumes: &[f64],
-) -> SMatrix<f64, D, D> {
+) -> (SMatrix<f64, D, D>, usize) {
     let xi = &points[i];
     let mut m = SMatrix::<f64, D, D>::zeros();
+    let mut others = 0;
     for &j in row {
-        let r = diff(xi, &points[j as usize]);
+        let j = j as usize;
+        others += (j != i) as usize;
+        let r = diff(xi, &points[j]);
         let f = kernel.grad_factor_r2(r.norm_squared());
-        m -= (r * r.transpose()) * (volumes[j as usize] * f);
+        m -= (r * r.transpose()) * (volumes[j] * f);
     }
-    m
+    (m, others)
 }
 
-/// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h].
+/// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h], and
+/// the number of points with W_ij > 0 (i included).
 #[inline]
 pub(crate) fn mls_moment<const D: usize, const P: usize>(
     points: &[[f64; D]],
     row: &[u32],
     i: usize,
     kernel: &Kernel,
-) -> SMatrix<f64, P, P> {
+) -> (SMatrix<f64, P, P>, usize) {
     let xi = &points[i];
     let mut m = SMatrix::<f64, P, P>::zeros();
+    let mut support = 0;
     let inv_h = 1.0 / kernel.h();
     for &j in row {
         let xj = &points[j as usize];
         let w = kernel.value_r2(dist_sq(xi, xj));
+        support += (w > 0.0) as usize;
         let p = SVector::<f64, P>::from_fn(|k, _| {
             if k == 0 {
                 1.0
@@ -169,5 +176,5 @@ pub(crate) fn mls_moment<const D: usize, const P: usize>(
         });
         m += (p * p.transpose()) * w;
     }
-    m
+    (m, support)
 }

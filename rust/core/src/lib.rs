@@ -15,6 +15,7 @@
 //! Sign conventions follow SPEC.md: ∇W_ij = ∇W(x_i − x_j).
 
 pub mod api;
+pub mod correction;
 pub mod csr;
 pub mod defect;
 pub mod error;

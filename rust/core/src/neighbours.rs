@@ -37,28 +37,31 @@ pub fn dist_sq<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
 }
 
 /// A kd-tree and the neighbour lists of its points, both in tree order: row s of `csr`
-/// lists the tree positions of the neighbours of the point at tree position s.
+/// lists the tree positions of the neighbours of the point at tree position s, in
+/// increasing order.
 pub struct TreeNeighbours<const D: usize> {
     pub tree: KdTree<D>,
     pub csr: Csr,
+}
+
+fn check_len(n: usize) -> Result<()> {
+    if n > u32::MAX as usize {
+        return Err(CoreError::InvalidArgument {
+            argument: "points",
+            message: format!("at most {} points are supported, got {n}", u32::MAX),
+        });
+    }
+    Ok(())
 }
 
 impl<const D: usize> TreeNeighbours<D> {
     /// Builds the tree and searches every point's neighbours within `radius`.
     pub fn new(points: &[[f64; D]], radius: f64) -> Result<Self> {
         let radius_sq = check_radius(radius)?;
-        if points.len() > u32::MAX as usize {
-            return Err(CoreError::InvalidArgument {
-                argument: "points",
-                message: format!(
-                    "at most {} points are supported, got {}",
-                    u32::MAX,
-                    points.len()
-                ),
-            });
-        }
+        check_len(points.len())?;
         let tree = KdTree::build(points);
-        let csr = search_tree_order(&tree, radius_sq);
+        let parts = search(&tree, radius_sq, Output::TreeOrder);
+        let csr = concat_parts(tree.points.len(), &parts);
         Ok(Self { tree, csr })
     }
 
@@ -92,113 +95,533 @@ impl<const D: usize> TreeNeighbours<D> {
 
     /// `inverse[o]` is the tree position of the point of input index o.
     pub fn inverse_perm(&self) -> Vec<u32> {
-        let mut inverse = vec![0u32; self.tree.perm.len()];
-        for (s, &o) in self.tree.perm.iter().enumerate() {
-            inverse[o as usize] = s as u32;
-        }
-        inverse
+        inverse_of(&self.tree.perm)
     }
 
     /// The neighbour lists in input order with increasing indices in every row.
     pub fn into_input_order(self) -> Csr {
         let perm = &self.tree.perm;
-        let n = perm.len();
-        let mut counts = vec![0usize; n];
-        for s in 0..n {
-            counts[perm[s] as usize] = self.csr.row_len(s);
-        }
-        let offsets = Csr::offsets_from_counts(&counts);
         let inverse = self.inverse_perm();
+        let counts: Vec<usize> = inverse
+            .par_iter()
+            .map(|&s| self.csr.row_len(s as usize))
+            .collect();
+        let offsets = Csr::offsets_from_counts(&counts);
         let mut indices = vec![0u32; self.csr.indices.len()];
-        Csr::par_rows_mut(&offsets, &mut indices, 1, |o, row| {
-            let s = inverse[o] as usize;
-            for (dst, &t) in row.iter_mut().zip(self.csr.row(s)) {
-                *dst = perm[t as usize];
+        par_rows_with_scratch(&offsets, &mut indices, |scratch, o, row| {
+            let src = self.csr.row(inverse[o] as usize);
+            if row.len() <= SMALL_ROW {
+                scratch.clear();
+                scratch.extend(src.iter().map(|&t| perm[t as usize]));
+                rank_sort_into(scratch, row);
+            } else {
+                for (dst, &t) in row.iter_mut().zip(src) {
+                    *dst = perm[t as usize];
+                }
+                row.sort_unstable();
             }
-            row.sort_unstable();
         });
         Csr { offsets, indices }
     }
 }
 
-/// Leaf-batched search: for each leaf, the leaves within reach of its box are found once,
-/// then each of its points is tested against their points.
-fn search_tree_order<const D: usize>(tree: &KdTree<D>, radius_sq: f64) -> Csr {
-    let n = tree.points.len();
-    let first_leaf = tree.first_leaf();
-    let leaves: Vec<usize> = (first_leaf..first_leaf + tree.n_leaves()).collect();
+/// `inverse[perm[s]] = s`.
+fn inverse_of(perm: &[u32]) -> Vec<u32> {
+    let mut inverse = vec![0u32; perm.len()];
+    for (s, &o) in perm.iter().enumerate() {
+        inverse[o as usize] = s as u32;
+    }
+    inverse
+}
+
+/// Calls `f(scratch, i, row_i)` for every row, in parallel over chunks of rows of about
+/// equal work, with one scratch vector per chunk.
+fn par_rows_with_scratch<F>(offsets: &[usize], data: &mut [u32], f: F)
+where
+    F: Fn(&mut Vec<u32>, usize, &mut [u32]) + Sync,
+{
+    let n = offsets.len() - 1;
+    let nnz = offsets[n];
+    let chunks = (rayon::current_num_threads() * 16).min(n.max(1));
+    let mut bounds: Vec<usize> = (0..=chunks)
+        .map(|c| offsets.partition_point(|&o| o < nnz * c / chunks).min(n))
+        .collect();
+    bounds[0] = 0;
+    bounds[chunks] = n;
+    bounds.dedup();
+    let mut pieces = Vec::with_capacity(bounds.len());
+    let mut rest = data;
+    for w in bounds.windows(2) {
+        let (head, tail) = rest.split_at_mut(offsets[w[1]] - offsets[w[0]]);
+        pieces.push((w[0], w[1], head));
+        rest = tail;
+    }
+    pieces.into_par_iter().for_each(|(r0, r1, piece)| {
+        let mut scratch = Vec::new();
+        let base = offsets[r0];
+        for r in r0..r1 {
+            f(
+                &mut scratch,
+                r,
+                &mut piece[offsets[r] - base..offsets[r + 1] - base],
+            );
+        }
+    });
+}
+
+/// Rows up to this length are sorted by counting ranks (branch-free, vectorised), longer
+/// ones by `sort_unstable`.
+const SMALL_ROW: usize = 128;
+
+/// Writes the distinct values `keys` (at most [`SMALL_ROW`]) into `out` in increasing
+/// order: the rank of a value is the number of values below it.
+#[inline(always)]
+fn rank_sort_into(keys: &[u32], out: &mut [u32]) {
+    let n = keys.len();
+    debug_assert!(n <= SMALL_ROW && out.len() == n);
+    let padded = n.div_ceil(8) * 8;
+    // signed keys with the order of the unsigned ones (SSE2/AVX2 compare signed lanes)
+    let mut signed = [i32::MAX; SMALL_ROW];
+    for (s, &k) in signed.iter_mut().zip(keys) {
+        *s = (k ^ 0x8000_0000) as i32;
+    }
+    let mut ranks = [0i32; SMALL_ROW];
+    for (r8, s8) in ranks[..padded]
+        .chunks_exact_mut(8)
+        .zip(signed[..padded].chunks_exact(8))
+    {
+        let mut acc = [0i32; 8];
+        for &kb in &signed[..n] {
+            for l in 0..8 {
+                acc[l] += (s8[l] > kb) as i32;
+            }
+        }
+        r8.copy_from_slice(&acc);
+    }
+    for (&k, &r) in keys.iter().zip(&ranks[..n]) {
+        out[r as usize] = k;
+    }
+}
+
+/// What the search writes in a row.
+#[derive(Clone, Copy)]
+enum Output<'a> {
+    /// Tree positions, increasing.
+    TreeOrder,
+    /// Input indices `perm[t]`, sorted increasingly or in increasing tree position.
+    Input { perm: &'a [u32], sort: bool },
+}
+
+/// The rows of a consecutive group of leaves: row lengths and the concatenated rows.
+struct Part {
+    counts: Vec<u32>,
+    found: Vec<u32>,
+}
+
+/// `LUT[b]` lists the set bits of the byte b, lowest first (padded with 0).
+static BIT_POSITIONS: [[u8; 8]; 256] = {
+    let mut t = [[0u8; 8]; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut k = 0;
+        let mut j = 0;
+        while j < 8 {
+            if b & (1 << j) != 0 {
+                t[b][k] = j as u8;
+                k += 1;
+            }
+            j += 1;
+        }
+        b += 1;
+    }
+    t
+};
+
+/// Leaf-batched search over all leaves, in parallel over groups of consecutive leaves.
+fn search<const D: usize>(tree: &KdTree<D>, radius_sq: f64, output: Output<'_>) -> Vec<Part> {
+    let n_leaves = tree.n_leaves();
     // Leaves are grouped into chunks so that each task writes one buffer.
-    let chunk = (leaves.len() / (rayon::current_num_threads() * 16)).max(1);
-    let parts: Vec<(Vec<usize>, Vec<u32>)> = leaves
-        .par_chunks(chunk)
-        .map(|group| {
-            let mut counts = Vec::new();
-            let mut found = Vec::new();
-            let mut near = Vec::new();
-            let mut scratch: Vec<u32> = Vec::new();
-            for &leaf in group {
-                near.clear();
-                tree.leaves_near(&tree.bounds[leaf], radius_sq, &mut near);
-                let reach: usize = near
-                    .iter()
-                    .map(|&c| tree.ranges[c].1 - tree.ranges[c].0)
-                    .sum();
-                if scratch.len() < reach {
-                    scratch.resize(reach, 0);
-                }
-                let (s, e) = tree.ranges[leaf];
-                for p in &tree.points[s..e] {
-                    let mut len = 0usize;
-                    for &other in &near {
-                        if tree.bounds[other].point_gap_sq(p) >= radius_sq {
-                            continue;
-                        }
-                        let (a, b) = tree.ranges[other];
-                        for (t, q) in (a as u32..).zip(&tree.points[a..b]) {
-                            // branch-free append: write, then advance when inside
-                            scratch[len] = t;
-                            len += (dist_sq(p, q) < radius_sq) as usize;
-                        }
-                    }
-                    found.extend_from_slice(&scratch[..len]);
-                    counts.push(len);
+    let chunk = (n_leaves / (rayon::current_num_threads() * 16)).max(1);
+    let groups: Vec<(usize, usize)> = (0..n_leaves)
+        .step_by(chunk)
+        .map(|l| (l, (l + chunk).min(n_leaves)))
+        .collect();
+    let use_avx2 = avx2_available();
+    groups
+        .into_par_iter()
+        .map(|(l0, l1)| {
+            #[cfg(target_arch = "x86_64")]
+            if use_avx2 {
+                // SAFETY: the CPU supports AVX2 (checked at run time just above).
+                return unsafe { x86::search_group_avx2(tree, l0, l1, radius_sq, output) };
+            }
+            let _ = use_avx2;
+            search_group(
+                tree,
+                l0,
+                l1,
+                radius_sq,
+                output,
+                portable::leaf_mask::<D>,
+                portable::box_mask::<D>,
+            )
+        })
+        .collect()
+}
+
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The rows of leaves l0..l1 (counted from the first leaf). For each leaf the leaves
+/// within reach of its box are found once; then for each of its points those whose box
+/// is within reach of the point (`box_mask`, 4 leaves at a time), and in them the points
+/// within reach (`leaf_mask`, a bit per slot of the padded leaf block).
+#[inline(always)]
+fn search_group<const D: usize, LM, BM>(
+    tree: &KdTree<D>,
+    l0: usize,
+    l1: usize,
+    radius_sq: f64,
+    output: Output<'_>,
+    leaf_mask: LM,
+    box_mask: BM,
+) -> Part
+where
+    LM: Fn(&[f64; D], &[f64], usize, f64) -> u64,
+    BM: Fn(&[f64; D], &[f64], &[f64], usize, f64) -> u32,
+{
+    let first_leaf = tree.first_leaf();
+    let cap = tree.leaf_cap;
+    let mut counts =
+        Vec::with_capacity(tree.ranges[first_leaf + l1 - 1].1 - tree.ranges[first_leaf + l0].0);
+    let mut found: Vec<u32> = Vec::new();
+    let mut near = Vec::new();
+    let mut lo: Vec<f64> = Vec::new();
+    let mut hi: Vec<f64> = Vec::new();
+    let mut starts: Vec<u32> = Vec::new();
+    let mut close: Vec<u32> = Vec::new();
+    let mut row: Vec<u32> = Vec::new();
+    let mut sorted: Vec<u32> = Vec::new();
+    for leaf in l0..l1 {
+        near.clear();
+        tree.leaves_near(&tree.bounds[first_leaf + leaf], radius_sq, &mut near);
+        let nb = near.len();
+        let padded = nb.div_ceil(4) * 4;
+        // the boxes of the near leaves, structure of arrays, padded with empty boxes
+        lo.clear();
+        hi.clear();
+        lo.resize(D * padded, f64::INFINITY);
+        hi.resize(D * padded, f64::INFINITY);
+        starts.clear();
+        for (i, &c) in near.iter().enumerate() {
+            let b = &tree.bounds[c];
+            for k in 0..D {
+                lo[k * padded + i] = b.lo[k];
+                hi[k * padded + i] = b.hi[k];
+            }
+            starts.push(tree.ranges[c].0 as u32);
+        }
+        if close.len() < padded + 4 {
+            close.resize(padded + 4, 0);
+        }
+        let reach = nb * cap + 8;
+        if row.len() < reach {
+            row.resize(reach, 0);
+        }
+        let (s, e) = tree.ranges[first_leaf + leaf];
+        if found.capacity() == 0 {
+            found.reserve((l1 - l0) * (e - s) * 8);
+        }
+        for p in &tree.points[s..e] {
+            // the near leaves whose box is within reach of p (branch-free append)
+            let mut nc = 0usize;
+            for c in 0..padded / 4 {
+                let bits = box_mask(p, &lo, &hi, c, radius_sq);
+                for j in 0..4 {
+                    close[nc] = (4 * c + j) as u32;
+                    nc += ((bits >> j) & 1) as usize;
                 }
             }
-            (counts, found)
-        })
-        .collect();
-    let mut offsets = Vec::with_capacity(n + 1);
-    offsets.push(0usize);
-    for (counts, _) in &parts {
-        for &c in counts {
-            offsets.push(offsets.last().unwrap() + c);
+            let mut len = 0usize;
+            for &i in &close[..nc] {
+                let other = near[i as usize] - first_leaf;
+                let m = leaf_mask(p, tree.leaf_block(other), cap, radius_sq);
+                let base = starts[i as usize];
+                for g in 0..cap / 8 {
+                    let byte = ((m >> (8 * g)) & 0xff) as usize;
+                    let pos = &BIT_POSITIONS[byte];
+                    let dst = &mut row[len..len + 8];
+                    for l in 0..8 {
+                        dst[l] = base + (8 * g) as u32 + pos[l] as u32;
+                    }
+                    len += byte.count_ones() as usize;
+                }
+            }
+            let hits = &mut row[..len];
+            match output {
+                Output::TreeOrder => found.extend_from_slice(hits),
+                Output::Input { perm, sort } => {
+                    for t in hits.iter_mut() {
+                        *t = perm[*t as usize];
+                    }
+                    if sort && len <= SMALL_ROW {
+                        sorted.resize(len, 0);
+                        rank_sort_into(hits, &mut sorted);
+                        found.extend_from_slice(&sorted);
+                    } else {
+                        if sort {
+                            hits.sort_unstable();
+                        }
+                        found.extend_from_slice(hits);
+                    }
+                }
+            }
+            counts.push(len as u32);
         }
     }
-    let total = *offsets.last().unwrap();
+    Part { counts, found }
+}
+
+/// Portable kernels (plain scalar code).
+mod portable {
+    /// Bit j set when slot j of the padded leaf `block` is within reach of p.
+    #[inline(always)]
+    pub fn leaf_mask<const D: usize>(p: &[f64; D], block: &[f64], cap: usize, r2: f64) -> u64 {
+        let mut m = 0u64;
+        for j in 0..cap {
+            let mut s = 0.0;
+            for k in 0..D {
+                let t = p[k] - block[k * cap + j];
+                s += t * t;
+            }
+            m |= ((s < r2) as u64) << j;
+        }
+        m
+    }
+
+    /// Bit j set when box 4c + j (structure of arrays `lo`, `hi`, padded to a multiple of
+    /// 4) is within reach of p, by the same expression as `Bounds::point_gap_sq`.
+    #[inline(always)]
+    pub fn box_mask<const D: usize>(
+        p: &[f64; D],
+        lo: &[f64],
+        hi: &[f64],
+        c: usize,
+        r2: f64,
+    ) -> u32 {
+        let padded = lo.len() / D;
+        let mut m = 0u32;
+        for j in 0..4 {
+            let i = 4 * c + j;
+            let mut s = 0.0;
+            for k in 0..D {
+                let (l, h) = (lo[k * padded + i], hi[k * padded + i]);
+                let g = if p[k] < l {
+                    l - p[k]
+                } else if p[k] > h {
+                    p[k] - h
+                } else {
+                    0.0
+                };
+                s += g * g;
+            }
+            m |= ((s < r2) as u32) << j;
+        }
+        m
+    }
+}
+
+/// AVX2 kernels, selected at run time. No fused multiply-add: every squared distance is
+/// the same IEEE expression `Σ_k (p_k − q_k)²` as in the portable code.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{search_group, Output, Part};
+    use crate::tree::KdTree;
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn load(a: &[f64]) -> __m256d {
+        _mm256_set_pd(a[3], a[2], a[1], a[0])
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn leaf_mask<const D: usize>(p: &[f64; D], block: &[f64], cap: usize, r2: f64) -> u64 {
+        let r2 = _mm256_set1_pd(r2);
+        let block = &block[..D * cap];
+        let mut m = 0u64;
+        for c in 0..cap / 4 {
+            let mut s = _mm256_setzero_pd();
+            for k in 0..D {
+                let t = _mm256_sub_pd(_mm256_set1_pd(p[k]), load(&block[k * cap + 4 * c..]));
+                let t2 = _mm256_mul_pd(t, t);
+                s = if k == 0 { t2 } else { _mm256_add_pd(s, t2) };
+            }
+            let lt = _mm256_cmp_pd::<_CMP_LT_OQ>(s, r2);
+            m |= (_mm256_movemask_pd(lt) as u64) << (4 * c);
+        }
+        m
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn box_mask<const D: usize>(
+        p: &[f64; D],
+        lo: &[f64],
+        hi: &[f64],
+        c: usize,
+        r2: f64,
+    ) -> u32 {
+        let padded = lo.len() / D;
+        let zero = _mm256_setzero_pd();
+        let mut s = zero;
+        for k in 0..D {
+            let pk = _mm256_set1_pd(p[k]);
+            let below = _mm256_sub_pd(load(&lo[k * padded + 4 * c..]), pk);
+            let above = _mm256_sub_pd(pk, load(&hi[k * padded + 4 * c..]));
+            let g = _mm256_max_pd(_mm256_max_pd(below, above), zero);
+            let g2 = _mm256_mul_pd(g, g);
+            s = if k == 0 { g2 } else { _mm256_add_pd(s, g2) };
+        }
+        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, _mm256_set1_pd(r2))) as u32
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub fn search_group_avx2<const D: usize>(
+        tree: &KdTree<D>,
+        l0: usize,
+        l1: usize,
+        radius_sq: f64,
+        output: Output<'_>,
+    ) -> Part {
+        search_group(
+            tree,
+            l0,
+            l1,
+            radius_sq,
+            output,
+            |p, b, cap, r2| leaf_mask::<D>(p, b, cap, r2),
+            |p, lo, hi, c, r2| box_mask::<D>(p, lo, hi, c, r2),
+        )
+    }
+}
+
+/// The tree-order CSR from the parts.
+fn concat_parts(n: usize, parts: &[Part]) -> Csr {
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0usize);
+    let mut total = 0usize;
+    for part in parts {
+        for &c in &part.counts {
+            total += c as usize;
+            offsets.push(total);
+        }
+    }
     let mut indices = vec![0u32; total];
     let mut rest: &mut [u32] = &mut indices;
     let mut targets = Vec::with_capacity(parts.len());
-    for (_, found) in &parts {
-        let (head, tail) = rest.split_at_mut(found.len());
+    for part in parts {
+        let (head, tail) = rest.split_at_mut(part.found.len());
         targets.push(head);
         rest = tail;
     }
     targets
         .into_par_iter()
         .zip(parts.par_iter())
-        .for_each(|(dst, (_, found))| dst.copy_from_slice(found));
+        .for_each(|(dst, part)| dst.copy_from_slice(&part.found));
+    Csr { offsets, indices }
+}
+
+/// The input-order CSR from parts whose rows already hold input indices: row o is the
+/// row of tree position `inverse[o]`.
+fn gather_parts(perm: &[u32], parts: &[Part]) -> Csr {
+    let n = perm.len();
+    let inverse = inverse_of(perm);
+    // every tree row as a slice of its part
+    let mut rows: Vec<&[u32]> = vec![&[][..]; n];
+    let mut rest: &mut [&[u32]] = &mut rows;
+    let mut pieces = Vec::with_capacity(parts.len());
+    for part in parts {
+        let (head, tail) = rest.split_at_mut(part.counts.len());
+        pieces.push(head);
+        rest = tail;
+    }
+    pieces
+        .into_par_iter()
+        .zip(parts.par_iter())
+        .for_each(|(dst, part)| {
+            let mut at = 0usize;
+            for (d, &c) in dst.iter_mut().zip(&part.counts) {
+                *d = &part.found[at..at + c as usize];
+                at += c as usize;
+            }
+        });
+    let counts: Vec<usize> = inverse
+        .par_iter()
+        .map(|&s| rows[s as usize].len())
+        .collect();
+    let offsets = Csr::offsets_from_counts(&counts);
+    let mut indices = vec![0u32; offsets[n]];
+    Csr::par_rows_mut(&offsets, &mut indices, 1, |o, row| {
+        row.copy_from_slice(rows[inverse[o] as usize])
+    });
     Csr { offsets, indices }
 }
 
 /// All neighbour lists of `points` (row-major, `dim` = 2 or 3 values per point) within
 /// `radius`, in input order, each row sorted increasingly.
 pub fn neighbours(points: &[f64], dim: usize, radius: f64) -> Result<Csr> {
+    neighbours_ordered(points, dim, radius, true)
+}
+
+/// [`neighbours`] with the order of each row chosen: increasing input indices when
+/// `sort_rows`, otherwise the kd-tree order of the neighbours (deterministic: the same
+/// points give the same rows bit for bit, on any number of threads), which saves the
+/// sort.
+pub fn neighbours_ordered(points: &[f64], dim: usize, radius: f64, sort_rows: bool) -> Result<Csr> {
     crate::error::check_finite("points", points, dim)?;
     match dim {
-        2 => Ok(TreeNeighbours::new(crate::as_points::<2>(points)?, radius)?.into_input_order()),
-        3 => Ok(TreeNeighbours::new(crate::as_points::<3>(points)?, radius)?.into_input_order()),
+        2 => search_input_order(crate::as_points::<2>(points)?, radius, sort_rows),
+        3 => search_input_order(crate::as_points::<3>(points)?, radius, sort_rows),
         _ => Err(crate::bad_dim(dim)),
     }
+}
+
+fn search_input_order<const D: usize>(points: &[[f64; D]], radius: f64, sort: bool) -> Result<Csr> {
+    let radius_sq = check_radius(radius)?;
+    check_len(points.len())?;
+    let t0 = std::time::Instant::now();
+    let tree = KdTree::build(points);
+    let t1 = std::time::Instant::now();
+    let parts = search(
+        &tree,
+        radius_sq,
+        Output::Input {
+            perm: &tree.perm,
+            sort,
+        },
+    );
+    let t2 = std::time::Instant::now();
+    let r = gather_parts(&tree.perm, &parts);
+    let t3 = std::time::Instant::now();
+    if std::env::var("NB_T").is_ok() {
+        eprintln!(
+            "  [sort={sort}] build {:.3} search {:.3} gather {:.3}",
+            (t1 - t0).as_secs_f64(),
+            (t2 - t1).as_secs_f64(),
+            (t3 - t2).as_secs_f64()
+        );
+    }
+    Ok(r)
 }
 
 /// The O(N²) oracle: the same pairs by a double loop (for tests and benchmarks).

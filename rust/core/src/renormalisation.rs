@@ -13,7 +13,6 @@ use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
 use crate::gradient::{mls_moment, r1_moment, Family};
 use crate::kernel::Kernel;
-use crate::neighbours::dist_sq;
 
 /// Default bound on the condition number of B_i⁻¹ and of the MLS moment matrix.
 pub const DEFAULT_MAX_CONDITION: f64 = 1e10;
@@ -124,77 +123,82 @@ pub fn node_matrices<const D: usize, const P: usize>(
     let n = points.len();
     match family {
         Family::R1 => {
-            let results: Vec<_> = (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let row = nbrs.row(i);
-                    let others = row.iter().filter(|&&j| j as usize != i).count();
+            let b = compute_or_report(
+                n,
+                "R1 renormalisation B_i",
+                "neighbours other than itself",
+                |i| {
+                    let (moment, others) = r1_moment(points, nbrs.row(i), i, kernel, volumes);
                     if others < D {
                         return Err(Failure::TooFew(others, D));
                     }
-                    checked_inverse(r1_moment(points, row, i, kernel, volumes), max_condition)
-                })
-                .collect();
-            collect_or_report(
-                "R1 renormalisation B_i",
-                "neighbours other than itself",
-                results,
-            )
-            .map(NodeMatrices::R1)
+                    checked_inverse(moment, max_condition)
+                },
+            )?;
+            Ok(NodeMatrices::R1(b))
         }
         Family::Mls => {
             let inv_h = 1.0 / kernel.h();
-            let results: Vec<_> = (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let row = nbrs.row(i);
-                    let support = row
-                        .iter()
-                        .filter(|&&j| {
-                            kernel.value_r2(dist_sq(&points[i], &points[j as usize])) > 0.0
-                        })
-                        .count();
+            let g = compute_or_report(
+                n,
+                "MLS moment matrix",
+                "points in the kernel support, itself included",
+                |i| {
+                    let (moment, support) = mls_moment::<D, P>(points, nbrs.row(i), i, kernel);
                     if support < D + 1 {
                         return Err(Failure::TooFew(support, D + 1));
                     }
-                    checked_inverse(mls_moment::<D, P>(points, row, i, kernel), max_condition)
+                    checked_inverse(moment, max_condition)
                         .map(|inv| inv.fixed_rows::<D>(1).into_owned() * inv_h)
-                })
-                .collect();
-            collect_or_report(
-                "MLS moment matrix",
-                "points in the kernel support, itself included",
-                results,
-            )
-            .map(NodeMatrices::Mls)
+                },
+            )?;
+            Ok(NodeMatrices::Mls(g))
         }
         Family::Sph | Family::R0 | Family::Adami => Ok(NodeMatrices::None),
     }
 }
 
-fn collect_or_report<T>(
+/// Evaluates `compute` at every node in parallel; on any failure, reports every failing
+/// node (the failures are recomputed: the error path is rare and may be slow).
+fn compute_or_report<const R: usize, const C: usize, F>(
+    n: usize,
     operator: &'static str,
     counted: &str,
-    results: Vec<std::result::Result<T, Failure>>,
-) -> Result<Vec<T>> {
-    let bad: Vec<usize> = results
-        .iter()
+    compute: F,
+) -> Result<Vec<SMatrix<f64, R, C>>>
+where
+    F: Fn(usize) -> std::result::Result<SMatrix<f64, R, C>, Failure> + Sync,
+{
+    let mut out = vec![SMatrix::<f64, R, C>::zeros(); n];
+    let failed = out
+        .par_iter_mut()
         .enumerate()
-        .filter(|(_, r)| r.is_err())
-        .map(|(i, _)| i)
-        .collect();
-    if bad.is_empty() {
-        return Ok(results.into_iter().map(|r| r.ok().unwrap()).collect());
+        .map(|(i, slot)| match compute(i) {
+            Ok(m) => {
+                *slot = m;
+                false
+            }
+            Err(_) => true,
+        })
+        .reduce(|| false, |a, b| a || b);
+    if !failed {
+        return Ok(out);
     }
-    let detail = match &results[bad[0]] {
-        Err(Failure::TooFew(have, need)) => format!("too few neighbours: {have} {counted}, needs at least {need}"),
-        Err(Failure::Condition(c)) => format!("singular or badly conditioned matrix, condition number {c:.3e}; its neighbours may be collinear or coincident"),
-        Ok(_) => unreachable!(),
+    let failures: Vec<(usize, Failure)> = (0..n)
+        .into_par_iter()
+        .filter_map(|i| compute(i).err().map(|f| (i, f)))
+        .collect();
+    let (first, reason) = &failures[0];
+    let detail = match reason {
+        Failure::TooFew(have, need) => format!("too few neighbours: {have} {counted}, needs at least {need}"),
+        Failure::Condition(c) => format!(
+            "singular or badly conditioned matrix, condition number {c:.3e}; its neighbours may be collinear or coincident"
+        ),
     };
     Err(CoreError::DegenerateNodes {
         operator,
-        first: bad[0],
-        nodes: bad,
+        first: *first,
+        nodes: failures.iter().map(|(i, _)| *i).collect(),
         detail,
     })
 }

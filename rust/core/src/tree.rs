@@ -10,8 +10,16 @@
 
 use rayon::prelude::*;
 
-/// Target number of points per leaf.
-pub const LEAF_SIZE: usize = 24;
+/// Largest number of points per leaf (at most 64: a leaf's hits fit a `u64` mask).
+pub const fn leaf_size(dim: usize) -> usize {
+    match dim {
+        2 => 24,
+        _ => 24,
+    }
+}
+
+/// Lanes per SIMD block: a leaf's coordinates are padded to a multiple of this.
+pub const LANES: usize = 8;
 
 /// An axis-aligned box.
 #[derive(Clone, Copy, Debug)]
@@ -112,14 +120,21 @@ pub struct KdTree<const D: usize> {
     pub bounds: Vec<Bounds<D>>,
     /// Range [start, end) of tree positions covered by each node.
     pub ranges: Vec<(usize, usize)>,
+    /// Slots per leaf in `leaf_coords`: the largest leaf rounded up to [`LANES`].
+    pub leaf_cap: usize,
+    /// The coordinates of every leaf, structure of arrays and padded: leaf l (counted
+    /// from the first leaf), axis k, point j is at `(l * D + k) * leaf_cap + j`; slots past
+    /// the leaf's points hold +∞, so that no distance to them is below any radius.
+    pub leaf_coords: Vec<f64>,
 }
 
 impl<const D: usize> KdTree<D> {
     /// Builds the tree over `points` (input order). N must fit in u32.
     pub fn build(points: &[[f64; D]]) -> Self {
         let n = points.len();
+        let leaf = leaf_size(D);
         let mut depth = 0u32;
-        while (n >> depth) > LEAF_SIZE {
+        while n.div_ceil(1 << depth) > leaf {
             depth += 1;
         }
         let mut items: Vec<([f64; D], u32)> = points
@@ -147,13 +162,35 @@ impl<const D: usize> KdTree<D> {
         for k in (0..first_leaf).rev() {
             bounds[k] = Bounds::union(&bounds[2 * k + 1], &bounds[2 * k + 2]);
         }
+        let leaf_cap = n.div_ceil(1 << depth).div_ceil(LANES).max(1) * LANES;
+        let mut leaf_coords = vec![0.0; (1usize << depth) * D * leaf_cap];
+        leaf_coords
+            .par_chunks_mut(D * leaf_cap)
+            .zip(ranges[first_leaf..].par_iter())
+            .for_each(|(block, &(s, e))| {
+                for (k, lane) in block.chunks_mut(leaf_cap).enumerate() {
+                    for (dst, p) in lane.iter_mut().zip(&points[s..e]) {
+                        *dst = p[k];
+                    }
+                    lane[e - s..].fill(f64::INFINITY);
+                }
+            });
         Self {
             points,
             perm,
             depth,
             bounds,
             ranges,
+            leaf_cap,
+            leaf_coords,
         }
+    }
+
+    /// The padded coordinate block of leaf `l` (counted from the first leaf).
+    #[inline]
+    pub fn leaf_block(&self, l: usize) -> &[f64] {
+        let size = D * self.leaf_cap;
+        &self.leaf_coords[l * size..(l + 1) * size]
     }
 
     /// Index of the first leaf in the implicit layout.

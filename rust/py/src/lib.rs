@@ -323,6 +323,60 @@ fn defect_from_positions<'py>(
     rows(py, g, dim)
 }
 
+/// correction_normal_matrix(points, offsets, indices, coefficients, volumes)
+/// -> (row_offsets uint64, columns uint32, values float64): M Mᵀ of the least-norm
+/// correction, N × N CSR with sorted columns.
+#[pyfunction]
+fn correction_normal_matrix<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    coefficients: PyReadonlyArray2<'py, f64>,
+    volumes: PyReadonlyArray1<'py, f64>,
+) -> PyResult<(
+    Bound<'py, PyArray1<usize>>,
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray1<f64>>,
+)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let a = slice(py, "coefficients", &coefficients)?;
+    let v = slice(py, "volumes", &volumes)?;
+    let (csr, values) = py
+        .detach(|| api::correction_normal_matrix(pts, dim, nbrs, a, v))
+        .map_err(|e| to_py(py, e))?;
+    Ok((
+        PyArray1::from_vec(py, csr.offsets),
+        PyArray1::from_vec(py, csr.indices),
+        PyArray1::from_vec(py, values),
+    ))
+}
+
+/// corrected_coefficients(points, offsets, indices, coefficients, volumes, y)
+/// -> A + ΔA (nnz, d) for the multipliers y (N, d) of the correction system.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn corrected_coefficients<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    coefficients: PyReadonlyArray2<'py, f64>,
+    volumes: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let a = slice(py, "coefficients", &coefficients)?;
+    let v = slice(py, "volumes", &volumes)?;
+    let yv = slice(py, "y", &y)?;
+    let out = py
+        .detach(|| api::corrected_coefficients(pts, dim, nbrs, a, v, yv))
+        .map_err(|e| to_py(py, e))?;
+    rows(py, out, dim)
+}
+
 /// The extension module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -334,6 +388,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gradient_coefficients, m)?)?;
     m.add_function(wrap_pyfunction!(defect, m)?)?;
     m.add_function(wrap_pyfunction!(defect_from_positions, m)?)?;
+    m.add_function(wrap_pyfunction!(correction_normal_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(corrected_coefficients, m)?)?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

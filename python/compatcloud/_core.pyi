@@ -1,0 +1,78 @@
+"""Type stub of the Rust extension ``compatcloud._core`` (thin bindings of compatcloud-core).
+
+Arrays are C-contiguous float64 unless stated; neighbour lists are CSR with uint64
+offsets (N + 1,) and uint32 indices (nnz,). Errors arrive as
+``compatcloud.errors.InputError`` or ``DegenerateNodesError``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+Offsets = npt.NDArray[np.uint64]
+Indices = npt.NDArray[np.uint32]
+
+DEFAULT_MAX_CONDITION: float
+__version__: str
+
+def neighbours(points: F64, radius: float, sort: bool = True) -> tuple[Offsets, Indices]:
+    """All pairs with |x_i − x_j| < radius (strict; self included); rows sorted if ``sort``."""
+
+def brute_force_neighbours(points: F64, radius: float) -> tuple[Offsets, Indices]:
+    """The O(N²) oracle of :func:`neighbours` (rows sorted)."""
+
+def kernel_values(kernel: str, r: F64, h: float, dim: int) -> tuple[F64, F64]:
+    """(W(r), dW/dr)."""
+
+def shepard_volumes(points: F64, offsets: Offsets, indices: Indices, kernel: str, h: float) -> F64:
+    """V_i = 1/Σ_j W_ij (N,)."""
+
+def node_matrices(
+    points: F64,
+    offsets: Offsets,
+    indices: Indices,
+    kernel: str,
+    h: float,
+    volumes: F64,
+    gradient: str,
+    max_condition: float = ...,
+) -> F64 | None:
+    """R1: B (N, d, d); MLS: G (N, d, d+1); None for sph, r0, adami."""
+
+def gradient_coefficients(
+    points: F64,
+    offsets: Offsets,
+    indices: Indices,
+    kernel: str,
+    h: float,
+    volumes: F64,
+    gradient: str,
+    node_matrices: F64 | None = None,
+) -> F64:
+    """A_ij (nnz, d), aligned with the CSR: V_i ∇_i f = Σ_j A_ij f_j."""
+
+def defect(
+    points: F64,
+    offsets: Offsets,
+    indices: Indices,
+    kernel: str,
+    h: float,
+    volumes: F64,
+    surface: F64,
+    gradient: str,
+    node_matrices: F64 | None = None,
+) -> F64:
+    """∇*1 (N, d), matrix-free."""
+
+def defect_from_positions(
+    points: F64,
+    surface: F64,
+    kernel: str,
+    h: float,
+    gradient: str,
+    volumes: str | F64 | None = None,
+    max_condition: float = ...,
+) -> F64:
+    """∇*1 (N, d) from positions: neighbours, volumes, node matrices, defect in one call."""

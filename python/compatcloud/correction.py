@@ -1,0 +1,152 @@
+"""Exact compatibility by a global least-norm correction of the gradient (SPEC §6).
+
+    ∇^c_i u = ∇_i u + Σ_{j∈N(i)} μ_ij (u_j − u_i − ∇_i u · (x_j − x_i)),   μ_ij ∈ R^d.
+
+Any μ keeps linear consistency. The μ of least norm with ∇^{c*}_j 1 = 0 on the
+constrained nodes j solves M μ^d = r^d, r^d_j = Γ^d_j − Σ_i A^d_ij, hence
+μ^d = Mᵀ y^d with (M Mᵀ) y^d = r^d: one sparse symmetric positive definite system,
+factored once for the d right-hand sides. The Rust core assembles M Mᵀ node by node
+(Σ_i V_i² L_iᵀ L_i, see ``rust/core/src/correction.rs``) and applies the correction;
+SciPy solves.
+
+Constraining every node (``constrain="all"``) is the discrete Stokes formula
+∮ ∇u = ∮_∂ u. Then M Mᵀ is singular (its kernel holds the linear fields) and the system
+is consistent only if Σ Γ = 0 and Σ V = |Ω|: it is solved in the least-squares sense
+(r projected onto the range of M Mᵀ), with a warning when Σ Γ ≠ 0.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import _core
+from .errors import InputError
+from .norms import interior_rms
+from .operators import Operators
+
+__all__ = ["CONSTRAINTS", "CorrectionReport", "correct", "correction_system"]
+
+CONSTRAINTS = ("interior", "all")
+
+
+class CorrectionReport(NamedTuple):
+    """What the correction did.
+
+    ``defect_before``/``defect_after``: ‖∇*1‖ (interior norm) of the gradient and of the
+    corrected gradient; ``residual``: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖ over the constrained
+    nodes; ``constrained``: number of constrained nodes; ``nnz``: nonzeros of M Mᵀ;
+    ``seconds``: per stage (assembly, factorisation, solve, apply).
+    """
+
+    constrain: str
+    constrained: int
+    nnz: int
+    defect_before: float
+    defect_after: float
+    residual: float
+    seconds: dict
+
+
+def correction_system(ops: Operators) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(M Mᵀ over all N nodes as CSR, r = V ∇*1 as (N, d)), before any restriction."""
+    nb = ops.neighbours
+    offsets, columns, values = _core.correction_normal_matrix(
+        ops.cloud.points, nb.offsets, nb.indices, ops.coefficients, ops.volumes
+    )
+    n = ops.cloud.n_nodes
+    normal = sp.csr_matrix(
+        (values, columns.astype(np.int64), offsets.astype(np.int64)), shape=(n, n)
+    )
+    rhs = ops.volumes[:, None] * ops.defect()
+    return normal, rhs
+
+
+def _linear_fields(points: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (N, d+1) of the nodal linear fields span{1, x_1, …, x_d}."""
+    basis = np.column_stack([np.ones(points.shape[0]), points - points.mean(axis=0)])
+    q, _ = np.linalg.qr(basis)
+    return q
+
+
+def _pinned_nodes(points: np.ndarray) -> np.ndarray:
+    """d + 1 affinely independent nodes far apart (extremes along the axes)."""
+    picks = [int(np.argmin(points.sum(axis=1)))]
+    for k in range(points.shape[1]):
+        picks.append(int(np.argmax(points[:, k] - points[:, :k].sum(axis=1))))
+    return np.unique(picks)
+
+
+def correct(ops: Operators, *, constrain: str = "interior", return_report: bool = False):
+    """The operators of the least-norm corrected gradient ∇^c of ``ops``.
+
+    ``constrain``: "interior" (∇^{c*}1 = 0 on interior nodes, default) or "all" (the
+    discrete Stokes formula, least squares). Returns the corrected
+    :class:`~compatcloud.operators.Operators` (its matrices A^c have the sparsity of A),
+    and with ``return_report=True`` a ``(ops_c, CorrectionReport)`` pair.
+    """
+    if constrain not in CONSTRAINTS:
+        raise InputError(
+            f"unknown constrain {constrain!r}; expected one of {', '.join(CONSTRAINTS)}",
+            argument="constrain",
+        )
+    cloud = ops.cloud
+    seconds = {}
+    start = time.perf_counter()
+    normal, rhs = correction_system(ops)
+    seconds["assembly"] = time.perf_counter() - start
+    if constrain == "interior":
+        keep = np.flatnonzero(cloud.interior)
+        target = rhs[keep]
+    else:
+        total = cloud.surface.sum(axis=0)
+        if np.abs(total).max() > 1e-10 * np.abs(cloud.surface).sum():
+            warnings.warn(
+                f"Σ Γ = {total.tolist()} ≠ 0: the discrete Stokes formula has no exact "
+                "solution; solving in the least-squares sense",
+                stacklevel=2,
+            )
+        basis = _linear_fields(cloud.points)
+        target = rhs - basis @ (basis.T @ rhs)  # the part of r in the range of M Mᵀ
+        pinned = _pinned_nodes(cloud.points)
+        keep = np.setdiff1d(np.arange(cloud.n_nodes), pinned)
+        target = target[keep]
+    system = normal[keep][:, keep].tocsc()
+    start = time.perf_counter()
+    lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    seconds["factorisation"] = time.perf_counter() - start
+    start = time.perf_counter()
+    y_kept = lu.solve(np.ascontiguousarray(target))
+    seconds["solve"] = time.perf_counter() - start
+    residual = float(
+        max(
+            np.linalg.norm(system @ y_kept[:, k] - target[:, k])
+            / max(np.linalg.norm(target[:, k]), 1e-300)
+            for k in range(cloud.dim)
+        )
+    )
+    y = np.zeros((cloud.n_nodes, cloud.dim))
+    y[keep] = y_kept
+    start = time.perf_counter()
+    nb = ops.neighbours
+    coefficients = _core.corrected_coefficients(
+        cloud.points, nb.offsets, nb.indices, ops.coefficients, ops.volumes, y
+    )
+    corrected = ops.with_coefficients(coefficients, f"{ops.label}+corrected")
+    after = corrected.defect()
+    seconds["apply"] = time.perf_counter() - start
+    report = CorrectionReport(
+        constrain=constrain,
+        constrained=int(keep.size),
+        nnz=int(system.nnz),
+        defect_before=ops.defect_norm(),
+        defect_after=interior_rms(after, ops.volumes, cloud.interior),
+        residual=residual,
+        seconds=seconds,
+    )
+    return (corrected, report) if return_report else corrected

@@ -1,0 +1,55 @@
+//! Times the passes of ∇*1 from positions at 10^6 2D nodes:
+//! `cargo run --release --example profile_defect [N]`.
+use compatcloud_core::gradient::Family;
+use compatcloud_core::kernel::{Kernel, KernelKind};
+use compatcloud_core::neighbours::TreeNeighbours;
+use compatcloud_core::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
+use std::time::Instant;
+
+fn main() {
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(1_000_000);
+    let m = (n as f64).sqrt() as usize;
+    let mut state = 12345u64;
+    let mut next = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let dx = 1.0 / m as f64;
+    let pts: Vec<[f64; 2]> = (0..m * m)
+        .map(|k| {
+            [
+                ((k % m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx,
+                ((k / m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx,
+            ]
+        })
+        .collect();
+    let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
+    let surface = vec![[0.0; 2]; pts.len()];
+    for _ in 0..3 {
+        let t = Instant::now();
+        let tn = TreeNeighbours::new(&pts, kernel.support()).unwrap();
+        let t_nb = t.elapsed().as_secs_f64();
+        let p = &tn.tree.points;
+        let nb = tn.csr.view();
+        let t = Instant::now();
+        let v = compatcloud_core::volumes::shepard_volumes(p, nb, &kernel).unwrap();
+        let t_v = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let b =
+            node_matrices::<2, 3>(p, nb, &kernel, &v, Family::R1, DEFAULT_MAX_CONDITION).unwrap();
+        let t_b = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let g =
+            compatcloud_core::defect::defect::<2, 3>(p, nb, &kernel, &v, &surface, Family::R1, &b);
+        let t_g = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let out = tn.to_input_order(&g, 1);
+        let t_o = t.elapsed().as_secs_f64();
+        println!("neighbours {t_nb:.3}  volumes {t_v:.3}  B {t_b:.3}  defect {t_g:.3}  reorder {t_o:.3}  total {:.3} ({})", t_nb + t_v + t_b + t_g + t_o, out.len());
+    }
+}
