@@ -33,6 +33,10 @@ class Cloud:
         integrates linear fields exactly.
     name : str
         A short description of the domain and generator, for tables and plots.
+    facets : (F, d) int64 or None
+        The discretised boundary ∂Ω_h as facets through boundary nodes (segments in
+        2D, triangles in 3D), indices into ``points``. Needed by what moves nodes (the
+        interior nodes must stay inside); the generators set it.
     """
 
     points: np.ndarray
@@ -41,6 +45,7 @@ class Cloud:
     dx: float
     measure: float = field(default=float("nan"))
     name: str = "cloud"
+    facets: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         points = np.ascontiguousarray(self.points, dtype=np.float64)
@@ -99,6 +104,8 @@ class Cloud:
                 "when not given: is Γ oriented outwards?)",
                 argument="measure",
             )
+        facets = None if self.facets is None else _check_facets(self.facets, boundary, d)
+        object.__setattr__(self, "facets", facets)
         points.setflags(write=False)
         surface.setflags(write=False)
         boundary = boundary.copy()
@@ -126,13 +133,36 @@ class Cloud:
 
     def with_points(self, points: np.ndarray) -> Cloud:
         """The same cloud (boundary, Γ, dx, |Ω|) with new node positions."""
-        return Cloud(points, self.boundary, self.surface, self.dx, self.measure, self.name)
+        return Cloud(
+            points, self.boundary, self.surface, self.dx, self.measure, self.name, self.facets
+        )
 
     def __repr__(self) -> str:
         return (
             f"Cloud({self.name!r}, N={self.n_nodes}, d={self.dim}, "
             f"boundary={int(self.boundary.sum())}, dx={self.dx:.4g}, |Ω|={self.measure:.6g})"
         )
+
+
+def _check_facets(facets, boundary: np.ndarray, d: int) -> np.ndarray:
+    array = np.asarray(facets)
+    if array.ndim != 2 or array.shape[1] != d or not np.issubdtype(array.dtype, np.integer):
+        raise InputError(
+            f"facets must be an integer array of shape (F, {d}), got {array.dtype} {array.shape}",
+            argument="facets",
+        )
+    array = np.ascontiguousarray(array, dtype=np.int64)
+    if array.size and (array.min() < 0 or array.max() >= boundary.size):
+        raise InputError(f"facets name nodes outside 0..{boundary.size - 1}", argument="facets")
+    off = np.flatnonzero(~boundary[array].all(axis=1))
+    if off.size:
+        raise InputError(
+            f"facet {off[0]} ({array[off[0]].tolist()}) uses an interior node: facets are "
+            "made of boundary nodes",
+            argument="facets",
+        )
+    array.setflags(write=False)
+    return array
 
 
 def _check_finite(array: np.ndarray, argument: str) -> None:

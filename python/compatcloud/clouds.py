@@ -242,7 +242,8 @@ def _generate(
     boundary = np.arange(len(points)) < len(positions)
     surface = np.concatenate([surface, np.zeros_like(inner)])
     name = _name(label, kind, resolution, seed, jitter, margin)
-    return Cloud(points, boundary, surface, spacing, measure, name)
+    facets = domain.boundary_facets(spacing)
+    return Cloud(points, boundary, surface, spacing, measure, name, facets)
 
 
 def _interior_nodes(

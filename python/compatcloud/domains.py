@@ -70,6 +70,10 @@ class Domain(Protocol):
     def boundary_nodes(self, dx: float) -> BoundaryNodes:
         """The boundary nodes at spacing dx, their Γ and |Ω_h|."""
 
+    def boundary_facets(self, dx: float) -> np.ndarray:
+        """(F, d) the facets of ∂Ω_h (segments in 2D, triangles in 3D) as indices into
+        the boundary nodes."""
+
 
 @dataclass(frozen=True, eq=False)
 class Polygon:
@@ -112,6 +116,10 @@ class Polygon:
         positions = _edge_nodes(self.vertices, _positive(dx, "dx"))
         return BoundaryNodes(positions, _hat_quadrature_2d(positions), self.area)
 
+    def boundary_facets(self, dx: float) -> np.ndarray:
+        """(B, 2) the segments between consecutive boundary nodes (indices into them)."""
+        return _closed_chain(len(self.boundary_nodes(dx).positions))
+
 
 @dataclass(frozen=True, eq=False)
 class Rectangle:
@@ -147,6 +155,10 @@ class Rectangle:
     def boundary_nodes(self, dx: float) -> BoundaryNodes:
         positions, surface, _ = self.polygon.boundary_nodes(dx)
         return BoundaryNodes(positions, surface, float(np.prod(self.upper - self.lower)))
+
+    def boundary_facets(self, dx: float) -> np.ndarray:
+        """(B, 2) the segments between consecutive boundary nodes."""
+        return self.polygon.boundary_facets(dx)
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,6 +211,10 @@ class Disc:
         measure = 0.5 * count * self.radius**2 * np.sin(2.0 * np.pi / count)
         return BoundaryNodes(positions, _hat_quadrature_2d(positions), float(measure))
 
+    def boundary_facets(self, dx: float) -> np.ndarray:
+        """(M, 2) the edges of the inscribed M-gon (indices into the boundary nodes)."""
+        return _closed_chain(self.vertex_count(dx))
+
 
 @dataclass(frozen=True, eq=False)
 class Box:
@@ -238,6 +254,23 @@ class Box:
         positions = np.where(at_high, self.upper, positions)
         surface = _trapezoidal_face_quadrature(spacing, at_low, at_high)
         return BoundaryNodes(positions, surface, float(np.prod(extent)))
+
+    def boundary_facets(self, dx: float) -> np.ndarray:
+        """(F, 3) triangles covering the six faces, two per lattice cell of a face."""
+        extent = self.upper - self.lower
+        segments = np.maximum(1, np.rint(extent / _positive(dx, "dx")).astype(np.int64))
+        mask = _lattice_surface(segments)
+        lookup = np.full(mask.shape, -1, dtype=np.int64)
+        lookup[mask] = np.arange(int(mask.sum()))  # C order, as boundary_nodes lists them
+        triangles = []
+        for axis in range(3):
+            for side in (0, -1):
+                face = np.take(lookup, side if side == 0 else mask.shape[axis] - 1, axis=axis)
+                a, b = face[:-1, :-1], face[1:, :-1]
+                c, e = face[1:, 1:], face[:-1, 1:]
+                triangles.append(np.stack([a, b, c], axis=-1).reshape(-1, 3))
+                triangles.append(np.stack([a, c, e], axis=-1).reshape(-1, 3))
+        return np.concatenate(triangles)
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,6 +333,10 @@ class Ball:
         measure = np.einsum("ij,ij->", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])) / 6
         return BoundaryNodes(positions, surface, float(measure))
 
+    def boundary_facets(self, dx: float) -> np.ndarray:
+        """(T, 3) the outward triangles of the hull of the boundary nodes."""
+        return self._polyhedron(dx)[1]
+
     def _polyhedron(self, dx: float) -> tuple[np.ndarray, np.ndarray]:
         """The Fibonacci nodes (M, 3) and their hull's outward triangles (T, 3)."""
         count = self.node_count(dx)
@@ -315,6 +352,12 @@ class Ball:
 
 
 # --- 2D boundary: edges, hat quadrature, distances -------------------------------------
+
+
+def _closed_chain(count: int) -> np.ndarray:
+    """(count, 2) the pairs (k, k + 1 mod count)."""
+    k = np.arange(count)
+    return np.stack([k, (k + 1) % count], axis=1)
 
 
 def _edge_nodes(vertices: np.ndarray, dx: float) -> np.ndarray:

@@ -42,7 +42,10 @@ fn run<const D: usize>(n: usize, repeats: usize) {
             "sorted" => drop(neighbours_ordered(&flat, D, r, true).unwrap()),
             _ => drop(neighbours_ordered(&flat, D, r, false).unwrap()),
         });
-        println!("{D}D N={n} threads={}: {only} {t:.3}s", rayon::current_num_threads());
+        println!(
+            "{D}D N={n} threads={}: {only} {t:.3}s",
+            rayon::current_num_threads()
+        );
         return;
     }
     let (tb, _) = best(repeats, || KdTree::build(&pts));

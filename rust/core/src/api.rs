@@ -51,7 +51,7 @@ fn check_points(points: &[f64], dim: usize, kernel: &Kernel) -> Result<usize> {
             ),
         });
     }
-    if points.len() % dim != 0 {
+    if !points.len().is_multiple_of(dim) {
         return Err(CoreError::InvalidArgument {
             argument: "points",
             message: format!("{} values do not make whole {dim}D points", points.len()),
@@ -335,7 +335,7 @@ fn points_only(points: &[f64], dim: usize) -> Result<usize> {
     if dim != 2 && dim != 3 {
         return Err(crate::bad_dim(dim));
     }
-    if points.len() % dim != 0 {
+    if !points.len().is_multiple_of(dim) {
         return Err(CoreError::InvalidArgument {
             argument: "points",
             message: format!("{} values do not make whole {dim}D points", points.len()),
@@ -343,4 +343,141 @@ fn points_only(points: &[f64], dim: usize) -> Result<usize> {
     }
     check_finite("points", points, dim)?;
     Ok(points.len() / dim)
+}
+
+/// The state of a cloud for moving it: ∇*1 (N × d), the volumes (N) and the smallest
+/// distance between two distinct nodes, all from positions (computed in tree order).
+pub struct CloudState {
+    pub defect: Vec<f64>,
+    pub volumes: Vec<f64>,
+    pub min_pair_distance: f64,
+}
+
+/// [`defect_from_positions`] that also returns the volumes and the closest pair distance.
+pub fn cloud_state(
+    points: &[f64],
+    dim: usize,
+    surface: &[f64],
+    kernel: &Kernel,
+    family: Family,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+) -> Result<CloudState> {
+    let n = check_points(points, dim, kernel)?;
+    check_per_node("surface", surface, n, dim)?;
+    if let Volumes::Given(v) = volumes {
+        check_volumes(v, n)?;
+    }
+    check_max_condition(max_condition)?;
+    by_dim!(dim, |D, P| {
+        let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
+        let pts = &tn.tree.points;
+        let nbrs = tn.csr.view();
+        let vols = match volumes {
+            Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
+                .map_err(|e| in_input_order(e, &tn.tree.perm))?,
+            Volumes::Given(v) => tn.to_tree_order(v, 1),
+        };
+        let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
+        let mats = crate::renormalisation::node_matrices::<D, P>(
+            pts,
+            nbrs,
+            kernel,
+            &vols,
+            family,
+            max_condition,
+        )
+        .map_err(|e| in_input_order(e, &tn.tree.perm))?;
+        let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &vols, &surface, family, &mats);
+        let min_pair_distance = crate::volumes::min_pair_distance::<D>(pts, nbrs);
+        Ok(CloudState {
+            defect: tn.to_input_order(&g, 1).into_iter().flatten().collect(),
+            volumes: tn.to_input_order(&vols, 1),
+            min_pair_distance,
+        })
+    })
+}
+
+fn walls_of<const D: usize>(facets: &[f64]) -> Result<crate::walls::Walls<D>> {
+    let (chunks, rest) = facets.as_chunks::<D>();
+    if !rest.is_empty() || chunks.len() % D != 0 {
+        return Err(CoreError::InvalidArgument {
+            argument: "facets",
+            message: format!(
+                "{} values do not make whole facets of {D} vertices",
+                facets.len()
+            ),
+        });
+    }
+    check_finite("facets", facets, D * D)?;
+    let (faces, _) = chunks.as_chunks::<D>();
+    Ok(crate::walls::Walls::new(faces.to_vec()))
+}
+
+/// Lower bounds (exact below `probe`) of the distances of the points to the facets
+/// (`facets`: F × d vertices × d coordinates).
+pub fn wall_distances(points: &[f64], dim: usize, facets: &[f64], probe: f64) -> Result<Vec<f64>> {
+    points_only(points, dim)?;
+    by_dim!(dim, |D, P| {
+        let walls = walls_of::<D>(facets)?;
+        Ok(crate::adapt::wall_distances::<D>(
+            as_points::<D>(points)?,
+            &walls,
+            probe,
+        ))
+    })
+}
+
+/// One capped, wall-respecting move (see [`crate::adapt`]); `facets` may be empty (no
+/// walls). Returns (new points, new wall-distance bounds, statistics).
+#[allow(clippy::too_many_arguments)]
+pub fn capped_move(
+    points: &[f64],
+    dim: usize,
+    movable: &[bool],
+    proposed: &[f64],
+    spacing: &[f64],
+    facets: &[f64],
+    wall_distance: &[f64],
+    rules: crate::adapt::MoveRules,
+) -> Result<(Vec<f64>, Vec<f64>, crate::adapt::MoveStats)> {
+    let n = points_only(points, dim)?;
+    if movable.len() != n {
+        return Err(CoreError::InvalidArgument {
+            argument: "movable",
+            message: format!("expected {n} flags, got {}", movable.len()),
+        });
+    }
+    check_per_node("proposed", proposed, n, dim)?;
+    check_per_node("spacing", spacing, n, 1)?;
+    check_per_node("wall_distance", wall_distance, n, 1)?;
+    for (name, value) in [
+        ("max_move", rules.max_move),
+        ("min_gap", rules.min_gap),
+        ("probe", rules.probe),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(CoreError::InvalidArgument {
+                argument: name,
+                message: format!("must be finite and non-negative, got {value}"),
+            });
+        }
+    }
+    by_dim!(dim, |D, P| {
+        let walls = if facets.is_empty() {
+            None
+        } else {
+            Some(walls_of::<D>(facets)?)
+        };
+        let (y, d, stats) = crate::adapt::capped_move::<D>(
+            as_points::<D>(points)?,
+            movable,
+            as_points::<D>(proposed)?,
+            spacing,
+            walls.as_ref(),
+            wall_distance,
+            rules,
+        );
+        Ok((y.into_iter().flatten().collect(), d, stats))
+    })
 }

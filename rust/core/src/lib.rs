@@ -14,6 +14,10 @@
 //!
 //! Sign conventions follow SPEC.md: ∇W_ij = ∇W(x_i − x_j).
 
+// Index loops over the D coordinates of fixed-size arrays read like the formulas.
+#![allow(clippy::needless_range_loop)]
+
+pub mod adapt;
 pub mod api;
 pub mod correction;
 pub mod csr;
@@ -25,6 +29,7 @@ pub mod neighbours;
 pub mod renormalisation;
 pub mod tree;
 pub mod volumes;
+pub mod walls;
 
 #[cfg(test)]
 mod testing;

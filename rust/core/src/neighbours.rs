@@ -5,13 +5,23 @@
 //! Every node is its own neighbour (d² = 0), duplicates are neighbours of each other, and
 //! a pair exactly on the radius is not a pair. The relation is symmetric bit for bit.
 //! The result is a CSR list: row i holds the neighbours of node i in increasing order
-//! ([`neighbours`]), or in tree order for the internal pipelines ([`TreeNeighbours`]).
+//! ([`neighbours`]), optionally in kd-tree order ([`neighbours_ordered`]), or in tree
+//! order for the internal pipelines ([`TreeNeighbours`]).
+//!
+//! The search is leaf-batched: for each leaf of the kd-tree the leaves within reach of
+//! its box are found once; then for each of its points the boxes of those leaves are
+//! tested four at a time, and each leaf that passes is tested whole: the squared
+//! distances from the point to all the slots of its padded structure-of-arrays block
+//! (`KdTree::leaf_coords`) give a bit mask of hits, which is appended branch-free. On
+//! x86-64 CPUs with AVX2 these kernels run as AVX2 code (selected at run time); elsewhere
+//! as portable code. Both evaluate exactly the same IEEE expressions (separate multiply
+//! and add, no fused multiply-add), so the result does not depend on the CPU.
 
 use rayon::prelude::*;
 
 use crate::csr::Csr;
 use crate::error::{CoreError, Result};
-use crate::tree::KdTree;
+use crate::tree::{KdTree, MAX_LEAF_CAP};
 
 /// Validates a search radius.
 pub fn check_radius(radius: f64) -> Result<f64> {
@@ -36,14 +46,6 @@ pub fn dist_sq<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
     s
 }
 
-/// A kd-tree and the neighbour lists of its points, both in tree order: row s of `csr`
-/// lists the tree positions of the neighbours of the point at tree position s, in
-/// increasing order.
-pub struct TreeNeighbours<const D: usize> {
-    pub tree: KdTree<D>,
-    pub csr: Csr,
-}
-
 fn check_len(n: usize) -> Result<()> {
     if n > u32::MAX as usize {
         return Err(CoreError::InvalidArgument {
@@ -52,6 +54,14 @@ fn check_len(n: usize) -> Result<()> {
         });
     }
     Ok(())
+}
+
+/// A kd-tree and the neighbour lists of its points, both in tree order: row s of `csr`
+/// lists the tree positions of the neighbours of the point at tree position s, in
+/// increasing order.
+pub struct TreeNeighbours<const D: usize> {
+    pub tree: KdTree<D>,
+    pub csr: Csr,
 }
 
 impl<const D: usize> TreeNeighbours<D> {
@@ -108,20 +118,51 @@ impl<const D: usize> TreeNeighbours<D> {
             .collect();
         let offsets = Csr::offsets_from_counts(&counts);
         let mut indices = vec![0u32; self.csr.indices.len()];
-        par_rows_with_scratch(&offsets, &mut indices, |scratch, o, row| {
-            let src = self.csr.row(inverse[o] as usize);
-            if row.len() <= SMALL_ROW {
-                scratch.clear();
-                scratch.extend(src.iter().map(|&t| perm[t as usize]));
-                rank_sort_into(scratch, row);
-            } else {
-                for (dst, &t) in row.iter_mut().zip(src) {
-                    *dst = perm[t as usize];
-                }
-                row.sort_unstable();
+        let csr = &self.csr;
+        let use_avx2 = avx2_available();
+        par_row_chunks(&offsets, &mut indices, |r0, r1, piece| {
+            #[cfg(target_arch = "x86_64")]
+            if use_avx2 {
+                // SAFETY: the CPU supports the features (checked at run time above).
+                return unsafe { x86::map_sort_rows(csr, perm, &inverse, &offsets, r0, r1, piece) };
             }
+            let _ = use_avx2;
+            map_sort_rows(csr, perm, &inverse, &offsets, r0, r1, piece)
         });
         Csr { offsets, indices }
+    }
+}
+
+/// Rows r0..r1 of the input-order CSR (`piece` holds exactly them): row o is the tree row
+/// `inverse[o]` of `csr` mapped through `perm` and sorted.
+#[inline(always)]
+fn map_sort_rows(
+    csr: &Csr,
+    perm: &[u32],
+    inverse: &[u32],
+    offsets: &[usize],
+    r0: usize,
+    r1: usize,
+    piece: &mut [u32],
+) {
+    let base = offsets[r0];
+    let mut scratch = vec![0u32; SMALL_ROW];
+    let mut keys = RankKeys::new();
+    for o in r0..r1 {
+        let row = &mut piece[offsets[o] - base..offsets[o + 1] - base];
+        let src = csr.row(inverse[o] as usize);
+        if row.len() <= SMALL_ROW {
+            let mapped = &mut scratch[..row.len()];
+            for (dst, &t) in mapped.iter_mut().zip(src) {
+                *dst = perm[t as usize];
+            }
+            keys.sort_into(mapped, row);
+        } else {
+            for (dst, &t) in row.iter_mut().zip(src) {
+                *dst = perm[t as usize];
+            }
+            row.sort_unstable();
+        }
     }
 }
 
@@ -134,11 +175,11 @@ fn inverse_of(perm: &[u32]) -> Vec<u32> {
     inverse
 }
 
-/// Calls `f(scratch, i, row_i)` for every row, in parallel over chunks of rows of about
-/// equal work, with one scratch vector per chunk.
-fn par_rows_with_scratch<F>(offsets: &[usize], data: &mut [u32], f: F)
+/// Calls `f(r0, r1, rows)` for chunks of consecutive rows r0..r1 of about equal work, in
+/// parallel; `rows` is the part of `data` that holds them.
+fn par_row_chunks<F>(offsets: &[usize], data: &mut [u32], f: F)
 where
-    F: Fn(&mut Vec<u32>, usize, &mut [u32]) + Sync,
+    F: Fn(usize, usize, &mut [u32]) + Sync,
 {
     let n = offsets.len() - 1;
     let nnz = offsets[n];
@@ -156,60 +197,63 @@ where
         pieces.push((w[0], w[1], head));
         rest = tail;
     }
-    pieces.into_par_iter().for_each(|(r0, r1, piece)| {
-        let mut scratch = Vec::new();
-        let base = offsets[r0];
-        for r in r0..r1 {
-            f(
-                &mut scratch,
-                r,
-                &mut piece[offsets[r] - base..offsets[r + 1] - base],
-            );
-        }
-    });
+    pieces
+        .into_par_iter()
+        .for_each(|(r0, r1, piece)| f(r0, r1, piece));
 }
 
 /// Rows up to this length are sorted by counting ranks (branch-free, vectorised), longer
 /// ones by `sort_unstable`.
 const SMALL_ROW: usize = 128;
 
-/// Writes the distinct values `keys` (at most [`SMALL_ROW`]) into `out` in increasing
-/// order: the rank of a value is the number of values below it.
-#[inline(always)]
-fn rank_sort_into(keys: &[u32], out: &mut [u32]) {
-    let n = keys.len();
-    debug_assert!(n <= SMALL_ROW && out.len() == n);
-    let padded = n.div_ceil(8) * 8;
-    // signed keys with the order of the unsigned ones (SSE2/AVX2 compare signed lanes)
-    let mut signed = [i32::MAX; SMALL_ROW];
-    for (s, &k) in signed.iter_mut().zip(keys) {
-        *s = (k ^ 0x8000_0000) as i32;
+/// Scratch space of the rank sort.
+struct RankKeys {
+    signed: Vec<i32>,
+}
+
+impl RankKeys {
+    fn new() -> Self {
+        Self {
+            signed: vec![i32::MAX; SMALL_ROW + 8],
+        }
     }
-    let mut ranks = [0i32; SMALL_ROW];
-    for (r8, s8) in ranks[..padded]
-        .chunks_exact_mut(8)
-        .zip(signed[..padded].chunks_exact(8))
-    {
-        let mut acc = [0i32; 8];
-        for &kb in &signed[..n] {
-            for l in 0..8 {
-                acc[l] += (s8[l] > kb) as i32;
+
+    /// Writes the distinct values `keys` (at most [`SMALL_ROW`]) into `out` in increasing
+    /// order: the rank of a value is the number of values below it.
+    #[inline(always)]
+    fn sort_into(&mut self, keys: &[u32], out: &mut [u32]) {
+        let n = keys.len();
+        assert!(n <= SMALL_ROW && out.len() == n);
+        let padded = n.div_ceil(8) * 8;
+        let signed = &mut self.signed[..padded];
+        // signed keys with the order of the unsigned ones (SSE2/AVX2 compare signed lanes);
+        // the padding (i32::MAX) is above every key and never counted
+        for (s, &k) in signed.iter_mut().zip(keys) {
+            *s = (k ^ 0x8000_0000) as i32;
+        }
+        signed[n..].fill(i32::MAX);
+        let signed = &self.signed[..padded];
+        for (c, s8) in signed.chunks_exact(8).enumerate() {
+            let mut rank = [0i32; 8];
+            for &kb in &signed[..n] {
+                for l in 0..8 {
+                    rank[l] += (s8[l] > kb) as i32;
+                }
+            }
+            for l in 0..(n - 8 * c).min(8) {
+                out[rank[l] as usize] = keys[8 * c + l];
             }
         }
-        r8.copy_from_slice(&acc);
-    }
-    for (&k, &r) in keys.iter().zip(&ranks[..n]) {
-        out[r as usize] = k;
     }
 }
 
 /// What the search writes in a row.
 #[derive(Clone, Copy)]
-enum Output<'a> {
+enum Output {
     /// Tree positions, increasing.
     TreeOrder,
-    /// Input indices `perm[t]`, sorted increasingly or in increasing tree position.
-    Input { perm: &'a [u32], sort: bool },
+    /// Input indices: sorted increasingly, or in increasing tree position.
+    Input { sort: bool },
 }
 
 /// The rows of a consecutive group of leaves: row lengths and the concatenated rows.
@@ -218,16 +262,16 @@ struct Part {
     found: Vec<u32>,
 }
 
-/// `LUT[b]` lists the set bits of the byte b, lowest first (padded with 0).
-static BIT_POSITIONS: [[u8; 8]; 256] = {
-    let mut t = [[0u8; 8]; 256];
+/// `BYTE_BITS[b]` lists the set bits of the byte b, lowest first (padded with 0).
+static BYTE_BITS: [[u32; 8]; 256] = {
+    let mut t = [[0u32; 8]; 256];
     let mut b = 0;
     while b < 256 {
         let mut k = 0;
         let mut j = 0;
         while j < 8 {
             if b & (1 << j) != 0 {
-                t[b][k] = j as u8;
+                t[b][k] = j as u32;
                 k += 1;
             }
             j += 1;
@@ -237,42 +281,10 @@ static BIT_POSITIONS: [[u8; 8]; 256] = {
     t
 };
 
-/// Leaf-batched search over all leaves, in parallel over groups of consecutive leaves.
-fn search<const D: usize>(tree: &KdTree<D>, radius_sq: f64, output: Output<'_>) -> Vec<Part> {
-    let n_leaves = tree.n_leaves();
-    // Leaves are grouped into chunks so that each task writes one buffer.
-    let chunk = (n_leaves / (rayon::current_num_threads() * 16)).max(1);
-    let groups: Vec<(usize, usize)> = (0..n_leaves)
-        .step_by(chunk)
-        .map(|l| (l, (l + chunk).min(n_leaves)))
-        .collect();
-    let use_avx2 = avx2_available();
-    groups
-        .into_par_iter()
-        .map(|(l0, l1)| {
-            #[cfg(target_arch = "x86_64")]
-            if use_avx2 {
-                // SAFETY: the CPU supports AVX2 (checked at run time just above).
-                return unsafe { x86::search_group_avx2(tree, l0, l1, radius_sq, output) };
-            }
-            let _ = use_avx2;
-            search_group(
-                tree,
-                l0,
-                l1,
-                radius_sq,
-                output,
-                portable::leaf_mask::<D>,
-                portable::box_mask::<D>,
-            )
-        })
-        .collect()
-}
-
 fn avx2_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx2")
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -280,39 +292,84 @@ fn avx2_available() -> bool {
     }
 }
 
-/// The rows of leaves l0..l1 (counted from the first leaf). For each leaf the leaves
-/// within reach of its box are found once; then for each of its points those whose box
-/// is within reach of the point (`box_mask`, 4 leaves at a time), and in them the points
-/// within reach (`leaf_mask`, a bit per slot of the padded leaf block).
-#[inline(always)]
-fn search_group<const D: usize, LM, BM>(
+/// Leaf-batched search over all leaves, in parallel over groups of leaves that are whole
+/// subtrees.
+fn search<const D: usize>(tree: &KdTree<D>, radius_sq: f64, output: Output) -> Vec<Part> {
+    // about 16 groups per thread, a power of two so that every group is a subtree
+    let wanted = (rayon::current_num_threads() * 16).next_power_of_two();
+    let group_depth = wanted.ilog2().min(tree.depth);
+    let first = (1usize << group_depth) - 1;
+    let use_avx2 = avx2_available();
+    (first..2 * first + 1)
+        .into_par_iter()
+        .map(|q| match tree.leaf_cap {
+            8 => search_subtree::<D, 8>(tree, q, radius_sq, output, use_avx2),
+            16 => search_subtree::<D, 16>(tree, q, radius_sq, output, use_avx2),
+            24 => search_subtree::<D, 24>(tree, q, radius_sq, output, use_avx2),
+            32 => search_subtree::<D, 32>(tree, q, radius_sq, output, use_avx2),
+            cap => unreachable!("leaf capacity {cap}"),
+        })
+        .collect()
+}
+
+fn search_subtree<const D: usize, const CAP: usize>(
     tree: &KdTree<D>,
-    l0: usize,
-    l1: usize,
+    q: usize,
     radius_sq: f64,
-    output: Output<'_>,
-    leaf_mask: LM,
+    output: Output,
+    use_avx2: bool,
+) -> Part {
+    #[cfg(target_arch = "x86_64")]
+    if use_avx2 {
+        // SAFETY: the CPU supports the features (checked at run time by the caller).
+        return unsafe { x86::search_subtree::<D, CAP>(tree, q, radius_sq, output) };
+    }
+    let _ = use_avx2;
+    search_group::<D, CAP, _, _, _>(
+        tree,
+        q,
+        radius_sq,
+        output,
+        portable::box_mask::<D>,
+        portable::leaf_mask::<D, CAP>,
+        portable::emit,
+    )
+}
+
+/// The rows of the leaves under node q. `box_mask(p, lo, hi, c, r²)` has bit j set when
+/// box 4c + j of the structure-of-arrays boxes `lo`, `hi` is within reach of p;
+/// `leaf_mask(p, block, r²)` bit j when slot j of the leaf block is;
+/// `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of `byte`, in order.
+#[inline(always)]
+fn search_group<const D: usize, const CAP: usize, BM, LM, EM>(
+    tree: &KdTree<D>,
+    q: usize,
+    radius_sq: f64,
+    output: Output,
     box_mask: BM,
+    leaf_mask: LM,
+    emit: EM,
 ) -> Part
 where
-    LM: Fn(&[f64; D], &[f64], usize, f64) -> u64,
     BM: Fn(&[f64; D], &[f64], &[f64], usize, f64) -> u32,
+    LM: Fn(&[f64; D], &[f64], f64) -> u64,
+    EM: Fn(usize, &[u32; 8], &mut [u32; 8]),
 {
     let first_leaf = tree.first_leaf();
-    let cap = tree.leaf_cap;
-    let mut counts =
-        Vec::with_capacity(tree.ranges[first_leaf + l1 - 1].1 - tree.ranges[first_leaf + l0].0);
+    let (s0, s1) = tree.ranges[q];
+    let mut near_lists = Vec::new();
+    tree.near_leaves_under(q, radius_sq, &mut near_lists);
+    let leaf0 = tree.ranges[first_leaf..].partition_point(|r| r.0 < s0);
+    let mut counts = Vec::with_capacity(s1 - s0);
     let mut found: Vec<u32> = Vec::new();
-    let mut near = Vec::new();
     let mut lo: Vec<f64> = Vec::new();
     let mut hi: Vec<f64> = Vec::new();
-    let mut starts: Vec<u32> = Vec::new();
     let mut close: Vec<u32> = Vec::new();
     let mut row: Vec<u32> = Vec::new();
-    let mut sorted: Vec<u32> = Vec::new();
-    for leaf in l0..l1 {
-        near.clear();
-        tree.leaves_near(&tree.bounds[first_leaf + leaf], radius_sq, &mut near);
+    let mut sorted: Vec<u32> = vec![0; SMALL_ROW];
+    let mut keys = RankKeys::new();
+    let mut offsets = [0u32; MAX_LEAF_CAP];
+    for (leaf, near) in (leaf0..).zip(&near_lists) {
         let nb = near.len();
         let padded = nb.div_ceil(4) * 4;
         // the boxes of the near leaves, structure of arrays, padded with empty boxes
@@ -320,95 +377,85 @@ where
         hi.clear();
         lo.resize(D * padded, f64::INFINITY);
         hi.resize(D * padded, f64::INFINITY);
-        starts.clear();
         for (i, &c) in near.iter().enumerate() {
-            let b = &tree.bounds[c];
+            let b = &tree.bounds[first_leaf + c as usize];
             for k in 0..D {
                 lo[k * padded + i] = b.lo[k];
                 hi[k * padded + i] = b.hi[k];
             }
-            starts.push(tree.ranges[c].0 as u32);
         }
         if close.len() < padded + 4 {
             close.resize(padded + 4, 0);
         }
-        let reach = nb * cap + 8;
-        if row.len() < reach {
-            row.resize(reach, 0);
+        if row.len() < nb * CAP + 8 {
+            row.resize(nb * CAP + 8, 0);
         }
         let (s, e) = tree.ranges[first_leaf + leaf];
-        if found.capacity() == 0 {
-            found.reserve((l1 - l0) * (e - s) * 8);
-        }
         for p in &tree.points[s..e] {
-            // the near leaves whose box is within reach of p (branch-free append)
+            // the near leaves whose box is within reach of p, appended branch-free
             let mut nc = 0usize;
             for c in 0..padded / 4 {
-                let bits = box_mask(p, &lo, &hi, c, radius_sq);
-                for j in 0..4 {
-                    close[nc] = (4 * c + j) as u32;
-                    nc += ((bits >> j) & 1) as usize;
+                let bits = box_mask(p, &lo, &hi, c, radius_sq) as usize;
+                let dst: &mut [u32; 4] = (&mut close[nc..nc + 4]).try_into().unwrap();
+                let lanes = &BYTE_BITS[bits];
+                for l in 0..4 {
+                    dst[l] = (4 * c) as u32 + lanes[l];
                 }
+                nc += bits.count_ones() as usize;
             }
+            // their points within reach of p, appended branch-free 8 slots at a time
             let mut len = 0usize;
             for &i in &close[..nc] {
-                let other = near[i as usize] - first_leaf;
-                let m = leaf_mask(p, tree.leaf_block(other), cap, radius_sq);
-                let base = starts[i as usize];
-                for g in 0..cap / 8 {
-                    let byte = ((m >> (8 * g)) & 0xff) as usize;
-                    let pos = &BIT_POSITIONS[byte];
-                    let dst = &mut row[len..len + 8];
-                    for l in 0..8 {
-                        dst[l] = base + (8 * g) as u32 + pos[l] as u32;
+                let other = near[i as usize] as usize;
+                let m = leaf_mask(p, tree.leaf_block(other), radius_sq);
+                let ids: &[u32] = match output {
+                    Output::TreeOrder => {
+                        let base = tree.ranges[first_leaf + other].0 as u32;
+                        for (j, v) in offsets[..CAP].iter_mut().enumerate() {
+                            *v = base + j as u32;
+                        }
+                        &offsets[..CAP]
                     }
+                    Output::Input { .. } => &tree.leaf_ids[other * CAP..(other + 1) * CAP],
+                };
+                for g in 0..CAP / 8 {
+                    let byte = ((m >> (8 * g)) & 0xff) as usize;
+                    let lanes: &[u32; 8] = ids[8 * g..8 * g + 8].try_into().unwrap();
+                    let dst: &mut [u32; 8] = (&mut row[len..len + 8]).try_into().unwrap();
+                    emit(byte, lanes, dst);
                     len += byte.count_ones() as usize;
                 }
             }
             let hits = &mut row[..len];
             match output {
-                Output::TreeOrder => found.extend_from_slice(hits),
-                Output::Input { perm, sort } => {
-                    for t in hits.iter_mut() {
-                        *t = perm[*t as usize];
-                    }
-                    if sort && len <= SMALL_ROW {
-                        sorted.resize(len, 0);
-                        rank_sort_into(hits, &mut sorted);
-                        found.extend_from_slice(&sorted);
-                    } else {
-                        if sort {
-                            hits.sort_unstable();
-                        }
-                        found.extend_from_slice(hits);
-                    }
+                Output::Input { sort: true } if len <= SMALL_ROW => {
+                    let out = &mut sorted[..len];
+                    keys.sort_into(hits, out);
+                    found.extend_from_slice(out);
                 }
+                Output::Input { sort: true } => {
+                    hits.sort_unstable();
+                    found.extend_from_slice(hits);
+                }
+                _ => found.extend_from_slice(hits),
             }
             counts.push(len as u32);
+        }
+        if leaf == leaf0 && s1 - s0 > e - s {
+            // room for the group, estimated from its first leaf
+            let estimate = found.len() * (s1 - s0) / (e - s).max(1);
+            found.reserve(estimate + estimate / 8);
         }
     }
     Part { counts, found }
 }
 
-/// Portable kernels (plain scalar code).
+/// Portable kernels (plain scalar code), the same expressions as the AVX2 ones.
 mod portable {
-    /// Bit j set when slot j of the padded leaf `block` is within reach of p.
-    #[inline(always)]
-    pub fn leaf_mask<const D: usize>(p: &[f64; D], block: &[f64], cap: usize, r2: f64) -> u64 {
-        let mut m = 0u64;
-        for j in 0..cap {
-            let mut s = 0.0;
-            for k in 0..D {
-                let t = p[k] - block[k * cap + j];
-                s += t * t;
-            }
-            m |= ((s < r2) as u64) << j;
-        }
-        m
-    }
+    use super::BYTE_BITS;
 
     /// Bit j set when box 4c + j (structure of arrays `lo`, `hi`, padded to a multiple of
-    /// 4) is within reach of p, by the same expression as `Bounds::point_gap_sq`.
+    /// 4) is within reach of p, by the expression of `Bounds::point_gap_sq`.
     #[inline(always)]
     pub fn box_mask<const D: usize>(
         p: &[f64; D],
@@ -437,32 +484,93 @@ mod portable {
         }
         m
     }
+
+    /// Bit j set when slot j of the padded leaf block (D lanes of CAP slots) is within
+    /// reach of p, by the expression of `dist_sq`.
+    #[inline(always)]
+    pub fn leaf_mask<const D: usize, const CAP: usize>(
+        p: &[f64; D],
+        block: &[f64],
+        r2: f64,
+    ) -> u64 {
+        let block = &block[..D * CAP];
+        let mut m = 0u64;
+        for j in 0..CAP {
+            let mut s = 0.0;
+            for k in 0..D {
+                let t = p[k] - block[k * CAP + j];
+                s += t * t;
+            }
+            m |= ((s < r2) as u64) << j;
+        }
+        m
+    }
+
+    /// `dst[..popcount]` = the lanes of the set bits of `byte`.
+    #[inline(always)]
+    pub fn emit(byte: usize, lanes: &[u32; 8], dst: &mut [u32; 8]) {
+        let order = &BYTE_BITS[byte];
+        for l in 0..8 {
+            dst[l] = lanes[order[l] as usize & 7];
+        }
+    }
 }
 
 /// AVX2 kernels, selected at run time. No fused multiply-add: every squared distance is
-/// the same IEEE expression `Σ_k (p_k − q_k)²` as in the portable code.
+/// the same IEEE expression as in the portable code, `((t_0² + t_1²) + t_2²)` with each
+/// square and sum rounded (and `0 + t_0² = t_0²` exactly).
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{search_group, Output, Part};
+    use super::{Output, Part, BYTE_BITS};
+    use crate::csr::Csr;
     use crate::tree::KdTree;
     use std::arch::x86_64::*;
 
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn load(a: &[f64]) -> __m256d {
+    fn load4(a: &[f64]) -> __m256d {
+        let a: &[f64; 4] = a[..4].try_into().unwrap();
         _mm256_set_pd(a[3], a[2], a[1], a[0])
     }
 
     #[inline]
     #[target_feature(enable = "avx2")]
-    pub fn leaf_mask<const D: usize>(p: &[f64; D], block: &[f64], cap: usize, r2: f64) -> u64 {
+    fn load8(a: &[u32; 8]) -> __m256i {
+        let a = a.map(|x| x as i32);
+        _mm256_set_epi32(a[7], a[6], a[5], a[4], a[3], a[2], a[1], a[0])
+    }
+
+    /// See `portable::box_mask`. The gap on an axis is max(lo − p, p − hi, 0): the same
+    /// value as the branches of `Bounds::point_gap_sq` (one of the differences is ≤ 0).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn box_mask<const D: usize>(p: &[f64; D], lo: &[f64], hi: &[f64], c: usize, r2: f64) -> u32 {
+        let padded = lo.len() / D;
+        let zero = _mm256_setzero_pd();
+        let mut s = zero;
+        for k in 0..D {
+            let pk = _mm256_set1_pd(p[k]);
+            let below = _mm256_sub_pd(load4(&lo[k * padded + 4 * c..]), pk);
+            let above = _mm256_sub_pd(pk, load4(&hi[k * padded + 4 * c..]));
+            let g = _mm256_max_pd(_mm256_max_pd(below, above), zero);
+            let g2 = _mm256_mul_pd(g, g);
+            s = if k == 0 { g2 } else { _mm256_add_pd(s, g2) };
+        }
+        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, _mm256_set1_pd(r2))) as u32
+    }
+
+    /// See `portable::leaf_mask`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn leaf_mask<const D: usize, const CAP: usize>(p: &[f64; D], block: &[f64], r2: f64) -> u64 {
+        let block = &block[..D * CAP];
         let r2 = _mm256_set1_pd(r2);
-        let block = &block[..D * cap];
+        let pv: [__m256d; D] = std::array::from_fn(|k| _mm256_set1_pd(p[k]));
         let mut m = 0u64;
-        for c in 0..cap / 4 {
+        for c in 0..CAP / 4 {
             let mut s = _mm256_setzero_pd();
             for k in 0..D {
-                let t = _mm256_sub_pd(_mm256_set1_pd(p[k]), load(&block[k * cap + 4 * c..]));
+                let t = _mm256_sub_pd(pv[k], load4(&block[k * CAP + 4 * c..]));
                 let t2 = _mm256_mul_pd(t, t);
                 s = if k == 0 { t2 } else { _mm256_add_pd(s, t2) };
             }
@@ -472,46 +580,44 @@ mod x86 {
         m
     }
 
+    /// See `portable::emit`: one permutation of the eight lanes.
     #[inline]
     #[target_feature(enable = "avx2")]
-    pub fn box_mask<const D: usize>(
-        p: &[f64; D],
-        lo: &[f64],
-        hi: &[f64],
-        c: usize,
-        r2: f64,
-    ) -> u32 {
-        let padded = lo.len() / D;
-        let zero = _mm256_setzero_pd();
-        let mut s = zero;
-        for k in 0..D {
-            let pk = _mm256_set1_pd(p[k]);
-            let below = _mm256_sub_pd(load(&lo[k * padded + 4 * c..]), pk);
-            let above = _mm256_sub_pd(pk, load(&hi[k * padded + 4 * c..]));
-            let g = _mm256_max_pd(_mm256_max_pd(below, above), zero);
-            let g2 = _mm256_mul_pd(g, g);
-            s = if k == 0 { g2 } else { _mm256_add_pd(s, g2) };
-        }
-        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, _mm256_set1_pd(r2))) as u32
+    fn emit(byte: usize, lanes: &[u32; 8], dst: &mut [u32; 8]) {
+        let v = _mm256_permutevar8x32_epi32(load8(lanes), load8(&BYTE_BITS[byte]));
+        // SAFETY: `dst` is 32 writable bytes; the store has no alignment requirement.
+        unsafe { _mm256_storeu_si256(dst.as_mut_ptr().cast(), v) }
     }
 
-    #[target_feature(enable = "avx2")]
-    pub fn search_group_avx2<const D: usize>(
+    #[target_feature(enable = "avx2,popcnt")]
+    pub fn search_subtree<const D: usize, const CAP: usize>(
         tree: &KdTree<D>,
-        l0: usize,
-        l1: usize,
+        q: usize,
         radius_sq: f64,
-        output: Output<'_>,
+        output: Output,
     ) -> Part {
-        search_group(
+        super::search_group::<D, CAP, _, _, _>(
             tree,
-            l0,
-            l1,
+            q,
             radius_sq,
             output,
-            |p, b, cap, r2| leaf_mask::<D>(p, b, cap, r2),
             |p, lo, hi, c, r2| box_mask::<D>(p, lo, hi, c, r2),
+            |p, block, r2| leaf_mask::<D, CAP>(p, block, r2),
+            |byte, lanes, dst| emit(byte, lanes, dst),
         )
+    }
+
+    #[target_feature(enable = "avx2,popcnt")]
+    pub fn map_sort_rows(
+        csr: &Csr,
+        perm: &[u32],
+        inverse: &[u32],
+        offsets: &[usize],
+        r0: usize,
+        r1: usize,
+        piece: &mut [u32],
+    ) {
+        super::map_sort_rows(csr, perm, inverse, offsets, r0, r1, piece)
     }
 }
 
@@ -571,8 +677,12 @@ fn gather_parts(perm: &[u32], parts: &[Part]) -> Csr {
         .collect();
     let offsets = Csr::offsets_from_counts(&counts);
     let mut indices = vec![0u32; offsets[n]];
-    Csr::par_rows_mut(&offsets, &mut indices, 1, |o, row| {
-        row.copy_from_slice(rows[inverse[o] as usize])
+    par_row_chunks(&offsets, &mut indices, |r0, r1, piece| {
+        let base = offsets[r0];
+        for o in r0..r1 {
+            piece[offsets[o] - base..offsets[o + 1] - base]
+                .copy_from_slice(rows[inverse[o] as usize]);
+        }
     });
     Csr { offsets, indices }
 }
@@ -583,10 +693,10 @@ pub fn neighbours(points: &[f64], dim: usize, radius: f64) -> Result<Csr> {
     neighbours_ordered(points, dim, radius, true)
 }
 
-/// [`neighbours`] with the order of each row chosen: increasing input indices when
-/// `sort_rows`, otherwise the kd-tree order of the neighbours (deterministic: the same
-/// points give the same rows bit for bit, on any number of threads), which saves the
-/// sort.
+/// [`neighbours`] with the order within each row chosen: increasing indices when
+/// `sort_rows`, otherwise the kd-tree order of the neighbours (the order of the points in
+/// `KdTree::points`), which saves the sort. Either way the rows are a deterministic
+/// function of the points: the same bit for bit on every run and any number of threads.
 pub fn neighbours_ordered(points: &[f64], dim: usize, radius: f64, sort_rows: bool) -> Result<Csr> {
     crate::error::check_finite("points", points, dim)?;
     match dim {
@@ -602,14 +712,7 @@ fn search_input_order<const D: usize>(points: &[[f64; D]], radius: f64, sort: bo
     let t0 = std::time::Instant::now();
     let tree = KdTree::build(points);
     let t1 = std::time::Instant::now();
-    let parts = search(
-        &tree,
-        radius_sq,
-        Output::Input {
-            perm: &tree.perm,
-            sort,
-        },
-    );
+    let parts = search(&tree, radius_sq, Output::Input { sort });
     let t2 = std::time::Instant::now();
     let r = gather_parts(&tree.perm, &parts);
     let t3 = std::time::Instant::now();

@@ -33,8 +33,8 @@ impl<const D: usize, const P: usize> NodeMatrices<D, P> {
     pub fn to_row_major(&self) -> Vec<f64> {
         match self {
             Self::None => Vec::new(),
-            Self::R1(b) => b.par_iter().flat_map_iter(|m| row_major(m)).collect(),
-            Self::Mls(g) => g.par_iter().flat_map_iter(|m| row_major(m)).collect(),
+            Self::R1(b) => b.par_iter().flat_map_iter(row_major).collect(),
+            Self::Mls(g) => g.par_iter().flat_map_iter(row_major).collect(),
         }
     }
 

@@ -1,16 +1,20 @@
 //! A balanced kd-tree over a permuted copy of the points, for fixed-radius queries.
 //!
-//! The tree is implicit and complete: depth L is the smallest with N / 2^L ≤ the leaf
+//! The tree is implicit and complete: depth L is the smallest with ⌈N / 2^L⌉ ≤ the leaf
 //! size; every internal node splits its index range at the middle (count median) along
-//! the widest extent of its points, so node k has children 2k + 1 and 2k + 2 and the
-//! leaves cover consecutive ranges of the permuted order. Bounding boxes are tight.
-//! The build is deterministic (no randomness; `select_nth_unstable_by` is
-//! deterministic), so the permutation — and every result computed in tree order — is
-//! reproducible bit for bit.
+//! the widest extent of its points (judged on a strided sample), so node k has children
+//! 2k + 1 and 2k + 2 and the leaves cover consecutive ranges of the permuted order.
+//! Bounding boxes are tight. The build is deterministic (no randomness;
+//! `select_nth_unstable_by` is deterministic, and the parallel recursion only splits work
+//! that is independent), so the permutation — and every result computed in tree order —
+//! is reproducible bit for bit, on any number of threads.
+//!
+//! Besides the points in tree order, every leaf is stored as a padded block, structure of
+//! arrays (`leaf_coords`, `leaf_ids`), for the vectorised distance tests of the search.
 
 use rayon::prelude::*;
 
-/// Largest number of points per leaf (at most 64: a leaf's hits fit a `u64` mask).
+/// Largest number of points per leaf, by dimension (at most [`MAX_LEAF_CAP`]).
 pub const fn leaf_size(dim: usize) -> usize {
     match dim {
         2 => 24,
@@ -18,8 +22,13 @@ pub const fn leaf_size(dim: usize) -> usize {
     }
 }
 
-/// Lanes per SIMD block: a leaf's coordinates are padded to a multiple of this.
+/// Lanes per SIMD block: a leaf block is padded to a multiple of this.
 pub const LANES: usize = 8;
+
+/// The largest padded leaf the search is compiled for.
+pub const MAX_LEAF_CAP: usize = 32;
+
+const _: () = assert!(leaf_size(2) <= MAX_LEAF_CAP && leaf_size(3) <= MAX_LEAF_CAP);
 
 /// An axis-aligned box.
 #[derive(Clone, Copy, Debug)]
@@ -62,35 +71,31 @@ impl<const D: usize> Bounds<D> {
 
     /// Squared distance between two boxes, computed so that it never exceeds the
     /// squared distance `Σ_k (p_k − q_k)²` of any two points p ∈ self, q ∈ other as the
-    /// same floating-point expression evaluates it (rounding is monotone).
+    /// same floating-point expression evaluates it (rounding is monotone: for p_k ≤
+    /// self.hi_k < other.lo_k ≤ q_k the rounded other.lo_k − self.hi_k is at most the
+    /// rounded q_k − p_k, squares and sums of larger non-negative terms are not smaller).
+    ///
+    /// The gap on an axis is max(other.lo − self.hi, self.lo − other.hi, 0), branch-free:
+    /// when the boxes are apart on the axis exactly one difference is positive (the sign
+    /// of a rounded difference is exact), otherwise both are ≤ 0 and the gap is 0.
     #[inline]
     pub fn gap_sq(&self, other: &Self) -> f64 {
         let mut s = 0.0;
         for k in 0..D {
-            let g = if other.lo[k] > self.hi[k] {
-                other.lo[k] - self.hi[k]
-            } else if self.lo[k] > other.hi[k] {
-                self.lo[k] - other.hi[k]
-            } else {
-                0.0
-            };
+            let g = max0(other.lo[k] - self.hi[k], self.lo[k] - other.hi[k]);
             s += g * g;
         }
         s
     }
 
-    /// Squared distance from a point to the box, with the same guarantee as `gap_sq`.
+    /// Squared distance from a point to the box, with the same guarantee as `gap_sq`
+    /// (the gap on an axis is max(lo − p, p − hi, 0), the search's vectorised box test
+    /// evaluates the same expression).
     #[inline]
     pub fn point_gap_sq(&self, p: &[f64; D]) -> f64 {
         let mut s = 0.0;
         for k in 0..D {
-            let g = if p[k] < self.lo[k] {
-                self.lo[k] - p[k]
-            } else if p[k] > self.hi[k] {
-                p[k] - self.hi[k]
-            } else {
-                0.0
-            };
+            let g = max0(self.lo[k] - p[k], p[k] - self.hi[k]);
             s += g * g;
         }
         s
@@ -126,6 +131,9 @@ pub struct KdTree<const D: usize> {
     /// from the first leaf), axis k, point j is at `(l * D + k) * leaf_cap + j`; slots past
     /// the leaf's points hold +∞, so that no distance to them is below any radius.
     pub leaf_coords: Vec<f64>,
+    /// The input indices of the points of every leaf, same slots as `leaf_coords` (leaf
+    /// l, point j at `l * leaf_cap + j`; padding u32::MAX).
+    pub leaf_ids: Vec<u32>,
 }
 
 impl<const D: usize> KdTree<D> {
@@ -163,17 +171,22 @@ impl<const D: usize> KdTree<D> {
             bounds[k] = Bounds::union(&bounds[2 * k + 1], &bounds[2 * k + 2]);
         }
         let leaf_cap = n.div_ceil(1 << depth).div_ceil(LANES).max(1) * LANES;
-        let mut leaf_coords = vec![0.0; (1usize << depth) * D * leaf_cap];
+        let n_leaves = 1usize << depth;
+        let mut leaf_coords = vec![0.0; n_leaves * D * leaf_cap];
+        let mut leaf_ids = vec![0u32; n_leaves * leaf_cap];
         leaf_coords
             .par_chunks_mut(D * leaf_cap)
+            .zip(leaf_ids.par_chunks_mut(leaf_cap))
             .zip(ranges[first_leaf..].par_iter())
-            .for_each(|(block, &(s, e))| {
+            .for_each(|((block, ids), &(s, e))| {
                 for (k, lane) in block.chunks_mut(leaf_cap).enumerate() {
                     for (dst, p) in lane.iter_mut().zip(&points[s..e]) {
                         *dst = p[k];
                     }
                     lane[e - s..].fill(f64::INFINITY);
                 }
+                ids[..e - s].copy_from_slice(&perm[s..e]);
+                ids[e - s..].fill(u32::MAX);
             });
         Self {
             points,
@@ -183,6 +196,7 @@ impl<const D: usize> KdTree<D> {
             ranges,
             leaf_cap,
             leaf_coords,
+            leaf_ids,
         }
     }
 
@@ -191,6 +205,43 @@ impl<const D: usize> KdTree<D> {
     pub fn leaf_block(&self, l: usize) -> &[f64] {
         let size = D * self.leaf_cap;
         &self.leaf_coords[l * size..(l + 1) * size]
+    }
+
+    /// For every leaf under node `q` (in order), the leaves (counted from the first
+    /// leaf, increasing) whose box lies closer than √radius_sq to its box: a dual-tree
+    /// traversal, which shares the pruning of the upper levels among the leaves of q.
+    /// `out` is resized to the number of leaves under q.
+    pub fn near_leaves_under(&self, q: usize, radius_sq: f64, out: &mut Vec<Vec<u32>>) {
+        let first = node_depth(q);
+        let count = 1usize << (self.depth - first);
+        out.resize_with(count, Vec::new);
+        for v in out.iter_mut() {
+            v.clear();
+        }
+        // the leftmost leaf under q, counted from the first leaf
+        let base = (q + 1) * count - 1 - self.first_leaf();
+        self.dual(q, 0, radius_sq, base, out);
+    }
+
+    fn dual(&self, q: usize, r: usize, radius_sq: f64, base: usize, out: &mut [Vec<u32>]) {
+        if self.bounds[q].gap_sq(&self.bounds[r]) >= radius_sq {
+            return;
+        }
+        let first_leaf = self.first_leaf();
+        let (dq, dr) = (node_depth(q), node_depth(r));
+        if dr < dq {
+            // r is the larger node: open it (left first, so lists come out increasing)
+            self.dual(q, 2 * r + 1, radius_sq, base, out);
+            self.dual(q, 2 * r + 2, radius_sq, base, out);
+        } else if q >= first_leaf {
+            // both are leaves (same depth)
+            out[q - first_leaf - base].push((r - first_leaf) as u32);
+        } else {
+            for qc in [2 * q + 1, 2 * q + 2] {
+                self.dual(qc, 2 * r + 1, radius_sq, base, out);
+                self.dual(qc, 2 * r + 2, radius_sq, base, out);
+            }
+        }
     }
 
     /// Index of the first leaf in the implicit layout.
@@ -226,19 +277,50 @@ impl<const D: usize> KdTree<D> {
     }
 }
 
+/// max(a, b, 0) for non-NaN a, b, as `maxsd` computes it (the sign of a zero result is
+/// irrelevant: it is squared).
+#[inline(always)]
+fn max0(a: f64, b: f64) -> f64 {
+    let m = if a > b { a } else { b };
+    if m > 0.0 {
+        m
+    } else {
+        0.0
+    }
+}
+
+/// Depth of node k in the implicit layout (root 0).
+#[inline]
+fn node_depth(k: usize) -> u32 {
+    (k + 1).ilog2()
+}
+
 /// Recursively partitions `items` at the middle along the widest axis, `levels` times.
+/// The widest axis is judged on a strided sample of at most about 256 points (any
+/// deterministic choice of axis is correct; this one is nearly as good as the full
+/// extent and saves a pass over the points per level).
 fn split<const D: usize>(items: &mut [([f64; D], u32)], levels: u32) {
     if levels == 0 || items.len() < 2 {
         return;
     }
-    let bounds = items.iter().fold(Bounds::empty(), |mut b, (p, _)| {
-        b.include(p);
-        b
-    });
+    let step = (items.len() / 256).max(1);
+    let bounds = items
+        .iter()
+        .step_by(step)
+        .fold(Bounds::empty(), |mut b, (p, _)| {
+            b.include(p);
+            b
+        });
     let axis = bounds.widest_axis();
     let mid = items.len() / 2;
+    // `is_less` is `<` on the coordinate (finite): a strict weak order; ties land on
+    // either side, deterministically
     items.select_nth_unstable_by(mid, |a, b| {
-        a.0[axis].total_cmp(&b.0[axis]).then(a.1.cmp(&b.1))
+        if a.0[axis] < b.0[axis] {
+            std::cmp::Ordering::Less
+        } else {
+            std::cmp::Ordering::Greater
+        }
     });
     let (left, right) = items.split_at_mut(mid);
     if left.len() > 4096 {

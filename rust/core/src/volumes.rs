@@ -24,13 +24,13 @@ pub fn shepard_volumes<const D: usize>(
                 .sum::<f64>()
         })
         .collect();
-    if let Some(i) = density.iter().position(|&s| !(s > 0.0)) {
+    if let Some(i) = density.iter().position(|&s| s.is_nan() || s <= 0.0) {
         return Err(CoreError::DegenerateNodes {
             operator: "shepard volumes",
             nodes: density
                 .iter()
                 .enumerate()
-                .filter(|(_, &s)| !(s > 0.0))
+                .filter(|(_, &s)| s.is_nan() || s <= 0.0)
                 .map(|(k, _)| k)
                 .collect(),
             first: i,
@@ -41,4 +41,20 @@ pub fn shepard_volumes<const D: usize>(
         });
     }
     Ok(density.into_par_iter().map(|s| 1.0 / s).collect())
+}
+
+/// The smallest distance between two distinct nodes of the neighbour lists
+/// (+∞ when no node has another neighbour).
+pub fn min_pair_distance<const D: usize>(points: &[[f64; D]], nbrs: CsrRef<'_>) -> f64 {
+    (0..points.len())
+        .into_par_iter()
+        .map(|i| {
+            nbrs.row(i)
+                .iter()
+                .filter(|&&j| j as usize != i)
+                .map(|&j| dist_sq(&points[i], &points[j as usize]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .reduce(|| f64::INFINITY, f64::min)
+        .sqrt()
 }

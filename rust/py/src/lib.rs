@@ -295,24 +295,7 @@ fn defect_from_positions<'py>(
     let k = kernel_of(py, kernel, h, dim)?;
     let family = family_of(py, gradient)?;
     let s = slice(py, "surface", &surface)?;
-    let given: Option<PyReadonlyArray1<'py, f64>> = match &volumes {
-        None => None,
-        Some(obj) if obj.is_instance_of::<PyString>() => {
-            let name: String = obj.extract()?;
-            if name != "shepard" {
-                return Err(to_py(
-                    py,
-                    CoreError::UnknownName {
-                        what: "volumes",
-                        given: name,
-                        expected: "shepard, or an array of volumes",
-                    },
-                ));
-            }
-            None
-        }
-        Some(obj) => Some(obj.extract()?),
-    };
+    let given = volumes_arg(py, &volumes)?;
     let vols = match &given {
         None => Volumes::Shepard,
         Some(v) => Volumes::Given(slice(py, "volumes", v)?),
@@ -377,6 +360,121 @@ fn corrected_coefficients<'py>(
     rows(py, out, dim)
 }
 
+fn volumes_arg<'py>(
+    py: Python<'py>,
+    volumes: &Option<Bound<'py, PyAny>>,
+) -> PyResult<Option<PyReadonlyArray1<'py, f64>>> {
+    match volumes {
+        None => Ok(None),
+        Some(obj) if obj.is_instance_of::<PyString>() => {
+            let name: String = obj.extract()?;
+            if name != "shepard" {
+                return Err(to_py(
+                    py,
+                    CoreError::UnknownName {
+                        what: "volumes",
+                        given: name,
+                        expected: "shepard, or an array of volumes",
+                    },
+                ));
+            }
+            Ok(None)
+        }
+        Some(obj) => Ok(Some(obj.extract()?)),
+    }
+}
+
+/// cloud_state(points, surface, kernel, h, gradient, volumes="shepard", max_condition)
+/// -> (∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes).
+#[pyfunction]
+#[pyo3(signature = (points, surface, kernel, h, gradient, volumes = None, max_condition = DEFAULT_MAX_CONDITION))]
+#[allow(clippy::too_many_arguments)]
+fn cloud_state<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    surface: PyReadonlyArray2<'py, f64>,
+    kernel: &str,
+    h: f64,
+    gradient: &str,
+    volumes: Option<Bound<'py, PyAny>>,
+    max_condition: f64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let family = family_of(py, gradient)?;
+    let s = slice(py, "surface", &surface)?;
+    let given = volumes_arg(py, &volumes)?;
+    let vols = match &given {
+        None => Volumes::Shepard,
+        Some(v) => Volumes::Given(slice(py, "volumes", v)?),
+    };
+    let state = py
+        .detach(|| api::cloud_state(pts, dim, s, &k, family, vols, max_condition))
+        .map_err(|e| to_py(py, e))?;
+    Ok((
+        rows(py, state.defect, dim)?,
+        PyArray1::from_vec(py, state.volumes),
+        state.min_pair_distance,
+    ))
+}
+
+/// wall_distances(points, facets (F, d, d), probe) -> min(distance to the facets, probe).
+#[pyfunction]
+fn wall_distances<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    facets: PyReadonlyArray3<'py, f64>,
+    probe: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let f = slice(py, "facets", &facets)?;
+    let d = py
+        .detach(|| api::wall_distances(pts, dim, f, probe))
+        .map_err(|e| to_py(py, e))?;
+    Ok(PyArray1::from_vec(py, d))
+}
+
+/// capped_move(points, movable, proposed, spacing, facets, wall_distance, max_move,
+/// min_gap, probe) -> (new points, new wall distances, (max displacement, capped, held back)).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn capped_move<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    movable: PyReadonlyArray1<'py, bool>,
+    proposed: PyReadonlyArray2<'py, f64>,
+    spacing: PyReadonlyArray1<'py, f64>,
+    facets: PyReadonlyArray3<'py, f64>,
+    wall_distance: PyReadonlyArray1<'py, f64>,
+    max_move: f64,
+    min_gap: f64,
+    probe: f64,
+) -> PyResult<(
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    (f64, usize, usize),
+)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let m = slice(py, "movable", &movable)?;
+    let p = slice(py, "proposed", &proposed)?;
+    let s = slice(py, "spacing", &spacing)?;
+    let f = slice(py, "facets", &facets)?;
+    let w = slice(py, "wall_distance", &wall_distance)?;
+    let rules = compatcloud_core::adapt::MoveRules {
+        max_move,
+        min_gap,
+        probe,
+    };
+    let (y, d, stats) = py
+        .detach(|| api::capped_move(pts, dim, m, p, s, f, w, rules))
+        .map_err(|e| to_py(py, e))?;
+    Ok((
+        rows(py, y, dim)?,
+        PyArray1::from_vec(py, d),
+        (stats.max_displacement, stats.capped, stats.held_back),
+    ))
+}
+
 /// The extension module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -390,6 +488,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(defect_from_positions, m)?)?;
     m.add_function(wrap_pyfunction!(correction_normal_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(corrected_coefficients, m)?)?;
+    m.add_function(wrap_pyfunction!(cloud_state, m)?)?;
+    m.add_function(wrap_pyfunction!(wall_distances, m)?)?;
+    m.add_function(wrap_pyfunction!(capped_move, m)?)?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

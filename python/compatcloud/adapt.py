@@ -1,0 +1,287 @@
+"""Approximate compatibility by moving the nodes (SPEC §7): no global system.
+
+The interior nodes follow the defect of a gradient's dual until ‖∇*1‖ ≤ tol:
+
+* ``method="flow"`` — the first-order ALE flow dx_i/dt = −γ V_i ∇*_i 1 (a gradient
+  descent of V_tot for SPH with uniform volumes, an ascent of Σ V_k for Adami's form
+  with Shepard volumes: both push nodes away from crowded regions);
+* ``method="damped"`` — the background-pressure dynamics dv_i/dt = −α v_i − γ V_i ∇*_i 1,
+  dx_i/dt = v_i.
+
+The explicit flow is diffusion-like and blows up when its step is too large, so the
+step is controlled: every displacement is capped at ``max_move`` times the local
+spacing s_i = V_i^(1/d); a step that increases ‖∇*1‖ (or brings two nodes closer than
+``pair_gap``·dx) is rejected and dt halved, an accepted one lets dt grow by 25 %.
+Boundary nodes stay fixed; interior nodes never leave the domain and never come closer
+than ``min_gap``·dx to its boundary facets (see ``rust/core/src/adapt.rs``).
+All per-iteration work — neighbours, volumes, B_i, ∇*1, the move — runs in the Rust core.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import NamedTuple
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import _core
+from .cloud import Cloud
+from .errors import InputError
+from .kernels import DEFAULT_KERNEL, check_kernel
+from .norms import interior_rms
+from .operators import (
+    DEFAULT_HFAC,
+    DEFAULT_MAX_CONDITION,
+    check_gradient,
+    check_hfac,
+    uniform_volumes,
+)
+
+__all__ = ["ADAPT_METHODS", "AdaptResult", "adapt"]
+
+ADAPT_METHODS = ("flow", "damped")
+
+_GROW, _SHRINK = 1.1, 0.5
+_SLACK = 0.01  # an accepted step may raise ‖∇*1‖ by 1 % (the flow is no exact descent)
+
+
+class AdaptResult(NamedTuple):
+    """The adapted cloud and how it got there.
+
+    ``history``: one dict per iteration with ``iteration``, ``defect_norm`` (after the
+    iteration), ``max_move`` (largest displacement, in units of dx), ``dt`` (the step
+    tried), ``accepted``. ``reason``: "tolerance", "iterations" or "stagnation".
+    ``initial_norm``/``defect_norm``: ‖∇*1‖ before and after.
+    """
+
+    cloud: Cloud
+    history: list
+    reason: str
+    initial_norm: float
+    defect_norm: float
+    iterations: int
+    seconds: float
+
+
+class _State(NamedTuple):
+    points: np.ndarray
+    defect: np.ndarray
+    volumes: np.ndarray
+    norm: float
+    min_pair: float
+
+
+def _positive(value, argument: str) -> float:
+    number = float(value)
+    if not np.isfinite(number) or number <= 0.0:
+        raise InputError(f"{argument} must be positive and finite, got {value}", argument=argument)
+    return number
+
+
+def _facet_vertices(cloud: Cloud) -> np.ndarray:
+    if cloud.facets is None:
+        raise InputError(
+            "the cloud has no boundary facets, so its interior nodes cannot be kept inside: "
+            "build it with a generator or pass facets= to Cloud",
+            argument="cloud",
+        )
+    return np.ascontiguousarray(cloud.points[cloud.facets])
+
+
+def _separate_duplicates(points: np.ndarray, movable: np.ndarray, dx: float) -> int:
+    """Nudges interior nodes that coincide with another node by 10⁻³ dx (seeded)."""
+    _, first, counts = np.unique(points, axis=0, return_index=True, return_counts=True)
+    duplicate = np.ones(points.shape[0], bool)
+    duplicate[first] = False
+    moved = np.flatnonzero(duplicate & movable)
+    if moved.size:
+        direction = np.random.default_rng(0).standard_normal((moved.size, points.shape[1]))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        points[moved] += 1e-3 * dx * direction
+    return int(moved.size)
+
+
+def adapt(
+    cloud: Cloud,
+    *,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes: str = "shepard",
+    method: str = "flow",
+    tol: float = 1.0,
+    max_iter: int = 500,
+    gamma: float = 1.0,
+    dt: float | None = None,
+    alpha: float | None = None,
+    max_move: float = 0.2,
+    min_gap: float = 0.25,
+    pair_gap: float = 0.1,
+    patience: int = 50,
+    progress: bool | None = None,
+    max_condition: float = DEFAULT_MAX_CONDITION,
+) -> AdaptResult:
+    """Moves the interior nodes of ``cloud`` until ‖∇*1‖ ≤ ``tol`` (SPEC §7).
+
+    ``gradient``, ``kernel``, ``hfac``, ``volumes`` ("shepard" or "uniform"): the
+    operator whose dual defect is driven to zero. ``method``: "flow" or "damped".
+    ``gamma``: the rate γ; ``dt``: the first step (default 0.1 h²/(γ V̄), the explicit
+    limit of the flow); ``alpha``: damping of "damped" (default 1/(4 dt)).
+    ``max_move``: cap of a displacement per iteration, as a fraction of the local
+    spacing; ``min_gap``: smallest distance to the boundary facets, in dx; ``pair_gap``:
+    smallest distance between two nodes, in dx. Stops at ``tol``, after ``max_iter``
+    iterations, or after ``patience`` iterations without a new best ‖∇*1‖ (stagnation,
+    which includes a step that shrank to nothing); the last two warn.
+    ``progress``: a progress bar on stderr (None: only on a terminal).
+    """
+    if not isinstance(cloud, Cloud):
+        raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
+    gradient = check_gradient(gradient)
+    kernel = check_kernel(kernel)
+    h = check_hfac(hfac) * cloud.dx
+    if method not in ADAPT_METHODS:
+        raise InputError(
+            f"unknown method {method!r}; expected one of {', '.join(ADAPT_METHODS)}",
+            argument="method",
+        )
+    if volumes not in ("shepard", "uniform"):
+        raise InputError(
+            f"volumes must be 'shepard' or 'uniform', got {volumes!r}", argument="volumes"
+        )
+    tol = float(tol)
+    if not tol >= 0.0:
+        raise InputError(f"tol must be non-negative, got {tol}", argument="tol")
+    gamma = _positive(gamma, "gamma")
+    for name, value in (("max_move", max_move), ("min_gap", min_gap), ("pair_gap", pair_gap)):
+        _positive(value, name)
+    if int(max_iter) < 0 or int(patience) < 1:
+        raise InputError("max_iter must be ≥ 0 and patience ≥ 1", argument="max_iter")
+
+    start = time.perf_counter()
+    movable = np.ascontiguousarray(cloud.interior)
+    facets = _facet_vertices(cloud)
+    given = uniform_volumes(cloud) if volumes == "uniform" else "shepard"
+    points = np.array(cloud.points)
+    nudged = _separate_duplicates(points, movable, cloud.dx)
+    probe = (min_gap + 4.0 * max_move) * cloud.dx * 2.0
+    wall = _core.wall_distances(points, facets, probe)
+
+    def evaluate(x: np.ndarray) -> _State:
+        g, v, closest = _core.cloud_state(
+            x, cloud.surface, kernel, h, gradient, given, max_condition
+        )
+        return _State(x, g, v, interior_rms(g, v, cloud.interior), closest)
+
+    state = evaluate(points)
+    initial = state.norm
+    dt0 = 0.1 * h**2 / (gamma * float(np.mean(state.volumes)))
+    step = dt0 if dt is None else _positive(dt, "dt")
+    damping = (
+        None
+        if method == "flow"
+        else (1.0 / (4.0 * step) if alpha is None else _positive(alpha, "alpha"))
+    )
+    velocity = np.zeros_like(points)
+    history, best, since_best = [], state.norm, 0
+    best_state, best_wall = state, wall
+    reason = "iterations"
+    bar = tqdm(
+        total=int(max_iter),
+        desc="adapt",
+        unit="it",
+        disable=None if progress is None else not progress,
+    )
+    iteration = 0
+    for iteration in range(1, int(max_iter) + 1):
+        if state.norm <= tol:
+            iteration -= 1
+            reason = "tolerance"
+            break
+        push = -gamma * state.volumes[:, None] * state.defect
+        if damping is None:
+            proposed = step * push
+        else:
+            trial_velocity = (velocity + step * push) / (1.0 + damping * step)
+            proposed = step * trial_velocity
+        spacing = state.volumes ** (1.0 / cloud.dim)
+        moved, moved_wall, (largest, _, _) = _core.capped_move(
+            state.points,
+            movable,
+            np.ascontiguousarray(proposed),
+            spacing,
+            facets,
+            wall,
+            max_move,
+            min_gap * cloud.dx,
+            probe,
+        )
+        trial = evaluate(moved)
+        pair_floor = min(pair_gap * cloud.dx, state.min_pair)
+        accepted = bool(
+            np.isfinite(trial.norm)
+            and trial.norm <= state.norm * (1.0 + _SLACK)
+            and trial.min_pair >= pair_floor
+        )
+        history.append(
+            {
+                "iteration": iteration,
+                "defect_norm": trial.norm if accepted else state.norm,
+                "max_move": largest / cloud.dx,
+                "dt": step,
+                "accepted": accepted,
+            }
+        )
+        if accepted:
+            if damping is not None:
+                velocity = (moved - state.points) / step
+            if trial.norm <= state.norm:
+                step *= _GROW
+            state, wall = trial, moved_wall
+            if state.norm < best_state.norm:
+                best_state, best_wall = state, wall
+        else:
+            velocity[:] = 0.0
+            step *= _SHRINK
+        if state.norm < best * (1.0 - 1e-3):
+            best, since_best = state.norm, 0
+        else:
+            since_best += 1
+        bar.update(1)
+        bar.set_postfix_str(f"‖∇*1‖={state.norm:.3g}")
+        if since_best >= patience or step < 1e-12 * dt0:
+            reason = "stagnation"
+            break
+    else:
+        if state.norm <= tol:
+            reason = "tolerance"
+    bar.close()
+    state = best_state  # the flow is not monotone: keep the best cloud seen
+    if reason != "tolerance":
+        warnings.warn(
+            f"adaptation stopped ({reason}) after {iteration} iterations at ‖∇*1‖ = "
+            f"{state.norm:.4g} > tol = {tol:g} (from {initial:.4g})",
+            stacklevel=2,
+        )
+    if nudged:
+        history.insert(
+            0,
+            {
+                "iteration": 0,
+                "defect_norm": initial,
+                "max_move": 1e-3,
+                "dt": 0.0,
+                "accepted": True,
+                "separated_duplicates": nudged,
+            },
+        )
+    return AdaptResult(
+        cloud=cloud.with_points(state.points),
+        history=history,
+        reason=reason,
+        initial_norm=initial,
+        defect_norm=state.norm,
+        iterations=iteration,
+        seconds=time.perf_counter() - start,
+    )

@@ -1,0 +1,231 @@
+//! The discretised boundary ∂Ω_h as facets (segments in 2D, triangles in 3D) and the
+//! distance from a point to it, for keeping moving nodes inside the domain.
+//!
+//! The facets sit in a kd-tree over their centroids; a distance query looks only at the
+//! facets whose centroid lies within `cap + reach` of the point (`reach` is the largest
+//! centroid-to-vertex distance), and reports `cap` when none is closer: the returned
+//! value is min(distance, cap), a lower bound that is exact below the cap.
+
+use crate::tree::{Bounds, KdTree};
+
+/// Facets with `D` vertices each, and the tree of their centroids.
+pub struct Walls<const D: usize> {
+    facets: Vec<[[f64; D]; D]>,
+    tree: KdTree<D>,
+    reach: f64,
+}
+
+impl<const D: usize> Walls<D> {
+    /// Walls from facets given by their vertices.
+    pub fn new(facets: Vec<[[f64; D]; D]>) -> Self {
+        let centroids: Vec<[f64; D]> = facets.iter().map(centroid).collect();
+        let reach = facets
+            .iter()
+            .zip(&centroids)
+            .flat_map(|(f, c)| {
+                f.iter()
+                    .map(move |v| crate::neighbours::dist_sq(v, c).sqrt())
+            })
+            .fold(0.0, f64::max);
+        let tree = KdTree::build(&centroids);
+        // facets in tree order, so that a leaf's range indexes them directly
+        let facets = tree.perm.iter().map(|&k| facets[k as usize]).collect();
+        Self {
+            facets,
+            tree,
+            reach,
+        }
+    }
+
+    /// Number of facets.
+    pub fn len(&self) -> usize {
+        self.facets.len()
+    }
+
+    /// True when there is no facet.
+    pub fn is_empty(&self) -> bool {
+        self.facets.is_empty()
+    }
+
+    /// min(distance from `x` to the nearest facet, `cap`).
+    pub fn distance_capped(&self, x: &[f64; D], cap: f64) -> f64 {
+        if self.facets.is_empty() {
+            return cap;
+        }
+        let radius = cap + self.reach;
+        let mut leaves = Vec::new();
+        self.tree
+            .leaves_near(&Bounds { lo: *x, hi: *x }, radius * radius, &mut leaves);
+        let mut best_sq = cap * cap;
+        for leaf in leaves {
+            let (s, e) = self.tree.ranges[leaf];
+            for f in &self.facets[s..e] {
+                best_sq = best_sq.min(facet_dist_sq(x, f));
+            }
+        }
+        best_sq.sqrt()
+    }
+}
+
+fn centroid<const D: usize>(f: &[[f64; D]; D]) -> [f64; D] {
+    let mut c = [0.0; D];
+    for v in f {
+        for k in 0..D {
+            c[k] += v[k] / D as f64;
+        }
+    }
+    c
+}
+
+fn sub<const D: usize>(a: &[f64; D], b: &[f64; D]) -> [f64; D] {
+    let mut r = [0.0; D];
+    for k in 0..D {
+        r[k] = a[k] - b[k];
+    }
+    r
+}
+
+fn dot<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
+    (0..D).map(|k| a[k] * b[k]).sum()
+}
+
+/// Squared distance from x to a segment (D = 2) or a triangle (D = 3).
+fn facet_dist_sq<const D: usize>(x: &[f64; D], f: &[[f64; D]; D]) -> f64 {
+    if D == 2 {
+        segment_dist_sq(x, &f[0], &f[1])
+    } else {
+        triangle_dist_sq(x, &f[0], &f[1], &f[2])
+    }
+}
+
+fn segment_dist_sq<const D: usize>(x: &[f64; D], a: &[f64; D], b: &[f64; D]) -> f64 {
+    let ab = sub(b, a);
+    let ax = sub(x, a);
+    let len_sq = dot(&ab, &ab);
+    let t = if len_sq > 0.0 {
+        (dot(&ax, &ab) / len_sq).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut s = 0.0;
+    for k in 0..D {
+        let d = ax[k] - t * ab[k];
+        s += d * d;
+    }
+    s
+}
+
+/// Closest point on a triangle (Ericson, Real-Time Collision Detection, §5.1.5).
+fn triangle_dist_sq<const D: usize>(p: &[f64; D], a: &[f64; D], b: &[f64; D], c: &[f64; D]) -> f64 {
+    let ab = sub(b, a);
+    let ac = sub(c, a);
+    let ap = sub(p, a);
+    let d1 = dot(&ab, &ap);
+    let d2 = dot(&ac, &ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return dot(&ap, &ap);
+    }
+    let bp = sub(p, b);
+    let d3 = dot(&ab, &bp);
+    let d4 = dot(&ac, &bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return dot(&bp, &bp);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return segment_dist_sq(p, a, b);
+    }
+    let cp = sub(p, c);
+    let d5 = dot(&ab, &cp);
+    let d6 = dot(&ac, &cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return dot(&cp, &cp);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return segment_dist_sq(p, a, c);
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return segment_dist_sq(p, b, c);
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let v = vb * denom;
+    let w = vc * denom;
+    let mut s = 0.0;
+    for k in 0..D {
+        let q = a[k] + ab[k] * v + ac[k] * w;
+        s += (p[k] - q) * (p[k] - q);
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::Lcg;
+
+    #[test]
+    fn square_walls_give_the_distance_to_the_sides() {
+        let corners = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let mut facets = Vec::new();
+        for k in 0..4 {
+            // split every side in 10 segments
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            for s in 0..10 {
+                let t0 = s as f64 / 10.0;
+                let t1 = (s + 1) as f64 / 10.0;
+                facets.push([
+                    [a[0] + t0 * (b[0] - a[0]), a[1] + t0 * (b[1] - a[1])],
+                    [a[0] + t1 * (b[0] - a[0]), a[1] + t1 * (b[1] - a[1])],
+                ]);
+            }
+        }
+        let walls = Walls::new(facets);
+        let mut rng = Lcg::new(5);
+        for _ in 0..500 {
+            let x = [rng.uniform(), rng.uniform()];
+            let exact = x[0].min(x[1]).min(1.0 - x[0]).min(1.0 - x[1]);
+            assert!((walls.distance_capped(&x, 10.0) - exact).abs() < 1e-14);
+            assert!((walls.distance_capped(&x, 0.05) - exact.min(0.05)).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn triangle_distance_matches_sampling() {
+        let mut rng = Lcg::new(9);
+        for _ in 0..200 {
+            let t: [[f64; 3]; 3] = [
+                [rng.uniform(), rng.uniform(), rng.uniform()],
+                [rng.uniform(), rng.uniform(), rng.uniform()],
+                [rng.uniform(), rng.uniform(), rng.uniform()],
+            ];
+            let p = [
+                2.0 * rng.uniform() - 0.5,
+                2.0 * rng.uniform() - 0.5,
+                2.0 * rng.uniform() - 0.5,
+            ];
+            let exact = triangle_dist_sq(&p, &t[0], &t[1], &t[2]).sqrt();
+            // brute force over barycentric samples: never below the exact distance, and close
+            let mut best = f64::INFINITY;
+            let m = 120;
+            for i in 0..=m {
+                for j in 0..=(m - i) {
+                    let (u, v) = (i as f64 / m as f64, j as f64 / m as f64);
+                    let q: Vec<f64> = (0..3)
+                        .map(|k| t[0][k] + u * (t[1][k] - t[0][k]) + v * (t[2][k] - t[0][k]))
+                        .collect();
+                    best = best.min(
+                        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+                            .sqrt(),
+                    );
+                }
+            }
+            assert!(best >= exact - 1e-12, "sampled {best} below exact {exact}");
+            assert!(
+                best - exact < 0.02,
+                "sampled {best} far above exact {exact}"
+            );
+        }
+    }
+}
