@@ -185,7 +185,7 @@ def adapt(
     )
     velocity = np.zeros_like(points)
     history, best, since_best = [], state.norm, 0
-    best_state, best_wall = state, wall
+    best_state = state
     reason = "iterations"
     bar = tqdm(
         total=int(max_iter),
@@ -240,7 +240,7 @@ def adapt(
                 step *= _GROW
             state, wall = trial, moved_wall
             if state.norm < best_state.norm:
-                best_state, best_wall = state, wall
+                best_state = state
         else:
             velocity[:] = 0.0
             step *= _SHRINK
