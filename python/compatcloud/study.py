@@ -1,37 +1,73 @@
-"""Convergence studies: the talk's diffusion case over a list of resolutions.
+"""Convergence studies and the speed/accuracy trade-off on the talk's diffusion case.
 
 :func:`diffusion_study` is what ``compatcloud diffusion`` runs and what the tests call;
-it returns plain data (lists and dicts of numbers and strings) ready for JSON.
+:func:`tradeoff_study` is ``compatcloud tradeoff``. Both return plain data (lists and
+dicts of numbers and strings) ready for JSON.
+
+Methods (how the operators are made compatible before the solve):
+
+* ``uncorrected`` — the gradient as it is;
+* ``corrected`` — the global least-norm correction (exact compatibility, one sparse SPD
+  system; :func:`compatcloud.correct`);
+* ``adapted`` — the nodes moved until ‖∇*1‖ ≤ tol (no global system;
+  :func:`compatcloud.adapt`).
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from . import clouds
+from .adapt import adapt
+from .correction import correct
 from .diffusion import diffusion_matrix, fitted_order, solve_diffusion, talk_case
 from .errors import InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
 
-__all__ = ["DEFAULT_NS", "METHODS", "diffusion_run", "diffusion_study"]
+__all__ = [
+    "DEFAULT_NS",
+    "DEFAULT_TOLERANCES",
+    "METHODS",
+    "diffusion_run",
+    "diffusion_study",
+    "tradeoff_study",
+]
 
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
 
-METHODS = ("uncorrected",)
-"""The ways to treat the operators before the solve (later: corrected, adapted)."""
+DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
+"""Default adaptation targets of the trade-off sweep."""
+
+METHODS = ("uncorrected", "corrected", "adapted")
+"""The ways to treat the operators before the solve."""
 
 
 def _operator_seconds(timings: dict[str, float]) -> float:
     return sum(
         timings.get(k, 0.0) for k in ("volumes", "node_matrices", "coefficients", "assembly")
     )
+
+
+def check_methods(methods: Sequence[str]) -> list[str]:
+    """The methods as a list, or InputError naming the unknown one."""
+    methods = list(methods)
+    for method in methods:
+        if method not in METHODS:
+            raise InputError(
+                f"unknown method {method!r}; expected one of {', '.join(METHODS)}",
+                argument="method",
+            )
+    if not methods:
+        raise InputError("at least one method is needed", argument="method")
+    return methods
 
 
 def diffusion_run(
@@ -45,25 +81,59 @@ def diffusion_run(
     interior: str = "halton",
     seed: int | None = None,
     solver: str = "auto",
+    tol: float = 1.0,
+    adapt_options: dict | None = None,
 ) -> dict:
-    """One resolution of the talk's case on the unit square; returns the run record."""
-    if method not in METHODS:
-        raise InputError(
-            f"unknown method {method!r}; expected one of {', '.join(METHODS)}", argument="method"
-        )
+    """One resolution of the talk's case on the unit square; returns the run record.
+
+    ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
+    defect, correction or adaptation, solve. For ``adapted``, ``tol`` is the target
+    ‖∇*1‖ and ``adapt_options`` go to :func:`compatcloud.adapt`.
+    """
+    check_methods([method])
     case = talk_case()
     start = time.perf_counter()
     cloud = clouds.unit_square(n, interior=interior, seed=seed)
     seconds = {"cloud": time.perf_counter() - start}
+    record = {}
+    if method == "adapted":
+        start = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the reason is recorded instead
+            result = adapt(
+                cloud,
+                gradient=gradient,
+                kernel=kernel,
+                hfac=hfac,
+                volumes=volumes,
+                tol=tol,
+                progress=False,
+                **(adapt_options or {}),
+            )
+        seconds["adaptation"] = time.perf_counter() - start
+        record.update(
+            tol=tol,
+            adapt_reason=result.reason,
+            adapt_iterations=result.iterations,
+            defect_before=result.initial_norm,
+        )
+        cloud = result.cloud
     ops = Operators(cloud, gradient, kernel, hfac, volumes)
     defect_norm = ops.defect_norm()
-    start = time.perf_counter()
-    k = diffusion_matrix(ops)
-    u = solve_diffusion(ops, case.source, case.exact, solver=solver, matrix=k)
-    seconds["solve"] = time.perf_counter() - start
     seconds["neighbours"] = ops.timings["neighbours"]
-    seconds["operators"] = _operator_seconds(ops.timings)
     seconds["defect"] = ops.timings["defect"]
+    if method == "corrected":
+        start = time.perf_counter()
+        ops, report = correct(ops, return_report=True)
+        seconds["correction"] = time.perf_counter() - start
+        record.update(defect_before=defect_norm, correction_residual=report.residual)
+        defect_norm = report.defect_after
+    elif method == "uncorrected":
+        record.update(defect_before=defect_norm)
+    start = time.perf_counter()
+    u = solve_diffusion(ops, case.source, case.exact, solver=solver, matrix=diffusion_matrix(ops))
+    seconds["solve"] = time.perf_counter() - start
+    seconds["operators"] = _operator_seconds(ops.timings)
     error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
     return {
         "method": method,
@@ -78,6 +148,8 @@ def diffusion_run(
         "defect_norm": defect_norm,
         "error": error,
         "seconds": seconds,
+        "total_seconds": sum(seconds.values()),
+        **record,
     }
 
 
@@ -90,6 +162,24 @@ def _check_ns(ns: Sequence[int]) -> list[int]:
     return values
 
 
+def _run_all(jobs: list[dict], desc: str, progress: bool | None) -> list[dict]:
+    runs = []
+    disable = None if progress is None else not progress
+    with tqdm(jobs, desc=desc, unit="run", disable=disable) as bar:
+        for job in bar:
+            bar.set_postfix_str(f"{job['method']} n={job['n']}")
+            runs.append(diffusion_run(**job))
+    return runs
+
+
+def _orders(runs: list[dict], key: str, group) -> dict:
+    orders = {}
+    for label in dict.fromkeys(group(r) for r in runs):
+        mine = [r for r in runs if group(r) == label]
+        orders[label] = fitted_order([r["h"] for r in mine], [r[key] for r in mine])
+    return orders
+
+
 def diffusion_study(
     ns: Sequence[int] = DEFAULT_NS,
     *,
@@ -100,48 +190,138 @@ def diffusion_study(
     """The diffusion study: for each method and n, a :func:`diffusion_run`.
 
     ``options`` go to :func:`diffusion_run` (gradient, kernel, hfac, volumes, interior,
-    seed, solver). ``progress``: a progress bar on stderr (None: only on a terminal).
-    Returns ``{"runs": [...], "orders": {method: fitted error order},
+    seed, solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only
+    on a terminal). Returns ``{"runs": [...], "orders": {method: fitted error order},
     "defect_orders": {method: fitted ‖∇*1‖ order}, "options": {...}}``.
     """
     ns = _check_ns(ns)
-    jobs = [(method, n) for method in methods for n in ns]
-    runs = []
-    bar = tqdm(
-        jobs, desc="diffusion", unit="run", disable=None if progress is None else not progress
-    )
-    for method, n in bar:
-        bar.set_postfix_str(f"{method} n={n}")
-        runs.append(diffusion_run(n, method=method, **options))
-    orders, defect_orders = {}, {}
-    for method in methods:
-        mine = [r for r in runs if r["method"] == method]
-        h = [r["h"] for r in mine]
-        orders[method] = fitted_order(h, [r["error"] for r in mine])
-        defect_orders[method] = fitted_order(h, [r["defect_norm"] for r in mine])
+    methods = check_methods(methods)
+    jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
+    runs = _run_all(jobs, "diffusion", progress)
+    by_method = lambda r: r["method"]  # noqa: E731
     return {
         "runs": runs,
-        "orders": orders,
-        "defect_orders": defect_orders,
-        "options": {"ns": ns, "methods": list(methods), **options},
+        "orders": _orders(runs, "error", by_method),
+        "defect_orders": _orders(runs, "defect_norm", by_method),
+        "options": {"ns": ns, "methods": methods, **options},
+    }
+
+
+def _label(run: dict) -> str:
+    return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
+
+
+def pareto_front(runs: list[dict]) -> list[int]:
+    """Indices of the runs no other run beats in both error and total seconds."""
+    front = []
+    for i, r in enumerate(runs):
+        dominated = any(
+            o["error"] <= r["error"]
+            and o["total_seconds"] <= r["total_seconds"]
+            and (o["error"] < r["error"] or o["total_seconds"] < r["total_seconds"])
+            for o in runs
+        )
+        if not dominated:
+            front.append(i)
+    return sorted(front, key=lambda i: runs[i]["total_seconds"])
+
+
+def verdict(runs: list[dict], targets: Sequence[float] | None = None) -> list[dict]:
+    """For each target error, the fastest run that reaches it (and its method)."""
+    errors = sorted(r["error"] for r in runs)
+    if targets is None:
+        # a few round targets spanning the errors reached
+        exponents = np.arange(np.floor(np.log10(errors[0])), np.ceil(np.log10(errors[-1])) + 1)
+        targets = [float(10.0**e) for e in exponents[::-1]][1:]
+    answers = []
+    for target in targets:
+        reaching = [r for r in runs if r["error"] <= target]
+        if not reaching:
+            answers.append({"target": target, "label": None})
+            continue
+        best = min(reaching, key=lambda r: r["total_seconds"])
+        answers.append(
+            {
+                "target": target,
+                "label": _label(best),
+                "n": best["n"],
+                "error": best["error"],
+                "seconds": best["total_seconds"],
+            }
+        )
+    return answers
+
+
+def tradeoff_study(
+    ns: Sequence[int] = (25, 35, 50, 71, 100),
+    *,
+    methods: Sequence[str] = METHODS,
+    tolerances: Sequence[float] = DEFAULT_TOLERANCES,
+    progress: bool | None = None,
+    **options,
+) -> dict:
+    """The sweep method × resolution × adaptation tolerance.
+
+    Returns ``{"runs": [...], "front": [indices of the Pareto-optimal runs],
+    "verdict": [{"target", "label", "n", "error", "seconds"}, ...], "orders": {label:
+    order}, "options": {...}}``; every run records error, ‖∇*1‖ and seconds.
+    """
+    ns = _check_ns(ns)
+    methods = check_methods(methods)
+    tolerances = [float(t) for t in tolerances]
+    if any(not t > 0 for t in tolerances) or not tolerances:
+        raise InputError(f"tolerances must be positive, got {tolerances}", argument="tol")
+    jobs = []
+    for method in methods:
+        for tol in tolerances if method == "adapted" else [None]:
+            for n in ns:
+                job = {"n": n, "method": method, **options}
+                if tol is not None:
+                    job["tol"] = tol
+                jobs.append(job)
+    runs = _run_all(jobs, "tradeoff", progress)
+    for r in runs:
+        r["label"] = _label(r)
+    return {
+        "runs": runs,
+        "front": pareto_front(runs),
+        "verdict": verdict(runs),
+        "orders": _orders(runs, "error", _label),
+        "options": {"ns": ns, "methods": methods, "tolerances": tolerances, **options},
     }
 
 
 def format_table(study: dict) -> str:
     """The study as a fixed-width text table, one line per run, then the fitted orders."""
-    header = f"{'method':<12} {'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖':>9} {'error':>10} {'seconds':>8}"
+    header = (
+        f"{'method':<18} {'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>9} "
+        f"{'error':>10} {'seconds':>8}"
+    )
     lines = [header, "-" * len(header)]
     for r in study["runs"]:
-        total = sum(r["seconds"].values())
         lines.append(
-            f"{r['method']:<12} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
-            f"{r['defect_norm']:>9.3f} {r['error']:>10.3e} {total:>8.2f}"
+            f"{_label(r):<18} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
+            f"{r.get('defect_before', r['defect_norm']):>13.3f} {r['defect_norm']:>9.2e} "
+            f"{r['error']:>10.3e} {r['total_seconds']:>8.2f}"
         )
-    for method, order in study["orders"].items():
-        lines.append(
-            f"fitted order ({method}): error ∝ h^{order:.2f}, "
-            f"‖∇*1‖ ∝ h^{study['defect_orders'][method]:.2f}"
-        )
+    for label, order in study["orders"].items():
+        defect = study.get("defect_orders", {}).get(label)
+        tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
+        lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
+    return "\n".join(lines)
+
+
+def format_verdict(study: dict) -> str:
+    """The trade-off verdict: the fastest way to each target error."""
+    lines = ["fastest way to reach a given error:"]
+    for answer in study["verdict"]:
+        if answer["label"] is None:
+            lines.append(f"  error ≤ {answer['target']:g}: not reached by any run")
+        else:
+            lines.append(
+                f"  error ≤ {answer['target']:g}: {answer['label']} at n = {answer['n']} "
+                f"({answer['seconds']:.2f} s, error {answer['error']:.2e})"
+            )
     return "\n".join(lines)
 
 
