@@ -70,3 +70,62 @@ def test_bad_arguments_exit_with_a_message():
         text=True,
     )
     assert result.returncode == 2 and "hfac" in result.stderr
+
+
+def test_diffusion_methods_and_tradeoff_command(tmp_path, capsys):
+    out_json = tmp_path / "methods.json"
+    assert (
+        main(
+            [
+                "diffusion",
+                "--n",
+                "12,16",
+                "--method",
+                "uncorrected,corrected,adapted",
+                "--tol",
+                "2",
+                "--json",
+                str(out_json),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    data = json.loads(out_json.read_text())
+    assert set(data["orders"]) == {"uncorrected", "corrected", "adapted"}
+    adapted = [r for r in data["runs"] if r["method"] == "adapted"]
+    assert all(r["tol"] == 2.0 and "adapt_iterations" in r for r in adapted)
+    capsys.readouterr()
+    trade_json = tmp_path / "trade.json"
+    trade_png = tmp_path / "trade.png"
+    assert (
+        main(
+            [
+                "tradeoff",
+                "--n",
+                "12,16",
+                "--tol",
+                "3,1",
+                "--json",
+                str(trade_json),
+                "--plot",
+                str(trade_png),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "fastest way to reach a given error" in printed
+    trade = json.loads(trade_json.read_text())
+    labels = {r["label"] for r in trade["runs"]}
+    assert labels == {"uncorrected", "corrected", "adapted tol=3", "adapted tol=1"}
+    assert len(trade["runs"]) == 2 * 4
+    assert all("total_seconds" in r and "error" in r and "defect_norm" in r for r in trade["runs"])
+    front = [trade["runs"][i] for i in trade["front"]]
+    for r in front:  # nobody beats a front run on both axes
+        assert not any(
+            o["error"] < r["error"] and o["total_seconds"] < r["total_seconds"]
+            for o in trade["runs"]
+        )
+    assert trade["verdict"] and trade_png.stat().st_size > 10_000

@@ -75,3 +75,18 @@ def test_cg_that_cannot_converge_raises_convergence_error():
 
         _amg_cg(k[interior][:, interior], np.ones(interior.size), rtol=1e-30, maxiter=2)
     assert info.value.residual > 0
+
+
+def test_corrected_and_adapted_recover_almost_second_order():
+    study = diffusion_study(
+        [20, 25, 32, 40, 50, 63], methods=["corrected", "adapted"], tol=1.0, progress=False
+    )
+    assert study["orders"]["corrected"] >= 1.6, study["orders"]
+    assert study["orders"]["adapted"] >= 1.6, study["orders"]
+    for run in study["runs"]:
+        if run["method"] == "corrected":
+            assert run["defect_norm"] < 1e-9 * run["defect_before"]
+            assert "correction" in run["seconds"]
+        else:
+            assert run["defect_norm"] <= 1.0 and run["adapt_reason"] == "tolerance"
+            assert "adaptation" in run["seconds"]

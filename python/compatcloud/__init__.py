@@ -18,6 +18,7 @@ A whole diffusion study in a few lines (SPEC.md fixes the notation)::
 
 from __future__ import annotations
 
+from .adapt import ADAPT_METHODS, AdaptResult, adapt
 from .cloud import Cloud
 from .clouds import (
     INTERIOR_KINDS,
@@ -31,6 +32,7 @@ from .clouds import (
     unit_cube,
     unit_square,
 )
+from .correction import CorrectionReport, correct, correction_system
 from .diffusion import (
     SOLVERS,
     ManufacturedCase,
@@ -49,6 +51,12 @@ from .operators import GRADIENTS, VOLUMES, Operators, defect, operators, uniform
 __version__ = "0.1.0"
 
 __all__ = [
+    "ADAPT_METHODS",
+    "AdaptResult",
+    "CorrectionReport",
+    "adapt",
+    "correct",
+    "correction_system",
     "GRADIENTS",
     "INTERIOR_KINDS",
     "KERNELS",

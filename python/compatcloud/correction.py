@@ -111,6 +111,13 @@ def correct(ops: Operators, *, constrain: str = "interior", return_report: bool 
                 "solution; solving in the least-squares sense",
                 stacklevel=2,
             )
+        volume = ops.volumes.sum()
+        if abs(volume - cloud.measure) > 1e-10 * cloud.measure:
+            warnings.warn(
+                f"Σ V = {volume:.6g} ≠ |Ω| = {cloud.measure:.6g}: ∮∇x = ∮_∂ x cannot hold "
+                "exactly with these volumes; solving in the least-squares sense",
+                stacklevel=2,
+            )
         basis = _linear_fields(cloud.points)
         target = rhs - basis @ (basis.T @ rhs)  # the part of r in the range of M Mᵀ
         pinned = _pinned_nodes(cloud.points)

@@ -1,0 +1,140 @@
+"""Moving the nodes: the defect drops, every node stays inside, extremes stop cleanly."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import compatcloud as cc
+
+
+def _inside_distance(cloud: cc.Cloud) -> np.ndarray:
+    """Distance of every interior node to the boundary facets (exact, brute force)."""
+    points = cloud.points[cloud.interior]
+    facets = cloud.points[cloud.facets]
+    if cloud.dim == 2:
+        a, b = facets[:, 0], facets[:, 1]
+        ab = b - a
+        t = np.clip(
+            np.einsum("pfk,fk->pf", points[:, None] - a, ab) / np.einsum("fk,fk->f", ab, ab), 0, 1
+        )
+        closest = a + t[..., None] * ab
+        return np.linalg.norm(points[:, None] - closest, axis=2).min(axis=1)
+    from compatcloud import _core
+
+    return _core.wall_distances(np.ascontiguousarray(points), np.ascontiguousarray(facets), 1e9)
+
+
+def _check_inside(original: cc.Cloud, result: cc.AdaptResult, min_gap: float = 0.25):
+    cloud = result.cloud
+    np.testing.assert_array_equal(cloud.points[cloud.boundary], original.points[original.boundary])
+    assert np.all(np.isfinite(cloud.points))
+    start = _inside_distance(original)
+    end = _inside_distance(cloud)
+    floor = np.minimum(min_gap * cloud.dx, start)
+    assert np.all(end >= floor - 1e-12)
+
+
+@pytest.mark.parametrize("method", cc.ADAPT_METHODS)
+def test_adaptation_reaches_the_talks_target_on_halton(method):
+    cloud = cc.unit_square(n=40)
+    result = cc.adapt(cloud, tol=1.0, method=method, progress=False)
+    assert result.reason == "tolerance"
+    assert result.initial_norm > 20 and result.defect_norm <= 1.0
+    # the returned cloud has that defect
+    assert abs(cc.operators(result.cloud, "r1").defect_norm() - result.defect_norm) < 1e-9
+    _check_inside(cloud, result)
+    hist = result.history
+    assert hist and {"iteration", "defect_norm", "max_move", "dt", "accepted"} <= set(hist[0])
+    assert all(h["max_move"] <= 0.2 * 1.5 for h in hist)  # capped (local spacing ~ dx)
+
+
+@pytest.mark.parametrize("gradient", ["sph", "r0", "mls", "adami"])
+def test_every_residual_family_reduces_its_own_defect(gradient):
+    cloud = cc.unit_square(n=30)
+    before = cc.operators(cloud, gradient).defect_norm()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cc.adapt(cloud, gradient=gradient, tol=0.05 * before, max_iter=150, progress=False)
+    assert result.defect_norm < 0.5 * before
+    _check_inside(cloud, result)
+
+
+@pytest.mark.parametrize("method", cc.ADAPT_METHODS)
+def test_a_step_a_thousand_times_too_large_stops_cleanly(method):
+    cloud = cc.unit_square(n=30)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        huge = cc.adapt(cloud, gamma=1000.0, dt=1000.0, method=method, max_iter=200, progress=False)
+    assert np.isfinite(huge.defect_norm) and huge.defect_norm < huge.initial_norm
+    assert huge.reason in ("tolerance", "stagnation", "iterations")
+    _check_inside(cloud, huge)
+
+
+def test_coincident_nodes_are_separated_and_the_run_is_clean():
+    cloud = cc.unit_square(n=24)
+    points = cloud.points.copy()
+    points[-1] = points[-2]  # two coincident interior nodes
+    twin = cloud.with_points(points)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cc.adapt(twin, tol=1.0, progress=False)
+    assert result.history[0].get("separated_duplicates") == 1
+    assert np.isfinite(result.defect_norm) and result.defect_norm < result.initial_norm
+    gap = np.linalg.norm(result.cloud.points[-1] - result.cloud.points[-2])
+    assert gap > 0.1 * cloud.dx
+    _check_inside(twin, result)
+
+
+def test_nodes_touching_the_boundary_only_move_away():
+    cloud = cc.unit_square(n=24)
+    points = cloud.points.copy()
+    inner = np.flatnonzero(cloud.interior)[:5]
+    points[inner, 0] = 1e-9  # five interior nodes on the left wall
+    touching = cloud.with_points(points)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cc.adapt(touching, tol=1.0, progress=False)
+    assert np.all(result.cloud.points[inner, 0] >= 1e-9)
+    _check_inside(touching, result)
+
+
+def test_disc_and_ball_domains_keep_their_nodes_inside():
+    for cloud in (cc.disc(n=40), cc.ball(n=10)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = cc.adapt(cloud, tol=1.0, max_iter=150, progress=False)
+        assert result.defect_norm < 0.5 * result.initial_norm
+        _check_inside(cloud, result)
+
+
+def test_iteration_cap_warns_and_reports_it():
+    with pytest.warns(UserWarning, match="iterations"):
+        result = cc.adapt(cc.unit_square(n=24), tol=1e-6, max_iter=3, progress=False)
+    assert result.reason == "iterations" and result.iterations == 3
+
+
+def test_bad_arguments_are_input_errors():
+    cloud = cc.unit_square(n=12)
+    for kwargs, argument in (
+        ({"method": "newton"}, "method"),
+        ({"gamma": -1.0}, "gamma"),
+        ({"dt": 0.0}, "dt"),
+        ({"max_move": np.nan}, "max_move"),
+        ({"volumes": "given"}, "volumes"),
+        ({"gradient": "r9"}, "gradient"),
+    ):
+        with pytest.raises(cc.InputError, match=argument):
+            cc.adapt(cloud, progress=False, **kwargs)
+    bare = cc.Cloud(cloud.points, cloud.boundary, cloud.surface, cloud.dx)
+    with pytest.raises(cc.InputError, match="facets"):
+        cc.adapt(bare, progress=False)
+
+
+def test_adaptation_is_reproducible():
+    cloud = cc.unit_square(n=20)
+    a = cc.adapt(cloud, tol=1.0, progress=False)
+    b = cc.adapt(cloud, tol=1.0, progress=False)
+    np.testing.assert_array_equal(a.cloud.points, b.cloud.points)
