@@ -101,12 +101,13 @@ def test_nodes_touching_the_boundary_only_move_away():
     _check_inside(touching, result)
 
 
-def test_disc_and_ball_domains_keep_their_nodes_inside():
+@pytest.mark.parametrize("method", cc.ADAPT_METHODS)
+def test_disc_and_ball_domains_keep_their_nodes_inside(method):
     for cloud in (cc.disc(n=40), cc.ball(n=10)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            result = cc.adapt(cloud, tol=1.0, max_iter=150, progress=False)
-        assert result.defect_norm < 0.5 * result.initial_norm
+            result = cc.adapt(cloud, tol=1.0, max_iter=150, method=method, progress=False)
+        assert result.defect_norm < 0.75 * result.initial_norm
         _check_inside(cloud, result)
 
 

@@ -76,3 +76,40 @@ def defect_from_positions(
     max_condition: float = ...,
 ) -> F64:
     """∇*1 (N, d) from positions: neighbours, volumes, node matrices, defect in one call."""
+
+def correction_normal_matrix(
+    points: F64, offsets: Offsets, indices: Indices, coefficients: F64, volumes: F64
+) -> tuple[Offsets, Indices, F64]:
+    """M Mᵀ of the least-norm correction as N × N CSR (offsets, columns, values)."""
+
+def corrected_coefficients(
+    points: F64, offsets: Offsets, indices: Indices, coefficients: F64, volumes: F64, y: F64
+) -> F64:
+    """A + ΔA (nnz, d) for the multipliers y (N, d)."""
+
+def cloud_state(
+    points: F64,
+    surface: F64,
+    kernel: str,
+    h: float,
+    gradient: str,
+    volumes: str | F64 | None = None,
+    max_condition: float = ...,
+) -> tuple[F64, F64, float]:
+    """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
+
+def wall_distances(points: F64, facets: F64, probe: float) -> F64:
+    """min(distance of each point to the facets (F, d, d), probe)."""
+
+def capped_move(
+    points: F64,
+    movable: npt.NDArray[np.bool_],
+    proposed: F64,
+    spacing: F64,
+    facets: F64,
+    wall_distance: F64,
+    max_move: float,
+    min_gap: float,
+    probe: float,
+) -> tuple[F64, F64, tuple[float, int, int]]:
+    """(new points, new wall distances, (max displacement, capped, held back))."""

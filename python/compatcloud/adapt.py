@@ -41,10 +41,7 @@ from .operators import (
 
 __all__ = ["ADAPT_METHODS", "AdaptResult", "adapt"]
 
-ADAPT_METHODS = ("flow", "damped")
-
-_GROW, _SHRINK = 1.1, 0.5
-_SLACK = 0.01  # an accepted step may raise ‖∇*1‖ by 1 % (the flow is no exact descent)
+ADAPT_METHODS = ("fire", "flow", "damped")
 
 
 class AdaptResult(NamedTuple):
@@ -71,6 +68,103 @@ class _State(NamedTuple):
     volumes: np.ndarray
     norm: float
     min_pair: float
+
+
+class _Flow:
+    """First-order ALE flow: δ = dt·F, F = −γ V ∇*1. A step may raise ‖∇*1‖ by 1 %
+    (the flow is no exact descent of it); dt grows by 10 % after a decrease, halves
+    after a rejection."""
+
+    slack = 0.01
+
+    def __init__(self, step: float, alpha: float | None, movable: np.ndarray):
+        self.step = step
+
+    def propose(self, force: np.ndarray) -> np.ndarray:
+        return self.step * force
+
+    def accepted(self, velocity: np.ndarray, decreased: bool) -> None:
+        if decreased:
+            self.step *= 1.1
+
+    def rejected(self) -> None:
+        self.step *= 0.5
+
+
+class _Damped(_Flow):
+    """Background-pressure dynamics dv/dt = −α v + F, dx/dt = v (semi-implicit in the
+    damping); α defaults to 1/(4 dt₀). The velocity is dropped after a rejection."""
+
+    def __init__(self, step: float, alpha: float | None, movable: np.ndarray):
+        super().__init__(step, alpha, movable)
+        self.alpha = 1.0 / (4.0 * step) if alpha is None else alpha
+        self.velocity = np.zeros((movable.size, 0))
+
+    def propose(self, force: np.ndarray) -> np.ndarray:
+        if self.velocity.shape != force.shape:
+            self.velocity = np.zeros_like(force)
+        trial = (self.velocity + self.step * force) / (1.0 + self.alpha * self.step)
+        return self.step * trial
+
+    def accepted(self, velocity: np.ndarray, decreased: bool) -> None:
+        self.velocity = velocity
+        super().accepted(velocity, decreased)
+
+    def rejected(self) -> None:
+        self.velocity[:] = 0.0
+        super().rejected()
+
+
+class _Fire(_Flow):
+    """FIRE (Bitzek et al. 2006): damped dynamics whose damping adapts. The velocity is
+    turned towards the force by the mixing α; after 5 steps with F·v > 0, dt grows by
+    10 % (up to 10 dt₀) and α decays; when F·v ≤ 0 the velocity is dropped, dt halves,
+    α resets. Only blow-ups (‖∇*1‖ up by 50 %) are rejected."""
+
+    slack = 0.5
+    _ALPHA = 0.1
+
+    def __init__(self, step: float, alpha: float | None, movable: np.ndarray):
+        super().__init__(step, alpha, movable)
+        self.max_step = 10.0 * step
+        self.mix = self._ALPHA
+        self.since_reset = 0
+        self.velocity: np.ndarray | None = None
+
+    def propose(self, force: np.ndarray) -> np.ndarray:
+        if self.velocity is None:
+            self.velocity = np.zeros_like(force)
+        power = float(np.einsum("ij,ij->", force, self.velocity))
+        if power > 0.0:
+            scale = np.sqrt(_sum_sq(self.velocity) / max(_sum_sq(force), 1e-300))
+            self.velocity = (1.0 - self.mix) * self.velocity + self.mix * scale * force
+            self.since_reset += 1
+            if self.since_reset > 5:
+                self.step = min(self.step * 1.1, self.max_step)
+                self.mix *= 0.99
+        else:
+            self.velocity = np.zeros_like(force)
+            self.step *= 0.5
+            self.mix = self._ALPHA
+            self.since_reset = 0
+        return self.step * (self.velocity + self.step * force)
+
+    def accepted(self, velocity: np.ndarray, decreased: bool) -> None:
+        self.velocity = velocity
+
+    def rejected(self) -> None:
+        self.velocity = None
+        self.step *= 0.5
+        self.mix = self._ALPHA
+        self.since_reset = 0
+
+
+_STEPPERS = {"flow": _Flow, "damped": _Damped, "fire": _Fire}
+
+
+def _sum_sq(values: np.ndarray) -> float:
+    """Σ v² (einsum: no BLAS call, whose threads fight the core's for 2 cores)."""
+    return float(np.einsum("ij,ij->", values, values))
 
 
 def _positive(value, argument: str) -> float:
@@ -110,7 +204,7 @@ def adapt(
     kernel: str = DEFAULT_KERNEL,
     hfac: float = DEFAULT_HFAC,
     volumes: str = "shepard",
-    method: str = "flow",
+    method: str = "fire",
     tol: float = 1.0,
     max_iter: int = 500,
     gamma: float = 1.0,
@@ -119,7 +213,7 @@ def adapt(
     max_move: float = 0.2,
     min_gap: float = 0.25,
     pair_gap: float = 0.1,
-    patience: int = 50,
+    patience: int = 200,
     progress: bool | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
 ) -> AdaptResult:
@@ -177,13 +271,10 @@ def adapt(
     state = evaluate(points)
     initial = state.norm
     dt0 = 0.1 * h**2 / (gamma * float(np.mean(state.volumes)))
-    step = dt0 if dt is None else _positive(dt, "dt")
-    damping = (
-        None
-        if method == "flow"
-        else (1.0 / (4.0 * step) if alpha is None else _positive(alpha, "alpha"))
+    first_step = dt0 if dt is None else _positive(dt, "dt")
+    stepper = _STEPPERS[method](
+        first_step, None if alpha is None else _positive(alpha, "alpha"), movable
     )
-    velocity = np.zeros_like(points)
     history, best, since_best = [], state.norm, 0
     best_state = state
     reason = "iterations"
@@ -200,11 +291,8 @@ def adapt(
             reason = "tolerance"
             break
         push = -gamma * state.volumes[:, None] * state.defect
-        if damping is None:
-            proposed = step * push
-        else:
-            trial_velocity = (velocity + step * push) / (1.0 + damping * step)
-            proposed = step * trial_velocity
+        step = stepper.step
+        proposed = stepper.propose(push)
         spacing = state.volumes ** (1.0 / cloud.dim)
         moved, moved_wall, (largest, _, _) = _core.capped_move(
             state.points,
@@ -221,7 +309,7 @@ def adapt(
         pair_floor = min(pair_gap * cloud.dx, state.min_pair)
         accepted = bool(
             np.isfinite(trial.norm)
-            and trial.norm <= state.norm * (1.0 + _SLACK)
+            and trial.norm <= state.norm * (1.0 + stepper.slack)
             and trial.min_pair >= pair_floor
         )
         history.append(
@@ -234,23 +322,19 @@ def adapt(
             }
         )
         if accepted:
-            if damping is not None:
-                velocity = (moved - state.points) / step
-            if trial.norm <= state.norm:
-                step *= _GROW
+            stepper.accepted((moved - state.points) / step, trial.norm <= state.norm)
             state, wall = trial, moved_wall
             if state.norm < best_state.norm:
                 best_state = state
         else:
-            velocity[:] = 0.0
-            step *= _SHRINK
+            stepper.rejected()
         if state.norm < best * (1.0 - 1e-3):
             best, since_best = state.norm, 0
         else:
             since_best += 1
         bar.update(1)
         bar.set_postfix_str(f"‖∇*1‖={state.norm:.3g}")
-        if since_best >= patience or step < 1e-12 * dt0:
+        if since_best >= patience or stepper.step < 1e-12 * dt0:
             reason = "stagnation"
             break
     else:

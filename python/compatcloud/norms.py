@@ -17,4 +17,4 @@ def interior_rms(values, volumes, interior) -> float:
     interior = np.asarray(interior, dtype=bool)
     squared = values**2 if values.ndim == 1 else np.einsum("ij,ij->i", values, values)
     weights = volumes[interior]
-    return float(np.sqrt(np.dot(weights, squared[interior]) / weights.sum()))
+    return float(np.sqrt((weights * squared[interior]).sum() / weights.sum()))

@@ -5,17 +5,24 @@
 //! Every node is its own neighbour (d² = 0), duplicates are neighbours of each other, and
 //! a pair exactly on the radius is not a pair. The relation is symmetric bit for bit.
 //! The result is a CSR list: row i holds the neighbours of node i in increasing order
-//! ([`neighbours`]), optionally in kd-tree order ([`neighbours_ordered`]), or in tree
-//! order for the internal pipelines ([`TreeNeighbours`]).
+//! ([`neighbours`]) or, without the sort, in kd-tree order ([`neighbours_ordered`]); the
+//! internal pipelines work in tree order ([`TreeNeighbours`]).
 //!
-//! The search is leaf-batched: for each leaf of the kd-tree the leaves within reach of
-//! its box are found once; then for each of its points the boxes of those leaves are
-//! tested four at a time, and each leaf that passes is tested whole: the squared
-//! distances from the point to all the slots of its padded structure-of-arrays block
-//! (`KdTree::leaf_coords`) give a bit mask of hits, which is appended branch-free. On
-//! x86-64 CPUs with AVX2 these kernels run as AVX2 code (selected at run time); elsewhere
-//! as portable code. Both evaluate exactly the same IEEE expressions (separate multiply
-//! and add, no fused multiply-add), so the result does not depend on the CPU.
+//! The search is leaf-batched and runs in two passes over the subtrees of the kd-tree, in
+//! parallel. Pass 1: for each leaf the leaves within reach of its box are found once (a
+//! dual-tree traversal per subtree); then for each of its points the boxes of those
+//! leaves are tested four at a time, and each leaf that passes is tested whole: the
+//! squared distances from the point to all the slots of its padded structure-of-arrays
+//! block (`KdTree::leaf_coords`) give a bit mask of hits. Pass 1 keeps only the non-empty
+//! (leaf, mask) pairs and the row lengths, which fix the offsets of the result; pass 2
+//! expands the masks into the indices of the hits (eight slots at a time), sorts the rows
+//! if asked and writes them straight into the result. On x86-64 CPUs with AVX2 the
+//! kernels run as AVX2 code (selected at run time), elsewhere as portable code; both
+//! evaluate exactly the same IEEE expressions (separate multiply and add, no fused
+//! multiply-add), so the result does not depend on the CPU, and it does not depend on
+//! the number of threads either.
+
+use std::marker::PhantomData;
 
 use rayon::prelude::*;
 
@@ -70,8 +77,7 @@ impl<const D: usize> TreeNeighbours<D> {
         let radius_sq = check_radius(radius)?;
         check_len(points.len())?;
         let tree = KdTree::build(points);
-        let parts = search(&tree, radius_sq, Output::TreeOrder);
-        let csr = concat_parts(tree.points.len(), &parts);
+        let csr = search_tree_order(&tree, radius_sq, Simd::detect());
         Ok(Self { tree, csr })
     }
 
@@ -105,149 +111,158 @@ impl<const D: usize> TreeNeighbours<D> {
 
     /// `inverse[o]` is the tree position of the point of input index o.
     pub fn inverse_perm(&self) -> Vec<u32> {
-        inverse_of(&self.tree.perm)
+        let mut inverse = vec![0u32; self.tree.perm.len()];
+        for (s, &o) in self.tree.perm.iter().enumerate() {
+            inverse[o as usize] = s as u32;
+        }
+        inverse
     }
 
     /// The neighbour lists in input order with increasing indices in every row.
     pub fn into_input_order(self) -> Csr {
+        self.input_order_with(Simd::detect())
+    }
+
+    fn input_order_with(self, simd: Simd) -> Csr {
         let perm = &self.tree.perm;
-        let inverse = self.inverse_perm();
-        let counts: Vec<usize> = inverse
-            .par_iter()
-            .map(|&s| self.csr.row_len(s as usize))
-            .collect();
+        let counts = input_order_counts(perm, |s| self.csr.row_len(s));
         let offsets = Csr::offsets_from_counts(&counts);
         let mut indices = vec![0u32; self.csr.indices.len()];
+        let dest = ScatterRows::new(&mut indices, &offsets);
         let csr = &self.csr;
-        let use_avx2 = avx2_available();
-        par_row_chunks(&offsets, &mut indices, |r0, r1, piece| {
+        let n = perm.len();
+        let chunk = n.div_ceil(rayon::current_num_threads() * 16).max(1);
+        (0..n.div_ceil(chunk)).into_par_iter().for_each(|c| {
+            let rows = c * chunk..((c + 1) * chunk).min(n);
             #[cfg(target_arch = "x86_64")]
-            if use_avx2 {
-                // SAFETY: the CPU supports the features (checked at run time above).
-                return unsafe { x86::map_sort_rows(csr, perm, &inverse, &offsets, r0, r1, piece) };
+            if simd == Simd::Avx2 {
+                // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2.
+                return unsafe { x86::map_sort_rows(csr, perm, rows, &dest) };
             }
-            let _ = use_avx2;
-            map_sort_rows(csr, perm, &inverse, &offsets, r0, r1, piece)
+            let _ = simd;
+            map_sort_rows(csr, perm, rows, &dest, portable::rank_sort)
         });
         Csr { offsets, indices }
     }
 }
 
-/// Rows r0..r1 of the input-order CSR (`piece` holds exactly them): row o is the tree row
-/// `inverse[o]` of `csr` mapped through `perm` and sorted.
+/// `counts[perm[s]] = len(s)`: row lengths from tree order to input order.
+fn input_order_counts(perm: &[u32], len: impl Fn(usize) -> usize) -> Vec<usize> {
+    let mut counts = vec![0usize; perm.len()];
+    for (s, &o) in perm.iter().enumerate() {
+        counts[o as usize] = len(s);
+    }
+    counts
+}
+
+/// Tree rows `rows` of `csr`, mapped through `perm`, sorted and written to their rows of
+/// the input-order result.
 #[inline(always)]
 fn map_sort_rows(
     csr: &Csr,
     perm: &[u32],
-    inverse: &[u32],
-    offsets: &[usize],
-    r0: usize,
-    r1: usize,
-    piece: &mut [u32],
+    rows: std::ops::Range<usize>,
+    dest: &ScatterRows<'_>,
+    sort: impl Fn(&[u32], &mut [u32], &mut RankScratch),
 ) {
-    let base = offsets[r0];
-    let mut scratch = vec![0u32; SMALL_ROW];
-    let mut keys = RankKeys::new();
-    for o in r0..r1 {
-        let row = &mut piece[offsets[o] - base..offsets[o + 1] - base];
-        let src = csr.row(inverse[o] as usize);
-        if row.len() <= SMALL_ROW {
-            let mapped = &mut scratch[..row.len()];
-            for (dst, &t) in mapped.iter_mut().zip(src) {
-                *dst = perm[t as usize];
-            }
-            keys.sort_into(mapped, row);
-        } else {
-            for (dst, &t) in row.iter_mut().zip(src) {
-                *dst = perm[t as usize];
-            }
-            row.sort_unstable();
+    let mut mapped = Vec::new();
+    let mut scratch = RankScratch::new();
+    for s in rows {
+        let src = csr.row(s);
+        mapped.clear();
+        mapped.extend(src.iter().map(|&t| perm[t as usize]));
+        // SAFETY: perm is a permutation and every tree row s is visited once (the
+        // ranges of the tasks are disjoint), so no row of the result is handed out twice.
+        let out = unsafe { dest.row(perm[s] as usize) };
+        sort(&mapped, out, &mut scratch);
+    }
+}
+
+/// The rows of the result, in input order, handed out to the tasks of pass 2 by input
+/// index: the tasks visit disjoint sets of tree rows, and perm maps them to disjoint sets
+/// of rows of the result, so every row is written by exactly one task.
+struct ScatterRows<'a> {
+    data: *mut u32,
+    offsets: &'a [usize],
+    _rows: PhantomData<&'a mut [u32]>,
+}
+
+// SAFETY: the pointer is only used through `row`, whose callers guarantee that no row is
+// handed out twice (see there); the rows are then disjoint parts of one `&mut [u32]`.
+unsafe impl Sync for ScatterRows<'_> {}
+
+impl<'a> ScatterRows<'a> {
+    fn new(data: &'a mut [u32], offsets: &'a [usize]) -> Self {
+        assert_eq!(data.len(), offsets[offsets.len() - 1]);
+        Self {
+            data: data.as_mut_ptr(),
+            offsets,
+            _rows: PhantomData,
         }
     }
-}
 
-/// `inverse[perm[s]] = s`.
-fn inverse_of(perm: &[u32]) -> Vec<u32> {
-    let mut inverse = vec![0u32; perm.len()];
-    for (s, &o) in perm.iter().enumerate() {
-        inverse[o as usize] = s as u32;
+    /// Row o of the result.
+    ///
+    /// # Safety
+    /// Over the lifetime of `self`, each row o may be requested at most once.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn row(&self, o: usize) -> &mut [u32] {
+        let (a, b) = (self.offsets[o], self.offsets[o + 1]);
+        // SAFETY: a ≤ b ≤ data.len() (offsets are non-decreasing and end at the length,
+        // checked in `new`), and the caller guarantees exclusive access to this row.
+        unsafe { std::slice::from_raw_parts_mut(self.data.add(a), b - a) }
     }
-    inverse
-}
-
-/// Calls `f(r0, r1, rows)` for chunks of consecutive rows r0..r1 of about equal work, in
-/// parallel; `rows` is the part of `data` that holds them.
-fn par_row_chunks<F>(offsets: &[usize], data: &mut [u32], f: F)
-where
-    F: Fn(usize, usize, &mut [u32]) + Sync,
-{
-    let n = offsets.len() - 1;
-    let nnz = offsets[n];
-    let chunks = (rayon::current_num_threads() * 16).min(n.max(1));
-    let mut bounds: Vec<usize> = (0..=chunks)
-        .map(|c| offsets.partition_point(|&o| o < nnz * c / chunks).min(n))
-        .collect();
-    bounds[0] = 0;
-    bounds[chunks] = n;
-    bounds.dedup();
-    let mut pieces = Vec::with_capacity(bounds.len());
-    let mut rest = data;
-    for w in bounds.windows(2) {
-        let (head, tail) = rest.split_at_mut(offsets[w[1]] - offsets[w[0]]);
-        pieces.push((w[0], w[1], head));
-        rest = tail;
-    }
-    pieces
-        .into_par_iter()
-        .for_each(|(r0, r1, piece)| f(r0, r1, piece));
 }
 
 /// Rows up to this length are sorted by counting ranks (branch-free, vectorised), longer
 /// ones by `sort_unstable`.
 const SMALL_ROW: usize = 128;
 
-/// Scratch space of the rank sort.
-struct RankKeys {
-    signed: Vec<i32>,
+/// Scratch space of the rank sort: the keys as signed lanes, padded.
+struct RankScratch {
+    signed: [i32; SMALL_ROW + 8],
 }
 
-impl RankKeys {
+impl RankScratch {
     fn new() -> Self {
         Self {
-            signed: vec![i32::MAX; SMALL_ROW + 8],
+            signed: [i32::MAX; SMALL_ROW + 8],
         }
     }
 
-    /// Writes the distinct values `keys` (at most [`SMALL_ROW`]) into `out` in increasing
-    /// order: the rank of a value is the number of values below it.
+    /// The keys as i32 with the order of the u32 (SSE2/AVX2 compare signed lanes), padded
+    /// to a multiple of 8 with i32::MAX (above every key; never counted).
     #[inline(always)]
-    fn sort_into(&mut self, keys: &[u32], out: &mut [u32]) {
+    fn load(&mut self, keys: &[u32]) -> &[i32] {
         let n = keys.len();
-        assert!(n <= SMALL_ROW && out.len() == n);
         let padded = n.div_ceil(8) * 8;
-        let signed = &mut self.signed[..padded];
-        // signed keys with the order of the unsigned ones (SSE2/AVX2 compare signed lanes);
-        // the padding (i32::MAX) is above every key and never counted
-        for (s, &k) in signed.iter_mut().zip(keys) {
+        for (s, &k) in self.signed.iter_mut().zip(keys) {
             *s = (k ^ 0x8000_0000) as i32;
         }
-        signed[n..].fill(i32::MAX);
-        let signed = &self.signed[..padded];
-        for (c, s8) in signed.chunks_exact(8).enumerate() {
-            let mut rank = [0i32; 8];
-            for &kb in &signed[..n] {
-                for l in 0..8 {
-                    rank[l] += (s8[l] > kb) as i32;
-                }
-            }
-            for l in 0..(n - 8 * c).min(8) {
-                out[rank[l] as usize] = keys[8 * c + l];
-            }
-        }
+        self.signed[n..padded].fill(i32::MAX);
+        &self.signed[..padded]
     }
 }
 
-/// What the search writes in a row.
+/// Which kernels the search runs.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Simd {
+    Portable,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+impl Simd {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt") {
+            return Simd::Avx2;
+        }
+        Simd::Portable
+    }
+}
+
+/// What pass 2 writes in a row.
 #[derive(Clone, Copy)]
 enum Output {
     /// Tree positions, increasing.
@@ -256,10 +271,15 @@ enum Output {
     Input { sort: bool },
 }
 
-/// The rows of a consecutive group of leaves: row lengths and the concatenated rows.
-struct Part {
-    counts: Vec<u32>,
-    found: Vec<u32>,
+/// Pass 1 over one subtree: for each of its points (in tree order) the number of hits
+/// and the number of its non-empty (leaf, mask) pairs; the pairs, `leaf << 32 | mask`,
+/// row after row.
+struct Pairs {
+    /// Tree position of the first point of the subtree.
+    start: usize,
+    hits: Vec<u32>,
+    npairs: Vec<u32>,
+    pairs: Vec<u64>,
 }
 
 /// `BYTE_BITS[b]` lists the set bits of the byte b, lowest first (padded with 0).
@@ -281,94 +301,77 @@ static BYTE_BITS: [[u32; 8]; 256] = {
     t
 };
 
-fn avx2_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+/// The subtrees searched as tasks: about 16 per thread, at one level of the tree.
+fn subtrees<const D: usize>(tree: &KdTree<D>) -> std::ops::Range<usize> {
+    let wanted = (rayon::current_num_threads() * 16).next_power_of_two();
+    let level = wanted.ilog2().min(tree.depth);
+    let first = (1usize << level) - 1;
+    first..2 * first + 1
 }
 
-/// Leaf-batched search over all leaves, in parallel over groups of leaves that are whole
-/// subtrees.
-fn search<const D: usize>(tree: &KdTree<D>, radius_sq: f64, output: Output) -> Vec<Part> {
-    // about 16 groups per thread, a power of two so that every group is a subtree
-    let wanted = (rayon::current_num_threads() * 16).next_power_of_two();
-    let group_depth = wanted.ilog2().min(tree.depth);
-    let first = (1usize << group_depth) - 1;
-    let use_avx2 = avx2_available();
-    (first..2 * first + 1)
+/// Pass 1 over every subtree.
+fn find_all_pairs<const D: usize>(tree: &KdTree<D>, radius_sq: f64, simd: Simd) -> Vec<Pairs> {
+    subtrees(tree)
         .into_par_iter()
         .map(|q| match tree.leaf_cap {
-            8 => search_subtree::<D, 8>(tree, q, radius_sq, output, use_avx2),
-            16 => search_subtree::<D, 16>(tree, q, radius_sq, output, use_avx2),
-            24 => search_subtree::<D, 24>(tree, q, radius_sq, output, use_avx2),
-            32 => search_subtree::<D, 32>(tree, q, radius_sq, output, use_avx2),
+            8 => find_pairs_in::<D, 8>(tree, q, radius_sq, simd),
+            16 => find_pairs_in::<D, 16>(tree, q, radius_sq, simd),
+            24 => find_pairs_in::<D, 24>(tree, q, radius_sq, simd),
+            32 => find_pairs_in::<D, 32>(tree, q, radius_sq, simd),
             cap => unreachable!("leaf capacity {cap}"),
         })
         .collect()
 }
 
-fn search_subtree<const D: usize, const CAP: usize>(
+fn find_pairs_in<const D: usize, const CAP: usize>(
     tree: &KdTree<D>,
     q: usize,
     radius_sq: f64,
-    output: Output,
-    use_avx2: bool,
-) -> Part {
+    simd: Simd,
+) -> Pairs {
     #[cfg(target_arch = "x86_64")]
-    if use_avx2 {
-        // SAFETY: the CPU supports the features (checked at run time by the caller).
-        return unsafe { x86::search_subtree::<D, CAP>(tree, q, radius_sq, output) };
+    if simd == Simd::Avx2 {
+        // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2 and POPCNT.
+        return unsafe { x86::find_pairs::<D, CAP>(tree, q, radius_sq) };
     }
-    let _ = use_avx2;
-    search_group::<D, CAP, _, _, _>(
+    let _ = simd;
+    find_pairs::<D, CAP, _, _>(
         tree,
         q,
         radius_sq,
-        output,
         portable::box_mask::<D>,
         portable::leaf_mask::<D, CAP>,
-        portable::emit,
     )
 }
 
-/// The rows of the leaves under node q. `box_mask(p, lo, hi, c, r²)` has bit j set when
+/// Pass 1 over the subtree under node q. `box_mask(p, lo, hi, c, r²)` has bit j set when
 /// box 4c + j of the structure-of-arrays boxes `lo`, `hi` is within reach of p;
-/// `leaf_mask(p, block, r²)` bit j when slot j of the leaf block is;
-/// `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of `byte`, in order.
+/// `leaf_mask(p, block, r²)` bit j when slot j of the leaf block is.
 #[inline(always)]
-fn search_group<const D: usize, const CAP: usize, BM, LM, EM>(
+fn find_pairs<const D: usize, const CAP: usize, BM, LM>(
     tree: &KdTree<D>,
     q: usize,
     radius_sq: f64,
-    output: Output,
     box_mask: BM,
     leaf_mask: LM,
-    emit: EM,
-) -> Part
+) -> Pairs
 where
     BM: Fn(&[f64; D], &[f64], &[f64], usize, f64) -> u32,
     LM: Fn(&[f64; D], &[f64], f64) -> u64,
-    EM: Fn(usize, &[u32; 8], &mut [u32; 8]),
 {
     let first_leaf = tree.first_leaf();
     let (s0, s1) = tree.ranges[q];
     let mut near_lists = Vec::new();
     tree.near_leaves_under(q, radius_sq, &mut near_lists);
-    let leaf0 = tree.ranges[first_leaf..].partition_point(|r| r.0 < s0);
-    let mut counts = Vec::with_capacity(s1 - s0);
-    let mut found: Vec<u32> = Vec::new();
+    // the first leaf under q, counted from the first leaf
+    let leaf0 = (q + 1) * near_lists.len() - 1 - first_leaf;
+    let mut hits = Vec::with_capacity(s1 - s0);
+    let mut npairs = Vec::with_capacity(s1 - s0);
+    let mut pairs: Vec<u64> = Vec::new();
     let mut lo: Vec<f64> = Vec::new();
     let mut hi: Vec<f64> = Vec::new();
     let mut close: Vec<u32> = Vec::new();
-    let mut row: Vec<u32> = Vec::new();
-    let mut sorted: Vec<u32> = vec![0; SMALL_ROW];
-    let mut keys = RankKeys::new();
-    let mut offsets = [0u32; MAX_LEAF_CAP];
+    let mut found: Vec<u64> = Vec::new();
     for (leaf, near) in (leaf0..).zip(&near_lists) {
         let nb = near.len();
         let padded = nb.div_ceil(4) * 4;
@@ -386,9 +389,7 @@ where
         }
         if close.len() < padded + 4 {
             close.resize(padded + 4, 0);
-        }
-        if row.len() < nb * CAP + 8 {
-            row.resize(nb * CAP + 8, 0);
+            found.resize(padded + 4, 0);
         }
         let (s, e) = tree.ranges[first_leaf + leaf];
         for p in &tree.points[s..e] {
@@ -403,56 +404,211 @@ where
                 }
                 nc += bits.count_ones() as usize;
             }
-            // their points within reach of p, appended branch-free 8 slots at a time
-            let mut len = 0usize;
+            // the slots of those leaves within reach of p, a mask per leaf
+            let mut nf = 0usize;
+            let mut count = 0u32;
             for &i in &close[..nc] {
-                let other = near[i as usize] as usize;
-                let m = leaf_mask(p, tree.leaf_block(other), radius_sq);
-                let ids: &[u32] = match output {
-                    Output::TreeOrder => {
-                        let base = tree.ranges[first_leaf + other].0 as u32;
-                        for (j, v) in offsets[..CAP].iter_mut().enumerate() {
-                            *v = base + j as u32;
-                        }
-                        &offsets[..CAP]
-                    }
-                    Output::Input { .. } => &tree.leaf_ids[other * CAP..(other + 1) * CAP],
-                };
-                for g in 0..CAP / 8 {
-                    let byte = ((m >> (8 * g)) & 0xff) as usize;
-                    let lanes: &[u32; 8] = ids[8 * g..8 * g + 8].try_into().unwrap();
-                    let dst: &mut [u32; 8] = (&mut row[len..len + 8]).try_into().unwrap();
-                    emit(byte, lanes, dst);
-                    len += byte.count_ones() as usize;
-                }
+                let other = near[i as usize];
+                let m = leaf_mask(p, tree.leaf_block(other as usize), radius_sq);
+                found[nf] = (other as u64) << 32 | m;
+                nf += (m != 0) as usize;
+                count += m.count_ones();
             }
-            let hits = &mut row[..len];
-            match output {
-                Output::Input { sort: true } if len <= SMALL_ROW => {
-                    let out = &mut sorted[..len];
-                    keys.sort_into(hits, out);
-                    found.extend_from_slice(out);
-                }
-                Output::Input { sort: true } => {
-                    hits.sort_unstable();
-                    found.extend_from_slice(hits);
-                }
-                _ => found.extend_from_slice(hits),
-            }
-            counts.push(len as u32);
+            pairs.extend_from_slice(&found[..nf]);
+            hits.push(count);
+            npairs.push(nf as u32);
         }
         if leaf == leaf0 && s1 - s0 > e - s {
-            // room for the group, estimated from its first leaf
-            let estimate = found.len() * (s1 - s0) / (e - s).max(1);
-            found.reserve(estimate + estimate / 8);
+            // room for the subtree, estimated from its first leaf
+            let estimate = pairs.len() * (s1 - s0) / (e - s).max(1);
+            pairs.reserve(estimate + estimate / 8);
         }
     }
-    Part { counts, found }
+    Pairs {
+        start: s0,
+        hits,
+        npairs,
+        pairs,
+    }
+}
+
+/// Pass 2 over the subtree of `pairs`: row s (tree position) expanded and written to
+/// `dest(s)`. `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of
+/// `byte`, in order; `sort(keys, out, scratch)` writes the distinct `keys` to `out`,
+/// increasing.
+#[inline(always)]
+fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, DE>(
+    tree: &KdTree<D>,
+    pairs: &Pairs,
+    output: Output,
+    mut dest: DE,
+    emit: EM,
+    sort: SO,
+) where
+    EM: Fn(usize, &[u32; 8], &mut [u32; 8]),
+    SO: Fn(&[u32], &mut [u32], &mut RankScratch),
+    DE: FnMut(usize) -> &'d mut [u32],
+{
+    let first_leaf = tree.first_leaf();
+    let mut row: Vec<u32> = Vec::new();
+    let mut scratch = RankScratch::new();
+    let mut positions = [0u32; MAX_LEAF_CAP];
+    // rows are finished in a local batch and then copied out together: the copies to
+    // scattered rows of the result then overlap their cache misses
+    let mut batch: Vec<u32> = Vec::new();
+    let mut batch_rows: Vec<(usize, usize)> = Vec::new();
+    let mut flush = |batch: &mut Vec<u32>, batch_rows: &mut Vec<(usize, usize)>| {
+        let mut at = 0;
+        for &(s, len) in batch_rows.iter() {
+            dest(s).copy_from_slice(&batch[at..at + len]);
+            at += len;
+        }
+        batch.clear();
+        batch_rows.clear();
+    };
+    let mut at = 0usize;
+    for (s, (&count, &np)) in (pairs.start..).zip(pairs.hits.iter().zip(&pairs.npairs)) {
+        let list = &pairs.pairs[at..at + np as usize];
+        at += np as usize;
+        if row.len() < count as usize + 8 {
+            row.resize(count as usize + 8, 0);
+        }
+        let mut len = 0usize;
+        for &pm in list {
+            let (leaf, m) = ((pm >> 32) as usize, pm as u32);
+            let ids: &[u32] = match output {
+                Output::TreeOrder => {
+                    let base = tree.ranges[first_leaf + leaf].0 as u32;
+                    for (j, v) in positions[..CAP].iter_mut().enumerate() {
+                        *v = base + j as u32;
+                    }
+                    &positions[..CAP]
+                }
+                Output::Input { .. } => &tree.leaf_ids[leaf * CAP..(leaf + 1) * CAP],
+            };
+            for g in 0..CAP / 8 {
+                let byte = ((m >> (8 * g)) & 0xff) as usize;
+                let lanes: &[u32; 8] = ids[8 * g..8 * g + 8].try_into().unwrap();
+                let dst: &mut [u32; 8] = (&mut row[len..len + 8]).try_into().unwrap();
+                emit(byte, lanes, dst);
+                len += byte.count_ones() as usize;
+            }
+        }
+        debug_assert_eq!(len, count as usize);
+        let start = batch.len();
+        batch.resize(start + len, 0);
+        match output {
+            Output::Input { sort: true } => sort(&row[..len], &mut batch[start..], &mut scratch),
+            _ => batch[start..].copy_from_slice(&row[..len]),
+        }
+        batch_rows.push((s, len));
+        if batch.len() >= 4096 {
+            flush(&mut batch, &mut batch_rows);
+        }
+    }
+    flush(&mut batch, &mut batch_rows);
+}
+
+/// Pass 2 over one subtree, rows written by `dest`.
+fn write_rows_in<'d, const D: usize>(
+    tree: &KdTree<D>,
+    pairs: &Pairs,
+    output: Output,
+    dest: impl FnMut(usize) -> &'d mut [u32],
+    simd: Simd,
+) {
+    macro_rules! with_cap {
+        ($cap:literal) => {{
+            #[cfg(target_arch = "x86_64")]
+            if simd == Simd::Avx2 {
+                // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2 and POPCNT.
+                return unsafe { x86::write_rows::<D, $cap>(tree, pairs, output, dest) };
+            }
+            write_rows::<D, $cap, _, _, _>(
+                tree,
+                pairs,
+                output,
+                dest,
+                portable::emit,
+                portable::rank_sort,
+            )
+        }};
+    }
+    let _ = simd;
+    match tree.leaf_cap {
+        8 => with_cap!(8),
+        16 => with_cap!(16),
+        24 => with_cap!(24),
+        32 => with_cap!(32),
+        cap => unreachable!("leaf capacity {cap}"),
+    }
+}
+
+/// Both passes, rows in tree order.
+fn search_tree_order<const D: usize>(tree: &KdTree<D>, radius_sq: f64, simd: Simd) -> Csr {
+    let parts = find_all_pairs(tree, radius_sq, simd);
+    let counts: Vec<usize> = parts
+        .iter()
+        .flat_map(|p| p.hits.iter().map(|&c| c as usize))
+        .collect();
+    let offsets = Csr::offsets_from_counts(&counts);
+    let mut indices = vec![0u32; offsets[counts.len()]];
+    // every subtree covers consecutive rows: split the result accordingly
+    let mut rest: &mut [u32] = &mut indices;
+    let mut pieces = Vec::with_capacity(parts.len());
+    for part in &parts {
+        let end = part.start + part.hits.len();
+        let (head, tail) = rest.split_at_mut(offsets[end] - offsets[part.start]);
+        pieces.push(head);
+        rest = tail;
+    }
+    pieces
+        .into_par_iter()
+        .zip(&parts)
+        .for_each(|(piece, part)| {
+            let mut rest: &mut [u32] = piece;
+            let mut hits = part.hits.iter();
+            let dest = move |_s: usize| {
+                let (head, tail) = std::mem::take(&mut rest).split_at_mut(*hits.next().unwrap() as usize);
+                rest = tail;
+                head
+            };
+            write_rows_in(tree, part, Output::TreeOrder, dest, simd)
+        });
+    Csr { offsets, indices }
+}
+
+/// Both passes, rows in input order.
+fn search_input_order<const D: usize>(
+    tree: &KdTree<D>,
+    radius_sq: f64,
+    sort: bool,
+    simd: Simd,
+) -> Csr {
+    let parts = find_all_pairs(tree, radius_sq, simd);
+    let perm = &tree.perm;
+    let mut counts = vec![0usize; perm.len()];
+    for part in &parts {
+        for (&o, &c) in perm[part.start..].iter().zip(&part.hits) {
+            counts[o as usize] = c as usize;
+        }
+    }
+    let offsets = Csr::offsets_from_counts(&counts);
+    drop(counts);
+    let mut indices = vec![0u32; offsets[perm.len()]];
+    let rows = ScatterRows::new(&mut indices, &offsets);
+    parts.par_iter().for_each(|part| {
+        // SAFETY: perm is a permutation and the subtrees cover disjoint tree rows, each
+        // visited once, so no row of the result is handed out twice.
+        let dest = |s: usize| unsafe { rows.row(perm[s] as usize) };
+        write_rows_in(tree, part, Output::Input { sort }, dest, simd)
+    });
+    Csr { offsets, indices }
 }
 
 /// Portable kernels (plain scalar code), the same expressions as the AVX2 ones.
 mod portable {
-    use super::BYTE_BITS;
+    use super::{RankScratch, BYTE_BITS, SMALL_ROW};
 
     /// Bit j set when box 4c + j (structure of arrays `lo`, `hi`, padded to a multiple of
     /// 4) is within reach of p, by the expression of `Bounds::point_gap_sq`.
@@ -514,6 +670,32 @@ mod portable {
             dst[l] = lanes[order[l] as usize & 7];
         }
     }
+
+    /// Writes the distinct `keys` to `out` in increasing order: short rows by counting
+    /// ranks (the rank of a key is the number of keys below it), long ones by
+    /// `sort_unstable`.
+    #[inline(always)]
+    pub fn rank_sort(keys: &[u32], out: &mut [u32], scratch: &mut RankScratch) {
+        let n = keys.len();
+        assert_eq!(out.len(), n);
+        if n > SMALL_ROW {
+            out.copy_from_slice(keys);
+            out.sort_unstable();
+            return;
+        }
+        let signed = scratch.load(keys);
+        for (c, s8) in signed.chunks_exact(8).enumerate() {
+            let mut rank = [0i32; 8];
+            for &kb in &signed[..n] {
+                for l in 0..8 {
+                    rank[l] += (s8[l] > kb) as i32;
+                }
+            }
+            for l in 0..(n - 8 * c).min(8) {
+                out[rank[l] as usize] = keys[8 * c + l];
+            }
+        }
+    }
 }
 
 /// AVX2 kernels, selected at run time. No fused multiply-add: every squared distance is
@@ -521,7 +703,7 @@ mod portable {
 /// square and sum rounded (and `0 + t_0² = t_0²` exactly).
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Output, Part, BYTE_BITS};
+    use super::{Output, Pairs, RankScratch, ScatterRows, BYTE_BITS, SMALL_ROW};
     use crate::csr::Csr;
     use crate::tree::KdTree;
     use std::arch::x86_64::*;
@@ -540,8 +722,16 @@ mod x86 {
         _mm256_set_epi32(a[7], a[6], a[5], a[4], a[3], a[2], a[1], a[0])
     }
 
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn store8(dst: &mut [u32; 8], v: __m256i) {
+        // SAFETY: `dst` is 32 writable bytes; the unaligned store has no alignment
+        // requirement.
+        unsafe { _mm256_storeu_si256(dst.as_mut_ptr().cast(), v) }
+    }
+
     /// See `portable::box_mask`. The gap on an axis is max(lo − p, p − hi, 0): the same
-    /// value as the branches of `Bounds::point_gap_sq` (one of the differences is ≤ 0).
+    /// value as `Bounds::point_gap_sq` computes.
     #[inline]
     #[target_feature(enable = "avx2")]
     fn box_mask<const D: usize>(p: &[f64; D], lo: &[f64], hi: &[f64], c: usize, r2: f64) -> u32 {
@@ -584,26 +774,73 @@ mod x86 {
     #[inline]
     #[target_feature(enable = "avx2")]
     fn emit(byte: usize, lanes: &[u32; 8], dst: &mut [u32; 8]) {
-        let v = _mm256_permutevar8x32_epi32(load8(lanes), load8(&BYTE_BITS[byte]));
-        // SAFETY: `dst` is 32 writable bytes; the store has no alignment requirement.
-        unsafe { _mm256_storeu_si256(dst.as_mut_ptr().cast(), v) }
+        store8(
+            dst,
+            _mm256_permutevar8x32_epi32(load8(lanes), load8(&BYTE_BITS[byte])),
+        );
+    }
+
+    /// See `portable::rank_sort`: ranks of eight keys at a time, two accumulators.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn rank_sort(keys: &[u32], out: &mut [u32], scratch: &mut RankScratch) {
+        let n = keys.len();
+        assert_eq!(out.len(), n);
+        if n > SMALL_ROW {
+            out.copy_from_slice(keys);
+            out.sort_unstable();
+            return;
+        }
+        let signed = scratch.load(keys);
+        for (c, s8) in signed.chunks_exact(8).enumerate() {
+            let s8: &[i32; 8] = s8.try_into().unwrap();
+            let v = _mm256_set_epi32(s8[7], s8[6], s8[5], s8[4], s8[3], s8[2], s8[1], s8[0]);
+            let (mut r0, mut r1) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+            let mut pairs = signed[..n].chunks_exact(2);
+            for kb in &mut pairs {
+                r0 = _mm256_sub_epi32(r0, _mm256_cmpgt_epi32(v, _mm256_set1_epi32(kb[0])));
+                r1 = _mm256_sub_epi32(r1, _mm256_cmpgt_epi32(v, _mm256_set1_epi32(kb[1])));
+            }
+            if let [kb] = pairs.remainder() {
+                r0 = _mm256_sub_epi32(r0, _mm256_cmpgt_epi32(v, _mm256_set1_epi32(*kb)));
+            }
+            let mut rank = [0u32; 8];
+            store8(&mut rank, _mm256_add_epi32(r0, r1));
+            for l in 0..(n - 8 * c).min(8) {
+                out[rank[l] as usize] = keys[8 * c + l];
+            }
+        }
     }
 
     #[target_feature(enable = "avx2,popcnt")]
-    pub fn search_subtree<const D: usize, const CAP: usize>(
+    pub fn find_pairs<const D: usize, const CAP: usize>(
         tree: &KdTree<D>,
         q: usize,
         radius_sq: f64,
-        output: Output,
-    ) -> Part {
-        super::search_group::<D, CAP, _, _, _>(
+    ) -> Pairs {
+        super::find_pairs::<D, CAP, _, _>(
             tree,
             q,
             radius_sq,
-            output,
             |p, lo, hi, c, r2| box_mask::<D>(p, lo, hi, c, r2),
             |p, block, r2| leaf_mask::<D, CAP>(p, block, r2),
+        )
+    }
+
+    #[target_feature(enable = "avx2,popcnt")]
+    pub fn write_rows<'d, const D: usize, const CAP: usize>(
+        tree: &KdTree<D>,
+        pairs: &Pairs,
+        output: Output,
+        dest: impl FnMut(usize) -> &'d mut [u32],
+    ) {
+        super::write_rows::<D, CAP, _, _, _>(
+            tree,
+            pairs,
+            output,
+            dest,
             |byte, lanes, dst| emit(byte, lanes, dst),
+            |keys, out, scratch| rank_sort(keys, out, scratch),
         )
     }
 
@@ -611,80 +848,13 @@ mod x86 {
     pub fn map_sort_rows(
         csr: &Csr,
         perm: &[u32],
-        inverse: &[u32],
-        offsets: &[usize],
-        r0: usize,
-        r1: usize,
-        piece: &mut [u32],
+        rows: std::ops::Range<usize>,
+        dest: &ScatterRows<'_>,
     ) {
-        super::map_sort_rows(csr, perm, inverse, offsets, r0, r1, piece)
+        super::map_sort_rows(csr, perm, rows, dest, |keys, out, scratch| {
+            rank_sort(keys, out, scratch)
+        })
     }
-}
-
-/// The tree-order CSR from the parts.
-fn concat_parts(n: usize, parts: &[Part]) -> Csr {
-    let mut offsets = Vec::with_capacity(n + 1);
-    offsets.push(0usize);
-    let mut total = 0usize;
-    for part in parts {
-        for &c in &part.counts {
-            total += c as usize;
-            offsets.push(total);
-        }
-    }
-    let mut indices = vec![0u32; total];
-    let mut rest: &mut [u32] = &mut indices;
-    let mut targets = Vec::with_capacity(parts.len());
-    for part in parts {
-        let (head, tail) = rest.split_at_mut(part.found.len());
-        targets.push(head);
-        rest = tail;
-    }
-    targets
-        .into_par_iter()
-        .zip(parts.par_iter())
-        .for_each(|(dst, part)| dst.copy_from_slice(&part.found));
-    Csr { offsets, indices }
-}
-
-/// The input-order CSR from parts whose rows already hold input indices: row o is the
-/// row of tree position `inverse[o]`.
-fn gather_parts(perm: &[u32], parts: &[Part]) -> Csr {
-    let n = perm.len();
-    let inverse = inverse_of(perm);
-    // every tree row as a slice of its part
-    let mut rows: Vec<&[u32]> = vec![&[][..]; n];
-    let mut rest: &mut [&[u32]] = &mut rows;
-    let mut pieces = Vec::with_capacity(parts.len());
-    for part in parts {
-        let (head, tail) = rest.split_at_mut(part.counts.len());
-        pieces.push(head);
-        rest = tail;
-    }
-    pieces
-        .into_par_iter()
-        .zip(parts.par_iter())
-        .for_each(|(dst, part)| {
-            let mut at = 0usize;
-            for (d, &c) in dst.iter_mut().zip(&part.counts) {
-                *d = &part.found[at..at + c as usize];
-                at += c as usize;
-            }
-        });
-    let counts: Vec<usize> = inverse
-        .par_iter()
-        .map(|&s| rows[s as usize].len())
-        .collect();
-    let offsets = Csr::offsets_from_counts(&counts);
-    let mut indices = vec![0u32; offsets[n]];
-    par_row_chunks(&offsets, &mut indices, |r0, r1, piece| {
-        let base = offsets[r0];
-        for o in r0..r1 {
-            piece[offsets[o] - base..offsets[o + 1] - base]
-                .copy_from_slice(rows[inverse[o] as usize]);
-        }
-    });
-    Csr { offsets, indices }
 }
 
 /// All neighbour lists of `points` (row-major, `dim` = 2 or 3 values per point) within
@@ -697,34 +867,36 @@ pub fn neighbours(points: &[f64], dim: usize, radius: f64) -> Result<Csr> {
 /// `sort_rows`, otherwise the kd-tree order of the neighbours (the order of the points in
 /// `KdTree::points`), which saves the sort. Either way the rows are a deterministic
 /// function of the points: the same bit for bit on every run and any number of threads.
-pub fn neighbours_ordered(points: &[f64], dim: usize, radius: f64, sort_rows: bool) -> Result<Csr> {
-    crate::error::check_finite("points", points, dim)?;
-    match dim {
-        2 => search_input_order(crate::as_points::<2>(points)?, radius, sort_rows),
-        3 => search_input_order(crate::as_points::<3>(points)?, radius, sort_rows),
-        _ => Err(crate::bad_dim(dim)),
-    }
+pub fn neighbours_ordered(
+    points: &[f64],
+    dim: usize,
+    radius: f64,
+    sort_rows: bool,
+) -> Result<Csr> {
+    neighbours_with(points, dim, radius, sort_rows, Simd::detect())
 }
 
-fn search_input_order<const D: usize>(points: &[[f64; D]], radius: f64, sort: bool) -> Result<Csr> {
+fn neighbours_with(
+    points: &[f64],
+    dim: usize,
+    radius: f64,
+    sort_rows: bool,
+    simd: Simd,
+) -> Result<Csr> {
+    crate::error::check_finite("points", points, dim)?;
     let radius_sq = check_radius(radius)?;
-    check_len(points.len())?;
-    let t0 = std::time::Instant::now();
-    let tree = KdTree::build(points);
-    let t1 = std::time::Instant::now();
-    let parts = search(&tree, radius_sq, Output::Input { sort });
-    let t2 = std::time::Instant::now();
-    let r = gather_parts(&tree.perm, &parts);
-    let t3 = std::time::Instant::now();
-    if std::env::var("NB_T").is_ok() {
-        eprintln!(
-            "  [sort={sort}] build {:.3} search {:.3} gather {:.3}",
-            (t1 - t0).as_secs_f64(),
-            (t2 - t1).as_secs_f64(),
-            (t3 - t2).as_secs_f64()
-        );
+    check_len(points.len() / dim.max(1))?;
+    match dim {
+        2 => {
+            let tree = KdTree::build(crate::as_points::<2>(points)?);
+            Ok(search_input_order(&tree, radius_sq, sort_rows, simd))
+        }
+        3 => {
+            let tree = KdTree::build(crate::as_points::<3>(points)?);
+            Ok(search_input_order(&tree, radius_sq, sort_rows, simd))
+        }
+        _ => Err(crate::bad_dim(dim)),
     }
-    Ok(r)
 }
 
 /// The O(N²) oracle: the same pairs by a double loop (for tests and benchmarks).
@@ -862,5 +1034,86 @@ mod tests {
             })
         ));
         assert!(neighbours(&points, 4, 1.0).is_err());
+    }
+
+    /// Every variant of the search (kernels, row order, tree order then input order,
+    /// thread counts) gives the brute-force rows, bit for bit.
+    fn assert_variants_agree(points: &[f64], dim: usize, radius: f64) {
+        let slow = brute_force_neighbours(points, dim, radius).unwrap();
+        let mut kernels = vec![Simd::Portable];
+        if Simd::detect() != Simd::Portable {
+            kernels.push(Simd::detect());
+        }
+        let mut unsorted_rows = None;
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            for &simd in &kernels {
+                pool.install(|| {
+                    let sorted = neighbours_with(points, dim, radius, true, simd).unwrap();
+                    assert_eq!(sorted, slow, "{simd:?}, {threads} threads");
+                    let unsorted = neighbours_with(points, dim, radius, false, simd).unwrap();
+                    assert_eq!(unsorted.offsets, slow.offsets);
+                    for i in 0..slow.n_rows() {
+                        let mut row = unsorted.row(i).to_vec();
+                        row.sort_unstable();
+                        assert_eq!(row, slow.row(i), "{simd:?}: unsorted row {i}");
+                    }
+                    // the unsorted order is the same on every run, kernel and thread count
+                    match &unsorted_rows {
+                        None => unsorted_rows = Some(unsorted),
+                        Some(first) => assert_eq!(first, &unsorted),
+                    }
+                    let via_tree = by_tree(points, dim, radius, simd);
+                    assert_eq!(via_tree, slow, "{simd:?}: tree order to input order");
+                });
+            }
+        }
+    }
+
+    fn by_tree(points: &[f64], dim: usize, radius: f64, simd: Simd) -> Csr {
+        fn go<const D: usize>(points: &[f64], radius: f64, simd: Simd) -> Csr {
+            let pts = crate::as_points::<D>(points).unwrap();
+            let tree = KdTree::build(pts);
+            let csr = search_tree_order(&tree, radius * radius, simd);
+            // tree-order rows: increasing tree positions, symmetric
+            for s in 0..csr.n_rows() {
+                let row = csr.row(s);
+                assert!(row.windows(2).all(|w| w[0] < w[1]));
+                for &t in row {
+                    assert!(csr.row(t as usize).binary_search(&(s as u32)).is_ok());
+                }
+            }
+            TreeNeighbours { tree, csr }.input_order_with(simd)
+        }
+        match dim {
+            2 => go::<2>(points, radius, simd),
+            _ => go::<3>(points, radius, simd),
+        }
+    }
+
+    #[test]
+    fn every_variant_matches_brute_force() {
+        let mut rng = Lcg::new(5);
+        for dim in [2, 3] {
+            for &n in &[0usize, 1, 7, 300, 5000] {
+                let points: Vec<f64> = (0..n * dim).map(|_| rng.uniform()).collect();
+                for radius in [0.003, 0.05, 0.3, 3.0] {
+                    assert_variants_agree(&points, dim, radius);
+                }
+            }
+            // a cluster of duplicates with long rows (past the rank sort) and a lattice
+            let mut points: Vec<f64> = (0..400 * dim).map(|_| 0.5 + 1e-9 * rng.uniform()).collect();
+            points.extend((0..300 * dim).map(|_| rng.uniform()));
+            assert_variants_agree(&points, dim, 1e-3);
+            let m = 12usize;
+            let lattice: Vec<f64> = (0..m.pow(dim as u32))
+                .flat_map(|i| (0..dim).map(move |k| ((i / m.pow(k as u32)) % m) as f64 * 0.125))
+                .collect();
+            assert_variants_agree(&lattice, dim, 0.125);
+            assert_variants_agree(&lattice, dim, 0.25);
+        }
     }
 }
