@@ -457,6 +457,22 @@ def defect_sph_shepard_from_positions(
     return out
 
 
+def sph_shepard_state(
+    points: np.ndarray, surface: np.ndarray, h: float, kernel: str = DEFAULT_KERNEL
+) -> tuple[np.ndarray, np.ndarray]:
+    """(∇*1 of SPH with Shepard volumes (N, d), the Shepard volumes V (N,)): what one
+    adaptation iteration with the SPH residual needs, the NumPy way."""
+    points = _as_points(points)
+    n, dim = points.shape
+    surface = _check_surface(surface, (n, dim))
+    i, j, r, F, V = _shepard_half(points, h, kernel)
+    out = surface / V[:, None]
+    fi, fj = V[j] * F, V[i] * F
+    for a in range(dim):
+        out[:, a] += _antisymmetric_sum(i, j, fi * r[a], fj * r[a], n)
+    return out, V
+
+
 def _symmetric_inverse(binv: list[list[np.ndarray]]) -> list[list[np.ndarray]]:
     """Closed-form inverse of a stack of symmetric 2×2 or 3×3 matrices given by components;
     singular members raise DegenerateNodesError."""

@@ -457,10 +457,23 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, DE>(
     // scattered rows of the result then overlap their cache misses
     let mut batch: Vec<u32> = Vec::new();
     let mut batch_rows: Vec<(usize, usize)> = Vec::new();
+    let mut targets: Vec<&mut [u32]> = Vec::new();
     let mut flush = |batch: &mut Vec<u32>, batch_rows: &mut Vec<(usize, usize)>| {
+        // first touch every cache line of the targets (independent loads, which the CPU
+        // overlaps), then copy
+        let mut touch = 0u32;
+        for &(s, _) in batch_rows.iter() {
+            let t = dest(s);
+            for k in (0..t.len()).step_by(16) {
+                touch = touch.wrapping_add(t[k]);
+            }
+            targets.push(t);
+        }
+        std::hint::black_box(touch);
         let mut at = 0;
-        for &(s, len) in batch_rows.iter() {
-            dest(s).copy_from_slice(&batch[at..at + len]);
+        for t in targets.drain(..) {
+            let len = t.len();
+            t.copy_from_slice(&batch[at..at + len]);
             at += len;
         }
         batch.clear();

@@ -17,8 +17,8 @@ use rayon::prelude::*;
 /// Largest number of points per leaf, by dimension (at most [`MAX_LEAF_CAP`]).
 pub const fn leaf_size(dim: usize) -> usize {
     match dim {
-        2 => 24,
-        _ => 24,
+        2 => 32,
+        _ => 32,
     }
 }
 
@@ -140,7 +140,7 @@ impl<const D: usize> KdTree<D> {
     /// Builds the tree over `points` (input order). N must fit in u32.
     pub fn build(points: &[[f64; D]]) -> Self {
         let n = points.len();
-        let leaf = leaf_size(D);
+        let leaf = std::env::var("LEAF").ok().and_then(|s| s.parse().ok()).unwrap_or(leaf_size(D));
         let mut depth = 0u32;
         while n.div_ceil(1 << depth) > leaf {
             depth += 1;
