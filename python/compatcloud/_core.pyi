@@ -111,5 +111,6 @@ def capped_move(
     max_move: float,
     min_gap: float,
     probe: float,
+    parity: bool = False,
 ) -> tuple[F64, F64, tuple[float, int, int]]:
     """(new points, new wall distances, (max displacement, capped, held back))."""

@@ -14,11 +14,15 @@ from .errors import CompatCloudError
 from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .study import (
+    DEFAULT_ADVECT_NS,
+    DEFAULT_GAMMAS,
     DEFAULT_NS,
     DEFAULT_TOLERANCES,
     METHODS,
+    advect_study,
     as_json_ready,
     diffusion_study,
+    format_advect,
     format_table,
     format_verdict,
     tradeoff_study,
@@ -116,7 +120,77 @@ def _parser() -> argparse.ArgumentParser:
         + ",".join(f"{t:g}" for t in DEFAULT_TOLERANCES)
         + ")",
     )
+    adv = commands.add_parser(
+        "advect",
+        help="Taylor–Green advection with the ALE correction γ∇*1 and its γ(h) scaling",
+        description="Advect unit-square clouds in the Taylor–Green field to t_end for every "
+        "n and γ, fit ‖∇*1‖ and ‖c‖ ∝ h^a γ^b, and run γ = C·√h.",
+    )
+    adv.add_argument(
+        "--n",
+        type=_int_list,
+        default=list(DEFAULT_ADVECT_NS),
+        help="comma-separated n; default " + ",".join(map(str, DEFAULT_ADVECT_NS)),
+    )
+    adv.add_argument(
+        "--gamma",
+        type=_float_list,
+        default=list(DEFAULT_GAMMAS),
+        help="comma-separated γ; default " + ",".join(f"{g:g}" for g in DEFAULT_GAMMAS),
+    )
+    adv.add_argument(
+        "--scaled",
+        type=_float_list,
+        default=[0.1],
+        help="comma-separated C of the runs with γ = C·√h (default 0.1)",
+    )
+    adv.add_argument("--t-end", type=float, default=1.0)
+    adv.add_argument("--integrator", choices=("rk2", "rk4"), default="rk2")
+    adv.add_argument("--shift", choices=("ale", "fickian", "transport"), default="ale")
+    adv.add_argument("--residual", choices=GRADIENTS, default="sph", type=str.lower)
+    adv.add_argument("--cloud", choices=INTERIOR_KINDS, default="halton")
+    adv.add_argument("--seed", type=int, default=None)
+    adv.add_argument(
+        "--diffusion",
+        action="store_true",
+        help="solve the diffusion problem with R1 on each advected cloud",
+    )
+    adv.add_argument("--json", metavar="FILE", help="write the runs and fits as JSON")
+    adv.add_argument("--plot", metavar="FILE.png", help="‖∇*1‖ against γ, one curve per h")
+    adv.add_argument(
+        "--cloud-plot",
+        metavar="FILE.png",
+        help="the final clouds of the extreme runs coloured by |∇*_i 1|",
+    )
+    adv.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
+
+
+def _advect(args: argparse.Namespace) -> int:
+    study = advect_study(
+        args.n,
+        args.gamma,
+        scaled=args.scaled,
+        progress=False if args.quiet else None,
+        t_end=args.t_end,
+        integrator=args.integrator,
+        shift=args.shift,
+        residual=args.residual,
+        interior=args.cloud,
+        seed=args.seed,
+        diffusion=args.diffusion,
+    )
+    print(format_advect(study))
+    kept = study.pop("clouds")
+    _write_json(study, args.json)
+    if args.plot or args.cloud_plot:
+        from .plots import advect_clouds_plot, advect_plot
+
+        if args.plot:
+            advect_plot(study, args.plot)
+        if args.cloud_plot:
+            advect_clouds_plot(kept, args.cloud_plot, residual=args.residual)
+    return 0
 
 
 def _options(args: argparse.Namespace) -> dict:
@@ -175,7 +249,7 @@ def _tradeoff(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``compatcloud`` console script."""
     args = _parser().parse_args(argv)
-    commands = {"diffusion": _diffusion, "tradeoff": _tradeoff}
+    commands = {"diffusion": _diffusion, "tradeoff": _tradeoff, "advect": _advect}
     try:
         return commands[args.command](args)
     except CompatCloudError as error:

@@ -85,3 +85,65 @@ def tradeoff_plot(study: dict, path: str) -> None:
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def advect_plot(study: dict, path: str) -> None:
+    """‖∇*1‖ and ‖c‖ at t_end against γ, one curve per h (γ = 0 as dashed levels)."""
+    plt = _pyplot()
+    fig, (ax_d, ax_c) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    fixed = [r for r in study["runs"] if r["gamma_rule"] is None]
+    for n in sorted({r["n"] for r in fixed}):
+        mine = sorted((r for r in fixed if r["n"] == n), key=lambda r: r["gamma"])
+        positive = [r for r in mine if r["gamma"] > 0]
+        label = f"h = {mine[0]['h']:.3g}"
+        (line,) = ax_d.loglog(
+            [r["gamma"] for r in positive], [r["defect_norm"] for r in positive], "o-", label=label
+        )
+        ax_c.loglog(
+            [r["gamma"] for r in positive],
+            [r["c_norm"] for r in positive],
+            "o-",
+            color=line.get_color(),
+            label=label,
+        )
+        for r in mine:
+            if r["gamma"] == 0:
+                ax_d.axhline(r["defect_norm"], color=line.get_color(), ls="--", alpha=0.5)
+    fit = study["fit"]
+    ax_d.set_title(f"‖∇*1‖ ∝ h^{fit['defect']['a']:.2f} γ^{fit['defect']['b']:.2f} (dashed: γ = 0)")
+    ax_c.set_title(f"‖c‖ ∝ h^{fit['c']['a']:.2f} γ^{fit['c']['b']:.2f}")
+    for ax, label in ((ax_d, "‖∇*1‖ at t_end"), (ax_c, "‖c‖ at t_end")):
+        ax.set_xlabel("γ")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def advect_clouds_plot(clouds: dict, path: str, residual: str = "sph") -> None:
+    """The final clouds side by side, each node coloured by |∇*_i 1| (log scale)."""
+    from matplotlib.colors import LogNorm
+
+    from .operators import defect
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        1, len(clouds), figsize=(5 * len(clouds), 4.6), constrained_layout=True, squeeze=False
+    )
+    values = {k: np.linalg.norm(defect(c, residual), axis=1) for k, c in clouds.items()}
+    low = max(min(v[c.interior].min() for v, c in zip(values.values(), clouds.values())), 1e-3)
+    high = max(v.max() for v in values.values())
+    for ax, (label, cloud) in zip(axes[0], clouds.items()):
+        art = ax.scatter(
+            *cloud.points.T,
+            c=np.maximum(values[label], low),
+            s=3,
+            cmap="viridis",
+            norm=LogNorm(low, high),
+        )
+        ax.set_aspect("equal")
+        ax.set_title(f"{cloud.name}, {label}")
+    fig.colorbar(art, ax=axes[0].tolist(), label=f"|∇*_i 1| ({residual})")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

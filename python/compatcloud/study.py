@@ -334,3 +334,182 @@ def as_json_ready(value):
     if isinstance(value, np.generic):
         return value.item()
     return value
+
+
+DEFAULT_ADVECT_NS = (30, 42, 60, 90)
+"""Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
+
+DEFAULT_GAMMAS = (0.0, 0.003, 0.01, 0.03, 0.1)
+"""Default γ of the advection study (0 is pure advection, left out of the fits)."""
+
+
+def _fit_power_law(h, gamma, values) -> dict:
+    """a, b, k of log v = a log h + b log γ + k (least squares over positive values)."""
+    h, gamma, values = (np.asarray(v, dtype=np.float64) for v in (h, gamma, values))
+    keep = (gamma > 0) & (values > 0)
+    if keep.sum() < 3:
+        return {"a": float("nan"), "b": float("nan"), "k": float("nan")}
+    design = np.column_stack([np.log(h[keep]), np.log(gamma[keep]), np.ones(keep.sum())])
+    (a, b, k), *_ = np.linalg.lstsq(design, np.log(values[keep]), rcond=None)
+    return {"a": float(a), "b": float(b), "k": float(k)}
+
+
+def advect_run(
+    n: int,
+    gamma,
+    *,
+    t_end: float = 1.0,
+    interior: str = "halton",
+    seed: int | None = None,
+    diffusion: bool = False,
+    solver: str = "auto",
+    **options,
+) -> dict:
+    """One Taylor–Green advection to ``t_end`` on the unit square; the run record.
+
+    ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
+    :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
+    solved with R1 on the advected cloud and its error recorded.
+    """
+    from .advect import advect, taylor_green
+
+    cloud = clouds.unit_square(n, interior=interior, seed=seed)
+    result = advect(cloud, taylor_green, t_end, gamma=gamma, progress=False, **options)
+    record = {
+        "cloud": result.cloud,
+        "n": int(n),
+        "N": cloud.n_nodes,
+        "h": options.get("hfac", DEFAULT_HFAC) * cloud.dx,
+        "gamma": result.gamma,
+        "gamma_rule": list(gamma) if isinstance(gamma, tuple) else None,
+        "defect_norm": float(result.defect_norms[-1]),
+        "c_norm": float(result.c_norms[-1]),
+        "initial_defect_norm": float(result.defect_norms[0]),
+        "steps": result.steps,
+        "dt": result.dt,
+        "seconds": result.seconds,
+    }
+    if diffusion:
+        case = talk_case()
+        ops = Operators(result.cloud, "r1")
+        start = time.perf_counter()
+        u = solve_diffusion(ops, case.source, case.exact, solver=solver)
+        record["diffusion_error"] = interior_rms(
+            u - case.exact(result.cloud.points), ops.volumes, result.cloud.interior
+        )
+        record["diffusion_defect_norm"] = ops.defect_norm()
+        record["diffusion_seconds"] = time.perf_counter() - start
+    return record
+
+
+def advect_study(
+    ns: Sequence[int] = DEFAULT_ADVECT_NS,
+    gammas: Sequence[float] = DEFAULT_GAMMAS,
+    *,
+    scaled: Sequence[float] = (),
+    progress: bool | None = None,
+    **options,
+) -> dict:
+    """The talk's advection experiment: every n × γ, plus γ = C·√h for each C in
+    ``scaled``. Fits log ‖∇*1‖ and log ‖c‖ = a log h + b log γ + k over the fixed γ > 0.
+
+    Returns ``{"runs": [...], "fit": {"defect": {a, b, k}, "c": {a, b, k}},
+    "scaled": {C: {"defect_spread", "defect_order"}}, "pure": {"defect_order"},
+    "diffusion_orders": {...}, "options": {...}}``.
+    """
+    from .advect import ScaledGamma
+
+    ns = _check_ns(ns)
+    jobs = [(n, float(g)) for g in gammas for n in ns]
+    jobs += [(n, ScaledGamma(float(c), 0.5)) for c in scaled for n in ns]
+    runs = []
+    disable = None if progress is None else not progress
+    with tqdm(jobs, desc="advect", unit="run", disable=disable) as bar:
+        for n, gamma in bar:
+            bar.set_postfix_str(f"n={n} γ={gamma}")
+            runs.append(advect_run(n, gamma, **options))
+    # keep the final clouds of the extreme runs (finest n; smallest and largest γ) only
+    finest = max(ns)
+    extremes = [r for r in runs if r["n"] == finest and r["gamma_rule"] is None]
+    extremes = [min(extremes, key=lambda r: r["gamma"]), max(extremes, key=lambda r: r["gamma"])]
+    kept = {f"gamma={r['gamma']:g}": r["cloud"] for r in extremes}
+    for r in runs:
+        del r["cloud"]
+    fixed = [r for r in runs if r["gamma_rule"] is None]
+    fit = {
+        key: _fit_power_law(
+            [r["h"] for r in fixed], [r["gamma"] for r in fixed], [r[name] for r in fixed]
+        )
+        for key, name in (("defect", "defect_norm"), ("c", "c_norm"))
+    }
+    pure = [r for r in fixed if r["gamma"] == 0.0]
+    summary = {
+        "runs": runs,
+        "fit": fit,
+        "pure": {
+            "defect_order": fitted_order([r["h"] for r in pure], [r["defect_norm"] for r in pure])
+        },
+        "scaled": {},
+        "clouds": kept,
+        "options": {
+            "ns": ns,
+            "gammas": [float(g) for g in gammas],
+            "scaled": [float(c) for c in scaled],
+            **options,
+        },
+    }
+    for c in scaled:
+        mine = [r for r in runs if r["gamma_rule"] is not None and r["gamma_rule"][0] == c]
+        values = [r["defect_norm"] for r in mine]
+        summary["scaled"][f"{c:g}"] = {
+            "defect_spread": max(values) / min(values),
+            "defect_order": fitted_order([r["h"] for r in mine], values),
+            "c_order": fitted_order([r["h"] for r in mine], [r["c_norm"] for r in mine]),
+        }
+    if options.get("diffusion"):
+        orders = {}
+        if pure:
+            orders["gamma=0"] = fitted_order(
+                [r["h"] for r in pure], [r["diffusion_error"] for r in pure]
+            )
+        for c in scaled:
+            mine = [r for r in runs if r["gamma_rule"] is not None and r["gamma_rule"][0] == c]
+            orders[f"gamma={c:g}*sqrt(h)"] = fitted_order(
+                [r["h"] for r in mine], [r["diffusion_error"] for r in mine]
+            )
+        summary["diffusion_orders"] = orders
+    return summary
+
+
+def format_advect(study: dict) -> str:
+    """The advection study as a table, then the fitted exponents."""
+    header = (
+        f"{'n':>5} {'N':>7} {'h':>9} {'γ':>10} {'‖∇*1‖':>9} {'‖c‖':>10} {'steps':>7} {'seconds':>8}"
+    )
+    diffusion = any("diffusion_error" in r for r in study["runs"])
+    if diffusion:
+        header += f" {'R1 error':>10}"
+    lines = [header, "-" * len(header)]
+    for r in study["runs"]:
+        line = (
+            f"{r['n']:>5d} {r['N']:>7d} {r['h']:>9.3e} {r['gamma']:>10.3e} "
+            f"{r['defect_norm']:>9.3f} {r['c_norm']:>10.3e} {r['steps']:>7d} "
+            f"{r['seconds']:>8.2f}"
+        )
+        if diffusion:
+            line += f" {r['diffusion_error']:>10.3e}"
+        lines.append(line)
+    f = study["fit"]
+    lines.append(
+        f"fit ‖∇*1‖ ∝ h^{f['defect']['a']:.2f} γ^{f['defect']['b']:.2f}   (talk: h^0.35 γ^-0.65)"
+    )
+    lines.append(f"fit ‖c‖    ∝ h^{f['c']['a']:.2f} γ^{f['c']['b']:.2f}   (talk: h^0.35 γ^0.35)")
+    lines.append(f"γ = 0: ‖∇*1‖ ∝ h^{study['pure']['defect_order']:.2f}")
+    for c, s in study["scaled"].items():
+        lines.append(
+            f"γ = {c}·√h: ‖∇*1‖ spread {s['defect_spread']:.2f}× over the n "
+            f"(∝ h^{s['defect_order']:.2f}), ‖c‖ ∝ h^{s['c_order']:.2f}"
+        )
+    for label, order in study.get("diffusion_orders", {}).items():
+        lines.append(f"diffusion on the advected cloud ({label}): error ∝ h^{order:.2f}")
+    return "\n".join(lines)

@@ -29,6 +29,10 @@ pub struct MoveRules {
     pub min_gap: f64,
     /// Distance below which the wall distance is recomputed exactly.
     pub probe: f64,
+    /// How a long step near the walls is known to stay inside: `false` limits |δ_i| to
+    /// the current wall distance (rule 3, cheap); `true` accepts a longer step when the
+    /// new position is inside by crossing parity (for tangential motion along walls).
+    pub parity: bool,
 }
 
 /// What a move did.
@@ -40,6 +44,12 @@ pub struct MoveStats {
     pub capped: usize,
     /// Nodes whose displacement was shortened or cancelled by the walls.
     pub held_back: usize,
+}
+
+fn add<const D: usize>(x: &[f64; D], d: &[f64; D]) -> [f64; D] {
+    let mut y = *x;
+    (0..D).for_each(|k| y[k] += d[k]);
+    y
 }
 
 fn norm<const D: usize>(v: &[f64; D]) -> f64 {
@@ -82,7 +92,7 @@ pub fn capped_move<const D: usize>(
             let floor = rules.min_gap.min(old);
             let mut held_back = false;
             for _ in 0..=HALVINGS {
-                if length <= old {
+                if length <= old || (rules.parity && walls.contains(&add(&x, &delta))) {
                     let mut y = x;
                     (0..D).for_each(|k| y[k] += delta[k]);
                     // a bound first: the distance drops by at most |δ|
@@ -148,6 +158,7 @@ mod tests {
             max_move: 0.5,
             min_gap: 0.02,
             probe: 0.3,
+            parity: false,
         };
         let mut x = points.clone();
         let mut dist = wall_distances(&x, &walls, rules.probe);
@@ -188,6 +199,7 @@ mod tests {
             max_move: 0.5,
             min_gap: 0.02,
             probe: 0.3,
+            parity: false,
         };
         let dist = wall_distances(&points, &walls, rules.probe);
         let (y, _, _) = capped_move(

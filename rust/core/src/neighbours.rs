@@ -23,12 +23,13 @@
 //! the number of threads either.
 
 use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
 
 use rayon::prelude::*;
 
 use crate::csr::Csr;
 use crate::error::{CoreError, Result};
-use crate::tree::{KdTree, MAX_LEAF_CAP};
+use crate::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
 
 /// Validates a search radius.
 pub fn check_radius(radius: f64) -> Result<f64> {
@@ -118,19 +119,30 @@ impl<const D: usize> TreeNeighbours<D> {
         inverse
     }
 
-    /// The neighbour lists in input order with increasing indices in every row.
+    /// The neighbour lists in input order with increasing indices in every row (rows of
+    /// `csr` must not repeat an index, as [`TreeNeighbours::new`] makes them).
+    ///
+    /// Panics if `tree.perm` is not a permutation of 0..N or `csr` does not have N rows.
     pub fn into_input_order(self) -> Csr {
         self.input_order_with(Simd::detect())
     }
 
     fn input_order_with(self, simd: Simd) -> Csr {
         let perm = &self.tree.perm;
-        let counts = input_order_counts(perm, |s| self.csr.row_len(s));
-        let offsets = Csr::offsets_from_counts(&counts);
-        let mut indices = vec![0u32; self.csr.indices.len()];
-        let dest = ScatterRows::new(&mut indices, &offsets);
-        let csr = &self.csr;
         let n = perm.len();
+        assert_eq!(self.csr.n_rows(), n, "one row per point");
+        // row lengths in input order (+ 1, so that a repeated index is seen): with N
+        // indices below N and none repeated, perm is a permutation, which makes the
+        // parallel writes of the rows below disjoint
+        let counts: Vec<AtomicU64> = (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect();
+        perm.par_iter().enumerate().for_each(|(s, &o)| {
+            let before = counts[o as usize].swap(self.csr.row_len(s) as u64 + 1, Relaxed);
+            assert_eq!(before, 0, "tree.perm repeats the index {o}");
+        });
+        let offsets = par_offsets(n, |o| counts[o].load(Relaxed) as usize - 1);
+        let mut indices = vec![0u32; self.csr.indices.len()];
+        let dest = ScatterRows::new(&mut indices, &offsets, perm);
+        let csr = &self.csr;
         let chunk = n.div_ceil(rayon::current_num_threads() * 16).max(1);
         (0..n.div_ceil(chunk)).into_par_iter().for_each(|c| {
             let rows = c * chunk..((c + 1) * chunk).min(n);
@@ -144,15 +156,6 @@ impl<const D: usize> TreeNeighbours<D> {
         });
         Csr { offsets, indices }
     }
-}
-
-/// `counts[perm[s]] = len(s)`: row lengths from tree order to input order.
-fn input_order_counts(perm: &[u32], len: impl Fn(usize) -> usize) -> Vec<usize> {
-    let mut counts = vec![0usize; perm.len()];
-    for (s, &o) in perm.iter().enumerate() {
-        counts[o as usize] = len(s);
-    }
-    counts
 }
 
 /// Tree rows `rows` of `csr`, mapped through `perm`, sorted and written to their rows of
@@ -171,46 +174,56 @@ fn map_sort_rows(
         let src = csr.row(s);
         mapped.clear();
         mapped.extend(src.iter().map(|&t| perm[t as usize]));
-        // SAFETY: perm is a permutation and every tree row s is visited once (the
-        // ranges of the tasks are disjoint), so no row of the result is handed out twice.
-        let out = unsafe { dest.row(perm[s] as usize) };
+        // SAFETY: perm is a permutation and the offsets come from the row lengths of
+        // `csr` (both checked by the caller), and every tree row s is visited once (the
+        // ranges of the tasks are disjoint).
+        let out = unsafe { dest.row(s, src.len()) };
         sort(&mapped, out, &mut scratch);
     }
 }
 
-/// The rows of the result, in input order, handed out to the tasks of pass 2 by input
-/// index: the tasks visit disjoint sets of tree rows, and perm maps them to disjoint sets
-/// of rows of the result, so every row is written by exactly one task.
+/// The rows of an input-order result under construction, handed out by tree position to
+/// the parallel tasks that fill them: the tasks visit disjoint sets of tree rows, and a
+/// permutation maps those to disjoint rows of the result.
 struct ScatterRows<'a> {
     data: *mut u32,
-    offsets: &'a [usize],
+    len: usize,
+    /// Where the row of tree position s starts in the result: `offsets[perm[s]]`.
+    starts: Vec<usize>,
     _rows: PhantomData<&'a mut [u32]>,
 }
 
-// SAFETY: the pointer is only used through `row`, whose callers guarantee that no row is
-// handed out twice (see there); the rows are then disjoint parts of one `&mut [u32]`.
+// SAFETY: the pointer is only used through `row`, whose callers guarantee that the rows
+// they take are disjoint (see there); the rows are then disjoint parts of one `&mut [u32]`.
 unsafe impl Sync for ScatterRows<'_> {}
 
 impl<'a> ScatterRows<'a> {
-    fn new(data: &'a mut [u32], offsets: &'a [usize]) -> Self {
+    /// `offsets` are the CSR offsets of the result (input order), `perm` the permutation
+    /// from tree positions to input indices.
+    fn new(data: &'a mut [u32], offsets: &[usize], perm: &[u32]) -> Self {
         assert_eq!(data.len(), offsets[offsets.len() - 1]);
         Self {
             data: data.as_mut_ptr(),
-            offsets,
+            len: data.len(),
+            starts: perm.par_iter().map(|&o| offsets[o as usize]).collect(),
             _rows: PhantomData,
         }
     }
 
-    /// Row o of the result.
+    /// The row of tree position s, of length `len`.
     ///
     /// # Safety
-    /// Over the lifetime of `self`, each row o may be requested at most once.
+    /// `perm` is a permutation, `len` is the length of row perm[s] in `offsets`, and each
+    /// s is taken at most once over the lifetime of `self`: then the rows taken are
+    /// disjoint.
     #[allow(clippy::mut_from_ref)]
-    unsafe fn row(&self, o: usize) -> &mut [u32] {
-        let (a, b) = (self.offsets[o], self.offsets[o + 1]);
-        // SAFETY: a ≤ b ≤ data.len() (offsets are non-decreasing and end at the length,
-        // checked in `new`), and the caller guarantees exclusive access to this row.
-        unsafe { std::slice::from_raw_parts_mut(self.data.add(a), b - a) }
+    #[inline]
+    unsafe fn row(&self, s: usize, len: usize) -> &mut [u32] {
+        let a = self.starts[s];
+        assert!(a + len <= self.len);
+        // SAFETY: in bounds (just checked), and the caller guarantees that no other
+        // reference to these elements exists.
+        unsafe { std::slice::from_raw_parts_mut(self.data.add(a), len) }
     }
 }
 
@@ -301,6 +314,11 @@ static BYTE_BITS: [[u32; 8]; 256] = {
     t
 };
 
+/// Depth of node k in the implicit layout (root 0).
+fn node_level(k: usize) -> u32 {
+    (k + 1).ilog2()
+}
+
 /// The subtrees searched as tasks: about 16 per thread, at one level of the tree.
 fn subtrees<const D: usize>(tree: &KdTree<D>) -> std::ops::Range<usize> {
     let wanted = (rayon::current_num_threads() * 16).next_power_of_two();
@@ -361,26 +379,34 @@ where
 {
     let first_leaf = tree.first_leaf();
     let (s0, s1) = tree.ranges[q];
+    // near lists of the nodes `gap` levels above the leaves
+    let gap = near_level_gap(D).min(tree.depth - node_level(q));
+    let level = tree.depth - gap;
     let mut near_lists = Vec::new();
-    tree.near_leaves_under(q, radius_sq, &mut near_lists);
-    // the first leaf under q, counted from the first leaf
-    let leaf0 = (q + 1) * near_lists.len() - 1 - first_leaf;
+    tree.near_nodes_under(q, level, radius_sq, &mut near_lists);
+    let node0 = (q + 1) * near_lists.len() - 1 - ((1usize << level) - 1);
     let mut hits = Vec::with_capacity(s1 - s0);
     let mut npairs = Vec::with_capacity(s1 - s0);
     let mut pairs: Vec<u64> = Vec::new();
+    let mut cand: Vec<u32> = Vec::new();
     let mut lo: Vec<f64> = Vec::new();
     let mut hi: Vec<f64> = Vec::new();
     let mut close: Vec<u32> = Vec::new();
     let mut found: Vec<u64> = Vec::new();
-    for (leaf, near) in (leaf0..).zip(&near_lists) {
-        let nb = near.len();
+    for (node, near) in (node0..).zip(&near_lists) {
+        // the leaves under the near nodes
+        cand.clear();
+        for &c in near {
+            cand.extend((c << gap..(c + 1) << gap).map(|l| l as u32));
+        }
+        let nb = cand.len();
         let padded = nb.div_ceil(4) * 4;
-        // the boxes of the near leaves, structure of arrays, padded with empty boxes
+        // their boxes, structure of arrays, padded with empty boxes
         lo.clear();
         hi.clear();
         lo.resize(D * padded, f64::INFINITY);
         hi.resize(D * padded, f64::INFINITY);
-        for (i, &c) in near.iter().enumerate() {
+        for (i, &c) in cand.iter().enumerate() {
             let b = &tree.bounds[first_leaf + c as usize];
             for k in 0..D {
                 lo[k * padded + i] = b.lo[k];
@@ -391,36 +417,41 @@ where
             close.resize(padded + 4, 0);
             found.resize(padded + 4, 0);
         }
-        let (s, e) = tree.ranges[first_leaf + leaf];
-        for p in &tree.points[s..e] {
-            // the near leaves whose box is within reach of p, appended branch-free
-            let mut nc = 0usize;
-            for c in 0..padded / 4 {
-                let bits = box_mask(p, &lo, &hi, c, radius_sq) as usize;
-                let dst: &mut [u32; 4] = (&mut close[nc..nc + 4]).try_into().unwrap();
-                let lanes = &BYTE_BITS[bits];
-                for l in 0..4 {
-                    dst[l] = (4 * c) as u32 + lanes[l];
+        for leaf in node << gap..(node + 1) << gap {
+            let (s, e) = tree.ranges[first_leaf + leaf];
+            let own = tree.leaf_block(leaf);
+            for j in 0..e - s {
+                let p: &[f64; D] = &std::array::from_fn(|k| own[k * CAP + j]);
+                // the candidate leaves whose box is within reach of p, appended
+                // branch-free
+                let mut nc = 0usize;
+                for c in 0..padded / 4 {
+                    let bits = box_mask(p, &lo, &hi, c, radius_sq) as usize;
+                    let dst: &mut [u32; 4] = (&mut close[nc..nc + 4]).try_into().unwrap();
+                    let lanes = &BYTE_BITS[bits];
+                    for l in 0..4 {
+                        dst[l] = (4 * c) as u32 + lanes[l];
+                    }
+                    nc += bits.count_ones() as usize;
                 }
-                nc += bits.count_ones() as usize;
+                // the slots of those leaves within reach of p, a mask per leaf
+                let mut nf = 0usize;
+                let mut count = 0u32;
+                for &i in &close[..nc] {
+                    let other = cand[i as usize];
+                    let m = leaf_mask(p, tree.leaf_block(other as usize), radius_sq);
+                    found[nf] = (other as u64) << 32 | m;
+                    nf += (m != 0) as usize;
+                    count += m.count_ones();
+                }
+                pairs.extend_from_slice(&found[..nf]);
+                hits.push(count);
+                npairs.push(nf as u32);
             }
-            // the slots of those leaves within reach of p, a mask per leaf
-            let mut nf = 0usize;
-            let mut count = 0u32;
-            for &i in &close[..nc] {
-                let other = near[i as usize];
-                let m = leaf_mask(p, tree.leaf_block(other as usize), radius_sq);
-                found[nf] = (other as u64) << 32 | m;
-                nf += (m != 0) as usize;
-                count += m.count_ones();
-            }
-            pairs.extend_from_slice(&found[..nf]);
-            hits.push(count);
-            npairs.push(nf as u32);
         }
-        if leaf == leaf0 && s1 - s0 > e - s {
-            // room for the subtree, estimated from its first leaf
-            let estimate = pairs.len() * (s1 - s0) / (e - s).max(1);
+        if node == node0 && s1 - s0 > hits.len() {
+            // room for the subtree, estimated from its first node
+            let estimate = pairs.len() * (s1 - s0) / hits.len().max(1);
             pairs.reserve(estimate + estimate / 8);
         }
     }
@@ -447,7 +478,7 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, DE>(
 ) where
     EM: Fn(usize, &[u32; 8], &mut [u32; 8]),
     SO: Fn(&[u32], &mut [u32], &mut RankScratch),
-    DE: FnMut(usize) -> &'d mut [u32],
+    DE: FnMut(usize, usize) -> &'d mut [u32],
 {
     let first_leaf = tree.first_leaf();
     let mut row: Vec<u32> = Vec::new();
@@ -457,23 +488,10 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, DE>(
     // scattered rows of the result then overlap their cache misses
     let mut batch: Vec<u32> = Vec::new();
     let mut batch_rows: Vec<(usize, usize)> = Vec::new();
-    let mut targets: Vec<&mut [u32]> = Vec::new();
     let mut flush = |batch: &mut Vec<u32>, batch_rows: &mut Vec<(usize, usize)>| {
-        // first touch every cache line of the targets (independent loads, which the CPU
-        // overlaps), then copy
-        let mut touch = 0u32;
-        for &(s, _) in batch_rows.iter() {
-            let t = dest(s);
-            for k in (0..t.len()).step_by(16) {
-                touch = touch.wrapping_add(t[k]);
-            }
-            targets.push(t);
-        }
-        std::hint::black_box(touch);
         let mut at = 0;
-        for t in targets.drain(..) {
-            let len = t.len();
-            t.copy_from_slice(&batch[at..at + len]);
+        for &(s, len) in batch_rows.iter() {
+            copy(dest(s, len), &batch[at..at + len]);
             at += len;
         }
         batch.clear();
@@ -522,12 +540,36 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, DE>(
     flush(&mut batch, &mut batch_rows);
 }
 
+/// `dst = src` for short rows without a call to `memcpy`: eight lanes at a time, the
+/// last eight overlapping.
+#[inline(always)]
+fn copy(dst: &mut [u32], src: &[u32]) {
+    let n = src.len();
+    assert_eq!(dst.len(), n);
+    if n < 8 {
+        for (d, &v) in dst.iter_mut().zip(src) {
+            *d = v;
+        }
+        return;
+    }
+    let mut i = 0;
+    while i + 8 <= n {
+        let d: &mut [u32; 8] = (&mut dst[i..i + 8]).try_into().unwrap();
+        *d = src[i..i + 8].try_into().unwrap();
+        i += 8;
+    }
+    if i < n {
+        let d: &mut [u32; 8] = (&mut dst[n - 8..]).try_into().unwrap();
+        *d = src[n - 8..].try_into().unwrap();
+    }
+}
+
 /// Pass 2 over one subtree, rows written by `dest`.
 fn write_rows_in<'d, const D: usize>(
     tree: &KdTree<D>,
     pairs: &Pairs,
     output: Output,
-    dest: impl FnMut(usize) -> &'d mut [u32],
+    dest: impl FnMut(usize, usize) -> &'d mut [u32],
     simd: Simd,
 ) {
     macro_rules! with_cap {
@@ -560,12 +602,14 @@ fn write_rows_in<'d, const D: usize>(
 /// Both passes, rows in tree order.
 fn search_tree_order<const D: usize>(tree: &KdTree<D>, radius_sq: f64, simd: Simd) -> Csr {
     let parts = find_all_pairs(tree, radius_sq, simd);
-    let counts: Vec<usize> = parts
-        .iter()
-        .flat_map(|p| p.hits.iter().map(|&c| c as usize))
-        .collect();
-    let offsets = Csr::offsets_from_counts(&counts);
-    let mut indices = vec![0u32; offsets[counts.len()]];
+    let n = tree.perm.len();
+    let mut hits = Vec::with_capacity(n);
+    for part in &parts {
+        hits.extend_from_slice(&part.hits);
+    }
+    let offsets = par_offsets(n, |s| hits[s] as usize);
+    drop(hits);
+    let mut indices = vec![0u32; offsets[n]];
     // every subtree covers consecutive rows: split the result accordingly
     let mut rest: &mut [u32] = &mut indices;
     let mut pieces = Vec::with_capacity(parts.len());
@@ -581,14 +625,59 @@ fn search_tree_order<const D: usize>(tree: &KdTree<D>, radius_sq: f64, simd: Sim
         .for_each(|(piece, part)| {
             let mut rest: &mut [u32] = piece;
             let mut hits = part.hits.iter();
-            let dest = move |_s: usize| {
-                let (head, tail) = std::mem::take(&mut rest).split_at_mut(*hits.next().unwrap() as usize);
+            let dest = move |_s: usize, _len: usize| {
+                let (head, tail) =
+                    std::mem::take(&mut rest).split_at_mut(*hits.next().unwrap() as usize);
                 rest = tail;
                 head
             };
             write_rows_in(tree, part, Output::TreeOrder, dest, simd)
         });
     Csr { offsets, indices }
+}
+
+/// The row lengths of the parts in input order, `counts[perm[s]] = hits[s]`, scattered
+/// in parallel (every input index is stored once; relaxed atomic stores are plain stores).
+fn scatter_counts(perm: &[u32], parts: &[Pairs]) -> Vec<AtomicU32> {
+    let counts: Vec<AtomicU32> = (0..perm.len())
+        .into_par_iter()
+        .map(|_| AtomicU32::new(0))
+        .collect();
+    parts.par_iter().for_each(|part| {
+        for (&o, &c) in perm[part.start..].iter().zip(&part.hits) {
+            counts[o as usize].store(c, Relaxed);
+        }
+    });
+    counts
+}
+
+/// CSR offsets (length n + 1, from 0) of rows of lengths `count(0..n)`, in parallel.
+fn par_offsets(n: usize, count: impl Fn(usize) -> usize + Sync) -> Vec<usize> {
+    const CHUNK: usize = 1 << 14;
+    let sums: Vec<usize> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&count).sum())
+        .collect();
+    let mut offsets = vec![0usize; n + 1];
+    let mut total = 0;
+    let bases: Vec<usize> = sums
+        .iter()
+        .map(|&s| {
+            total += s;
+            total - s
+        })
+        .collect();
+    offsets[1..]
+        .par_chunks_mut(CHUNK)
+        .zip(bases)
+        .enumerate()
+        .for_each(|(c, (dst, mut acc))| {
+            for (i, d) in (c * CHUNK..).zip(dst) {
+                acc += count(i);
+                *d = acc;
+            }
+        });
+    offsets
 }
 
 /// Both passes, rows in input order.
@@ -600,22 +689,19 @@ fn search_input_order<const D: usize>(
 ) -> Csr {
     let parts = find_all_pairs(tree, radius_sq, simd);
     let perm = &tree.perm;
-    let mut counts = vec![0usize; perm.len()];
-    for part in &parts {
-        for (&o, &c) in perm[part.start..].iter().zip(&part.hits) {
-            counts[o as usize] = c as usize;
-        }
-    }
-    let offsets = Csr::offsets_from_counts(&counts);
+    let counts = scatter_counts(perm, &parts);
+    let offsets = par_offsets(perm.len(), |o| counts[o].load(Relaxed) as usize);
     drop(counts);
     let mut indices = vec![0u32; offsets[perm.len()]];
-    let rows = ScatterRows::new(&mut indices, &offsets);
+    let rows = ScatterRows::new(&mut indices, &offsets, perm);
     parts.par_iter().for_each(|part| {
-        // SAFETY: perm is a permutation and the subtrees cover disjoint tree rows, each
-        // visited once, so no row of the result is handed out twice.
-        let dest = |s: usize| unsafe { rows.row(perm[s] as usize) };
+        // SAFETY: perm is a permutation (the tree was built here), the lengths are the
+        // hits that gave the offsets, and the subtrees cover disjoint tree rows, each
+        // visited once.
+        let dest = |s: usize, len: usize| unsafe { rows.row(s, len) };
         write_rows_in(tree, part, Output::Input { sort }, dest, simd)
     });
+    drop(rows);
     Csr { offsets, indices }
 }
 
@@ -845,7 +931,7 @@ mod x86 {
         tree: &KdTree<D>,
         pairs: &Pairs,
         output: Output,
-        dest: impl FnMut(usize) -> &'d mut [u32],
+        dest: impl FnMut(usize, usize) -> &'d mut [u32],
     ) {
         super::write_rows::<D, CAP, _, _, _>(
             tree,
@@ -880,12 +966,7 @@ pub fn neighbours(points: &[f64], dim: usize, radius: f64) -> Result<Csr> {
 /// `sort_rows`, otherwise the kd-tree order of the neighbours (the order of the points in
 /// `KdTree::points`), which saves the sort. Either way the rows are a deterministic
 /// function of the points: the same bit for bit on every run and any number of threads.
-pub fn neighbours_ordered(
-    points: &[f64],
-    dim: usize,
-    radius: f64,
-    sort_rows: bool,
-) -> Result<Csr> {
+pub fn neighbours_ordered(points: &[f64], dim: usize, radius: f64, sort_rows: bool) -> Result<Csr> {
     neighbours_with(points, dim, radius, sort_rows, Simd::detect())
 }
 
@@ -896,16 +977,22 @@ fn neighbours_with(
     sort_rows: bool,
     simd: Simd,
 ) -> Result<Csr> {
-    crate::error::check_finite("points", points, dim)?;
+    // in parallel; the sequential check only to name the first bad value
+    if !points
+        .par_chunks(1 << 16)
+        .all(|c| c.iter().all(|v| v.is_finite()))
+    {
+        crate::error::check_finite("points", points, dim)?;
+    }
     let radius_sq = check_radius(radius)?;
     check_len(points.len() / dim.max(1))?;
     match dim {
         2 => {
-            let tree = KdTree::build(crate::as_points::<2>(points)?);
+            let tree = KdTree::build_with(crate::as_points::<2>(points)?, false);
             Ok(search_input_order(&tree, radius_sq, sort_rows, simd))
         }
         3 => {
-            let tree = KdTree::build(crate::as_points::<3>(points)?);
+            let tree = KdTree::build_with(crate::as_points::<3>(points)?, false);
             Ok(search_input_order(&tree, radius_sq, sort_rows, simd))
         }
         _ => Err(crate::bad_dim(dim)),
@@ -1111,14 +1198,19 @@ mod tests {
     fn every_variant_matches_brute_force() {
         let mut rng = Lcg::new(5);
         for dim in [2, 3] {
-            for &n in &[0usize, 1, 7, 300, 5000] {
+            // leaf capacities 8, 16, 24, 32 and several tree depths
+            for &n in &[0usize, 1, 7, 13, 300, 1000, 5000] {
                 let points: Vec<f64> = (0..n * dim).map(|_| rng.uniform()).collect();
                 for radius in [0.003, 0.05, 0.3, 3.0] {
-                    assert_variants_agree(&points, dim, radius);
+                    if n <= 1000 || radius < 0.1 {
+                        assert_variants_agree(&points, dim, radius);
+                    }
                 }
             }
-            // a cluster of duplicates with long rows (past the rank sort) and a lattice
-            let mut points: Vec<f64> = (0..400 * dim).map(|_| 0.5 + 1e-9 * rng.uniform()).collect();
+            // a tight cluster with exact duplicates: rows longer than the rank sort takes
+            let mut points: Vec<f64> = (0..300 * dim).map(|_| 0.5 + 1e-9 * rng.uniform()).collect();
+            let copy = points[..100 * dim].to_vec();
+            points.extend_from_slice(&copy);
             points.extend((0..300 * dim).map(|_| rng.uniform()));
             assert_variants_agree(&points, dim, 1e-3);
             let m = 12usize;

@@ -17,8 +17,17 @@ use rayon::prelude::*;
 /// Largest number of points per leaf, by dimension (at most [`MAX_LEAF_CAP`]).
 pub const fn leaf_size(dim: usize) -> usize {
     match dim {
-        2 => 32,
-        _ => 32,
+        2 => 16,
+        _ => 16,
+    }
+}
+
+/// The near lists of the search are made for nodes this many levels above the leaves;
+/// each point then tests the boxes of the leaves under the near nodes of its node.
+pub const fn near_level_gap(dim: usize) -> u32 {
+    match dim {
+        2 => 1,
+        _ => 1,
     }
 }
 
@@ -43,14 +52,6 @@ impl<const D: usize> Bounds<D> {
             lo: [f64::INFINITY; D],
             hi: [f64::NEG_INFINITY; D],
         }
-    }
-
-    fn of_points(points: &[[f64; D]]) -> Self {
-        let mut b = Self::empty();
-        for p in points {
-            b.include(p);
-        }
-        b
     }
 
     fn include(&mut self, p: &[f64; D]) {
@@ -115,7 +116,7 @@ impl<const D: usize> Bounds<D> {
 /// The kd-tree: points in tree order, the permutation back to the input order, and the
 /// bounds and index ranges of every node.
 pub struct KdTree<const D: usize> {
-    /// Points in tree order.
+    /// Points in tree order (left empty by the internal builds that only search).
     pub points: Vec<[f64; D]>,
     /// `perm[s]` is the input index of the point at tree position s.
     pub perm: Vec<u32>,
@@ -139,8 +140,14 @@ pub struct KdTree<const D: usize> {
 impl<const D: usize> KdTree<D> {
     /// Builds the tree over `points` (input order). N must fit in u32.
     pub fn build(points: &[[f64; D]]) -> Self {
+        Self::build_with(points, true)
+    }
+
+    /// [`KdTree::build`], leaving `points` empty unless `keep_points` (the search itself
+    /// reads the leaf blocks only).
+    pub(crate) fn build_with(points: &[[f64; D]], keep_points: bool) -> Self {
         let n = points.len();
-        let leaf = std::env::var("LEAF").ok().and_then(|s| s.parse().ok()).unwrap_or(leaf_size(D));
+        let leaf = leaf_size(D);
         let mut depth = 0u32;
         while n.div_ceil(1 << depth) > leaf {
             depth += 1;
@@ -151,7 +158,7 @@ impl<const D: usize> KdTree<D> {
             .map(|(i, p)| (*p, i as u32))
             .collect();
         split(&mut items, depth);
-        let (points, perm): (Vec<_>, Vec<_>) = items.into_par_iter().unzip();
+        let perm: Vec<u32> = items.par_iter().map(|x| x.1).collect();
         let n_nodes = (1usize << (depth + 1)) - 1;
         let mut ranges = vec![(0usize, 0usize); n_nodes];
         ranges[0] = (0, n);
@@ -161,33 +168,39 @@ impl<const D: usize> KdTree<D> {
             ranges[2 * k + 1] = (s, mid);
             ranges[2 * k + 2] = (mid, e);
         }
-        let mut bounds = vec![Bounds::empty(); n_nodes];
         let first_leaf = (1usize << depth) - 1;
-        bounds[first_leaf..]
-            .par_iter_mut()
-            .zip(ranges[first_leaf..].par_iter())
-            .for_each(|(b, &(s, e))| *b = Bounds::of_points(&points[s..e]));
-        for k in (0..first_leaf).rev() {
-            bounds[k] = Bounds::union(&bounds[2 * k + 1], &bounds[2 * k + 2]);
-        }
-        let leaf_cap = n.div_ceil(1 << depth).div_ceil(LANES).max(1) * LANES;
         let n_leaves = 1usize << depth;
+        let leaf_cap = n.div_ceil(n_leaves).div_ceil(LANES).max(1) * LANES;
+        let mut bounds = vec![Bounds::empty(); n_nodes];
         let mut leaf_coords = vec![0.0; n_leaves * D * leaf_cap];
         let mut leaf_ids = vec![0u32; n_leaves * leaf_cap];
-        leaf_coords
-            .par_chunks_mut(D * leaf_cap)
+        bounds[first_leaf..]
+            .par_iter_mut()
+            .zip(leaf_coords.par_chunks_mut(D * leaf_cap))
             .zip(leaf_ids.par_chunks_mut(leaf_cap))
             .zip(ranges[first_leaf..].par_iter())
-            .for_each(|((block, ids), &(s, e))| {
+            .for_each(|(((b, block), ids), &(s, e))| {
+                let leaf = &items[s..e];
                 for (k, lane) in block.chunks_mut(leaf_cap).enumerate() {
-                    for (dst, p) in lane.iter_mut().zip(&points[s..e]) {
+                    for (dst, (p, _)) in lane.iter_mut().zip(leaf) {
                         *dst = p[k];
                     }
                     lane[e - s..].fill(f64::INFINITY);
                 }
-                ids[..e - s].copy_from_slice(&perm[s..e]);
+                for (dst, (p, i)) in ids.iter_mut().zip(leaf) {
+                    *dst = *i;
+                    b.include(p);
+                }
                 ids[e - s..].fill(u32::MAX);
             });
+        for k in (0..first_leaf).rev() {
+            bounds[k] = Bounds::union(&bounds[2 * k + 1], &bounds[2 * k + 2]);
+        }
+        let points = if keep_points {
+            items.par_iter().map(|x| x.0).collect()
+        } else {
+            Vec::new()
+        };
         Self {
             points,
             perm,
@@ -207,39 +220,52 @@ impl<const D: usize> KdTree<D> {
         &self.leaf_coords[l * size..(l + 1) * size]
     }
 
-    /// For every leaf under node `q` (in order), the leaves (counted from the first
-    /// leaf, increasing) whose box lies closer than √radius_sq to its box: a dual-tree
-    /// traversal, which shares the pruning of the upper levels among the leaves of q.
-    /// `out` is resized to the number of leaves under q.
-    pub fn near_leaves_under(&self, q: usize, radius_sq: f64, out: &mut Vec<Vec<u32>>) {
-        let first = node_depth(q);
-        let count = 1usize << (self.depth - first);
+    /// For every node of depth `level` under node `q` (in order), the nodes of that depth
+    /// (counted from the first one, increasing) whose box lies closer than √radius_sq to
+    /// its box: a dual-tree traversal, which shares the pruning of the upper levels among
+    /// the nodes under q. `out` is resized to the number of those nodes under q.
+    pub fn near_nodes_under(
+        &self,
+        q: usize,
+        level: u32,
+        radius_sq: f64,
+        out: &mut Vec<Vec<u32>>,
+    ) {
+        let count = 1usize << (level - node_depth(q));
         out.resize_with(count, Vec::new);
         for v in out.iter_mut() {
             v.clear();
         }
-        // the leftmost leaf under q, counted from the first leaf
-        let base = (q + 1) * count - 1 - self.first_leaf();
-        self.dual(q, 0, radius_sq, base, out);
+        let first = (1usize << level) - 1;
+        // the leftmost node of depth `level` under q, counted from `first`
+        let base = (q + 1) * count - 1 - first;
+        self.dual(q, 0, radius_sq, first, base, out);
     }
 
-    fn dual(&self, q: usize, r: usize, radius_sq: f64, base: usize, out: &mut [Vec<u32>]) {
+    fn dual(
+        &self,
+        q: usize,
+        r: usize,
+        radius_sq: f64,
+        first: usize,
+        base: usize,
+        out: &mut [Vec<u32>],
+    ) {
         if self.bounds[q].gap_sq(&self.bounds[r]) >= radius_sq {
             return;
         }
-        let first_leaf = self.first_leaf();
         let (dq, dr) = (node_depth(q), node_depth(r));
         if dr < dq {
             // r is the larger node: open it (left first, so lists come out increasing)
-            self.dual(q, 2 * r + 1, radius_sq, base, out);
-            self.dual(q, 2 * r + 2, radius_sq, base, out);
-        } else if q >= first_leaf {
-            // both are leaves (same depth)
-            out[q - first_leaf - base].push((r - first_leaf) as u32);
+            self.dual(q, 2 * r + 1, radius_sq, first, base, out);
+            self.dual(q, 2 * r + 2, radius_sq, first, base, out);
+        } else if q >= first {
+            // both are at the level (same depth)
+            out[q - first - base].push((r - first) as u32);
         } else {
             for qc in [2 * q + 1, 2 * q + 2] {
-                self.dual(qc, 2 * r + 1, radius_sq, base, out);
-                self.dual(qc, 2 * r + 2, radius_sq, base, out);
+                self.dual(qc, 2 * r + 1, radius_sq, first, base, out);
+                self.dual(qc, 2 * r + 2, radius_sq, first, base, out);
             }
         }
     }

@@ -47,6 +47,27 @@ impl<const D: usize> Walls<D> {
         self.facets.is_empty()
     }
 
+    /// True when `x` is inside the closed boundary: crossing parity of a ray from `x`
+    /// (along +x in 2D, along a fixed oblique direction in 3D) with the facets.
+    /// Costs O(F); meant for the few nodes near the walls.
+    pub fn contains(&self, x: &[f64; D]) -> bool {
+        let mut inside = false;
+        for f in &self.facets {
+            if D == 2 {
+                let (a, b) = (&f[0], &f[1]);
+                if (a[1] > x[1]) != (b[1] > x[1]) {
+                    let t = (x[1] - a[1]) / (b[1] - a[1]);
+                    if x[0] < a[0] + t * (b[0] - a[0]) {
+                        inside = !inside;
+                    }
+                }
+            } else if ray_hits_triangle(x, &f[0], &f[1], &f[2]) {
+                inside = !inside;
+            }
+        }
+        inside
+    }
+
     /// min(distance from `x` to the nearest facet, `cap`).
     pub fn distance_capped(&self, x: &[f64; D], cap: f64) -> f64 {
         if self.facets.is_empty() {
@@ -65,6 +86,54 @@ impl<const D: usize> Walls<D> {
         }
         best_sq.sqrt()
     }
+}
+
+/// A fixed ray direction with irrational-looking components, so that a ray through an
+/// edge or a vertex of a structured surface is not the common case.
+const RAY: [f64; 3] = [
+    0.577_215_664_901_532_9,
+    0.318_309_886_183_790_7,
+    0.751_988_869_477_116_3,
+];
+
+/// Möller–Trumbore: does the ray x + t·RAY, t > 0, cross the triangle (a, b, c)?
+fn ray_hits_triangle<const D: usize>(
+    x: &[f64; D],
+    a: &[f64; D],
+    b: &[f64; D],
+    c: &[f64; D],
+) -> bool {
+    let e1 = sub(b, a);
+    let e2 = sub(c, a);
+    let cross = |u: &[f64; D], v: &[f64; 3]| {
+        [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ]
+    };
+    let p = cross(&e2, &RAY);
+    let p = [-p[0], -p[1], -p[2]]; // RAY × e2
+    let det = e1[0] * p[0] + e1[1] * p[1] + e1[2] * p[2];
+    if det.abs() < 1e-300 {
+        return false;
+    }
+    let s = sub(x, a);
+    let u = (s[0] * p[0] + s[1] * p[1] + s[2] * p[2]) / det;
+    if !(0.0..=1.0).contains(&u) {
+        return false;
+    }
+    let q = [
+        s[1] * e1[2] - s[2] * e1[1],
+        s[2] * e1[0] - s[0] * e1[2],
+        s[0] * e1[1] - s[1] * e1[0],
+    ];
+    let v = (RAY[0] * q[0] + RAY[1] * q[1] + RAY[2] * q[2]) / det;
+    if v < 0.0 || u + v > 1.0 {
+        return false;
+    }
+    let t = (e2[0] * q[0] + e2[1] * q[1] + e2[2] * q[2]) / det;
+    t > 0.0
 }
 
 fn centroid<const D: usize>(f: &[[f64; D]; D]) -> [f64; D] {
@@ -188,6 +257,40 @@ mod tests {
             let exact = x[0].min(x[1]).min(1.0 - x[0]).min(1.0 - x[1]);
             assert!((walls.distance_capped(&x, 10.0) - exact).abs() < 1e-14);
             assert!((walls.distance_capped(&x, 0.05) - exact.min(0.05)).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn containment_by_parity_in_a_square_and_a_cube() {
+        let c = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let square = Walls::new((0..4).map(|k| [c[k], c[(k + 1) % 4]]).collect());
+        assert!(square.contains(&[0.5, 0.5]) && square.contains(&[1e-9, 0.3]));
+        assert!(!square.contains(&[-1e-9, 0.3]) && !square.contains(&[0.5, 1.5]));
+        // the unit cube as 12 triangles
+        let v = |i: usize| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64];
+        let quads = [
+            [0, 1, 3, 2],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 3, 7, 6],
+            [0, 2, 6, 4],
+            [1, 3, 7, 5],
+        ];
+        let mut tris = Vec::new();
+        for q in quads {
+            tris.push([v(q[0]), v(q[1]), v(q[2])]);
+            tris.push([v(q[0]), v(q[2]), v(q[3])]);
+        }
+        let cube = Walls::new(tris);
+        let mut rng = Lcg::new(2);
+        for _ in 0..2000 {
+            let p = [
+                1.4 * rng.uniform() - 0.2,
+                1.4 * rng.uniform() - 0.2,
+                1.4 * rng.uniform() - 0.2,
+            ];
+            let inside = p.iter().all(|&x| x > 0.0 && x < 1.0);
+            assert_eq!(cube.contains(&p), inside, "{p:?}");
         }
     }
 

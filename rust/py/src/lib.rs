@@ -110,18 +110,23 @@ fn rows<'py>(
     PyArray1::from_vec(py, values).reshape([n, width])
 }
 
-/// neighbours(points, radius) -> (offsets uint64 (N+1,), indices uint32 (nnz,))
+/// neighbours(points, radius, sort=True) -> (offsets uint64 (N+1,), indices uint32 (nnz,))
 ///
-/// All pairs with |x_i − x_j| < radius (strict; self included), rows sorted.
+/// All pairs with |x_i − x_j| < radius (strict; self included), as CSR rows. With
+/// sort=True every row lists its neighbours in increasing order; with sort=False in the
+/// order of the kd-tree (deterministic: the same for the same points on any run and any
+/// number of threads), which is faster.
 #[pyfunction]
+#[pyo3(signature = (points, radius, sort = true))]
 fn neighbours<'py>(
     py: Python<'py>,
     points: PyReadonlyArray2<'py, f64>,
     radius: f64,
+    sort: bool,
 ) -> PyResult<(Bound<'py, PyArray1<usize>>, Bound<'py, PyArray1<u32>>)> {
     let (pts, dim) = points_of(py, &points)?;
     let csr = py
-        .detach(|| api::neighbours(pts, dim, radius))
+        .detach(|| compatcloud_core::neighbours::neighbours_ordered(pts, dim, radius, sort))
         .map_err(|e| to_py(py, e))?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
@@ -435,8 +440,10 @@ fn wall_distances<'py>(
 }
 
 /// capped_move(points, movable, proposed, spacing, facets, wall_distance, max_move,
-/// min_gap, probe) -> (new points, new wall distances, (max displacement, capped, held back)).
+/// min_gap, probe, parity=False) -> (new points, new wall distances,
+/// (max displacement, capped, held back)).
 #[pyfunction]
+#[pyo3(signature = (points, movable, proposed, spacing, facets, wall_distance, max_move, min_gap, probe, parity = false))]
 #[allow(clippy::too_many_arguments)]
 fn capped_move<'py>(
     py: Python<'py>,
@@ -449,6 +456,7 @@ fn capped_move<'py>(
     max_move: f64,
     min_gap: f64,
     probe: f64,
+    parity: bool,
 ) -> PyResult<(
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray1<f64>>,
@@ -464,6 +472,7 @@ fn capped_move<'py>(
         max_move,
         min_gap,
         probe,
+        parity,
     };
     let (y, d, stats) = py
         .detach(|| api::capped_move(pts, dim, m, p, s, f, w, rules))
