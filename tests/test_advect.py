@@ -1,0 +1,130 @@
+"""Advection: exact trajectories without correction, the step limits, the γ scaling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.spatial.distance import pdist
+
+import compatcloud as cc
+from compatcloud.advect import ScaledGamma, advect, rigid_rotation, taylor_green
+from compatcloud.study import advect_study
+
+
+def _inside_unit_square(points):
+    return np.all((points > 0.0) & (points < 1.0))
+
+
+def test_rigid_rotation_of_a_disc_keeps_every_distance():
+    cloud = cc.disc(n=16)  # centre (0.5, 0.5)
+    result = advect(
+        cloud,
+        rigid_rotation((0.5, 0.5), 2 * np.pi),
+        0.25,
+        gamma=0.0,
+        integrator="rk4",
+        progress=False,
+    )
+    before = pdist(cloud.points[cloud.interior])
+    after = pdist(result.cloud.points[cloud.interior])
+    assert np.abs(after - before).max() < 1e-6
+    # a quarter turn: x − c rotated by π/2
+    r0 = cloud.points[cloud.interior] - 0.5
+    expected = 0.5 + np.stack([-r0[:, 1], r0[:, 0]], axis=1)
+    assert np.abs(result.cloud.points[cloud.interior] - expected).max() < 1e-6
+
+
+def _exact_taylor_green(points, t_end):
+    def rhs(_, y):
+        return taylor_green(y.reshape(-1, 2)).ravel()
+
+    solution = solve_ivp(rhs, (0.0, t_end), points.ravel(), rtol=1e-12, atol=1e-13, method="DOP853")
+    return solution.y[:, -1].reshape(-1, 2)
+
+
+@pytest.mark.parametrize(("integrator", "order"), [("rk2", 2), ("rk4", 4)])
+def test_pure_advection_follows_the_exact_trajectories_at_the_integrators_order(integrator, order):
+    cloud = cc.unit_square(n=16)
+    sample = np.flatnonzero(cloud.interior)[::9]
+    exact = _exact_taylor_green(cloud.points[sample], 0.5)
+    errors = []
+    for cfl in (0.4, 0.2, 0.1):
+        result = advect(
+            cloud, taylor_green, 0.5, gamma=0.0, integrator=integrator, cfl=cfl, progress=False
+        )
+        assert _inside_unit_square(result.cloud.points[cloud.interior])
+        errors.append(np.abs(result.cloud.points[sample] - exact).max())
+    observed = np.log(errors[0] / errors[-1]) / np.log(4.0)
+    assert observed > order - 0.3, (errors, observed)
+    assert errors[-1] < (1e-4 if order == 2 else 1e-8)
+
+
+def test_boundary_nodes_stay_and_interior_nodes_stay_inside_with_shifting():
+    cloud = cc.unit_square(n=20)
+    for shift, gamma in (("ale", 0.1), ("fickian", 0.0), ("transport", 0.05)):
+        result = advect(cloud, taylor_green, 0.5, gamma=gamma, shift=shift, progress=False)
+        np.testing.assert_array_equal(
+            result.cloud.points[cloud.boundary], cloud.points[cloud.boundary]
+        )
+        assert _inside_unit_square(result.cloud.points[cloud.interior]), shift
+        assert result.defect_norms[-1] < result.defect_norms[0], shift
+
+
+def test_huge_gamma_runs_and_stays_finite():
+    cloud = cc.unit_square(n=12)
+    result = advect(cloud, taylor_green, 2e-5, gamma=1e3, progress=False)
+    assert result.dt <= 0.1 * (1.3 * cloud.dx) ** 2 / 1e3 * (1 + 1e-12)
+    assert np.all(np.isfinite(result.cloud.points)) and np.all(np.isfinite(result.defect_norms))
+    assert _inside_unit_square(result.cloud.points[cloud.interior])
+
+
+def test_a_user_dt_above_a_limit_is_refused():
+    cloud = cc.unit_square(n=12)
+    with pytest.raises(cc.InputError, match="advective"):
+        advect(cloud, taylor_green, 1.0, dt=0.5, progress=False)
+    with pytest.raises(cc.InputError, match="diffusive"):
+        advect(cloud, taylor_green, 1.0, gamma=10.0, dt=0.01, progress=False)
+    ok = advect(cloud, taylor_green, 0.1, dt=0.01, progress=False)
+    assert ok.steps == 10 and abs(ok.dt - 0.01) < 1e-15
+
+
+def test_advection_is_reproducible_bit_for_bit():
+    cloud = cc.unit_square(n=14, interior="random", seed=5)
+    a = advect(cloud, taylor_green, 0.2, gamma=0.02, progress=False)
+    b = advect(cloud, taylor_green, 0.2, gamma=0.02, progress=False)
+    np.testing.assert_array_equal(a.cloud.points, b.cloud.points)
+    np.testing.assert_array_equal(a.defect_norms, b.defect_norms)
+
+
+def test_bad_arguments():
+    cloud = cc.unit_square(n=8)
+    with pytest.raises(cc.InputError, match="shape"):
+        advect(cloud, lambda x, t: np.zeros((3, 2)), 0.1, progress=False)
+    with pytest.raises(cc.InputError, match="shift"):
+        advect(cloud, taylor_green, 0.1, shift="xsph", progress=False)
+    with pytest.raises(cc.InputError, match="integrator"):
+        advect(cloud, taylor_green, 0.1, integrator="euler", progress=False)
+    with pytest.raises(cc.InputError, match="t_end"):
+        advect(cloud, taylor_green, -1.0, progress=False)
+    with pytest.raises(cc.InputError, match="gamma"):
+        advect(cloud, taylor_green, 0.1, gamma=-1.0, progress=False)
+
+
+def test_gamma_scaling_matches_the_talk_on_reduced_sizes():
+    study = advect_study(
+        [20, 28, 40],
+        [0.0, 0.01, 0.03, 0.1],
+        scaled=[0.1],
+        t_end=1.0,
+        diffusion=True,
+        progress=False,
+    )
+    fit = study["fit"]
+    assert 0.1 <= fit["defect"]["a"] <= 0.6 and -0.9 <= fit["defect"]["b"] <= -0.4, fit
+    assert 0.1 <= fit["c"]["a"] <= 0.6 and 0.1 <= fit["c"]["b"] <= 0.6, fit
+    assert study["pure"]["defect_order"] < -0.7  # γ = 0: grows like 1/h
+    assert study["scaled"]["0.1"]["defect_spread"] < 1.5  # γ = C√h: bounded
+    orders = study["diffusion_orders"]
+    assert orders["gamma=0.1*sqrt(h)"] > orders["gamma=0"] + 0.8, orders
+    assert ScaledGamma(0.1).value(0.04) == pytest.approx(0.02)
