@@ -17,8 +17,8 @@ use rayon::prelude::*;
 /// Largest number of points per leaf, by dimension (at most [`MAX_LEAF_CAP`]).
 pub const fn leaf_size(dim: usize) -> usize {
     match dim {
-        2 => 16,
-        _ => 16,
+        2 => 32,
+        _ => 32,
     }
 }
 
@@ -27,7 +27,7 @@ pub const fn leaf_size(dim: usize) -> usize {
 pub const fn near_level_gap(dim: usize) -> u32 {
     match dim {
         2 => 1,
-        _ => 1,
+        _ => 0,
     }
 }
 
@@ -224,13 +224,7 @@ impl<const D: usize> KdTree<D> {
     /// (counted from the first one, increasing) whose box lies closer than √radius_sq to
     /// its box: a dual-tree traversal, which shares the pruning of the upper levels among
     /// the nodes under q. `out` is resized to the number of those nodes under q.
-    pub fn near_nodes_under(
-        &self,
-        q: usize,
-        level: u32,
-        radius_sq: f64,
-        out: &mut Vec<Vec<u32>>,
-    ) {
+    pub fn near_nodes_under(&self, q: usize, level: u32, radius_sq: f64, out: &mut Vec<Vec<u32>>) {
         let count = 1usize << (level - node_depth(q));
         out.resize_with(count, Vec::new);
         for v in out.iter_mut() {
