@@ -114,3 +114,22 @@ def capped_move(
     parity: bool = False,
 ) -> tuple[F64, F64, tuple[float, int, int]]:
     """(new points, new wall distances, (max displacement, capped, held back))."""
+
+class MovingState:
+    """Reusable neighbour lists (built at 2h + skin) for a cloud that moves a little."""
+
+    def __init__(
+        self,
+        surface: F64,
+        kernel: str,
+        h: float,
+        gradient: str,
+        volumes: str | F64 | None = None,
+        skin: float = 0.0,
+        max_condition: float = ...,
+    ) -> None: ...
+    def evaluate(self, points: F64) -> tuple[F64, F64, float]:
+        """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
+    @property
+    def builds(self) -> int:
+        """How many times the neighbour lists were built."""

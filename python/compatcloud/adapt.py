@@ -43,6 +43,9 @@ __all__ = ["ADAPT_METHODS", "AdaptResult", "adapt"]
 
 ADAPT_METHODS = ("fire", "flow", "damped")
 
+SKIN = 0.4
+"""Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
+
 
 class AdaptResult(NamedTuple):
     """The adapted cloud and how it got there.
@@ -262,10 +265,12 @@ def adapt(
     probe = (min_gap + 4.0 * max_move) * cloud.dx * 2.0
     wall = _core.wall_distances(points, facets, probe)
 
+    lists = _core.MovingState(
+        cloud.surface, kernel, h, gradient, given, skin=SKIN * h, max_condition=max_condition
+    )
+
     def evaluate(x: np.ndarray) -> _State:
-        g, v, closest = _core.cloud_state(
-            x, cloud.surface, kernel, h, gradient, given, max_condition
-        )
+        g, v, closest = lists.evaluate(x)
         return _State(x, g, v, interior_rms(g, v, cloud.interior), closest)
 
     state = evaluate(points)

@@ -46,6 +46,9 @@ __all__ = [
 ]
 
 INTEGRATORS = ("rk2", "rk4")
+
+SKIN = 0.4
+"""Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
 SHIFTS = ("ale", "fickian", "transport")
 
 Velocity = Callable[[np.ndarray, float], np.ndarray]
@@ -211,10 +214,12 @@ def advect(
         steps = max(1, math.ceil(t_end / dt - 1e-9))
     step = t_end / steps
 
+    lists = _core.MovingState(cloud.surface, kernel, h, residual, "shepard", skin=SKIN * h)
+
     def rate(x: np.ndarray, t: float):
         """(dx/dt (N, d), ∇*1 (N, d), volumes, c (N, d)) at positions x, time t."""
         v = _velocity_of(velocity, x, t, n, d)
-        g, vol, _ = _core.cloud_state(x, cloud.surface, kernel, h, residual, "shepard")
+        g, vol, _ = lists.evaluate(x)
         if shift == "fickian":
             speed = np.sqrt(np.einsum("ij,ij->i", v, v))
             c = (fickian_a * h * speed)[:, None] * g

@@ -142,9 +142,11 @@ pub(crate) fn r1_moment<const D: usize>(
     let mut others = 0;
     for &j in row {
         let j = j as usize;
-        others += (j != i) as usize;
         let r = diff(xi, &points[j]);
-        let f = kernel.grad_factor_r2(r.norm_squared());
+        let r2 = r.norm_squared();
+        // lists may hold pairs beyond the support (a skin): count the real neighbours
+        others += (j != i && kernel.in_support(r2)) as usize;
+        let f = kernel.grad_factor_r2(r2);
         m -= (r * r.transpose()) * (volumes[j] * f);
     }
     (m, others)

@@ -130,6 +130,12 @@ impl Kernel {
         2.0 * self.h
     }
 
+    /// True when r² = |r|² lies strictly inside the support (|r| < 2h).
+    #[inline]
+    pub fn in_support(&self, r2: f64) -> bool {
+        r2 < self.support_sq
+    }
+
     /// W as a function of r² = |r|² (units: 1/length^d).
     #[inline]
     pub fn value_r2(&self, r2: f64) -> f64 {

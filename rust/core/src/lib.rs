@@ -25,6 +25,7 @@ pub mod defect;
 pub mod error;
 pub mod gradient;
 pub mod kernel;
+pub mod moving;
 pub mod neighbours;
 pub mod renormalisation;
 pub mod tree;

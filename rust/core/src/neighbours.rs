@@ -397,7 +397,7 @@ where
         // the leaves under the near nodes
         cand.clear();
         for &c in near {
-            cand.extend((c << gap..(c + 1) << gap).map(|l| l as u32));
+            cand.extend(c << gap..(c + 1) << gap);
         }
         let nb = cand.len();
         let padded = nb.div_ceil(4) * 4;
@@ -463,8 +463,8 @@ where
     }
 }
 
-/// Pass 2 over the subtree of `pairs`: row s (tree position) expanded and written to
-/// `dest(s)`. `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of
+/// Pass 2 over the subtree of `pairs`: row s (tree position), of length len, expanded
+/// and written to `dest(s, len)`, in increasing s. `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of
 /// `byte`, in order; `sort(keys, out, scratch)` writes the distinct `keys` to `out`,
 /// increasing.
 #[inline(always)]
@@ -623,11 +623,10 @@ fn search_tree_order<const D: usize>(tree: &KdTree<D>, radius_sq: f64, simd: Sim
         .into_par_iter()
         .zip(&parts)
         .for_each(|(piece, part)| {
+            // the rows come in order: each takes the next `len` values
             let mut rest: &mut [u32] = piece;
-            let mut hits = part.hits.iter();
-            let dest = move |_s: usize, _len: usize| {
-                let (head, tail) =
-                    std::mem::take(&mut rest).split_at_mut(*hits.next().unwrap() as usize);
+            let dest = move |_s: usize, len: usize| {
+                let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
                 rest = tail;
                 head
             };

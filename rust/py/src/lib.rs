@@ -484,6 +484,109 @@ fn capped_move<'py>(
     ))
 }
 
+enum MovingByDim {
+    Two(compatcloud_core::moving::MovingCloud<2>),
+    Three(compatcloud_core::moving::MovingCloud<3>),
+}
+
+/// MovingState(surface, kernel, h, gradient, volumes="shepard", skin=0.0,
+/// max_condition): the state of a cloud whose nodes move a little between evaluations;
+/// neighbour lists are built at radius 2h + skin and reused while no node has moved by
+/// more than skin/2. `evaluate(points)` -> (∇*1 (N, d), volumes (N,), closest pair).
+#[pyclass(module = "compatcloud._core")]
+struct MovingState {
+    inner: std::sync::Mutex<MovingByDim>,
+}
+
+#[pymethods]
+impl MovingState {
+    #[new]
+    #[pyo3(signature = (surface, kernel, h, gradient, volumes = None, skin = 0.0, max_condition = DEFAULT_MAX_CONDITION))]
+    #[allow(clippy::too_many_arguments)]
+    fn new<'py>(
+        py: Python<'py>,
+        surface: PyReadonlyArray2<'py, f64>,
+        kernel: &str,
+        h: f64,
+        gradient: &str,
+        volumes: Option<Bound<'py, PyAny>>,
+        skin: f64,
+        max_condition: f64,
+    ) -> PyResult<Self> {
+        let dim = surface.shape()[1];
+        let k = kernel_of(py, kernel, h, dim)?;
+        let family = family_of(py, gradient)?;
+        let s = slice(py, "surface", &surface)?;
+        compatcloud_core::error::check_finite("surface", s, dim).map_err(|e| to_py(py, e))?;
+        let given = volumes_arg(py, &volumes)?;
+        let vols = match &given {
+            None => Volumes::Shepard,
+            Some(v) => Volumes::Given(slice(py, "volumes", v)?),
+        };
+        let inner = match dim {
+            2 => compatcloud_core::moving::MovingCloud::<2>::new(
+                s.as_chunks::<2>().0.to_vec(),
+                k,
+                family,
+                vols,
+                skin,
+                max_condition,
+            )
+            .map(MovingByDim::Two),
+            _ => compatcloud_core::moving::MovingCloud::<3>::new(
+                s.as_chunks::<3>().0.to_vec(),
+                k,
+                family,
+                vols,
+                skin,
+                max_condition,
+            )
+            .map(MovingByDim::Three),
+        }
+        .map_err(|e| to_py(py, e))?;
+        Ok(Self {
+            inner: std::sync::Mutex::new(inner),
+        })
+    }
+
+    /// (∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes).
+    fn evaluate<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+        let (pts, dim) = points_of(py, &points)?;
+        let state = py
+            .detach(|| {
+                compatcloud_core::error::check_finite("points", pts, dim)?;
+                let mut guard = self.inner.lock().expect("a panic poisoned the state");
+                match (&mut *guard, dim) {
+                    (MovingByDim::Two(m), 2) => m.state(pts.as_chunks::<2>().0),
+                    (MovingByDim::Three(m), 3) => m.state(pts.as_chunks::<3>().0),
+                    _ => Err(CoreError::InvalidArgument {
+                        argument: "points",
+                        message: format!("points of dimension {dim} do not match the state"),
+                    }),
+                }
+            })
+            .map_err(|e| to_py(py, e))?;
+        Ok((
+            rows(py, state.defect, dim)?,
+            PyArray1::from_vec(py, state.volumes),
+            state.min_pair_distance,
+        ))
+    }
+
+    /// How many times the neighbour lists were built.
+    #[getter]
+    fn builds(&self) -> usize {
+        match &*self.inner.lock().expect("a panic poisoned the state") {
+            MovingByDim::Two(m) => m.builds,
+            MovingByDim::Three(m) => m.builds,
+        }
+    }
+}
+
 /// The extension module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -500,6 +603,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cloud_state, m)?)?;
     m.add_function(wrap_pyfunction!(wall_distances, m)?)?;
     m.add_function(wrap_pyfunction!(capped_move, m)?)?;
+    m.add_class::<MovingState>()?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
