@@ -92,7 +92,7 @@ impl<const D: usize> Walls<D> {
 /// edge or a vertex of a structured surface is not the common case.
 const RAY: [f64; 3] = [
     0.577_215_664_901_532_9,
-    0.318_309_886_183_790_7,
+    0.318_309_886_183_791_7,
     0.751_988_869_477_116_3,
 ];
 

@@ -2,6 +2,9 @@
 //! arguments, releases the GIL around the numerical work, calls the core and maps its
 //! error onto the Python exceptions of `compatcloud.errors`.
 
+// The return types are tuples of numpy arrays, as Python callers unpack them.
+#![allow(clippy::type_complexity)]
+
 use compatcloud_core::api::{self, Volumes};
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
