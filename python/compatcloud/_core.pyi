@@ -7,128 +7,150 @@ offsets (N + 1,) and uint32 indices (nnz,). Errors arrive as
 
 from __future__ import annotations
 
+from typing import final
+
 import numpy as np
 import numpy.typing as npt
 
-F64 = npt.NDArray[np.float64]
-Offsets = npt.NDArray[np.uint64]
-Indices = npt.NDArray[np.uint32]
+_F64 = npt.NDArray[np.float64]
+_Offsets = npt.NDArray[np.uint64]
+_Indices = npt.NDArray[np.uint32]
+
+__all__ = [
+    "DEFAULT_MAX_CONDITION",
+    "MovingState",
+    "__version__",
+    "brute_force_neighbours",
+    "capped_move",
+    "cloud_state",
+    "corrected_coefficients",
+    "correction_normal_matrix",
+    "defect",
+    "defect_from_positions",
+    "gradient_coefficients",
+    "kernel_values",
+    "neighbours",
+    "node_matrices",
+    "shepard_volumes",
+    "wall_distances",
+]
 
 DEFAULT_MAX_CONDITION: float
 __version__: str
 
-def neighbours(points: F64, radius: float, sort: bool = True) -> tuple[Offsets, Indices]:
+def neighbours(points: _F64, radius: float, sort: bool = True) -> tuple[_Offsets, _Indices]:
     """All pairs with |x_i − x_j| < radius (strict; self included); rows sorted if ``sort``."""
 
-def brute_force_neighbours(points: F64, radius: float) -> tuple[Offsets, Indices]:
+def brute_force_neighbours(points: _F64, radius: float) -> tuple[_Offsets, _Indices]:
     """The O(N²) oracle of :func:`neighbours` (rows sorted)."""
 
-def kernel_values(kernel: str, r: F64, h: float, dim: int) -> tuple[F64, F64]:
+def kernel_values(kernel: str, r: _F64, h: float, dim: int) -> tuple[_F64, _F64]:
     """(W(r), dW/dr)."""
 
-def shepard_volumes(points: F64, offsets: Offsets, indices: Indices, kernel: str, h: float) -> F64:
+def shepard_volumes(points: _F64, offsets: _Offsets, indices: _Indices, kernel: str, h: float) -> _F64:
     """V_i = 1/Σ_j W_ij (N,)."""
 
 def node_matrices(
-    points: F64,
-    offsets: Offsets,
-    indices: Indices,
+    points: _F64,
+    offsets: _Offsets,
+    indices: _Indices,
     kernel: str,
     h: float,
-    volumes: F64,
+    volumes: _F64,
     gradient: str,
     max_condition: float = ...,
-) -> F64 | None:
+) -> _F64 | None:
     """R1: B (N, d, d); MLS: G (N, d, d+1); None for sph, r0, adami."""
 
 def gradient_coefficients(
-    points: F64,
-    offsets: Offsets,
-    indices: Indices,
+    points: _F64,
+    offsets: _Offsets,
+    indices: _Indices,
     kernel: str,
     h: float,
-    volumes: F64,
+    volumes: _F64,
     gradient: str,
-    node_matrices: F64 | None = None,
-) -> F64:
+    node_matrices: _F64 | None = None,
+) -> _F64:
     """A_ij (nnz, d), aligned with the CSR: V_i ∇_i f = Σ_j A_ij f_j."""
 
 def defect(
-    points: F64,
-    offsets: Offsets,
-    indices: Indices,
+    points: _F64,
+    offsets: _Offsets,
+    indices: _Indices,
     kernel: str,
     h: float,
-    volumes: F64,
-    surface: F64,
+    volumes: _F64,
+    surface: _F64,
     gradient: str,
-    node_matrices: F64 | None = None,
-) -> F64:
+    node_matrices: _F64 | None = None,
+) -> _F64:
     """∇*1 (N, d), matrix-free."""
 
 def defect_from_positions(
-    points: F64,
-    surface: F64,
+    points: _F64,
+    surface: _F64,
     kernel: str,
     h: float,
     gradient: str,
-    volumes: str | F64 | None = None,
+    volumes: str | _F64 | None = None,
     max_condition: float = ...,
-) -> F64:
+) -> _F64:
     """∇*1 (N, d) from positions: neighbours, volumes, node matrices, defect in one call."""
 
 def correction_normal_matrix(
-    points: F64, offsets: Offsets, indices: Indices, coefficients: F64, volumes: F64
-) -> tuple[Offsets, Indices, F64]:
+    points: _F64, offsets: _Offsets, indices: _Indices, coefficients: _F64, volumes: _F64
+) -> tuple[_Offsets, _Indices, _F64]:
     """M Mᵀ of the least-norm correction as N × N CSR (offsets, columns, values)."""
 
 def corrected_coefficients(
-    points: F64, offsets: Offsets, indices: Indices, coefficients: F64, volumes: F64, y: F64
-) -> F64:
+    points: _F64, offsets: _Offsets, indices: _Indices, coefficients: _F64, volumes: _F64, y: _F64
+) -> _F64:
     """A + ΔA (nnz, d) for the multipliers y (N, d)."""
 
 def cloud_state(
-    points: F64,
-    surface: F64,
+    points: _F64,
+    surface: _F64,
     kernel: str,
     h: float,
     gradient: str,
-    volumes: str | F64 | None = None,
+    volumes: str | _F64 | None = None,
     max_condition: float = ...,
-) -> tuple[F64, F64, float]:
+) -> tuple[_F64, _F64, float]:
     """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
 
-def wall_distances(points: F64, facets: F64, probe: float) -> F64:
+def wall_distances(points: _F64, facets: _F64, probe: float) -> _F64:
     """min(distance of each point to the facets (F, d, d), probe)."""
 
 def capped_move(
-    points: F64,
+    points: _F64,
     movable: npt.NDArray[np.bool_],
-    proposed: F64,
-    spacing: F64,
-    facets: F64,
-    wall_distance: F64,
+    proposed: _F64,
+    spacing: _F64,
+    facets: _F64,
+    wall_distance: _F64,
     max_move: float,
     min_gap: float,
     probe: float,
     parity: bool = False,
-) -> tuple[F64, F64, tuple[float, int, int]]:
+) -> tuple[_F64, _F64, tuple[float, int, int]]:
     """(new points, new wall distances, (max displacement, capped, held back))."""
 
+@final
 class MovingState:
     """Reusable neighbour lists (built at 2h + skin) for a cloud that moves a little."""
 
-    def __init__(
-        self,
-        surface: F64,
+    def __new__(
+        cls,
+        surface: _F64,
         kernel: str,
         h: float,
         gradient: str,
-        volumes: str | F64 | None = None,
+        volumes: str | _F64 | None = None,
         skin: float = 0.0,
         max_condition: float = ...,
-    ) -> None: ...
-    def evaluate(self, points: F64) -> tuple[F64, F64, float]:
+    ) -> MovingState: ...
+    def evaluate(self, points: _F64) -> tuple[_F64, _F64, float]:
         """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
     @property
     def builds(self) -> int:

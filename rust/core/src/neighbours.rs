@@ -463,61 +463,22 @@ where
     }
 }
 
-/// Where pass 2 puts the rows.
-trait RowSink<'d> {
-    /// The row of tree position s, of length `len` (each s once, increasing).
-    fn take(&mut self, s: usize, len: usize) -> &'d mut [u32];
-    /// Where that row will be, for a prefetch (None: no need).
-    fn ahead(&self, s: usize) -> Option<*const u32>;
-}
-
-/// Consecutive rows of one slice (tree order).
-struct InOrder<'d>(&'d mut [u32]);
-
-impl<'d> RowSink<'d> for InOrder<'d> {
-    fn take(&mut self, _s: usize, len: usize) -> &'d mut [u32] {
-        let (head, tail) = std::mem::take(&mut self.0).split_at_mut(len);
-        self.0 = tail;
-        head
-    }
-    fn ahead(&self, _s: usize) -> Option<*const u32> {
-        None
-    }
-}
-
-/// Rows of an input-order result, by tree position.
-struct Scattered<'r, 'd>(&'r ScatterRows<'d>);
-
-impl<'r, 'd> RowSink<'r> for Scattered<'r, 'd> {
-    fn take(&mut self, s: usize, len: usize) -> &'r mut [u32] {
-        // SAFETY: `Scattered` is only made by `search_input_order`, over a tree built
-        // there (perm is a permutation) and offsets made from the hits of pass 1 (the
-        // lengths asked for); the subtrees cover disjoint tree rows, each taken once.
-        unsafe { self.0.row(s, len) }
-    }
-    fn ahead(&self, s: usize) -> Option<*const u32> {
-        Some(self.0.data.wrapping_add(self.0.starts[s]).cast_const())
-    }
-}
-
 /// Pass 2 over the subtree of `pairs`: row s (tree position), of length len, expanded
-/// and written to `dest.take(s, len)`, in increasing s. `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of
+/// and written to `dest(s, len)`, in increasing s. `emit(byte, lanes, dst)` writes to `dst` the lanes of the set bits of
 /// `byte`, in order; `sort(keys, out, scratch)` writes the distinct `keys` to `out`,
 /// increasing.
 #[inline(always)]
-fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, PF, DE>(
+fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, DE>(
     tree: &KdTree<D>,
     pairs: &Pairs,
     output: Output,
     mut dest: DE,
     emit: EM,
     sort: SO,
-    prefetch: PF,
 ) where
     EM: Fn(usize, &[u32; 8], &mut [u32; 8]),
     SO: Fn(&[u32], &mut [u32], &mut RankScratch),
-    PF: Fn(*const u32),
-    DE: RowSink<'d>,
+    DE: FnMut(usize, usize) -> &'d mut [u32],
 {
     let first_leaf = tree.first_leaf();
     let mut row: Vec<u32> = Vec::new();
@@ -527,19 +488,15 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, PF, DE>(
     // scattered rows of the result then overlap their cache misses
     let mut batch: Vec<u32> = Vec::new();
     let mut batch_rows: Vec<(usize, usize)> = Vec::new();
-    fn flush<'d>(
-        dest: &mut impl RowSink<'d>,
-        batch: &mut Vec<u32>,
-        rows: &mut Vec<(usize, usize)>,
-    ) {
+    let mut flush = |batch: &mut Vec<u32>, batch_rows: &mut Vec<(usize, usize)>| {
         let mut at = 0;
-        for &(s, len) in rows.iter() {
-            copy(dest.take(s, len), &batch[at..at + len]);
+        for &(s, len) in batch_rows.iter() {
+            copy(dest(s, len), &batch[at..at + len]);
             at += len;
         }
         batch.clear();
-        rows.clear();
-    }
+        batch_rows.clear();
+    };
     let mut at = 0usize;
     for (s, (&count, &np)) in (pairs.start..).zip(pairs.hits.iter().zip(&pairs.npairs)) {
         let list = &pairs.pairs[at..at + np as usize];
@@ -569,15 +526,6 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, PF, DE>(
             }
         }
         debug_assert_eq!(len, count as usize);
-        // the row is written at the next flush: ask for its cache lines now
-        if let Some(p) = dest.ahead(s) {
-            for k in (0..len).step_by(16) {
-                prefetch(p.wrapping_add(k));
-            }
-            if len > 0 {
-                prefetch(p.wrapping_add(len - 1));
-            }
-        }
         let start = batch.len();
         batch.resize(start + len, 0);
         match output {
@@ -586,10 +534,10 @@ fn write_rows<'d, const D: usize, const CAP: usize, EM, SO, PF, DE>(
         }
         batch_rows.push((s, len));
         if batch.len() >= 4096 {
-            flush(&mut dest, &mut batch, &mut batch_rows);
+            flush(&mut batch, &mut batch_rows);
         }
     }
-    flush(&mut dest, &mut batch, &mut batch_rows);
+    flush(&mut batch, &mut batch_rows);
 }
 
 /// `dst = src` for short rows without a call to `memcpy`: eight lanes at a time, the
@@ -621,7 +569,7 @@ fn write_rows_in<'d, const D: usize>(
     tree: &KdTree<D>,
     pairs: &Pairs,
     output: Output,
-    dest: impl RowSink<'d>,
+    dest: impl FnMut(usize, usize) -> &'d mut [u32],
     simd: Simd,
 ) {
     macro_rules! with_cap {
@@ -631,14 +579,13 @@ fn write_rows_in<'d, const D: usize>(
                 // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2 and POPCNT.
                 return unsafe { x86::write_rows::<D, $cap>(tree, pairs, output, dest) };
             }
-            write_rows::<D, $cap, _, _, _, _>(
+            write_rows::<D, $cap, _, _, _>(
                 tree,
                 pairs,
                 output,
                 dest,
                 portable::emit,
                 portable::rank_sort,
-                |_| (),
             )
         }};
     }
@@ -676,7 +623,14 @@ fn search_tree_order<const D: usize>(tree: &KdTree<D>, radius_sq: f64, simd: Sim
         .into_par_iter()
         .zip(&parts)
         .for_each(|(piece, part)| {
-            write_rows_in(tree, part, Output::TreeOrder, InOrder(piece), simd)
+            // the rows come in order: each takes the next `len` values
+            let mut rest: &mut [u32] = piece;
+            let dest = move |_s: usize, len: usize| {
+                let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
+                rest = tail;
+                head
+            };
+            write_rows_in(tree, part, Output::TreeOrder, dest, simd)
         });
     Csr { offsets, indices }
 }
@@ -739,9 +693,13 @@ fn search_input_order<const D: usize>(
     drop(counts);
     let mut indices = vec![0u32; offsets[perm.len()]];
     let rows = ScatterRows::new(&mut indices, &offsets, perm);
-    parts
-        .par_iter()
-        .for_each(|part| write_rows_in(tree, part, Output::Input { sort }, Scattered(&rows), simd));
+    parts.par_iter().for_each(|part| {
+        // SAFETY: perm is a permutation (the tree was built here), the lengths are the
+        // hits that gave the offsets, and the subtrees cover disjoint tree rows, each
+        // visited once.
+        let dest = |s: usize, len: usize| unsafe { rows.row(s, len) };
+        write_rows_in(tree, part, Output::Input { sort }, dest, simd)
+    });
     drop(rows);
     Csr { offsets, indices }
 }
@@ -972,17 +930,15 @@ mod x86 {
         tree: &KdTree<D>,
         pairs: &Pairs,
         output: Output,
-        dest: impl super::RowSink<'d>,
+        dest: impl FnMut(usize, usize) -> &'d mut [u32],
     ) {
-        super::write_rows::<D, CAP, _, _, _, _>(
+        super::write_rows::<D, CAP, _, _, _>(
             tree,
             pairs,
             output,
             dest,
             |byte, lanes, dst| emit(byte, lanes, dst),
             |keys, out, scratch| rank_sort(keys, out, scratch),
-            // a hint (prefetchw; a no-op on CPUs without it), which cannot fault
-            |p| _mm_prefetch::<_MM_HINT_ET0>(p.cast()),
         )
     }
 
