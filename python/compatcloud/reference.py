@@ -446,15 +446,7 @@ def defect_sph_shepard_from_positions(
 
     (From the column sums of A_ij = V_i V_j ∇W_ij and ∇W_ji = −∇W_ij.)
     """
-    points = _as_points(points)
-    n, dim = points.shape
-    surface = _check_surface(surface, (n, dim))
-    i, j, r, F, V = _shepard_half(points, h, kernel)
-    out = surface / V[:, None]
-    fi, fj = V[j] * F, V[i] * F
-    for a in range(dim):
-        out[:, a] += _antisymmetric_sum(i, j, fi * r[a], fj * r[a], n)
-    return out
+    return sph_shepard_state(points, surface, h, kernel)[0]
 
 
 def sph_shepard_state(

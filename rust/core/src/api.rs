@@ -218,34 +218,59 @@ pub fn defect_from_positions(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
+    check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
+    by_dim!(dim, |D, P| {
+        let (tn, _, g) =
+            tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
+        Ok(tn.to_input_order(g.as_flattened(), D))
+    })
+}
+
+fn check_pipeline(
+    points: &[f64],
+    dim: usize,
+    surface: &[f64],
+    kernel: &Kernel,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+) -> Result<()> {
     let n = check_points(points, dim, kernel)?;
     check_per_node("surface", surface, n, dim)?;
     if let Volumes::Given(v) = volumes {
         check_volumes(v, n)?;
     }
-    check_max_condition(max_condition)?;
-    by_dim!(dim, |D, P| {
-        let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
-        let pts = &tn.tree.points;
-        let nbrs = tn.csr.view();
-        let volumes = match volumes {
-            Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
-                .map_err(|e| in_input_order(e, &tn.tree.perm))?,
-            Volumes::Given(v) => tn.to_tree_order(v, 1),
-        };
-        let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
-        let mats = crate::renormalisation::node_matrices::<D, P>(
-            pts,
-            nbrs,
-            kernel,
-            &volumes,
-            family,
-            max_condition,
-        )
-        .map_err(|e| in_input_order(e, &tn.tree.perm))?;
-        let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &volumes, &surface, family, &mats);
-        Ok(tn.to_input_order(&g, 1).into_iter().flatten().collect())
-    })
+    check_max_condition(max_condition)
+}
+
+/// The from-positions pipeline in tree order: the lists, the volumes and ∇*1.
+fn tree_pipeline<const D: usize, const P: usize>(
+    points: &[f64],
+    surface: &[f64],
+    kernel: &Kernel,
+    family: Family,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+) -> Result<(TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>)> {
+    let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
+    let pts = &tn.tree.points;
+    let nbrs = tn.csr.view();
+    let volumes = match volumes {
+        Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
+            .map_err(|e| in_input_order(e, &tn.tree.perm))?,
+        Volumes::Given(v) => tn.to_tree_order(v, 1),
+    };
+    let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
+    let mats = crate::renormalisation::node_matrices::<D, P>(
+        pts,
+        nbrs,
+        kernel,
+        &volumes,
+        family,
+        max_condition,
+    )
+    .map_err(|e| in_input_order(e, &tn.tree.perm))?;
+    let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &volumes, &surface, family, &mats);
+    Ok((tn, volumes, g))
 }
 
 /// Maps the node indices of an error from tree order back to input order.
@@ -363,35 +388,14 @@ pub fn cloud_state(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<CloudState> {
-    let n = check_points(points, dim, kernel)?;
-    check_per_node("surface", surface, n, dim)?;
-    if let Volumes::Given(v) = volumes {
-        check_volumes(v, n)?;
-    }
-    check_max_condition(max_condition)?;
+    check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
     by_dim!(dim, |D, P| {
-        let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
-        let pts = &tn.tree.points;
-        let nbrs = tn.csr.view();
-        let vols = match volumes {
-            Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
-                .map_err(|e| in_input_order(e, &tn.tree.perm))?,
-            Volumes::Given(v) => tn.to_tree_order(v, 1),
-        };
-        let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
-        let mats = crate::renormalisation::node_matrices::<D, P>(
-            pts,
-            nbrs,
-            kernel,
-            &vols,
-            family,
-            max_condition,
-        )
-        .map_err(|e| in_input_order(e, &tn.tree.perm))?;
-        let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &vols, &surface, family, &mats);
-        let min_pair_distance = crate::volumes::min_pair_distance::<D>(pts, nbrs);
+        let (tn, vols, g) =
+            tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
+        let min_pair_distance =
+            crate::volumes::min_pair_distance::<D>(&tn.tree.points, tn.csr.view());
         Ok(CloudState {
-            defect: tn.to_input_order(&g, 1).into_iter().flatten().collect(),
+            defect: tn.to_input_order(g.as_flattened(), D),
             volumes: tn.to_input_order(&vols, 1),
             min_pair_distance,
         })
