@@ -47,7 +47,9 @@ def brute_force_neighbours(points: _F64, radius: float) -> tuple[_Offsets, _Indi
 def kernel_values(kernel: str, r: _F64, h: float, dim: int) -> tuple[_F64, _F64]:
     """(W(r), dW/dr)."""
 
-def shepard_volumes(points: _F64, offsets: _Offsets, indices: _Indices, kernel: str, h: float) -> _F64:
+def shepard_volumes(
+    points: _F64, offsets: _Offsets, indices: _Indices, kernel: str, h: float
+) -> _F64:
     """V_i = 1/Σ_j W_ij (N,)."""
 
 def node_matrices(
