@@ -9,9 +9,10 @@
 //! internal pipelines work in tree order ([`TreeNeighbours`]).
 //!
 //! The search is leaf-batched and runs in two passes over the subtrees of the kd-tree, in
-//! parallel. Pass 1: for each leaf the leaves within reach of its box are found once (a
-//! dual-tree traversal per subtree); then for each of its points the boxes of those
-//! leaves are tested four at a time, and each leaf that passes is tested whole: the
+//! parallel. Pass 1: for each leaf (or node just above the leaves, see
+//! `tree::near_level_gap`) the leaves within reach of its box are found once (a dual-tree
+//! traversal per subtree); then for each of its points the boxes of those leaves are
+//! tested four at a time, and each leaf that passes is tested whole: the
 //! squared distances from the point to all the slots of its padded structure-of-arrays
 //! block (`KdTree::leaf_coords`) give a bit mask of hits. Pass 1 keeps only the non-empty
 //! (leaf, mask) pairs and the row lengths, which fix the offsets of the result; pass 2
@@ -962,9 +963,10 @@ pub fn neighbours(points: &[f64], dim: usize, radius: f64) -> Result<Csr> {
 }
 
 /// [`neighbours`] with the order within each row chosen: increasing indices when
-/// `sort_rows`, otherwise the kd-tree order of the neighbours (the order of the points in
-/// `KdTree::points`), which saves the sort. Either way the rows are a deterministic
-/// function of the points: the same bit for bit on every run and any number of threads.
+/// `sort_rows`, otherwise the kd-tree order of the neighbours (increasing tree position,
+/// the order of `KdTree::perm`), which saves the sort. Either way the rows are a
+/// deterministic function of the points: the same bit for bit on every run, on any CPU
+/// and on any number of threads.
 pub fn neighbours_ordered(points: &[f64], dim: usize, radius: f64, sort_rows: bool) -> Result<Csr> {
     neighbours_with(points, dim, radius, sort_rows, Simd::detect())
 }

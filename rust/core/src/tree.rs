@@ -14,7 +14,10 @@
 
 use rayon::prelude::*;
 
-/// Largest number of points per leaf, by dimension (at most [`MAX_LEAF_CAP`]).
+/// Largest number of points per leaf, by dimension (at most [`MAX_LEAF_CAP`]). Leaves
+/// hold between about half this and this many points. Measured at 10^6 uniform points
+/// (leaves of 15-16 or 30-31 points there), 32 was as fast as 16 in 2D and faster in 3D,
+/// and saves a level of the build.
 pub const fn leaf_size(dim: usize) -> usize {
     match dim {
         2 => 32,
@@ -23,7 +26,8 @@ pub const fn leaf_size(dim: usize) -> usize {
 }
 
 /// The near lists of the search are made for nodes this many levels above the leaves;
-/// each point then tests the boxes of the leaves under the near nodes of its node.
+/// each point then tests the boxes of the leaves under the near nodes of its node
+/// (measured: one level up pays a little in 2D, not in 3D).
 pub const fn near_level_gap(dim: usize) -> u32 {
     match dim {
         2 => 1,
