@@ -39,9 +39,7 @@ pub fn kernel_values(kernel: &Kernel, r: &[f64]) -> Result<(Vec<f64>, Vec<f64>)>
 }
 
 fn check_points(points: &[f64], dim: usize, kernel: &Kernel) -> Result<usize> {
-    if dim != 2 && dim != 3 {
-        return Err(crate::bad_dim(dim));
-    }
+    let n = points_only(points, dim)?;
     if kernel.dim() != dim {
         return Err(CoreError::InvalidArgument {
             argument: "kernel",
@@ -51,14 +49,7 @@ fn check_points(points: &[f64], dim: usize, kernel: &Kernel) -> Result<usize> {
             ),
         });
     }
-    if !points.len().is_multiple_of(dim) {
-        return Err(CoreError::InvalidArgument {
-            argument: "points",
-            message: format!("{} values do not make whole {dim}D points", points.len()),
-        });
-    }
-    check_finite("points", points, dim)?;
-    Ok(points.len() / dim)
+    Ok(n)
 }
 
 fn check_per_node(argument: &'static str, values: &[f64], n: usize, width: usize) -> Result<()> {
