@@ -26,7 +26,7 @@ from . import clouds
 from .adapt import adapt
 from .correction import correct
 from .diffusion import diffusion_matrix, fitted_order, solve_diffusion, talk_case
-from .errors import InputError
+from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
@@ -393,11 +393,18 @@ def advect_run(
         case = talk_case()
         ops = Operators(result.cloud, "r1")
         start = time.perf_counter()
-        u = solve_diffusion(ops, case.source, case.exact, solver=solver)
-        record["diffusion_error"] = interior_rms(
-            u - case.exact(result.cloud.points), ops.volumes, result.cloud.interior
-        )
-        record["diffusion_defect_norm"] = ops.defect_norm()
+        try:
+            u = solve_diffusion(ops, case.source, case.exact, solver=solver)
+        except DegenerateNodesError as error:
+            # pure advection can empty the neighbourhood of boundary nodes (corners):
+            # R1 does not exist there, which is a result, not a crash of the study
+            record["diffusion_error"] = float("nan")
+            record["diffusion_failure"] = str(error)
+        else:
+            record["diffusion_error"] = interior_rms(
+                u - case.exact(result.cloud.points), ops.volumes, result.cloud.interior
+            )
+            record["diffusion_defect_norm"] = ops.defect_norm()
         record["diffusion_seconds"] = time.perf_counter() - start
     return record
 
