@@ -299,11 +299,7 @@ pub fn correction_normal_matrix(
     coefficients: &[f64],
     volumes: &[f64],
 ) -> Result<(Csr, Vec<f64>)> {
-    let n = points_only(points, dim)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    check_volumes(volumes, n)?;
-    check_coefficients(coefficients, nbrs, dim)?;
-    crate::gradient::check_self_pairs(nbrs)?;
+    let (_, nbrs) = check_correction(points, dim, nbrs, coefficients, volumes)?;
     by_dim!(dim, |D, P| {
         let blocks = crate::correction::gram_blocks::<D>(
             as_points::<D>(points)?,
@@ -324,12 +320,8 @@ pub fn corrected_coefficients(
     volumes: &[f64],
     y: &[f64],
 ) -> Result<Vec<f64>> {
-    let n = points_only(points, dim)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    check_volumes(volumes, n)?;
-    check_coefficients(coefficients, nbrs, dim)?;
+    let (n, nbrs) = check_correction(points, dim, nbrs, coefficients, volumes)?;
     check_per_node("y", y, n, dim)?;
-    crate::gradient::check_self_pairs(nbrs)?;
     by_dim!(dim, |D, P| {
         let blocks = crate::correction::gram_blocks::<D>(
             as_points::<D>(points)?,
@@ -345,6 +337,22 @@ pub fn corrected_coefficients(
             as_points::<D>(y)?,
         ))
     })
+}
+
+/// The checks shared by the two correction entry points: (N, the validated lists).
+fn check_correction<'a>(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'a>,
+    coefficients: &[f64],
+    volumes: &[f64],
+) -> Result<(usize, CsrRef<'a>)> {
+    let n = points_only(points, dim)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+    check_volumes(volumes, n)?;
+    check_coefficients(coefficients, nbrs, dim)?;
+    crate::gradient::check_self_pairs(nbrs)?;
+    Ok((n, nbrs))
 }
 
 fn points_only(points: &[f64], dim: usize) -> Result<usize> {
