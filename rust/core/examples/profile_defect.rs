@@ -30,26 +30,60 @@ fn main() {
         .collect();
     let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
     let surface = vec![[0.0; 2]; pts.len()];
+    let mode = std::env::var("MODE").unwrap_or_default();
     for _ in 0..3 {
-        let t = Instant::now();
-        let tn = TreeNeighbours::new(&pts, kernel.support()).unwrap();
-        let t_nb = t.elapsed().as_secs_f64();
-        let p = &tn.tree.points;
-        let nb = tn.csr.view();
-        let t = Instant::now();
-        let v = compatcloud_core::volumes::shepard_volumes(p, nb, &kernel).unwrap();
-        let t_v = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let b =
-            node_matrices::<2, 3>(p, nb, &kernel, &v, Family::R1, DEFAULT_MAX_CONDITION).unwrap();
-        let t_b = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let g =
-            compatcloud_core::defect::defect::<2, 3>(p, nb, &kernel, &v, &surface, Family::R1, &b);
-        let t_g = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let out = tn.to_input_order(&g, 1);
-        let t_o = t.elapsed().as_secs_f64();
-        println!("neighbours {t_nb:.3}  volumes {t_v:.3}  B {t_b:.3}  defect {t_g:.3}  reorder {t_o:.3}  total {:.3} ({})", t_nb + t_v + t_b + t_g + t_o, out.len());
+        if mode != "pairs" {
+            let t = Instant::now();
+            let tn = TreeNeighbours::new(&pts, kernel.support()).unwrap();
+            let t_nb = t.elapsed().as_secs_f64();
+            let p = &tn.points;
+            let nb = tn.csr.view();
+            let t = Instant::now();
+            let v = compatcloud_core::volumes::shepard_volumes(p, nb, &kernel).unwrap();
+            let t_v = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let b = node_matrices::<2, 3>(p, nb, &kernel, &v, Family::R1, DEFAULT_MAX_CONDITION)
+                .unwrap();
+            let t_b = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let g = compatcloud_core::defect::defect::<2, 3>(
+                p,
+                nb,
+                &kernel,
+                &v,
+                &surface,
+                Family::R1,
+                &b,
+            );
+            let t_g = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let out = tn.to_input_order(&g, 1);
+            let t_o = t.elapsed().as_secs_f64();
+            println!("neighbours {t_nb:.3}  volumes {t_v:.3}  B {t_b:.3}  defect {t_g:.3}  reorder {t_o:.3}  total {:.3} ({})", t_nb + t_v + t_b + t_g + t_o, out.len());
+        }
+        if mode == "lists" {
+            continue;
+        }
+        // the whole pipeline as the binding calls it (the pair passes on this cloud)
+        let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+        let zeros = vec![0.0; flat.len()];
+        for family in [Family::R1, Family::Sph] {
+            let t = Instant::now();
+            let g = compatcloud_core::api::defect_from_positions(
+                &flat,
+                2,
+                &zeros,
+                &kernel,
+                family,
+                compatcloud_core::api::Volumes::Shepard,
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
+            println!(
+                "  defect_from_positions {family:?}: {:.3} s ({})",
+                t.elapsed().as_secs_f64(),
+                g.len()
+            );
+        }
     }
 }

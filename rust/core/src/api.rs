@@ -7,6 +7,7 @@ use crate::error::{check_finite, CoreError, Result};
 use crate::gradient::Family;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
+use crate::neighbours::{gather_by, scatter_by};
 use crate::renormalisation::NodeMatrices;
 use crate::{as_points, by_dim};
 
@@ -199,7 +200,9 @@ pub fn defect(
 }
 
 /// ∇*1 from positions alone: neighbours within 2h, volumes, node matrices and the defect,
-/// all computed in kd-tree order (for memory locality) and returned in input order.
+/// all computed in a spatial order (for memory locality) and returned in input order.
+/// SPH, R0, R1 and Adami on clouds a cell grid suits go by symmetric pair passes with no
+/// neighbour lists ([`crate::pairs`]); the rest through the kd-tree lists.
 pub fn defect_from_positions(
     points: &[f64],
     dim: usize,
@@ -209,12 +212,46 @@ pub fn defect_from_positions(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
-    check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
-    by_dim!(dim, |D, P| {
-        let (tn, _, g) =
-            tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
-        Ok(tn.to_input_order(g.as_flattened(), D))
-    })
+    Ok(cloud_state(points, dim, surface, kernel, family, volumes, max_condition)?.defect)
+}
+
+/// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
+/// lists), when the family and the cloud allow it (see [`crate::pairs`]).
+fn grid_pipeline<const D: usize>(
+    points: &[f64],
+    surface: &[f64],
+    kernel: &Kernel,
+    family: Family,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+) -> Option<Result<CloudState>> {
+    if !crate::pairs::supports(family) {
+        return None;
+    }
+    let grid = crate::grid::CellGrid::<D>::build(as_points::<D>(points).ok()?, kernel.support())?;
+    let gather = |values: &[f64], width: usize| gather_by(&grid.perm, values, width);
+    let given = match volumes {
+        Volumes::Shepard => None,
+        Volumes::Given(v) => Some(gather(v, 1)),
+    };
+    let surface = gather(surface, D);
+    let state = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_state(
+        &grid,
+        &k,
+        surface.as_chunks::<D>().0,
+        family,
+        given,
+        max_condition
+    ));
+    Some(
+        state
+            .map_err(|e| in_input_order(e, &grid.perm))
+            .map(|s| CloudState {
+                defect: scatter_by(&grid.perm, s.defect.as_flattened(), D),
+                volumes: scatter_by(&grid.perm, &s.volumes, 1),
+                min_pair_distance: s.min_pair_distance,
+            }),
+    )
 }
 
 fn check_pipeline(
@@ -243,11 +280,11 @@ fn tree_pipeline<const D: usize, const P: usize>(
     max_condition: f64,
 ) -> Result<(TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>)> {
     let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
-    let pts = &tn.tree.points;
+    let pts = &tn.points;
     let nbrs = tn.csr.view();
     let volumes = match volumes {
         Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
-            .map_err(|e| in_input_order(e, &tn.tree.perm))?,
+            .map_err(|e| in_input_order(e, &tn.perm))?,
         Volumes::Given(v) => tn.to_tree_order(v, 1),
     };
     let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
@@ -259,7 +296,7 @@ fn tree_pipeline<const D: usize, const P: usize>(
         family,
         max_condition,
     )
-    .map_err(|e| in_input_order(e, &tn.tree.perm))?;
+    .map_err(|e| in_input_order(e, &tn.perm))?;
     let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &volumes, &surface, family, &mats);
     Ok((tn, volumes, g))
 }
@@ -389,10 +426,14 @@ pub fn cloud_state(
 ) -> Result<CloudState> {
     check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
     by_dim!(dim, |D, P| {
+        if let Some(state) =
+            grid_pipeline::<D>(points, surface, kernel, family, volumes, max_condition)
+        {
+            return state;
+        }
         let (tn, vols, g) =
             tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
-        let min_pair_distance =
-            crate::volumes::min_pair_distance::<D>(&tn.tree.points, tn.csr.view());
+        let min_pair_distance = crate::volumes::min_pair_distance::<D>(&tn.points, tn.csr.view());
         Ok(CloudState {
             defect: tn.to_input_order(g.as_flattened(), D),
             volumes: tn.to_input_order(&vols, 1),

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 
 use crate::csr::CsrRef;
 use crate::gradient::{diff, Family};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, PairKernel};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 
@@ -26,6 +26,20 @@ pub fn defect<const D: usize, const P: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
+    volumes: &[f64],
+    surface: &[[f64; D]],
+    family: Family,
+    mats: &NodeMatrices<D, P>,
+) -> Vec<[f64; D]> {
+    crate::with_fixed_kernel!(kernel, |k| defect_with(
+        points, nbrs, &k, volumes, surface, family, mats
+    ))
+}
+
+fn defect_with<const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &K,
     volumes: &[f64],
     surface: &[[f64; D]],
     family: Family,

@@ -16,7 +16,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, PairKernel};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 
@@ -77,6 +77,19 @@ pub fn gradient_coefficients<const D: usize, const P: usize>(
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Result<Vec<f64>> {
+    crate::with_fixed_kernel!(kernel, |k| gradient_coefficients_with(
+        points, nbrs, &k, volumes, family, mats
+    ))
+}
+
+fn gradient_coefficients_with<const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &K,
+    volumes: &[f64],
+    family: Family,
+    mats: &NodeMatrices<D, P>,
+) -> Result<Vec<f64>> {
     check_self_pairs(nbrs)?;
     let mut data = vec![0.0; nbrs.nnz() * D];
     Csr::par_rows_mut(nbrs.offsets, &mut data, D, |i, out| {
@@ -130,11 +143,11 @@ pub fn gradient_coefficients<const D: usize, const P: usize>(
 /// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ,
 /// and the number of neighbours other than i.
 #[inline]
-pub(crate) fn r1_moment<const D: usize>(
+pub(crate) fn r1_moment<const D: usize, K: PairKernel>(
     points: &[[f64; D]],
     row: &[u32],
     i: usize,
-    kernel: &Kernel,
+    kernel: &K,
     volumes: &[f64],
 ) -> (SMatrix<f64, D, D>, usize) {
     let xi = &points[i];
@@ -155,11 +168,11 @@ pub(crate) fn r1_moment<const D: usize>(
 /// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h], and
 /// the number of points with W_ij > 0 (i included).
 #[inline]
-pub(crate) fn mls_moment<const D: usize, const P: usize>(
+pub(crate) fn mls_moment<const D: usize, const P: usize, K: PairKernel>(
     points: &[[f64; D]],
     row: &[u32],
     i: usize,
-    kernel: &Kernel,
+    kernel: &K,
 ) -> (SMatrix<f64, P, P>, usize) {
     let xi = &points[i];
     let mut m = SMatrix::<f64, P, P>::zeros();

@@ -73,6 +73,8 @@ pub struct Kernel {
     /// σ_d / ℓ^(d+2): F = grad_scale · f'(q)/q.
     grad_scale: f64,
     support_sq: f64,
+    /// The support in units of the scaling length (2, or 3 for the quintic).
+    q_max: f64,
 }
 
 impl Kernel {
@@ -107,6 +109,7 @@ impl Kernel {
             value_scale,
             grad_scale,
             support_sq: support * support,
+            q_max: support / len,
         })
     }
 
@@ -175,8 +178,124 @@ impl Kernel {
     }
 }
 
+/// The per-pair evaluations of a kernel, for the loops over neighbour pairs. [`Kernel`]
+/// implements it with its family chosen at run time; [`FixedKernel`] with the family
+/// fixed at compile time, so that the loops carry no dispatch (see
+/// [`with_fixed_kernel`](crate::with_fixed_kernel)). Both evaluate the same expressions.
+pub trait PairKernel: Copy + Send + Sync {
+    /// W as a function of r² (units: 1/length^d).
+    fn value_r2(&self, r2: f64) -> f64;
+    /// F(r²) with ∇W(r) = F r (units: 1/length^(d+2)).
+    fn grad_factor_r2(&self, r2: f64) -> f64;
+    /// r² strictly inside the support.
+    fn in_support(&self, r2: f64) -> bool;
+    /// The smoothing length h.
+    fn h(&self) -> f64;
+}
+
+impl PairKernel for Kernel {
+    #[inline(always)]
+    fn value_r2(&self, r2: f64) -> f64 {
+        Kernel::value_r2(self, r2)
+    }
+    #[inline(always)]
+    fn grad_factor_r2(&self, r2: f64) -> f64 {
+        Kernel::grad_factor_r2(self, r2)
+    }
+    #[inline(always)]
+    fn in_support(&self, r2: f64) -> bool {
+        Kernel::in_support(self, r2)
+    }
+    #[inline(always)]
+    fn h(&self) -> f64 {
+        self.h
+    }
+}
+
+/// A [`Kernel`] whose family is the constant `K` (0 Wendland C2, 1 Wendland C4, 2 cubic
+/// spline, 3 quintic spline).
+#[derive(Clone, Copy, Debug)]
+pub struct FixedKernel<const K: u8>(Kernel);
+
+impl<const K: u8> FixedKernel<K> {
+    const KIND: KernelKind = match K {
+        0 => KernelKind::WendlandC2,
+        1 => KernelKind::WendlandC4,
+        2 => KernelKind::CubicSpline,
+        _ => KernelKind::QuinticSpline,
+    };
+
+    /// Fixes the family of `kernel`, which must be `K`'s.
+    pub fn new(kernel: &Kernel) -> Self {
+        assert_eq!(kernel.kind, Self::KIND, "FixedKernel of another family");
+        Self(*kernel)
+    }
+}
+
+/// Branch-free: q is clamped to the support (where the shapes vanish) and the value
+/// outside the support replaced by 0 with a select, so that loops over candidates that
+/// may lie outside pay no mispredicted branch; inside, the same expressions as
+/// [`Kernel`].
+impl<const K: u8> PairKernel for FixedKernel<K> {
+    #[inline(always)]
+    fn value_r2(&self, r2: f64) -> f64 {
+        let k = &self.0;
+        let w = k.value_scale * shape(Self::KIND, (r2.sqrt() * k.inv_len).min(k.q_max));
+        if r2 < k.support_sq {
+            w
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn grad_factor_r2(&self, r2: f64) -> f64 {
+        let k = &self.0;
+        let f = k.grad_scale * shape_slope_over_q(Self::KIND, (r2.sqrt() * k.inv_len).min(k.q_max));
+        if r2 < k.support_sq {
+            f
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn in_support(&self, r2: f64) -> bool {
+        r2 < self.0.support_sq
+    }
+    #[inline(always)]
+    fn h(&self) -> f64 {
+        self.0.h
+    }
+}
+
+/// Runs `$body` with `$k` bound to a [`FixedKernel`] of the family of `$kernel` (a
+/// `&Kernel`): the body is compiled once per family, with no dispatch inside.
+#[macro_export]
+macro_rules! with_fixed_kernel {
+    ($kernel:expr, |$k:ident| $body:expr) => {{
+        let kernel: &$crate::kernel::Kernel = $kernel;
+        match kernel.kind() {
+            $crate::kernel::KernelKind::WendlandC2 => {
+                let $k = $crate::kernel::FixedKernel::<0>::new(kernel);
+                $body
+            }
+            $crate::kernel::KernelKind::WendlandC4 => {
+                let $k = $crate::kernel::FixedKernel::<1>::new(kernel);
+                $body
+            }
+            $crate::kernel::KernelKind::CubicSpline => {
+                let $k = $crate::kernel::FixedKernel::<2>::new(kernel);
+                $body
+            }
+            $crate::kernel::KernelKind::QuinticSpline => {
+                let $k = $crate::kernel::FixedKernel::<3>::new(kernel);
+                $body
+            }
+        }
+    }};
+}
+
 /// The shape function f(q) (q in units of the scaling length).
-#[inline]
+#[inline(always)]
 fn shape(kind: KernelKind, q: f64) -> f64 {
     match kind {
         KernelKind::WendlandC2 => {
@@ -212,7 +331,7 @@ fn shape(kind: KernelKind, q: f64) -> f64 {
 }
 
 /// f'(q)/q, written so that it is finite (and exact) at q = 0.
-#[inline]
+#[inline(always)]
 fn shape_slope_over_q(kind: KernelKind, q: f64) -> f64 {
     match kind {
         KernelKind::WendlandC2 => {

@@ -83,7 +83,7 @@ impl<const D: usize> MovingCloud<D> {
                 let lists = TreeNeighbours::<D>::new(points, self.kernel.support() + self.skin)?;
                 let surface = lists.to_tree_order(&self.surface, 1);
                 let volumes = self.volumes.as_ref().map(|v| lists.to_tree_order(v, 1));
-                let current = lists.tree.points.clone();
+                let current = lists.points.clone();
                 self.built = Some(Built {
                     lists,
                     surface,
@@ -95,7 +95,7 @@ impl<const D: usize> MovingCloud<D> {
         };
         let built = self.built.as_ref().expect("built above");
         let nbrs = built.lists.csr.view();
-        let perm = &built.lists.tree.perm;
+        let perm = &built.lists.perm;
         let volumes = match &built.volumes {
             None => crate::volumes::shepard_volumes::<D>(&current, nbrs, &self.kernel)
                 .map_err(|e| in_input_order(e, perm))?,
@@ -120,8 +120,8 @@ impl<const D: usize> MovingCloud<D> {
     }
 
     fn still_valid(&self, built: &Built<D>, points: &[[f64; D]]) -> bool {
-        let reference = &built.lists.tree.points;
-        let perm = &built.lists.tree.perm;
+        let reference = &built.lists.points;
+        let perm = &built.lists.perm;
         let worst = perm
             .par_iter()
             .zip(reference.par_iter())

@@ -30,6 +30,7 @@ use rayon::prelude::*;
 
 use crate::csr::Csr;
 use crate::error::{CoreError, Result};
+use crate::grid::CellGrid;
 use crate::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
 
 /// Validates a search radius.
@@ -65,34 +66,63 @@ fn check_len(n: usize) -> Result<()> {
     Ok(())
 }
 
-/// A kd-tree and the neighbour lists of its points, both in tree order: row s of `csr`
-/// lists the tree positions of the neighbours of the point at tree position s, in
-/// increasing order.
+/// The points and their neighbour lists in a spatial order ("tree order"): row s of
+/// `csr` lists the tree positions of the neighbours of the point at tree position s, in
+/// increasing order. The order is that of a cell grid for quasi-uniform clouds
+/// ([`CellGrid`], the faster search there) and of the kd-tree otherwise; either is a
+/// function of the positions alone.
 pub struct TreeNeighbours<const D: usize> {
-    pub tree: KdTree<D>,
+    /// The points in tree order.
+    pub points: Vec<[f64; D]>,
+    /// `perm[s]` is the input index of the point at tree position s.
+    pub perm: Vec<u32>,
     pub csr: Csr,
 }
 
 impl<const D: usize> TreeNeighbours<D> {
-    /// Builds the tree and searches every point's neighbours within `radius`.
+    /// Sorts the points spatially and searches every point's neighbours within `radius`.
     pub fn new(points: &[[f64; D]], radius: f64) -> Result<Self> {
         let radius_sq = check_radius(radius)?;
         check_len(points.len())?;
-        let tree = KdTree::build(points);
-        let csr = search_tree_order(&tree, radius_sq, Simd::detect());
-        Ok(Self { tree, csr })
+        if let Some(grid) = CellGrid::build(points, radius) {
+            let csr = grid.neighbours(radius_sq);
+            return Ok(Self {
+                points: grid.points,
+                perm: grid.perm,
+                csr,
+            });
+        }
+        Ok(Self::by_tree(
+            KdTree::build(points),
+            radius_sq,
+            Simd::detect(),
+        ))
+    }
+
+    /// [`TreeNeighbours::new`] by the kd-tree whatever the cloud (for comparisons).
+    pub fn by_kd_tree(points: &[[f64; D]], radius: f64) -> Result<Self> {
+        let radius_sq = check_radius(radius)?;
+        check_len(points.len())?;
+        Ok(Self::by_tree(
+            KdTree::build(points),
+            radius_sq,
+            Simd::detect(),
+        ))
+    }
+
+    /// The kd-tree search (any cloud).
+    fn by_tree(tree: KdTree<D>, radius_sq: f64, simd: Simd) -> Self {
+        let csr = search_tree_order(&tree, radius_sq, simd);
+        Self {
+            points: tree.points,
+            perm: tree.perm,
+            csr,
+        }
     }
 
     /// Permutes a per-node array (`width` values per node) from input order to tree order.
     pub fn to_tree_order<T: Copy + Send + Sync>(&self, values: &[T], width: usize) -> Vec<T> {
-        let perm = &self.tree.perm;
-        let mut out = Vec::with_capacity(values.len());
-        out.par_extend(perm.par_iter().flat_map_iter(|&o| {
-            values[o as usize * width..(o as usize + 1) * width]
-                .iter()
-                .copied()
-        }));
-        out
+        gather_by(&self.perm, values, width)
     }
 
     /// Permutes a per-node array (`width` values per node) from tree order to input order.
@@ -101,23 +131,12 @@ impl<const D: usize> TreeNeighbours<D> {
         values: &[T],
         width: usize,
     ) -> Vec<T> {
-        let mut out = vec![T::default(); values.len()];
-        let inverse = self.inverse_perm();
-        out.par_chunks_mut(width)
-            .zip(inverse.par_iter())
-            .for_each(|(dst, &s)| {
-                dst.copy_from_slice(&values[s as usize * width..(s as usize + 1) * width])
-            });
-        out
+        scatter_by(&self.perm, values, width)
     }
 
     /// `inverse[o]` is the tree position of the point of input index o.
     pub fn inverse_perm(&self) -> Vec<u32> {
-        let mut inverse = vec![0u32; self.tree.perm.len()];
-        for (s, &o) in self.tree.perm.iter().enumerate() {
-            inverse[o as usize] = s as u32;
-        }
-        inverse
+        inverse_of(&self.perm)
     }
 
     /// The neighbour lists in input order with increasing indices in every row (rows of
@@ -129,7 +148,7 @@ impl<const D: usize> TreeNeighbours<D> {
     }
 
     fn input_order_with(self, simd: Simd) -> Csr {
-        let perm = &self.tree.perm;
+        let perm = &self.perm;
         let n = perm.len();
         assert_eq!(self.csr.n_rows(), n, "one row per point");
         // row lengths in input order (+ 1, so that a repeated index is seen): with N
@@ -157,6 +176,43 @@ impl<const D: usize> TreeNeighbours<D> {
         });
         Csr { offsets, indices }
     }
+}
+
+/// `values` (input order, `width` values per node) in the order of `perm` (out[s] =
+/// values[perm[s]]).
+pub fn gather_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(values.len());
+    out.par_extend(perm.par_iter().flat_map_iter(|&o| {
+        values[o as usize * width..(o as usize + 1) * width]
+            .iter()
+            .copied()
+    }));
+    out
+}
+
+/// The inverse of [`gather_by`]: out[perm[s]] = values[s].
+pub fn scatter_by<T: Copy + Send + Sync + Default>(
+    perm: &[u32],
+    values: &[T],
+    width: usize,
+) -> Vec<T> {
+    let mut out = vec![T::default(); values.len()];
+    let inverse = inverse_of(perm);
+    out.par_chunks_mut(width)
+        .zip(inverse.par_iter())
+        .for_each(|(dst, &s)| {
+            dst.copy_from_slice(&values[s as usize * width..(s as usize + 1) * width])
+        });
+    out
+}
+
+/// `inverse[perm[s]] = s`.
+fn inverse_of(perm: &[u32]) -> Vec<u32> {
+    let mut inverse = vec![0u32; perm.len()];
+    for (s, &o) in perm.iter().enumerate() {
+        inverse[o as usize] = s as u32;
+    }
+    inverse
 }
 
 /// Tree rows `rows` of `csr`, mapped through `perm`, sorted and written to their rows of
@@ -652,7 +708,7 @@ fn scatter_counts(perm: &[u32], parts: &[Pairs]) -> Vec<AtomicU32> {
 }
 
 /// CSR offsets (length n + 1, from 0) of rows of lengths `count(0..n)`, in parallel.
-fn par_offsets(n: usize, count: impl Fn(usize) -> usize + Sync) -> Vec<usize> {
+pub(crate) fn par_offsets(n: usize, count: impl Fn(usize) -> usize + Sync) -> Vec<usize> {
     const CHUNK: usize = 1 << 14;
     let sums: Vec<usize> = (0..n.div_ceil(CHUNK))
         .into_par_iter()
@@ -1187,7 +1243,12 @@ mod tests {
                     assert!(csr.row(t as usize).binary_search(&(s as u32)).is_ok());
                 }
             }
-            TreeNeighbours { tree, csr }.input_order_with(simd)
+            TreeNeighbours {
+                points: tree.points,
+                perm: tree.perm,
+                csr,
+            }
+            .input_order_with(simd)
         }
         match dim {
             2 => go::<2>(points, radius, simd),

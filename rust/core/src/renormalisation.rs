@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
 use crate::gradient::{mls_moment, r1_moment, Family};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, PairKernel};
 
 /// Default bound on the condition number of B_i⁻¹ and of the MLS moment matrix.
 pub const DEFAULT_MAX_CONDITION: f64 = 1e10;
@@ -81,7 +81,7 @@ fn row_major<const R: usize, const C: usize>(
 }
 
 /// What went wrong at one node.
-enum Failure {
+pub(crate) enum Failure {
     TooFew(usize, usize),
     Condition(f64),
 }
@@ -93,7 +93,7 @@ fn norm1<const R: usize>(m: &SMatrix<f64, R, R>) -> f64 {
 }
 
 /// Inverts `m`, or reports its condition number when it is (nearly) singular.
-fn checked_inverse<const R: usize>(
+pub(crate) fn checked_inverse<const R: usize>(
     m: SMatrix<f64, R, R>,
     max_condition: f64,
 ) -> std::result::Result<SMatrix<f64, R, R>, Failure> {
@@ -115,6 +115,24 @@ pub fn node_matrices<const D: usize, const P: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
+    volumes: &[f64],
+    family: Family,
+    max_condition: f64,
+) -> Result<NodeMatrices<D, P>> {
+    crate::with_fixed_kernel!(kernel, |k| node_matrices_with(
+        points,
+        nbrs,
+        &k,
+        volumes,
+        family,
+        max_condition
+    ))
+}
+
+fn node_matrices_with<const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &K,
     volumes: &[f64],
     family: Family,
     max_condition: f64,
@@ -144,7 +162,7 @@ pub fn node_matrices<const D: usize, const P: usize>(
                 "MLS moment matrix",
                 "points in the kernel support, itself included",
                 |i| {
-                    let (moment, support) = mls_moment::<D, P>(points, nbrs.row(i), i, kernel);
+                    let (moment, support) = mls_moment::<D, P, K>(points, nbrs.row(i), i, kernel);
                     if support < D + 1 {
                         return Err(Failure::TooFew(support, D + 1));
                     }
@@ -160,7 +178,7 @@ pub fn node_matrices<const D: usize, const P: usize>(
 
 /// Evaluates `compute` at every node in parallel; on any failure, reports every failing
 /// node (the failures are recomputed: the error path is rare and may be slow).
-fn compute_or_report<const R: usize, const C: usize, F>(
+pub(crate) fn compute_or_report<const R: usize, const C: usize, F>(
     n: usize,
     operator: &'static str,
     counted: &str,

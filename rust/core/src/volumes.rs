@@ -4,7 +4,7 @@ use rayon::prelude::*;
 
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
-use crate::kernel::Kernel;
+use crate::kernel::{Kernel, PairKernel};
 use crate::neighbours::dist_sq;
 
 /// Shepard volumes V_i = 1 / Σ_j W(x_i − x_j), j over all neighbours including i itself
@@ -13,6 +13,14 @@ pub fn shepard_volumes<const D: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
+) -> Result<Vec<f64>> {
+    crate::with_fixed_kernel!(kernel, |k| shepard_volumes_with(points, nbrs, &k))
+}
+
+fn shepard_volumes_with<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &K,
 ) -> Result<Vec<f64>> {
     let density: Vec<f64> = (0..points.len())
         .into_par_iter()

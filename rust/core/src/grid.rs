@@ -1,0 +1,383 @@
+//! A uniform cell grid for the neighbour lists of quasi-uniform clouds (the clouds of
+//! the studies: Halton, jittered and regular lattices, their advected and relaxed forms).
+//!
+//! The cells are cubes of side c = radius/2 · (1 + 10⁻⁸), numbered row-major (x fastest),
+//! and the points are sorted by cell (a stable counting sort: the order is a function of
+//! the positions alone). A pair closer than the radius lies at most two cells apart on
+//! every axis, so the candidates of a point are the 5 × 5 (2D) or 5 × 5 × 5 (3D) cells
+//! around its own; along x those are consecutive, so a point scans 5 (2D) or 25 (3D)
+//! contiguous runs of the sorted points. The test itself is the crate's [`dist_sq`] `<`
+//! radius², so the pairs are exactly those of the kd-tree search and of brute force; the
+//! grid only chooses the candidates. The rows come out sorted in grid order.
+//!
+//! The margin 10⁻⁸ on the cell side covers the rounding of the cell coordinates
+//! ((x − lo)/c, at most 2²⁴ cells per axis): two points closer than the radius never get
+//! cell coordinates three apart.
+//!
+//! Clouds the grid does not suit — clustered (Σ_cells n_c² > [`MAX_MEAN_OCCUPANCY`] N),
+//! or spread thinly over a large box (more than [`MAX_CELLS_PER_POINT`] N cells) — are
+//! left to the kd-tree ([`CellGrid::build`] returns `None`).
+
+use rayon::prelude::*;
+
+use crate::csr::Csr;
+use crate::neighbours::dist_sq;
+
+/// Cells per point above which the grid is not built (a sparse cloud in a large box).
+pub const MAX_CELLS_PER_POINT: usize = 8;
+
+/// Mean number of points sharing a point's cell above which the grid is not built.
+pub const MAX_MEAN_OCCUPANCY: usize = 12;
+
+/// Cells a pair closer than the radius can be apart on one axis.
+pub(crate) const REACH: usize = 2;
+
+/// Largest number of cells along one axis.
+const MAX_AXIS_CELLS: usize = 1 << 24;
+
+/// The points sorted by cell, and where each cell's points start.
+pub struct CellGrid<const D: usize> {
+    /// The points in grid order.
+    pub points: Vec<[f64; D]>,
+    /// `perm[s]` is the input index of the point at grid position s.
+    pub perm: Vec<u32>,
+    /// Grid positions of the points of cell c: `starts[c]..starts[c + 1]`.
+    pub(crate) starts: Vec<u32>,
+    /// Cells along each axis.
+    pub(crate) dims: [usize; D],
+}
+
+impl<const D: usize> CellGrid<D> {
+    /// Sorts `points` (finite, at most u32::MAX of them) into cells for a search within
+    /// `radius` (> 0), or `None` when the cloud does not suit a grid.
+    pub fn build(points: &[[f64; D]], radius: f64) -> Option<Self> {
+        let n = points.len();
+        if n == 0 {
+            return None;
+        }
+        let (lo, hi) = bounds(points);
+        let inv_cell = REACH as f64 / (radius * (1.0 + 1e-8));
+        let mut dims = [1usize; D];
+        let mut cells = 1usize;
+        for k in 0..D {
+            let extent = ((hi[k] - lo[k]) * inv_cell).floor();
+            // (extents are finite: the points are)
+            if extent >= MAX_AXIS_CELLS as f64 {
+                return None;
+            }
+            dims[k] = extent as usize + 1;
+            cells = cells.checked_mul(dims[k])?;
+            if cells > MAX_CELLS_PER_POINT * n + 64 {
+                return None;
+            }
+        }
+        let cell_of = |p: &[f64; D]| {
+            let mut c = 0usize;
+            for k in (0..D).rev() {
+                let ck = (((p[k] - lo[k]) * inv_cell) as usize).min(dims[k] - 1);
+                c = c * dims[k] + ck;
+            }
+            c
+        };
+        let cell: Vec<u32> = points.par_iter().map(|p| cell_of(p) as u32).collect();
+        let mut starts = vec![0u32; cells + 1];
+        for &c in &cell {
+            starts[c as usize + 1] += 1;
+        }
+        let crowding: usize = starts.iter().map(|&m| m as usize * m as usize).sum();
+        if crowding > MAX_MEAN_OCCUPANCY * n {
+            return None;
+        }
+        for c in 0..cells {
+            starts[c + 1] += starts[c];
+        }
+        let mut next = starts.clone();
+        let mut perm = vec![0u32; n];
+        for (i, &c) in cell.iter().enumerate() {
+            let slot = &mut next[c as usize];
+            perm[*slot as usize] = i as u32;
+            *slot += 1;
+        }
+        let points = perm.par_iter().map(|&i| points[i as usize]).collect();
+        Some(Self {
+            points,
+            perm,
+            starts,
+            dims,
+        })
+    }
+
+    /// The runs of grid positions holding the candidates of the points of cell
+    /// `coords`, in increasing order (at most 5^(D−1) of them).
+    fn candidate_runs(&self, coords: [usize; D], runs: &mut Vec<(usize, usize)>) {
+        runs.clear();
+        let nx = self.dims[0];
+        let x0 = coords[0].saturating_sub(REACH);
+        let x1 = (coords[0] + REACH).min(nx - 1);
+        self.rows_within_reach(coords, |row| {
+            let (a, b) = (self.starts[row * nx + x0], self.starts[row * nx + x1 + 1]);
+            if b > a {
+                runs.push((a as usize, b as usize));
+            }
+        });
+    }
+
+    /// Calls `f(row)` for every row of cells (all axes but x) within REACH of the cell
+    /// `coords` on every axis, in increasing row-major order.
+    pub(crate) fn rows_within_reach(&self, coords: [usize; D], mut f: impl FnMut(usize)) {
+        let mut lo = [0usize; D];
+        let mut hi = [0usize; D];
+        for k in 1..D {
+            lo[k] = coords[k].saturating_sub(REACH);
+            hi[k] = (coords[k] + REACH).min(self.dims[k] - 1);
+        }
+        let mut at = lo;
+        loop {
+            let mut row = 0usize;
+            for k in (1..D).rev() {
+                row = row * self.dims[k] + at[k];
+            }
+            f(row);
+            // next row: the odometer over axes 1..D
+            let mut k = 1;
+            while k < D {
+                if at[k] < hi[k] {
+                    at[k] += 1;
+                    break;
+                }
+                at[k] = lo[k];
+                k += 1;
+            }
+            if k == D {
+                return;
+            }
+        }
+    }
+
+    /// Cells per row (along x) and the number of rows.
+    fn rows(&self) -> (usize, usize) {
+        (self.dims[0], self.dims[1..].iter().product())
+    }
+
+    /// The coordinates of cell `x` of row `row`.
+    pub(crate) fn coords(&self, row: usize, x: usize) -> [usize; D] {
+        let mut c = [0usize; D];
+        c[0] = x;
+        let mut rest = row;
+        for k in 1..D {
+            c[k] = rest % self.dims[k];
+            rest /= self.dims[k];
+        }
+        c
+    }
+
+    /// Visits the rows in `rows` of the grid: `visit(s, p, runs)` for every point (grid
+    /// position s, position p) with the candidate runs of its cell.
+    fn for_points_in(
+        &self,
+        rows: std::ops::Range<usize>,
+        mut visit: impl FnMut(usize, &[f64; D], &[(usize, usize)]),
+    ) {
+        let (nx, _) = self.rows();
+        let mut runs = Vec::with_capacity(25);
+        for row in rows {
+            for x in 0..nx {
+                let c = row * nx + x;
+                let (a, b) = (self.starts[c] as usize, self.starts[c + 1] as usize);
+                if a == b {
+                    continue;
+                }
+                self.candidate_runs(self.coords(row, x), &mut runs);
+                for s in a..b {
+                    visit(s, &self.points[s], &runs);
+                }
+            }
+        }
+    }
+
+    /// The row blocks searched as parallel tasks: about 16 per thread.
+    fn blocks(&self) -> Vec<std::ops::Range<usize>> {
+        let (_, n_rows) = self.rows();
+        let size = n_rows.div_ceil(rayon::current_num_threads() * 16).max(1);
+        (0..n_rows.div_ceil(size))
+            .map(|b| b * size..((b + 1) * size).min(n_rows))
+            .collect()
+    }
+
+    /// Grid position of the first point of row `row` (or N for `row` = number of rows).
+    fn first_of_row(&self, row: usize) -> usize {
+        self.starts[row * self.dims[0]] as usize
+    }
+
+    /// All pairs closer than √radius_sq, rows and indices in grid order, every row
+    /// increasing.
+    pub fn neighbours(&self, radius_sq: f64) -> Csr {
+        let n = self.points.len();
+        let blocks = self.blocks();
+        let pts = &self.points;
+        // pass 1: the row lengths
+        let mut counts = vec![0u32; n];
+        {
+            let mut rest: &mut [u32] = &mut counts;
+            let mut pieces = Vec::with_capacity(blocks.len());
+            for rows in &blocks {
+                let len = self.first_of_row(rows.end) - self.first_of_row(rows.start);
+                let (head, tail) = rest.split_at_mut(len);
+                pieces.push(head);
+                rest = tail;
+            }
+            pieces
+                .into_par_iter()
+                .zip(&blocks)
+                .for_each(|(piece, rows)| {
+                    let s0 = self.first_of_row(rows.start);
+                    self.for_points_in(rows.clone(), |s, p, runs| {
+                        let mut hits = 0u32;
+                        for &(a, b) in runs {
+                            for q in &pts[a..b] {
+                                hits += (dist_sq(p, q) < radius_sq) as u32;
+                            }
+                        }
+                        piece[s - s0] = hits;
+                    });
+                });
+        }
+        let offsets = crate::neighbours::par_offsets(n, |s| counts[s] as usize);
+        drop(counts);
+        // pass 2: the rows
+        let mut indices = vec![0u32; offsets[n]];
+        let mut rest: &mut [u32] = &mut indices;
+        let mut pieces = Vec::with_capacity(blocks.len());
+        for rows in &blocks {
+            let (s0, s1) = (self.first_of_row(rows.start), self.first_of_row(rows.end));
+            let (head, tail) = rest.split_at_mut(offsets[s1] - offsets[s0]);
+            pieces.push(head);
+            rest = tail;
+        }
+        pieces
+            .into_par_iter()
+            .zip(&blocks)
+            .for_each(|(piece, rows)| {
+                let base = offsets[self.first_of_row(rows.start)];
+                let mut row = Vec::with_capacity(256);
+                self.for_points_in(rows.clone(), |s, p, runs| {
+                    row.clear();
+                    let total: usize = runs.iter().map(|(a, b)| b - a).sum();
+                    row.resize(total + 1, 0);
+                    let mut k = 0usize;
+                    for &(a, b) in runs {
+                        for (t, q) in (a..b).zip(&pts[a..b]) {
+                            // branch-free append: the slot is kept only on a hit
+                            row[k] = t as u32;
+                            k += (dist_sq(p, q) < radius_sq) as usize;
+                        }
+                    }
+                    piece[offsets[s] - base..offsets[s + 1] - base].copy_from_slice(&row[..k]);
+                });
+            });
+        Csr { offsets, indices }
+    }
+}
+
+/// The bounding box of the points (N ≥ 1).
+fn bounds<const D: usize>(points: &[[f64; D]]) -> ([f64; D], [f64; D]) {
+    points
+        .par_iter()
+        .fold(
+            || ([f64::INFINITY; D], [f64::NEG_INFINITY; D]),
+            |(mut lo, mut hi), p| {
+                for k in 0..D {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+                (lo, hi)
+            },
+        )
+        .reduce(
+            || ([f64::INFINITY; D], [f64::NEG_INFINITY; D]),
+            |(mut lo, mut hi), (a, b)| {
+                for k in 0..D {
+                    lo[k] = lo[k].min(a[k]);
+                    hi[k] = hi[k].max(b[k]);
+                }
+                (lo, hi)
+            },
+        )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::Lcg;
+
+    fn assert_matches_brute_force<const D: usize>(points: &[[f64; D]], radius: f64) {
+        let grid = CellGrid::build(points, radius).expect("a uniform cloud suits the grid");
+        let csr = grid.neighbours(radius * radius);
+        let flat: Vec<f64> = points.iter().flatten().copied().collect();
+        let brute = crate::neighbours::brute_force_neighbours(&flat, D, radius).unwrap();
+        let n = points.len();
+        for s in 0..n {
+            let row = csr.row(s);
+            assert!(
+                row.windows(2).all(|w| w[0] < w[1]),
+                "row {s} not increasing"
+            );
+            let mut mapped: Vec<u32> = row.iter().map(|&t| grid.perm[t as usize]).collect();
+            mapped.sort_unstable();
+            assert_eq!(
+                mapped,
+                brute.row(grid.perm[s] as usize),
+                "node {}",
+                grid.perm[s]
+            );
+        }
+    }
+
+    #[test]
+    fn grid_pairs_equal_brute_force_in_2d_and_3d() {
+        let mut rng = Lcg::new(11);
+        let p2: Vec<[f64; 2]> = (0..1500)
+            .map(|_| [rng.uniform(), 0.3 * rng.uniform()])
+            .collect();
+        assert_matches_brute_force(&p2, 0.05);
+        let p3: Vec<[f64; 3]> = (0..1200)
+            .map(|_| [rng.uniform(), rng.uniform(), rng.uniform()])
+            .collect();
+        assert_matches_brute_force(&p3, 0.12);
+    }
+
+    #[test]
+    fn pairs_on_the_radius_and_on_cell_faces_are_exact() {
+        // a lattice of spacing 0.1 with radius 0.2: the pairs at distance 0.2 are on the
+        // radius (excluded), every point lies on cell faces
+        let m = 21;
+        let pts: Vec<[f64; 2]> = (0..m * m)
+            .map(|k| [(k % m) as f64 * 0.1, (k / m) as f64 * 0.1])
+            .collect();
+        assert_matches_brute_force(&pts, 0.2);
+        assert_matches_brute_force(&pts, 0.2 * (1.0 + 1e-15));
+    }
+
+    #[test]
+    fn clustered_and_sparse_clouds_are_left_to_the_tree() {
+        let mut pts = vec![[0.5, 0.5]; 200];
+        pts.push([0.0, 0.0]);
+        assert!(CellGrid::<2>::build(&pts, 0.1).is_none());
+        let far = vec![[0.0, 0.0], [1e6, 1e6]];
+        assert!(CellGrid::<2>::build(&far, 0.1).is_none());
+    }
+
+    #[test]
+    fn grid_order_is_a_function_of_the_positions() {
+        let mut rng = Lcg::new(5);
+        let pts: Vec<[f64; 2]> = (0..800).map(|_| [rng.uniform(), rng.uniform()]).collect();
+        let a = CellGrid::build(&pts, 0.08).unwrap();
+        let b = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| CellGrid::build(&pts, 0.08).unwrap());
+        assert_eq!(a.perm, b.perm);
+        assert_eq!(a.neighbours(0.0064), b.neighbours(0.0064));
+    }
+}

@@ -1,0 +1,480 @@
+//! Matrix-free sums over the pairs of a cell grid, every pair evaluated once, with no
+//! neighbour lists: the fast path of ∇*1 from positions (SPH, R0, R1, Adami) on the
+//! clouds a [`CellGrid`] suits.
+//!
+//! Each pair (i, j) closer than the radius, i before j in grid order, is visited once
+//! and adds to both ends (the sums are antisymmetric or symmetric in i, j: W_ij = W_ji,
+//! ∇W_ji = −∇W_ij). The candidates of a point are the points after it in its own cell and
+//! in the next two cells of its row, and the 5-cell runs of the rows after its own
+//! within reach: 3 contiguous runs in 2D, 13 in 3D, half the full stencil.
+//!
+//! Determinism: the layers of cells along the last axis are grouped in blocks of
+//! `B ≥ REACH` layers (B depends on the grid alone). The even blocks run in parallel,
+//! then the odd ones; a block adds only to the points of its layers and of the REACH
+//! layers after it, so the blocks of one phase write disjoint ranges, and every node
+//! receives its additions in an order fixed by the grid: the sums are the same bit for
+//! bit on any number of threads.
+
+use nalgebra::{SMatrix, SVector};
+use rayon::prelude::*;
+
+use crate::error::Result;
+use crate::gradient::Family;
+use crate::grid::{CellGrid, REACH};
+use crate::kernel::PairKernel;
+use crate::renormalisation::{checked_inverse, compute_or_report, Failure};
+
+/// The part of a per-node array a block may add to (grid positions `base..`).
+pub struct Window<'a, T> {
+    base: usize,
+    data: &'a mut [T],
+}
+
+impl<T> Window<'_, T> {
+    /// The entry of grid position s.
+    #[inline(always)]
+    pub fn at(&mut self, s: usize) -> &mut T {
+        &mut self.data[s - self.base]
+    }
+}
+
+impl<const D: usize> CellGrid<D> {
+    fn cells_per_layer(&self) -> usize {
+        self.dims[..D - 1].iter().product()
+    }
+
+    /// Grid position of the first point of layer `layer` (N past the last layer).
+    fn layer_start(&self, layer: usize) -> usize {
+        let cell = (layer * self.cells_per_layer()).min(self.starts.len() - 1);
+        self.starts[cell] as usize
+    }
+
+    /// Layers per block: at least REACH, about 64 blocks in all.
+    fn block_layers(&self) -> usize {
+        REACH.max(self.dims[D - 1].div_ceil(64))
+    }
+
+    /// Visits every pair closer than √radius_sq once: `visit(i, j, r, r², window)` with
+    /// i < j (grid positions), r = x_i − x_j. Candidates farther than the radius are
+    /// visited too (r² ≥ radius², a minority): `visit` must add nothing for them, as the
+    /// kernels' [`PairKernel`] evaluations (0 outside the support) make it. Returns the
+    /// smallest r² below radius² (+∞ when none). `acc` has one entry per point, in grid
+    /// order.
+    pub fn for_each_pair<T, F>(&self, radius_sq: f64, acc: &mut [T], visit: F) -> f64
+    where
+        T: Send,
+        F: Fn(usize, usize, &[f64; D], f64, &mut Window<'_, T>) + Sync,
+    {
+        assert_eq!(acc.len(), self.points.len(), "one entry per point");
+        let layers = self.dims[D - 1];
+        let b = self.block_layers();
+        let blocks = layers.div_ceil(b);
+        let mut closest = f64::INFINITY;
+        for phase in 0..2 {
+            let mut windows = Vec::new();
+            let mut rest: &mut [T] = &mut *acc;
+            let mut consumed = 0;
+            for k in (phase..blocks).step_by(2) {
+                let lo = self.layer_start(k * b);
+                let hi = self.layer_start(((k + 1) * b + REACH).min(layers));
+                let (_, tail) = std::mem::take(&mut rest).split_at_mut(lo - consumed);
+                let (data, tail) = tail.split_at_mut(hi - lo);
+                rest = tail;
+                consumed = hi;
+                windows.push((k * b..((k + 1) * b).min(layers), Window { base: lo, data }));
+            }
+            let phase_closest = windows
+                .into_par_iter()
+                .map(|(layers, mut window)| {
+                    self.visit_block(layers, radius_sq, &mut window, &visit)
+                })
+                .reduce(|| f64::INFINITY, f64::min);
+            closest = closest.min(phase_closest);
+        }
+        closest
+    }
+
+    /// The pairs whose first point lies in `layers`.
+    fn visit_block<T, F>(
+        &self,
+        layers: std::ops::Range<usize>,
+        radius_sq: f64,
+        window: &mut Window<'_, T>,
+        visit: &F,
+    ) -> f64
+    where
+        F: Fn(usize, usize, &[f64; D], f64, &mut Window<'_, T>),
+    {
+        let nx = self.dims[0];
+        let rows_per_layer = self.cells_per_layer() / nx;
+        let pts = &self.points;
+        let mut runs = Vec::with_capacity(16);
+        let mut closest = f64::INFINITY;
+        let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
+        for row in rows {
+            for x in 0..nx {
+                let c = row * nx + x;
+                let (a, b) = (self.starts[c] as usize, self.starts[c + 1] as usize);
+                if a == b {
+                    continue;
+                }
+                let coords = self.coords(row, x);
+                // the rest of the own row: this cell after the point, the next REACH cells
+                let row_end = self.starts[row * nx + (x + REACH).min(nx - 1) + 1] as usize;
+                runs.clear();
+                self.rows_within_reach(coords, |other| {
+                    if other > row {
+                        let (x0, x1) = (x.saturating_sub(REACH), (x + REACH).min(nx - 1));
+                        let (s, e) = (
+                            self.starts[other * nx + x0],
+                            self.starts[other * nx + x1 + 1],
+                        );
+                        if e > s {
+                            runs.push((s as usize, e as usize));
+                        }
+                    }
+                });
+                for s in a..b {
+                    let p = &pts[s];
+                    for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
+                        for (t, q) in (lo..hi).zip(&pts[lo..hi]) {
+                            let mut r = [0.0; D];
+                            let mut r2 = 0.0;
+                            for k in 0..D {
+                                r[k] = p[k] - q[k];
+                                r2 += r[k] * r[k];
+                            }
+                            // branch-free: about half the candidates are beyond reach
+                            closest = closest.min(if r2 < radius_sq { r2 } else { f64::INFINITY });
+                            visit(s, t, &r, r2, window);
+                        }
+                    }
+                }
+            }
+        }
+        closest
+    }
+}
+
+/// ∇*1 and the volumes in grid order, and the smallest distance between two nodes.
+pub struct GridState<const D: usize> {
+    pub defect: Vec<[f64; D]>,
+    pub volumes: Vec<f64>,
+    pub min_pair_distance: f64,
+}
+
+/// The families [`grid_state`] evaluates (MLS goes through the neighbour lists).
+pub fn supports(family: Family) -> bool {
+    matches!(
+        family,
+        Family::Sph | Family::R0 | Family::R1 | Family::Adami
+    )
+}
+
+/// ∇*1 of `family` (see [`crate::defect`] for the formulas) on the points of `grid`,
+/// with Shepard volumes when `volumes` is `None` (else given, in grid order); `surface`
+/// Γ in grid order. The support radius of `kernel` must be the grid's search radius.
+pub fn grid_state<const D: usize, K: PairKernel>(
+    grid: &CellGrid<D>,
+    kernel: &K,
+    surface: &[[f64; D]],
+    family: Family,
+    volumes: Option<Vec<f64>>,
+    max_condition: f64,
+) -> Result<GridState<D>> {
+    assert!(supports(family), "{family:?} is not a pair-pass family");
+    let n = grid.points.len();
+    let radius = 2.0 * kernel.h();
+    let radius_sq = radius * radius;
+    let (volumes, closest) = match volumes {
+        Some(v) => (v, f64::NAN),
+        None => {
+            let mut density = vec![kernel.value_r2(0.0); n];
+            let closest = grid.for_each_pair(radius_sq, &mut density, |i, j, _, r2, acc| {
+                let w = kernel.value_r2(r2);
+                *acc.at(i) += w;
+                *acc.at(j) += w;
+            });
+            (density.into_par_iter().map(|s| 1.0 / s).collect(), closest)
+        }
+    };
+    let v = &volumes;
+    let (defect, closest2) = match family {
+        Family::Sph | Family::R0 | Family::Adami => {
+            let adami = family == Family::Adami;
+            let mut sum = vec![[0.0; D]; n];
+            let closest = grid.for_each_pair(radius_sq, &mut sum, |i, j, r, r2, acc| {
+                let f = kernel.grad_factor_r2(r2);
+                let (wi, wj) = if adami {
+                    let c = v[i] * v[i] + v[j] * v[j];
+                    (c * f, c * f)
+                } else {
+                    (v[j] * f, v[i] * f)
+                };
+                add_scaled(acc.at(i), r, wi);
+                add_scaled(acc.at(j), r, -wj);
+            });
+            let scale = if family == Family::R0 { 2.0 } else { 1.0 };
+            let g = (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    std::array::from_fn(|k| {
+                        if adami {
+                            (surface[i][k] + sum[i][k]) / v[i]
+                        } else {
+                            surface[i][k] / v[i] + scale * sum[i][k]
+                        }
+                    })
+                })
+                .collect();
+            (g, closest)
+        }
+        _ => r1_defect(grid, kernel, surface, v, max_condition, radius_sq)?,
+    };
+    let closest = if closest.is_nan() { closest2 } else { closest };
+    Ok(GridState {
+        defect,
+        volumes,
+        min_pair_distance: closest.sqrt(),
+    })
+}
+
+/// The R1 moment B_i⁻¹ = −Σ_j V_j F_ij r_ij r_ijᵀ, s_i = Σ_j V_j F_ij r_ij and the number
+/// of neighbours other than i, accumulated pair by pair.
+#[derive(Clone, Copy)]
+struct R1Sums<const D: usize> {
+    moment: SMatrix<f64, D, D>,
+    s: SVector<f64, D>,
+    others: u32,
+}
+
+/// ∇^{R1*}_i 1 = Γ_i/V_i + B_i s_i + Σ_j F_ij (V_j B_j) r_ij: two pair passes (the
+/// moments, then the B_j sum) and the inversions between them.
+fn r1_defect<const D: usize, K: PairKernel>(
+    grid: &CellGrid<D>,
+    kernel: &K,
+    surface: &[[f64; D]],
+    v: &[f64],
+    max_condition: f64,
+    radius_sq: f64,
+) -> Result<(Vec<[f64; D]>, f64)> {
+    let n = v.len();
+    let zero = R1Sums {
+        moment: SMatrix::zeros(),
+        s: SVector::zeros(),
+        others: 0,
+    };
+    let mut sums = vec![zero; n];
+    let closest = grid.for_each_pair(radius_sq, &mut sums, |i, j, r, r2, acc| {
+        let f = kernel.grad_factor_r2(r2);
+        let r = SVector::<f64, D>::from_column_slice(r);
+        let rr = r * r.transpose();
+        let a = acc.at(i);
+        a.moment -= rr * (v[j] * f);
+        a.s += r * (v[j] * f);
+        let inside = (r2 < radius_sq) as u32;
+        a.others += inside;
+        let c = acc.at(j);
+        c.moment -= rr * (v[i] * f);
+        c.s -= r * (v[i] * f);
+        c.others += inside;
+    });
+    let b = compute_or_report(
+        n,
+        "R1 renormalisation B_i",
+        "neighbours other than itself",
+        |i| {
+            let others = sums[i].others as usize;
+            if others < D {
+                return Err(Failure::TooFew(others, D));
+            }
+            checked_inverse(sums[i].moment, max_condition)
+        },
+    )?;
+    let p: Vec<SMatrix<f64, D, D>> = b.par_iter().zip(v).map(|(b, &vi)| b * vi).collect();
+    let mut t = vec![[0.0; D]; n];
+    grid.for_each_pair(radius_sq, &mut t, |i, j, r, r2, acc| {
+        let f = kernel.grad_factor_r2(r2);
+        let r = SVector::<f64, D>::from_column_slice(r);
+        add_scaled(acc.at(i), (p[j] * r).as_slice(), f);
+        add_scaled(acc.at(j), (p[i] * r).as_slice(), -f);
+    });
+    let g = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let bs = b[i] * sums[i].s;
+            std::array::from_fn(|k| surface[i][k] / v[i] + bs[k] + t[i][k])
+        })
+        .collect();
+    Ok((g, closest))
+}
+
+#[inline(always)]
+fn add_scaled<const D: usize>(acc: &mut [f64; D], r: &[f64], w: f64) {
+    for k in 0..D {
+        acc[k] += r[k] * w;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::{Kernel, KernelKind};
+    use crate::neighbours::TreeNeighbours;
+    use crate::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
+    use crate::testing::Lcg;
+
+    fn jittered<const D: usize>(m: usize, rng: &mut Lcg) -> Vec<[f64; D]> {
+        (0..m.pow(D as u32))
+            .map(|k| {
+                let mut p = [0.0; D];
+                let mut rest = k;
+                for c in p.iter_mut() {
+                    *c = ((rest % m) as f64 + 0.5 + 0.8 * (rng.uniform() - 0.5)) / m as f64;
+                    rest /= m;
+                }
+                p
+            })
+            .collect()
+    }
+
+    /// The pair passes against the list passes (volumes, node matrices, defect) on the
+    /// same grid order.
+    fn assert_matches_lists<const D: usize, const P: usize>(m: usize, kind: KernelKind) {
+        let mut rng = Lcg::new(3);
+        let points = jittered::<D>(m, &mut rng);
+        let kernel = Kernel::new(kind, 1.3 / m as f64, D).unwrap();
+        let grid = CellGrid::build(&points, kernel.support()).unwrap();
+        let surface: Vec<[f64; D]> = (0..points.len())
+            .map(|_| std::array::from_fn(|_| rng.uniform() - 0.5))
+            .collect();
+        let surface_grid: Vec<[f64; D]> = grid.perm.iter().map(|&o| surface[o as usize]).collect();
+        let csr = grid.neighbours(kernel.support() * kernel.support());
+        let nb = csr.view();
+        let pts = &grid.points;
+        for family in [Family::Sph, Family::R0, Family::R1, Family::Adami] {
+            for given in [false, true] {
+                let lists_v = if given {
+                    vec![1.0 / points.len() as f64; points.len()]
+                } else {
+                    crate::volumes::shepard_volumes(pts, nb, &kernel).unwrap()
+                };
+                let mats = node_matrices::<D, P>(
+                    pts,
+                    nb,
+                    &kernel,
+                    &lists_v,
+                    family,
+                    DEFAULT_MAX_CONDITION,
+                )
+                .unwrap();
+                let want = crate::defect::defect::<D, P>(
+                    pts,
+                    nb,
+                    &kernel,
+                    &lists_v,
+                    &surface_grid,
+                    family,
+                    &mats,
+                );
+                let state = crate::with_fixed_kernel!(&kernel, |k| grid_state(
+                    &grid,
+                    &k,
+                    &surface_grid,
+                    family,
+                    given.then(|| lists_v.clone()),
+                    DEFAULT_MAX_CONDITION
+                ))
+                .unwrap();
+                let scale = want.iter().flatten().fold(0.0_f64, |a, v| a.max(v.abs()));
+                let worst = want
+                    .iter()
+                    .flatten()
+                    .zip(state.defect.iter().flatten())
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst <= 1e-12 * scale,
+                    "{D}D {kind:?} {family:?} given={given}: {worst:e}"
+                );
+                for (a, b) in lists_v.iter().zip(&state.volumes) {
+                    assert!((a - b).abs() <= 1e-14 * a, "volumes {a} vs {b}");
+                }
+                let closest = crate::volumes::min_pair_distance(pts, nb);
+                assert_eq!(closest, state.min_pair_distance);
+            }
+        }
+    }
+
+    #[test]
+    fn pair_passes_equal_the_list_passes_in_2d_and_3d() {
+        for kind in [
+            KernelKind::WendlandC2,
+            KernelKind::CubicSpline,
+            KernelKind::QuinticSpline,
+        ] {
+            assert_matches_lists::<2, 3>(23, kind);
+        }
+        assert_matches_lists::<3, 4>(9, KernelKind::WendlandC4);
+    }
+
+    #[test]
+    fn pair_sums_are_the_same_bit_for_bit_on_any_number_of_threads() {
+        let mut rng = Lcg::new(8);
+        let points = jittered::<2>(60, &mut rng);
+        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / 60.0, 2).unwrap();
+        let surface = vec![[0.0; 2]; points.len()];
+        let run = || {
+            let grid = CellGrid::build(&points, kernel.support()).unwrap();
+            crate::with_fixed_kernel!(&kernel, |k| grid_state(
+                &grid,
+                &k,
+                &surface,
+                Family::R1,
+                None,
+                DEFAULT_MAX_CONDITION
+            ))
+            .unwrap()
+            .defect
+        };
+        let many = run();
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            assert_eq!(pool.install(run), many, "{threads} threads");
+        }
+    }
+
+    #[test]
+    fn r1_nodes_without_neighbours_are_named() {
+        // a lattice with one node far from the others (its own cell region)
+        let m = 12;
+        let mut points: Vec<[f64; 2]> = (0..m * m)
+            .map(|k| [(k % m) as f64 / m as f64, (k / m) as f64 / m as f64])
+            .collect();
+        points.push([1.5, 0.5]);
+        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / m as f64, 2).unwrap();
+        let grid = CellGrid::build(&points, kernel.support()).unwrap();
+        let surface = vec![[0.0; 2]; points.len()];
+        let err = crate::with_fixed_kernel!(&kernel, |k| grid_state(
+            &grid,
+            &k,
+            &surface,
+            Family::R1,
+            None,
+            DEFAULT_MAX_CONDITION
+        ))
+        .err()
+        .expect("the lonely node has no B");
+        let lonely = grid.perm.iter().position(|&o| o as usize == m * m).unwrap();
+        match err {
+            crate::error::CoreError::DegenerateNodes { nodes, .. } => {
+                assert_eq!(nodes, vec![lonely])
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+        let _ = TreeNeighbours::<2>::new;
+    }
+}
