@@ -8,7 +8,8 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.distance import pdist
 
 import compatcloud as cc
-from compatcloud.advect import ScaledGamma, advect, rigid_rotation, taylor_green
+from compatcloud import _core
+from compatcloud.advect import ScaledGamma, advect, ale_stiffness, rigid_rotation, taylor_green
 from compatcloud.study import advect_study
 
 
@@ -73,10 +74,44 @@ def test_boundary_nodes_stay_and_interior_nodes_stay_inside_with_shifting():
 
 def test_huge_gamma_runs_and_stays_finite():
     cloud = cc.unit_square(n=12)
-    result = advect(cloud, taylor_green, 2e-5, gamma=1e3, progress=False)
-    assert result.dt <= 0.1 * (1.3 * cloud.dx) ** 2 / 1e3 * (1 + 1e-12)
+    result = advect(cloud, taylor_green, 2e-4, gamma=1e3, progress=False)
+    # the step from the measured stiffness: ρh² ≈ 2.6–3.2 for SPH, so 1/(γρ) ≈ 0.3 h²/γ
+    h = 1.3 * cloud.dx
+    assert 0.2 * h**2 / 1e3 < result.dt < 0.5 * h**2 / 1e3
     assert np.all(np.isfinite(result.cloud.points)) and np.all(np.isfinite(result.defect_norms))
     assert _inside_unit_square(result.cloud.points[cloud.interior])
+    assert result.defect_norms[-1] < result.defect_norms[0]
+
+
+@pytest.mark.parametrize("residual", ["sph", "adami", "r1"])
+def test_the_measured_stiffness_is_the_spectral_radius(residual):
+    """Power iteration against the eigenvalues of the Jacobian built column by column."""
+    cloud = cc.unit_square(n=7, interior="halton")
+    h = 1.3 * cloud.dx
+    lists = _core.MovingState(cloud.surface, "wendland_c2", h, residual, "shepard", skin=0.4 * h)
+
+    def evaluate(x):
+        return lists.evaluate(x)[0]
+
+    rho = ale_stiffness(evaluate, cloud.points, cloud.interior, cloud.dx, iterations=200)
+    free = np.flatnonzero(np.repeat(cloud.interior, 2))
+    base = evaluate(cloud.points).ravel()
+    eps = 1e-6 * cloud.dx
+    jacobian = np.empty((free.size, free.size))
+    for col, k in enumerate(free):
+        x = cloud.points.ravel().copy()
+        x[k] += eps
+        jacobian[:, col] = ((evaluate(x.reshape(-1, 2)).ravel() - base) / eps)[free]
+    exact = np.abs(np.linalg.eigvals(jacobian)).max()
+    assert abs(rho - exact) < 0.05 * exact, (rho * h * h, exact * h * h)
+
+
+def test_a_fixed_diffusion_number_sets_the_diffusive_limit():
+    cloud = cc.unit_square(n=12)
+    result = advect(cloud, taylor_green, 1e-4, gamma=1e3, diffusion_number=0.1, progress=False)
+    assert result.dt <= 0.1 * (1.3 * cloud.dx) ** 2 / 1e3 * (1 + 1e-12)
+    with pytest.raises(cc.InputError, match="diffusion_number"):
+        advect(cloud, taylor_green, 1e-4, gamma=1.0, diffusion_number=-1.0, progress=False)
 
 
 def test_a_user_dt_above_a_limit_is_refused():

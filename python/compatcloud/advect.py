@@ -12,8 +12,14 @@ ALE velocity
   c_i = γ ∇^{Adami*}_i 1 = (γ/V_i) Σ_j (V_i² + V_j²) ∇W_ij with Shepard volumes.
 
 The time step obeys both explicit limits: advective dt ≤ cfl · dx / max|v| and
-diffusive dt ≤ diffusion_number · h² / γ (for the Fickian shift γ is A h max|v|). A
-user ``dt`` above either limit is refused (InputError naming the limit). RK2 (Heun) and
+diffusive dt ≤ 1 / (γ ρ), half the real-axis stability limit 2/(γ ρ) of Heun's method
+(RK4's is 2.79/(γ ρ)), where ρ is the spectral radius of ∂∇*_i 1/∂x_j on the interior
+nodes (units 1/length²), estimated at t = 0 by power iteration on finite-difference
+products (:func:`ale_stiffness`; for the Wendland C2 kernel at h = 1.3 dx it comes out
+ρ h² ≈ 3.2 for the SPH residual, 6.5 for Adami's, 8–10 for R1). For the Fickian shift γ
+is A h max|v|. ``diffusion_number=ν`` replaces the estimate by the fixed limit
+dt ≤ ν h²/γ. A user ``dt`` above either limit is refused (InputError naming the
+limit). RK2 (Heun) and
 RK4; the velocity callable is evaluated once per stage for all nodes, everything else
 (neighbours, ∇*1, the wall-respecting update) runs in the Rust core.
 """
@@ -37,6 +43,7 @@ from .operators import DEFAULT_HFAC, check_gradient, check_hfac
 
 __all__ = [
     "INTEGRATORS",
+    "ale_stiffness",
     "SHIFTS",
     "AdvectResult",
     "ScaledGamma",
@@ -120,6 +127,42 @@ def _velocity_of(velocity, points, t, n, d) -> np.ndarray:
     return values
 
 
+def ale_stiffness(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    points: np.ndarray,
+    movable: np.ndarray,
+    dx: float,
+    iterations: int = 30,
+    seed: int = 0,
+) -> float:
+    """ρ ≈ the spectral radius of the Jacobian J = ∂g_i/∂x_j of a residual g(x) (here
+    ∇*1) over the movable nodes, units 1/length² for g in 1/length.
+
+    Power iteration on the finite-difference products J v ≈ (g(x + εv) − g(x))/ε with
+    ε = 10⁻⁶ dx, ``iterations`` times from a seeded random start; returns ‖J v‖ for the
+    last unit vector v (it approaches ρ from below for a normal J, and may exceed it for
+    a non-normal one, which errs on the safe side for a step limit).
+    """
+    rng = np.random.default_rng(seed)
+    base = evaluate(points)
+    vector = rng.standard_normal(points.shape)
+    vector[~movable] = 0.0
+    size = np.linalg.norm(vector)
+    if size == 0.0:
+        return 0.0
+    vector /= size
+    eps = 1e-6 * dx
+    rho = 0.0
+    for _ in range(iterations):
+        product = (evaluate(points + eps * vector) - base) / eps
+        product[~movable] = 0.0
+        rho = float(np.linalg.norm(product))
+        if rho == 0.0:
+            return 0.0
+        vector = product / rho
+    return rho
+
+
 def advect(
     cloud: Cloud,
     velocity: Velocity = taylor_green,
@@ -134,7 +177,7 @@ def advect(
     integrator: str = "rk2",
     dt: float | None = None,
     cfl: float = 0.25,
-    diffusion_number: float = 0.1,
+    diffusion_number: float | None = None,
     samples: int = 20,
     snapshots: bool = False,
     min_gap: float = 1e-3,
@@ -147,10 +190,10 @@ def advect(
     :class:`ScaledGamma`. ``shift``: "ale", "fickian" or "transport" (module docstring);
     ``residual``: the gradient whose dual drives "ale". ``integrator``: "rk2" or "rk4".
     ``dt``: the step (default: the largest both limits allow, see ``cfl`` and
-    ``diffusion_number``). ``samples``: number of history samples; ``snapshots``: keep
-    the positions at those times. ``min_gap``: interior nodes never come closer than
-    min_gap·dx to the boundary facets (nor closer than they are). Returns
-    :class:`AdvectResult`.
+    ``diffusion_number``, and the module docstring). ``samples``: number of history
+    samples; ``snapshots``: keep the positions at those times. ``min_gap``: interior
+    nodes never come closer than min_gap·dx to the boundary facets (nor closer than they
+    are). Returns :class:`AdvectResult`.
     """
     if not isinstance(cloud, Cloud):
         raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
@@ -192,9 +235,22 @@ def advect(
     v0 = _velocity_of(velocity, cloud.points, 0.0, n, d)
     vmax = float(np.sqrt(np.einsum("ij,ij->i", v0, v0)[movable].max(initial=0.0)))
     strength = fickian_a * h * vmax if shift == "fickian" else g_value
+    lists = _core.MovingState(cloud.surface, kernel, h, residual, "shepard", skin=SKIN * h)
+    if strength == 0.0:
+        diffusive, rule = math.inf, "none (γ = 0)"
+    elif diffusion_number is None:
+        rho = ale_stiffness(lambda x: lists.evaluate(x)[0], cloud.points, movable, cloud.dx)
+        diffusive, rule = 1.0 / (strength * rho), f"1/(γρ), ρh² = {rho * h * h:.3g}"
+    else:
+        if not (np.isfinite(diffusion_number) and diffusion_number > 0):
+            raise InputError(
+                f"diffusion_number must be positive, got {diffusion_number}",
+                argument="diffusion_number",
+            )
+        diffusive, rule = diffusion_number * h**2 / strength, f"{diffusion_number:g}·h²/γ"
     limits = {
         "advective": cfl * cloud.dx / vmax if vmax > 0 else math.inf,
-        "diffusive": diffusion_number * h**2 / strength if strength > 0 else math.inf,
+        "diffusive": diffusive,
     }
     allowed = min(limits.values())
     if dt is None:
@@ -208,13 +264,11 @@ def advect(
                 raise InputError(
                     f"dt = {dt:g} breaks the {name} limit {limit:.3g} "
                     f"(advective cfl·dx/max|v| = {limits['advective']:.3g}, diffusive "
-                    f"{diffusion_number:g}·h²/γ = {limits['diffusive']:.3g})",
+                    f"{rule} = {limits['diffusive']:.3g})",
                     argument="dt",
                 )
         steps = max(1, math.ceil(t_end / dt - 1e-9))
     step = t_end / steps
-
-    lists = _core.MovingState(cloud.surface, kernel, h, residual, "shepard", skin=SKIN * h)
 
     def rate(x: np.ndarray, t: float):
         """(dx/dt (N, d), ∇*1 (N, d), volumes, c (N, d)) at positions x, time t."""

@@ -270,7 +270,8 @@ fn check_pipeline(
     check_max_condition(max_condition)
 }
 
-/// The from-positions pipeline in tree order: the lists, the volumes and ∇*1.
+/// The from-positions pipeline in tree order: the lists, the volumes, ∇*1 and the
+/// smallest distance between two nodes.
 fn tree_pipeline<const D: usize, const P: usize>(
     points: &[f64],
     surface: &[f64],
@@ -278,14 +279,17 @@ fn tree_pipeline<const D: usize, const P: usize>(
     family: Family,
     volumes: Volumes<'_>,
     max_condition: f64,
-) -> Result<(TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>)> {
+) -> Result<(TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>, f64)> {
     let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
     let pts = &tn.points;
     let nbrs = tn.csr.view();
-    let volumes = match volumes {
-        Volumes::Shepard => crate::volumes::shepard_volumes::<D>(pts, nbrs, kernel)
+    let (volumes, closest) = match volumes {
+        Volumes::Shepard => crate::volumes::shepard_and_closest::<D>(pts, nbrs, kernel)
             .map_err(|e| in_input_order(e, &tn.perm))?,
-        Volumes::Given(v) => tn.to_tree_order(v, 1),
+        Volumes::Given(v) => (
+            tn.to_tree_order(v, 1),
+            crate::volumes::min_pair_distance::<D>(pts, nbrs),
+        ),
     };
     let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
     let mats = crate::renormalisation::node_matrices::<D, P>(
@@ -298,7 +302,7 @@ fn tree_pipeline<const D: usize, const P: usize>(
     )
     .map_err(|e| in_input_order(e, &tn.perm))?;
     let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &volumes, &surface, family, &mats);
-    Ok((tn, volumes, g))
+    Ok((tn, volumes, g, closest))
 }
 
 /// Maps the node indices of an error from tree order back to input order.
@@ -431,9 +435,8 @@ pub fn cloud_state(
         {
             return state;
         }
-        let (tn, vols, g) =
+        let (tn, vols, g, min_pair_distance) =
             tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
-        let min_pair_distance = crate::volumes::min_pair_distance::<D>(&tn.points, tn.csr.view());
         Ok(CloudState {
             defect: tn.to_input_order(g.as_flattened(), D),
             volumes: tn.to_input_order(&vols, 1),

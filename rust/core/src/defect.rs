@@ -18,6 +18,7 @@ use rayon::prelude::*;
 use crate::csr::CsrRef;
 use crate::gradient::{diff, Family};
 use crate::kernel::{Kernel, PairKernel};
+use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 
@@ -45,67 +46,126 @@ fn defect_with<const D: usize, const P: usize, K: PairKernel>(
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Vec<[f64; D]> {
+    let avx2 = crate::lanes::avx2();
     (0..points.len())
         .into_par_iter()
         .map(|i| {
-            let xi = &points[i];
-            let vi = volumes[i];
-            let row = nbrs.row(i);
-            let mut sum = SVector::<f64, D>::zeros();
-            match (family, mats) {
-                (Family::Sph, _) | (Family::R0, _) => {
-                    for &j in row {
-                        let r = diff(xi, &points[j as usize]);
-                        sum += r * (volumes[j as usize] * kernel.grad_factor_r2(r.norm_squared()));
-                    }
-                    if family == Family::R0 {
-                        sum *= 2.0;
-                    }
-                }
-                (Family::R1, NodeMatrices::R1(b)) => {
-                    let bi = &b[i];
-                    for &j in row {
-                        let j = j as usize;
-                        let r = diff(xi, &points[j]);
-                        sum += (bi + b[j])
-                            * r
-                            * (volumes[j] * kernel.grad_factor_r2(r.norm_squared()));
-                    }
-                }
-                (Family::Adami, _) => {
-                    for &j in row {
-                        let j = j as usize;
-                        let r = diff(xi, &points[j]);
-                        sum += r
-                            * ((vi * vi + volumes[j] * volumes[j])
-                                * kernel.grad_factor_r2(r.norm_squared()));
-                    }
-                    sum /= vi;
-                }
-                (Family::Mls, NodeMatrices::Mls(g)) => {
-                    let inv_h = 1.0 / kernel.h();
-                    for &j in row {
-                        let j = j as usize;
-                        let xj = &points[j];
-                        let w = kernel.value_r2(dist_sq(xi, xj));
-                        let p = SVector::<f64, P>::from_fn(|k, _| {
-                            if k == 0 {
-                                1.0
-                            } else {
-                                (xi[k - 1] - xj[k - 1]) * inv_h
-                            }
-                        });
-                        sum -= g[j] * p * (volumes[j] * w);
-                    }
-                    sum /= vi;
-                }
-                _ => unreachable!("node matrices are checked by the caller"),
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU runs AVX2 code (checked above).
+                return unsafe {
+                    defect_row_avx2(points, nbrs, i, kernel, volumes, surface, family, mats)
+                };
             }
-            let mut out = [0.0; D];
-            for k in 0..D {
-                out[k] = surface[i][k] / vi + sum[k];
-            }
-            out
+            let _ = avx2;
+            defect_row(points, nbrs, i, kernel, volumes, surface, family, mats)
         })
         .collect()
+}
+
+/// ∇*_i 1 at one node.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn defect_row<const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    i: usize,
+    kernel: &K,
+    volumes: &[f64],
+    surface: &[[f64; D]],
+    family: Family,
+    mats: &NodeMatrices<D, P>,
+) -> [f64; D] {
+    let xi = &points[i];
+    let vi = volumes[i];
+    let row = nbrs.row(i);
+    let mut sum = SVector::<f64, D>::zeros();
+    match (family, mats) {
+        (Family::Sph, _) | (Family::R0, _) => {
+            let mut lanes = [[0.0; LANES]; D];
+            for_chunks(xi, points, row, i, |js, r, r2| {
+                for l in 0..LANES {
+                    let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
+                    for k in 0..D {
+                        lanes[k][l] += r[k][l] * w;
+                    }
+                }
+            });
+            sum = SVector::from_fn(|k, _| total(&lanes[k]));
+            if family == Family::R0 {
+                sum *= 2.0;
+            }
+        }
+        (Family::R1, NodeMatrices::R1(b)) => {
+            // Σ_j V_j (B_i + B_j) F_ij r_ij = B_i Σ_j V_j F_ij r_ij + Σ_j V_j F_ij B_j r_ij
+            let mut own = [[0.0; LANES]; D];
+            let mut theirs = [[0.0; LANES]; D];
+            for_chunks(xi, points, row, i, |js, r, r2| {
+                for l in 0..LANES {
+                    let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
+                    let bj = &b[js[l]];
+                    for k in 0..D {
+                        own[k][l] += r[k][l] * w;
+                        let mut br = 0.0;
+                        for m in 0..D {
+                            br += bj[(k, m)] * r[m][l];
+                        }
+                        theirs[k][l] += br * w;
+                    }
+                }
+            });
+            let own = SVector::<f64, D>::from_fn(|k, _| total(&own[k]));
+            sum = b[i] * own + SVector::<f64, D>::from_fn(|k, _| total(&theirs[k]));
+        }
+        (Family::Adami, _) => {
+            for &j in row {
+                let j = j as usize;
+                let r = diff(xi, &points[j]);
+                sum += r
+                    * ((vi * vi + volumes[j] * volumes[j])
+                        * kernel.grad_factor_r2(r.norm_squared()));
+            }
+            sum /= vi;
+        }
+        (Family::Mls, NodeMatrices::Mls(g)) => {
+            let inv_h = 1.0 / kernel.h();
+            for &j in row {
+                let j = j as usize;
+                let xj = &points[j];
+                let w = kernel.value_r2(dist_sq(xi, xj));
+                let p = SVector::<f64, P>::from_fn(|k, _| {
+                    if k == 0 {
+                        1.0
+                    } else {
+                        (xi[k - 1] - xj[k - 1]) * inv_h
+                    }
+                });
+                sum -= g[j] * p * (volumes[j] * w);
+            }
+            sum /= vi;
+        }
+        _ => unreachable!("node matrices are checked by the caller"),
+    }
+    let mut out = [0.0; D];
+    for k in 0..D {
+        out[k] = surface[i][k] / vi + sum[k];
+    }
+    out
+}
+
+/// [`defect_row`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn defect_row_avx2<const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    i: usize,
+    kernel: &K,
+    volumes: &[f64],
+    surface: &[[f64; D]],
+    family: Family,
+    mats: &NodeMatrices<D, P>,
+) -> [f64; D] {
+    defect_row(points, nbrs, i, kernel, volumes, surface, family, mats)
 }

@@ -17,6 +17,7 @@ use nalgebra::{SMatrix, SVector};
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
 use crate::kernel::{Kernel, PairKernel};
+use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 
@@ -141,7 +142,7 @@ fn gradient_coefficients_with<const D: usize, const P: usize, K: PairKernel>(
 }
 
 /// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ,
-/// and the number of neighbours other than i.
+/// and the number of neighbours other than i (AVX2 code where the CPU runs it).
 #[inline]
 pub(crate) fn r1_moment<const D: usize, K: PairKernel>(
     points: &[[f64; D]],
@@ -150,19 +151,52 @@ pub(crate) fn r1_moment<const D: usize, K: PairKernel>(
     kernel: &K,
     volumes: &[f64],
 ) -> (SMatrix<f64, D, D>, usize) {
-    let xi = &points[i];
-    let mut m = SMatrix::<f64, D, D>::zeros();
-    let mut others = 0;
-    for &j in row {
-        let j = j as usize;
-        let r = diff(xi, &points[j]);
-        let r2 = r.norm_squared();
-        // lists may hold pairs beyond the support (a skin): count the real neighbours
-        others += (j != i && kernel.in_support(r2)) as usize;
-        let f = kernel.grad_factor_r2(r2);
-        m -= (r * r.transpose()) * (volumes[j] * f);
+    #[cfg(target_arch = "x86_64")]
+    if crate::lanes::avx2() {
+        // SAFETY: the CPU runs AVX2 code (just checked).
+        return unsafe { r1_moment_avx2(points, row, i, kernel, volumes) };
     }
-    (m, others)
+    r1_moment_lanes(points, row, i, kernel, volumes)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn r1_moment_avx2<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+    volumes: &[f64],
+) -> (SMatrix<f64, D, D>, usize) {
+    r1_moment_lanes(points, row, i, kernel, volumes)
+}
+
+#[inline(always)]
+fn r1_moment_lanes<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+    volumes: &[f64],
+) -> (SMatrix<f64, D, D>, usize) {
+    let mut m = [[[0.0; LANES]; D]; D];
+    let mut others = [0usize; LANES];
+    for_chunks(&points[i], points, row, i, |js, r, r2| {
+        for l in 0..LANES {
+            // lists may hold pairs beyond the support (a skin): count the real neighbours
+            others[l] += (js[l] != i && kernel.in_support(r2[l])) as usize;
+            let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
+            for a in 0..D {
+                for b in 0..D {
+                    m[a][b][l] -= r[a][l] * r[b][l] * w;
+                }
+            }
+        }
+    });
+    (
+        SMatrix::<f64, D, D>::from_fn(|a, b| total(&m[a][b])),
+        others.iter().sum(),
+    )
 }
 
 /// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h], and

@@ -26,6 +26,7 @@ pub mod error;
 pub mod gradient;
 pub mod grid;
 pub mod kernel;
+pub mod lanes;
 pub mod moving;
 pub mod neighbours;
 pub mod pairs;

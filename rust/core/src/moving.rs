@@ -96,10 +96,13 @@ impl<const D: usize> MovingCloud<D> {
         let built = self.built.as_ref().expect("built above");
         let nbrs = built.lists.csr.view();
         let perm = &built.lists.perm;
-        let volumes = match &built.volumes {
-            None => crate::volumes::shepard_volumes::<D>(&current, nbrs, &self.kernel)
+        let (volumes, min_pair_distance) = match &built.volumes {
+            None => crate::volumes::shepard_and_closest::<D>(&current, nbrs, &self.kernel)
                 .map_err(|e| in_input_order(e, perm))?,
-            Some(v) => v.clone(),
+            Some(v) => (
+                v.clone(),
+                crate::volumes::min_pair_distance::<D>(&current, nbrs),
+            ),
         };
         let g = by_family::<D>(
             &current,
@@ -111,7 +114,6 @@ impl<const D: usize> MovingCloud<D> {
             self.max_condition,
         )
         .map_err(|e| in_input_order(e, perm))?;
-        let min_pair_distance = crate::volumes::min_pair_distance::<D>(&current, nbrs);
         Ok(CloudState {
             defect: built.lists.to_input_order(g.as_flattened(), D),
             volumes: built.lists.to_input_order(&volumes, 1),

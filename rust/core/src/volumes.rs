@@ -5,6 +5,7 @@ use rayon::prelude::*;
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
 use crate::kernel::{Kernel, PairKernel};
+use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 
 /// Shepard volumes V_i = 1 / Σ_j W(x_i − x_j), j over all neighbours including i itself
@@ -14,24 +15,36 @@ pub fn shepard_volumes<const D: usize>(
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
 ) -> Result<Vec<f64>> {
-    crate::with_fixed_kernel!(kernel, |k| shepard_volumes_with(points, nbrs, &k))
+    Ok(shepard_and_closest(points, nbrs, kernel)?.0)
 }
 
-fn shepard_volumes_with<const D: usize, K: PairKernel>(
+/// [`shepard_volumes`] and, from the same pass, [`min_pair_distance`].
+pub fn shepard_and_closest<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+) -> Result<(Vec<f64>, f64)> {
+    crate::with_fixed_kernel!(kernel, |k| shepard_with(points, nbrs, &k))
+}
+
+fn shepard_with<const D: usize, K: PairKernel>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &K,
-) -> Result<Vec<f64>> {
-    let density: Vec<f64> = (0..points.len())
+) -> Result<(Vec<f64>, f64)> {
+    let avx2 = crate::lanes::avx2();
+    let (density, closest): (Vec<f64>, Vec<f64>) = (0..points.len())
         .into_par_iter()
         .map(|i| {
-            let xi = &points[i];
-            nbrs.row(i)
-                .iter()
-                .map(|&j| kernel.value_r2(dist_sq(xi, &points[j as usize])))
-                .sum::<f64>()
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU runs AVX2 code (checked above).
+                return unsafe { shepard_row_avx2(points, nbrs.row(i), i, kernel) };
+            }
+            let _ = avx2;
+            shepard_row(points, nbrs.row(i), i, kernel)
         })
-        .collect();
+        .unzip();
     if let Some(i) = density.iter().position(|&s| s.is_nan() || s <= 0.0) {
         return Err(CoreError::DegenerateNodes {
             operator: "shepard volumes",
@@ -48,7 +61,45 @@ fn shepard_volumes_with<const D: usize, K: PairKernel>(
             ),
         });
     }
-    Ok(density.into_par_iter().map(|s| 1.0 / s).collect())
+    let closest = closest.into_par_iter().reduce(|| f64::INFINITY, f64::min);
+    Ok((
+        density.into_par_iter().map(|s| 1.0 / s).collect(),
+        closest.sqrt(),
+    ))
+}
+
+/// (Σ_j W_ij, min_{j≠i} |x_i − x_j|²) over one row.
+#[inline(always)]
+fn shepard_row<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+) -> (f64, f64) {
+    let mut sum = [0.0; LANES];
+    let mut closest = [f64::INFINITY; LANES];
+    for_chunks(&points[i], points, row, i, |js, _, r2| {
+        for l in 0..LANES {
+            sum[l] += kernel.value_r2(r2[l]);
+            closest[l] = closest[l].min(if js[l] != i { r2[l] } else { f64::INFINITY });
+        }
+    });
+    (
+        total(&sum),
+        closest.iter().copied().fold(f64::INFINITY, f64::min),
+    )
+}
+
+/// [`shepard_row`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn shepard_row_avx2<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+) -> (f64, f64) {
+    shepard_row(points, row, i, kernel)
 }
 
 /// The smallest distance between two distinct nodes of the neighbour lists
