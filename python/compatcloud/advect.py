@@ -38,6 +38,7 @@ from .operators import DEFAULT_HFAC, check_gradient, check_hfac
 __all__ = [
     "INTEGRATORS",
     "SHIFTS",
+    "VELOCITIES",
     "AdvectResult",
     "ScaledGamma",
     "advect",
@@ -74,6 +75,15 @@ def rigid_rotation(center=(0.5, 0.5), omega: float = 2 * np.pi) -> Velocity:
         return omega * np.stack([-r[:, 1], r[:, 0]], axis=1)
 
     return velocity
+
+
+VELOCITIES: dict[str, Velocity] = {
+    "taylor_green": taylor_green,
+    "rigid_rotation": rigid_rotation(),
+}
+"""The velocity fields by name (what a scene's ``advection.velocity`` names):
+``taylor_green`` on the unit square, ``rigid_rotation`` about (0.5, 0.5) at 2π rad/s
+(v·n = 0 on the disc centred there)."""
 
 
 class ScaledGamma(NamedTuple):

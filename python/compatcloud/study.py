@@ -15,15 +15,17 @@ Methods (how the operators are made compatible before the solve):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from . import clouds
 from .adapt import adapt
+from .cloud import Cloud
 from .correction import correct
 from .diffusion import diffusion_matrix, fitted_order, solve_diffusion, talk_case
 from .errors import DegenerateNodesError, InputError
@@ -35,10 +37,16 @@ __all__ = [
     "DEFAULT_NS",
     "DEFAULT_TOLERANCES",
     "METHODS",
+    "adaptation_study",
+    "correction_study",
     "diffusion_run",
     "diffusion_study",
     "tradeoff_study",
 ]
+
+CloudMaker = Callable[..., Cloud]
+"""``make_cloud(n, *, interior, seed) -> Cloud``: the cloud of a run at resolution n (a
+scene's :class:`~compatcloud.scene.CloudRecipe`; default: the talk's unit square)."""
 
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
@@ -50,10 +58,18 @@ METHODS = ("uncorrected", "corrected", "adapted")
 """The ways to treat the operators before the solve."""
 
 
-def _operator_seconds(timings: dict[str, float]) -> float:
-    return sum(
-        timings.get(k, 0.0) for k in ("volumes", "node_matrices", "coefficients", "assembly")
-    )
+def _operator_seconds(*timings: dict[str, float]) -> float:
+    stages = ("volumes", "node_matrices", "coefficients", "assembly")
+    return sum(t.get(k, 0.0) for t in timings for k in stages)
+
+
+def computed_stages(*ops: Operators) -> list[str]:
+    """The lazy stages (``Operators.timings`` keys) that ``ops`` computed, in order, once."""
+    return list(dict.fromkeys(stage for o in ops for stage in o.timings))
+
+
+def _make_cloud(make_cloud: CloudMaker | None, n: int, interior: str, seed: int | None) -> Cloud:
+    return (make_cloud or clouds.unit_square)(n, interior=interior, seed=seed)
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:
@@ -83,17 +99,20 @@ def diffusion_run(
     solver: str = "auto",
     tol: float = 1.0,
     adapt_options: dict | None = None,
+    make_cloud: CloudMaker | None = None,
 ) -> dict:
-    """One resolution of the talk's case on the unit square; returns the run record.
+    """One resolution of the talk's case (on the unit square unless ``make_cloud`` says
+    otherwise); returns the run record.
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
-    defect, correction or adaptation, solve. For ``adapted``, ``tol`` is the target
-    ‖∇*1‖ and ``adapt_options`` go to :func:`compatcloud.adapt`.
+    defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
+    built (see :func:`computed_stages`). For ``adapted``, ``tol`` is the target ‖∇*1‖
+    and ``adapt_options`` go to :func:`compatcloud.adapt`.
     """
     check_methods([method])
     case = talk_case()
     start = time.perf_counter()
-    cloud = clouds.unit_square(n, interior=interior, seed=seed)
+    cloud = _make_cloud(make_cloud, n, interior, seed)
     seconds = {"cloud": time.perf_counter() - start}
     record = {}
     if method == "adapted":
@@ -118,13 +137,13 @@ def diffusion_run(
             defect_before=result.initial_norm,
         )
         cloud = result.cloud
-    ops = Operators(cloud, gradient, kernel, hfac, volumes)
+    ops = base = Operators(cloud, gradient, kernel, hfac, volumes)
     defect_norm = ops.defect_norm()
     seconds["neighbours"] = ops.timings["neighbours"]
     seconds["defect"] = ops.timings["defect"]
     if method == "corrected":
         start = time.perf_counter()
-        ops, report = correct(ops, return_report=True)
+        ops, report = correct(base, return_report=True)
         seconds["correction"] = time.perf_counter() - start
         record.update(defect_before=defect_norm, correction_residual=report.residual)
         defect_norm = report.defect_after
@@ -133,7 +152,8 @@ def diffusion_run(
     start = time.perf_counter()
     u = solve_diffusion(ops, case.source, case.exact, solver=solver, matrix=diffusion_matrix(ops))
     seconds["solve"] = time.perf_counter() - start
-    seconds["operators"] = _operator_seconds(ops.timings)
+    stages = [base.timings] if ops is base else [base.timings, ops.timings]
+    seconds["operators"] = _operator_seconds(*stages)
     error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
     return {
         "method": method,
@@ -149,6 +169,7 @@ def diffusion_run(
         "error": error,
         "seconds": seconds,
         "total_seconds": sum(seconds.values()),
+        "computed": computed_stages(base, ops),
         **record,
     }
 
@@ -162,13 +183,15 @@ def _check_ns(ns: Sequence[int]) -> list[int]:
     return values
 
 
-def _run_all(jobs: list[dict], desc: str, progress: bool | None) -> list[dict]:
+def _run_all(jobs: list[dict], desc: str, progress: bool | None, run=None) -> list[dict]:
+    """``run(**job)`` for every job (default :func:`diffusion_run`), with a progress bar."""
+    run = run or diffusion_run
     runs = []
     disable = None if progress is None else not progress
     with tqdm(jobs, desc=desc, unit="run", disable=disable) as bar:
         for job in bar:
-            bar.set_postfix_str(f"{job['method']} n={job['n']}")
-            runs.append(diffusion_run(**job))
+            bar.set_postfix_str(f"{job.get('method', desc)} n={job['n']}")
+            runs.append(run(**job))
     return runs
 
 
@@ -333,6 +356,8 @@ def as_json_ready(value):
         return [as_json_ready(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return as_json_ready(dataclasses.asdict(value))
     return value
 
 
@@ -363,18 +388,24 @@ def advect_run(
     seed: int | None = None,
     diffusion: bool = False,
     solver: str = "auto",
+    make_cloud: CloudMaker | None = None,
+    velocity: str = "taylor_green",
     **options,
 ) -> dict:
-    """One Taylor–Green advection to ``t_end`` on the unit square; the run record.
+    """One advection to ``t_end`` in the field ``velocity`` (a name of
+    :data:`compatcloud.advect.VELOCITIES`; the cloud on the unit square unless
+    ``make_cloud`` says otherwise); the run record.
 
     ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
     :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
-    solved with R1 on the advected cloud and its error recorded.
+    solved with R1 on the advected cloud and its error recorded (``computed``: the lazy
+    operator stages that solve built).
     """
-    from .advect import advect, taylor_green
+    from .advect import VELOCITIES, advect
 
-    cloud = clouds.unit_square(n, interior=interior, seed=seed)
-    result = advect(cloud, taylor_green, t_end, gamma=gamma, progress=False, **options)
+    cloud = _make_cloud(make_cloud, n, interior, seed)
+    field = VELOCITIES[velocity]
+    result = advect(cloud, field, t_end, gamma=gamma, progress=False, **options)
     record = {
         "cloud": result.cloud,
         "n": int(n),
@@ -406,6 +437,7 @@ def advect_run(
             )
             record["diffusion_defect_norm"] = ops.defect_norm()
         record["diffusion_seconds"] = time.perf_counter() - start
+        record["computed"] = computed_stages(ops)
     return record
 
 
@@ -519,4 +551,187 @@ def format_advect(study: dict) -> str:
         )
     for label, order in study.get("diffusion_orders", {}).items():
         lines.append(f"diffusion on the advected cloud ({label}): error ∝ h^{order:.2f}")
+    return "\n".join(lines)
+
+
+def _keep_finest(runs: list[dict], keys: Sequence[str]) -> dict:
+    """Pops ``keys`` (clouds, fields) off every run; returns those of the finest run."""
+    finest = max(runs, key=lambda r: r["n"])
+    kept = {key: finest[key] for key in keys}
+    for r in runs:
+        for key in keys:
+            del r[key]
+    return kept
+
+
+def _defect_orders(runs: list[dict]) -> dict:
+    h = [r["h"] for r in runs]
+    return {
+        "before": fitted_order(h, [r["defect_before"] for r in runs]),
+        "after": fitted_order(h, [r["defect_norm"] for r in runs]),
+    }
+
+
+def adaptation_run(
+    n: int,
+    *,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes: str = "shepard",
+    interior: str = "halton",
+    seed: int | None = None,
+    make_cloud: CloudMaker | None = None,
+    **adapt_options,
+) -> dict:
+    """One static adaptation (SPEC §7) at resolution n; the run record.
+
+    No operator is built: :func:`compatcloud.adapt` evaluates ∇*1 in the core at every
+    iteration. ``adapt_options`` go to it (tol, method, max_iter, gamma, …). The record
+    holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), ``reason``,
+    ``iterations``, ``history`` (‖∇*1‖ after each iteration), and the clouds before and
+    after (``clouds``).
+    """
+    start = time.perf_counter()
+    cloud = _make_cloud(make_cloud, n, interior, seed)
+    seconds = {"cloud": time.perf_counter() - start}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the reason is recorded instead
+        result = adapt(
+            cloud,
+            gradient=gradient,
+            kernel=kernel,
+            hfac=hfac,
+            volumes=volumes,
+            progress=False,
+            **adapt_options,
+        )
+    seconds["adaptation"] = result.seconds
+    return {
+        "gradient": gradient,
+        "kernel": kernel,
+        "volumes": volumes,
+        "interior": interior,
+        "n": int(n),
+        "N": cloud.n_nodes,
+        "dx": cloud.dx,
+        "h": hfac * cloud.dx,
+        "defect_before": result.initial_norm,
+        "defect_norm": result.defect_norm,
+        "reason": result.reason,
+        "iterations": result.iterations,
+        "history": [step["defect_norm"] for step in result.history],
+        "seconds": seconds,
+        "total_seconds": sum(seconds.values()),
+        "computed": [],
+        "clouds": {"before": cloud, "after": result.cloud},
+    }
+
+
+def adaptation_study(
+    ns: Sequence[int] = DEFAULT_NS, *, progress: bool | None = None, **options
+) -> dict:
+    """:func:`adaptation_run` for each n. Returns ``{"runs": [...], "defect_orders":
+    {"before", "after"}: fitted ‖∇*1‖ orders, "clouds": {"before", "after"} of the finest
+    n, "options": {...}}``."""
+    ns = _check_ns(ns)
+    runs = _run_all([{"n": n, **options} for n in ns], "adaptation", progress, adaptation_run)
+    kept = _keep_finest(runs, ["clouds"])
+    return {
+        "runs": runs,
+        "defect_orders": _defect_orders(runs),
+        "clouds": kept["clouds"],
+        "options": {"ns": ns, **options},
+    }
+
+
+def correction_run(
+    n: int,
+    *,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes: str = "shepard",
+    interior: str = "halton",
+    seed: int | None = None,
+    constrain: str = "interior",
+    make_cloud: CloudMaker | None = None,
+) -> dict:
+    """The global least-norm correction (SPEC §6) at resolution n; the run record.
+
+    Holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), the relative
+    ``residual`` of M Mᵀ y = r, ``constrained`` nodes, ``nnz`` of M Mᵀ, ``seconds`` per
+    stage, ``computed`` (lazy operator stages), and ``fields``: the cloud, V and ∇*1
+    (N, d) before and after.
+    """
+    start = time.perf_counter()
+    cloud = _make_cloud(make_cloud, n, interior, seed)
+    seconds = {"cloud": time.perf_counter() - start}
+    ops = Operators(cloud, gradient, kernel, hfac, volumes)
+    ops.defect()
+    start = time.perf_counter()
+    corrected, report = correct(ops, constrain=constrain, return_report=True)
+    seconds["correction"] = time.perf_counter() - start
+    seconds["neighbours"] = ops.timings["neighbours"]
+    seconds["defect"] = ops.timings["defect"]
+    seconds["operators"] = _operator_seconds(ops.timings, corrected.timings)
+    return {
+        "gradient": ops.gradient,
+        "kernel": ops.kernel,
+        "volumes": ops.volume_kind,
+        "interior": interior,
+        "constrain": constrain,
+        "n": int(n),
+        "N": cloud.n_nodes,
+        "dx": cloud.dx,
+        "h": ops.h,
+        "defect_before": report.defect_before,
+        "defect_norm": report.defect_after,
+        "residual": report.residual,
+        "constrained": report.constrained,
+        "nnz": report.nnz,
+        "seconds": seconds,
+        "total_seconds": sum(seconds.values()),
+        "computed": computed_stages(ops, corrected),
+        "fields": {
+            "cloud": cloud,
+            "volumes": ops.volumes,
+            "defect_before": ops.defect(),
+            "defect_after": corrected.defect(),
+        },
+    }
+
+
+def correction_study(
+    ns: Sequence[int] = DEFAULT_NS, *, progress: bool | None = None, **options
+) -> dict:
+    """:func:`correction_run` for each n. Returns ``{"runs": [...], "defect_orders":
+    {"before", "after"}, "fields": {...} of the finest n, "options": {...}}``."""
+    ns = _check_ns(ns)
+    runs = _run_all([{"n": n, **options} for n in ns], "correction", progress, correction_run)
+    kept = _keep_finest(runs, ["fields"])
+    return {
+        "runs": runs,
+        "defect_orders": _defect_orders(runs),
+        "fields": kept["fields"],
+        "options": {"ns": ns, **options},
+    }
+
+
+def format_defects(study: dict) -> str:
+    """An adaptation or correction study as a table: ‖∇*1‖ before and after, per n."""
+    adaptation = "iterations" in study["runs"][0]
+    extra = f"{'iterations':>10} {'reason':>11}" if adaptation else f"{'residual':>10}"
+    header = f"{'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>10} {extra} {'seconds':>8}"
+    lines = [header, "-" * len(header)]
+    for r in study["runs"]:
+        tail = (
+            f"{r['iterations']:>10d} {r['reason']:>11}" if adaptation else f"{r['residual']:>10.2e}"
+        )
+        lines.append(
+            f"{r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} {r['defect_before']:>13.3f} "
+            f"{r['defect_norm']:>10.3e} {tail} {r['total_seconds']:>8.2f}"
+        )
+    orders = study["defect_orders"]
+    lines.append(f"fitted ‖∇*1‖ ∝ h^{orders['before']:.2f} before, h^{orders['after']:.2f} after")
     return "\n".join(lines)
