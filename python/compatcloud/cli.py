@@ -1,10 +1,10 @@
-"""The command line: ``compatcloud diffusion`` and ``compatcloud tradeoff`` (also
-``python -m compatcloud``)."""
+"""The command line (also ``python -m compatcloud``): ``compatcloud run SCENE.toml`` runs
+a scene file; ``diffusion``, ``tradeoff`` and ``advect`` are shortcuts that build the
+scene their options describe and run it the same way (see :mod:`compatcloud.scene`)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 
@@ -13,22 +13,16 @@ from .diffusion import SOLVERS
 from .errors import CompatCloudError
 from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from .runner import plan_scene, run
+from .scene import load_scene, scene_from_dict
 from .study import (
     DEFAULT_ADVECT_NS,
     DEFAULT_GAMMAS,
     DEFAULT_NS,
     DEFAULT_TOLERANCES,
+    DEFAULT_TRADEOFF_NS,
     METHODS,
-    advect_study,
-    as_json_ready,
-    diffusion_study,
-    format_advect,
-    format_table,
-    format_verdict,
-    tradeoff_study,
 )
-
-TRADEOFF_NS = (25, 35, 50, 71, 100)
 
 
 def _int_list(text: str) -> list[int]:
@@ -86,7 +80,14 @@ def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Se
     command.add_argument("--solver", choices=SOLVERS, default="auto")
     command.add_argument("--json", metavar="FILE", help="write the runs as JSON")
     command.add_argument("--plot", metavar="FILE.png", help="write the figure")
+    _add_run_flags(command)
+
+
+def _add_run_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument("--quiet", action="store_true", help="no progress bar")
+    command.add_argument(
+        "--dry-run", action="store_true", help="list the stages it would compute; compute nothing"
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -95,6 +96,27 @@ def _parser() -> argparse.ArgumentParser:
         description="Meshless operators with compatible differentiation and integration.",
     )
     commands = parser.add_subparsers(dest="command", required=True)
+    scene = commands.add_parser(
+        "run",
+        help="run a scene file (TOML): one experiment, its outputs",
+        description="Read and check the scene, then compute only what its outputs need and "
+        "write them. See examples/*.toml and the README's Scenes section.",
+    )
+    scene.add_argument("scene", metavar="SCENE.toml", help="the scene file")
+    scene.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a key with a TOML value, e.g. --set cloud.n=[12,16] (repeatable)",
+    )
+    scene.add_argument(
+        "--reduced", action="store_true", help="apply the scene's [reduced] table (small sizes)"
+    )
+    scene.add_argument(
+        "--out", metavar="DIR", default=None, help="directory of relative output paths (default .)"
+    )
+    _add_run_flags(scene)
     diffusion = commands.add_parser(
         "diffusion",
         help="the talk's diffusion convergence study",
@@ -111,7 +133,7 @@ def _parser() -> argparse.ArgumentParser:
         "error, ‖∇*1‖ and wall time, plot the Pareto front and say which method reaches "
         "each error fastest.",
     )
-    _add_common(tradeoff, TRADEOFF_NS, METHODS)
+    _add_common(tradeoff, DEFAULT_TRADEOFF_NS, METHODS)
     tradeoff.add_argument(
         "--tol",
         type=_float_list,
@@ -162,96 +184,103 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE.png",
         help="the final clouds of the extreme runs coloured by |∇*_i 1|",
     )
-    adv.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_flags(adv)
     return parser
 
 
-def _advect(args: argparse.Namespace) -> int:
-    study = advect_study(
-        args.n,
-        args.gamma,
-        scaled=args.scaled,
-        progress=False if args.quiet else None,
-        t_end=args.t_end,
-        integrator=args.integrator,
-        shift=args.shift,
-        residual=args.residual,
-        interior=args.cloud,
-        seed=args.seed,
-        diffusion=args.diffusion,
-    )
-    print(format_advect(study))
-    kept = study.pop("clouds")
-    _write_json(study, args.json)
-    if args.plot or args.cloud_plot:
-        from .plots import advect_clouds_plot, advect_plot
-
-        if args.plot:
-            advect_plot(study, args.plot)
-        if args.cloud_plot:
-            advect_clouds_plot(kept, args.cloud_plot, residual=args.residual)
-    return 0
+def _outputs(args: argparse.Namespace, *keys: str) -> dict:
+    """The ``[outputs]`` table of a shortcut: the table, and the files asked for."""
+    outputs = {"table": True}
+    for key in ("json", "plot", *keys):
+        if getattr(args, key) is not None:
+            outputs[key] = getattr(args, key)
+    return outputs
 
 
-def _options(args: argparse.Namespace) -> dict:
+def _cloud(args: argparse.Namespace) -> dict:
+    cloud = {"generator": args.cloud, "n": args.n}
+    if args.seed is not None:
+        cloud["seed"] = args.seed
+    return cloud
+
+
+def _operators(args: argparse.Namespace) -> dict:
     return {
         "gradient": args.gradient,
         "kernel": args.kernel,
         "hfac": args.hfac,
         "volumes": args.volumes,
-        "interior": args.cloud,
-        "seed": args.seed,
-        "solver": args.solver,
     }
 
 
-def _write_json(study: dict, path: str | None) -> None:
-    if path:
-        with open(path, "w", encoding="utf-8") as out:
-            json.dump(as_json_ready(study), out, indent=2)
+def _diffusion_scene(args: argparse.Namespace) -> dict:
+    scene = {
+        "task": "diffusion",
+        "cloud": _cloud(args),
+        "operators": _operators(args),
+        "diffusion": {"methods": args.method, "solver": args.solver},
+        "outputs": _outputs(args),
+    }
+    if "adapted" in args.method:
+        scene["adaptation"] = {"tol": args.tol}
+    return scene
 
 
-def _diffusion(args: argparse.Namespace) -> int:
-    study = diffusion_study(
-        args.n,
-        methods=args.method,
-        progress=False if args.quiet else None,
-        tol=args.tol,
-        **_options(args),
-    )
-    print(format_table(study))
-    _write_json(study, args.json)
-    if args.plot:
-        from .plots import convergence_plot
+def _tradeoff_scene(args: argparse.Namespace) -> dict:
+    return {
+        "task": "tradeoff",
+        "cloud": _cloud(args),
+        "operators": _operators(args),
+        "tradeoff": {"methods": args.method, "tolerances": args.tol, "solver": args.solver},
+        "outputs": _outputs(args),
+    }
 
-        convergence_plot(study, args.plot)
+
+def _advect_scene(args: argparse.Namespace) -> dict:
+    return {
+        "task": "advection",
+        "cloud": _cloud(args),
+        "advection": {
+            "gammas": args.gamma,
+            "scaled": args.scaled,
+            "t_end": args.t_end,
+            "integrator": args.integrator,
+            "shift": args.shift,
+            "residual": args.residual,
+            "diffusion": args.diffusion,
+        },
+        "outputs": _outputs(args, "cloud_plot"),
+    }
+
+
+_SHORTCUTS = {"diffusion": _diffusion_scene, "tradeoff": _tradeoff_scene, "advect": _advect_scene}
+"""The subcommands that are shortcuts: each builds the scene its options describe."""
+
+
+def _run_scene(scene, args: argparse.Namespace) -> int:
+    plan = plan_scene(scene)
+    if args.dry_run:
+        print(plan.describe())
+        return 0
+    run(plan, progress=False if args.quiet else None)
     return 0
 
 
-def _tradeoff(args: argparse.Namespace) -> int:
-    study = tradeoff_study(
-        args.n,
-        methods=args.method,
-        tolerances=args.tol,
-        progress=False if args.quiet else None,
-        **_options(args),
-    )
-    print(format_table(study))
-    print(format_verdict(study))
-    _write_json(study, args.json)
-    if args.plot:
-        from .plots import tradeoff_plot
+def _run(args: argparse.Namespace) -> int:
+    scene = load_scene(args.scene, overrides=args.set, reduced=args.reduced, out_dir=args.out)
+    return _run_scene(scene, args)
 
-        tradeoff_plot(study, args.plot)
-    return 0
+
+def _shortcut(args: argparse.Namespace) -> int:
+    data = _SHORTCUTS[args.command](args)
+    return _run_scene(scene_from_dict(data, source=f"compatcloud {args.command}"), args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``compatcloud`` console script."""
     args = _parser().parse_args(argv)
-    commands = {"diffusion": _diffusion, "tradeoff": _tradeoff, "advect": _advect}
     try:
-        return commands[args.command](args)
+        return _run(args) if args.command == "run" else _shortcut(args)
     except CompatCloudError as error:
         print(f"compatcloud: error: {error}", file=sys.stderr)
         return 2

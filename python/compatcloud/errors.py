@@ -1,9 +1,10 @@
 """Exceptions raised by compatcloud.
 
 Bad input raises :class:`InputError` (a :class:`ValueError`) whose message names the
-argument and, where it applies, the node; numerical failures raise
-:class:`ConvergenceError` (a :class:`RuntimeError`). The Rust core maps its own errors
-onto these classes, so no panic or silent NaN crosses into Python.
+argument and, where it applies, the node (:class:`SceneError` for scene files: the key
+and the line); numerical failures raise :class:`ConvergenceError` (a
+:class:`RuntimeError`). The Rust core maps its own errors onto these classes, so no panic
+or silent NaN crosses into Python.
 """
 
 from __future__ import annotations
@@ -50,3 +51,21 @@ class ConvergenceError(CompatCloudError, RuntimeError):
     def __init__(self, message: str, *, residual: float | None = None):
         super().__init__(message)
         self.residual = residual
+
+
+class SceneError(InputError):
+    """A scene file (or an override of it) that cannot be run: a syntax error, an unknown
+    key, a wrong type, a value out of range, a setting the scene's task does not use.
+
+    ``key`` is the dotted key (``"cloud.n"``), ``source`` the file (or ``"--set"``) and
+    ``line`` the 1-based line of the key in that file, when known.
+    """
+
+    def __init__(self, message: str, *, key: str | None, source: str | None, line: int | None):
+        where = source or "scene"
+        if line is not None:
+            where += f", line {line}"
+        super().__init__(f"{where}: {key + ': ' if key else ''}{message}", argument=key)
+        self.key = key
+        self.source = source
+        self.line = line

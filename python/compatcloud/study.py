@@ -51,6 +51,9 @@ scene's :class:`~compatcloud.scene.CloudRecipe`; default: the talk's unit square
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
 
+DEFAULT_TRADEOFF_NS = (25, 35, 50, 71, 100)
+"""Default resolutions of the trade-off sweep."""
+
 DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
 """Default adaptation targets of the trade-off sweep."""
 
@@ -276,7 +279,7 @@ def verdict(runs: list[dict], targets: Sequence[float] | None = None) -> list[di
 
 
 def tradeoff_study(
-    ns: Sequence[int] = (25, 35, 50, 71, 100),
+    ns: Sequence[int] = DEFAULT_TRADEOFF_NS,
     *,
     methods: Sequence[str] = METHODS,
     tolerances: Sequence[float] = DEFAULT_TOLERANCES,
@@ -420,6 +423,8 @@ def advect_run(
         "dt": result.dt,
         "seconds": result.seconds,
     }
+    if result.snapshots is not None:
+        record["snapshots"] = {"times": result.times, "points": result.snapshots}
     if diffusion:
         case = talk_case()
         ops = Operators(result.cloud, "r1")
@@ -472,8 +477,10 @@ def advect_study(
     extremes = [r for r in runs if r["n"] == finest and r["gamma_rule"] is None]
     extremes = [min(extremes, key=lambda r: r["gamma"]), max(extremes, key=lambda r: r["gamma"])]
     kept = {f"gamma={r['gamma']:g}": r["cloud"] for r in extremes}
+    snapshots = {f"gamma={r['gamma']:g}": r["snapshots"] for r in extremes if "snapshots" in r}
     for r in runs:
         del r["cloud"]
+        r.pop("snapshots", None)
     fixed = [r for r in runs if r["gamma_rule"] is None]
     fit = {
         key: _fit_power_law(
@@ -505,6 +512,8 @@ def advect_study(
             "defect_order": fitted_order([r["h"] for r in mine], values),
             "c_order": fitted_order([r["h"] for r in mine], [r["c_norm"] for r in mine]),
         }
+    if snapshots:  # with snapshots=True: the positions of the extreme runs over time
+        summary["snapshots"] = snapshots
     if options.get("diffusion"):
         orders = {}
         if pure:

@@ -1,0 +1,478 @@
+"""The plan of a scene and the runner that follows it.
+
+:func:`plan_scene` turns a validated :class:`~compatcloud.scene.Scene` into a
+:class:`Plan`: the study function to call with its arguments, and the ordered stages it
+computes — derived from the task and the outputs asked for, so that nothing else is
+built. An adaptation builds no operator at all (its iterations evaluate ∇*1 in the core),
+B_i exists only for R1 (MLS: its moment matrices), the sparse matrices A^k only where a
+matrix is applied (a solve, the dual of a corrected gradient), and the boundary
+quadrature term Γ of the dual only where something integrates over the boundary (a
+Stokes-formula correction, ∇*1 drawn or written on the boundary nodes).
+
+:func:`run` calls the plan's study, checks that every run computed only the lazy
+operator stages the plan lists (``Operators.timings``; anything else is a bug and
+raises), then executes the output stages in order. ``compatcloud run --dry-run`` prints
+:meth:`Plan.describe` and computes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import study as studies
+from .errors import InputError
+from .operators import Operators
+from .scene import PLOTS, Scene, vtk_writer
+
+__all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run"]
+
+BLOCKS = {
+    "neighbours": "neighbour lists within 2h",
+    "volumes": "nodal volumes V_i",
+    "node_matrices": "B_i (R1 renormalisation)",
+    "coefficients": "gradient coefficients A_ij",
+    "assembly": "sparse matrices A^k",
+    "defect": "the defect ∇*1",
+    "boundary": "boundary quadrature Γ (the ∮_∂ term)",
+    "correction_system": "correction system M Mᵀ",
+    "diffusion_matrix": "diffusion matrix K",
+}
+"""What stages build, by name; the first six are the lazy stages of
+:class:`~compatcloud.operators.Operators` (its ``timings`` keys)."""
+
+LAZY = ("neighbours", "volumes", "node_matrices", "coefficients", "assembly", "defect")
+
+_NOTABLE = ("assembly", "node_matrices", "boundary", "correction_system", "diffusion_matrix")
+"""Blocks a dry run says it does *not* build, when it does not."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a plan: ``name``, what it does (``detail``), the blocks it builds
+    (keys of :data:`BLOCKS`), for which runs (``runs``), and whether they are lazy
+    :class:`~compatcloud.operators.Operators` stages the runs record (``lazy``) or built
+    inside the core's moving-node state (adaptation, advection)."""
+
+    name: str
+    detail: str
+    builds: tuple[str, ...] = ()
+    runs: str = "every run"
+    lazy: bool = True
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What :func:`run` does for a scene: ``call(**arguments)`` is the study (one run per
+    job, each following the ``work`` stages), then the ``outputs`` stages in order."""
+
+    scene: Scene
+    call: Callable = field(repr=False)
+    arguments: dict = field(repr=False)
+    jobs: int
+    work: tuple[Stage, ...]
+    outputs: tuple[Stage, ...]
+
+    @property
+    def stages(self) -> tuple[Stage, ...]:
+        return self.work + self.outputs
+
+    def builds(self) -> set[str]:
+        """Every block some stage builds."""
+        return {block for stage in self.stages for block in stage.builds}
+
+    def run_stages(self) -> set[str]:
+        """The lazy operator stages the runs may compute (what ``computed`` may hold)."""
+        return {b for s in self.work if s.lazy for b in s.builds if b in LAZY}
+
+    def check(self, runs: list[dict]) -> None:
+        """RuntimeError if a run computed an operator stage the plan does not list."""
+        allowed = self.run_stages()
+        for index, record in enumerate(runs):
+            extra = [stage for stage in record.get("computed", ()) if stage not in allowed]
+            if extra:
+                raise RuntimeError(
+                    f"run {index} (n = {record['n']}) computed {', '.join(extra)}, which the "
+                    f"plan does not list: the plan of {self.scene.task} scenes is wrong"
+                )
+
+    def as_list(self) -> list[dict]:
+        """The stages as plain data (for the JSON)."""
+        return [
+            {"stage": s.name, "detail": s.detail, "builds": list(s.builds), "runs": s.runs}
+            for s in self.stages
+        ]
+
+    def describe(self) -> str:
+        """The dry run: the stages, what they build, and what is never built."""
+        scene = self.scene
+        title = scene.source or "scene"
+        name = "" if scene.name == scene.task else f" ({scene.name})"
+        lines = [f"{title}: {scene.task}{name}, {self.jobs} runs"]
+        width = max(len(s.name) for s in self.stages)
+        for number, stage in enumerate(self.stages, start=1):
+            runs = "" if stage.runs == "every run" or not stage.builds else f"  [{stage.runs}]"
+            lines.append(f"{number:>3}. {stage.name:<{width}}  {stage.detail}{runs}")
+        built = self.builds()
+        names = [self._label(b) for b in BLOCKS if b in built]
+        never = [self._label(b) for b in _NOTABLE if b not in built]
+        lines.append("builds: " + (", ".join(names) or "no operator"))
+        if never:
+            lines.append("never builds: " + ", ".join(never))
+        return "\n".join(lines)
+
+    def _label(self, block: str) -> str:
+        if block == "node_matrices" and self._gradients() == {"mls"}:
+            return "MLS moment matrices"
+        return BLOCKS[block]
+
+    def _gradients(self) -> set[str]:
+        scene = self.scene
+        return {scene.advection.residual if scene.task == "advection" else scene.operators.gradient}
+
+
+# --- planning ---------------------------------------------------------------------------
+
+
+def _renormalised(gradient: str) -> tuple[str, ...]:
+    """("node_matrices",) for the families that need B_i (R1) or moments (MLS)."""
+    return ("node_matrices",) if gradient in ("r1", "mls") else ()
+
+
+def _operator_stage(gradient: str, volumes: str, runs: str = "every run") -> Stage:
+    extra = {"r1": ", B_i", "mls": ", MLS moment matrices"}.get(gradient, "")
+    return Stage(
+        "operators",
+        f"{gradient} gradient: neighbours within 2h, {volumes} volumes{extra}, ∇*1 "
+        "(matrix-free), coefficients A_ij",
+        ("neighbours", "volumes", *_renormalised(gradient), "defect", "coefficients"),
+        runs,
+    )
+
+
+def _cloud_stage(scene: Scene) -> Stage:
+    if scene.cloud.file:
+        return Stage("cloud", f"read {scene.cloud.file} (points, boundary flags, Γ)")
+    ns = ", ".join(str(n) for n in scene.ns)
+    seed = "" if scene.cloud.seed is None else f", seed {scene.cloud.seed}"
+    return Stage(
+        "cloud",
+        f"{scene.domain.shape}/{scene.cloud.generator}{seed} at n = {ns} (dx = 1/n)",
+    )
+
+
+def _adaptation_stage(scene: Scene, gradient: str, runs: str = "every run") -> Stage:
+    a = scene.adaptation
+    target = "tol" if scene.task == "tradeoff" else f"{a.tol:g}"
+    inside = ", B_i" if gradient == "r1" else (", MLS moments" if gradient == "mls" else "")
+    return Stage(
+        "adaptation",
+        f"{a.method}: move interior nodes until ‖∇^{gradient}*1‖ ≤ {target} (≤ {a.max_iter} "
+        f"iterations); each evaluates neighbours, volumes{inside} and ∇*1 in the core, "
+        "no matrix",
+        ("neighbours", "volumes", *_renormalised(gradient), "defect"),
+        runs,
+        lazy=False,
+    )
+
+
+def _solve_stages(solver: str, runs: str = "every run") -> tuple[Stage, ...]:
+    return (
+        Stage("matrices", "sparse A^k (CSR) of the gradient used", ("assembly",), runs),
+        Stage(
+            "solve",
+            f"K = Σ Aᵀ V⁻¹ A; K_II u_I = V_I s_I − K_IB u0_B ({solver}); error against the "
+            "talk's exact u",
+            ("diffusion_matrix",),
+            runs,
+        ),
+    )
+
+
+def _correction_stage(constrain: str, runs: str = "every run") -> Stage:
+    return Stage(
+        "correction",
+        f"least-norm μ with ∇^c*1 = 0 on {constrain} nodes: M Mᵀ y = r (SuperLU, factored "
+        "once), the corrected A^c, its matrices and ∇^c*1",
+        ("correction_system", "assembly", "defect"),
+        runs,
+    )
+
+
+def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
+    gradient, volumes = scene.operators.gradient, scene.operators.volumes
+    work = [_cloud_stage(scene)]
+    if "adapted" in methods:
+        work.append(_adaptation_stage(scene, gradient, "adapted runs"))
+    work.append(_operator_stage(gradient, volumes))
+    if "corrected" in methods:
+        work.append(_correction_stage("interior", "corrected runs"))
+    work += _solve_stages(solver)
+    return work
+
+
+def _plan_diffusion(scene: Scene):
+    d = scene.diffusion
+    arguments = {"methods": list(d.methods), "solver": d.solver, **_adapt_arguments(scene)}
+    work = _diffusion_work(scene, d.methods, d.solver)
+    work.append(Stage("fit", "fitted orders of the error and of ‖∇*1‖ per method"))
+    return studies.diffusion_study, arguments, len(d.methods) * len(scene.ns), work
+
+
+def _plan_tradeoff(scene: Scene):
+    t = scene.tradeoff
+    arguments = {
+        "methods": list(t.methods),
+        "tolerances": list(t.tolerances),
+        "solver": t.solver,
+        **_adapt_arguments(scene),
+    }
+    arguments.pop("tol", None)
+    work = _diffusion_work(scene, t.methods, t.solver)
+    work.append(Stage("front", "Pareto front (error, seconds), verdict, fitted orders"))
+    labels = sum(len(t.tolerances) if m == "adapted" else 1 for m in t.methods)
+    return studies.tradeoff_study, arguments, labels * len(scene.ns), work
+
+
+def _plan_correction(scene: Scene):
+    o = scene.operators
+    constrain = scene.correction.constrain
+    work = [_cloud_stage(scene), _operator_stage(o.gradient, o.volumes)]
+    work.append(_correction_stage(constrain))
+    if constrain == "all":
+        work.append(
+            Stage(
+                "boundary",
+                "Γ_i: the discrete Stokes formula also constrains the boundary nodes",
+                ("boundary",),
+            )
+        )
+    work.append(Stage("fit", "fitted orders of ‖∇*1‖ before and after"))
+    arguments = {"constrain": constrain}
+    return studies.correction_study, arguments, len(scene.ns), work
+
+
+def _plan_adaptation(scene: Scene):
+    work = [_cloud_stage(scene), _adaptation_stage(scene, scene.operators.gradient)]
+    work.append(Stage("fit", "fitted orders of ‖∇*1‖ before and after"))
+    return studies.adaptation_study, _adapt_arguments(scene, all_keys=True), len(scene.ns), work
+
+
+def _plan_advection(scene: Scene):
+    a = scene.advection
+    keys = ("t_end", "integrator", "shift", "residual", "diffusion", "solver", "cfl")
+    arguments = {k: getattr(a, k) for k in keys}
+    arguments.update(
+        gammas=list(a.gammas),
+        scaled=list(a.scaled),
+        velocity=a.velocity,
+        diffusion_number=a.diffusion_number,
+        kernel=scene.operators.kernel,
+        hfac=scene.operators.hfac,
+    )
+    if scene.outputs.vtk is not None:
+        arguments["snapshots"] = True
+    residual = "adami" if a.shift == "transport" else ("sph" if a.shift == "fickian" else None)
+    residual = residual or a.residual
+    gammas = f"γ = {', '.join(f'{g:g}' for g in a.gammas)}"
+    if a.scaled:
+        gammas += " and γ = " + ", ".join(f"{c:g}·√h" for c in a.scaled)
+    inside = ", B_i" if residual == "r1" else ""
+    work = [
+        _cloud_stage(scene),
+        Stage(
+            "advection",
+            f"{a.velocity} to t = {a.t_end:g} ({a.integrator}, {a.shift} shift of the "
+            f"{residual} dual) for {gammas}; each stage evaluates neighbours, volumes{inside} "
+            "and ∇*1 in the core, no matrix",
+            ("neighbours", "volumes", *_renormalised(residual), "defect"),
+            lazy=False,
+        ),
+    ]
+    if a.diffusion:
+        work.append(_operator_stage("r1", "shepard", "on each advected cloud"))
+        work += _solve_stages(a.solver, "on each advected cloud")
+    work.append(Stage("fit", "‖∇*1‖ and ‖c‖ ∝ h^a γ^b over the fixed γ > 0; the γ = C√h runs"))
+    jobs = (len(a.gammas) + len(a.scaled)) * len(scene.ns)
+    return studies.advect_study, arguments, jobs, work
+
+
+def _adapt_arguments(scene: Scene, all_keys: bool = False) -> dict:
+    """The adaptation options given in the scene (all of them for an adaptation)."""
+    a = scene.adaptation
+    keys = [k for k in a.__dataclass_fields__ if all_keys or f"adaptation.{k}" in scene.given]
+    options = {k: getattr(a, k) for k in keys if getattr(a, k) is not None}
+    if all_keys:
+        return options
+    tol = options.pop("tol", a.tol)
+    return {"tol": tol, **({"adapt_options": options} if options else {})}
+
+
+_PLANNERS = {
+    "diffusion": _plan_diffusion,
+    "tradeoff": _plan_tradeoff,
+    "correction": _plan_correction,
+    "adaptation": _plan_adaptation,
+    "advection": _plan_advection,
+}
+
+
+def _output_stages(scene: Scene) -> list[Stage]:
+    stages = []
+    if scene.outputs.table:
+        stages.append(Stage("table", "print the runs as a table"))
+    if scene.outputs.json is not None:
+        stages.append(Stage("json", f"write {scene.output_path('json')}"))
+    if scene.outputs.plot is not None:
+        builds = ("defect", "boundary") if scene.task == "adaptation" else ()
+        what = PLOTS[scene.task] + (" (∇*1 from positions)" if builds else "")
+        stages.append(Stage("plot", f"{what} -> {scene.output_path('plot')}", builds))
+    if scene.outputs.cloud_plot is not None:
+        stages.append(
+            Stage(
+                "cloud_plot",
+                f"final clouds of the extreme runs by |∇*_i 1| (from positions) -> "
+                f"{scene.output_path('cloud_plot')}",
+                ("defect", "boundary"),
+            )
+        )
+    if scene.outputs.vtk is not None:
+        builds = ("boundary",) if scene.task == "correction" else ("neighbours", "volumes")
+        builds += () if scene.task == "correction" else ("defect", "boundary")
+        stages.append(
+            Stage(
+                "vtk",
+                f"clouds with ∇*1, |∇*1|, V_i, boundary flags -> {scene.output_path('vtk')}*",
+                builds,
+            )
+        )
+    return stages
+
+
+def plan_scene(scene: Scene) -> Plan:
+    """The :class:`Plan` of ``scene``: its study call and its stages."""
+    call, arguments, jobs, work = _PLANNERS[scene.task](scene)
+    o = scene.operators
+    common = {"interior": scene.interior, "seed": scene.cloud.seed, "make_cloud": scene.recipe()}
+    if scene.task != "advection":
+        common.update(gradient=o.gradient, kernel=o.kernel, hfac=o.hfac, volumes=o.volumes)
+    arguments = {"ns": list(scene.ns), **arguments, **common}
+    return Plan(scene, call, arguments, jobs, tuple(work), tuple(_output_stages(scene)))
+
+
+# --- running ----------------------------------------------------------------------------
+
+_KEPT = ("clouds", "fields", "snapshots")
+"""Parts of a study that are arrays and clouds, for the plots and VTK, not the JSON."""
+
+
+def run(plan: Plan, *, progress: bool | None = None, echo=print) -> dict:
+    """Runs ``plan``: the study, the check of what the runs computed, then the outputs.
+
+    Returns the study as plain data (what the JSON holds): the study's own keys plus
+    ``scene`` (the validated scene) and ``plan`` (the stages). ``echo`` prints the table.
+    """
+    result = plan.call(progress=progress, **plan.arguments)
+    plan.check(result["runs"])
+    kept = {key: result.pop(key) for key in _KEPT if key in result}
+    result["scene"] = plan.scene.as_dict()
+    result["plan"] = plan.as_list()
+    for stage in plan.outputs:
+        _OUTPUTS[stage.name](plan.scene, result, kept, echo)
+    return result
+
+
+def _prepared(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _write_table(scene: Scene, result: dict, kept: dict, echo) -> None:
+    if scene.task == "advection":
+        echo(studies.format_advect(result))
+    elif scene.task in ("adaptation", "correction"):
+        echo(studies.format_defects(result))
+    else:
+        echo(studies.format_table(result))
+        if scene.task == "tradeoff":
+            echo(studies.format_verdict(result))
+
+
+def _write_json(scene: Scene, result: dict, kept: dict, echo) -> None:
+    with open(_prepared(scene.output_path("json")), "w", encoding="utf-8") as out:
+        json.dump(studies.as_json_ready(result), out, indent=2)
+
+
+def _write_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
+    from . import plots
+
+    path = str(_prepared(scene.output_path("plot")))
+    if scene.task == "diffusion":
+        plots.convergence_plot(result, path)
+    elif scene.task == "tradeoff":
+        plots.tradeoff_plot(result, path)
+    elif scene.task == "advection":
+        plots.advect_plot(result, path)
+    else:
+        plots.advect_clouds_plot(kept["clouds"], path, residual=scene.operators.gradient)
+
+
+def _write_cloud_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
+    from .plots import advect_clouds_plot
+
+    path = str(_prepared(scene.output_path("cloud_plot")))
+    advect_clouds_plot(kept["clouds"], path, residual=scene.advection.residual)
+
+
+def _defect_fields(cloud, gradient: str, scene: Scene, volumes: str = "shepard") -> dict:
+    """∇*1, |∇*1|, V_i and the boundary flags of ``cloud`` (matrix-free)."""
+    ops = Operators(cloud, gradient, scene.operators.kernel, scene.operators.hfac, volumes)
+    return _fields(cloud, ops.volumes, ops.defect())
+
+
+def _fields(cloud, volumes: np.ndarray, defect: np.ndarray, suffix: str = "") -> dict:
+    return {
+        f"defect{suffix}": defect,
+        f"defect_magnitude{suffix}": np.linalg.norm(defect, axis=1),
+        "volume": volumes,
+        "boundary": cloud.boundary.astype(np.int8),
+    }
+
+
+def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> None:
+    writer = vtk_writer()
+    if writer is None:  # checked when the scene was read; the module may have gone since
+        raise InputError("VTK output needs compatcloud.io.write_vtk_series", argument="vtk")
+    prefix = _prepared(scene.output_path("vtk"))
+    if scene.task == "adaptation":
+        series = [kept["clouds"]["before"], kept["clouds"]["after"]]
+        finest = max(result["runs"], key=lambda r: r["n"])
+        o = scene.operators
+        fields = [_defect_fields(c, o.gradient, scene, o.volumes) for c in series]
+        writer(prefix, clouds=series, times=[0.0, float(finest["iterations"])], fields=fields)
+    elif scene.task == "correction":
+        f = kept["fields"]
+        data = _fields(f["cloud"], f["volumes"], f["defect_before"], "_before")
+        data.update(_fields(f["cloud"], f["volumes"], f["defect_after"], "_after"))
+        writer(prefix, clouds=[f["cloud"]], times=[0.0], fields=[data])
+    else:
+        residual = scene.advection.residual
+        for label, snaps in kept["snapshots"].items():
+            cloud = kept["clouds"][label]
+            series = [cloud.with_points(points) for points in snaps["points"]]
+            fields = [_defect_fields(c, residual, scene) for c in series]
+            target = prefix.with_name(f"{prefix.name}_{label}")
+            writer(target, clouds=series, times=[float(t) for t in snaps["times"]], fields=fields)
+
+
+_OUTPUTS = {
+    "table": _write_table,
+    "json": _write_json,
+    "plot": _write_plot,
+    "cloud_plot": _write_cloud_plot,
+    "vtk": _write_vtk,
+}
