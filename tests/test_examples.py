@@ -1,0 +1,138 @@
+"""Every scene in examples/ runs on its reduced sizes, and its result says what it should.
+
+The scenes are run as a user runs them, ``compatcloud run SCENE --reduced --out DIR``; the
+assertions read the JSON the run wrote.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compatcloud.cli import main
+from compatcloud.runner import plan_scene
+from compatcloud.scene import load_scene
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+SCENES = sorted(p.stem for p in EXAMPLES.glob("*.toml"))
+TALK_STUDIES = {"diffusion", "correction", "adaptation", "tradeoff", "taylor_green"}
+
+
+def _by(runs, key):
+    groups = {}
+    for run in runs:
+        groups.setdefault(run[key], []).append(run)
+    return groups
+
+
+def _check_diffusion(data):
+    (runs,) = _by(data["runs"], "method").values()
+    assert all(np.isfinite(r["error"]) for r in runs)
+    # the talk's point: ‖∇*1‖ of the uncorrected R1 grows like 1/h
+    assert data["defect_orders"]["uncorrected"] < -0.5
+    assert runs[-1]["error"] < runs[0]["error"]
+
+
+def _check_correction(data):
+    for run in data["runs"]:
+        assert run["defect_norm"] < 1e-10 * run["defect_before"]
+        assert run["residual"] < 1e-10
+        assert run["constrained"] == run["N"] - 4 * run["n"]  # the interior nodes
+
+
+def _check_adaptation(data, tol=1.0):
+    for run in data["runs"]:
+        assert run["reason"] == "tolerance"
+        assert run["defect_norm"] <= tol < run["defect_before"]
+        # the best cloud of the history is the one returned
+        assert min(run["history"], default=run["defect_before"]) == pytest.approx(
+            run["defect_norm"]
+        )
+        assert run["computed"] == []  # not one operator stage: no matrix, no B_i
+
+
+def _check_tradeoff(data):
+    runs = data["runs"]
+    assert {r["label"] for r in runs} == {"uncorrected", "corrected", "adapted tol=3"}
+    for r in (runs[i] for i in data["front"]):
+        assert not any(
+            o["error"] < r["error"] and o["total_seconds"] < r["total_seconds"] for o in runs
+        )
+    errors = {(r["label"], r["n"]): r["error"] for r in runs}
+    for n in data["options"]["ns"]:
+        assert errors["corrected", n] < errors["uncorrected", n]
+
+
+def _check_taylor_green(data):
+    fixed = [r for r in data["runs"] if r["gamma_rule"] is None]
+    for runs in _by(fixed, "n").values():
+        defects = [r["defect_norm"] for r in sorted(runs, key=lambda r: r["gamma"])]
+        assert defects == sorted(defects, reverse=True)  # a larger γ, a smaller ‖∇*1‖
+    assert data["fit"]["defect"]["b"] < -0.3 and data["fit"]["c"]["b"] > 0.3
+    assert data["scaled"]["0.1"]["defect_spread"] < 1.5  # γ = C√h keeps ‖∇*1‖ level
+
+
+def _check_box(data):
+    methods = _by(data["runs"], "method")
+    for run in methods["corrected"]:
+        assert run["defect_norm"] < 1e-10 * run["defect_before"]
+    errors = [r["error"] for r in methods["corrected"]]
+    assert errors == sorted(errors, reverse=True)
+    assert data["scene"]["domain"]["shape"] == "box"
+
+
+def _check_ball(data):
+    _check_adaptation(data, tol=0.5)
+    assert data["scene"]["operators"]["gradient"] == "sph"
+
+
+def _check_disc(data):
+    methods = _by(data["runs"], "method")
+    for plain, corrected in zip(methods["uncorrected"], methods["corrected"]):
+        assert corrected["error"] < plain["error"]
+        assert corrected["defect_norm"] < 1e-10 * corrected["defect_before"]
+    assert data["orders"]["corrected"] > 1.5 > data["orders"]["uncorrected"]
+
+
+def _check_l_shape(data):
+    methods = _by(data["runs"], "method")
+    for run in methods["adapted"]:
+        assert run["adapt_reason"] == "tolerance" and run["defect_norm"] <= 1.0
+        assert run["defect_norm"] < run["defect_before"] / 5
+    assert methods["adapted"][-1]["error"] < methods["uncorrected"][-1]["error"]
+
+
+CHECKS = {name[len("_check_") :]: f for name, f in dict(globals()).items() if name[:7] == "_check_"}
+
+
+def test_every_talk_study_and_domain_has_an_example():
+    assert TALK_STUDIES <= set(SCENES)
+    shapes = {load_scene(EXAMPLES / f"{name}.toml").domain.shape for name in SCENES}
+    assert {"box", "ball", "disc", "l_shape"} <= shapes
+    assert set(SCENES) == set(CHECKS)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_example_runs_reduced(name, tmp_path, capsys):
+    path = EXAMPLES / f"{name}.toml"
+    assert main(["run", str(path), "--reduced", "--out", str(tmp_path), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.strip()  # the table
+    scene = load_scene(path, reduced=True, out_dir=tmp_path)
+    data = json.loads(scene.output_path("json").read_text())
+    # the JSON's documented shape: the study, the scene it ran, the plan it followed
+    assert {"runs", "options", "scene", "plan"} <= set(data)
+    assert data["scene"]["task"] == scene.task
+    plan = plan_scene(scene)
+    assert data["plan"] == plan.as_list()
+    assert [r["n"] for r in data["runs"]][: len(scene.ns)] == list(scene.ns)
+    for run in data["runs"]:  # each run built exactly the operator stages planned
+        if "computed" in run:
+            assert set(run["computed"]) == plan.run_stages()
+    for key in ("plot", "cloud_plot"):
+        if getattr(scene.outputs, key):
+            assert scene.output_path(key).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    CHECKS[name](data)
