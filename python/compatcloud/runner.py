@@ -112,7 +112,8 @@ class Plan:
         scene = self.scene
         title = scene.source or "scene"
         name = "" if scene.name == scene.task else f" ({scene.name})"
-        lines = [f"{title}: {scene.task}{name}, {self.jobs} runs"]
+        runs = f"{self.jobs} run" + ("s" if self.jobs != 1 else "")
+        lines = [f"{title}: {scene.task}{name}, {runs}"]
         width = max(len(s.name) for s in self.stages)
         for number, stage in enumerate(self.stages, start=1):
             runs = "" if stage.runs == "every run" or not stage.builds else f"  [{stage.runs}]"

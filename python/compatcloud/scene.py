@@ -592,10 +592,10 @@ def _coerce(value, rule: Rule):
     raise AssertionError(kind)  # pragma: no cover - a schema typo
 
 
-def _unknown(key: str, known: Sequence[str], what: str) -> str:
+def _unknown(key: str, known: Sequence[str], where: str) -> str:
     close = difflib.get_close_matches(key, known, n=1)
     hint = f"did you mean {close[0]!r}? " if close else ""
-    return f"unknown {what} {key!r}; {hint}known: {', '.join(known)}"
+    return f"unknown key {key!r}{where}; {hint}known: {', '.join(known)}"
 
 
 def _section(schema, table, path: tuple[str, ...], where: _Locator):
@@ -606,7 +606,7 @@ def _section(schema, table, path: tuple[str, ...], where: _Locator):
     values = {}
     for key, value in table.items():
         if key not in rules:
-            raise where.error(path + (key,), _unknown(key, list(rules), f"key in [{path[0]}]"))
+            raise where.error(path + (key,), _unknown(key, list(rules), f" in [{path[0]}]"))
         try:
             values[key] = _coerce(value, rules[key])
         except _RuleError as bad:
@@ -739,7 +739,7 @@ def _build(data: dict, where: _Locator, base_dir: Path, out_dir) -> Scene:
         if key in SECTIONS:
             continue
         if key not in TOP_LEVEL:
-            raise where.error((key,), _unknown(key, [*TOP_LEVEL, *SECTIONS], "key or table"))
+            raise where.error((key,), _unknown(key, [*TOP_LEVEL, *SECTIONS], " (or table)"))
         try:
             _coerce(value, TOP_LEVEL[key])
         except _RuleError as bad:

@@ -1,0 +1,363 @@
+"""Scene files: validation before any work (key and line), overrides, the plan that
+builds only what the outputs need, the runner that follows it, points files."""
+
+from __future__ import annotations
+
+import json
+import sys
+import textwrap
+import types
+
+import numpy as np
+import pytest
+
+import compatcloud as cc
+from compatcloud import _core, cli, runner
+from compatcloud import study as studies
+from compatcloud.errors import SceneError
+from compatcloud.operators import Operators
+from compatcloud.runner import plan_scene, run
+from compatcloud.scene import KeyLines, load_scene, parse_override, read_points, scene_from_dict
+
+SMALL = """\
+task = "correction"
+
+[cloud]
+generator = "halton"
+n = [12, 16]
+
+[operators]
+gradient = "r1"
+
+[outputs]
+json = "out.json"
+
+[reduced]
+cloud.n = [10]
+"""
+
+
+def _write(tmp_path, text, name="scene.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def _error(tmp_path, text, **options) -> SceneError:
+    with pytest.raises(SceneError) as info:
+        load_scene(_write(tmp_path, text), out_dir=tmp_path, **options)
+    return info.value
+
+
+def _line_of(text: str, fragment: str) -> int:
+    return next(i for i, line in enumerate(text.splitlines(), 1) if fragment in line)
+
+
+# --- validation: the key and the line ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "words"),
+    [
+        ("n = [12, 16]", "nn = [12, 16]", "cloud.nn", "did you mean 'n'"),
+        ("n = [12, 16]", "n = [2, 16]", "cloud.n", "≥ 3"),
+        ("n = [12, 16]", "n = [12.5]", "cloud.n", "integer"),
+        ('gradient = "r1"', 'gradient = "R1x"', "operators.gradient", "did you mean 'r1'"),
+        ('gradient = "r1"', "hfac = -1.3", "operators.hfac", "> 0"),
+        ('gradient = "r1"', 'hfac = "big"', "operators.hfac", "number"),
+        ('generator = "halton"', "jitter = 0.7", "cloud.jitter", "≤ 0.5"),
+        ("[outputs]", "[outputz]", "outputz", "did you mean 'outputs'"),
+        ('json = "out.json"', "table = 1", "outputs.table", "true or false"),
+        ('task = "correction"', 'task = "corection"', "task", "did you mean 'correction'"),
+        ("cloud.n = [10]", "cloud.nn = [10]", "cloud.nn", "unknown key"),
+    ],
+)
+def test_a_bad_key_is_named_with_its_line(tmp_path, old, new, key, words):
+    text = SMALL.replace(old, new)
+    error = _error(tmp_path, text)
+    assert error.key == key and words in str(error)
+    assert error.line == _line_of(text, new)
+    assert f"scene.toml, line {error.line}: {key}" in str(error)
+    assert isinstance(error, cc.InputError) and error.argument == key
+
+
+@pytest.mark.parametrize(
+    ("extra", "key", "words", "fragment"),
+    [
+        ("[advection]\nt_end = 0.5\n", "advection", "task is 'correction'", "[advection]"),
+        ("[domain]\nradius = 0.5\n", "domain.radius", "only disc, ball", "radius"),
+        ('[domain]\nshape = "box"\nlower = [0, 0]\n', "domain.lower", "3 coordinates", "lower"),
+        ('[domain]\nshape = "polygon"\n', "domain.vertices", "its vertices", "[domain]"),
+        ('[domain]\nshape = "rectangle"\nupper = [0, 1]\n', "domain.upper", "lower <", "upper"),
+        ('[correction]\nconstrain = "some"\n', "correction.constrain", "interior, all", "some"),
+    ],
+)
+def test_settings_the_task_or_shape_cannot_use_are_refused(tmp_path, extra, key, words, fragment):
+    text = SMALL.replace("[reduced]\ncloud.n = [10]\n", "") + extra
+    error = _error(tmp_path, text)
+    assert error.key == key and words in str(error)
+    assert error.line == _line_of(text, fragment)
+
+
+def test_adaptation_options_only_where_an_adapted_method_reads_them(tmp_path):
+    text = 'task = "diffusion"\n[cloud]\nn = [12]\n[adaptation]\ntol = 2\n'
+    error = _error(tmp_path, text)
+    assert error.key == "adaptation" and error.line == 4 and "'adapted' method" in str(error)
+    scene = load_scene(_write(tmp_path, text), overrides=['diffusion.methods=["adapted"]'])
+    assert plan_scene(scene).arguments["tol"] == 2.0
+    text = text.replace("diffusion", "tradeoff")
+    error = _error(tmp_path, text, overrides=["tradeoff.methods=adapted"])
+    assert error.key == "adaptation.tol" and error.line == 5 and "tolerances" in str(error)
+
+
+def test_a_3d_scene_gives_its_sizes(tmp_path):
+    text = SMALL.replace("n = [12, 16]\n", "").replace("[reduced]\ncloud.n = [10]\n", "")
+    error = _error(tmp_path, text + '[domain]\nshape = "ball"\n')
+    assert error.key == "cloud.n" and "3D scene must give" in str(error)
+    assert error.line == _line_of(text, "[cloud]")  # n is not given: its table
+
+
+def test_outputs_the_task_has_not_are_refused(tmp_path):
+    error = _error(tmp_path, SMALL.replace('json = "out.json"', 'plot = "c.png"'))
+    assert error.key == "outputs.plot" and "has no plot" in str(error)
+    error = _error(tmp_path, SMALL.replace('json = "out.json"', 'cloud_plot = "c.png"'))
+    assert error.key == "outputs.cloud_plot"
+    text = SMALL.replace('json = "out.json"', 'json = "same"\nplot = "same"')
+    text = text.replace('task = "correction"', 'task = "diffusion"')
+    assert _error(tmp_path, text).key == "outputs.plot"
+
+
+def test_a_task_is_needed_and_toml_errors_have_their_line(tmp_path):
+    assert _error(tmp_path, SMALL.replace('task = "correction"', "")).key == "task"
+    error = _error(tmp_path, SMALL.replace("n = [12, 16]", "n = [12, 16"))
+    assert "not valid TOML" in str(error) and error.line is not None
+    with pytest.raises(SceneError, match="cannot read"):
+        load_scene(tmp_path / "missing.toml")
+
+
+def test_key_lines_follow_tables_dotted_keys_inline_tables_and_long_arrays():
+    text = textwrap.dedent(
+        """\
+        task = "tradeoff"   # a comment with = and [brackets]
+        cloud = { n = [12,
+                       16] }
+        [tradeoff]
+        methods = [
+          "corrected",   # n = 3 here is no key
+        ]
+        tolerances = [3.0]
+        [reduced.cloud]
+        n = [8]
+        [reduced]
+        "operators".hfac = 1.2
+        """
+    )
+    lines = KeyLines(text)
+    assert lines.line(["task"]) == 1
+    assert lines.line(["cloud", "n"]) == 2  # inside an inline table: the table's line
+    assert lines.line(["tradeoff", "methods"]) == 5
+    assert lines.line(["tradeoff", "tolerances"]) == 8
+    assert lines.line(["tradeoff", "solver"]) == 4  # not given: its table's header
+    assert lines.line(["reduced", "cloud", "n"]) == 10
+    assert lines.line(["reduced", "operators", "hfac"]) == 12
+    assert lines.line(["nowhere"]) is None
+
+
+# --- overrides and the reduced table ------------------------------------------------
+
+
+def test_overrides_are_toml_values_checked_like_the_file(tmp_path):
+    path = _write(tmp_path, SMALL)
+    scene = load_scene(path, overrides=["cloud.n=[20,24]", "operators.gradient=mls"])
+    assert scene.cloud.n == (20, 24) and scene.operators.gradient == "mls"
+    assert load_scene(path, reduced=True).cloud.n == (10,)
+    assert load_scene(path, reduced=True, overrides=["cloud.n=9"]).cloud.n == (9,)
+    with pytest.raises(SceneError) as info:
+        load_scene(path, overrides=["cloud.n=[1]"])
+    assert info.value.key == "cloud.n" and info.value.source == "--set cloud.n=[1]"
+    assert "≥ 3" in str(info.value) and info.value.line is None
+    with pytest.raises(SceneError, match="unknown key 'm'"):
+        load_scene(path, overrides=["cloud.m=3"])
+    with pytest.raises(SceneError, match="KEY=VALUE"):
+        parse_override("cloud.n")
+    assert parse_override('domain.shape="disc"') == (("domain", "shape"), "disc")
+
+
+def test_the_reduced_table_is_checked_even_when_not_used(tmp_path):
+    text = SMALL.replace("cloud.n = [10]", "cloud.n = [1]")
+    error = _error(tmp_path, text)
+    assert error.key == "cloud.n" and error.line == _line_of(text, "cloud.n = [1]")
+    error = _error(tmp_path, SMALL.replace("[reduced]\ncloud.n = [10]\n", ""), reduced=True)
+    assert error.key == "reduced" and "[reduced]" in str(error)
+
+
+def test_a_bad_scene_writes_nothing_and_exits_2(tmp_path, capsys, monkeypatch):
+    (tmp_path / "in").mkdir()
+    path = _write(tmp_path / "in", SMALL.replace("n = [12, 16]", "n = 2"))
+    out = tmp_path / "out"
+    monkeypatch.setattr(studies, "correction_run", _fail)
+    assert cli.main(["run", str(path), "--out", str(out)]) == 2
+    assert "cloud.n" in capsys.readouterr().err and not out.exists()
+
+
+def _fail(*args, **kwargs):
+    raise AssertionError("work started")
+
+
+# --- the plan and the runner --------------------------------------------------------
+
+
+def test_an_sph_adaptation_builds_no_operator_at_all(tmp_path, monkeypatch, capsys):
+    text = """\
+        task = "adaptation"
+        [cloud]
+        n = [12, 16]
+        [operators]
+        gradient = "sph"
+        [adaptation]
+        tol = 1.0
+        [outputs]
+        json = "adapt.json"
+        """
+    path = _write(tmp_path, text)
+    assert cli.main(["run", str(path), "--dry-run", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    never = printed.split("never builds:")[1]
+    assert "sparse matrices" in never and "B_i" in never and "boundary quadrature" in never
+    plan = plan_scene(load_scene(path, out_dir=tmp_path))
+    assert plan.builds() == {"neighbours", "volumes", "defect"}
+    assert plan.run_stages() == set()  # inside the core's moving state, no Operators
+    assert not (tmp_path / "adapt.json").exists()  # the dry run wrote nothing
+    # the run never assembles a matrix, never builds B_i, never makes an Operators
+    for name in ("gradient_coefficients", "node_matrices", "defect", "shepard_volumes"):
+        monkeypatch.setattr(_core, name, _fail)
+    monkeypatch.setattr(Operators, "__init__", _fail)
+    result = run(plan, progress=False, echo=lambda text: None)
+    assert all(r["reason"] == "tolerance" and r["computed"] == [] for r in result["runs"])
+    assert json.loads((tmp_path / "adapt.json").read_text())["runs"][0]["n"] == 12
+
+
+def test_b_i_only_for_r1_and_the_boundary_term_only_where_integrated(tmp_path, monkeypatch):
+    path = _write(tmp_path, SMALL)
+    r0 = plan_scene(load_scene(path, overrides=['operators.gradient="r0"'], out_dir=tmp_path))
+    assert "node_matrices" not in r0.builds() and "boundary" not in r0.builds()
+    assert "assembly" in r0.builds()  # the dual of the corrected gradient is a matrix one
+    monkeypatch.setattr(_core, "node_matrices", _fail)
+    result = run(r0, progress=False, echo=lambda text: None)
+    assert all("node_matrices" not in r["computed"] for r in result["runs"])
+    assert all(r["defect_norm"] < 1e-10 for r in result["runs"])
+    stokes = plan_scene(load_scene(path, overrides=['correction.constrain="all"']))
+    assert "boundary" in stokes.builds() and "node_matrices" in stokes.builds()
+    uncorrected = plan_scene(
+        scene_from_dict(
+            {"task": "diffusion", "cloud": {"n": [12]}, "operators": {"gradient": "mls"}}
+        )
+    )
+    assert (
+        "boundary" not in uncorrected.builds() and "correction_system" not in uncorrected.builds()
+    )
+    assert "MLS moment matrices" in uncorrected.describe()
+
+
+def test_the_runner_refuses_runs_that_computed_more_than_planned(tmp_path):
+    plan = plan_scene(load_scene(_write(tmp_path, SMALL)))
+    plan.check([{"n": 12, "computed": sorted(plan.run_stages())}])
+    with pytest.raises(RuntimeError, match="computed assembly"):
+        plan_scene(load_scene(_write(tmp_path, SMALL.replace("correction", "adaptation")))).check(
+            [{"n": 12, "computed": ["assembly"]}]
+        )
+
+
+def test_shortcuts_build_the_scene_of_the_same_file(tmp_path):
+    args = cli._parser().parse_args(
+        ["diffusion", "--n", "12,16", "--method", "corrected,adapted", "--tol", "2", "--json", "x"]
+    )
+    shortcut = scene_from_dict(cli._SHORTCUTS["diffusion"](args))
+    text = """\
+        task = "diffusion"
+        [cloud]
+        generator = "halton"
+        n = [12, 16]
+        [operators]
+        gradient = "r1"
+        kernel = "wendland_c2"
+        hfac = 1.3
+        volumes = "shepard"
+        [diffusion]
+        methods = ["corrected", "adapted"]
+        solver = "auto"
+        [adaptation]
+        tol = 2.0
+        [outputs]
+        table = true
+        json = "x"
+        """
+    from_file = load_scene(_write(tmp_path, text))
+    assert shortcut.as_dict() == from_file.as_dict()
+    assert plan_scene(shortcut).arguments == plan_scene(from_file).arguments
+    args = cli._parser().parse_args(["advect", "--n", "12,16", "--gamma", "0,0.1", "--scaled", ""])
+    scene = scene_from_dict(cli._SHORTCUTS["advect"](args))
+    assert scene.task == "advection" and scene.advection.scaled == ()
+
+
+def test_vtk_output_needs_the_io_module_and_goes_through_it(tmp_path, monkeypatch):
+    text = SMALL.replace('json = "out.json"', 'vtk = "snap/cloud"')
+    monkeypatch.setattr(runner, "vtk_writer", lambda: None)
+    monkeypatch.setattr("compatcloud.scene.vtk_writer", lambda: None)
+    monkeypatch.setattr(studies, "correction_run", _fail)
+    error = _error(tmp_path, text)
+    assert error.key == "outputs.vtk" and "compatcloud.io.write_vtk_series" in str(error)
+    assert not (tmp_path / "snap").exists()
+    monkeypatch.undo()
+    calls = []
+    fake = types.ModuleType("compatcloud.io")
+    fake.write_vtk_series = lambda path, **data: calls.append((path, data))
+    monkeypatch.setitem(sys.modules, "compatcloud.io", fake)
+    monkeypatch.setattr(cc, "io", fake, raising=False)
+    scene = load_scene(_write(tmp_path, text), reduced=True, out_dir=tmp_path)
+    run(plan_scene(scene), progress=False, echo=lambda text: None)
+    ((path, data),) = calls
+    assert path == tmp_path / "snap" / "cloud" and path.parent.is_dir()
+    (cloud,) = data["clouds"]
+    fields = data["fields"][0]
+    assert fields["defect_before"].shape == (cloud.n_nodes, 2)
+    interior = cloud.interior
+    assert np.abs(fields["defect_after"][interior]).max() < 1e-10
+    assert np.all(fields["boundary"] == cloud.boundary)
+
+
+# --- points files -------------------------------------------------------------------
+
+
+def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
+    cloud = cc.unit_square(n=14)
+    np.savez(
+        tmp_path / "pts.npz",
+        points=cloud.points,
+        boundary=cloud.boundary,
+        surface=cloud.surface,
+        facets=cloud.facets,
+        dx=cloud.dx,
+    )
+    table = np.column_stack([cloud.points, cloud.boundary, cloud.surface])
+    np.save(tmp_path / "pts.npy", table)
+    np.savetxt(tmp_path / "pts.csv", table, delimiter=",", header="x,y,boundary,gx,gy")
+    for name in ("pts.npz", "pts.npy", "pts.csv"):
+        arrays = read_points(tmp_path / name)
+        np.testing.assert_array_equal(arrays["points"], cloud.points)
+        np.testing.assert_array_equal(arrays["surface"], cloud.surface)
+        assert arrays["boundary"].dtype == bool
+    text = 'task = "correction"\n[cloud]\nfile = "pts.npz"\n[outputs]\ntable = false\n'
+    scene = load_scene(_write(tmp_path, text))
+    assert scene.ns == (14,) and scene.interior == "file"
+    from_file = run(plan_scene(scene), progress=False)["runs"][0]
+    generated = studies.correction_run(14)
+    assert from_file["defect_before"] == pytest.approx(generated["defect_before"], rel=1e-12)
+    assert from_file["N"] == cloud.n_nodes
+    error = _error(tmp_path, text.replace('file = "pts.npz"', 'file = "pts.npz"\nn = [3]'))
+    assert error.key == "cloud.n" and error.line == 4
+    error = _error(tmp_path, text.replace("pts.npz", "nothing.npz"))
+    assert error.key == "cloud.file" and error.line == 3 and "no such points file" in str(error)
+    moved = text.replace("correction", "adaptation").replace("pts.npz", "pts.npy")
+    assert "facets" in str(_error(tmp_path, moved))
+    assert "cannot read" in str(_error(tmp_path, text.replace("pts.npz", "scene.toml")))
