@@ -7,6 +7,7 @@ import json
 import sys
 import textwrap
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +17,10 @@ from compatcloud import _core, cli, runner
 from compatcloud import study as studies
 from compatcloud.errors import SceneError
 from compatcloud.operators import Operators
-from compatcloud.runner import plan_scene, run
+from compatcloud.runner import plan_scene, run_plan
 from compatcloud.scene import KeyLines, load_scene, parse_override, read_points, scene_from_dict
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 SMALL = """\
 task = "correction"
@@ -232,7 +235,7 @@ def test_an_sph_adaptation_builds_no_operator_at_all(tmp_path, monkeypatch, caps
     for name in ("gradient_coefficients", "node_matrices", "defect", "shepard_volumes"):
         monkeypatch.setattr(_core, name, _fail)
     monkeypatch.setattr(Operators, "__init__", _fail)
-    result = run(plan, progress=False, echo=lambda text: None)
+    result = run_plan(plan, progress=False, echo=lambda text: None)
     assert all(r["reason"] == "tolerance" and r["computed"] == [] for r in result["runs"])
     assert json.loads((tmp_path / "adapt.json").read_text())["runs"][0]["n"] == 12
 
@@ -243,7 +246,7 @@ def test_b_i_only_for_r1_and_the_boundary_term_only_where_integrated(tmp_path, m
     assert "node_matrices" not in r0.builds() and "boundary" not in r0.builds()
     assert "assembly" in r0.builds()  # the dual of the corrected gradient is a matrix one
     monkeypatch.setattr(_core, "node_matrices", _fail)
-    result = run(r0, progress=False, echo=lambda text: None)
+    result = run_plan(r0, progress=False, echo=lambda text: None)
     assert all("node_matrices" not in r["computed"] for r in result["runs"])
     assert all(r["defect_norm"] < 1e-10 for r in result["runs"])
     stokes = plan_scene(load_scene(path, overrides=['correction.constrain="all"']))
@@ -315,7 +318,7 @@ def test_vtk_output_needs_the_io_module_and_goes_through_it(tmp_path, monkeypatc
     monkeypatch.setitem(sys.modules, "compatcloud.io", fake)
     monkeypatch.setattr(cc, "io", fake, raising=False)
     scene = load_scene(_write(tmp_path, text), reduced=True, out_dir=tmp_path)
-    run(plan_scene(scene), progress=False, echo=lambda text: None)
+    run_plan(plan_scene(scene), progress=False, echo=lambda text: None)
     ((path, data),) = calls
     assert path == tmp_path / "snap" / "cloud" and path.parent.is_dir()
     (cloud,) = data["clouds"]
@@ -350,7 +353,7 @@ def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     text = 'task = "correction"\n[cloud]\nfile = "pts.npz"\n[outputs]\ntable = false\n'
     scene = load_scene(_write(tmp_path, text))
     assert scene.ns == (14,) and scene.interior == "file"
-    from_file = run(plan_scene(scene), progress=False)["runs"][0]
+    from_file = run_plan(plan_scene(scene), progress=False)["runs"][0]
     generated = studies.correction_run(14)
     assert from_file["defect_before"] == pytest.approx(generated["defect_before"], rel=1e-12)
     assert from_file["N"] == cloud.n_nodes
@@ -361,3 +364,29 @@ def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     moved = text.replace("correction", "adaptation").replace("pts.npz", "pts.npy")
     assert "facets" in str(_error(tmp_path, moved))
     assert "cannot read" in str(_error(tmp_path, text.replace("pts.npz", "scene.toml")))
+
+
+def test_an_advection_writes_one_vtk_series_per_kept_run(tmp_path, monkeypatch):
+    calls = []
+    fake = types.ModuleType("compatcloud.io")
+    fake.write_vtk_series = lambda path, **data: calls.append((path, data))
+    monkeypatch.setitem(sys.modules, "compatcloud.io", fake)
+    monkeypatch.setattr(cc, "io", fake, raising=False)
+    overrides = ["cloud.n=[12]", "advection.gammas=[0, 0.1]", "advection.scaled=[]"]
+    overrides += ["advection.t_end=0.1", 'outputs.vtk="tg"', "outputs.table=false"]
+    overrides += ["outputs.plot=false", "outputs.cloud_plot=false", "outputs.json=false"]
+    scene = load_scene(
+        EXAMPLES / "taylor_green.toml", overrides=overrides, reduced=True, out_dir=tmp_path
+    )
+    plan = plan_scene(scene)
+    assert [stage.name for stage in plan.outputs] == ["vtk"]
+    run_plan(plan, progress=False)
+    assert sorted(p.name for p, _ in calls) == ["tg_gamma0", "tg_gamma0.1"]
+    assert list(tmp_path.iterdir()) == []  # nothing else written (the writer is a fake)
+    for _, data in calls:
+        times = data["times"]
+        assert times[0] == 0.0 and times[-1] == pytest.approx(0.1) and times == sorted(times)
+        assert len(data["clouds"]) == len(times) == len(data["fields"])
+        first, last = data["clouds"][0], data["clouds"][-1]
+        assert np.array_equal(first.points[first.boundary], last.points[last.boundary])
+        assert not np.array_equal(first.points, last.points)  # the interior moved

@@ -42,11 +42,19 @@ from .diffusion import (
     solve_spd,
     talk_case,
 )
-from .errors import CompatCloudError, ConvergenceError, DegenerateNodesError, InputError
+from .errors import (
+    CompatCloudError,
+    ConvergenceError,
+    DegenerateNodesError,
+    InputError,
+    SceneError,
+)
 from .kernels import KERNELS, kernel
 from .neighbours import Neighbours, neighbours
 from .norms import interior_rms
 from .operators import GRADIENTS, VOLUMES, Operators, defect, operators, uniform_volumes
+from .runner import Plan, plan_scene, run_plan
+from .scene import Scene, load_scene
 
 __version__ = "0.1.0"
 
@@ -70,6 +78,9 @@ __all__ = [
     "ManufacturedCase",
     "Neighbours",
     "Operators",
+    "Plan",
+    "Scene",
+    "SceneError",
     "ball",
     "box",
     "defect",
@@ -80,10 +91,13 @@ __all__ = [
     "interior_rms",
     "kernel",
     "l_shape",
+    "load_scene",
     "neighbours",
     "operators",
+    "plan_scene",
     "polygon",
     "rectangle",
+    "run_plan",
     "solve_diffusion",
     "solve_spd",
     "talk_case",

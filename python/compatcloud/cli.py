@@ -13,7 +13,7 @@ from .diffusion import SOLVERS
 from .errors import CompatCloudError
 from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
-from .runner import plan_scene, run
+from .runner import plan_scene, run_plan
 from .scene import load_scene, scene_from_dict
 from .study import (
     DEFAULT_ADVECT_NS,
@@ -262,7 +262,7 @@ def _run_scene(scene, args: argparse.Namespace) -> int:
     if args.dry_run:
         print(plan.describe())
         return 0
-    run(plan, progress=False if args.quiet else None)
+    run_plan(plan, progress=False if args.quiet else None)
     return 0
 
 

@@ -9,7 +9,7 @@ matrix is applied (a solve, the dual of a corrected gradient), and the boundary
 quadrature term Γ of the dual only where something integrates over the boundary (a
 Stokes-formula correction, ∇*1 drawn or written on the boundary nodes).
 
-:func:`run` calls the plan's study, checks that every run computed only the lazy
+:func:`run_plan` calls the plan's study, checks that every run computed only the lazy
 operator stages the plan lists (``Operators.timings``; anything else is a bug and
 raises), then executes the output stages in order. ``compatcloud run --dry-run`` prints
 :meth:`Plan.describe` and computes nothing.
@@ -29,7 +29,7 @@ from .errors import InputError
 from .operators import Operators
 from .scene import PLOTS, Scene, vtk_writer
 
-__all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run"]
+__all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run_plan"]
 
 BLOCKS = {
     "neighbours": "neighbour lists within 2h",
@@ -67,8 +67,8 @@ class Stage:
 
 @dataclass(frozen=True)
 class Plan:
-    """What :func:`run` does for a scene: ``call(**arguments)`` is the study (one run per
-    job, each following the ``work`` stages), then the ``outputs`` stages in order."""
+    """What :func:`run_plan` does for a scene: ``call(**arguments)`` is the study (one run
+    per job, each following the ``work`` stages), then the ``outputs`` stages in order."""
 
     scene: Scene
     call: Callable = field(repr=False)
@@ -133,7 +133,9 @@ class Plan:
 
     def _gradients(self) -> set[str]:
         scene = self.scene
-        return {scene.advection.residual if scene.task == "advection" else scene.operators.gradient}
+        if scene.task == "advection":
+            return {_advection_residual(scene)}
+        return {scene.operators.gradient}
 
 
 # --- planning ---------------------------------------------------------------------------
@@ -277,8 +279,7 @@ def _plan_advection(scene: Scene):
     )
     if scene.outputs.vtk is not None:
         arguments["snapshots"] = True
-    residual = "adami" if a.shift == "transport" else ("sph" if a.shift == "fickian" else None)
-    residual = residual or a.residual
+    residual = _advection_residual(scene)
     gammas = f"γ = {', '.join(f'{g:g}' for g in a.gammas)}"
     if a.scaled:
         gammas += " and γ = " + ", ".join(f"{c:g}·√h" for c in a.scaled)
@@ -302,6 +303,12 @@ def _plan_advection(scene: Scene):
     return studies.advect_study, arguments, jobs, work
 
 
+def _advection_residual(scene: Scene) -> str:
+    """The gradient whose dual the advection's shift uses (the shift may impose it)."""
+    a = scene.advection
+    return {"transport": "adami", "fickian": "sph"}.get(a.shift, a.residual)
+
+
 def _adapt_arguments(scene: Scene, all_keys: bool = False) -> dict:
     """The adaptation options given in the scene (all of them for an adaptation)."""
     a = scene.adaptation
@@ -323,13 +330,15 @@ _PLANNERS = {
 
 
 def _output_stages(scene: Scene) -> list[Stage]:
+    gradient = _advection_residual(scene) if scene.task == "advection" else scene.operators.gradient
+    from_positions = ("defect", *_renormalised(gradient), "boundary")
     stages = []
     if scene.outputs.table:
         stages.append(Stage("table", "print the runs as a table"))
     if scene.outputs.json is not None:
         stages.append(Stage("json", f"write {scene.output_path('json')}"))
     if scene.outputs.plot is not None:
-        builds = ("defect", "boundary") if scene.task == "adaptation" else ()
+        builds = from_positions if scene.task == "adaptation" else ()
         what = PLOTS[scene.task] + (" (∇*1 from positions)" if builds else "")
         stages.append(Stage("plot", f"{what} -> {scene.output_path('plot')}", builds))
     if scene.outputs.cloud_plot is not None:
@@ -338,12 +347,13 @@ def _output_stages(scene: Scene) -> list[Stage]:
                 "cloud_plot",
                 f"final clouds of the extreme runs by |∇*_i 1| (from positions) -> "
                 f"{scene.output_path('cloud_plot')}",
-                ("defect", "boundary"),
+                from_positions,
             )
         )
     if scene.outputs.vtk is not None:
-        builds = ("boundary",) if scene.task == "correction" else ("neighbours", "volumes")
-        builds += () if scene.task == "correction" else ("defect", "boundary")
+        builds = ("boundary",)
+        if scene.task != "correction":  # ∇*1 and V_i of the clouds written, matrix-free
+            builds = ("neighbours", "volumes", *from_positions)
         stages.append(
             Stage(
                 "vtk",
@@ -371,7 +381,7 @@ _KEPT = ("clouds", "fields", "snapshots")
 """Parts of a study that are arrays and clouds, for the plots and VTK, not the JSON."""
 
 
-def run(plan: Plan, *, progress: bool | None = None, echo=print) -> dict:
+def run_plan(plan: Plan, *, progress: bool | None = None, echo=print) -> dict:
     """Runs ``plan``: the study, the check of what the runs computed, then the outputs.
 
     Returns the study as plain data (what the JSON holds): the study's own keys plus
@@ -426,7 +436,7 @@ def _write_cloud_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
     from .plots import advect_clouds_plot
 
     path = str(_prepared(scene.output_path("cloud_plot")))
-    advect_clouds_plot(kept["clouds"], path, residual=scene.advection.residual)
+    advect_clouds_plot(kept["clouds"], path, residual=_advection_residual(scene))
 
 
 def _defect_fields(cloud, gradient: str, scene: Scene, volumes: str = "shepard") -> dict:
@@ -461,12 +471,12 @@ def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> None:
         data.update(_fields(f["cloud"], f["volumes"], f["defect_after"], "_after"))
         writer(prefix, clouds=[f["cloud"]], times=[0.0], fields=[data])
     else:
-        residual = scene.advection.residual
+        residual = _advection_residual(scene)
         for label, snaps in kept["snapshots"].items():
             cloud = kept["clouds"][label]
             series = [cloud.with_points(points) for points in snaps["points"]]
             fields = [_defect_fields(c, residual, scene) for c in series]
-            target = prefix.with_name(f"{prefix.name}_{label}")
+            target = prefix.with_name(f"{prefix.name}_{label.replace('=', '')}")
             writer(target, clouds=series, times=[float(t) for t in snaps["times"]], fields=fields)
 
 

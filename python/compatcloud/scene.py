@@ -147,8 +147,9 @@ _DEFAULT_NS = {
 @dataclass(frozen=True)
 class Rule:
     """The type and range of one key. ``kind``: int, float, bool, str, ints, floats, strs,
-    point, points (``ints`` also takes one int); ``low``/``high``: bounds (strict when
-    ``strict``); ``choices``: the allowed names; ``lower``: compared in lower case."""
+    point, points, output (a path or false; ``ints`` also takes one int); ``low``/``high``:
+    bounds (strict when ``strict``); ``choices``: the allowed names; ``lower``: compared in
+    lower case; ``nonempty``: a list needs an item."""
 
     kind: str
     doc: str
@@ -295,10 +296,10 @@ class OutputSpec:
     """``[outputs]``: what the run writes (paths relative to the output directory)."""
 
     table: bool = setting(True, "bool", "print the table")
-    json: str | None = setting(None, "str", "the study as JSON")
-    plot: str | None = setting(None, "str", "the task's figure (PNG)")
-    cloud_plot: str | None = setting(None, "str", "advection: final clouds by |∇*_i 1|")
-    vtk: str | None = setting(None, "str", "clouds and fields as a VTK series (prefix)")
+    json: str | None = setting(None, "output", "the study as JSON")
+    plot: str | None = setting(None, "output", "the task's figure (PNG)")
+    cloud_plot: str | None = setting(None, "output", "advection: final clouds by |∇*_i 1|")
+    vtk: str | None = setting(None, "output", "clouds and fields as a VTK series (prefix)")
 
 
 SECTIONS = {
@@ -576,6 +577,8 @@ def _coerce(value, rule: Rule):
         return float(_number(value, rule))
     if kind == "str":
         return _name(value, rule)
+    if kind == "output":  # a path, or false for none (to turn an output off with --set)
+        return None if value is False else _name(value, rule)
     if kind == "ints":
         return tuple(_integer(v, rule) for v in _items(value, rule, scalar_ok=True))
     if kind == "floats":
@@ -869,8 +872,6 @@ def _check_task(scene: Scene, where: _Locator) -> None:
                 f"{velocity} is tangent to the walls of {', '.join(shapes)} only, not of a "
                 f"{scene.domain.shape}",
             )
-    if scene.task == "tradeoff" and not scene.tradeoff.tolerances:
-        raise where.error(("tradeoff", "tolerances"), "must not be empty")  # pragma: no cover
 
 
 def _check_outputs(scene: Scene, where: _Locator) -> None:
