@@ -146,8 +146,13 @@ def _renormalised(gradient: str) -> tuple[str, ...]:
     return ("node_matrices",) if gradient in ("r1", "mls") else ()
 
 
+def _renormalisation_text(gradient: str) -> str:
+    """ ", B_i" or ", MLS moment matrices" where the family needs them, else ""."""
+    return {"r1": ", B_i", "mls": ", MLS moment matrices"}.get(gradient, "")
+
+
 def _operator_stage(gradient: str, volumes: str, runs: str = "every run") -> Stage:
-    extra = {"r1": ", B_i", "mls": ", MLS moment matrices"}.get(gradient, "")
+    extra = _renormalisation_text(gradient)
     return Stage(
         "operators",
         f"{gradient} gradient: neighbours within 2h, {volumes} volumes{extra}, ∇*1 "
@@ -171,7 +176,7 @@ def _cloud_stage(scene: Scene) -> Stage:
 def _adaptation_stage(scene: Scene, gradient: str, runs: str = "every run") -> Stage:
     a = scene.adaptation
     target = "tol" if scene.task == "tradeoff" else f"{a.tol:g}"
-    inside = ", B_i" if gradient == "r1" else (", MLS moments" if gradient == "mls" else "")
+    inside = _renormalisation_text(gradient)
     return Stage(
         "adaptation",
         f"{a.method}: move interior nodes until ‖∇^{gradient}*1‖ ≤ {target} (≤ {a.max_iter} "
@@ -283,7 +288,7 @@ def _plan_advection(scene: Scene):
     gammas = f"γ = {', '.join(f'{g:g}' for g in a.gammas)}"
     if a.scaled:
         gammas += " and γ = " + ", ".join(f"{c:g}·√h" for c in a.scaled)
-    inside = ", B_i" if residual == "r1" else ""
+    inside = _renormalisation_text(residual)
     work = [
         _cloud_stage(scene),
         Stage(

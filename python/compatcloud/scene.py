@@ -330,7 +330,7 @@ class CloudRecipe:
     the points come from (then n, interior and seed are ignored).
     """
 
-    domain: DomainSpec
+    domain: DomainSpec | None
     jitter: float = 0.25
     margin: float = 0.5
     file: str | None = None
@@ -351,9 +351,9 @@ class CloudRecipe:
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene: the tables as dataclasses, the keys that were given, where the
-    scene came from (``source``, ``base_dir`` for ``cloud.file``) and where its outputs go
-    (``out_dir``)."""
+    """A validated scene: the tables as dataclasses, the dotted keys that were given
+    (``given``), where the scene came from (``source``; ``cloud.file`` is resolved against
+    its folder) and where its outputs go (``out_dir``)."""
 
     task: str
     name: str
@@ -389,7 +389,9 @@ class Scene:
     def recipe(self) -> CloudRecipe:
         """The :class:`CloudRecipe` of the scene's clouds."""
         c = self.cloud
-        return CloudRecipe(self.domain, c.jitter, c.margin, c.file)
+        if c.file is not None:
+            return CloudRecipe(None, file=c.file)
+        return CloudRecipe(self.domain, c.jitter, c.margin)
 
     def output_path(self, key: str) -> Path | None:
         """The path of ``outputs.<key>`` (relative paths are under ``out_dir``)."""
@@ -404,6 +406,7 @@ class Scene:
         return names + ["outputs"]
 
     def used_tables(self) -> set[str]:
+        """The task tables the scene reads (``adaptation`` when a method is adapted)."""
         used = {self.task}
         if self.task in ("diffusion", "tradeoff"):
             methods = getattr(self, self.task).methods
@@ -853,8 +856,8 @@ def _check_cloud(scene: Scene, where: _Locator) -> Scene:
             ("cloud", "file"),
             f"moving nodes needs the boundary facets: {cloud.file} has no 'facets' array",
         )
-    n = max(3, round(1.0 / points.dx))
-    shape = "unit_cube" if points.dim == 3 else "unit_square"
+    n = max(3, round(1.0 / points.dx))  # the run's label: nodes per unit length
+    shape = "unit_cube" if points.dim == 3 else "unit_square"  # stands for the dimension
     return dataclasses.replace(
         scene,
         cloud=dataclasses.replace(cloud, n=(n,)),
