@@ -18,7 +18,10 @@ A whole diffusion study in a few lines (SPEC.md fixes the notation)::
 
 from __future__ import annotations
 
+from importlib import metadata as _metadata
+
 from .adapt import ADAPT_METHODS, AdaptResult, adapt
+from .advect import AdvectResult, ScaledGamma, advect, rigid_rotation, taylor_green
 from .cloud import Cloud
 from .clouds import (
     INTERIOR_KINDS,
@@ -43,16 +46,31 @@ from .diffusion import (
     talk_case,
 )
 from .errors import CompatCloudError, ConvergenceError, DegenerateNodesError, InputError
+from .io import load_cloud, save_cloud, write_advect_vtk, write_vtk, write_vtk_series
 from .kernels import KERNELS, kernel
 from .neighbours import Neighbours, neighbours
 from .norms import interior_rms
 from .operators import GRADIENTS, VOLUMES, Operators, defect, operators, uniform_volumes
 
-__version__ = "0.1.0"
+try:
+    # the installed distribution's metadata, whose version maturin takes from Cargo.toml
+    __version__ = _metadata.version("compatcloud")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "ADAPT_METHODS",
     "AdaptResult",
+    "AdvectResult",
+    "ScaledGamma",
+    "advect",
+    "load_cloud",
+    "rigid_rotation",
+    "save_cloud",
+    "taylor_green",
+    "write_advect_vtk",
+    "write_vtk",
+    "write_vtk_series",
     "CorrectionReport",
     "adapt",
     "correct",

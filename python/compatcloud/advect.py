@@ -91,7 +91,9 @@ class AdvectResult(NamedTuple):
 
     ``times``, ``defect_norms`` (‖∇*1‖ of the residual), ``c_norms`` (‖c‖): sampled
     histories (interior volume-weighted RMS); ``snapshots``: positions at the sample
-    times when asked for; ``dt``: the step; ``gamma``: the γ used.
+    times when asked for; ``dt``: the step; ``gamma``: the γ used; ``shift``,
+    ``residual`` (the gradient whose dual ∇*1 was measured), ``kernel`` and ``hfac``: the
+    run's settings, so that its snapshots can be measured again (``cc.io``).
     """
 
     cloud: Cloud
@@ -103,6 +105,10 @@ class AdvectResult(NamedTuple):
     dt: float
     gamma: float
     seconds: float
+    shift: str = "ale"
+    residual: str = "sph"
+    kernel: str = DEFAULT_KERNEL
+    hfac: float = DEFAULT_HFAC
 
 
 def _velocity_of(velocity, points, t, n, d) -> np.ndarray:
@@ -283,4 +289,8 @@ def advect(
         dt=step,
         gamma=g_value,
         seconds=time.perf_counter() - start,
+        shift=shift,
+        residual=residual,
+        kernel=kernel,
+        hfac=float(hfac),
     )

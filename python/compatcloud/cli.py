@@ -163,6 +163,12 @@ def _parser() -> argparse.ArgumentParser:
         help="the final clouds of the extreme runs coloured by |∇*_i 1|",
     )
     adv.add_argument("--quiet", action="store_true", help="no progress bar")
+    adv.add_argument(
+        "--vtk",
+        metavar="DIR",
+        help="write each run's snapshots as a VTK time series DIR/advect_n*_gamma*.pvd "
+        "(ParaView opens it as an animation)",
+    )
     return parser
 
 
@@ -179,6 +185,7 @@ def _advect(args: argparse.Namespace) -> int:
         interior=args.cloud,
         seed=args.seed,
         diffusion=args.diffusion,
+        vtk=args.vtk,
     )
     print(format_advect(study))
     kept = study.pop("clouds")

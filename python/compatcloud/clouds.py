@@ -203,16 +203,18 @@ def from_arrays(
     dx: float | None = None,
     measure: float | None = None,
     name: str = "user",
+    facets=None,
 ) -> Cloud:
     """A cloud from the user's own arrays: points (N, d), boundary (N,) bool, Γ (N, d).
 
     ``dx`` defaults to the median over the nodes of the distance to the nearest other
-    node; ``measure`` defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`).
+    node; ``measure`` defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`);
+    ``facets`` (F, d) int, the boundary facets, are needed only to move nodes.
     """
     if dx is None:
         dx = _median_spacing(points)
     measure = float("nan") if measure is None else measure
-    return Cloud(points, boundary, surface, dx, measure, name)
+    return Cloud(points, boundary, surface, dx, measure, name, facets)
 
 
 def _generate(

@@ -363,18 +363,29 @@ def advect_run(
     seed: int | None = None,
     diffusion: bool = False,
     solver: str = "auto",
+    vtk: str | None = None,
     **options,
 ) -> dict:
     """One Taylor–Green advection to ``t_end`` on the unit square; the run record.
 
     ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
     :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
-    solved with R1 on the advected cloud and its error recorded.
+    solved with R1 on the advected cloud and its error recorded. With ``vtk`` (a
+    directory), the run's snapshots are written there as a VTK time series
+    ``advect_n{n}_gamma{γ}.pvd`` (``gamma{C}sqrth`` for γ = C√h), recorded as ``"vtk"``.
     """
     from .advect import advect, taylor_green
 
     cloud = clouds.unit_square(n, interior=interior, seed=seed)
-    result = advect(cloud, taylor_green, t_end, gamma=gamma, progress=False, **options)
+    result = advect(
+        cloud,
+        taylor_green,
+        t_end,
+        gamma=gamma,
+        progress=False,
+        snapshots=vtk is not None,
+        **options,
+    )
     record = {
         "cloud": result.cloud,
         "n": int(n),
@@ -389,6 +400,11 @@ def advect_run(
         "dt": result.dt,
         "seconds": result.seconds,
     }
+    if vtk is not None:
+        from .io import write_advect_vtk
+
+        label = f"{gamma[0]:g}sqrth" if isinstance(gamma, tuple) else f"{float(gamma):g}"
+        record["vtk"] = str(write_advect_vtk(vtk, result, name=f"advect_n{n}_gamma{label}"))
     if diffusion:
         case = talk_case()
         ops = Operators(result.cloud, "r1")
