@@ -18,11 +18,12 @@ plus any extra field passed in ``fields`` (e.g. ``{"solution": u, "error": u - e
 2D vectors are written with a zero third component so that ParaView treats them as
 vectors (Glyph, Stream Tracer); 2D points likewise get z = 0.
 
-A time series (:func:`write_vtk_series`, :func:`write_advect_vtk`) is one ``.vtu`` per
-snapshot and a ParaView data collection ``NAME.pvd`` beside them (VTK's ``Collection``
-XML, read by ParaView since version 3 and by VisIt): each ``<DataSet timestep="t"
-file="NAME_0000.vtu"/>`` names one snapshot, with its path relative to the ``.pvd``.
-Opening the ``.pvd`` in ParaView loads the run as an animation over t.
+A time series (:func:`write_vtk_series`, :func:`write_advect_vtk`) is a ParaView data
+collection ``DIR/NAME.pvd`` (VTK's ``Collection`` XML, which ParaView and VisIt read)
+and one ``.vtu`` per snapshot in ``DIR/NAME/`` (the layout ParaView's own ``.pvd``
+writer uses): each ``<DataSet timestep="t" file="NAME/NAME_0000.vtu"/>`` names one
+snapshot, its path relative to the ``.pvd``. Opening the ``.pvd`` in ParaView loads the
+run as an animation over t.
 
 Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
 
@@ -47,6 +48,7 @@ the ``.csv``, ``.npy`` and ``.npz`` formats (a template for your own files).
 from __future__ import annotations
 
 import csv
+import warnings
 import xml.etree.ElementTree as ElementTree
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -130,13 +132,13 @@ def write_vtk_series(
     name: str = "cloud",
     **options,
 ) -> Path:
-    """Writes one ``.vtu`` per snapshot and the ParaView collection ``NAME.pvd`` listing
-    them with their times, all in ``directory``; returns the path of the ``.pvd``.
+    """Writes the ParaView collection ``directory/NAME.pvd`` and one ``.vtu`` per
+    snapshot in ``directory/NAME/``; returns the path of the ``.pvd``.
 
     ``snapshots``: the clouds; ``times``: one strictly increasing time per snapshot;
     ``fields``: None or one mapping (or None) of extra fields per snapshot; ``options``
     go to :func:`write_vtk` (``gradient``, ``kernel``, ``hfac``, ``volumes``,
-    ``compatibility``). Files are ``NAME_0000.vtu``, ``NAME_0001.vtu``, …
+    ``compatibility``). Files are ``NAME/NAME_0000.vtu``, ``NAME/NAME_0001.vtu``, …
     """
     times = _series_times(times, len(snapshots))
     if fields is None:
@@ -179,16 +181,17 @@ def write_advect_vtk(directory, result, *, name: str = "advect") -> Path:
 
 
 def _write_series(directory, name: str, times: np.ndarray, write_snapshot) -> Path:
-    """``write_snapshot(index, file)`` for each time, then the collection NAME.pvd."""
+    """``write_snapshot(index, file)`` for each time into DIRECTORY/NAME/NAME_0000.vtu, …,
+    then the collection DIRECTORY/NAME.pvd (the layout of ParaView's own .pvd writer)."""
     if not isinstance(name, str) or not name or Path(name).name != name:
         raise InputError(f"name must be a plain file name, got {name!r}", argument="name")
     directory = Path(directory)
     digits = max(4, len(str(len(times) - 1)))
     files = []
     for index in range(len(times)):
-        file = directory / f"{name}_{index:0{digits}d}.vtu"
-        write_snapshot(index, file)
-        files.append(file.name)
+        file = f"{name}/{name}_{index:0{digits}d}.vtu"
+        write_snapshot(index, directory / file)
+        files.append(file)
     return _write_collection(directory / f"{name}.pvd", files, times)
 
 
@@ -411,7 +414,9 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
             )
         names = [column.strip().lower() for column in header]
         try:
-            values = np.loadtxt(stream, delimiter=",", comments="#", ndmin=2, dtype=np.float64)
+            with warnings.catch_warnings():  # no rows: reported below
+                warnings.simplefilter("ignore", UserWarning)
+                values = np.loadtxt(stream, delimiter=",", comments="#", ndmin=2)
         except ValueError as error:
             raise InputError(
                 f"{path}: not a table of numbers under its header ({error}; rows are counted "
@@ -519,6 +524,10 @@ def _read_mesh(path: Path, dim: int | None) -> dict:
         ) from None
     except (OSError, ValueError, KeyError, IndexError, ElementTree.ParseError) as error:
         raise InputError(f"{path}: meshio cannot parse it ({error!r})", argument="path") from None
+    except SystemExit:  # meshio exits when no reader of the suffix's formats succeeds
+        raise InputError(
+            f"{path}: meshio cannot read it (see its message above)", argument="path"
+        ) from None
     missing = [key for key in ("boundary", "surface") if key not in mesh.point_data]
     if missing:
         raise InputError(

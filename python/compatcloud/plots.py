@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
+from .adapt import AdaptResult
+from .cloud import Cloud
 from .diffusion import fitted_order
 
 
@@ -123,27 +127,96 @@ def advect_plot(study: dict, path: str) -> None:
 
 def advect_clouds_plot(clouds: dict, path: str, residual: str = "sph") -> None:
     """The final clouds side by side, each node coloured by |∇*_i 1| (log scale)."""
+    defect_clouds_plot(clouds, path, gradient=residual)
+
+
+def defect_clouds_plot(
+    clouds: Mapping[str, Cloud], path: str, gradient: str = "r1", **options
+) -> None:
+    """Clouds side by side (one panel per entry, titled by its key), each node coloured
+    by |∇*_i 1| of ``gradient`` on one shared log colour scale; 3D clouds as 3D scatter.
+
+    ``options`` (kernel, hfac, volumes) go to :func:`compatcloud.defect`.
+    """
     from matplotlib.colors import LogNorm
 
     from .operators import defect
 
     plt = _pyplot()
+    three_d = any(c.dim == 3 for c in clouds.values())
     fig, axes = plt.subplots(
-        1, len(clouds), figsize=(5 * len(clouds), 4.6), constrained_layout=True, squeeze=False
+        1,
+        len(clouds),
+        figsize=(5 * len(clouds), 4.6),
+        constrained_layout=True,
+        squeeze=False,
+        subplot_kw={"projection": "3d"} if three_d else None,
     )
-    values = {k: np.linalg.norm(defect(c, residual), axis=1) for k, c in clouds.items()}
+    values = {k: np.linalg.norm(defect(c, gradient, **options), axis=1) for k, c in clouds.items()}
     low = max(min(v[c.interior].min() for v, c in zip(values.values(), clouds.values())), 1e-3)
-    high = max(v.max() for v in values.values())
+    high = max(max(v.max() for v in values.values()), 2 * low)
     for ax, (label, cloud) in zip(axes[0], clouds.items()):
         art = ax.scatter(
             *cloud.points.T,
             c=np.maximum(values[label], low),
-            s=3,
+            s=3 if cloud.dim == 2 else 2,
             cmap="viridis",
             norm=LogNorm(low, high),
         )
         ax.set_aspect("equal")
-        ax.set_title(f"{cloud.name}, {label}")
-    fig.colorbar(art, ax=axes[0].tolist(), label=f"|∇*_i 1| ({residual})")
+        ax.set_title(f"{cloud.name}, {label}", fontsize=9)
+    fig.colorbar(art, ax=axes[0].tolist(), label=f"|∇*_i 1| ({gradient})")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def adaptation_plot(
+    before: Cloud, result: AdaptResult, path: str, gradient: str = "r1", **options
+) -> None:
+    """The cloud before and after :func:`compatcloud.adapt`, side by side, coloured by
+    |∇*_i 1| of ``gradient`` (the one the adaptation drove to zero; same options)."""
+    defect_clouds_plot(
+        {
+            f"before: ‖∇*1‖ = {result.initial_norm:.3g}": before,
+            f"after {result.iterations} iterations: ‖∇*1‖ = {result.defect_norm:.3g}": (
+                result.cloud
+            ),
+        },
+        path,
+        gradient=gradient,
+        **options,
+    )
+
+
+def adapt_history_plot(
+    results: AdaptResult | Mapping[str, AdaptResult], path: str, tol: float | None = None
+) -> None:
+    """‖∇*1‖ and the step dt against the iteration of one adaptation or several (a
+    mapping label -> AdaptResult, e.g. one per method); rejected steps marked ×,
+    ``tol`` as a dashed line."""
+    if not isinstance(results, Mapping):
+        results = {"adapt": results}
+    plt = _pyplot()
+    fig, (ax_norm, ax_dt) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    for label, result in results.items():
+        steps = [h for h in result.history if h["dt"] > 0]  # not the duplicate separation
+        iterations = np.array([0] + [h["iteration"] for h in steps])
+        norms = np.array([result.initial_norm] + [h["defect_norm"] for h in steps])
+        rejected = np.array([False] + [not h["accepted"] for h in steps])
+        (line,) = ax_norm.semilogy(
+            iterations, norms, "-", label=f"{label} ({result.reason}, {result.seconds:.2g} s)"
+        )
+        ax_norm.semilogy(iterations[rejected], norms[rejected], "x", color=line.get_color())
+        ax_dt.semilogy(iterations[1:], [h["dt"] for h in steps], "-", color=line.get_color())
+    if tol is not None:
+        ax_norm.axhline(tol, color="k", ls="--", alpha=0.6, label=f"tol = {tol:g}")
+    ax_norm.set_ylabel("‖∇*1‖")
+    ax_dt.set_ylabel("step dt")
+    ax_norm.set_title("compatibility defect during the adaptation (× rejected)")
+    ax_dt.set_title("step")
+    for ax in (ax_norm, ax_dt):
+        ax.set_xlabel("iteration")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_norm.legend(fontsize=8)
     fig.savefig(path, dpi=120)
     plt.close(fig)
