@@ -1,0 +1,49 @@
+"""The distribution: one version everywhere, metadata that pip show and an index display."""
+
+from __future__ import annotations
+
+import re
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+import compatcloud as cc
+
+SOURCE_TREE = Path(__file__).resolve().parents[1]
+
+
+def test_version_is_the_installed_distributions():
+    assert cc.__version__ == metadata.version("compatcloud")
+    assert re.fullmatch(r"\d+\.\d+\.\d+", cc.__version__)
+
+
+def test_version_comes_from_the_cargo_workspace():
+    tomllib = pytest.importorskip("tomllib")  # Python ≥ 3.11
+    cargo = SOURCE_TREE / "Cargo.toml"
+    if not cargo.is_file():
+        pytest.skip("not run from a source checkout")
+    workspace = tomllib.loads(cargo.read_text(encoding="utf-8"))["workspace"]["package"]
+    assert workspace["version"] == cc.__version__
+    project = tomllib.loads((SOURCE_TREE / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
+
+
+def test_installed_metadata_is_filled():
+    meta = metadata.metadata("compatcloud")
+    assert meta["License-Expression"] == "MIT"
+    assert meta["Author"] == "compatcloud developers"
+    assert meta["Requires-Python"] == ">=3.9"
+    assert meta["Description-Content-Type"].startswith("text/markdown")
+    assert meta["Description"].lstrip().startswith("# compatcloud")
+    urls = dict(entry.split(", ", 1) for entry in meta.get_all("Project-URL"))
+    assert set(urls) >= {"Homepage", "Repository", "Issues", "Changelog"}
+    assert all(u.startswith("https://github.com/compatcloud/compatcloud") for u in urls.values())
+    classifiers = meta.get_all("Classifier")
+    assert "Programming Language :: Rust" in classifiers and "Typing :: Typed" in classifiers
+    requirements = " ".join(meta.get_all("Requires-Dist"))
+    for name in ("numpy", "scipy", "matplotlib", "meshio"):
+        assert name in requirements
+    files = metadata.files("compatcloud")
+    assert any(f.name == "LICENSE" for f in files)
+    assert any(f.name.startswith("_core") and f.suffix == ".so" for f in files)
