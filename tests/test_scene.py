@@ -4,21 +4,21 @@ builds only what the outputs need, the runner that follows it, points files."""
 from __future__ import annotations
 
 import json
-import sys
 import textwrap
-import types
+import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
+import meshio
 import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud import _core, cli, runner
+from compatcloud import _core, cli
 from compatcloud import study as studies
 from compatcloud.errors import SceneError
 from compatcloud.operators import Operators
 from compatcloud.runner import plan_scene, run_plan
-from compatcloud.scene import KeyLines, load_scene, parse_override, read_points, scene_from_dict
+from compatcloud.scene import KeyLines, load_scene, parse_override, scene_from_dict
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -303,30 +303,32 @@ def test_shortcuts_build_the_scene_of_the_same_file(tmp_path):
     assert scene.task == "advection" and scene.advection.scaled == ()
 
 
-def test_vtk_output_needs_the_io_module_and_goes_through_it(tmp_path, monkeypatch):
+def _series(pvd: Path) -> list[tuple[float, Path]]:
+    """[(time, .vtu path)] of a ParaView collection."""
+    root = ElementTree.parse(pvd).getroot()
+    return [(float(d.get("timestep")), pvd.parent / d.get("file")) for d in root.iter("DataSet")]
+
+
+def test_vtk_of_a_correction_holds_the_defect_before_and_after(tmp_path):
     text = SMALL.replace('json = "out.json"', 'vtk = "snap/cloud"')
-    monkeypatch.setattr(runner, "vtk_writer", lambda: None)
-    monkeypatch.setattr("compatcloud.scene.vtk_writer", lambda: None)
-    monkeypatch.setattr(studies, "correction_run", _fail)
-    error = _error(tmp_path, text)
-    assert error.key == "outputs.vtk" and "compatcloud.io.write_vtk_series" in str(error)
-    assert not (tmp_path / "snap").exists()
-    monkeypatch.undo()
-    calls = []
-    fake = types.ModuleType("compatcloud.io")
-    fake.write_vtk_series = lambda path, **data: calls.append((path, data))
-    monkeypatch.setitem(sys.modules, "compatcloud.io", fake)
-    monkeypatch.setattr(cc, "io", fake, raising=False)
     scene = load_scene(_write(tmp_path, text), reduced=True, out_dir=tmp_path)
-    run_plan(plan_scene(scene), progress=False, echo=lambda text: None)
-    ((path, data),) = calls
-    assert path == tmp_path / "snap" / "cloud" and path.parent.is_dir()
-    (cloud,) = data["clouds"]
-    fields = data["fields"][0]
-    assert fields["defect_before"].shape == (cloud.n_nodes, 2)
-    interior = cloud.interior
-    assert np.abs(fields["defect_after"][interior]).max() < 1e-10
-    assert np.all(fields["boundary"] == cloud.boundary)
+    plan = plan_scene(scene)
+    assert "boundary" in plan.builds()  # Γ_i is written, though the correction never needs it
+    run_plan(plan, progress=False, echo=lambda text: None)
+    ((time, vtu),) = _series(tmp_path / "snap" / "cloud.pvd")
+    assert time == 0.0 and vtu.parent == tmp_path / "snap" / "cloud"
+    mesh = meshio.read(vtu)
+    cloud = cc.unit_square(n=10)  # the reduced scene's cloud
+    np.testing.assert_array_equal(mesh.points[:, :2], cloud.points)
+    np.testing.assert_array_equal(mesh.point_data["boundary"], cloud.boundary)
+    defect = cc.defect(cloud, "r1")  # the uncorrected ∇*1, from positions
+    np.testing.assert_allclose(mesh.point_data["defect"][:, :2], defect, rtol=1e-12, atol=1e-12)
+    corrected = mesh.point_data["defect_corrected"][cloud.interior]
+    assert np.abs(corrected).max() < 1e-10
+    np.testing.assert_allclose(
+        mesh.point_data["defect_corrected_norm"],
+        np.linalg.norm(mesh.point_data["defect_corrected"], axis=1),
+    )
 
 
 # --- points files -------------------------------------------------------------------
@@ -334,22 +336,9 @@ def test_vtk_output_needs_the_io_module_and_goes_through_it(tmp_path, monkeypatc
 
 def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     cloud = cc.unit_square(n=14)
-    np.savez(
-        tmp_path / "pts.npz",
-        points=cloud.points,
-        boundary=cloud.boundary,
-        surface=cloud.surface,
-        facets=cloud.facets,
-        dx=cloud.dx,
-    )
-    table = np.column_stack([cloud.points, cloud.boundary, cloud.surface])
-    np.save(tmp_path / "pts.npy", table)
-    np.savetxt(tmp_path / "pts.csv", table, delimiter=",", header="x,y,boundary,gx,gy")
-    for name in ("pts.npz", "pts.npy", "pts.csv"):
-        arrays = read_points(tmp_path / name)
-        np.testing.assert_array_equal(arrays["points"], cloud.points)
-        np.testing.assert_array_equal(arrays["surface"], cloud.surface)
-        assert arrays["boundary"].dtype == bool
+    cc.save_cloud(tmp_path / "pts.npz", cloud)  # with dx and the facets
+    cc.save_cloud(tmp_path / "pts.csv", cloud)
+    cc.write_vtk(tmp_path / "pts.vtu", cloud, compatibility=False)
     text = 'task = "correction"\n[cloud]\nfile = "pts.npz"\n[outputs]\ntable = false\n'
     scene = load_scene(_write(tmp_path, text))
     assert scene.ns == (14,) and scene.interior == "file"
@@ -357,21 +346,26 @@ def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     generated = studies.correction_run(14)
     assert from_file["defect_before"] == pytest.approx(generated["defect_before"], rel=1e-12)
     assert from_file["N"] == cloud.n_nodes
+    # without dx in the file, dx is the median spacing: CSV and VTK give the same runs
+    runs = [
+        run_plan(
+            plan_scene(load_scene(_write(tmp_path, text.replace("pts.npz", name)))), progress=False
+        )
+        for name in ("pts.csv", "pts.vtu")
+    ]
+    (csv_run,), (vtk_run,) = (r["runs"] for r in runs)
+    assert csv_run["defect_before"] == vtk_run["defect_before"] and csv_run["N"] == cloud.n_nodes
     error = _error(tmp_path, text.replace('file = "pts.npz"', 'file = "pts.npz"\nn = [3]'))
     assert error.key == "cloud.n" and error.line == 4
     error = _error(tmp_path, text.replace("pts.npz", "nothing.npz"))
-    assert error.key == "cloud.file" and error.line == 3 and "no such points file" in str(error)
-    moved = text.replace("correction", "adaptation").replace("pts.npz", "pts.npy")
+    assert error.key == "cloud.file" and error.line == 3 and "no such file" in str(error)
+    moved = text.replace("correction", "adaptation").replace("pts.npz", "pts.csv")
     assert "facets" in str(_error(tmp_path, moved))
-    assert "cannot read" in str(_error(tmp_path, text.replace("pts.npz", "scene.toml")))
+    error = _error(tmp_path, text.replace("pts.npz", "scene.toml"))
+    assert error.key == "cloud.file" and "not a cloud file" in str(error)
 
 
-def test_an_advection_writes_one_vtk_series_per_kept_run(tmp_path, monkeypatch):
-    calls = []
-    fake = types.ModuleType("compatcloud.io")
-    fake.write_vtk_series = lambda path, **data: calls.append((path, data))
-    monkeypatch.setitem(sys.modules, "compatcloud.io", fake)
-    monkeypatch.setattr(cc, "io", fake, raising=False)
+def test_an_advection_writes_one_vtk_series_per_run(tmp_path):
     overrides = ["cloud.n=[12]", "advection.gammas=[0, 0.1]", "advection.scaled=[]"]
     overrides += ["advection.t_end=0.1", 'outputs.vtk="tg"', "outputs.table=false"]
     overrides += ["outputs.plot=false", "outputs.cloud_plot=false", "outputs.json=false"]
@@ -379,14 +373,15 @@ def test_an_advection_writes_one_vtk_series_per_kept_run(tmp_path, monkeypatch):
         EXAMPLES / "taylor_green.toml", overrides=overrides, reduced=True, out_dir=tmp_path
     )
     plan = plan_scene(scene)
-    assert [stage.name for stage in plan.outputs] == ["vtk"]
-    run_plan(plan, progress=False)
-    assert sorted(p.name for p, _ in calls) == ["tg_gamma0", "tg_gamma0.1"]
-    assert list(tmp_path.iterdir()) == []  # nothing else written (the writer is a fake)
-    for _, data in calls:
-        times = data["times"]
+    assert plan.outputs == () and plan.work[-1].name == "vtk"  # the study writes the series
+    result = run_plan(plan, progress=False)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["tg_n12_gamma0", "tg_n12_gamma0.1", "tg_n12_gamma0.1.pvd", "tg_n12_gamma0.pvd"]
+    for run in result["runs"]:
+        series = _series(Path(run["vtk"]))
+        times = [t for t, _ in series]
         assert times[0] == 0.0 and times[-1] == pytest.approx(0.1) and times == sorted(times)
-        assert len(data["clouds"]) == len(times) == len(data["fields"])
-        first, last = data["clouds"][0], data["clouds"][-1]
-        assert np.array_equal(first.points[first.boundary], last.points[last.boundary])
+        first, last = meshio.read(series[0][1]), meshio.read(series[-1][1])
+        boundary = first.point_data["boundary"] == 1
+        np.testing.assert_array_equal(first.points[boundary], last.points[boundary])
         assert not np.array_equal(first.points, last.points)  # the interior moved

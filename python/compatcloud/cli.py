@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from .clouds import INTERIOR_KINDS
 from .diffusion import SOLVERS
@@ -184,16 +185,24 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE.png",
         help="the final clouds of the extreme runs coloured by |∇*_i 1|",
     )
+    adv.add_argument(
+        "--vtk",
+        metavar="DIR",
+        help="write each run's snapshots as a VTK time series DIR/advect_n*_gamma*.pvd "
+        "(ParaView opens it as an animation)",
+    )
     _add_run_flags(adv)
     return parser
 
 
-def _outputs(args: argparse.Namespace, *keys: str) -> dict:
-    """The ``[outputs]`` table of a shortcut: the table, and the files asked for."""
+def _outputs(args: argparse.Namespace, *keys: str, **paths: str | None) -> dict:
+    """The ``[outputs]`` table of a shortcut: the table, and the files asked for (the
+    options ``keys``, and ``paths`` already made from options)."""
     outputs = {"table": True}
     for key in ("json", "plot", *keys):
         if getattr(args, key) is not None:
             outputs[key] = getattr(args, key)
+    outputs.update({key: path for key, path in paths.items() if path is not None})
     return outputs
 
 
@@ -249,8 +258,13 @@ def _advect_scene(args: argparse.Namespace) -> dict:
             "residual": args.residual,
             "diffusion": args.diffusion,
         },
-        "outputs": _outputs(args, "cloud_plot"),
+        "outputs": _outputs(args, "cloud_plot", vtk=_vtk_prefix(args.vtk)),
     }
+
+
+def _vtk_prefix(directory: str | None) -> str | None:
+    """``outputs.vtk`` of ``advect --vtk DIR``: the series DIR/advect_n*_gamma*.pvd."""
+    return None if directory is None else str(Path(directory) / "advect")
 
 
 _SHORTCUTS = {"diffusion": _diffusion_scene, "tradeoff": _tradeoff_scene, "advect": _advect_scene}

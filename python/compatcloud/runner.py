@@ -25,9 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import study as studies
-from .errors import InputError
-from .operators import Operators
-from .scene import PLOTS, Scene, vtk_writer
+from .scene import PLOTS, Scene
 
 __all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run_plan"]
 
@@ -282,8 +280,6 @@ def _plan_advection(scene: Scene):
         kernel=scene.operators.kernel,
         hfac=scene.operators.hfac,
     )
-    if scene.outputs.vtk is not None:
-        arguments["snapshots"] = True
     residual = _advection_residual(scene)
     gammas = f"γ = {', '.join(f'{g:g}' for g in a.gammas)}"
     if a.scaled:
@@ -304,6 +300,17 @@ def _plan_advection(scene: Scene):
         work.append(_operator_stage("r1", "shepard", "on each advected cloud"))
         work += _solve_stages(a.solver, "on each advected cloud")
     work.append(Stage("fit", "‖∇*1‖ and ‖c‖ ∝ h^a γ^b over the fixed γ > 0; the γ = C√h runs"))
+    if scene.outputs.vtk is not None:  # written by the study, from each run's snapshots
+        arguments["vtk"] = str(scene.output_path("vtk"))
+        work.append(
+            Stage(
+                "vtk",
+                f"each run's snapshots with ∇^{residual}*1, |∇*1|, V_i, Γ_i, boundary flags "
+                f"(from positions) -> {scene.output_path('vtk')}_n*_gamma*.pvd",
+                ("neighbours", "volumes", *_renormalised(residual), "defect", "boundary"),
+                lazy=False,
+            )
+        )
     jobs = (len(a.gammas) + len(a.scaled)) * len(scene.ns)
     return studies.advect_study, arguments, jobs, work
 
@@ -355,15 +362,15 @@ def _output_stages(scene: Scene) -> list[Stage]:
                 from_positions,
             )
         )
-    if scene.outputs.vtk is not None:
-        builds = ("boundary",)
-        if scene.task != "correction":  # ∇*1 and V_i of the clouds written, matrix-free
-            builds = ("neighbours", "volumes", *from_positions)
+    if scene.outputs.vtk is not None and scene.task != "advection":  # (the study writes)
+        what = {"adaptation": "the finest cloud before and after", "correction": "the finest"
+                " cloud with ∇^c*1 as defect_corrected"}[scene.task]  # fmt: skip
         stages.append(
             Stage(
                 "vtk",
-                f"clouds with ∇*1, |∇*1|, V_i, boundary flags -> {scene.output_path('vtk')}*",
-                builds,
+                f"{what}: ∇*1, |∇*1|, V_i, Γ_i, boundary flags (∇*1 from positions) -> "
+                f"{scene.output_path('vtk')}.pvd",
+                ("neighbours", "volumes", *from_positions),
             )
         )
     return stages
@@ -382,7 +389,7 @@ def plan_scene(scene: Scene) -> Plan:
 
 # --- running ----------------------------------------------------------------------------
 
-_KEPT = ("clouds", "fields", "snapshots")
+_KEPT = ("clouds", "fields")
 """Parts of a study that are arrays and clouds, for the plots and VTK, not the JSON."""
 
 
@@ -434,7 +441,13 @@ def _write_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
     elif scene.task == "advection":
         plots.advect_plot(result, path)
     else:
-        plots.advect_clouds_plot(kept["clouds"], path, residual=scene.operators.gradient)
+        plots.defect_clouds_plot(kept["clouds"], path, **_operator_options(scene))
+
+
+def _operator_options(scene: Scene) -> dict:
+    """The scene's gradient, kernel, hfac and volumes, as keyword arguments."""
+    o = scene.operators
+    return {"gradient": o.gradient, "kernel": o.kernel, "hfac": o.hfac, "volumes": o.volumes}
 
 
 def _write_cloud_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
@@ -444,45 +457,27 @@ def _write_cloud_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
     advect_clouds_plot(kept["clouds"], path, residual=_advection_residual(scene))
 
 
-def _defect_fields(cloud, gradient: str, scene: Scene, volumes: str = "shepard") -> dict:
-    """∇*1, |∇*1|, V_i and the boundary flags of ``cloud`` (matrix-free)."""
-    ops = Operators(cloud, gradient, scene.operators.kernel, scene.operators.hfac, volumes)
-    return _fields(cloud, ops.volumes, ops.defect())
-
-
-def _fields(cloud, volumes: np.ndarray, defect: np.ndarray, suffix: str = "") -> dict:
-    return {
-        f"defect{suffix}": defect,
-        f"defect_magnitude{suffix}": np.linalg.norm(defect, axis=1),
-        "volume": volumes,
-        "boundary": cloud.boundary.astype(np.int8),
-    }
-
-
 def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> None:
-    writer = vtk_writer()
-    if writer is None:  # checked when the scene was read; the module may have gone since
-        raise InputError("VTK output needs compatcloud.io.write_vtk_series", argument="vtk")
-    prefix = _prepared(scene.output_path("vtk"))
+    """The finest cloud of an adaptation (before and after) or of a correction (with the
+    corrected ∇^c*1) as a VTK series ``PREFIX.pvd`` (:func:`compatcloud.io.write_vtk_series`
+    measures ∇*1 and V_i of the scene's operators on each cloud)."""
+    from .io import write_vtk_series
+
+    prefix = scene.output_path("vtk")
+    options = {"name": prefix.name, **_operator_options(scene)}
     if scene.task == "adaptation":
-        series = [kept["clouds"]["before"], kept["clouds"]["after"]]
         finest = max(result["runs"], key=lambda r: r["n"])
-        o = scene.operators
-        fields = [_defect_fields(c, o.gradient, scene, o.volumes) for c in series]
-        writer(prefix, clouds=series, times=[0.0, float(finest["iterations"])], fields=fields)
-    elif scene.task == "correction":
-        f = kept["fields"]
-        data = _fields(f["cloud"], f["volumes"], f["defect_before"], "_before")
-        data.update(_fields(f["cloud"], f["volumes"], f["defect_after"], "_after"))
-        writer(prefix, clouds=[f["cloud"]], times=[0.0], fields=[data])
+        # the time axis counts iterations (0 and 1 when the cloud already met tol)
+        times = [0.0, float(max(1, finest["iterations"]))]
+        snapshots = [kept["clouds"]["before"], kept["clouds"]["after"]]
+        write_vtk_series(prefix.parent, snapshots, times, **options)
     else:
-        residual = _advection_residual(scene)
-        for label, snaps in kept["snapshots"].items():
-            cloud = kept["clouds"][label]
-            series = [cloud.with_points(points) for points in snaps["points"]]
-            fields = [_defect_fields(c, residual, scene) for c in series]
-            target = prefix.with_name(f"{prefix.name}_{label.replace('=', '')}")
-            writer(target, clouds=series, times=[float(t) for t in snaps["times"]], fields=fields)
+        f = kept["fields"]
+        corrected = {
+            "defect_corrected": f["defect_after"],
+            "defect_corrected_norm": np.linalg.norm(f["defect_after"], axis=1),
+        }
+        write_vtk_series(prefix.parent, [f["cloud"]], [0.0], [corrected], **options)
 
 
 _OUTPUTS = {

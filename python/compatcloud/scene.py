@@ -49,8 +49,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from . import clouds
 from .adapt import ADAPT_METHODS, adapt
 from .advect import INTEGRATORS, SHIFTS, VELOCITIES, advect
@@ -58,6 +56,7 @@ from .cloud import Cloud
 from .correction import CONSTRAINTS
 from .diffusion import SOLVERS
 from .errors import InputError, SceneError
+from .io import load_cloud
 from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .study import (
@@ -75,18 +74,14 @@ else:  # pragma: no cover - Python < 3.11
     import tomli as tomllib
 
 __all__ = [
-    "POINT_FILES",
     "SHAPES",
     "TASKS",
     "CloudRecipe",
     "KeyLines",
     "Scene",
-    "cloud_from_file",
     "load_scene",
     "parse_override",
-    "read_points",
     "scene_from_dict",
-    "vtk_writer",
 ]
 
 TASKS = ("diffusion", "correction", "adaptation", "advection", "tradeoff")
@@ -128,9 +123,6 @@ VTK_TASKS = ("adaptation", "correction", "advection")
 
 VELOCITY_SHAPES = {"taylor_green": ("unit_square",), "rigid_rotation": ("disc",)}
 """The domains whose walls each velocity field is tangent to (v·n = 0)."""
-
-POINT_FILES = (".npz", ".npy", ".csv")
-"""Point files :func:`read_points` reads."""
 
 _DEFAULT_NS = {
     "diffusion": DEFAULT_NS,
@@ -203,7 +195,9 @@ class CloudSpec:
     seed: int | None = setting(None, "int", "seed of the random generators", low=0)
     jitter: float = setting(0.25, "float", "jitter of 'jittered', in dx", low=0.0, high=0.5)
     margin: float = setting(0.5, "float", "interior nodes keep margin·dx off ∂Ω", low=0.0)
-    file: str | None = setting(None, "str", "points file (.npz, .npy, .csv)")
+    file: str | None = setting(
+        None, "str", "points file (.csv, .npy, .npz or a mesh file: compatcloud.io.load_cloud)"
+    )
 
 
 @dataclass(frozen=True)
@@ -337,7 +331,7 @@ class CloudRecipe:
 
     def __call__(self, n: int, *, interior: str = "halton", seed: int | None = None) -> Cloud:
         if self.file is not None:
-            return cloud_from_file(self.file)
+            return load_cloud(self.file)
         generate = getattr(clouds, self.domain.shape)
         return generate(
             n=n,
@@ -848,13 +842,14 @@ def _check_cloud(scene: Scene, where: _Locator) -> Scene:
     if scene.task == "advection":
         raise where.error(("cloud", "file"), "an advection runs on a generated cloud")
     try:
-        points = cloud_from_file(cloud.file)
+        points = load_cloud(cloud.file)
     except InputError as error:
         raise where.error(("cloud", "file"), str(error)) from None
     if points.facets is None and scene.task == "adaptation":
         raise where.error(
             ("cloud", "file"),
-            f"moving nodes needs the boundary facets: {cloud.file} has no 'facets' array",
+            f"moving nodes needs the boundary facets: {cloud.file} has none (a .npz "
+            "'facets' array, or the line/triangle cells of a mesh file)",
         )
     n = max(3, round(1.0 / points.dx))  # the run's label: nodes per unit length
     shape = "unit_cube" if points.dim == 3 else "unit_square"  # stands for the dimension
@@ -894,12 +889,6 @@ def _check_outputs(scene: Scene, where: _Locator) -> None:
                 ("outputs", "vtk"),
                 f"VTK output is for {', '.join(VTK_TASKS)} scenes, not {scene.task}",
             )
-        if vtk_writer() is None:
-            raise where.error(
-                ("outputs", "vtk"),
-                "VTK output needs compatcloud.io.write_vtk_series (VTK through meshio), "
-                "which this installation does not have",
-            )
     paths = {}
     for key in ("json", "plot", "cloud_plot", "vtk"):
         value = getattr(outputs, key)
@@ -911,84 +900,3 @@ def _check_outputs(scene: Scene, where: _Locator) -> None:
         if target in paths:
             raise where.error(("outputs", key), f"also the path of outputs.{paths[target]}")
         paths[target] = key
-
-
-def vtk_writer():
-    """``compatcloud.io.write_vtk_series`` if this installation has it, else None."""
-    try:
-        from . import io as vtk_io
-    except ImportError:
-        return None
-    return getattr(vtk_io, "write_vtk_series", None)
-
-
-# --- points from a file ---------------------------------------------------------------------
-
-
-def read_points(path) -> dict:
-    """The arrays of a points file: ``points`` (N, d), ``boundary`` (N,) bool, ``surface``
-    Γ (N, d), and optionally ``facets`` (F, d) int, ``dx``, ``measure``.
-
-    * ``.npz``: arrays of those names;
-    * ``.npy``: one (N, 2d + 1) array, columns x.. (d), the boundary flag, Γ.. (d);
-    * ``.csv``: a header naming the columns x, y[, z], boundary, gx, gy[, gz].
-
-    The one place files are read: other formats (VTK through meshio) plug in here.
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in POINT_FILES:
-        raise InputError(
-            f"cannot read {path.name}: points files are {', '.join(POINT_FILES)}",
-            argument="file",
-        )
-    if not path.is_file():
-        raise InputError(f"no such points file: {path}", argument="file")
-    try:
-        if suffix == ".npz":
-            with np.load(path) as archive:
-                return {key: archive[key] for key in archive.files}
-        table = np.load(path) if suffix == ".npy" else _read_csv(path)
-    except (OSError, ValueError) as error:
-        raise InputError(f"cannot read {path}: {error}", argument="file") from None
-    return _columns(table, path)
-
-
-def _read_csv(path: Path) -> np.ndarray:
-    table = np.genfromtxt(path, delimiter=",", names=True, comments="#", dtype=np.float64)
-    names = table.dtype.names or ()
-    dims = 3 if "z" in names else 2
-    order = ["x", "y", "z"][:dims] + ["boundary"] + ["gx", "gy", "gz"][:dims]
-    missing = [name for name in order if name not in names]
-    if missing:
-        raise ValueError(f"the header lacks the columns {', '.join(missing)}")
-    return np.column_stack([np.atleast_1d(table[name]) for name in order])
-
-
-def _columns(table: np.ndarray, path: Path) -> dict:
-    if table.ndim != 2 or table.shape[1] not in (5, 7):
-        raise InputError(
-            f"{path.name}: expected columns x, y[, z], boundary, gx, gy[, gz] (5 or 7), "
-            f"got shape {table.shape}",
-            argument="file",
-        )
-    d = (table.shape[1] - 1) // 2
-    return {"points": table[:, :d], "boundary": table[:, d] != 0, "surface": table[:, d + 1 :]}
-
-
-def cloud_from_file(path) -> Cloud:
-    """The :class:`~compatcloud.cloud.Cloud` of a points file (see :func:`read_points`);
-    dx defaults to the median nearest-neighbour distance, |Ω| to Σ Γ·x / d."""
-    arrays = read_points(path)
-    missing = [key for key in ("points", "boundary", "surface") if key not in arrays]
-    if missing:
-        raise InputError(f"{Path(path).name} has no {', '.join(missing)} array", argument="file")
-    dx = float(arrays["dx"]) if "dx" in arrays else None
-    measure = float(arrays["measure"]) if "measure" in arrays else None
-    boundary = np.asarray(arrays["boundary"]).astype(bool)
-    cloud = clouds.from_arrays(
-        arrays["points"], boundary, arrays["surface"], dx, measure, Path(path).name
-    )
-    if "facets" in arrays:
-        cloud = dataclasses.replace(cloud, facets=np.asarray(arrays["facets"], dtype=np.int64))
-    return cloud

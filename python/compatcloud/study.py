@@ -19,6 +19,7 @@ import dataclasses
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -402,7 +403,9 @@ def advect_run(
     ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
     :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
     solved with R1 on the advected cloud and its error recorded (``computed``: the lazy
-    operator stages that solve built).
+    operator stages that solve built). ``result`` holds the
+    :class:`~compatcloud.advect.AdvectResult` (the final cloud; the snapshots with
+    ``snapshots=True``), which :func:`advect_study` takes off the record.
     """
     from .advect import VELOCITIES, advect
 
@@ -410,7 +413,7 @@ def advect_run(
     field = VELOCITIES[velocity]
     result = advect(cloud, field, t_end, gamma=gamma, progress=False, **options)
     record = {
-        "cloud": result.cloud,
+        "result": result,
         "n": int(n),
         "N": cloud.n_nodes,
         "h": options.get("hfac", DEFAULT_HFAC) * cloud.dx,
@@ -423,8 +426,6 @@ def advect_run(
         "dt": result.dt,
         "seconds": result.seconds,
     }
-    if result.snapshots is not None:
-        record["snapshots"] = {"times": result.times, "points": result.snapshots}
     if diffusion:
         case = talk_case()
         ops = Operators(result.cloud, "r1")
@@ -452,18 +453,26 @@ def advect_study(
     *,
     scaled: Sequence[float] = (),
     progress: bool | None = None,
+    vtk=None,
     **options,
 ) -> dict:
     """The talk's advection experiment: every n × γ, plus γ = C·√h for each C in
     ``scaled``. Fits log ‖∇*1‖ and log ‖c‖ = a log h + b log γ + k over the fixed γ > 0.
 
+    ``options`` go to :func:`advect_run`. With ``vtk``, a path prefix ``DIR/NAME``, every
+    run's snapshots are written by this process as a VTK time series
+    ``DIR/NAME_n{n}_gamma{γ}.pvd`` (``gamma{C}sqrth`` for γ = C√h;
+    :func:`compatcloud.io.write_advect_vtk`), its path recorded in the run as ``"vtk"``.
+
     Returns ``{"runs": [...], "fit": {"defect": {a, b, k}, "c": {a, b, k}},
     "scaled": {C: {"defect_spread", "defect_order"}}, "pure": {"defect_order"},
-    "diffusion_orders": {...}, "options": {...}}``.
+    "diffusion_orders": {...}, "clouds": {label: final cloud of the extreme runs},
+    "options": {...}}``.
     """
     from .advect import ScaledGamma
 
     ns = _check_ns(ns)
+    snapshots = {} if vtk is None else {"snapshots": True}  # what the VTK series show
     jobs = [(n, float(g)) for g in gammas for n in ns]
     jobs += [(n, ScaledGamma(float(c), 0.5)) for c in scaled for n in ns]
     runs = []
@@ -471,16 +480,18 @@ def advect_study(
     with tqdm(jobs, desc="advect", unit="run", disable=disable) as bar:
         for n, gamma in bar:
             bar.set_postfix_str(f"n={n} γ={gamma}")
-            runs.append(advect_run(n, gamma, **options))
+            runs.append(advect_run(n, gamma, **options, **snapshots))
+    results = [r.pop("result") for r in runs]
+    if vtk is not None:
+        _write_advect_series(vtk, runs, results)
     # keep the final clouds of the extreme runs (finest n; smallest and largest γ) only
     finest = max(ns)
-    extremes = [r for r in runs if r["n"] == finest and r["gamma_rule"] is None]
-    extremes = [min(extremes, key=lambda r: r["gamma"]), max(extremes, key=lambda r: r["gamma"])]
-    kept = {f"gamma={r['gamma']:g}": r["cloud"] for r in extremes}
-    snapshots = {f"gamma={r['gamma']:g}": r["snapshots"] for r in extremes if "snapshots" in r}
-    for r in runs:
-        del r["cloud"]
-        r.pop("snapshots", None)
+    extremes = [i for i, r in enumerate(runs) if r["n"] == finest and r["gamma_rule"] is None]
+    extremes = [
+        min(extremes, key=lambda i: runs[i]["gamma"]),
+        max(extremes, key=lambda i: runs[i]["gamma"]),
+    ]
+    kept = {f"gamma={runs[i]['gamma']:g}": results[i].cloud for i in extremes}
     fixed = [r for r in runs if r["gamma_rule"] is None]
     fit = {
         key: _fit_power_law(
@@ -501,6 +512,7 @@ def advect_study(
             "ns": ns,
             "gammas": [float(g) for g in gammas],
             "scaled": [float(c) for c in scaled],
+            **({} if vtk is None else {"vtk": str(vtk)}),
             **options,
         },
     }
@@ -512,8 +524,6 @@ def advect_study(
             "defect_order": fitted_order([r["h"] for r in mine], values),
             "c_order": fitted_order([r["h"] for r in mine], [r["c_norm"] for r in mine]),
         }
-    if snapshots:  # with snapshots=True: the positions of the extreme runs over time
-        summary["snapshots"] = snapshots
     if options.get("diffusion"):
         orders = {}
         if pure:
@@ -527,6 +537,19 @@ def advect_study(
             )
         summary["diffusion_orders"] = orders
     return summary
+
+
+def _write_advect_series(prefix, runs: list[dict], results: list) -> None:
+    """The snapshots of every run as a VTK series ``DIR/NAME_n{n}_gamma{γ}.pvd``
+    (``prefix`` = DIR/NAME), recorded as the run's ``"vtk"``."""
+    from .io import write_advect_vtk
+
+    prefix = Path(prefix)
+    for run, result in zip(runs, results):
+        rule = run["gamma_rule"]
+        label = f"{rule[0]:g}sqrth" if rule is not None else f"{run['gamma']:g}"
+        name = f"{prefix.name}_n{run['n']}_gamma{label}"
+        run["vtk"] = str(write_advect_vtk(prefix.parent, result, name=name))
 
 
 def format_advect(study: dict) -> str:
