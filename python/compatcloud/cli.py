@@ -62,6 +62,17 @@ def _name_list(choices: Sequence[str]):
     return parse
 
 
+def _add_scheduler(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--scheduler",
+        default="local",
+        metavar="ADDRESS",
+        help="where the runs go: 'local' (default: a Dask cluster of processes on this "
+        "machine), 'none' (one after the other in this process) or the address of a Dask "
+        "scheduler, e.g. tcp://10.0.0.5:8786",
+    )
+
+
 def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Sequence[str]):
     command.add_argument(
         "--n",
@@ -87,6 +98,7 @@ def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Se
     command.add_argument("--json", metavar="FILE", help="write the runs as JSON")
     command.add_argument("--plot", metavar="FILE.png", help="write the figure")
     command.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_scheduler(command)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -163,6 +175,7 @@ def _parser() -> argparse.ArgumentParser:
         help="the final clouds of the extreme runs coloured by |∇*_i 1|",
     )
     adv.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_scheduler(adv)
     return parser
 
 
@@ -172,6 +185,7 @@ def _advect(args: argparse.Namespace) -> int:
         args.gamma,
         scaled=args.scaled,
         progress=False if args.quiet else None,
+        scheduler=args.scheduler,
         t_end=args.t_end,
         integrator=args.integrator,
         shift=args.shift,
@@ -217,6 +231,7 @@ def _diffusion(args: argparse.Namespace) -> int:
         methods=args.method,
         progress=False if args.quiet else None,
         tol=args.tol,
+        scheduler=args.scheduler,
         **_options(args),
     )
     print(format_table(study))
@@ -234,6 +249,7 @@ def _tradeoff(args: argparse.Namespace) -> int:
         methods=args.method,
         tolerances=args.tol,
         progress=False if args.quiet else None,
+        scheduler=args.scheduler,
         **_options(args),
     )
     print(format_table(study))

@@ -40,6 +40,11 @@ class DegenerateNodesError(InputError):
         super().__init__(message, argument=argument, node=nodes[0] if nodes else None)
         self.nodes = nodes
 
+    def __reduce__(self):
+        # pickle (multiprocessing, Dask) calls cls(*args) then restores __dict__: nodes is
+        # keyword-only, so it has to be passed explicitly
+        return _rebuild, (type(self), self.args[0], {"nodes": self.nodes}, self.__dict__)
+
 
 class ConvergenceError(CompatCloudError, RuntimeError):
     """An iterative computation stopped before reaching its tolerance.
@@ -50,3 +55,21 @@ class ConvergenceError(CompatCloudError, RuntimeError):
     def __init__(self, message: str, *, residual: float | None = None):
         super().__init__(message)
         self.residual = residual
+
+
+class SweepError(CompatCloudError, RuntimeError):
+    """Every run of a sweep failed (:func:`compatcloud.sweep.run_sweep`).
+
+    ``failures`` holds one dict per run: its parameters, the error and where it ran.
+    """
+
+    def __init__(self, message: str, *, failures: Sequence[dict] = ()):
+        super().__init__(message)
+        self.failures = list(failures)
+
+
+def _rebuild(cls, message: str, required: dict, state: dict) -> Exception:
+    """Unpickles an error whose constructor has required keyword arguments."""
+    error = cls(message, **required)
+    error.__dict__.update(state)
+    return error

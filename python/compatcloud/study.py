@@ -20,7 +20,6 @@ import warnings
 from collections.abc import Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from . import clouds
 from .adapt import adapt
@@ -30,6 +29,7 @@ from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
+from .sweep import describe_failures, run_sweep
 
 __all__ = [
     "DEFAULT_NS",
@@ -162,14 +162,9 @@ def _check_ns(ns: Sequence[int]) -> list[int]:
     return values
 
 
-def _run_all(jobs: list[dict], desc: str, progress: bool | None) -> list[dict]:
-    runs = []
-    disable = None if progress is None else not progress
-    with tqdm(jobs, desc=desc, unit="run", disable=disable) as bar:
-        for job in bar:
-            bar.set_postfix_str(f"{job['method']} n={job['n']}")
-            runs.append(diffusion_run(**job))
-    return runs
+def _sweep_keys(sweep) -> dict:
+    """The keys every study adds from its sweep: the failed runs and the scheduler."""
+    return {"failures": sweep.failures, "scheduler": sweep.scheduler}
 
 
 def _orders(runs: list[dict], key: str, group) -> dict:
@@ -185,24 +180,30 @@ def diffusion_study(
     *,
     methods: Sequence[str] = ("uncorrected",),
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The diffusion study: for each method and n, a :func:`diffusion_run`.
 
     ``options`` go to :func:`diffusion_run` (gradient, kernel, hfac, volumes, interior,
     seed, solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only
-    on a terminal). Returns ``{"runs": [...], "orders": {method: fitted error order},
-    "defect_orders": {method: fitted ‖∇*1‖ order}, "options": {...}}``.
+    on a terminal). ``scheduler``: where the runs go (None: this process; ``"local"``, an
+    address or a Dask client: :mod:`compatcloud.sweep`). Returns ``{"runs": [...],
+    "orders": {method: fitted error order}, "defect_orders": {method: fitted ‖∇*1‖
+    order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
+    the ``worker`` it ran on, the failed runs are in ``failures`` with their parameters.
     """
     ns = _check_ns(ns)
     methods = check_methods(methods)
     jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
-    runs = _run_all(jobs, "diffusion", progress)
+    sweep = run_sweep(diffusion_run, jobs, scheduler=scheduler, progress=progress, desc="diffusion")
+    runs = sweep.records
     by_method = lambda r: r["method"]  # noqa: E731
     return {
         "runs": runs,
         "orders": _orders(runs, "error", by_method),
         "defect_orders": _orders(runs, "defect_norm", by_method),
+        **_sweep_keys(sweep),
         "options": {"ns": ns, "methods": methods, **options},
     }
 
@@ -258,13 +259,15 @@ def tradeoff_study(
     methods: Sequence[str] = METHODS,
     tolerances: Sequence[float] = DEFAULT_TOLERANCES,
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The sweep method × resolution × adaptation tolerance.
 
     Returns ``{"runs": [...], "front": [indices of the Pareto-optimal runs],
     "verdict": [{"target", "label", "n", "error", "seconds"}, ...], "orders": {label:
-    order}, "options": {...}}``; every run records error, ‖∇*1‖ and seconds.
+    order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
+    error, ‖∇*1‖, seconds and its worker. ``scheduler`` as for :func:`diffusion_study`.
     """
     ns = _check_ns(ns)
     methods = check_methods(methods)
@@ -279,7 +282,8 @@ def tradeoff_study(
                 if tol is not None:
                     job["tol"] = tol
                 jobs.append(job)
-    runs = _run_all(jobs, "tradeoff", progress)
+    sweep = run_sweep(diffusion_run, jobs, scheduler=scheduler, progress=progress, desc="tradeoff")
+    runs = sweep.records
     for r in runs:
         r["label"] = _label(r)
     return {
@@ -287,6 +291,7 @@ def tradeoff_study(
         "front": pareto_front(runs),
         "verdict": verdict(runs),
         "orders": _orders(runs, "error", _label),
+        **_sweep_keys(sweep),
         "options": {"ns": ns, "methods": methods, "tolerances": tolerances, **options},
     }
 
@@ -308,7 +313,7 @@ def format_table(study: dict) -> str:
         defect = study.get("defect_orders", {}).get(label)
         tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
         lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
 def format_verdict(study: dict) -> str:
@@ -415,6 +420,7 @@ def advect_study(
     *,
     scaled: Sequence[float] = (),
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The talk's advection experiment: every n × γ, plus γ = C·√h for each C in
@@ -422,23 +428,31 @@ def advect_study(
 
     Returns ``{"runs": [...], "fit": {"defect": {a, b, k}, "c": {a, b, k}},
     "scaled": {C: {"defect_spread", "defect_order"}}, "pure": {"defect_order"},
-    "diffusion_orders": {...}, "options": {...}}``.
+    "diffusion_orders": {...}, "failures": [...], "scheduler": {...}, "options": {...}}``.
+    ``scheduler`` as for :func:`diffusion_study`.
     """
     from .advect import ScaledGamma
 
     ns = _check_ns(ns)
-    jobs = [(n, float(g)) for g in gammas for n in ns]
-    jobs += [(n, ScaledGamma(float(c), 0.5)) for c in scaled for n in ns]
-    runs = []
-    disable = None if progress is None else not progress
-    with tqdm(jobs, desc="advect", unit="run", disable=disable) as bar:
-        for n, gamma in bar:
-            bar.set_postfix_str(f"n={n} γ={gamma}")
-            runs.append(advect_run(n, gamma, **options))
+    gammas_of_jobs = [float(g) for g in gammas] + [ScaledGamma(float(c), 0.5) for c in scaled]
+    jobs = [{"n": n, "gamma": gamma, **options} for gamma in gammas_of_jobs for n in ns]
+    sweep = run_sweep(
+        advect_run,
+        jobs,
+        scheduler=scheduler,
+        progress=progress,
+        desc="advect",
+        describe=lambda job: f"n={job['n']} γ={job['gamma']}",
+    )
+    runs = sweep.records
     # keep the final clouds of the extreme runs (finest n; smallest and largest γ) only
-    finest = max(ns)
+    finest = max(r["n"] for r in runs)
     extremes = [r for r in runs if r["n"] == finest and r["gamma_rule"] is None]
-    extremes = [min(extremes, key=lambda r: r["gamma"]), max(extremes, key=lambda r: r["gamma"])]
+    if extremes:
+        extremes = [
+            min(extremes, key=lambda r: r["gamma"]),
+            max(extremes, key=lambda r: r["gamma"]),
+        ]
     kept = {f"gamma={r['gamma']:g}": r["cloud"] for r in extremes}
     for r in runs:
         del r["cloud"]
@@ -458,6 +472,7 @@ def advect_study(
         },
         "scaled": {},
         "clouds": kept,
+        **_sweep_keys(sweep),
         "options": {
             "ns": ns,
             "gammas": [float(g) for g in gammas],
@@ -467,6 +482,8 @@ def advect_study(
     }
     for c in scaled:
         mine = [r for r in runs if r["gamma_rule"] is not None and r["gamma_rule"][0] == c]
+        if not mine:  # every run of this C failed: see "failures"
+            continue
         values = [r["defect_norm"] for r in mine]
         summary["scaled"][f"{c:g}"] = {
             "defect_spread": max(values) / min(values),
@@ -519,4 +536,4 @@ def format_advect(study: dict) -> str:
         )
     for label, order in study.get("diffusion_orders", {}).items():
         lines.append(f"diffusion on the advected cloud ({label}): error ∝ h^{order:.2f}")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))

@@ -1,0 +1,259 @@
+"""Many independent runs (a sweep), in this process or on a Dask cluster.
+
+A study is a list of runs that share nothing: one per resolution, method, tolerance or
+γ. :func:`run_sweep` calls ``function(**job)`` for every job, gathers the records in the
+order of the jobs (whatever order they finish in), tags each record with where it ran
+(``"worker": {"address", "host", "pid"}``) and keeps a run that raised apart, with its
+parameters and its error, so one failure does not lose the other runs.
+
+Schedulers (the ``scheduler`` argument; ``--scheduler`` on the command line):
+
+* ``None``, ``"none"`` or ``"serial"``: a plain loop in this process (the library's
+  default);
+* ``"local"``: a :class:`distributed.LocalCluster` on this machine, on loopback, started
+  for the sweep and closed after it (the command line's default). It has
+  ``min(cores, runs)`` worker processes of one thread each (see
+  :func:`local_cluster_shape`); a sweep of a single run stays in this process, where a
+  cluster would buy nothing;
+* a scheduler address such as ``"tcp://10.0.0.5:8786"``: an existing cluster, whose
+  workers must be able to import compatcloud;
+* a :class:`distributed.Client`: used as it is and left open.
+
+Threads. The Rust core runs its loops on rayon's global thread pool. The binding sets no
+thread count of its own (``rust/py/src/lib.rs``): the pool is built on the first parallel
+call in a process, with ``RAYON_NUM_THREADS`` threads if that variable is set and one per
+logical CPU otherwise. A local cluster therefore sets ``RAYON_NUM_THREADS = cores //
+workers`` in each worker's environment before the worker starts, so that workers × rayon
+threads ≤ cores (Dask's nanny already sets ``OMP_NUM_THREADS=1`` and its MKL/OpenBLAS
+siblings for NumPy). Start the workers of an existing cluster the same way, e.g. on a
+16-core machine ``RAYON_NUM_THREADS=4 dask worker tcp://10.0.0.5:8786 --nworkers 4
+--nthreads 1``. The core's parallel loops write one result per node and reduce only with
+max, so the numbers do not depend on the thread count: a sweep on a cluster gives the
+same results as a serial one.
+
+A local cluster's worker processes are spawned, and import the ``__main__`` module of
+the caller: a script that runs a sweep on ``"local"`` must do so under
+``if __name__ == "__main__":``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import socket
+import traceback
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+from tqdm.auto import tqdm
+
+from .errors import InputError, SweepError
+
+__all__ = [
+    "SERIAL",
+    "SweepResult",
+    "describe_failures",
+    "local_cluster_shape",
+    "run_sweep",
+]
+
+SERIAL = ("none", "serial")
+"""The names of the in-process scheduler (``None`` means it too)."""
+
+
+@dataclass
+class SweepResult:
+    """What a sweep returns.
+
+    ``records``: the records of the runs that succeeded, in the order of the jobs, each
+    with ``"worker"`` added. ``failures``: one dict per run that raised, in the order of
+    the jobs: ``index`` (position in the jobs), ``parameters`` (the job), ``type`` and
+    ``error`` (exception class name and message), ``traceback`` and ``worker``.
+    ``scheduler``: ``kind`` (serial, local, address or client), ``address``, ``workers``
+    and ``rayon_threads`` (per worker, where the sweep set it).
+    """
+
+    records: list[dict] = field(default_factory=list)
+    failures: list[dict] = field(default_factory=list)
+    scheduler: dict = field(default_factory=dict)
+
+
+def local_cluster_shape(n_runs: int, cores: int) -> tuple[int, int]:
+    """(worker processes, rayon threads per worker) of a local cluster for ``n_runs``
+    runs on ``cores`` cores: ``min(cores, n_runs)`` workers (no idle worker), and the
+    cores shared out between them, at least one thread each."""
+    workers = max(1, min(int(cores), int(n_runs)))
+    return workers, max(1, int(cores) // workers)
+
+
+def where_running(on_worker: bool) -> dict:
+    """Where this code runs: the Dask worker's address (None outside a worker), the
+    host name and the process id."""
+    address = None
+    if on_worker:
+        from distributed import get_worker
+
+        address = get_worker().address
+    return {"address": address, "host": socket.gethostname(), "pid": os.getpid()}
+
+
+def _error_info(error: BaseException) -> dict:
+    return {
+        "type": type(error).__name__,
+        "error": str(error),
+        "traceback": "".join(traceback.format_exception(type(error), error, error.__traceback__)),
+    }
+
+
+def run_job(function: Callable[..., dict], job: dict, on_worker: bool = False) -> tuple:
+    """``("ok", record, where)`` or ``("failed", error info, where)`` for one run: an
+    exception becomes data here, on the worker, so it never has to be unpickled."""
+    where = where_running(on_worker)
+    try:
+        return "ok", function(**job), where
+    except Exception as error:  # a failed run is a result of the sweep, not its end
+        return "failed", _error_info(error), where
+
+
+def _check_scheduler(scheduler) -> None:
+    if scheduler is None or not isinstance(scheduler, str) or scheduler in (*SERIAL, "local"):
+        return
+    if "://" not in scheduler and ":" not in scheduler:
+        raise InputError(
+            f"scheduler must be 'none', 'local' or a scheduler address such as "
+            f"tcp://host:8786, got {scheduler!r}",
+            argument="scheduler",
+        )
+
+
+@contextlib.contextmanager
+def _client(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
+    """The Dask client of ``scheduler`` (None for a serial sweep) and its description."""
+    serial = {"kind": "serial", "address": None, "workers": 1, "rayon_threads": None}
+    if scheduler is None or scheduler in SERIAL or (scheduler == "local" and n_runs <= 1):
+        yield None, serial
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler == "local":
+        from dask.system import CPU_COUNT  # affinity and cgroup quota aware
+
+        workers, threads = local_cluster_shape(n_runs, CPU_COUNT)
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            env={"RAYON_NUM_THREADS": str(threads)},
+        )
+        with cluster, Client(cluster) as client:
+            yield client, _describe(client, "local", threads)
+        return
+    if isinstance(scheduler, str):
+        with Client(scheduler) as client:
+            yield client, _describe(client, "address", None)
+        return
+    yield scheduler, _describe(scheduler, "client", None)
+
+
+def _describe(client, kind: str, threads: int | None) -> dict:
+    return {
+        "kind": kind,
+        "address": client.scheduler.address,
+        "workers": len(client.scheduler_info()["workers"]),
+        "rayon_threads": threads,
+    }
+
+
+def _serial(function, jobs: list[dict], bar, describe) -> list[tuple]:
+    outcomes = []
+    for job in jobs:
+        bar.set_postfix_str(describe(job))
+        outcomes.append(run_job(function, job))
+        bar.update()
+    return outcomes
+
+
+def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple]:
+    from distributed import as_completed
+
+    tag = uuid.uuid4().hex[:8]
+    futures = [
+        client.submit(run_job, function, job, True, key=f"compatcloud-{tag}-{i}", pure=False)
+        for i, job in enumerate(jobs)
+    ]
+    position = {future.key: i for i, future in enumerate(futures)}
+    outcomes: list[tuple | None] = [None] * len(jobs)
+    for future in as_completed(futures):
+        i = position[future.key]
+        if future.status == "finished":
+            outcomes[i] = future.result()
+        else:  # the worker died or the record could not travel back
+            nowhere = {"address": None, "host": None, "pid": None}
+            outcomes[i] = ("failed", _error_info(future.exception()), nowhere)
+        future.release()
+        bar.set_postfix_str(describe(jobs[i]))
+        bar.update()
+    return outcomes
+
+
+def _default_describe(job: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in job.items() if k in ("method", "n", "gamma", "tol"))
+
+
+def run_sweep(
+    function: Callable[..., dict],
+    jobs: Sequence[dict],
+    *,
+    scheduler=None,
+    progress: bool | None = None,
+    desc: str = "sweep",
+    describe: Callable[[dict], str] = _default_describe,
+) -> SweepResult:
+    """Runs ``function(**job)`` for every job on ``scheduler`` (see the module docstring).
+
+    ``function`` must return a dict and be importable by the workers (a module-level
+    function of an installed package). ``progress``: a progress bar on stderr (None: only
+    on a terminal). Raises :class:`~compatcloud.errors.SweepError` when every run failed
+    (it holds the failures), InputError for a scheduler that is not one.
+    """
+    jobs = [dict(job) for job in jobs]
+    _check_scheduler(scheduler)
+    disable = None if progress is None else not progress
+    bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=disable)
+    with _client(scheduler, len(jobs)) as (client, description), bar:
+        if client is None:
+            outcomes = _serial(function, jobs, bar, describe)
+        else:
+            outcomes = _on_cluster(client, function, jobs, bar, describe)
+    result = SweepResult(scheduler=description)
+    for i, (job, (status, value, where)) in enumerate(zip(jobs, outcomes)):
+        if status == "ok":
+            result.records.append({**value, "worker": where})
+        else:
+            result.failures.append({"index": i, "parameters": job, **value, "worker": where})
+    if jobs and not result.records:
+        first = result.failures[0]
+        raise SweepError(
+            f"every one of the {len(jobs)} runs failed; the first "
+            f"({describe(first['parameters'])}): {first['type']}: {first['error']}",
+            failures=result.failures,
+        )
+    return result
+
+
+def describe_failures(failures: Sequence[dict]) -> list[str]:
+    """One line per failed run: its parameters, the error and where it ran."""
+    lines = []
+    for failure in failures:
+        where = failure.get("worker") or {}
+        place = where.get("address") or f"pid {where.get('pid')}"
+        lines.append(
+            f"failed run {failure['index']} ({_default_describe(failure['parameters'])}) on "
+            f"{place}: {failure['type']}: {failure['error']}"
+        )
+    return lines
