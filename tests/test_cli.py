@@ -12,7 +12,8 @@ from compatcloud.cli import main
 def test_diffusion_command_writes_table_json_and_plot(tmp_path, capsys):
     out_json = tmp_path / "runs.json"
     out_png = tmp_path / "conv.png"
-    code = main(["diffusion", "--n", "12,16,20", "--json", str(out_json), "--plot", str(out_png)])
+    argv = ["diffusion", "--n", "12,16,20", "--json", str(out_json), "--plot", str(out_png)]
+    code = main([*argv, "--scheduler", "none"])  # the local cluster: test_sweep.py
     assert code == 0
     table = capsys.readouterr().out
     assert "fitted order (uncorrected)" in table
@@ -48,6 +49,8 @@ def test_module_entry_point_and_options():
             "jittered",
             "--seed",
             "3",
+            "--scheduler",
+            "none",
         ],
         capture_output=True,
         text=True,
@@ -87,6 +90,8 @@ def test_diffusion_methods_and_tradeoff_command(tmp_path, capsys):
                 "--json",
                 str(out_json),
                 "--quiet",
+                "--scheduler",
+                "none",
             ]
         )
         == 0
@@ -111,6 +116,8 @@ def test_diffusion_methods_and_tradeoff_command(tmp_path, capsys):
                 "--plot",
                 str(trade_png),
                 "--quiet",
+                "--scheduler",
+                "none",
             ]
         )
         == 0

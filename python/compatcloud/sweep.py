@@ -146,7 +146,7 @@ def _client(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",  # the HTTP server starts anyway: no fixed port
             silence_logs=logging.ERROR,
             env={"RAYON_NUM_THREADS": str(threads)},
         )
@@ -190,11 +190,11 @@ def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple
     outcomes: list[tuple | None] = [None] * len(jobs)
     for future in as_completed(futures):
         i = position[future.key]
-        if future.status == "finished":
+        try:
             outcomes[i] = future.result()
-        else:  # the worker died or the record could not travel back
+        except Exception as error:  # the worker died (KilledWorker) or the record was lost
             nowhere = {"address": None, "host": None, "pid": None}
-            outcomes[i] = ("failed", _error_info(future.exception()), nowhere)
+            outcomes[i] = ("failed", _error_info(error), nowhere)
         future.release()
         bar.set_postfix_str(describe(jobs[i]))
         bar.update()
@@ -202,7 +202,7 @@ def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple
 
 
 def _default_describe(job: dict) -> str:
-    return " ".join(f"{k}={v}" for k, v in job.items() if k in ("method", "n", "gamma", "tol"))
+    return " ".join(f"{k}={job[k]}" for k in ("method", "n", "gamma", "tol") if k in job)
 
 
 def run_sweep(

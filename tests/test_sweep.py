@@ -1,0 +1,174 @@
+"""Sweeps on a real Dask cluster (loopback, two worker processes): the same numbers as a
+serial run, failed runs kept apart with their parameters, and where each run ran."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from compatcloud.cli import main
+from compatcloud.errors import InputError, SweepError
+from compatcloud.study import (
+    advect_study,
+    as_json_ready,
+    diffusion_run,
+    diffusion_study,
+)
+from compatcloud.sweep import local_cluster_shape, run_sweep
+
+distributed = pytest.importorskip("distributed")
+
+TIMING_KEYS = ("seconds", "total_seconds", "diffusion_seconds", "worker")
+
+
+@pytest.fixture(scope="module")
+def client():
+    """Two single-threaded worker processes on 127.0.0.1; a task that kills its worker
+    fails at once (allowed-failures 0) instead of being retried on the other."""
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        cluster = distributed.LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+            env={"RAYON_NUM_THREADS": "1"},
+        )
+    with cluster, distributed.Client(cluster) as c:
+        yield c
+
+
+def _numbers(runs: list[dict]) -> list[dict]:
+    """The runs without what legitimately differs between two runs: times and place."""
+    return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in runs]
+
+
+def _as_read(runs: list[dict]) -> list[dict]:
+    """The numbers of the runs as the CLI's JSON holds them."""
+    return json.loads(json.dumps(as_json_ready(_numbers(runs))))
+
+
+def _check_places(runs: list[dict], client) -> None:
+    workers = set(client.scheduler_info()["workers"])
+    for r in runs:
+        assert r["worker"]["address"] in workers
+        assert r["worker"]["host"] == socket.gethostname()
+        assert r["worker"]["pid"] != os.getpid()
+
+
+def test_diffusion_study_on_the_cluster_gives_the_serial_numbers(client):
+    options = {"methods": ("uncorrected", "corrected", "adapted"), "tol": 3.0, "seed": 1}
+    serial = diffusion_study([10, 13, 16], progress=False, **options)
+    remote = diffusion_study([10, 13, 16], progress=False, scheduler=client, **options)
+    assert len(remote["runs"]) == 9 and not remote["failures"]
+    np.testing.assert_equal(_numbers(remote["runs"]), _numbers(serial["runs"]))
+    assert remote["orders"] == serial["orders"]
+    assert remote["defect_orders"] == serial["defect_orders"]
+    _check_places(remote["runs"], client)
+    assert remote["scheduler"] == {
+        "kind": "client",
+        "address": client.scheduler.address,
+        "workers": 2,
+        "rayon_threads": None,
+    }
+    assert serial["scheduler"]["kind"] == "serial"
+    assert all(r["worker"] == {"address": None, "host": socket.gethostname(), "pid": os.getpid()}
+               for r in serial["runs"])  # fmt: skip
+
+
+def test_advect_study_on_the_cluster_gives_the_serial_numbers_and_clouds(client):
+    args = ([10, 12], [0.0, 0.01, 0.03])
+    options = {"scaled": [0.1], "t_end": 0.1, "diffusion": True, "progress": False}
+    serial = advect_study(*args, **options)
+    remote = advect_study(*args, scheduler=client, **options)
+    assert len(remote["runs"]) == 8 and not remote["failures"]
+    np.testing.assert_equal(_numbers(remote["runs"]), _numbers(serial["runs"]))
+    np.testing.assert_equal(remote["fit"], serial["fit"])
+    assert np.isfinite(remote["fit"]["defect"]["a"])
+    assert remote["clouds"].keys() == serial["clouds"].keys()
+    for key, cloud in remote["clouds"].items():
+        np.testing.assert_array_equal(cloud.points, serial["clouds"][key].points)
+    _check_places(remote["runs"], client)
+
+
+def test_a_failed_run_is_reported_with_its_parameters_and_the_others_are_kept(client):
+    jobs = [{"n": 10}, {"n": 12, "method": "adapted", "tol": -1.0}, {"n": 14}]
+    sweep = run_sweep(diffusion_run, jobs, scheduler=client, progress=False)
+    assert [r["n"] for r in sweep.records] == [10, 14]  # in the order of the jobs
+    np.testing.assert_equal(
+        _numbers(sweep.records), _numbers([diffusion_run(10), diffusion_run(14)])
+    )
+    (failure,) = sweep.failures
+    assert failure["index"] == 1 and failure["parameters"] == jobs[1]
+    assert failure["type"] == "InputError" and "tol" in failure["error"]
+    assert "Traceback" in failure["traceback"]
+    assert failure["worker"]["address"] in client.scheduler_info()["workers"]
+
+
+def test_every_run_failing_raises_with_the_failures(client):
+    with pytest.raises(SweepError, match="every one of the 2 runs failed.*hfac") as caught:
+        diffusion_study([10, 12], hfac=-1.0, scheduler=client, progress=False)
+    assert [f["parameters"]["n"] for f in caught.value.failures] == [10, 12]
+
+
+def test_cli_on_an_existing_cluster_records_failures_and_workers(client, tmp_path, capsys):
+    out = tmp_path / "runs.json"
+    argv = ["diffusion", "--n", "10,12", "--method", "uncorrected,adapted", "--tol", "-1"]
+    argv += ["--scheduler", client.scheduler.address, "--json", str(out), "--quiet"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "failed run 2 (method=adapted n=10 tol=-1.0) on tcp://127.0.0.1:" in printed
+    data = json.loads(out.read_text())
+    assert data["scheduler"]["kind"] == "address"
+    assert [(f["index"], f["parameters"]["n"]) for f in data["failures"]] == [(2, 10), (3, 12)]
+    assert all(f["parameters"]["method"] == "adapted" for f in data["failures"])
+    _check_places(data["runs"], client)
+    serial = diffusion_study([10, 12], progress=False)
+    np.testing.assert_equal(_numbers(data["runs"]), _as_read(serial["runs"]))
+
+
+def test_a_worker_that_dies_is_a_failure_and_the_cluster_goes_on(client):
+    with pytest.raises(SweepError, match="KilledWorker") as caught:
+        run_sweep(sys.exit, [{}], scheduler=client, progress=False)  # SystemExit kills it
+    (failure,) = caught.value.failures
+    assert failure["type"] == "KilledWorker" and failure["worker"]["address"] is None
+    after = run_sweep(diffusion_run, [{"n": 10}, {"n": 12}], scheduler=client, progress=False)
+    assert [r["n"] for r in after.records] == [10, 12] and not after.failures
+
+
+def test_default_cli_runs_on_a_local_cluster_quietly(tmp_path):
+    # the command as a user runs it: a cluster of processes spawned from a fresh
+    # interpreter, and nothing from Dask on stderr
+    out = tmp_path / "runs.json"
+    argv = ["-m", "compatcloud", "diffusion", "--n", "10,12", "--json", str(out)]
+    result = subprocess.run([sys.executable, *argv], capture_output=True, text=True, check=True)
+    assert result.stderr == "" and "fitted order" in result.stdout
+    data = json.loads(out.read_text())
+    assert data["scheduler"]["kind"] == "local"
+    assert data["scheduler"]["workers"] == min(2, os.cpu_count())
+    places = [r["worker"] for r in data["runs"]]
+    assert all(p["address"].startswith("tcp://127.0.0.1:") for p in places)
+    assert all(isinstance(p["pid"], int) and p["host"] == socket.gethostname() for p in places)
+    np.testing.assert_equal(_numbers(data["runs"]), _as_read(diffusion_study([10, 12])["runs"]))
+
+
+def test_local_cluster_shape_shares_the_cores_out():
+    assert local_cluster_shape(100, 16) == (16, 1)
+    assert local_cluster_shape(3, 16) == (3, 5)
+    assert local_cluster_shape(5, 2) == (2, 1)
+    assert local_cluster_shape(1, 8) == (1, 8)
+
+
+def test_a_scheduler_that_is_not_one_is_an_input_error():
+    with pytest.raises(InputError, match="scheduler"):
+        run_sweep(diffusion_run, [{"n": 10}], scheduler="lcal")
