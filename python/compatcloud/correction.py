@@ -24,9 +24,10 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import connected_components
 
 from . import _core
-from .errors import InputError
+from .errors import DegenerateNodesError, InputError
 from .norms import interior_rms
 from .operators import Operators
 
@@ -82,6 +83,75 @@ def _pinned_nodes(points: np.ndarray) -> np.ndarray:
     return np.unique(picks)
 
 
+def _grounded(ops: Operators, keep: np.ndarray, target: np.ndarray):
+    """The constrained nodes connected to an unconstrained one, and their right-hand
+    sides.
+
+    A cluster of constrained nodes that no unconstrained (boundary, or pinned) node
+    reaches within 2h — an isolated node, say — makes M Mᵀ singular: on it
+    Σ V_i ∇^{c*}_i 1 does not depend on μ. Such clusters are dropped from the system
+    when their defect already vanishes (an isolated node's does), and are a
+    DegenerateNodesError otherwise.
+    """
+    count, label = connected_components(ops.neighbours.pattern(), directed=False)
+    if count == 1:
+        return keep, target
+    grounded = np.zeros(count, dtype=bool)
+    grounded[label[np.setdiff1d(np.arange(ops.cloud.n_nodes), keep)]] = True
+    floating = ~grounded[label[keep]]
+    size = np.abs(target).max(axis=1)
+    stuck = np.flatnonzero(floating & (size > 1e-12 * max(size.max(initial=0.0), 1e-300)))
+    if stuck.size:
+        node = int(keep[stuck[0]])
+        raise DegenerateNodesError(
+            f"correction: {stuck.size} node(s) with a defect lie in clusters that reach no "
+            f"boundary node within 2h, where ∇^c*1 = 0 cannot be imposed; node {node}: "
+            f"V ∇*1 = {target[stuck[0]].tolist()} (is hfac too small?)",
+            nodes=keep[stuck],
+            argument="cloud",
+        )
+    return keep[~floating], target[~floating]
+
+
+def _linear_defect(ops: Operators) -> np.ndarray:
+    """Per node, max_kl |∂_k x_l − δ_kl| with V_i ∂_k x_l = Σ_j A^k_ij (x_j − x_i)_l
+    (R1 and MLS have zero row sums), from the coefficients: no matrix is assembled."""
+    nb, points, n, d = ops.neighbours, ops.cloud.points, ops.cloud.n_nodes, ops.cloud.dim
+    rows = np.repeat(np.arange(n), nb.counts())
+    offsets = points[nb.indices] - points[rows]
+    error = np.zeros(n)
+    for k in range(d):
+        for m in range(d):
+            weights = ops.coefficients[:, k] * offsets[:, m]
+            derivative = np.bincount(rows, weights=weights, minlength=n) / ops.volumes
+            error = np.maximum(error, np.abs(derivative - (k == m)))
+    return error
+
+
+def _check_exactness_kept(ops: Operators, corrected: Operators) -> None:
+    """R1 and MLS: ∇^c x = I, which any μ keeps in exact arithmetic (SPEC §6).
+
+    It is lost when M Mᵀ is numerically singular: a constraint that no μ can meet, e.g.
+    a node all of whose neighbours have only d + 1 neighbours themselves (their rows of
+    A are fixed by linear exactness), gets a huge μ that amplifies rounding errors.
+    That is a DegenerateNodesError naming the nodes, not a silently wrong operator.
+    """
+    if ops.gradient not in ("r1", "mls"):
+        return
+    before, after = _linear_defect(ops), _linear_defect(corrected)
+    lost = np.flatnonzero(after > np.maximum(1e-6, 1e3 * before))
+    if lost.size:
+        node = int(lost[np.argmax(after[lost])])
+        raise DegenerateNodesError(
+            f"correction: M Mᵀ is numerically singular, and the corrected gradient is no "
+            f"longer exact for linear fields at {lost.size} node(s); node {node}: "
+            f"|∇x − I| = {after[node]:.3g}. Nodes whose neighbours have only d + 1 "
+            "neighbours leave the correction no freedom (is hfac too small?)",
+            nodes=lost,
+            argument="cloud",
+        )
+
+
 def correct(ops: Operators, *, constrain: str = "interior", return_report: bool = False):
     """The operators of the least-norm corrected gradient ∇^c of ``ops``.
 
@@ -123,12 +193,14 @@ def correct(ops: Operators, *, constrain: str = "interior", return_report: bool 
         pinned = _pinned_nodes(cloud.points)
         keep = np.setdiff1d(np.arange(cloud.n_nodes), pinned)
         target = target[keep]
+    keep, target = _grounded(ops, keep, target)
     system = normal[keep][:, keep].tocsc()
     start = time.perf_counter()
-    lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    if keep.size:
+        lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
     seconds["factorisation"] = time.perf_counter() - start
     start = time.perf_counter()
-    y_kept = lu.solve(np.ascontiguousarray(target))
+    y_kept = lu.solve(np.ascontiguousarray(target)) if keep.size else target
     seconds["solve"] = time.perf_counter() - start
     residual = float(
         max(
@@ -147,6 +219,7 @@ def correct(ops: Operators, *, constrain: str = "interior", return_report: bool 
     corrected = ops.with_coefficients(coefficients, f"{ops.label}+corrected")
     after = corrected.defect()
     seconds["apply"] = time.perf_counter() - start
+    _check_exactness_kept(ops, corrected)
     report = CorrectionReport(
         constrain=constrain,
         constrained=int(keep.size),
