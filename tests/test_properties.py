@@ -56,8 +56,10 @@ FRAMES = {2: "unit_square", 3: "unit_cube"}
 
 
 class Case(NamedTuple):
-    """A cloud to build: from a generator, or from arrays (interior points inside a
-    generator's boundary, then made degenerate as ``style`` says)."""
+    """A cloud to build: from a generator; from arrays (interior points inside a
+    generator's boundary, then made degenerate as ``style`` says); or, for the domain
+    "free", from arrays alone (``points`` anywhere, Γ = ``surface``, boundary where
+    Γ ≠ 0, |Ω| = 1)."""
 
     domain: str
     n: int
@@ -67,9 +69,14 @@ class Case(NamedTuple):
     style: str = "as drawn"  # collinear | coplanar | near duplicates
     offset: float = 0.0  # distance of the near duplicates, in dx
     given_dx: bool = True  # pass the frame's dx, or let from_arrays infer it
+    surface: np.ndarray | None = None  # Γ of a "free" cloud
 
     def build(self) -> cc.Cloud:
         """The cloud (may raise InputError: a generator at too coarse an n, say)."""
+        if self.domain == "free":
+            boundary = np.abs(self.surface).max(axis=1) > 0.0
+            dx = 0.1 if self.given_dx else None
+            return cc.from_arrays(self.points, boundary, self.surface, dx=dx, measure=1.0)
         generator, _ = DOMAINS[self.domain]
         frame = generator(n=self.n, interior=self.interior, seed=self.seed)
         if self.points is None:
@@ -122,7 +129,19 @@ def array_cases(draw) -> Case:
     return Case(FRAMES[dim], n, "grid", 0, inner, style, offset, draw(st.booleans()))
 
 
-cases = st.one_of(generated_cases(), array_cases())
+@st.composite
+def free_cases(draw) -> Case:
+    dim = draw(st.sampled_from([2, 3]))
+    count = draw(st.integers(2, 40))
+    coordinates = st.floats(-1.0, 1.0)
+    points = draw(arrays(np.float64, (count, dim), elements=coordinates))
+    surface = draw(arrays(np.float64, (count, dim), elements=st.one_of(st.just(0.0), coordinates)))
+    return Case("free", 0, points=points, given_dx=draw(st.booleans()), surface=surface)
+
+
+framed_cases = st.one_of(generated_cases(), array_cases())
+"""Clouds inside a domain (what adaptation needs)."""
+cases = st.one_of(generated_cases(), array_cases(), free_cases())
 hfacs = st.one_of(
     st.floats(0.9, 2.5), st.floats(0.9, 2.5), st.floats(0.3, 0.9), st.sampled_from([1e-3, 0.05])
 )
@@ -237,7 +256,11 @@ def test_the_volume_weighted_defect_sums_to_the_boundary_sum(case, gradient, ker
     size = np.abs(free).max()
     np.testing.assert_allclose(from_matrices, free, rtol=0, atol=1e-10 * size)
     np.testing.assert_allclose(from_positions, free, rtol=0, atol=1e-10 * size)
-    assert np.isfinite(ops.defect_norm())
+    if cloud.interior.any():
+        assert np.isfinite(ops.defect_norm())
+    else:
+        with pytest.raises(cc.InputError, match="no interior node"):
+            ops.defect_norm()
 
 
 @given(case=cases, gradient=st.sampled_from(cc.GRADIENTS), kernel=kernels, hfac=hfacs)
@@ -266,7 +289,7 @@ def test_the_correction_makes_the_interior_defect_vanish(case, gradient, kernel,
 
 
 @given(
-    case=cases,
+    case=framed_cases,
     gradient=st.sampled_from(cc.GRADIENTS),
     kernel=kernels,
     hfac=st.floats(0.5, 2.5),

@@ -94,11 +94,11 @@ def _grounded(ops: Operators, keep: np.ndarray, target: np.ndarray):
     DegenerateNodesError otherwise.
     """
     count, label = connected_components(ops.neighbours.pattern(), directed=False)
-    if count == 1:
-        return keep, target
     grounded = np.zeros(count, dtype=bool)
     grounded[label[np.setdiff1d(np.arange(ops.cloud.n_nodes), keep)]] = True
     floating = ~grounded[label[keep]]
+    if not floating.any():
+        return keep, target
     size = np.abs(target).max(axis=1)
     stuck = np.flatnonzero(floating & (size > 1e-12 * max(size.max(initial=0.0), 1e-300)))
     if stuck.size:
