@@ -5,7 +5,7 @@ collinear or coplanar interior nodes). Each invariant holds, or a compatcloud er
 (InputError, DegenerateNodesError, ConvergenceError) with a message is raised: never a
 NaN, never another exception, never a panic.
 
-Profiles (``HYPOTHESIS_PROFILE``): ``ci`` (the default) runs 30 examples per test,
+Profiles (``HYPOTHESIS_PROFILE``): ``ci`` (the default) runs 50 examples per test,
 derandomised so that every CI run draws the same examples, without a deadline (the
 first call of a test pays for imports) and without an example database; ``deep`` runs
 500 random examples per test, for hunting bugs by hand:
@@ -31,7 +31,7 @@ from compatcloud.domains import Ball, Box, Disc, Polygon, Rectangle
 
 settings.register_profile(
     "ci",
-    max_examples=30,
+    max_examples=50,
     deadline=None,
     derandomize=True,
     database=None,
