@@ -86,6 +86,14 @@ def test_diffusion_study_on_the_cluster_gives_the_serial_numbers(client):
                for r in serial["runs"])  # fmt: skip
 
 
+def test_the_multigrid_solve_gives_the_serial_numbers_too(client):
+    # pyamg's default estimated a spectral radius from an unseeded random vector: the cg
+    # solution then differed in its last bits between processes
+    serial = diffusion_study([14, 18], solver="cg", progress=False)
+    remote = diffusion_study([14, 18], solver="cg", progress=False, scheduler=client)
+    np.testing.assert_equal(_numbers(remote["runs"]), _numbers(serial["runs"]))
+
+
 def test_advect_study_on_the_cluster_gives_the_serial_numbers_and_clouds(client):
     args = ([10, 12], [0.0, 0.01, 0.03])
     options = {"scaled": [0.1], "t_end": 0.1, "diffusion": True, "progress": False}

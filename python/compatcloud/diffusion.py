@@ -104,7 +104,11 @@ def solve_spd(
 def _amg_cg(matrix: sp.csr_matrix, rhs: np.ndarray, rtol: float, maxiter: int | None):
     import pyamg
 
-    hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric")
+    # Jacobi-smoothed prolongation weighted row by row (Gershgorin): pyamg's default
+    # weight divides by a spectral radius estimated from an unseeded np.random start
+    # vector, which made the solution differ in its last bits from run to run
+    smooth = ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})
+    hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", smooth=smooth)
     preconditioner = hierarchy.aspreconditioner(cycle="V")
     solution, info = spla.cg(matrix, rhs, rtol=rtol, maxiter=maxiter or 1000, M=preconditioner)
     residual = float(np.linalg.norm(rhs - matrix @ solution) / max(np.linalg.norm(rhs), 1e-300))
