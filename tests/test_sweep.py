@@ -21,7 +21,7 @@ from compatcloud.study import (
     diffusion_run,
     diffusion_study,
 )
-from compatcloud.sweep import local_cluster_shape, run_sweep
+from compatcloud.sweep import BLAS_VARIABLES, connect, local_cluster_shape, run_sweep
 
 distributed = pytest.importorskip("distributed")
 
@@ -34,6 +34,7 @@ def client():
     fails at once (allowed-failures 0) instead of being retried on the other."""
     import dask
 
+    environment = dict(os.environ)  # the nanny writes its pre-spawn variables here
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         cluster = distributed.LocalCluster(
             n_workers=2,
@@ -46,6 +47,8 @@ def client():
         )
     with cluster, distributed.Client(cluster) as c:
         yield c
+    os.environ.clear()
+    os.environ.update(environment)
 
 
 def _numbers(runs: list[dict]) -> list[dict]:
@@ -168,6 +171,26 @@ def test_default_cli_runs_on_a_local_cluster_quietly(tmp_path):
     assert all(p["address"].startswith("tcp://127.0.0.1:") for p in places)
     assert all(isinstance(p["pid"], int) and p["host"] == socket.gethostname() for p in places)
     np.testing.assert_equal(_numbers(data["runs"]), _as_read(diffusion_study([10, 12])["runs"]))
+
+
+def test_a_local_cluster_shares_the_cores_and_leaves_this_process_alone(monkeypatch):
+    from dask.system import CPU_COUNT
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # Dask's default would make it 1
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    before = dict(os.environ)
+    names = ("RAYON_NUM_THREADS", *BLAS_VARIABLES)
+    with connect("local", 2) as (client, where):
+        environments = client.run(lambda: {k: os.environ.get(k) for k in names})
+        pids = client.run(os.getpid)
+    assert dict(os.environ) == before  # the nanny's pre-spawn variables are undone
+    workers, threads = local_cluster_shape(2, CPU_COUNT)
+    assert where["kind"] == "local" and where["workers"] == workers == len(environments)
+    assert where["rayon_threads"] == threads and os.getpid() not in pids.values()
+    for environment in environments.values():
+        assert environment["RAYON_NUM_THREADS"] == str(threads)
+        assert [environment[k] for k in BLAS_VARIABLES] == [None, None, "2"]  # as here
 
 
 def test_local_cluster_shape_shares_the_cores_out():

@@ -24,12 +24,15 @@ thread count of its own (``rust/py/src/lib.rs``): the pool is built on the first
 call in a process, with ``RAYON_NUM_THREADS`` threads if that variable is set and one per
 logical CPU otherwise. A local cluster therefore sets ``RAYON_NUM_THREADS = cores //
 workers`` in each worker's environment before the worker starts, so that workers × rayon
-threads ≤ cores (Dask's nanny already sets ``OMP_NUM_THREADS=1`` and its MKL/OpenBLAS
-siblings for NumPy). Start the workers of an existing cluster the same way, e.g. on a
-16-core machine ``RAYON_NUM_THREADS=4 dask worker tcp://10.0.0.5:8786 --nworkers 4
---nthreads 1``. The core's parallel loops write one result per node and reduce only with
-max, so the numbers do not depend on the thread count: a sweep on a cluster gives the
-same results as a serial one.
+threads ≤ cores. The core's parallel loops write one result per node and reduce only with
+max, so its numbers do not depend on the thread count. NumPy's BLAS does round its
+threaded reductions (the dot products of the multigrid-CG solve, above some 10⁴
+unknowns) by thread count: the local cluster's workers keep this process's BLAS threads,
+where Dask would set ``OMP_NUM_THREADS`` and its MKL/OpenBLAS siblings to 1 (they only
+run inside large BLAS calls). So a sweep on a local cluster gives the serial results to
+the last bit. Start the workers of an existing cluster the same way, e.g. on a 16-core
+machine ``RAYON_NUM_THREADS=4 dask worker tcp://10.0.0.5:8786 --nworkers 4 --nthreads
+1`` (and the BLAS thread count of the serial runs they are compared with).
 
 A local cluster's worker processes are spawned, and import the ``__main__`` module of
 the caller: a script that runs a sweep on ``"local"`` must do so under
@@ -54,6 +57,7 @@ from .errors import InputError, SweepError
 __all__ = [
     "SERIAL",
     "SweepResult",
+    "connect",
     "describe_failures",
     "local_cluster_shape",
     "run_sweep",
@@ -129,28 +133,19 @@ def _check_scheduler(scheduler) -> None:
 
 
 @contextlib.contextmanager
-def _client(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
-    """The Dask client of ``scheduler`` (None for a serial sweep) and its description."""
+def connect(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
+    """Context manager: the Dask client of ``scheduler`` for a sweep of ``n_runs`` runs
+    (None for a serial sweep) and the description of where the runs go (``kind``,
+    ``address``, ``workers``, ``rayon_threads``). A local cluster or a client it opened
+    is closed on exit; a client that was passed in is left open."""
     serial = {"kind": "serial", "address": None, "workers": 1, "rayon_threads": None}
     if scheduler is None or scheduler in SERIAL or (scheduler == "local" and n_runs <= 1):
         yield None, serial
         return
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler == "local":
-        from dask.system import CPU_COUNT  # affinity and cgroup quota aware
-
-        workers, threads = local_cluster_shape(n_runs, CPU_COUNT)
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",  # the HTTP server starts anyway: no fixed port
-            silence_logs=logging.ERROR,
-            env={"RAYON_NUM_THREADS": str(threads)},
-        )
-        with cluster, Client(cluster) as client:
+        with _local_cluster(n_runs) as (cluster, threads), Client(cluster) as client:
             yield client, _describe(client, "local", threads)
         return
     if isinstance(scheduler, str):
@@ -158,6 +153,45 @@ def _client(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
             yield client, _describe(client, "address", None)
         return
     yield scheduler, _describe(scheduler, "client", None)
+
+
+BLAS_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+"""What Dask's nanny sets to 1 in its workers by default, and a local cluster does not."""
+
+
+@contextlib.contextmanager
+def _local_cluster(n_runs: int):
+    """A LocalCluster for ``n_runs`` runs and its rayon threads per worker.
+
+    The workers keep this process's BLAS thread count (Dask would set it to 1): the
+    BLAS reductions of the multigrid-CG solve then round as in a serial run. The nanny
+    writes its pre-spawn variables into this process's environment; they are undone.
+    """
+    import dask
+    from dask.system import CPU_COUNT  # affinity and cgroup quota aware
+    from distributed import LocalCluster
+
+    workers, threads = local_cluster_shape(n_runs, CPU_COUNT)
+    spawn = dask.config.get("distributed.nanny.pre-spawn-environ")
+    spawn = {k: v for k, v in spawn.items() if k not in BLAS_VARIABLES}
+    saved = dict(os.environ)
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",  # an HTTP server starts anyway: any port
+                silence_logs=logging.ERROR,
+                env={"RAYON_NUM_THREADS": str(threads)},
+            )
+        with cluster:
+            yield cluster, threads
+    finally:
+        for key in set(os.environ) - set(saved):
+            del os.environ[key]
+        os.environ.update(saved)
 
 
 def _describe(client, kind: str, threads: int | None) -> dict:
@@ -225,7 +259,7 @@ def run_sweep(
     _check_scheduler(scheduler)
     disable = None if progress is None else not progress
     bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=disable)
-    with _client(scheduler, len(jobs)) as (client, description), bar:
+    with connect(scheduler, len(jobs)) as (client, description), bar:
         if client is None:
             outcomes = _serial(function, jobs, bar, describe)
         else:
