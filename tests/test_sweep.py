@@ -176,7 +176,7 @@ def test_default_cli_runs_on_a_local_cluster_quietly(tmp_path):
 def test_a_local_cluster_shares_the_cores_and_leaves_this_process_alone(monkeypatch):
     from dask.system import CPU_COUNT
 
-    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # Dask's default would make it 1
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")  # what this process sets is kept
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
     before = dict(os.environ)
@@ -190,7 +190,7 @@ def test_a_local_cluster_shares_the_cores_and_leaves_this_process_alone(monkeypa
     assert where["rayon_threads"] == threads and os.getpid() not in pids.values()
     for environment in environments.values():
         assert environment["RAYON_NUM_THREADS"] == str(threads)
-        assert [environment[k] for k in BLAS_VARIABLES] == [None, None, "2"]  # as here
+        assert [environment[k] for k in BLAS_VARIABLES] == ["1", "1", "2"]
 
 
 def test_local_cluster_shape_shares_the_cores_out():

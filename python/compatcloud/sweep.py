@@ -24,15 +24,21 @@ thread count of its own (``rust/py/src/lib.rs``): the pool is built on the first
 call in a process, with ``RAYON_NUM_THREADS`` threads if that variable is set and one per
 logical CPU otherwise. A local cluster therefore sets ``RAYON_NUM_THREADS = cores //
 workers`` in each worker's environment before the worker starts, so that workers × rayon
-threads ≤ cores. The core's parallel loops write one result per node and reduce only with
-max, so its numbers do not depend on the thread count. NumPy's BLAS does round its
-threaded reductions (the dot products of the multigrid-CG solve, above some 10⁴
-unknowns) by thread count: the local cluster's workers keep this process's BLAS threads,
-where Dask would set ``OMP_NUM_THREADS`` and its MKL/OpenBLAS siblings to 1 (they only
-run inside large BLAS calls). So a sweep on a local cluster gives the serial results to
-the last bit. Start the workers of an existing cluster the same way, e.g. on a 16-core
-machine ``RAYON_NUM_THREADS=4 dask worker tcp://10.0.0.5:8786 --nworkers 4 --nthreads
-1`` (and the BLAS thread count of the serial runs they are compared with).
+threads ≤ cores; Dask's nanny sets ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` and
+``OPENBLAS_NUM_THREADS`` to 1 for NumPy's BLAS (unless this process sets them). Start the
+workers of an existing cluster the same way, e.g. on a 16-core machine
+``RAYON_NUM_THREADS=4 dask worker tcp://10.0.0.5:8786 --nworkers 4 --nthreads 1``.
+
+Same numbers. The core's parallel loops write one result per node and reduce only with
+max, so its results do not depend on the thread count, and every other stage is
+deterministic: a sweep gives the serial results to the last bit, with one exception.
+OpenBLAS splits the dot products of long vectors between its threads, so a multigrid-CG
+solve (``solver="cg"``, or ``"auto"`` above 5,000 unknowns) rounds by BLAS thread count:
+at n = 200 (39,601 unknowns) the error differs in its last two units (10⁻¹⁵ relative)
+between a worker (1 BLAS thread) and a serial run on 2 cores. Run the serial sweep with
+``OPENBLAS_NUM_THREADS=1`` for bit-identical solves. Letting the workers keep the
+serial BLAS thread count instead costs 50-100 % more wall time on 2 cores (measured:
+OpenBLAS threads spin beside rayon's).
 
 A local cluster's worker processes are spawned, and import the ``__main__`` module of
 the caller: a script that runs a sweep on ``"local"`` must do so under
@@ -156,36 +162,31 @@ def connect(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
 
 
 BLAS_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-"""What Dask's nanny sets to 1 in its workers by default, and a local cluster does not."""
+"""What Dask's nanny sets to 1 in its workers (unless this process sets them)."""
 
 
 @contextlib.contextmanager
 def _local_cluster(n_runs: int):
     """A LocalCluster for ``n_runs`` runs and its rayon threads per worker.
 
-    The workers keep this process's BLAS thread count (Dask would set it to 1): the
-    BLAS reductions of the multigrid-CG solve then round as in a serial run. The nanny
-    writes its pre-spawn variables into this process's environment; they are undone.
+    The nanny writes its pre-spawn variables (BLAS_VARIABLES = 1, ...) into this
+    process's environment too, for the processes it starts later; they are undone.
     """
-    import dask
     from dask.system import CPU_COUNT  # affinity and cgroup quota aware
     from distributed import LocalCluster
 
     workers, threads = local_cluster_shape(n_runs, CPU_COUNT)
-    spawn = dask.config.get("distributed.nanny.pre-spawn-environ")
-    spawn = {k: v for k, v in spawn.items() if k not in BLAS_VARIABLES}
     saved = dict(os.environ)
     try:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
-            cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address="127.0.0.1:0",  # an HTTP server starts anyway: any port
-                silence_logs=logging.ERROR,
-                env={"RAYON_NUM_THREADS": str(threads)},
-            )
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",  # an HTTP server starts anyway: any port
+            silence_logs=logging.ERROR,
+            env={"RAYON_NUM_THREADS": str(threads)},
+        )
         with cluster:
             yield cluster, threads
     finally:
