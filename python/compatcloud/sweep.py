@@ -144,6 +144,7 @@ def connect(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
     (None for a serial sweep) and the description of where the runs go (``kind``,
     ``address``, ``workers``, ``rayon_threads``). A local cluster or a client it opened
     is closed on exit; a client that was passed in is left open."""
+    _check_scheduler(scheduler)
     serial = {"kind": "serial", "address": None, "workers": 1, "rayon_threads": None}
     if scheduler is None or scheduler in SERIAL or (scheduler == "local" and n_runs <= 1):
         yield None, serial
@@ -222,7 +223,7 @@ def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple
         for i, job in enumerate(jobs)
     ]
     position = {future.key: i for i, future in enumerate(futures)}
-    outcomes: list[tuple | None] = [None] * len(jobs)
+    outcomes: dict[int, tuple] = {}
     for future in as_completed(futures):
         i = position[future.key]
         try:
@@ -233,7 +234,7 @@ def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple
         future.release()
         bar.set_postfix_str(describe(jobs[i]))
         bar.update()
-    return outcomes
+    return [outcomes[i] for i in range(len(jobs))]
 
 
 def _default_describe(job: dict) -> str:
@@ -257,14 +258,14 @@ def run_sweep(
     (it holds the failures), InputError for a scheduler that is not one.
     """
     jobs = [dict(job) for job in jobs]
-    _check_scheduler(scheduler)
     disable = None if progress is None else not progress
-    bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=disable)
-    with connect(scheduler, len(jobs)) as (client, description), bar:
-        if client is None:
-            outcomes = _serial(function, jobs, bar, describe)
-        else:
-            outcomes = _on_cluster(client, function, jobs, bar, describe)
+    with connect(scheduler, len(jobs)) as (client, description):
+        bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=disable)
+        with bar:
+            if client is None:
+                outcomes = _serial(function, jobs, bar, describe)
+            else:
+                outcomes = _on_cluster(client, function, jobs, bar, describe)
     result = SweepResult(scheduler=description)
     for i, (job, (status, value, where)) in enumerate(zip(jobs, outcomes)):
         if status == "ok":
