@@ -118,7 +118,8 @@ def test_every_talk_study_and_domain_has_an_example():
 @pytest.mark.parametrize("name", SCENES)
 def test_example_runs_reduced(name, tmp_path, capsys):
     path = EXAMPLES / f"{name}.toml"
-    assert main(["run", str(path), "--reduced", "--out", str(tmp_path), "--quiet"]) == 0
+    argv = ["run", str(path), "--reduced", "--out", str(tmp_path), "--quiet"]
+    assert main([*argv, "--scheduler", "none"]) == 0  # scenes on Dask: test_sweep.py
     printed = capsys.readouterr().out
     assert printed.strip()  # the table
     scene = load_scene(path, reduced=True, out_dir=tmp_path)

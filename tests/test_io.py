@@ -150,7 +150,7 @@ def test_advect_snapshots_carry_the_defect_advect_measured(tmp_path):
 def test_advect_command_writes_one_series_per_run(tmp_path, capsys):
     out = tmp_path / "vtk"
     args = ["advect", "--n", "10,12", "--gamma", "0.01", "--scaled", "0.1", "--t-end", "0.05"]
-    assert main([*args, "--vtk", str(out), "--quiet"]) == 0
+    assert main([*args, "--vtk", str(out), "--quiet", "--scheduler", "none"]) == 0
     capsys.readouterr()
     indexes = sorted(p.name for p in out.glob("*.pvd"))
     assert indexes == [

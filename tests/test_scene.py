@@ -361,6 +361,10 @@ def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     assert error.key == "cloud.file" and error.line == 3 and "no such file" in str(error)
     moved = text.replace("correction", "adaptation").replace("pts.npz", "pts.csv")
     assert "facets" in str(_error(tmp_path, moved))
+    adapted = text.replace("correction", "diffusion").replace("pts.npz", "pts.csv")
+    adapted += '[diffusion]\nmethods = ["uncorrected", "adapted"]\n'
+    error = _error(tmp_path, adapted)
+    assert error.key == "cloud.file" and "facets" in str(error)
     error = _error(tmp_path, text.replace("pts.npz", "scene.toml"))
     assert error.key == "cloud.file" and "not a cloud file" in str(error)
 

@@ -51,6 +51,7 @@ from .errors import (
     DegenerateNodesError,
     InputError,
     SceneError,
+    SweepError,
 )
 from .io import load_cloud, save_cloud, write_advect_vtk, write_vtk, write_vtk_series
 from .kernels import KERNELS, kernel
@@ -99,6 +100,7 @@ __all__ = [
     "Plan",
     "Scene",
     "SceneError",
+    "SweepError",
     "ball",
     "box",
     "defect",

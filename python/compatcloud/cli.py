@@ -57,6 +57,17 @@ def _name_list(choices: Sequence[str]):
     return parse
 
 
+def _add_scheduler(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--scheduler",
+        default="local",
+        metavar="ADDRESS",
+        help="where the runs go: 'local' (default: a Dask cluster of processes on this "
+        "machine), 'none' (one after the other in this process) or the address of a Dask "
+        "scheduler, e.g. tcp://10.0.0.5:8786",
+    )
+
+
 def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Sequence[str]):
     command.add_argument(
         "--n",
@@ -89,6 +100,7 @@ def _add_run_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument(
         "--dry-run", action="store_true", help="list the stages it would compute; compute nothing"
     )
+    _add_scheduler(command)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -276,7 +288,7 @@ def _run_scene(scene, args: argparse.Namespace) -> int:
     if args.dry_run:
         print(plan.describe())
         return 0
-    run_plan(plan, progress=False if args.quiet else None)
+    run_plan(plan, progress=False if args.quiet else None, scheduler=args.scheduler)
     return 0
 
 

@@ -3,8 +3,8 @@
 Bad input raises :class:`InputError` (a :class:`ValueError`) whose message names the
 argument and, where it applies, the node (:class:`SceneError` for scene files: the key
 and the line); numerical failures raise :class:`ConvergenceError` (a
-:class:`RuntimeError`). The Rust core maps its own errors onto these classes, so no panic
-or silent NaN crosses into Python.
+:class:`RuntimeError`), a sweep whose every run failed :class:`SweepError`. The Rust core
+maps its own errors onto these classes, so no panic or silent NaN crosses into Python.
 """
 
 from __future__ import annotations
@@ -41,6 +41,11 @@ class DegenerateNodesError(InputError):
         super().__init__(message, argument=argument, node=nodes[0] if nodes else None)
         self.nodes = nodes
 
+    def __reduce__(self):
+        # pickle (multiprocessing, Dask) calls cls(*args) then restores __dict__: nodes is
+        # keyword-only, so it has to be passed explicitly
+        return _rebuild, (type(self), self.args[0], {"nodes": self.nodes}, self.__dict__)
+
 
 class ConvergenceError(CompatCloudError, RuntimeError):
     """An iterative computation stopped before reaching its tolerance.
@@ -69,3 +74,21 @@ class SceneError(InputError):
         self.key = key
         self.source = source
         self.line = line
+
+
+class SweepError(CompatCloudError, RuntimeError):
+    """Every run of a sweep failed (:func:`compatcloud.sweep.run_sweep`).
+
+    ``failures`` holds one dict per run: its parameters, the error and where it ran.
+    """
+
+    def __init__(self, message: str, *, failures: Sequence[dict] = ()):
+        super().__init__(message)
+        self.failures = list(failures)
+
+
+def _rebuild(cls, message: str, required: dict, state: dict) -> Exception:
+    """Unpickles an error whose constructor has required keyword arguments."""
+    error = cls(message, **required)
+    error.__dict__.update(state)
+    return error

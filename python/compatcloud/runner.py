@@ -223,7 +223,9 @@ def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
 
 def _plan_diffusion(scene: Scene):
     d = scene.diffusion
-    arguments = {"methods": list(d.methods), "solver": d.solver, **_adapt_arguments(scene)}
+    arguments = {"methods": list(d.methods), "solver": d.solver}
+    if "adapted" in d.methods:  # the adaptation options go to the adapted runs only
+        arguments.update(_adapt_arguments(scene))
     work = _diffusion_work(scene, d.methods, d.solver)
     work.append(Stage("fit", "fitted orders of the error and of ‖∇*1‖ per method"))
     return studies.diffusion_study, arguments, len(d.methods) * len(scene.ns), work
@@ -393,13 +395,16 @@ _KEPT = ("clouds", "fields")
 """Parts of a study that are arrays and clouds, for the plots and VTK, not the JSON."""
 
 
-def run_plan(plan: Plan, *, progress: bool | None = None, echo=print) -> dict:
+def run_plan(plan: Plan, *, progress: bool | None = None, scheduler=None, echo=print) -> dict:
     """Runs ``plan``: the study, the check of what the runs computed, then the outputs.
 
-    Returns the study as plain data (what the JSON holds): the study's own keys plus
-    ``scene`` (the validated scene) and ``plan`` (the stages). ``echo`` prints the table.
+    ``scheduler``: where the study's runs go (None: one after the other in this process;
+    ``"local"``, a scheduler address or a Dask client: :mod:`compatcloud.sweep`). Returns
+    the study as plain data (what the JSON holds): the study's own keys (with
+    ``failures`` and ``scheduler``) plus ``scene`` (the validated scene) and ``plan``
+    (the stages). ``echo`` prints the table.
     """
-    result = plan.call(progress=progress, **plan.arguments)
+    result = plan.call(progress=progress, scheduler=scheduler, **plan.arguments)
     plan.check(result["runs"])
     kept = {key: result.pop(key) for key in _KEPT if key in result}
     result["scene"] = plan.scene.as_dict()

@@ -114,7 +114,7 @@ PLOTS = {
     "diffusion": "error and ‖∇*1‖ against h with fitted slopes",
     "tradeoff": "error against wall time with the Pareto front",
     "advection": "‖∇*1‖ and ‖c‖ at t_end against γ",
-    "adaptation": "the finest cloud before and after, coloured by |∇*_i 1| (2D)",
+    "adaptation": "the finest cloud before and after, coloured by |∇*_i 1|",
 }
 """What ``outputs.plot`` draws, per task (a correction has no plot)."""
 
@@ -845,7 +845,7 @@ def _check_cloud(scene: Scene, where: _Locator) -> Scene:
         points = load_cloud(cloud.file)
     except InputError as error:
         raise where.error(("cloud", "file"), str(error)) from None
-    if points.facets is None and scene.task == "adaptation":
+    if points.facets is None and "adaptation" in scene.used_tables():  # nodes are moved
         raise where.error(
             ("cloud", "file"),
             f"moving nodes needs the boundary facets: {cloud.file} has none (a .npz "
@@ -879,8 +879,6 @@ def _check_outputs(scene: Scene, where: _Locator) -> None:
             raise where.error(
                 ("outputs", "plot"), f"a {scene.task} has no plot (plots: {', '.join(PLOTS)})"
             )
-        if scene.task == "adaptation" and scene.dim != 2:
-            raise where.error(("outputs", "plot"), "the adaptation plot draws 2D clouds only")
     if outputs.cloud_plot is not None and scene.task != "advection":
         raise where.error(("outputs", "cloud_plot"), "only an advection draws its final clouds")
     if outputs.vtk is not None:

@@ -22,7 +22,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from . import clouds
 from .adapt import adapt
@@ -33,6 +32,7 @@ from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
+from .sweep import describe_failures, run_sweep
 
 __all__ = [
     "DEFAULT_NS",
@@ -187,16 +187,13 @@ def _check_ns(ns: Sequence[int]) -> list[int]:
     return values
 
 
-def _run_all(jobs: list[dict], desc: str, progress: bool | None, run=None) -> list[dict]:
-    """``run(**job)`` for every job (default :func:`diffusion_run`), with a progress bar."""
-    run = run or diffusion_run
-    runs = []
-    disable = None if progress is None else not progress
-    with tqdm(jobs, desc=desc, unit="run", disable=disable) as bar:
-        for job in bar:
-            bar.set_postfix_str(f"{job.get('method', desc)} n={job['n']}")
-            runs.append(run(**job))
-    return runs
+def _sweep(run, jobs: list[dict], desc: str, progress, scheduler, **describe):
+    """``run(**job)`` for every job on ``scheduler`` (:func:`compatcloud.sweep.run_sweep`):
+    the records of the runs that succeeded, in the order of the jobs, and the keys every
+    study adds, ``failures`` (the runs that raised, with their parameters) and
+    ``scheduler`` (where the runs went)."""
+    sweep = run_sweep(run, jobs, scheduler=scheduler, progress=progress, desc=desc, **describe)
+    return sweep.records, {"failures": sweep.failures, "scheduler": sweep.scheduler}
 
 
 def _orders(runs: list[dict], key: str, group) -> dict:
@@ -212,24 +209,29 @@ def diffusion_study(
     *,
     methods: Sequence[str] = ("uncorrected",),
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The diffusion study: for each method and n, a :func:`diffusion_run`.
 
     ``options`` go to :func:`diffusion_run` (gradient, kernel, hfac, volumes, interior,
     seed, solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only
-    on a terminal). Returns ``{"runs": [...], "orders": {method: fitted error order},
-    "defect_orders": {method: fitted ‖∇*1‖ order}, "options": {...}}``.
+    on a terminal). ``scheduler``: where the runs go (None: this process; ``"local"``, an
+    address or a Dask client: :mod:`compatcloud.sweep`). Returns ``{"runs": [...],
+    "orders": {method: fitted error order}, "defect_orders": {method: fitted ‖∇*1‖
+    order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
+    the ``worker`` it ran on, the failed runs are in ``failures`` with their parameters.
     """
     ns = _check_ns(ns)
     methods = check_methods(methods)
     jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
-    runs = _run_all(jobs, "diffusion", progress)
+    runs, swept = _sweep(diffusion_run, jobs, "diffusion", progress, scheduler)
     by_method = lambda r: r["method"]  # noqa: E731
     return {
         "runs": runs,
         "orders": _orders(runs, "error", by_method),
         "defect_orders": _orders(runs, "defect_norm", by_method),
+        **swept,
         "options": {"ns": ns, "methods": methods, **options},
     }
 
@@ -285,13 +287,15 @@ def tradeoff_study(
     methods: Sequence[str] = METHODS,
     tolerances: Sequence[float] = DEFAULT_TOLERANCES,
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The sweep method × resolution × adaptation tolerance.
 
     Returns ``{"runs": [...], "front": [indices of the Pareto-optimal runs],
     "verdict": [{"target", "label", "n", "error", "seconds"}, ...], "orders": {label:
-    order}, "options": {...}}``; every run records error, ‖∇*1‖ and seconds.
+    order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
+    error, ‖∇*1‖, seconds and its worker. ``scheduler`` as for :func:`diffusion_study`.
     """
     ns = _check_ns(ns)
     methods = check_methods(methods)
@@ -306,7 +310,7 @@ def tradeoff_study(
                 if tol is not None:
                     job["tol"] = tol
                 jobs.append(job)
-    runs = _run_all(jobs, "tradeoff", progress)
+    runs, swept = _sweep(diffusion_run, jobs, "tradeoff", progress, scheduler)
     for r in runs:
         r["label"] = _label(r)
     return {
@@ -314,6 +318,7 @@ def tradeoff_study(
         "front": pareto_front(runs),
         "verdict": verdict(runs),
         "orders": _orders(runs, "error", _label),
+        **swept,
         "options": {"ns": ns, "methods": methods, "tolerances": tolerances, **options},
     }
 
@@ -335,7 +340,7 @@ def format_table(study: dict) -> str:
         defect = study.get("defect_orders", {}).get(label)
         tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
         lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
 def format_verdict(study: dict) -> str:
@@ -453,6 +458,7 @@ def advect_study(
     *,
     scaled: Sequence[float] = (),
     progress: bool | None = None,
+    scheduler=None,
     vtk=None,
     **options,
 ) -> dict:
@@ -467,30 +473,30 @@ def advect_study(
     Returns ``{"runs": [...], "fit": {"defect": {a, b, k}, "c": {a, b, k}},
     "scaled": {C: {"defect_spread", "defect_order"}}, "pure": {"defect_order"},
     "diffusion_orders": {...}, "clouds": {label: final cloud of the extreme runs},
-    "options": {...}}``.
+    "failures": [...], "scheduler": {...}, "options": {...}}``. ``scheduler`` as for
+    :func:`diffusion_study`.
     """
     from .advect import ScaledGamma
 
     ns = _check_ns(ns)
     snapshots = {} if vtk is None else {"snapshots": True}  # what the VTK series show
-    jobs = [(n, float(g)) for g in gammas for n in ns]
-    jobs += [(n, ScaledGamma(float(c), 0.5)) for c in scaled for n in ns]
-    runs = []
-    disable = None if progress is None else not progress
-    with tqdm(jobs, desc="advect", unit="run", disable=disable) as bar:
-        for n, gamma in bar:
-            bar.set_postfix_str(f"n={n} γ={gamma}")
-            runs.append(advect_run(n, gamma, **options, **snapshots))
+    gammas_of_jobs = [float(g) for g in gammas] + [ScaledGamma(float(c), 0.5) for c in scaled]
+    jobs = [
+        {"n": n, "gamma": gamma, **options, **snapshots} for gamma in gammas_of_jobs for n in ns
+    ]
+    describe = lambda job: f"n={job['n']} γ={job['gamma']}"  # noqa: E731
+    runs, swept = _sweep(advect_run, jobs, "advect", progress, scheduler, describe=describe)
     results = [r.pop("result") for r in runs]
     if vtk is not None:
         _write_advect_series(vtk, runs, results)
     # keep the final clouds of the extreme runs (finest n; smallest and largest γ) only
-    finest = max(ns)
+    finest = max(r["n"] for r in runs)
     extremes = [i for i, r in enumerate(runs) if r["n"] == finest and r["gamma_rule"] is None]
-    extremes = [
-        min(extremes, key=lambda i: runs[i]["gamma"]),
-        max(extremes, key=lambda i: runs[i]["gamma"]),
-    ]
+    if extremes:
+        extremes = [
+            min(extremes, key=lambda i: runs[i]["gamma"]),
+            max(extremes, key=lambda i: runs[i]["gamma"]),
+        ]
     kept = {f"gamma={runs[i]['gamma']:g}": results[i].cloud for i in extremes}
     fixed = [r for r in runs if r["gamma_rule"] is None]
     fit = {
@@ -508,6 +514,7 @@ def advect_study(
         },
         "scaled": {},
         "clouds": kept,
+        **swept,
         "options": {
             "ns": ns,
             "gammas": [float(g) for g in gammas],
@@ -518,6 +525,8 @@ def advect_study(
     }
     for c in scaled:
         mine = [r for r in runs if r["gamma_rule"] is not None and r["gamma_rule"][0] == c]
+        if not mine:  # every run of this C failed: see "failures"
+            continue
         values = [r["defect_norm"] for r in mine]
         summary["scaled"][f"{c:g}"] = {
             "defect_spread": max(values) / min(values),
@@ -583,7 +592,7 @@ def format_advect(study: dict) -> str:
         )
     for label, order in study.get("diffusion_orders", {}).items():
         lines.append(f"diffusion on the advected cloud ({label}): error ∝ h^{order:.2f}")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
 def _keep_finest(runs: list[dict], keys: Sequence[str]) -> dict:
@@ -661,18 +670,25 @@ def adaptation_run(
 
 
 def adaptation_study(
-    ns: Sequence[int] = DEFAULT_NS, *, progress: bool | None = None, **options
+    ns: Sequence[int] = DEFAULT_NS,
+    *,
+    progress: bool | None = None,
+    scheduler=None,
+    **options,
 ) -> dict:
     """:func:`adaptation_run` for each n. Returns ``{"runs": [...], "defect_orders":
     {"before", "after"}: fitted ‖∇*1‖ orders, "clouds": {"before", "after"} of the finest
-    n, "options": {...}}``."""
+    n, "failures": [...], "scheduler": {...}, "options": {...}}``; ``scheduler`` as for
+    :func:`diffusion_study`."""
     ns = _check_ns(ns)
-    runs = _run_all([{"n": n, **options} for n in ns], "adaptation", progress, adaptation_run)
+    jobs = [{"n": n, **options} for n in ns]
+    runs, swept = _sweep(adaptation_run, jobs, "adaptation", progress, scheduler)
     kept = _keep_finest(runs, ["clouds"])
     return {
         "runs": runs,
         "defect_orders": _defect_orders(runs),
         "clouds": kept["clouds"],
+        **swept,
         "options": {"ns": ns, **options},
     }
 
@@ -735,17 +751,24 @@ def correction_run(
 
 
 def correction_study(
-    ns: Sequence[int] = DEFAULT_NS, *, progress: bool | None = None, **options
+    ns: Sequence[int] = DEFAULT_NS,
+    *,
+    progress: bool | None = None,
+    scheduler=None,
+    **options,
 ) -> dict:
     """:func:`correction_run` for each n. Returns ``{"runs": [...], "defect_orders":
-    {"before", "after"}, "fields": {...} of the finest n, "options": {...}}``."""
+    {"before", "after"}, "fields": {...} of the finest n, "failures": [...], "scheduler":
+    {...}, "options": {...}}``; ``scheduler`` as for :func:`diffusion_study`."""
     ns = _check_ns(ns)
-    runs = _run_all([{"n": n, **options} for n in ns], "correction", progress, correction_run)
+    jobs = [{"n": n, **options} for n in ns]
+    runs, swept = _sweep(correction_run, jobs, "correction", progress, scheduler)
     kept = _keep_finest(runs, ["fields"])
     return {
         "runs": runs,
         "defect_orders": _defect_orders(runs),
         "fields": kept["fields"],
+        **swept,
         "options": {"ns": ns, **options},
     }
 
@@ -766,4 +789,4 @@ def format_defects(study: dict) -> str:
         )
     orders = study["defect_orders"]
     lines.append(f"fitted ‖∇*1‖ ∝ h^{orders['before']:.2f} before, h^{orders['after']:.2f} after")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
