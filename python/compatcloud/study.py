@@ -595,21 +595,26 @@ def format_advect(study: dict) -> str:
     return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
-def _keep_finest(runs: list[dict], keys: Sequence[str]) -> dict:
-    """Pops ``keys`` (clouds, fields) off every run; returns those of the finest run."""
-    finest = max(runs, key=lambda r: r["n"])
-    kept = {key: finest[key] for key in keys}
+def _defect_study(run, key: str, ns, progress, scheduler, options: dict) -> dict:
+    """``run`` (:func:`adaptation_run` or :func:`correction_run`) for each n: the runs,
+    the fitted ‖∇*1‖ orders before and after, ``key`` (the clouds or fields the runs
+    hold) of the finest run only, the failures, the scheduler and the options."""
+    ns = _check_ns(ns)
+    jobs = [{"n": n, **options} for n in ns]
+    runs, swept = _sweep(run, jobs, run.__name__.split("_")[0], progress, scheduler)
+    finest = max(runs, key=lambda r: r["n"])[key]
     for r in runs:
-        for key in keys:
-            del r[key]
-    return kept
-
-
-def _defect_orders(runs: list[dict]) -> dict:
+        del r[key]
     h = [r["h"] for r in runs]
     return {
-        "before": fitted_order(h, [r["defect_before"] for r in runs]),
-        "after": fitted_order(h, [r["defect_norm"] for r in runs]),
+        "runs": runs,
+        "defect_orders": {
+            "before": fitted_order(h, [r["defect_before"] for r in runs]),
+            "after": fitted_order(h, [r["defect_norm"] for r in runs]),
+        },
+        key: finest,
+        **swept,
+        "options": {"ns": ns, **options},
     }
 
 
@@ -680,17 +685,7 @@ def adaptation_study(
     {"before", "after"}: fitted ‖∇*1‖ orders, "clouds": {"before", "after"} of the finest
     n, "failures": [...], "scheduler": {...}, "options": {...}}``; ``scheduler`` as for
     :func:`diffusion_study`."""
-    ns = _check_ns(ns)
-    jobs = [{"n": n, **options} for n in ns]
-    runs, swept = _sweep(adaptation_run, jobs, "adaptation", progress, scheduler)
-    kept = _keep_finest(runs, ["clouds"])
-    return {
-        "runs": runs,
-        "defect_orders": _defect_orders(runs),
-        "clouds": kept["clouds"],
-        **swept,
-        "options": {"ns": ns, **options},
-    }
+    return _defect_study(adaptation_run, "clouds", ns, progress, scheduler, options)
 
 
 def correction_run(
@@ -760,17 +755,7 @@ def correction_study(
     """:func:`correction_run` for each n. Returns ``{"runs": [...], "defect_orders":
     {"before", "after"}, "fields": {...} of the finest n, "failures": [...], "scheduler":
     {...}, "options": {...}}``; ``scheduler`` as for :func:`diffusion_study`."""
-    ns = _check_ns(ns)
-    jobs = [{"n": n, **options} for n in ns]
-    runs, swept = _sweep(correction_run, jobs, "correction", progress, scheduler)
-    kept = _keep_finest(runs, ["fields"])
-    return {
-        "runs": runs,
-        "defect_orders": _defect_orders(runs),
-        "fields": kept["fields"],
-        **swept,
-        "options": {"ns": ns, **options},
-    }
+    return _defect_study(correction_run, "fields", ns, progress, scheduler, options)
 
 
 def format_defects(study: dict) -> str:
