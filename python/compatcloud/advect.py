@@ -45,6 +45,7 @@ __all__ = [
     "INTEGRATORS",
     "ale_stiffness",
     "SHIFTS",
+    "VELOCITIES",
     "AdvectResult",
     "ScaledGamma",
     "advect",
@@ -83,6 +84,15 @@ def rigid_rotation(center=(0.5, 0.5), omega: float = 2 * np.pi) -> Velocity:
     return velocity
 
 
+VELOCITIES: dict[str, Velocity] = {
+    "taylor_green": taylor_green,
+    "rigid_rotation": rigid_rotation(),
+}
+"""The velocity fields by name (what a scene's ``advection.velocity`` names):
+``taylor_green`` on the unit square, ``rigid_rotation`` about (0.5, 0.5) at 2π rad/s
+(v·n = 0 on the disc centred there)."""
+
+
 class ScaledGamma(NamedTuple):
     """γ = coefficient · h^power (the talk's scaling is power 1/2)."""
 
@@ -98,7 +108,9 @@ class AdvectResult(NamedTuple):
 
     ``times``, ``defect_norms`` (‖∇*1‖ of the residual), ``c_norms`` (‖c‖): sampled
     histories (interior volume-weighted RMS); ``snapshots``: positions at the sample
-    times when asked for; ``dt``: the step; ``gamma``: the γ used.
+    times when asked for; ``dt``: the step; ``gamma``: the γ used; ``shift``,
+    ``residual`` (the gradient whose dual ∇*1 was measured), ``kernel`` and ``hfac``: the
+    run's settings, so that its snapshots can be measured again (``cc.io``).
     """
 
     cloud: Cloud
@@ -110,6 +122,10 @@ class AdvectResult(NamedTuple):
     dt: float
     gamma: float
     seconds: float
+    shift: str = "ale"
+    residual: str = "sph"
+    kernel: str = DEFAULT_KERNEL
+    hfac: float = DEFAULT_HFAC
 
 
 def _velocity_of(velocity, points, t, n, d) -> np.ndarray:
@@ -337,4 +353,8 @@ def advect(
         dt=step,
         gamma=g_value,
         seconds=time.perf_counter() - start,
+        shift=shift,
+        residual=residual,
+        kernel=kernel,
+        hfac=float(hfac),
     )

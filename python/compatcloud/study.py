@@ -15,33 +15,45 @@ Methods (how the operators are made compatible before the solve):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from . import clouds
 from .adapt import adapt
+from .cloud import Cloud
 from .correction import correct
 from .diffusion import diffusion_matrix, fitted_order, solve_diffusion, talk_case
 from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
+from .sweep import describe_failures, run_sweep
 
 __all__ = [
     "DEFAULT_NS",
     "DEFAULT_TOLERANCES",
     "METHODS",
+    "adaptation_study",
+    "correction_study",
     "diffusion_run",
     "diffusion_study",
     "tradeoff_study",
 ]
 
+CloudMaker = Callable[..., Cloud]
+"""``make_cloud(n, *, interior, seed) -> Cloud``: the cloud of a run at resolution n (a
+scene's :class:`~compatcloud.scene.CloudRecipe`; default: the talk's unit square)."""
+
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
+
+DEFAULT_TRADEOFF_NS = (25, 35, 50, 71, 100)
+"""Default resolutions of the trade-off sweep."""
 
 DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
 """Default adaptation targets of the trade-off sweep."""
@@ -50,10 +62,18 @@ METHODS = ("uncorrected", "corrected", "adapted")
 """The ways to treat the operators before the solve."""
 
 
-def _operator_seconds(timings: dict[str, float]) -> float:
-    return sum(
-        timings.get(k, 0.0) for k in ("volumes", "node_matrices", "coefficients", "assembly")
-    )
+def _operator_seconds(*timings: dict[str, float]) -> float:
+    stages = ("volumes", "node_matrices", "coefficients", "assembly")
+    return sum(t.get(k, 0.0) for t in timings for k in stages)
+
+
+def computed_stages(*ops: Operators) -> list[str]:
+    """The lazy stages (``Operators.timings`` keys) that ``ops`` computed, in order, once."""
+    return list(dict.fromkeys(stage for o in ops for stage in o.timings))
+
+
+def _make_cloud(make_cloud: CloudMaker | None, n: int, interior: str, seed: int | None) -> Cloud:
+    return (make_cloud or clouds.unit_square)(n, interior=interior, seed=seed)
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:
@@ -83,17 +103,20 @@ def diffusion_run(
     solver: str = "auto",
     tol: float = 1.0,
     adapt_options: dict | None = None,
+    make_cloud: CloudMaker | None = None,
 ) -> dict:
-    """One resolution of the talk's case on the unit square; returns the run record.
+    """One resolution of the talk's case (on the unit square unless ``make_cloud`` says
+    otherwise); returns the run record.
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
-    defect, correction or adaptation, solve. For ``adapted``, ``tol`` is the target
-    ‖∇*1‖ and ``adapt_options`` go to :func:`compatcloud.adapt`.
+    defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
+    built (see :func:`computed_stages`). For ``adapted``, ``tol`` is the target ‖∇*1‖
+    and ``adapt_options`` go to :func:`compatcloud.adapt`.
     """
     check_methods([method])
     case = talk_case()
     start = time.perf_counter()
-    cloud = clouds.unit_square(n, interior=interior, seed=seed)
+    cloud = _make_cloud(make_cloud, n, interior, seed)
     seconds = {"cloud": time.perf_counter() - start}
     record = {}
     if method == "adapted":
@@ -118,13 +141,13 @@ def diffusion_run(
             defect_before=result.initial_norm,
         )
         cloud = result.cloud
-    ops = Operators(cloud, gradient, kernel, hfac, volumes)
+    ops = base = Operators(cloud, gradient, kernel, hfac, volumes)
     defect_norm = ops.defect_norm()
     seconds["neighbours"] = ops.timings["neighbours"]
     seconds["defect"] = ops.timings["defect"]
     if method == "corrected":
         start = time.perf_counter()
-        ops, report = correct(ops, return_report=True)
+        ops, report = correct(base, return_report=True)
         seconds["correction"] = time.perf_counter() - start
         record.update(defect_before=defect_norm, correction_residual=report.residual)
         defect_norm = report.defect_after
@@ -133,7 +156,8 @@ def diffusion_run(
     start = time.perf_counter()
     u = solve_diffusion(ops, case.source, case.exact, solver=solver, matrix=diffusion_matrix(ops))
     seconds["solve"] = time.perf_counter() - start
-    seconds["operators"] = _operator_seconds(ops.timings)
+    stages = [base.timings] if ops is base else [base.timings, ops.timings]
+    seconds["operators"] = _operator_seconds(*stages)
     error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
     return {
         "method": method,
@@ -149,6 +173,7 @@ def diffusion_run(
         "error": error,
         "seconds": seconds,
         "total_seconds": sum(seconds.values()),
+        "computed": computed_stages(base, ops),
         **record,
     }
 
@@ -162,14 +187,13 @@ def _check_ns(ns: Sequence[int]) -> list[int]:
     return values
 
 
-def _run_all(jobs: list[dict], desc: str, progress: bool | None) -> list[dict]:
-    runs = []
-    disable = None if progress is None else not progress
-    with tqdm(jobs, desc=desc, unit="run", disable=disable) as bar:
-        for job in bar:
-            bar.set_postfix_str(f"{job['method']} n={job['n']}")
-            runs.append(diffusion_run(**job))
-    return runs
+def _sweep(run, jobs: list[dict], desc: str, progress, scheduler, **describe):
+    """``run(**job)`` for every job on ``scheduler`` (:func:`compatcloud.sweep.run_sweep`):
+    the records of the runs that succeeded, in the order of the jobs, and the keys every
+    study adds, ``failures`` (the runs that raised, with their parameters) and
+    ``scheduler`` (where the runs went)."""
+    sweep = run_sweep(run, jobs, scheduler=scheduler, progress=progress, desc=desc, **describe)
+    return sweep.records, {"failures": sweep.failures, "scheduler": sweep.scheduler}
 
 
 def _orders(runs: list[dict], key: str, group) -> dict:
@@ -185,24 +209,29 @@ def diffusion_study(
     *,
     methods: Sequence[str] = ("uncorrected",),
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The diffusion study: for each method and n, a :func:`diffusion_run`.
 
     ``options`` go to :func:`diffusion_run` (gradient, kernel, hfac, volumes, interior,
     seed, solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only
-    on a terminal). Returns ``{"runs": [...], "orders": {method: fitted error order},
-    "defect_orders": {method: fitted ‖∇*1‖ order}, "options": {...}}``.
+    on a terminal). ``scheduler``: where the runs go (None: this process; ``"local"``, an
+    address or a Dask client: :mod:`compatcloud.sweep`). Returns ``{"runs": [...],
+    "orders": {method: fitted error order}, "defect_orders": {method: fitted ‖∇*1‖
+    order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
+    the ``worker`` it ran on, the failed runs are in ``failures`` with their parameters.
     """
     ns = _check_ns(ns)
     methods = check_methods(methods)
     jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
-    runs = _run_all(jobs, "diffusion", progress)
+    runs, swept = _sweep(diffusion_run, jobs, "diffusion", progress, scheduler)
     by_method = lambda r: r["method"]  # noqa: E731
     return {
         "runs": runs,
         "orders": _orders(runs, "error", by_method),
         "defect_orders": _orders(runs, "defect_norm", by_method),
+        **swept,
         "options": {"ns": ns, "methods": methods, **options},
     }
 
@@ -253,18 +282,20 @@ def verdict(runs: list[dict], targets: Sequence[float] | None = None) -> list[di
 
 
 def tradeoff_study(
-    ns: Sequence[int] = (25, 35, 50, 71, 100),
+    ns: Sequence[int] = DEFAULT_TRADEOFF_NS,
     *,
     methods: Sequence[str] = METHODS,
     tolerances: Sequence[float] = DEFAULT_TOLERANCES,
     progress: bool | None = None,
+    scheduler=None,
     **options,
 ) -> dict:
     """The sweep method × resolution × adaptation tolerance.
 
     Returns ``{"runs": [...], "front": [indices of the Pareto-optimal runs],
     "verdict": [{"target", "label", "n", "error", "seconds"}, ...], "orders": {label:
-    order}, "options": {...}}``; every run records error, ‖∇*1‖ and seconds.
+    order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
+    error, ‖∇*1‖, seconds and its worker. ``scheduler`` as for :func:`diffusion_study`.
     """
     ns = _check_ns(ns)
     methods = check_methods(methods)
@@ -279,7 +310,7 @@ def tradeoff_study(
                 if tol is not None:
                     job["tol"] = tol
                 jobs.append(job)
-    runs = _run_all(jobs, "tradeoff", progress)
+    runs, swept = _sweep(diffusion_run, jobs, "tradeoff", progress, scheduler)
     for r in runs:
         r["label"] = _label(r)
     return {
@@ -287,6 +318,7 @@ def tradeoff_study(
         "front": pareto_front(runs),
         "verdict": verdict(runs),
         "orders": _orders(runs, "error", _label),
+        **swept,
         "options": {"ns": ns, "methods": methods, "tolerances": tolerances, **options},
     }
 
@@ -308,7 +340,7 @@ def format_table(study: dict) -> str:
         defect = study.get("defect_orders", {}).get(label)
         tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
         lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
 def format_verdict(study: dict) -> str:
@@ -333,6 +365,8 @@ def as_json_ready(value):
         return [as_json_ready(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return as_json_ready(dataclasses.asdict(value))
     return value
 
 
@@ -363,20 +397,28 @@ def advect_run(
     seed: int | None = None,
     diffusion: bool = False,
     solver: str = "auto",
+    make_cloud: CloudMaker | None = None,
+    velocity: str = "taylor_green",
     **options,
 ) -> dict:
-    """One Taylor–Green advection to ``t_end`` on the unit square; the run record.
+    """One advection to ``t_end`` in the field ``velocity`` (a name of
+    :data:`compatcloud.advect.VELOCITIES`; the cloud on the unit square unless
+    ``make_cloud`` says otherwise); the run record.
 
     ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
     :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
-    solved with R1 on the advected cloud and its error recorded.
+    solved with R1 on the advected cloud and its error recorded (``computed``: the lazy
+    operator stages that solve built). ``result`` holds the
+    :class:`~compatcloud.advect.AdvectResult` (the final cloud; the snapshots with
+    ``snapshots=True``), which :func:`advect_study` takes off the record.
     """
-    from .advect import advect, taylor_green
+    from .advect import VELOCITIES, advect
 
-    cloud = clouds.unit_square(n, interior=interior, seed=seed)
-    result = advect(cloud, taylor_green, t_end, gamma=gamma, progress=False, **options)
+    cloud = _make_cloud(make_cloud, n, interior, seed)
+    field = VELOCITIES[velocity]
+    result = advect(cloud, field, t_end, gamma=gamma, progress=False, **options)
     record = {
-        "cloud": result.cloud,
+        "result": result,
         "n": int(n),
         "N": cloud.n_nodes,
         "h": options.get("hfac", DEFAULT_HFAC) * cloud.dx,
@@ -406,6 +448,7 @@ def advect_run(
             )
             record["diffusion_defect_norm"] = ops.defect_norm()
         record["diffusion_seconds"] = time.perf_counter() - start
+        record["computed"] = computed_stages(ops)
     return record
 
 
@@ -415,33 +458,46 @@ def advect_study(
     *,
     scaled: Sequence[float] = (),
     progress: bool | None = None,
+    scheduler=None,
+    vtk=None,
     **options,
 ) -> dict:
     """The talk's advection experiment: every n × γ, plus γ = C·√h for each C in
     ``scaled``. Fits log ‖∇*1‖ and log ‖c‖ = a log h + b log γ + k over the fixed γ > 0.
 
+    ``options`` go to :func:`advect_run`. With ``vtk``, a path prefix ``DIR/NAME``, every
+    run's snapshots are written by this process as a VTK time series
+    ``DIR/NAME_n{n}_gamma{γ}.pvd`` (``gamma{C}sqrth`` for γ = C√h;
+    :func:`compatcloud.io.write_advect_vtk`), its path recorded in the run as ``"vtk"``.
+
     Returns ``{"runs": [...], "fit": {"defect": {a, b, k}, "c": {a, b, k}},
     "scaled": {C: {"defect_spread", "defect_order"}}, "pure": {"defect_order"},
-    "diffusion_orders": {...}, "options": {...}}``.
+    "diffusion_orders": {...}, "clouds": {label: final cloud of the extreme runs},
+    "failures": [...], "scheduler": {...}, "options": {...}}``. ``scheduler`` as for
+    :func:`diffusion_study`.
     """
     from .advect import ScaledGamma
 
     ns = _check_ns(ns)
-    jobs = [(n, float(g)) for g in gammas for n in ns]
-    jobs += [(n, ScaledGamma(float(c), 0.5)) for c in scaled for n in ns]
-    runs = []
-    disable = None if progress is None else not progress
-    with tqdm(jobs, desc="advect", unit="run", disable=disable) as bar:
-        for n, gamma in bar:
-            bar.set_postfix_str(f"n={n} γ={gamma}")
-            runs.append(advect_run(n, gamma, **options))
+    snapshots = {} if vtk is None else {"snapshots": True}  # what the VTK series show
+    gammas_of_jobs = [float(g) for g in gammas] + [ScaledGamma(float(c), 0.5) for c in scaled]
+    jobs = [
+        {"n": n, "gamma": gamma, **options, **snapshots} for gamma in gammas_of_jobs for n in ns
+    ]
+    describe = lambda job: f"n={job['n']} γ={job['gamma']}"  # noqa: E731
+    runs, swept = _sweep(advect_run, jobs, "advect", progress, scheduler, describe=describe)
+    results = [r.pop("result") for r in runs]
+    if vtk is not None:
+        _write_advect_series(vtk, runs, results)
     # keep the final clouds of the extreme runs (finest n; smallest and largest γ) only
-    finest = max(ns)
-    extremes = [r for r in runs if r["n"] == finest and r["gamma_rule"] is None]
-    extremes = [min(extremes, key=lambda r: r["gamma"]), max(extremes, key=lambda r: r["gamma"])]
-    kept = {f"gamma={r['gamma']:g}": r["cloud"] for r in extremes}
-    for r in runs:
-        del r["cloud"]
+    finest = max(r["n"] for r in runs)
+    extremes = [i for i, r in enumerate(runs) if r["n"] == finest and r["gamma_rule"] is None]
+    if extremes:
+        extremes = [
+            min(extremes, key=lambda i: runs[i]["gamma"]),
+            max(extremes, key=lambda i: runs[i]["gamma"]),
+        ]
+    kept = {f"gamma={runs[i]['gamma']:g}": results[i].cloud for i in extremes}
     fixed = [r for r in runs if r["gamma_rule"] is None]
     fit = {
         key: _fit_power_law(
@@ -458,15 +514,19 @@ def advect_study(
         },
         "scaled": {},
         "clouds": kept,
+        **swept,
         "options": {
             "ns": ns,
             "gammas": [float(g) for g in gammas],
             "scaled": [float(c) for c in scaled],
+            **({} if vtk is None else {"vtk": str(vtk)}),
             **options,
         },
     }
     for c in scaled:
         mine = [r for r in runs if r["gamma_rule"] is not None and r["gamma_rule"][0] == c]
+        if not mine:  # every run of this C failed: see "failures"
+            continue
         values = [r["defect_norm"] for r in mine]
         summary["scaled"][f"{c:g}"] = {
             "defect_spread": max(values) / min(values),
@@ -486,6 +546,19 @@ def advect_study(
             )
         summary["diffusion_orders"] = orders
     return summary
+
+
+def _write_advect_series(prefix, runs: list[dict], results: list) -> None:
+    """The snapshots of every run as a VTK series ``DIR/NAME_n{n}_gamma{γ}.pvd``
+    (``prefix`` = DIR/NAME), recorded as the run's ``"vtk"``."""
+    from .io import write_advect_vtk
+
+    prefix = Path(prefix)
+    for run, result in zip(runs, results):
+        rule = run["gamma_rule"]
+        label = f"{rule[0]:g}sqrth" if rule is not None else f"{run['gamma']:g}"
+        name = f"{prefix.name}_n{run['n']}_gamma{label}"
+        run["vtk"] = str(write_advect_vtk(prefix.parent, result, name=name))
 
 
 def format_advect(study: dict) -> str:
@@ -519,4 +592,186 @@ def format_advect(study: dict) -> str:
         )
     for label, order in study.get("diffusion_orders", {}).items():
         lines.append(f"diffusion on the advected cloud ({label}): error ∝ h^{order:.2f}")
-    return "\n".join(lines)
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
+
+
+def _defect_study(run, key: str, ns, progress, scheduler, options: dict) -> dict:
+    """``run`` (:func:`adaptation_run` or :func:`correction_run`) for each n: the runs,
+    the fitted ‖∇*1‖ orders before and after, ``key`` (the clouds or fields the runs
+    hold) of the finest run only, the failures, the scheduler and the options."""
+    ns = _check_ns(ns)
+    jobs = [{"n": n, **options} for n in ns]
+    runs, swept = _sweep(run, jobs, run.__name__.split("_")[0], progress, scheduler)
+    finest = max(runs, key=lambda r: r["n"])[key]
+    for r in runs:
+        del r[key]
+    h = [r["h"] for r in runs]
+    return {
+        "runs": runs,
+        "defect_orders": {
+            "before": fitted_order(h, [r["defect_before"] for r in runs]),
+            "after": fitted_order(h, [r["defect_norm"] for r in runs]),
+        },
+        key: finest,
+        **swept,
+        "options": {"ns": ns, **options},
+    }
+
+
+def adaptation_run(
+    n: int,
+    *,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes: str = "shepard",
+    interior: str = "halton",
+    seed: int | None = None,
+    make_cloud: CloudMaker | None = None,
+    **adapt_options,
+) -> dict:
+    """One static adaptation (SPEC §7) at resolution n; the run record.
+
+    No operator is built: :func:`compatcloud.adapt` evaluates ∇*1 in the core at every
+    iteration. ``adapt_options`` go to it (tol, method, max_iter, gamma, …). The record
+    holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), ``reason``,
+    ``iterations``, ``history`` (‖∇*1‖ after each iteration), and the clouds before and
+    after (``clouds``).
+    """
+    start = time.perf_counter()
+    cloud = _make_cloud(make_cloud, n, interior, seed)
+    seconds = {"cloud": time.perf_counter() - start}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the reason is recorded instead
+        result = adapt(
+            cloud,
+            gradient=gradient,
+            kernel=kernel,
+            hfac=hfac,
+            volumes=volumes,
+            progress=False,
+            **adapt_options,
+        )
+    seconds["adaptation"] = result.seconds
+    return {
+        "gradient": gradient,
+        "kernel": kernel,
+        "volumes": volumes,
+        "interior": interior,
+        "n": int(n),
+        "N": cloud.n_nodes,
+        "dx": cloud.dx,
+        "h": hfac * cloud.dx,
+        "defect_before": result.initial_norm,
+        "defect_norm": result.defect_norm,
+        "reason": result.reason,
+        "iterations": result.iterations,
+        "history": [step["defect_norm"] for step in result.history],
+        "seconds": seconds,
+        "total_seconds": sum(seconds.values()),
+        "computed": [],
+        "clouds": {"before": cloud, "after": result.cloud},
+    }
+
+
+def adaptation_study(
+    ns: Sequence[int] = DEFAULT_NS,
+    *,
+    progress: bool | None = None,
+    scheduler=None,
+    **options,
+) -> dict:
+    """:func:`adaptation_run` for each n. Returns ``{"runs": [...], "defect_orders":
+    {"before", "after"}: fitted ‖∇*1‖ orders, "clouds": {"before", "after"} of the finest
+    n, "failures": [...], "scheduler": {...}, "options": {...}}``; ``scheduler`` as for
+    :func:`diffusion_study`."""
+    return _defect_study(adaptation_run, "clouds", ns, progress, scheduler, options)
+
+
+def correction_run(
+    n: int,
+    *,
+    gradient: str = "r1",
+    kernel: str = DEFAULT_KERNEL,
+    hfac: float = DEFAULT_HFAC,
+    volumes: str = "shepard",
+    interior: str = "halton",
+    seed: int | None = None,
+    constrain: str = "interior",
+    make_cloud: CloudMaker | None = None,
+) -> dict:
+    """The global least-norm correction (SPEC §6) at resolution n; the run record.
+
+    Holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), the relative
+    ``residual`` of M Mᵀ y = r, ``constrained`` nodes, ``nnz`` of M Mᵀ, ``seconds`` per
+    stage, ``computed`` (lazy operator stages), and ``fields``: the cloud, V and ∇*1
+    (N, d) before and after.
+    """
+    start = time.perf_counter()
+    cloud = _make_cloud(make_cloud, n, interior, seed)
+    seconds = {"cloud": time.perf_counter() - start}
+    ops = Operators(cloud, gradient, kernel, hfac, volumes)
+    ops.defect()
+    start = time.perf_counter()
+    corrected, report = correct(ops, constrain=constrain, return_report=True)
+    seconds["correction"] = time.perf_counter() - start
+    seconds["neighbours"] = ops.timings["neighbours"]
+    seconds["defect"] = ops.timings["defect"]
+    seconds["operators"] = _operator_seconds(ops.timings, corrected.timings)
+    return {
+        "gradient": ops.gradient,
+        "kernel": ops.kernel,
+        "volumes": ops.volume_kind,
+        "interior": interior,
+        "constrain": constrain,
+        "n": int(n),
+        "N": cloud.n_nodes,
+        "dx": cloud.dx,
+        "h": ops.h,
+        "defect_before": report.defect_before,
+        "defect_norm": report.defect_after,
+        "residual": report.residual,
+        "constrained": report.constrained,
+        "nnz": report.nnz,
+        "seconds": seconds,
+        "total_seconds": sum(seconds.values()),
+        "computed": computed_stages(ops, corrected),
+        "fields": {
+            "cloud": cloud,
+            "volumes": ops.volumes,
+            "defect_before": ops.defect(),
+            "defect_after": corrected.defect(),
+        },
+    }
+
+
+def correction_study(
+    ns: Sequence[int] = DEFAULT_NS,
+    *,
+    progress: bool | None = None,
+    scheduler=None,
+    **options,
+) -> dict:
+    """:func:`correction_run` for each n. Returns ``{"runs": [...], "defect_orders":
+    {"before", "after"}, "fields": {...} of the finest n, "failures": [...], "scheduler":
+    {...}, "options": {...}}``; ``scheduler`` as for :func:`diffusion_study`."""
+    return _defect_study(correction_run, "fields", ns, progress, scheduler, options)
+
+
+def format_defects(study: dict) -> str:
+    """An adaptation or correction study as a table: ‖∇*1‖ before and after, per n."""
+    adaptation = "iterations" in study["runs"][0]
+    extra = f"{'iterations':>10} {'reason':>11}" if adaptation else f"{'residual':>10}"
+    header = f"{'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>10} {extra} {'seconds':>8}"
+    lines = [header, "-" * len(header)]
+    for r in study["runs"]:
+        tail = (
+            f"{r['iterations']:>10d} {r['reason']:>11}" if adaptation else f"{r['residual']:>10.2e}"
+        )
+        lines.append(
+            f"{r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} {r['defect_before']:>13.3f} "
+            f"{r['defect_norm']:>10.3e} {tail} {r['total_seconds']:>8.2f}"
+        )
+    orders = study["defect_orders"]
+    lines.append(f"fitted ‖∇*1‖ ∝ h^{orders['before']:.2f} before, h^{orders['after']:.2f} after")
+    return "\n".join(lines + describe_failures(study.get("failures", [])))
