@@ -271,8 +271,12 @@ class AdvectionSpec:
     cfl: float = setting(
         _default(advect, "cfl"), "float", "advective step limit", low=0.0, strict=True
     )
-    diffusion_number: float = setting(
-        _default(advect, "diffusion_number"), "float", "diffusive limit", low=0, strict=True
+    diffusion_number: float | None = setting(
+        _default(advect, "diffusion_number"),
+        "float",
+        "fixed diffusive limit ν (dt ≤ νh²/γ; default: from the measured stiffness)",
+        low=0,
+        strict=True,
     )
 
 

@@ -270,6 +270,9 @@ fn check_pipeline(
     check_max_condition(max_condition)
 }
 
+/// The lists, the volumes, ∇*1 and the smallest distance between two nodes (tree order).
+type TreeState<const D: usize> = (TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>, f64);
+
 /// The from-positions pipeline in tree order: the lists, the volumes, ∇*1 and the
 /// smallest distance between two nodes.
 fn tree_pipeline<const D: usize, const P: usize>(
@@ -279,7 +282,7 @@ fn tree_pipeline<const D: usize, const P: usize>(
     family: Family,
     volumes: Volumes<'_>,
     max_condition: f64,
-) -> Result<(TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>, f64)> {
+) -> Result<TreeState<D>> {
     let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
     let pts = &tn.points;
     let nbrs = tn.csr.view();
