@@ -10,8 +10,10 @@ The interior nodes follow the defect of a gradient's dual until ‖∇*1‖ ≤ 
 
 The explicit flow is diffusion-like and blows up when its step is too large, so the
 step is controlled: every displacement is capped at ``max_move`` times the local
-spacing s_i = V_i^(1/d); a step that increases ‖∇*1‖ (or brings two nodes closer than
-``pair_gap``·dx) is rejected and dt halved, an accepted one lets dt grow by 25 %.
+spacing s_i = V_i^(1/d); the two nodes of a pair that the step would bring closer than
+``pair_gap``·dx (and closer than the closest pair already is) are held in place for
+that step; a step that increases ‖∇*1‖ is rejected and dt halved, an accepted one lets
+dt grow.
 Boundary nodes stay fixed; interior nodes never leave the domain and never come closer
 than ``min_gap``·dx to its boundary facets (see ``rust/core/src/adapt.rs``).
 All per-iteration work — neighbours, volumes, B_i, ∇*1, the move — runs in the Rust core.
@@ -24,6 +26,7 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
 from . import _core
@@ -200,6 +203,32 @@ def _separate_duplicates(points: np.ndarray, movable: np.ndarray, dx: float) -> 
     return int(moved.size)
 
 
+def _hold_close_pairs(
+    old: np.ndarray, new: np.ndarray, wall_old: np.ndarray, wall_new: np.ndarray, floor: float
+) -> int:
+    """Puts back (in place) the nodes of every pair closer than ``floor`` after a move.
+
+    ``old`` has no such pair, so putting back both nodes of each offending pair, and
+    repeating for the pairs this creates, ends with none: a step that would squeeze two
+    nodes together no longer stalls the whole cloud (rejecting the step would), it only
+    holds those nodes for one step. ``wall_new`` gets their old wall distances back.
+    Returns the number of nodes held.
+    """
+    held = np.zeros(len(new), bool)
+    while True:
+        pairs = cKDTree(new).query_pairs(floor, output_type="ndarray")
+        if len(pairs):
+            gaps = np.linalg.norm(new[pairs[:, 0]] - new[pairs[:, 1]], axis=1)
+            pairs = pairs[gaps < floor]
+        close = np.unique(pairs)
+        close = close[~held[close]]
+        if close.size == 0:
+            return int(held.sum())
+        held[close] = True
+        new[close] = old[close]
+        wall_new[close] = wall_old[close]
+
+
 def adapt(
     cloud: Cloud,
     *,
@@ -228,7 +257,8 @@ def adapt(
     limit of the flow); ``alpha``: damping of "damped" (default 1/(4 dt)).
     ``max_move``: cap of a displacement per iteration, as a fraction of the local
     spacing; ``min_gap``: smallest distance to the boundary facets, in dx; ``pair_gap``:
-    smallest distance between two nodes, in dx. Stops at ``tol``, after ``max_iter``
+    smallest distance between two nodes, in dx (the nodes of a pair a step would bring
+    closer are held for that step). Stops at ``tol``, after ``max_iter``
     iterations, or after ``patience`` iterations without a new best ‖∇*1‖ (stagnation,
     which includes a step that shrank to nothing); the last two warn.
     ``progress``: a progress bar on stderr (None: only on a terminal).
@@ -310,8 +340,9 @@ def adapt(
             min_gap * cloud.dx,
             probe,
         )
-        trial = evaluate(moved)
         pair_floor = min(pair_gap * cloud.dx, state.min_pair)
+        _hold_close_pairs(state.points, moved, wall, moved_wall, pair_floor)
+        trial = evaluate(moved)
         accepted = bool(
             np.isfinite(trial.norm)
             and trial.norm <= state.norm * (1.0 + stepper.slack)
