@@ -229,6 +229,16 @@ def _hold_close_pairs(
         wall_new[close] = wall_old[close]
 
 
+def _hold_beyond_reach(start, old, new, wall_old, wall_new, reach: float) -> None:
+    """Puts back (in place) the nodes that a move takes farther than ``reach`` from
+    their start (and farther than they were)."""
+    far = np.einsum("ij,ij->i", new - start, new - start)
+    was = np.einsum("ij,ij->i", old - start, old - start)
+    out = np.flatnonzero((far > reach**2) & (far > was))
+    new[out] = old[out]
+    wall_new[out] = wall_old[out]
+
+
 def adapt(
     cloud: Cloud,
     *,
@@ -245,6 +255,7 @@ def adapt(
     max_move: float = 0.2,
     min_gap: float = 0.25,
     pair_gap: float = 0.1,
+    reach: float | None = None,
     patience: int = 200,
     progress: bool | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
@@ -340,6 +351,8 @@ def adapt(
             min_gap * cloud.dx,
             probe,
         )
+        if reach is not None:
+            _hold_beyond_reach(points, state.points, moved, wall, moved_wall, reach * cloud.dx)
         pair_floor = min(pair_gap * cloud.dx, state.min_pair)
         _hold_close_pairs(state.points, moved, wall, moved_wall, pair_floor)
         trial = evaluate(moved)

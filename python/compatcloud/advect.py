@@ -41,8 +41,11 @@ __all__ = [
     "AdvectResult",
     "ScaledGamma",
     "advect",
+    "hill_vortex",
     "rigid_rotation",
+    "swirl",
     "taylor_green",
+    "taylor_green_3d",
 ]
 
 INTEGRATORS = ("rk2", "rk4")
@@ -54,14 +57,39 @@ SHIFTS = ("ale", "fickian", "transport")
 Velocity = Callable[[np.ndarray, float], np.ndarray]
 
 
-def taylor_green(points: np.ndarray, t: float = 0.0) -> np.ndarray:
-    """The Taylor–Green field on the unit square: v = (sin πx cos πy, −cos πx sin πy).
+def taylor_green(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.ndarray:
+    """The Taylor–Green field v = (sin kx cos ky, −cos kx sin ky), k = cells·π.
 
-    Divergence-free, v·n = 0 on the walls of [0, 1]²; steady (``t`` is ignored).
+    Divergence-free, |v| ≤ 1; v·n = 0 on every line x = m/cells, y = m/cells, hence on
+    the walls of [0, 1]² (``cells=1``, the talk's field) and, with ``cells=2``, of the
+    L-shape [0, 1]² ∖ [1/2, 1]². Steady (``t`` is ignored). Lengths in domain units,
+    v in lengths per unit time.
     """
+    k = cells * np.pi
     x, y = points[:, 0], points[:, 1]
+    return np.stack([np.sin(k * x) * np.cos(k * y), -np.cos(k * x) * np.sin(k * y)], axis=1)
+
+
+def taylor_green_3d(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.ndarray:
+    """A 3D Taylor–Green field on the unit cube, k = cells·π:
+
+        v = (sin kx cos ky cos kz, cos kx sin ky cos kz, −2 cos kx cos ky sin kz).
+
+    ∇·v = k cos kx cos ky cos kz (1 + 1 − 2) = 0, and each component vanishes on the
+    walls normal to it (sin kx = 0 at x = 0, 1/cells, …), so v·n = 0 on the walls of
+    [0, 1]³. |v| ≤ 2, reached in z on the cell edges x, y ∈ {0, 1/cells, …}, z = 1/(2
+    cells). Steady; units as :func:`taylor_green`.
+    """
+    k = cells * np.pi
+    s = np.sin(k * points)
+    c = np.cos(k * points)
     return np.stack(
-        [np.sin(np.pi * x) * np.cos(np.pi * y), -np.cos(np.pi * x) * np.sin(np.pi * y)], axis=1
+        [
+            s[:, 0] * c[:, 1] * c[:, 2],
+            c[:, 0] * s[:, 1] * c[:, 2],
+            -2.0 * c[:, 0] * c[:, 1] * s[:, 2],
+        ],
+        axis=1,
     )
 
 
@@ -72,6 +100,48 @@ def rigid_rotation(center=(0.5, 0.5), omega: float = 2 * np.pi) -> Velocity:
     def velocity(points: np.ndarray, t: float = 0.0) -> np.ndarray:
         r = points[:, :2] - c
         return omega * np.stack([-r[:, 1], r[:, 0]], axis=1)
+
+    return velocity
+
+
+def swirl(center=(0.5, 0.5), radius: float = 0.5, omega: float = 2 * np.pi) -> Velocity:
+    """A differential rotation in the disc |x − c| < R (2D):
+
+        v = ω (1 − |r|²/R²) e_z × r,   r = x − c.
+
+    Azimuthal, hence divergence-free and tangent to every circle about c (v·n = 0 on the
+    rim, where v = 0); the angular speed falls from ω at c to 0 at the rim, so the flow
+    shears the cloud (a rigid rotation would not). ω in rad per unit time.
+    """
+    c = np.asarray(center, dtype=np.float64)
+
+    def velocity(points: np.ndarray, t: float = 0.0) -> np.ndarray:
+        r = points[:, :2] - c
+        rate = omega * (1.0 - np.einsum("ij,ij->i", r, r) / radius**2)
+        return rate[:, None] * np.stack([-r[:, 1], r[:, 0]], axis=1)
+
+    return velocity
+
+
+def hill_vortex(center=(0.5, 0.5, 0.5), radius: float = 0.5, speed: float = 1.0) -> Velocity:
+    """Hill's spherical vortex inside the ball |x − c| < a, axis z, in its own frame.
+
+    Stokes stream function ψ = (3U/4) ϖ² (1 − (ϖ² + z²)/a²) (ϖ the distance to the axis,
+    z along it, from c), i.e. with r = x − c:
+
+        v = (3U/2a²) (r_x r_z, r_y r_z, a² − 2(r_x² + r_y²) − r_z²).
+
+    ∇·v = (3U/2a²)(r_z + r_z − 2 r_z) = 0, and r·v = (3U/2) r_z (1 − |r|²/a²) = 0 on
+    the sphere (ψ = 0 there): v·n = 0. The core is a vortex ring; on the axis at c the
+    speed is 3U/2. U = ``speed`` in lengths per unit time.
+    """
+    c = np.asarray(center, dtype=np.float64)
+    scale = 1.5 * speed / radius**2
+
+    def velocity(points: np.ndarray, t: float = 0.0) -> np.ndarray:
+        r = points - c
+        axial = radius**2 - 2.0 * (r[:, 0] ** 2 + r[:, 1] ** 2) - r[:, 2] ** 2
+        return scale * np.stack([r[:, 0] * r[:, 2], r[:, 1] * r[:, 2], axial], axis=1)
 
     return velocity
 

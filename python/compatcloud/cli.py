@@ -15,9 +15,13 @@ from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .study import (
     DEFAULT_ADVECT_NS,
+    DEFAULT_ADVECT_NS_3D,
     DEFAULT_GAMMAS,
     DEFAULT_NS,
+    DEFAULT_NS_3D,
     DEFAULT_TOLERANCES,
+    DOMAIN_DIMENSIONS,
+    DOMAINS,
     METHODS,
     advect_study,
     as_json_ready,
@@ -66,9 +70,14 @@ def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Se
     command.add_argument(
         "--n",
         type=_int_list,
-        default=list(ns),
-        help="comma-separated resolutions n (dx = 1/n); default " + ",".join(map(str, ns)),
+        default=None,
+        help="comma-separated resolutions n (dx = 1/n); default "
+        + ",".join(map(str, ns))
+        + " (in 3D: "
+        + ",".join(map(str, DEFAULT_NS_3D))
+        + ")",
     )
+    _add_domain(command)
     command.add_argument(
         "--method",
         type=_name_list(METHODS),
@@ -89,6 +98,23 @@ def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Se
     command.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_domain(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--domain",
+        choices=DOMAINS,
+        default="unit_square",
+        help="the domain (default unit_square); the case is the talk's in 2D, "
+        "sin(πx)sin(2πy)sin(πz) in 3D",
+    )
+
+
+def _resolutions(args: argparse.Namespace, ns_2d: Sequence[int], ns_3d: Sequence[int]):
+    """The --n given, or the subcommand's default for the domain's dimension."""
+    if args.n is not None:
+        return args.n
+    return list(ns_3d if DOMAIN_DIMENSIONS[args.domain] == 3 else ns_2d)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="compatcloud",
@@ -98,9 +124,9 @@ def _parser() -> argparse.ArgumentParser:
     diffusion = commands.add_parser(
         "diffusion",
         help="the talk's diffusion convergence study",
-        description="Solve -Δu = 20π² sin(2πx) sin(4πy) on the unit square for each method "
-        "and n; report ‖∇*1‖ before and after, the error, the seconds of each stage and the "
-        "fitted convergence order.",
+        description="Solve -Δu = 20π² sin(2πx) sin(4πy) on the unit square (or the domain's "
+        "manufactured case, --domain) for each method and n; report ‖∇*1‖ before and after, "
+        "the error, the seconds of each stage and the fitted convergence order.",
     )
     _add_common(diffusion, DEFAULT_NS, ["uncorrected"])
     diffusion.add_argument("--tol", type=float, default=1.0, help="adaptation target ‖∇*1‖")
@@ -123,15 +149,22 @@ def _parser() -> argparse.ArgumentParser:
     adv = commands.add_parser(
         "advect",
         help="Taylor–Green advection with the ALE correction γ∇*1 and its γ(h) scaling",
-        description="Advect unit-square clouds in the Taylor–Green field to t_end for every "
-        "n and γ, fit ‖∇*1‖ and ‖c‖ ∝ h^a γ^b, and run γ = C·√h.",
+        description="Advect unit-square clouds in the Taylor–Green field (or --domain's vortex: "
+        "Taylor–Green with 2 cells on the L-shape, a swirl in the disc, a 3D Taylor–Green in the "
+        "cube, Hill's vortex in the ball) to t_end for every n and γ, fit ‖∇*1‖ and ‖c‖ "
+        "∝ h^a γ^b, and run γ = C·√h.",
     )
     adv.add_argument(
         "--n",
         type=_int_list,
-        default=list(DEFAULT_ADVECT_NS),
-        help="comma-separated n; default " + ",".join(map(str, DEFAULT_ADVECT_NS)),
+        default=None,
+        help="comma-separated n; default "
+        + ",".join(map(str, DEFAULT_ADVECT_NS))
+        + " (in 3D: "
+        + ",".join(map(str, DEFAULT_ADVECT_NS_3D))
+        + ")",
     )
+    _add_domain(adv)
     adv.add_argument(
         "--gamma",
         type=_float_list,
@@ -168,7 +201,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _advect(args: argparse.Namespace) -> int:
     study = advect_study(
-        args.n,
+        _resolutions(args, DEFAULT_ADVECT_NS, DEFAULT_ADVECT_NS_3D),
         args.gamma,
         scaled=args.scaled,
         progress=False if args.quiet else None,
@@ -176,6 +209,7 @@ def _advect(args: argparse.Namespace) -> int:
         integrator=args.integrator,
         shift=args.shift,
         residual=args.residual,
+        domain=args.domain,
         interior=args.cloud,
         seed=args.seed,
         diffusion=args.diffusion,
@@ -195,6 +229,7 @@ def _advect(args: argparse.Namespace) -> int:
 
 def _options(args: argparse.Namespace) -> dict:
     return {
+        "domain": args.domain,
         "gradient": args.gradient,
         "kernel": args.kernel,
         "hfac": args.hfac,
@@ -213,7 +248,7 @@ def _write_json(study: dict, path: str | None) -> None:
 
 def _diffusion(args: argparse.Namespace) -> int:
     study = diffusion_study(
-        args.n,
+        _resolutions(args, DEFAULT_NS, DEFAULT_NS_3D),
         methods=args.method,
         progress=False if args.quiet else None,
         tol=args.tol,
@@ -230,7 +265,7 @@ def _diffusion(args: argparse.Namespace) -> int:
 
 def _tradeoff(args: argparse.Namespace) -> int:
     study = tradeoff_study(
-        args.n,
+        _resolutions(args, TRADEOFF_NS, DEFAULT_NS_3D),
         methods=args.method,
         tolerances=args.tol,
         progress=False if args.quiet else None,

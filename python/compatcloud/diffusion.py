@@ -27,6 +27,9 @@ from .operators import Operators
 __all__ = [
     "SOLVERS",
     "ManufacturedCase",
+    "cube_case",
+    "default_case",
+    "sine_case",
     "talk_case",
     "diffusion_matrix",
     "solve_spd",
@@ -49,16 +52,58 @@ class ManufacturedCase(NamedTuple):
     exact: Callable[[np.ndarray], np.ndarray]
 
 
-def talk_case() -> ManufacturedCase:
-    """The talk's case: s = 20π² sin(2πx) sin(4πy), u = sin(2πx) sin(4πy)."""
+def sine_case(waves) -> ManufacturedCase:
+    """u = Π_k sin(w_k π x_k) and s = −Δu = π² (Σ_k w_k²) u, for the d wave numbers w.
+
+    Smooth in every domain (disc, L-shape, ball too); Dirichlet data u0 = u on ∂C.
+    Dimensionless: u and x in domain units, s in 1/length².
+    """
+    waves = np.asarray(waves, dtype=np.float64)
+    if waves.ndim != 1 or waves.size not in (2, 3) or not np.all(np.isfinite(waves)):
+        raise InputError(
+            f"waves must be 2 or 3 finite wave numbers, got {waves.tolist()}", argument="waves"
+        )
+    wavenumbers = np.pi * waves
+    factor = float(wavenumbers @ wavenumbers)
 
     def exact(points: np.ndarray) -> np.ndarray:
-        return np.sin(2 * np.pi * points[:, 0]) * np.sin(4 * np.pi * points[:, 1])
+        if points.shape[1] != waves.size:
+            raise InputError(
+                f"this case is {waves.size}D, the points are {points.shape[1]}D",
+                argument="points",
+            )
+        return np.prod(np.sin(points * wavenumbers), axis=1)
 
     def source(points: np.ndarray) -> np.ndarray:
-        return 20 * np.pi**2 * exact(points)
+        return factor * exact(points)
 
-    return ManufacturedCase("sin(2πx)sin(4πy)", source, exact)
+    name = "".join(f"sin({w:g}π{x})" for w, x in zip(waves, "xyz")).replace("(1π", "(π")
+    return ManufacturedCase(name, source, exact)
+
+
+def talk_case() -> ManufacturedCase:
+    """The talk's case: s = 20π² sin(2πx) sin(4πy), u = sin(2πx) sin(4πy)."""
+    return sine_case((2, 4))
+
+
+def cube_case() -> ManufacturedCase:
+    """The 3D case: u = sin(πx) sin(2πy) sin(πz), s = 6π² u.
+
+    The talk's wave numbers halved (and a third factor in z): its shortest wavelength is
+    1 (the talk's is 1/2), so the n = 12 … 24 affordable in 3D put 12 … 24 spacings on
+    it, as n = 25 … 50 do for the talk's case in 2D.
+    """
+    return sine_case((1, 2, 1))
+
+
+def default_case(dim: int) -> ManufacturedCase:
+    """The project's manufactured case in ``dim`` dimensions: :func:`talk_case` (2D) or
+    :func:`cube_case` (3D)."""
+    if dim == 2:
+        return talk_case()
+    if dim == 3:
+        return cube_case()
+    raise InputError(f"no manufactured case in {dim} dimensions", argument="dim")
 
 
 def diffusion_matrix(ops: Operators) -> sp.csr_matrix:

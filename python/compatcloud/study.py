@@ -1,4 +1,5 @@
-"""Convergence studies and the speed/accuracy trade-off on the talk's diffusion case.
+"""Convergence studies and the speed/accuracy trade-off on the talk's diffusion case,
+on the unit square or any domain of :data:`DOMAINS`.
 
 :func:`diffusion_study` is what ``compatcloud diffusion`` runs and what the tests call;
 :func:`tradeoff_study` is ``compatcloud tradeoff``. Both return plain data (lists and
@@ -24,8 +25,9 @@ from tqdm.auto import tqdm
 
 from . import clouds
 from .adapt import adapt
+from .cloud import Cloud
 from .correction import correct
-from .diffusion import diffusion_matrix, fitted_order, solve_diffusion, talk_case
+from .diffusion import default_case, diffusion_matrix, fitted_order, solve_diffusion
 from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
@@ -33,6 +35,8 @@ from .operators import DEFAULT_HFAC, Operators
 
 __all__ = [
     "DEFAULT_NS",
+    "DEFAULT_NS_3D",
+    "DOMAINS",
     "DEFAULT_TOLERANCES",
     "METHODS",
     "diffusion_run",
@@ -42,6 +46,16 @@ __all__ = [
 
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
+
+DEFAULT_NS_3D = (12, 14, 17, 20, 24)
+"""Default resolutions in 3D; n = 24 is N = 15,625 nodes in the unit cube."""
+
+DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
+"""The domains of the studies, by generator name (:mod:`compatcloud.clouds`): the unit
+square [0, 1]², the disc of radius 1/2 about (1/2, 1/2), the L-shape [0, 1]² ∖ [1/2, 1]²,
+the unit cube [0, 1]³ and the ball of radius 1/2 about (1/2, 1/2, 1/2)."""
+
+DOMAIN_DIMENSIONS = {"unit_square": 2, "disc": 2, "l_shape": 2, "unit_cube": 3, "ball": 3}
 
 DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
 """Default adaptation targets of the trade-off sweep."""
@@ -54,6 +68,27 @@ def _operator_seconds(timings: dict[str, float]) -> float:
     return sum(
         timings.get(k, 0.0) for k in ("volumes", "node_matrices", "coefficients", "assembly")
     )
+
+
+def check_domain(domain: str) -> str:
+    """The domain name, or InputError listing the valid ones."""
+    if domain not in DOMAINS:
+        raise InputError(
+            f"unknown domain {domain!r}; expected one of {', '.join(DOMAINS)}", argument="domain"
+        )
+    return domain
+
+
+def default_ns(domain: str) -> tuple[int, ...]:
+    """The default resolutions of a study on ``domain``: DEFAULT_NS in 2D, DEFAULT_NS_3D
+    in 3D."""
+    return DEFAULT_NS_3D if DOMAIN_DIMENSIONS[check_domain(domain)] == 3 else DEFAULT_NS
+
+
+def domain_cloud(domain: str, n: int, interior: str = "halton", seed: int | None = None) -> Cloud:
+    """The cloud of ``domain`` (see DOMAINS) at n nodes per unit length."""
+    generator = getattr(clouds, check_domain(domain))
+    return generator(n=n, interior=interior, seed=seed)
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:
@@ -74,6 +109,7 @@ def diffusion_run(
     n: int,
     *,
     method: str = "uncorrected",
+    domain: str = "unit_square",
     gradient: str = "r1",
     kernel: str = DEFAULT_KERNEL,
     hfac: float = DEFAULT_HFAC,
@@ -84,16 +120,19 @@ def diffusion_run(
     tol: float = 1.0,
     adapt_options: dict | None = None,
 ) -> dict:
-    """One resolution of the talk's case on the unit square; returns the run record.
+    """One resolution of the manufactured case on ``domain``; returns the run record.
+
+    The case is :func:`~compatcloud.diffusion.default_case` of the domain's dimension:
+    the talk's sin(2πx) sin(4πy) in 2D, sin(πx) sin(2πy) sin(πz) in 3D.
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
     defect, correction or adaptation, solve. For ``adapted``, ``tol`` is the target
     ‖∇*1‖ and ``adapt_options`` go to :func:`compatcloud.adapt`.
     """
     check_methods([method])
-    case = talk_case()
     start = time.perf_counter()
-    cloud = clouds.unit_square(n, interior=interior, seed=seed)
+    cloud = domain_cloud(domain, n, interior, seed)
+    case = default_case(cloud.dim)
     seconds = {"cloud": time.perf_counter() - start}
     record = {}
     if method == "adapted":
@@ -137,6 +176,8 @@ def diffusion_run(
     error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
     return {
         "method": method,
+        "domain": domain,
+        "case": case.name,
         "gradient": ops.gradient,
         "kernel": ops.kernel,
         "volumes": ops.volume_kind,
@@ -181,7 +222,7 @@ def _orders(runs: list[dict], key: str, group) -> dict:
 
 
 def diffusion_study(
-    ns: Sequence[int] = DEFAULT_NS,
+    ns: Sequence[int] | None = None,
     *,
     methods: Sequence[str] = ("uncorrected",),
     progress: bool | None = None,
@@ -189,12 +230,14 @@ def diffusion_study(
 ) -> dict:
     """The diffusion study: for each method and n, a :func:`diffusion_run`.
 
-    ``options`` go to :func:`diffusion_run` (gradient, kernel, hfac, volumes, interior,
-    seed, solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only
-    on a terminal). Returns ``{"runs": [...], "orders": {method: fitted error order},
+    ``ns``: the resolutions (default :func:`default_ns` of the domain). ``options`` go to
+    :func:`diffusion_run` (domain, gradient, kernel, hfac, volumes, interior, seed,
+    solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only on a
+    terminal). Returns ``{"runs": [...], "orders": {method: fitted error order},
     "defect_orders": {method: fitted ‖∇*1‖ order}, "options": {...}}``.
     """
-    ns = _check_ns(ns)
+    domain = check_domain(options.get("domain", "unit_square"))
+    ns = _check_ns(default_ns(domain) if ns is None else ns)
     methods = check_methods(methods)
     jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
     runs = _run_all(jobs, "diffusion", progress)
@@ -266,6 +309,7 @@ def tradeoff_study(
     "verdict": [{"target", "label", "n", "error", "seconds"}, ...], "orders": {label:
     order}, "options": {...}}``; every run records error, ‖∇*1‖ and seconds.
     """
+    check_domain(options.get("domain", "unit_square"))
     ns = _check_ns(ns)
     methods = check_methods(methods)
     tolerances = [float(t) for t in tolerances]
@@ -293,11 +337,13 @@ def tradeoff_study(
 
 def format_table(study: dict) -> str:
     """The study as a fixed-width text table, one line per run, then the fitted orders."""
+    first = study["runs"][0]
+    title = f"{first.get('domain', 'unit_square')}: −Δu = s with u = {first.get('case', '')}"
     header = (
         f"{'method':<18} {'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>9} "
         f"{'error':>10} {'seconds':>8}"
     )
-    lines = [header, "-" * len(header)]
+    lines = [title, header, "-" * len(header)]
     for r in study["runs"]:
         lines.append(
             f"{_label(r):<18} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
@@ -339,6 +385,9 @@ def as_json_ready(value):
 DEFAULT_ADVECT_NS = (30, 42, 60, 90)
 """Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
 
+DEFAULT_ADVECT_NS_3D = (10, 14, 20)
+"""Default resolutions of the advection study in 3D."""
+
 DEFAULT_GAMMAS = (0.0, 0.003, 0.01, 0.03, 0.1)
 """Default γ of the advection study (0 is pure advection, left out of the fits)."""
 
@@ -354,29 +403,56 @@ def _fit_power_law(h, gamma, values) -> dict:
     return {"a": float(a), "b": float(b), "k": float(k)}
 
 
+def domain_velocity(domain: str):
+    """The vortex field an advection study uses on ``domain``; each is steady,
+    divergence-free and tangent to the domain's walls (v·n = 0):
+
+    unit_square: :func:`~compatcloud.advect.taylor_green` (the talk's); l_shape: the same
+    with 2 cells per side (v·n = 0 on the re-entrant edges too); disc:
+    :func:`~compatcloud.advect.swirl`; unit_cube: :func:`~compatcloud.advect.taylor_green_3d`;
+    ball: :func:`~compatcloud.advect.hill_vortex`.
+    """
+    from functools import partial
+
+    from .advect import hill_vortex, swirl, taylor_green, taylor_green_3d
+
+    fields = {
+        "unit_square": lambda: taylor_green,
+        "l_shape": lambda: partial(taylor_green, cells=2),
+        "disc": swirl,
+        "unit_cube": lambda: taylor_green_3d,
+        "ball": hill_vortex,
+    }
+    return fields[check_domain(domain)]()
+
+
 def advect_run(
     n: int,
     gamma,
     *,
     t_end: float = 1.0,
+    domain: str = "unit_square",
     interior: str = "halton",
     seed: int | None = None,
     diffusion: bool = False,
     solver: str = "auto",
     **options,
 ) -> dict:
-    """One Taylor–Green advection to ``t_end`` on the unit square; the run record.
+    """One advection to ``t_end`` in :func:`domain_velocity` (Taylor–Green on the unit
+    square); the run record.
 
     ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
-    :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
-    solved with R1 on the advected cloud and its error recorded.
+    :func:`compatcloud.advect`. With ``diffusion``, the domain's manufactured diffusion
+    problem is then solved with R1 on the advected cloud and its error recorded.
     """
-    from .advect import advect, taylor_green
+    from .advect import advect
 
-    cloud = clouds.unit_square(n, interior=interior, seed=seed)
-    result = advect(cloud, taylor_green, t_end, gamma=gamma, progress=False, **options)
+    cloud = domain_cloud(domain, n, interior, seed)
+    velocity = domain_velocity(domain)
+    result = advect(cloud, velocity, t_end, gamma=gamma, progress=False, **options)
     record = {
         "cloud": result.cloud,
+        "domain": domain,
         "n": int(n),
         "N": cloud.n_nodes,
         "h": options.get("hfac", DEFAULT_HFAC) * cloud.dx,
@@ -390,7 +466,7 @@ def advect_run(
         "seconds": result.seconds,
     }
     if diffusion:
-        case = talk_case()
+        case = default_case(cloud.dim)
         ops = Operators(result.cloud, "r1")
         start = time.perf_counter()
         try:
@@ -426,6 +502,7 @@ def advect_study(
     """
     from .advect import ScaledGamma
 
+    check_domain(options.get("domain", "unit_square"))
     ns = _check_ns(ns)
     jobs = [(n, float(g)) for g in gammas for n in ns]
     jobs += [(n, ScaledGamma(float(c), 0.5)) for c in scaled for n in ns]
