@@ -104,7 +104,8 @@ def _add_domain(command: argparse.ArgumentParser) -> None:
         choices=DOMAINS,
         default="unit_square",
         help="the domain (default unit_square); the case is the talk's in 2D, "
-        "sin(πx)sin(2πy)sin(πz) in 3D",
+        "sin(πx)sin(2πy)sin(πz) in 3D (where --hfac 1.0 is the one adaptation works with: "
+        "docs/orders.md)",
     )
 
 
