@@ -25,6 +25,7 @@ import time
 
 from compatcloud.diffusion import fitted_order
 from compatcloud.study import (
+    DEFAULT_NS_3D,
     DOMAIN_DIMENSIONS,
     DOMAINS,
     METHODS,
@@ -35,8 +36,8 @@ from compatcloud.study import (
 NS_2D = (25, 35, 50, 71, 100, 141)
 """Resolutions of the 2D domains (n nodes per unit length)."""
 
-NS_3D = (14, 17, 20, 24, 28)
-"""Resolutions of the 3D domains."""
+NS_3D = DEFAULT_NS_3D
+"""Resolutions of the 3D domains: (14, 17, 20, 24, 28)."""
 
 HFAC_2D = (1.3,)
 HFAC_3D = (1.0, 1.3)

@@ -90,8 +90,8 @@ def cube_case() -> ManufacturedCase:
     """The 3D case: u = sin(πx) sin(2πy) sin(πz), s = 6π² u.
 
     The talk's wave numbers halved (and a third factor in z): its shortest wavelength is
-    1 (the talk's is 1/2), so the n = 12 … 24 affordable in 3D put 12 … 24 spacings on
-    it, as n = 25 … 50 do for the talk's case in 2D.
+    1 (the talk's is 1/2), so the n = 14 … 28 affordable in 3D put 14 … 28 spacings on
+    it, as n = 28 … 56 do for the talk's case in 2D.
     """
     return sine_case((1, 2, 1))
 

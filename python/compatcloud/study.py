@@ -47,8 +47,8 @@ __all__ = [
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
 
-DEFAULT_NS_3D = (12, 14, 17, 20, 24)
-"""Default resolutions in 3D; n = 24 is N = 15,625 nodes in the unit cube."""
+DEFAULT_NS_3D = (14, 17, 20, 24, 28)
+"""Default resolutions in 3D; n = 28 is N = 24,389 nodes in the unit cube."""
 
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 """The domains of the studies, by generator name (:mod:`compatcloud.clouds`): the unit
