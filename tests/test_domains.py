@@ -163,14 +163,16 @@ def test_pure_advection_follows_the_field_and_stays_inside(domain):
     # the facets of ∂Ω_h cut the round domains' rim: compare the nodes that stay clear
     facets = np.ascontiguousarray(cloud.points[cloud.facets])
     clear = _core.wall_distances(np.ascontiguousarray(exact), facets, 1e9) > 0.5 * cloud.dx
+    clear &= _strictly_inside(cloud, exact)
     assert clear.mean() > 0.5
     assert np.abs(moved[clear] - exact[clear]).max() < 1e-5
     assert np.linalg.norm(moved - start, axis=1).mean() > 0.2 * cloud.dx  # it moved
 
 
-def test_the_3d_advection_with_the_ale_term_keeps_the_nodes_inside():
-    cloud = cc.unit_cube(n=7)
-    result = advect(cloud, taylor_green_3d, 0.5, gamma=0.05, progress=False)
+@pytest.mark.parametrize("domain", ["unit_cube", "ball"])
+def test_the_3d_advection_with_the_ale_term_keeps_the_nodes_inside(domain):
+    cloud = _cloud(domain)
+    result = advect(cloud, domain_velocity(domain), 0.5, gamma=0.05, progress=False)
     _check_moved_inside(cloud, result.cloud, min_gap=1e-3)
     assert np.all(np.isfinite(result.defect_norms))
 
