@@ -105,13 +105,23 @@ def _check_l_shape(data):
     assert methods["adapted"][-1]["error"] < methods["uncorrected"][-1]["error"]
 
 
+def _check_cube_vortex(data):
+    assert {r["domain"] for r in data["runs"]} == {"unit_cube"}
+    assert {r["velocity"] for r in data["runs"]} == {"taylor_green_3d"}
+    for runs in _by(data["runs"], "n").values():
+        defects = [r["defect_norm"] for r in sorted(runs, key=lambda r: r["gamma"])]
+        assert defects == sorted(defects, reverse=True)  # a larger γ, a smaller ‖∇*1‖
+        assert all(np.isfinite(defects)) and all(r["steps"] >= 1 for r in runs)
+    assert data["scene"]["advection"]["velocity"] == "taylor_green_3d"
+
+
 CHECKS = {name[len("_check_") :]: f for name, f in dict(globals()).items() if name[:7] == "_check_"}
 
 
 def test_every_talk_study_and_domain_has_an_example():
     assert TALK_STUDIES <= set(SCENES)
     shapes = {load_scene(EXAMPLES / f"{name}.toml").domain.shape for name in SCENES}
-    assert {"box", "ball", "disc", "l_shape"} <= shapes
+    assert {"box", "ball", "disc", "l_shape", "unit_cube"} <= shapes
     assert set(SCENES) == set(CHECKS)
 
 

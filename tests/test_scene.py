@@ -113,11 +113,14 @@ def test_adaptation_options_only_where_an_adapted_method_reads_them(tmp_path):
     assert error.key == "adaptation.tol" and error.line == 5 and "tolerances" in str(error)
 
 
-def test_a_3d_scene_gives_its_sizes(tmp_path):
+def test_a_scene_without_sizes_takes_the_defaults_of_its_dimension(tmp_path):
     text = SMALL.replace("n = [12, 16]\n", "").replace("[reduced]\ncloud.n = [10]\n", "")
-    error = _error(tmp_path, text + '[domain]\nshape = "ball"\n')
-    assert error.key == "cloud.n" and "3D scene must give" in str(error)
-    assert error.line == _line_of(text, "[cloud]")  # n is not given: its table
+    scene = load_scene(_write(tmp_path, text + '[domain]\nshape = "ball"\n'))
+    assert scene.ns == studies.DEFAULT_NS_3D == (14, 17, 20, 24, 28)
+    assert plan_scene(scene).arguments["ns"] == list(studies.DEFAULT_NS_3D)
+    assert load_scene(_write(tmp_path, text)).ns == studies.DEFAULT_NS
+    advection = 'task = "advection"\n[domain]\nshape = "unit_cube"\n'
+    assert load_scene(_write(tmp_path, advection)).ns == studies.DEFAULT_ADVECT_NS_3D
 
 
 def test_outputs_the_task_has_not_are_refused(tmp_path):

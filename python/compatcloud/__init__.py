@@ -21,10 +21,21 @@ from __future__ import annotations
 from importlib import metadata as _metadata
 
 from .adapt import ADAPT_METHODS, AdaptResult, adapt
-from .advect import AdvectResult, ScaledGamma, advect, rigid_rotation, taylor_green
+from .advect import (
+    VELOCITIES,
+    AdvectResult,
+    ScaledGamma,
+    advect,
+    hill_vortex,
+    rigid_rotation,
+    swirl,
+    taylor_green,
+    taylor_green_3d,
+)
 from .cloud import Cloud
 from .clouds import (
     INTERIOR_KINDS,
+    SHAPES,
     ball,
     box,
     disc,
@@ -39,8 +50,11 @@ from .correction import CorrectionReport, correct, correction_system
 from .diffusion import (
     SOLVERS,
     ManufacturedCase,
+    cube_case,
+    default_case,
     diffusion_matrix,
     fitted_order,
+    sine_case,
     solve_diffusion,
     solve_spd,
     talk_case,
@@ -72,11 +86,15 @@ __all__ = [
     "AdaptResult",
     "AdvectResult",
     "ScaledGamma",
+    "VELOCITIES",
     "advect",
+    "hill_vortex",
     "load_cloud",
     "rigid_rotation",
     "save_cloud",
+    "swirl",
     "taylor_green",
+    "taylor_green_3d",
     "write_advect_vtk",
     "write_vtk",
     "write_vtk_series",
@@ -87,6 +105,7 @@ __all__ = [
     "GRADIENTS",
     "INTERIOR_KINDS",
     "KERNELS",
+    "SHAPES",
     "SOLVERS",
     "VOLUMES",
     "Cloud",
@@ -103,6 +122,8 @@ __all__ = [
     "SweepError",
     "ball",
     "box",
+    "cube_case",
+    "default_case",
     "defect",
     "diffusion_matrix",
     "disc",
@@ -118,6 +139,7 @@ __all__ = [
     "polygon",
     "rectangle",
     "run_plan",
+    "sine_case",
     "solve_diffusion",
     "solve_spd",
     "talk_case",

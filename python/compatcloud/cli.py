@@ -9,6 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from .advect import VELOCITIES
 from .clouds import INTERIOR_KINDS
 from .diffusion import SOLVERS
 from .errors import CompatCloudError
@@ -16,14 +17,7 @@ from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .runner import plan_scene, run_plan
 from .scene import load_scene, scene_from_dict
-from .study import (
-    DEFAULT_ADVECT_NS,
-    DEFAULT_GAMMAS,
-    DEFAULT_NS,
-    DEFAULT_TOLERANCES,
-    DEFAULT_TRADEOFF_NS,
-    METHODS,
-)
+from .study import DEFAULT_GAMMAS, DEFAULT_RESOLUTIONS, DEFAULT_TOLERANCES, DOMAINS, METHODS
 
 
 def _int_list(text: str) -> list[int]:
@@ -68,13 +62,32 @@ def _add_scheduler(command: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_common(command: argparse.ArgumentParser, ns: Sequence[int], methods: Sequence[str]):
+def _add_resolutions(command: argparse.ArgumentParser, task: str) -> None:
+    """``--n`` and ``--domain``: the resolutions (default: the task's for the domain's
+    dimension, :data:`compatcloud.study.DEFAULT_RESOLUTIONS`) and the domain."""
+    defaults = DEFAULT_RESOLUTIONS[task]
     command.add_argument(
         "--n",
         type=_int_list,
-        default=list(ns),
-        help="comma-separated resolutions n (dx = 1/n); default " + ",".join(map(str, ns)),
+        default=None,
+        help="comma-separated resolutions n (dx = 1/n); default "
+        + ",".join(map(str, defaults[2]))
+        + " (in 3D: "
+        + ",".join(map(str, defaults[3]))
+        + ")",
     )
+    command.add_argument(
+        "--domain",
+        choices=DOMAINS,
+        default="unit_square",
+        help="the domain at its default geometry (default unit_square; scene files take "
+        "the others); the case is the talk's in 2D, sin(πx)sin(2πy)sin(πz) in 3D (where "
+        "--hfac 1.0 is the one adaptation works with: docs/orders.md)",
+    )
+
+
+def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[str]):
+    _add_resolutions(command, task)
     command.add_argument(
         "--method",
         type=_name_list(METHODS),
@@ -133,11 +146,11 @@ def _parser() -> argparse.ArgumentParser:
     diffusion = commands.add_parser(
         "diffusion",
         help="the talk's diffusion convergence study",
-        description="Solve -Δu = 20π² sin(2πx) sin(4πy) on the unit square for each method "
-        "and n; report ‖∇*1‖ before and after, the error, the seconds of each stage and the "
-        "fitted convergence order.",
+        description="Solve -Δu = 20π² sin(2πx) sin(4πy) on the unit square (or the domain's "
+        "manufactured case, --domain) for each method and n; report ‖∇*1‖ before and after, "
+        "the error, the seconds of each stage and the fitted convergence order.",
     )
-    _add_common(diffusion, DEFAULT_NS, ["uncorrected"])
+    _add_common(diffusion, "diffusion", ["uncorrected"])
     diffusion.add_argument("--tol", type=float, default=1.0, help="adaptation target ‖∇*1‖")
     tradeoff = commands.add_parser(
         "tradeoff",
@@ -146,7 +159,7 @@ def _parser() -> argparse.ArgumentParser:
         "error, ‖∇*1‖ and wall time, plot the Pareto front and say which method reaches "
         "each error fastest.",
     )
-    _add_common(tradeoff, DEFAULT_TRADEOFF_NS, METHODS)
+    _add_common(tradeoff, "tradeoff", METHODS)
     tradeoff.add_argument(
         "--tol",
         type=_float_list,
@@ -158,14 +171,17 @@ def _parser() -> argparse.ArgumentParser:
     adv = commands.add_parser(
         "advect",
         help="Taylor–Green advection with the ALE correction γ∇*1 and its γ(h) scaling",
-        description="Advect unit-square clouds in the Taylor–Green field to t_end for every "
-        "n and γ, fit ‖∇*1‖ and ‖c‖ ∝ h^a γ^b, and run γ = C·√h.",
+        description="Advect unit-square clouds in the Taylor–Green field (or --domain's vortex: "
+        "Taylor–Green with 2 × 2 cells on the L-shape, a swirl in the disc, a 3D Taylor–Green "
+        "in the cube, Hill's vortex in the ball) to t_end for every n and γ, fit ‖∇*1‖ and "
+        "‖c‖ ∝ h^a γ^b, and run γ = C·√h.",
     )
+    _add_resolutions(adv, "advection")
     adv.add_argument(
-        "--n",
-        type=_int_list,
-        default=list(DEFAULT_ADVECT_NS),
-        help="comma-separated n; default " + ",".join(map(str, DEFAULT_ADVECT_NS)),
+        "--velocity",
+        choices=tuple(VELOCITIES),
+        default=None,
+        help="the velocity field (default: the domain's vortex)",
     )
     adv.add_argument(
         "--gamma",
@@ -219,10 +235,17 @@ def _outputs(args: argparse.Namespace, *keys: str, **paths: str | None) -> dict:
 
 
 def _cloud(args: argparse.Namespace) -> dict:
-    cloud = {"generator": args.cloud, "n": args.n}
-    if args.seed is not None:
-        cloud["seed"] = args.seed
+    """The ``[cloud]`` table of a shortcut (no n: the scene's default for the domain)."""
+    cloud = {"generator": args.cloud}
+    for key in ("n", "seed"):
+        if getattr(args, key) is not None:
+            cloud[key] = getattr(args, key)
     return cloud
+
+
+def _domain(args: argparse.Namespace) -> dict:
+    """The ``[domain]`` table of a shortcut: ``--domain`` at its default geometry."""
+    return {"shape": args.domain}
 
 
 def _operators(args: argparse.Namespace) -> dict:
@@ -237,6 +260,7 @@ def _operators(args: argparse.Namespace) -> dict:
 def _diffusion_scene(args: argparse.Namespace) -> dict:
     scene = {
         "task": "diffusion",
+        "domain": _domain(args),
         "cloud": _cloud(args),
         "operators": _operators(args),
         "diffusion": {"methods": args.method, "solver": args.solver},
@@ -250,6 +274,7 @@ def _diffusion_scene(args: argparse.Namespace) -> dict:
 def _tradeoff_scene(args: argparse.Namespace) -> dict:
     return {
         "task": "tradeoff",
+        "domain": _domain(args),
         "cloud": _cloud(args),
         "operators": _operators(args),
         "tradeoff": {"methods": args.method, "tolerances": args.tol, "solver": args.solver},
@@ -258,10 +283,13 @@ def _tradeoff_scene(args: argparse.Namespace) -> dict:
 
 
 def _advect_scene(args: argparse.Namespace) -> dict:
+    velocity = {} if args.velocity is None else {"velocity": args.velocity}
     return {
         "task": "advection",
+        "domain": _domain(args),
         "cloud": _cloud(args),
         "advection": {
+            **velocity,
             "gammas": args.gamma,
             "scaled": args.scaled,
             "t_end": args.t_end,

@@ -25,8 +25,14 @@ from .errors import ConvergenceError, InputError
 from .operators import Operators
 
 __all__ = [
+    "CASES",
+    "DEFAULT_CASES",
     "SOLVERS",
     "ManufacturedCase",
+    "cube_case",
+    "default_case",
+    "manufactured_case",
+    "sine_case",
     "talk_case",
     "diffusion_matrix",
     "solve_spd",
@@ -42,23 +48,90 @@ AUTO_DIRECT_LIMIT = 5_000
 
 
 class ManufacturedCase(NamedTuple):
-    """A diffusion problem with a known solution: −Δu = s, u = exact on ∂Ω."""
+    """A diffusion problem with a known solution: −Δu = s, u = exact on ∂Ω, in ``dim``
+    dimensions (None: any)."""
 
     name: str
     source: Callable[[np.ndarray], np.ndarray]
     exact: Callable[[np.ndarray], np.ndarray]
+    dim: int | None = None
+
+
+def sine_case(waves) -> ManufacturedCase:
+    """u = Π_k sin(w_k π x_k) and s = −Δu = π² (Σ_k w_k²) u, for the d wave numbers w.
+
+    Smooth in every domain (disc, L-shape, ball too); Dirichlet data u0 = u on ∂C.
+    Dimensionless: u and x in domain units, s in 1/length².
+    """
+    waves = np.asarray(waves, dtype=np.float64)
+    if waves.ndim != 1 or waves.size not in (2, 3) or not np.all(np.isfinite(waves)):
+        raise InputError(
+            f"waves must be 2 or 3 finite wave numbers, got {waves.tolist()}", argument="waves"
+        )
+    wavenumbers = np.pi * waves
+    factor = float(wavenumbers @ wavenumbers)
+
+    def exact(points: np.ndarray) -> np.ndarray:
+        if points.shape[1] != waves.size:
+            raise InputError(
+                f"this case is {waves.size}D, the points are {points.shape[1]}D",
+                argument="points",
+            )
+        return np.prod(np.sin(points * wavenumbers), axis=1)
+
+    def source(points: np.ndarray) -> np.ndarray:
+        return factor * exact(points)
+
+    name = "".join(f"sin({w:g}π{x})" for w, x in zip(waves, "xyz")).replace("(1π", "(π")
+    return ManufacturedCase(name, source, exact, int(waves.size))
 
 
 def talk_case() -> ManufacturedCase:
     """The talk's case: s = 20π² sin(2πx) sin(4πy), u = sin(2πx) sin(4πy)."""
+    return sine_case((2, 4))
 
-    def exact(points: np.ndarray) -> np.ndarray:
-        return np.sin(2 * np.pi * points[:, 0]) * np.sin(4 * np.pi * points[:, 1])
 
-    def source(points: np.ndarray) -> np.ndarray:
-        return 20 * np.pi**2 * exact(points)
+def cube_case() -> ManufacturedCase:
+    """The 3D case: u = sin(πx) sin(2πy) sin(πz), s = 6π² u.
 
-    return ManufacturedCase("sin(2πx)sin(4πy)", source, exact)
+    The talk's wave numbers halved (and a third factor in z): its shortest wavelength is
+    1 (the talk's is 1/2), so the n = 14 … 28 affordable in 3D put 14 … 28 spacings on
+    it, as n = 28 … 56 do for the talk's case in 2D.
+    """
+    return sine_case((1, 2, 1))
+
+
+CASES: dict[str, Callable[[], ManufacturedCase]] = {"talk": talk_case, "cube": cube_case}
+"""The manufactured cases by name (a scene's ``diffusion.case``): ``talk`` (2D) and
+``cube`` (3D)."""
+
+DEFAULT_CASES = {2: "talk", 3: "cube"}
+"""The name of the project's manufactured case in each dimension."""
+
+
+def default_case(dim: int) -> ManufacturedCase:
+    """The project's manufactured case in ``dim`` dimensions: :func:`talk_case` (2D) or
+    :func:`cube_case` (3D)."""
+    if dim not in DEFAULT_CASES:
+        raise InputError(f"no manufactured case in {dim} dimensions", argument="dim")
+    return CASES[DEFAULT_CASES[dim]]()
+
+
+def manufactured_case(name: str | None, dim: int) -> ManufacturedCase:
+    """The case ``name`` of :data:`CASES` for a ``dim``-D cloud (None: :func:`default_case`);
+    InputError for an unknown name or a case of another dimension."""
+    if name is None:
+        return default_case(dim)
+    if name not in CASES:
+        raise InputError(
+            f"unknown case {name!r}; expected one of {', '.join(CASES)}", argument="case"
+        )
+    case = CASES[name]()
+    if case.dim is not None and case.dim != dim:
+        raise InputError(
+            f"the {name} case ({case.name}) is {case.dim}D, the cloud is {dim}D", argument="case"
+        )
+    return case
 
 
 def diffusion_matrix(ops: Operators) -> sp.csr_matrix:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import study as studies
+from .diffusion import manufactured_case
 from .scene import PLOTS, Scene
 
 __all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run_plan"]
@@ -186,13 +187,14 @@ def _adaptation_stage(scene: Scene, gradient: str, runs: str = "every run") -> S
     )
 
 
-def _solve_stages(solver: str, runs: str = "every run") -> tuple[Stage, ...]:
+def _solve_stages(scene: Scene, solver: str, runs: str = "every run") -> tuple[Stage, ...]:
+    case = manufactured_case(scene.diffusion.case, scene.dim)
     return (
         Stage("matrices", "sparse A^k (CSR) of the gradient used", ("assembly",), runs),
         Stage(
             "solve",
             f"K = Σ Aᵀ V⁻¹ A; K_II u_I = V_I s_I − K_IB u0_B ({solver}); error against the "
-            "talk's exact u",
+            f"exact u = {case.name}",
             ("diffusion_matrix",),
             runs,
         ),
@@ -217,13 +219,13 @@ def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
     work.append(_operator_stage(gradient, volumes))
     if "corrected" in methods:
         work.append(_correction_stage("interior", "corrected runs"))
-    work += _solve_stages(solver)
+    work += _solve_stages(scene, solver)
     return work
 
 
 def _plan_diffusion(scene: Scene):
     d = scene.diffusion
-    arguments = {"methods": list(d.methods), "solver": d.solver}
+    arguments = {"methods": list(d.methods), "solver": d.solver, "case": d.case}
     if "adapted" in d.methods:  # the adaptation options go to the adapted runs only
         arguments.update(_adapt_arguments(scene))
     work = _diffusion_work(scene, d.methods, d.solver)
@@ -300,7 +302,7 @@ def _plan_advection(scene: Scene):
     ]
     if a.diffusion:
         work.append(_operator_stage("r1", "shepard", "on each advected cloud"))
-        work += _solve_stages(a.solver, "on each advected cloud")
+        work += _solve_stages(scene, a.solver, "on each advected cloud")
     work.append(Stage("fit", "‖∇*1‖ and ‖c‖ ∝ h^a γ^b over the fixed γ > 0; the γ = C√h runs"))
     if scene.outputs.vtk is not None:  # written by the study, from each run's snapshots
         arguments["vtk"] = str(scene.output_path("vtk"))
@@ -382,7 +384,7 @@ def plan_scene(scene: Scene) -> Plan:
     """The :class:`Plan` of ``scene``: its study call and its stages."""
     call, arguments, jobs, work = _PLANNERS[scene.task](scene)
     o = scene.operators
-    common = {"interior": scene.interior, "seed": scene.cloud.seed, "make_cloud": scene.recipe()}
+    common = {"interior": scene.interior, "seed": scene.cloud.seed, "domain": scene.recipe()}
     if scene.task != "advection":
         common.update(gradient=o.gradient, kernel=o.kernel, hfac=o.hfac, volumes=o.volumes)
     arguments = {"ns": list(scene.ns), **arguments, **common}

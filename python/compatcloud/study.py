@@ -1,4 +1,6 @@
-"""Convergence studies and the speed/accuracy trade-off on the talk's diffusion case.
+"""Convergence studies and the speed/accuracy trade-off on the manufactured diffusion
+cases, on the unit square or any domain (``domain=``: a shape of
+:data:`compatcloud.clouds.SHAPES` by name, or a scene's cloud recipe).
 
 :func:`diffusion_study` is what ``compatcloud diffusion`` runs and what the tests call;
 :func:`tradeoff_study` is ``compatcloud tradeoff``. Both return plain data (lists and
@@ -20,14 +22,21 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Union
 
 import numpy as np
 
-from . import clouds
 from .adapt import adapt
 from .cloud import Cloud
+from .clouds import SHAPES, domain_cloud
 from .correction import correct
-from .diffusion import diffusion_matrix, fitted_order, solve_diffusion, talk_case
+from .diffusion import (
+    default_case,
+    diffusion_matrix,
+    fitted_order,
+    manufactured_case,
+    solve_diffusion,
+)
 from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
@@ -36,24 +45,45 @@ from .sweep import describe_failures, run_sweep
 
 __all__ = [
     "DEFAULT_NS",
+    "DEFAULT_NS_3D",
+    "DEFAULT_RESOLUTIONS",
+    "DOMAINS",
     "DEFAULT_TOLERANCES",
     "METHODS",
     "adaptation_study",
     "correction_study",
+    "default_ns",
+    "domain_cloud",
     "diffusion_run",
     "diffusion_study",
     "tradeoff_study",
 ]
 
 CloudMaker = Callable[..., Cloud]
-"""``make_cloud(n, *, interior, seed) -> Cloud``: the cloud of a run at resolution n (a
-scene's :class:`~compatcloud.scene.CloudRecipe`; default: the talk's unit square)."""
+"""``recipe(n, *, interior, seed) -> Cloud``: the cloud of a run at resolution n (a
+scene's :class:`~compatcloud.scene.CloudRecipe`, whose ``name`` labels the runs and
+``dim`` is the dimension, None when unknown)."""
+
+Domain = Union[str, CloudMaker]
+"""What a study's ``domain=`` takes: a name of :data:`DOMAINS` (the shape at its default
+geometry) or a :data:`CloudMaker` (a shape with parameters, a points file)."""
 
 DEFAULT_NS = (25, 35, 50, 71, 100, 141, 200)
 """Default resolutions n (dx = 1/n); n = 200 is N = 40,401 nodes."""
 
 DEFAULT_TRADEOFF_NS = (25, 35, 50, 71, 100)
 """Default resolutions of the trade-off sweep."""
+
+DEFAULT_NS_3D = (14, 17, 20, 24, 28)
+"""Default resolutions in 3D; n = 28 is N = 24,389 nodes in the unit cube."""
+
+DOMAINS = tuple(name for name, shape in SHAPES.items() if not shape.needs)
+"""The domains a study runs on by name: the shapes of
+:data:`compatcloud.clouds.SHAPES` that need no parameter (all but the polygon, which
+needs its vertices: pass a recipe, e.g. a scene's), at their default geometry: the unit
+square [0, 1]², the rectangle and box (default: the unit square and cube), the disc of
+radius 1/2 about (1/2, 1/2), the L-shape [0, 1]² ∖ [1/2, 1]², the unit cube [0, 1]³ and
+the ball of radius 1/2 about (1/2, 1/2, 1/2)."""
 
 DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
 """Default adaptation targets of the trade-off sweep."""
@@ -72,8 +102,69 @@ def computed_stages(*ops: Operators) -> list[str]:
     return list(dict.fromkeys(stage for o in ops for stage in o.timings))
 
 
-def _make_cloud(make_cloud: CloudMaker | None, n: int, interior: str, seed: int | None) -> Cloud:
-    return (make_cloud or clouds.unit_square)(n, interior=interior, seed=seed)
+def check_domain(domain: Domain) -> Domain:
+    """``domain`` if a study can run on it (a name of :data:`DOMAINS` or a cloud
+    recipe), else InputError listing the names."""
+    if callable(domain) or domain in DOMAINS:
+        return domain
+    hint = " (a polygon needs its vertices: a scene's [domain] table)" * (domain == "polygon")
+    raise InputError(
+        f"unknown domain {domain!r}{hint}; expected one of {', '.join(DOMAINS)} or a cloud recipe",
+        argument="domain",
+    )
+
+
+def domain_name(domain: Domain) -> str:
+    """The label of ``domain`` in the run records: its name, or the recipe's ``name``."""
+    return domain if isinstance(domain, str) else getattr(domain, "name", "custom")
+
+
+def _domain_dim(domain: Domain) -> int | None:
+    """The space dimension of ``domain`` (None for a recipe that does not say)."""
+    if isinstance(domain, str):
+        return SHAPES[domain].dim
+    return getattr(domain, "dim", None)
+
+
+def _cloud_of(domain: Domain, n: int, interior: str, seed: int | None) -> Cloud:
+    """The cloud of a run: ``domain`` at resolution n."""
+    if isinstance(domain, str):
+        return domain_cloud(check_domain(domain), n, interior=interior, seed=seed)
+    return domain(n, interior=interior, seed=seed)
+
+
+DEFAULT_ADVECT_NS = (30, 42, 60, 90)
+"""Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
+
+DEFAULT_ADVECT_NS_3D = (10, 14, 20)
+"""Default resolutions of the advection study in 3D."""
+
+DEFAULT_RESOLUTIONS = {
+    "diffusion": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
+    "correction": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
+    "adaptation": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
+    "tradeoff": {2: DEFAULT_TRADEOFF_NS, 3: DEFAULT_NS_3D},
+    "advection": {2: DEFAULT_ADVECT_NS, 3: DEFAULT_ADVECT_NS_3D},
+}
+"""The default resolutions n of each study (a scene's task) by space dimension."""
+
+
+def default_ns(domain: Domain = "unit_square", task: str = "diffusion") -> tuple[int, ...]:
+    """The default resolutions of the study ``task`` on ``domain``
+    (:data:`DEFAULT_RESOLUTIONS` of its dimension: 14 … 28 in 3D); InputError for a
+    recipe of unknown dimension (a points file: give the n)."""
+    dim = _domain_dim(check_domain(domain))
+    if dim is None:
+        raise InputError(
+            f"no default resolutions for {domain_name(domain)}: give ns", argument="ns"
+        )
+    return DEFAULT_RESOLUTIONS[task][dim]
+
+
+def _resolutions(ns: Sequence[int] | None, options: dict, task: str) -> list[int]:
+    """``ns`` checked, or the default resolutions of ``task`` on ``options["domain"]``."""
+    domain = check_domain(options.get("domain", "unit_square"))
+    return _check_ns(default_ns(domain, task) if ns is None else ns)
 
 
 def check_methods(methods: Sequence[str]) -> list[str]:
@@ -94,6 +185,8 @@ def diffusion_run(
     n: int,
     *,
     method: str = "uncorrected",
+    domain: Domain = "unit_square",
+    case: str | None = None,
     gradient: str = "r1",
     kernel: str = DEFAULT_KERNEL,
     hfac: float = DEFAULT_HFAC,
@@ -103,10 +196,12 @@ def diffusion_run(
     solver: str = "auto",
     tol: float = 1.0,
     adapt_options: dict | None = None,
-    make_cloud: CloudMaker | None = None,
 ) -> dict:
-    """One resolution of the talk's case (on the unit square unless ``make_cloud`` says
-    otherwise); returns the run record.
+    """One resolution of the manufactured case on ``domain``; returns the run record.
+
+    ``case``: a name of :data:`compatcloud.diffusion.CASES`, by default
+    :func:`~compatcloud.diffusion.default_case` of the domain's dimension: the talk's
+    sin(2πx) sin(4πy) in 2D, sin(πx) sin(2πy) sin(πz) in 3D.
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
     defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
@@ -114,9 +209,9 @@ def diffusion_run(
     and ``adapt_options`` go to :func:`compatcloud.adapt`.
     """
     check_methods([method])
-    case = talk_case()
     start = time.perf_counter()
-    cloud = _make_cloud(make_cloud, n, interior, seed)
+    cloud = _cloud_of(domain, n, interior, seed)
+    case = manufactured_case(case, cloud.dim)
     seconds = {"cloud": time.perf_counter() - start}
     record = {}
     if method == "adapted":
@@ -161,6 +256,8 @@ def diffusion_run(
     error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
     return {
         "method": method,
+        "domain": domain_name(domain),
+        "case": case.name,
         "gradient": ops.gradient,
         "kernel": ops.kernel,
         "volumes": ops.volume_kind,
@@ -205,7 +302,7 @@ def _orders(runs: list[dict], key: str, group) -> dict:
 
 
 def diffusion_study(
-    ns: Sequence[int] = DEFAULT_NS,
+    ns: Sequence[int] | None = None,
     *,
     methods: Sequence[str] = ("uncorrected",),
     progress: bool | None = None,
@@ -214,15 +311,16 @@ def diffusion_study(
 ) -> dict:
     """The diffusion study: for each method and n, a :func:`diffusion_run`.
 
-    ``options`` go to :func:`diffusion_run` (gradient, kernel, hfac, volumes, interior,
-    seed, solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only
-    on a terminal). ``scheduler``: where the runs go (None: this process; ``"local"``, an
+    ``ns``: the resolutions (default :func:`default_ns` of the domain). ``options`` go to
+    :func:`diffusion_run` (domain, case, gradient, kernel, hfac, volumes, interior, seed,
+    solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only on a
+    terminal). ``scheduler``: where the runs go (None: this process; ``"local"``, an
     address or a Dask client: :mod:`compatcloud.sweep`). Returns ``{"runs": [...],
     "orders": {method: fitted error order}, "defect_orders": {method: fitted ‖∇*1‖
     order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
     the ``worker`` it ran on, the failed runs are in ``failures`` with their parameters.
     """
-    ns = _check_ns(ns)
+    ns = _resolutions(ns, options, "diffusion")
     methods = check_methods(methods)
     jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
     runs, swept = _sweep(diffusion_run, jobs, "diffusion", progress, scheduler)
@@ -282,7 +380,7 @@ def verdict(runs: list[dict], targets: Sequence[float] | None = None) -> list[di
 
 
 def tradeoff_study(
-    ns: Sequence[int] = DEFAULT_TRADEOFF_NS,
+    ns: Sequence[int] | None = None,
     *,
     methods: Sequence[str] = METHODS,
     tolerances: Sequence[float] = DEFAULT_TOLERANCES,
@@ -290,14 +388,15 @@ def tradeoff_study(
     scheduler=None,
     **options,
 ) -> dict:
-    """The sweep method × resolution × adaptation tolerance.
+    """The sweep method × resolution × adaptation tolerance (``ns``: default
+    :func:`default_ns` of the domain; ``options`` as for :func:`diffusion_study`).
 
     Returns ``{"runs": [...], "front": [indices of the Pareto-optimal runs],
     "verdict": [{"target", "label", "n", "error", "seconds"}, ...], "orders": {label:
     order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
     error, ‖∇*1‖, seconds and its worker. ``scheduler`` as for :func:`diffusion_study`.
     """
-    ns = _check_ns(ns)
+    ns = _resolutions(ns, options, "tradeoff")
     methods = check_methods(methods)
     tolerances = [float(t) for t in tolerances]
     if any(not t > 0 for t in tolerances) or not tolerances:
@@ -325,11 +424,13 @@ def tradeoff_study(
 
 def format_table(study: dict) -> str:
     """The study as a fixed-width text table, one line per run, then the fitted orders."""
+    first = study["runs"][0] if study["runs"] else {}
+    title = f"{first.get('domain', 'unit_square')}: −Δu = s with u = {first.get('case', '')}"
     header = (
         f"{'method':<18} {'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>9} "
         f"{'error':>10} {'seconds':>8}"
     )
-    lines = [header, "-" * len(header)]
+    lines = [title, header, "-" * len(header)]
     for r in study["runs"]:
         lines.append(
             f"{_label(r):<18} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
@@ -370,9 +471,6 @@ def as_json_ready(value):
     return value
 
 
-DEFAULT_ADVECT_NS = (30, 42, 60, 90)
-"""Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
-
 DEFAULT_GAMMAS = (0.0, 0.003, 0.01, 0.03, 0.1)
 """Default γ of the advection study (0 is pure advection, left out of the fits)."""
 
@@ -393,32 +491,41 @@ def advect_run(
     gamma,
     *,
     t_end: float = 1.0,
+    domain: Domain = "unit_square",
     interior: str = "halton",
     seed: int | None = None,
     diffusion: bool = False,
     solver: str = "auto",
-    make_cloud: CloudMaker | None = None,
-    velocity: str = "taylor_green",
+    velocity: str | None = None,
     **options,
 ) -> dict:
-    """One advection to ``t_end`` in the field ``velocity`` (a name of
-    :data:`compatcloud.advect.VELOCITIES`; the cloud on the unit square unless
-    ``make_cloud`` says otherwise); the run record.
+    """One advection of the cloud of ``domain`` to ``t_end`` in the field ``velocity`` (a
+    name of :data:`compatcloud.advect.VELOCITIES`; default: the domain's vortex,
+    :func:`~compatcloud.advect.default_velocity`, the talk's Taylor–Green on the unit
+    square); the run record.
 
     ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
-    :func:`compatcloud.advect`. With ``diffusion``, the talk's diffusion problem is then
-    solved with R1 on the advected cloud and its error recorded (``computed``: the lazy
-    operator stages that solve built). ``result`` holds the
-    :class:`~compatcloud.advect.AdvectResult` (the final cloud; the snapshots with
-    ``snapshots=True``), which :func:`advect_study` takes off the record.
+    :func:`compatcloud.advect`. With ``diffusion``, the domain's manufactured diffusion
+    problem (:func:`~compatcloud.diffusion.default_case`) is then solved with R1 on the
+    advected cloud and its error recorded (``computed``: the lazy operator stages that
+    solve built). ``result`` holds the :class:`~compatcloud.advect.AdvectResult` (the
+    final cloud; the snapshots with ``snapshots=True``), which :func:`advect_study` takes
+    off the record.
     """
-    from .advect import VELOCITIES, advect
+    from .advect import VELOCITIES, advect, default_velocity
 
-    cloud = _make_cloud(make_cloud, n, interior, seed)
-    field = VELOCITIES[velocity]
-    result = advect(cloud, field, t_end, gamma=gamma, progress=False, **options)
+    cloud = _cloud_of(domain, n, interior, seed)
+    velocity = default_velocity(domain_name(domain)) if velocity is None else velocity
+    if velocity not in VELOCITIES:
+        raise InputError(
+            f"unknown velocity {velocity!r}; expected one of {', '.join(VELOCITIES)}",
+            argument="velocity",
+        )
+    result = advect(cloud, VELOCITIES[velocity], t_end, gamma=gamma, progress=False, **options)
     record = {
         "result": result,
+        "domain": domain_name(domain),
+        "velocity": velocity,
         "n": int(n),
         "N": cloud.n_nodes,
         "h": options.get("hfac", DEFAULT_HFAC) * cloud.dx,
@@ -432,7 +539,7 @@ def advect_run(
         "seconds": result.seconds,
     }
     if diffusion:
-        case = talk_case()
+        case = default_case(cloud.dim)
         ops = Operators(result.cloud, "r1")
         start = time.perf_counter()
         try:
@@ -453,7 +560,7 @@ def advect_run(
 
 
 def advect_study(
-    ns: Sequence[int] = DEFAULT_ADVECT_NS,
+    ns: Sequence[int] | None = None,
     gammas: Sequence[float] = DEFAULT_GAMMAS,
     *,
     scaled: Sequence[float] = (),
@@ -465,7 +572,8 @@ def advect_study(
     """The talk's advection experiment: every n × γ, plus γ = C·√h for each C in
     ``scaled``. Fits log ‖∇*1‖ and log ‖c‖ = a log h + b log γ + k over the fixed γ > 0.
 
-    ``options`` go to :func:`advect_run`. With ``vtk``, a path prefix ``DIR/NAME``, every
+    ``ns``: default :func:`default_ns` of the domain. ``options`` go to
+    :func:`advect_run` (domain, velocity, t_end, …). With ``vtk``, a path prefix ``DIR/NAME``, every
     run's snapshots are written by this process as a VTK time series
     ``DIR/NAME_n{n}_gamma{γ}.pvd`` (``gamma{C}sqrth`` for γ = C√h;
     :func:`compatcloud.io.write_advect_vtk`), its path recorded in the run as ``"vtk"``.
@@ -478,7 +586,7 @@ def advect_study(
     """
     from .advect import ScaledGamma
 
-    ns = _check_ns(ns)
+    ns = _resolutions(ns, options, "advection")
     snapshots = {} if vtk is None else {"snapshots": True}  # what the VTK series show
     gammas_of_jobs = [float(g) for g in gammas] + [ScaledGamma(float(c), 0.5) for c in scaled]
     jobs = [
@@ -596,12 +704,14 @@ def format_advect(study: dict) -> str:
 
 
 def _defect_study(run, key: str, ns, progress, scheduler, options: dict) -> dict:
-    """``run`` (:func:`adaptation_run` or :func:`correction_run`) for each n: the runs,
-    the fitted ‖∇*1‖ orders before and after, ``key`` (the clouds or fields the runs
-    hold) of the finest run only, the failures, the scheduler and the options."""
-    ns = _check_ns(ns)
+    """``run`` (:func:`adaptation_run` or :func:`correction_run`) for each n (default:
+    :func:`default_ns` of the domain): the runs, the fitted ‖∇*1‖ orders before and
+    after, ``key`` (the clouds or fields the runs hold) of the finest run only, the
+    failures, the scheduler and the options."""
+    task = run.__name__.split("_")[0]
+    ns = _resolutions(ns, options, task)
     jobs = [{"n": n, **options} for n in ns]
-    runs, swept = _sweep(run, jobs, run.__name__.split("_")[0], progress, scheduler)
+    runs, swept = _sweep(run, jobs, task, progress, scheduler)
     finest = max(runs, key=lambda r: r["n"])[key]
     for r in runs:
         del r[key]
@@ -627,10 +737,11 @@ def adaptation_run(
     volumes: str = "shepard",
     interior: str = "halton",
     seed: int | None = None,
-    make_cloud: CloudMaker | None = None,
+    domain: Domain = "unit_square",
     **adapt_options,
 ) -> dict:
-    """One static adaptation (SPEC §7) at resolution n; the run record.
+    """One static adaptation (SPEC §7) of the cloud of ``domain`` at resolution n; the
+    run record.
 
     No operator is built: :func:`compatcloud.adapt` evaluates ∇*1 in the core at every
     iteration. ``adapt_options`` go to it (tol, method, max_iter, gamma, …). The record
@@ -639,7 +750,7 @@ def adaptation_run(
     after (``clouds``).
     """
     start = time.perf_counter()
-    cloud = _make_cloud(make_cloud, n, interior, seed)
+    cloud = _cloud_of(domain, n, interior, seed)
     seconds = {"cloud": time.perf_counter() - start}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the reason is recorded instead
@@ -654,6 +765,7 @@ def adaptation_run(
         )
     seconds["adaptation"] = result.seconds
     return {
+        "domain": domain_name(domain),
         "gradient": gradient,
         "kernel": kernel,
         "volumes": volumes,
@@ -675,13 +787,14 @@ def adaptation_run(
 
 
 def adaptation_study(
-    ns: Sequence[int] = DEFAULT_NS,
+    ns: Sequence[int] | None = None,
     *,
     progress: bool | None = None,
     scheduler=None,
     **options,
 ) -> dict:
-    """:func:`adaptation_run` for each n. Returns ``{"runs": [...], "defect_orders":
+    """:func:`adaptation_run` for each n (default: :func:`default_ns` of the domain).
+    Returns ``{"runs": [...], "defect_orders":
     {"before", "after"}: fitted ‖∇*1‖ orders, "clouds": {"before", "after"} of the finest
     n, "failures": [...], "scheduler": {...}, "options": {...}}``; ``scheduler`` as for
     :func:`diffusion_study`."""
@@ -698,9 +811,10 @@ def correction_run(
     interior: str = "halton",
     seed: int | None = None,
     constrain: str = "interior",
-    make_cloud: CloudMaker | None = None,
+    domain: Domain = "unit_square",
 ) -> dict:
-    """The global least-norm correction (SPEC §6) at resolution n; the run record.
+    """The global least-norm correction (SPEC §6) on the cloud of ``domain`` at
+    resolution n; the run record.
 
     Holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), the relative
     ``residual`` of M Mᵀ y = r, ``constrained`` nodes, ``nnz`` of M Mᵀ, ``seconds`` per
@@ -708,7 +822,7 @@ def correction_run(
     (N, d) before and after.
     """
     start = time.perf_counter()
-    cloud = _make_cloud(make_cloud, n, interior, seed)
+    cloud = _cloud_of(domain, n, interior, seed)
     seconds = {"cloud": time.perf_counter() - start}
     ops = Operators(cloud, gradient, kernel, hfac, volumes)
     ops.defect()
@@ -719,6 +833,7 @@ def correction_run(
     seconds["defect"] = ops.timings["defect"]
     seconds["operators"] = _operator_seconds(ops.timings, corrected.timings)
     return {
+        "domain": domain_name(domain),
         "gradient": ops.gradient,
         "kernel": ops.kernel,
         "volumes": ops.volume_kind,
@@ -746,13 +861,14 @@ def correction_run(
 
 
 def correction_study(
-    ns: Sequence[int] = DEFAULT_NS,
+    ns: Sequence[int] | None = None,
     *,
     progress: bool | None = None,
     scheduler=None,
     **options,
 ) -> dict:
-    """:func:`correction_run` for each n. Returns ``{"runs": [...], "defect_orders":
+    """:func:`correction_run` for each n (default: :func:`default_ns` of the domain).
+    Returns ``{"runs": [...], "defect_orders":
     {"before", "after"}, "fields": {...} of the finest n, "failures": [...], "scheduler":
     {...}, "options": {...}}``; ``scheduler`` as for :func:`diffusion_study`."""
     return _defect_study(correction_run, "fields", ns, progress, scheduler, options)
