@@ -134,10 +134,15 @@ def _pair_keys_off_radius(
 
 
 def check_neighbours(
-    points: np.ndarray, radius: float, half: np.ndarray, csr: tuple[np.ndarray, np.ndarray]
+    points: np.ndarray,
+    radius: float,
+    half: np.ndarray,
+    csr: tuple[np.ndarray, np.ndarray],
+    sorted_rows: bool = True,
 ) -> str:
     """'' when the Rust CSR is the directed pair set of ``half`` plus self pairs, rows sorted
-    (pairs within PAIR_TOLERANCE of the radius ignored); otherwise what is wrong."""
+    when ``sorted_rows`` (pairs within PAIR_TOLERANCE of the radius ignored); otherwise what
+    is wrong."""
     offsets, indices = csr
     n = len(points)
     offsets = np.asarray(offsets)
@@ -146,6 +151,9 @@ def check_neighbours(
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(offsets.astype(np.int64)))
     cols = np.asarray(indices).astype(np.int64)
     keys = rows * n + cols
+    if not sorted_rows:
+        order = np.argsort(keys, kind="stable")
+        rows, cols, keys = rows[order], cols[order], keys[order]
     if np.any(np.diff(keys) <= 0):
         return "rows are not sorted ascending (or hold repeated entries)"
     del keys
@@ -220,7 +228,16 @@ def bench_neighbours(n: int, dim: int, repeat: int, core: ModuleType | None) -> 
         else:
             print("  Rust pair set agrees with scipy")
             seconds = best_time(lambda: neighbours(points, radius), repeat)
-            rows.append(Row(case, "rust _core.neighbours", seconds, "directed CSR"))
+            rows.append(Row(case, "rust _core.neighbours", seconds, "directed CSR, rows sorted"))
+            # the same pair set with the rows in kd-tree order, as unordered as query_pairs'
+            csr = neighbours(points, radius, sort=False)
+            problem = check_neighbours(points, radius, half, csr, sorted_rows=False)
+            del csr
+            if problem:
+                rows.append(Row(case, "rust _core.neighbours(sort=False)", None, problem))
+            else:
+                seconds = best_time(lambda: neighbours(points, radius, sort=False), repeat)
+                rows.append(Row(case, "rust _core.neighbours(sort=False)", seconds, "directed CSR"))
     del half
     return rows
 

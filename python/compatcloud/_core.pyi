@@ -122,7 +122,7 @@ def cloud_state(
     """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
 
 def wall_distances(points: _F64, facets: _F64, probe: float) -> _F64:
-    """min(distance of each point to the facets (F, d, d), probe)."""
+    """min(distance of each point to the facets (F, d, d), 2·probe): exact below 2·probe."""
 
 def capped_move(
     points: _F64,

@@ -11,7 +11,9 @@
 //!
 //! `wall_distance[i]` carries a lower bound of each node's distance to the walls from
 //! step to step (exact below `probe`): after a move it decreases by at most |δ_i|, and
-//! the exact distance is computed only where the bound gets small.
+//! the exact distance is computed only where the bound falls below `probe`, and then
+//! up to [`REFRESH`] · `probe`, so that a node is measured again only after it has moved
+//! about `probe` in all (not at every step).
 
 use rayon::prelude::*;
 
@@ -19,6 +21,9 @@ use crate::walls::Walls;
 
 /// How many times a displacement is halved before the node is left in place.
 pub const HALVINGS: usize = 12;
+
+/// Wall distances are measured exactly up to this many times `probe`.
+pub const REFRESH: f64 = 2.0;
 
 /// The parameters of a move.
 #[derive(Clone, Copy, Debug)]
@@ -100,7 +105,7 @@ pub fn capped_move<const D: usize>(
                     let new = if bound >= rules.probe {
                         bound
                     } else {
-                        walls.distance_capped(&y, rules.probe)
+                        walls.distance_capped(&y, REFRESH * rules.probe)
                     };
                     if new >= floor {
                         return (y, new, length, capped, held_back);
@@ -126,7 +131,8 @@ pub fn capped_move<const D: usize>(
     (new_points, new_distance, stats)
 }
 
-/// Lower bounds (exact below `probe`) of the distance of every node to the walls.
+/// Lower bounds of the distance of every node to the walls (exact below
+/// [`REFRESH`] · `probe`).
 pub fn wall_distances<const D: usize>(
     points: &[[f64; D]],
     walls: &Walls<D>,
@@ -134,7 +140,7 @@ pub fn wall_distances<const D: usize>(
 ) -> Vec<f64> {
     points
         .par_iter()
-        .map(|x| walls.distance_capped(x, probe))
+        .map(|x| walls.distance_capped(x, REFRESH * probe))
         .collect()
 }
 

@@ -3,7 +3,8 @@
 //! clouds a [`CellGrid`] suits.
 //!
 //! Each pair (i, j) closer than the radius, i before j in grid order, is visited once
-//! and adds to both ends (the sums are antisymmetric or symmetric in i, j: W_ij = W_ji,
+//! (in chunks of [`LANES`] candidates, SIMD code, see [`crate::lanes`]) and adds to both
+//! ends (the sums are antisymmetric or symmetric in i, j: W_ij = W_ji,
 //! ∇W_ji = −∇W_ij). The candidates of a point are the points after it in its own cell and
 //! in the next two cells of its row, and the 5-cell runs of the rows after its own
 //! within reach: 3 contiguous runs in 2D, 13 in 3D, half the full stencil.
@@ -22,6 +23,7 @@ use crate::error::Result;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
+use crate::lanes::{total, LANES};
 use crate::renormalisation::{checked_inverse, compute_or_report, Failure};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
@@ -54,25 +56,19 @@ impl<const D: usize> CellGrid<D> {
         REACH.max(self.dims[D - 1].div_ceil(64))
     }
 
-    /// Visits every pair closer than √radius_sq once: `visit(i, j, r, r², window)` with
-    /// i < j (grid positions), r = x_i − x_j. Candidates farther than the radius are
-    /// visited too (r² ≥ radius², a minority): `visit` must add nothing for them, as the
-    /// kernels' [`PairKernel`] evaluations (0 outside the support) make it. Returns the
-    /// smallest r² below radius² (+∞ when none). `acc` has one entry per point, in grid
-    /// order.
-    pub fn for_each_pair<T, F>(&self, radius_sq: f64, acc: &mut [T], visit: F) -> f64
-    where
-        T: Send,
-        F: Fn(usize, usize, &[f64; D], f64, &mut Window<'_, T>) + Sync,
-    {
+    /// Adds every pair closer than √radius_sq, visited once (i before j in grid order,
+    /// r = x_i − x_j), into `acc` (one entry per point, grid order) as `sum` says, and
+    /// returns the smallest r² below radius² (+∞ when none).
+    pub fn for_each_pair<S: PairSum<D>>(&self, radius_sq: f64, acc: &mut [S::Acc], sum: &S) -> f64 {
         assert_eq!(acc.len(), self.points.len(), "one entry per point");
         let layers = self.dims[D - 1];
         let b = self.block_layers();
         let blocks = layers.div_ceil(b);
+        let avx2 = crate::lanes::avx2();
         let mut closest = f64::INFINITY;
         for phase in 0..2 {
             let mut windows = Vec::new();
-            let mut rest: &mut [T] = &mut *acc;
+            let mut rest: &mut [S::Acc] = &mut *acc;
             let mut consumed = 0;
             for k in (phase..blocks).step_by(2) {
                 let lo = self.layer_start(k * b);
@@ -86,7 +82,15 @@ impl<const D: usize> CellGrid<D> {
             let phase_closest = windows
                 .into_par_iter()
                 .map(|(layers, mut window)| {
-                    self.visit_block(layers, radius_sq, &mut window, &visit)
+                    #[cfg(target_arch = "x86_64")]
+                    if avx2 {
+                        // SAFETY: the CPU runs AVX2 code (checked above).
+                        return unsafe {
+                            self.visit_block_avx2(layers, radius_sq, &mut window, sum)
+                        };
+                    }
+                    let _ = avx2;
+                    self.visit_block(layers, radius_sq, &mut window, sum)
                 })
                 .reduce(|| f64::INFINITY, f64::min);
             closest = closest.min(phase_closest);
@@ -94,22 +98,33 @@ impl<const D: usize> CellGrid<D> {
         closest
     }
 
-    /// The pairs whose first point lies in `layers`.
-    fn visit_block<T, F>(
+    /// [`Self::visit_block`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn visit_block_avx2<S: PairSum<D>>(
         &self,
         layers: std::ops::Range<usize>,
         radius_sq: f64,
-        window: &mut Window<'_, T>,
-        visit: &F,
-    ) -> f64
-    where
-        F: Fn(usize, usize, &[f64; D], f64, &mut Window<'_, T>),
-    {
+        window: &mut Window<'_, S::Acc>,
+        sum: &S,
+    ) -> f64 {
+        self.visit_block(layers, radius_sq, window, sum)
+    }
+
+    /// The pairs whose first point lies in `layers`, LANES candidates at a time.
+    #[inline(always)]
+    fn visit_block<S: PairSum<D>>(
+        &self,
+        layers: std::ops::Range<usize>,
+        radius_sq: f64,
+        window: &mut Window<'_, S::Acc>,
+        sum: &S,
+    ) -> f64 {
         let nx = self.dims[0];
         let rows_per_layer = self.cells_per_layer() / nx;
         let pts = &self.points;
         let mut runs = Vec::with_capacity(16);
-        let mut closest = f64::INFINITY;
+        let mut closest = [f64::INFINITY; LANES];
         let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
         for row in rows {
             for x in 0..nx {
@@ -136,23 +151,151 @@ impl<const D: usize> CellGrid<D> {
                 });
                 for s in a..b {
                     let p = &pts[s];
+                    let mut own = S::ZERO;
                     for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
-                        for (t, q) in (lo..hi).zip(&pts[lo..hi]) {
-                            let mut r = [0.0; D];
-                            let mut r2 = 0.0;
-                            for k in 0..D {
-                                r[k] = p[k] - q[k];
-                                r2 += r[k] * r[k];
+                        for t0 in (lo..hi).step_by(LANES) {
+                            let live = (hi - t0).min(LANES);
+                            let mut r = [[0.0; LANES]; D];
+                            let mut r2 = [f64::INFINITY; LANES];
+                            for l in 0..live {
+                                let q = &pts[t0 + l];
+                                let mut d2 = 0.0;
+                                for k in 0..D {
+                                    r[k][l] = p[k] - q[k];
+                                    d2 += r[k][l] * r[k][l];
+                                }
+                                r2[l] = d2;
                             }
-                            // branch-free: about half the candidates are beyond reach
-                            closest = closest.min(if r2 < radius_sq { r2 } else { f64::INFINITY });
-                            visit(s, t, &r, r2, window);
+                            for l in 0..LANES {
+                                // branch-free: about half the candidates are beyond reach
+                                let inside = if r2[l] < radius_sq {
+                                    r2[l]
+                                } else {
+                                    f64::INFINITY
+                                };
+                                closest[l] = closest[l].min(inside);
+                            }
+                            sum.chunk(s, t0, live, &r, &r2, &mut own, window);
                         }
                     }
+                    sum.finish(s, &own, window);
                 }
             }
         }
-        closest
+        closest.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// A sum over the pairs of a grid: what a chunk of candidate pairs adds to its two ends.
+pub trait PairSum<const D: usize>: Sync {
+    /// The per-node entry the sum fills.
+    type Acc: Send;
+    /// The partial sums of the node being visited, lane by lane.
+    type Own;
+    /// Empty partial sums.
+    const ZERO: Self::Own;
+    /// The candidates j = t0 + l, l < live, of node i: r[k][l] = (x_i − x_j)_k and
+    /// r2[l] = |r|² (lanes ≥ live, and candidates beyond the support, must add nothing:
+    /// r2 = +∞ there). Adds node i's part to `own`, node j's to `acc`.
+    #[allow(clippy::too_many_arguments)]
+    fn chunk(
+        &self,
+        i: usize,
+        t0: usize,
+        live: usize,
+        r: &[[f64; LANES]; D],
+        r2: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, Self::Acc>,
+    );
+    /// Adds node i's partial sums to its entry.
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, Self::Acc>);
+}
+
+/// Σ_j W_ij (self excluded).
+struct Density<'k, K>(&'k K);
+
+impl<const D: usize, K: PairKernel> PairSum<D> for Density<'_, K> {
+    type Acc = f64;
+    type Own = [f64; LANES];
+    const ZERO: Self::Own = [0.0; LANES];
+    #[inline(always)]
+    fn chunk(
+        &self,
+        _: usize,
+        t0: usize,
+        live: usize,
+        _: &[[f64; LANES]; D],
+        r2: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, f64>,
+    ) {
+        let w: [f64; LANES] = std::array::from_fn(|l| self.0.value_r2(r2[l]));
+        for l in 0..LANES {
+            own[l] += w[l];
+        }
+        for l in 0..live {
+            *acc.at(t0 + l) += w[l];
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, f64>) {
+        *acc.at(i) += total(own);
+    }
+}
+
+/// Σ_j c_ij F_ij r_ij with c_ij = V_j (SPH, R0), or V_i² + V_j² (Adami, symmetric).
+struct GradientSum<'k, K> {
+    kernel: &'k K,
+    volumes: &'k [f64],
+    adami: bool,
+}
+
+impl<const D: usize, K: PairKernel> PairSum<D> for GradientSum<'_, K> {
+    type Acc = [f64; D];
+    type Own = [[f64; LANES]; D];
+    const ZERO: Self::Own = [[0.0; LANES]; D];
+    #[inline(always)]
+    fn chunk(
+        &self,
+        i: usize,
+        t0: usize,
+        live: usize,
+        r: &[[f64; LANES]; D],
+        r2: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, [f64; D]>,
+    ) {
+        let v = self.volumes;
+        let js: [usize; LANES] = std::array::from_fn(|l| if l < live { t0 + l } else { i });
+        let f: [f64; LANES] = std::array::from_fn(|l| self.kernel.grad_factor_r2(r2[l]));
+        let (wi, wj): ([f64; LANES], [f64; LANES]) = if self.adami {
+            let c = std::array::from_fn(|l| (v[i] * v[i] + v[js[l]] * v[js[l]]) * f[l]);
+            (c, c)
+        } else {
+            (
+                std::array::from_fn(|l| v[js[l]] * f[l]),
+                std::array::from_fn(|l| v[i] * f[l]),
+            )
+        };
+        for k in 0..D {
+            for l in 0..LANES {
+                own[k][l] += r[k][l] * wi[l];
+            }
+        }
+        for l in 0..live {
+            let a = acc.at(t0 + l);
+            for k in 0..D {
+                a[k] -= r[k][l] * wj[l];
+            }
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
+        let a = acc.at(i);
+        for k in 0..D {
+            a[k] += total(&own[k]);
+        }
     }
 }
 
@@ -190,11 +333,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         Some(v) => (v, f64::NAN),
         None => {
             let mut density = vec![kernel.value_r2(0.0); n];
-            let closest = grid.for_each_pair(radius_sq, &mut density, |i, j, _, r2, acc| {
-                let w = kernel.value_r2(r2);
-                *acc.at(i) += w;
-                *acc.at(j) += w;
-            });
+            let closest = grid.for_each_pair(radius_sq, &mut density, &Density(kernel));
             (density.into_par_iter().map(|s| 1.0 / s).collect(), closest)
         }
     };
@@ -203,17 +342,12 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         Family::Sph | Family::R0 | Family::Adami => {
             let adami = family == Family::Adami;
             let mut sum = vec![[0.0; D]; n];
-            let closest = grid.for_each_pair(radius_sq, &mut sum, |i, j, r, r2, acc| {
-                let f = kernel.grad_factor_r2(r2);
-                let (wi, wj) = if adami {
-                    let c = v[i] * v[i] + v[j] * v[j];
-                    (c * f, c * f)
-                } else {
-                    (v[j] * f, v[i] * f)
-                };
-                add_scaled(acc.at(i), r, wi);
-                add_scaled(acc.at(j), r, -wj);
-            });
+            let sums = GradientSum {
+                kernel,
+                volumes: v,
+                adami,
+            };
+            let closest = grid.for_each_pair(radius_sq, &mut sum, &sums);
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             let g = (0..n)
                 .into_par_iter()
@@ -243,9 +377,128 @@ pub fn grid_state<const D: usize, K: PairKernel>(
 /// of neighbours other than i, accumulated pair by pair.
 #[derive(Clone, Copy)]
 struct R1Sums<const D: usize> {
-    moment: SMatrix<f64, D, D>,
-    s: SVector<f64, D>,
+    moment: [[f64; D]; D],
+    s: [f64; D],
     others: u32,
+}
+
+/// The pair sums of [`R1Sums`].
+struct R1Moments<'k, K> {
+    kernel: &'k K,
+    volumes: &'k [f64],
+    radius_sq: f64,
+}
+
+impl<const D: usize, K: PairKernel> PairSum<D> for R1Moments<'_, K> {
+    type Acc = R1Sums<D>;
+    type Own = ([[[f64; LANES]; D]; D], [[f64; LANES]; D], [u32; LANES]);
+    const ZERO: Self::Own = ([[[0.0; LANES]; D]; D], [[0.0; LANES]; D], [0; LANES]);
+    #[inline(always)]
+    fn chunk(
+        &self,
+        i: usize,
+        t0: usize,
+        live: usize,
+        r: &[[f64; LANES]; D],
+        r2: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, R1Sums<D>>,
+    ) {
+        let v = self.volumes;
+        let js: [usize; LANES] = std::array::from_fn(|l| if l < live { t0 + l } else { i });
+        let f: [f64; LANES] = std::array::from_fn(|l| self.kernel.grad_factor_r2(r2[l]));
+        let wi: [f64; LANES] = std::array::from_fn(|l| v[js[l]] * f[l]);
+        let inside: [u32; LANES] = std::array::from_fn(|l| (r2[l] < self.radius_sq) as u32);
+        for a in 0..D {
+            for b in 0..D {
+                for l in 0..LANES {
+                    own.0[a][b][l] -= r[a][l] * r[b][l] * wi[l];
+                }
+            }
+            for l in 0..LANES {
+                own.1[a][l] += r[a][l] * wi[l];
+            }
+        }
+        for l in 0..LANES {
+            own.2[l] += inside[l];
+        }
+        for l in 0..live {
+            let wj = v[i] * f[l];
+            let c = acc.at(t0 + l);
+            for a in 0..D {
+                for b in 0..D {
+                    c.moment[a][b] -= r[a][l] * r[b][l] * wj;
+                }
+                c.s[a] -= r[a][l] * wj;
+            }
+            c.others += inside[l];
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, R1Sums<D>>) {
+        let c = acc.at(i);
+        for a in 0..D {
+            for b in 0..D {
+                c.moment[a][b] += total(&own.0[a][b]);
+            }
+            c.s[a] += total(&own.1[a]);
+        }
+        c.others += own.2.iter().sum::<u32>();
+    }
+}
+
+/// Σ_j F_ij P_j r_ij with P_j = V_j B_j (antisymmetric: node j gets −F_ij P_i r_ij).
+struct BSum<'k, K, const D: usize> {
+    kernel: &'k K,
+    p: &'k [SMatrix<f64, D, D>],
+}
+
+impl<const D: usize, K: PairKernel> PairSum<D> for BSum<'_, K, D> {
+    type Acc = [f64; D];
+    type Own = [[f64; LANES]; D];
+    const ZERO: Self::Own = [[0.0; LANES]; D];
+    #[inline(always)]
+    fn chunk(
+        &self,
+        i: usize,
+        t0: usize,
+        live: usize,
+        r: &[[f64; LANES]; D],
+        r2: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, [f64; D]>,
+    ) {
+        let js: [usize; LANES] = std::array::from_fn(|l| if l < live { t0 + l } else { i });
+        let f: [f64; LANES] = std::array::from_fn(|l| self.kernel.grad_factor_r2(r2[l]));
+        for a in 0..D {
+            for l in 0..LANES {
+                let pj = &self.p[js[l]];
+                let mut pr = 0.0;
+                for b in 0..D {
+                    pr += pj[(a, b)] * r[b][l];
+                }
+                own[a][l] += pr * f[l];
+            }
+        }
+        let pi = &self.p[i];
+        for l in 0..live {
+            let c = acc.at(t0 + l);
+            for a in 0..D {
+                let mut pr = 0.0;
+                for b in 0..D {
+                    pr += pi[(a, b)] * r[b][l];
+                }
+                c[a] -= pr * f[l];
+            }
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
+        let c = acc.at(i);
+        for a in 0..D {
+            c[a] += total(&own[a]);
+        }
+    }
 }
 
 /// ∇^{R1*}_i 1 = Γ_i/V_i + B_i s_i + Σ_j F_ij (V_j B_j) r_ij: two pair passes (the
@@ -260,25 +513,17 @@ fn r1_defect<const D: usize, K: PairKernel>(
 ) -> Result<(Vec<[f64; D]>, f64)> {
     let n = v.len();
     let zero = R1Sums {
-        moment: SMatrix::zeros(),
-        s: SVector::zeros(),
+        moment: [[0.0; D]; D],
+        s: [0.0; D],
         others: 0,
     };
     let mut sums = vec![zero; n];
-    let closest = grid.for_each_pair(radius_sq, &mut sums, |i, j, r, r2, acc| {
-        let f = kernel.grad_factor_r2(r2);
-        let r = SVector::<f64, D>::from_column_slice(r);
-        let rr = r * r.transpose();
-        let a = acc.at(i);
-        a.moment -= rr * (v[j] * f);
-        a.s += r * (v[j] * f);
-        let inside = (r2 < radius_sq) as u32;
-        a.others += inside;
-        let c = acc.at(j);
-        c.moment -= rr * (v[i] * f);
-        c.s -= r * (v[i] * f);
-        c.others += inside;
-    });
+    let moments = R1Moments {
+        kernel,
+        volumes: v,
+        radius_sq,
+    };
+    let closest = grid.for_each_pair(radius_sq, &mut sums, &moments);
     let b = compute_or_report(
         n,
         "R1 renormalisation B_i",
@@ -288,32 +533,21 @@ fn r1_defect<const D: usize, K: PairKernel>(
             if others < D {
                 return Err(Failure::TooFew(others, D));
             }
-            checked_inverse(sums[i].moment, max_condition)
+            let m = SMatrix::<f64, D, D>::from_fn(|a, c| sums[i].moment[a][c]);
+            checked_inverse(m, max_condition)
         },
     )?;
     let p: Vec<SMatrix<f64, D, D>> = b.par_iter().zip(v).map(|(b, &vi)| b * vi).collect();
     let mut t = vec![[0.0; D]; n];
-    grid.for_each_pair(radius_sq, &mut t, |i, j, r, r2, acc| {
-        let f = kernel.grad_factor_r2(r2);
-        let r = SVector::<f64, D>::from_column_slice(r);
-        add_scaled(acc.at(i), (p[j] * r).as_slice(), f);
-        add_scaled(acc.at(j), (p[i] * r).as_slice(), -f);
-    });
+    grid.for_each_pair(radius_sq, &mut t, &BSum { kernel, p: &p });
     let g = (0..n)
         .into_par_iter()
         .map(|i| {
-            let bs = b[i] * sums[i].s;
+            let bs = b[i] * SVector::<f64, D>::from_column_slice(&sums[i].s);
             std::array::from_fn(|k| surface[i][k] / v[i] + bs[k] + t[i][k])
         })
         .collect();
     Ok((g, closest))
-}
-
-#[inline(always)]
-fn add_scaled<const D: usize>(acc: &mut [f64; D], r: &[f64], w: f64) {
-    for k in 0..D {
-        acc[k] += r[k] * w;
-    }
 }
 
 #[cfg(test)]

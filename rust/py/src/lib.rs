@@ -426,7 +426,7 @@ fn cloud_state<'py>(
     ))
 }
 
-/// wall_distances(points, facets (F, d, d), probe) -> min(distance to the facets, probe).
+/// wall_distances(points, facets (F, d, d), probe) -> min(distance to the facets, 2·probe).
 #[pyfunction]
 fn wall_distances<'py>(
     py: Python<'py>,
