@@ -40,7 +40,9 @@ def convergence_plot(study: dict, path: str) -> None:
             ax.set_xlabel("h")
             ax.set_ylabel(label)
     options = study.get("options", {})
+    domain = study["runs"][0].get("domain", "unit_square") if study["runs"] else "unit_square"
     title = f"{options.get('gradient', 'r1')} gradient, {options.get('interior', 'halton')} cloud"
+    title = f"{domain}, {title}"
     ax_err.set_title(f"diffusion error ({title})")
     ax_def.set_title("compatibility defect")
     for ax in (ax_err, ax_def):
@@ -84,7 +86,8 @@ def tradeoff_plot(study: dict, path: str) -> None:
         )
     ax.set_xlabel("wall time per run [s]")
     ax.set_ylabel("diffusion error (interior RMS)")
-    ax.set_title("speed against accuracy (talk's diffusion case)")
+    case = f"{runs[0].get('domain', 'unit_square')}, u = {runs[0].get('case', '')}"
+    ax.set_title(f"speed against accuracy ({case})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120)

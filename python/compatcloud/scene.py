@@ -164,7 +164,7 @@ class CloudSpec:
         "halton", "str", "interior node generator", choices=clouds.INTERIOR_KINDS
     )
     n: tuple | None = setting(
-        None, "ints", "resolutions, nodes per unit length (default: the task's in d D)", low=3
+        None, "ints", "resolutions, nodes per unit length (default: by task and dimension)", low=3
     )
     seed: int | None = setting(None, "int", "seed of the random generators", low=0)
     jitter: float = setting(0.25, "float", "jitter of 'jittered', in dx", low=0.0, high=0.5)
@@ -861,11 +861,9 @@ def _check_task(scene: Scene, where: _Locator) -> Scene:
     if scene.task == "advection":
         return dataclasses.replace(scene, advection=_checked_velocity(scene, where))
     if scene.task == "diffusion":
-        case = scene.diffusion.case
-        if case is None:
-            case = DEFAULT_CASES[scene.dim]
-        elif CASES[case]().dim != scene.dim:
-            made = CASES[case]()
+        case = scene.diffusion.case or DEFAULT_CASES[scene.dim]
+        made = CASES[case]()
+        if made.dim != scene.dim:
             raise where.error(
                 ("diffusion", "case"),
                 f"the {case} case ({made.name}) is {made.dim}D, the domain is {scene.dim}D "

@@ -77,6 +77,21 @@ DEFAULT_TRADEOFF_NS = (25, 35, 50, 71, 100)
 DEFAULT_NS_3D = (14, 17, 20, 24, 28)
 """Default resolutions in 3D; n = 28 is N = 24,389 nodes in the unit cube."""
 
+DEFAULT_ADVECT_NS = (30, 42, 60, 90)
+"""Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
+
+DEFAULT_ADVECT_NS_3D = (10, 14, 20)
+"""Default resolutions of the advection study in 3D."""
+
+DEFAULT_RESOLUTIONS = {
+    "diffusion": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
+    "correction": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
+    "adaptation": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
+    "tradeoff": {2: DEFAULT_TRADEOFF_NS, 3: DEFAULT_NS_3D},
+    "advection": {2: DEFAULT_ADVECT_NS, 3: DEFAULT_ADVECT_NS_3D},
+}
+"""The default resolutions n of each study (a scene's task) by space dimension."""
+
 DOMAINS = tuple(name for name, shape in SHAPES.items() if not shape.needs)
 """The domains a study runs on by name: the shapes of
 :data:`compatcloud.clouds.SHAPES` that need no parameter (all but the polygon, which
@@ -131,22 +146,6 @@ def _cloud_of(domain: Domain, n: int, interior: str, seed: int | None) -> Cloud:
     if isinstance(domain, str):
         return domain_cloud(check_domain(domain), n, interior=interior, seed=seed)
     return domain(n, interior=interior, seed=seed)
-
-
-DEFAULT_ADVECT_NS = (30, 42, 60, 90)
-"""Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
-
-DEFAULT_ADVECT_NS_3D = (10, 14, 20)
-"""Default resolutions of the advection study in 3D."""
-
-DEFAULT_RESOLUTIONS = {
-    "diffusion": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
-    "correction": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
-    "adaptation": {2: DEFAULT_NS, 3: DEFAULT_NS_3D},
-    "tradeoff": {2: DEFAULT_TRADEOFF_NS, 3: DEFAULT_NS_3D},
-    "advection": {2: DEFAULT_ADVECT_NS, 3: DEFAULT_ADVECT_NS_3D},
-}
-"""The default resolutions n of each study (a scene's task) by space dimension."""
 
 
 def default_ns(domain: Domain = "unit_square", task: str = "diffusion") -> tuple[int, ...]:
