@@ -246,22 +246,15 @@ def test_the_3d_case_converges_at_second_order_corrected_and_adapted():
     """Corrected: order ≈ 2 on n = 8, 10, 12 (a broken correction stays near the
     uncorrected ≈ 1). Adapted: on n = 12, 14, 16 (pre-asymptotic, steep) the order is
     ≥ 1.6 and the finest error beats the uncorrected one (no adaptation: order ≈ 0.5)."""
-    corrected = diffusion_study(
-        (8, 10, 12),
-        methods=("uncorrected", "corrected"),
-        domain="unit_cube",
-        hfac=1.0,
-        progress=False,
-    )
+
+    def cube_study(ns, method):
+        methods = ("uncorrected", method)
+        return diffusion_study(ns, methods=methods, domain="unit_cube", hfac=1.0, progress=False)
+
+    corrected = cube_study((8, 10, 12), "corrected")
     assert corrected["orders"]["corrected"] >= 1.6, corrected["orders"]
     assert corrected["orders"]["uncorrected"] < 1.3
-    adapted = diffusion_study(
-        (12, 14, 16),
-        methods=("uncorrected", "adapted"),
-        domain="unit_cube",
-        hfac=1.0,
-        progress=False,
-    )
+    adapted = cube_study((12, 14, 16), "adapted")
     assert adapted["orders"]["adapted"] >= 1.6, adapted["orders"]
     finest = {r["method"]: r["error"] for r in adapted["runs"] if r["n"] == 16}
     assert finest["adapted"] < 0.7 * finest["uncorrected"]
