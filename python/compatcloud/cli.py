@@ -80,9 +80,10 @@ def _add_resolutions(command: argparse.ArgumentParser, task: str) -> None:
         "--domain",
         choices=DOMAINS,
         default="unit_square",
-        help="the domain at its default geometry (default unit_square; scene files take "
-        "the others); the case is the talk's in 2D, sin(πx)sin(2πy)sin(πz) in 3D (where "
-        "--hfac 1.0 is the one adaptation works with: docs/orders.md)",
+        help="the domain at its default geometry (default unit_square; another radius or "
+        "corners, a polygon: a scene file's [domain] table); the case is the talk's in 2D, "
+        "sin(πx)sin(2πy)sin(πz) in 3D (where --hfac 1.0 is the one adaptation works with: "
+        "docs/orders.md)",
     )
 
 
