@@ -1,9 +1,9 @@
 """Taylor–Green advection with the ALE term: steps per second, and one RK2 step against
 a NumPy/SciPy implementation of the same step, side by side in one process.
 
-(a) steps per second of ``cc.advect`` (RK2, γ = 0.1·√h, SPH residual, Shepard volumes)
-    at N ≈ 10^4, 10^5, 10^6 (a few steps each), and the projected time of the default
-    run to t_end = 1 at N ≈ 10^5;
+(a) steps per second of ``advect`` (RK2, SPH residual, Shepard volumes) at N ≈ 10^4,
+    10^5, 10^6, in steady state, for the default run (γ = 0: no ALE term) and the talk's
+    γ = 0.1·√h, each at the step advect chooses, and the projected time to t_end = 1;
 (b) one RK2 step at N ≈ 10^5 by the core (two ``_core.cloud_state`` + the move) and by
     NumPy/SciPy (two ``reference.sph_shepard_state`` + the same arithmetic); the new
     positions must agree to 1e-12 before the times count;
@@ -23,7 +23,7 @@ import numpy as np
 
 import compatcloud as cc
 from compatcloud import _core, reference
-from compatcloud.advect import ScaledGamma, advect, taylor_green
+from compatcloud.advect import ScaledGamma, advect, ale_stiffness, taylor_green
 
 HFAC = 1.3
 
@@ -52,36 +52,54 @@ def _core_rk2_step(cloud, x, gamma, h, dt):
     return x + 0.5 * dt * (k1 + k2)
 
 
+def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
+    """The step ``advect`` takes on its own: min(0.25 dx/max|v|, 1/(γρ)), ρ the measured
+    stiffness of the ALE term (see compatcloud.advect)."""
+    h = HFAC * cloud.dx
+    v = taylor_green(cloud.points)[cloud.interior]
+    limit = 0.25 * cloud.dx / float(np.sqrt((v * v).sum(axis=1).max()))
+    if gamma > 0:
+        lists = _core.MovingState(cloud.surface, "wendland_c2", h, "sph", "shepard", skin=0.4 * h)
+        rho = ale_stiffness(lambda x: lists.evaluate(x)[0], cloud.points, cloud.interior, cloud.dx)
+        limit = min(limit, 1.0 / (gamma * rho))
+    return limit
+
+
+def _steps_per_second(cloud: cc.Cloud, gamma: float, dt: float, steps: int) -> float:
+    """Steps per second of ``advect`` in steady state: (3k − k) steps over the difference of
+    the run times, which cancels the one-off set-up (lists, stiffness estimate)."""
+    seconds = []
+    for count in (steps, 3 * steps):
+        start = time.perf_counter()
+        advect(cloud, taylor_green, count * dt, gamma=gamma, dt=dt, progress=False, samples=1)
+        seconds.append(time.perf_counter() - start)
+    return 2 * steps / max(seconds[1] - seconds[0], 1e-9)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--full", action="store_true", help="also the whole run at 10^5")
     args = parser.parse_args()
     print(f"# bench_advect {datetime.date.today()}  cpus={os.cpu_count()}")
-    print(f"{'N':>9} {'steps':>6} {'steps/s':>9} {'dt':>10} {'projected t_end=1 [s]':>22}")
+    print(
+        f"{'N':>9} {'gamma':>12} {'steps/s':>9} {'dt':>10} {'steps to t=1':>13} "
+        f"{'projected t_end=1 [s]':>22}"
+    )
     for n in (100, 316, 1000):
         cloud = cc.unit_square(n=n)
-        gamma = ScaledGamma(0.1)
-        # the run's own dt: the larger both limits allow (one short call finds it)
-        probe = advect(cloud, taylor_green, 1e-9, gamma=gamma, progress=False, samples=1)
         h = HFAC * cloud.dx
-        full_dt = min(0.25 * cloud.dx, 0.1 * h**2 / gamma.value(h))
-        full_steps = int(np.ceil(1.0 / full_dt))
-        steps = 20 if n < 1000 else 4
-        start = time.perf_counter()
-        result = advect(
-            cloud, taylor_green, steps * full_dt, gamma=gamma, dt=full_dt, progress=False, samples=1
-        )
-        seconds = time.perf_counter() - start
-        rate = result.steps / seconds
-        print(
-            f"{cloud.n_nodes:>9} {result.steps:>6} {rate:>9.1f} {full_dt:>10.3e} "
-            f"{full_steps / rate:>22.1f}"
-        )
-        del probe
+        for label, gamma in (("0 (default)", 0.0), ("0.1·√h", ScaledGamma(0.1).value(h))):
+            dt = _step_limit(cloud, gamma)
+            full_steps = int(np.ceil(1.0 / dt))
+            rate = _steps_per_second(cloud, gamma, dt, 10 if n < 1000 else 2)
+            print(
+                f"{cloud.n_nodes:>9} {label:>12} {rate:>9.1f} {dt:>10.3e} {full_steps:>13} "
+                f"{full_steps / rate:>22.1f}"
+            )
     cloud = cc.unit_square(n=316)
     h = HFAC * cloud.dx
     gamma = ScaledGamma(0.1).value(h)
-    dt = 0.1 * h**2 / gamma
+    dt = _step_limit(cloud, gamma)
     x = np.array(cloud.points)
     start = time.perf_counter()
     ours = _core_rk2_step(cloud, x, gamma, h, dt)

@@ -286,23 +286,33 @@ def advect(
         steps = max(1, math.ceil(t_end / dt - 1e-9))
     step = t_end / steps
 
-    def rate(x: np.ndarray, t: float):
-        """(dx/dt (N, d), ∇*1 (N, d), volumes, c (N, d)) at positions x, time t."""
-        v = _velocity_of(velocity, x, t, n, d)
+    # with no ALE term (γ = 0) the stages need the velocity only; ∇*1 is evaluated at
+    # the sample times, for the history
+    needs_defect = strength > 0.0
+
+    def state(x: np.ndarray, v: np.ndarray):
+        """(∇*1 (N, d), volumes, c (N, d)) at positions x with velocities v."""
         g, vol, _ = lists.evaluate(x)
         if shift == "fickian":
             speed = np.sqrt(np.einsum("ij,ij->i", v, v))
             c = (fickian_a * h * speed)[:, None] * g
         else:
             c = g_value * g
-        k = v - c
+        return g, vol, c
+
+    def rate(x: np.ndarray, t: float, sampled: bool = False):
+        """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at x, t."""
+        v = _velocity_of(velocity, x, t, n, d)
+        extra = state(x, v) if needs_defect or sampled else None
+        k = v - extra[2] if needs_defect else v.copy()
         k[~movable] = 0.0
-        return k, g, vol, c
+        return k, extra
 
     sample_every = max(1, steps // max(1, samples))
     times, defects, c_norms, snaps = [], [], [], [] if snapshots else None
 
-    def record(t, g, vol, c, x):
+    def record(t, extra, x):
+        g, vol, c = extra
         times.append(t)
         defects.append(interior_rms(g, vol, cloud.interior))
         c_norms.append(interior_rms(c, vol, cloud.interior))
@@ -314,8 +324,8 @@ def advect(
     bar = tqdm(
         total=steps, desc="advect", unit="step", disable=None if progress is None else not progress
     )
-    k1, g, vol, c = rate(x, t)
-    record(t, g, vol, c, x)
+    k1, extra = rate(x, t, sampled=True)
+    record(t, extra, x)
     for index in range(1, steps + 1):
         if integrator == "rk2":
             k2 = rate(x + step * k1, t + step)[0]
@@ -338,9 +348,10 @@ def advect(
             True,
         )
         t = index * step
-        k1, g, vol, c = rate(x, t)
-        if index % sample_every == 0 or index == steps:
-            record(t, g, vol, c, x)
+        sampled = index % sample_every == 0 or index == steps
+        k1, extra = rate(x, t, sampled)
+        if sampled:
+            record(t, extra, x)
         bar.update(1)
     bar.close()
     return AdvectResult(
