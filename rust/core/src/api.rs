@@ -201,8 +201,9 @@ pub fn defect(
 
 /// ∇*1 from positions alone: neighbours within 2h, volumes, node matrices and the defect,
 /// all computed in a spatial order (for memory locality) and returned in input order.
-/// SPH, R0, R1 and Adami on clouds a cell grid suits go by symmetric pair passes with no
-/// neighbour lists ([`crate::pairs`]); the rest through the kd-tree lists.
+/// SPH, R0 and Adami on clouds a cell grid suits go by symmetric pair passes with no
+/// neighbour lists ([`crate::pairs`]); the rest through neighbour lists (a cell-grid or
+/// kd-tree search, see [`TreeNeighbours`]).
 pub fn defect_from_positions(
     points: &[f64],
     dim: usize,
@@ -223,8 +224,7 @@ fn grid_pipeline<const D: usize>(
     kernel: &Kernel,
     family: Family,
     volumes: Volumes<'_>,
-    max_condition: f64,
-) -> Option<Result<CloudState>> {
+) -> Option<CloudState> {
     if !crate::pairs::supports(family) {
         return None;
     }
@@ -235,23 +235,18 @@ fn grid_pipeline<const D: usize>(
         Volumes::Given(v) => Some(gather(v, 1)),
     };
     let surface = gather(surface, D);
-    let state = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_state(
+    let s = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_state(
         &grid,
         &k,
         surface.as_chunks::<D>().0,
         family,
-        given,
-        max_condition
+        given
     ));
-    Some(
-        state
-            .map_err(|e| in_input_order(e, &grid.perm))
-            .map(|s| CloudState {
-                defect: scatter_by(&grid.perm, s.defect.as_flattened(), D),
-                volumes: scatter_by(&grid.perm, &s.volumes, 1),
-                min_pair_distance: s.min_pair_distance,
-            }),
-    )
+    Some(CloudState {
+        defect: scatter_by(&grid.perm, s.defect.as_flattened(), D),
+        volumes: scatter_by(&grid.perm, &s.volumes, 1),
+        min_pair_distance: s.min_pair_distance,
+    })
 }
 
 fn check_pipeline(
@@ -433,10 +428,8 @@ pub fn cloud_state(
 ) -> Result<CloudState> {
     check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
     by_dim!(dim, |D, P| {
-        if let Some(state) =
-            grid_pipeline::<D>(points, surface, kernel, family, volumes, max_condition)
-        {
-            return state;
+        if let Some(state) = grid_pipeline::<D>(points, surface, kernel, family, volumes) {
+            return Ok(state);
         }
         let (tn, vols, g, min_pair_distance) =
             tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;

@@ -1,5 +1,5 @@
 //! Matrix-free sums over the pairs of a cell grid, every pair evaluated once, with no
-//! neighbour lists: the fast path of ∇*1 from positions (SPH, R0, R1, Adami) on the
+//! neighbour lists: the fast path of ∇*1 from positions (SPH, R0, Adami) on the
 //! clouds a [`CellGrid`] suits.
 //!
 //! Each pair (i, j) closer than the radius, i before j in grid order, is visited once
@@ -16,15 +16,12 @@
 //! receives its additions in an order fixed by the grid: the sums are the same bit for
 //! bit on any number of threads.
 
-use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
-use crate::error::Result;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{total, LANES};
-use crate::renormalisation::{checked_inverse, compute_or_report, Failure};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
 pub struct Window<'a, T> {
@@ -306,12 +303,12 @@ pub struct GridState<const D: usize> {
     pub min_pair_distance: f64,
 }
 
-/// The families [`grid_state`] evaluates (MLS goes through the neighbour lists).
+/// The families [`grid_state`] evaluates: those whose ∇*1 is one pair sum after the
+/// volumes. R1 (two more pair sums, with the B_i inversions between them) and MLS go
+/// through the neighbour lists, which measured faster for them (the per-pair work of a
+/// list pass is vectorised over gathered neighbours, see [`crate::lanes`]).
 pub fn supports(family: Family) -> bool {
-    matches!(
-        family,
-        Family::Sph | Family::R0 | Family::R1 | Family::Adami
-    )
+    matches!(family, Family::Sph | Family::R0 | Family::Adami)
 }
 
 /// ∇*1 of `family` (see [`crate::defect`] for the formulas) on the points of `grid`,
@@ -323,8 +320,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
     surface: &[[f64; D]],
     family: Family,
     volumes: Option<Vec<f64>>,
-    max_condition: f64,
-) -> Result<GridState<D>> {
+) -> GridState<D> {
     assert!(supports(family), "{family:?} is not a pair-pass family");
     let n = grid.points.len();
     let radius = 2.0 * kernel.h();
@@ -338,223 +334,39 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         }
     };
     let v = &volumes;
-    let (defect, closest2) = match family {
-        Family::Sph | Family::R0 | Family::Adami => {
-            let adami = family == Family::Adami;
-            let mut sum = vec![[0.0; D]; n];
-            let sums = GradientSum {
-                kernel,
-                volumes: v,
-                adami,
-            };
-            let closest = grid.for_each_pair(radius_sq, &mut sum, &sums);
-            let scale = if family == Family::R0 { 2.0 } else { 1.0 };
-            let g = (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    std::array::from_fn(|k| {
-                        if adami {
-                            (surface[i][k] + sum[i][k]) / v[i]
-                        } else {
-                            surface[i][k] / v[i] + scale * sum[i][k]
-                        }
-                    })
-                })
-                .collect();
-            (g, closest)
-        }
-        _ => r1_defect(grid, kernel, surface, v, max_condition, radius_sq)?,
+    let adami = family == Family::Adami;
+    let mut sum = vec![[0.0; D]; n];
+    let sums = GradientSum {
+        kernel,
+        volumes: v,
+        adami,
     };
+    let closest2 = grid.for_each_pair(radius_sq, &mut sum, &sums);
+    let scale = if family == Family::R0 { 2.0 } else { 1.0 };
+    let defect = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            std::array::from_fn(|k| {
+                if adami {
+                    (surface[i][k] + sum[i][k]) / v[i]
+                } else {
+                    surface[i][k] / v[i] + scale * sum[i][k]
+                }
+            })
+        })
+        .collect();
     let closest = if closest.is_nan() { closest2 } else { closest };
-    Ok(GridState {
+    GridState {
         defect,
         volumes,
         min_pair_distance: closest.sqrt(),
-    })
-}
-
-/// The R1 moment B_i⁻¹ = −Σ_j V_j F_ij r_ij r_ijᵀ, s_i = Σ_j V_j F_ij r_ij and the number
-/// of neighbours other than i, accumulated pair by pair.
-#[derive(Clone, Copy)]
-struct R1Sums<const D: usize> {
-    moment: [[f64; D]; D],
-    s: [f64; D],
-    others: u32,
-}
-
-/// The pair sums of [`R1Sums`].
-struct R1Moments<'k, K> {
-    kernel: &'k K,
-    volumes: &'k [f64],
-    radius_sq: f64,
-}
-
-impl<const D: usize, K: PairKernel> PairSum<D> for R1Moments<'_, K> {
-    type Acc = R1Sums<D>;
-    type Own = ([[[f64; LANES]; D]; D], [[f64; LANES]; D], [u32; LANES]);
-    const ZERO: Self::Own = ([[[0.0; LANES]; D]; D], [[0.0; LANES]; D], [0; LANES]);
-    #[inline(always)]
-    fn chunk(
-        &self,
-        i: usize,
-        t0: usize,
-        live: usize,
-        r: &[[f64; LANES]; D],
-        r2: &[f64; LANES],
-        own: &mut Self::Own,
-        acc: &mut Window<'_, R1Sums<D>>,
-    ) {
-        let v = self.volumes;
-        let js: [usize; LANES] = std::array::from_fn(|l| if l < live { t0 + l } else { i });
-        let f: [f64; LANES] = std::array::from_fn(|l| self.kernel.grad_factor_r2(r2[l]));
-        let wi: [f64; LANES] = std::array::from_fn(|l| v[js[l]] * f[l]);
-        let inside: [u32; LANES] = std::array::from_fn(|l| (r2[l] < self.radius_sq) as u32);
-        for a in 0..D {
-            for b in 0..D {
-                for l in 0..LANES {
-                    own.0[a][b][l] -= r[a][l] * r[b][l] * wi[l];
-                }
-            }
-            for l in 0..LANES {
-                own.1[a][l] += r[a][l] * wi[l];
-            }
-        }
-        for l in 0..LANES {
-            own.2[l] += inside[l];
-        }
-        for l in 0..live {
-            let wj = v[i] * f[l];
-            let c = acc.at(t0 + l);
-            for a in 0..D {
-                for b in 0..D {
-                    c.moment[a][b] -= r[a][l] * r[b][l] * wj;
-                }
-                c.s[a] -= r[a][l] * wj;
-            }
-            c.others += inside[l];
-        }
     }
-    #[inline(always)]
-    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, R1Sums<D>>) {
-        let c = acc.at(i);
-        for a in 0..D {
-            for b in 0..D {
-                c.moment[a][b] += total(&own.0[a][b]);
-            }
-            c.s[a] += total(&own.1[a]);
-        }
-        c.others += own.2.iter().sum::<u32>();
-    }
-}
-
-/// Σ_j F_ij P_j r_ij with P_j = V_j B_j (antisymmetric: node j gets −F_ij P_i r_ij).
-struct BSum<'k, K, const D: usize> {
-    kernel: &'k K,
-    p: &'k [SMatrix<f64, D, D>],
-}
-
-impl<const D: usize, K: PairKernel> PairSum<D> for BSum<'_, K, D> {
-    type Acc = [f64; D];
-    type Own = [[f64; LANES]; D];
-    const ZERO: Self::Own = [[0.0; LANES]; D];
-    #[inline(always)]
-    fn chunk(
-        &self,
-        i: usize,
-        t0: usize,
-        live: usize,
-        r: &[[f64; LANES]; D],
-        r2: &[f64; LANES],
-        own: &mut Self::Own,
-        acc: &mut Window<'_, [f64; D]>,
-    ) {
-        let js: [usize; LANES] = std::array::from_fn(|l| if l < live { t0 + l } else { i });
-        let f: [f64; LANES] = std::array::from_fn(|l| self.kernel.grad_factor_r2(r2[l]));
-        for a in 0..D {
-            for l in 0..LANES {
-                let pj = &self.p[js[l]];
-                let mut pr = 0.0;
-                for b in 0..D {
-                    pr += pj[(a, b)] * r[b][l];
-                }
-                own[a][l] += pr * f[l];
-            }
-        }
-        let pi = &self.p[i];
-        for l in 0..live {
-            let c = acc.at(t0 + l);
-            for a in 0..D {
-                let mut pr = 0.0;
-                for b in 0..D {
-                    pr += pi[(a, b)] * r[b][l];
-                }
-                c[a] -= pr * f[l];
-            }
-        }
-    }
-    #[inline(always)]
-    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
-        let c = acc.at(i);
-        for a in 0..D {
-            c[a] += total(&own[a]);
-        }
-    }
-}
-
-/// ∇^{R1*}_i 1 = Γ_i/V_i + B_i s_i + Σ_j F_ij (V_j B_j) r_ij: two pair passes (the
-/// moments, then the B_j sum) and the inversions between them.
-fn r1_defect<const D: usize, K: PairKernel>(
-    grid: &CellGrid<D>,
-    kernel: &K,
-    surface: &[[f64; D]],
-    v: &[f64],
-    max_condition: f64,
-    radius_sq: f64,
-) -> Result<(Vec<[f64; D]>, f64)> {
-    let n = v.len();
-    let zero = R1Sums {
-        moment: [[0.0; D]; D],
-        s: [0.0; D],
-        others: 0,
-    };
-    let mut sums = vec![zero; n];
-    let moments = R1Moments {
-        kernel,
-        volumes: v,
-        radius_sq,
-    };
-    let closest = grid.for_each_pair(radius_sq, &mut sums, &moments);
-    let b = compute_or_report(
-        n,
-        "R1 renormalisation B_i",
-        "neighbours other than itself",
-        |i| {
-            let others = sums[i].others as usize;
-            if others < D {
-                return Err(Failure::TooFew(others, D));
-            }
-            let m = SMatrix::<f64, D, D>::from_fn(|a, c| sums[i].moment[a][c]);
-            checked_inverse(m, max_condition)
-        },
-    )?;
-    let p: Vec<SMatrix<f64, D, D>> = b.par_iter().zip(v).map(|(b, &vi)| b * vi).collect();
-    let mut t = vec![[0.0; D]; n];
-    grid.for_each_pair(radius_sq, &mut t, &BSum { kernel, p: &p });
-    let g = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let bs = b[i] * SVector::<f64, D>::from_column_slice(&sums[i].s);
-            std::array::from_fn(|k| surface[i][k] / v[i] + bs[k] + t[i][k])
-        })
-        .collect();
-    Ok((g, closest))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::kernel::{Kernel, KernelKind};
-    use crate::neighbours::TreeNeighbours;
     use crate::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
     use crate::testing::Lcg;
 
@@ -586,7 +398,7 @@ mod tests {
         let csr = grid.neighbours(kernel.support() * kernel.support());
         let nb = csr.view();
         let pts = &grid.points;
-        for family in [Family::Sph, Family::R0, Family::R1, Family::Adami] {
+        for family in [Family::Sph, Family::R0, Family::Adami] {
             for given in [false, true] {
                 let lists_v = if given {
                     vec![1.0 / points.len() as f64; points.len()]
@@ -616,10 +428,8 @@ mod tests {
                     &k,
                     &surface_grid,
                     family,
-                    given.then(|| lists_v.clone()),
-                    DEFAULT_MAX_CONDITION
-                ))
-                .unwrap();
+                    given.then(|| lists_v.clone())
+                ));
                 let scale = want.iter().flatten().fold(0.0_f64, |a, v| a.max(v.abs()));
                 let worst = want
                     .iter()
@@ -664,11 +474,9 @@ mod tests {
                 &grid,
                 &k,
                 &surface,
-                Family::R1,
-                None,
-                DEFAULT_MAX_CONDITION
+                Family::Adami,
+                None
             ))
-            .unwrap()
             .defect
         };
         let many = run();
@@ -679,36 +487,5 @@ mod tests {
                 .unwrap();
             assert_eq!(pool.install(run), many, "{threads} threads");
         }
-    }
-
-    #[test]
-    fn r1_nodes_without_neighbours_are_named() {
-        // a lattice with one node far from the others (its own cell region)
-        let m = 12;
-        let mut points: Vec<[f64; 2]> = (0..m * m)
-            .map(|k| [(k % m) as f64 / m as f64, (k / m) as f64 / m as f64])
-            .collect();
-        points.push([1.5, 0.5]);
-        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / m as f64, 2).unwrap();
-        let grid = CellGrid::build(&points, kernel.support()).unwrap();
-        let surface = vec![[0.0; 2]; points.len()];
-        let err = crate::with_fixed_kernel!(&kernel, |k| grid_state(
-            &grid,
-            &k,
-            &surface,
-            Family::R1,
-            None,
-            DEFAULT_MAX_CONDITION
-        ))
-        .err()
-        .expect("the lonely node has no B");
-        let lonely = grid.perm.iter().position(|&o| o as usize == m * m).unwrap();
-        match err {
-            crate::error::CoreError::DegenerateNodes { nodes, .. } => {
-                assert_eq!(nodes, vec![lonely])
-            }
-            other => panic!("unexpected {other:?}"),
-        }
-        let _ = TreeNeighbours::<2>::new;
     }
 }
