@@ -218,14 +218,12 @@ impl<const D: usize> CellGrid<D> {
         // pass 1: the row lengths
         let mut counts = vec![0u32; n];
         {
-            let mut rest: &mut [u32] = &mut counts;
-            let mut pieces = Vec::with_capacity(blocks.len());
-            for rows in &blocks {
-                let len = self.first_of_row(rows.end) - self.first_of_row(rows.start);
-                let (head, tail) = rest.split_at_mut(len);
-                pieces.push(head);
-                rest = tail;
-            }
+            let pieces = split_into(
+                &mut counts,
+                blocks
+                    .iter()
+                    .map(|rows| self.first_of_row(rows.end) - self.first_of_row(rows.start)),
+            );
             pieces
                 .into_par_iter()
                 .zip(&blocks)
@@ -246,14 +244,12 @@ impl<const D: usize> CellGrid<D> {
         drop(counts);
         // pass 2: the rows
         let mut indices = vec![0u32; offsets[n]];
-        let mut rest: &mut [u32] = &mut indices;
-        let mut pieces = Vec::with_capacity(blocks.len());
-        for rows in &blocks {
-            let (s0, s1) = (self.first_of_row(rows.start), self.first_of_row(rows.end));
-            let (head, tail) = rest.split_at_mut(offsets[s1] - offsets[s0]);
-            pieces.push(head);
-            rest = tail;
-        }
+        let pieces = split_into(
+            &mut indices,
+            blocks.iter().map(|rows| {
+                offsets[self.first_of_row(rows.end)] - offsets[self.first_of_row(rows.start)]
+            }),
+        );
         pieces
             .into_par_iter()
             .zip(&blocks)
@@ -277,6 +273,18 @@ impl<const D: usize> CellGrid<D> {
             });
         Csr { offsets, indices }
     }
+}
+
+/// `data` cut into consecutive pieces of the given lengths (their sum at most its length).
+fn split_into<T>(data: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
+    let mut rest = data;
+    lengths
+        .map(|len| {
+            let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
+            rest = tail;
+            head
+        })
+        .collect()
 }
 
 /// The bounding box of the points (N ≥ 1).
