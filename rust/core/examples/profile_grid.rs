@@ -1,7 +1,6 @@
 //! The cell-grid search against the kd-tree search (both in tree order), alternately,
 //! best of 7: `cargo run --release --example profile_grid [N] [D]`.
 use compatcloud_core::grid::CellGrid;
-use compatcloud_core::tree::KdTree;
 use std::time::Instant;
 
 fn cloud<const D: usize>(n: usize) -> (Vec<[f64; D]>, f64) {
@@ -41,7 +40,6 @@ fn run<const D: usize>(n: usize) {
         let tn = compatcloud_core::neighbours::TreeNeighbours::<D>::by_kd_tree(&pts, r).unwrap();
         tt = tt.min(t.elapsed().as_secs_f64());
         assert_eq!(a.indices.len(), tn.csr.indices.len());
-        drop(KdTree::<D>::build(&pts[..1]));
     }
     println!(
         "{D}D N={}: grid {tg:.3} s (build {tb:.3} s), kd-tree {tt:.3} s, ratio {:.2}",

@@ -7,7 +7,7 @@ use crate::error::{check_finite, CoreError, Result};
 use crate::gradient::Family;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
-use crate::neighbours::{gather_by, scatter_by};
+use crate::neighbours::{gather_by, inverse_of, scatter_with};
 use crate::renormalisation::NodeMatrices;
 use crate::{as_points, by_dim};
 
@@ -242,9 +242,10 @@ fn grid_pipeline<const D: usize>(
         family,
         given
     ));
+    let inverse = inverse_of(&grid.perm);
     Some(CloudState {
-        defect: scatter_by(&grid.perm, s.defect.as_flattened(), D),
-        volumes: scatter_by(&grid.perm, &s.volumes, 1),
+        defect: scatter_with(&inverse, s.defect.as_flattened(), D),
+        volumes: scatter_with(&inverse, &s.volumes, 1),
         min_pair_distance: s.min_pair_distance,
     })
 }
@@ -290,16 +291,16 @@ fn tree_pipeline<const D: usize, const P: usize>(
         ),
     };
     let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
-    let mats = crate::renormalisation::node_matrices::<D, P>(
+    let g = crate::defect::defect_of_family::<D, P>(
         pts,
         nbrs,
         kernel,
         &volumes,
+        &surface,
         family,
         max_condition,
     )
     .map_err(|e| in_input_order(e, &tn.perm))?;
-    let g = crate::defect::defect::<D, P>(pts, nbrs, kernel, &volumes, &surface, family, &mats);
     Ok((tn, volumes, g, closest))
 }
 
@@ -433,9 +434,10 @@ pub fn cloud_state(
         }
         let (tn, vols, g, min_pair_distance) =
             tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
+        let inverse = tn.inverse_perm();
         Ok(CloudState {
-            defect: tn.to_input_order(g.as_flattened(), D),
-            volumes: tn.to_input_order(&vols, 1),
+            defect: scatter_with(&inverse, g.as_flattened(), D),
+            volumes: scatter_with(&inverse, &vols, 1),
             min_pair_distance,
         })
     })

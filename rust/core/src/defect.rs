@@ -22,6 +22,30 @@ use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 
+/// ∇*_i 1 for every node with the node matrices `family` needs computed first (B_i for
+/// R1, G_i for MLS; degenerate nodes an error naming them, in the order of `points`).
+pub fn defect_of_family<const D: usize, const P: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    surface: &[[f64; D]],
+    family: Family,
+    max_condition: f64,
+) -> crate::error::Result<Vec<[f64; D]>> {
+    let mats = crate::renormalisation::node_matrices::<D, P>(
+        points,
+        nbrs,
+        kernel,
+        volumes,
+        family,
+        max_condition,
+    )?;
+    Ok(defect::<D, P>(
+        points, nbrs, kernel, volumes, surface, family, &mats,
+    ))
+}
+
 /// ∇*_i 1 for every node, `D` values per node.
 pub fn defect<const D: usize, const P: usize>(
     points: &[[f64; D]],

@@ -111,15 +111,18 @@ impl<const D: usize> CellGrid<D> {
     /// `coords`, in increasing order (at most 5^(D−1) of them).
     fn candidate_runs(&self, coords: [usize; D], runs: &mut Vec<(usize, usize)>) {
         runs.clear();
+        self.rows_within_reach(coords, |row| runs.extend(self.run_near(row, coords[0])));
+    }
+
+    /// The grid positions of the points of the cells x − REACH ..= x + REACH of `row`
+    /// (consecutive), or `None` when they hold none.
+    #[inline(always)]
+    pub(crate) fn run_near(&self, row: usize, x: usize) -> Option<(usize, usize)> {
         let nx = self.dims[0];
-        let x0 = coords[0].saturating_sub(REACH);
-        let x1 = (coords[0] + REACH).min(nx - 1);
-        self.rows_within_reach(coords, |row| {
-            let (a, b) = (self.starts[row * nx + x0], self.starts[row * nx + x1 + 1]);
-            if b > a {
-                runs.push((a as usize, b as usize));
-            }
-        });
+        let base = row * nx;
+        let a = self.starts[base + x.saturating_sub(REACH)] as usize;
+        let b = self.starts[base + (x + REACH).min(nx - 1) + 1] as usize;
+        (b > a).then_some((a, b))
     }
 
     /// Calls `f(row)` for every row of cells (all axes but x) within REACH of the cell
@@ -178,18 +181,30 @@ impl<const D: usize> CellGrid<D> {
         rows: std::ops::Range<usize>,
         mut visit: impl FnMut(usize, &[f64; D], &[(usize, usize)]),
     ) {
-        let (nx, _) = self.rows();
         let mut runs = Vec::with_capacity(25);
+        self.for_cells_in(rows, |row, x, points| {
+            self.candidate_runs(self.coords(row, x), &mut runs);
+            for s in points {
+                visit(s, &self.points[s], &runs);
+            }
+        });
+    }
+
+    /// Calls `visit(row, x, grid positions of its points)` for every non-empty cell of the
+    /// rows `rows`, in grid order.
+    #[inline(always)]
+    pub(crate) fn for_cells_in(
+        &self,
+        rows: std::ops::Range<usize>,
+        mut visit: impl FnMut(usize, usize, std::ops::Range<usize>),
+    ) {
+        let nx = self.dims[0];
         for row in rows {
             for x in 0..nx {
                 let c = row * nx + x;
                 let (a, b) = (self.starts[c] as usize, self.starts[c + 1] as usize);
-                if a == b {
-                    continue;
-                }
-                self.candidate_runs(self.coords(row, x), &mut runs);
-                for s in a..b {
-                    visit(s, &self.points[s], &runs);
+                if a < b {
+                    visit(row, x, a..b);
                 }
             }
         }

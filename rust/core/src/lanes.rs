@@ -48,8 +48,10 @@ pub fn for_chunks<const D: usize>(
     }
 }
 
+/// r[k][l] = (x_i − x_j)_k and r2[l] = |r|² for the lanes l < `live` (j = js[l]); r = 0
+/// and r² = +∞ in the others.
 #[inline(always)]
-fn separations<const D: usize>(
+pub(crate) fn separations<const D: usize>(
     xi: &[f64; D],
     points: &[[f64; D]],
     js: &[usize; LANES],

@@ -11,11 +11,13 @@ use crate::api::{in_input_order, CloudState, Volumes};
 use crate::error::{CoreError, Result};
 use crate::gradient::Family;
 use crate::kernel::Kernel;
-use crate::neighbours::{dist_sq, TreeNeighbours};
+use crate::neighbours::{dist_sq, scatter_with, TreeNeighbours};
 use rayon::prelude::*;
 
 struct Built<const D: usize> {
     lists: TreeNeighbours<D>,
+    /// The inverse of `lists.perm`, for the results of every evaluation.
+    inverse: Vec<u32>,
     surface: Vec<[f64; D]>,
     volumes: Option<Vec<f64>>,
 }
@@ -85,6 +87,7 @@ impl<const D: usize> MovingCloud<D> {
                 let volumes = self.volumes.as_ref().map(|v| lists.to_tree_order(v, 1));
                 let current = lists.points.clone();
                 self.built = Some(Built {
+                    inverse: lists.inverse_perm(),
                     lists,
                     surface,
                     volumes,
@@ -115,8 +118,8 @@ impl<const D: usize> MovingCloud<D> {
         )
         .map_err(|e| in_input_order(e, perm))?;
         Ok(CloudState {
-            defect: built.lists.to_input_order(g.as_flattened(), D),
-            volumes: built.lists.to_input_order(&volumes, 1),
+            defect: scatter_with(&built.inverse, g.as_flattened(), D),
+            volumes: scatter_with(&built.inverse, &volumes, 1),
             min_pair_distance,
         })
     }
@@ -146,31 +149,29 @@ fn by_family<const D: usize>(
     match D {
         2 => {
             let (p, s) = (cast::<D, 2>(points), cast::<D, 2>(surface));
-            let mats = crate::renormalisation::node_matrices::<2, 3>(
+            let g = crate::defect::defect_of_family::<2, 3>(
                 p,
                 nbrs,
                 kernel,
                 volumes,
+                s,
                 family,
                 max_condition,
             )?;
-            Ok(recast::<2, D>(crate::defect::defect::<2, 3>(
-                p, nbrs, kernel, volumes, s, family, &mats,
-            )))
+            Ok(recast::<2, D>(g))
         }
         _ => {
             let (p, s) = (cast::<D, 3>(points), cast::<D, 3>(surface));
-            let mats = crate::renormalisation::node_matrices::<3, 4>(
+            let g = crate::defect::defect_of_family::<3, 4>(
                 p,
                 nbrs,
                 kernel,
                 volumes,
+                s,
                 family,
                 max_condition,
             )?;
-            Ok(recast::<3, D>(crate::defect::defect::<3, 4>(
-                p, nbrs, kernel, volumes, s, family, &mats,
-            )))
+            Ok(recast::<3, D>(g))
         }
     }
 }

@@ -196,8 +196,17 @@ pub fn scatter_by<T: Copy + Send + Sync + Default>(
     values: &[T],
     width: usize,
 ) -> Vec<T> {
+    scatter_with(&inverse_of(perm), values, width)
+}
+
+/// [`scatter_by`] with the inverse permutation already at hand (`inverse_of(perm)`):
+/// out[o] = values[inverse[o]].
+pub fn scatter_with<T: Copy + Send + Sync + Default>(
+    inverse: &[u32],
+    values: &[T],
+    width: usize,
+) -> Vec<T> {
     let mut out = vec![T::default(); values.len()];
-    let inverse = inverse_of(perm);
     out.par_chunks_mut(width)
         .zip(inverse.par_iter())
         .for_each(|(dst, &s)| {
@@ -207,7 +216,7 @@ pub fn scatter_by<T: Copy + Send + Sync + Default>(
 }
 
 /// `inverse[perm[s]] = s`.
-fn inverse_of(perm: &[u32]) -> Vec<u32> {
+pub fn inverse_of(perm: &[u32]) -> Vec<u32> {
     let mut inverse = vec![0u32; perm.len()];
     for (s, &o) in perm.iter().enumerate() {
         inverse[o as usize] = s as u32;

@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
-use crate::lanes::{total, LANES};
+use crate::lanes::{separations, total, LANES};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
 pub struct Window<'a, T> {
@@ -123,62 +123,38 @@ impl<const D: usize> CellGrid<D> {
         let mut runs = Vec::with_capacity(16);
         let mut closest = [f64::INFINITY; LANES];
         let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
-        for row in rows {
-            for x in 0..nx {
-                let c = row * nx + x;
-                let (a, b) = (self.starts[c] as usize, self.starts[c + 1] as usize);
-                if a == b {
-                    continue;
+        self.for_cells_in(rows, |row, x, points| {
+            // the rest of the own row: this cell after the point, the next REACH cells
+            let row_end = self.starts[row * nx + (x + REACH).min(nx - 1) + 1] as usize;
+            runs.clear();
+            self.rows_within_reach(self.coords(row, x), |other| {
+                if other > row {
+                    runs.extend(self.run_near(other, x));
                 }
-                let coords = self.coords(row, x);
-                // the rest of the own row: this cell after the point, the next REACH cells
-                let row_end = self.starts[row * nx + (x + REACH).min(nx - 1) + 1] as usize;
-                runs.clear();
-                self.rows_within_reach(coords, |other| {
-                    if other > row {
-                        let (x0, x1) = (x.saturating_sub(REACH), (x + REACH).min(nx - 1));
-                        let (s, e) = (
-                            self.starts[other * nx + x0],
-                            self.starts[other * nx + x1 + 1],
-                        );
-                        if e > s {
-                            runs.push((s as usize, e as usize));
+            });
+            for s in points {
+                let p = &pts[s];
+                let mut own = S::ZERO;
+                for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
+                    for t0 in (lo..hi).step_by(LANES) {
+                        let live = (hi - t0).min(LANES);
+                        let js: [usize; LANES] = std::array::from_fn(|l| t0 + l.min(live - 1));
+                        let (r, r2) = separations(p, pts, &js, live);
+                        for l in 0..LANES {
+                            // branch-free: about half the candidates are beyond reach
+                            let inside = if r2[l] < radius_sq {
+                                r2[l]
+                            } else {
+                                f64::INFINITY
+                            };
+                            closest[l] = closest[l].min(inside);
                         }
+                        sum.chunk(s, t0, live, &r, &r2, &mut own, window);
                     }
-                });
-                for s in a..b {
-                    let p = &pts[s];
-                    let mut own = S::ZERO;
-                    for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
-                        for t0 in (lo..hi).step_by(LANES) {
-                            let live = (hi - t0).min(LANES);
-                            let mut r = [[0.0; LANES]; D];
-                            let mut r2 = [f64::INFINITY; LANES];
-                            for l in 0..live {
-                                let q = &pts[t0 + l];
-                                let mut d2 = 0.0;
-                                for k in 0..D {
-                                    r[k][l] = p[k] - q[k];
-                                    d2 += r[k][l] * r[k][l];
-                                }
-                                r2[l] = d2;
-                            }
-                            for l in 0..LANES {
-                                // branch-free: about half the candidates are beyond reach
-                                let inside = if r2[l] < radius_sq {
-                                    r2[l]
-                                } else {
-                                    f64::INFINITY
-                                };
-                                closest[l] = closest[l].min(inside);
-                            }
-                            sum.chunk(s, t0, live, &r, &r2, &mut own, window);
-                        }
-                    }
-                    sum.finish(s, &own, window);
                 }
+                sum.finish(s, &own, window);
             }
-        }
+        });
         closest.iter().copied().fold(f64::INFINITY, f64::min)
     }
 }
@@ -325,14 +301,11 @@ pub fn grid_state<const D: usize, K: PairKernel>(
     let n = grid.points.len();
     let radius = 2.0 * kernel.h();
     let radius_sq = radius * radius;
-    let (volumes, closest) = match volumes {
-        Some(v) => (v, f64::NAN),
-        None => {
-            let mut density = vec![kernel.value_r2(0.0); n];
-            let closest = grid.for_each_pair(radius_sq, &mut density, &Density(kernel));
-            (density.into_par_iter().map(|s| 1.0 / s).collect(), closest)
-        }
-    };
+    let volumes = volumes.unwrap_or_else(|| {
+        let mut density = vec![kernel.value_r2(0.0); n];
+        grid.for_each_pair(radius_sq, &mut density, &Density(kernel));
+        density.into_par_iter().map(|s| 1.0 / s).collect()
+    });
     let v = &volumes;
     let adami = family == Family::Adami;
     let mut sum = vec![[0.0; D]; n];
@@ -341,7 +314,9 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         volumes: v,
         adami,
     };
-    let closest2 = grid.for_each_pair(radius_sq, &mut sum, &sums);
+    // the closest pair from this pass, which visits every pair (with or without the
+    // density pass before it)
+    let closest = grid.for_each_pair(radius_sq, &mut sum, &sums);
     let scale = if family == Family::R0 { 2.0 } else { 1.0 };
     let defect = (0..n)
         .into_par_iter()
@@ -355,7 +330,6 @@ pub fn grid_state<const D: usize, K: PairKernel>(
             })
         })
         .collect();
-    let closest = if closest.is_nan() { closest2 } else { closest };
     GridState {
         defect,
         volumes,
