@@ -28,28 +28,30 @@ from compatcloud.advect import ScaledGamma, advect, ale_stiffness, taylor_green
 HFAC = 1.3
 
 
-def _numpy_rk2_step(cloud, x, gamma, h, dt):
+def _rk2_step(defect, cloud, x, gamma, dt):
+    """One Heun step of dx/dt = v − γ∇*1 (boundary nodes fixed), ∇*1 = ``defect(y)``."""
+
     def rate(y):
-        g, _ = reference.sph_shepard_state(y, cloud.surface, h)
-        k = taylor_green(y) - gamma * g
+        k = taylor_green(y) - gamma * defect(y)
         k[cloud.boundary] = 0.0
         return k
 
     k1 = rate(x)
     k2 = rate(x + dt * k1)
     return x + 0.5 * dt * (k1 + k2)
+
+
+def _numpy_rk2_step(cloud, x, gamma, h, dt):
+    return _rk2_step(
+        lambda y: reference.sph_shepard_state(y, cloud.surface, h)[0], cloud, x, gamma, dt
+    )
 
 
 def _core_rk2_step(cloud, x, gamma, h, dt):
-    def rate(y):
-        g, _, _ = _core.cloud_state(y, cloud.surface, "wendland_c2", h, "sph")
-        k = taylor_green(y) - gamma * g
-        k[cloud.boundary] = 0.0
-        return k
+    def defect(y):
+        return _core.cloud_state(y, cloud.surface, "wendland_c2", h, "sph")[0]
 
-    k1 = rate(x)
-    k2 = rate(x + dt * k1)
-    return x + 0.5 * dt * (k1 + k2)
+    return _rk2_step(defect, cloud, x, gamma, dt)
 
 
 def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
