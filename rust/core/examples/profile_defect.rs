@@ -64,6 +64,34 @@ fn main() {
         if mode == "lists" {
             continue;
         }
+        // the stages of the pair pipeline
+        let t = Instant::now();
+        let grid = compatcloud_core::grid::CellGrid::build(&pts, kernel.support()).unwrap();
+        let t_grid = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let (pairs, _, _) = compatcloud_core::with_fixed_kernel!(&kernel, |k| grid.half_pairs(&k));
+        let t_first = t.elapsed().as_secs_f64();
+        println!(
+            "grid {t_grid:.3}  first pass {t_first:.3} ({} pairs)",
+            pairs.len()
+        );
+        let mut times = Vec::new();
+        for family in [Family::Sph, Family::R1] {
+            let t = Instant::now();
+            compatcloud_core::with_fixed_kernel!(&kernel, |k| {
+                compatcloud_core::pairs::grid_state(
+                    &grid,
+                    &k,
+                    &surface,
+                    family,
+                    None,
+                    DEFAULT_MAX_CONDITION,
+                )
+            })
+            .unwrap();
+            times.push(t.elapsed().as_secs_f64());
+        }
+        println!("  state SPH {:.3}  R1 {:.3}", times[0], times[1]);
         // the whole pipeline as the binding calls it (the pair passes on this cloud)
         let flat: Vec<f64> = pts.iter().flatten().copied().collect();
         let zeros = vec![0.0; flat.len()];

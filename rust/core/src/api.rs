@@ -224,7 +224,8 @@ fn grid_pipeline<const D: usize>(
     kernel: &Kernel,
     family: Family,
     volumes: Volumes<'_>,
-) -> Option<CloudState> {
+    max_condition: f64,
+) -> Option<Result<CloudState>> {
     if !crate::pairs::supports(family) {
         return None;
     }
@@ -240,14 +241,19 @@ fn grid_pipeline<const D: usize>(
         &k,
         surface.as_chunks::<D>().0,
         family,
-        given
+        given,
+        max_condition
     ));
+    let s = match s {
+        Ok(s) => s,
+        Err(e) => return Some(Err(in_input_order(e, &grid.perm))),
+    };
     let inverse = inverse_of(&grid.perm);
-    Some(CloudState {
+    Some(Ok(CloudState {
         defect: scatter_with(&inverse, s.defect.as_flattened(), D),
         volumes: scatter_with(&inverse, &s.volumes, 1),
         min_pair_distance: s.min_pair_distance,
-    })
+    }))
 }
 
 fn check_pipeline(
@@ -429,8 +435,10 @@ pub fn cloud_state(
 ) -> Result<CloudState> {
     check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
     by_dim!(dim, |D, P| {
-        if let Some(state) = grid_pipeline::<D>(points, surface, kernel, family, volumes) {
-            return Ok(state);
+        if let Some(state) =
+            grid_pipeline::<D>(points, surface, kernel, family, volumes, max_condition)
+        {
+            return state;
         }
         let (tn, vols, g, min_pair_distance) =
             tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;

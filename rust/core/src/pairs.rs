@@ -1,13 +1,16 @@
-//! Matrix-free sums over the pairs of a cell grid, every pair evaluated once, with no
-//! neighbour lists: the fast path of ∇*1 from positions (SPH, R0, Adami) on the
-//! clouds a [`CellGrid`] suits.
+//! Matrix-free sums over the pairs of a cell grid, every pair evaluated once: the fast
+//! path of ∇*1 from positions (SPH, R0, R1, Adami) on the clouds a [`CellGrid`] suits.
 //!
-//! Each pair (i, j) closer than the radius, i before j in grid order, is visited once
-//! (in chunks of [`LANES`] candidates, SIMD code, see [`crate::lanes`]) and adds to both
-//! ends (the sums are antisymmetric or symmetric in i, j: W_ij = W_ji,
-//! ∇W_ji = −∇W_ij). The candidates of a point are the points after it in its own cell and
-//! in the next two cells of its row, and the 5-cell runs of the rows after its own
-//! within reach: 3 contiguous runs in 2D, 13 in 3D, half the full stencil.
+//! The first pass walks the grid. Each pair (i, j) closer than the radius, i before j in
+//! grid order, is found once (candidates in chunks of [`LANES`], SIMD code, see
+//! [`crate::lanes`]) and adds W_ij to both Shepard sums (W_ij = W_ji). The candidates of a
+//! point are the points after it in its own cell and in the next two cells of its row,
+//! and the 5-cell runs of the rows after its own within reach: 3 contiguous runs in 2D,
+//! 13 in 3D, half the full stencil. The pairs found are kept with their kernel slope F_ij
+//! (∇W_ij = F_ij r_ij) in a [`HalfPairs`] list: half of the directed neighbour list,
+//! written once, with no counting pass. The sums after the volumes (the gradient sums,
+//! R1's moments and its second sum) read that list: no candidates beyond the radius and
+//! no kernel evaluations, each pair adding to both ends (∇W_ji = −∇W_ij).
 //!
 //! Determinism: the layers of cells along the last axis are grouped in blocks of
 //! `B ≥ REACH` layers (B depends on the grid alone). The even blocks run in parallel,
@@ -16,12 +19,15 @@
 //! receives its additions in an order fixed by the grid: the sums are the same bit for
 //! bit on any number of threads.
 
+use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
+use crate::error::Result;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, LANES};
+use crate::renormalisation::{checked_inverse, compute_or_report, Failure};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
 pub struct Window<'a, T> {
@@ -30,10 +36,116 @@ pub struct Window<'a, T> {
 }
 
 impl<T> Window<'_, T> {
-    /// The entry of grid position s.
+    /// The entry of grid position s (in the window: checked in debug builds; the
+    /// blocks' windows cover every pair end by construction, see [`CellGrid::phase_windows`]).
     #[inline(always)]
     pub fn at(&mut self, s: usize) -> &mut T {
-        &mut self.data[s - self.base]
+        debug_assert!(s >= self.base && s - self.base < self.data.len());
+        // SAFETY: a block adds only to its own layers and the REACH layers after them,
+        // which its window spans (the pair ends lie at most REACH layers apart).
+        unsafe { self.data.get_unchecked_mut(s.wrapping_sub(self.base)) }
+    }
+}
+
+/// The pairs (i, j), i < j, whose first point lies in one block of layers.
+struct Block {
+    /// Grid position of the block's first point.
+    first: usize,
+    /// The pairs of point `first + k`: `offsets[k]..offsets[k + 1]`.
+    offsets: Vec<u32>,
+    /// Their second points j (grid positions).
+    later: Vec<u32>,
+}
+
+/// The pairs of a grid's points closer than the kernel support, each once, by blocks of
+/// layers.
+pub struct HalfPairs {
+    blocks: Vec<Block>,
+}
+
+impl HalfPairs {
+    /// Number of pairs (each counted once).
+    pub fn len(&self) -> usize {
+        self.blocks.iter().map(|b| b.later.len()).sum()
+    }
+
+    /// True when no two points are closer than the support.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Adds every pair into `acc` (one entry per point, grid order) as `sum` says, with
+    /// the slopes F_ij of `kernel` (the kernel the list was found with).
+    pub fn for_each<const D: usize, K: PairKernel, S: PairSum<D>>(
+        &self,
+        grid: &CellGrid<D>,
+        kernel: &K,
+        acc: &mut [S::Acc],
+        sum: &S,
+    ) {
+        assert_eq!(acc.len(), grid.points.len(), "one entry per point");
+        let avx2 = crate::lanes::avx2();
+        for phase in 0..2 {
+            grid.phase_windows(phase, acc)
+                .into_par_iter()
+                .for_each(|(k, mut window)| {
+                    let block = &self.blocks[k];
+                    #[cfg(target_arch = "x86_64")]
+                    if avx2 {
+                        // SAFETY: the CPU runs AVX2 code (checked above).
+                        return unsafe {
+                            visit_avx2(block, &grid.points, kernel, sum, &mut window)
+                        };
+                    }
+                    let _ = avx2;
+                    visit(block, &grid.points, kernel, sum, &mut window)
+                });
+        }
+    }
+}
+
+/// [`visit`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn visit_avx2<const D: usize, K: PairKernel, S: PairSum<D>>(
+    block: &Block,
+    points: &[[f64; D]],
+    kernel: &K,
+    sum: &S,
+    window: &mut Window<'_, S::Acc>,
+) {
+    visit(block, points, kernel, sum, window)
+}
+
+/// The pairs of one block, LANES at a time (the separations and the slopes recomputed:
+/// cheaper than storing them).
+#[inline(always)]
+fn visit<const D: usize, K: PairKernel, S: PairSum<D>>(
+    block: &Block,
+    points: &[[f64; D]],
+    kernel: &K,
+    sum: &S,
+    window: &mut Window<'_, S::Acc>,
+) {
+    for (k, bounds) in block.offsets.windows(2).enumerate() {
+        let i = block.first + k;
+        let (lo, hi) = (bounds[0] as usize, bounds[1] as usize);
+        let p = &points[i];
+        let mut own = S::ZERO;
+        for c0 in (lo..hi).step_by(LANES) {
+            let live = (hi - c0).min(LANES);
+            let js: [usize; LANES] = std::array::from_fn(|l| {
+                if l < live {
+                    block.later[c0 + l] as usize
+                } else {
+                    i
+                }
+            });
+            let (r, r2) = separations(p, points, &js, live);
+            let f: [f64; LANES] = std::array::from_fn(|l| kernel.grad_factor_r2(r2[l]));
+            sum.chunk(i, &js, live, &r, &f, &mut own, window);
+        }
+        sum.finish(i, &own, window);
     }
 }
 
@@ -53,113 +165,167 @@ impl<const D: usize> CellGrid<D> {
         REACH.max(self.dims[D - 1].div_ceil(64))
     }
 
-    /// Adds every pair closer than √radius_sq, visited once (i before j in grid order,
-    /// r = x_i − x_j), into `acc` (one entry per point, grid order) as `sum` says, and
-    /// returns the smallest r² below radius² (+∞ when none).
-    pub fn for_each_pair<S: PairSum<D>>(&self, radius_sq: f64, acc: &mut [S::Acc], sum: &S) -> f64 {
-        assert_eq!(acc.len(), self.points.len(), "one entry per point");
+    fn block_count(&self) -> usize {
+        self.dims[D - 1].div_ceil(self.block_layers())
+    }
+
+    /// The blocks of one phase (the even ones, or the odd ones), each with the part of
+    /// `acc` it adds to: its own layers and the REACH layers after them.
+    fn phase_windows<'a, T>(&self, phase: usize, acc: &'a mut [T]) -> Vec<(usize, Window<'a, T>)> {
         let layers = self.dims[D - 1];
         let b = self.block_layers();
-        let blocks = layers.div_ceil(b);
+        let mut windows = Vec::new();
+        let mut rest = acc;
+        let mut consumed = 0;
+        for k in (phase..self.block_count()).step_by(2) {
+            let lo = self.layer_start(k * b);
+            let hi = self.layer_start(((k + 1) * b + REACH).min(layers));
+            let (_, tail) = std::mem::take(&mut rest).split_at_mut(lo - consumed);
+            let (data, tail) = tail.split_at_mut(hi - lo);
+            rest = tail;
+            consumed = hi;
+            windows.push((k, Window { base: lo, data }));
+        }
+        windows
+    }
+
+    /// The first pass: every pair closer than the support of `kernel` (the grid's search
+    /// radius), kept once; the Shepard sums Σ_{j≠i} W_ij of every point (grid order,
+    /// units 1/length^d); and the smallest r² of a pair (+∞ when none).
+    pub fn half_pairs<K: PairKernel>(&self, kernel: &K) -> (HalfPairs, Vec<f64>, f64) {
+        let mut shepard = vec![0.0; self.points.len()];
+        let mut blocks: Vec<Option<Block>> = (0..self.block_count()).map(|_| None).collect();
+        let b = self.block_layers();
+        let layers = self.dims[D - 1];
         let avx2 = crate::lanes::avx2();
         let mut closest = f64::INFINITY;
         for phase in 0..2 {
-            let mut windows = Vec::new();
-            let mut rest: &mut [S::Acc] = &mut *acc;
-            let mut consumed = 0;
-            for k in (phase..blocks).step_by(2) {
-                let lo = self.layer_start(k * b);
-                let hi = self.layer_start(((k + 1) * b + REACH).min(layers));
-                let (_, tail) = std::mem::take(&mut rest).split_at_mut(lo - consumed);
-                let (data, tail) = tail.split_at_mut(hi - lo);
-                rest = tail;
-                consumed = hi;
-                windows.push((k * b..((k + 1) * b).min(layers), Window { base: lo, data }));
-            }
-            let phase_closest = windows
+            let found: Vec<(usize, Block, f64)> = self
+                .phase_windows(phase, &mut shepard)
                 .into_par_iter()
-                .map(|(layers, mut window)| {
+                .map(|(k, mut window)| {
+                    let own = k * b..((k + 1) * b).min(layers);
                     #[cfg(target_arch = "x86_64")]
                     if avx2 {
                         // SAFETY: the CPU runs AVX2 code (checked above).
-                        return unsafe {
-                            self.visit_block_avx2(layers, radius_sq, &mut window, sum)
-                        };
+                        let (block, c) = unsafe { self.find_block_avx2(own, kernel, &mut window) };
+                        return (k, block, c);
                     }
                     let _ = avx2;
-                    self.visit_block(layers, radius_sq, &mut window, sum)
+                    let (block, c) = self.find_block(own, kernel, &mut window);
+                    (k, block, c)
                 })
-                .reduce(|| f64::INFINITY, f64::min);
-            closest = closest.min(phase_closest);
+                .collect();
+            for (k, block, c) in found {
+                closest = closest.min(c);
+                blocks[k] = Some(block);
+            }
         }
-        closest
+        let blocks = blocks
+            .into_iter()
+            .map(|b| b.expect("every block visited"))
+            .collect();
+        (HalfPairs { blocks }, shepard, closest)
     }
 
-    /// [`Self::visit_block`] compiled for AVX2.
+    /// [`Self::find_block`] compiled for AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn visit_block_avx2<S: PairSum<D>>(
+    unsafe fn find_block_avx2<K: PairKernel>(
         &self,
         layers: std::ops::Range<usize>,
-        radius_sq: f64,
-        window: &mut Window<'_, S::Acc>,
-        sum: &S,
-    ) -> f64 {
-        self.visit_block(layers, radius_sq, window, sum)
+        kernel: &K,
+        window: &mut Window<'_, f64>,
+    ) -> (Block, f64) {
+        self.find_block(layers, kernel, window)
     }
 
-    /// The pairs whose first point lies in `layers`, LANES candidates at a time.
+    /// The pairs whose first point lies in `layers`, LANES candidates at a time, and
+    /// their Shepard terms.
     #[inline(always)]
-    fn visit_block<S: PairSum<D>>(
+    fn find_block<K: PairKernel>(
         &self,
         layers: std::ops::Range<usize>,
-        radius_sq: f64,
-        window: &mut Window<'_, S::Acc>,
-        sum: &S,
-    ) -> f64 {
+        kernel: &K,
+        window: &mut Window<'_, f64>,
+    ) -> (Block, f64) {
         let nx = self.dims[0];
         let rows_per_layer = self.cells_per_layer() / nx;
         let pts = &self.points;
+        let first = self.layer_start(layers.start);
+        let end = self.layer_start(layers.end);
+        let mut offsets = Vec::with_capacity(end - first + 1);
+        offsets.push(0u32);
+        // about 11 pairs per point in 2D at h = 1.3 dx, 37 in 3D: grown when needed
+        let guess = (end - first) * if D == 2 { 12 } else { 40 } + LANES;
+        let mut later = vec![0u32; guess];
+        let mut used = 0usize;
         let mut runs = Vec::with_capacity(16);
         let mut closest = [f64::INFINITY; LANES];
         let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
-        self.for_cells_in(rows, |row, x, points| {
-            // the rest of the own row: this cell after the point, the next REACH cells
-            let row_end = self.starts[row * nx + (x + REACH).min(nx - 1) + 1] as usize;
-            runs.clear();
-            self.rows_within_reach(self.coords(row, x), |other| {
-                if other > row {
-                    runs.extend(self.run_near(other, x));
+        // (plain loops, not a closure: the body must be compiled with the caller's
+        // target features)
+        for row in rows {
+            for x in 0..nx {
+                let c = row * nx + x;
+                let points = self.starts[c] as usize..self.starts[c + 1] as usize;
+                if points.is_empty() {
+                    continue;
                 }
-            });
-            for s in points {
-                let p = &pts[s];
-                let mut own = S::ZERO;
-                for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
-                    for t0 in (lo..hi).step_by(LANES) {
-                        let live = (hi - t0).min(LANES);
-                        let js: [usize; LANES] = std::array::from_fn(|l| t0 + l.min(live - 1));
-                        let (r, r2) = separations(p, pts, &js, live);
-                        for l in 0..LANES {
-                            // branch-free: about half the candidates are beyond reach
-                            let inside = if r2[l] < radius_sq {
-                                r2[l]
-                            } else {
-                                f64::INFINITY
-                            };
-                            closest[l] = closest[l].min(inside);
-                        }
-                        sum.chunk(s, t0, live, &r, &r2, &mut own, window);
+                // the rest of the own row: this cell after the point, the next REACH cells
+                let row_end = self.starts[row * nx + (x + REACH).min(nx - 1) + 1] as usize;
+                runs.clear();
+                self.rows_within_reach(self.coords(row, x), |other| {
+                    if other > row {
+                        runs.extend(self.run_near(other, x));
                     }
+                });
+                for s in points {
+                    let p = &pts[s];
+                    let mut own = [0.0; LANES];
+                    for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
+                        for t0 in (lo..hi).step_by(LANES) {
+                            let live = (hi - t0).min(LANES);
+                            let js: [usize; LANES] = std::array::from_fn(|l| t0 + l.min(live - 1));
+                            let (_, r2) = separations(p, pts, &js, live);
+                            let w: [f64; LANES] = std::array::from_fn(|l| kernel.value_r2(r2[l]));
+                            let inside: [bool; LANES] =
+                                std::array::from_fn(|l| kernel.in_support(r2[l]));
+                            if used + LANES > later.len() {
+                                let grown = 2 * later.len();
+                                later.resize(grown, 0);
+                            }
+                            for l in 0..LANES {
+                                // branch-free: about half the candidates are beyond reach
+                                closest[l] =
+                                    closest[l].min(if inside[l] { r2[l] } else { f64::INFINITY });
+                                own[l] += w[l];
+                                later[used] = (t0 + l) as u32;
+                                used += inside[l] as usize;
+                            }
+                            for l in 0..live {
+                                *window.at(t0 + l) += w[l];
+                            }
+                        }
+                    }
+                    *window.at(s) += total(&own);
+                    offsets.push(used as u32);
                 }
-                sum.finish(s, &own, window);
             }
-        });
-        closest.iter().copied().fold(f64::INFINITY, f64::min)
+        }
+        later.truncate(used);
+        (
+            Block {
+                first,
+                offsets,
+                later,
+            },
+            closest.iter().copied().fold(f64::INFINITY, f64::min),
+        )
     }
 }
 
-/// A sum over the pairs of a grid: what a chunk of candidate pairs adds to its two ends.
+/// A sum over the pairs of a [`HalfPairs`] list: what a chunk of pairs adds to its two ends.
 pub trait PairSum<const D: usize>: Sync {
     /// The per-node entry the sum fills.
     type Acc: Send;
@@ -167,17 +333,17 @@ pub trait PairSum<const D: usize>: Sync {
     type Own;
     /// Empty partial sums.
     const ZERO: Self::Own;
-    /// The candidates j = t0 + l, l < live, of node i: r[k][l] = (x_i − x_j)_k and
-    /// r2[l] = |r|² (lanes ≥ live, and candidates beyond the support, must add nothing:
-    /// r2 = +∞ there). Adds node i's part to `own`, node j's to `acc`.
+    /// The pairs (i, js[l]), l < live: r[k][l] = (x_i − x_j)_k and f[l] = F_ij. Lanes
+    /// ≥ live stand for no pair (j = i, r = 0, F = 0) and must add nothing. Adds node i's
+    /// part to `own`, node j's to `acc`.
     #[allow(clippy::too_many_arguments)]
     fn chunk(
         &self,
         i: usize,
-        t0: usize,
+        js: &[usize; LANES],
         live: usize,
         r: &[[f64; LANES]; D],
-        r2: &[f64; LANES],
+        f: &[f64; LANES],
         own: &mut Self::Own,
         acc: &mut Window<'_, Self::Acc>,
     );
@@ -185,46 +351,14 @@ pub trait PairSum<const D: usize>: Sync {
     fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, Self::Acc>);
 }
 
-/// Σ_j W_ij (self excluded).
-struct Density<'k, K>(&'k K);
-
-impl<const D: usize, K: PairKernel> PairSum<D> for Density<'_, K> {
-    type Acc = f64;
-    type Own = [f64; LANES];
-    const ZERO: Self::Own = [0.0; LANES];
-    #[inline(always)]
-    fn chunk(
-        &self,
-        _: usize,
-        t0: usize,
-        live: usize,
-        _: &[[f64; LANES]; D],
-        r2: &[f64; LANES],
-        own: &mut Self::Own,
-        acc: &mut Window<'_, f64>,
-    ) {
-        let w: [f64; LANES] = std::array::from_fn(|l| self.0.value_r2(r2[l]));
-        for l in 0..LANES {
-            own[l] += w[l];
-        }
-        for l in 0..live {
-            *acc.at(t0 + l) += w[l];
-        }
-    }
-    #[inline(always)]
-    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, f64>) {
-        *acc.at(i) += total(own);
-    }
-}
-
-/// Σ_j c_ij F_ij r_ij with c_ij = V_j (SPH, R0), or V_i² + V_j² (Adami, symmetric).
-struct GradientSum<'k, K> {
-    kernel: &'k K,
-    volumes: &'k [f64],
+/// Σ_j c_ij F_ij r_ij with c_ij = V_j (SPH, R0, and R1's first sum), or V_i² + V_j²
+/// (Adami, symmetric).
+struct GradientSum<'v> {
+    volumes: &'v [f64],
     adami: bool,
 }
 
-impl<const D: usize, K: PairKernel> PairSum<D> for GradientSum<'_, K> {
+impl<const D: usize> PairSum<D> for GradientSum<'_> {
     type Acc = [f64; D];
     type Own = [[f64; LANES]; D];
     const ZERO: Self::Own = [[0.0; LANES]; D];
@@ -232,16 +366,14 @@ impl<const D: usize, K: PairKernel> PairSum<D> for GradientSum<'_, K> {
     fn chunk(
         &self,
         i: usize,
-        t0: usize,
+        js: &[usize; LANES],
         live: usize,
         r: &[[f64; LANES]; D],
-        r2: &[f64; LANES],
+        f: &[f64; LANES],
         own: &mut Self::Own,
         acc: &mut Window<'_, [f64; D]>,
     ) {
         let v = self.volumes;
-        let js: [usize; LANES] = std::array::from_fn(|l| if l < live { t0 + l } else { i });
-        let f: [f64; LANES] = std::array::from_fn(|l| self.kernel.grad_factor_r2(r2[l]));
         let (wi, wj): ([f64; LANES], [f64; LANES]) = if self.adami {
             let c = std::array::from_fn(|l| (v[i] * v[i] + v[js[l]] * v[js[l]]) * f[l]);
             (c, c)
@@ -257,9 +389,134 @@ impl<const D: usize, K: PairKernel> PairSum<D> for GradientSum<'_, K> {
             }
         }
         for l in 0..live {
-            let a = acc.at(t0 + l);
+            let a = acc.at(js[l]);
             for k in 0..D {
                 a[k] -= r[k][l] * wj[l];
+            }
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
+        let a = acc.at(i);
+        for k in 0..D {
+            a[k] += total(&own[k]);
+        }
+    }
+}
+
+/// R1's moments B_i⁻¹ = −Σ_j V_j F_ij r_ij r_ijᵀ (upper triangle) and its first sum
+/// Σ_j V_j F_ij r_ij, in one pass.
+struct MomentSum<'v> {
+    volumes: &'v [f64],
+}
+
+/// What [`MomentSum`] fills per node.
+#[derive(Clone, Copy)]
+struct Moments<const D: usize> {
+    /// B_i⁻¹, entries (a, b) with a ≤ b (dimensionless).
+    moment: [[f64; D]; D],
+    /// Σ_j V_j F_ij r_ij (units: 1/length).
+    gradient: [f64; D],
+    /// The number of other points closer than the support.
+    others: usize,
+}
+
+impl<const D: usize> PairSum<D> for MomentSum<'_> {
+    type Acc = Moments<D>;
+    type Own = ([[[f64; LANES]; D]; D], [[f64; LANES]; D], usize);
+    const ZERO: Self::Own = ([[[0.0; LANES]; D]; D], [[0.0; LANES]; D], 0);
+    #[inline(always)]
+    fn chunk(
+        &self,
+        i: usize,
+        js: &[usize; LANES],
+        live: usize,
+        r: &[[f64; LANES]; D],
+        f: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, Moments<D>>,
+    ) {
+        let v = self.volumes;
+        let wi: [f64; LANES] = std::array::from_fn(|l| v[js[l]] * f[l]);
+        let wj: [f64; LANES] = std::array::from_fn(|l| v[i] * f[l]);
+        for a in 0..D {
+            for b in a..D {
+                for l in 0..LANES {
+                    own.0[a][b][l] -= r[a][l] * r[b][l] * wi[l];
+                }
+            }
+            for l in 0..LANES {
+                own.1[a][l] += r[a][l] * wi[l];
+            }
+        }
+        own.2 += live;
+        for l in 0..live {
+            let m = acc.at(js[l]);
+            for a in 0..D {
+                for b in a..D {
+                    m.moment[a][b] -= r[a][l] * r[b][l] * wj[l];
+                }
+                m.gradient[a] -= r[a][l] * wj[l];
+            }
+            m.others += 1;
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, Moments<D>>) {
+        let m = acc.at(i);
+        for a in 0..D {
+            for b in a..D {
+                m.moment[a][b] += total(&own.0[a][b]);
+            }
+            m.gradient[a] += total(&own.1[a]);
+        }
+        m.others += own.2;
+    }
+}
+
+/// R1's second sum Σ_j V_j F_ij B_j r_ij.
+struct TheirSum<'v, const D: usize> {
+    volumes: &'v [f64],
+    b: &'v [SMatrix<f64, D, D>],
+}
+
+impl<const D: usize> PairSum<D> for TheirSum<'_, D> {
+    type Acc = [f64; D];
+    type Own = [[f64; LANES]; D];
+    const ZERO: Self::Own = [[0.0; LANES]; D];
+    #[inline(always)]
+    fn chunk(
+        &self,
+        i: usize,
+        js: &[usize; LANES],
+        live: usize,
+        r: &[[f64; LANES]; D],
+        f: &[f64; LANES],
+        own: &mut Self::Own,
+        acc: &mut Window<'_, [f64; D]>,
+    ) {
+        let v = self.volumes;
+        let bi = &self.b[i];
+        let wi: [f64; LANES] = std::array::from_fn(|l| v[js[l]] * f[l]);
+        let wj: [f64; LANES] = std::array::from_fn(|l| v[i] * f[l]);
+        for l in 0..LANES {
+            let bj = &self.b[js[l]];
+            for k in 0..D {
+                let mut br = 0.0;
+                for m in 0..D {
+                    br += bj[(k, m)] * r[m][l];
+                }
+                own[k][l] += br * wi[l];
+            }
+        }
+        for l in 0..live {
+            let a = acc.at(js[l]);
+            for k in 0..D {
+                let mut br = 0.0;
+                for m in 0..D {
+                    br += bi[(k, m)] * r[m][l];
+                }
+                a[k] -= br * wj[l];
             }
         }
     }
@@ -279,62 +536,98 @@ pub struct GridState<const D: usize> {
     pub min_pair_distance: f64,
 }
 
-/// The families [`grid_state`] evaluates: those whose ∇*1 is one pair sum after the
-/// volumes. R1 (two more pair sums, with the B_i inversions between them) and MLS go
-/// through the neighbour lists, which measured faster for them (the per-pair work of a
-/// list pass is vectorised over gathered neighbours, see [`crate::lanes`]).
+/// The families [`grid_state`] evaluates: those whose ∇*1 is a few pair sums after the
+/// volumes. MLS (a (d + 1)-moment with W, and G_j in the sum) goes through the
+/// neighbour lists.
 pub fn supports(family: Family) -> bool {
-    matches!(family, Family::Sph | Family::R0 | Family::Adami)
+    matches!(
+        family,
+        Family::Sph | Family::R0 | Family::R1 | Family::Adami
+    )
 }
 
 /// ∇*1 of `family` (see [`crate::defect`] for the formulas) on the points of `grid`,
 /// with Shepard volumes when `volumes` is `None` (else given, in grid order); `surface`
 /// Γ in grid order. The support radius of `kernel` must be the grid's search radius.
+/// R1 nodes whose B_i does not exist (fewer than d neighbours, or cond₁ above
+/// `max_condition`) are an error naming them by grid position.
 pub fn grid_state<const D: usize, K: PairKernel>(
     grid: &CellGrid<D>,
     kernel: &K,
     surface: &[[f64; D]],
     family: Family,
     volumes: Option<Vec<f64>>,
-) -> GridState<D> {
+    max_condition: f64,
+) -> Result<GridState<D>> {
     assert!(supports(family), "{family:?} is not a pair-pass family");
     let n = grid.points.len();
-    let radius = 2.0 * kernel.h();
-    let radius_sq = radius * radius;
+    let (pairs, shepard, closest) = grid.half_pairs(kernel);
     let volumes = volumes.unwrap_or_else(|| {
-        let mut density = vec![kernel.value_r2(0.0); n];
-        grid.for_each_pair(radius_sq, &mut density, &Density(kernel));
-        density.into_par_iter().map(|s| 1.0 / s).collect()
+        let own = kernel.value_r2(0.0);
+        shepard.par_iter().map(|s| 1.0 / (own + s)).collect()
     });
     let v = &volumes;
-    let adami = family == Family::Adami;
-    let mut sum = vec![[0.0; D]; n];
-    let sums = GradientSum {
-        kernel,
-        volumes: v,
-        adami,
+    let defect = match family {
+        Family::R1 => {
+            let mut sums = vec![
+                Moments {
+                    moment: [[0.0; D]; D],
+                    gradient: [0.0; D],
+                    others: 0,
+                };
+                n
+            ];
+            pairs.for_each(grid, kernel, &mut sums, &MomentSum { volumes: v });
+            let b = compute_or_report(
+                n,
+                "R1 renormalisation B_i",
+                "neighbours other than itself",
+                |i| {
+                    let others = sums[i].others;
+                    if others < D {
+                        return Err(Failure::TooFew(others, D));
+                    }
+                    let m = &sums[i].moment;
+                    checked_inverse(
+                        SMatrix::<f64, D, D>::from_fn(|a, c| m[a.min(c)][a.max(c)]),
+                        max_condition,
+                    )
+                },
+            )?;
+            let mut theirs = vec![[0.0; D]; n];
+            pairs.for_each(grid, kernel, &mut theirs, &TheirSum { volumes: v, b: &b });
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
+                    std::array::from_fn(|k| surface[i][k] / v[i] + (own[k] + theirs[i][k]))
+                })
+                .collect()
+        }
+        _ => {
+            let adami = family == Family::Adami;
+            let mut sum = vec![[0.0; D]; n];
+            pairs.for_each(grid, kernel, &mut sum, &GradientSum { volumes: v, adami });
+            let scale = if family == Family::R0 { 2.0 } else { 1.0 };
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    std::array::from_fn(|k| {
+                        if adami {
+                            (surface[i][k] + sum[i][k]) / v[i]
+                        } else {
+                            surface[i][k] / v[i] + scale * sum[i][k]
+                        }
+                    })
+                })
+                .collect()
+        }
     };
-    // the closest pair from this pass, which visits every pair (with or without the
-    // density pass before it)
-    let closest = grid.for_each_pair(radius_sq, &mut sum, &sums);
-    let scale = if family == Family::R0 { 2.0 } else { 1.0 };
-    let defect = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            std::array::from_fn(|k| {
-                if adami {
-                    (surface[i][k] + sum[i][k]) / v[i]
-                } else {
-                    surface[i][k] / v[i] + scale * sum[i][k]
-                }
-            })
-        })
-        .collect();
-    GridState {
+    Ok(GridState {
         defect,
         volumes,
         min_pair_distance: closest.sqrt(),
-    }
+    })
 }
 
 #[cfg(test)]
@@ -372,7 +665,7 @@ mod tests {
         let csr = grid.neighbours(kernel.support() * kernel.support());
         let nb = csr.view();
         let pts = &grid.points;
-        for family in [Family::Sph, Family::R0, Family::Adami] {
+        for family in [Family::Sph, Family::R0, Family::R1, Family::Adami] {
             for given in [false, true] {
                 let lists_v = if given {
                     vec![1.0 / points.len() as f64; points.len()]
@@ -402,8 +695,10 @@ mod tests {
                     &k,
                     &surface_grid,
                     family,
-                    given.then(|| lists_v.clone())
-                ));
+                    given.then(|| lists_v.clone()),
+                    DEFAULT_MAX_CONDITION
+                ))
+                .unwrap();
                 let scale = want.iter().flatten().fold(0.0_f64, |a, v| a.max(v.abs()));
                 let worst = want
                     .iter()
@@ -448,9 +743,11 @@ mod tests {
                 &grid,
                 &k,
                 &surface,
-                Family::Adami,
-                None
+                Family::R1,
+                None,
+                DEFAULT_MAX_CONDITION
             ))
+            .unwrap()
             .defect
         };
         let many = run();
