@@ -9,6 +9,16 @@ distance ≥ min_gap from the boundary facets); the NumPy side is
 V and g must agree to 1e-10 (relative to their max) before the times count. The same
 is then timed with the R1 residual (B_i included) for the Rust core.
 
+When ``pysph`` imports (the optional ``bench`` extra, see benchmarks/README.md), the
+same SPH iteration is timed with PySPH (``pysph_baseline.py``): ``SPHEvaluator.update()``
+(PySPH's LinkedListNNPS re-binned, neighbours cached on first use) and ``evaluate()`` of
+PySPH's ``SummationDensity`` (m = 1: ρ_i = Σ_j W_ij) and a ``ShepardGradient`` equation
+(V_i = 1/ρ_i, g_i = Γ_i/V_i + Σ_j V_j ∇W_ij), ``WendlandQuintic`` (Wendland C2, support
+2h, compatcloud's ``wendland_c2``), compiled to Cython with OpenMP on OMP_NUM_THREADS
+threads (all usable CPUs when unset); then the same capped move in NumPy (no wall
+clamp, like the NumPy side). Its V and g are checked against the NumPy ones to 1e-10
+before its time counts; building the ParticleArray and compiling are set-up, untimed.
+
 Run (after ``pip install .``):  python benchmarks/bench_adapt.py [--n 1000000] [--repeat 3]
 """
 
@@ -21,6 +31,7 @@ import platform
 import time
 
 import numpy as np
+import pysph_baseline  # the optional PySPH baseline (this folder); imports without pysph
 
 import compatcloud as cc
 from compatcloud import _core, reference
@@ -39,16 +50,29 @@ def _best(function, repeat: int) -> tuple[float, object]:
     return best, value
 
 
-def numpy_iteration(cloud: cc.Cloud, h: float, tau: float):
-    """The NumPy/SciPy iteration: state, then the capped move."""
-    g, v = reference.sph_shepard_state(cloud.points, cloud.surface, h)
+def numpy_move(points, v, g, tau: float, boundary) -> np.ndarray:
+    """The capped move in NumPy: x − τ V g, |δ_i| ≤ MAX_MOVE V_i^(1/2), boundary fixed."""
     delta = -tau * v[:, None] * g
     cap = MAX_MOVE * np.sqrt(v)
     length = np.sqrt(np.einsum("ij,ij->i", delta, delta))
     scale = np.minimum(1.0, cap / np.maximum(length, 1e-300))
     delta *= scale[:, None]
-    delta[cloud.boundary] = 0.0
-    return cloud.points + delta, v, g
+    delta[boundary] = 0.0
+    return points + delta
+
+
+def numpy_iteration(cloud: cc.Cloud, h: float, tau: float):
+    """The NumPy/SciPy iteration: state, then the capped move."""
+    g, v = reference.sph_shepard_state(cloud.points, cloud.surface, h)
+    return numpy_move(cloud.points, v, g, tau, cloud.boundary), v, g
+
+
+def pysph_iteration(array, evaluator, boundary, tau: float):
+    """The PySPH iteration: re-bin + the two groups (OpenMP), then the capped move in NumPy
+    on the positions held by the ParticleArray (left unmoved, so every repeat is alike)."""
+    g, v = pysph_baseline.shepard_state(array, evaluator, 2)
+    points = np.stack([array.x, array.y], axis=1)
+    return numpy_move(points, v, g, tau, boundary), v, g
 
 
 def rust_iteration(cloud, h, tau, facets, wall, gradient="sph"):
@@ -98,11 +122,39 @@ def main() -> None:
     moved_rs = np.abs(x_rs - cloud.points)[inner].max() / cloud.dx
     print(f"largest move: numpy {moved_np:.3f} dx, rust {moved_rs:.3f} dx")
     t_r1, _ = _best(lambda: rust_iteration(cloud, h, tau, facets, wall, "r1"), args.repeat)
+    t_pysph = bench_pysph(cloud, h, tau, v_np, g_np, x_np, args.repeat)
     print(f"{'iteration':<32} {'seconds':>9} {'ratio':>8}")
     print(f"{'numpy/scipy (SPH, Shepard)':<32} {t_numpy:>9.3f} {1.0:>8.1f}")
+    if t_pysph is not None:
+        print(f"{'pysph OpenMP (SPH, Shepard)':<32} {t_pysph:>9.3f} {t_numpy / t_pysph:>8.1f}")
     if agree:
         print(f"{'rust (SPH, Shepard)':<32} {t_rust:>9.3f} {t_numpy / t_rust:>8.1f}")
     print(f"{'rust (R1, Shepard)':<32} {t_r1:>9.3f} {t_numpy / t_r1:>8.1f}")
+    if t_pysph is not None and agree:
+        print(f"rust (SPH) against pysph: {t_pysph / t_rust:.2f}x faster (issue 3 asks >= 2x)")
+
+
+def bench_pysph(cloud, h, tau, v_np, g_np, x_np, repeat: int) -> float | None:
+    """The PySPH iteration's best time once its V and g agree with NumPy's, else None."""
+    reason = pysph_baseline.load()
+    if reason:
+        print(reason)
+        return None
+    start = time.perf_counter()
+    array, evaluator = pysph_baseline.shepard_evaluator(cloud.points, cloud.surface, h)
+    print(f"{pysph_baseline.describe()}; set-up {time.perf_counter() - start:.1f} s (untimed)")
+    t_pysph, (x_ps, v_ps, g_ps) = _best(
+        lambda: pysph_iteration(array, evaluator, cloud.boundary, tau), repeat
+    )
+    err_v = np.abs(v_ps - v_np).max() / np.abs(v_np).max()
+    err_g = np.abs(g_ps - g_np).max() / np.abs(g_np).max()
+    err_x = np.abs(x_ps - x_np).max() / cloud.dx
+    agree = err_v < TOLERANCE and err_g < TOLERANCE
+    print(
+        f"pysph agreement: V {err_v:.1e}, g {err_g:.1e}, moved positions {err_x:.1e} dx"
+        f" -> {'ok' if agree else 'MISMATCH'}"
+    )
+    return t_pysph if agree else None
 
 
 if __name__ == "__main__":

@@ -5,7 +5,14 @@ Cases (N points, h = 1.3 dx, dx = N^(−1/d), support radius 2h):
 (a) neighbour search on uniform random points in the unit square and the unit cube:
     ``scipy.spatial.cKDTree`` build + ``query_pairs(2h, output_type="ndarray")`` (and the
     full directed CSR of ``compatcloud.reference.pairs``) against
-    ``compatcloud._core.neighbours``; optionally PySPH's binning when ``pysph`` imports;
+    ``compatcloud._core.neighbours``; and, when ``pysph`` imports (the optional ``bench``
+    extra), PySPH's OpenMP ``LinkedListNNPS``: its build alone (binning, no lists), then
+    build + ``NeighborCache.find_all_neighbors()`` (every particle's directed neighbour
+    list, self included, stored per thread, not joined into one CSR), on the points in
+    input order and after PySPH's own spatial reordering (reorder + re-bin timed). Both
+    list variants are checked against scipy's pair set; the like-for-like Rust row is
+    ``sort=False`` (directed CSR, rows unordered within). The ParticleArray copy of the
+    coordinates is set-up, untimed (see ``pysph_baseline.py``);
 (b) the R1 defect ∇*1 with Shepard volumes from positions on a 2D jittered unit-square
     cloud: ``reference.defect_r1_from_positions`` against
     ``compatcloud._core.defect_from_positions(..., gradient="r1", volumes="shepard")``;
@@ -16,6 +23,7 @@ measurement is skipped, with a message, when ``compatcloud._core`` (or the funct
 missing. Times are the best of ``--repeat`` runs after one checked warm-up run.
 
 Run (after `pip install .`):  python benchmarks/bench_core.py --n 1000000 --repeat 3
+(PySPH uses OMP_NUM_THREADS threads, or all usable CPUs when it is unset.)
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ from types import ModuleType
 from typing import Any
 
 import numpy as np
+import pysph_baseline  # the optional PySPH baseline (this folder); imports without pysph
 import scipy
 from scipy.spatial import cKDTree
 
@@ -176,26 +185,51 @@ def check_neighbours(
     return ""
 
 
-def pysph_binning(points: np.ndarray, h: float) -> Callable[[], Any] | None:
-    """A closure building PySPH's LinkedListNNPS (binning only: PySPH does not materialise
-    the pair list), or None when pysph does not import."""
-    try:
-        from pysph.base.nnps import LinkedListNNPS
-        from pysph.base.utils import get_particle_array
-    except ImportError:
-        return None
+def pysph_neighbour_rows(
+    case: str, points: np.ndarray, h: float, half: np.ndarray, repeat: int
+) -> list[Row]:
+    """PySPH's LinkedListNNPS (OpenMP), see pysph_baseline: the binning alone, then the
+    build + every particle's neighbour list, in input order and after PySPH's spatial
+    reordering (timed). Each list variant is checked against scipy's pair set first; the
+    ParticleArray (a copy of the coordinates) is built fresh for each run, untimed."""
     dim = points.shape[1]
-    coordinates = {name: points[:, k].copy() for k, name in enumerate("xyz"[:dim])}
+    radius = 2.0 * h
+    rows: list[Row] = []
 
-    def run() -> Any:
-        array = get_particle_array(name="fluid", h=np.full(len(points), h), **coordinates)
-        return LinkedListNNPS(dim=dim, particles=[array], radius_scale=2.0)
+    def fresh() -> Any:
+        return pysph_baseline.particles(points, h)
 
-    return run
+    try:
+        seconds = pysph_baseline.timed(fresh, lambda a: pysph_baseline.binning(a, dim), repeat)
+        rows.append(Row(case, "pysph LinkedListNNPS build", seconds, "binning only, no lists"))
+        for ordered, label, note in (
+            (False, "pysph LinkedListNNPS + find_all_neighbors", "lists, input order"),
+            (True, "pysph spatial order + LinkedList + all", "reorder + re-bin + lists"),
+        ):
+            array = fresh()
+            csr = pysph_baseline.neighbour_csr(
+                pysph_baseline.all_neighbours(array, dim, ordered), array
+            )
+            problem = check_neighbours(points, radius, half, csr, sorted_rows=False)
+            del csr, array
+            if problem:
+                print(f"  PySPH neighbours ({label}) DISAGREE with scipy: {problem}")
+                rows.append(Row(case, label, None, f"MISMATCH: {problem}"))
+                continue
+            seconds = pysph_baseline.timed(
+                fresh, lambda a, o=ordered: pysph_baseline.all_neighbours(a, dim, o), repeat
+            )
+            rows.append(Row(case, label, seconds, note))
+        print("  PySPH pair sets agree with scipy")
+    except Exception as error:  # optional comparison: report and go on
+        print(f"  pysph failed: {error!r}")
+    return rows
 
 
-def bench_neighbours(n: int, dim: int, repeat: int, core: ModuleType | None) -> list[Row]:
-    """Case (a) in dimension ``dim``."""
+def bench_neighbours(
+    n: int, dim: int, repeat: int, core: ModuleType | None, pysph: bool
+) -> list[Row]:
+    """Case (a) in dimension ``dim``; the PySPH rows when ``pysph``."""
     case = f"neighbours {dim}D N={n:,}"
     print(f"\n[{case}] uniform random points, h = {HFAC} dx, radius 2h")
     points = np.random.default_rng(2024 + dim).random((n, dim))
@@ -210,12 +244,8 @@ def bench_neighbours(n: int, dim: int, repeat: int, core: ModuleType | None) -> 
     seconds = best_time(lambda: reference.pairs(points, radius), repeat)
     rows.append(Row(case, "reference.pairs (directed CSR)", seconds, "query_pairs + sort"))
 
-    binning = pysph_binning(points, h)
-    if binning is not None:
-        try:
-            rows.append(Row(case, "pysph LinkedListNNPS", best_time(binning, repeat), "binning"))
-        except Exception as error:  # optional comparison: report and go on
-            print(f"  pysph failed: {error!r}")
+    if pysph:
+        rows += pysph_neighbour_rows(case, points, h, half, repeat)
 
     neighbours = core_function(core, "neighbours")
     if neighbours is not None:
@@ -341,9 +371,12 @@ def main(argv: list[str] | None = None) -> None:
     core, reason = load_core()
     print(f"rust      {reason or 'compatcloud._core loaded from ' + str(core.__file__)}")
 
+    pysph_reason = pysph_baseline.load()
+    print(f"pysph     {pysph_reason or pysph_baseline.describe()}")
+
     rows: list[Row] = []
     for dim in (2, 3):
-        rows += bench_neighbours(args.n, dim, args.repeat, core)
+        rows += bench_neighbours(args.n, dim, args.repeat, core, not pysph_reason)
     cloud = jittered_square(args.n)
     for gradient in ("r1", "sph"):
         rows += bench_defect(args.n, gradient, args.repeat, core, cloud)
