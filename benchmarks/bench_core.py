@@ -12,7 +12,8 @@ Cases (N points, h = 1.3 dx, dx = N^(−1/d), support radius 2h):
     input order and after PySPH's own spatial reordering (reorder + re-bin timed). Both
     list variants are checked against scipy's pair set; the like-for-like Rust row is
     ``sort=False`` (directed CSR, rows unordered within). The ParticleArray copy of the
-    coordinates is set-up, untimed (see ``pysph_baseline.py``);
+    coordinates is set-up, untimed (see ``pysph_baseline.py``); a PySPH variant slower
+    than 5 s (input order at 10^6 in 3D: cache misses) is timed by its checked run alone;
 (b) the R1 defect ∇*1 with Shepard volumes from positions on a 2D jittered unit-square
     cloud: ``reference.defect_r1_from_positions`` against
     ``compatcloud._core.defect_from_positions(..., gradient="r1", volumes="shepard")``;
@@ -185,13 +186,22 @@ def check_neighbours(
     return ""
 
 
+PYSPH_LONG_RUN = 5.0  # seconds: a PySPH variant slower than this is timed once (its check)
+PYSPH_LISTS = (  # the PySPH rows that produce every neighbour list: input order, reordered
+    "pysph LinkedListNNPS + find_all_neighbors",
+    "pysph spatial order + LinkedList + all",
+)
+
+
 def pysph_neighbour_rows(
     case: str, points: np.ndarray, h: float, half: np.ndarray, repeat: int
 ) -> list[Row]:
     """PySPH's LinkedListNNPS (OpenMP), see pysph_baseline: the binning alone, then the
     build + every particle's neighbour list, in input order and after PySPH's spatial
-    reordering (timed). Each list variant is checked against scipy's pair set first; the
-    ParticleArray (a copy of the coordinates) is built fresh for each run, untimed."""
+    reordering (timed). Each list variant is checked against scipy's pair set (its first,
+    timed run: the best of it and ``repeat`` more, or it alone when slower than
+    PYSPH_LONG_RUN); the ParticleArray (a copy of the coordinates) is built fresh for
+    each run, untimed."""
     dim = points.shape[1]
     radius = 2.0 * h
     rows: list[Row] = []
@@ -203,27 +213,45 @@ def pysph_neighbour_rows(
         seconds = pysph_baseline.timed(fresh, lambda a: pysph_baseline.binning(a, dim), repeat)
         rows.append(Row(case, "pysph LinkedListNNPS build", seconds, "binning only, no lists"))
         for ordered, label, note in (
-            (False, "pysph LinkedListNNPS + find_all_neighbors", "lists, input order"),
-            (True, "pysph spatial order + LinkedList + all", "reorder + re-bin + lists"),
+            (False, PYSPH_LISTS[0], "lists, input order"),
+            (True, PYSPH_LISTS[1], "reorder + re-bin + lists"),
         ):
             array = fresh()
-            csr = pysph_baseline.neighbour_csr(
-                pysph_baseline.all_neighbours(array, dim, ordered), array
-            )
+            gc.collect()
+            start = time.perf_counter()
+            nnps = pysph_baseline.all_neighbours(array, dim, ordered)
+            first = time.perf_counter() - start
+            csr = pysph_baseline.neighbour_csr(nnps, array)
             problem = check_neighbours(points, radius, half, csr, sorted_rows=False)
-            del csr, array
+            del csr, nnps, array
             if problem:
                 print(f"  PySPH neighbours ({label}) DISAGREE with scipy: {problem}")
                 rows.append(Row(case, label, None, f"MISMATCH: {problem}"))
                 continue
+            if first > PYSPH_LONG_RUN:
+                rows.append(Row(case, label, first, f"{note}; 1 run"))
+                continue
             seconds = pysph_baseline.timed(
                 fresh, lambda a, o=ordered: pysph_baseline.all_neighbours(a, dim, o), repeat
             )
-            rows.append(Row(case, label, seconds, note))
+            rows.append(Row(case, label, min(first, seconds), note))
         print("  PySPH pair sets agree with scipy")
     except Exception as error:  # optional comparison: report and go on
         print(f"  pysph failed: {error!r}")
     return rows
+
+
+def against_pysph(rows: list[Row]) -> None:
+    """One line: the unsorted Rust search against PySPH's fastest list variant."""
+    lists = [r for r in rows if r.implementation in PYSPH_LISTS]
+    rust = [r for r in rows if r.implementation == "rust _core.neighbours(sort=False)"]
+    timed_lists = [r.seconds for r in lists if r.seconds is not None]
+    if timed_lists and rust and rust[0].seconds is not None:
+        best = min(timed_lists)
+        print(
+            f"  rust sort=False {rust[0].seconds:.3f} s against PySPH's fastest lists "
+            f"{best:.3f} s: {best / rust[0].seconds:.2f}x"
+        )
 
 
 def bench_neighbours(
@@ -268,6 +296,7 @@ def bench_neighbours(
             else:
                 seconds = best_time(lambda: neighbours(points, radius, sort=False), repeat)
                 rows.append(Row(case, "rust _core.neighbours(sort=False)", seconds, "directed CSR"))
+    against_pysph(rows)
     del half
     return rows
 
