@@ -392,7 +392,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000, help="number of points")
     parser.add_argument("--repeat", type=int, default=3, help="runs per measurement (best)")
+    parser.add_argument(
+        "--cases",
+        default="neighbours,defect",
+        help="comma-separated subset of neighbours,defect (default both)",
+    )
     args = parser.parse_args(argv)
+    cases = set(args.cases.split(","))
+    if not cases or cases - {"neighbours", "defect"}:
+        parser.error(f"--cases takes neighbours and/or defect, got {args.cases!r}")
     if args.n < 16 or args.repeat < 1:
         parser.error("--n must be at least 16 and --repeat at least 1")
 
@@ -404,11 +412,13 @@ def main(argv: list[str] | None = None) -> None:
     print(f"pysph     {pysph_reason or pysph_baseline.describe()}")
 
     rows: list[Row] = []
-    for dim in (2, 3):
-        rows += bench_neighbours(args.n, dim, args.repeat, core, not pysph_reason)
-    cloud = jittered_square(args.n)
-    for gradient in ("r1", "sph"):
-        rows += bench_defect(args.n, gradient, args.repeat, core, cloud)
+    if "neighbours" in cases:
+        for dim in (2, 3):
+            rows += bench_neighbours(args.n, dim, args.repeat, core, not pysph_reason)
+    if "defect" in cases:
+        cloud = jittered_square(args.n)
+        for gradient in ("r1", "sph"):
+            rows += bench_defect(args.n, gradient, args.repeat, core, cloud)
     print_table(rows)
 
 

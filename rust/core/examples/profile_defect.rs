@@ -6,6 +6,9 @@ use compatcloud_core::neighbours::TreeNeighbours;
 use compatcloud_core::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
 use std::time::Instant;
 
+#[global_allocator]
+static ALLOC: compatcloud_core::alloc::HugePages = compatcloud_core::alloc::HugePages;
+
 fn main() {
     let n: usize = std::env::args()
         .nth(1)

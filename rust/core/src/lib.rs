@@ -18,6 +18,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod adapt;
+pub mod alloc;
 pub mod api;
 pub mod correction;
 pub mod csr;

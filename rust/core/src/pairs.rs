@@ -27,6 +27,7 @@ use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, LANES};
+use crate::neighbours::dist_sq;
 use crate::renormalisation::{checked_inverse, compute_or_report, Failure};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
@@ -55,6 +56,9 @@ struct Block {
     offsets: Vec<u32>,
     /// Their second points j (grid positions).
     later: Vec<u32>,
+    /// Their kernel slopes F_ij (units: 1/length^(d+2)), from the first pass (which
+    /// shares the square root with W_ij).
+    slopes: Vec<f64>,
 }
 
 /// The pairs of a grid's points closer than the kernel support, each once, by blocks of
@@ -141,8 +145,10 @@ fn visit<const D: usize, K: PairKernel, S: PairSum<D>>(
                     i
                 }
             });
-            let (r, r2) = separations(p, points, &js, live);
-            let f: [f64; LANES] = std::array::from_fn(|l| kernel.grad_factor_r2(r2[l]));
+            let f: [f64; LANES] =
+                std::array::from_fn(|l| if l < live { block.slopes[c0 + l] } else { 0.0 });
+            let (r, _) = separations(p, points, &js, live);
+            let _ = kernel;
             sum.chunk(i, &js, live, &r, &f, &mut own, window);
         }
         sum.finish(i, &own, window);
@@ -257,10 +263,11 @@ impl<const D: usize> CellGrid<D> {
         let mut offsets = Vec::with_capacity(end - first + 1);
         offsets.push(0u32);
         // about 11 pairs per point in 2D at h = 1.3 dx, 37 in 3D: grown when needed
-        let guess = (end - first) * if D == 2 { 12 } else { 40 } + LANES;
-        let mut later = vec![0u32; guess];
-        let mut used = 0usize;
+        let guess = (end - first) * if D == 2 { 12 } else { 40 };
+        let mut later: Vec<u32> = Vec::with_capacity(guess);
+        let mut slopes: Vec<f64> = Vec::with_capacity(guess);
         let mut runs = Vec::with_capacity(16);
+        let mut found: Vec<u32> = Vec::new();
         let mut closest = [f64::INFINITY; LANES];
         let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
         // (plain loops, not a closure: the body must be compiled with the caller's
@@ -280,45 +287,50 @@ impl<const D: usize> CellGrid<D> {
                         runs.extend(self.run_near(other, x));
                     }
                 });
+                let others: usize = runs.iter().map(|(a, b)| b - a).sum();
                 for s in points {
                     let p = &pts[s];
-                    let mut own = [0.0; LANES];
+                    // 1. the candidates closer than the support (a branch-free append:
+                    // about half of them are beyond it)
+                    found.resize(others + (row_end - s), 0);
+                    let mut k = 0usize;
                     for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
-                        for t0 in (lo..hi).step_by(LANES) {
-                            let live = (hi - t0).min(LANES);
-                            let js: [usize; LANES] = std::array::from_fn(|l| t0 + l.min(live - 1));
-                            let (_, r2) = separations(p, pts, &js, live);
-                            let w: [f64; LANES] = std::array::from_fn(|l| kernel.value_r2(r2[l]));
-                            let inside: [bool; LANES] =
-                                std::array::from_fn(|l| kernel.in_support(r2[l]));
-                            if used + LANES > later.len() {
-                                let grown = 2 * later.len();
-                                later.resize(grown, 0);
-                            }
-                            for l in 0..LANES {
-                                // branch-free: about half the candidates are beyond reach
-                                closest[l] =
-                                    closest[l].min(if inside[l] { r2[l] } else { f64::INFINITY });
-                                own[l] += w[l];
-                                later[used] = (t0 + l) as u32;
-                                used += inside[l] as usize;
-                            }
-                            for l in 0..live {
-                                *window.at(t0 + l) += w[l];
-                            }
+                        for (t, q) in (lo..hi).zip(&pts[lo..hi]) {
+                            found[k] = t as u32;
+                            k += kernel.in_support(dist_sq(p, q)) as usize;
                         }
                     }
+                    // 2. their kernel terms, LANES pairs at a time
+                    let row_pairs = &found[..k];
+                    let mut own = [0.0; LANES];
+                    for chunk in row_pairs.chunks(LANES) {
+                        let live = chunk.len();
+                        let js: [usize; LANES] =
+                            std::array::from_fn(|l| chunk.get(l).map_or(s, |&j| j as usize));
+                        let (_, r2) = separations(p, pts, &js, live);
+                        let w: [f64; LANES] = std::array::from_fn(|l| kernel.value_r2(r2[l]));
+                        let f: [f64; LANES] = std::array::from_fn(|l| kernel.grad_factor_r2(r2[l]));
+                        for l in 0..LANES {
+                            closest[l] = closest[l].min(r2[l]);
+                            own[l] += w[l];
+                        }
+                        for l in 0..live {
+                            *window.at(js[l]) += w[l];
+                        }
+                        slopes.extend_from_slice(&f[..live]);
+                    }
+                    later.extend_from_slice(row_pairs);
                     *window.at(s) += total(&own);
-                    offsets.push(used as u32);
+                    offsets.push(later.len() as u32);
                 }
             }
         }
-        later.truncate(used);
         (
             Block {
                 first,
                 offsets,
                 later,
+                slopes,
             },
             closest.iter().copied().fold(f64::INFINITY, f64::min),
         )

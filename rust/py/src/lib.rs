@@ -6,6 +6,11 @@
 #![allow(clippy::type_complexity)]
 
 use compatcloud_core::api::{self, Volumes};
+
+/// Large arrays in transparent huge pages (see `compatcloud_core::alloc`).
+#[global_allocator]
+static ALLOC: compatcloud_core::alloc::HugePages = compatcloud_core::alloc::HugePages;
+
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
 use numpy::{
