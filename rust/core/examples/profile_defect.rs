@@ -7,7 +7,7 @@ use compatcloud_core::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
 use std::time::Instant;
 
 #[global_allocator]
-static ALLOC: compatcloud_core::alloc::HugePages = compatcloud_core::alloc::HugePages;
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
     let n: usize = std::env::args()

@@ -18,7 +18,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod adapt;
-pub mod alloc;
 pub mod api;
 pub mod correction;
 pub mod csr;

@@ -7,9 +7,11 @@
 
 use compatcloud_core::api::{self, Volumes};
 
-/// Large arrays in transparent huge pages (see `compatcloud_core::alloc`).
+/// mimalloc keeps the pages of the large per-node and per-pair arrays for the next call:
+/// with the system allocator every call at 10⁶ nodes mapped a few hundred MB afresh, and
+/// its page faults took up to a third of the time of ∇*1 from positions.
 #[global_allocator]
-static ALLOC: compatcloud_core::alloc::HugePages = compatcloud_core::alloc::HugePages;
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
