@@ -7,7 +7,7 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
 (b) one RK2 step at N ≈ 10^5 by the core (two ``_core.cloud_state`` + the move) and by
     NumPy/SciPy (two ``reference.sph_shepard_state`` + the same arithmetic); the new
     positions must agree to 1e-12 before the times count;
-(c) with ``--full``, the whole default run at N ≈ 10^5 to t_end = 1.
+(c) with ``--full``, the whole run with the talk's γ = 0.1·√h at N ≈ 10^5 to t_end = 1.
 
 Run (after ``pip install .``):  python benchmarks/bench_advect.py [--full]
 """
@@ -69,13 +69,32 @@ def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
 
 def _steps_per_second(cloud: cc.Cloud, gamma: float, dt: float, steps: int) -> float:
     """Steps per second of ``advect`` in steady state: (3k − k) steps over the difference of
-    the run times, which cancels the one-off set-up (lists, stiffness estimate)."""
-    seconds = []
-    for count in (steps, 3 * steps):
+    the best run times of 3k and k steps (best of three each), which cancels the one-off
+    set-up (the stiffness estimate, the first state). When the difference is lost in the
+    noise (a run of a few milliseconds), 3k steps over the whole 3k-step run."""
+
+    def best_run(count: int) -> float:
+        best = np.inf
+        for _ in range(3):
+            start = time.perf_counter()
+            advect(cloud, taylor_green, count * dt, gamma=gamma, dt=dt, progress=False, samples=1)
+            best = min(best, time.perf_counter() - start)
+        return best
+
+    short, long = best_run(steps), best_run(3 * steps)
+    if long - short > 0.2 * long:
+        return 2 * steps / (long - short)
+    return 3 * steps / long
+
+
+def _best_step(step, repeat: int = 5) -> tuple[float, np.ndarray]:
+    """The best time of ``step()`` over ``repeat`` calls, and its result."""
+    best, result = np.inf, None
+    for _ in range(repeat):
         start = time.perf_counter()
-        advect(cloud, taylor_green, count * dt, gamma=gamma, dt=dt, progress=False, samples=1)
-        seconds.append(time.perf_counter() - start)
-    return 2 * steps / max(seconds[1] - seconds[0], 1e-9)
+        result = step()
+        best = min(best, time.perf_counter() - start)
+    return best, result
 
 
 def main() -> None:
@@ -103,15 +122,11 @@ def main() -> None:
     gamma = ScaledGamma(0.1).value(h)
     dt = _step_limit(cloud, gamma)
     x = np.array(cloud.points)
-    start = time.perf_counter()
-    ours = _core_rk2_step(cloud, x, gamma, h, dt)
-    t_core = time.perf_counter() - start
-    start = time.perf_counter()
-    theirs = _numpy_rk2_step(cloud, x, gamma, h, dt)
-    t_numpy = time.perf_counter() - start
+    t_core, ours = _best_step(lambda: _core_rk2_step(cloud, x, gamma, h, dt))
+    t_numpy, theirs = _best_step(lambda: _numpy_rk2_step(cloud, x, gamma, h, dt))
     gap = np.abs(ours - theirs).max()
     print(
-        f"one RK2 step at N={cloud.n_nodes}: core {t_core:.3f} s, numpy/scipy "
+        f"one RK2 step at N={cloud.n_nodes} (best of 5): core {t_core:.3f} s, numpy/scipy "
         f"{t_numpy:.3f} s, ratio {t_numpy / t_core:.1f} (positions agree to {gap:.1e})"
     )
     if args.full:

@@ -218,7 +218,7 @@ pub fn defect_from_positions(
 
 /// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
 /// lists), when the family and the cloud allow it (see [`crate::pairs`]).
-fn grid_pipeline<const D: usize>(
+pub(crate) fn grid_pipeline<const D: usize>(
     points: &[f64],
     surface: &[f64],
     kernel: &Kernel,

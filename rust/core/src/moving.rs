@@ -6,6 +6,11 @@
 //! has moved more than skin/2 since the build: |x_i − x_j| < 2h implies
 //! |x_i⁰ − x_j⁰| < 2h + 2 max_k |x_k − x_k⁰| ≤ 2h + skin. Pairs beyond the support add
 //! nothing (W = ∇W = 0 there) and are not counted as neighbours.
+//!
+//! For the families the symmetric pair passes evaluate (SPH, R0, R1, Adami) on clouds a
+//! cell grid suits, every evaluation goes by the pair passes from the positions instead
+//! ([`crate::pairs`]): they measured as fast as the reused lists (10⁵ nodes: 11 ms
+//! against 13 ms for ∇^{SPH*}1) and need no rebuilds.
 
 use crate::api::{in_input_order, CloudState, Volumes};
 use crate::error::{CoreError, Result};
@@ -33,6 +38,8 @@ pub struct MovingCloud<const D: usize> {
     built: Option<Built<D>>,
     /// Number of neighbour-list builds so far.
     pub builds: usize,
+    /// Evaluate by the pair passes where they apply (the default; false: always lists).
+    pub pair_passes: bool,
 }
 
 impl<const D: usize> MovingCloud<D> {
@@ -64,6 +71,7 @@ impl<const D: usize> MovingCloud<D> {
             volumes,
             built: None,
             builds: 0,
+            pair_passes: true,
         })
     }
 
@@ -78,6 +86,22 @@ impl<const D: usize> MovingCloud<D> {
                     points.len()
                 ),
             });
+        }
+        if self.pair_passes {
+            let volumes = match &self.volumes {
+                None => Volumes::Shepard,
+                Some(v) => Volumes::Given(v),
+            };
+            if let Some(state) = crate::api::grid_pipeline::<D>(
+                points.as_flattened(),
+                self.surface.as_flattened(),
+                &self.kernel,
+                self.family,
+                volumes,
+                self.max_condition,
+            ) {
+                return state;
+            }
         }
         let current = match &self.built {
             Some(b) if self.still_valid(b, points) => b.lists.to_tree_order(points, 1),
@@ -218,6 +242,8 @@ mod tests {
                 DEFAULT_MAX_CONDITION,
             )
             .unwrap();
+            // the lists themselves (by default SPH and R1 go by the pair passes)
+            moving.pair_passes = false;
             for step in 0..12 {
                 let state = moving.state(&points).unwrap();
                 let flat: Vec<f64> = points.iter().flatten().copied().collect();
