@@ -354,8 +354,12 @@ def adapt(
         if reach is not None:
             _hold_beyond_reach(points, state.points, moved, wall, moved_wall, reach * cloud.dx)
         pair_floor = min(pair_gap * cloud.dx, state.min_pair)
-        _hold_close_pairs(state.points, moved, wall, moved_wall, pair_floor)
         trial = evaluate(moved)
+        # the evaluation gives the closest pair: only a move that squeezed two nodes
+        # closer than the floor needs the search for them (and a second evaluation)
+        if trial.min_pair < pair_floor:
+            _hold_close_pairs(state.points, moved, wall, moved_wall, pair_floor)
+            trial = evaluate(moved)
         accepted = bool(
             np.isfinite(trial.norm)
             and trial.norm <= state.norm * (1.0 + stepper.slack)
