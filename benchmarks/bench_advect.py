@@ -71,7 +71,7 @@ def _steps_per_second(cloud: cc.Cloud, gamma: float, dt: float, steps: int) -> f
     """Steps per second of ``advect`` in steady state: (3k − k) steps over the difference of
     the best run times of 3k and k steps (best of three each), which cancels the one-off
     set-up (the stiffness estimate, the first state). When the difference is lost in the
-    noise (a run of a few milliseconds), 3k steps over the whole 3k-step run."""
+    noise (runs of a few milliseconds), 3k steps over the whole 3k-step run."""
 
     def best_run(count: int) -> float:
         best = np.inf
@@ -82,7 +82,7 @@ def _steps_per_second(cloud: cc.Cloud, gamma: float, dt: float, steps: int) -> f
         return best
 
     short, long = best_run(steps), best_run(3 * steps)
-    if long - short > 0.2 * long:
+    if long > short:
         return 2 * steps / (long - short)
     return 3 * steps / long
 

@@ -267,7 +267,6 @@ impl<const D: usize> CellGrid<D> {
         let mut later: Vec<u32> = Vec::with_capacity(guess);
         let mut slopes: Vec<f64> = Vec::with_capacity(guess);
         let mut runs = Vec::with_capacity(16);
-        let mut found: Vec<u32> = Vec::new();
         let mut closest = [f64::INFINITY; LANES];
         let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
         // (plain loops, not a closure: the body must be compiled with the caller's
@@ -290,20 +289,26 @@ impl<const D: usize> CellGrid<D> {
                 let others: usize = runs.iter().map(|(a, b)| b - a).sum();
                 for s in points {
                     let p = &pts[s];
-                    // 1. the candidates closer than the support (a branch-free append:
-                    // about half of them are beyond it)
-                    found.resize(others + (row_end - s), 0);
+                    // 1. the candidates closer than the support, appended to `later` in
+                    // place (branch-free: about half of them are beyond it)
+                    let len = later.len();
+                    later.reserve(others + (row_end - s));
+                    let spare = later.spare_capacity_mut();
                     let mut k = 0usize;
                     for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
                         for (t, q) in (lo..hi).zip(&pts[lo..hi]) {
-                            found[k] = t as u32;
+                            spare[k].write(t as u32);
                             k += kernel.in_support(dist_sq(p, q)) as usize;
                         }
                     }
+                    // SAFETY: the first k spare slots were written just above
+                    unsafe { later.set_len(len + k) };
                     // 2. their kernel terms, LANES pairs at a time
-                    let row_pairs = &found[..k];
+                    slopes.reserve(k + LANES);
+                    let row_pairs = &later[len..];
+                    let slope_slots = &mut slopes.spare_capacity_mut()[..k + LANES];
                     let mut own = [0.0; LANES];
-                    for chunk in row_pairs.chunks(LANES) {
+                    for (c, chunk) in row_pairs.chunks(LANES).enumerate() {
                         let live = chunk.len();
                         let js: [usize; LANES] =
                             std::array::from_fn(|l| chunk.get(l).map_or(s, |&j| j as usize));
@@ -313,13 +318,14 @@ impl<const D: usize> CellGrid<D> {
                         for l in 0..LANES {
                             closest[l] = closest[l].min(r2[l]);
                             own[l] += w[l];
+                            slope_slots[c * LANES + l].write(f[l]);
                         }
                         for l in 0..live {
                             *window.at(js[l]) += w[l];
                         }
-                        slopes.extend_from_slice(&f[..live]);
                     }
-                    later.extend_from_slice(row_pairs);
+                    // SAFETY: the slots of the first k pairs were written just above
+                    unsafe { slopes.set_len(slopes.len() + k) };
                     *window.at(s) += total(&own);
                     offsets.push(later.len() as u32);
                 }
