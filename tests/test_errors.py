@@ -134,3 +134,23 @@ def test_core_rejects_malformed_neighbour_lists():
             "r1",
             np.zeros((2, 2, 2)),
         )
+
+
+def test_node_in_a_hole_is_named_in_input_order():
+    """A quasi-uniform cloud (the cell-grid pair passes) with one node alone in a hole:
+    R1 names it by its index in the caller's order, not the grid's."""
+    n = 30
+    side = (np.arange(n) + 0.5) / n
+    points = np.stack(np.meshgrid(side, side), axis=-1).reshape(-1, 2)
+    centre = np.array([0.5, 0.5])
+    keep = np.linalg.norm(points - centre, axis=1) > 4.0 / n
+    points = np.vstack([points[keep], centre])
+    order = np.random.default_rng(1).permutation(len(points))
+    points = points[order]
+    lonely = int(np.flatnonzero(order == len(order) - 1)[0])
+    boundary = np.zeros(len(points), bool)
+    cloud = cc.Cloud(points, boundary, np.zeros_like(points), 1.0 / n, 1.0)
+    with pytest.raises(cc.DegenerateNodesError, match=f"node {lonely}") as info:
+        cc.defect(cloud, "r1")
+    assert info.value.nodes == [lonely]
+    assert np.all(np.isfinite(cc.defect(cloud, "sph")))
