@@ -100,13 +100,19 @@ def _best_step(step, repeat: int = 5) -> tuple[float, np.ndarray]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--full", action="store_true", help="also the whole run at 10^5")
+    parser.add_argument(
+        "--sides",
+        default="100,316,1000",
+        help="comma-separated lattice sides n of the steps-per-second runs (N ≈ n²)",
+    )
     args = parser.parse_args()
+    sides = [int(n) for n in args.sides.split(",")]
     print(f"# bench_advect {datetime.date.today()}  cpus={os.cpu_count()}")
     print(
         f"{'N':>9} {'gamma':>12} {'steps/s':>9} {'dt':>10} {'steps to t=1':>13} "
         f"{'projected t_end=1 [s]':>22}"
     )
-    for n in (100, 316, 1000):
+    for n in sides:
         cloud = cc.unit_square(n=n)
         h = HFAC * cloud.dx
         for label, gamma in (("0 (default)", 0.0), ("0.1·√h", ScaledGamma(0.1).value(h))):
