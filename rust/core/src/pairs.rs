@@ -369,6 +369,28 @@ pub trait PairSum<const D: usize>: Sync {
     fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, Self::Acc>);
 }
 
+/// The weights of a chunk: V_j F_ij for node i's sums, V_i F_ij for node j's.
+#[inline(always)]
+fn volume_weights(
+    volumes: &[f64],
+    i: usize,
+    js: &[usize; LANES],
+    f: &[f64; LANES],
+) -> ([f64; LANES], [f64; LANES]) {
+    (
+        std::array::from_fn(|l| volumes[js[l]] * f[l]),
+        std::array::from_fn(|l| volumes[i] * f[l]),
+    )
+}
+
+/// Adds the lanes' partial sums of a vector to its entry.
+#[inline(always)]
+fn add_lanes<const D: usize>(entry: &mut [f64; D], own: &[[f64; LANES]; D]) {
+    for k in 0..D {
+        entry[k] += total(&own[k]);
+    }
+}
+
 /// Σ_j c_ij F_ij r_ij with c_ij = V_j (SPH, R0, and R1's first sum), or V_i² + V_j²
 /// (Adami, symmetric).
 struct GradientSum<'v> {
@@ -396,10 +418,7 @@ impl<const D: usize> PairSum<D> for GradientSum<'_> {
             let c = std::array::from_fn(|l| (v[i] * v[i] + v[js[l]] * v[js[l]]) * f[l]);
             (c, c)
         } else {
-            (
-                std::array::from_fn(|l| v[js[l]] * f[l]),
-                std::array::from_fn(|l| v[i] * f[l]),
-            )
+            volume_weights(v, i, js, f)
         };
         for k in 0..D {
             for l in 0..LANES {
@@ -415,10 +434,7 @@ impl<const D: usize> PairSum<D> for GradientSum<'_> {
     }
     #[inline(always)]
     fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
-        let a = acc.at(i);
-        for k in 0..D {
-            a[k] += total(&own[k]);
-        }
+        add_lanes(acc.at(i), own);
     }
 }
 
@@ -455,8 +471,7 @@ impl<const D: usize> PairSum<D> for MomentSum<'_> {
         acc: &mut Window<'_, Moments<D>>,
     ) {
         let v = self.volumes;
-        let wi: [f64; LANES] = std::array::from_fn(|l| v[js[l]] * f[l]);
-        let wj: [f64; LANES] = std::array::from_fn(|l| v[i] * f[l]);
+        let (wi, wj) = volume_weights(v, i, js, f);
         for a in 0..D {
             for b in a..D {
                 for l in 0..LANES {
@@ -515,8 +530,7 @@ impl<const D: usize> PairSum<D> for TheirSum<'_, D> {
     ) {
         let v = self.volumes;
         let bi = &self.b[i];
-        let wi: [f64; LANES] = std::array::from_fn(|l| v[js[l]] * f[l]);
-        let wj: [f64; LANES] = std::array::from_fn(|l| v[i] * f[l]);
+        let (wi, wj) = volume_weights(v, i, js, f);
         for l in 0..LANES {
             let bj = &self.b[js[l]];
             for k in 0..D {
@@ -540,10 +554,7 @@ impl<const D: usize> PairSum<D> for TheirSum<'_, D> {
     }
     #[inline(always)]
     fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
-        let a = acc.at(i);
-        for k in 0..D {
-            a[k] += total(&own[k]);
-        }
+        add_lanes(acc.at(i), own);
     }
 }
 
