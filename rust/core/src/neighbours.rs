@@ -181,22 +181,14 @@ impl<const D: usize> TreeNeighbours<D> {
 /// `values` (input order, `width` values per node) in the order of `perm` (out[s] =
 /// values[perm[s]]).
 pub fn gather_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
-    let len = perm.len() * width;
-    let mut out = Vec::with_capacity(len);
-    if width > 0 {
-        out.spare_capacity_mut()[..len]
-            .par_chunks_mut(width)
-            .zip(perm.par_iter())
-            .for_each(|(dst, &o)| {
-                let src = &values[o as usize * width..(o as usize + 1) * width];
-                for (d, &v) in dst.iter_mut().zip(src) {
-                    d.write(v);
-                }
-            });
+    // indexed parallel iterators: collected in place, with no pieces to join
+    if width == 1 {
+        return perm.par_iter().map(|&o| values[o as usize]).collect();
     }
-    // SAFETY: every one of the `len` slots was written above (one chunk per entry of perm)
-    unsafe { out.set_len(len) };
-    out
+    (0..perm.len() * width)
+        .into_par_iter()
+        .map(|k| values[perm[k / width] as usize * width + k % width])
+        .collect()
 }
 
 /// The inverse of [`gather_by`]: out[perm[s]] = values[s].
