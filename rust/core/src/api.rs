@@ -213,17 +213,7 @@ pub fn defect_from_positions(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
-    Ok(state_from_positions(
-        points,
-        dim,
-        surface,
-        kernel,
-        family,
-        volumes,
-        max_condition,
-        false,
-    )?
-    .defect)
+    Ok(cloud_state(points, dim, surface, kernel, family, volumes, max_condition)?.defect)
 }
 
 /// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
@@ -235,7 +225,6 @@ pub(crate) fn grid_pipeline<const D: usize>(
     family: Family,
     volumes: Volumes<'_>,
     max_condition: f64,
-    volumes_out: bool,
 ) -> Option<Result<CloudState>> {
     if !crate::pairs::supports(family) {
         return None;
@@ -262,11 +251,7 @@ pub(crate) fn grid_pipeline<const D: usize>(
     let inverse = inverse_of(&grid.perm);
     Some(Ok(CloudState {
         defect: scatter_with(&inverse, s.defect.as_flattened(), D),
-        volumes: if volumes_out {
-            scatter_with(&inverse, &s.volumes, 1)
-        } else {
-            Vec::new()
-        },
+        volumes: scatter_with(&inverse, &s.volumes, 1),
         min_pair_distance: s.min_pair_distance,
     }))
 }
@@ -448,41 +433,11 @@ pub fn cloud_state(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<CloudState> {
-    state_from_positions(
-        points,
-        dim,
-        surface,
-        kernel,
-        family,
-        volumes,
-        max_condition,
-        true,
-    )
-}
-
-/// [`cloud_state`], with the volumes left empty unless `volumes_out`.
-#[allow(clippy::too_many_arguments)]
-fn state_from_positions(
-    points: &[f64],
-    dim: usize,
-    surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
-    volumes_out: bool,
-) -> Result<CloudState> {
     check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
     by_dim!(dim, |D, P| {
-        if let Some(state) = grid_pipeline::<D>(
-            points,
-            surface,
-            kernel,
-            family,
-            volumes,
-            max_condition,
-            volumes_out,
-        ) {
+        if let Some(state) =
+            grid_pipeline::<D>(points, surface, kernel, family, volumes, max_condition)
+        {
             return state;
         }
         let (tn, vols, g, min_pair_distance) =
@@ -490,11 +445,7 @@ fn state_from_positions(
         let inverse = tn.inverse_perm();
         Ok(CloudState {
             defect: scatter_with(&inverse, g.as_flattened(), D),
-            volumes: if volumes_out {
-                scatter_with(&inverse, &vols, 1)
-            } else {
-                Vec::new()
-            },
+            volumes: scatter_with(&inverse, &vols, 1),
             min_pair_distance,
         })
     })

@@ -47,8 +47,7 @@ pub type Result<T> = std::result::Result<T, CoreError>;
 
 /// Checks that every value of a row-major `(n, dim)` array is finite.
 pub fn check_finite(argument: &'static str, values: &[f64], dim: usize) -> Result<()> {
-    use rayon::prelude::*;
-    match values.par_iter().position_first(|v| !v.is_finite()) {
+    match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(k) => Err(CoreError::NonFinite {
             argument,

@@ -99,7 +99,6 @@ impl<const D: usize> MovingCloud<D> {
                 self.family,
                 volumes,
                 self.max_condition,
-                true,
             ) {
                 return state;
             }

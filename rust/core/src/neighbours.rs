@@ -181,14 +181,13 @@ impl<const D: usize> TreeNeighbours<D> {
 /// `values` (input order, `width` values per node) in the order of `perm` (out[s] =
 /// values[perm[s]]).
 pub fn gather_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
-    // indexed parallel iterators: collected in place, with no pieces to join
-    if width == 1 {
-        return perm.par_iter().map(|&o| values[o as usize]).collect();
-    }
-    (0..perm.len() * width)
-        .into_par_iter()
-        .map(|k| values[perm[k / width] as usize * width + k % width])
-        .collect()
+    let mut out = Vec::with_capacity(values.len());
+    out.par_extend(perm.par_iter().flat_map_iter(|&o| {
+        values[o as usize * width..(o as usize + 1) * width]
+            .iter()
+            .copied()
+    }));
+    out
 }
 
 /// The inverse of [`gather_by`]: out[perm[s]] = values[s].
@@ -218,13 +217,11 @@ pub fn scatter_with<T: Copy + Send + Sync + Default>(
 
 /// `inverse[perm[s]] = s`.
 pub fn inverse_of(perm: &[u32]) -> Vec<u32> {
-    use std::sync::atomic::{AtomicU32, Ordering};
-    // a permutation writes every slot once: the parallel stores never meet
-    let inverse: Vec<AtomicU32> = (0..perm.len()).map(|_| AtomicU32::new(0)).collect();
-    perm.par_iter().enumerate().for_each(|(s, &o)| {
-        inverse[o as usize].store(s as u32, Ordering::Relaxed);
-    });
-    inverse.into_par_iter().map(AtomicU32::into_inner).collect()
+    let mut inverse = vec![0u32; perm.len()];
+    for (s, &o) in perm.iter().enumerate() {
+        inverse[o as usize] = s as u32;
+    }
+    inverse
 }
 
 /// Tree rows `rows` of `csr`, mapped through `perm`, sorted and written to their rows of
