@@ -79,11 +79,10 @@ impl HalfPairs {
     }
 
     /// Adds every pair into `acc` (one entry per point, grid order) as `sum` says, with
-    /// the slopes F_ij of `kernel` (the kernel the list was found with).
-    pub fn for_each<const D: usize, K: PairKernel, S: PairSum<D>>(
+    /// the slopes F_ij kept by the first pass.
+    pub fn for_each<const D: usize, S: PairSum<D>>(
         &self,
         grid: &CellGrid<D>,
-        kernel: &K,
         acc: &mut [S::Acc],
         sum: &S,
     ) {
@@ -97,12 +96,10 @@ impl HalfPairs {
                     #[cfg(target_arch = "x86_64")]
                     if avx2 {
                         // SAFETY: the CPU runs AVX2 code (checked above).
-                        return unsafe {
-                            visit_avx2(block, &grid.points, kernel, sum, &mut window)
-                        };
+                        return unsafe { visit_avx2(block, &grid.points, sum, &mut window) };
                     }
                     let _ = avx2;
-                    visit(block, &grid.points, kernel, sum, &mut window)
+                    visit(block, &grid.points, sum, &mut window)
                 });
         }
     }
@@ -111,23 +108,21 @@ impl HalfPairs {
 /// [`visit`] compiled for AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn visit_avx2<const D: usize, K: PairKernel, S: PairSum<D>>(
+unsafe fn visit_avx2<const D: usize, S: PairSum<D>>(
     block: &Block,
     points: &[[f64; D]],
-    kernel: &K,
     sum: &S,
     window: &mut Window<'_, S::Acc>,
 ) {
-    visit(block, points, kernel, sum, window)
+    visit(block, points, sum, window)
 }
 
-/// The pairs of one block, LANES at a time (the separations and the slopes recomputed:
-/// cheaper than storing them).
+/// The pairs of one block, LANES at a time: the separations recomputed from the
+/// positions, the slopes read from the list.
 #[inline(always)]
-fn visit<const D: usize, K: PairKernel, S: PairSum<D>>(
+fn visit<const D: usize, S: PairSum<D>>(
     block: &Block,
     points: &[[f64; D]],
-    kernel: &K,
     sum: &S,
     window: &mut Window<'_, S::Acc>,
 ) {
@@ -148,7 +143,6 @@ fn visit<const D: usize, K: PairKernel, S: PairSum<D>>(
             let f: [f64; LANES] =
                 std::array::from_fn(|l| if l < live { block.slopes[c0 + l] } else { 0.0 });
             let (r, _) = separations(p, points, &js, live);
-            let _ = kernel;
             sum.chunk(i, &js, live, &r, &f, &mut own, window);
         }
         sum.finish(i, &own, window);
@@ -606,7 +600,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 };
                 n
             ];
-            pairs.for_each(grid, kernel, &mut sums, &MomentSum { volumes: v });
+            pairs.for_each(grid, &mut sums, &MomentSum { volumes: v });
             let b = compute_or_report(
                 n,
                 "R1 renormalisation B_i",
@@ -624,7 +618,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 },
             )?;
             let mut theirs = vec![[0.0; D]; n];
-            pairs.for_each(grid, kernel, &mut theirs, &TheirSum { volumes: v, b: &b });
+            pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             (0..n)
                 .into_par_iter()
                 .map(|i| {
@@ -636,7 +630,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         _ => {
             let adami = family == Family::Adami;
             let mut sum = vec![[0.0; D]; n];
-            pairs.for_each(grid, kernel, &mut sum, &GradientSum { volumes: v, adami });
+            pairs.for_each(grid, &mut sum, &GradientSum { volumes: v, adami });
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             (0..n)
                 .into_par_iter()
