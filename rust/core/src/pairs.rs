@@ -28,7 +28,7 @@ use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, LANES};
 use crate::neighbours::dist_sq;
-use crate::renormalisation::{checked_inverse, compute_or_report, Failure};
+use crate::renormalisation::r1_inverses;
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
 pub struct Window<'a, T> {
@@ -601,22 +601,13 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 n
             ];
             pairs.for_each(grid, &mut sums, &MomentSum { volumes: v });
-            let b = compute_or_report(
-                n,
-                "R1 renormalisation B_i",
-                "neighbours other than itself",
-                |i| {
-                    let others = sums[i].others;
-                    if others < D {
-                        return Err(Failure::TooFew(others, D));
-                    }
-                    let m = &sums[i].moment;
-                    checked_inverse(
-                        SMatrix::<f64, D, D>::from_fn(|a, c| m[a.min(c)][a.max(c)]),
-                        max_condition,
-                    )
-                },
-            )?;
+            let b = r1_inverses::<D>(n, max_condition, |i| {
+                let m = &sums[i].moment;
+                (
+                    SMatrix::from_fn(|a, c| m[a.min(c)][a.max(c)]),
+                    sums[i].others,
+                )
+            })?;
             let mut theirs = vec![[0.0; D]; n];
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             (0..n)

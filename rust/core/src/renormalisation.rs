@@ -140,21 +140,9 @@ fn node_matrices_with<const D: usize, const P: usize, K: PairKernel>(
     debug_assert_eq!(P, D + 1);
     let n = points.len();
     match family {
-        Family::R1 => {
-            let b = compute_or_report(
-                n,
-                "R1 renormalisation B_i",
-                "neighbours other than itself",
-                |i| {
-                    let (moment, others) = r1_moment(points, nbrs.row(i), i, kernel, volumes);
-                    if others < D {
-                        return Err(Failure::TooFew(others, D));
-                    }
-                    checked_inverse(moment, max_condition)
-                },
-            )?;
-            Ok(NodeMatrices::R1(b))
-        }
+        Family::R1 => Ok(NodeMatrices::R1(r1_inverses(n, max_condition, |i| {
+            r1_moment(points, nbrs.row(i), i, kernel, volumes)
+        })?)),
         Family::Mls => {
             let inv_h = 1.0 / kernel.h();
             let g = compute_or_report(
@@ -174,6 +162,28 @@ fn node_matrices_with<const D: usize, const P: usize, K: PairKernel>(
         }
         Family::Sph | Family::R0 | Family::Adami => Ok(NodeMatrices::None),
     }
+}
+
+/// B_i at every node from `moment(i)` = (B_i⁻¹, the number of neighbours other than i):
+/// fewer than d neighbours, or a singular or badly conditioned B_i⁻¹, is an error
+/// naming every such node (by the index `moment` is called with).
+pub(crate) fn r1_inverses<const D: usize>(
+    n: usize,
+    max_condition: f64,
+    moment: impl Fn(usize) -> (SMatrix<f64, D, D>, usize) + Sync,
+) -> Result<Vec<SMatrix<f64, D, D>>> {
+    compute_or_report(
+        n,
+        "R1 renormalisation B_i",
+        "neighbours other than itself",
+        |i| {
+            let (m, others) = moment(i);
+            if others < D {
+                return Err(Failure::TooFew(others, D));
+            }
+            checked_inverse(m, max_condition)
+        },
+    )
 }
 
 /// Evaluates `compute` at every node in parallel; on any failure, reports every failing
