@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 import pysph_baseline  # the optional PySPH baseline (this folder); imports without pysph
+from timing import best_of
 
 import compatcloud as cc
 from compatcloud import _core, reference
@@ -39,15 +40,6 @@ from compatcloud import _core, reference
 HFAC = 1.3
 MAX_MOVE = 0.2
 TOLERANCE = 1e-10
-
-
-def _best(function, repeat: int) -> tuple[float, object]:
-    best, value = np.inf, None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        value = function()
-        best = min(best, time.perf_counter() - start)
-    return best, value
 
 
 def numpy_move(points, v, g, tau: float, boundary) -> np.ndarray:
@@ -109,8 +101,8 @@ def main() -> None:
         f"  cpus={os.cpu_count()}  N={cloud.n_nodes}"
     )
 
-    t_numpy, (x_np, v_np, g_np) = _best(lambda: numpy_iteration(cloud, h, tau), args.repeat)
-    t_rust, (x_rs, v_rs, g_rs) = _best(
+    t_numpy, (x_np, v_np, g_np) = best_of(lambda: numpy_iteration(cloud, h, tau), args.repeat)
+    t_rust, (x_rs, v_rs, g_rs) = best_of(
         lambda: rust_iteration(cloud, h, tau, facets, wall), args.repeat
     )
     err_v = np.abs(v_rs - v_np).max() / np.abs(v_np).max()
@@ -121,7 +113,7 @@ def main() -> None:
     moved_np = np.abs(x_np - cloud.points)[inner].max() / cloud.dx
     moved_rs = np.abs(x_rs - cloud.points)[inner].max() / cloud.dx
     print(f"largest move: numpy {moved_np:.3f} dx, rust {moved_rs:.3f} dx")
-    t_r1, _ = _best(lambda: rust_iteration(cloud, h, tau, facets, wall, "r1"), args.repeat)
+    t_r1, _ = best_of(lambda: rust_iteration(cloud, h, tau, facets, wall, "r1"), args.repeat)
     t_pysph = bench_pysph(cloud, h, tau, v_np, g_np, x_np, args.repeat)
     print(f"{'iteration':<32} {'seconds':>9} {'ratio':>8}")
     print(f"{'numpy/scipy (SPH, Shepard)':<32} {t_numpy:>9.3f} {1.0:>8.1f}")
@@ -143,7 +135,7 @@ def bench_pysph(cloud, h, tau, v_np, g_np, x_np, repeat: int) -> float | None:
     start = time.perf_counter()
     array, evaluator = pysph_baseline.shepard_evaluator(cloud.points, cloud.surface, h)
     print(f"{pysph_baseline.describe()}; set-up {time.perf_counter() - start:.1f} s (untimed)")
-    t_pysph, (x_ps, v_ps, g_ps) = _best(
+    t_pysph, (x_ps, v_ps, g_ps) = best_of(
         lambda: pysph_iteration(array, evaluator, cloud.boundary, tau), repeat
     )
     err_v = np.abs(v_ps - v_np).max() / np.abs(v_np).max()

@@ -20,6 +20,7 @@ import os
 import time
 
 import numpy as np
+from timing import best_of
 
 import compatcloud as cc
 from compatcloud import _core, reference
@@ -74,27 +75,17 @@ def _steps_per_second(cloud: cc.Cloud, gamma: float, dt: float, steps: int) -> f
     noise (runs of a few milliseconds), 3k steps over the whole 3k-step run."""
 
     def best_run(count: int) -> float:
-        best = np.inf
-        for _ in range(3):
-            start = time.perf_counter()
-            advect(cloud, taylor_green, count * dt, gamma=gamma, dt=dt, progress=False, samples=1)
-            best = min(best, time.perf_counter() - start)
-        return best
+        return best_of(
+            lambda: advect(
+                cloud, taylor_green, count * dt, gamma=gamma, dt=dt, progress=False, samples=1
+            ),
+            3,
+        )[0]
 
     short, long = best_run(steps), best_run(3 * steps)
     if long > short:
         return 2 * steps / (long - short)
     return 3 * steps / long
-
-
-def _best_step(step, repeat: int = 5) -> tuple[float, np.ndarray]:
-    """The best time of ``step()`` over ``repeat`` calls, and its result."""
-    best, result = np.inf, None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        result = step()
-        best = min(best, time.perf_counter() - start)
-    return best, result
 
 
 def main() -> None:
@@ -128,8 +119,8 @@ def main() -> None:
     gamma = ScaledGamma(0.1).value(h)
     dt = _step_limit(cloud, gamma)
     x = np.array(cloud.points)
-    t_core, ours = _best_step(lambda: _core_rk2_step(cloud, x, gamma, h, dt))
-    t_numpy, theirs = _best_step(lambda: _numpy_rk2_step(cloud, x, gamma, h, dt))
+    t_core, ours = best_of(lambda: _core_rk2_step(cloud, x, gamma, h, dt), 5)
+    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(cloud, x, gamma, h, dt), 5)
     gap = np.abs(ours - theirs).max()
     print(
         f"one RK2 step at N={cloud.n_nodes} (best of 5): core {t_core:.3f} s, numpy/scipy "
