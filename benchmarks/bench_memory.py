@@ -6,7 +6,7 @@ the resident set of the cloud alone, before the work. Cases:
 
 - ``operators``: R1 with Shepard volumes, the sparse matrices A_d assembled
   (``cc.operators(cloud, "r1").A``), and the defect;
-- ``correction``: the least-norm correction (``cc.correct``: M Mᵀ, its SuperLU factors);
+- ``correction``: the least-norm correction (``cc.correct``: M Mᵀ, its Cholesky factor);
 - ``adaptation``: 10 iterations of ``cc.adapt`` with the R1 residual;
 - ``defect``: ∇^{R1*}1 from positions alone (``cc.defect``), no matrices.
 

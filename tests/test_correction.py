@@ -102,3 +102,65 @@ def test_stokes_option_warns_when_the_boundary_sum_is_not_zero():
 def test_unknown_constraint_is_an_input_error():
     with pytest.raises(cc.InputError, match="constrain"):
         cc.correct(cc.operators(cc.unit_square(n=8), "r1"), constrain="boundary")
+
+
+@pytest.mark.parametrize("constrain", ["interior", "all"])
+def test_cholesky_and_superlu_give_the_same_correction(cloud, constrain):
+    ops = cc.operators(cloud, "r1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the Stokes option warns when Σ V ≠ |Ω|
+        by_cholesky, report = cc.correct(ops, constrain=constrain, return_report=True)
+        by_superlu = cc.correct(ops, constrain=constrain, solver="superlu")
+    assert report.solver == "cholesky"
+    scale = np.abs(by_superlu.coefficients).max()
+    assert np.abs(by_cholesky.coefficients - by_superlu.coefficients).max() < 1e-9 * scale
+
+
+def test_unknown_solver_is_an_input_error():
+    with pytest.raises(cc.InputError, match="solver") as caught:
+        cc.correct(cc.operators(cc.unit_square(n=8), "r1"), solver="lu")
+    assert caught.value.argument == "solver"
+
+
+def _random_spd(n: int, seed: int):
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(seed)
+    a = sp.random(n, n, density=5.0 / n, random_state=rng, format="csr")
+    a = a + a.T
+    return (a + sp.diags(np.abs(a).sum(axis=1).A1 + 1.0)).tocsr()
+
+
+@pytest.mark.parametrize("columns", [1, 3])
+def test_sparse_cholesky_solves_like_a_dense_solve(columns):
+    from compatcloud import _core
+
+    a = _random_spd(400, seed=4)
+    a.sort_indices()
+    factor = _core.SparseCholesky(a.indptr.astype(np.uint64), a.indices.astype(np.uint32), a.data)
+    rhs = np.random.default_rng(5).standard_normal((400, columns))
+    x = factor.solve(rhs)
+    assert factor.n == 400 and factor.factor_entries >= a.nnz // 2
+    np.testing.assert_allclose(x, np.linalg.solve(a.toarray(), rhs), rtol=0, atol=1e-12)
+
+
+def test_sparse_cholesky_names_the_row_that_is_not_positive_definite_and_checks_its_input():
+    import scipy.sparse as sp
+
+    from compatcloud import _core
+
+    diagonal = np.full(30, 2.0)
+    diagonal[17] = -1.0
+    a = sp.diags(diagonal).tocsr()
+    arrays = (a.indptr.astype(np.uint64), a.indices.astype(np.uint32))
+    with pytest.raises(cc.DegenerateNodesError) as caught:
+        _core.SparseCholesky(*arrays, a.data)
+    assert caught.value.nodes == [17]
+    with pytest.raises(cc.InputError, match="values"):
+        _core.SparseCholesky(*arrays, np.where(diagonal < 0, np.nan, diagonal))
+    reversed_rows = np.array([1, 0], dtype=np.uint32)
+    with pytest.raises(cc.InputError, match="strictly increasing"):
+        _core.SparseCholesky(np.array([0, 2, 2], dtype=np.uint64), reversed_rows, np.ones(2))
+    factor = _core.SparseCholesky(*arrays, np.abs(diagonal))
+    with pytest.raises(cc.InputError, match="rhs"):
+        factor.solve(np.ones((29, 1)))

@@ -19,6 +19,7 @@ _Indices = npt.NDArray[np.uint32]
 __all__ = [
     "DEFAULT_MAX_CONDITION",
     "MovingState",
+    "SparseCholesky",
     "__version__",
     "brute_force_neighbours",
     "capped_move",
@@ -137,6 +138,21 @@ def capped_move(
     parity: bool = False,
 ) -> tuple[_F64, _F64, tuple[float, int, int]]:
     """(new points, new wall distances, (max displacement, capped, held back))."""
+
+@final
+class SparseCholesky:
+    """Supernodal Cholesky factor (faer, AMD ordering) of a sparse symmetric positive
+    definite matrix given by its CSC (= CSR, the matrix being symmetric) arrays; only
+    the upper triangle is read. Not positive definite: DegenerateNodesError naming the
+    row of the failed pivot."""
+
+    def __new__(cls, offsets: _Offsets, indices: _Indices, values: _F64) -> SparseCholesky: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def factor_entries(self) -> int: ...
+    def solve(self, rhs: _F64) -> _F64:
+        """X (n, k) with A X = rhs (n, k)."""
 
 @final
 class MovingState:

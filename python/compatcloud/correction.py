@@ -6,8 +6,9 @@ Any μ keeps linear consistency. The μ of least norm with ∇^{c*}_j 1 = 0 on t
 constrained nodes j solves M μ^d = r^d, r^d_j = Γ^d_j − Σ_i A^d_ij, hence
 μ^d = Mᵀ y^d with (M Mᵀ) y^d = r^d: one sparse symmetric positive definite system,
 factored once for the d right-hand sides. The Rust core assembles M Mᵀ node by node
-(Σ_i V_i² L_iᵀ L_i, see ``rust/core/src/correction.rs``) and applies the correction;
-SciPy solves.
+(Σ_i V_i² L_iᵀ L_i, see ``rust/core/src/correction.rs``), factors it (supernodal
+Cholesky, ``rust/core/src/spd.rs``; SciPy's SuperLU on request) and applies the
+correction.
 
 Constraining every node (``constrain="all"``) is the discrete Stokes formula
 ∮ ∇u = ∮_∂ u. Then M Mᵀ is singular (its kernel holds the linear fields) and the system
@@ -31,9 +32,15 @@ from .errors import DegenerateNodesError, InputError
 from .norms import interior_rms
 from .operators import Operators
 
-__all__ = ["CONSTRAINTS", "CorrectionReport", "correct", "correction_system"]
+__all__ = ["CONSTRAINTS", "SOLVERS", "CorrectionReport", "correct", "correction_system"]
 
 CONSTRAINTS = ("interior", "all")
+
+SOLVERS = ("cholesky", "superlu")
+"""``cholesky``: supernodal LLᵀ with an approximate-minimum-degree ordering, in the Rust
+core (faer); at N = 10⁶ 2D nodes about 10 GB and 90 s on two cores. ``superlu``: SciPy's
+SuperLU (LU of the symmetric matrix, MMD ordering); its factors grow faster, an estimated
+20 GB or more at N = 10⁶."""
 
 
 class CorrectionReport(NamedTuple):
@@ -42,7 +49,8 @@ class CorrectionReport(NamedTuple):
     ``defect_before``/``defect_after``: ‖∇*1‖ (interior norm) of the gradient and of the
     corrected gradient; ``residual``: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖ over the constrained
     nodes; ``constrained``: number of constrained nodes; ``nnz``: nonzeros of M Mᵀ;
-    ``seconds``: per stage (assembly, factorisation, solve, apply).
+    ``seconds``: per stage (assembly, factorisation, solve, apply); ``solver``: which
+    factorisation solved (see SOLVERS).
     """
 
     constrain: str
@@ -52,6 +60,7 @@ class CorrectionReport(NamedTuple):
     defect_after: float
     residual: float
     seconds: dict
+    solver: str = "cholesky"
 
 
 def correction_system(ops: Operators) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -152,11 +161,32 @@ def _check_exactness_kept(ops: Operators, corrected: Operators) -> None:
         )
 
 
-def correct(ops: Operators, *, constrain: str = "interior", return_report: bool = False):
+def _factored(system: sp.csc_matrix, solver: str):
+    """A function solving system @ Y = B (B of shape (n, k)) by the factorisation
+    ``solver`` of the SPD ``system``."""
+    if solver == "superlu":
+        lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        return lu.solve
+    system = system.tocsr()
+    system.sum_duplicates()  # sorted, unique columns: what the core checks
+    factor = _core.SparseCholesky(
+        system.indptr.astype(np.uint64), system.indices.astype(np.uint32), system.data
+    )
+    return factor.solve
+
+
+def correct(
+    ops: Operators,
+    *,
+    constrain: str = "interior",
+    solver: str = "cholesky",
+    return_report: bool = False,
+):
     """The operators of the least-norm corrected gradient ∇^c of ``ops``.
 
     ``constrain``: "interior" (∇^{c*}1 = 0 on interior nodes, default) or "all" (the
-    discrete Stokes formula, least squares). Returns the corrected
+    discrete Stokes formula, least squares). ``solver``: the factorisation of M Mᵀ
+    (see SOLVERS; "cholesky" by default). Returns the corrected
     :class:`~compatcloud.operators.Operators` (its matrices A^c have the sparsity of A),
     and with ``return_report=True`` a ``(ops_c, CorrectionReport)`` pair.
     """
@@ -164,6 +194,11 @@ def correct(ops: Operators, *, constrain: str = "interior", return_report: bool 
         raise InputError(
             f"unknown constrain {constrain!r}; expected one of {', '.join(CONSTRAINTS)}",
             argument="constrain",
+        )
+    if solver not in SOLVERS:
+        raise InputError(
+            f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}",
+            argument="solver",
         )
     cloud = ops.cloud
     seconds = {}
@@ -197,10 +232,19 @@ def correct(ops: Operators, *, constrain: str = "interior", return_report: bool 
     system = normal[keep][:, keep].tocsc()
     start = time.perf_counter()
     if keep.size:
-        lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        try:
+            solve = _factored(system, solver)
+        except DegenerateNodesError as error:
+            nodes = keep[np.asarray(error.nodes, dtype=np.int64)]
+            raise DegenerateNodesError(
+                f"correction: M Mᵀ is not numerically positive definite (Cholesky pivot "
+                f"≤ 0 at node {int(nodes[0])}); is hfac too small, or a node isolated?",
+                nodes=nodes,
+                argument="cloud",
+            ) from error
     seconds["factorisation"] = time.perf_counter() - start
     start = time.perf_counter()
-    y_kept = lu.solve(np.ascontiguousarray(target)) if keep.size else target
+    y_kept = solve(np.ascontiguousarray(target)) if keep.size else target
     seconds["solve"] = time.perf_counter() - start
     residual = float(
         max(
@@ -228,5 +272,6 @@ def correct(ops: Operators, *, constrain: str = "interior", return_report: bool 
         defect_after=interior_rms(after, ops.volumes, cloud.interior),
         residual=residual,
         seconds=seconds,
+        solver=solver,
     )
     return (corrected, report) if return_report else corrected

@@ -31,6 +31,7 @@ pub mod moving;
 pub mod neighbours;
 pub mod pairs;
 pub mod renormalisation;
+pub mod spd;
 pub mod tree;
 pub mod volumes;
 pub mod walls;

@@ -597,6 +597,78 @@ impl MovingState {
     }
 }
 
+/// SparseCholesky(offsets, indices, values): the supernodal Cholesky factor (faer, AMD
+/// ordering) of the symmetric positive definite matrix whose CSC (or CSR, A being
+/// symmetric) arrays these are; only the upper triangle is read. ``solve(rhs)`` solves
+/// A X = rhs for rhs of shape (n, k).
+#[pyclass(module = "compatcloud._core", frozen)]
+struct SparseCholesky {
+    inner: compatcloud_core::spd::Cholesky,
+}
+
+#[pymethods]
+impl SparseCholesky {
+    #[new]
+    fn new<'py>(
+        py: Python<'py>,
+        offsets: PyReadonlyArray1<'py, usize>,
+        indices: PyReadonlyArray1<'py, u32>,
+        values: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Self> {
+        let offsets = slice(py, "offsets", &offsets)?;
+        let indices = slice(py, "indices", &indices)?;
+        let values = slice(py, "values", &values)?;
+        let inner = py
+            .detach(|| compatcloud_core::spd::Cholesky::factor(offsets, indices, values))
+            .map_err(|e| to_py(py, e))?;
+        Ok(Self { inner })
+    }
+
+    /// Order n of the matrix.
+    #[getter]
+    fn n(&self) -> usize {
+        self.inner.n()
+    }
+
+    /// Entries stored for the factor L.
+    #[getter]
+    fn factor_entries(&self) -> usize {
+        self.inner.factor_entries()
+    }
+
+    /// X (n, k) with A X = rhs (n, k).
+    fn solve<'py>(
+        &self,
+        py: Python<'py>,
+        rhs: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (rows, k) = (rhs.shape()[0], rhs.shape()[1]);
+        if rows != self.inner.n() {
+            return Err(to_py(
+                py,
+                CoreError::InvalidArgument {
+                    argument: "rhs",
+                    message: format!("expected {} rows, got {rows}", self.inner.n()),
+                },
+            ));
+        }
+        let values = slice(py, "rhs", &rhs)?;
+        let solution = py
+            .detach(|| {
+                // column-major for faer, back to row-major for NumPy
+                let mut columns: Vec<f64> = (0..k * rows)
+                    .map(|c| values[(c % rows) * k + c / rows])
+                    .collect();
+                self.inner.solve(&mut columns)?;
+                Ok((0..k * rows)
+                    .map(|e| columns[(e % k) * rows + e / k])
+                    .collect::<Vec<f64>>())
+            })
+            .map_err(|e| to_py(py, e))?;
+        PyArray1::from_vec(py, solution).reshape([rows, k])
+    }
+}
+
 /// The extension module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -614,6 +686,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(wall_distances, m)?)?;
     m.add_function(wrap_pyfunction!(capped_move, m)?)?;
     m.add_class::<MovingState>()?;
+    m.add_class::<SparseCholesky>()?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -1,0 +1,321 @@
+//! Sparse symmetric positive definite systems by supernodal Cholesky (faer): the
+//! correction system M Mᵀ y = r (SPEC §6) and any other SPD matrix the Python side hands
+//! over.
+//!
+//! A = P⁻¹ L Lᵀ P⁻ᵀ with P the approximate-minimum-degree ordering, L lower triangular;
+//! the factorisation reads the upper triangle of A only. Supernodal Cholesky keeps the
+//! dense fronts of the nested fill in BLAS-3 blocks: at N = 10⁶ 2D nodes (M Mᵀ with 71
+//! entries a row) it takes about 10 GB and 90 s on two cores, where SuperLU's LU factors
+//! would not fit in 24 GB (see benchmarks/README.md).
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltError as DenseLltError;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymbolicCholeskyRaw, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+
+use crate::error::{check_finite, CoreError, Result};
+
+/// The Cholesky factor of a sparse SPD matrix, ready to solve.
+pub struct Cholesky {
+    symbolic: SymbolicCholesky<usize>,
+    values: Vec<f64>,
+}
+
+fn invalid(argument: &'static str, message: String) -> CoreError {
+    CoreError::InvalidArgument { argument, message }
+}
+
+/// Checks a square CSC (or, A being symmetric, CSR) pattern: `offsets` (n + 1,
+/// nondecreasing from 0 to nnz), `indices` (nnz, below n, strictly increasing within a
+/// column), `values` (nnz, finite).
+fn check_pattern(offsets: &[usize], indices: &[u32], values: &[f64]) -> Result<usize> {
+    let Some(n) = offsets.len().checked_sub(1) else {
+        return Err(invalid("offsets", "must hold n + 1 ≥ 1 entries".into()));
+    };
+    if offsets[0] != 0 || offsets[n] != indices.len() {
+        return Err(invalid(
+            "offsets",
+            format!(
+                "must run from 0 to nnz = {} (got {} .. {})",
+                indices.len(),
+                offsets[0],
+                offsets[n]
+            ),
+        ));
+    }
+    if values.len() != indices.len() {
+        return Err(invalid(
+            "values",
+            format!(
+                "expected {} values (one per index), got {}",
+                indices.len(),
+                values.len()
+            ),
+        ));
+    }
+    for column in 0..n {
+        let (lo, hi) = (offsets[column], offsets[column + 1]);
+        if lo > hi || hi > indices.len() {
+            return Err(invalid("offsets", format!("decrease at column {column}")));
+        }
+        let rows = &indices[lo..hi];
+        if let Some(&row) = rows.iter().find(|&&r| r as usize >= n) {
+            return Err(invalid(
+                "indices",
+                format!("row {row} of column {column} is not below n = {n}"),
+            ));
+        }
+        if rows.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(invalid(
+                "indices",
+                format!("the rows of column {column} must be strictly increasing (sorted, no duplicates)"),
+            ));
+        }
+    }
+    check_finite("values", values, 1)?;
+    Ok(n)
+}
+
+impl Cholesky {
+    /// Factors the symmetric matrix A (n × n) given by its columns: the rows of column j
+    /// are `indices[offsets[j]..offsets[j + 1]]`, their entries `values[..]` (a CSR of a
+    /// symmetric matrix is its CSC). Entries below the diagonal are ignored. A matrix
+    /// that is not numerically positive definite is an error naming the row of the first
+    /// pivot ≤ 0 (in the order of A).
+    pub fn factor(offsets: &[usize], indices: &[u32], values: &[f64]) -> Result<Self> {
+        let n = check_pattern(offsets, indices, values)?;
+        let rows: Vec<usize> = indices.iter().map(|&r| r as usize).collect();
+        let pattern = SymbolicSparseColMatRef::new_unsorted_checked(n, n, offsets, None, &rows);
+        let out_of_memory = |what: &str| {
+            invalid(
+                "matrix",
+                format!("the Cholesky factor does not fit in memory ({what})"),
+            )
+        };
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Upper,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|_| out_of_memory("symbolic analysis"))?;
+        let mut factor = Vec::new();
+        factor
+            .try_reserve_exact(symbolic.len_val())
+            .map_err(|_| out_of_memory(&format!("{} entries", symbolic.len_val())))?;
+        factor.resize(symbolic.len_val(), 0.0);
+        let par = Par::rayon(0);
+        let mut scratch = MemBuffer::try_new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        )
+        .map_err(|_| out_of_memory("workspace"))?;
+        let result = symbolic.factorize_numeric_llt(
+            &mut factor,
+            SparseColMatRef::new(pattern, values),
+            Side::Upper,
+            Default::default(),
+            par,
+            MemStack::new(&mut scratch),
+            Default::default(),
+        );
+        if let Err(DenseLltError::NonPositivePivot { index }) = result {
+            // faer counts the failed pivot from 1 in its simplicial factorisation and
+            // from 0 in its supernodal one (0.24.4)
+            let index = match symbolic.raw() {
+                SymbolicCholeskyRaw::Simplicial(_) => index.saturating_sub(1),
+                SymbolicCholeskyRaw::Supernodal(_) => index,
+            };
+            // the factorisation runs on P A Pᵀ (inv[old] = new): pivot `index` is row
+            // fwd[index] of A
+            let row = symbolic.perm().map_or(index, |p| p.arrays().0[index]);
+            return Err(CoreError::DegenerateNodes {
+                operator: "Cholesky factorisation",
+                nodes: vec![row],
+                first: row,
+                detail: "the matrix is not numerically positive definite (pivot ≤ 0 at this row)"
+                    .into(),
+            });
+        }
+        Ok(Self {
+            symbolic,
+            values: factor,
+        })
+    }
+
+    /// Order of A.
+    pub fn n(&self) -> usize {
+        self.symbolic.nrows()
+    }
+
+    /// Entries stored for L (its nonzeros, supernodal blocks included).
+    pub fn factor_entries(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Solves A X = B in place: `rhs` holds the k columns of B one after the other
+    /// (column-major n × k).
+    pub fn solve(&self, rhs: &mut [f64]) -> Result<()> {
+        let n = self.n();
+        if n == 0 {
+            return if rhs.is_empty() {
+                Ok(())
+            } else {
+                Err(invalid(
+                    "rhs",
+                    format!("expected 0 values, got {}", rhs.len()),
+                ))
+            };
+        }
+        if !rhs.len().is_multiple_of(n) {
+            return Err(invalid(
+                "rhs",
+                format!("{} values do not make whole columns of {n}", rhs.len()),
+            ));
+        }
+        check_finite("rhs", rhs, 1)?;
+        let k = rhs.len() / n;
+        let par = Par::rayon(0);
+        let mut scratch =
+            MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(k, par))
+                .map_err(|_| invalid("rhs", "no memory for the solve's workspace".into()))?;
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, k),
+            par,
+            MemStack::new(&mut scratch),
+        );
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::Lcg;
+
+    /// A random sparse SPD matrix (diagonally dominant), as full CSR.
+    fn random_spd(n: usize, rng: &mut Lcg) -> (Vec<usize>, Vec<u32>, Vec<f64>, Vec<Vec<f64>>) {
+        let mut dense = vec![vec![0.0; n]; n];
+        for i in 0..n {
+            for _ in 0..3 {
+                let j = (rng.uniform() * n as f64) as usize % n;
+                if j != i {
+                    let a = rng.uniform() - 0.5;
+                    dense[i][j] += a;
+                    dense[j][i] += a;
+                }
+            }
+        }
+        for i in 0..n {
+            dense[i][i] = 1.0 + dense[i].iter().map(|a| a.abs()).sum::<f64>();
+        }
+        let (mut offsets, mut indices, mut values) = (vec![0], Vec::new(), Vec::new());
+        for row in &dense {
+            for (j, &a) in row.iter().enumerate() {
+                if a != 0.0 {
+                    indices.push(j as u32);
+                    values.push(a);
+                }
+            }
+            offsets.push(indices.len());
+        }
+        (offsets, indices, values, dense)
+    }
+
+    #[test]
+    fn solves_against_the_dense_product() {
+        let mut rng = Lcg::new(11);
+        let n = 300;
+        let (offsets, indices, values, dense) = random_spd(n, &mut rng);
+        let chol = Cholesky::factor(&offsets, &indices, &values).unwrap();
+        let want: Vec<f64> = (0..2 * n).map(|_| rng.uniform() - 0.5).collect();
+        // B = A X for the two columns of X
+        let mut rhs: Vec<f64> = (0..2)
+            .flat_map(|c| {
+                let x = &want[c * n..(c + 1) * n];
+                dense
+                    .iter()
+                    .map(move |row| row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>())
+            })
+            .collect();
+        chol.solve(&mut rhs).unwrap();
+        let err = rhs
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "max error {err}");
+    }
+
+    /// The row named when A is not positive definite: the negative diagonal entry of a
+    /// diagonal matrix (faer's simplicial path), a row of the negative definite block of
+    /// a block-diagonal matrix of dense blocks (its supernodal path).
+    #[test]
+    fn names_the_row_that_is_not_positive_definite() {
+        let n = 50;
+        let offsets: Vec<usize> = (0..=n).collect();
+        let indices: Vec<u32> = (0..n as u32).collect();
+        let values: Vec<f64> = (0..n).map(|i| if i == 37 { -1.0 } else { 2.0 }).collect();
+        let symbolic = |offsets: &[usize], indices: &[u32]| {
+            let rows: Vec<usize> = indices.iter().map(|&r| r as usize).collect();
+            let pattern = SymbolicSparseColMatRef::new_checked(
+                offsets.len() - 1,
+                offsets.len() - 1,
+                offsets,
+                None,
+                &rows,
+            );
+            let s = factorize_symbolic_cholesky(
+                pattern,
+                Side::Upper,
+                SymmetricOrdering::Amd,
+                CholeskySymbolicParams::default(),
+            )
+            .unwrap();
+            matches!(s.raw(), SymbolicCholeskyRaw::Supernodal(_))
+        };
+        assert!(!symbolic(&offsets, &indices));
+        match Cholesky::factor(&offsets, &indices, &values) {
+            Err(CoreError::DegenerateNodes { nodes, .. }) => assert_eq!(nodes, vec![37]),
+            other => panic!("expected DegenerateNodes, got {:?}", other.map(|_| ())),
+        }
+        // 8 dense blocks of 150 rows, the sixth negative definite
+        let (blocks, size) = (8, 150);
+        let (mut offsets, mut indices, mut values) = (vec![0], Vec::new(), Vec::new());
+        for b in 0..blocks {
+            let sign = if b == 5 { -1.0 } else { 1.0 };
+            for i in 0..size {
+                for j in 0..size {
+                    indices.push((b * size + j) as u32);
+                    values.push(sign * if i == j { size as f64 } else { 0.5 });
+                }
+                offsets.push(indices.len());
+            }
+        }
+        assert!(symbolic(&offsets, &indices));
+        match Cholesky::factor(&offsets, &indices, &values) {
+            Err(CoreError::DegenerateNodes { nodes, .. }) => {
+                assert_eq!(nodes.len(), 1);
+                assert!((5 * size..6 * size).contains(&nodes[0]), "row {}", nodes[0]);
+            }
+            other => panic!("expected DegenerateNodes, got {:?}", other.map(|_| ())),
+        }
+    }
+
+    #[test]
+    fn rejects_malformed_patterns() {
+        let bad = [
+            (vec![0, 1, 2], vec![0u32, 2], vec![1.0, 1.0]), // row 2 ≥ n
+            (vec![0, 2, 2], vec![1u32, 0], vec![1.0, 1.0]), // unsorted
+            (vec![0, 1, 3], vec![0u32, 1], vec![1.0, 1.0]), // nnz mismatch
+            (vec![0, 1, 2], vec![0u32, 1], vec![1.0, f64::NAN]),
+        ];
+        for (offsets, indices, values) in bad {
+            assert!(Cholesky::factor(&offsets, &indices, &values).is_err());
+        }
+    }
+}
