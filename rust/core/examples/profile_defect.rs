@@ -1,5 +1,6 @@
 //! Times the passes of ∇*1 from positions at 10^6 2D nodes:
-//! `cargo run --release --example profile_defect [N]`.
+//! `cargo run --release --example profile_defect [N]`; MODE=pairs (the pair-pass
+//! stages), MODE=r1 (∇^{R1*}1 from positions alone), REPS=k repeats (default 3).
 use compatcloud_core::gradient::Family;
 use compatcloud_core::kernel::{Kernel, KernelKind};
 use compatcloud_core::neighbours::TreeNeighbours;
@@ -34,8 +35,12 @@ fn main() {
     let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
     let surface = vec![[0.0; 2]; pts.len()];
     let mode = std::env::var("MODE").unwrap_or_default();
-    for _ in 0..3 {
-        if mode != "pairs" {
+    for _ in 0..std::env::var("REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3)
+    {
+        if mode != "pairs" && mode != "r1" {
             let t = Instant::now();
             let tn = TreeNeighbours::new(&pts, kernel.support()).unwrap();
             let t_nb = t.elapsed().as_secs_f64();
@@ -65,6 +70,24 @@ fn main() {
             println!("neighbours {t_nb:.3}  volumes {t_v:.3}  B {t_b:.3}  defect {t_g:.3}  reorder {t_o:.3}  total {:.3} ({})", t_nb + t_v + t_b + t_g + t_o, out.len());
         }
         if mode == "lists" {
+            continue;
+        }
+        if mode == "r1" {
+            // ∇^{R1*}1 from positions alone, as the binding calls it
+            let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+            let zeros = vec![0.0; flat.len()];
+            let t = Instant::now();
+            let g = compatcloud_core::api::defect_from_positions(
+                &flat,
+                2,
+                &zeros,
+                &kernel,
+                Family::R1,
+                compatcloud_core::api::Volumes::Shepard,
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
+            println!("R1 {:.4} s ({})", t.elapsed().as_secs_f64(), g.len());
             continue;
         }
         // the stages of the pair pipeline

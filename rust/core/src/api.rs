@@ -7,7 +7,7 @@ use crate::error::{check_finite, CoreError, Result};
 use crate::gradient::Family;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
-use crate::neighbours::{gather_by, inverse_of, scatter_with};
+use crate::neighbours::{gather_by, scatter_by_permutation, scatter_with};
 use crate::renormalisation::NodeMatrices;
 use crate::{as_points, by_dim};
 
@@ -213,11 +213,22 @@ pub fn defect_from_positions(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
-    Ok(cloud_state(points, dim, surface, kernel, family, volumes, max_condition)?.defect)
+    let state = state_from_positions(
+        points,
+        dim,
+        surface,
+        kernel,
+        family,
+        volumes,
+        max_condition,
+        false,
+    )?;
+    Ok(state.defect)
 }
 
 /// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
-/// lists), when the family and the cloud allow it (see [`crate::pairs`]).
+/// lists), when the family and the cloud allow it (see [`crate::pairs`]); the volumes
+/// are returned only when `want_volumes` (else empty).
 pub(crate) fn grid_pipeline<const D: usize>(
     points: &[f64],
     surface: &[f64],
@@ -225,6 +236,7 @@ pub(crate) fn grid_pipeline<const D: usize>(
     family: Family,
     volumes: Volumes<'_>,
     max_condition: f64,
+    want_volumes: bool,
 ) -> Option<Result<CloudState>> {
     if !crate::pairs::supports(family) {
         return None;
@@ -248,10 +260,14 @@ pub(crate) fn grid_pipeline<const D: usize>(
         Ok(s) => s,
         Err(e) => return Some(Err(in_input_order(e, &grid.perm))),
     };
-    let inverse = inverse_of(&grid.perm);
+    let perm = &grid.perm;
     Some(Ok(CloudState {
-        defect: scatter_with(&inverse, s.defect.as_flattened(), D),
-        volumes: scatter_with(&inverse, &s.volumes, 1),
+        defect: scatter_by_permutation(perm, s.defect.as_flattened(), D),
+        volumes: if want_volumes {
+            scatter_by_permutation(perm, &s.volumes, 1)
+        } else {
+            Vec::new()
+        },
         min_pair_distance: s.min_pair_distance,
     }))
 }
@@ -433,11 +449,41 @@ pub fn cloud_state(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Result<CloudState> {
+    state_from_positions(
+        points,
+        dim,
+        surface,
+        kernel,
+        family,
+        volumes,
+        max_condition,
+        true,
+    )
+}
+
+/// [`cloud_state`], the volumes left empty unless `want_volumes`.
+#[allow(clippy::too_many_arguments)]
+fn state_from_positions(
+    points: &[f64],
+    dim: usize,
+    surface: &[f64],
+    kernel: &Kernel,
+    family: Family,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+    want_volumes: bool,
+) -> Result<CloudState> {
     check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
     by_dim!(dim, |D, P| {
-        if let Some(state) =
-            grid_pipeline::<D>(points, surface, kernel, family, volumes, max_condition)
-        {
+        if let Some(state) = grid_pipeline::<D>(
+            points,
+            surface,
+            kernel,
+            family,
+            volumes,
+            max_condition,
+            want_volumes,
+        ) {
             return state;
         }
         let (tn, vols, g, min_pair_distance) =
@@ -445,7 +491,11 @@ pub fn cloud_state(
         let inverse = tn.inverse_perm();
         Ok(CloudState {
             defect: scatter_with(&inverse, g.as_flattened(), D),
-            volumes: scatter_with(&inverse, &vols, 1),
+            volumes: if want_volumes {
+                scatter_with(&inverse, &vols, 1)
+            } else {
+                Vec::new()
+            },
             min_pair_distance,
         })
     })

@@ -80,24 +80,7 @@ impl<const D: usize> CellGrid<D> {
             c
         };
         let cell: Vec<u32> = points.par_iter().map(|p| cell_of(p) as u32).collect();
-        let mut starts = vec![0u32; cells + 1];
-        for &c in &cell {
-            starts[c as usize + 1] += 1;
-        }
-        let crowding: usize = starts.iter().map(|&m| m as usize * m as usize).sum();
-        if crowding > MAX_MEAN_OCCUPANCY * n {
-            return None;
-        }
-        for c in 0..cells {
-            starts[c + 1] += starts[c];
-        }
-        let mut next = starts.clone();
-        let mut perm = vec![0u32; n];
-        for (i, &c) in cell.iter().enumerate() {
-            let slot = &mut next[c as usize];
-            perm[*slot as usize] = i as u32;
-            *slot += 1;
-        }
+        let (starts, perm) = counting_sort(&cell, cells)?;
         let points = perm.par_iter().map(|&i| points[i as usize]).collect();
         Some(Self {
             points,
@@ -303,6 +286,76 @@ fn split_into<T>(data: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
 }
 
 /// The bounding box of the points (N ≥ 1).
+/// The stable counting sort of the points by cell: (`starts`, `perm`), or `None` when
+/// the cells are crowded (Σ_c n_c² > MAX_MEAN_OCCUPANCY · N). The input is cut into
+/// chunks, counted and placed in parallel; the order does not depend on the chunks (a
+/// stable sort has one result).
+fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
+    let n = cell.len();
+    // one histogram of all cells per chunk: chunks only when the cells are few
+    let chunks = if cells <= 2 * n {
+        rayon::current_num_threads()
+            .clamp(1, 8)
+            .min(n.div_ceil(1 << 15))
+    } else {
+        1
+    };
+    let size = n.div_ceil(chunks.max(1)).max(1);
+    let mut next: Vec<Vec<u32>> = cell
+        .par_chunks(size)
+        .map(|part| {
+            let mut counts = vec![0u32; cells];
+            for &c in part {
+                counts[c as usize] += 1;
+            }
+            counts
+        })
+        .collect();
+    // starts[c]: the points before cell c; next[t][c]: where chunk t's first point of
+    // cell c goes
+    let mut starts = vec![0u32; cells + 1];
+    let mut crowding = 0usize;
+    let mut total = 0u32;
+    for c in 0..cells {
+        starts[c] = total;
+        let first = total;
+        for counts in next.iter_mut() {
+            let k = counts[c];
+            counts[c] = total;
+            total += k;
+        }
+        let m = (total - first) as usize;
+        crowding += m * m;
+    }
+    starts[cells] = total;
+    if crowding > MAX_MEAN_OCCUPANCY * n {
+        return None;
+    }
+    /// The output's base pointer, shared by the chunks (each writes its own slots).
+    #[derive(Clone, Copy)]
+    struct Slots(*mut u32);
+    // SAFETY: the chunks write disjoint slots (next[t][c] ranges do not overlap).
+    unsafe impl Send for Slots {}
+    unsafe impl Sync for Slots {}
+    let mut perm: Vec<u32> = Vec::with_capacity(n);
+    let out = Slots(perm.as_mut_ptr());
+    cell.par_chunks(size)
+        .zip(next.par_iter_mut())
+        .enumerate()
+        .for_each(move |(t, (part, next))| {
+            let out = out;
+            for (k, &c) in part.iter().enumerate() {
+                let slot = &mut next[c as usize];
+                // SAFETY: slot < n, and every slot is handed out once over all chunks
+                unsafe { *out.0.add(*slot as usize) = (t * size + k) as u32 };
+                *slot += 1;
+            }
+        });
+    // SAFETY: the n slots were each written once above
+    unsafe { perm.set_len(n) };
+    Some((starts, perm))
+}
+
 fn bounds<const D: usize>(points: &[[f64; D]]) -> ([f64; D], [f64; D]) {
     points
         .par_iter()

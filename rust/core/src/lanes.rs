@@ -22,6 +22,53 @@ pub fn avx2() -> bool {
     }
 }
 
+/// True when the CPU runs the AVX-512 code of the pair passes (F, VL and DQ; checked
+/// once, then cached by std). Their AVX-512 builds use the 4 lanes with 256-bit masked
+/// and gather instructions: the same operations in the same order as the AVX2 builds.
+#[inline]
+pub fn avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512vl")
+            && std::is_x86_feature_detected!("avx512dq")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The builds of the pair passes ([`crate::pairs`]) a CPU can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Simd {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+impl Simd {
+    /// The widest build this CPU runs.
+    pub fn detect() -> Self {
+        if avx512() {
+            Simd::Avx512
+        } else if avx2() {
+            Simd::Avx2
+        } else {
+            Simd::Portable
+        }
+    }
+
+    /// Every build this CPU runs (for tests: they must agree bit for bit).
+    pub fn available() -> Vec<Self> {
+        let best = Self::detect();
+        [Simd::Portable, Simd::Avx2, Simd::Avx512]
+            .into_iter()
+            .filter(|&s| s as u8 <= best as u8)
+            .collect()
+    }
+}
+
 /// Calls `chunk(js, r, r2)` for the neighbours `row` of the node at `xi`, LANES at a
 /// time: `js` their indices, `r[k][l]` = (x_i − x_j)_k and `r2[l]` = |r|² (evaluated as
 /// [`crate::neighbours::dist_sq`] does). The last chunk is padded with lanes that stand

@@ -99,6 +99,7 @@ impl<const D: usize> MovingCloud<D> {
                 self.family,
                 volumes,
                 self.max_condition,
+                true,
             ) {
                 return state;
             }

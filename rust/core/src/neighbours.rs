@@ -181,12 +181,20 @@ impl<const D: usize> TreeNeighbours<D> {
 /// `values` (input order, `width` values per node) in the order of `perm` (out[s] =
 /// values[perm[s]]).
 pub fn gather_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
-    let mut out = Vec::with_capacity(values.len());
-    out.par_extend(perm.par_iter().flat_map_iter(|&o| {
-        values[o as usize * width..(o as usize + 1) * width]
-            .iter()
-            .copied()
-    }));
+    let mut out: Vec<T> = Vec::with_capacity(perm.len() * width);
+    if width > 0 {
+        out.spare_capacity_mut()
+            .par_chunks_mut(width)
+            .zip(perm.par_iter())
+            .for_each(|(row, &o)| {
+                let from = &values[o as usize * width..(o as usize + 1) * width];
+                for (slot, &v) in row.iter_mut().zip(from) {
+                    slot.write(v);
+                }
+            });
+    }
+    // SAFETY: the perm.len() rows of `width` values were all written above
+    unsafe { out.set_len(perm.len() * width) };
     out
 }
 
@@ -212,6 +220,42 @@ pub fn scatter_with<T: Copy + Send + Sync + Default>(
         .for_each(|(dst, &s)| {
             dst.copy_from_slice(&values[s as usize * width..(s as usize + 1) * width])
         });
+    out
+}
+
+/// [`scatter_by`] for a `perm` known to be a permutation of 0..n (a [`crate::grid::CellGrid`]'s
+/// or a tree's): out[perm[s]] = values[s], written in parallel without the inverse.
+pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
+    perm: &[u32],
+    values: &[T],
+    width: usize,
+) -> Vec<T> {
+    assert_eq!(
+        perm.len() * width,
+        values.len(),
+        "one row of values per node"
+    );
+    /// The output's base pointer, shared by the workers (each writes its own rows).
+    #[derive(Clone, Copy)]
+    struct Rows<T>(*mut T);
+    // SAFETY: the rows written through it are disjoint (perm is a permutation).
+    unsafe impl<T: Send> Send for Rows<T> {}
+    unsafe impl<T: Send> Sync for Rows<T> {}
+    let mut out: Vec<T> = Vec::with_capacity(values.len());
+    let base = Rows(out.as_mut_ptr());
+    perm.par_iter()
+        .zip(values.par_chunks(width.max(1)))
+        .for_each(move |(&o, row)| {
+            let base = base;
+            debug_assert!((o as usize) < perm.len());
+            // SAFETY: o < n, and every o is written once (perm is a permutation), so
+            // the rows are disjoint and in bounds of the capacity n · width.
+            unsafe {
+                std::ptr::copy_nonoverlapping(row.as_ptr(), base.0.add(o as usize * width), width)
+            }
+        });
+    // SAFETY: every one of the n rows was written above
+    unsafe { out.set_len(values.len()) };
     out
 }
 

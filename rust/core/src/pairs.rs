@@ -26,7 +26,7 @@ use crate::error::Result;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
-use crate::lanes::{separations, total, LANES};
+use crate::lanes::{separations, total, Simd, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::r1_inverses;
 
@@ -73,6 +73,20 @@ impl HalfPairs {
         self.blocks.iter().map(|b| b.later.len()).sum()
     }
 
+    /// The number of other points closer than the support, per point (grid order).
+    pub fn neighbour_counts(&self, n: usize) -> Vec<usize> {
+        let mut counts = vec![0usize; n];
+        for block in &self.blocks {
+            for (k, bounds) in block.offsets.windows(2).enumerate() {
+                counts[block.first + k] += (bounds[1] - bounds[0]) as usize;
+            }
+            for &j in &block.later {
+                counts[j as usize] += 1;
+            }
+        }
+        counts
+    }
+
     /// True when no two points are closer than the support.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
@@ -86,19 +100,35 @@ impl HalfPairs {
         acc: &mut [S::Acc],
         sum: &S,
     ) {
+        self.for_each_with(Simd::detect(), grid, acc, sum)
+    }
+
+    /// [`Self::for_each`] by the build `simd` (which the CPU must run).
+    fn for_each_with<const D: usize, S: PairSum<D>>(
+        &self,
+        simd: Simd,
+        grid: &CellGrid<D>,
+        acc: &mut [S::Acc],
+        sum: &S,
+    ) {
         assert_eq!(acc.len(), grid.points.len(), "one entry per point");
-        let avx2 = crate::lanes::avx2();
+        let (avx2, avx512) = (simd == Simd::Avx2, simd == Simd::Avx512);
         for phase in 0..2 {
             grid.phase_windows(phase, acc)
                 .into_par_iter()
                 .for_each(|(k, mut window)| {
                     let block = &self.blocks[k];
                     #[cfg(target_arch = "x86_64")]
+                    if avx512 {
+                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
+                        return unsafe { visit_avx512(block, &grid.points, sum, &mut window) };
+                    }
+                    #[cfg(target_arch = "x86_64")]
                     if avx2 {
-                        // SAFETY: the CPU runs AVX2 code (checked above).
+                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
                         return unsafe { visit_avx2(block, &grid.points, sum, &mut window) };
                     }
-                    let _ = avx2;
+                    let _ = (avx2, avx512);
                     visit(block, &grid.points, sum, &mut window)
                 });
         }
@@ -109,6 +139,18 @@ impl HalfPairs {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn visit_avx2<const D: usize, S: PairSum<D>>(
+    block: &Block,
+    points: &[[f64; D]],
+    sum: &S,
+    window: &mut Window<'_, S::Acc>,
+) {
+    visit(block, points, sum, window)
+}
+
+/// [`visit`] compiled for AVX-512 (F, VL, DQ).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+unsafe fn visit_avx512<const D: usize, S: PairSum<D>>(
     block: &Block,
     points: &[[f64; D]],
     sum: &S,
@@ -131,19 +173,23 @@ fn visit<const D: usize, S: PairSum<D>>(
         let (lo, hi) = (bounds[0] as usize, bounds[1] as usize);
         let p = &points[i];
         let mut own = S::ZERO;
-        for c0 in (lo..hi).step_by(LANES) {
-            let live = (hi - c0).min(LANES);
-            let js: [usize; LANES] = std::array::from_fn(|l| {
-                if l < live {
-                    block.later[c0 + l] as usize
-                } else {
-                    i
-                }
-            });
-            let f: [f64; LANES] =
-                std::array::from_fn(|l| if l < live { block.slopes[c0 + l] } else { 0.0 });
-            let (r, _) = separations(p, points, &js, live);
-            sum.chunk(i, &js, live, &r, &f, &mut own, window);
+        let later = &block.later[lo..hi];
+        let slopes = &block.slopes[lo..hi];
+        // the full chunks with a constant lane count (no per-lane tests), then the rest
+        for (js, f) in later.chunks_exact(LANES).zip(slopes.chunks_exact(LANES)) {
+            let js: [usize; LANES] = std::array::from_fn(|l| js[l] as usize);
+            let f: [f64; LANES] = std::array::from_fn(|l| f[l]);
+            let (r, _) = separations(p, points, &js, LANES);
+            sum.chunk(i, &js, LANES, &r, &f, &mut own, window);
+        }
+        let rest = later.len() % LANES;
+        if rest > 0 {
+            let (later, slopes) = (&later[later.len() - rest..], &slopes[slopes.len() - rest..]);
+            let js: [usize; LANES] =
+                std::array::from_fn(|l| later.get(l).map_or(i, |&j| j as usize));
+            let f: [f64; LANES] = std::array::from_fn(|l| slopes.get(l).copied().unwrap_or(0.0));
+            let (r, _) = separations(p, points, &js, rest);
+            sum.chunk(i, &js, rest, &r, &f, &mut own, window);
         }
         sum.finish(i, &own, window);
     }
@@ -193,11 +239,16 @@ impl<const D: usize> CellGrid<D> {
     /// radius), kept once; the Shepard sums Σ_{j≠i} W_ij of every point (grid order,
     /// units 1/length^d); and the smallest r² of a pair (+∞ when none).
     pub fn half_pairs<K: PairKernel>(&self, kernel: &K) -> (HalfPairs, Vec<f64>, f64) {
+        self.half_pairs_with(Simd::detect(), kernel)
+    }
+
+    /// [`Self::half_pairs`] by the build `simd` (which the CPU must run).
+    fn half_pairs_with<K: PairKernel>(&self, simd: Simd, kernel: &K) -> (HalfPairs, Vec<f64>, f64) {
         let mut shepard = vec![0.0; self.points.len()];
         let mut blocks: Vec<Option<Block>> = (0..self.block_count()).map(|_| None).collect();
         let b = self.block_layers();
         let layers = self.dims[D - 1];
-        let avx2 = crate::lanes::avx2();
+        let (avx2, avx512) = (simd == Simd::Avx2, simd == Simd::Avx512);
         let mut closest = f64::INFINITY;
         for phase in 0..2 {
             let found: Vec<(usize, Block, f64)> = self
@@ -206,12 +257,19 @@ impl<const D: usize> CellGrid<D> {
                 .map(|(k, mut window)| {
                     let own = k * b..((k + 1) * b).min(layers);
                     #[cfg(target_arch = "x86_64")]
+                    if avx512 {
+                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
+                        let (block, c) =
+                            unsafe { self.find_block_avx512(own, kernel, &mut window) };
+                        return (k, block, c);
+                    }
+                    #[cfg(target_arch = "x86_64")]
                     if avx2 {
-                        // SAFETY: the CPU runs AVX2 code (checked above).
+                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
                         let (block, c) = unsafe { self.find_block_avx2(own, kernel, &mut window) };
                         return (k, block, c);
                     }
-                    let _ = avx2;
+                    let _ = (avx2, avx512);
                     let (block, c) = self.find_block(own, kernel, &mut window);
                     (k, block, c)
                 })
@@ -232,6 +290,18 @@ impl<const D: usize> CellGrid<D> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn find_block_avx2<K: PairKernel>(
+        &self,
+        layers: std::ops::Range<usize>,
+        kernel: &K,
+        window: &mut Window<'_, f64>,
+    ) -> (Block, f64) {
+        self.find_block(layers, kernel, window)
+    }
+
+    /// [`Self::find_block`] compiled for AVX-512 (F, VL, DQ).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+    unsafe fn find_block_avx512<K: PairKernel>(
         &self,
         layers: std::ops::Range<usize>,
         kernel: &K,
@@ -445,14 +515,12 @@ struct Moments<const D: usize> {
     moment: [[f64; D]; D],
     /// Σ_j V_j F_ij r_ij (units: 1/length).
     gradient: [f64; D],
-    /// The number of other points closer than the support.
-    others: usize,
 }
 
 impl<const D: usize> PairSum<D> for MomentSum<'_> {
     type Acc = Moments<D>;
-    type Own = ([[[f64; LANES]; D]; D], [[f64; LANES]; D], usize);
-    const ZERO: Self::Own = ([[[0.0; LANES]; D]; D], [[0.0; LANES]; D], 0);
+    type Own = ([[[f64; LANES]; D]; D], [[f64; LANES]; D]);
+    const ZERO: Self::Own = ([[[0.0; LANES]; D]; D], [[0.0; LANES]; D]);
     #[inline(always)]
     fn chunk(
         &self,
@@ -476,7 +544,6 @@ impl<const D: usize> PairSum<D> for MomentSum<'_> {
                 own.1[a][l] += r[a][l] * wi[l];
             }
         }
-        own.2 += live;
         for l in 0..live {
             let m = acc.at(js[l]);
             for a in 0..D {
@@ -485,7 +552,6 @@ impl<const D: usize> PairSum<D> for MomentSum<'_> {
                 }
                 m.gradient[a] -= r[a][l] * wj[l];
             }
-            m.others += 1;
         }
     }
     #[inline(always)]
@@ -497,7 +563,6 @@ impl<const D: usize> PairSum<D> for MomentSum<'_> {
             }
             m.gradient[a] += total(&own.1[a]);
         }
-        m.others += own.2;
     }
 }
 
@@ -586,8 +651,11 @@ pub fn grid_state<const D: usize, K: PairKernel>(
     let n = grid.points.len();
     let (pairs, shepard, closest) = grid.half_pairs(kernel);
     let volumes = volumes.unwrap_or_else(|| {
+        // V_i = 1 / (W(0) + Σ_{j≠i} W_ij), in place of the sums
         let own = kernel.value_r2(0.0);
-        shepard.par_iter().map(|s| 1.0 / (own + s)).collect()
+        let mut v = shepard;
+        v.par_iter_mut().for_each(|s| *s = 1.0 / (own + *s));
+        v
     });
     let v = &volumes;
     let defect = match family {
@@ -596,18 +664,24 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 Moments {
                     moment: [[0.0; D]; D],
                     gradient: [0.0; D],
-                    others: 0,
                 };
                 n
             ];
             pairs.for_each(grid, &mut sums, &MomentSum { volumes: v });
-            let b = r1_inverses::<D>(n, max_condition, |i| {
+            let moment = |i: usize| {
                 let m = &sums[i].moment;
-                (
-                    SMatrix::from_fn(|a, c| m[a.min(c)][a.max(c)]),
-                    sums[i].others,
-                )
-            })?;
+                SMatrix::from_fn(|a, c| m[a.min(c)][a.max(c)])
+            };
+            // the neighbour counts only tell the failures apart (too few neighbours, or
+            // ill-conditioned): counted when there is one (a node with fewer than d
+            // neighbours has a singular B_i⁻¹ and fails either way)
+            let b = match r1_inverses::<D>(n, max_condition, |i| (moment(i), D)) {
+                Ok(b) => b,
+                Err(_) => {
+                    let counts = pairs.neighbour_counts(n);
+                    r1_inverses::<D>(n, max_condition, |i| (moment(i), counts[i]))?
+                }
+            };
             let mut theirs = vec![[0.0; D]; n];
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             (0..n)
@@ -771,6 +845,55 @@ mod tests {
                 .build()
                 .unwrap();
             assert_eq!(pool.install(run), many, "{threads} threads");
+        }
+    }
+
+    /// The portable, AVX2 and AVX-512 builds of the first pass and of a pair sum give
+    /// the same pairs, slopes and sums bit for bit (those this CPU runs).
+    #[test]
+    fn pair_passes_are_the_same_bit_for_bit_in_every_simd_build() {
+        let mut rng = Lcg::new(9);
+        let points = jittered::<3>(14, &mut rng);
+        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / 14.0, 3).unwrap();
+        let grid = CellGrid::build(&points, kernel.support()).unwrap();
+        let volumes: Vec<f64> = (0..points.len()).map(|_| 0.5 + rng.uniform()).collect();
+        let run = |simd: Simd| {
+            let (pairs, shepard, closest) =
+                crate::with_fixed_kernel!(&kernel, |k| grid.half_pairs_with(simd, &k));
+            let mut sums = vec![
+                Moments {
+                    moment: [[0.0; 3]; 3],
+                    gradient: [0.0; 3],
+                };
+                points.len()
+            ];
+            pairs.for_each_with(simd, &grid, &mut sums, &MomentSum { volumes: &volumes });
+            let bits = |v: &mut dyn Iterator<Item = f64>| v.map(f64::to_bits).collect::<Vec<_>>();
+            let flat = bits(
+                &mut sums
+                    .iter()
+                    .flat_map(|m| m.moment.iter().flatten().chain(&m.gradient).copied()),
+            );
+            let lists: Vec<(Vec<u32>, Vec<u64>)> = pairs
+                .blocks
+                .iter()
+                .map(|b| (b.later.clone(), bits(&mut b.slopes.iter().copied())))
+                .collect();
+            (
+                lists,
+                bits(&mut shepard.into_iter()),
+                closest.to_bits(),
+                flat,
+            )
+        };
+        let builds = Simd::available();
+        let portable = run(Simd::Portable);
+        for &simd in &builds[1..] {
+            let other = run(simd);
+            assert!(
+                other == portable,
+                "{simd:?} differs from the portable build"
+            );
         }
     }
 }
