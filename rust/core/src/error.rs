@@ -47,7 +47,19 @@ pub type Result<T> = std::result::Result<T, CoreError>;
 
 /// Checks that every value of a row-major `(n, dim)` array is finite.
 pub fn check_finite(argument: &'static str, values: &[f64], dim: usize) -> Result<()> {
-    match values.iter().position(|v| !v.is_finite()) {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 14;
+    let first_bad = |part: &[f64]| part.iter().position(|v| !v.is_finite());
+    let found = if values.len() <= 4 * CHUNK {
+        first_bad(values)
+    } else {
+        // the first bad value of the first chunk holding one (chunks in parallel)
+        values
+            .par_chunks(CHUNK)
+            .position_first(|part| first_bad(part).is_some())
+            .and_then(|c| first_bad(&values[c * CHUNK..]).map(|k| c * CHUNK + k))
+    };
+    match found {
         None => Ok(()),
         Some(k) => Err(CoreError::NonFinite {
             argument,

@@ -660,13 +660,11 @@ pub fn grid_state<const D: usize, K: PairKernel>(
     let v = &volumes;
     let defect = match family {
         Family::R1 => {
-            let mut sums = vec![
-                Moments {
-                    moment: [[0.0; D]; D],
-                    gradient: [0.0; D],
-                };
-                n
-            ];
+            let zero = Moments {
+                moment: [[0.0; D]; D],
+                gradient: [0.0; D],
+            };
+            let mut sums: Vec<Moments<D>> = (0..n).into_par_iter().map(|_| zero).collect();
             pairs.for_each(grid, &mut sums, &MomentSum { volumes: v });
             let moment = |i: usize| {
                 let m = &sums[i].moment;
