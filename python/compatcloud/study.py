@@ -18,6 +18,7 @@ Methods (how the operators are made compatible before the solve):
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -77,8 +78,11 @@ DEFAULT_TRADEOFF_NS = (25, 35, 50, 71, 100)
 DEFAULT_NS_3D = (14, 17, 20, 24, 28)
 """Default resolutions in 3D; n = 28 is N = 24,389 nodes in the unit cube."""
 
-DEFAULT_ADVECT_NS = (30, 42, 60, 90)
-"""Default resolutions of the advection study (the talk's h ≈ 0.033 … 0.014)."""
+DEFAULT_ADVECT_NS = (40, 60, 90, 130)
+"""Default resolutions of the advection study: h = 1.3 dx = 0.033 … 0.010, the talk's
+h = 3.3·10⁻², 2·10⁻², 1.4·10⁻², 10⁻² (its finest, 6.6·10⁻³, left out: n = 197 alone
+would take longer than the rest together). On n = 30 … 90 (h = 0.043 … 0.014) the
+fitted h exponent of ‖∇*1‖ came out at 0.62, the talk's 0.35 at these."""
 
 DEFAULT_ADVECT_NS_3D = (10, 14, 20)
 """Default resolutions of the advection study in 3D."""
@@ -698,7 +702,12 @@ def format_advect(study: dict) -> str:
             f"(∝ h^{s['defect_order']:.2f}), ‖c‖ ∝ h^{s['c_order']:.2f}"
         )
     for label, order in study.get("diffusion_orders", {}).items():
-        lines.append(f"diffusion on the advected cloud ({label}): error ∝ h^{order:.2f}")
+        fitted = (
+            f"error ∝ h^{order:.2f}"
+            if math.isfinite(order)
+            else "no order (fewer than two runs with an error: see diffusion_failure)"
+        )
+        lines.append(f"diffusion on the advected cloud ({label}): {fitted}")
     return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
