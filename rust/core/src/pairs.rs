@@ -847,12 +847,17 @@ mod tests {
     }
 
     /// The portable, AVX2 and AVX-512 builds of the first pass and of a pair sum give
-    /// the same pairs, slopes and sums bit for bit (those this CPU runs).
+    /// the same pairs, slopes and sums bit for bit (those this CPU runs), in 2D and 3D.
     #[test]
     fn pair_passes_are_the_same_bit_for_bit_in_every_simd_build() {
+        assert_same_in_every_simd_build::<2>(40);
+        assert_same_in_every_simd_build::<3>(14);
+    }
+
+    fn assert_same_in_every_simd_build<const D: usize>(m: usize) {
         let mut rng = Lcg::new(9);
-        let points = jittered::<3>(14, &mut rng);
-        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / 14.0, 3).unwrap();
+        let points = jittered::<D>(m, &mut rng);
+        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / m as f64, D).unwrap();
         let grid = CellGrid::build(&points, kernel.support()).unwrap();
         let volumes: Vec<f64> = (0..points.len()).map(|_| 0.5 + rng.uniform()).collect();
         let run = |simd: Simd| {
@@ -860,8 +865,8 @@ mod tests {
                 crate::with_fixed_kernel!(&kernel, |k| grid.half_pairs_with(simd, &k));
             let mut sums = vec![
                 Moments {
-                    moment: [[0.0; 3]; 3],
-                    gradient: [0.0; 3],
+                    moment: [[0.0; D]; D],
+                    gradient: [0.0; D],
                 };
                 points.len()
             ];
