@@ -204,8 +204,8 @@ def _solve_stages(scene: Scene, solver: str, runs: str = "every run") -> tuple[S
 def _correction_stage(constrain: str, runs: str = "every run") -> Stage:
     return Stage(
         "correction",
-        f"least-norm μ with ∇^c*1 = 0 on {constrain} nodes: M Mᵀ y = r (supernodal Cholesky, factored "
-        "once), the corrected A^c, its matrices and ∇^c*1",
+        f"least-norm μ with ∇^c*1 = 0 on {constrain} nodes: M Mᵀ y = r (supernodal "
+        "Cholesky, factored once), the corrected A^c, its matrices and ∇^c*1",
         ("correction_system", "assembly", "defect"),
         runs,
     )
