@@ -899,4 +899,38 @@ mod tests {
             );
         }
     }
+
+    /// A node with one neighbour fails R1 as "too few neighbours" with its count (the
+    /// counts are taken only on failure), a well-surrounded cloud does not fail.
+    #[test]
+    fn r1_names_a_node_with_too_few_neighbours_and_its_count() {
+        let mut rng = Lcg::new(10);
+        let m = 20;
+        let mut points = jittered::<2>(m, &mut rng);
+        let h = 1.3 / m as f64;
+        points.push([3.0, 3.0]);
+        points.push([3.0 + 0.5 * h, 3.0]);
+        let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
+        let grid = CellGrid::build(&points, kernel.support()).expect("the grid suits this cloud");
+        let surface = vec![[0.0; 2]; points.len()];
+        let result = crate::with_fixed_kernel!(&kernel, |k| grid_state(
+            &grid,
+            &k,
+            &surface,
+            Family::R1,
+            None,
+            DEFAULT_MAX_CONDITION
+        ));
+        let lonely: Vec<usize> = (0..points.len())
+            .filter(|&s| grid.perm[s] as usize >= m * m)
+            .collect();
+        match result {
+            Err(crate::CoreError::DegenerateNodes { nodes, detail, .. }) => {
+                assert_eq!(nodes, lonely);
+                assert!(detail.contains("too few neighbours: 1"), "{detail}");
+            }
+            Err(other) => panic!("unexpected error {other}"),
+            Ok(_) => panic!("the two lonely nodes must fail"),
+        }
+    }
 }
