@@ -93,6 +93,7 @@ def test_a_bad_key_is_named_with_its_line(tmp_path, old, new, key, words):
         ('[domain]\nshape = "polygon"\n', "domain.vertices", "its vertices", "[domain]"),
         ('[domain]\nshape = "rectangle"\nupper = [0, 1]\n', "domain.upper", "lower <", "upper"),
         ('[correction]\nconstrain = "some"\n', "correction.constrain", "interior, all", "some"),
+        ('[correction]\nsolver = "lu"\n', "correction.solver", "cholesky, superlu", "lu"),
     ],
 )
 def test_settings_the_task_or_shape_cannot_use_are_refused(tmp_path, extra, key, words, fragment):
@@ -263,6 +264,15 @@ def test_b_i_only_for_r1_and_the_boundary_term_only_where_integrated(tmp_path, m
         "boundary" not in uncorrected.builds() and "correction_system" not in uncorrected.builds()
     )
     assert "MLS moment matrices" in uncorrected.describe()
+
+
+def test_the_correction_solver_of_a_scene_reaches_the_runs(tmp_path):
+    path = _write(tmp_path, SMALL)
+    assert "supernodal Cholesky" in plan_scene(load_scene(path)).describe()
+    superlu = plan_scene(load_scene(path, overrides=['correction.solver="superlu"']))
+    assert "SuperLU" in superlu.describe()
+    result = run_plan(superlu, progress=False, echo=lambda text: None)
+    assert all(r["solver"] == "superlu" and r["defect_norm"] < 1e-10 for r in result["runs"])
 
 
 def test_the_runner_refuses_runs_that_computed_more_than_planned(tmp_path):

@@ -201,11 +201,12 @@ def _solve_stages(scene: Scene, solver: str, runs: str = "every run") -> tuple[S
     )
 
 
-def _correction_stage(constrain: str, runs: str = "every run") -> Stage:
+def _correction_stage(constrain: str, solver: str = "cholesky", runs: str = "every run") -> Stage:
+    method = {"cholesky": "supernodal Cholesky", "superlu": "SuperLU"}[solver]
     return Stage(
         "correction",
-        f"least-norm μ with ∇^c*1 = 0 on {constrain} nodes: M Mᵀ y = r (supernodal "
-        "Cholesky, factored once), the corrected A^c, its matrices and ∇^c*1",
+        f"least-norm μ with ∇^c*1 = 0 on {constrain} nodes: M Mᵀ y = r ({method}, "
+        "factored once), the corrected A^c, its matrices and ∇^c*1",
         ("correction_system", "assembly", "defect"),
         runs,
     )
@@ -218,7 +219,7 @@ def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
         work.append(_adaptation_stage(scene, gradient, "adapted runs"))
     work.append(_operator_stage(gradient, volumes))
     if "corrected" in methods:
-        work.append(_correction_stage("interior", "corrected runs"))
+        work.append(_correction_stage("interior", runs="corrected runs"))
     work += _solve_stages(scene, solver)
     return work
 
@@ -252,7 +253,8 @@ def _plan_correction(scene: Scene):
     o = scene.operators
     constrain = scene.correction.constrain
     work = [_cloud_stage(scene), _operator_stage(o.gradient, o.volumes)]
-    work.append(_correction_stage(constrain))
+    solver = scene.correction.solver
+    work.append(_correction_stage(constrain, solver))
     if constrain == "all":
         work.append(
             Stage(
@@ -262,7 +264,7 @@ def _plan_correction(scene: Scene):
             )
         )
     work.append(Stage("fit", "fitted orders of ‖∇*1‖ before and after"))
-    arguments = {"constrain": constrain}
+    arguments = {"constrain": constrain, "solver": solver}
     return studies.correction_study, arguments, len(scene.ns), work
 
 

@@ -57,6 +57,7 @@ from .advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, def
 from .cloud import Cloud
 from .clouds import SHAPES, domain_cloud
 from .correction import CONSTRAINTS
+from .correction import SOLVERS as CORRECTION_SOLVERS
 from .diffusion import CASES, DEFAULT_CASES, SOLVERS
 from .errors import InputError, SceneError
 from .io import load_cloud
@@ -228,6 +229,7 @@ class CorrectionSpec:
     """``[correction]``: the global least-norm correction (SPEC §6)."""
 
     constrain: str = setting("interior", "str", "constrained nodes", choices=CONSTRAINTS)
+    solver: str = setting("cholesky", "str", "factorisation of M Mᵀ", choices=CORRECTION_SOLVERS)
 
 
 @dataclass(frozen=True)

@@ -819,10 +819,12 @@ def correction_run(
     interior: str = "halton",
     seed: int | None = None,
     constrain: str = "interior",
+    solver: str = "cholesky",
     domain: Domain = "unit_square",
 ) -> dict:
     """The global least-norm correction (SPEC §6) on the cloud of ``domain`` at
-    resolution n; the run record.
+    resolution n, M Mᵀ factored by ``solver`` (:data:`compatcloud.correction.SOLVERS`);
+    the run record.
 
     Holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), the relative
     ``residual`` of M Mᵀ y = r, ``constrained`` nodes, ``nnz`` of M Mᵀ, ``seconds`` per
@@ -835,7 +837,7 @@ def correction_run(
     ops = Operators(cloud, gradient, kernel, hfac, volumes)
     ops.defect()
     start = time.perf_counter()
-    corrected, report = correct(ops, constrain=constrain, return_report=True)
+    corrected, report = correct(ops, constrain=constrain, solver=solver, return_report=True)
     seconds["correction"] = time.perf_counter() - start
     seconds["neighbours"] = ops.timings["neighbours"]
     seconds["defect"] = ops.timings["defect"]
@@ -847,6 +849,7 @@ def correction_run(
         "volumes": ops.volume_kind,
         "interior": interior,
         "constrain": constrain,
+        "solver": solver,
         "n": int(n),
         "N": cloud.n_nodes,
         "dx": cloud.dx,
