@@ -268,8 +268,10 @@ def test_b_i_only_for_r1_and_the_boundary_term_only_where_integrated(tmp_path, m
 
 def test_the_correction_solver_of_a_scene_reaches_the_runs(tmp_path):
     path = _write(tmp_path, SMALL)
-    assert "supernodal Cholesky" in plan_scene(load_scene(path)).describe()
-    superlu = plan_scene(load_scene(path, overrides=['correction.solver="superlu"']))
+    assert "supernodal Cholesky" in plan_scene(load_scene(path, out_dir=tmp_path)).describe()
+    superlu = plan_scene(
+        load_scene(path, overrides=['correction.solver="superlu"'], out_dir=tmp_path)
+    )
     assert "SuperLU" in superlu.describe()
     result = run_plan(superlu, progress=False, echo=lambda text: None)
     assert all(r["solver"] == "superlu" and r["defect_norm"] < 1e-10 for r in result["runs"])
