@@ -7,7 +7,7 @@ use crate::error::{check_finite, CoreError, Result};
 use crate::gradient::Family;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
-use crate::neighbours::{gather_by, scatter_by_permutation, scatter_with};
+use crate::neighbours::{gather_by, scatter_by_permutation};
 use crate::renormalisation::NodeMatrices;
 use crate::{as_points, by_dim};
 
@@ -488,11 +488,10 @@ fn state_from_positions(
         }
         let (tn, vols, g, min_pair_distance) =
             tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
-        let inverse = tn.inverse_perm();
         Ok(CloudState {
-            defect: scatter_with(&inverse, g.as_flattened(), D),
+            defect: scatter_by_permutation(&tn.perm, g.as_flattened(), D),
             volumes: if want_volumes {
-                scatter_with(&inverse, &vols, 1)
+                scatter_by_permutation(&tn.perm, &vols, 1)
             } else {
                 Vec::new()
             },

@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 
 use crate::csr::Csr;
-use crate::neighbours::dist_sq;
+use crate::neighbours::{dist_sq, DisjointSlots};
 
 /// Cells per point above which the grid is not built (a sparse cloud in a large box).
 pub const MAX_CELLS_PER_POINT: usize = 8;
@@ -285,7 +285,6 @@ fn split_into<T>(data: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
         .collect()
 }
 
-/// The bounding box of the points (N ≥ 1).
 /// The stable counting sort of the points by cell: (`starts`, `perm`), or `None` when
 /// the cells are crowded (Σ_c n_c² > MAX_MEAN_OCCUPANCY · N). The input is cut into
 /// chunks, counted and placed in parallel; the order does not depend on the chunks (a
@@ -331,23 +330,17 @@ fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
     if crowding > MAX_MEAN_OCCUPANCY * n {
         return None;
     }
-    /// The output's base pointer, shared by the chunks (each writes its own slots).
-    #[derive(Clone, Copy)]
-    struct Slots(*mut u32);
-    // SAFETY: the chunks write disjoint slots (next[t][c] ranges do not overlap).
-    unsafe impl Send for Slots {}
-    unsafe impl Sync for Slots {}
     let mut perm: Vec<u32> = Vec::with_capacity(n);
-    let out = Slots(perm.as_mut_ptr());
+    let out = DisjointSlots(perm.as_mut_ptr());
     cell.par_chunks(size)
         .zip(next.par_iter_mut())
         .enumerate()
         .for_each(move |(t, (part, next))| {
-            let out = out;
             for (k, &c) in part.iter().enumerate() {
                 let slot = &mut next[c as usize];
                 // SAFETY: slot < n, and every slot is handed out once over all chunks
-                unsafe { *out.0.add(*slot as usize) = (t * size + k) as u32 };
+                // (the next[t][c] ranges do not overlap)
+                unsafe { *out.at(*slot as usize) = (t * size + k) as u32 };
                 *slot += 1;
             }
         });
@@ -356,6 +349,7 @@ fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
     Some((starts, perm))
 }
 
+/// The bounding box of the points (N ≥ 1).
 fn bounds<const D: usize>(points: &[[f64; D]]) -> ([f64; D], [f64; D]) {
     points
         .par_iter()

@@ -23,8 +23,9 @@ pub fn avx2() -> bool {
 }
 
 /// True when the CPU runs the AVX-512 code of the pair passes (F, VL and DQ; checked
-/// once, then cached by std). Their AVX-512 builds use the 4 lanes with 256-bit masked
-/// and gather instructions: the same operations in the same order as the AVX2 builds.
+/// once, then cached by std). Their AVX-512 builds are the same source compiled with
+/// those features: the same operations in the same order as the AVX2 builds, only the
+/// instructions chosen differ.
 #[inline]
 pub fn avx512() -> bool {
     #[cfg(target_arch = "x86_64")]

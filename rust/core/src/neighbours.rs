@@ -223,6 +223,26 @@ pub fn scatter_with<T: Copy + Send + Sync + Default>(
     out
 }
 
+/// The start of an output buffer that parallel workers write through, each to slots no
+/// other worker writes (the caller's proof of that makes each write sound).
+#[derive(Clone, Copy)]
+pub(crate) struct DisjointSlots<T>(pub(crate) *mut T);
+
+// SAFETY: the workers write disjoint slots, so sharing the pointer creates no data race.
+unsafe impl<T: Send> Send for DisjointSlots<T> {}
+unsafe impl<T: Send> Sync for DisjointSlots<T> {}
+
+impl<T> DisjointSlots<T> {
+    /// Slot `k` of the buffer.
+    ///
+    /// # Safety
+    /// `k` lies within the buffer's capacity, and no other worker touches slot `k`.
+    #[inline(always)]
+    pub(crate) unsafe fn at(self, k: usize) -> *mut T {
+        self.0.add(k)
+    }
+}
+
 /// [`scatter_by`] for a `perm` known to be a permutation of 0..n (a [`crate::grid::CellGrid`]'s
 /// or a tree's): out[perm[s]] = values[s], written in parallel without the inverse.
 pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
@@ -235,23 +255,16 @@ pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
         values.len(),
         "one row of values per node"
     );
-    /// The output's base pointer, shared by the workers (each writes its own rows).
-    #[derive(Clone, Copy)]
-    struct Rows<T>(*mut T);
-    // SAFETY: the rows written through it are disjoint (perm is a permutation).
-    unsafe impl<T: Send> Send for Rows<T> {}
-    unsafe impl<T: Send> Sync for Rows<T> {}
     let mut out: Vec<T> = Vec::with_capacity(values.len());
-    let base = Rows(out.as_mut_ptr());
+    let base = DisjointSlots(out.as_mut_ptr());
     perm.par_iter()
         .zip(values.par_chunks(width.max(1)))
         .for_each(move |(&o, row)| {
-            let base = base;
             debug_assert!((o as usize) < perm.len());
             // SAFETY: o < n, and every o is written once (perm is a permutation), so
             // the rows are disjoint and in bounds of the capacity n · width.
             unsafe {
-                std::ptr::copy_nonoverlapping(row.as_ptr(), base.0.add(o as usize * width), width)
+                std::ptr::copy_nonoverlapping(row.as_ptr(), base.at(o as usize * width), width)
             }
         });
     // SAFETY: every one of the n rows was written above

@@ -112,24 +112,20 @@ impl HalfPairs {
         sum: &S,
     ) {
         assert_eq!(acc.len(), grid.points.len(), "one entry per point");
-        let (avx2, avx512) = (simd == Simd::Avx2, simd == Simd::Avx512);
         for phase in 0..2 {
             grid.phase_windows(phase, acc)
                 .into_par_iter()
                 .for_each(|(k, mut window)| {
-                    let block = &self.blocks[k];
-                    #[cfg(target_arch = "x86_64")]
-                    if avx512 {
-                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
-                        return unsafe { visit_avx512(block, &grid.points, sum, &mut window) };
+                    let (block, points) = (&self.blocks[k], &grid.points);
+                    // SAFETY (the AVX builds): `simd` is a build the CPU runs
+                    // (Simd::detect / available)
+                    match simd {
+                        #[cfg(target_arch = "x86_64")]
+                        Simd::Avx512 => unsafe { visit_avx512(block, points, sum, &mut window) },
+                        #[cfg(target_arch = "x86_64")]
+                        Simd::Avx2 => unsafe { visit_avx2(block, points, sum, &mut window) },
+                        _ => visit(block, points, sum, &mut window),
                     }
-                    #[cfg(target_arch = "x86_64")]
-                    if avx2 {
-                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
-                        return unsafe { visit_avx2(block, &grid.points, sum, &mut window) };
-                    }
-                    let _ = (avx2, avx512);
-                    visit(block, &grid.points, sum, &mut window)
                 });
         }
     }
@@ -248,7 +244,6 @@ impl<const D: usize> CellGrid<D> {
         let mut blocks: Vec<Option<Block>> = (0..self.block_count()).map(|_| None).collect();
         let b = self.block_layers();
         let layers = self.dims[D - 1];
-        let (avx2, avx512) = (simd == Simd::Avx2, simd == Simd::Avx512);
         let mut closest = f64::INFINITY;
         for phase in 0..2 {
             let found: Vec<(usize, Block, f64)> = self
@@ -256,21 +251,15 @@ impl<const D: usize> CellGrid<D> {
                 .into_par_iter()
                 .map(|(k, mut window)| {
                     let own = k * b..((k + 1) * b).min(layers);
-                    #[cfg(target_arch = "x86_64")]
-                    if avx512 {
-                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
-                        let (block, c) =
-                            unsafe { self.find_block_avx512(own, kernel, &mut window) };
-                        return (k, block, c);
-                    }
-                    #[cfg(target_arch = "x86_64")]
-                    if avx2 {
-                        // SAFETY: `simd` is a build the CPU runs (Simd::detect / available).
-                        let (block, c) = unsafe { self.find_block_avx2(own, kernel, &mut window) };
-                        return (k, block, c);
-                    }
-                    let _ = (avx2, avx512);
-                    let (block, c) = self.find_block(own, kernel, &mut window);
+                    // SAFETY (the AVX builds): `simd` is a build the CPU runs
+                    // (Simd::detect / available)
+                    let (block, c) = match simd {
+                        #[cfg(target_arch = "x86_64")]
+                        Simd::Avx512 => unsafe { self.find_block_avx512(own, kernel, &mut window) },
+                        #[cfg(target_arch = "x86_64")]
+                        Simd::Avx2 => unsafe { self.find_block_avx2(own, kernel, &mut window) },
+                        _ => self.find_block(own, kernel, &mut window),
+                    };
                     (k, block, c)
                 })
                 .collect();
