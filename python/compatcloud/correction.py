@@ -167,8 +167,9 @@ def _factored(system: sp.csc_matrix, solver: str):
     if solver == "superlu":
         lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
         return lu.solve
-    system = system.tocsr()
-    system.sum_duplicates()  # sorted, unique columns: what the core checks
+    # the core reads CSC columns (of which it uses the upper triangle): sorted, unique
+    # rows, which sum_duplicates makes sure of (a no-op on canonical matrices)
+    system.sum_duplicates()
     factor = _core.SparseCholesky(
         system.indptr.astype(np.uint64), system.indices.astype(np.uint32), system.data
     )
