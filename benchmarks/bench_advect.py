@@ -4,9 +4,10 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
 (a) steps per second of ``advect`` (RK2, SPH residual, Shepard volumes) at N ≈ 10^4,
     10^5, 10^6, in steady state, for the default run (γ = 0: no ALE term) and the talk's
     γ = 0.1·√h, each at the step advect chooses, and the projected time to t_end = 1;
-(b) one RK2 step at N ≈ 10^5 by the core (two ``_core.cloud_state`` + the move) and by
-    NumPy/SciPy (two ``reference.sph_shepard_state`` + the same arithmetic); the new
-    positions must agree to 1e-12 before the times count;
+(b) one RK2 step at N ≈ 10^5 by the core (two ``_core.cloud_state`` and two Taylor–Green
+    fields by the core, + the move) and by NumPy/SciPy (two
+    ``reference.sph_shepard_state`` and two NumPy Taylor–Green fields + the same
+    arithmetic); the new positions must agree to 1e-12 before the times count;
 (c) with ``--full``, the whole run with the talk's γ = 0.1·√h at N ≈ 10^5 to t_end = 1.
 
 Run (after ``pip install .``):  python benchmarks/bench_advect.py [--full]
@@ -29,11 +30,12 @@ from compatcloud.advect import ScaledGamma, advect, ale_stiffness, taylor_green
 HFAC = 1.3
 
 
-def _rk2_step(defect, cloud, x, gamma, dt):
-    """One Heun step of dx/dt = v − γ∇*1 (boundary nodes fixed), ∇*1 = ``defect(y)``."""
+def _rk2_step(velocity, defect, cloud, x, gamma, dt):
+    """One Heun step of dx/dt = v − γ∇*1 (boundary nodes fixed), v = ``velocity(y)``,
+    ∇*1 = ``defect(y)``."""
 
     def rate(y):
-        k = taylor_green(y) - gamma * defect(y)
+        k = velocity(y) - gamma * defect(y)
         k[cloud.boundary] = 0.0
         return k
 
@@ -42,9 +44,21 @@ def _rk2_step(defect, cloud, x, gamma, dt):
     return x + 0.5 * dt * (k1 + k2)
 
 
+def _numpy_taylor_green(points):
+    """The Taylor–Green field in NumPy (what compatcloud.advect.taylor_green computes)."""
+    k = np.pi
+    x, y = points[:, 0], points[:, 1]
+    return np.stack([np.sin(k * x) * np.cos(k * y), -np.cos(k * x) * np.sin(k * y)], axis=1)
+
+
 def _numpy_rk2_step(cloud, x, gamma, h, dt):
     return _rk2_step(
-        lambda y: reference.sph_shepard_state(y, cloud.surface, h)[0], cloud, x, gamma, dt
+        _numpy_taylor_green,
+        lambda y: reference.sph_shepard_state(y, cloud.surface, h)[0],
+        cloud,
+        x,
+        gamma,
+        dt,
     )
 
 
@@ -52,7 +66,7 @@ def _core_rk2_step(cloud, x, gamma, h, dt):
     def defect(y):
         return _core.cloud_state(y, cloud.surface, "wendland_c2", h, "sph")[0]
 
-    return _rk2_step(defect, cloud, x, gamma, dt)
+    return _rk2_step(taylor_green, defect, cloud, x, gamma, dt)
 
 
 def _step_limit(cloud: cc.Cloud, gamma: float) -> float:

@@ -9,8 +9,53 @@ from scipy.spatial.distance import pdist
 
 import compatcloud as cc
 from compatcloud import _core
-from compatcloud.advect import ScaledGamma, advect, ale_stiffness, rigid_rotation, taylor_green
+from compatcloud.advect import (
+    ScaledGamma,
+    advect,
+    ale_stiffness,
+    rigid_rotation,
+    taylor_green,
+    taylor_green_3d,
+)
+from compatcloud.errors import InputError
 from compatcloud.study import advect_study
+
+
+@pytest.mark.parametrize("cells", [1, 2, 3])
+def test_the_core_taylor_green_fields_are_the_numpy_formulas_bit_for_bit(cells):
+    rng = np.random.default_rng(cells)
+    k = cells * np.pi
+    p2 = rng.uniform(-0.2, 1.2, (5001, 2))
+    x, y = p2[:, 0], p2[:, 1]
+    numpy_2d = np.stack([np.sin(k * x) * np.cos(k * y), -np.cos(k * x) * np.sin(k * y)], axis=1)
+    assert np.array_equal(taylor_green(p2, cells=cells), numpy_2d)
+    # a strided view is taken as well
+    assert np.array_equal(taylor_green(np.asfortranarray(p2), cells=cells), numpy_2d)
+    p3 = rng.uniform(0.0, 1.0, (3001, 3))
+    s, c = np.sin(k * p3), np.cos(k * p3)
+    numpy_3d = np.stack(
+        [
+            s[:, 0] * c[:, 1] * c[:, 2],
+            c[:, 0] * s[:, 1] * c[:, 2],
+            -2.0 * c[:, 0] * c[:, 1] * s[:, 2],
+        ],
+        axis=1,
+    )
+    assert np.array_equal(taylor_green_3d(p3, cells=cells), numpy_3d)
+
+
+@pytest.mark.parametrize("cells", [0, -1, 1.5, "two", True])
+def test_taylor_green_refuses_a_cell_count_that_is_not_a_positive_integer(cells):
+    with pytest.raises(InputError, match="cells") as caught:
+        taylor_green(np.zeros((3, 2)), cells=cells)
+    assert caught.value.argument == "cells"
+
+
+def test_taylor_green_refuses_points_of_the_wrong_shape():
+    with pytest.raises(InputError, match=r"\(N, 2\)"):
+        taylor_green(np.zeros((3, 3)))
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        taylor_green_3d(np.zeros((3, 2)))
 
 
 def _inside_unit_square(points):

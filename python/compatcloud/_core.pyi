@@ -33,6 +33,7 @@ __all__ = [
     "neighbours",
     "node_matrices",
     "shepard_volumes",
+    "taylor_green",
     "wall_distances",
 ]
 
@@ -124,6 +125,10 @@ def cloud_state(
 
 def wall_distances(points: _F64, facets: _F64, probe: float) -> _F64:
     """min(distance of each point to the facets (F, d, d), 2·probe): exact below 2·probe."""
+
+def taylor_green(points: _F64, cells: int = 1) -> _F64:
+    """The Taylor–Green field at points (N, 2) or (N, 3), k = cells·π (parallel; the
+    formulas of compatcloud.advect.taylor_green and taylor_green_3d)."""
 
 def capped_move(
     points: _F64,

@@ -74,11 +74,10 @@ def taylor_green(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.nd
     Divergence-free, |v| ≤ 1; v·n = 0 on every line x = m/cells, y = m/cells, hence on
     the walls of [0, 1]² (``cells=1``, the talk's field) and, with ``cells=2``, of the
     L-shape [0, 1]² ∖ [1/2, 1]². Steady (``t`` is ignored). Lengths in domain units,
-    v in lengths per unit time.
+    v in lengths per unit time. Evaluated by the core, in parallel (the same operations
+    as the NumPy expression, the same bits).
     """
-    k = cells * np.pi
-    x, y = points[:, 0], points[:, 1]
-    return np.stack([np.sin(k * x) * np.cos(k * y), -np.cos(k * x) * np.sin(k * y)], axis=1)
+    return _core.taylor_green(_field_points(points, 2, "taylor_green"), _cells(cells))
 
 
 def taylor_green_3d(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.ndarray:
@@ -91,17 +90,28 @@ def taylor_green_3d(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np
     [0, 1]³. |v| ≤ 2, reached in z on the cell edges x, y ∈ {0, 1/cells, …}, z = 1/(2
     cells). Steady; units as :func:`taylor_green`.
     """
-    k = cells * np.pi
-    s = np.sin(k * points)
-    c = np.cos(k * points)
-    return np.stack(
-        [
-            s[:, 0] * c[:, 1] * c[:, 2],
-            c[:, 0] * s[:, 1] * c[:, 2],
-            -2.0 * c[:, 0] * c[:, 1] * s[:, 2],
-        ],
-        axis=1,
-    )
+    return _core.taylor_green(_field_points(points, 3, "taylor_green_3d"), _cells(cells))
+
+
+def _field_points(points, dim: int, field: str) -> np.ndarray:
+    """``points`` as a C-contiguous float64 (N, dim) array for the core's fields."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != dim:
+        raise InputError(
+            f"{field} takes points of shape (N, {dim}), got {points.shape}", argument="points"
+        )
+    return points
+
+
+def _cells(cells) -> int:
+    """The number of Taylor–Green cells per unit length, a positive integer."""
+    try:
+        whole = not isinstance(cells, bool) and float(cells).is_integer()
+    except (TypeError, ValueError):
+        whole = False
+    if not (whole and 0 < cells < 2**31):
+        raise InputError(f"cells must be a positive integer, got {cells!r}", argument="cells")
+    return int(cells)
 
 
 def rigid_rotation(center=(0.5, 0.5), omega: float = 2 * np.pi) -> Velocity:
@@ -411,7 +421,7 @@ def advect(
         v = _velocity_of(velocity, x, t, n, d)
         extra = state(x, v) if needs_defect or sampled else None
         k = v - extra[2] if needs_defect else v.copy()
-        k[~movable] = 0.0
+        k[fixed] = 0.0
         return k, extra
 
     sample_every = max(1, steps // max(1, samples))
@@ -427,6 +437,8 @@ def advect(
 
     x = np.array(cloud.points)
     t = 0.0
+    fixed = ~movable
+    spacing = np.full(n, cloud.dx)
     bar = tqdm(
         total=steps, desc="advect", unit="step", disable=None if progress is None else not progress
     )
@@ -445,7 +457,7 @@ def advect(
             x,
             movable,
             np.ascontiguousarray(increment),
-            np.full(n, cloud.dx),
+            spacing,
             facets,
             wall,
             1e300,

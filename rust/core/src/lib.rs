@@ -23,6 +23,7 @@ pub mod correction;
 pub mod csr;
 pub mod defect;
 pub mod error;
+pub mod fields;
 pub mod gradient;
 pub mod grid;
 pub mod kernel;

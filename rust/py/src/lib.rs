@@ -494,6 +494,39 @@ fn capped_move<'py>(
     ))
 }
 
+/// taylor_green(points (N, 2) or (N, 3), cells=1) -> v (N, d): the Taylor–Green field
+/// with k = cells·π (see compatcloud.advect.taylor_green and taylor_green_3d).
+#[pyfunction]
+#[pyo3(signature = (points, cells = 1))]
+fn taylor_green<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    cells: u32,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let cells = f64::from(cells);
+    let v = match dim {
+        2 => py.detach(|| {
+            compatcloud_core::fields::taylor_green_2d(pts.as_chunks::<2>().0, cells)
+                .into_flattened()
+        }),
+        3 => py.detach(|| {
+            compatcloud_core::fields::taylor_green_3d(pts.as_chunks::<3>().0, cells)
+                .into_flattened()
+        }),
+        _ => {
+            return Err(to_py(
+                py,
+                CoreError::InvalidArgument {
+                    argument: "points",
+                    message: format!("expected 2 or 3 columns, got {dim}"),
+                },
+            ))
+        }
+    };
+    rows(py, v, dim)
+}
+
 enum MovingByDim {
     Two(compatcloud_core::moving::MovingCloud<2>),
     Three(compatcloud_core::moving::MovingCloud<3>),
@@ -685,6 +718,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cloud_state, m)?)?;
     m.add_function(wrap_pyfunction!(wall_distances, m)?)?;
     m.add_function(wrap_pyfunction!(capped_move, m)?)?;
+    m.add_function(wrap_pyfunction!(taylor_green, m)?)?;
     m.add_class::<MovingState>()?;
     m.add_class::<SparseCholesky>()?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
