@@ -262,7 +262,7 @@ pub(crate) fn grid_pipeline<const D: usize>(
     };
     let perm = &grid.perm;
     Some(Ok(CloudState {
-        defect: scatter_by_permutation(perm, s.defect.as_flattened(), D),
+        defect: s.defect.into_flattened(),
         volumes: if want_volumes {
             scatter_by_permutation(perm, &s.volumes, 1)
         } else {

@@ -225,8 +225,15 @@ pub fn scatter_with<T: Copy + Send + Sync + Default>(
 
 /// The start of an output buffer that parallel workers write through, each to slots no
 /// other worker writes (the caller's proof of that makes each write sound).
-#[derive(Clone, Copy)]
 pub(crate) struct DisjointSlots<T>(pub(crate) *mut T);
+
+// (by hand: a derive would ask T: Copy, and the pointer is Copy whatever T is)
+impl<T> Clone for DisjointSlots<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for DisjointSlots<T> {}
 
 // SAFETY: the workers write disjoint slots, so sharing the pointer creates no data race.
 unsafe impl<T: Send> Send for DisjointSlots<T> {}
@@ -269,6 +276,25 @@ pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
         });
     // SAFETY: every one of the n rows was written above
     unsafe { out.set_len(values.len()) };
+    out
+}
+
+/// out[perm[s]] = f(s) for a `perm` known to be a permutation of 0..n, computed and
+/// written in parallel: a last per-node pass in grid order that writes its results in
+/// input order, without a grid-order array and a scatter after it.
+pub(crate) fn scatter_map<T: Send, F: Fn(usize) -> T + Sync>(perm: &[u32], f: F) -> Vec<T> {
+    let n = perm.len();
+    let mut out: Vec<T> = Vec::with_capacity(n);
+    let base = DisjointSlots(out.as_mut_ptr());
+    let f = &f;
+    perm.par_iter().enumerate().for_each(move |(s, &o)| {
+        assert!((o as usize) < n, "perm holds {o}, not below {n}");
+        // SAFETY: o < n, and every o is written once (perm is a permutation), so the
+        // slots are disjoint and within the capacity n.
+        unsafe { base.at(o as usize).write(f(s)) }
+    });
+    // SAFETY: every one of the n slots was written above
+    unsafe { out.set_len(n) };
     out
 }
 

@@ -27,7 +27,7 @@ use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, Simd, LANES};
-use crate::neighbours::dist_sq;
+use crate::neighbours::{dist_sq, scatter_map};
 use crate::renormalisation::r1_inverses;
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
@@ -606,7 +606,8 @@ impl<const D: usize> PairSum<D> for TheirSum<'_, D> {
     }
 }
 
-/// ∇*1 and the volumes in grid order, and the smallest distance between two nodes.
+/// ∇*1 in input order (out[grid.perm[s]]: the last pass writes it there), the volumes
+/// in grid order, and the smallest distance between two nodes.
 pub struct GridState<const D: usize> {
     pub defect: Vec<[f64; D]>,
     pub volumes: Vec<f64>,
@@ -671,31 +672,25 @@ pub fn grid_state<const D: usize, K: PairKernel>(
             };
             let mut theirs = vec![[0.0; D]; n];
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
-            (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
-                    std::array::from_fn(|k| surface[i][k] / v[i] + (own[k] + theirs[i][k]))
-                })
-                .collect()
+            scatter_map(&grid.perm, |i| {
+                let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
+                std::array::from_fn(|k| surface[i][k] / v[i] + (own[k] + theirs[i][k]))
+            })
         }
         _ => {
             let adami = family == Family::Adami;
             let mut sum = vec![[0.0; D]; n];
             pairs.for_each(grid, &mut sum, &GradientSum { volumes: v, adami });
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
-            (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    std::array::from_fn(|k| {
-                        if adami {
-                            (surface[i][k] + sum[i][k]) / v[i]
-                        } else {
-                            surface[i][k] / v[i] + scale * sum[i][k]
-                        }
-                    })
+            scatter_map(&grid.perm, |i| {
+                std::array::from_fn(|k| {
+                    if adami {
+                        (surface[i][k] + sum[i][k]) / v[i]
+                    } else {
+                        surface[i][k] / v[i] + scale * sum[i][k]
+                    }
                 })
-                .collect()
+            })
         }
     };
     Ok(GridState {
@@ -775,10 +770,11 @@ mod tests {
                 ))
                 .unwrap();
                 let scale = want.iter().flatten().fold(0.0_f64, |a, v| a.max(v.abs()));
+                // (the state's ∇*1 is in input order)
                 let worst = want
                     .iter()
-                    .flatten()
-                    .zip(state.defect.iter().flatten())
+                    .zip(&grid.perm)
+                    .flat_map(|(a, &o)| a.iter().zip(&state.defect[o as usize]))
                     .map(|(a, b)| (a - b).abs())
                     .fold(0.0, f64::max);
                 assert!(
