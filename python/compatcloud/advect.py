@@ -259,6 +259,12 @@ def _velocity_of(velocity, points, t, n, d) -> np.ndarray:
     return values
 
 
+def _frobenius(values: np.ndarray) -> float:
+    """√(Σ values²), without BLAS: np.linalg.norm of a whole array calls BLAS's dot, and
+    OpenBLAS's threads then spin for a while, taking a core from the core's threads."""
+    return math.sqrt(float(np.square(values).sum()))
+
+
 def ale_stiffness(
     evaluate: Callable[[np.ndarray], np.ndarray],
     points: np.ndarray,
@@ -279,7 +285,7 @@ def ale_stiffness(
     base = evaluate(points)
     vector = rng.standard_normal(points.shape)
     vector[~movable] = 0.0
-    size = np.linalg.norm(vector)
+    size = _frobenius(vector)
     if size == 0.0:
         return 0.0
     vector /= size
@@ -288,7 +294,7 @@ def ale_stiffness(
     for _ in range(iterations):
         product = (evaluate(points + eps * vector) - base) / eps
         product[~movable] = 0.0
-        rho = float(np.linalg.norm(product))
+        rho = _frobenius(product)
         if rho == 0.0:
             return 0.0
         vector = product / rho
