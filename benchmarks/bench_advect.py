@@ -7,7 +7,8 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
 (b) one RK2 step at N ≈ 10^5 by the core (two ``_core.cloud_state`` and two Taylor–Green
     fields by the core, + the move) and by NumPy/SciPy (two
     ``reference.sph_shepard_state`` and two NumPy Taylor–Green fields + the same
-    arithmetic); the new positions must agree to 1e-12 before the times count;
+    arithmetic), both on the nodes in the cell order advect's loop keeps them in; the
+    new positions must agree to 1e-12 before the times count;
 (c) with ``--full``, the whole run with the talk's γ = 0.1·√h at N ≈ 10^5 to t_end = 1.
 
 Run (after ``pip install .``):  python benchmarks/bench_advect.py [--full]
@@ -19,13 +20,14 @@ import argparse
 import datetime
 import os
 import time
+from types import SimpleNamespace
 
 import numpy as np
 from timing import best_of
 
 import compatcloud as cc
 from compatcloud import _core, reference
-from compatcloud.advect import ScaledGamma, advect, ale_stiffness, taylor_green
+from compatcloud.advect import ScaledGamma, _cell_order, advect, ale_stiffness, taylor_green
 
 HFAC = 1.3
 
@@ -132,9 +134,12 @@ def main() -> None:
     h = HFAC * cloud.dx
     gamma = ScaledGamma(0.1).value(h)
     dt = _step_limit(cloud, gamma)
-    x = np.array(cloud.points)
-    t_core, ours = best_of(lambda: _core_rk2_step(cloud, x, gamma, h, dt), 5)
-    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(cloud, x, gamma, h, dt), 5)
+    # the nodes in the order advect's stage loop keeps them in, for both steps
+    order = _cell_order(cloud.points, h)
+    nodes = SimpleNamespace(boundary=cloud.boundary[order], surface=cloud.surface[order])
+    x = np.ascontiguousarray(cloud.points[order])
+    t_core, ours = best_of(lambda: _core_rk2_step(nodes, x, gamma, h, dt), 5)
+    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), 5)
     gap = np.abs(ours - theirs).max()
     print(
         f"one RK2 step at N={cloud.n_nodes} (best of 5): core {t_core:.3f} s, numpy/scipy "

@@ -208,3 +208,54 @@ def test_gamma_scaling_matches_the_talk_on_reduced_sizes():
     orders = study["diffusion_orders"]
     assert orders["gamma=0.1*sqrt(h)"] > orders["gamma=0"] + 0.8, orders
     assert ScaledGamma(0.1).value(0.04) == pytest.approx(0.02)
+
+
+def _renumbered(cloud: cc.Cloud, seed: int) -> tuple[cc.Cloud, np.ndarray]:
+    """The same cloud with its nodes in a random order: (cloud, old index of each node)."""
+    old = np.random.default_rng(seed).permutation(cloud.n_nodes)
+    new_of_old = np.empty_like(old)
+    new_of_old[old] = np.arange(cloud.n_nodes)
+    renumbered = cc.Cloud(
+        points=cloud.points[old],
+        boundary=cloud.boundary[old],
+        surface=cloud.surface[old],
+        dx=cloud.dx,
+        measure=cloud.measure,
+        name=cloud.name,
+        facets=new_of_old[cloud.facets],
+    )
+    return renumbered, old
+
+
+def test_advection_does_not_depend_on_the_numbering_of_the_nodes():
+    """The stage loop runs in its own (spatial) order: renumbering the cloud's nodes
+    renumbers the result and changes nothing else beyond rounding."""
+    cloud = cc.unit_square(n=24)
+    kwargs = dict(gamma=ScaledGamma(0.1), samples=4, snapshots=True, progress=False)
+    first = advect(cloud, taylor_green, 0.2, **kwargs)
+    renumbered, old = _renumbered(cloud, 3)
+    second = advect(renumbered, taylor_green, 0.2, **kwargs)
+    assert first.steps == second.steps and first.dt == second.dt
+    assert np.abs(second.cloud.points - first.cloud.points[old]).max() < 1e-12
+    for a, b in zip(first.snapshots, second.snapshots, strict=True):
+        assert np.abs(b - a[old]).max() < 1e-12
+    assert np.allclose(first.defect_norms, second.defect_norms, rtol=1e-10)
+    # the boundary nodes stay where they were, in the cloud's own order
+    assert np.array_equal(
+        second.cloud.points[renumbered.boundary], renumbered.points[renumbered.boundary]
+    )
+
+
+def test_a_velocity_that_is_not_finite_is_named_by_the_clouds_node():
+    cloud = cc.unit_square(n=16)
+    node = int(np.flatnonzero(cloud.interior)[7])
+    target = cloud.points[node]
+
+    def velocity(points, t):
+        v = taylor_green(points)
+        v[np.all(points == target, axis=1)] = np.nan
+        return v
+
+    with pytest.raises(InputError, match=f"node {node}") as caught:
+        advect(cloud, velocity, 0.1, progress=False)
+    assert caught.value.node == node

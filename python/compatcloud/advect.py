@@ -244,7 +244,9 @@ class AdvectResult(NamedTuple):
     hfac: float = DEFAULT_HFAC
 
 
-def _velocity_of(velocity, points, t, n, d) -> np.ndarray:
+def _velocity_of(velocity, points, t, n, d, order=None) -> np.ndarray:
+    """velocity(points, t), checked; ``order``: the cloud's node of each row of
+    ``points`` (None: row k is node k), for the error message."""
     values = np.asarray(velocity(points, t), dtype=np.float64)
     if values.shape != (n, d):
         raise InputError(
@@ -253,10 +255,23 @@ def _velocity_of(velocity, points, t, n, d) -> np.ndarray:
         )
     if not np.all(np.isfinite(values)):
         node = int(np.argwhere(~np.isfinite(values))[0, 0])
+        node = node if order is None else int(order[node])
         raise InputError(
             f"the velocity is not finite at node {node}", argument="velocity", node=node
         )
     return values
+
+
+def _cell_order(points: np.ndarray, cell: float) -> np.ndarray:
+    """The nodes sorted by the cells of side ``cell`` they lie in, row-major with x
+    fastest (the order of the core's cell grid, stable in the node index): the stage
+    loop keeps its arrays in this order, so that the pair passes' gathers from the
+    cloud's order and scatters back to it run through memory almost in sequence (at
+    10⁵ nodes an evaluation of ∇*1 took 11.5 ms in the unit square's node order, 8.8 ms
+    in this one; the whole Taylor–Green run to t = 1, 61–63 s before, 48–50 s). Sorting
+    again every 50 steps, as the nodes wander, measured no faster over that run."""
+    cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
+    return np.lexsort(cells.T)
 
 
 def _frobenius(values: np.ndarray) -> float:
@@ -323,15 +338,16 @@ def advect(
 ) -> AdvectResult:
     """Advects the interior nodes of ``cloud`` with ``velocity`` until ``t_end``.
 
-    ``velocity(points (N, d), t) -> (N, d)``: any vectorised callable (see
-    :func:`taylor_green`, :func:`rigid_rotation`). ``gamma``: a float or a
-    :class:`ScaledGamma`. ``shift``: "ale", "fickian" or "transport" (module docstring);
-    ``residual``: the gradient whose dual drives "ale". ``integrator``: "rk2" or "rk4".
-    ``dt``: the step (default: the largest both limits allow, see ``cfl`` and
-    ``diffusion_number``, and the module docstring). ``samples``: number of history
-    samples; ``snapshots``: keep the positions at those times. ``min_gap``: interior
-    nodes never come closer than min_gap·dx to the boundary facets (nor closer than they
-    are). Returns :class:`AdvectResult`.
+    ``velocity(points (N, d), t) -> (N, d)``: any vectorised callable of the positions
+    (see :func:`taylor_green`, :func:`rigid_rotation`); it is called with the nodes in
+    an internal, spatially sorted order, and the result comes back in the cloud's order.
+    ``gamma``: a float or a :class:`ScaledGamma`. ``shift``: "ale", "fickian" or
+    "transport" (module docstring); ``residual``: the gradient whose dual drives "ale".
+    ``integrator``: "rk2" or "rk4". ``dt``: the step (default: the largest both limits
+    allow, see ``cfl`` and ``diffusion_number``, and the module docstring). ``samples``:
+    number of history samples; ``snapshots``: keep the positions at those times.
+    ``min_gap``: interior nodes never come closer than min_gap·dx to the boundary facets
+    (nor closer than they are). Returns :class:`AdvectResult`.
     """
     if not isinstance(cloud, Cloud):
         raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
@@ -365,19 +381,31 @@ def advect(
         )
     start = time.perf_counter()
     n, d = cloud.points.shape
-    movable = np.ascontiguousarray(cloud.interior)
+    # the loop runs in cell order (see _cell_order); `order[k]` is the node of row k
+    order = _cell_order(cloud.points, h)
+    restore = np.empty_like(order)
+    restore[order] = np.arange(n)
+    movable = np.ascontiguousarray(cloud.interior[order])
     facets = np.ascontiguousarray(cloud.points[cloud.facets])
     probe = 2.0 * cloud.dx
-    wall = _core.wall_distances(cloud.points, facets, probe)
+    wall = _core.wall_distances(cloud.points, facets, probe)[order]
 
-    v0 = _velocity_of(velocity, cloud.points, 0.0, n, d)
+    x = np.ascontiguousarray(cloud.points[order])
+    v0 = _velocity_of(velocity, x, 0.0, n, d, order)
     vmax = float(np.sqrt(np.einsum("ij,ij->i", v0, v0)[movable].max(initial=0.0)))
     strength = fickian_a * h * vmax if shift == "fickian" else g_value
-    lists = _core.MovingState(cloud.surface, kernel, h, residual, "shepard", skin=SKIN * h)
+    surface = np.ascontiguousarray(cloud.surface[order])
+    lists = _core.MovingState(surface, kernel, h, residual, "shepard", skin=SKIN * h)
     if strength == 0.0:
         diffusive, rule = math.inf, "none (γ = 0)"
     elif diffusion_number is None:
-        rho = ale_stiffness(lambda x: lists.evaluate(x)[0], cloud.points, movable, cloud.dx)
+        # (in the cloud's order, so that ρ does not depend on the loop's)
+        rho = ale_stiffness(
+            lambda y: lists.evaluate(np.ascontiguousarray(y[order]))[0][restore],
+            cloud.points,
+            cloud.interior,
+            cloud.dx,
+        )
         diffusive, rule = 1.0 / (strength * rho), f"1/(γρ), ρh² = {rho * h * h:.3g}"
     else:
         if not (np.isfinite(diffusion_number) and diffusion_number > 0):
@@ -424,7 +452,7 @@ def advect(
 
     def rate(x: np.ndarray, t: float, sampled: bool = False):
         """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at x, t."""
-        v = _velocity_of(velocity, x, t, n, d)
+        v = _velocity_of(velocity, x, t, n, d, order)
         extra = state(x, v) if needs_defect or sampled else None
         k = v - extra[2] if needs_defect else v.copy()
         k[fixed] = 0.0
@@ -436,12 +464,11 @@ def advect(
     def record(t, extra, x):
         g, vol, c = extra
         times.append(t)
-        defects.append(interior_rms(g, vol, cloud.interior))
-        c_norms.append(interior_rms(c, vol, cloud.interior))
+        defects.append(interior_rms(g, vol, movable))
+        c_norms.append(interior_rms(c, vol, movable))
         if snaps is not None:
-            snaps.append(x.copy())
+            snaps.append(x[restore])
 
-    x = np.array(cloud.points)
     t = 0.0
     fixed = ~movable
     spacing = np.full(n, cloud.dx)
@@ -479,7 +506,7 @@ def advect(
         bar.update(1)
     bar.close()
     return AdvectResult(
-        cloud=cloud.with_points(x),
+        cloud=cloud.with_points(x[restore]),
         times=np.array(times),
         defect_norms=np.array(defects),
         c_norms=np.array(c_norms),
