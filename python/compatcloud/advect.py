@@ -263,13 +263,12 @@ def _velocity_of(velocity, points, t, n, d, order=None) -> np.ndarray:
 
 
 def _cell_order(points: np.ndarray, cell: float) -> np.ndarray:
-    """The nodes sorted by the cells of side ``cell`` they lie in, row-major with x
-    fastest (the order of the core's cell grid, stable in the node index): the stage
-    loop keeps its arrays in this order, so that the pair passes' gathers from the
-    cloud's order and scatters back to it run through memory almost in sequence (at
-    10⁵ nodes an evaluation of ∇*1 took 11.5 ms in the unit square's node order, 8.8 ms
-    in this one; the whole Taylor–Green run to t = 1, 61–63 s before, 48–50 s). Sorting
-    again every 50 steps, as the nodes wander, measured no faster over that run."""
+    """The nodes sorted by the cells of side ``cell`` (a length) they lie in, row-major
+    with x fastest (the order of the core's cell grid, stable in the node index): the
+    stage loop keeps its arrays in this order, so that the pair passes' gathers from the
+    caller's order and scatters back to it run through memory almost in sequence (at
+    10⁵ Halton nodes an evaluation of ∇*1 took 11.5 ms in the cloud's order, 8.8 ms in
+    this one; see benchmarks/README.md, fifth round)."""
     cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
     return np.lexsort(cells.T)
 
@@ -385,23 +384,22 @@ def advect(
     order = _cell_order(cloud.points, h)
     restore = np.empty_like(order)
     restore[order] = np.arange(n)
-    movable = np.ascontiguousarray(cloud.interior[order])
+    movable = cloud.interior[order]  # (fancy indexing: fresh, contiguous copies)
     facets = np.ascontiguousarray(cloud.points[cloud.facets])
     probe = 2.0 * cloud.dx
     wall = _core.wall_distances(cloud.points, facets, probe)[order]
 
-    x = np.ascontiguousarray(cloud.points[order])
+    x = cloud.points[order]
     v0 = _velocity_of(velocity, x, 0.0, n, d, order)
     vmax = float(np.sqrt(np.einsum("ij,ij->i", v0, v0)[movable].max(initial=0.0)))
     strength = fickian_a * h * vmax if shift == "fickian" else g_value
-    surface = np.ascontiguousarray(cloud.surface[order])
-    lists = _core.MovingState(surface, kernel, h, residual, "shepard", skin=SKIN * h)
+    lists = _core.MovingState(cloud.surface[order], kernel, h, residual, "shepard", skin=SKIN * h)
     if strength == 0.0:
         diffusive, rule = math.inf, "none (γ = 0)"
     elif diffusion_number is None:
         # (in the cloud's order, so that ρ does not depend on the loop's)
         rho = ale_stiffness(
-            lambda y: lists.evaluate(np.ascontiguousarray(y[order]))[0][restore],
+            lambda y: lists.evaluate(y[order])[0][restore],
             cloud.points,
             cloud.interior,
             cloud.dx,

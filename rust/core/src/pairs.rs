@@ -790,6 +790,19 @@ mod tests {
         }
     }
 
+    /// ∇^{R1*}1 by the pair passes with Shepard volumes and Γ = 0.
+    fn r1_state(grid: &CellGrid<2>, kernel: &Kernel) -> Result<GridState<2>> {
+        let surface = vec![[0.0; 2]; grid.points.len()];
+        crate::with_fixed_kernel!(kernel, |k| grid_state(
+            grid,
+            &k,
+            &surface,
+            Family::R1,
+            None,
+            DEFAULT_MAX_CONDITION
+        ))
+    }
+
     #[test]
     fn pair_passes_equal_the_list_passes_in_2d_and_3d() {
         for kind in [
@@ -807,19 +820,9 @@ mod tests {
         let mut rng = Lcg::new(8);
         let points = jittered::<2>(60, &mut rng);
         let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / 60.0, 2).unwrap();
-        let surface = vec![[0.0; 2]; points.len()];
         let run = || {
             let grid = CellGrid::build(&points, kernel.support()).unwrap();
-            crate::with_fixed_kernel!(&kernel, |k| grid_state(
-                &grid,
-                &k,
-                &surface,
-                Family::R1,
-                None,
-                DEFAULT_MAX_CONDITION
-            ))
-            .unwrap()
-            .defect
+            r1_state(&grid, &kernel).unwrap().defect
         };
         let many = run();
         for threads in [1, 3] {
@@ -897,15 +900,7 @@ mod tests {
         points.push([3.0 + 0.5 * h, 3.0]);
         let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
         let grid = CellGrid::build(&points, kernel.support()).expect("the grid suits this cloud");
-        let surface = vec![[0.0; 2]; points.len()];
-        let result = crate::with_fixed_kernel!(&kernel, |k| grid_state(
-            &grid,
-            &k,
-            &surface,
-            Family::R1,
-            None,
-            DEFAULT_MAX_CONDITION
-        ));
+        let result = r1_state(&grid, &kernel);
         let lonely: Vec<usize> = (0..points.len())
             .filter(|&s| grid.perm[s] as usize >= m * m)
             .collect();
