@@ -187,8 +187,13 @@ pub trait PairKernel: Copy + Send + Sync {
     fn value_r2(&self, r2: f64) -> f64;
     /// F(r²) with ∇W(r) = F r (units: 1/length^(d+2)).
     fn grad_factor_r2(&self, r2: f64) -> f64;
+    /// The squared support radius (units: length²).
+    fn support_sq(&self) -> f64;
     /// r² strictly inside the support.
-    fn in_support(&self, r2: f64) -> bool;
+    #[inline(always)]
+    fn in_support(&self, r2: f64) -> bool {
+        r2 < self.support_sq()
+    }
     /// The smoothing length h.
     fn h(&self) -> f64;
 }
@@ -203,8 +208,8 @@ impl PairKernel for Kernel {
         Kernel::grad_factor_r2(self, r2)
     }
     #[inline(always)]
-    fn in_support(&self, r2: f64) -> bool {
-        Kernel::in_support(self, r2)
+    fn support_sq(&self) -> f64 {
+        self.support_sq
     }
     #[inline(always)]
     fn h(&self) -> f64 {
@@ -258,8 +263,8 @@ impl<const K: u8> PairKernel for FixedKernel<K> {
         }
     }
     #[inline(always)]
-    fn in_support(&self, r2: f64) -> bool {
-        r2 < self.0.support_sq
+    fn support_sq(&self) -> f64 {
+        self.0.support_sq
     }
     #[inline(always)]
     fn h(&self) -> f64 {

@@ -4,7 +4,9 @@
 //! sums are kept in LANES partial sums combined in a fixed order at the end of the row.
 //! The order of the floating-point operations is set by the lanes, not by the SIMD
 //! width, so the results are the same on every CPU; [`avx2`] tells the passes whether to
-//! call their AVX2 builds (`#[target_feature]` copies of the same code).
+//! call their AVX2 builds (`#[target_feature]` copies of the same code). [`within`]
+//! filters a run of candidates by distance, with an AVX-512 build that keeps exactly the
+//! candidates and r² bits of the scalar loop.
 
 /// Pairs per chunk.
 pub const LANES: usize = 4;
@@ -125,4 +127,180 @@ pub(crate) fn separations<const D: usize>(
 #[inline(always)]
 pub fn total(lanes: &[f64; LANES]) -> f64 {
     (lanes[0] + lanes[1]) + (lanes[2] + lanes[3])
+}
+
+/// Spare slots a [`within`] call may write past the candidates it keeps.
+pub(crate) const WITHIN_SLACK: usize = 8;
+
+/// The candidates t in `lo..hi` closer to `p` than the support (|x_t − p|² < `support_sq`,
+/// evaluated as [`crate::neighbours::dist_sq`] does), written in increasing order at the
+/// front of `later` (t) and `r2s` (|x_t − p|²); returns how many. Both must have
+/// `hi − lo + WITHIN_SLACK` slots: the AVX-512 build stores whole vectors. Every build
+/// keeps the same candidates with the same bits.
+#[inline(always)]
+pub(crate) fn within<const D: usize>(
+    simd: Simd,
+    p: &[f64; D],
+    points: &[[f64; D]],
+    (lo, hi): (usize, usize),
+    support_sq: f64,
+    later: &mut [std::mem::MaybeUninit<u32>],
+    r2s: &mut [std::mem::MaybeUninit<f64>],
+) -> usize {
+    assert!(hi <= points.len() && later.len() >= hi - lo + WITHIN_SLACK);
+    assert!(r2s.len() >= hi - lo + WITHIN_SLACK);
+    #[cfg(target_arch = "x86_64")]
+    if simd == Simd::Avx512 && (D == 2 || D == 3) {
+        // SAFETY: `simd` is a build the CPU runs; the bounds are checked above
+        return unsafe {
+            within_avx512(
+                p,
+                points,
+                (lo, hi),
+                support_sq,
+                later.as_mut_ptr().cast(),
+                r2s.as_mut_ptr().cast(),
+            )
+        };
+    }
+    let _ = simd;
+    let mut k = 0usize;
+    for (t, q) in (lo..hi).zip(&points[lo..hi]) {
+        let r2 = crate::neighbours::dist_sq(p, q);
+        later[k].write(t as u32);
+        r2s[k].write(r2);
+        k += (r2 < support_sq) as usize;
+    }
+    k
+}
+
+/// [`within`] eight candidates at a time with AVX-512: the coordinates deinterleaved
+/// (2D) or gathered (3D), r² = (dx² + dy²) + dz² as the scalar loop adds them, the kept
+/// lanes compressed to the front and stored as whole vectors.
+///
+/// # Safety
+/// The CPU runs AVX-512 F, VL and DQ; `points[lo..hi]` exists; `later` and `r2s` have
+/// `hi − lo + WITHIN_SLACK` slots; D is 2 or 3.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+unsafe fn within_avx512<const D: usize>(
+    p: &[f64; D],
+    points: &[[f64; D]],
+    (lo, hi): (usize, usize),
+    support_sq: f64,
+    later: *mut u32,
+    r2s: *mut f64,
+) -> usize {
+    use std::arch::x86_64::*;
+    let base = points.as_ptr().cast::<f64>();
+    let limit = _mm512_set1_pd(support_sq);
+    let step = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let even = _mm512_setr_epi64(0, 2, 4, 6, 8, 10, 12, 14);
+    let odd = _mm512_setr_epi64(1, 3, 5, 7, 9, 11, 13, 15);
+    let stride = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 18, 21);
+    let mut k = 0usize;
+    let mut t = lo;
+    while t < hi {
+        let n = (hi - t).min(8);
+        let live = ((1u32 << n) - 1) as u8;
+        let at = unsafe { base.add(D * t) };
+        let r2 = if D == 2 {
+            // points t..t+n: 2n doubles over two vectors, masked past the run
+            let (na, nb) = (n.min(4), n.saturating_sub(4));
+            let a = unsafe { _mm512_maskz_loadu_pd(((1u32 << (2 * na)) - 1) as u8, at) };
+            let b = unsafe { _mm512_maskz_loadu_pd(((1u32 << (2 * nb)) - 1) as u8, at.add(8)) };
+            let dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_permutex2var_pd(a, even, b));
+            let dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_permutex2var_pd(a, odd, b));
+            _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy))
+        } else {
+            let mut r2 = _mm512_setzero_pd();
+            for c in 0..3 {
+                let x = unsafe {
+                    _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), live, stride, at.add(c))
+                };
+                let d = _mm512_sub_pd(_mm512_set1_pd(p[c]), x);
+                let d2 = _mm512_mul_pd(d, d);
+                r2 = if c == 0 { d2 } else { _mm512_add_pd(r2, d2) };
+            }
+            r2
+        };
+        let keep = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(live, r2, limit);
+        let ids = _mm256_add_epi32(_mm256_set1_epi32(t as u32 as i32), step);
+        unsafe {
+            _mm256_storeu_si256(later.add(k).cast(), _mm256_maskz_compress_epi32(keep, ids));
+            _mm512_storeu_pd(r2s.add(k), _mm512_maskz_compress_pd(keep, r2));
+        }
+        k += keep.count_ones() as usize;
+        t += 8;
+    }
+    k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::Lcg;
+    use std::mem::MaybeUninit;
+
+    /// [`within`] in every build this CPU runs keeps exactly the candidates closer than
+    /// the support (one on it excluded, duplicates of the centre kept), with the same r²
+    /// bits as [`crate::neighbours::dist_sq`], for every run `lo..hi` (every tail length).
+    fn assert_within_is_exact<const D: usize>() {
+        let mut rng = Lcg::new(11);
+        let centre = [0.5; D];
+        let support_sq = 0.0625;
+        let mut points: Vec<[f64; D]> = (0..37)
+            .map(|_| std::array::from_fn(|_| 0.2 + 0.6 * rng.uniform()))
+            .collect();
+        // exactly on the support (|r|² = 0.25² = support_sq), and on the centre
+        points[5] = std::array::from_fn(|k| if k == 0 { 0.75 } else { 0.5 });
+        points[6] = centre;
+        points[20] = std::array::from_fn(|k| if k == D - 1 { 0.25 } else { 0.5 });
+        let run = |simd: Simd, lo: usize, hi: usize| {
+            let mut later = vec![MaybeUninit::new(u32::MAX); hi - lo + WITHIN_SLACK];
+            let mut r2s = vec![MaybeUninit::new(f64::NAN); hi - lo + WITHIN_SLACK];
+            let k = within(
+                simd,
+                &centre,
+                &points,
+                (lo, hi),
+                support_sq,
+                &mut later,
+                &mut r2s,
+            );
+            // SAFETY: every slot was initialised (within wrote the first k)
+            let kept: Vec<u32> = later[..k]
+                .iter()
+                .map(|v| unsafe { v.assume_init() })
+                .collect();
+            let bits: Vec<u64> = r2s[..k]
+                .iter()
+                .map(|v| unsafe { v.assume_init() }.to_bits())
+                .collect();
+            (kept, bits)
+        };
+        for lo in 0..points.len() {
+            for hi in lo..=points.len() {
+                let want: Vec<u32> = (lo..hi)
+                    .filter(|&t| crate::neighbours::dist_sq(&centre, &points[t]) < support_sq)
+                    .map(|t| t as u32)
+                    .collect();
+                let portable = run(Simd::Portable, lo, hi);
+                assert_eq!(portable.0, want, "{D}D run {lo}..{hi}");
+                for (&t, &bits) in portable.0.iter().zip(&portable.1) {
+                    let r2 = crate::neighbours::dist_sq(&centre, &points[t as usize]);
+                    assert_eq!(bits, r2.to_bits());
+                }
+                for simd in Simd::available() {
+                    assert_eq!(run(simd, lo, hi), portable, "{simd:?} {D}D run {lo}..{hi}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn within_keeps_the_same_candidates_in_every_build_in_2d_and_3d() {
+        assert_within_is_exact::<2>();
+        assert_within_is_exact::<3>();
+    }
 }

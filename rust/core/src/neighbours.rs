@@ -214,13 +214,7 @@ pub fn scatter_with<T: Copy + Send + Sync + Default>(
     values: &[T],
     width: usize,
 ) -> Vec<T> {
-    let mut out = vec![T::default(); values.len()];
-    out.par_chunks_mut(width)
-        .zip(inverse.par_iter())
-        .for_each(|(dst, &s)| {
-            dst.copy_from_slice(&values[s as usize * width..(s as usize + 1) * width])
-        });
-    out
+    gather_by(inverse, values, width)
 }
 
 /// The start of an output buffer that parallel workers write through, each to slots no

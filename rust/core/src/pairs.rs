@@ -1,9 +1,11 @@
 //! Matrix-free sums over the pairs of a cell grid, every pair evaluated once: the fast
 //! path of ∇*1 from positions (SPH, R0, R1, Adami) on the clouds a [`CellGrid`] suits.
 //!
-//! The first pass walks the grid. Each pair (i, j) closer than the radius, i before j in
-//! grid order, is found once (candidates in chunks of [`LANES`], SIMD code, see
-//! [`crate::lanes`]) and adds W_ij to both Shepard sums (W_ij = W_ji). The candidates of a
+//! The first pass walks the grid a row of cells at a time. Each pair (i, j) closer than
+//! the radius, i before j in grid order, is found once (the candidates filtered with
+//! their r² kept, eight at a time with AVX-512, see [`crate::lanes::within`]); the kernel
+//! terms of the row's pairs are then evaluated element by element (vectorised, the same
+//! bits at any width), and each pair adds W_ij to both Shepard sums (W_ij = W_ji). The candidates of a
 //! point are the points after it in its own cell and in the next two cells of its row,
 //! and the 5-cell runs of the rows after its own within reach: 3 contiguous runs in 2D,
 //! 13 in 3D, half the full stencil. The pairs found are kept with their kernel slope F_ij
@@ -26,8 +28,8 @@ use crate::error::Result;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
-use crate::lanes::{separations, total, Simd, LANES};
-use crate::neighbours::{dist_sq, scatter_map};
+use crate::lanes::{separations, total, within, Simd, LANES, WITHIN_SLACK};
+use crate::neighbours::scatter_map;
 use crate::renormalisation::r1_inverses;
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
@@ -240,7 +242,10 @@ impl<const D: usize> CellGrid<D> {
 
     /// [`Self::half_pairs`] by the build `simd` (which the CPU must run).
     fn half_pairs_with<K: PairKernel>(&self, simd: Simd, kernel: &K) -> (HalfPairs, Vec<f64>, f64) {
-        let mut shepard = vec![0.0; self.points.len()];
+        let mut shepard: Vec<f64> = (0..self.points.len())
+            .into_par_iter()
+            .map(|_| 0.0)
+            .collect();
         let mut blocks: Vec<Option<Block>> = (0..self.block_count()).map(|_| None).collect();
         let b = self.block_layers();
         let layers = self.dims[D - 1];
@@ -258,7 +263,7 @@ impl<const D: usize> CellGrid<D> {
                         Simd::Avx512 => unsafe { self.find_block_avx512(own, kernel, &mut window) },
                         #[cfg(target_arch = "x86_64")]
                         Simd::Avx2 => unsafe { self.find_block_avx2(own, kernel, &mut window) },
-                        _ => self.find_block(own, kernel, &mut window),
+                        _ => self.find_block(Simd::Portable, own, kernel, &mut window),
                     };
                     (k, block, c)
                 })
@@ -284,7 +289,7 @@ impl<const D: usize> CellGrid<D> {
         kernel: &K,
         window: &mut Window<'_, f64>,
     ) -> (Block, f64) {
-        self.find_block(layers, kernel, window)
+        self.find_block(Simd::Avx2, layers, kernel, window)
     }
 
     /// [`Self::find_block`] compiled for AVX-512 (F, VL, DQ).
@@ -296,7 +301,7 @@ impl<const D: usize> CellGrid<D> {
         kernel: &K,
         window: &mut Window<'_, f64>,
     ) -> (Block, f64) {
-        self.find_block(layers, kernel, window)
+        self.find_block(Simd::Avx512, layers, kernel, window)
     }
 
     /// The pairs whose first point lies in `layers`, LANES candidates at a time, and
@@ -304,6 +309,7 @@ impl<const D: usize> CellGrid<D> {
     #[inline(always)]
     fn find_block<K: PairKernel>(
         &self,
+        simd: Simd,
         layers: std::ops::Range<usize>,
         kernel: &K,
         window: &mut Window<'_, f64>,
@@ -320,11 +326,19 @@ impl<const D: usize> CellGrid<D> {
         let mut later: Vec<u32> = Vec::with_capacity(guess);
         let mut slopes: Vec<f64> = Vec::with_capacity(guess);
         let mut runs = Vec::with_capacity(16);
-        let mut closest = [f64::INFINITY; LANES];
+        // the r² of a row's pairs, then their W_ij (scratch, reused row after row)
+        let mut r2s: Vec<f64> = Vec::new();
+        let mut ws: Vec<f64> = Vec::new();
+        let mut closest = f64::INFINITY;
+        let support_sq = kernel.support_sq();
         let rows = layers.start * rows_per_layer..layers.end * rows_per_layer;
         // (plain loops, not a closure: the body must be compiled with the caller's
         // target features)
         for row in rows {
+            let row_first = later.len();
+            r2s.clear();
+            // 1. every point's candidates closer than the support, appended to `later`
+            // in place with their r² (branch-free: about half of them are beyond it)
             for x in 0..nx {
                 let c = row * nx + x;
                 let points = self.starts[c] as usize..self.starts[c + 1] as usize;
@@ -342,46 +356,68 @@ impl<const D: usize> CellGrid<D> {
                 let others: usize = runs.iter().map(|(a, b)| b - a).sum();
                 for s in points {
                     let p = &pts[s];
-                    // 1. the candidates closer than the support, appended to `later` in
-                    // place (branch-free: about half of them are beyond it)
-                    let len = later.len();
-                    later.reserve(others + (row_end - s));
+                    let most = others + (row_end - s) + WITHIN_SLACK;
+                    let (len, len_r2) = (later.len(), r2s.len());
+                    later.reserve(most);
+                    r2s.reserve(most);
                     let spare = later.spare_capacity_mut();
+                    let spare_r2 = r2s.spare_capacity_mut();
                     let mut k = 0usize;
-                    for (lo, hi) in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
-                        for (t, q) in (lo..hi).zip(&pts[lo..hi]) {
-                            spare[k].write(t as u32);
-                            k += kernel.in_support(dist_sq(p, q)) as usize;
-                        }
+                    for run in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
+                        k += within(
+                            simd,
+                            p,
+                            pts,
+                            run,
+                            support_sq,
+                            &mut spare[k..],
+                            &mut spare_r2[k..],
+                        );
                     }
-                    // SAFETY: the first k spare slots were written just above
-                    unsafe { later.set_len(len + k) };
-                    // 2. their kernel terms, LANES pairs at a time
-                    slopes.reserve(k + LANES);
-                    let row_pairs = &later[len..];
-                    let slope_slots = &mut slopes.spare_capacity_mut()[..k + LANES];
-                    let mut own = [0.0; LANES];
-                    for (c, chunk) in row_pairs.chunks(LANES).enumerate() {
-                        let live = chunk.len();
-                        let js: [usize; LANES] =
-                            std::array::from_fn(|l| chunk.get(l).map_or(s, |&j| j as usize));
-                        let (_, r2) = separations(p, pts, &js, live);
-                        let w: [f64; LANES] = std::array::from_fn(|l| kernel.value_r2(r2[l]));
-                        let f: [f64; LANES] = std::array::from_fn(|l| kernel.grad_factor_r2(r2[l]));
-                        for l in 0..LANES {
-                            closest[l] = closest[l].min(r2[l]);
-                            own[l] += w[l];
-                            slope_slots[c * LANES + l].write(f[l]);
-                        }
-                        for l in 0..live {
-                            *window.at(js[l]) += w[l];
-                        }
+                    // SAFETY: the first k spare slots of both were written just above
+                    unsafe {
+                        later.set_len(len + k);
+                        r2s.set_len(len_r2 + k);
                     }
-                    // SAFETY: the slots of the first k pairs were written just above
-                    unsafe { slopes.set_len(slopes.len() + k) };
-                    *window.at(s) += total(&own);
                     offsets.push(later.len() as u32);
                 }
+            }
+            // 2. the kernel terms of the row's pairs, element by element (the same bits
+            // at any SIMD width)
+            let m = r2s.len();
+            ws.clear();
+            ws.reserve(m);
+            slopes.reserve(m);
+            for ((&r2, w), f) in r2s
+                .iter()
+                .zip(&mut ws.spare_capacity_mut()[..m])
+                .zip(&mut slopes.spare_capacity_mut()[..m])
+            {
+                w.write(kernel.value_r2(r2));
+                f.write(kernel.grad_factor_r2(r2));
+            }
+            // SAFETY: the first m spare slots of both were written just above
+            unsafe {
+                ws.set_len(m);
+                slopes.set_len(slopes.len() + m);
+            }
+            closest = r2s.iter().fold(closest, |a, &b| a.min(b));
+            // 3. the Shepard sums: W_ij added to both ends of every pair
+            let row_points = self.starts[row * nx] as usize..self.starts[row * nx + nx] as usize;
+            for s in row_points {
+                let (lo, hi) = (offsets[s - first] as usize, offsets[s - first + 1] as usize);
+                let row_ws = &ws[lo - row_first..hi - row_first];
+                for (&j, &w) in later[lo..hi].iter().zip(row_ws) {
+                    *window.at(j as usize) += w;
+                }
+                let (chunks, rest) = row_ws.as_chunks::<LANES>();
+                let mut own = [0.0; LANES];
+                for c in chunks {
+                    for l in 0..LANES {
+                        own[l] += c[l];
+                    }
+                }
+                *window.at(s) += rest.iter().fold(total(&own), |a, &w| a + w);
             }
         }
         (
@@ -391,7 +427,7 @@ impl<const D: usize> CellGrid<D> {
                 later,
                 slopes,
             },
-            closest.iter().copied().fold(f64::INFINITY, f64::min),
+            closest,
         )
     }
 }
@@ -670,7 +706,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                     r1_inverses::<D>(n, max_condition, |i| (moment(i), counts[i]))?
                 }
             };
-            let mut theirs = vec![[0.0; D]; n];
+            let mut theirs: Vec<[f64; D]> = (0..n).into_par_iter().map(|_| [0.0; D]).collect();
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             scatter_map(&grid.perm, |i| {
                 let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
@@ -679,7 +715,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         }
         _ => {
             let adami = family == Family::Adami;
-            let mut sum = vec![[0.0; D]; n];
+            let mut sum: Vec<[f64; D]> = (0..n).into_par_iter().map(|_| [0.0; D]).collect();
             pairs.for_each(grid, &mut sum, &GradientSum { volumes: v, adami });
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             scatter_map(&grid.perm, |i| {

@@ -197,19 +197,18 @@ pub(crate) fn compute_or_report<const R: usize, const C: usize, F>(
 where
     F: Fn(usize) -> std::result::Result<SMatrix<f64, R, C>, Failure> + Sync,
 {
-    let mut out = vec![SMatrix::<f64, R, C>::zeros(); n];
-    let failed = out
-        .par_iter_mut()
-        .enumerate()
-        .map(|(i, slot)| match compute(i) {
-            Ok(m) => {
-                *slot = m;
-                false
-            }
-            Err(_) => true,
+    // (collected in parallel straight into place: no serial zeroing pass first)
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let out: Vec<SMatrix<f64, R, C>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            compute(i).unwrap_or_else(|_| {
+                failed.store(true, std::sync::atomic::Ordering::Relaxed);
+                SMatrix::zeros()
+            })
         })
-        .reduce(|| false, |a, b| a || b);
-    if !failed {
+        .collect();
+    if !failed.into_inner() {
         return Ok(out);
     }
     let failures: Vec<(usize, Failure)> = (0..n)
