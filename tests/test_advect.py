@@ -169,6 +169,21 @@ def test_a_user_dt_above_a_limit_is_refused():
     assert ok.steps == 10 and abs(ok.dt - 0.01) < 1e-15
 
 
+def test_a_user_dt_at_the_limit_estimated_in_another_node_order_is_taken():
+    # ρ estimated on the cloud's order (advect estimates it on its cell order): the two
+    # agree to about 1e-9 only, which the refusal tolerates; 1e-5 above is refused
+    cloud = cc.unit_square(n=30)
+    h = 1.3 * cloud.dx
+    lists = _core.MovingState(cloud.surface, "wendland_c2", h, "sph", "shepard", skin=0.4 * h)
+    rho = ale_stiffness(lambda x: lists.evaluate(x)[0], cloud.points, cloud.interior, cloud.dx)
+    limit = 1.0 / (1.0 * rho)
+    assert limit < 0.25 * cloud.dx  # the diffusive limit binds
+    ok = advect(cloud, taylor_green, 3 * limit, gamma=1.0, dt=limit, progress=False)
+    assert ok.steps == 3
+    with pytest.raises(cc.InputError, match="diffusive"):
+        advect(cloud, taylor_green, 3 * limit, gamma=1.0, dt=limit * (1 + 1e-5), progress=False)
+
+
 def test_advection_is_reproducible_bit_for_bit():
     cloud = cc.unit_square(n=14, interior="random", seed=5)
     a = advect(cloud, taylor_green, 0.2, gamma=0.02, progress=False)

@@ -19,7 +19,9 @@ products (:func:`ale_stiffness`; for the Wendland C2 kernel at h = 1.3 dx it com
 ρ h² ≈ 3.2 for the SPH residual, 6.5 for Adami's, 8–10 for R1). For the Fickian shift γ
 is A h max|v|. ``diffusion_number=ν`` replaces the estimate by the fixed limit
 dt ≤ ν h²/γ. A user ``dt`` above either limit is refused (InputError naming the
-limit). RK2 (Heun) and
+limit); "above" means by more than 10⁻⁶ relative, the accuracy of the estimate of ρ
+(its finite-difference products amplify rounding: the same cloud in another node order
+gives ρ to about 10⁻⁹). RK2 (Heun) and
 RK4; the velocity callable is evaluated once per stage for all nodes, everything else
 (neighbours, ∇*1, the wall-respecting update) runs in the Rust core.
 """
@@ -64,6 +66,9 @@ INTEGRATORS = ("rk2", "rk4")
 SKIN = 0.4
 """Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
 SHIFTS = ("ale", "fickian", "transport")
+#: A user dt may exceed a step limit by this much (relative) before it is refused: the
+#: accuracy of the stiffness estimate ρ (see the module docstring).
+LIMIT_TOLERANCE = 1e-6
 
 Velocity = Callable[[np.ndarray, float], np.ndarray]
 
@@ -424,7 +429,7 @@ def advect(
     else:
         dt = float(dt)
         for name, limit in limits.items():
-            if not (dt > 0.0) or dt > limit * (1 + 1e-12):
+            if not (dt > 0.0) or dt > limit * (1 + LIMIT_TOLERANCE):
                 raise InputError(
                     f"dt = {dt:g} breaks the {name} limit {limit:.3g} "
                     f"(advective cfl·dx/max|v| = {limits['advective']:.3g}, diffusive "
