@@ -30,6 +30,9 @@ from compatcloud import _core, reference
 from compatcloud.advect import ScaledGamma, _cell_order, advect, ale_stiffness, taylor_green
 
 HFAC = 1.3
+# repeats of each one-step measurement (best of): a core step lasts tens of
+# milliseconds, the size of the host's noise
+STEP_REPEATS = 15
 
 
 def _rk2_step(velocity, defect, cloud, x, gamma, dt):
@@ -138,12 +141,12 @@ def main() -> None:
     order = _cell_order(cloud.points, h)
     nodes = SimpleNamespace(boundary=cloud.boundary[order], surface=cloud.surface[order])
     x = np.ascontiguousarray(cloud.points[order])
-    t_core, ours = best_of(lambda: _core_rk2_step(nodes, x, gamma, h, dt), 5)
-    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), 5)
+    t_core, ours = best_of(lambda: _core_rk2_step(nodes, x, gamma, h, dt), STEP_REPEATS)
+    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), STEP_REPEATS)
     gap = np.abs(ours - theirs).max()
     print(
-        f"one RK2 step at N={cloud.n_nodes} (best of 5): core {t_core:.3f} s, numpy/scipy "
-        f"{t_numpy:.3f} s, ratio {t_numpy / t_core:.1f} (positions agree to {gap:.1e})"
+        f"one RK2 step at N={cloud.n_nodes} (best of {STEP_REPEATS}): core {t_core:.4f} s, "
+        f"numpy/scipy {t_numpy:.3f} s, ratio {t_numpy / t_core:.1f} (positions agree to {gap:.1e})"
     )
     if args.full:
         start = time.perf_counter()
