@@ -128,7 +128,7 @@ def main() -> None:
         for label, gamma in (("0 (default)", 0.0), ("0.1·√h", ScaledGamma(0.1).value(h))):
             dt = _step_limit(cloud, gamma)
             full_steps = int(np.ceil(1.0 / dt))
-            rate = _steps_per_second(cloud, gamma, dt, 10 if n < 1000 else 2)
+            rate = _steps_per_second(cloud, gamma, dt, 10 if n < 1000 else 4)
             print(
                 f"{cloud.n_nodes:>9} {label:>12} {rate:>9.1f} {dt:>10.3e} {full_steps:>13} "
                 f"{full_steps / rate:>22.1f}"
