@@ -35,6 +35,9 @@ pub(crate) const REACH: usize = 2;
 /// Largest number of cells along one axis.
 const MAX_AXIS_CELLS: usize = 1 << 24;
 
+/// Points per parallel task of the per-point passes of a build.
+const CHUNK: usize = 1 << 13;
+
 /// The points sorted by cell, and where each cell's points start.
 pub struct CellGrid<const D: usize> {
     /// The points in grid order.
@@ -71,15 +74,31 @@ impl<const D: usize> CellGrid<D> {
                 return None;
             }
         }
+        let last: [f64; D] = std::array::from_fn(|k| (dims[k] - 1) as f64);
         let cell_of = |p: &[f64; D]| {
             let mut c = 0usize;
             for k in (0..D).rev() {
-                let ck = (((p[k] - lo[k]) * inv_cell) as usize).min(dims[k] - 1);
+                // clamped to 0..=dims − 1 < MAX_AXIS_CELLS (a NaN goes to 0: f64::max
+                // ignores it), so that the plain truncation below is defined
+                let offset = ((p[k] - lo[k]) * inv_cell).max(0.0).min(last[k]);
+                // SAFETY: 0 ≤ offset < MAX_AXIS_CELLS, which i32 holds (a plain
+                // truncation, which vectorises: a saturating `as` does not)
+                let ck = unsafe { offset.to_int_unchecked::<i32>() } as usize;
                 c = c * dims[k] + ck;
             }
             c
         };
-        let cell: Vec<u32> = points.par_iter().map(|p| cell_of(p) as u32).collect();
+        let mut cell: Vec<u32> = Vec::with_capacity(n);
+        cell.spare_capacity_mut()
+            .par_chunks_mut(CHUNK)
+            .zip(points.par_chunks(CHUNK))
+            .for_each(|(out, chunk)| {
+                for (slot, p) in out.iter_mut().zip(chunk) {
+                    slot.write(cell_of(p) as u32);
+                }
+            });
+        // SAFETY: the n slots were written above, chunk by chunk
+        unsafe { cell.set_len(n) };
         let (starts, perm) = counting_sort(&cell, cells)?;
         let points = perm.par_iter().map(|&i| points[i as usize]).collect();
         Some(Self {
@@ -349,30 +368,24 @@ fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
     Some((starts, perm))
 }
 
-/// The bounding box of the points (N ≥ 1).
+/// The bounding box of the points (N ≥ 1, finite), by chunks of [`CHUNK`] points (plain
+/// comparisons, which the compiler vectorises; min and max are exact in any order).
 fn bounds<const D: usize>(points: &[[f64; D]]) -> ([f64; D], [f64; D]) {
+    let merge = |(mut lo, mut hi): ([f64; D], [f64; D]), (a, b): ([f64; D], [f64; D])| {
+        for k in 0..D {
+            lo[k] = if a[k] < lo[k] { a[k] } else { lo[k] };
+            hi[k] = if b[k] > hi[k] { b[k] } else { hi[k] };
+        }
+        (lo, hi)
+    };
     points
-        .par_iter()
-        .fold(
-            || ([f64::INFINITY; D], [f64::NEG_INFINITY; D]),
-            |(mut lo, mut hi), p| {
-                for k in 0..D {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
-                (lo, hi)
-            },
-        )
-        .reduce(
-            || ([f64::INFINITY; D], [f64::NEG_INFINITY; D]),
-            |(mut lo, mut hi), (a, b)| {
-                for k in 0..D {
-                    lo[k] = lo[k].min(a[k]);
-                    hi[k] = hi[k].max(b[k]);
-                }
-                (lo, hi)
-            },
-        )
+        .par_chunks(CHUNK)
+        .map(|chunk| {
+            chunk
+                .iter()
+                .fold((chunk[0], chunk[0]), |box_, p| merge(box_, (*p, *p)))
+        })
+        .reduce(|| ([f64::INFINITY; D], [f64::NEG_INFINITY; D]), merge)
 }
 
 #[cfg(test)]
@@ -435,6 +448,19 @@ mod tests {
         assert!(CellGrid::<2>::build(&pts, 0.1).is_none());
         let far = vec![[0.0, 0.0], [1e6, 1e6]];
         assert!(CellGrid::<2>::build(&far, 0.1).is_none());
+    }
+
+    /// The cell of a point is clamped into the grid even when the point is not finite
+    /// (callers check first; the build stays defined without that check).
+    #[test]
+    fn a_non_finite_point_lands_in_a_cell_of_the_grid() {
+        let points = [[0.0, 0.0], [1.0, 1.0], [f64::NAN, 0.5], [0.5, 0.5]];
+        let grid = CellGrid::build(&points, 0.5).expect("a grid");
+        let mut perm = grid.perm.clone();
+        perm.sort_unstable();
+        assert_eq!(perm, [0, 1, 2, 3]);
+        assert_eq!(*grid.starts.last().unwrap(), 4);
+        assert!(CellGrid::build(&[[0.0, 0.0], [f64::INFINITY, 0.0]], 0.5).is_none());
     }
 
     #[test]
