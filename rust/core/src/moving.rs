@@ -16,7 +16,7 @@ use crate::api::{in_input_order, CloudState, Volumes};
 use crate::error::{CoreError, Result};
 use crate::gradient::Family;
 use crate::kernel::Kernel;
-use crate::neighbours::{dist_sq, scatter_with, TreeNeighbours};
+use crate::neighbours::{dist_sq, gather_by, TreeNeighbours};
 use rayon::prelude::*;
 
 struct Built<const D: usize> {
@@ -143,8 +143,9 @@ impl<const D: usize> MovingCloud<D> {
         )
         .map_err(|e| in_input_order(e, perm))?;
         Ok(CloudState {
-            defect: scatter_with(&built.inverse, g.as_flattened(), D),
-            volumes: scatter_with(&built.inverse, &volumes, 1),
+            // (the results back in input order: gathered by the inverse permutation)
+            defect: gather_by(&built.inverse, g.as_flattened(), D),
+            volumes: gather_by(&built.inverse, &volumes, 1),
             min_pair_distance,
         })
     }

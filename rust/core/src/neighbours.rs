@@ -198,23 +198,10 @@ pub fn gather_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize
     out
 }
 
-/// The inverse of [`gather_by`]: out[perm[s]] = values[s].
-pub fn scatter_by<T: Copy + Send + Sync + Default>(
-    perm: &[u32],
-    values: &[T],
-    width: usize,
-) -> Vec<T> {
-    scatter_with(&inverse_of(perm), values, width)
-}
-
-/// [`scatter_by`] with the inverse permutation already at hand (`inverse_of(perm)`):
-/// out[o] = values[inverse[o]].
-pub fn scatter_with<T: Copy + Send + Sync + Default>(
-    inverse: &[u32],
-    values: &[T],
-    width: usize,
-) -> Vec<T> {
-    gather_by(inverse, values, width)
+/// The inverse of [`gather_by`]: out[perm[s]] = values[s], that is the gather by the
+/// inverse permutation (callers that keep `inverse_of(perm)` call [`gather_by`] with it).
+pub fn scatter_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
+    gather_by(&inverse_of(perm), values, width)
 }
 
 /// The start of an output buffer that parallel workers write through, each to slots no

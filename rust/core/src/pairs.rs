@@ -3,16 +3,17 @@
 //!
 //! The first pass walks the grid a row of cells at a time. Each pair (i, j) closer than
 //! the radius, i before j in grid order, is found once (the candidates filtered with
-//! their r² kept, eight at a time with AVX-512, see [`crate::lanes::within`]); the kernel
-//! terms of the row's pairs are then evaluated element by element (vectorised, the same
-//! bits at any width), and each pair adds W_ij to both Shepard sums (W_ij = W_ji). The candidates of a
-//! point are the points after it in its own cell and in the next two cells of its row,
-//! and the 5-cell runs of the rows after its own within reach: 3 contiguous runs in 2D,
-//! 13 in 3D, half the full stencil. The pairs found are kept with their kernel slope F_ij
-//! (∇W_ij = F_ij r_ij) in a [`HalfPairs`] list: half of the directed neighbour list,
-//! written once, with no counting pass. The sums after the volumes (the gradient sums,
-//! R1's moments and its second sum) read that list: no candidates beyond the radius and
-//! no kernel evaluations, each pair adding to both ends (∇W_ji = −∇W_ij).
+//! their r² kept, eight at a time with AVX-512, see [`crate::lanes::within`]); the
+//! kernel terms of the row's pairs are then evaluated element by element (vectorised,
+//! the same bits at any width), and each pair adds W_ij to both Shepard sums (W_ij =
+//! W_ji). The candidates of a point are the points after it in its own cell and in the
+//! next two cells of its row, and the 5-cell runs of the rows after its own within
+//! reach: 3 contiguous runs in 2D, 13 in 3D, half the full stencil. The pairs found are
+//! kept with their kernel slope F_ij (∇W_ij = F_ij r_ij) in a [`HalfPairs`] list: half
+//! of the directed neighbour list, written once, with no counting pass. The sums after
+//! the volumes (the gradient sums, R1's moments and its second sum) read that list: no
+//! candidates beyond the radius and no kernel evaluations, each pair adding to both
+//! ends (∇W_ji = −∇W_ij).
 //!
 //! Determinism: the layers of cells along the last axis are grouped in blocks of
 //! `B ≥ REACH` layers (B depends on the grid alone). The even blocks run in parallel,
@@ -242,10 +243,7 @@ impl<const D: usize> CellGrid<D> {
 
     /// [`Self::half_pairs`] by the build `simd` (which the CPU must run).
     fn half_pairs_with<K: PairKernel>(&self, simd: Simd, kernel: &K) -> (HalfPairs, Vec<f64>, f64) {
-        let mut shepard: Vec<f64> = (0..self.points.len())
-            .into_par_iter()
-            .map(|_| 0.0)
-            .collect();
+        let mut shepard = filled(self.points.len(), 0.0);
         let mut blocks: Vec<Option<Block>> = (0..self.block_count()).map(|_| None).collect();
         let b = self.block_layers();
         let layers = self.dims[D - 1];
@@ -304,8 +302,8 @@ impl<const D: usize> CellGrid<D> {
         self.find_block(Simd::Avx512, layers, kernel, window)
     }
 
-    /// The pairs whose first point lies in `layers`, LANES candidates at a time, and
-    /// their Shepard terms.
+    /// The pairs whose first point lies in `layers`, a row of cells at a time (the
+    /// candidates filtered by [`within`] in the build `simd`), and their Shepard terms.
     #[inline(always)]
     fn find_block<K: PairKernel>(
         &self,
@@ -642,6 +640,12 @@ impl<const D: usize> PairSum<D> for TheirSum<'_, D> {
     }
 }
 
+/// `n` copies of `value`, written in parallel (a per-node array of 10⁶ entries zeroed
+/// by one thread costs milliseconds).
+fn filled<T: Copy + Send + Sync>(n: usize, value: T) -> Vec<T> {
+    (0..n).into_par_iter().map(|_| value).collect()
+}
+
 /// ∇*1 in input order (out[grid.perm[s]]: the last pass writes it there), the volumes
 /// in grid order, and the smallest distance between two nodes.
 pub struct GridState<const D: usize> {
@@ -690,7 +694,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 moment: [[0.0; D]; D],
                 gradient: [0.0; D],
             };
-            let mut sums: Vec<Moments<D>> = (0..n).into_par_iter().map(|_| zero).collect();
+            let mut sums = filled(n, zero);
             pairs.for_each(grid, &mut sums, &MomentSum { volumes: v });
             let moment = |i: usize| {
                 let m = &sums[i].moment;
@@ -706,7 +710,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                     r1_inverses::<D>(n, max_condition, |i| (moment(i), counts[i]))?
                 }
             };
-            let mut theirs: Vec<[f64; D]> = (0..n).into_par_iter().map(|_| [0.0; D]).collect();
+            let mut theirs = filled(n, [0.0; D]);
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             scatter_map(&grid.perm, |i| {
                 let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
@@ -715,7 +719,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         }
         _ => {
             let adami = family == Family::Adami;
-            let mut sum: Vec<[f64; D]> = (0..n).into_par_iter().map(|_| [0.0; D]).collect();
+            let mut sum = filled(n, [0.0; D]);
             pairs.for_each(grid, &mut sum, &GradientSum { volumes: v, adami });
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             scatter_map(&grid.perm, |i| {
