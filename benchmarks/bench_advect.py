@@ -4,8 +4,9 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
 (a) steps per second of ``advect`` (RK2, SPH residual, Shepard volumes) at N ≈ 10^4,
     10^5, 10^6, in steady state, for the default run (γ = 0: no ALE term) and the talk's
     γ = 0.1·√h, each at the step advect chooses, and the projected time to t_end = 1;
-(b) one RK2 step at N ≈ 10^5 by the core (two ``_core.cloud_state`` and two Taylor–Green
-    fields by the core, + the move) and by NumPy/SciPy (two
+(b) one RK2 step at N ≈ 10^5 by the core as advect takes it (two fused stages
+    ``MovingState.rate``: y = x + dt·k, the Taylor–Green field, ∇^{SPH*}1 and
+    k = v − γ∇*1 in one call each, + the Heun combination) and by NumPy/SciPy (two
     ``reference.sph_shepard_state`` and two NumPy Taylor–Green fields + the same
     arithmetic), both on the nodes in the cell order advect's loop keeps them in; the
     new positions must agree to 1e-12 before the times count;
@@ -27,7 +28,14 @@ from timing import best_of
 
 import compatcloud as cc
 from compatcloud import _core, reference
-from compatcloud.advect import ScaledGamma, _cell_order, advect, ale_stiffness, taylor_green
+from compatcloud.advect import (
+    SKIN,
+    ScaledGamma,
+    _cell_order,
+    advect,
+    ale_stiffness,
+    taylor_green,
+)
 
 HFAC = 1.3
 # repeats of each one-step measurement (best of): a core step lasts tens of
@@ -67,11 +75,11 @@ def _numpy_rk2_step(cloud, x, gamma, h, dt):
     )
 
 
-def _core_rk2_step(cloud, x, gamma, h, dt):
-    def defect(y):
-        return _core.cloud_state(y, cloud.surface, "wendland_c2", h, "sph")[0]
-
-    return _rk2_step(taylor_green, defect, cloud, x, gamma, dt)
+def _core_rk2_step(lists, movable, x, gamma, dt):
+    """One Heun step by the core's fused stages, as advect's loop takes it."""
+    k1 = lists.rate(x, movable, "taylor_green", 1, gamma)
+    k2 = lists.rate(x, movable, "taylor_green", 1, gamma, offset=k1, dt=dt)
+    return x + 0.5 * dt * (k1 + k2)
 
 
 def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
@@ -141,7 +149,9 @@ def main() -> None:
     order = _cell_order(cloud.points, h)
     nodes = SimpleNamespace(boundary=cloud.boundary[order], surface=cloud.surface[order])
     x = np.ascontiguousarray(cloud.points[order])
-    t_core, ours = best_of(lambda: _core_rk2_step(nodes, x, gamma, h, dt), STEP_REPEATS)
+    lists = _core.MovingState(nodes.surface, "wendland_c2", h, "sph", "shepard", skin=SKIN * h)
+    movable = ~nodes.boundary
+    t_core, ours = best_of(lambda: _core_rk2_step(lists, movable, x, gamma, dt), STEP_REPEATS)
     t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), STEP_REPEATS)
     gap = np.abs(ours - theirs).max()
     print(

@@ -274,3 +274,92 @@ def test_a_velocity_that_is_not_finite_is_named_by_the_clouds_node():
     with pytest.raises(InputError, match=f"node {node}") as caught:
         advect(cloud, velocity, 0.1, progress=False)
     assert caught.value.node == node
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        dict(gamma=ScaledGamma(0.1)),
+        dict(gamma=0.0),
+        dict(shift="fickian"),
+        dict(shift="transport", gamma=0.01),
+        dict(residual="r1", gamma=0.005),
+        dict(gamma=0.01, integrator="rk4"),
+    ],
+    ids=["ale", "no-ale", "fickian", "transport", "r1", "rk4"],
+)
+def test_the_fused_taylor_green_stages_give_the_bits_of_the_numpy_stages(options):
+    """advect evaluates its own Taylor–Green field inside the core's stages; any other
+    callable (here the same field behind a lambda) goes through the NumPy stages, which
+    must give the same positions and histories bit for bit."""
+    cloud = cc.unit_square(n=18, interior="random", seed=2)
+    kwargs = dict(samples=5, snapshots=True, progress=False, **options)
+    fused = advect(cloud, taylor_green, 0.15, **kwargs)
+    numpy = advect(cloud, lambda p, t: taylor_green(p), 0.15, **kwargs)
+    assert fused.steps == numpy.steps > 5
+    np.testing.assert_array_equal(fused.cloud.points, numpy.cloud.points)
+    np.testing.assert_array_equal(fused.defect_norms, numpy.defect_norms)
+    np.testing.assert_array_equal(fused.c_norms, numpy.c_norms)
+    for a, b in zip(fused.snapshots, numpy.snapshots, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(fused.cloud.points - cloud.points).max() > 0.05
+
+
+def test_the_fused_stages_take_the_3d_field_and_a_partial_with_cells():
+    from functools import partial
+
+    from compatcloud.advect import _core_field
+
+    cube = cc.unit_cube(n=7)
+    kwargs = dict(gamma=0.01, samples=2, progress=False)
+    fused = advect(cube, taylor_green_3d, 0.1, **kwargs)
+    numpy = advect(cube, lambda p, t: taylor_green_3d(p), 0.1, **kwargs)
+    np.testing.assert_array_equal(fused.cloud.points, numpy.cloud.points)
+    np.testing.assert_array_equal(fused.c_norms, numpy.c_norms)
+    two = partial(taylor_green, cells=2)
+    square = cc.unit_square(n=12)
+    fused = advect(square, two, 0.1, gamma=0.01, progress=False)
+    numpy = advect(square, lambda p, t: two(p), 0.1, gamma=0.01, progress=False)
+    np.testing.assert_array_equal(fused.cloud.points, numpy.cloud.points)
+    # which callables go to the core: the field of the cloud's dimension, cells only
+    assert _core_field(taylor_green, 2) == 1 and _core_field(two, 2) == 2
+    assert _core_field(taylor_green, 3) is None and _core_field(taylor_green_3d, 2) is None
+    assert _core_field(partial(taylor_green, t=1.0), 2) is None
+    assert _core_field(rigid_rotation(), 2) is None
+
+
+def test_the_core_rate_checks_its_arguments():
+    cloud = cc.unit_square(n=8)
+    h = 1.3 * cloud.dx
+    lists = _core.MovingState(cloud.surface, "wendland_c2", h, "sph")
+    x, movable = cloud.points, cloud.interior
+    rate = lists.rate(x, movable, scale=0.01)
+    g, _, _ = lists.evaluate(x)
+    want = np.where(movable[:, None], taylor_green(x) - 0.01 * g, 0.0)
+    np.testing.assert_array_equal(rate, want)
+    # y = x + dt·offset
+    offset = np.ones_like(x)
+    moved = lists.rate(x, movable, scale=0.01, offset=offset, dt=1e-3)
+    g, vol, _ = lists.evaluate(x + 1e-3 * offset)
+    want = np.where(movable[:, None], taylor_green(x + 1e-3 * offset) - 0.01 * g, 0.0)
+    np.testing.assert_array_equal(moved, want)
+    k, defect, volumes, c = lists.rate(x, movable, scale=0.01, offset=offset, dt=1e-3, parts=True)
+    np.testing.assert_array_equal(k, want)
+    np.testing.assert_array_equal(defect, g)
+    np.testing.assert_array_equal(volumes, vol)
+    np.testing.assert_array_equal(c, 0.01 * g)
+    for kwargs, argument in [
+        (dict(field="swirl"), "field"),
+        (dict(cells=0), "cells"),
+        (dict(scale=np.nan), "scale"),
+        (dict(offset=np.ones((3, 2))), "offset"),
+        (dict(offset=np.full_like(x, np.nan), dt=0.1), "offset"),
+    ]:
+        with pytest.raises(InputError) as caught:
+            lists.rate(x, movable, **kwargs)
+        assert caught.value.argument == argument, kwargs
+    with pytest.raises(InputError) as caught:
+        lists.rate(x, movable[:-1])
+    assert caught.value.argument == "movable"
+    with pytest.raises(InputError, match="points") as caught:
+        lists.rate(x, movable, offset=np.full_like(x, 1e300), dt=1e300)

@@ -7,7 +7,7 @@ offsets (N + 1,) and uint32 indices (nnz,). Errors arrive as
 
 from __future__ import annotations
 
-from typing import final
+from typing import Literal, final, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -15,6 +15,7 @@ import numpy.typing as npt
 _F64 = npt.NDArray[np.float64]
 _Offsets = npt.NDArray[np.uint64]
 _Indices = npt.NDArray[np.uint32]
+_Bool = npt.NDArray[np.bool_]
 
 __all__ = [
     "DEFAULT_MAX_CONDITION",
@@ -175,6 +176,36 @@ class MovingState:
     ) -> MovingState: ...
     def evaluate(self, points: _F64) -> tuple[_F64, _F64, float]:
         """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
+    @overload
+    def rate(
+        self,
+        points: _F64,
+        movable: _Bool,
+        field: str = "taylor_green",
+        cells: int = 1,
+        scale: float = 0.0,
+        by_speed: bool = False,
+        offset: _F64 | None = None,
+        dt: float = 0.0,
+        parts: Literal[False] = False,
+    ) -> _F64: ...
+    @overload
+    def rate(
+        self,
+        points: _F64,
+        movable: _Bool,
+        field: str = "taylor_green",
+        cells: int = 1,
+        scale: float = 0.0,
+        by_speed: bool = False,
+        offset: _F64 | None = None,
+        dt: float = 0.0,
+        *,
+        parts: Literal[True],
+    ) -> tuple[_F64, _F64, _F64, _F64]:
+        """dx/dt = v(y) − c on the movable nodes (0 elsewhere) at y = points + dt·offset,
+        v the built-in field (Taylor–Green, ``cells`` per unit length), c = scale·∇*1
+        (``by_speed``: scale·|v|·∇*1); with ``parts``, (rate, ∇*1, volumes, c)."""
     @property
     def builds(self) -> int:
         """How many times the neighbour lists were built."""

@@ -249,6 +249,21 @@ class AdvectResult(NamedTuple):
     hfac: float = DEFAULT_HFAC
 
 
+def _core_field(velocity, dim: int) -> int | None:
+    """The number of cells when ``velocity`` is the Taylor–Green field of the cloud's
+    dimension (:func:`taylor_green` in 2D, :func:`taylor_green_3d` in 3D, or a
+    ``functools.partial`` of it that fixes ``cells`` only), which the core then evaluates
+    inside its fused stages (:meth:`compatcloud._core.MovingState.rate`, the same bits);
+    None for any other callable, which is called once per stage."""
+    func, keywords = velocity, {}
+    if isinstance(velocity, partial) and not velocity.args:
+        func, keywords = velocity.func, velocity.keywords
+    fits = (func is taylor_green and dim == 2) or (func is taylor_green_3d and dim == 3)
+    if not fits or set(keywords) - {"cells"}:
+        return None
+    return _cells(keywords.get("cells", 1))
+
+
 def _velocity_of(velocity, points, t, n, d, order=None) -> np.ndarray:
     """velocity(points, t), checked; ``order``: the cloud's node of each row of
     ``points`` (None: row k is node k), for the error message."""
@@ -442,6 +457,10 @@ def advect(
     # with no ALE term (γ = 0) the stages need the velocity only; ∇*1 is evaluated at
     # the sample times, for the history
     needs_defect = strength > 0.0
+    # the Taylor–Green field: each stage is one call of the core (y = x + dt·k, v(y),
+    # ∇*1(y), k = v − c), with c = scale·∇*1, or scale·|v|·∇*1 for the Fickian shift
+    cells = _core_field(velocity, d)
+    scale = (fickian_a * h if shift == "fickian" else g_value) if needs_defect else 0.0
 
     def state(x: np.ndarray, v: np.ndarray):
         """(∇*1 (N, d), volumes, c (N, d)) at positions x with velocities v."""
@@ -453,8 +472,16 @@ def advect(
             c = g_value * g
         return g, vol, c
 
-    def rate(x: np.ndarray, t: float, sampled: bool = False):
-        """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at x, t."""
+    def rate(x: np.ndarray, t: float, sampled: bool = False, offset=None, dt: float = 0.0):
+        """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at
+        y = x + dt·offset (y = x without offset), time t."""
+        if cells is not None:
+            out = lists.rate(
+                x, movable, "taylor_green", cells, scale, shift == "fickian", offset, dt, sampled
+            )
+            return (out[0], out[1:]) if sampled else (out, None)
+        if offset is not None:
+            x = x + dt * offset
         v = _velocity_of(velocity, x, t, n, d, order)
         extra = state(x, v) if needs_defect or sampled else None
         k = v - extra[2] if needs_defect else v.copy()
@@ -482,12 +509,13 @@ def advect(
     record(t, extra, x)
     for index in range(1, steps + 1):
         if integrator == "rk2":
-            k2 = rate(x + step * k1, t + step)[0]
+            k2 = rate(x, t + step, offset=k1, dt=step)[0]
             increment = 0.5 * step * (k1 + k2)
         else:
-            k2 = rate(x + 0.5 * step * k1, t + 0.5 * step)[0]
-            k3 = rate(x + 0.5 * step * k2, t + 0.5 * step)[0]
-            k4 = rate(x + step * k3, t + step)[0]
+            half = 0.5 * step
+            k2 = rate(x, t + half, offset=k1, dt=half)[0]
+            k3 = rate(x, t + half, offset=k2, dt=half)[0]
+            k4 = rate(x, t + step, offset=k3, dt=step)[0]
             increment = step / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         x, wall, _ = _core.capped_move(
             x,

@@ -9,6 +9,53 @@ use rayon::prelude::*;
 /// Nodes per parallel task.
 const CHUNK: usize = 4096;
 
+/// A built-in field the core evaluates at one point: what the fused advection stages
+/// ([`crate::moving::MovingCloud::rate`]) call per node.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Field {
+    /// The Taylor–Green field of [`taylor_green_2d`] (D = 2) or [`taylor_green_3d`]
+    /// (D = 3) with `cells` cells per unit length.
+    TaylorGreen { cells: f64 },
+}
+
+impl Field {
+    /// v(p) (lengths per unit time); D is 2 or 3.
+    #[inline]
+    pub fn at<const D: usize>(&self, p: &[f64; D]) -> [f64; D] {
+        match *self {
+            Field::TaylorGreen { cells } => {
+                let k = cells * std::f64::consts::PI;
+                let mut v = [0.0; D];
+                if D == 2 {
+                    v.copy_from_slice(&taylor_green_at_2d(k, [p[0], p[1]]));
+                } else {
+                    v.copy_from_slice(&taylor_green_at_3d(k, [p[0], p[1], p[2]]));
+                }
+                v
+            }
+        }
+    }
+}
+
+/// The 2D Taylor–Green field at p, wavenumber k = cells·π.
+#[inline]
+fn taylor_green_at_2d(k: f64, p: [f64; 2]) -> [f64; 2] {
+    let (x, y) = (k * p[0], k * p[1]);
+    [x.sin() * y.cos(), -(x.cos() * y.sin())]
+}
+
+/// The 3D Taylor–Green field at p, wavenumber k = cells·π.
+#[inline]
+fn taylor_green_at_3d(k: f64, p: [f64; 3]) -> [f64; 3] {
+    let s: [f64; 3] = std::array::from_fn(|a| (k * p[a]).sin());
+    let c: [f64; 3] = std::array::from_fn(|a| (k * p[a]).cos());
+    [
+        s[0] * c[1] * c[2],
+        c[0] * s[1] * c[2],
+        -2.0 * c[0] * c[1] * s[2],
+    ]
+}
+
 /// v = (sin kx cos ky, −cos kx sin ky), k = cells·π: divergence-free, |v| ≤ 1, v·n = 0
 /// on the lines x, y = m/cells (lengths in domain units, v in lengths per unit time).
 pub fn taylor_green_2d(points: &[[f64; 2]], cells: f64) -> Vec<[f64; 2]> {
@@ -16,10 +63,7 @@ pub fn taylor_green_2d(points: &[[f64; 2]], cells: f64) -> Vec<[f64; 2]> {
     points
         .par_iter()
         .with_min_len(CHUNK)
-        .map(|p| {
-            let (x, y) = (k * p[0], k * p[1]);
-            [x.sin() * y.cos(), -(x.cos() * y.sin())]
-        })
+        .map(|p| taylor_green_at_2d(k, *p))
         .collect()
 }
 
@@ -30,15 +74,7 @@ pub fn taylor_green_3d(points: &[[f64; 3]], cells: f64) -> Vec<[f64; 3]> {
     points
         .par_iter()
         .with_min_len(CHUNK)
-        .map(|p| {
-            let s: [f64; 3] = std::array::from_fn(|a| (k * p[a]).sin());
-            let c: [f64; 3] = std::array::from_fn(|a| (k * p[a]).cos());
-            [
-                s[0] * c[1] * c[2],
-                c[0] * s[1] * c[2],
-                -2.0 * c[0] * c[1] * s[2],
-            ]
-        })
+        .map(|p| taylor_green_at_3d(k, *p))
         .collect()
 }
 

@@ -14,10 +14,43 @@
 
 use crate::api::{in_input_order, CloudState, Volumes};
 use crate::error::{CoreError, Result};
+use crate::fields::Field;
 use crate::gradient::Family;
 use crate::kernel::Kernel;
 use crate::neighbours::{dist_sq, gather_by, TreeNeighbours};
 use rayon::prelude::*;
+
+/// Nodes per parallel task of the per-node passes of [`MovingCloud::rate`].
+const PER_TASK: usize = 4096;
+
+/// The ALE velocity of an advection rate ([`MovingCloud::rate`]): c_i = scale ∇*_i 1
+/// (the talk's ALE term and Adami's background pressure: scale = γ, a length²/time), or
+/// with `by_speed` c_i = scale |v_i| ∇*_i 1 (Lind et al.'s Fickian shifting written as a
+/// velocity: scale = A h, a length).
+#[derive(Clone, Copy, Debug)]
+pub struct Shift {
+    pub scale: f64,
+    pub by_speed: bool,
+}
+
+/// An advection rate, and what it was made of when asked for.
+pub struct Rate {
+    /// dx/dt, row-major (N, D), input order.
+    pub rate: Vec<f64>,
+    /// ∇*1 with the volumes and the closest pair distance, and c (row-major (N, D)).
+    pub parts: Option<(CloudState, Vec<f64>)>,
+}
+
+fn check_count(argument: &'static str, got: usize, n: usize) -> Result<()> {
+    if got == n {
+        Ok(())
+    } else {
+        Err(CoreError::InvalidArgument {
+            argument,
+            message: format!("expected {n} nodes, got {got}"),
+        })
+    }
+}
 
 struct Built<const D: usize> {
     lists: TreeNeighbours<D>,
@@ -77,6 +110,94 @@ impl<const D: usize> MovingCloud<D> {
 
     /// ∇*1, the volumes and the closest pair distance at `points` (input order).
     pub fn state(&mut self, points: &[[f64; D]]) -> Result<CloudState> {
+        self.state_of(points, true)
+    }
+
+    /// dx/dt of an advection with the built-in `field` at y = `points` + dt·k for
+    /// `offset` = Some((k, dt)) (else y = `points`), input order:
+    ///
+    ///     k_i = v(y_i) − c_i on the `movable` nodes, 0 on the others,
+    ///
+    /// with the ALE velocity c_i of `shift` from ∇*1 at y (not evaluated when the shift's
+    /// scale is 0: then k_i = v(y_i)). With `want_parts`, also ∇*1, the volumes and c at
+    /// y (c on every node). Each value is computed with the operations of
+    /// `compatcloud.advect`'s NumPy stages (y = x + dt·k, c = γ ∇*1 or (A h |v|) ∇*1,
+    /// k = v − c), so both give the same bits.
+    pub fn rate(
+        &mut self,
+        points: &[[f64; D]],
+        offset: Option<(&[[f64; D]], f64)>,
+        field: Field,
+        shift: Shift,
+        movable: &[bool],
+        want_parts: bool,
+    ) -> Result<Rate> {
+        let n = self.surface.len();
+        check_count("movable", movable.len(), n)?;
+        let moved: Vec<[f64; D]>;
+        let at = match offset {
+            None => points,
+            Some((k, dt)) => {
+                check_count("offset", k.len(), n)?;
+                check_count("points", points.len(), n)?;
+                moved = points
+                    .par_iter()
+                    .with_min_len(PER_TASK)
+                    .zip(k)
+                    .map(|(x, k)| std::array::from_fn(|a| x[a] + dt * k[a]))
+                    .collect();
+                crate::error::check_finite("points + dt·offset", moved.as_flattened(), D)?;
+                &moved
+            }
+        };
+        let state = if shift.scale != 0.0 || want_parts {
+            Some(self.state_of(at, want_parts)?)
+        } else {
+            None
+        };
+        let defect = state.as_ref().map(|s| s.defect.as_chunks::<D>().0);
+        // the ALE velocity of node i, given v(y_i)
+        let ale = |i: usize, v: &[f64; D]| -> [f64; D] {
+            let g = &defect.expect("evaluated when the scale is not 0")[i];
+            let s = if shift.by_speed {
+                shift.scale * v.iter().map(|a| a * a).sum::<f64>().sqrt()
+            } else {
+                shift.scale
+            };
+            std::array::from_fn(|a| s * g[a])
+        };
+        let rate_of = |i: usize, v: &[f64; D], c: Option<&[f64; D]>| -> [f64; D] {
+            if !movable[i] {
+                [0.0; D]
+            } else if shift.scale == 0.0 {
+                *v
+            } else {
+                let c = c.copied().unwrap_or_else(|| ale(i, v));
+                std::array::from_fn(|a| v[a] - c[a])
+            }
+        };
+        let nodes = (0..n).into_par_iter().with_min_len(PER_TASK);
+        let (rate, c): (Vec<[f64; D]>, Option<Vec<[f64; D]>>) = if want_parts {
+            let (rate, c) = nodes
+                .map(|i| {
+                    let v = field.at(&at[i]);
+                    let c = ale(i, &v);
+                    (rate_of(i, &v, Some(&c)), c)
+                })
+                .unzip();
+            (rate, Some(c))
+        } else {
+            let rate = nodes.map(|i| rate_of(i, &field.at(&at[i]), None)).collect();
+            (rate, None)
+        };
+        Ok(Rate {
+            rate: rate.into_flattened(),
+            parts: state.zip(c.map(|c| c.into_flattened())),
+        })
+    }
+
+    /// [`Self::state`], with the volumes only when `want_volumes` (else empty).
+    fn state_of(&mut self, points: &[[f64; D]], want_volumes: bool) -> Result<CloudState> {
         if points.len() != self.surface.len() {
             return Err(CoreError::InvalidArgument {
                 argument: "points",
@@ -99,7 +220,7 @@ impl<const D: usize> MovingCloud<D> {
                 self.family,
                 volumes,
                 self.max_condition,
-                true,
+                want_volumes,
             ) {
                 return state;
             }
@@ -145,7 +266,11 @@ impl<const D: usize> MovingCloud<D> {
         Ok(CloudState {
             // (the results back in input order: gathered by the inverse permutation)
             defect: gather_by(&built.inverse, g.as_flattened(), D),
-            volumes: gather_by(&built.inverse, &volumes, 1),
+            volumes: if want_volumes {
+                gather_by(&built.inverse, &volumes, 1)
+            } else {
+                Vec::new()
+            },
             min_pair_distance,
         })
     }
@@ -218,6 +343,93 @@ mod tests {
     use crate::kernel::KernelKind;
     use crate::renormalisation::DEFAULT_MAX_CONDITION;
     use crate::testing::Lcg;
+
+    /// The fused stage against its parts: y = x + dt·k, v(y) from the field, ∇*1 from
+    /// [`MovingCloud::state`], c and the rate assembled as the NumPy stages do.
+    #[test]
+    fn a_rate_is_its_parts_bit_for_bit() {
+        let mut rng = Lcg::new(8);
+        let m = 24;
+        let points: Vec<[f64; 2]> = (0..m * m)
+            .map(|k| {
+                [
+                    ((k % m) as f64 + 0.5 + 0.6 * (rng.uniform() - 0.5)) / m as f64,
+                    ((k / m) as f64 + 0.5 + 0.6 * (rng.uniform() - 0.5)) / m as f64,
+                ]
+            })
+            .collect();
+        let offset: Vec<[f64; 2]> = (0..points.len())
+            .map(|_| [rng.uniform() - 0.5, rng.uniform() - 0.5])
+            .collect();
+        let movable: Vec<bool> = (0..points.len()).map(|k| k % 7 != 0).collect();
+        let h = 1.3 / m as f64;
+        let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
+        let surface = vec![[0.0; 2]; points.len()];
+        let field = Field::TaylorGreen { cells: 2.0 };
+        let dt = 0.1 / m as f64;
+        for (family, by_speed) in [(Family::Sph, false), (Family::R1, true)] {
+            let mut moving = MovingCloud::new(
+                surface.clone(),
+                kernel,
+                family,
+                Volumes::Shepard,
+                0.0,
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
+            let shift = Shift {
+                scale: 0.01,
+                by_speed,
+            };
+            let rate = moving
+                .rate(&points, Some((&offset, dt)), field, shift, &movable, true)
+                .unwrap();
+            let y: Vec<[f64; 2]> = points
+                .iter()
+                .zip(&offset)
+                .map(|(x, k)| [x[0] + dt * k[0], x[1] + dt * k[1]])
+                .collect();
+            let state = moving.state(&y).unwrap();
+            let (parts, c) = rate.parts.as_ref().unwrap();
+            assert_eq!(parts.defect, state.defect);
+            assert_eq!(parts.volumes, state.volumes);
+            for i in 0..points.len() {
+                let v = crate::fields::taylor_green_2d(&[y[i]], 2.0)[0];
+                let s = if by_speed {
+                    0.01 * (v[0] * v[0] + v[1] * v[1]).sqrt()
+                } else {
+                    0.01
+                };
+                for a in 0..2 {
+                    let want_c = s * state.defect[2 * i + a];
+                    assert_eq!(c[2 * i + a], want_c);
+                    let want = if movable[i] { v[a] - want_c } else { 0.0 };
+                    assert_eq!(rate.rate[2 * i + a].to_bits(), want.to_bits(), "{i} {a}");
+                }
+            }
+            // without the parts, the same rate; with scale 0, the field alone
+            let plain = moving
+                .rate(&points, Some((&offset, dt)), field, shift, &movable, false)
+                .unwrap();
+            assert_eq!(plain.rate, rate.rate);
+            assert!(plain.parts.is_none());
+            let still = Shift {
+                scale: 0.0,
+                by_speed,
+            };
+            let bare = moving
+                .rate(&points, None, field, still, &movable, false)
+                .unwrap();
+            for i in 0..points.len() {
+                let v = crate::fields::taylor_green_2d(&[points[i]], 2.0)[0];
+                let want = if movable[i] { v } else { [0.0; 2] };
+                assert_eq!(bare.rate[2 * i..2 * i + 2], want);
+            }
+            assert!(moving
+                .rate(&points, None, field, shift, &movable[1..], false)
+                .is_err());
+        }
+    }
 
     #[test]
     fn reused_lists_give_the_fresh_result_and_rebuild_when_needed() {

@@ -620,6 +620,109 @@ impl MovingState {
         ))
     }
 
+    /// rate(points, movable, field="taylor_green", cells=1, scale=0.0, by_speed=False,
+    /// offset=None, dt=0.0, parts=False): dx/dt of an advection with a built-in field at
+    /// y = points + dt·offset (y = points without offset): v(y) − c on the movable
+    /// nodes, 0 on the others, c = scale·∇*1 (by_speed: scale·|v|·∇*1). Returns the rate
+    /// (N, d); with parts=True the tuple (rate, ∇*1, volumes, c).
+    #[pyo3(signature = (points, movable, field = "taylor_green", cells = 1, scale = 0.0, by_speed = false, offset = None, dt = 0.0, parts = false))]
+    #[allow(clippy::too_many_arguments)]
+    fn rate<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        movable: PyReadonlyArray1<'py, bool>,
+        field: &str,
+        cells: u32,
+        scale: f64,
+        by_speed: bool,
+        offset: Option<PyReadonlyArray2<'py, f64>>,
+        dt: f64,
+        parts: bool,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (pts, dim) = points_of(py, &points)?;
+        let invalid = |argument: &'static str, message: String| {
+            to_py(py, CoreError::InvalidArgument { argument, message })
+        };
+        let field = match field {
+            "taylor_green" => compatcloud_core::fields::Field::TaylorGreen {
+                cells: f64::from(cells),
+            },
+            other => {
+                return Err(invalid(
+                    "field",
+                    format!("unknown field {other:?}; the core evaluates \"taylor_green\""),
+                ))
+            }
+        };
+        if cells == 0 {
+            return Err(invalid("cells", "must be a positive integer, got 0".into()));
+        }
+        if !(scale.is_finite() && dt.is_finite()) {
+            return Err(invalid(
+                "scale",
+                format!("scale and dt must be finite, got {scale} and {dt}"),
+            ));
+        }
+        let m = slice(py, "movable", &movable)?;
+        let k = match &offset {
+            None => None,
+            Some(o) => {
+                if o.shape() != points.shape() {
+                    return Err(invalid(
+                        "offset",
+                        format!("expected shape {:?}, got {:?}", points.shape(), o.shape()),
+                    ));
+                }
+                Some(slice(py, "offset", o)?)
+            }
+        };
+        let shift = compatcloud_core::moving::Shift { scale, by_speed };
+        let rate = py
+            .detach(|| {
+                compatcloud_core::error::check_finite("points", pts, dim)?;
+                if let Some(k) = k {
+                    compatcloud_core::error::check_finite("offset", k, dim)?;
+                }
+                let mut guard = self.inner.lock().expect("a panic poisoned the state");
+                match (&mut *guard, dim) {
+                    (MovingByDim::Two(c), 2) => c.rate(
+                        pts.as_chunks::<2>().0,
+                        k.map(|k| (k.as_chunks::<2>().0, dt)),
+                        field,
+                        shift,
+                        m,
+                        parts,
+                    ),
+                    (MovingByDim::Three(c), 3) => c.rate(
+                        pts.as_chunks::<3>().0,
+                        k.map(|k| (k.as_chunks::<3>().0, dt)),
+                        field,
+                        shift,
+                        m,
+                        parts,
+                    ),
+                    _ => Err(CoreError::InvalidArgument {
+                        argument: "points",
+                        message: format!("points of dimension {dim} do not match the state"),
+                    }),
+                }
+            })
+            .map_err(|e| to_py(py, e))?;
+        let values = rows(py, rate.rate, dim)?.into_any();
+        match rate.parts {
+            None => Ok(values),
+            Some((state, c)) => Ok((
+                values,
+                rows(py, state.defect, dim)?,
+                PyArray1::from_vec(py, state.volumes),
+                rows(py, c, dim)?,
+            )
+                .into_pyobject(py)?
+                .into_any()),
+        }
+    }
+
     /// How many times the neighbour lists were built.
     #[getter]
     fn builds(&self) -> usize {

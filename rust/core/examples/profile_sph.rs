@@ -1,0 +1,88 @@
+//! The stages of ∇^{SPH*}1 from positions at 10^5 2D nodes, best of REPS (default 200):
+//! `cargo run --release --example profile_sph [N]`.
+use compatcloud_core::gradient::Family;
+use compatcloud_core::kernel::{Kernel, KernelKind};
+use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
+use std::time::Instant;
+
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn best(reps: usize, mut f: impl FnMut()) -> f64 {
+    (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn main() {
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(100_000);
+    let reps: usize = std::env::var("REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200);
+    let m = (n as f64).sqrt() as usize;
+    let mut state = 12345u64;
+    let mut next = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let dx = 1.0 / m as f64;
+    let pts: Vec<[f64; 2]> = (0..m * m)
+        .map(|k| {
+            [
+                ((k % m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx,
+                ((k / m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx,
+            ]
+        })
+        .collect();
+    let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
+    let surface = vec![[0.0; 2]; pts.len()];
+    let grid = compatcloud_core::grid::CellGrid::build(&pts, kernel.support()).unwrap();
+    let t_grid = best(reps, || {
+        std::hint::black_box(compatcloud_core::grid::CellGrid::build(
+            &pts,
+            kernel.support(),
+        ));
+    });
+    let t_first = best(reps, || {
+        std::hint::black_box(compatcloud_core::with_fixed_kernel!(&kernel, |k| grid.half_pairs(&k)));
+    });
+    let t_state = best(reps, || {
+        std::hint::black_box(compatcloud_core::with_fixed_kernel!(&kernel, |k| {
+            compatcloud_core::pairs::grid_state(
+                &grid,
+                &k,
+                &surface,
+                Family::Sph,
+                None,
+                DEFAULT_MAX_CONDITION,
+            )
+        }))
+        .unwrap();
+    });
+    let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+    let zeros = vec![0.0; flat.len()];
+    let t_all = best(reps, || {
+        std::hint::black_box(compatcloud_core::api::defect_from_positions(
+            &flat,
+            2,
+            &zeros,
+            &kernel,
+            Family::Sph,
+            compatcloud_core::api::Volumes::Shepard,
+            DEFAULT_MAX_CONDITION,
+        ))
+        .unwrap();
+    });
+    println!("N {n}: grid {t_grid:.3} ms  first pass {t_first:.3}  grid_state {t_state:.3} (after first {:.3})  defect_from_positions {t_all:.3} (beyond grid+state {:.3})",
+        t_state - t_first, t_all - t_grid - t_state);
+}
