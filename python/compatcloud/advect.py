@@ -23,7 +23,11 @@ limit); "above" means by more than 10⁻⁶ relative, the accuracy of the estima
 (its finite-difference products amplify rounding: the same cloud in another node order
 gives ρ to about 10⁻⁹). RK2 (Heun) and
 RK4; the velocity callable is evaluated once per stage for all nodes, everything else
-(neighbours, ∇*1, the wall-respecting update) runs in the Rust core.
+(neighbours, ∇*1, the wall-respecting update) runs in the Rust core. For the built-in
+Taylor–Green fields (:func:`taylor_green`, :func:`taylor_green_3d`, also as a
+``functools.partial`` fixing ``cells``) a whole stage is one call of the core
+(``MovingState.rate``: the stage's positions, the field, ∇*1 and the rate), with the
+same bits as the NumPy stages any other callable goes through.
 """
 
 from __future__ import annotations

@@ -806,8 +806,23 @@ impl SparseCholesky {
 }
 
 /// The extension module.
+/// mimalloc's `purge_delay` option (mimalloc.h, v3): how long freed memory stays
+/// mapped before it is given back to the OS, in ms.
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// The purge delay of the extension's heap, unless MIMALLOC_PURGE_DELAY says otherwise:
+/// 10 s. With mimalloc's 1 s the arrays of one stage of an advection at 10⁵ nodes (about
+/// 26 MB) were given back and faulted in again, as zeroed 2 MB pages, some 30 times per
+/// call; with 10 s a loop of calls reuses them, and 10 s after the last call the memory
+/// goes back to the OS.
+const PURGE_DELAY_MS: std::ffi::c_long = 10_000;
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
+        // SAFETY: called once, at import, before the extension's threads allocate
+        unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_DELAY_MS) };
+    }
     m.add_function(wrap_pyfunction!(neighbours, m)?)?;
     m.add_function(wrap_pyfunction!(brute_force_neighbours, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_values, m)?)?;
