@@ -22,15 +22,19 @@ from compatcloud.study import advect_study
 
 
 @pytest.mark.parametrize("cells", [1, 2, 3])
-def test_the_core_taylor_green_fields_are_the_numpy_formulas_bit_for_bit(cells):
+def test_the_core_taylor_green_fields_are_the_numpy_formulas_to_a_few_ulp(cells):
+    """The core's sines and cosines are within 1 ulp of libm's here (|kx| ≤ 12); a
+    product of m of them, each rounded in both, within 2m ulp of NumPy's."""
     rng = np.random.default_rng(cells)
     k = cells * np.pi
     p2 = rng.uniform(-0.2, 1.2, (5001, 2))
     x, y = p2[:, 0], p2[:, 1]
     numpy_2d = np.stack([np.sin(k * x) * np.cos(k * y), -np.cos(k * x) * np.sin(k * y)], axis=1)
-    assert np.array_equal(taylor_green(p2, cells=cells), numpy_2d)
+    np.testing.assert_array_max_ulp(taylor_green(p2, cells=cells), numpy_2d, maxulp=4)
     # a strided view is taken as well
-    assert np.array_equal(taylor_green(np.asfortranarray(p2), cells=cells), numpy_2d)
+    assert np.array_equal(
+        taylor_green(np.asfortranarray(p2), cells=cells), taylor_green(p2, cells=cells)
+    )
     p3 = rng.uniform(0.0, 1.0, (3001, 3))
     s, c = np.sin(k * p3), np.cos(k * p3)
     numpy_3d = np.stack(
@@ -41,7 +45,7 @@ def test_the_core_taylor_green_fields_are_the_numpy_formulas_bit_for_bit(cells):
         ],
         axis=1,
     )
-    assert np.array_equal(taylor_green_3d(p3, cells=cells), numpy_3d)
+    np.testing.assert_array_max_ulp(taylor_green_3d(p3, cells=cells), numpy_3d, maxulp=6)
 
 
 @pytest.mark.parametrize("cells", [0, -1, 1.5, "two", True])

@@ -83,8 +83,9 @@ def taylor_green(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.nd
     Divergence-free, |v| ≤ 1; v·n = 0 on every line x = m/cells, y = m/cells, hence on
     the walls of [0, 1]² (``cells=1``, the talk's field) and, with ``cells=2``, of the
     L-shape [0, 1]² ∖ [1/2, 1]². Steady (``t`` is ignored). Lengths in domain units,
-    v in lengths per unit time. Evaluated by the core, in parallel (the same operations
-    as the NumPy expression, the same bits).
+    v in lengths per unit time. Evaluated by the core, in parallel and vectorised: its
+    sines and cosines are within 1 ulp of libm's for |kx| ≤ 100 (2 ulp to 10⁵, libm's
+    beyond), so v is within a few ulp of the NumPy expression.
     """
     return _core.taylor_green(_field_points(points, 2, "taylor_green"), _cells(cells))
 

@@ -176,20 +176,37 @@ impl<const D: usize> MovingCloud<D> {
                 std::array::from_fn(|a| v[a] - c[a])
             }
         };
-        let nodes = (0..n).into_par_iter().with_min_len(PER_TASK);
-        let (rate, c): (Vec<[f64; D]>, Option<Vec<[f64; D]>>) = if want_parts {
-            let (rate, c) = nodes
-                .map(|i| {
-                    let v = field.at(&at[i]);
-                    let c = ale(i, &v);
-                    (rate_of(i, &v, Some(&c)), c)
-                })
-                .unzip();
-            (rate, Some(c))
+        // by chunks of nodes: the field of a chunk first (it vectorises), then the rates
+        let mut rate = vec![[0.0; D]; n];
+        let mut c = if want_parts {
+            Some(vec![[0.0; D]; n])
         } else {
-            let rate = nodes.map(|i| rate_of(i, &field.at(&at[i]), None)).collect();
-            (rate, None)
+            None
         };
+        match &mut c {
+            Some(c) => rate
+                .par_chunks_mut(PER_TASK)
+                .zip(c.par_chunks_mut(PER_TASK))
+                .enumerate()
+                .for_each(|(chunk, (out, c))| {
+                    let first = chunk * PER_TASK;
+                    field.fill(&at[first..first + out.len()], out);
+                    for (l, (o, c)) in out.iter_mut().zip(c.iter_mut()).enumerate() {
+                        *c = ale(first + l, o);
+                        *o = rate_of(first + l, o, Some(c));
+                    }
+                }),
+            None => rate
+                .par_chunks_mut(PER_TASK)
+                .enumerate()
+                .for_each(|(chunk, out)| {
+                    let first = chunk * PER_TASK;
+                    field.fill(&at[first..first + out.len()], out);
+                    for (l, o) in out.iter_mut().enumerate() {
+                        *o = rate_of(first + l, o, None);
+                    }
+                }),
+        }
         Ok(Rate {
             rate: rate.into_flattened(),
             parts: state.zip(c.map(|c| c.into_flattened())),
