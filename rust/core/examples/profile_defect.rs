@@ -7,6 +7,8 @@ use compatcloud_core::neighbours::TreeNeighbours;
 use compatcloud_core::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
 use std::time::Instant;
 
+mod common;
+
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -15,23 +17,7 @@ fn main() {
         .nth(1)
         .map(|s| s.parse().unwrap())
         .unwrap_or(1_000_000);
-    let m = (n as f64).sqrt() as usize;
-    let mut state = 12345u64;
-    let mut next = || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let dx = 1.0 / m as f64;
-    let pts: Vec<[f64; 2]> = (0..m * m)
-        .map(|k| {
-            [
-                ((k % m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx,
-                ((k / m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx,
-            ]
-        })
-        .collect();
+    let (pts, dx) = common::jittered::<2>(n);
     let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
     let surface = vec![[0.0; 2]; pts.len()];
     let mode = std::env::var("MODE").unwrap_or_default();

@@ -3,28 +3,11 @@
 use compatcloud_core::grid::CellGrid;
 use std::time::Instant;
 
+mod common;
+
 fn cloud<const D: usize>(n: usize) -> (Vec<[f64; D]>, f64) {
-    let m = (n as f64).powf(1.0 / D as f64).round() as usize;
-    let mut state = 12345u64;
-    let mut next = || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let dx = 1.0 / m as f64;
-    let pts = (0..m.pow(D as u32))
-        .map(|k| {
-            let mut p = [0.0; D];
-            let mut rest = k;
-            for c in p.iter_mut() {
-                *c = ((rest % m) as f64 + 0.5 + 0.5 * (next() - 0.5)) * dx;
-                rest /= m;
-            }
-            p
-        })
-        .collect();
-    (pts, 2.6 * dx)
+    let (points, dx) = common::jittered::<D>(n);
+    (points, 2.6 * dx)
 }
 
 fn run<const D: usize>(n: usize) {

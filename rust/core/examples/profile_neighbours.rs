@@ -11,6 +11,8 @@ use compatcloud_core::neighbours::{neighbours_ordered, TreeNeighbours};
 use compatcloud_core::tree::KdTree;
 use std::time::Instant;
 
+mod common;
+
 fn best<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
     let mut best = f64::INFINITY;
     let mut last = None;
@@ -24,13 +26,7 @@ fn best<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 }
 
 fn run<const D: usize>(n: usize, repeats: usize) {
-    let mut state = 12345u64;
-    let mut next = || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut next = common::lcg(12345);
     let pts: Vec<[f64; D]> = (0..n).map(|_| std::array::from_fn(|_| next())).collect();
     let flat: Vec<f64> = pts.iter().flatten().copied().collect();
     let r = 2.6 * (n as f64).powf(-1.0 / D as f64);
