@@ -116,7 +116,9 @@ impl<const D: usize> MovingCloud<D> {
     /// dx/dt of an advection with the built-in `field` at y = `points` + dt·k for
     /// `offset` = Some((k, dt)) (else y = `points`), input order:
     ///
-    ///     k_i = v(y_i) − c_i on the `movable` nodes, 0 on the others,
+    /// ```text
+    /// k_i = v(y_i) − c_i on the `movable` nodes, 0 on the others,
+    /// ```
     ///
     /// with the ALE velocity c_i of `shift` from ∇*1 at y (not evaluated when the shift's
     /// scale is 0: then k_i = v(y_i)). With `want_parts`, also ∇*1, the volumes and c at
