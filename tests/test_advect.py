@@ -356,6 +356,7 @@ def test_the_core_rate_checks_its_arguments():
         (dict(field="swirl"), "field"),
         (dict(cells=0), "cells"),
         (dict(scale=np.nan), "scale"),
+        (dict(dt=np.inf), "dt"),
         (dict(offset=np.ones((3, 2))), "offset"),
         (dict(offset=np.full_like(x, np.nan), dt=0.1), "offset"),
     ]:
@@ -365,5 +366,9 @@ def test_the_core_rate_checks_its_arguments():
     with pytest.raises(InputError) as caught:
         lists.rate(x, movable[:-1])
     assert caught.value.argument == "movable"
+    # (also without the ALE term, where no ∇*1 is evaluated)
+    with pytest.raises(InputError) as caught:
+        lists.rate(x[:-1], movable)
+    assert caught.value.argument == "points"
     with pytest.raises(InputError, match="points") as caught:
         lists.rate(x, movable, offset=np.full_like(x, 1e300), dt=1e300)

@@ -7,6 +7,8 @@
 
 use rayon::prelude::*;
 
+use crate::{cast_dim, cast_dim_mut};
+
 /// Nodes per parallel task.
 const CHUNK: usize = 4096;
 
@@ -27,22 +29,12 @@ impl Field {
             Field::TaylorGreen { cells } => {
                 let k = cells * std::f64::consts::PI;
                 match D {
-                    2 => fill_dispatch::<2>(k, cast(points), cast_mut(out)),
-                    _ => fill_dispatch::<3>(k, cast(points), cast_mut(out)),
+                    2 => fill_dispatch::<2>(k, cast_dim(points), cast_dim_mut(out)),
+                    _ => fill_dispatch::<3>(k, cast_dim(points), cast_dim_mut(out)),
                 }
             }
         }
     }
-}
-
-fn cast<const A: usize, const B: usize>(values: &[[f64; A]]) -> &[[f64; B]] {
-    assert_eq!(A, B);
-    values.as_flattened().as_chunks::<B>().0
-}
-
-fn cast_mut<const A: usize, const B: usize>(values: &mut [[f64; A]]) -> &mut [[f64; B]] {
-    assert_eq!(A, B);
-    values.as_flattened_mut().as_chunks_mut::<B>().0
 }
 
 /// [`fill_taylor_green`] in the widest build the CPU runs.
@@ -72,20 +64,24 @@ unsafe fn fill_taylor_green_avx512<const D: usize>(
 #[inline(always)]
 fn fill_taylor_green<const D: usize>(k: f64, points: &[[f64; D]], out: &mut [[f64; D]]) {
     for (p, o) in points.iter().zip(out.iter_mut()) {
-        let (s, c): ([f64; D], [f64; D]) = {
-            let sc: [(f64, f64); D] = std::array::from_fn(|a| sin_cos(k * p[a]));
-            (
-                std::array::from_fn(|a| sc[a].0),
-                std::array::from_fn(|a| sc[a].1),
-            )
-        };
+        // (a plain loop: `array::from_fn` over the (sin, cos) pairs was not inlined, a
+        // call per point, and the loop did not vectorise)
+        let (mut s, mut c) = ([0.0; D], [0.0; D]);
+        for a in 0..D {
+            (s[a], c[a]) = sin_cos(k * p[a]);
+        }
         *o = taylor_green_of(&s, &c);
     }
+    let outside = |x: f64| {
+        let a = (k * x).abs();
+        a.is_nan() || a > SIN_COS_RANGE
+    };
+    // (the chunk is scanned first: the loop below alone was if-converted, libm's sincos
+    // called for every point, 1.5 ms instead of 0.35 at 10⁵ nodes)
+    if !points.as_flattened().iter().any(|&x| outside(x)) {
+        return;
+    }
     for (p, o) in points.iter().zip(out.iter_mut()) {
-        let outside = |x: f64| {
-            let a = (k * x).abs();
-            a.is_nan() || a > SIN_COS_RANGE
-        };
         if p.iter().any(|&x| outside(x)) {
             let s: [f64; D] = std::array::from_fn(|a| (k * p[a]).sin());
             let c: [f64; D] = std::array::from_fn(|a| (k * p[a]).cos());

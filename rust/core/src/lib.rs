@@ -63,6 +63,21 @@ pub fn as_points<const D: usize>(values: &[f64]) -> Result<&[[f64; D]]> {
     }
 }
 
+/// `values` as points of dimension B, for code generic in A that has checked A = B
+/// (a dimension dispatched at run time to a fixed-size implementation).
+pub(crate) fn cast_dim<const A: usize, const B: usize>(values: &[[f64; A]]) -> &[[f64; B]] {
+    assert_eq!(A, B);
+    values.as_flattened().as_chunks::<B>().0
+}
+
+/// [`cast_dim`] of a mutable slice.
+pub(crate) fn cast_dim_mut<const A: usize, const B: usize>(
+    values: &mut [[f64; A]],
+) -> &mut [[f64; B]] {
+    assert_eq!(A, B);
+    values.as_flattened_mut().as_chunks_mut::<B>().0
+}
+
 /// The error for a dimension other than 2 or 3.
 pub fn bad_dim(dim: usize) -> CoreError {
     CoreError::InvalidArgument {

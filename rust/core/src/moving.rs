@@ -13,6 +13,7 @@
 //! against 13 ms for ∇^{SPH*}1) and need no rebuilds.
 
 use crate::api::{in_input_order, CloudState, Volumes};
+use crate::cast_dim;
 use crate::error::{CoreError, Result};
 use crate::fields::Field;
 use crate::gradient::Family;
@@ -135,13 +136,13 @@ impl<const D: usize> MovingCloud<D> {
         want_parts: bool,
     ) -> Result<Rate> {
         let n = self.surface.len();
+        check_count("points", points.len(), n)?;
         check_count("movable", movable.len(), n)?;
         let moved: Vec<[f64; D]>;
         let at = match offset {
             None => points,
             Some((k, dt)) => {
                 check_count("offset", k.len(), n)?;
-                check_count("points", points.len(), n)?;
                 moved = points
                     .par_iter()
                     .with_min_len(PER_TASK)
@@ -168,46 +169,34 @@ impl<const D: usize> MovingCloud<D> {
             };
             std::array::from_fn(|a| s * g[a])
         };
-        let rate_of = |i: usize, v: &[f64; D], c: Option<&[f64; D]>| -> [f64; D] {
-            if !movable[i] {
-                [0.0; D]
-            } else if shift.scale == 0.0 {
-                *v
-            } else {
-                let c = c.copied().unwrap_or_else(|| ale(i, v));
-                std::array::from_fn(|a| v[a] - c[a])
+        // one chunk of nodes from `first`: the field first (it vectorises), overwritten
+        // by the rates; c kept in `kept` when asked for
+        let chunk = |first: usize, out: &mut [[f64; D]], mut kept: Option<&mut [[f64; D]]>| {
+            field.fill(&at[first..first + out.len()], out);
+            for (l, o) in out.iter_mut().enumerate() {
+                let i = first + l;
+                let c = kept.as_mut().map(|kept| {
+                    kept[l] = ale(i, o);
+                    kept[l]
+                });
+                *o = if !movable[i] {
+                    [0.0; D]
+                } else if shift.scale == 0.0 {
+                    *o
+                } else {
+                    let c = c.unwrap_or_else(|| ale(i, o));
+                    std::array::from_fn(|a| o[a] - c[a])
+                };
             }
         };
-        // by chunks of nodes: the field of a chunk first (it vectorises), then the rates
         let mut rate = vec![[0.0; D]; n];
-        let mut c = if want_parts {
-            Some(vec![[0.0; D]; n])
-        } else {
-            None
-        };
+        let mut c = want_parts.then(|| vec![[0.0; D]; n]);
+        let chunks = rate.par_chunks_mut(PER_TASK).enumerate();
         match &mut c {
-            Some(c) => rate
-                .par_chunks_mut(PER_TASK)
+            Some(c) => chunks
                 .zip(c.par_chunks_mut(PER_TASK))
-                .enumerate()
-                .for_each(|(chunk, (out, c))| {
-                    let first = chunk * PER_TASK;
-                    field.fill(&at[first..first + out.len()], out);
-                    for (l, (o, c)) in out.iter_mut().zip(c.iter_mut()).enumerate() {
-                        *c = ale(first + l, o);
-                        *o = rate_of(first + l, o, Some(c));
-                    }
-                }),
-            None => rate
-                .par_chunks_mut(PER_TASK)
-                .enumerate()
-                .for_each(|(chunk, out)| {
-                    let first = chunk * PER_TASK;
-                    field.fill(&at[first..first + out.len()], out);
-                    for (l, o) in out.iter_mut().enumerate() {
-                        *o = rate_of(first + l, o, None);
-                    }
-                }),
+                .for_each(|((k, out), kept)| chunk(k * PER_TASK, out, Some(kept))),
+            None => chunks.for_each(|(k, out)| chunk(k * PER_TASK, out, None)),
         }
         Ok(Rate {
             rate: rate.into_flattened(),
@@ -217,16 +206,7 @@ impl<const D: usize> MovingCloud<D> {
 
     /// [`Self::state`], with the volumes only when `want_volumes` (else empty).
     fn state_of(&mut self, points: &[[f64; D]], want_volumes: bool) -> Result<CloudState> {
-        if points.len() != self.surface.len() {
-            return Err(CoreError::InvalidArgument {
-                argument: "points",
-                message: format!(
-                    "expected {} points, got {}",
-                    self.surface.len(),
-                    points.len()
-                ),
-            });
-        }
+        check_count("points", points.len(), self.surface.len())?;
         if self.pair_passes {
             let volumes = match &self.volumes {
                 None => Volumes::Shepard,
@@ -318,7 +298,7 @@ fn by_family<const D: usize>(
 ) -> Result<Vec<[f64; D]>> {
     match D {
         2 => {
-            let (p, s) = (cast::<D, 2>(points), cast::<D, 2>(surface));
+            let (p, s) = (cast_dim::<D, 2>(points), cast_dim::<D, 2>(surface));
             let g = crate::defect::defect_of_family::<2, 3>(
                 p,
                 nbrs,
@@ -331,7 +311,7 @@ fn by_family<const D: usize>(
             Ok(recast::<2, D>(g))
         }
         _ => {
-            let (p, s) = (cast::<D, 3>(points), cast::<D, 3>(surface));
+            let (p, s) = (cast_dim::<D, 3>(points), cast_dim::<D, 3>(surface));
             let g = crate::defect::defect_of_family::<3, 4>(
                 p,
                 nbrs,
@@ -344,11 +324,6 @@ fn by_family<const D: usize>(
             Ok(recast::<3, D>(g))
         }
     }
-}
-
-fn cast<const A: usize, const B: usize>(values: &[[f64; A]]) -> &[[f64; B]] {
-    assert_eq!(A, B);
-    values.as_flattened().as_chunks::<B>().0
 }
 
 fn recast<const A: usize, const B: usize>(values: Vec<[f64; A]>) -> Vec<[f64; B]> {

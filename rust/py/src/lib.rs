@@ -658,11 +658,10 @@ impl MovingState {
         if cells == 0 {
             return Err(invalid("cells", "must be a positive integer, got 0".into()));
         }
-        if !(scale.is_finite() && dt.is_finite()) {
-            return Err(invalid(
-                "scale",
-                format!("scale and dt must be finite, got {scale} and {dt}"),
-            ));
+        for (argument, value) in [("scale", scale), ("dt", dt)] {
+            if !value.is_finite() {
+                return Err(invalid(argument, format!("must be finite, got {value}")));
+            }
         }
         let m = slice(py, "movable", &movable)?;
         let k = match &offset {
