@@ -78,8 +78,8 @@ def _numpy_rk2_step(cloud, x, gamma, h, dt):
 def _core_rk2_step(lists, movable, x, gamma, dt):
     """One Heun step by the core's fused stages, as advect's loop takes it."""
     k1 = lists.rate(x, movable, "taylor_green", 1, gamma)
-    k2 = lists.rate(x, movable, "taylor_green", 1, gamma, offset=k1, dt=dt)
-    return x + 0.5 * dt * (k1 + k2)
+    # the second stage returns the Heun increment (dt/2)·(k1 + k2)
+    return x + lists.rate(x, movable, "taylor_green", 1, gamma, offset=k1, dt=dt, heun=0.5 * dt)
 
 
 def _step_limit(cloud: cc.Cloud, gamma: float) -> float:

@@ -352,7 +352,13 @@ def test_the_core_rate_checks_its_arguments():
     np.testing.assert_array_equal(defect, g)
     np.testing.assert_array_equal(volumes, vol)
     np.testing.assert_array_equal(c, 0.01 * g)
+    # the Heun increment w·(offset + rate), bit for bit as NumPy writes it
+    w = 0.5e-3
+    increment = lists.rate(x, movable, scale=0.01, offset=offset, dt=1e-3, heun=w)
+    np.testing.assert_array_equal(increment, w * (offset + want))
     for kwargs, argument in [
+        (dict(heun=0.1), "heun"),
+        (dict(offset=offset, heun=np.nan), "heun"),
         (dict(field="swirl"), "field"),
         (dict(cells=0), "cells"),
         (dict(scale=np.nan), "scale"),

@@ -188,6 +188,7 @@ class MovingState:
         offset: _F64 | None = None,
         dt: float = 0.0,
         parts: Literal[False] = False,
+        heun: float | None = None,
     ) -> _F64: ...
     @overload
     def rate(
@@ -202,10 +203,13 @@ class MovingState:
         dt: float = 0.0,
         *,
         parts: Literal[True],
+        heun: float | None = None,
     ) -> tuple[_F64, _F64, _F64, _F64]:
         """dx/dt = v(y) − c on the movable nodes (0 elsewhere) at y = points + dt·offset,
         v the built-in field (Taylor–Green, ``cells`` per unit length), c = scale·∇*1
-        (``by_speed``: scale·|v|·∇*1); with ``parts``, (rate, ∇*1, volumes, c)."""
+        (``by_speed``: scale·|v|·∇*1); with ``heun`` = w (needs ``offset``) the increment
+        w·(offset + dx/dt) in its place, RK2's Heun step for w = dt/2; with ``parts``,
+        (rate, ∇*1, volumes, c)."""
     @property
     def builds(self) -> int:
         """How many times the neighbour lists were built."""

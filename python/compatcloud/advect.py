@@ -477,12 +477,29 @@ def advect(
             c = g_value * g
         return g, vol, c
 
-    def rate(x: np.ndarray, t: float, sampled: bool = False, offset=None, dt: float = 0.0):
+    def rate(
+        x: np.ndarray,
+        t: float,
+        sampled: bool = False,
+        offset=None,
+        dt: float = 0.0,
+        heun: float | None = None,
+    ):
         """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at
-        y = x + dt·offset (y = x without offset), time t."""
+        y = x + dt·offset (y = x without offset), time t; with ``heun`` = w the increment
+        w·(offset + dx/dt) in place of dx/dt."""
         if cells is not None:
             out = lists.rate(
-                x, movable, "taylor_green", cells, scale, shift == "fickian", offset, dt, sampled
+                x,
+                movable,
+                "taylor_green",
+                cells,
+                scale,
+                shift == "fickian",
+                offset,
+                dt,
+                sampled,
+                heun,
             )
             return (out[0], out[1:]) if sampled else (out, None)
         if offset is not None:
@@ -491,6 +508,8 @@ def advect(
         extra = state(x, v) if needs_defect or sampled else None
         k = v - extra[2] if needs_defect else v.copy()
         k[fixed] = 0.0
+        if heun is not None:
+            k = heun * (offset + k)
         return k, extra
 
     sample_every = max(1, steps // max(1, samples))
@@ -514,8 +533,8 @@ def advect(
     record(t, extra, x)
     for index in range(1, steps + 1):
         if integrator == "rk2":
-            k2 = rate(x, t + step, offset=k1, dt=step)[0]
-            increment = 0.5 * step * (k1 + k2)
+            # (step/2)·(k1 + k2), with the second stage
+            increment = rate(x, t + step, offset=k1, dt=step, heun=0.5 * step)[0]
         else:
             half = 0.5 * step
             k2 = rate(x, t + half, offset=k1, dt=half)[0]

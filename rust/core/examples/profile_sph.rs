@@ -1,5 +1,6 @@
 //! The stages of ∇^{SPH*}1 from positions at 10^5 2D nodes, best of REPS (default 200):
-//! `cargo run --release --example profile_sph [N]`.
+//! `cargo run --release --example profile_sph [N]` (CLOUD=halton: a Halton cloud, else
+//! a jittered lattice).
 use compatcloud_core::gradient::Family;
 use compatcloud_core::kernel::{Kernel, KernelKind};
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
@@ -29,7 +30,14 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(200);
-    let (pts, dx) = common::jittered::<2>(n);
+    let (pts, dx) = if std::env::var("CLOUD").as_deref() == Ok("halton") {
+        let (pts, dx) = common::halton::<2>(n);
+        // in grid order, as advect keeps its nodes (cell order)
+        let grid = compatcloud_core::grid::CellGrid::build(&pts, 2.6 * dx).unwrap();
+        (grid.points, dx)
+    } else {
+        common::jittered::<2>(n)
+    };
     let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
     let surface = vec![[0.0; 2]; pts.len()];
     let grid = compatcloud_core::grid::CellGrid::build(&pts, kernel.support()).unwrap();
@@ -69,6 +77,25 @@ fn main() {
         ))
         .unwrap();
     });
+    let mut moving = compatcloud_core::moving::MovingCloud::<2>::new(
+        surface.clone(),
+        kernel,
+        Family::Sph,
+        compatcloud_core::api::Volumes::Shepard,
+        0.4 * kernel.support() / 2.0,
+        DEFAULT_MAX_CONDITION,
+    )
+    .unwrap();
+    let movable = vec![true; pts.len()];
+    let shift = compatcloud_core::moving::Shift {
+        scale: 1e-3,
+        by_speed: false,
+    };
+    let field = compatcloud_core::fields::Field::TaylorGreen { cells: 1.0 };
+    let t_rate = best(reps, || {
+        std::hint::black_box(moving.rate(&pts, None, field, shift, &movable, false)).unwrap();
+    });
+    println!("rate {t_rate:.3} ms");
     println!("N {n}: grid {t_grid:.3} ms  first pass {t_first:.3}  grid_state {t_state:.3} (after first {:.3})  defect_from_positions {t_all:.3} (beyond grid+state {:.3})",
         t_state - t_first, t_all - t_grid - t_state);
 }

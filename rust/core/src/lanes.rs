@@ -24,10 +24,11 @@ pub fn avx2() -> bool {
     }
 }
 
-/// True when the CPU runs the AVX-512 code of the pair passes (F, VL and DQ; checked
-/// once, then cached by std). Their AVX-512 builds are the same source compiled with
-/// those features: the same operations in the same order as the AVX2 builds, only the
-/// instructions chosen differ.
+/// True when the CPU runs the AVX-512 code of the pair passes and fields (F, VL and
+/// DQ, with POPCNT, BMI1, BMI2 and FMA; checked once, then cached by std). Their AVX-512
+/// builds are the same source compiled with those features: the same operations in the
+/// same order as the AVX2 builds, only the instructions chosen differ (no contraction:
+/// Rust emits no fused multiply-add it is not asked for).
 #[inline]
 pub fn avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -35,6 +36,10 @@ pub fn avx512() -> bool {
         std::is_x86_feature_detected!("avx512f")
             && std::is_x86_feature_detected!("avx512vl")
             && std::is_x86_feature_detected!("avx512dq")
+            && std::is_x86_feature_detected!("popcnt")
+            && std::is_x86_feature_detected!("bmi1")
+            && std::is_x86_feature_detected!("bmi2")
+            && std::is_x86_feature_detected!("fma")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -176,13 +181,14 @@ pub(crate) fn within<const D: usize>(
 
 /// [`within`] eight candidates at a time with AVX-512: the coordinates deinterleaved
 /// (2D) or gathered (3D), r² = (dx² + dy²) + dz² as the scalar loop adds them, the kept
-/// lanes compressed to the front and stored as whole vectors.
+/// lanes compressed to the front and stored as whole vectors. The full vectors of a run
+/// take plain loads and a plain comparison; only its last, partial vector is masked.
 ///
 /// # Safety
-/// The CPU runs AVX-512 F, VL and DQ; `points[lo..hi]` exists; `later` and `r2s` have
-/// `hi − lo + WITHIN_SLACK` slots; D is 2 or 3.
+/// The CPU runs AVX-512 F, VL and DQ, POPCNT, BMI1 and BMI2; `points[lo..hi]` exists;
+/// `later` and `r2s` have `hi − lo + WITHIN_SLACK` slots; D is 2 or 3.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
 unsafe fn within_avx512<const D: usize>(
     p: &[f64; D],
     points: &[[f64; D]],
@@ -200,38 +206,64 @@ unsafe fn within_avx512<const D: usize>(
     let stride = _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 18, 21);
     let mut k = 0usize;
     let mut t = lo;
-    while t < hi {
-        let n = (hi - t).min(8);
-        let live = ((1u32 << n) - 1) as u8;
-        let at = unsafe { base.add(D * t) };
-        let r2 = if D == 2 {
-            // points t..t+n: 2n doubles over two vectors, masked past the run
-            let (na, nb) = (n.min(4), n.saturating_sub(4));
-            let a = unsafe { _mm512_maskz_loadu_pd(((1u32 << (2 * na)) - 1) as u8, at) };
-            let b = unsafe { _mm512_maskz_loadu_pd(((1u32 << (2 * nb)) - 1) as u8, at.add(8)) };
-            let dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_permutex2var_pd(a, even, b));
-            let dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_permutex2var_pd(a, odd, b));
-            _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy))
-        } else {
-            let mut r2 = _mm512_setzero_pd();
-            for c in 0..3 {
-                let x = unsafe {
-                    _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), live, stride, at.add(c))
+    // one vector of candidates t..t + n (n ≤ 8), masked past the run when n < 8 (the
+    // full vectors expand it with n = 8: plain loads, no masks to compute)
+    macro_rules! eight {
+        ($n:expr) => {{
+            let n: usize = $n;
+            let live = if n == 8 {
+                0xff
+            } else {
+                ((1u32 << n) - 1) as u8
+            };
+            let at = unsafe { base.add(D * t) };
+            let r2 = if D == 2 {
+                // points t..t+n: 2n doubles over two vectors
+                let (a, b) = if n == 8 {
+                    unsafe { (_mm512_loadu_pd(at), _mm512_loadu_pd(at.add(8))) }
+                } else {
+                    let (na, nb) = (n.min(4), n.saturating_sub(4));
+                    unsafe {
+                        (
+                            _mm512_maskz_loadu_pd(((1u32 << (2 * na)) - 1) as u8, at),
+                            _mm512_maskz_loadu_pd(((1u32 << (2 * nb)) - 1) as u8, at.add(8)),
+                        )
+                    }
                 };
-                let d = _mm512_sub_pd(_mm512_set1_pd(p[c]), x);
-                let d2 = _mm512_mul_pd(d, d);
-                r2 = if c == 0 { d2 } else { _mm512_add_pd(r2, d2) };
+                let dx = _mm512_sub_pd(_mm512_set1_pd(p[0]), _mm512_permutex2var_pd(a, even, b));
+                let dy = _mm512_sub_pd(_mm512_set1_pd(p[1]), _mm512_permutex2var_pd(a, odd, b));
+                _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy))
+            } else {
+                let mut r2 = _mm512_setzero_pd();
+                for c in 0..3 {
+                    let x = unsafe {
+                        _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), live, stride, at.add(c))
+                    };
+                    let d = _mm512_sub_pd(_mm512_set1_pd(p[c]), x);
+                    let d2 = _mm512_mul_pd(d, d);
+                    r2 = if c == 0 { d2 } else { _mm512_add_pd(r2, d2) };
+                }
+                r2
+            };
+            let keep = if n == 8 {
+                _mm512_cmp_pd_mask::<_CMP_LT_OQ>(r2, limit)
+            } else {
+                _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(live, r2, limit)
+            };
+            let ids = _mm256_add_epi32(_mm256_set1_epi32(t as u32 as i32), step);
+            unsafe {
+                _mm256_storeu_si256(later.add(k).cast(), _mm256_maskz_compress_epi32(keep, ids));
+                _mm512_storeu_pd(r2s.add(k), _mm512_maskz_compress_pd(keep, r2));
             }
-            r2
-        };
-        let keep = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(live, r2, limit);
-        let ids = _mm256_add_epi32(_mm256_set1_epi32(t as u32 as i32), step);
-        unsafe {
-            _mm256_storeu_si256(later.add(k).cast(), _mm256_maskz_compress_epi32(keep, ids));
-            _mm512_storeu_pd(r2s.add(k), _mm512_maskz_compress_pd(keep, r2));
-        }
-        k += keep.count_ones() as usize;
+            k += keep.count_ones() as usize;
+        }};
+    }
+    while hi - t >= 8 {
+        eight!(8);
         t += 8;
+    }
+    if t < hi {
+        eight!(hi - t);
     }
     k
 }

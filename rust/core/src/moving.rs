@@ -34,9 +34,22 @@ pub struct Shift {
     pub by_speed: bool,
 }
 
+/// Where a stage of [`MovingCloud::rate`] is evaluated, y = x + dt·k, and what it
+/// returns: the rate k_y there, or with `heun = Some(w)` the increment w·(k + k_y) (the
+/// Heun step of RK2 for w = dt/2: x_new = x + (dt/2)(k₁ + k₂)).
+#[derive(Clone, Copy, Debug)]
+pub struct Offset<'a, const D: usize> {
+    /// k, row by row (input order).
+    pub k: &'a [[f64; D]],
+    /// dt (units: time).
+    pub dt: f64,
+    /// The increment's weight w (units: time), or `None` for the rate itself.
+    pub heun: Option<f64>,
+}
+
 /// An advection rate, and what it was made of when asked for.
 pub struct Rate {
-    /// dx/dt, row-major (N, D), input order.
+    /// dx/dt, row-major (N, D), input order (or the Heun increment, see [`Offset`]).
     pub rate: Vec<f64>,
     /// ∇*1 with the volumes and the closest pair distance, and c (row-major (N, D)).
     pub parts: Option<(CloudState, Vec<f64>)>,
@@ -115,7 +128,7 @@ impl<const D: usize> MovingCloud<D> {
     }
 
     /// dx/dt of an advection with the built-in `field` at y = `points` + dt·k for
-    /// `offset` = Some((k, dt)) (else y = `points`), input order:
+    /// `offset` = Some(k, dt) (else y = `points`), input order:
     ///
     /// ```text
     /// k_i = v(y_i) − c_i on the `movable` nodes, 0 on the others,
@@ -123,13 +136,14 @@ impl<const D: usize> MovingCloud<D> {
     ///
     /// with the ALE velocity c_i of `shift` from ∇*1 at y (not evaluated when the shift's
     /// scale is 0: then k_i = v(y_i)). With `want_parts`, also ∇*1, the volumes and c at
-    /// y (c on every node). Each value is computed with the operations of
+    /// y (c on every node). With the offset's `heun` weight w, the increment w·(k + k_y)
+    /// in place of the rate k_y. Each value is computed with the operations of
     /// `compatcloud.advect`'s NumPy stages (y = x + dt·k, c = γ ∇*1 or (A h |v|) ∇*1,
-    /// k = v − c), so both give the same bits.
+    /// k = v − c, w·(k₁ + k₂)), so both give the same bits.
     pub fn rate(
         &mut self,
         points: &[[f64; D]],
-        offset: Option<(&[[f64; D]], f64)>,
+        offset: Option<Offset<'_, D>>,
         field: Field,
         shift: Shift,
         movable: &[bool],
@@ -141,7 +155,7 @@ impl<const D: usize> MovingCloud<D> {
         let moved: Vec<[f64; D]>;
         let at = match offset {
             None => points,
-            Some((k, dt)) => {
+            Some(Offset { k, dt, .. }) => {
                 check_count("offset", k.len(), n)?;
                 moved = points
                     .par_iter()
@@ -159,6 +173,7 @@ impl<const D: usize> MovingCloud<D> {
             None
         };
         let defect = state.as_ref().map(|s| s.defect.as_chunks::<D>().0);
+        let heun = offset.and_then(|o| o.heun.map(|w| (o.k, w)));
         // the ALE velocity of node i, given v(y_i)
         let ale = |i: usize, v: &[f64; D]| -> [f64; D] {
             let g = &defect.expect("evaluated when the scale is not 0")[i];
@@ -187,6 +202,9 @@ impl<const D: usize> MovingCloud<D> {
                     let c = c.unwrap_or_else(|| ale(i, o));
                     std::array::from_fn(|a| o[a] - c[a])
                 };
+                if let Some((k, w)) = heun {
+                    *o = std::array::from_fn(|a| w * (k[i][a] + o[a]));
+                }
             }
         };
         let mut rate = vec![[0.0; D]; n];
@@ -338,6 +356,10 @@ mod tests {
     use crate::renormalisation::DEFAULT_MAX_CONDITION;
     use crate::testing::Lcg;
 
+    fn stage(k: &[[f64; 2]], dt: f64) -> Offset<'_, 2> {
+        Offset { k, dt, heun: None }
+    }
+
     /// The fused stage against its parts: y = x + dt·k, v(y) from the field, ∇*1 from
     /// [`MovingCloud::state`], c and the rate assembled as the NumPy stages do.
     #[test]
@@ -376,7 +398,14 @@ mod tests {
                 by_speed,
             };
             let rate = moving
-                .rate(&points, Some((&offset, dt)), field, shift, &movable, true)
+                .rate(
+                    &points,
+                    Some(stage(&offset, dt)),
+                    field,
+                    shift,
+                    &movable,
+                    true,
+                )
                 .unwrap();
             let y: Vec<[f64; 2]> = points
                 .iter()
@@ -403,10 +432,30 @@ mod tests {
             }
             // without the parts, the same rate; with scale 0, the field alone
             let plain = moving
-                .rate(&points, Some((&offset, dt)), field, shift, &movable, false)
+                .rate(
+                    &points,
+                    Some(stage(&offset, dt)),
+                    field,
+                    shift,
+                    &movable,
+                    false,
+                )
                 .unwrap();
             assert_eq!(plain.rate, rate.rate);
             assert!(plain.parts.is_none());
+            // with the Heun weight w, w·(k + rate) bit for bit
+            let w = 0.5 * dt;
+            let heun = Offset {
+                heun: Some(w),
+                ..stage(&offset, dt)
+            };
+            let increment = moving
+                .rate(&points, Some(heun), field, shift, &movable, false)
+                .unwrap();
+            for (l, (&got, &k)) in increment.rate.iter().zip(&rate.rate).enumerate() {
+                let want = w * (offset[l / 2][l % 2] + k);
+                assert_eq!(got.to_bits(), want.to_bits(), "{l}");
+            }
             let still = Shift {
                 scale: 0.0,
                 by_speed,

@@ -268,12 +268,18 @@ pub(crate) fn scatter_map<T: Send, F: Fn(usize) -> T + Sync>(perm: &[u32], f: F)
     let mut out: Vec<T> = Vec::with_capacity(n);
     let base = DisjointSlots(out.as_mut_ptr());
     let f = &f;
-    perm.par_iter().enumerate().for_each(move |(s, &o)| {
-        assert!((o as usize) < n, "perm holds {o}, not below {n}");
-        // SAFETY: o < n, and every o is written once (perm is a permutation), so the
-        // slots are disjoint and within the capacity n.
-        unsafe { base.at(o as usize).write(f(s)) }
-    });
+    // (by chunks: a plain loop per task, with `f` inlined into it)
+    const PER_TASK: usize = 4096;
+    perm.par_chunks(PER_TASK)
+        .enumerate()
+        .for_each(move |(c, part)| {
+            for (k, &o) in part.iter().enumerate() {
+                assert!((o as usize) < n, "perm holds {o}, not below {n}");
+                // SAFETY: o < n, and every o is written once (perm is a permutation),
+                // so the slots are disjoint and within the capacity n.
+                unsafe { base.at(o as usize).write(f(c * PER_TASK + k)) }
+            }
+        });
     // SAFETY: every one of the n slots was written above
     unsafe { out.set_len(n) };
     out

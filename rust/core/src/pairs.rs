@@ -148,7 +148,7 @@ unsafe fn visit_avx2<const D: usize, S: PairSum<D>>(
 
 /// [`visit`] compiled for AVX-512 (F, VL, DQ).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
 unsafe fn visit_avx512<const D: usize, S: PairSum<D>>(
     block: &Block,
     points: &[[f64; D]],
@@ -292,7 +292,7 @@ impl<const D: usize> CellGrid<D> {
 
     /// [`Self::find_block`] compiled for AVX-512 (F, VL, DQ).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
     unsafe fn find_block_avx512<K: PairKernel>(
         &self,
         layers: std::ops::Range<usize>,

@@ -13,6 +13,7 @@ use compatcloud_core::api::{self, Volumes};
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+use compatcloud_core::moving::Offset;
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
 use numpy::{
@@ -621,11 +622,13 @@ impl MovingState {
     }
 
     /// rate(points, movable, field="taylor_green", cells=1, scale=0.0, by_speed=False,
-    /// offset=None, dt=0.0, parts=False): dx/dt of an advection with a built-in field at
-    /// y = points + dt·offset (y = points without offset): v(y) − c on the movable
-    /// nodes, 0 on the others, c = scale·∇*1 (by_speed: scale·|v|·∇*1). Returns the rate
-    /// (N, d); with parts=True the tuple (rate, ∇*1, volumes, c).
-    #[pyo3(signature = (points, movable, field = "taylor_green", cells = 1, scale = 0.0, by_speed = false, offset = None, dt = 0.0, parts = false))]
+    /// offset=None, dt=0.0, parts=False, heun=None): dx/dt of an advection with a
+    /// built-in field at y = points + dt·offset (y = points without offset): v(y) − c on
+    /// the movable nodes, 0 on the others, c = scale·∇*1 (by_speed: scale·|v|·∇*1).
+    /// Returns the rate (N, d); with heun=w (needs offset) the increment
+    /// w·(offset + rate) in its place (RK2's Heun step for w = dt/2); with parts=True
+    /// the tuple (rate, ∇*1, volumes, c).
+    #[pyo3(signature = (points, movable, field = "taylor_green", cells = 1, scale = 0.0, by_speed = false, offset = None, dt = 0.0, parts = false, heun = None))]
     #[allow(clippy::too_many_arguments)]
     fn rate<'py>(
         &self,
@@ -639,6 +642,7 @@ impl MovingState {
         offset: Option<PyReadonlyArray2<'py, f64>>,
         dt: f64,
         parts: bool,
+        heun: Option<f64>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let (pts, dim) = points_of(py, &points)?;
         let invalid = |argument: &'static str, message: String| {
@@ -658,10 +662,16 @@ impl MovingState {
         if cells == 0 {
             return Err(invalid("cells", "must be a positive integer, got 0".into()));
         }
-        for (argument, value) in [("scale", scale), ("dt", dt)] {
+        for (argument, value) in [("scale", scale), ("dt", dt), ("heun", heun.unwrap_or(0.0))] {
             if !value.is_finite() {
                 return Err(invalid(argument, format!("must be finite, got {value}")));
             }
+        }
+        if heun.is_some() && offset.is_none() {
+            return Err(invalid(
+                "heun",
+                "the Heun increment w·(offset + rate) needs an offset".into(),
+            ));
         }
         let m = slice(py, "movable", &movable)?;
         let k = match &offset {
@@ -687,7 +697,11 @@ impl MovingState {
                 match (&mut *guard, dim) {
                     (MovingByDim::Two(c), 2) => c.rate(
                         pts.as_chunks::<2>().0,
-                        k.map(|k| (k.as_chunks::<2>().0, dt)),
+                        k.map(|k| Offset {
+                            k: k.as_chunks::<2>().0,
+                            dt,
+                            heun,
+                        }),
                         field,
                         shift,
                         m,
@@ -695,7 +709,11 @@ impl MovingState {
                     ),
                     (MovingByDim::Three(c), 3) => c.rate(
                         pts.as_chunks::<3>().0,
-                        k.map(|k| (k.as_chunks::<3>().0, dt)),
+                        k.map(|k| Offset {
+                            k: k.as_chunks::<3>().0,
+                            dt,
+                            heun,
+                        }),
                         field,
                         shift,
                         m,

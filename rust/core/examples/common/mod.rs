@@ -32,3 +32,22 @@ pub fn jittered<const D: usize>(n: usize) -> (Vec<[f64; D]>, f64) {
         .collect();
     (points, dx)
 }
+
+/// The first `n` points of the Halton sequence in the unit box (bases 2, 3, 5; points
+/// 1..=n), and the spacing dx = n^(−1/D): the irregular cloud of the unit-square study.
+pub fn halton<const D: usize>(n: usize) -> (Vec<[f64; D]>, f64) {
+    let radical = |mut k: usize, base: usize| {
+        let (mut value, mut scale) = (0.0, 1.0 / base as f64);
+        while k > 0 {
+            value += (k % base) as f64 * scale;
+            k /= base;
+            scale /= base as f64;
+        }
+        value
+    };
+    let bases = [2, 3, 5];
+    let points = (1..=n)
+        .map(|k| std::array::from_fn(|c| radical(k, bases[c])))
+        .collect();
+    (points, (n as f64).powf(-1.0 / D as f64))
+}
