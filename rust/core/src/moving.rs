@@ -397,16 +397,11 @@ mod tests {
                 scale: 0.01,
                 by_speed,
             };
-            let rate = moving
-                .rate(
-                    &points,
-                    Some(stage(&offset, dt)),
-                    field,
-                    shift,
-                    &movable,
-                    true,
-                )
-                .unwrap();
+            let at = |m: &mut MovingCloud<2>, o: Offset<'_, 2>, parts: bool| {
+                m.rate(&points, Some(o), field, shift, &movable, parts)
+                    .unwrap()
+            };
+            let rate = at(&mut moving, stage(&offset, dt), true);
             let y: Vec<[f64; 2]> = points
                 .iter()
                 .zip(&offset)
@@ -431,16 +426,7 @@ mod tests {
                 }
             }
             // without the parts, the same rate; with scale 0, the field alone
-            let plain = moving
-                .rate(
-                    &points,
-                    Some(stage(&offset, dt)),
-                    field,
-                    shift,
-                    &movable,
-                    false,
-                )
-                .unwrap();
+            let plain = at(&mut moving, stage(&offset, dt), false);
             assert_eq!(plain.rate, rate.rate);
             assert!(plain.parts.is_none());
             // with the Heun weight w, w·(k + rate) bit for bit
@@ -449,9 +435,7 @@ mod tests {
                 heun: Some(w),
                 ..stage(&offset, dt)
             };
-            let increment = moving
-                .rate(&points, Some(heun), field, shift, &movable, false)
-                .unwrap();
+            let increment = at(&mut moving, heun, false);
             for (l, (&got, &k)) in increment.rate.iter().zip(&rate.rate).enumerate() {
                 let want = w * (offset[l / 2][l % 2] + k);
                 assert_eq!(got.to_bits(), want.to_bits(), "{l}");
