@@ -82,7 +82,7 @@ fn main() {
         kernel,
         Family::Sph,
         compatcloud_core::api::Volumes::Shepard,
-        0.4 * kernel.support() / 2.0,
+        0.4 * 1.3 * dx,
         DEFAULT_MAX_CONDITION,
     )
     .unwrap();
@@ -95,7 +95,6 @@ fn main() {
     let t_rate = best(reps, || {
         std::hint::black_box(moving.rate(&pts, None, field, shift, &movable, false)).unwrap();
     });
-    println!("rate {t_rate:.3} ms");
-    println!("N {n}: grid {t_grid:.3} ms  first pass {t_first:.3}  grid_state {t_state:.3} (after first {:.3})  defect_from_positions {t_all:.3} (beyond grid+state {:.3})",
+    println!("N {n}: grid {t_grid:.3} ms  first pass {t_first:.3}  grid_state {t_state:.3} (after first {:.3})  defect_from_positions {t_all:.3} (beyond grid+state {:.3})  rate {t_rate:.3}",
         t_state - t_first, t_all - t_grid - t_state);
 }

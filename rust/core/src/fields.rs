@@ -41,13 +41,14 @@ impl Field {
 fn fill_dispatch<const D: usize>(k: f64, points: &[[f64; D]], out: &mut [[f64; D]]) {
     #[cfg(target_arch = "x86_64")]
     if crate::lanes::Simd::detect() == crate::lanes::Simd::Avx512 {
-        // SAFETY: the CPU runs AVX-512 F/VL/DQ (detected)
+        // SAFETY: the CPU runs AVX-512 F/VL/DQ and FMA (detected)
         return unsafe { fill_taylor_green_avx512(k, points, out) };
     }
     fill_taylor_green(k, points, out)
 }
 
-/// [`fill_taylor_green`] compiled for AVX-512 (F, VL, DQ): eight lanes of sin_cos.
+/// [`fill_taylor_green`] compiled for AVX-512 (F, VL, DQ) and FMA: eight lanes of
+/// sin_cos.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq")]
 unsafe fn fill_taylor_green_avx512<const D: usize>(

@@ -146,7 +146,7 @@ unsafe fn visit_avx2<const D: usize, S: PairSum<D>>(
     visit(block, points, sum, window)
 }
 
-/// [`visit`] compiled for AVX-512 (F, VL, DQ).
+/// [`visit`] compiled for AVX-512 (F, VL, DQ) with POPCNT, BMI1 and BMI2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
 unsafe fn visit_avx512<const D: usize, S: PairSum<D>>(
@@ -290,7 +290,7 @@ impl<const D: usize> CellGrid<D> {
         self.find_block(Simd::Avx2, layers, kernel, window)
     }
 
-    /// [`Self::find_block`] compiled for AVX-512 (F, VL, DQ).
+    /// [`Self::find_block`] compiled for AVX-512 (F, VL, DQ) with POPCNT, BMI1 and BMI2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
     unsafe fn find_block_avx512<K: PairKernel>(

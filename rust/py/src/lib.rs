@@ -695,30 +695,14 @@ impl MovingState {
                 }
                 let mut guard = self.inner.lock().expect("a panic poisoned the state");
                 match (&mut *guard, dim) {
-                    (MovingByDim::Two(c), 2) => c.rate(
-                        pts.as_chunks::<2>().0,
-                        k.map(|k| Offset {
-                            k: k.as_chunks::<2>().0,
-                            dt,
-                            heun,
-                        }),
-                        field,
-                        shift,
-                        m,
-                        parts,
-                    ),
-                    (MovingByDim::Three(c), 3) => c.rate(
-                        pts.as_chunks::<3>().0,
-                        k.map(|k| Offset {
-                            k: k.as_chunks::<3>().0,
-                            dt,
-                            heun,
-                        }),
-                        field,
-                        shift,
-                        m,
-                        parts,
-                    ),
+                    (MovingByDim::Two(c), 2) => {
+                        let offset = stage_offset(k, dt, heun);
+                        c.rate(pts.as_chunks().0, offset, field, shift, m, parts)
+                    }
+                    (MovingByDim::Three(c), 3) => {
+                        let offset = stage_offset(k, dt, heun);
+                        c.rate(pts.as_chunks().0, offset, field, shift, m, parts)
+                    }
                     _ => Err(CoreError::InvalidArgument {
                         argument: "points",
                         message: format!("points of dimension {dim} do not match the state"),
@@ -822,7 +806,19 @@ impl SparseCholesky {
     }
 }
 
-/// The extension module.
+/// The offset of a stage (`MovingState.rate`), its rows of dimension D.
+fn stage_offset<const D: usize>(
+    k: Option<&[f64]>,
+    dt: f64,
+    heun: Option<f64>,
+) -> Option<Offset<'_, D>> {
+    k.map(|k| Offset {
+        k: k.as_chunks().0,
+        dt,
+        heun,
+    })
+}
+
 /// mimalloc's `purge_delay` option (mimalloc.h, v3): how long freed memory stays
 /// mapped before it is given back to the OS, in ms.
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
@@ -834,6 +830,7 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 /// goes back to the OS.
 const PURGE_DELAY_MS: std::ffi::c_long = 10_000;
 
+/// The extension module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
