@@ -384,7 +384,7 @@ impl<const D: usize> CellGrid<D> {
             // at any SIMD width)
             let m = r2s.len();
             ws.clear();
-            ws.reserve(m);
+            ws.reserve(m + OWN_SPAN);
             slopes.reserve(m);
             for ((&r2, w), f) in r2s
                 .iter()
@@ -399,23 +399,19 @@ impl<const D: usize> CellGrid<D> {
                 ws.set_len(m);
                 slopes.set_len(slopes.len() + m);
             }
+            // (zeros after the row's W: the last points read OWN_SPAN slots, see own_sum)
+            ws.extend_from_slice(&[0.0; OWN_SPAN]);
             closest = r2s.iter().fold(closest, |a, &b| a.min(b));
-            // 3. the Shepard sums: W_ij added to both ends of every pair
+            // 3. the Shepard sums: W_ij added to both ends of every pair, the second ends
+            // in one loop over the row's pairs (in pair order, so every sum receives its
+            // terms in the order of a loop over the points), then each point's own sum
+            for (&j, &w) in later[row_first..].iter().zip(&ws[..m]) {
+                *window.at(j as usize) += w;
+            }
             let row_points = self.starts[row * nx] as usize..self.starts[row * nx + nx] as usize;
             for s in row_points {
                 let (lo, hi) = (offsets[s - first] as usize, offsets[s - first + 1] as usize);
-                let row_ws = &ws[lo - row_first..hi - row_first];
-                for (&j, &w) in later[lo..hi].iter().zip(row_ws) {
-                    *window.at(j as usize) += w;
-                }
-                let (chunks, rest) = row_ws.as_chunks::<LANES>();
-                let mut own = [0.0; LANES];
-                for c in chunks {
-                    for l in 0..LANES {
-                        own[l] += c[l];
-                    }
-                }
-                *window.at(s) += rest.iter().fold(total(&own), |a, &w| a + w);
+                *window.at(s) += own_sum(&ws[lo - row_first..], hi - lo);
             }
         }
         (
@@ -428,6 +424,43 @@ impl<const D: usize> CellGrid<D> {
             closest,
         )
     }
+}
+
+/// Slots [`own_sum`] reads at once (the W of at most this many pairs take no branch).
+const OWN_SPAN: usize = 4 * LANES;
+
+/// Σ_{k<n} w[k] in a fixed order: LANES partial sums over the whole chunks of LANES,
+/// combined by [`total`], then the last n mod LANES terms one by one. For n ≤
+/// [`OWN_SPAN`] (nearly every point) it reads `w[..OWN_SPAN]` and selects, without a
+/// branch on n: adding +0.0 leaves every partial sum (never −0.0) unchanged, so the
+/// bits are those of the loop. The terms are W_ij ≥ 0.
+#[inline(always)]
+fn own_sum(w: &[f64], n: usize) -> f64 {
+    if n > OWN_SPAN {
+        let (chunks, rest) = w[..n].as_chunks::<LANES>();
+        let mut own = [0.0; LANES];
+        for c in chunks {
+            for l in 0..LANES {
+                own[l] += c[l];
+            }
+        }
+        return rest.iter().fold(total(&own), |a, &w| a + w);
+    }
+    let w: &[f64; OWN_SPAN] = w[..OWN_SPAN].try_into().expect("OWN_SPAN slots");
+    let whole = n - n % LANES;
+    let mut own = [0.0; LANES];
+    for c in 0..OWN_SPAN / LANES {
+        for l in 0..LANES {
+            let k = c * LANES + l;
+            own[l] += if k < whole { w[k] } else { 0.0 };
+        }
+    }
+    let mut sum = total(&own);
+    for k in 0..LANES - 1 {
+        let t = (whole + k).min(OWN_SPAN - 1);
+        sum += if whole + k < n { w[t] } else { 0.0 };
+    }
+    sum
 }
 
 /// A sum over the pairs of a [`HalfPairs`] list: what a chunk of pairs adds to its two ends.
@@ -853,6 +886,23 @@ mod tests {
             assert_matches_lists::<2, 3>(23, kind);
         }
         assert_matches_lists::<3, 4>(9, KernelKind::WendlandC4);
+    }
+
+    #[test]
+    fn own_sums_have_the_bits_of_the_loop_for_every_length() {
+        let mut rng = Lcg::new(7);
+        let w: Vec<f64> = (0..3 * OWN_SPAN).map(|_| rng.uniform()).collect();
+        for n in 0..=2 * OWN_SPAN {
+            let (chunks, rest) = w[..n].as_chunks::<LANES>();
+            let mut own = [0.0; LANES];
+            for c in chunks {
+                for l in 0..LANES {
+                    own[l] += c[l];
+                }
+            }
+            let looped = rest.iter().fold(total(&own), |a, &w| a + w);
+            assert_eq!(own_sum(&w, n).to_bits(), looped.to_bits(), "n = {n}");
+        }
     }
 
     #[test]
