@@ -48,6 +48,9 @@ pub struct CellGrid<const D: usize> {
     pub(crate) starts: Vec<u32>,
     /// Cells along each axis.
     pub(crate) dims: [usize; D],
+    /// The cell of the point at each grid position (the first pass's candidate runs
+    /// come from it point by point, see [`crate::pairs`]).
+    pub(crate) cells: Vec<u32>,
 }
 
 impl<const D: usize> CellGrid<D> {
@@ -99,13 +102,14 @@ impl<const D: usize> CellGrid<D> {
             });
         // SAFETY: the n slots were written above, chunk by chunk
         unsafe { cell.set_len(n) };
-        let (starts, perm) = counting_sort(&cell, cells)?;
+        let (starts, perm, cells) = counting_sort(&cell, cells)?;
         let points = perm.par_iter().map(|&i| points[i as usize]).collect();
         Some(Self {
             points,
             perm,
             starts,
             dims,
+            cells,
         })
     }
 
@@ -304,11 +308,11 @@ fn split_into<T>(data: &mut [T], lengths: impl Iterator<Item = usize>) -> Vec<&m
         .collect()
 }
 
-/// The stable counting sort of the points by cell: (`starts`, `perm`), or `None` when
-/// the cells are crowded (Σ_c n_c² > MAX_MEAN_OCCUPANCY · N). The input is cut into
-/// chunks, counted and placed in parallel; the order does not depend on the chunks (a
-/// stable sort has one result).
-fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
+/// The stable counting sort of the points by cell: (`starts`, `perm`, the cells in grid
+/// order), or `None` when the cells are crowded (Σ_c n_c² > MAX_MEAN_OCCUPANCY · N).
+/// The input is cut into chunks, counted and placed in parallel; the order does not
+/// depend on the chunks (a stable sort has one result).
+fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>, Vec<u32>)> {
     let n = cell.len();
     // one histogram of all cells per chunk: chunks only when the cells are few
     let chunks = if cells <= 2 * n {
@@ -350,7 +354,11 @@ fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
         return None;
     }
     let mut perm: Vec<u32> = Vec::with_capacity(n);
-    let out = DisjointSlots(perm.as_mut_ptr());
+    let mut sorted: Vec<u32> = Vec::with_capacity(n);
+    let (out, out_cell) = (
+        DisjointSlots(perm.as_mut_ptr()),
+        DisjointSlots(sorted.as_mut_ptr()),
+    );
     cell.par_chunks(size)
         .zip(next.par_iter_mut())
         .enumerate()
@@ -359,13 +367,19 @@ fn counting_sort(cell: &[u32], cells: usize) -> Option<(Vec<u32>, Vec<u32>)> {
                 let slot = &mut next[c as usize];
                 // SAFETY: slot < n, and every slot is handed out once over all chunks
                 // (the next[t][c] ranges do not overlap)
-                unsafe { *out.at(*slot as usize) = (t * size + k) as u32 };
+                unsafe {
+                    *out.at(*slot as usize) = (t * size + k) as u32;
+                    *out_cell.at(*slot as usize) = c;
+                }
                 *slot += 1;
             }
         });
-    // SAFETY: the n slots were each written once above
-    unsafe { perm.set_len(n) };
-    Some((starts, perm))
+    // SAFETY: the n slots of both were each written once above
+    unsafe {
+        perm.set_len(n);
+        sorted.set_len(n);
+    }
+    Some((starts, perm, sorted))
 }
 
 /// The bounding box of the points (N ≥ 1, finite), by chunks of [`CHUNK`] points (plain

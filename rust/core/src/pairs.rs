@@ -323,7 +323,7 @@ impl<const D: usize> CellGrid<D> {
         let guess = (end - first) * if D == 2 { 12 } else { 40 };
         let mut later: Vec<u32> = Vec::with_capacity(guess);
         let mut slopes: Vec<f64> = Vec::with_capacity(guess);
-        let mut runs = Vec::with_capacity(16);
+        let mut later_rows: Vec<usize> = Vec::with_capacity(LATER_ROWS);
         // the r² of a row's pairs, then their W_ij (scratch, reused row after row)
         let mut r2s: Vec<f64> = Vec::new();
         let mut ws: Vec<f64> = Vec::new();
@@ -337,48 +337,57 @@ impl<const D: usize> CellGrid<D> {
             r2s.clear();
             // 1. every point's candidates closer than the support, appended to `later`
             // in place with their r² (branch-free: about half of them are beyond it)
-            for x in 0..nx {
-                let c = row * nx + x;
-                let points = self.starts[c] as usize..self.starts[c + 1] as usize;
-                if points.is_empty() {
-                    continue;
+            // in 2D and 3D, their first cells (the rows after this one within reach)
+            later_rows.clear();
+            self.rows_within_reach(self.coords(row, 0), |other| {
+                if other > row {
+                    later_rows.push(other * nx);
                 }
+            });
+            assert!(
+                later_rows.len() <= LATER_ROWS,
+                "at most {LATER_ROWS} rows (D ≤ 3)"
+            );
+            let row_points = self.starts[row * nx] as usize..self.starts[row * nx + nx] as usize;
+            let base = row * nx;
+            // point by point, each with the runs of its cell (the grid's cell of the point,
+            // not a loop over the cells: their occupancy varies, and so would its branches)
+            for s in row_points {
+                let x = self.cells[s] as usize - base;
+                let (from, to) = (x.saturating_sub(REACH), (x + REACH).min(nx - 1) + 1);
                 // the rest of the own row: this cell after the point, the next REACH cells
-                let row_end = self.starts[row * nx + (x + REACH).min(nx - 1) + 1] as usize;
-                runs.clear();
-                self.rows_within_reach(self.coords(row, x), |other| {
-                    if other > row {
-                        runs.extend(self.run_near(other, x));
-                    }
-                });
-                let others: usize = runs.iter().map(|(a, b)| b - a).sum();
-                for s in points {
-                    let p = &pts[s];
-                    let most = others + (row_end - s) + WITHIN_SLACK;
-                    let (len, len_r2) = (later.len(), r2s.len());
-                    later.reserve(most);
-                    r2s.reserve(most);
-                    let spare = later.spare_capacity_mut();
-                    let spare_r2 = r2s.spare_capacity_mut();
-                    let mut k = 0usize;
-                    for run in std::iter::once((s + 1, row_end)).chain(runs.iter().copied()) {
-                        k += within(
-                            simd,
-                            p,
-                            pts,
-                            run,
-                            support_sq,
-                            &mut spare[k..],
-                            &mut spare_r2[k..],
-                        );
-                    }
-                    // SAFETY: the first k spare slots of both were written just above
-                    unsafe {
-                        later.set_len(len + k);
-                        r2s.set_len(len_r2 + k);
-                    }
-                    offsets.push(later.len() as u32);
+                let row_end = self.starts[base + to] as usize;
+                let mut runs = [(0usize, 0usize); LATER_ROWS];
+                for (run, &o) in runs.iter_mut().zip(&later_rows) {
+                    *run = (self.starts[o + from] as usize, self.starts[o + to] as usize);
                 }
+                let runs = &runs[..later_rows.len()];
+                let others: usize = runs.iter().map(|(a, b)| b - a).sum();
+                let p = &pts[s];
+                let most = others + (row_end - s) + WITHIN_SLACK;
+                let (len, len_r2) = (later.len(), r2s.len());
+                later.reserve(most);
+                r2s.reserve(most);
+                let spare = later.spare_capacity_mut();
+                let spare_r2 = r2s.spare_capacity_mut();
+                let mut k = within(simd, p, pts, (s + 1, row_end), support_sq, spare, spare_r2);
+                for &run in runs {
+                    k += within(
+                        simd,
+                        p,
+                        pts,
+                        run,
+                        support_sq,
+                        &mut spare[k..],
+                        &mut spare_r2[k..],
+                    );
+                }
+                // SAFETY: the first k spare slots of both were written just above
+                unsafe {
+                    later.set_len(len + k);
+                    r2s.set_len(len_r2 + k);
+                }
+                offsets.push(later.len() as u32);
             }
             // 2. the kernel terms of the row's pairs, element by element (the same bits
             // at any SIMD width)
@@ -425,6 +434,9 @@ impl<const D: usize> CellGrid<D> {
         )
     }
 }
+
+/// Most rows of cells after a point's own within reach: 2 in 2D, 12 in 3D.
+const LATER_ROWS: usize = 12;
 
 /// Slots [`own_sum`] reads at once (the W of at most this many pairs take no branch).
 const OWN_SPAN: usize = 4 * LANES;
