@@ -409,6 +409,12 @@ mod tests {
 
     fn assert_matches_brute_force<const D: usize>(points: &[[f64; D]], radius: f64) {
         let grid = CellGrid::build(points, radius).expect("a uniform cloud suits the grid");
+        // every grid position knows its cell
+        for (c, bounds) in grid.starts.windows(2).enumerate() {
+            for s in bounds[0] as usize..bounds[1] as usize {
+                assert_eq!(grid.cells[s] as usize, c, "grid position {s}");
+            }
+        }
         let csr = grid.neighbours(radius * radius);
         let flat: Vec<f64> = points.iter().flatten().copied().collect();
         let brute = crate::neighbours::brute_force_neighbours(&flat, D, radius).unwrap();
