@@ -120,14 +120,24 @@ impl<const D: usize> CellGrid<D> {
         self.rows_within_reach(coords, |row| runs.extend(self.run_near(row, coords[0])));
     }
 
+    /// The cells x − REACH ..= x + REACH of a row, clipped to the grid, as the offsets
+    /// `from..to` from the row's first cell.
+    #[inline(always)]
+    pub(crate) fn cells_near(&self, x: usize) -> (usize, usize) {
+        (
+            x.saturating_sub(REACH),
+            (x + REACH).min(self.dims[0] - 1) + 1,
+        )
+    }
+
     /// The grid positions of the points of the cells x − REACH ..= x + REACH of `row`
     /// (consecutive), or `None` when they hold none.
     #[inline(always)]
     pub(crate) fn run_near(&self, row: usize, x: usize) -> Option<(usize, usize)> {
-        let nx = self.dims[0];
-        let base = row * nx;
-        let a = self.starts[base + x.saturating_sub(REACH)] as usize;
-        let b = self.starts[base + (x + REACH).min(nx - 1) + 1] as usize;
+        let base = row * self.dims[0];
+        let (from, to) = self.cells_near(x);
+        let a = self.starts[base + from] as usize;
+        let b = self.starts[base + to] as usize;
         (b > a).then_some((a, b))
     }
 

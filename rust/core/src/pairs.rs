@@ -336,8 +336,8 @@ impl<const D: usize> CellGrid<D> {
             let row_first = later.len();
             r2s.clear();
             // 1. every point's candidates closer than the support, appended to `later`
-            // in place with their r² (branch-free: about half of them are beyond it)
-            // in 2D and 3D, their first cells (the rows after this one within reach)
+            // in place with their r² (branch-free: about half of them are beyond it);
+            // the first cells of the rows after this one within reach (2 in 2D, 12 in 3D)
             later_rows.clear();
             self.rows_within_reach(self.coords(row, 0), |other| {
                 if other > row {
@@ -348,13 +348,12 @@ impl<const D: usize> CellGrid<D> {
                 later_rows.len() <= LATER_ROWS,
                 "at most {LATER_ROWS} rows (D ≤ 3)"
             );
-            let row_points = self.starts[row * nx] as usize..self.starts[row * nx + nx] as usize;
             let base = row * nx;
+            let (row_lo, row_hi) = (self.starts[base] as usize, self.starts[base + nx] as usize);
             // point by point, each with the runs of its cell (the grid's cell of the point,
             // not a loop over the cells: their occupancy varies, and so would its branches)
-            for s in row_points {
-                let x = self.cells[s] as usize - base;
-                let (from, to) = (x.saturating_sub(REACH), (x + REACH).min(nx - 1) + 1);
+            for s in row_lo..row_hi {
+                let (from, to) = self.cells_near(self.cells[s] as usize - base);
                 // the rest of the own row: this cell after the point, the next REACH cells
                 let row_end = self.starts[base + to] as usize;
                 let mut runs = [(0usize, 0usize); LATER_ROWS];
@@ -417,8 +416,7 @@ impl<const D: usize> CellGrid<D> {
             for (&j, &w) in later[row_first..].iter().zip(&ws[..m]) {
                 *window.at(j as usize) += w;
             }
-            let row_points = self.starts[row * nx] as usize..self.starts[row * nx + nx] as usize;
-            for s in row_points {
+            for s in row_lo..row_hi {
                 let (lo, hi) = (offsets[s - first] as usize, offsets[s - first + 1] as usize);
                 *window.at(s) += own_sum(&ws[lo - row_first..], hi - lo);
             }
@@ -441,22 +439,14 @@ const LATER_ROWS: usize = 12;
 /// Slots [`own_sum`] reads at once (the W of at most this many pairs take no branch).
 const OWN_SPAN: usize = 4 * LANES;
 
-/// Σ_{k<n} w[k] in a fixed order: LANES partial sums over the whole chunks of LANES,
-/// combined by [`total`], then the last n mod LANES terms one by one. For n ≤
-/// [`OWN_SPAN`] (nearly every point) it reads `w[..OWN_SPAN]` and selects, without a
-/// branch on n: adding +0.0 leaves every partial sum (never −0.0) unchanged, so the
-/// bits are those of the loop. The terms are W_ij ≥ 0.
+/// Σ_{k<n} w[k] as [`lane_sum`] adds it. For n ≤ [`OWN_SPAN`] (nearly every point) it
+/// reads `w[..OWN_SPAN]` and selects, without a branch on n: adding +0.0 leaves every
+/// partial sum (never −0.0) unchanged, so the bits are those of the loop. The terms are
+/// W_ij ≥ 0.
 #[inline(always)]
 fn own_sum(w: &[f64], n: usize) -> f64 {
     if n > OWN_SPAN {
-        let (chunks, rest) = w[..n].as_chunks::<LANES>();
-        let mut own = [0.0; LANES];
-        for c in chunks {
-            for l in 0..LANES {
-                own[l] += c[l];
-            }
-        }
-        return rest.iter().fold(total(&own), |a, &w| a + w);
+        return lane_sum(&w[..n]);
     }
     let w: &[f64; OWN_SPAN] = w[..OWN_SPAN].try_into().expect("OWN_SPAN slots");
     let whole = n - n % LANES;
@@ -473,6 +463,20 @@ fn own_sum(w: &[f64], n: usize) -> f64 {
         sum += if whole + k < n { w[t] } else { 0.0 };
     }
     sum
+}
+
+/// Σ w in the order [`own_sum`] keeps: LANES partial sums over the whole chunks,
+/// combined by [`total`], then the rest one by one.
+#[inline(always)]
+fn lane_sum(w: &[f64]) -> f64 {
+    let (chunks, rest) = w.as_chunks::<LANES>();
+    let mut own = [0.0; LANES];
+    for c in chunks {
+        for l in 0..LANES {
+            own[l] += c[l];
+        }
+    }
+    rest.iter().fold(total(&own), |a, &w| a + w)
 }
 
 /// A sum over the pairs of a [`HalfPairs`] list: what a chunk of pairs adds to its two ends.
@@ -905,14 +909,7 @@ mod tests {
         let mut rng = Lcg::new(7);
         let w: Vec<f64> = (0..3 * OWN_SPAN).map(|_| rng.uniform()).collect();
         for n in 0..=2 * OWN_SPAN {
-            let (chunks, rest) = w[..n].as_chunks::<LANES>();
-            let mut own = [0.0; LANES];
-            for c in chunks {
-                for l in 0..LANES {
-                    own[l] += c[l];
-                }
-            }
-            let looped = rest.iter().fold(total(&own), |a, &w| a + w);
+            let looped = lane_sum(&w[..n]);
             assert_eq!(own_sum(&w, n).to_bits(), looped.to_bits(), "n = {n}");
         }
     }
