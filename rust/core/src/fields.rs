@@ -44,6 +44,22 @@ fn fill_dispatch<const D: usize>(k: f64, points: &[[f64; D]], out: &mut [[f64; D
         // SAFETY: the CPU runs AVX-512 F/VL/DQ and FMA (detected)
         return unsafe { fill_taylor_green_avx512(k, points, out) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::lanes::avx2() {
+        // SAFETY: the CPU runs AVX2 (detected)
+        return unsafe { fill_taylor_green_avx2(k, points, out) };
+    }
+    fill_taylor_green(k, points, out)
+}
+
+/// [`fill_taylor_green`] compiled for AVX2: four lanes of sin_cos.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fill_taylor_green_avx2<const D: usize>(
+    k: f64,
+    points: &[[f64; D]],
+    out: &mut [[f64; D]],
+) {
     fill_taylor_green(k, points, out)
 }
 
@@ -241,19 +257,32 @@ mod tests {
         assert!(v[1][0].is_nan() && v[1][1].is_nan());
     }
 
-    /// Every build of the fill gives the same bits (the AVX-512 one against the portable).
+    /// Every build of the fill gives the same bits (the AVX2 and AVX-512 ones against the
+    /// portable).
     #[test]
     fn the_fill_is_the_same_in_every_build() {
+        the_fill_is_the_same_in_every_build_in::<2>();
+        the_fill_is_the_same_in_every_build_in::<3>();
+    }
+
+    fn the_fill_is_the_same_in_every_build_in<const D: usize>() {
         let mut rng = Lcg::new(12);
-        let points: Vec<[f64; 3]> = (0..1001)
+        let points: Vec<[f64; D]> = (0..1001)
             .map(|_| std::array::from_fn(|_| 3.0 * rng.uniform() - 1.0))
             .collect();
         let k = 2.0 * std::f64::consts::PI;
-        let mut portable = vec![[0.0; 3]; points.len()];
+        let mut portable = vec![[0.0; D]; points.len()];
         fill_taylor_green(k, &points, &mut portable);
-        let mut best = vec![[0.0; 3]; points.len()];
+        let mut best = vec![[0.0; D]; points.len()];
         fill_dispatch(k, &points, &mut best);
-        assert_eq!(portable, best);
+        assert_eq!(portable, best, "{D}D");
+        #[cfg(target_arch = "x86_64")]
+        if crate::lanes::avx2() {
+            let mut avx2 = vec![[0.0; D]; points.len()];
+            // SAFETY: the CPU runs AVX2 (detected)
+            unsafe { fill_taylor_green_avx2(k, &points, &mut avx2) };
+            assert_eq!(portable, avx2, "{D}D");
+        }
     }
 
     /// v·n = 0 on the walls of the unit square and cube, and the divergence (central

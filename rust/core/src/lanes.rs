@@ -5,8 +5,8 @@
 //! The order of the floating-point operations is set by the lanes, not by the SIMD
 //! width, so the results are the same on every CPU; [`avx2`] tells the passes whether to
 //! call their AVX2 builds (`#[target_feature]` copies of the same code). [`within`]
-//! filters a run of candidates by distance, with an AVX-512 build that keeps exactly the
-//! candidates and r² bits of the scalar loop.
+//! filters a run of candidates by distance, with AVX2 and AVX-512 builds that keep exactly
+//! the candidates and r² bits of the scalar loop.
 
 /// Pairs per chunk.
 pub const LANES: usize = 4;
@@ -140,7 +140,7 @@ pub(crate) const WITHIN_SLACK: usize = 8;
 /// The candidates t in `lo..hi` closer to `p` than the support (|x_t − p|² < `support_sq`,
 /// evaluated as [`crate::neighbours::dist_sq`] does), written in increasing order at the
 /// front of `later` (t) and `r2s` (|x_t − p|²); returns how many. Both must have
-/// `hi − lo + WITHIN_SLACK` slots: the AVX-512 build stores whole vectors. Every build
+/// `hi − lo + WITHIN_SLACK` slots: the SIMD builds store whole vectors. Every build
 /// keeps the same candidates with the same bits.
 #[inline(always)]
 pub(crate) fn within<const D: usize>(
@@ -168,13 +168,164 @@ pub(crate) fn within<const D: usize>(
             )
         };
     }
+    #[cfg(target_arch = "x86_64")]
+    if simd == Simd::Avx2 && (D == 2 || D == 3) {
+        // SAFETY: `simd` is a build the CPU runs; the bounds are checked above
+        return unsafe {
+            within_avx2(
+                p,
+                points,
+                (lo, hi),
+                support_sq,
+                later.as_mut_ptr().cast(),
+                r2s.as_mut_ptr().cast(),
+            )
+        };
+    }
     let _ = simd;
+    within_scalar(p, points, (lo, hi), support_sq, later, r2s)
+}
+
+/// [`within`] one candidate at a time (no SIMD), branch-free: every candidate is written,
+/// and the next one overwrites it unless it is kept.
+#[inline(always)]
+fn within_scalar<const D: usize>(
+    p: &[f64; D],
+    points: &[[f64; D]],
+    (lo, hi): (usize, usize),
+    support_sq: f64,
+    later: &mut [std::mem::MaybeUninit<u32>],
+    r2s: &mut [std::mem::MaybeUninit<f64>],
+) -> usize {
     let mut k = 0usize;
     for (t, q) in (lo..hi).zip(&points[lo..hi]) {
         let r2 = crate::neighbours::dist_sq(p, q);
         later[k].write(t as u32);
         r2s[k].write(r2);
         k += (r2 < support_sq) as usize;
+    }
+    k
+}
+
+/// For each 4-bit mask m, the number of its set bits (no POPCNT in the AVX2 builds).
+const KEPT_COUNT: [usize; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
+
+/// For each 4-bit mask m, the indices of its set bits in increasing order (then zeros):
+/// the lanes a [`within_avx2`] vector keeps, packed to the front.
+const KEPT_LANES: [[u32; 4]; 16] = {
+    let mut table = [[0u32; 4]; 16];
+    let mut m = 0;
+    while m < 16 {
+        let (mut l, mut k) = (0, 0);
+        while l < 4 {
+            if m & (1 << l) != 0 {
+                table[m][k] = l as u32;
+                k += 1;
+            }
+            l += 1;
+        }
+        m += 1;
+    }
+    table
+};
+
+/// [`KEPT_LANES`] for a vector of four doubles seen as eight 32-bit halves (the
+/// indices of `_mm256_permutevar8x32_ps`): lane l becomes halves 2l, 2l + 1.
+const KEPT_HALVES: [[u32; 8]; 16] = {
+    let mut table = [[0u32; 8]; 16];
+    let mut m = 0;
+    while m < 16 {
+        let mut k = 0;
+        while k < 4 {
+            table[m][2 * k] = 2 * KEPT_LANES[m][k];
+            table[m][2 * k + 1] = 2 * KEPT_LANES[m][k] + 1;
+            k += 1;
+        }
+        m += 1;
+    }
+    table
+};
+
+/// [`within`] four candidates at a time with AVX2: the coordinates of four points taken
+/// by 128-bit halves and deinterleaved in-lane (no gathers, no cross-lane shuffles),
+/// r² = (dx² + dy²) + dz² as the scalar loop adds them, the kept lanes packed to the
+/// front by table ([`KEPT_LANES`], [`KEPT_HALVES`]) and stored as whole vectors. A last,
+/// partial vector reads past the run (its extra lanes masked off) unless that would read
+/// past the points: then the scalar loop takes the rest.
+///
+/// # Safety
+/// The CPU runs AVX2; `points[lo..hi]` exists; `later` and `r2s` have
+/// `hi − lo + WITHIN_SLACK` slots; D is 2 or 3.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn within_avx2<const D: usize>(
+    p: &[f64; D],
+    points: &[[f64; D]],
+    (lo, hi): (usize, usize),
+    support_sq: f64,
+    later: *mut u32,
+    r2s: *mut f64,
+) -> usize {
+    use std::arch::x86_64::*;
+    let base = points.as_ptr().cast::<f64>();
+    let limit = _mm256_set1_pd(support_sq);
+    let px = _mm256_set1_pd(p[0]);
+    let py = _mm256_set1_pd(p[1]);
+    let pz = _mm256_set1_pd(p[D - 1]);
+    let mut k = 0usize;
+    let mut t = lo;
+    while t < hi {
+        let n = (hi - t).min(4);
+        if t + 4 > points.len() {
+            // the last points of the cloud: no whole vector to read
+            let (later, r2s) = unsafe {
+                (
+                    std::slice::from_raw_parts_mut(later.add(k).cast(), hi - t),
+                    std::slice::from_raw_parts_mut(r2s.add(k).cast(), hi - t),
+                )
+            };
+            return k + within_scalar(p, points, (t, hi), support_sq, later, r2s);
+        }
+        // SAFETY: points t..t + 4 exist (checked above)
+        let r2 = unsafe {
+            let at = base.add(D * t);
+            if D == 2 {
+                // a = (x0 y0 | x2 y2), b = (x1 y1 | x3 y3)
+                let a = _mm256_loadu2_m128d(at.add(4), at);
+                let b = _mm256_loadu2_m128d(at.add(6), at.add(2));
+                let dx = _mm256_sub_pd(px, _mm256_unpacklo_pd(a, b));
+                let dy = _mm256_sub_pd(py, _mm256_unpackhi_pd(a, b));
+                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy))
+            } else {
+                // a = (x0 y0 | x2 y2), b = (x1 y1 | x3 y3), c = (z0 x1 | z2 x3),
+                // e = (y1 z1 | y3 z3)
+                let a = _mm256_loadu2_m128d(at.add(6), at);
+                let b = _mm256_loadu2_m128d(at.add(9), at.add(3));
+                let c = _mm256_loadu2_m128d(at.add(8), at.add(2));
+                let e = _mm256_loadu2_m128d(at.add(10), at.add(4));
+                let dx = _mm256_sub_pd(px, _mm256_unpacklo_pd(a, b));
+                let dy = _mm256_sub_pd(py, _mm256_unpackhi_pd(a, b));
+                let dz = _mm256_sub_pd(pz, _mm256_shuffle_pd::<0b1010>(c, e));
+                _mm256_add_pd(
+                    _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                    _mm256_mul_pd(dz, dz),
+                )
+            }
+        };
+        let close = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(r2, limit)) as usize;
+        let keep = close & ((1 << n) - 1);
+        // SAFETY: k + 4 ≤ t − lo + 4 ≤ hi − lo + 3 slots (WITHIN_SLACK ≥ 4)
+        unsafe {
+            let lanes = _mm_loadu_si128(KEPT_LANES[keep].as_ptr().cast());
+            let ids = _mm_add_epi32(_mm_set1_epi32(t as u32 as i32), lanes);
+            _mm_storeu_si128(later.add(k).cast(), ids);
+            let halves = _mm256_loadu_si256(KEPT_HALVES[keep].as_ptr().cast());
+            let packed = _mm256_permutevar8x32_ps(_mm256_castpd_ps(r2), halves);
+            _mm256_storeu_pd(r2s.add(k), _mm256_castps_pd(packed));
+        }
+        k += KEPT_COUNT[keep];
+        t += n;
     }
     k
 }
