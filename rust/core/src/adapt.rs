@@ -61,6 +61,9 @@ fn norm<const D: usize>(v: &[f64; D]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
+/// Nodes per parallel task of [`capped_move`].
+const PER_TASK: usize = 4096;
+
 /// Applies the proposed displacements under the rules; returns the new positions, the
 /// new wall-distance bounds and the statistics. Fixed nodes do not move.
 pub fn capped_move<const D: usize>(
@@ -72,63 +75,89 @@ pub fn capped_move<const D: usize>(
     wall_distance: &[f64],
     rules: MoveRules,
 ) -> (Vec<[f64; D]>, Vec<f64>, MoveStats) {
-    let results: Vec<([f64; D], f64, f64, bool, bool)> = (0..points.len())
-        .into_par_iter()
-        .map(|i| {
-            let x = points[i];
-            if !movable[i] {
-                return (x, wall_distance[i], 0.0, false, false);
+    let n = points.len();
+    let mut new_points = vec![[0.0; D]; n];
+    let mut new_distance = vec![0.0; n];
+    // each task writes its chunk of both outputs in place and returns its statistics
+    // (combined by max and sums: the same in any order)
+    let stats = new_points
+        .par_chunks_mut(PER_TASK)
+        .zip(new_distance.par_chunks_mut(PER_TASK))
+        .enumerate()
+        .map(|(c, (ys, ds))| {
+            let mut stats = MoveStats::default();
+            for (l, (y, d)) in ys.iter_mut().zip(ds.iter_mut()).enumerate() {
+                let i = c * PER_TASK + l;
+                let (moved, length, capped, held_back) = if movable[i] {
+                    move_node(
+                        &points[i],
+                        proposed[i],
+                        spacing[i],
+                        walls,
+                        wall_distance[i],
+                        &rules,
+                    )
+                } else {
+                    ((points[i], wall_distance[i]), 0.0, false, false)
+                };
+                (*y, *d) = moved;
+                stats.max_displacement = stats.max_displacement.max(length);
+                stats.capped += capped as usize;
+                stats.held_back += held_back as usize;
             }
-            let mut delta = proposed[i];
-            let mut length = norm(&delta);
-            let cap = rules.max_move * spacing[i];
-            let capped = length > cap;
-            if capped {
-                let scale = cap / length;
-                delta.iter_mut().for_each(|v| *v *= scale);
-                length = cap;
-            }
-            let Some(walls) = walls else {
-                let mut y = x;
-                (0..D).for_each(|k| y[k] += delta[k]);
-                return (y, wall_distance[i], length, capped, false);
-            };
-            let old = wall_distance[i];
-            let floor = rules.min_gap.min(old);
-            let mut held_back = false;
-            for _ in 0..=HALVINGS {
-                if length <= old || (rules.parity && walls.contains(&add(&x, &delta))) {
-                    let mut y = x;
-                    (0..D).for_each(|k| y[k] += delta[k]);
-                    // a bound first: the distance drops by at most |δ|
-                    let bound = old - length;
-                    let new = if bound >= rules.probe {
-                        bound
-                    } else {
-                        walls.distance_capped(&y, REFRESH * rules.probe)
-                    };
-                    if new >= floor {
-                        return (y, new, length, capped, held_back);
-                    }
-                }
-                held_back = true;
-                delta.iter_mut().for_each(|v| *v *= 0.5);
-                length *= 0.5;
-            }
-            (x, old, 0.0, capped, true)
+            stats
         })
-        .collect();
-    let mut stats = MoveStats::default();
-    let mut new_points = Vec::with_capacity(points.len());
-    let mut new_distance = Vec::with_capacity(points.len());
-    for (y, d, length, capped, held) in results {
-        new_points.push(y);
-        new_distance.push(d);
-        stats.max_displacement = stats.max_displacement.max(length);
-        stats.capped += capped as usize;
-        stats.held_back += held as usize;
-    }
+        .reduce(MoveStats::default, |a, b| MoveStats {
+            max_displacement: a.max_displacement.max(b.max_displacement),
+            capped: a.capped + b.capped,
+            held_back: a.held_back + b.held_back,
+        });
     (new_points, new_distance, stats)
+}
+
+/// The move of one movable node at `x` under the rules: ((new position, new wall-distance
+/// bound), |δ| applied, capped by rule 1, held back by the walls).
+#[inline(always)]
+fn move_node<const D: usize>(
+    x: &[f64; D],
+    mut delta: [f64; D],
+    spacing: f64,
+    walls: Option<&Walls<D>>,
+    old: f64,
+    rules: &MoveRules,
+) -> (([f64; D], f64), f64, bool, bool) {
+    let mut length = norm(&delta);
+    let cap = rules.max_move * spacing;
+    let capped = length > cap;
+    if capped {
+        let scale = cap / length;
+        delta.iter_mut().for_each(|v| *v *= scale);
+        length = cap;
+    }
+    let Some(walls) = walls else {
+        return ((add(x, &delta), old), length, capped, false);
+    };
+    let floor = rules.min_gap.min(old);
+    let mut held_back = false;
+    for _ in 0..=HALVINGS {
+        if length <= old || (rules.parity && walls.contains(&add(x, &delta))) {
+            let y = add(x, &delta);
+            // a bound first: the distance drops by at most |δ|
+            let bound = old - length;
+            let new = if bound >= rules.probe {
+                bound
+            } else {
+                walls.distance_capped(&y, REFRESH * rules.probe)
+            };
+            if new >= floor {
+                return ((y, new), length, capped, held_back);
+            }
+        }
+        held_back = true;
+        delta.iter_mut().for_each(|v| *v *= 0.5);
+        length *= 0.5;
+    }
+    ((*x, old), 0.0, capped, true)
 }
 
 /// Lower bounds of the distance of every node to the walls (exact below

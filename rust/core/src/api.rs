@@ -580,6 +580,6 @@ pub fn capped_move(
             wall_distance,
             rules,
         );
-        Ok((y.into_iter().flatten().collect(), d, stats))
+        Ok((y.into_flattened(), d, stats))
     })
 }

@@ -49,14 +49,21 @@ pub type Result<T> = std::result::Result<T, CoreError>;
 pub fn check_finite(argument: &'static str, values: &[f64], dim: usize) -> Result<()> {
     use rayon::prelude::*;
     const CHUNK: usize = 1 << 14;
+    // (a chunk is tested without an early exit, which vectorises; the position of the
+    // first bad value is looked for only in a chunk that holds one)
+    let has_bad = |part: &[f64]| part.iter().fold(false, |bad, v| bad | !v.is_finite());
     let first_bad = |part: &[f64]| part.iter().position(|v| !v.is_finite());
     let found = if values.len() <= 4 * CHUNK {
-        first_bad(values)
+        if has_bad(values) {
+            first_bad(values)
+        } else {
+            None
+        }
     } else {
         // the first bad value of the first chunk holding one (chunks in parallel)
         values
             .par_chunks(CHUNK)
-            .position_first(|part| first_bad(part).is_some())
+            .position_first(has_bad)
             .and_then(|c| first_bad(&values[c * CHUNK..]).map(|k| c * CHUNK + k))
     };
     match found {
@@ -67,5 +74,36 @@ pub fn check_finite(argument: &'static str, values: &[f64], dim: usize) -> Resul
             axis: k % dim,
             value: values[k],
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The first non-finite value is reported (node and axis), in short arrays and in
+    /// long ones checked by chunks in parallel, wherever it lies in its chunk.
+    #[test]
+    fn check_finite_reports_the_first_bad_value() {
+        for n in [7, 3 * 16_384 + 5, 9 * 16_384 + 3] {
+            let mut values: Vec<f64> = (0..n).map(|k| k as f64 * 0.5 - 3.0).collect();
+            assert!(check_finite("x", &values, 1).is_ok());
+            for (first, later) in [(n - 1, None), (n / 2, Some(n - 2)), (1, Some(n / 3))] {
+                let saved = values.clone();
+                values[first] = f64::NAN;
+                if let Some(l) = later.filter(|&l| l > first) {
+                    values[l] = f64::INFINITY;
+                }
+                match check_finite("x", &values, 2) {
+                    Err(CoreError::NonFinite { node, axis, .. }) => {
+                        assert_eq!((node, axis), (first / 2, first % 2), "n {n}")
+                    }
+                    other => panic!("n {n} first {first}: {other:?}"),
+                }
+                values = saved;
+            }
+            values[n / 3] = f64::NEG_INFINITY;
+            assert!(check_finite("x", &values, 1).is_err());
+        }
     }
 }
