@@ -8,6 +8,9 @@
 //! filters a run of candidates by distance, with AVX2 and AVX-512 builds that keep exactly
 //! the candidates and r² bits of the scalar loop.
 
+#[cfg(target_arch = "x86_64")]
+use crate::neighbours::BYTE_BITS;
+
 /// Pairs per chunk.
 pub const LANES: usize = 4;
 
@@ -155,31 +158,16 @@ pub(crate) fn within<const D: usize>(
     assert!(hi <= points.len() && later.len() >= hi - lo + WITHIN_SLACK);
     assert!(r2s.len() >= hi - lo + WITHIN_SLACK);
     #[cfg(target_arch = "x86_64")]
-    if simd == Simd::Avx512 && (D == 2 || D == 3) {
+    if matches!(simd, Simd::Avx512 | Simd::Avx2) && (D == 2 || D == 3) {
+        let (later, r2s) = (later.as_mut_ptr().cast(), r2s.as_mut_ptr().cast());
+        let run = (lo, hi);
         // SAFETY: `simd` is a build the CPU runs; the bounds are checked above
         return unsafe {
-            within_avx512(
-                p,
-                points,
-                (lo, hi),
-                support_sq,
-                later.as_mut_ptr().cast(),
-                r2s.as_mut_ptr().cast(),
-            )
-        };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if simd == Simd::Avx2 && (D == 2 || D == 3) {
-        // SAFETY: `simd` is a build the CPU runs; the bounds are checked above
-        return unsafe {
-            within_avx2(
-                p,
-                points,
-                (lo, hi),
-                support_sq,
-                later.as_mut_ptr().cast(),
-                r2s.as_mut_ptr().cast(),
-            )
+            if simd == Simd::Avx512 {
+                within_avx512(p, points, run, support_sq, later, r2s)
+            } else {
+                within_avx2(p, points, run, support_sq, later, r2s)
+            }
         };
     }
     let _ = simd;
@@ -208,37 +196,21 @@ fn within_scalar<const D: usize>(
 }
 
 /// For each 4-bit mask m, the number of its set bits (no POPCNT in the AVX2 builds).
+#[cfg(target_arch = "x86_64")]
 const KEPT_COUNT: [usize; 16] = [0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4];
 
-/// For each 4-bit mask m, the indices of its set bits in increasing order (then zeros):
-/// the lanes a [`within_avx2`] vector keeps, packed to the front.
-const KEPT_LANES: [[u32; 4]; 16] = {
-    let mut table = [[0u32; 4]; 16];
-    let mut m = 0;
-    while m < 16 {
-        let (mut l, mut k) = (0, 0);
-        while l < 4 {
-            if m & (1 << l) != 0 {
-                table[m][k] = l as u32;
-                k += 1;
-            }
-            l += 1;
-        }
-        m += 1;
-    }
-    table
-};
-
-/// [`KEPT_LANES`] for a vector of four doubles seen as eight 32-bit halves (the
-/// indices of `_mm256_permutevar8x32_ps`): lane l becomes halves 2l, 2l + 1.
-const KEPT_HALVES: [[u32; 8]; 16] = {
+/// For each 4-bit mask m, the lanes a [`within_avx2`] vector keeps (the set bits of m,
+/// [`BYTE_BITS`]) packed to the front, for a vector of four doubles seen as eight 32-bit
+/// halves (the indices of `_mm256_permutevar8x32_ps`): lane l becomes halves 2l, 2l + 1.
+#[cfg(target_arch = "x86_64")]
+static KEPT_HALVES: [[u32; 8]; 16] = {
     let mut table = [[0u32; 8]; 16];
     let mut m = 0;
     while m < 16 {
         let mut k = 0;
         while k < 4 {
-            table[m][2 * k] = 2 * KEPT_LANES[m][k];
-            table[m][2 * k + 1] = 2 * KEPT_LANES[m][k] + 1;
+            table[m][2 * k] = 2 * BYTE_BITS[m][k];
+            table[m][2 * k + 1] = 2 * BYTE_BITS[m][k] + 1;
             k += 1;
         }
         m += 1;
@@ -249,7 +221,7 @@ const KEPT_HALVES: [[u32; 8]; 16] = {
 /// [`within`] four candidates at a time with AVX2: the coordinates of four points taken
 /// by 128-bit halves and deinterleaved in-lane (no gathers, no cross-lane shuffles),
 /// r² = (dx² + dy²) + dz² as the scalar loop adds them, the kept lanes packed to the
-/// front by table ([`KEPT_LANES`], [`KEPT_HALVES`]) and stored as whole vectors. A last,
+/// front by table ([`BYTE_BITS`], [`KEPT_HALVES`]) and stored as whole vectors. A last,
 /// partial vector reads past the run (its extra lanes masked off) unless that would read
 /// past the points: then the scalar loop takes the rest.
 ///
@@ -317,7 +289,8 @@ unsafe fn within_avx2<const D: usize>(
         let keep = close & ((1 << n) - 1);
         // SAFETY: k + 4 ≤ t − lo + 4 ≤ hi − lo + 3 slots (WITHIN_SLACK ≥ 4)
         unsafe {
-            let lanes = _mm_loadu_si128(KEPT_LANES[keep].as_ptr().cast());
+            // (the first four entries of BYTE_BITS[m] are the set bits of m < 16)
+            let lanes = _mm_loadu_si128(BYTE_BITS[keep].as_ptr().cast());
             let ids = _mm_add_epi32(_mm_set1_epi32(t as u32 as i32), lanes);
             _mm_storeu_si128(later.add(k).cast(), ids);
             let halves = _mm256_loadu_si256(KEPT_HALVES[keep].as_ptr().cast());

@@ -432,7 +432,7 @@ struct Pairs {
 }
 
 /// `BYTE_BITS[b]` lists the set bits of the byte b, lowest first (padded with 0).
-static BYTE_BITS: [[u32; 8]; 256] = {
+pub(crate) static BYTE_BITS: [[u32; 8]; 256] = {
     let mut t = [[0u32; 8]; 256];
     let mut b = 0;
     while b < 256 {
