@@ -356,12 +356,17 @@ impl<const D: usize> CellGrid<D> {
                 let (from, to) = self.cells_near(self.cells[s] as usize - base);
                 // the rest of the own row: this cell after the point, the next REACH cells
                 let row_end = self.starts[base + to] as usize;
+                // (the candidates counted as the runs are written: a separate sum over
+                // `runs` is vectorised by LLVM into gathers from the stack just written,
+                // which stall on the store forwarding, a fifth of the pass on AVX-512)
                 let mut runs = [(0usize, 0usize); LATER_ROWS];
+                let mut others = 0;
                 for (run, &o) in runs.iter_mut().zip(&later_rows) {
-                    *run = (self.starts[o + from] as usize, self.starts[o + to] as usize);
+                    let (a, b) = (self.starts[o + from] as usize, self.starts[o + to] as usize);
+                    others += b - a;
+                    *run = (a, b);
                 }
                 let runs = &runs[..later_rows.len()];
-                let others: usize = runs.iter().map(|(a, b)| b - a).sum();
                 let p = &pts[s];
                 let most = others + (row_end - s) + WITHIN_SLACK;
                 let (len, len_r2) = (later.len(), r2s.len());
