@@ -13,6 +13,7 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
 (c) with ``--full``, the whole run with the talk's γ = 0.1·√h at N ≈ 10^5 to t_end = 1.
 
 Run (after ``pip install .``):  python benchmarks/bench_advect.py [--full]
+(``--sides ''`` for the one-step comparison alone, ``--step-repeats K`` its repeats)
 """
 
 from __future__ import annotations
@@ -121,15 +122,25 @@ def main() -> None:
     parser.add_argument(
         "--sides",
         default="100,316,1000",
-        help="comma-separated lattice sides n of the steps-per-second runs (N ≈ n²)",
+        help="comma-separated lattice sides n of the steps-per-second runs (N ≈ n²); "
+        "empty ('') for the one-step comparison alone",
+    )
+    parser.add_argument(
+        "--step-repeats",
+        type=int,
+        default=STEP_REPEATS,
+        help=f"repeats of the one-step measurement, the best counts (default {STEP_REPEATS})",
     )
     args = parser.parse_args()
-    sides = [int(n) for n in args.sides.split(",")]
+    if args.step_repeats < 1:
+        parser.error(f"--step-repeats must be at least 1, got {args.step_repeats}")
+    sides = [int(n) for n in args.sides.split(",") if n.strip()]
     print(f"# bench_advect {datetime.date.today()}  cpus={os.cpu_count()}")
-    print(
-        f"{'N':>9} {'gamma':>12} {'steps/s':>9} {'dt':>10} {'steps to t=1':>13} "
-        f"{'projected t_end=1 [s]':>22}"
-    )
+    if sides:
+        print(
+            f"{'N':>9} {'gamma':>12} {'steps/s':>9} {'dt':>10} {'steps to t=1':>13} "
+            f"{'projected t_end=1 [s]':>22}"
+        )
     for n in sides:
         cloud = cc.unit_square(n=n)
         h = HFAC * cloud.dx
@@ -151,11 +162,12 @@ def main() -> None:
     x = np.ascontiguousarray(cloud.points[order])
     lists = _core.MovingState(nodes.surface, "wendland_c2", h, "sph", "shepard", skin=SKIN * h)
     movable = ~nodes.boundary
-    t_core, ours = best_of(lambda: _core_rk2_step(lists, movable, x, gamma, dt), STEP_REPEATS)
-    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), STEP_REPEATS)
+    repeats = args.step_repeats
+    t_core, ours = best_of(lambda: _core_rk2_step(lists, movable, x, gamma, dt), repeats)
+    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), repeats)
     gap = np.abs(ours - theirs).max()
     print(
-        f"one RK2 step at N={cloud.n_nodes} (best of {STEP_REPEATS}): core {t_core:.4f} s, "
+        f"one RK2 step at N={cloud.n_nodes} (best of {repeats}): core {t_core:.4f} s, "
         f"numpy/scipy {t_numpy:.3f} s, ratio {t_numpy / t_core:.1f} (positions agree to {gap:.1e})"
     )
     if args.full:
