@@ -24,6 +24,22 @@ use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
+/// Heavy work off the GIL, run on a worker of rayon's pool.
+trait OffGil {
+    /// `work` with the GIL released, on one of rayon's workers: the parallel loops inside
+    /// it then start as pushes on that worker's own deque. Called from the Python thread
+    /// instead, each loop is injected into the pool while the caller sleeps on a latch
+    /// until it ends: two futex round trips a loop, tens of microseconds each on a
+    /// virtual machine, and a stage of the advection runs about twenty loops.
+    fn off_gil<T: Send>(self, work: impl FnOnce() -> T + Send) -> T;
+}
+
+impl OffGil for Python<'_> {
+    fn off_gil<T: Send>(self, work: impl FnOnce() -> T + Send) -> T {
+        self.detach(|| rayon::scope(|_| work()))
+    }
+}
+
 /// Maps a core error onto `compatcloud.errors.InputError` / `DegenerateNodesError`.
 fn to_py(py: Python<'_>, error: CoreError) -> PyErr {
     let message = error.to_string();
@@ -137,7 +153,7 @@ fn neighbours<'py>(
 ) -> PyResult<(Bound<'py, PyArray1<usize>>, Bound<'py, PyArray1<u32>>)> {
     let (pts, dim) = points_of(py, &points)?;
     let csr = py
-        .detach(|| compatcloud_core::neighbours::neighbours_ordered(pts, dim, radius, sort))
+        .off_gil(|| compatcloud_core::neighbours::neighbours_ordered(pts, dim, radius, sort))
         .map_err(|e| to_py(py, e))?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
@@ -154,7 +170,7 @@ fn brute_force_neighbours<'py>(
 ) -> PyResult<(Bound<'py, PyArray1<usize>>, Bound<'py, PyArray1<u32>>)> {
     let (pts, dim) = points_of(py, &points)?;
     let csr = py
-        .detach(|| api::brute_force_neighbours(pts, dim, radius))
+        .off_gil(|| api::brute_force_neighbours(pts, dim, radius))
         .map_err(|e| to_py(py, e))?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
@@ -191,7 +207,7 @@ fn shepard_volumes<'py>(
     let k = kernel_of(py, kernel, h, dim)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
     let v = py
-        .detach(|| api::shepard_volumes_ref(pts, dim, nbrs, &k))
+        .off_gil(|| api::shepard_volumes_ref(pts, dim, nbrs, &k))
         .map_err(|e| to_py(py, e))?;
     Ok(PyArray1::from_vec(py, v))
 }
@@ -218,7 +234,7 @@ fn node_matrices<'py>(
     let nbrs = csr_of(py, &offsets, &indices)?;
     let v = slice(py, "volumes", &volumes)?;
     let values = py
-        .detach(|| api::node_matrices(pts, dim, nbrs, &k, v, family, max_condition))
+        .off_gil(|| api::node_matrices(pts, dim, nbrs, &k, v, family, max_condition))
         .map_err(|e| to_py(py, e))?;
     let cols = match family {
         Family::R1 => dim,
@@ -256,7 +272,7 @@ fn gradient_coefficients<'py>(
     let v = slice(py, "volumes", &volumes)?;
     let m = matrices_of(py, &node_matrices)?;
     let a = py
-        .detach(|| api::gradient_coefficients(pts, dim, nbrs, &k, v, family, m))
+        .off_gil(|| api::gradient_coefficients(pts, dim, nbrs, &k, v, family, m))
         .map_err(|e| to_py(py, e))?;
     rows(py, a, dim)
 }
@@ -286,7 +302,7 @@ fn defect<'py>(
     let s = slice(py, "surface", &surface)?;
     let m = matrices_of(py, &node_matrices)?;
     let g = py
-        .detach(|| api::defect(pts, dim, nbrs, &k, v, s, family, m))
+        .off_gil(|| api::defect(pts, dim, nbrs, &k, v, s, family, m))
         .map_err(|e| to_py(py, e))?;
     rows(py, g, dim)
 }
@@ -317,7 +333,7 @@ fn defect_from_positions<'py>(
         Some(v) => Volumes::Given(slice(py, "volumes", v)?),
     };
     let g = py
-        .detach(|| api::defect_from_positions(pts, dim, s, &k, family, vols, max_condition))
+        .off_gil(|| api::defect_from_positions(pts, dim, s, &k, family, vols, max_condition))
         .map_err(|e| to_py(py, e))?;
     rows(py, g, dim)
 }
@@ -343,7 +359,7 @@ fn correction_normal_matrix<'py>(
     let a = slice(py, "coefficients", &coefficients)?;
     let v = slice(py, "volumes", &volumes)?;
     let (csr, values) = py
-        .detach(|| api::correction_normal_matrix(pts, dim, nbrs, a, v))
+        .off_gil(|| api::correction_normal_matrix(pts, dim, nbrs, a, v))
         .map_err(|e| to_py(py, e))?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
@@ -371,7 +387,7 @@ fn corrected_coefficients<'py>(
     let v = slice(py, "volumes", &volumes)?;
     let yv = slice(py, "y", &y)?;
     let out = py
-        .detach(|| api::corrected_coefficients(pts, dim, nbrs, a, v, yv))
+        .off_gil(|| api::corrected_coefficients(pts, dim, nbrs, a, v, yv))
         .map_err(|e| to_py(py, e))?;
     rows(py, out, dim)
 }
@@ -425,7 +441,7 @@ fn cloud_state<'py>(
         Some(v) => Volumes::Given(slice(py, "volumes", v)?),
     };
     let state = py
-        .detach(|| api::cloud_state(pts, dim, s, &k, family, vols, max_condition))
+        .off_gil(|| api::cloud_state(pts, dim, s, &k, family, vols, max_condition))
         .map_err(|e| to_py(py, e))?;
     Ok((
         rows(py, state.defect, dim)?,
@@ -445,7 +461,7 @@ fn wall_distances<'py>(
     let (pts, dim) = points_of(py, &points)?;
     let f = slice(py, "facets", &facets)?;
     let d = py
-        .detach(|| api::wall_distances(pts, dim, f, probe))
+        .off_gil(|| api::wall_distances(pts, dim, f, probe))
         .map_err(|e| to_py(py, e))?;
     Ok(PyArray1::from_vec(py, d))
 }
@@ -486,7 +502,7 @@ fn capped_move<'py>(
         parity,
     };
     let (y, d, stats) = py
-        .detach(|| api::capped_move(pts, dim, m, p, s, f, w, rules))
+        .off_gil(|| api::capped_move(pts, dim, m, p, s, f, w, rules))
         .map_err(|e| to_py(py, e))?;
     Ok((
         rows(py, y, dim)?,
@@ -507,11 +523,11 @@ fn taylor_green<'py>(
     let (pts, dim) = points_of(py, &points)?;
     let cells = f64::from(cells);
     let v = match dim {
-        2 => py.detach(|| {
+        2 => py.off_gil(|| {
             compatcloud_core::fields::taylor_green_2d(pts.as_chunks::<2>().0, cells)
                 .into_flattened()
         }),
-        3 => py.detach(|| {
+        3 => py.off_gil(|| {
             compatcloud_core::fields::taylor_green_3d(pts.as_chunks::<3>().0, cells)
                 .into_flattened()
         }),
@@ -601,7 +617,7 @@ impl MovingState {
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
         let (pts, dim) = points_of(py, &points)?;
         let state = py
-            .detach(|| {
+            .off_gil(|| {
                 compatcloud_core::error::check_finite("points", pts, dim)?;
                 let mut guard = self.inner.lock().expect("a panic poisoned the state");
                 match (&mut *guard, dim) {
@@ -688,7 +704,7 @@ impl MovingState {
         };
         let shift = compatcloud_core::moving::Shift { scale, by_speed };
         let rate = py
-            .detach(|| {
+            .off_gil(|| {
                 compatcloud_core::error::check_finite("points", pts, dim)?;
                 if let Some(k) = k {
                     compatcloud_core::error::check_finite("offset", k, dim)?;
@@ -756,7 +772,7 @@ impl SparseCholesky {
         let indices = slice(py, "indices", &indices)?;
         let values = slice(py, "values", &values)?;
         let inner = py
-            .detach(|| compatcloud_core::spd::Cholesky::factor(offsets, indices, values))
+            .off_gil(|| compatcloud_core::spd::Cholesky::factor(offsets, indices, values))
             .map_err(|e| to_py(py, e))?;
         Ok(Self { inner })
     }
@@ -791,7 +807,7 @@ impl SparseCholesky {
         }
         let values = slice(py, "rhs", &rhs)?;
         let solution = py
-            .detach(|| {
+            .off_gil(|| {
                 // column-major for faer, back to row-major for NumPy
                 let mut columns: Vec<f64> = (0..k * rows)
                     .map(|c| values[(c % rows) * k + c / rows])
