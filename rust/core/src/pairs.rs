@@ -358,7 +358,8 @@ impl<const D: usize> CellGrid<D> {
                 let row_end = self.starts[base + to] as usize;
                 // (the candidates counted as the runs are written: a separate sum over
                 // `runs` is vectorised by LLVM into gathers from the stack just written,
-                // which stall on the store forwarding, a fifth of the pass on AVX-512)
+                // which stall on the store forwarding: a third of the pass's samples on
+                // AVX-512)
                 let mut runs = [(0usize, 0usize); LATER_ROWS];
                 let mut others = 0;
                 for (run, &o) in runs.iter_mut().zip(&later_rows) {
