@@ -8,8 +8,9 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
     ``MovingState.rate``: y = x + dt·k, the Taylor–Green field, ∇^{SPH*}1 and
     k = v − γ∇*1 in one call each, + the Heun combination) and by NumPy/SciPy (two
     ``reference.sph_shepard_state`` and two NumPy Taylor–Green fields + the same
-    arithmetic), both on the nodes in the cell order advect's loop keeps them in; the
-    new positions must agree to 1e-12 before the times count;
+    arithmetic), both on the nodes in the cell order advect's loop keeps them in, the
+    two alternating round by round (the best of each, and the median of the rounds'
+    ratios); the new positions must agree to 1e-12 before the times count;
 (c) with ``--full``, the whole run with the talk's γ = 0.1·√h at N ≈ 10^5 to t_end = 1.
 
 Run (after ``pip install .``):  python benchmarks/bench_advect.py [--full]
@@ -25,7 +26,7 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-from timing import best_of
+from timing import best_of, best_of_alternating
 
 import compatcloud as cc
 from compatcloud import _core, reference
@@ -163,12 +164,22 @@ def main() -> None:
     lists = _core.MovingState(nodes.surface, "wendland_c2", h, "sph", "shepard", skin=SKIN * h)
     movable = ~nodes.boundary
     repeats = args.step_repeats
-    t_core, ours = best_of(lambda: _core_rk2_step(lists, movable, x, gamma, dt), repeats)
-    t_numpy, theirs = best_of(lambda: _numpy_rk2_step(nodes, x, gamma, h, dt), repeats)
+    # the two steps alternate, round by round, so that both meet the host's slow phases
+    (t_core, t_numpy), (core_times, numpy_times), (ours, theirs) = best_of_alternating(
+        [
+            lambda: _core_rk2_step(lists, movable, x, gamma, dt),
+            lambda: _numpy_rk2_step(nodes, x, gamma, h, dt),
+        ],
+        repeats,
+    )
     gap = np.abs(ours - theirs).max()
+    if not gap <= 1e-12:
+        raise SystemExit(f"the two steps disagree: positions differ by {gap:.3e} (> 1e-12)")
+    per_round = np.median(np.asarray(numpy_times) / np.asarray(core_times))
     print(
         f"one RK2 step at N={cloud.n_nodes} (best of {repeats}): core {t_core:.4f} s, "
-        f"numpy/scipy {t_numpy:.3f} s, ratio {t_numpy / t_core:.1f} (positions agree to {gap:.1e})"
+        f"numpy/scipy {t_numpy:.3f} s, ratio {t_numpy / t_core:.1f}; median ratio of a round "
+        f"{per_round:.1f} (positions agree to {gap:.1e})"
     )
     if args.full:
         start = time.perf_counter()

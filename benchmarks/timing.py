@@ -18,3 +18,20 @@ def best_of(function: Callable[[], T], repeat: int) -> tuple[float, T]:
         value = function()
         best = min(best, time.perf_counter() - start)
     return best, value
+
+
+def best_of_alternating(
+    functions: list[Callable[[], T]], repeat: int
+) -> tuple[list[float], list[list[float]], list[T]]:
+    """``repeat`` rounds, each calling every function of ``functions`` once in turn, so
+    that all of them meet the same phases of a noisy host: the best wall-clock time (s)
+    of each, all the times (one list per function, round by round) and the value of each
+    function's last call."""
+    times: list[list[float]] = [[] for _ in functions]
+    values: list = [None] * len(functions)
+    for _ in range(repeat):
+        for k, function in enumerate(functions):
+            start = time.perf_counter()
+            values[k] = function()
+            times[k].append(time.perf_counter() - start)
+    return [min(t) for t in times], times, values

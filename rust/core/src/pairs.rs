@@ -68,6 +68,8 @@ struct Block {
 /// layers.
 pub struct HalfPairs {
     blocks: Vec<Block>,
+    /// The number of points of the grid the pairs were found on.
+    points: usize,
 }
 
 impl HalfPairs {
@@ -275,7 +277,8 @@ impl<const D: usize> CellGrid<D> {
             .into_iter()
             .map(|b| b.expect("every block visited"))
             .collect();
-        (HalfPairs { blocks }, shepard, closest)
+        let points = self.points.len();
+        (HalfPairs { blocks, points }, shepard, closest)
     }
 
     /// [`Self::find_block`] compiled for AVX2.
@@ -533,50 +536,143 @@ fn add_lanes<const D: usize>(entry: &mut [f64; D], own: &[[f64; LANES]; D]) {
     }
 }
 
-/// Σ_j c_ij F_ij r_ij with c_ij = V_j (SPH, R0, and R1's first sum), or V_i² + V_j²
-/// (Adami, symmetric).
-struct GradientSum<'v> {
-    volumes: &'v [f64],
-    adami: bool,
-}
-
-impl<const D: usize> PairSum<D> for GradientSum<'_> {
-    type Acc = [f64; D];
-    type Own = [[f64; LANES]; D];
-    const ZERO: Self::Own = [[0.0; LANES]; D];
-    #[inline(always)]
-    fn chunk(
+impl HalfPairs {
+    /// The gradient sums of SPH, R0 and Adami into `acc` (one entry per point, grid
+    /// order; units 1/length with volumes in length^d):
+    ///
+    /// ```text
+    /// acc_i += Σ_j c_ij F_ij r_ij,   c_ij = V_j (or V_i² + V_j² with ADAMI),
+    /// ```
+    ///
+    /// r_ij = x_i − x_j, each pair adding to both ends (F_ji r_ji = −F_ij r_ij). Node i's
+    /// part of its k-th pair goes to partial sum k mod LANES, combined by [`total`] at the
+    /// end of its row, as in every pair pass. Visited pair by pair with the coordinates
+    /// of a pair in one register (not lane by lane as [`Self::for_each`]: no transposes).
+    pub fn gradient_sums<const D: usize, const ADAMI: bool>(
         &self,
-        i: usize,
-        js: &[usize; LANES],
-        live: usize,
-        r: &[[f64; LANES]; D],
-        f: &[f64; LANES],
-        own: &mut Self::Own,
-        acc: &mut Window<'_, [f64; D]>,
+        grid: &CellGrid<D>,
+        volumes: &[f64],
+        acc: &mut [[f64; D]],
     ) {
-        let v = self.volumes;
-        let (wi, wj): ([f64; LANES], [f64; LANES]) = if self.adami {
-            let c = std::array::from_fn(|l| (v[i] * v[i] + v[js[l]] * v[js[l]]) * f[l]);
-            (c, c)
-        } else {
-            volume_weights(v, i, js, f)
-        };
-        for k in 0..D {
-            for l in 0..LANES {
-                own[k][l] += r[k][l] * wi[l];
-            }
-        }
-        for l in 0..live {
-            let a = acc.at(js[l]);
-            for k in 0..D {
-                a[k] -= r[k][l] * wj[l];
-            }
+        self.gradient_sums_with::<D, ADAMI>(Simd::detect(), grid, volumes, acc)
+    }
+
+    /// [`Self::gradient_sums`] by the build `simd` (which the CPU must run).
+    fn gradient_sums_with<const D: usize, const ADAMI: bool>(
+        &self,
+        simd: Simd,
+        grid: &CellGrid<D>,
+        volumes: &[f64],
+        acc: &mut [[f64; D]],
+    ) {
+        let n = grid.points.len();
+        assert_eq!(self.points, n, "the pairs of this grid");
+        assert_eq!(acc.len(), n, "one entry per point");
+        assert_eq!(volumes.len(), n, "one volume per point");
+        let (points, v) = (&grid.points[..], volumes);
+        for phase in 0..2 {
+            grid.phase_windows(phase, acc)
+                .into_par_iter()
+                .for_each(|(k, mut window)| {
+                    let (block, w) = (&self.blocks[k], &mut window);
+                    // SAFETY: `simd` is a build the CPU runs (the AVX builds); every
+                    // second point of a pair is a point of the grid it was found on
+                    // (asserted above: the first pass writes positions of its points)
+                    unsafe {
+                        match simd {
+                            #[cfg(target_arch = "x86_64")]
+                            Simd::Avx512 => gradient_avx512::<D, ADAMI>(block, points, v, w),
+                            #[cfg(target_arch = "x86_64")]
+                            Simd::Avx2 => gradient_avx2::<D, ADAMI>(block, points, v, w),
+                            _ => gradient_block::<D, ADAMI>(block, points, v, w),
+                        }
+                    }
+                });
         }
     }
-    #[inline(always)]
-    fn finish(&self, i: usize, own: &Self::Own, acc: &mut Window<'_, [f64; D]>) {
-        add_lanes(acc.at(i), own);
+}
+
+/// [`gradient_block`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU runs AVX2; as [`gradient_block`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gradient_avx2<const D: usize, const ADAMI: bool>(
+    block: &Block,
+    points: &[[f64; D]],
+    volumes: &[f64],
+    window: &mut Window<'_, [f64; D]>,
+) {
+    unsafe { gradient_block::<D, ADAMI>(block, points, volumes, window) }
+}
+
+/// [`gradient_block`] compiled for AVX-512 (F, VL, DQ) with POPCNT, BMI1 and BMI2.
+///
+/// # Safety
+/// The CPU runs those; as [`gradient_block`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
+unsafe fn gradient_avx512<const D: usize, const ADAMI: bool>(
+    block: &Block,
+    points: &[[f64; D]],
+    volumes: &[f64],
+    window: &mut Window<'_, [f64; D]>,
+) {
+    unsafe { gradient_block::<D, ADAMI>(block, points, volumes, window) }
+}
+
+/// The gradient sums of one block's pairs (see [`HalfPairs::gradient_sums`]).
+///
+/// # Safety
+/// Every second point j of the block's pairs is below `points.len()` = `volumes.len()`,
+/// and the first points too (they are read unchecked: about a fifth of the pass's time
+/// went to the bounds checks).
+#[inline(always)]
+unsafe fn gradient_block<const D: usize, const ADAMI: bool>(
+    block: &Block,
+    points: &[[f64; D]],
+    volumes: &[f64],
+    window: &mut Window<'_, [f64; D]>,
+) {
+    debug_assert!(block.later.iter().all(|&j| (j as usize) < points.len()));
+    for (k, bounds) in block.offsets.windows(2).enumerate() {
+        let i = block.first + k;
+        let (p, vi) = (points[i], volumes[i]);
+        let (lo, hi) = (bounds[0] as usize, bounds[1] as usize);
+        let mut own = [[0.0; D]; LANES];
+        // the pair (i, j) with slope f, node i's part to partial sum `lane`
+        let mut pair = |lane: usize, j: u32, f: f64, own: &mut [[f64; D]; LANES]| {
+            let j = j as usize;
+            // SAFETY: j < points.len() = volumes.len() (the caller's contract)
+            let (xj, vj) = unsafe { (points.get_unchecked(j), *volumes.get_unchecked(j)) };
+            let (wi, wj) = if ADAMI {
+                let c = (vi * vi + vj * vj) * f;
+                (c, c)
+            } else {
+                (vj * f, vi * f)
+            };
+            let theirs = window.at(j);
+            for a in 0..D {
+                let r = p[a] - xj[a];
+                own[lane][a] += r * wi;
+                theirs[a] -= r * wj;
+            }
+        };
+        let (later, later_rest) = block.later[lo..hi].as_chunks::<LANES>();
+        let (slopes, slopes_rest) = block.slopes[lo..hi].as_chunks::<LANES>();
+        for (js, fs) in later.iter().zip(slopes) {
+            for lane in 0..LANES {
+                pair(lane, js[lane], fs[lane], &mut own);
+            }
+        }
+        for (lane, (&j, &f)) in later_rest.iter().zip(slopes_rest).enumerate() {
+            pair(lane, j, f, &mut own);
+        }
+        let entry = window.at(i);
+        for a in 0..D {
+            entry[a] += total(&std::array::from_fn(|lane| own[lane][a]));
+        }
     }
 }
 
@@ -775,7 +871,11 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         _ => {
             let adami = family == Family::Adami;
             let mut sum = filled(n, [0.0; D]);
-            pairs.for_each(grid, &mut sum, &GradientSum { volumes: v, adami });
+            if adami {
+                pairs.gradient_sums::<D, true>(grid, v, &mut sum);
+            } else {
+                pairs.gradient_sums::<D, false>(grid, v, &mut sum);
+            }
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             scatter_map(&grid.perm, |i| {
                 std::array::from_fn(|k| {
@@ -927,7 +1027,24 @@ mod tests {
         let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / 60.0, 2).unwrap();
         let run = || {
             let grid = CellGrid::build(&points, kernel.support()).unwrap();
-            r1_state(&grid, &kernel).unwrap().defect
+            let surface = vec![[0.0; 2]; points.len()];
+            let of = |family| {
+                crate::with_fixed_kernel!(&kernel, |k| grid_state(
+                    &grid,
+                    &k,
+                    &surface,
+                    family,
+                    None,
+                    DEFAULT_MAX_CONDITION
+                ))
+                .unwrap()
+                .defect
+            };
+            let mut defects = r1_state(&grid, &kernel).unwrap().defect;
+            for family in [Family::Sph, Family::Adami] {
+                defects.extend(of(family));
+            }
+            defects
         };
         let many = run();
         for threads in [1, 3] {
@@ -964,11 +1081,16 @@ mod tests {
                 points.len()
             ];
             pairs.for_each_with(simd, &grid, &mut sums, &MomentSum { volumes: &volumes });
+            let mut sph = vec![[0.0; D]; points.len()];
+            pairs.gradient_sums_with::<D, false>(simd, &grid, &volumes, &mut sph);
+            let mut adami = vec![[0.0; D]; points.len()];
+            pairs.gradient_sums_with::<D, true>(simd, &grid, &volumes, &mut adami);
             let bits = |v: &mut dyn Iterator<Item = f64>| v.map(f64::to_bits).collect::<Vec<_>>();
             let flat = bits(
                 &mut sums
                     .iter()
-                    .flat_map(|m| m.moment.iter().flatten().chain(&m.gradient).copied()),
+                    .flat_map(|m| m.moment.iter().flatten().chain(&m.gradient).copied())
+                    .chain(sph.iter().chain(&adami).flatten().copied()),
             );
             let lists: Vec<(Vec<u32>, Vec<u64>)> = pairs
                 .blocks
