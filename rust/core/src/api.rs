@@ -247,7 +247,6 @@ pub(crate) fn grid_pipeline<const D: usize>(
         Volumes::Shepard => None,
         Volumes::Given(v) => Some(gather(v, 1)),
     };
-    let surface = gather(surface, D);
     let s = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_state(
         &grid,
         &k,

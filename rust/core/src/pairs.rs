@@ -817,7 +817,8 @@ pub fn supports(family: Family) -> bool {
 
 /// ∇*1 of `family` (see [`crate::defect`] for the formulas) on the points of `grid`,
 /// with Shepard volumes when `volumes` is `None` (else given, in grid order); `surface`
-/// Γ in grid order. The support radius of `kernel` must be the grid's search radius.
+/// Γ in input order (row `grid.perm[s]` for grid position s: read where ∇*1 is written,
+/// not gathered into grid order first). The support radius of `kernel` must be the grid's search radius.
 /// R1 nodes whose B_i does not exist (fewer than d neighbours, or cond₁ above
 /// `max_condition`) are an error naming them by grid position.
 pub fn grid_state<const D: usize, K: PairKernel>(
@@ -865,7 +866,8 @@ pub fn grid_state<const D: usize, K: PairKernel>(
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             scatter_map(&grid.perm, |i| {
                 let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
-                std::array::from_fn(|k| surface[i][k] / v[i] + (own[k] + theirs[i][k]))
+                let gamma = &surface[grid.perm[i] as usize];
+                std::array::from_fn(|k| gamma[k] / v[i] + (own[k] + theirs[i][k]))
             })
         }
         _ => {
@@ -878,11 +880,12 @@ pub fn grid_state<const D: usize, K: PairKernel>(
             }
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             scatter_map(&grid.perm, |i| {
+                let gamma = &surface[grid.perm[i] as usize];
                 std::array::from_fn(|k| {
                     if adami {
-                        (surface[i][k] + sum[i][k]) / v[i]
+                        (gamma[k] + sum[i][k]) / v[i]
                     } else {
-                        surface[i][k] / v[i] + scale * sum[i][k]
+                        gamma[k] / v[i] + scale * sum[i][k]
                     }
                 })
             })
@@ -958,7 +961,7 @@ mod tests {
                 let state = crate::with_fixed_kernel!(&kernel, |k| grid_state(
                     &grid,
                     &k,
-                    &surface_grid,
+                    &surface,
                     family,
                     given.then(|| lists_v.clone()),
                     DEFAULT_MAX_CONDITION
