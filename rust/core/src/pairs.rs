@@ -625,9 +625,9 @@ unsafe fn gradient_avx512<const D: usize, const ADAMI: bool>(
 /// The gradient sums of one block's pairs (see [`HalfPairs::gradient_sums`]).
 ///
 /// # Safety
-/// Every second point j of the block's pairs is below `points.len()` = `volumes.len()`,
-/// and the first points too (they are read unchecked: about a fifth of the pass's time
-/// went to the bounds checks).
+/// Every second point j of the block's pairs is below `points.len()` = `volumes.len()`:
+/// they are read unchecked (their bounds checks, a compare and branch per pair, were
+/// among the hottest instructions of the generic pass).
 #[inline(always)]
 unsafe fn gradient_block<const D: usize, const ADAMI: bool>(
     block: &Block,
