@@ -260,10 +260,11 @@ pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
     out
 }
 
-/// out[perm[s]] = f(s) for a `perm` known to be a permutation of 0..n, computed and
-/// written in parallel: a last per-node pass in grid order that writes its results in
-/// input order, without a grid-order array and a scatter after it.
-pub(crate) fn scatter_map<T: Send, F: Fn(usize) -> T + Sync>(perm: &[u32], f: F) -> Vec<T> {
+/// out[perm[s]] = f(s, perm[s]) for a `perm` known to be a permutation of 0..n, computed
+/// and written in parallel: a last per-node pass in grid order that writes its results
+/// in input order, without a grid-order array and a scatter after it (`f` gets both
+/// positions, for the inputs kept in input order).
+pub(crate) fn scatter_map<T: Send, F: Fn(usize, usize) -> T + Sync>(perm: &[u32], f: F) -> Vec<T> {
     let n = perm.len();
     let mut out: Vec<T> = Vec::with_capacity(n);
     let base = DisjointSlots(out.as_mut_ptr());
@@ -277,7 +278,7 @@ pub(crate) fn scatter_map<T: Send, F: Fn(usize) -> T + Sync>(perm: &[u32], f: F)
                 assert!((o as usize) < n, "perm holds {o}, not below {n}");
                 // SAFETY: o < n, and every o is written once (perm is a permutation),
                 // so the slots are disjoint and within the capacity n.
-                unsafe { base.at(o as usize).write(f(c * PER_TASK + k)) }
+                unsafe { base.at(o as usize).write(f(c * PER_TASK + k, o as usize)) }
             }
         });
     // SAFETY: every one of the n slots was written above

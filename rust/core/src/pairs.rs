@@ -116,22 +116,35 @@ impl HalfPairs {
         acc: &mut [S::Acc],
         sum: &S,
     ) {
+        let points = &grid.points;
+        self.by_blocks(grid, acc, |block, window| {
+            // SAFETY (the AVX builds): `simd` is a build the CPU runs
+            // (Simd::detect / available)
+            match simd {
+                #[cfg(target_arch = "x86_64")]
+                Simd::Avx512 => unsafe { visit_avx512(block, points, sum, window) },
+                #[cfg(target_arch = "x86_64")]
+                Simd::Avx2 => unsafe { visit_avx2(block, points, sum, window) },
+                _ => visit(block, points, sum, window),
+            }
+        })
+    }
+
+    /// `visit_block(block, window)` for every block, with the part of `acc` (one entry
+    /// per point, grid order) it adds to: the even blocks in parallel, then the odd ones
+    /// (the order that keeps the sums' bits on any number of threads, see the module's
+    /// note).
+    fn by_blocks<const D: usize, T: Send>(
+        &self,
+        grid: &CellGrid<D>,
+        acc: &mut [T],
+        visit_block: impl Fn(&Block, &mut Window<'_, T>) + Sync,
+    ) {
         assert_eq!(acc.len(), grid.points.len(), "one entry per point");
         for phase in 0..2 {
             grid.phase_windows(phase, acc)
                 .into_par_iter()
-                .for_each(|(k, mut window)| {
-                    let (block, points) = (&self.blocks[k], &grid.points);
-                    // SAFETY (the AVX builds): `simd` is a build the CPU runs
-                    // (Simd::detect / available)
-                    match simd {
-                        #[cfg(target_arch = "x86_64")]
-                        Simd::Avx512 => unsafe { visit_avx512(block, points, sum, &mut window) },
-                        #[cfg(target_arch = "x86_64")]
-                        Simd::Avx2 => unsafe { visit_avx2(block, points, sum, &mut window) },
-                        _ => visit(block, points, sum, &mut window),
-                    }
-                });
+                .for_each(|(k, mut window)| visit_block(&self.blocks[k], &mut window));
         }
     }
 }
@@ -567,28 +580,22 @@ impl HalfPairs {
     ) {
         let n = grid.points.len();
         assert_eq!(self.points, n, "the pairs of this grid");
-        assert_eq!(acc.len(), n, "one entry per point");
         assert_eq!(volumes.len(), n, "one volume per point");
         let (points, v) = (&grid.points[..], volumes);
-        for phase in 0..2 {
-            grid.phase_windows(phase, acc)
-                .into_par_iter()
-                .for_each(|(k, mut window)| {
-                    let (block, w) = (&self.blocks[k], &mut window);
-                    // SAFETY: `simd` is a build the CPU runs (the AVX builds); every
-                    // second point of a pair is a point of the grid it was found on
-                    // (asserted above: the first pass writes positions of its points)
-                    unsafe {
-                        match simd {
-                            #[cfg(target_arch = "x86_64")]
-                            Simd::Avx512 => gradient_avx512::<D, ADAMI>(block, points, v, w),
-                            #[cfg(target_arch = "x86_64")]
-                            Simd::Avx2 => gradient_avx2::<D, ADAMI>(block, points, v, w),
-                            _ => gradient_block::<D, ADAMI>(block, points, v, w),
-                        }
-                    }
-                });
-        }
+        self.by_blocks(grid, acc, |block, w| {
+            // SAFETY: `simd` is a build the CPU runs (the AVX builds); every second point
+            // of a pair is a point of the grid it was found on (asserted above: the
+            // first pass writes positions of its points)
+            unsafe {
+                match simd {
+                    #[cfg(target_arch = "x86_64")]
+                    Simd::Avx512 => gradient_avx512::<D, ADAMI>(block, points, v, w),
+                    #[cfg(target_arch = "x86_64")]
+                    Simd::Avx2 => gradient_avx2::<D, ADAMI>(block, points, v, w),
+                    _ => gradient_block::<D, ADAMI>(block, points, v, w),
+                }
+            }
+        })
     }
 }
 
@@ -818,8 +825,8 @@ pub fn supports(family: Family) -> bool {
 /// ∇*1 of `family` (see [`crate::defect`] for the formulas) on the points of `grid`,
 /// with Shepard volumes when `volumes` is `None` (else given, in grid order); `surface`
 /// Γ in input order (row `grid.perm[s]` for grid position s: read where ∇*1 is written,
-/// not gathered into grid order first). The support radius of `kernel` must be the grid's search radius.
-/// R1 nodes whose B_i does not exist (fewer than d neighbours, or cond₁ above
+/// not gathered into grid order first). The support radius of `kernel` must be the
+/// grid's search radius. R1 nodes whose B_i does not exist (fewer than d neighbours, or cond₁ above
 /// `max_condition`) are an error naming them by grid position.
 pub fn grid_state<const D: usize, K: PairKernel>(
     grid: &CellGrid<D>,
@@ -864,9 +871,9 @@ pub fn grid_state<const D: usize, K: PairKernel>(
             };
             let mut theirs = filled(n, [0.0; D]);
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
-            scatter_map(&grid.perm, |i| {
+            scatter_map(&grid.perm, |i, o| {
                 let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
-                let gamma = &surface[grid.perm[i] as usize];
+                let gamma = &surface[o];
                 std::array::from_fn(|k| gamma[k] / v[i] + (own[k] + theirs[i][k]))
             })
         }
@@ -879,8 +886,8 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 pairs.gradient_sums::<D, false>(grid, v, &mut sum);
             }
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
-            scatter_map(&grid.perm, |i| {
-                let gamma = &surface[grid.perm[i] as usize];
+            scatter_map(&grid.perm, |i, o| {
+                let gamma = &surface[o];
                 std::array::from_fn(|k| {
                     if adami {
                         (gamma[k] + sum[i][k]) / v[i]
