@@ -5,9 +5,11 @@
 use crate::csr::{Csr, CsrRef};
 use crate::error::{check_finite, CoreError, Result};
 use crate::gradient::Family;
+use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
-use crate::neighbours::{gather_by, scatter_by_permutation};
+use crate::neighbours::{gather_by, scatter_by_permutation, scatter_map};
+use crate::pairs::GridSums;
 use crate::renormalisation::NodeMatrices;
 use crate::{as_points, by_dim};
 
@@ -226,6 +228,37 @@ pub fn defect_from_positions(
     Ok(state.defect)
 }
 
+/// The cell grid of `points` (input order) and its pair sums of ∇*1 ([`GridSums`]),
+/// when the family and the cloud allow the pair passes (see [`crate::pairs`]); errors
+/// name nodes in input order.
+pub(crate) fn grid_sums_of<const D: usize>(
+    points: &[f64],
+    kernel: &Kernel,
+    family: Family,
+    volumes: Volumes<'_>,
+    max_condition: f64,
+) -> Option<Result<(CellGrid<D>, GridSums<D>)>> {
+    if !crate::pairs::supports(family) {
+        return None;
+    }
+    let grid = CellGrid::<D>::build(as_points::<D>(points).ok()?, kernel.support())?;
+    let given = match volumes {
+        Volumes::Shepard => None,
+        Volumes::Given(v) => Some(gather_by(&grid.perm, v, 1)),
+    };
+    let sums = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_sums(
+        &grid,
+        &k,
+        family,
+        given,
+        max_condition
+    ));
+    Some(match sums {
+        Ok(sums) => Ok((grid, sums)),
+        Err(e) => Err(in_input_order(e, &grid.perm)),
+    })
+}
+
 /// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
 /// lists), when the family and the cloud allow it (see [`crate::pairs`]); the volumes
 /// are returned only when `want_volumes` (else empty).
@@ -238,36 +271,21 @@ pub(crate) fn grid_pipeline<const D: usize>(
     max_condition: f64,
     want_volumes: bool,
 ) -> Option<Result<CloudState>> {
-    if !crate::pairs::supports(family) {
-        return None;
-    }
-    let grid = crate::grid::CellGrid::<D>::build(as_points::<D>(points).ok()?, kernel.support())?;
-    let gather = |values: &[f64], width: usize| gather_by(&grid.perm, values, width);
-    let given = match volumes {
-        Volumes::Shepard => None,
-        Volumes::Given(v) => Some(gather(v, 1)),
+    let (grid, sums) = match grid_sums_of::<D>(points, kernel, family, volumes, max_condition)? {
+        Ok(found) => found,
+        Err(e) => return Some(Err(e)),
     };
-    let s = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_state(
-        &grid,
-        &k,
-        surface.as_chunks::<D>().0,
-        family,
-        given,
-        max_condition
-    ));
-    let s = match s {
-        Ok(s) => s,
-        Err(e) => return Some(Err(in_input_order(e, &grid.perm))),
-    };
+    let surface = surface.as_chunks::<D>().0;
     let perm = &grid.perm;
+    let defect = scatter_map(perm, |s, o| sums.defect_at(s, &surface[o]));
     Some(Ok(CloudState {
-        defect: s.defect.into_flattened(),
+        defect: defect.into_flattened(),
         volumes: if want_volumes {
-            scatter_by_permutation(perm, &s.volumes, 1)
+            scatter_by_permutation(perm, &sums.volumes, 1)
         } else {
             Vec::new()
         },
-        min_pair_distance: s.min_pair_distance,
+        min_pair_distance: sums.min_pair_distance,
     }))
 }
 

@@ -17,8 +17,12 @@ use crate::cast_dim;
 use crate::error::{CoreError, Result};
 use crate::fields::Field;
 use crate::gradient::Family;
+use crate::grid::CellGrid;
 use crate::kernel::Kernel;
-use crate::neighbours::{dist_sq, gather_by, TreeNeighbours};
+use crate::neighbours::{
+    dist_sq, gather_by, scatter_by_permutation, DisjointSlots, TreeNeighbours,
+};
+use crate::pairs::GridSums;
 use rayon::prelude::*;
 
 /// Nodes per parallel task of the per-node passes of [`MovingCloud::rate`].
@@ -167,44 +171,38 @@ impl<const D: usize> MovingCloud<D> {
                 &moved
             }
         };
-        let state = if shift.scale != 0.0 || want_parts {
+        let needs_state = shift.scale != 0.0 || want_parts;
+        let heun = offset.and_then(|o| o.heun.map(|w| (o.k, w)));
+        if needs_state && self.pair_passes {
+            if let Some(found) = crate::api::grid_sums_of::<D>(
+                at.as_flattened(),
+                &self.kernel,
+                self.family,
+                self.volumes(),
+                self.max_condition,
+            ) {
+                let (grid, sums) = found?;
+                return Ok(self.fused_rate(&grid, &sums, field, shift, movable, heun, want_parts));
+            }
+        }
+        let state = if needs_state {
             Some(self.state_of(at, want_parts)?)
         } else {
             None
         };
         let defect = state.as_ref().map(|s| s.defect.as_chunks::<D>().0);
-        let heun = offset.and_then(|o| o.heun.map(|w| (o.k, w)));
-        // the ALE velocity of node i, given v(y_i)
-        let ale = |i: usize, v: &[f64; D]| -> [f64; D] {
-            let g = &defect.expect("evaluated when the scale is not 0")[i];
-            let s = if shift.by_speed {
-                shift.scale * v.iter().map(|a| a * a).sum::<f64>().sqrt()
-            } else {
-                shift.scale
-            };
-            std::array::from_fn(|a| s * g[a])
-        };
         // one chunk of nodes from `first`: the field first (it vectorises), overwritten
         // by the rates; c kept in `kept` when asked for
         let chunk = |first: usize, out: &mut [[f64; D]], mut kept: Option<&mut [[f64; D]]>| {
             field.fill(&at[first..first + out.len()], out);
             for (l, o) in out.iter_mut().enumerate() {
                 let i = first + l;
-                let c = kept.as_mut().map(|kept| {
-                    kept[l] = ale(i, o);
-                    kept[l]
-                });
-                *o = if !movable[i] {
-                    [0.0; D]
-                } else if shift.scale == 0.0 {
-                    *o
-                } else {
-                    let c = c.unwrap_or_else(|| ale(i, o));
-                    std::array::from_fn(|a| o[a] - c[a])
-                };
-                if let Some((k, w)) = heun {
-                    *o = std::array::from_fn(|a| w * (k[i][a] + o[a]));
+                let c = defect.map(|g| ale(shift, o, &g[i]));
+                if let (Some(kept), Some(c)) = (kept.as_mut(), c) {
+                    kept[l] = c;
                 }
+                let c = c.filter(|_| shift.scale != 0.0);
+                *o = stage_rate(*o, c, movable[i], heun.map(|(k, w)| (&k[i], w)));
             }
         };
         let mut rate = vec![[0.0; D]; n];
@@ -222,20 +220,103 @@ impl<const D: usize> MovingCloud<D> {
         })
     }
 
+    /// The volumes to evaluate with: Shepard's, or the given ones (input order).
+    fn volumes(&self) -> Volumes<'_> {
+        match &self.volumes {
+            None => Volumes::Shepard,
+            Some(v) => Volumes::Given(v),
+        }
+    }
+
+    /// The last pass of [`Self::rate`] on the pair sums of a cell grid: in grid order,
+    /// ∇*1, c and the rate of each node computed where its row (input order) is
+    /// written, the field evaluated on runs of the grid's points (the same bits as on
+    /// the input's: they are copies). No ∇*1 array in between, unless `want_parts`.
+    #[allow(clippy::too_many_arguments)]
+    fn fused_rate(
+        &self,
+        grid: &CellGrid<D>,
+        sums: &GridSums<D>,
+        field: Field,
+        shift: Shift,
+        movable: &[bool],
+        heun: Option<(&[[f64; D]], f64)>,
+        want_parts: bool,
+    ) -> Rate {
+        let n = grid.points.len();
+        let perm = &grid.perm;
+        let surface = &self.surface;
+        let mut rate: Vec<[f64; D]> = Vec::with_capacity(n);
+        let mut defect: Vec<[f64; D]> = Vec::with_capacity(if want_parts { n } else { 0 });
+        let mut c: Vec<[f64; D]> = Vec::with_capacity(if want_parts { n } else { 0 });
+        let slots = (
+            DisjointSlots(rate.as_mut_ptr()),
+            DisjointSlots(defect.as_mut_ptr()),
+            DisjointSlots(c.as_mut_ptr()),
+        );
+        perm.par_chunks(PER_TASK).enumerate().for_each(|(t, part)| {
+            let (rate, defect, c) = slots;
+            let mut v = [[0.0; D]; FIELD_RUN];
+            for (r, run) in part.chunks(FIELD_RUN).enumerate() {
+                let first = t * PER_TASK + r * FIELD_RUN;
+                let v = &mut v[..run.len()];
+                field.fill(&grid.points[first..first + run.len()], v);
+                for (l, &o) in run.iter().enumerate() {
+                    let o = o as usize;
+                    assert!(o < n, "perm holds {o}, not below {n}");
+                    let g = sums.defect_at(first + l, &surface[o]);
+                    let ci = ale(shift, &v[l], &g);
+                    let k = stage_rate(
+                        v[l],
+                        (shift.scale != 0.0).then_some(ci),
+                        movable[o],
+                        heun.map(|(k, w)| (&k[o], w)),
+                    );
+                    // SAFETY: o < n, and every o is written once (perm is a permutation),
+                    // so the slots are disjoint and within the capacities (n, or n for
+                    // the parts when asked for)
+                    unsafe {
+                        rate.at(o).write(k);
+                        if want_parts {
+                            defect.at(o).write(g);
+                            c.at(o).write(ci);
+                        }
+                    }
+                }
+            }
+        });
+        // SAFETY: every one of the n slots (of the parts: when asked for) was written
+        unsafe {
+            rate.set_len(n);
+            if want_parts {
+                defect.set_len(n);
+                c.set_len(n);
+            }
+        }
+        let parts = want_parts.then(|| {
+            let state = CloudState {
+                defect: defect.into_flattened(),
+                volumes: scatter_by_permutation(perm, &sums.volumes, 1),
+                min_pair_distance: sums.min_pair_distance,
+            };
+            (state, c.into_flattened())
+        });
+        Rate {
+            rate: rate.into_flattened(),
+            parts,
+        }
+    }
+
     /// [`Self::state`], with the volumes only when `want_volumes` (else empty).
     fn state_of(&mut self, points: &[[f64; D]], want_volumes: bool) -> Result<CloudState> {
         check_count("points", points.len(), self.surface.len())?;
         if self.pair_passes {
-            let volumes = match &self.volumes {
-                None => Volumes::Shepard,
-                Some(v) => Volumes::Given(v),
-            };
             if let Some(state) = crate::api::grid_pipeline::<D>(
                 points.as_flattened(),
                 self.surface.as_flattened(),
                 &self.kernel,
                 self.family,
-                volumes,
+                self.volumes(),
                 self.max_condition,
                 want_volumes,
             ) {
@@ -301,6 +382,42 @@ impl<const D: usize> MovingCloud<D> {
             .map(|(&o, x0)| dist_sq(&points[o as usize], x0))
             .reduce(|| 0.0, f64::max);
         2.0 * worst.sqrt() <= 0.999 * self.skin
+    }
+}
+
+/// Nodes of one field evaluation in [`MovingCloud::fused_rate`] (on the stack).
+const FIELD_RUN: usize = 256;
+
+/// The ALE velocity c_i of `shift` from v(y_i) and ∇*_i 1 (see [`Shift`]).
+#[inline(always)]
+fn ale<const D: usize>(shift: Shift, v: &[f64; D], g: &[f64; D]) -> [f64; D] {
+    let s = if shift.by_speed {
+        shift.scale * v.iter().map(|a| a * a).sum::<f64>().sqrt()
+    } else {
+        shift.scale
+    };
+    std::array::from_fn(|a| s * g[a])
+}
+
+/// k_i = v(y_i) − c_i (v(y_i) when `c` is `None`: a zero scale) on a movable node, 0 on
+/// the others; with `heun` = (k_x, w), the increment w·(k_x + k_i) instead.
+#[inline(always)]
+fn stage_rate<const D: usize>(
+    v: [f64; D],
+    c: Option<[f64; D]>,
+    movable: bool,
+    heun: Option<(&[f64; D], f64)>,
+) -> [f64; D] {
+    let o = if !movable {
+        [0.0; D]
+    } else if let Some(c) = c {
+        std::array::from_fn(|a| v[a] - c[a])
+    } else {
+        v
+    };
+    match heun {
+        Some((k, w)) => std::array::from_fn(|a| w * (k[a] + o[a])),
+        None => o,
     }
 }
 

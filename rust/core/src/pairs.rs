@@ -822,20 +822,68 @@ pub fn supports(family: Family) -> bool {
     )
 }
 
-/// ∇*1 of `family` (see [`crate::defect`] for the formulas) on the points of `grid`,
-/// with Shepard volumes when `volumes` is `None` (else given, in grid order); `surface`
-/// Γ in input order (row `grid.perm[s]` for grid position s: read where ∇*1 is written,
-/// not gathered into grid order first). The support radius of `kernel` must be the
-/// grid's search radius. R1 nodes whose B_i does not exist (fewer than d neighbours, or cond₁ above
-/// `max_condition`) are an error naming them by grid position.
-pub fn grid_state<const D: usize, K: PairKernel>(
+/// The pair sums of ∇*1 on a grid (grid order), before its last per-node pass
+/// ([`Self::defect_at`]): what [`grid_state`] scatters to input order, and what the
+/// fused advection stages ([`crate::moving::MovingCloud::rate`]) turn into a rate where
+/// they write it.
+pub struct GridSums<const D: usize> {
+    terms: Terms<D>,
+    /// The volumes V_i (grid order; units length^d).
+    pub volumes: Vec<f64>,
+    /// The smallest distance between two nodes (+∞ when no pair is within the support).
+    pub min_pair_distance: f64,
+}
+
+/// The per-node sums of one family.
+enum Terms<const D: usize> {
+    /// SPH and R0 (Γ_i/V_i + scale·Σ, scale 1 or 2) and Adami ((Γ_i + Σ)/V_i).
+    Gradient {
+        sum: Vec<[f64; D]>,
+        scale: f64,
+        adami: bool,
+    },
+    /// R1: Γ_i/V_i + B_i Σ_j V_j F_ij r_ij + Σ_j V_j F_ij B_j r_ij.
+    R1 {
+        sums: Vec<Moments<D>>,
+        b: Vec<SMatrix<f64, D, D>>,
+        theirs: Vec<[f64; D]>,
+    },
+}
+
+impl<const D: usize> GridSums<D> {
+    /// ∇*_s 1 at grid position s, with Γ_s = `gamma` (units 1/length; see
+    /// [`crate::defect`] for the formulas).
+    #[inline(always)]
+    pub fn defect_at(&self, s: usize, gamma: &[f64; D]) -> [f64; D] {
+        let v = &self.volumes;
+        match &self.terms {
+            Terms::Gradient { sum, scale, adami } => std::array::from_fn(|k| {
+                if *adami {
+                    (gamma[k] + sum[s][k]) / v[s]
+                } else {
+                    gamma[k] / v[s] + scale * sum[s][k]
+                }
+            }),
+            Terms::R1 { sums, b, theirs } => {
+                let own = b[s] * SVector::<f64, D>::from(sums[s].gradient);
+                std::array::from_fn(|k| gamma[k] / v[s] + (own[k] + theirs[s][k]))
+            }
+        }
+    }
+}
+
+/// The pair sums of ∇*1 of `family` on the points of `grid` ([`GridSums`]), with
+/// Shepard volumes when `volumes` is `None` (else given, in grid order). The support
+/// radius of `kernel` must be the grid's search radius. R1 nodes whose B_i does not
+/// exist (fewer than d neighbours, or cond₁ above `max_condition`) are an error naming
+/// them by grid position.
+pub fn grid_sums<const D: usize, K: PairKernel>(
     grid: &CellGrid<D>,
     kernel: &K,
-    surface: &[[f64; D]],
     family: Family,
     volumes: Option<Vec<f64>>,
     max_condition: f64,
-) -> Result<GridState<D>> {
+) -> Result<GridSums<D>> {
     assert!(supports(family), "{family:?} is not a pair-pass family");
     let n = grid.points.len();
     let (pairs, shepard, closest) = grid.half_pairs(kernel);
@@ -847,7 +895,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
         v
     });
     let v = &volumes;
-    let defect = match family {
+    let terms = match family {
         Family::R1 => {
             let zero = Moments {
                 moment: [[0.0; D]; D],
@@ -871,11 +919,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
             };
             let mut theirs = filled(n, [0.0; D]);
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
-            scatter_map(&grid.perm, |i, o| {
-                let own = b[i] * SVector::<f64, D>::from(sums[i].gradient);
-                let gamma = &surface[o];
-                std::array::from_fn(|k| gamma[k] / v[i] + (own[k] + theirs[i][k]))
-            })
+            Terms::R1 { sums, b, theirs }
         }
         _ => {
             let adami = family == Family::Adami;
@@ -886,22 +930,33 @@ pub fn grid_state<const D: usize, K: PairKernel>(
                 pairs.gradient_sums::<D, false>(grid, v, &mut sum);
             }
             let scale = if family == Family::R0 { 2.0 } else { 1.0 };
-            scatter_map(&grid.perm, |i, o| {
-                let gamma = &surface[o];
-                std::array::from_fn(|k| {
-                    if adami {
-                        (gamma[k] + sum[i][k]) / v[i]
-                    } else {
-                        gamma[k] / v[i] + scale * sum[i][k]
-                    }
-                })
-            })
+            Terms::Gradient { sum, scale, adami }
         }
     };
-    Ok(GridState {
-        defect,
+    Ok(GridSums {
+        terms,
         volumes,
         min_pair_distance: closest.sqrt(),
+    })
+}
+
+/// ∇*1 of `family` on the points of `grid` ([`grid_sums`], then its last pass), with
+/// `surface` Γ in input order (row `grid.perm[s]` for grid position s: read where ∇*1
+/// is written, not gathered into grid order first).
+pub fn grid_state<const D: usize, K: PairKernel>(
+    grid: &CellGrid<D>,
+    kernel: &K,
+    surface: &[[f64; D]],
+    family: Family,
+    volumes: Option<Vec<f64>>,
+    max_condition: f64,
+) -> Result<GridState<D>> {
+    let sums = grid_sums(grid, kernel, family, volumes, max_condition)?;
+    let defect = scatter_map(&grid.perm, |i, o| sums.defect_at(i, &surface[o]));
+    Ok(GridState {
+        defect,
+        volumes: sums.volumes,
+        min_pair_distance: sums.min_pair_distance,
     })
 }
 
