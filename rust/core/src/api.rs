@@ -8,7 +8,7 @@ use crate::gradient::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
-use crate::neighbours::{gather_by, scatter_by_permutation, scatter_map};
+use crate::neighbours::{gather_by, scatter_by_permutation};
 use crate::pairs::GridSums;
 use crate::renormalisation::NodeMatrices;
 use crate::{as_points, by_dim};
@@ -277,7 +277,7 @@ pub(crate) fn grid_pipeline<const D: usize>(
     };
     let surface = surface.as_chunks::<D>().0;
     let perm = &grid.perm;
-    let defect = scatter_map(perm, |s, o| sums.defect_at(s, &surface[o]));
+    let defect = sums.defect_by_perm(perm, surface);
     Some(Ok(CloudState {
         defect: defect.into_flattened(),
         volumes: if want_volumes {

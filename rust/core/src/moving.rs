@@ -257,15 +257,21 @@ impl<const D: usize> MovingCloud<D> {
         perm.par_chunks(PER_TASK).enumerate().for_each(|(t, part)| {
             let (rate, defect, c) = slots;
             let mut v = [[0.0; D]; FIELD_RUN];
+            let mut gamma = [[0.0; D]; FIELD_RUN];
+            let mut g = [[0.0; D]; FIELD_RUN];
             for (r, run) in part.chunks(FIELD_RUN).enumerate() {
                 let first = t * PER_TASK + r * FIELD_RUN;
-                let v = &mut v[..run.len()];
-                field.fill(&grid.points[first..first + run.len()], v);
+                let len = run.len();
+                let (v, gamma, g) = (&mut v[..len], &mut gamma[..len], &mut g[..len]);
+                field.fill(&grid.points[first..first + len], v);
+                for (gamma, &o) in gamma.iter_mut().zip(run) {
+                    *gamma = surface[o as usize];
+                }
+                sums.defect_run(first, gamma, g);
                 for (l, &o) in run.iter().enumerate() {
                     let o = o as usize;
                     assert!(o < n, "perm holds {o}, not below {n}");
-                    let g = sums.defect_at(first + l, &surface[o]);
-                    let ci = ale(shift, &v[l], &g);
+                    let ci = ale(shift, &v[l], &g[l]);
                     let k = stage_rate(
                         v[l],
                         (shift.scale != 0.0).then_some(ci),
@@ -278,7 +284,7 @@ impl<const D: usize> MovingCloud<D> {
                     unsafe {
                         rate.at(o).write(k);
                         if want_parts {
-                            defect.at(o).write(g);
+                            defect.at(o).write(g[l]);
                             c.at(o).write(ci);
                         }
                     }

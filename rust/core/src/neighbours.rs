@@ -260,31 +260,45 @@ pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
     out
 }
 
-/// out[perm[s]] = f(s, perm[s]) for a `perm` known to be a permutation of 0..n, computed
-/// and written in parallel: a last per-node pass in grid order that writes its results
-/// in input order, without a grid-order array and a scatter after it (`f` gets both
-/// positions, for the inputs kept in input order).
-pub(crate) fn scatter_map<T: Send, F: Fn(usize, usize) -> T + Sync>(perm: &[u32], f: F) -> Vec<T> {
+/// out[perm[s]] = the values `f(first, perm[first..first + len], values)` computes for
+/// the positions s of each run first..first + len (at most [`SCATTER_RUN`] long), for a
+/// `perm` known to be a permutation of 0..n, computed and written in parallel: a last
+/// per-node pass in grid order that writes its results in input order, without a
+/// grid-order array and a scatter after it, its per-node work in loops over a run that
+/// vectorise (`values`, filled with `zero` before the first run, receives the results
+/// in run order; `f` gets the input positions, for the inputs kept in input order).
+pub(crate) fn scatter_runs<T, F>(perm: &[u32], zero: T, f: F) -> Vec<T>
+where
+    T: Copy + Send + Sync,
+    F: Fn(usize, &[u32], &mut [T]) + Sync,
+{
     let n = perm.len();
     let mut out: Vec<T> = Vec::with_capacity(n);
     let base = DisjointSlots(out.as_mut_ptr());
     let f = &f;
-    // (by chunks: a plain loop per task, with `f` inlined into it)
     const PER_TASK: usize = 4096;
     perm.par_chunks(PER_TASK)
         .enumerate()
         .for_each(move |(c, part)| {
-            for (k, &o) in part.iter().enumerate() {
-                assert!((o as usize) < n, "perm holds {o}, not below {n}");
-                // SAFETY: o < n, and every o is written once (perm is a permutation),
-                // so the slots are disjoint and within the capacity n.
-                unsafe { base.at(o as usize).write(f(c * PER_TASK + k, o as usize)) }
+            let mut values = [zero; SCATTER_RUN];
+            for (r, run) in part.chunks(SCATTER_RUN).enumerate() {
+                let values = &mut values[..run.len()];
+                f(c * PER_TASK + r * SCATTER_RUN, run, values);
+                for (&o, &value) in run.iter().zip(values.iter()) {
+                    assert!((o as usize) < n, "perm holds {o}, not below {n}");
+                    // SAFETY: o < n, and every o is written once (perm is a
+                    // permutation), so the slots are disjoint and within the capacity n.
+                    unsafe { base.at(o as usize).write(value) }
+                }
             }
         });
     // SAFETY: every one of the n slots was written above
     unsafe { out.set_len(n) };
     out
 }
+
+/// The longest run of [`scatter_runs`] (its values stay on the stack).
+pub(crate) const SCATTER_RUN: usize = 256;
 
 /// `inverse[perm[s]] = s`.
 pub fn inverse_of(perm: &[u32]) -> Vec<u32> {

@@ -30,7 +30,7 @@ use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, within, Simd, LANES, WITHIN_SLACK};
-use crate::neighbours::scatter_map;
+use crate::neighbours::{scatter_runs, SCATTER_RUN};
 use crate::renormalisation::r1_inverses;
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
@@ -870,6 +870,86 @@ impl<const D: usize> GridSums<D> {
             }
         }
     }
+
+    /// ∇*1 in input order: row `perm[s]` from grid position s, with Γ = `surface` (input
+    /// order, read where ∇*1 is written, not gathered into grid order first).
+    pub fn defect_by_perm(&self, perm: &[u32], surface: &[[f64; D]]) -> Vec<[f64; D]> {
+        scatter_runs(perm, [0.0; D], |first, run, defect: &mut [[f64; D]]| {
+            let mut gamma = [[0.0; D]; SCATTER_RUN];
+            let gamma = &mut gamma[..run.len()];
+            for (gamma, &o) in gamma.iter_mut().zip(run) {
+                *gamma = surface[o as usize];
+            }
+            self.defect_run(first, gamma, defect);
+        })
+    }
+
+    /// out[l] = ∇*1 at grid position `first` + l with Γ = gamma[l] ([`Self::defect_at`]
+    /// for a run of positions, the same bits): SPH, R0 and Adami in a loop that
+    /// vectorises (their divisions by V_i were the slowest part of a last pass).
+    pub fn defect_run(&self, first: usize, gamma: &[[f64; D]], out: &mut [[f64; D]]) {
+        let len = out.len();
+        assert_eq!(gamma.len(), len, "one Γ per position");
+        let Terms::Gradient { sum, scale, adami } = &self.terms else {
+            for (l, (o, g)) in out.iter_mut().zip(gamma).enumerate() {
+                *o = self.defect_at(first + l, g);
+            }
+            return;
+        };
+        let (v, sum) = (&self.volumes[first..first + len], &sum[first..first + len]);
+        match (Simd::detect(), *adami) {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU runs AVX-512 (detected)
+            (Simd::Avx512, true) => unsafe {
+                gradient_terms_avx512::<D, true>(gamma, v, sum, 1.0, out)
+            },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above
+            (Simd::Avx512, false) => unsafe {
+                gradient_terms_avx512::<D, false>(gamma, v, sum, *scale, out)
+            },
+            (_, true) => gradient_terms::<D, true>(gamma, v, sum, 1.0, out),
+            (_, false) => gradient_terms::<D, false>(gamma, v, sum, *scale, out),
+        }
+    }
+}
+
+/// [`gradient_terms`] compiled for AVX-512 (F, VL, DQ): eight divisions at a time.
+///
+/// # Safety
+/// The CPU runs those.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+unsafe fn gradient_terms_avx512<const D: usize, const ADAMI: bool>(
+    gamma: &[[f64; D]],
+    volumes: &[f64],
+    sum: &[[f64; D]],
+    scale: f64,
+    out: &mut [[f64; D]],
+) {
+    gradient_terms::<D, ADAMI>(gamma, volumes, sum, scale, out)
+}
+
+/// out[l] = Γ_l/V_l + scale·Σ_l (SPH, R0), or (Γ_l + Σ_l)/V_l with ADAMI, per component.
+#[inline(always)]
+fn gradient_terms<const D: usize, const ADAMI: bool>(
+    gamma: &[[f64; D]],
+    volumes: &[f64],
+    sum: &[[f64; D]],
+    scale: f64,
+    out: &mut [[f64; D]],
+) {
+    let n = out.len();
+    let (gamma, volumes, sum) = (&gamma[..n], &volumes[..n], &sum[..n]);
+    for l in 0..n {
+        for k in 0..D {
+            out[l][k] = if ADAMI {
+                (gamma[l][k] + sum[l][k]) / volumes[l]
+            } else {
+                gamma[l][k] / volumes[l] + scale * sum[l][k]
+            };
+        }
+    }
 }
 
 /// The pair sums of ∇*1 of `family` on the points of `grid` ([`GridSums`]), with
@@ -952,7 +1032,7 @@ pub fn grid_state<const D: usize, K: PairKernel>(
     max_condition: f64,
 ) -> Result<GridState<D>> {
     let sums = grid_sums(grid, kernel, family, volumes, max_condition)?;
-    let defect = scatter_map(&grid.perm, |i, o| sums.defect_at(i, &surface[o]));
+    let defect = sums.defect_by_perm(&grid.perm, surface);
     Ok(GridState {
         defect,
         volumes: sums.volumes,
@@ -1182,6 +1262,52 @@ mod tests {
 
     /// A node with one neighbour fails R1 as "too few neighbours" with its count (the
     /// counts are taken only on failure), a well-surrounded cloud does not fail.
+    /// The vectorised last pass ([`GridSums::defect_run`], and its scatter to input
+    /// order) has the bits of [`GridSums::defect_at`] node by node, for every family,
+    /// on runs of every length.
+    #[test]
+    fn runs_of_the_last_pass_have_the_bits_of_the_node_formula() {
+        let mut rng = Lcg::new(21);
+        let points = jittered::<2>(23, &mut rng);
+        let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / 23.0, 2).unwrap();
+        let grid = CellGrid::build(&points, kernel.support()).unwrap();
+        let n = points.len();
+        let surface: Vec<[f64; 2]> = (0..n)
+            .map(|_| [rng.uniform() - 0.5, rng.uniform() - 0.5])
+            .collect();
+        for family in [Family::Sph, Family::R0, Family::R1, Family::Adami] {
+            let sums = crate::with_fixed_kernel!(&kernel, |k| grid_sums(
+                &grid,
+                &k,
+                family,
+                None,
+                DEFAULT_MAX_CONDITION
+            ))
+            .unwrap();
+            let bits =
+                |v: &[[f64; 2]]| -> Vec<u64> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+            let want: Vec<[f64; 2]> = (0..n)
+                .map(|s| sums.defect_at(s, &surface[grid.perm[s] as usize]))
+                .collect();
+            for len in [1, 7, 8, 9, 100, n] {
+                let first = n - len;
+                let gamma: Vec<[f64; 2]> =
+                    (first..n).map(|s| surface[grid.perm[s] as usize]).collect();
+                let mut got = vec![[f64::NAN; 2]; len];
+                sums.defect_run(first, &gamma, &mut got);
+                assert_eq!(bits(&got), bits(&want[first..]), "{family:?} run of {len}");
+            }
+            let by_perm = sums.defect_by_perm(&grid.perm, &surface);
+            for (s, &o) in grid.perm.iter().enumerate() {
+                assert_eq!(
+                    bits(&by_perm[o as usize..][..1]),
+                    bits(&want[s..][..1]),
+                    "{family:?} node {o}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn r1_names_a_node_with_too_few_neighbours_and_its_count() {
         let mut rng = Lcg::new(10);
