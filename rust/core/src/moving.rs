@@ -20,7 +20,7 @@ use crate::gradient::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::{
-    dist_sq, gather_by, scatter_by_permutation, DisjointSlots, TreeNeighbours,
+    dist_sq, gather_by, scatter_by_permutation, scatter_runs, TreeNeighbours, SCATTER_RUN,
 };
 use crate::pairs::GridSums;
 use rayon::prelude::*;
@@ -228,10 +228,11 @@ impl<const D: usize> MovingCloud<D> {
         }
     }
 
-    /// The last pass of [`Self::rate`] on the pair sums of a cell grid: in grid order,
-    /// ∇*1, c and the rate of each node computed where its row (input order) is
-    /// written, the field evaluated on runs of the grid's points (the same bits as on
-    /// the input's: they are copies). No ∇*1 array in between, unless `want_parts`.
+    /// The last pass of [`Self::rate`] on the pair sums of a cell grid, by the runs of
+    /// [`scatter_runs`]: in grid order, ∇*1, c and the rate of each node computed where
+    /// its row (input order) is written, the field evaluated on the run's points of the
+    /// grid (the same bits as on the input's: they are copies). No ∇*1 array in between,
+    /// unless `want_parts`.
     #[allow(clippy::too_many_arguments)]
     fn fused_rate(
         &self,
@@ -243,73 +244,55 @@ impl<const D: usize> MovingCloud<D> {
         heun: Option<(&[[f64; D]], f64)>,
         want_parts: bool,
     ) -> Rate {
-        let n = grid.points.len();
         let perm = &grid.perm;
         let surface = &self.surface;
-        let mut rate: Vec<[f64; D]> = Vec::with_capacity(n);
-        let mut defect: Vec<[f64; D]> = Vec::with_capacity(if want_parts { n } else { 0 });
-        let mut c: Vec<[f64; D]> = Vec::with_capacity(if want_parts { n } else { 0 });
-        let slots = (
-            DisjointSlots(rate.as_mut_ptr()),
-            DisjointSlots(defect.as_mut_ptr()),
-            DisjointSlots(c.as_mut_ptr()),
-        );
-        perm.par_chunks(PER_TASK).enumerate().for_each(|(t, part)| {
-            let (rate, defect, c) = slots;
-            let mut v = [[0.0; D]; FIELD_RUN];
-            let mut gamma = [[0.0; D]; FIELD_RUN];
-            let mut g = [[0.0; D]; FIELD_RUN];
-            for (r, run) in part.chunks(FIELD_RUN).enumerate() {
-                let first = t * PER_TASK + r * FIELD_RUN;
+        // the rates (or increments) k, ∇*1 g and c of the run at grid positions
+        // first.., input positions `run`
+        let stage = |first: usize,
+                     run: &[u32],
+                     k: &mut [[f64; D]],
+                     g: &mut [[f64; D]],
+                     c: &mut [[f64; D]]| {
+            let len = run.len();
+            field.fill(&grid.points[first..first + len], k);
+            sums.defect_of_run(first, run, surface, g);
+            for (l, &o) in run.iter().enumerate() {
+                let o = o as usize;
+                c[l] = ale(shift, &k[l], &g[l]);
+                let c = (shift.scale != 0.0).then_some(c[l]);
+                k[l] = stage_rate(k[l], c, movable[o], heun.map(|(k, w)| (&k[o], w)));
+            }
+        };
+        let zero = [0.0; D];
+        let scratch = || ([zero; SCATTER_RUN], [zero; SCATTER_RUN]);
+        if !want_parts {
+            let rate = scatter_runs(perm, zero, |first, run, k: &mut [[f64; D]]| {
+                let (mut g, mut c) = scratch();
                 let len = run.len();
-                let (v, gamma, g) = (&mut v[..len], &mut gamma[..len], &mut g[..len]);
-                field.fill(&grid.points[first..first + len], v);
-                for (gamma, &o) in gamma.iter_mut().zip(run) {
-                    *gamma = surface[o as usize];
-                }
-                sums.defect_run(first, gamma, g);
-                for (l, &o) in run.iter().enumerate() {
-                    let o = o as usize;
-                    assert!(o < n, "perm holds {o}, not below {n}");
-                    let ci = ale(shift, &v[l], &g[l]);
-                    let k = stage_rate(
-                        v[l],
-                        (shift.scale != 0.0).then_some(ci),
-                        movable[o],
-                        heun.map(|(k, w)| (&k[o], w)),
-                    );
-                    // SAFETY: o < n, and every o is written once (perm is a permutation),
-                    // so the slots are disjoint and within the capacities (n, or n for
-                    // the parts when asked for)
-                    unsafe {
-                        rate.at(o).write(k);
-                        if want_parts {
-                            defect.at(o).write(g[l]);
-                            c.at(o).write(ci);
-                        }
-                    }
-                }
-            }
-        });
-        // SAFETY: every one of the n slots (of the parts: when asked for) was written
-        unsafe {
-            rate.set_len(n);
-            if want_parts {
-                defect.set_len(n);
-                c.set_len(n);
-            }
-        }
-        let parts = want_parts.then(|| {
-            let state = CloudState {
-                defect: defect.into_flattened(),
-                volumes: scatter_by_permutation(perm, &sums.volumes, 1),
-                min_pair_distance: sums.min_pair_distance,
+                stage(first, run, k, &mut g[..len], &mut c[..len]);
+            });
+            return Rate {
+                rate: rate.into_flattened(),
+                parts: None,
             };
-            (state, c.into_flattened())
+        }
+        let rows = scatter_runs(perm, [zero; 3], |first, run, out: &mut [[[f64; D]; 3]]| {
+            let ((mut g, mut c), mut k) = (scratch(), [zero; SCATTER_RUN]);
+            let len = run.len();
+            stage(first, run, &mut k[..len], &mut g[..len], &mut c[..len]);
+            for (l, out) in out.iter_mut().enumerate() {
+                *out = [k[l], g[l], c[l]];
+            }
         });
+        let column = |m: usize| -> Vec<f64> { rows.iter().flat_map(|r| r[m]).collect() };
+        let state = CloudState {
+            defect: column(1),
+            volumes: scatter_by_permutation(perm, &sums.volumes, 1),
+            min_pair_distance: sums.min_pair_distance,
+        };
         Rate {
-            rate: rate.into_flattened(),
-            parts,
+            rate: column(0),
+            parts: Some((state, column(2))),
         }
     }
 
@@ -390,9 +373,6 @@ impl<const D: usize> MovingCloud<D> {
         2.0 * worst.sqrt() <= 0.999 * self.skin
     }
 }
-
-/// Nodes of one field evaluation in [`MovingCloud::fused_rate`] (on the stack).
-const FIELD_RUN: usize = 256;
 
 /// The ALE velocity c_i of `shift` from v(y_i) and ∇*_i 1 (see [`Shift`]).
 #[inline(always)]

@@ -875,13 +875,26 @@ impl<const D: usize> GridSums<D> {
     /// order, read where ∇*1 is written, not gathered into grid order first).
     pub fn defect_by_perm(&self, perm: &[u32], surface: &[[f64; D]]) -> Vec<[f64; D]> {
         scatter_runs(perm, [0.0; D], |first, run, defect: &mut [[f64; D]]| {
-            let mut gamma = [[0.0; D]; SCATTER_RUN];
-            let gamma = &mut gamma[..run.len()];
-            for (gamma, &o) in gamma.iter_mut().zip(run) {
-                *gamma = surface[o as usize];
-            }
-            self.defect_run(first, gamma, defect);
+            self.defect_of_run(first, run, surface, defect)
         })
+    }
+
+    /// out[l] = ∇*1 at grid position `first` + l, whose input position is run[l], with Γ
+    /// read from `surface` (input order) at run[l]: [`Self::defect_run`] for one run of
+    /// [`scatter_runs`] (at most [`SCATTER_RUN`] long).
+    pub fn defect_of_run(
+        &self,
+        first: usize,
+        run: &[u32],
+        surface: &[[f64; D]],
+        out: &mut [[f64; D]],
+    ) {
+        let mut gamma = [[0.0; D]; SCATTER_RUN];
+        let gamma = &mut gamma[..run.len()];
+        for (gamma, &o) in gamma.iter_mut().zip(run) {
+            *gamma = surface[o as usize];
+        }
+        self.defect_run(first, gamma, out);
     }
 
     /// out[l] = ∇*1 at grid position `first` + l with Γ = gamma[l] ([`Self::defect_at`]
