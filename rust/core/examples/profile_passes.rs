@@ -8,22 +8,12 @@
 //! its nodes).
 use compatcloud_core::grid::CellGrid;
 use compatcloud_core::kernel::{Kernel, KernelKind};
-use std::time::Instant;
 
 mod common;
+use common::best_ms as best;
 
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
-fn best(reps: usize, mut f: impl FnMut()) -> f64 {
-    (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .fold(f64::INFINITY, f64::min)
-}
 
 /// About `n` points of the unit square (the cloud CLOUD names) and their spacing.
 fn cloud(n: usize) -> (Vec<[f64; 2]>, f64) {

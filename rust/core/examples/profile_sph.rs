@@ -4,22 +4,12 @@
 use compatcloud_core::gradient::Family;
 use compatcloud_core::kernel::{Kernel, KernelKind};
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
-use std::time::Instant;
 
 mod common;
+use common::best_ms as best;
 
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
-fn best(reps: usize, mut f: impl FnMut()) -> f64 {
-    (0..reps)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .fold(f64::INFINITY, f64::min)
-}
 
 fn main() {
     let n: usize = std::env::args()

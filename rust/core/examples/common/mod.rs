@@ -51,3 +51,14 @@ pub fn halton<const D: usize>(n: usize) -> (Vec<[f64; D]>, f64) {
         .collect();
     (points, (n as f64).powf(-1.0 / D as f64))
 }
+
+/// The least wall time of `reps` runs of `f`, in milliseconds.
+pub fn best_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+    (0..reps)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::INFINITY, f64::min)
+}
