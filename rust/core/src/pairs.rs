@@ -1273,8 +1273,6 @@ mod tests {
         }
     }
 
-    /// A node with one neighbour fails R1 as "too few neighbours" with its count (the
-    /// counts are taken only on failure), a well-surrounded cloud does not fail.
     /// The vectorised last pass ([`GridSums::defect_run`], and its scatter to input
     /// order) has the bits of [`GridSums::defect_at`] node by node, for every family,
     /// on runs of every length.
@@ -1321,6 +1319,8 @@ mod tests {
         }
     }
 
+    /// A node with one neighbour fails R1 as "too few neighbours" with its count (the
+    /// counts are taken only on failure), a well-surrounded cloud does not fail.
     #[test]
     fn r1_names_a_node_with_too_few_neighbours_and_its_count() {
         let mut rng = Lcg::new(10);
