@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .advect import VELOCITIES
 from .clouds import INTERIOR_KINDS
-from .diffusion import SOLVERS
+from .diffusion import CASE_NAMES, SOLVERS
 from .errors import CompatCloudError
 from .kernels import DEFAULT_KERNEL, KERNELS
 from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
@@ -104,6 +104,14 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
     )
     command.add_argument("--seed", type=int, default=None, help="seed of random generators")
     command.add_argument("--solver", choices=SOLVERS, default="auto")
+    command.add_argument(
+        "--case",
+        default=None,
+        help="the exact solution: a name ("
+        + ", ".join(CASE_NAMES)
+        + ") or a formula in x, y, z such as 'exp(x)*cos(y)' (default: the talk's "
+        "sin(2πx)sin(4πy) in 2D, sin(πx)sin(2πy)sin(πz) in 3D)",
+    )
     command.add_argument("--json", metavar="FILE", help="write the runs as JSON")
     command.add_argument("--plot", metavar="FILE.png", help="write the figure")
     _add_run_flags(command)
@@ -258,13 +266,17 @@ def _operators(args: argparse.Namespace) -> dict:
     }
 
 
+def _case(args: argparse.Namespace) -> dict:
+    return {} if args.case is None else {"case": args.case}
+
+
 def _diffusion_scene(args: argparse.Namespace) -> dict:
     scene = {
         "task": "diffusion",
         "domain": _domain(args),
         "cloud": _cloud(args),
         "operators": _operators(args),
-        "diffusion": {"methods": args.method, "solver": args.solver},
+        "diffusion": {"methods": args.method, "solver": args.solver, **_case(args)},
         "outputs": _outputs(args),
     }
     if "adapted" in args.method:
@@ -278,7 +290,12 @@ def _tradeoff_scene(args: argparse.Namespace) -> dict:
         "domain": _domain(args),
         "cloud": _cloud(args),
         "operators": _operators(args),
-        "tradeoff": {"methods": args.method, "tolerances": args.tol, "solver": args.solver},
+        "tradeoff": {
+            "methods": args.method,
+            "tolerances": args.tol,
+            "solver": args.solver,
+            **_case(args),
+        },
         "outputs": _outputs(args),
     }
 

@@ -32,9 +32,27 @@ from .errors import DegenerateNodesError, InputError
 from .norms import interior_rms
 from .operators import Operators
 
-__all__ = ["CONSTRAINTS", "SOLVERS", "CorrectionReport", "correct", "correction_system"]
+__all__ = [
+    "CONSTRAINTS",
+    "ORDERS",
+    "SOLVERS",
+    "CorrectionReport",
+    "correct",
+    "correction_reach",
+    "correction_system",
+]
 
 CONSTRAINTS = ("interior", "all")
+
+ORDERS = (1, 2)
+"""``1``: the least-norm μ above (∇^{c*}1 = 0; exact for linear fields). ``2``: rows exact
+for quadratic fields, duals exact for linear ones, volumes corrected too
+(:mod:`compatcloud.correction2`); the diffusion solve then reproduces every quadratic
+solution."""
+
+REACH_BANDS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf)
+"""The depth bands (distance to the nearest boundary node, in dx) of
+:func:`correction_reach`."""
 
 SOLVERS = ("cholesky", "superlu")
 """``cholesky``: supernodal LLᵀ with an approximate-minimum-degree ordering, in the Rust
@@ -47,10 +65,14 @@ class CorrectionReport(NamedTuple):
     """What the correction did.
 
     ``defect_before``/``defect_after``: ‖∇*1‖ (interior norm) of the gradient and of the
-    corrected gradient; ``residual``: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖ over the constrained
-    nodes; ``constrained``: number of constrained nodes; ``nnz``: nonzeros of M Mᵀ;
-    ``seconds``: per stage (assembly, factorisation, solve, apply); ``solver``: which
-    factorisation solved (see SOLVERS).
+    corrected gradient; ``residual``: the relative residual of the global system (order
+    1: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖); ``constrained``: number of constrained nodes;
+    ``nnz``: nonzeros of the global system; ``seconds``: per stage (assembly,
+    factorisation, solve, apply); ``solver``: which factorisation solved (see SOLVERS);
+    ``order``: see ORDERS; ``reach``: how far into the interior the rows changed
+    (:func:`correction_reach`, against the uncorrected rows for order 1 and the
+    quadratic MLS start for order 2); ``volume_change`` (order 2): the corrected volumes
+    against their start (``min_ratio``, ``max_ratio``, ``rms_relative_change``).
     """
 
     constrain: str
@@ -61,6 +83,9 @@ class CorrectionReport(NamedTuple):
     residual: float
     seconds: dict
     solver: str = "cholesky"
+    order: int = 1
+    reach: tuple = ()
+    volume_change: dict | None = None
 
 
 def correction_system(ops: Operators) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -161,6 +186,36 @@ def _check_exactness_kept(ops: Operators, corrected: Operators) -> None:
         )
 
 
+def correction_reach(ops: Operators, before: np.ndarray, after: np.ndarray) -> tuple:
+    """How far into the interior a correction changed the rows of A: for each depth band
+    of REACH_BANDS (distance to the nearest boundary node in dx), the number of nodes and
+    the median and largest relative change ‖A_i − A⁰_i‖ / ‖A⁰_i‖ of their rows (all d
+    components), ``before`` and ``after`` being coefficients (nnz, d)."""
+    from scipy.spatial import cKDTree
+
+    cloud = ops.cloud
+    rows = np.repeat(np.arange(cloud.n_nodes), ops.neighbours.counts())
+    change = np.sqrt(np.bincount(rows, ((after - before) ** 2).sum(1), cloud.n_nodes))
+    size = np.sqrt(np.bincount(rows, (before**2).sum(1), cloud.n_nodes))
+    relative = change / np.maximum(size, 1e-300)
+    if not cloud.boundary.any():
+        return ()
+    depth = cKDTree(cloud.points[cloud.boundary]).query(cloud.points)[0] / cloud.dx
+    bands = []
+    for low, high in zip(REACH_BANDS[:-1], REACH_BANDS[1:]):
+        inside = (depth >= low) & (depth < high)
+        if inside.any():
+            bands.append(
+                {
+                    "depth": (float(low), float(high)),
+                    "nodes": int(inside.sum()),
+                    "median": float(np.median(relative[inside])),
+                    "max": float(relative[inside].max()),
+                }
+            )
+    return tuple(bands)
+
+
 def _factored(system: sp.csc_matrix, solver: str):
     """A function solving system @ Y = B (B of shape (n, k)) by the factorisation
     ``solver`` of the SPD ``system``."""
@@ -179,28 +234,42 @@ def _factored(system: sp.csc_matrix, solver: str):
 def correct(
     ops: Operators,
     *,
+    order: int = 1,
     constrain: str = "interior",
     solver: str = "cholesky",
     return_report: bool = False,
+    volume_weight: float | None = None,
+    start_volumes="uniform",
 ):
     """The operators of the least-norm corrected gradient ∇^c of ``ops``.
 
-    ``constrain``: "interior" (∇^{c*}1 = 0 on interior nodes, default) or "all" (the
-    discrete Stokes formula, least squares). ``solver``: the factorisation of M Mᵀ
-    (see SOLVERS; "cholesky" by default). Returns the corrected
+    ``order``: 1 (∇^{c*}1 = 0, the correction of the gradient by μ; default) or 2 (rows
+    exact for quadratic fields, duals exact for linear fields, the volumes corrected too:
+    :mod:`compatcloud.correction2`). ``constrain``: "interior" (the dual constraints on
+    interior nodes, default) or "all" (order 1 only: the discrete Stokes formula, least
+    squares). ``solver``: the factorisation of the global system (see SOLVERS;
+    "cholesky" by default). Order 2 only: ``volume_weight`` κ (default
+    :data:`~compatcloud.correction2.DEFAULT_VOLUME_WEIGHT`; larger keeps the volumes
+    closer to their start) and ``start_volumes``
+    (:data:`~compatcloud.correction2.START_VOLUMES` or an array). Returns the corrected
     :class:`~compatcloud.operators.Operators` (its matrices A^c have the sparsity of A),
     and with ``return_report=True`` a ``(ops_c, CorrectionReport)`` pair.
     """
+    if order not in ORDERS:
+        raise InputError(
+            f"unknown order {order!r}; expected one of {', '.join(map(str, ORDERS))}",
+            argument="order",
+        )
+    if order == 2:
+        return _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes)
+    if volume_weight is not None:
+        raise InputError("volume_weight applies to order=2 only", argument="volume_weight")
     if constrain not in CONSTRAINTS:
         raise InputError(
             f"unknown constrain {constrain!r}; expected one of {', '.join(CONSTRAINTS)}",
             argument="constrain",
         )
-    if solver not in SOLVERS:
-        raise InputError(
-            f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}",
-            argument="solver",
-        )
+    _check_solver(solver)
     cloud = ops.cloud
     seconds = {}
     start = time.perf_counter()
@@ -274,5 +343,39 @@ def correct(
         residual=residual,
         seconds=seconds,
         solver=solver,
+        reach=correction_reach(ops, ops.coefficients, coefficients),
+    )
+    return (corrected, report) if return_report else corrected
+
+
+def _check_solver(solver: str) -> None:
+    if solver not in SOLVERS:
+        raise InputError(
+            f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}",
+            argument="solver",
+        )
+
+
+def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes):
+    from .correction2 import DEFAULT_VOLUME_WEIGHT, quadratic_correction
+
+    if constrain != "interior":
+        raise InputError(
+            f"order=2 constrains the interior nodes only, got constrain={constrain!r}",
+            argument="constrain",
+        )
+    _check_solver(solver)
+    weight = DEFAULT_VOLUME_WEIGHT if volume_weight is None else volume_weight
+    corrected, fields = quadratic_correction(
+        ops, solver=solver, volume_weight=weight, start_volumes=start_volumes
+    )
+    start = fields.pop("start_coefficients")
+    report = CorrectionReport(
+        constrain=constrain,
+        defect_before=ops.defect_norm(),
+        solver=solver,
+        order=2,
+        reach=correction_reach(ops, start, corrected.coefficients),
+        **fields,
     )
     return (corrected, report) if return_report else corrected

@@ -26,11 +26,14 @@ from .operators import Operators
 
 __all__ = [
     "CASES",
+    "CASE_NAMES",
     "DEFAULT_CASES",
+    "EXPRESSION_CASES",
     "SOLVERS",
     "ManufacturedCase",
     "cube_case",
     "default_case",
+    "expression_case",
     "manufactured_case",
     "sine_case",
     "talk_case",
@@ -102,8 +105,20 @@ def cube_case() -> ManufacturedCase:
 
 
 CASES: dict[str, Callable[[], ManufacturedCase]] = {"talk": talk_case, "cube": cube_case}
-"""The manufactured cases by name (a scene's ``diffusion.case``): ``talk`` (2D) and
-``cube`` (3D)."""
+"""The manufactured cases of one dimension by name: ``talk`` (2D) and ``cube`` (3D)."""
+
+EXPRESSION_CASES: dict[str, dict[int, str]] = {
+    "exp": {2: "exp(x + y)", 3: "exp(x + y + z)"},
+    "cosh": {2: "cosh(x)*cosh(2*y)", 3: "cosh(x)*cosh(2*y)*cosh(z)"},
+    "quadratic": {2: "x**2 + y**2", 3: "x**2 + y**2 + z**2"},
+    "cubic": {2: "x**3 - 2*x*y**2 + y**3", 3: "x**3 - 2*x*y*z + y**3 - z**2*x"},
+    "quartic": {2: "x**4 + x**2*y**2 - 2*y**4 + x*y", 3: "x**4 + y**2*z**2 - 2*z**4 + x*y"},
+    "expsin": {2: "exp(x)*sin(y)", 3: "exp(x)*sin(y)*cos(z)"},
+}
+"""Smooth manufactured solutions whose second derivatives do not oscillate, by name, in
+each dimension: their truncation errors do not change sign and cancel as the talk's
+does, so they show the order a method really has. Any other solution can be given as
+an expression (:func:`expression_case`)."""
 
 DEFAULT_CASES = {2: "talk", 3: "cube"}
 """The name of the project's manufactured case in each dimension."""
@@ -117,15 +132,78 @@ def default_case(dim: int) -> ManufacturedCase:
     return CASES[DEFAULT_CASES[dim]]()
 
 
+CASE_NAMES = tuple(CASES) + tuple(EXPRESSION_CASES)
+"""Every case name :func:`manufactured_case` knows."""
+
+_VARIABLES = ("x", "y", "z")
+
+
+def expression_case(expression: str, dim: int | None = None) -> ManufacturedCase:
+    """The manufactured case of the exact solution ``expression``, a formula in x, y
+    (and z) in SymPy's syntax (``exp``, ``sin``, ``cosh``, ``**``, …): s = −Δu, derived
+    symbolically and evaluated with NumPy.
+
+    ``dim``: the dimension it is meant for (None: 3 if it names z, else any). InputError
+    for a formula SymPy cannot read, one with other variables, or one that names z for
+    a 2D cloud.
+    """
+    import sympy
+
+    symbols = sympy.symbols(_VARIABLES, real=True)
+    names = dict(zip(_VARIABLES, symbols))
+    try:
+        u = sympy.sympify(expression, locals=names)
+    except (sympy.SympifyError, SyntaxError, TypeError) as error:
+        raise InputError(
+            f"cannot read the case {expression!r} as a formula in x, y, z "
+            f"({type(error).__name__})",
+            argument="case",
+        ) from None
+    if not isinstance(u, sympy.Expr):
+        raise InputError(f"the case {expression!r} is not a formula", argument="case")
+    unknown = sorted(str(v) for v in u.free_symbols if v not in symbols)
+    if unknown:
+        raise InputError(
+            f"the case {expression!r} names {', '.join(unknown)}; a solution is a "
+            "function of x, y (and z)",
+            argument="case",
+        )
+    needs = 3 if symbols[2] in u.free_symbols else None
+    if dim is not None and needs is not None and needs > dim:
+        raise InputError(
+            f"the case {expression!r} names z, the cloud is {dim}D", argument="case"
+        )
+    # the Laplacian over x, y and z serves every dimension: a 2D formula has no z
+    source = -sum(sympy.diff(u, v, 2) for v in symbols)
+    exact_f = sympy.lambdify(symbols, u, "numpy")
+    source_f = sympy.lambdify(symbols, sympy.simplify(source), "numpy")
+
+    def evaluate(function, points: np.ndarray) -> np.ndarray:
+        points = np.asarray(points, dtype=np.float64)
+        columns = [points[:, k] for k in range(points.shape[1])]
+        columns += [np.zeros(points.shape[0])] * (3 - points.shape[1])
+        values = np.asarray(function(*columns), dtype=np.float64)
+        return np.array(np.broadcast_to(values, (points.shape[0],)))
+
+    return ManufacturedCase(
+        str(u), lambda p: evaluate(source_f, p), lambda p: evaluate(exact_f, p), dim or needs
+    )
+
+
 def manufactured_case(name: str | None, dim: int) -> ManufacturedCase:
-    """The case ``name`` of :data:`CASES` for a ``dim``-D cloud (None: :func:`default_case`);
-    InputError for an unknown name or a case of another dimension."""
+    """The case ``name`` for a ``dim``-D cloud: a name of :data:`CASES` or of
+    :data:`EXPRESSION_CASES`, or a formula of the exact solution
+    (:func:`expression_case`); None: :func:`default_case`. InputError for a formula that
+    cannot be read or a case of another dimension."""
     if name is None:
         return default_case(dim)
+    if name in EXPRESSION_CASES:
+        if dim not in EXPRESSION_CASES[name]:
+            raise InputError(f"no {name} case in {dim} dimensions", argument="case")
+        case = expression_case(EXPRESSION_CASES[name][dim], dim)
+        return case._replace(name=f"{name}: {case.name}")
     if name not in CASES:
-        raise InputError(
-            f"unknown case {name!r}; expected one of {', '.join(CASES)}", argument="case"
-        )
+        return expression_case(name, dim)
     case = CASES[name]()
     if case.dim is not None and case.dim != dim:
         raise InputError(

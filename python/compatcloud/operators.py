@@ -160,11 +160,17 @@ class Operators:
         self.label = self.gradient
         self._matrix_only = False
 
-    def with_coefficients(self, coefficients: np.ndarray, label: str) -> Operators:
-        """The same cloud, neighbours and volumes with other coefficients A_ij (nnz, d),
-        e.g. a corrected gradient; its defect is computed from the matrices."""
+    def with_coefficients(
+        self, coefficients: np.ndarray, label: str, volumes: np.ndarray | None = None
+    ) -> Operators:
+        """The same cloud and neighbours with other coefficients A_ij (nnz, d), e.g. a
+        corrected gradient, and the same volumes unless ``volumes`` (N,) are given; its
+        defect is computed from the matrices."""
         derived = Operators.__new__(Operators)
         derived.__dict__.update({k: v for k, v in self.__dict__.items() if k in _SHARED_STATE})
+        if volumes is not None:
+            given = _check_volumes_array(volumes, self.cloud.n_nodes)
+            derived.__dict__.update(volume_kind="given", _given_volumes=given, volumes=given)
         derived.timings = {}
         derived.label = label
         derived._matrix_only = True

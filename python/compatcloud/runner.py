@@ -212,6 +212,17 @@ def _correction_stage(constrain: str, solver: str = "cholesky", runs: str = "eve
     )
 
 
+def _correction2_stage() -> Stage:
+    return Stage(
+        "correction2",
+        "order-2 correction: quadratic MLS rows, the row constraints eliminated node by node, "
+        "S y = r of the dual constraints and volumes (supernodal Cholesky), the corrected A "
+        "and V",
+        ("correction_system", "assembly", "defect"),
+        "corrected2 runs",
+    )
+
+
 def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
     gradient, volumes = scene.operators.gradient, scene.operators.volumes
     work = [_cloud_stage(scene)]
@@ -220,6 +231,8 @@ def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
     work.append(_operator_stage(gradient, volumes))
     if "corrected" in methods:
         work.append(_correction_stage("interior", runs="corrected runs"))
+    if "corrected2" in methods:
+        work.append(_correction2_stage())
     work += _solve_stages(scene, solver)
     return work
 
@@ -240,6 +253,7 @@ def _plan_tradeoff(scene: Scene):
         "methods": list(t.methods),
         "tolerances": list(t.tolerances),
         "solver": t.solver,
+        "case": t.case,
         **_adapt_arguments(scene),
     }
     arguments.pop("tol", None)

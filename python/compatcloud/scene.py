@@ -58,7 +58,7 @@ from .cloud import Cloud
 from .clouds import SHAPES, domain_cloud
 from .correction import CONSTRAINTS
 from .correction import SOLVERS as CORRECTION_SOLVERS
-from .diffusion import CASES, DEFAULT_CASES, SOLVERS
+from .diffusion import CASES, DEFAULT_CASES, SOLVERS, manufactured_case
 from .errors import InputError, SceneError
 from .io import load_cloud
 from .kernels import DEFAULT_KERNEL, KERNELS
@@ -192,7 +192,8 @@ class DiffusionSpec:
     methods: tuple = setting(("uncorrected",), "strs", "methods", choices=METHODS)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
     case: str | None = setting(
-        None, "str", "manufactured solution (default: talk in 2D, cube in 3D)", choices=tuple(CASES)
+        None, "str", "manufactured solution: a case name or a formula in x, y, z (default: talk "
+        "in 2D, cube in 3D)"
     )
 
 
@@ -270,6 +271,10 @@ class TradeoffSpec:
     methods: tuple = setting(METHODS, "strs", "methods", choices=METHODS)
     tolerances: tuple = setting(DEFAULT_TOLERANCES, "floats", "adaptation tolerances", low=0)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
+    case: str | None = setting(
+        None, "str", "manufactured solution: a case name or a formula in x, y, z (default: talk "
+        "in 2D, cube in 3D)"
+    )
 
 
 @dataclass(frozen=True)
@@ -862,16 +867,15 @@ def _check_task(scene: Scene, where: _Locator) -> Scene:
     velocity, the diffusion's case), after checking they fit it."""
     if scene.task == "advection":
         return dataclasses.replace(scene, advection=_checked_velocity(scene, where))
-    if scene.task == "diffusion":
-        case = scene.diffusion.case or DEFAULT_CASES[scene.dim]
-        made = CASES[case]()
-        if made.dim != scene.dim:
-            raise where.error(
-                ("diffusion", "case"),
-                f"the {case} case ({made.name}) is {made.dim}D, the domain is {scene.dim}D "
-                f"(the {scene.dim}D case is {DEFAULT_CASES[scene.dim]!r})",
-            )
-        return dataclasses.replace(scene, diffusion=dataclasses.replace(scene.diffusion, case=case))
+    if scene.task in ("diffusion", "tradeoff"):
+        table = getattr(scene, scene.task)
+        case = table.case or DEFAULT_CASES[scene.dim]
+        try:
+            manufactured_case(case, scene.dim)
+        except InputError as error:
+            hint = f" (the {scene.dim}D case is {DEFAULT_CASES[scene.dim]!r})" * (case in CASES)
+            raise where.error((scene.task, "case"), f"{error}{hint}") from None
+        return dataclasses.replace(scene, **{scene.task: dataclasses.replace(table, case=case)})
     return scene
 
 

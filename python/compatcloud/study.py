@@ -10,7 +10,11 @@ Methods (how the operators are made compatible before the solve):
 
 * ``uncorrected`` — the gradient as it is;
 * ``corrected`` — the global least-norm correction (exact compatibility, one sparse SPD
-  system; :func:`compatcloud.correct`);
+  system; :func:`compatcloud.correct`); first order on solutions whose second
+  derivatives do not oscillate;
+* ``corrected2`` — the order-2 correction (rows exact for quadratics, duals exact for
+  linear fields, volumes corrected: ``correct(ops, order=2)``): second order on every
+  smooth solution;
 * ``adapted`` — the nodes moved until ‖∇*1‖ ≤ tol (no global system;
   :func:`compatcloud.adapt`).
 """
@@ -107,8 +111,11 @@ the ball of radius 1/2 about (1/2, 1/2, 1/2)."""
 DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
 """Default adaptation targets of the trade-off sweep."""
 
-METHODS = ("uncorrected", "corrected", "adapted")
+METHODS = ("uncorrected", "corrected", "corrected2", "adapted")
 """The ways to treat the operators before the solve."""
+
+CORRECTION_ORDERS = {"corrected": 1, "corrected2": 2}
+"""The methods that correct the operators, and the order of their correction."""
 
 
 def _operator_seconds(*timings: dict[str, float]) -> float:
@@ -243,9 +250,9 @@ def diffusion_run(
     defect_norm = ops.defect_norm()
     seconds["neighbours"] = ops.timings["neighbours"]
     seconds["defect"] = ops.timings["defect"]
-    if method == "corrected":
+    if method in CORRECTION_ORDERS:
         start = time.perf_counter()
-        ops, report = correct(base, return_report=True)
+        ops, report = correct(base, order=CORRECTION_ORDERS[method], return_report=True)
         seconds["correction"] = time.perf_counter() - start
         record.update(defect_before=defect_norm, correction_residual=report.residual)
         defect_norm = report.defect_after

@@ -20,6 +20,7 @@
 pub mod adapt;
 pub mod api;
 pub mod correction;
+pub mod correction2;
 pub mod csr;
 pub mod defect;
 pub mod error;

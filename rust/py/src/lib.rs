@@ -822,6 +822,101 @@ impl SparseCholesky {
     }
 }
 
+/// QuadraticCorrection(points, offsets, indices, kernel, h, max_condition): the local
+/// blocks of the order-2 correction (quadratic stencils g_i, blocks Π_i), computed once;
+/// ``system(index, weights)`` gives S as CSR arrays, ``apply(index, weights, volumes, y)``
+/// the corrected coefficients (nnz, d) and volumes (N,).
+#[pyclass(module = "compatcloud._core", frozen)]
+struct QuadraticCorrection {
+    inner: compatcloud_core::correction2::QuadraticCorrection,
+    dim: usize,
+}
+
+#[pymethods]
+impl QuadraticCorrection {
+    #[new]
+    fn new<'py>(
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        offsets: PyReadonlyArray1<'py, usize>,
+        indices: PyReadonlyArray1<'py, u32>,
+        kernel: &str,
+        h: f64,
+        max_condition: f64,
+    ) -> PyResult<Self> {
+        let (pts, dim) = points_of(py, &points)?;
+        let nbrs = csr_of(py, &offsets, &indices)?;
+        let k = kernel_of(py, kernel, h, dim)?;
+        let inner = py
+            .off_gil(|| {
+                compatcloud_core::correction2::QuadraticCorrection::new(
+                    pts,
+                    dim,
+                    nbrs,
+                    &k,
+                    max_condition,
+                )
+            })
+            .map_err(|e| to_py(py, e))?;
+        Ok(Self { inner, dim })
+    }
+
+    /// The quadratic stencils g^d_ij (nnz, d): V_i g_i is exact for quadratic fields.
+    fn stencils<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        rows(py, self.inner.stencils().to_vec(), self.dim)
+    }
+
+    /// ‖g_i‖² in the kernel metric (N,).
+    fn stencil_norms<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.stencil_norms().to_vec())
+    }
+
+    /// (row_offsets uint64, columns uint32, values float64) of S.
+    fn system<'py>(
+        &self,
+        py: Python<'py>,
+        index: PyReadonlyArray1<'py, u32>,
+        weights: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<usize>>,
+        Bound<'py, PyArray1<u32>>,
+        Bound<'py, PyArray1<f64>>,
+    )> {
+        let index = slice(py, "index", &index)?;
+        let weights = slice(py, "weights", &weights)?;
+        let (csr, values) = py
+            .off_gil(|| self.inner.system(index, weights))
+            .map_err(|e| to_py(py, e))?;
+        Ok((
+            PyArray1::from_vec(py, csr.offsets),
+            PyArray1::from_vec(py, csr.indices),
+            PyArray1::from_vec(py, values),
+        ))
+    }
+
+    /// (coefficients (nnz, d), volumes (N,)) for the multipliers y.
+    fn apply<'py>(
+        &self,
+        py: Python<'py>,
+        index: PyReadonlyArray1<'py, u32>,
+        weights: PyReadonlyArray1<'py, f64>,
+        volumes: PyReadonlyArray1<'py, f64>,
+        y: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let index = slice(py, "index", &index)?;
+        let weights = slice(py, "weights", &weights)?;
+        let volumes = slice(py, "volumes", &volumes)?;
+        let y = slice(py, "y", &y)?;
+        let (coefficients, new_volumes) = py
+            .off_gil(|| self.inner.apply(index, weights, volumes, y))
+            .map_err(|e| to_py(py, e))?;
+        Ok((
+            rows(py, coefficients, self.dim)?,
+            PyArray1::from_vec(py, new_volumes),
+        ))
+    }
+}
+
 /// The offset of a stage (`MovingState.rate`), its rows of dimension D.
 fn stage_offset<const D: usize>(
     k: Option<&[f64]>,
@@ -869,6 +964,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(taylor_green, m)?)?;
     m.add_class::<MovingState>()?;
     m.add_class::<SparseCholesky>()?;
+    m.add_class::<QuadraticCorrection>()?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -1,0 +1,577 @@
+//! The order-2 least-norm correction: a gradient whose rows are exact for quadratic
+//! fields and whose dual is exact for linear fields on the constrained nodes, with the
+//! nodal volumes as unknowns too.
+//!
+//! Rows (every node i, every p ∈ P2): Σ_j A^d_ij p(x_j) = V_i ∂_d p(x_i). With the
+//! monomials P_i (n_i × m, m = 1 + D + D(D+1)/2) of y = (x_j − x_i)/h at the neighbours of
+//! i, c_d = ∂_d of those monomials at x_i (e_{1+d}/h), and the kernel metric
+//! Ω_i = diag(W_ij / W(0)), the row constraint reads P_iᵀ a^d_i = V_i c_d. Its solutions
+//! are a^d_i = V_i g^d_i + z with
+//!
+//! - g^d_i = Ω_i P_i F_i c_d, F_i = (P_iᵀ Ω_i P_i)⁻¹: the gradient of the kernel-weighted
+//!   quadratic least-squares fit (quadratic MLS), the start of the correction;
+//! - z ∈ null(P_iᵀ); the least change in the metric Ω⁻¹ that moves a row by t is
+//!   z = Π_i t with Π_i = Ω_i − Ω_i P_i F_i P_iᵀ Ω_i ([`QuadraticBlocks`]).
+//!
+//! The row constraints are so eliminated node by node. The dual constraints, on each
+//! constrained node j, component d and p ∈ P1 centred at x_j (1, (x − x_j)_m / h):
+//! Σ_i A^d_ij p(x_i) + V_j ∂_d p(x_j) = Γ_jd p(x_j); they are (d + 1) d per node, linear
+//! in the changes (ΔV, z) jointly. Unknown k = (j d + d) (d + 1) + p, in the order of the
+//! constrained nodes. The least change, with ‖z‖²_{Ω⁻¹} + Σ_i ω_i ΔV_i² as the norm
+//! (ω_i = (1 + κ_i) ‖g_i‖²_{Ω⁻¹}: κ_i weighs a relative volume change against a relative
+//! change of the row), is
+//!
+//!   S y = r,  S = J_A Π J_Aᵀ + J_V ω⁻¹ J_Vᵀ  ([`system`]),
+//!   t^d_ij = Σ_p p_j(x_i) y_(j,d,p),  ΔV_i = (J_Vᵀ y)_i / ω_i,
+//!   A^d_i = (V_i + ΔV_i) g^d_i + Π_i t^d_i  ([`apply`]),
+//!
+//! where J_A maps a change of the coefficients onto the dual constraints (entry (i, j) of
+//! component d enters constraint (j, d, p) with weight p_j(x_i)) and J_V the change of
+//! the volumes: ΔV_i moves row i along g_i and enters its own constraints (i, d, 1 + d)
+//! with weight 1/h.
+
+use nalgebra::{DMatrix, SymmetricEigen};
+use rayon::prelude::*;
+
+use crate::csr::{Csr, CsrRef};
+use crate::error::{CoreError, Result};
+use crate::kernel::Kernel;
+
+/// The number of monomials of degree ≤ 2 in `d` dimensions.
+pub const fn quadratic_terms(d: usize) -> usize {
+    1 + d + d * (d + 1) / 2
+}
+
+/// The monomials 1, y_a, y_a y_b (a ≤ b) of y.
+fn monomials<const D: usize>(y: &[f64; D], out: &mut [f64]) {
+    out[0] = 1.0;
+    out[1..=D].copy_from_slice(y);
+    let mut k = D + 1;
+    for a in 0..D {
+        for b in a..D {
+            out[k] = y[a] * y[b];
+            k += 1;
+        }
+    }
+}
+
+/// The local pieces of every row: the quadratic stencils g_i, the blocks Π_i and
+/// ‖g_i‖²_{Ω⁻¹} = Σ_d c_dᵀ F_i c_d.
+pub struct QuadraticBlocks {
+    /// g^d_ij, (nnz × D), aligned with the neighbour lists.
+    pub stencils: Vec<f64>,
+    /// `offsets[i]` is where Π_i (n_i × n_i, row-major) starts in `projectors`.
+    pub offsets: Vec<usize>,
+    pub projectors: Vec<f64>,
+    /// ‖g_i‖²_{Ω⁻¹} (N).
+    pub stencil_norms: Vec<f64>,
+}
+
+impl QuadraticBlocks {
+    fn projector(&self, i: usize) -> &[f64] {
+        &self.projectors[self.offsets[i]..self.offsets[i + 1]]
+    }
+}
+
+/// What one node's fit gives: its stencil (n_i × D), Π_i (n_i²) and ‖g_i‖².
+type NodeFit = (Vec<f64>, Vec<f64>, f64);
+
+/// The kernel-weighted quadratic fit at node i, or the condition number that makes it
+/// degenerate.
+fn node_fit<const D: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &Kernel,
+    max_condition: f64,
+) -> std::result::Result<NodeFit, String> {
+    let m = quadratic_terms(D);
+    let n = row.len();
+    if n < m {
+        return Err(format!(
+            "{n} neighbour(s), a quadratic fit in {D}D needs at least {m}"
+        ));
+    }
+    let h = kernel.h();
+    let w0 = kernel.value_r2(0.0);
+    let mut p = DMatrix::<f64>::zeros(n, m);
+    let mut omega = vec![0.0; n];
+    let mut mono = vec![0.0; m];
+    for (a, &j) in row.iter().enumerate() {
+        let xj = &points[j as usize];
+        let mut y = [0.0; D];
+        let mut r2 = 0.0;
+        for d in 0..D {
+            let delta = xj[d] - points[i][d];
+            y[d] = delta / h;
+            r2 += delta * delta;
+        }
+        omega[a] = kernel.value_r2(r2) / w0;
+        monomials(&y, &mut mono);
+        for b in 0..m {
+            p[(a, b)] = mono[b];
+        }
+    }
+    let mut op = p.clone();
+    for a in 0..n {
+        for b in 0..m {
+            op[(a, b)] *= omega[a];
+        }
+    }
+    let moments = p.transpose() * &op;
+    let eigen = SymmetricEigen::new(moments);
+    let (low, high) = eigen
+        .eigenvalues
+        .iter()
+        .fold((f64::INFINITY, 0.0_f64), |(lo, hi), &e| {
+            (lo.min(e), hi.max(e))
+        });
+    if low.is_nan() || low <= 0.0 || high > max_condition * low {
+        return Err(format!(
+            "the moment matrix of the quadratic fit over its {n} neighbours has condition \
+             number {:.3e} (its neighbours lie too close to a conic)",
+            high / low.max(f64::MIN_POSITIVE)
+        ));
+    }
+    let inverse_eigen = eigen.eigenvalues.map(|e| 1.0 / e);
+    let f = &eigen.eigenvectors
+        * DMatrix::from_diagonal(&inverse_eigen)
+        * eigen.eigenvectors.transpose();
+    let opf = &op * &f;
+    let mut stencil = vec![0.0; n * D];
+    for a in 0..n {
+        for d in 0..D {
+            stencil[a * D + d] = opf[(a, 1 + d)] / h;
+        }
+    }
+    let mut projector = vec![0.0; n * n];
+    for a in 0..n {
+        for b in 0..n {
+            let mut s = 0.0;
+            for k in 0..m {
+                s += opf[(a, k)] * op[(b, k)];
+            }
+            projector[a * n + b] = if a == b { omega[a] - s } else { -s };
+        }
+    }
+    let norm = (0..D).map(|d| f[(1 + d, 1 + d)]).sum::<f64>() / (h * h);
+    Ok((stencil, projector, norm))
+}
+
+/// [`QuadraticBlocks`] of every node; a node whose quadratic fit is singular or worse
+/// conditioned than `max_condition` is a `DegenerateNodes` error naming all of them.
+pub fn quadratic_blocks<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    max_condition: f64,
+) -> Result<QuadraticBlocks> {
+    let n = points.len();
+    let fits: Vec<std::result::Result<NodeFit, String>> = (0..n)
+        .into_par_iter()
+        .map(|i| node_fit(points, nbrs.row(i), i, kernel, max_condition))
+        .collect();
+    let bad: Vec<usize> = (0..n).filter(|&i| fits[i].is_err()).collect();
+    if let Some(&first) = bad.first() {
+        let detail = fits[first].clone().err().unwrap_or_default();
+        return Err(CoreError::DegenerateNodes {
+            operator: "order-2 correction",
+            nodes: bad,
+            first,
+            detail,
+        });
+    }
+    let sizes: Vec<usize> = (0..n).map(|i| nbrs.row(i).len().pow(2)).collect();
+    let offsets = Csr::offsets_from_counts(&sizes);
+    let mut stencils = Vec::with_capacity(nbrs.nnz() * D);
+    let mut projectors = Vec::with_capacity(offsets[n]);
+    let mut stencil_norms = Vec::with_capacity(n);
+    for (stencil, projector, norm) in fits.into_iter().flatten() {
+        stencils.extend_from_slice(&stencil);
+        projectors.extend_from_slice(&projector);
+        stencil_norms.push(norm);
+    }
+    Ok(QuadraticBlocks {
+        stencils,
+        offsets,
+        projectors,
+        stencil_norms,
+    })
+}
+
+/// The values p_j(x_i) of the P1 basis centred at x_j: 1, (x_i − x_j)_m / h.
+#[inline]
+fn dual_basis<const D: usize>(xi: &[f64; D], xj: &[f64; D], h: f64) -> [f64; 4] {
+    let mut out = [1.0, 0.0, 0.0, 0.0];
+    for m in 0..D {
+        out[1 + m] = (xi[m] - xj[m]) / h;
+    }
+    out
+}
+
+/// The weights of J_V's column i at constraint node j (slot `s` of j in row i):
+/// v[(d, p)] = p_j(x_i) g^d_i[s] + δ_ij δ_{p, 1+d} / h, in the order d (d + 1) + p.
+#[inline]
+fn volume_column<const D: usize>(
+    basis: &[f64; 4],
+    stencil: &[f64],
+    own: bool,
+    h: f64,
+    out: &mut [f64],
+) {
+    for d in 0..D {
+        for p in 0..=D {
+            out[d * (D + 1) + p] = basis[p] * stencil[d];
+        }
+        if own {
+            out[d * (D + 1) + 1 + d] += 1.0 / h;
+        }
+    }
+}
+
+/// The position of `j` in row `i`.
+#[inline]
+fn slot(row: &[u32], j: u32) -> usize {
+    row.iter()
+        .position(|&k| k == j)
+        .expect("neighbour lists must be symmetric")
+}
+
+/// S = J_A Π J_Aᵀ + J_V ω⁻¹ J_Vᵀ over the constrained nodes (`index[j]` is the position
+/// of node j among them, `u32::MAX` for a free node), as a CSR of order
+/// (constrained nodes) × D (D + 1) with sorted columns (symmetric, positive
+/// semi-definite). `volume_weights` are the ω_i.
+pub fn system<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    blocks: &QuadraticBlocks,
+    index: &[u32],
+    volume_weights: &[f64],
+    h: f64,
+) -> (Csr, Vec<f64>) {
+    let c = D * (D + 1);
+    let n = points.len();
+    let nodes: Vec<usize> = (0..n).filter(|&j| index[j] != u32::MAX).collect();
+    let chunk = (nodes.len() / (rayon::current_num_threads() * 32)).max(16);
+    let parts: Vec<(Vec<usize>, Vec<u32>, Vec<f64>)> = nodes
+        .par_chunks(chunk)
+        .map(|chunk_nodes| {
+            let mut local = vec![u32::MAX; n];
+            let mut touched: Vec<u32> = Vec::new();
+            let mut acc: Vec<f64> = Vec::new();
+            let mut vj = vec![0.0; c];
+            let mut vk = vec![0.0; c];
+            let (mut counts, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+            for &j in chunk_nodes {
+                for &i in nbrs.row(j) {
+                    let i = i as usize;
+                    let row_i = nbrs.row(i);
+                    let ni = row_i.len();
+                    let base = nbrs.offsets[i];
+                    let s = slot(row_i, j as u32);
+                    let pi = &blocks.projector(i)[s * ni..(s + 1) * ni];
+                    let bj = dual_basis(&points[i], &points[j], h);
+                    let gj = &blocks.stencils[(base + s) * D..(base + s + 1) * D];
+                    volume_column::<D>(&bj, gj, i == j, h, &mut vj);
+                    let wi = 1.0 / volume_weights[i];
+                    for (t, &k) in row_i.iter().enumerate() {
+                        let k_us = k as usize;
+                        if index[k_us] == u32::MAX {
+                            continue;
+                        }
+                        if local[k_us] == u32::MAX {
+                            local[k_us] = touched.len() as u32;
+                            touched.push(k);
+                            acc.resize(acc.len() + c * c, 0.0);
+                        }
+                        let block = &mut acc[local[k_us] as usize * c * c..][..c * c];
+                        let bk = dual_basis(&points[i], &points[k_us], h);
+                        let gk = &blocks.stencils[(base + t) * D..(base + t + 1) * D];
+                        volume_column::<D>(&bk, gk, i == k_us, h, &mut vk);
+                        for a in 0..c {
+                            let va = vj[a] * wi;
+                            for b in 0..c {
+                                block[a * c + b] += va * vk[b];
+                            }
+                        }
+                        let pij = pi[t];
+                        for d in 0..D {
+                            for p in 0..=D {
+                                let row = (d * (D + 1) + p) * c + d * (D + 1);
+                                for q in 0..=D {
+                                    block[row + q] += pij * bj[p] * bk[q];
+                                }
+                            }
+                        }
+                    }
+                }
+                let mut order: Vec<(u32, usize)> = touched
+                    .iter()
+                    .enumerate()
+                    .map(|(slot, &k)| (index[k as usize], slot))
+                    .collect();
+                order.sort_unstable();
+                for a in 0..c {
+                    counts.push(order.len() * c);
+                    for &(kk, slot) in &order {
+                        let block = &acc[slot * c * c..][..c * c];
+                        for b in 0..c {
+                            cols.push(kk * c as u32 + b as u32);
+                            vals.push(block[a * c + b]);
+                        }
+                    }
+                }
+                for &k in &touched {
+                    local[k as usize] = u32::MAX;
+                }
+                touched.clear();
+                acc.clear();
+            }
+            (counts, cols, vals)
+        })
+        .collect();
+    let counts: Vec<usize> = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
+    let offsets = Csr::offsets_from_counts(&counts);
+    let mut indices = Vec::with_capacity(offsets[counts.len()]);
+    let mut values = Vec::with_capacity(offsets[counts.len()]);
+    for (_, c, v) in parts {
+        indices.extend_from_slice(&c);
+        values.extend_from_slice(&v);
+    }
+    (Csr { offsets, indices }, values)
+}
+
+/// The corrected coefficients (nnz × D) and volumes (N) for the multipliers `y`
+/// (constrained nodes × D (D + 1), zero-based as in [`system`]) from the volumes
+/// `volumes` of the start V g.
+#[allow(clippy::too_many_arguments)]
+pub fn apply<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    blocks: &QuadraticBlocks,
+    index: &[u32],
+    volume_weights: &[f64],
+    volumes: &[f64],
+    y: &[f64],
+    h: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let c = D * (D + 1);
+    let n = points.len();
+    let new_volumes: Vec<f64> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let row = nbrs.row(i);
+            let base = nbrs.offsets[i];
+            let mut sum = 0.0;
+            for (a, &j) in row.iter().enumerate() {
+                let k = index[j as usize];
+                if k == u32::MAX {
+                    continue;
+                }
+                let bj = dual_basis(&points[i], &points[j as usize], h);
+                let yj = &y[k as usize * c..][..c];
+                for d in 0..D {
+                    let t: f64 = (0..=D).map(|p| bj[p] * yj[d * (D + 1) + p]).sum();
+                    sum += blocks.stencils[(base + a) * D + d] * t;
+                }
+            }
+            let k = index[i];
+            if k != u32::MAX {
+                let yi = &y[k as usize * c..][..c];
+                sum += (0..D).map(|d| yi[d * (D + 1) + 1 + d]).sum::<f64>() / h;
+            }
+            volumes[i] + sum / volume_weights[i]
+        })
+        .collect();
+    let mut coefficients = vec![0.0; nbrs.nnz() * D];
+    Csr::par_rows_mut(nbrs.offsets, &mut coefficients, D, |i, out| {
+        let row = nbrs.row(i);
+        let m = row.len();
+        let base = nbrs.offsets[i];
+        let mut t = vec![0.0; m * D];
+        for (a, &j) in row.iter().enumerate() {
+            let k = index[j as usize];
+            if k == u32::MAX {
+                continue;
+            }
+            let bj = dual_basis(&points[i], &points[j as usize], h);
+            let yj = &y[k as usize * c..][..c];
+            for d in 0..D {
+                t[a * D + d] = (0..=D).map(|p| bj[p] * yj[d * (D + 1) + p]).sum();
+            }
+        }
+        let pi = blocks.projector(i);
+        for a in 0..m {
+            for d in 0..D {
+                let mut s = new_volumes[i] * blocks.stencils[(base + a) * D + d];
+                for b in 0..m {
+                    s += pi[a * m + b] * t[b * D + d];
+                }
+                out[a * D + d] = s;
+            }
+        }
+    });
+    (coefficients, new_volumes)
+}
+
+/// The order-2 correction of one cloud: the local blocks, computed once, and the
+/// global system and its application for any choice of constrained nodes and volume
+/// weights (the flat arrays of a caller; `dim` = 2 or 3).
+pub struct QuadraticCorrection {
+    points: Vec<f64>,
+    dim: usize,
+    offsets: Vec<usize>,
+    indices: Vec<u32>,
+    h: f64,
+    blocks: QuadraticBlocks,
+}
+
+fn invalid(argument: &'static str, message: String) -> CoreError {
+    CoreError::InvalidArgument { argument, message }
+}
+
+impl QuadraticCorrection {
+    /// The local blocks of every node (see [`quadratic_blocks`]).
+    pub fn new(
+        points: &[f64],
+        dim: usize,
+        nbrs: CsrRef<'_>,
+        kernel: &Kernel,
+        max_condition: f64,
+    ) -> Result<Self> {
+        if dim != 2 && dim != 3 {
+            return Err(crate::bad_dim(dim));
+        }
+        crate::error::check_finite("points", points, dim)?;
+        let n = points.len() / dim;
+        let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
+        crate::gradient::check_self_pairs(nbrs)?;
+        let blocks = crate::by_dim!(dim, |D, P| quadratic_blocks::<D>(
+            crate::as_points::<D>(points)?,
+            nbrs,
+            kernel,
+            max_condition
+        ))?;
+        Ok(Self {
+            points: points.to_vec(),
+            dim,
+            offsets: nbrs.offsets.to_vec(),
+            indices: nbrs.indices.to_vec(),
+            h: kernel.h(),
+            blocks,
+        })
+    }
+
+    fn nbrs(&self) -> CsrRef<'_> {
+        CsrRef {
+            offsets: &self.offsets,
+            indices: &self.indices,
+        }
+    }
+
+    fn n(&self) -> usize {
+        self.points.len() / self.dim
+    }
+
+    /// The quadratic stencils g^d_ij (nnz × D).
+    pub fn stencils(&self) -> &[f64] {
+        &self.blocks.stencils
+    }
+
+    /// ‖g_i‖²_{Ω⁻¹} (N).
+    pub fn stencil_norms(&self) -> &[f64] {
+        &self.blocks.stencil_norms
+    }
+
+    /// The number of constrained nodes of `index`, after checking it and `weights`.
+    fn check(&self, index: &[u32], weights: &[f64]) -> Result<usize> {
+        let n = self.n();
+        if index.len() != n || weights.len() != n {
+            return Err(invalid(
+                "index",
+                format!(
+                    "index and weights need {n} entries, got {} and {}",
+                    index.len(),
+                    weights.len()
+                ),
+            ));
+        }
+        let count = index.iter().filter(|&&k| k != u32::MAX).count();
+        let mut seen = vec![false; count];
+        for (j, &k) in index.iter().enumerate() {
+            if k == u32::MAX {
+                continue;
+            }
+            if k as usize >= count || seen[k as usize] {
+                return Err(invalid(
+                    "index",
+                    format!("node {j}: position {k} is not a permutation of 0..{count}"),
+                ));
+            }
+            seen[k as usize] = true;
+        }
+        if let Some(i) = weights.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
+            return Err(invalid(
+                "weights",
+                format!("weights[{i}] = {} must be positive and finite", weights[i]),
+            ));
+        }
+        Ok(count)
+    }
+
+    /// S of [`system`] as a CSR with sorted columns.
+    pub fn system(&self, index: &[u32], weights: &[f64]) -> Result<(Csr, Vec<f64>)> {
+        self.check(index, weights)?;
+        let (nbrs, blocks, h) = (self.nbrs(), &self.blocks, self.h);
+        crate::by_dim!(self.dim, |D, P| Ok(system::<D>(
+            crate::as_points::<D>(&self.points)?,
+            nbrs,
+            blocks,
+            index,
+            weights,
+            h
+        )))
+    }
+
+    /// The corrected (coefficients, volumes) of [`apply`].
+    pub fn apply(
+        &self,
+        index: &[u32],
+        weights: &[f64],
+        volumes: &[f64],
+        y: &[f64],
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
+        let count = self.check(index, weights)?;
+        let n = self.n();
+        if volumes.len() != n {
+            return Err(invalid(
+                "volumes",
+                format!("expected {n} volumes, got {}", volumes.len()),
+            ));
+        }
+        crate::error::check_finite("volumes", volumes, 1)?;
+        let c = self.dim * (self.dim + 1);
+        if y.len() != count * c {
+            return Err(invalid(
+                "y",
+                format!(
+                    "expected {} multipliers ({count} nodes × {c}), got {}",
+                    count * c,
+                    y.len()
+                ),
+            ));
+        }
+        crate::error::check_finite("y", y, c)?;
+        let (nbrs, blocks, h) = (self.nbrs(), &self.blocks, self.h);
+        crate::by_dim!(self.dim, |D, P| Ok(apply::<D>(
+            crate::as_points::<D>(&self.points)?,
+            nbrs,
+            blocks,
+            index,
+            weights,
+            volumes,
+            y,
+            h
+        )))
+    }
+}
