@@ -71,7 +71,15 @@ from .io import load_cloud, save_cloud, write_advect_vtk, write_vtk, write_vtk_s
 from .kernels import KERNELS, kernel
 from .neighbours import Neighbours, neighbours
 from .norms import interior_rms
-from .operators import GRADIENTS, VOLUMES, Operators, defect, operators, uniform_volumes
+from .operators import (
+    GRADIENTS,
+    VOLUMES,
+    Operators,
+    defect,
+    operators,
+    uniform_volumes,
+    voronoi_volumes,
+)
 from .runner import Plan, plan_scene, run_plan
 from .scene import Scene, load_scene
 
@@ -146,4 +154,5 @@ __all__ = [
     "unit_cube",
     "unit_square",
     "uniform_volumes",
+    "voronoi_volumes",
 ]

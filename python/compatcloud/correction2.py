@@ -15,7 +15,7 @@ Both sets of constraints are linear in (A, V) jointly. The start is the kernel-w
 quadratic MLS gradient A⁰_i = V⁰_i g_i on the start volumes V⁰. The row constraints are
 eliminated node by node (A_i = V_i g_i + Π_i t_i, Π_i the local projector onto their null
 space in the kernel metric), and the least change of (A, V) in the norm
-‖ΔA_i‖²_{Ω⁻¹} + (1 + κ) ‖g_i‖²_{Ω⁻¹} ΔV_i² that meets the dual constraints solves one
+Σ_i ‖ΔA_i‖²_{Ω⁻¹} + κ ‖g_i‖²_{Ω⁻¹} ΔV_i² that meets the dual constraints solves one
 sparse symmetric positive definite system S y = r of d (d + 1) unknowns per interior
 node (``rust/core/src/correction2.rs``). κ (``volume_weight``) weighs a relative change
 of a volume against a relative change of its row.
@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from . import _core
 from .errors import DegenerateNodesError, InputError
 from .norms import interior_rms
-from .operators import Operators, uniform_volumes
+from .operators import Operators, uniform_volumes, voronoi_volumes
 
 __all__ = [
     "DEFAULT_VOLUME_WEIGHT",
@@ -44,17 +44,28 @@ __all__ = [
     "quadratic_correction",
 ]
 
-DEFAULT_VOLUME_WEIGHT = 100.0
-"""κ: a relative volume change costs 1 + κ times a relative change of its row."""
+DEFAULT_VOLUME_WEIGHT = 1e3
+"""κ: changing V_i by a fraction ε costs κ ε² ‖V_i g_i‖², as much as changing the row
+A_i by a fraction ε √κ."""
 
-START_VOLUMES = ("uniform", "operators")
-"""The volumes V⁰ the correction starts from: ``uniform`` (:func:`uniform_volumes`:
-|Ω| shared out with weight 1/2 on boundary nodes; the default) or ``operators`` (the
-operators' own volumes). Shepard volumes of boundary nodes are 2–4 times their share of
-|Ω| (half their support lies outside the domain); started from them, the least change
-drives the volumes of the first interior layer negative on the unit square and the disc
-(measured at n = 24 … 68), while from uniform volumes every corrected volume stays
-within 0.4–1.9 of its start."""
+START_VOLUMES = ("voronoi", "uniform", "operators")
+"""The volumes V⁰ the correction starts from: ``voronoi`` (:func:`voronoi_volumes`, the
+default), ``uniform`` (:func:`uniform_volumes`: |Ω| shared out with weight 1/2 on
+boundary nodes) or ``operators`` (the operators' own volumes). Shepard volumes of
+boundary nodes are 2–4 times their share of |Ω| (half their support lies outside the
+domain); started from them, the least change drives the volumes of the first interior
+layer negative on the unit square and the disc (measured at n = 24 … 68). Voronoi and
+uniform volumes give the boundary nodes their share; Voronoi cells also follow the
+local spacing, which uniformly random clouds need."""
+
+MIN_VOLUME_RATIO = 0.1
+"""A corrected volume below this fraction of its start raises κ tenfold and solves
+again, up to MAX_VOLUME_WEIGHT."""
+
+MAX_VOLUME_WEIGHT = 1e5
+"""The largest κ tried. Beyond it the volumes hardly change and the dual constraints are
+met through large changes of the rows: on uniformly random clouds the quadratic patch
+test then loses digits (10⁻⁸ at κ = 10⁶)."""
 
 MAX_CONDITION = 1e12
 """The largest condition number accepted for a node's quadratic moment matrix (monomials
@@ -68,9 +79,17 @@ class QuadraticCorrection:
     def __init__(self, ops: Operators):
         nb = ops.neighbours
         self.ops = ops
-        self.blocks = _core.QuadraticCorrection(
-            ops.cloud.points, nb.offsets, nb.indices, ops.kernel, ops.h, MAX_CONDITION
-        )
+        try:
+            self.blocks = _core.QuadraticCorrection(
+                ops.cloud.points, nb.offsets, nb.indices, ops.kernel, ops.h, MAX_CONDITION
+            )
+        except DegenerateNodesError as error:
+            raise DegenerateNodesError(
+                f"{error} — raise hfac (now {ops.hfac:g}) so that every support holds a "
+                "quadratic fit, or add nodes near them",
+                nodes=error.nodes,
+                argument="hfac",
+            ) from None
         self.rows = np.repeat(np.arange(ops.cloud.n_nodes), nb.counts())
 
     def start(self, volumes: np.ndarray) -> np.ndarray:
@@ -113,7 +132,11 @@ def _start_volumes(ops: Operators, start_volumes) -> np.ndarray:
                 f"{', '.join(START_VOLUMES)} or an array of N volumes",
                 argument="start_volumes",
             )
-        return uniform_volumes(ops.cloud) if start_volumes == "uniform" else ops.volumes
+        return {
+            "voronoi": voronoi_volumes,
+            "uniform": uniform_volumes,
+            "operators": lambda cloud: ops.volumes,
+        }[start_volumes](ops.cloud)
     from .operators import _check_volumes_array
 
     return _check_volumes_array(start_volumes, ops.cloud.n_nodes)
@@ -134,42 +157,41 @@ def quadratic_correction(
     *,
     solver: str = "cholesky",
     volume_weight: float = DEFAULT_VOLUME_WEIGHT,
-    start_volumes="uniform",
+    start_volumes="voronoi",
 ):
     """(corrected Operators, report fields) of the order-2 correction of ``ops``.
 
-    The corrected operators carry the corrected volumes (``volume_kind`` "given"). Called
-    by :func:`compatcloud.correct` with ``order=2``, which builds the report.
+    κ starts at ``volume_weight`` and is raised tenfold, up to MAX_VOLUME_WEIGHT, while
+    a corrected volume falls below MIN_VOLUME_RATIO of its start. The corrected operators
+    carry the corrected volumes (``volume_kind`` "given"). Called by
+    :func:`compatcloud.correct` with ``order=2``, which builds the report.
     """
     kappa = _check_volume_weight(volume_weight)
     cloud = ops.cloud
-    seconds = {}
+    seconds = dict.fromkeys(("volumes", "assembly", "factorisation", "solve", "apply"), 0.0)
     start = time.perf_counter()
     v0 = _start_volumes(ops, start_volumes)
+    seconds["volumes"] = time.perf_counter() - start
+    start = time.perf_counter()
     local = QuadraticCorrection(ops)
     index = _constraint_index(cloud)
-    weights = (1.0 + kappa) * local.blocks.stencil_norms()
     a0 = local.start(v0)
     target = local.residual(a0, v0, index)
-    indptr, columns, values = local.blocks.system(index, weights)
-    size = target.size
-    system = sp.csr_matrix(
-        (values, columns.astype(np.int64), indptr.astype(np.int64)), shape=(size, size)
-    )
-    seconds["assembly"] = time.perf_counter() - start
-    start = time.perf_counter()
-    y, residual, seconds["factorisation"] = _solve_consistent(system, target, solver, index, cloud)
-    seconds["solve"] = time.perf_counter() - start - seconds["factorisation"]
-    start = time.perf_counter()
-    coefficients, volumes = local.blocks.apply(index, weights, v0, y)
-    scale = cloud.measure / volumes.sum()
-    coefficients *= scale
-    volumes *= scale
+    seconds["assembly"] += time.perf_counter() - start
+    tried = []
+    while True:
+        tried.append(kappa)
+        solution = _solve_with(local, index, v0, target, kappa, solver, seconds)
+        coefficients, volumes, system, residual = solution
+        ratio = volumes / v0
+        if ratio.min() >= MIN_VOLUME_RATIO or kappa * 10.0 > MAX_VOLUME_WEIGHT:
+            break
+        kappa *= 10.0
     _check_positive(volumes, kappa)
+    start = time.perf_counter()
     corrected = ops.with_coefficients(coefficients, f"{ops.label}+corrected2", volumes=volumes)
     after = corrected.defect()
-    seconds["apply"] = time.perf_counter() - start
-    ratio = volumes / v0
+    seconds["apply"] += time.perf_counter() - start
     fields = {
         "constrained": int(np.count_nonzero(cloud.interior)),
         "nnz": int(system.nnz),
@@ -178,13 +200,37 @@ def quadratic_correction(
         "seconds": seconds,
         "volume_change": {
             "start": start_volumes if isinstance(start_volumes, str) else "given",
+            "volume_weights": tried,
             "min_ratio": float(ratio.min()),
             "max_ratio": float(ratio.max()),
             "rms_relative_change": float(np.sqrt(np.mean((ratio - 1.0) ** 2))),
         },
-        "start_coefficients": a0 * scale,
+        "start_coefficients": a0 * (cloud.measure / v0.sum()),
     }
     return corrected, fields
+
+
+def _solve_with(local, index, v0, target, kappa: float, solver: str, seconds: dict):
+    """(coefficients, volumes scaled to Σ V = |Ω|, S, relative residual) of the
+    correction with volume weight κ; adds its stages to ``seconds``."""
+    cloud = local.ops.cloud
+    start = time.perf_counter()
+    weights = (1.0 + kappa) * local.blocks.stencil_norms()
+    indptr, columns, values = local.blocks.system(index, weights)
+    size = target.size
+    system = sp.csr_matrix(
+        (values, columns.astype(np.int64), indptr.astype(np.int64)), shape=(size, size)
+    )
+    seconds["assembly"] += time.perf_counter() - start
+    start = time.perf_counter()
+    y, residual, factorisation = _solve_consistent(system, target, solver, index, cloud)
+    seconds["factorisation"] += factorisation
+    seconds["solve"] += time.perf_counter() - start - factorisation
+    start = time.perf_counter()
+    coefficients, volumes = local.blocks.apply(index, weights, v0, y)
+    scale = cloud.measure / volumes.sum()
+    seconds["apply"] += time.perf_counter() - start
+    return coefficients * scale, volumes * scale, system, residual
 
 
 SHIFT = 1e-12
@@ -192,7 +238,7 @@ SHIFT = 1e-12
 that preconditions conjugate gradients on S y = r (see :func:`_solve_consistent`)."""
 
 REFINEMENT_RTOL = 1e-13
-REFINEMENT_MAXITER = 100
+REFINEMENT_MAXITER = 30
 
 
 def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, index, cloud):
@@ -206,8 +252,6 @@ def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, in
     the shift's bias: the eigenvalues of the preconditioned system are λ / (λ + σ),
     clustered at 1 except for λ ≲ σ.
     """
-    from scipy.sparse.linalg import LinearOperator, cg
-
     from .correction import _factored
 
     size = target.size
@@ -242,20 +286,38 @@ def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, in
     null = _null_space(system, apply_factor, shift, cloud.dim)
     project = (lambda v: v - null @ (null.T @ v)) if null.shape[1] else (lambda v: v)
     target = project(target)
-    preconditioner = LinearOperator(
-        (size, size), matvec=lambda v: project(apply_factor(v)), dtype=np.float64
-    )
-    y, _ = cg(
-        system,
-        target,
-        x0=preconditioner.matvec(target),
-        M=preconditioner,
-        rtol=REFINEMENT_RTOL,
-        maxiter=REFINEMENT_MAXITER,
-    )
-    y = project(y)
+    y = _pcg(system, target, lambda v: project(apply_factor(v)))
     residual = float(np.linalg.norm(system @ y - target) / max(np.linalg.norm(target), 1e-300))
     return y, residual, seconds
+
+
+def _pcg(system, target: np.ndarray, precondition) -> np.ndarray:
+    """Conjugate gradients on system @ y = target preconditioned by ``precondition``,
+    from y = precondition(target); stops at REFINEMENT_RTOL, after REFINEMENT_MAXITER
+    steps, or when three steps in a row have not lowered the residual (rounding), and
+    returns the iterate of least residual."""
+    scale = max(np.linalg.norm(target), 1e-300)
+    y = precondition(target)
+    r = target - system @ y
+    best, best_norm, stalled = y, np.linalg.norm(r) / scale, 0
+    z = precondition(r)
+    p, rz = z, r @ z
+    for _ in range(REFINEMENT_MAXITER):
+        if best_norm <= REFINEMENT_RTOL or stalled >= 3 or rz <= 0:
+            break
+        q = system @ p
+        alpha = rz / (p @ q)
+        y = y + alpha * p
+        r = r - alpha * q
+        norm = np.linalg.norm(target - system @ y) / scale
+        if norm < best_norm:
+            best, best_norm, stalled = y, norm, 0
+        else:
+            stalled += 1
+        z = precondition(r)
+        rz, rz_old = r @ z, rz
+        p = z + (rz / rz_old) * p
+    return best
 
 
 NULL_PROBES = {2: 3, 3: 6}

@@ -155,8 +155,7 @@ def expression_case(expression: str, dim: int | None = None) -> ManufacturedCase
         u = sympy.sympify(expression, locals=names)
     except (sympy.SympifyError, SyntaxError, TypeError) as error:
         raise InputError(
-            f"cannot read the case {expression!r} as a formula in x, y, z "
-            f"({type(error).__name__})",
+            f"cannot read the case {expression!r} as a formula in x, y, z ({type(error).__name__})",
             argument="case",
         ) from None
     if not isinstance(u, sympy.Expr):
@@ -170,9 +169,7 @@ def expression_case(expression: str, dim: int | None = None) -> ManufacturedCase
         )
     needs = 3 if symbols[2] in u.free_symbols else None
     if dim is not None and needs is not None and needs > dim:
-        raise InputError(
-            f"the case {expression!r} names z, the cloud is {dim}D", argument="case"
-        )
+        raise InputError(f"the case {expression!r} names z, the cloud is {dim}D", argument="case")
     # the Laplacian over x, y and z serves every dimension: a 2D formula has no z
     source = -sum(sympy.diff(u, v, 2) for v in symbols)
     exact_f = sympy.lambdify(symbols, u, "numpy")

@@ -43,6 +43,7 @@ __all__ = [
     "Operators",
     "operators",
     "uniform_volumes",
+    "voronoi_volumes",
     "defect",
 ]
 
@@ -83,6 +84,53 @@ def uniform_volumes(cloud: Cloud) -> np.ndarray:
     """
     weights = np.where(cloud.boundary, 0.5, 1.0)
     return cloud.measure * weights / weights.sum()
+
+
+def voronoi_volumes(cloud: Cloud) -> np.ndarray:
+    """V_i = |cell_i| for interior nodes, the volume of the Voronoi cell of x_i among all
+    nodes; the boundary nodes share the rest of |Ω| in proportion to |Γ_i|.
+
+    Position-dependent but free of the kernel: on a lattice with boundary nodes on the
+    walls, an interior cell is dx^d and a boundary node gets the half cell between it and
+    the first layer (the trapezoidal weight). An interior cell that is unbounded (an
+    interior node on the convex hull of the cloud) gets the mean of the bounded ones.
+    InputError when the interior cells cover more than |Ω| (interior nodes outside the
+    boundary). Units: length^d.
+    """
+    from scipy.spatial import ConvexHull, QhullError, Voronoi
+
+    interior = np.flatnonzero(cloud.interior)
+    volumes = np.full(cloud.n_nodes, np.nan)
+    if interior.size:
+        try:
+            diagram = Voronoi(cloud.points)
+        except QhullError as error:
+            raise InputError(
+                f"no Voronoi diagram of the points ({str(error).splitlines()[0]})",
+                argument="points",
+            ) from None
+        for i in interior:
+            region = diagram.regions[diagram.point_region[i]]
+            if region and -1 not in region:
+                volumes[i] = ConvexHull(diagram.vertices[region]).volume
+        unbounded = interior[np.isnan(volumes[interior])]
+        if unbounded.size == interior.size:
+            volumes[interior] = cloud.measure / cloud.n_nodes
+        elif unbounded.size:
+            volumes[unbounded] = np.nanmean(volumes[interior])
+    rest = cloud.measure - volumes[interior].sum()
+    boundary = np.flatnonzero(cloud.boundary)
+    if boundary.size == 0:
+        return volumes
+    if rest <= 0.0:
+        raise InputError(
+            f"the Voronoi cells of the interior nodes cover {cloud.measure - rest:.6g} > "
+            f"|Ω| = {cloud.measure:.6g}: are interior nodes outside the boundary?",
+            argument="cloud",
+        )
+    share = np.linalg.norm(cloud.surface[boundary], axis=1)
+    volumes[boundary] = rest * share / share.sum()
+    return volumes
 
 
 def _check_volumes_array(volumes, n: int) -> np.ndarray:

@@ -40,6 +40,7 @@ __all__ = [
     "gradient_matrices",
     "kernel",
     "pairs",
+    "quadratic_correction",
     "renormalisation",
     "shepard_volumes",
 ]
@@ -540,3 +541,209 @@ def defect_r1_from_positions(
             to_j += B[a][b][i] * wj[b]
         out[:, a] += _antisymmetric_sum(i, j, to_i, to_j, n)
     return out
+
+
+# --------------------------------------------------------------------------------------
+# The order-2 correction (quadratic rows, linear duals, corrected volumes), by brute force
+# --------------------------------------------------------------------------------------
+
+
+def _quadratic_basis(y: np.ndarray) -> np.ndarray:
+    """Per pair (npairs, m): the monomials [1, y_1..y_d, y_a y_b (a ≤ b)] of y (npairs, d);
+    m = 6 in 2D, 10 in 3D."""
+    d = y.shape[1]
+    columns = [np.ones(y.shape[0])] + [y[:, a] for a in range(d)]
+    columns += [y[:, a] * y[:, b] for a in range(d) for b in range(a, d)]
+    return np.stack(columns, axis=1)
+
+
+def _min_norm_solve(M: sp.csr_matrix, r: np.ndarray, method: str) -> np.ndarray:
+    """The minimum-norm u of the consistent (possibly rank-deficient) system M u = r.
+
+    * ``lstsq``: scipy.linalg.lstsq (SVD, gelsd) of the dense M, singular values below
+      1e-10 of the largest treated as zero (slow: seconds already at 2000 × 4000);
+    * ``normal``: u = Mᵀ y with (M Mᵀ) y = r, by a Cholesky factorisation of the dense
+      G = M Mᵀ + δ I (δ = 1e-12 of its largest diagonal entry) and iterative refinement
+      (iterated Tikhonov): every iterate lies in range(Mᵀ), so the limit is the
+      minimum-norm solution, and the dependent rows only add the null space of M Mᵀ;
+    * ``sparse``: the same with a SuperLU factorisation of the sparse G (minimum degree
+      ordering, no pivoting: G is symmetric positive definite).
+    """
+    import scipy.linalg as la
+
+    if method == "lstsq":
+        u, *_ = la.lstsq(M.toarray(), r, cond=1e-10, lapack_driver="gelsd")
+        return u
+    G = (M @ M.T).tocsc()
+    delta = 1e-12 * float(G.diagonal().max())
+    if method == "normal":
+        dense = G.toarray()
+        dense[np.diag_indices_from(dense)] += delta
+        factor = la.cho_factor(dense, lower=True, overwrite_a=True, check_finite=False)
+
+        def solve(b):
+            return la.cho_solve(factor, b, check_finite=False)
+
+    elif method == "sparse":
+        from scipy.sparse.linalg import splu
+
+        lu = splu(
+            (G + delta * sp.identity(G.shape[0], format="csc")).tocsc(),
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.0,
+            options={"SymmetricMode": True},
+        )
+        solve = lu.solve
+    else:
+        raise InputError(
+            f"unknown method {method!r}; expected normal, sparse or lstsq", argument="method"
+        )
+    MT = M.T.tocsr()
+    u = np.zeros(M.shape[1])
+    scale = float(np.max(np.abs(r))) or 1.0
+    for _ in range(50):
+        residual = r - M @ u
+        if np.max(np.abs(residual)) <= 1e-15 * scale:
+            break
+        u += MT @ solve(residual)
+    return u
+
+
+def quadratic_correction(
+    points: np.ndarray,
+    offsets: np.ndarray,
+    indices: np.ndarray,
+    boundary: np.ndarray,
+    surface: np.ndarray,
+    measure: float,
+    kernel: str,
+    h: float,
+    volume_weight: float = 100.0,
+    method: str = "normal",
+    tolerance: float = 1e-10,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The order-2 correction by one global equality-constrained least-norm solve.
+
+    Unknowns: every coefficient A^c_ij of the pattern (offsets, indices) with ω_ij > 0
+    (the others stay at their start) and every volume V_i. With ω_ij = W(|x_j − x_i|)/W(0),
+    local monomials P_i = [1, y, y_a y_b (a ≤ b)] of y = (x_j − x_i)/h over j ∈ N(i) and
+    c_c = e_{1+c}/h (their x_c-derivatives at x_i):
+
+    * start: g^c_i = Ω_i P_i (P_iᵀ Ω_i P_i)⁻¹ c_c, V⁰ = |Ω| w_i / Σ w (w = 1 interior,
+      1/2 boundary), A⁰^c_ij = V⁰_i g^c_ij;
+    * rows (every i, c, monomial p of P_i): Σ_j A^c_ij p(x_j) = V_i ∂_c p(x_i);
+    * duals (interior j, every c, p ∈ {1, (x − x_j)_m/h}):
+      Σ_i A^c_ij p(x_i) + V_j ∂_c p(x_j) = Γ_jc p(x_j) (= 0: Γ_j = 0 on interior nodes);
+    * minimise Σ_i [Σ_c Σ_j (A^c_ij − A⁰^c_ij)²/ω_ij + κ ‖g_i‖² (V_i − V⁰_i)²],
+      ‖g_i‖² = Σ_c Σ_j (g^c_ij)²/ω_ij, κ = ``volume_weight``;
+    * then (A, V) is scaled by |Ω| / Σ V.
+
+    Solved over all unknowns at once: with u = W^{1/2}(z − z⁰), the minimum-norm solution
+    of the (row-equilibrated) C W^{-1/2} u = −C z⁰; the constraints may be dependent (one
+    rotation on a disc, three on a ball). ``method``: "normal" (Cholesky of the dense
+    C W⁻¹ Cᵀ with refinement; default), "sparse" (the same, sparse LU) or "lstsq" (dense
+    SVD of C W^{-1/2}); dense: small clouds only (a few hundred nodes).
+
+    Returns (coefficients (nnz, d) aligned with the CSR, volumes (N,)). Raises
+    ConvergenceError if a constraint is violated by more than ``tolerance`` relative to
+    Σ_k |C_rk| ẑ_k of its row (ẑ = max |A| on the coefficients, max |V| on the volumes).
+    """
+    from .errors import ConvergenceError
+
+    points = _as_points(points)
+    n, d = points.shape
+    h = _check_positive(h, "h")
+    rows, cols = _pair_rows(offsets, indices)
+    nnz = rows.shape[0]
+    boundary = np.asarray(boundary, dtype=bool)
+    surface = _check_surface(surface, (n, d))
+    interior = ~boundary
+    if np.any(surface[interior] != 0.0):
+        raise InputError("surface must vanish on interior nodes", argument="surface")
+
+    # kernel metric, local monomials, MLS gradient stencil g (npairs, d)
+    function = _kernel_function(kernel)
+    w, _ = function(np.sqrt(_squared_distances(points, rows, cols)), h, d)
+    omega = w / function(np.zeros(1), h, d)[0][0]
+    y = (points[cols] - points[rows]) / h
+    Q = _quadratic_basis(y)
+    m = Q.shape[1]
+    moments = np.empty((n, m, m))
+    for a in range(m):
+        for b in range(a, m):
+            moments[:, a, b] = np.bincount(rows, weights=omega * Q[:, a] * Q[:, b], minlength=n)
+            moments[:, b, a] = moments[:, a, b]
+    minv = _inverse(moments, "quadratic MLS moment matrix")
+    g = omega[:, None] * np.einsum("pa,pac->pc", Q, minv[rows][:, :, 1 : d + 1]) / h
+    free = omega > 0.0
+    inv_omega = np.divide(1.0, omega, out=np.zeros_like(omega), where=free)
+    gnorm2 = np.bincount(rows, weights=(g * g).sum(axis=1) * inv_omega, minlength=n)
+    weights_n = np.where(boundary, 0.5, 1.0)
+    V0 = float(measure) * weights_n / weights_n.sum()
+    A0 = V0[rows][:, None] * g
+
+    # unknowns z = [A^1 (nnz), …, A^d (nnz), V (N)]; constraints C z = 0
+    n_unknowns = d * nnz + n
+    pair_ids = np.arange(nnz)
+    entries_r, entries_c, entries_v = [], [], []
+
+    def add(r_index, c_index, values):
+        entries_r.append(np.asarray(r_index, dtype=np.int64).ravel())
+        entries_c.append(np.asarray(c_index, dtype=np.int64).ravel())
+        entries_v.append(np.asarray(values, dtype=np.float64).ravel())
+
+    nodes = np.arange(n)
+    for c in range(d):
+        for a in range(m):  # rows: Σ_j A^c_ij p_a(x_j) − V_i ∂_c p_a(x_i) = 0
+            add((rows * d + c) * m + a, c * nnz + pair_ids, Q[:, a])
+        add((nodes * d + c) * m + 1 + c, d * nnz + nodes, np.full(n, -1.0 / h))
+    n_rows = n * d * m
+    dual_index = np.full(n, -1, dtype=np.int64)
+    dual_index[interior] = np.arange(np.count_nonzero(interior))
+    in_dual = interior[cols]
+    k_dual, j_dual = pair_ids[in_dual], dual_index[cols[in_dual]]
+    inner = np.flatnonzero(interior)
+    for c in range(d):
+        base = n_rows + (j_dual * d + c) * (d + 1)
+        add(base, c * nnz + k_dual, np.ones(k_dual.size))  # p = 1
+        for a in range(d):  # p = (x − x_j)_a / h at x_i: −y_a of pair (i, j)
+            add(base + 1 + a, c * nnz + k_dual, -y[k_dual, a])
+        add(
+            n_rows + (dual_index[inner] * d + c) * (d + 1) + 1 + c,
+            d * nnz + inner,
+            np.full(inner.size, 1.0 / h),
+        )
+    n_constraints = n_rows + inner.size * d * (d + 1)
+    C = sp.csr_matrix(
+        (np.concatenate(entries_v), (np.concatenate(entries_r), np.concatenate(entries_c))),
+        shape=(n_constraints, n_unknowns),
+    )
+
+    z0 = np.concatenate([A0.T.ravel(), V0])
+    weight = np.concatenate([np.tile(inv_omega, d), volume_weight * gnorm2])
+    unknown = np.concatenate([np.tile(free, d), np.ones(n, dtype=bool)])
+    columns = np.flatnonzero(unknown)
+    M = C[:, columns] @ sp.diags(1.0 / np.sqrt(weight[columns]))
+    rhs = -(C @ z0)
+    norms = np.sqrt(np.asarray(M.multiply(M).sum(axis=1)).ravel())
+    M = (sp.diags(1.0 / norms) @ M).tocsr()
+    rhs /= norms
+    u = _min_norm_solve(M, rhs, method)
+    z = z0.copy()
+    z[columns] += u / np.sqrt(weight[columns])
+
+    # each row relative to Σ_k |C_rk| ẑ_k, ẑ = max |A| on coefficients, max |V| on volumes
+    typical = np.concatenate(
+        [np.full(d * nnz, np.max(np.abs(z[: d * nnz]))), np.full(n, z[-n:].max())]
+    )
+    residual = np.abs(C @ z)
+    scale = abs(C) @ typical
+    worst = int(np.argmax(residual / scale))
+    if not residual[worst] <= tolerance * scale[worst]:
+        raise ConvergenceError(
+            f"constraint {worst} of {n_constraints} violated: |C z| = {residual[worst]:.3e}, "
+            f"Σ|C||z| = {scale[worst]:.3e}",
+            residual=float(residual[worst] / scale[worst]),
+        )
+    z *= float(measure) / z[d * nnz :].sum()
+    return np.ascontiguousarray(z[: d * nnz].reshape(d, nnz).T), z[d * nnz :].copy()

@@ -192,8 +192,10 @@ class DiffusionSpec:
     methods: tuple = setting(("uncorrected",), "strs", "methods", choices=METHODS)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
     case: str | None = setting(
-        None, "str", "manufactured solution: a case name or a formula in x, y, z (default: talk "
-        "in 2D, cube in 3D)"
+        None,
+        "str",
+        "manufactured solution: a case name or a formula in x, y, z (default: talk "
+        "in 2D, cube in 3D)",
     )
 
 
@@ -272,8 +274,10 @@ class TradeoffSpec:
     tolerances: tuple = setting(DEFAULT_TOLERANCES, "floats", "adaptation tolerances", low=0)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
     case: str | None = setting(
-        None, "str", "manufactured solution: a case name or a formula in x, y, z (default: talk "
-        "in 2D, cube in 3D)"
+        None,
+        "str",
+        "manufactured solution: a case name or a formula in x, y, z (default: talk "
+        "in 2D, cube in 3D)",
     )
 
 
