@@ -26,7 +26,7 @@ import time
 
 from compatcloud.clouds import SHAPES
 from compatcloud.diffusion import fitted_order
-from compatcloud.study import DEFAULT_NS_3D, METHODS, as_json_ready, diffusion_study
+from compatcloud.study import DEFAULT_NS_3D, as_json_ready, diffusion_study
 
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 """The rows' domains (the rectangle and the box default to the square and the cube)."""
@@ -42,6 +42,10 @@ HFAC_3D = (1.0, 1.3)
 """Smoothing lengths h/dx of the 2D and 3D rows."""
 
 QUICK = {2: (12, 16, 20), 3: (6, 8, 10)}
+
+METHODS = ("uncorrected", "corrected", "adapted")
+"""The methods of the table: the talk's three (the order-2 correction is tabulated on the
+non-oscillating solutions by ``benchmarks/orders_smooth.py``)."""
 
 
 def run(domains, ns_2d, ns_3d, hfacs_3d, tol: float, progress: bool) -> list[dict]:

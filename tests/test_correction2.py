@@ -208,6 +208,10 @@ def test_start_volumes_can_be_the_operators_or_given():
     c = cc.correct(ops, order=2, start_volumes="uniform")
     assert np.array_equal(a.volumes, b.volumes) and np.array_equal(a.volumes, c.volumes)
     assert np.array_equal(a.coefficients, c.coefficients)
+    default, report = cc.correct(ops, order=2, return_report=True)
+    voronoi = cc.correct(ops, order=2, start_volumes=cc.voronoi_volumes(cloud))
+    assert report.volume_change["start"] == "voronoi"
+    assert np.array_equal(default.volumes, voronoi.volumes)
 
 
 def test_voronoi_volumes_are_the_cells_and_the_trapezoidal_boundary_share():

@@ -90,3 +90,33 @@ def test_corrected_and_adapted_recover_almost_second_order():
         else:
             assert run["defect_norm"] <= 1.0 and run["adapt_reason"] == "tolerance"
             assert "adaptation" in run["seconds"]
+
+
+@pytest.mark.parametrize("name", sorted(cc.diffusion.EXPRESSION_CASES))
+@pytest.mark.parametrize("dim", [2, 3])
+def test_expression_cases_have_the_source_minus_the_laplacian(name, dim):
+    """s = −Δu, checked against a fourth-order central difference of u."""
+    case = cc.diffusion.manufactured_case(name, dim)
+    points = np.random.default_rng(5).uniform(0.1, 0.9, (7, dim))
+    step = 1e-3
+    laplacian = np.zeros(len(points))
+    for k in range(dim):
+        e = np.zeros(dim)
+        e[k] = step
+        f = [case.exact(points + m * e) for m in (-2, -1, 0, 1, 2)]
+        laplacian += (-f[0] + 16 * f[1] - 30 * f[2] + 16 * f[3] - f[4]) / (12 * step**2)
+    assert np.allclose(case.source(points), -laplacian, rtol=1e-6, atol=1e-6)
+    assert case.dim == dim
+
+
+def test_a_formula_is_a_case_and_a_bad_one_says_why():
+    case = cc.diffusion.manufactured_case("x*exp(y) - 3", 2)
+    points = np.array([[0.5, 0.25], [1.0, 0.0]])
+    assert np.allclose(case.exact(points), points[:, 0] * np.exp(points[:, 1]) - 3)
+    assert np.allclose(case.source(points), -points[:, 0] * np.exp(points[:, 1]))
+    assert np.allclose(cc.diffusion.manufactured_case("2", 3).exact(points), 2.0)
+    for bad, words in [("exp(x", "cannot read"), ("a*x", "names a"), ("x < 1", "not a formula")]:
+        with pytest.raises(cc.InputError, match=words):
+            cc.diffusion.manufactured_case(bad, 2)
+    with pytest.raises(cc.InputError, match="names z, the cloud is 2D"):
+        cc.diffusion.manufactured_case("x*z", 2)

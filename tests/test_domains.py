@@ -319,6 +319,9 @@ def test_the_domain_option_is_a_scene_setting_with_the_defaults_of_its_dimension
     [
         ({"task": "diffusion", "domain": {"shape": "ball"}, "diffusion": {"case": "talk"}},
          "diffusion.case", "is 2D, the domain is 3D"),
+        ({"task": "diffusion", "diffusion": {"case": "exp(x"}}, "diffusion.case", "cannot read"),
+        ({"task": "tradeoff", "tradeoff": {"case": "x*z"}}, "tradeoff.case",
+         "names z"),
         ({"task": "advection", "domain": {"shape": "box"}}, "domain.shape", "no velocity field"),
         ({"task": "advection", "domain": {"shape": "l_shape"},
           "advection": {"velocity": "taylor_green"}}, "advection.velocity", "unit_square only"),
@@ -330,6 +333,19 @@ def test_cases_and_fields_must_fit_the_domain(data, key, words):
     with pytest.raises(SceneError) as info:
         scene_from_dict(data)
     assert info.value.key == key and words in str(info.value)
+
+
+def test_a_scene_solves_a_formula_with_the_order2_correction():
+    data = {
+        "task": "diffusion",
+        "domain": {"shape": "disc"},
+        "cloud": {"n": [10, 14]},
+        "diffusion": {"methods": ["corrected2"], "case": "x**2 - y**2 + 3*x*y", "solver": "direct"},
+        "outputs": {"table": False},
+    }
+    result = cc.run_plan(plan_scene(scene_from_dict(data)), progress=False)
+    assert {r["method"] for r in result["runs"]} == {"corrected2"}
+    assert max(r["error"] for r in result["runs"]) < 1e-9  # the quadratic patch test
 
 
 def test_a_3d_advection_scene_runs_its_vortex_and_a_parametrised_domain_its_recipe():

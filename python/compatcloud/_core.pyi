@@ -20,6 +20,7 @@ _Bool = npt.NDArray[np.bool_]
 __all__ = [
     "DEFAULT_MAX_CONDITION",
     "MovingState",
+    "QuadraticCorrection",
     "SparseCholesky",
     "__version__",
     "brute_force_neighbours",
@@ -144,6 +145,30 @@ def capped_move(
     parity: bool = False,
 ) -> tuple[_F64, _F64, tuple[float, int, int]]:
     """(new points, new wall distances, (max displacement, capped, held back))."""
+
+@final
+class QuadraticCorrection:
+    """The local blocks of the order-2 correction of one cloud (quadratic MLS stencils
+    g_i, projectors Π_i onto the null space of the row constraints), computed once.
+    A node whose quadratic fit is singular: DegenerateNodesError naming every one."""
+
+    def __new__(
+        cls,
+        points: _F64,
+        offsets: _Offsets,
+        indices: _Indices,
+        kernel: str,
+        h: float,
+        max_condition: float,
+    ) -> QuadraticCorrection: ...
+    def stencils(self) -> _F64:
+        """g^d_ij (nnz, d): V_i g_i differentiates every quadratic exactly."""
+    def stencil_norms(self) -> _F64:
+        """‖g_i‖² in the kernel metric (N,)."""
+    def system(self, index: _Indices, weights: _F64) -> tuple[_Offsets, _Indices, _F64]:
+        """S of the dual constraints on the nodes with index < u32 max (CSR arrays)."""
+    def apply(self, index: _Indices, weights: _F64, volumes: _F64, y: _F64) -> tuple[_F64, _F64]:
+        """(corrected coefficients (nnz, d), corrected volumes (N,)) for the multipliers y."""
 
 @final
 class SparseCholesky:

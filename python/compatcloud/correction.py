@@ -239,7 +239,7 @@ def correct(
     solver: str = "cholesky",
     return_report: bool = False,
     volume_weight: float | None = None,
-    start_volumes="uniform",
+    start_volumes="voronoi",
 ):
     """The operators of the least-norm corrected gradient ∇^c of ``ops``.
 

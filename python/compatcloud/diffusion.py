@@ -204,7 +204,7 @@ def manufactured_case(name: str | None, dim: int) -> ManufacturedCase:
     case = CASES[name]()
     if case.dim is not None and case.dim != dim:
         raise InputError(
-            f"the {name} case ({case.name}) is {case.dim}D, the cloud is {dim}D", argument="case"
+            f"the {name} case ({case.name}) is {case.dim}D, the domain is {dim}D", argument="case"
         )
     return case
 

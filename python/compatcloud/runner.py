@@ -39,6 +39,7 @@ BLOCKS = {
     "defect": "the defect ∇*1",
     "boundary": "boundary quadrature Γ (the ∮_∂ term)",
     "correction_system": "correction system M Mᵀ",
+    "correction2_system": "order-2 correction system S (dual constraints and volumes)",
     "diffusion_matrix": "diffusion matrix K",
 }
 """What stages build, by name; the first six are the lazy stages of
@@ -46,7 +47,14 @@ BLOCKS = {
 
 LAZY = ("neighbours", "volumes", "node_matrices", "coefficients", "assembly", "defect")
 
-_NOTABLE = ("assembly", "node_matrices", "boundary", "correction_system", "diffusion_matrix")
+_NOTABLE = (
+    "assembly",
+    "node_matrices",
+    "boundary",
+    "correction_system",
+    "correction2_system",
+    "diffusion_matrix",
+)
 """Blocks a dry run says it does *not* build, when it does not."""
 
 
@@ -218,7 +226,7 @@ def _correction2_stage() -> Stage:
         "order-2 correction: quadratic MLS rows, the row constraints eliminated node by node, "
         "S y = r of the dual constraints and volumes (supernodal Cholesky), the corrected A "
         "and V",
-        ("correction_system", "assembly", "defect"),
+        ("correction2_system", "assembly", "defect"),
         "corrected2 runs",
     )
 

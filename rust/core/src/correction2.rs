@@ -18,8 +18,8 @@
 //! Σ_i A^d_ij p(x_i) + V_j ∂_d p(x_j) = Γ_jd p(x_j); they are (d + 1) d per node, linear
 //! in the changes (ΔV, z) jointly. Unknown k = (j d + d) (d + 1) + p, in the order of the
 //! constrained nodes. The least change, with ‖z‖²_{Ω⁻¹} + Σ_i ω_i ΔV_i² as the norm
-//! (ω_i = (1 + κ_i) ‖g_i‖²_{Ω⁻¹}: κ_i weighs a relative volume change against a relative
-//! change of the row), is
+//! (ω_i = (1 + κ) ‖g_i‖²_{Ω⁻¹}; as ΔA_i = ΔV_i g_i + z with g_i ⊥ z in the metric, that
+//! is Σ_i ‖ΔA_i‖²_{Ω⁻¹} + κ ‖g_i‖²_{Ω⁻¹} ΔV_i²), is
 //!
 //!   S y = r,  S = J_A Π J_Aᵀ + J_V ω⁻¹ J_Vᵀ  ([`system`]),
 //!   t^d_ij = Σ_p p_j(x_i) y_(j,d,p),  ΔV_i = (J_Vᵀ y)_i / ω_i,
@@ -573,5 +573,182 @@ impl QuadraticCorrection {
             y,
             h
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::KernelKind;
+    use crate::testing::Lcg;
+
+    /// A jittered lattice of the unit square, n spacings a side: (points, boundary flags).
+    fn square(n: usize, seed: u64) -> (Vec<f64>, Vec<bool>) {
+        let mut rng = Lcg::new(seed);
+        let dx = 1.0 / n as f64;
+        let (mut points, mut boundary) = (Vec::new(), Vec::new());
+        for a in 0..=n {
+            for b in 0..=n {
+                let on_wall = a == 0 || b == 0 || a == n || b == n;
+                let jitter = |r: &mut Lcg| {
+                    if on_wall {
+                        0.0
+                    } else {
+                        0.5 * dx * (r.uniform() - 0.5)
+                    }
+                };
+                points.push(a as f64 * dx + jitter(&mut rng));
+                points.push(b as f64 * dx + jitter(&mut rng));
+                boundary.push(on_wall);
+            }
+        }
+        (points, boundary)
+    }
+
+    fn setup(n: usize) -> (Vec<f64>, Vec<bool>, Csr, Kernel, QuadraticCorrection) {
+        let (points, boundary) = square(n, 7);
+        let h = 1.3 / n as f64;
+        let nbrs = crate::neighbours::neighbours(&points, 2, 2.0 * h).unwrap();
+        let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
+        let qc = QuadraticCorrection::new(&points, 2, nbrs.view(), &kernel, 1e12).unwrap();
+        (points, boundary, nbrs, kernel, qc)
+    }
+
+    fn monomial_values(x: &[f64; 2]) -> ([f64; 6], [[f64; 6]; 2]) {
+        let v = [1.0, x[0], x[1], x[0] * x[0], x[0] * x[1], x[1] * x[1]];
+        let dx = [0.0, 1.0, 0.0, 2.0 * x[0], x[1], 0.0];
+        let dy = [0.0, 0.0, 1.0, 0.0, x[0], 2.0 * x[1]];
+        (v, [dx, dy])
+    }
+
+    /// The stencils g_i differentiate every quadratic exactly at every node, boundary
+    /// nodes (one-sided supports) included; Π_i is symmetric and annihilates P2.
+    #[test]
+    fn stencils_are_exact_on_quadratics_and_projectors_annihilate_them() {
+        let (points, _, nbrs, _, qc) = setup(9);
+        let pts = crate::as_points::<2>(&points).unwrap();
+        for i in 0..pts.len() {
+            let row = nbrs.row(i);
+            let base = nbrs.offsets[i];
+            let (_, grads) = monomial_values(&pts[i]);
+            for k in 0..6 {
+                for d in 0..2 {
+                    let sum: f64 = row
+                        .iter()
+                        .enumerate()
+                        .map(|(a, &j)| {
+                            qc.blocks.stencils[(base + a) * 2 + d]
+                                * monomial_values(&pts[j as usize]).0[k]
+                        })
+                        .sum();
+                    assert!((sum - grads[d][k]).abs() < 1e-9, "node {i} monomial {k}");
+                }
+            }
+            let pi = qc.blocks.projector(i);
+            let m = row.len();
+            for a in 0..m {
+                for b in 0..m {
+                    assert!((pi[a * m + b] - pi[b * m + a]).abs() < 1e-13);
+                }
+                for k in 0..6 {
+                    let sum: f64 = (0..m)
+                        .map(|b| pi[a * m + b] * monomial_values(&pts[row[b] as usize]).0[k])
+                        .sum();
+                    assert!(sum.abs() < 1e-10, "node {i}: Π P ≠ 0");
+                }
+            }
+        }
+    }
+
+    /// The whole correction on a jittered square: S is symmetric, and the corrected
+    /// (A, V) meet every dual constraint at interior nodes (computed here directly from
+    /// the coefficients) while the rows stay exact on P2.
+    #[test]
+    fn the_correction_meets_the_dual_constraints() {
+        let n = 8;
+        let (points, boundary, nbrs, kernel, qc) = setup(n);
+        let pts = crate::as_points::<2>(&points).unwrap();
+        let count = pts.len();
+        let mut index = vec![u32::MAX; count];
+        let mut k = 0;
+        for j in 0..count {
+            if !boundary[j] {
+                index[j] = k;
+                k += 1;
+            }
+        }
+        let volumes = vec![1.0 / count as f64; count];
+        let weights: Vec<f64> = qc.stencil_norms().iter().map(|g| 101.0 * g).collect();
+        let h = kernel.h();
+        // r = b − J(A⁰, V⁰) with A⁰ = V⁰ g
+        let start: Vec<f64> = (0..nbrs.indices.len() * 2)
+            .map(|e| volumes[0] * qc.stencils()[e])
+            .collect();
+        let duals = |a: &[f64], v: &[f64]| {
+            let mut c = vec![0.0; k as usize * 6];
+            for i in 0..count {
+                for (s, &j) in nbrs.row(i).iter().enumerate() {
+                    let kj = index[j as usize];
+                    if kj == u32::MAX {
+                        continue;
+                    }
+                    let basis = dual_basis(&pts[i], &pts[j as usize], h);
+                    for d in 0..2 {
+                        for p in 0..3 {
+                            c[kj as usize * 6 + d * 3 + p] +=
+                                a[(nbrs.offsets[i] + s) * 2 + d] * basis[p];
+                        }
+                    }
+                }
+            }
+            for j in 0..count {
+                if index[j] != u32::MAX {
+                    for d in 0..2 {
+                        c[index[j] as usize * 6 + d * 3 + 1 + d] += v[j] / h;
+                    }
+                }
+            }
+            c
+        };
+        let target: Vec<f64> = duals(&start, &volumes).iter().map(|c| -c).collect();
+        let (csr, values) = qc.system(&index, &weights).unwrap();
+        let largest = values.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        for r in 0..csr.n_rows() {
+            for (e, &c) in csr.row(r).iter().enumerate() {
+                let c = c as usize;
+                let back = csr.row(c).iter().position(|&q| q as usize == r).unwrap();
+                let other = values[csr.offsets[c] + back];
+                assert!((values[csr.offsets[r] + e] - other).abs() < 1e-14 * largest);
+            }
+        }
+        let factor = crate::spd::Cholesky::factor(&csr.offsets, &csr.indices, &values).unwrap();
+        let mut y = target.clone();
+        factor.solve(&mut y).unwrap();
+        let (a, v) = qc.apply(&index, &weights, &volumes, &y).unwrap();
+        let met = duals(&a, &v);
+        let scale = target.iter().fold(0.0_f64, |m, t| m.max(t.abs()));
+        for value in met {
+            assert!(
+                value.abs() < 1e-9 * scale,
+                "a dual constraint is not met: {value}"
+            );
+        }
+        for i in 0..count {
+            let (_, grads) = monomial_values(&pts[i]);
+            for kk in 0..6 {
+                for d in 0..2 {
+                    let sum: f64 = nbrs
+                        .row(i)
+                        .iter()
+                        .enumerate()
+                        .map(|(s, &j)| {
+                            a[(nbrs.offsets[i] + s) * 2 + d]
+                                * monomial_values(&pts[j as usize]).0[kk]
+                        })
+                        .sum();
+                    assert!((sum - v[i] * grads[d][kk]).abs() < 1e-9 * v[i], "row {i}");
+                }
+            }
+        }
     }
 }

@@ -1,0 +1,165 @@
+"""Convergence orders on manufactured solutions whose second derivatives do not oscillate.
+
+The talk's sin(2πx) sin(4πy) has a truncation error that changes sign and cancels; on
+exponentials, hyperbolic functions and polynomials it does not, and the order a method
+really has shows. For each domain and resolution n this builds the R1 operators once,
+corrects them to order 1 (``correct(ops)``) and order 2 (``correct(ops, order=2)``),
+solves every case of ``CASES`` with the three operators and prints a markdown table of
+the fitted orders (least squares over the resolutions) and, in brackets, the local
+order between the two finest resolutions, with the error at the finest n; then, at the
+finest n, how far into the interior each correction changed the rows of A (median
+relative row change by depth band, ``correction_reach``) and, for order 2, the volume
+change.
+
+Run (2 cores: about 10 min, most of it the order-2 correction of the cube at n = 14):
+
+    PYTHONPATH=python python benchmarks/orders_smooth.py --json docs/figures/orders_smooth.json
+
+``--quick`` runs reduced sizes (a smoke test of the script).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import compatcloud as cc
+from compatcloud.clouds import SHAPES, domain_cloud
+from compatcloud.correction import REACH_BANDS
+from compatcloud.diffusion import fitted_order, manufactured_case
+
+CASES = ("exp", "cosh", "quartic", "expsin")
+METHODS = ("uncorrected", "corrected", "corrected2")
+ORDER = {"corrected": 1, "corrected2": 2}
+NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14)}
+QUICK = {2: (12, 16, 20), 3: (5, 6, 7)}
+DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
+REACH_COLUMNS = tuple(zip(REACH_BANDS[:-1], REACH_BANDS[1:]))
+
+
+def corrected(base, method: str):
+    """(operators, report or None) of ``method`` on the R1 operators ``base``."""
+    if method == "uncorrected":
+        return base, None
+    return cc.correct(base, order=ORDER[method], return_report=True)
+
+
+def errors_of(domain: str, ns, progress: bool) -> dict:
+    """{"runs": [...], "reports": [...]}: one run per (n, method, case) with its error, N
+    and seconds, one report per (n, corrected method) with the reach and volume change."""
+    runs, reports = [], []
+    for n in ns:
+        cloud = domain_cloud(domain, n)
+        base = cc.operators(cloud, "r1")
+        for method in METHODS:
+            start = time.perf_counter()
+            ops, report = corrected(base, method)
+            seconds = time.perf_counter() - start
+            if report is not None:
+                reports.append(
+                    {
+                        "n": n,
+                        "method": method,
+                        "reach": report.reach,
+                        "volume_change": report.volume_change,
+                    }
+                )
+            for name in CASES:
+                case = manufactured_case(name, cloud.dim)
+                u = cc.solve_diffusion(ops, case.source, case.exact, solver="direct")
+                error = cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
+                runs.append(
+                    {
+                        "domain": domain,
+                        "n": n,
+                        "N": cloud.n_nodes,
+                        "h": ops.h,
+                        "method": method,
+                        "case": case.name,
+                        "error": error,
+                        "correction_seconds": seconds,
+                    }
+                )
+            if progress:
+                print(f"{domain} n = {n} {method}: {seconds:.1f} s", file=sys.stderr, flush=True)
+    return {"domain": domain, "runs": runs, "reports": reports}
+
+
+def rows(study: dict) -> list[str]:
+    """Markdown rows: one per case, the fitted (local) order and finest error per method."""
+    out = []
+    for name in dict.fromkeys(r["case"] for r in study["runs"]):
+        cells = []
+        for method in METHODS:
+            mine = sorted(
+                (r for r in study["runs"] if r["case"] == name and r["method"] == method),
+                key=lambda r: r["n"],
+            )
+            h = [r["h"] for r in mine]
+            e = [r["error"] for r in mine]
+            cells.append(
+                f"{fitted_order(h, e):.2f} ({fitted_order(h[-2:], e[-2:]):.2f}) {e[-1]:.2e}"
+            )
+        ns = sorted({r["n"] for r in study["runs"]})
+        out.append(
+            f"| {study['domain']} | {name} | {ns[0]} … {ns[-1]} | " + " | ".join(cells) + " |"
+        )
+    return out
+
+
+def reach_rows(study: dict) -> list[str]:
+    """Markdown rows at the finest n: per corrected method, the median relative row
+    change ‖A_i − A⁰_i‖/‖A⁰_i‖ of each depth band (in dx from the nearest boundary node)."""
+    finest = max(r["n"] for r in study["reports"])
+    out = []
+    for report in (r for r in study["reports"] if r["n"] == finest):
+        bands = {tuple(b["depth"]): b["median"] for b in report["reach"]}
+        cells = [f"{bands[band]:.1e}" if band in bands else "–" for band in REACH_COLUMNS]
+        volumes = report["volume_change"]
+        change = (
+            f"{volumes['rms_relative_change']:.3f} (min V/V⁰ {volumes['min_ratio']:.2f})"
+            if volumes
+            else "–"
+        )
+        out.append(
+            f"| {study['domain']} | {finest} | {report['method']} | "
+            + " | ".join(cells)
+            + f" | {change} |"
+        )
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--domains", default=",".join(DOMAINS))
+    parser.add_argument("--quick", action="store_true", help="reduced sizes")
+    parser.add_argument("--json", metavar="FILE", help="write every run")
+    args = parser.parse_args(argv)
+    sizes = QUICK if args.quick else NS
+    studies = [
+        errors_of(domain, sizes[SHAPES[domain].dim], progress=True)
+        for domain in args.domains.split(",")
+    ]
+    print("| domain | case u | n | " + " | ".join(METHODS) + " |")
+    print("|---|---|---|" + "---|" * len(METHODS))
+    for study in studies:
+        print("\n".join(rows(study)))
+    print()
+    print(
+        "| domain | n | method | "
+        + " | ".join(f"{low:g}–{high:g} dx" for low, high in REACH_COLUMNS)
+        + " | volume change |"
+    )
+    print("|---|---|---|" + "---|" * (len(REACH_COLUMNS) + 1))
+    for study in studies:
+        print("\n".join(reach_rows(study)))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as out:
+            json.dump(studies, out, indent=1, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
