@@ -161,6 +161,7 @@ def errors_by_method(request):
     return request.param, errors
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("case", ORDER_CASES)
 def test_order_bands_on_non_oscillating_solutions(errors_by_method, case):
     domain, errors = errors_by_method

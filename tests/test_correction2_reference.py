@@ -13,6 +13,8 @@ import scipy.linalg as la
 import compatcloud as cc
 from compatcloud import reference as ref
 
+pytestmark = pytest.mark.heavy
+
 VOLUME_WEIGHT = 100.0
 
 CLOUDS = {

@@ -77,6 +77,7 @@ def test_cg_that_cannot_converge_raises_convergence_error():
     assert info.value.residual > 0
 
 
+@pytest.mark.heavy
 def test_corrected_and_adapted_recover_almost_second_order():
     study = diffusion_study(
         [20, 25, 32, 40, 50, 63], methods=["corrected", "adapted"], tol=1.0, progress=False

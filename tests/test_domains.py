@@ -242,6 +242,7 @@ def test_sine_cases_solve_the_poisson_equation():
         cube_case().exact(np.zeros((2, 2)))
 
 
+@pytest.mark.heavy
 def test_the_3d_case_converges_at_second_order_corrected_and_adapted():
     """Corrected: order ≈ 2 on n = 8, 10, 12 (a broken correction stays near the
     uncorrected ≈ 1). Adapted: on n = 12, 14, 16 (pre-asymptotic, steep) the order is
