@@ -4,7 +4,8 @@ The talk's sin(2πx) sin(4πy) has a truncation error that changes sign and canc
 exponentials, hyperbolic functions and polynomials it does not, and the order a method
 really has shows. For each domain and resolution n this builds the R1 operators once,
 corrects them to order 1 (``correct(ops)``) and order 2 (``correct(ops, order=2)``),
-solves every case of ``CASES`` with the three operators and prints a markdown table of
+adapts the cloud (tol 1; the solve with the adapted method's pair stabilisation), solves
+every case of ``CASES`` with the four operators and prints a markdown table of
 the fitted orders (least squares over the resolutions) and, in brackets, the local
 order between the two finest resolutions, with the error at the finest n; then, at the
 finest n, how far into the interior each correction changed the rows of A (median
@@ -24,14 +25,16 @@ import argparse
 import json
 import sys
 import time
+import warnings
 
 import compatcloud as cc
 from compatcloud.clouds import SHAPES, domain_cloud
 from compatcloud.correction import REACH_BANDS
 from compatcloud.diffusion import fitted_order, manufactured_case
+from compatcloud.study import method_stabilisation
 
 CASES = ("exp", "cosh", "quartic", "expsin")
-METHODS = ("uncorrected", "corrected", "corrected2")
+METHODS = ("uncorrected", "corrected", "corrected2", "adapted")
 ORDER = {"corrected": 1, "corrected2": 2}
 NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14)}
 QUICK = {2: (12, 16, 20), 3: (5, 6, 7)}
@@ -39,11 +42,19 @@ DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 REACH_COLUMNS = tuple(zip(REACH_BANDS[:-1], REACH_BANDS[1:]))
 
 
-def corrected(base, method: str):
-    """(operators, report or None) of ``method`` on the R1 operators ``base``."""
+def method_operators(base, method: str):
+    """(operators, report or None, stabilisation α) of ``method`` from the R1 operators
+    ``base``: ``adapted`` moves the nodes of base's cloud (tol 1) and takes the R1
+    operators of the adapted cloud, solved with the method's pair stabilisation."""
     if method == "uncorrected":
-        return base, None
-    return cc.correct(base, order=ORDER[method], return_report=True)
+        return base, None, 0.0
+    if method == "adapted":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # stagnation is seen in the errors
+            moved = cc.adapt(base.cloud, tol=1.0, progress=False).cloud
+        return cc.operators(moved, "r1"), None, method_stabilisation(method, None)
+    ops, report = cc.correct(base, order=ORDER[method], return_report=True)
+    return ops, report, 0.0
 
 
 def errors_of(domain: str, ns, progress: bool) -> dict:
@@ -55,8 +66,9 @@ def errors_of(domain: str, ns, progress: bool) -> dict:
         base = cc.operators(cloud, "r1")
         for method in METHODS:
             start = time.perf_counter()
-            ops, report = corrected(base, method)
+            ops, report, alpha = method_operators(base, method)
             seconds = time.perf_counter() - start
+            points, interior = ops.cloud.points, ops.cloud.interior
             if report is not None:
                 reports.append(
                     {
@@ -68,8 +80,10 @@ def errors_of(domain: str, ns, progress: bool) -> dict:
                 )
             for name in CASES:
                 case = manufactured_case(name, cloud.dim)
-                u = cc.solve_diffusion(ops, case.source, case.exact, solver="direct")
-                error = cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
+                u = cc.solve_diffusion(
+                    ops, case.source, case.exact, solver="direct", stabilisation=alpha
+                )
+                error = cc.interior_rms(u - case.exact(points), ops.volumes, interior)
                 runs.append(
                     {
                         "domain": domain,

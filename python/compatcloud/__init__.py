@@ -82,6 +82,7 @@ from .operators import (
 )
 from .runner import Plan, plan_scene, run_plan
 from .scene import Scene, load_scene
+from .stabilisation import stabilisation_matrix
 
 try:
     # the installed distribution's metadata, whose version maturin takes from Cargo.toml
@@ -149,6 +150,7 @@ __all__ = [
     "run_plan",
     "sine_case",
     "solve_diffusion",
+    "stabilisation_matrix",
     "solve_spd",
     "talk_case",
     "unit_cube",

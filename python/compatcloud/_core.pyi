@@ -34,6 +34,7 @@ __all__ = [
     "kernel_values",
     "neighbours",
     "node_matrices",
+    "quadratic_stencils",
     "shepard_volumes",
     "taylor_green",
     "wall_distances",
@@ -145,6 +146,18 @@ def capped_move(
     parity: bool = False,
 ) -> tuple[_F64, _F64, tuple[float, int, int]]:
     """(new points, new wall distances, (max displacement, capped, held back))."""
+
+def quadratic_stencils(
+    points: _F64,
+    offsets: _Offsets,
+    indices: _Indices,
+    kernel: str,
+    h: float,
+    max_condition: float,
+) -> tuple[_F64, _Bool]:
+    """(g^d_ij (nnz, d), fitted (N,)): the quadratic MLS gradient stencils of the nodes
+    whose kernel-weighted quadratic fit has a moment condition number ≤ max_condition,
+    zero rows elsewhere."""
 
 @final
 class QuadraticCorrection:

@@ -112,6 +112,14 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
         + ") or a formula in x, y, z such as 'exp(x)*cos(y)' (default: the talk's "
         "sin(2πx)sin(4πy) in 2D, sin(πx)sin(2πy)sin(πz) in 3D)",
     )
+    command.add_argument(
+        "--stabilisation",
+        type=float,
+        default=None,
+        metavar="ALPHA",
+        help="weight α of the pair stabilisation in every solve (default: 1 for adapted, "
+        "0 for the other methods)",
+    )
     command.add_argument("--json", metavar="FILE", help="write the runs as JSON")
     command.add_argument("--plot", metavar="FILE.png", help="write the figure")
     _add_run_flags(command)
@@ -267,7 +275,9 @@ def _operators(args: argparse.Namespace) -> dict:
 
 
 def _case(args: argparse.Namespace) -> dict:
-    return {} if args.case is None else {"case": args.case}
+    """The scene keys of the solve: the case and the stabilisation, where given."""
+    given = {"case": args.case, "stabilisation": args.stabilisation}
+    return {key: value for key, value in given.items() if value is not None}
 
 
 def _diffusion_scene(args: argparse.Namespace) -> dict:

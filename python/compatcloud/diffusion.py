@@ -23,6 +23,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import ConvergenceError, InputError
 from .operators import Operators
+from .stabilisation import check_stabilisation, stabilisation_matrix
 
 __all__ = [
     "CASES",
@@ -209,10 +210,18 @@ def manufactured_case(name: str | None, dim: int) -> ManufacturedCase:
     return case
 
 
-def diffusion_matrix(ops: Operators) -> sp.csr_matrix:
-    """K = Σ_d (A^d)ᵀ diag(1/V) A^d (N×N CSR, symmetric positive semi-definite)."""
+def diffusion_matrix(ops: Operators, stabilisation: float = 0.0) -> sp.csr_matrix:
+    """K = Σ_d (A^d)ᵀ diag(1/V) A^d + α H (N×N CSR, symmetric positive semi-definite).
+
+    ``stabilisation`` α ≥ 0: the weight of the pair stabilisation H
+    (:func:`compatcloud.stabilisation.stabilisation_matrix`); 0 (default) is the plain
+    nodal Laplacian.
+    """
+    alpha = check_stabilisation(stabilisation)
     inverse_volumes = sp.diags(1.0 / ops.volumes)
     k = sum(a.T @ (inverse_volumes @ a) for a in ops.A)
+    if alpha > 0.0:
+        k = k + alpha * stabilisation_matrix(ops)
     return sp.csr_matrix(k)
 
 
@@ -297,16 +306,23 @@ def solve_diffusion(
     solver: str = "auto",
     rtol: float = 1e-10,
     matrix: sp.spmatrix | None = None,
+    stabilisation: float = 0.0,
 ) -> np.ndarray:
     """The nodal solution u (N,) of the diffusion problem with the operators ``ops``.
 
     ``source`` s and ``dirichlet`` u0: arrays of N nodal values or callables of the
-    (N, d) points; only the boundary values of u0 are used. ``matrix``: K if already
-    assembled (see :func:`diffusion_matrix`). Returns u with u = u0 on ∂C.
+    (N, d) points; only the boundary values of u0 are used. ``stabilisation`` α: solve
+    with K + α H (see :func:`diffusion_matrix`). ``matrix``: that matrix if already
+    assembled (then ``stabilisation`` must be left at 0). Returns u with u = u0 on ∂C.
     """
     s = _nodal(source, ops, "source")
     u0 = _nodal(dirichlet, ops, "dirichlet")
-    k = diffusion_matrix(ops) if matrix is None else sp.csr_matrix(matrix)
+    if matrix is not None and check_stabilisation(stabilisation) > 0.0:
+        raise InputError(
+            "give either matrix (already stabilised if need be) or stabilisation, not both",
+            argument="stabilisation",
+        )
+    k = diffusion_matrix(ops, stabilisation) if matrix is None else sp.csr_matrix(matrix)
     interior = np.flatnonzero(ops.cloud.interior)
     boundary = np.flatnonzero(ops.cloud.boundary)
     k_ii = k[interior][:, interior]

@@ -27,6 +27,7 @@ import numpy as np
 from . import study as studies
 from .diffusion import manufactured_case
 from .scene import PLOTS, Scene
+from .stabilisation import ADAPTED_STABILISATION
 
 __all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run_plan"]
 
@@ -41,6 +42,7 @@ BLOCKS = {
     "correction_system": "correction system M Mᵀ",
     "correction2_system": "order-2 correction system S (dual constraints and volumes)",
     "diffusion_matrix": "diffusion matrix K",
+    "stabilisation": "pair stabilisation H of the nodal Laplacian",
 }
 """What stages build, by name; the first six are the lazy stages of
 :class:`~compatcloud.operators.Operators` (its ``timings`` keys)."""
@@ -54,6 +56,7 @@ _NOTABLE = (
     "correction_system",
     "correction2_system",
     "diffusion_matrix",
+    "stabilisation",
 )
 """Blocks a dry run says it does *not* build, when it does not."""
 
@@ -231,7 +234,24 @@ def _correction2_stage() -> Stage:
     )
 
 
-def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
+def _stabilisation_stage(methods, stabilisation: float | None) -> list[Stage]:
+    """The stabilisation stage of the runs whose solves have α > 0 (none if no run has)."""
+    if stabilisation is None:
+        runs = "adapted runs" if "adapted" in methods else None
+        alpha = f"α = {ADAPTED_STABILISATION:g}"
+    else:
+        runs = "every run" if stabilisation > 0 else None
+        alpha = f"α = {stabilisation:g}"
+    if runs is None:
+        return []
+    detail = (
+        "pair stabilisation H (quadratic MLS gradients over the pairs of each support), "
+        f"solved with K + αH, {alpha}"
+    )
+    return [Stage("stabilisation", detail, ("stabilisation",), runs)]
+
+
+def _diffusion_work(scene: Scene, methods, solver: str, stabilisation=None) -> list[Stage]:
     gradient, volumes = scene.operators.gradient, scene.operators.volumes
     work = [_cloud_stage(scene)]
     if "adapted" in methods:
@@ -241,16 +261,22 @@ def _diffusion_work(scene: Scene, methods, solver: str) -> list[Stage]:
         work.append(_correction_stage("interior", runs="corrected runs"))
     if "corrected2" in methods:
         work.append(_correction2_stage())
+    work += _stabilisation_stage(methods, stabilisation)
     work += _solve_stages(scene, solver)
     return work
 
 
 def _plan_diffusion(scene: Scene):
     d = scene.diffusion
-    arguments = {"methods": list(d.methods), "solver": d.solver, "case": d.case}
+    arguments = {
+        "methods": list(d.methods),
+        "solver": d.solver,
+        "case": d.case,
+        "stabilisation": d.stabilisation,
+    }
     if "adapted" in d.methods:  # the adaptation options go to the adapted runs only
         arguments.update(_adapt_arguments(scene))
-    work = _diffusion_work(scene, d.methods, d.solver)
+    work = _diffusion_work(scene, d.methods, d.solver, d.stabilisation)
     work.append(Stage("fit", "fitted orders of the error and of ‖∇*1‖ per method"))
     return studies.diffusion_study, arguments, len(d.methods) * len(scene.ns), work
 
@@ -262,10 +288,11 @@ def _plan_tradeoff(scene: Scene):
         "tolerances": list(t.tolerances),
         "solver": t.solver,
         "case": t.case,
+        "stabilisation": t.stabilisation,
         **_adapt_arguments(scene),
     }
     arguments.pop("tol", None)
-    work = _diffusion_work(scene, t.methods, t.solver)
+    work = _diffusion_work(scene, t.methods, t.solver, t.stabilisation)
     work.append(Stage("front", "Pareto front (error, seconds), verdict, fitted orders"))
     labels = sum(len(t.tolerances) if m == "adapted" else 1 for m in t.methods)
     return studies.tradeoff_study, arguments, labels * len(scene.ns), work

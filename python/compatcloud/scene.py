@@ -197,6 +197,9 @@ class DiffusionSpec:
         "manufactured solution: a case name or a formula in x, y, z (default: talk "
         "in 2D, cube in 3D)",
     )
+    stabilisation: float | None = setting(
+        None, "float", "pair stabilisation α (default: 1 for adapted, 0 otherwise)", low=0.0
+    )
 
 
 @dataclass(frozen=True)
@@ -278,6 +281,9 @@ class TradeoffSpec:
         "str",
         "manufactured solution: a case name or a formula in x, y, z (default: talk "
         "in 2D, cube in 3D)",
+    )
+    stabilisation: float | None = setting(
+        None, "float", "pair stabilisation α (default: 1 for adapted, 0 otherwise)", low=0.0
     )
 
 

@@ -16,7 +16,8 @@ Methods (how the operators are made compatible before the solve):
   linear fields, volumes corrected: ``correct(ops, order=2)``): second order on every
   smooth solution;
 * ``adapted`` — the nodes moved until ‖∇*1‖ ≤ tol (no global system;
-  :func:`compatcloud.adapt`).
+  :func:`compatcloud.adapt`), solved with the pair stabilisation
+  (:mod:`compatcloud.stabilisation`) that the crowded supports of adapted clouds need.
 """
 
 from __future__ import annotations
@@ -37,7 +38,6 @@ from .clouds import SHAPES, domain_cloud
 from .correction import correct
 from .diffusion import (
     default_case,
-    diffusion_matrix,
     fitted_order,
     manufactured_case,
     solve_diffusion,
@@ -46,6 +46,7 @@ from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
+from .stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .sweep import describe_failures, run_sweep
 
 __all__ = [
@@ -206,6 +207,7 @@ def diffusion_run(
     solver: str = "auto",
     tol: float = 1.0,
     adapt_options: dict | None = None,
+    stabilisation: float | None = None,
 ) -> dict:
     """One resolution of the manufactured case on ``domain``; returns the run record.
 
@@ -216,9 +218,13 @@ def diffusion_run(
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
     defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
     built (see :func:`computed_stages`). For ``adapted``, ``tol`` is the target ‖∇*1‖
-    and ``adapt_options`` go to :func:`compatcloud.adapt`.
+    and ``adapt_options`` go to :func:`compatcloud.adapt`. ``stabilisation``: α of the
+    solve's pair stabilisation (:func:`~compatcloud.diffusion.diffusion_matrix`); None:
+    :data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
+    others.
     """
     check_methods([method])
+    alpha = method_stabilisation(method, stabilisation)
     start = time.perf_counter()
     cloud = _cloud_of(domain, n, interior, seed)
     case = manufactured_case(case, cloud.dim)
@@ -259,7 +265,7 @@ def diffusion_run(
     elif method == "uncorrected":
         record.update(defect_before=defect_norm)
     start = time.perf_counter()
-    u = solve_diffusion(ops, case.source, case.exact, solver=solver, matrix=diffusion_matrix(ops))
+    u = solve_diffusion(ops, case.source, case.exact, solver=solver, stabilisation=alpha)
     seconds["solve"] = time.perf_counter() - start
     stages = [base.timings] if ops is base else [base.timings, ops.timings]
     seconds["operators"] = _operator_seconds(*stages)
@@ -277,12 +283,21 @@ def diffusion_run(
         "dx": cloud.dx,
         "h": ops.h,
         "defect_norm": defect_norm,
+        "stabilisation": alpha,
         "error": error,
         "seconds": seconds,
         "total_seconds": sum(seconds.values()),
         "computed": computed_stages(base, ops),
         **record,
     }
+
+
+def method_stabilisation(method: str, stabilisation: float | None) -> float:
+    """α of a method's solves: ``stabilisation`` if given, else the method's default
+    (:data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0)."""
+    if stabilisation is not None:
+        return check_stabilisation(stabilisation)
+    return ADAPTED_STABILISATION if method == "adapted" else 0.0
 
 
 def _check_ns(ns: Sequence[int]) -> list[int]:

@@ -76,15 +76,15 @@ impl QuadraticBlocks {
 /// What one node's fit gives: its stencil (n_i × D), Π_i (n_i²) and ‖g_i‖².
 type NodeFit = (Vec<f64>, Vec<f64>, f64);
 
-/// The kernel-weighted quadratic fit at node i, or the condition number that makes it
-/// degenerate.
-fn node_fit<const D: usize>(
+/// The kernel-weighted quadratic fit at node i: the weighted monomials ΩP (n_i × m) and
+/// F = (Pᵀ Ω P)⁻¹ (m × m), or why it is degenerate.
+fn quadratic_fit<const D: usize>(
     points: &[[f64; D]],
     row: &[u32],
     i: usize,
     kernel: &Kernel,
     max_condition: f64,
-) -> std::result::Result<NodeFit, String> {
+) -> std::result::Result<(DMatrix<f64>, DMatrix<f64>), String> {
     let m = quadratic_terms(D);
     let n = row.len();
     if n < m {
@@ -137,25 +137,75 @@ fn node_fit<const D: usize>(
     let f = &eigen.eigenvectors
         * DMatrix::from_diagonal(&inverse_eigen)
         * eigen.eigenvectors.transpose();
-    let opf = &op * &f;
+    Ok((op, f))
+}
+
+/// The stencil g^d_ij = (ΩP F)_{j, 1+d} / h (n_i × D, row-major) of a fit.
+fn fit_stencil<const D: usize>(opf: &DMatrix<f64>, h: f64) -> Vec<f64> {
+    let n = opf.nrows();
     let mut stencil = vec![0.0; n * D];
     for a in 0..n {
         for d in 0..D {
             stencil[a * D + d] = opf[(a, 1 + d)] / h;
         }
     }
+    stencil
+}
+
+/// The stencil, the projector Π_i = Ω − ΩP F (ΩP)ᵀ and ‖g_i‖² of node i's fit.
+fn node_fit<const D: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &Kernel,
+    max_condition: f64,
+) -> std::result::Result<NodeFit, String> {
+    let (op, f) = quadratic_fit(points, row, i, kernel, max_condition)?;
+    let (n, m) = op.shape();
+    let h = kernel.h();
+    let opf = &op * &f;
+    let stencil = fit_stencil::<D>(&opf, h);
     let mut projector = vec![0.0; n * n];
     for a in 0..n {
+        // Ω_aa is the weight of neighbour a: ΩP's constant column
+        let omega = op[(a, 0)];
         for b in 0..n {
             let mut s = 0.0;
             for k in 0..m {
                 s += opf[(a, k)] * op[(b, k)];
             }
-            projector[a * n + b] = if a == b { omega[a] - s } else { -s };
+            projector[a * n + b] = if a == b { omega - s } else { -s };
         }
     }
     let norm = (0..D).map(|d| f[(1 + d, 1 + d)]).sum::<f64>() / (h * h);
     Ok((stencil, projector, norm))
+}
+
+/// The quadratic MLS stencils g^d_ij (nnz × D) of every node whose fit exists, and
+/// whether it does (N): rows of the nodes without a fit are zero.
+pub fn quadratic_stencils<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    max_condition: f64,
+) -> (Vec<f64>, Vec<bool>) {
+    let n = points.len();
+    let h = kernel.h();
+    let fits: Vec<Option<Vec<f64>>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let (op, f) = quadratic_fit(points, nbrs.row(i), i, kernel, max_condition).ok()?;
+            Some(fit_stencil::<D>(&(&op * &f), h))
+        })
+        .collect();
+    let mut stencils = Vec::with_capacity(nbrs.nnz() * D);
+    for (i, fit) in fits.iter().enumerate() {
+        match fit {
+            Some(stencil) => stencils.extend_from_slice(stencil),
+            None => stencils.resize(stencils.len() + nbrs.row(i).len() * D, 0.0),
+        }
+    }
+    (stencils, fits.iter().map(Option::is_some).collect())
 }
 
 /// [`QuadraticBlocks`] of every node; a node whose quadratic fit is singular or worse
@@ -430,6 +480,28 @@ fn invalid(argument: &'static str, message: String) -> CoreError {
     CoreError::InvalidArgument { argument, message }
 }
 
+/// [`quadratic_stencils`] on flat points of dimension `dim` (2 or 3).
+pub fn stencils_where_fitted(
+    points: &[f64],
+    dim: usize,
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    max_condition: f64,
+) -> Result<(Vec<f64>, Vec<bool>)> {
+    if dim != 2 && dim != 3 {
+        return Err(crate::bad_dim(dim));
+    }
+    crate::error::check_finite("points", points, dim)?;
+    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, points.len() / dim)?;
+    crate::gradient::check_self_pairs(nbrs)?;
+    crate::by_dim!(dim, |D, P| Ok(quadratic_stencils::<D>(
+        crate::as_points::<D>(points)?,
+        nbrs,
+        kernel,
+        max_condition
+    )))
+}
+
 impl QuadraticCorrection {
     /// The local blocks of every node (see [`quadratic_blocks`]).
     pub fn new(
@@ -658,6 +730,35 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The stencils fitted node by node are the blocks' stencils where every fit
+    /// exists; a node whose support is too small for a quadratic fit gets a zero row and
+    /// `false`, the others keep theirs.
+    #[test]
+    fn stencils_where_fitted_match_the_blocks_and_mark_the_degenerate_nodes() {
+        let (points, _, nbrs, kernel, qc) = setup(9);
+        let (stencils, fitted) =
+            stencils_where_fitted(&points, 2, nbrs.view(), &kernel, 1e12).unwrap();
+        assert!(fitted.iter().all(|&f| f));
+        assert_eq!(stencils, qc.blocks.stencils);
+        // node 0 keeps only itself and one neighbour: no quadratic fit there
+        let mut offsets = vec![0usize];
+        let mut indices: Vec<u32> = Vec::new();
+        for i in 0..nbrs.offsets.len() - 1 {
+            let row = nbrs.row(i);
+            let keep = if i == 0 { &row[..2] } else { row };
+            indices.extend_from_slice(keep);
+            offsets.push(indices.len());
+        }
+        let cut = CsrRef {
+            offsets: &offsets,
+            indices: &indices,
+        };
+        let (stencils, fitted) = stencils_where_fitted(&points, 2, cut, &kernel, 1e12).unwrap();
+        assert!(!fitted[0] && fitted[1..].iter().all(|&f| f));
+        assert!(stencils[..4].iter().all(|&g| g == 0.0));
+        assert_eq!(stencils[4..], qc.blocks.stencils[2 * nbrs.row(0).len()..]);
     }
 
     /// The whole correction on a jittered square: S is symmetric, and the corrected

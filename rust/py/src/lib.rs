@@ -822,6 +822,31 @@ impl SparseCholesky {
     }
 }
 
+/// quadratic_stencils(points, offsets, indices, kernel, h, max_condition) -> (g, fitted):
+/// the quadratic MLS gradient stencils g^d_ij (nnz, d) of the nodes whose kernel-weighted
+/// quadratic fit exists with a moment condition number ≤ max_condition, zero rows
+/// elsewhere, and which nodes have one (N, bool).
+#[pyfunction]
+fn quadratic_stencils<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+    max_condition: f64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let nbrs = csr_of(py, &offsets, &indices)?;
+    let k = kernel_of(py, kernel, h, dim)?;
+    let (stencils, fitted) = py
+        .off_gil(|| {
+            compatcloud_core::correction2::stencils_where_fitted(pts, dim, nbrs, &k, max_condition)
+        })
+        .map_err(|e| to_py(py, e))?;
+    Ok((rows(py, stencils, dim)?, PyArray1::from_vec(py, fitted)))
+}
+
 /// QuadraticCorrection(points, offsets, indices, kernel, h, max_condition): the local
 /// blocks of the order-2 correction (quadratic stencils g_i, blocks Π_i), computed once;
 /// ``system(index, weights)`` gives S as CSR arrays, ``apply(index, weights, volumes, y)``
@@ -965,6 +990,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<MovingState>()?;
     m.add_class::<SparseCholesky>()?;
     m.add_class::<QuadraticCorrection>()?;
+    m.add_function(wrap_pyfunction!(quadratic_stencils, m)?)?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
