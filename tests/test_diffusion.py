@@ -23,10 +23,29 @@ def test_solvers_agree_and_dirichlet_values_are_kept():
     ops = cc.operators(cloud, "r1")
     case = cc.talk_case()
     direct = cc.solve_diffusion(ops, case.source, case.exact, solver="direct")
+    cholesky = cc.solve_diffusion(ops, case.source, case.exact, solver="cholesky")
+    superlu = cc.solve_diffusion(ops, case.source, case.exact, solver="superlu")
     cg = cc.solve_diffusion(ops, case.source, case.exact, solver="cg", rtol=1e-12)
+    np.testing.assert_array_equal(direct, cholesky)
+    np.testing.assert_allclose(superlu, cholesky, rtol=0, atol=1e-12 * np.abs(superlu).max())
     np.testing.assert_allclose(cg, direct, atol=1e-8)
     exact = case.exact(cloud.points)
     np.testing.assert_array_equal(direct[cloud.boundary], exact[cloud.boundary])
+
+
+def test_one_factorisation_solves_many_right_hand_sides():
+    ops = cc.operators(cc.unit_square(n=16), "r1")
+    interior = ops.cloud.interior
+    k_ii = cc.diffusion_matrix(ops)[interior][:, interior]
+    rhs = np.random.default_rng(3).standard_normal((k_ii.shape[0], 3))
+    for method in cc.linalg.FACTORISATIONS:
+        solve = cc.linalg.factored(k_ii, method)
+        together = solve(rhs)
+        for column in range(3):
+            np.testing.assert_allclose(solve(rhs[:, column]), together[:, column], atol=1e-13)
+        np.testing.assert_allclose(k_ii @ together, rhs, atol=1e-9)
+    with pytest.raises(cc.InputError, match="factorisation"):
+        cc.linalg.factored(k_ii, "qr")
 
 
 def test_diffusion_matrix_is_symmetric_positive_semidefinite():

@@ -24,11 +24,11 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from . import _core
 from .errors import DegenerateNodesError, InputError
+from .linalg import FACTORISATIONS, factored
 from .norms import interior_rms
 from .operators import Operators
 
@@ -54,7 +54,7 @@ REACH_BANDS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf)
 """The depth bands (distance to the nearest boundary node, in dx) of
 :func:`correction_reach`."""
 
-SOLVERS = ("cholesky", "superlu")
+SOLVERS = FACTORISATIONS
 """``cholesky``: supernodal LLᵀ with an approximate-minimum-degree ordering, in the Rust
 core (faer); at N = 10⁶ 2D nodes about 10 GB and 90 s on two cores. ``superlu``: SciPy's
 SuperLU (LU of the symmetric matrix, MMD ordering); its factors grow faster, an estimated
@@ -216,21 +216,6 @@ def correction_reach(ops: Operators, before: np.ndarray, after: np.ndarray) -> t
     return tuple(bands)
 
 
-def _factored(system: sp.csc_matrix, solver: str):
-    """A function solving system @ Y = B (B of shape (n, k)) by the factorisation
-    ``solver`` of the SPD ``system``."""
-    if solver == "superlu":
-        lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-        return lu.solve
-    # the core reads CSC columns (of which it uses the upper triangle): sorted, unique
-    # rows, which sum_duplicates makes sure of (a no-op on canonical matrices)
-    system.sum_duplicates()
-    factor = _core.SparseCholesky(
-        system.indptr.astype(np.uint64), system.indices.astype(np.uint32), system.data
-    )
-    return factor.solve
-
-
 def correct(
     ops: Operators,
     *,
@@ -303,7 +288,7 @@ def correct(
     start = time.perf_counter()
     if keep.size:
         try:
-            solve = _factored(system, solver)
+            solve = factored(system, solver)
         except DegenerateNodesError as error:
             nodes = keep[np.asarray(error.nodes, dtype=np.int64)]
             raise DegenerateNodesError(

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 
 from . import _core
 from .errors import DegenerateNodesError, InputError
+from .linalg import factored
 from .norms import interior_rms
 from .operators import Operators, uniform_volumes, voronoi_volumes
 
@@ -252,7 +253,6 @@ def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, in
     the shift's bias: the eigenvalues of the preconditioned system are λ / (λ + σ),
     clustered at 1 except for λ ≲ σ.
     """
-    from .correction import _factored
 
     size = target.size
     if size == 0:
@@ -263,7 +263,7 @@ def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, in
     for attempt in range(4):
         try:
             shifted = (system + sp.diags(np.full(size, shift))).tocsc()
-            solve = _factored(shifted, solver)
+            solve = factored(shifted, solver)
             break
         except DegenerateNodesError as error:
             if attempt == 3:

@@ -22,6 +22,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .errors import ConvergenceError, InputError
+from .linalg import factored
 from .operators import Operators
 from .stabilisation import check_stabilisation, stabilisation_matrix
 
@@ -43,10 +44,12 @@ __all__ = [
     "solve_diffusion",
 ]
 
-SOLVERS = ("auto", "direct", "cg")
-"""``direct``: sparse LU (SuperLU) of K_II; ``cg``: conjugate gradients preconditioned by
-smoothed-aggregation algebraic multigrid (pyamg); ``auto``: direct up to
-AUTO_DIRECT_LIMIT unknowns, cg beyond."""
+SOLVERS = ("auto", "cholesky", "superlu", "direct", "cg")
+"""``cholesky``: the core's supernodal Cholesky of K_II (approximate minimum degree
+ordering); ``superlu``: SciPy's sparse LU in symmetric mode; ``direct``: the default
+direct solver, cholesky; ``cg``: conjugate gradients preconditioned by smoothed-
+aggregation algebraic multigrid (pyamg); ``auto``: cholesky up to AUTO_DIRECT_LIMIT
+unknowns, cg beyond."""
 
 AUTO_DIRECT_LIMIT = 5_000
 
@@ -245,14 +248,11 @@ def solve_spd(
     if n == 0:
         return np.zeros(0)
     if solver == "auto":
-        solver = "direct" if n <= AUTO_DIRECT_LIMIT else "cg"
-    if solver == "direct":
-        lu = spla.splu(
-            sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}
-        )
-        solution = lu.solve(rhs)
-    else:
+        solver = "cholesky" if n <= AUTO_DIRECT_LIMIT else "cg"
+    if solver == "cg":
         solution = _amg_cg(sp.csr_matrix(matrix), rhs, rtol, maxiter)
+    else:
+        solution = factored(matrix, "cholesky" if solver == "direct" else solver)(rhs)
     if not np.all(np.isfinite(solution)):
         raise ConvergenceError("the linear solve produced non-finite values (singular K_II?)")
     return solution
