@@ -185,12 +185,20 @@ class QuadraticCorrection:
 
 @final
 class SparseCholesky:
-    """Supernodal Cholesky factor (faer, AMD ordering) of a sparse symmetric positive
+    """Supernodal Cholesky factor (faer; AMD or a given ordering) of a sparse symmetric positive
     definite matrix given by its CSC (= CSR, the matrix being symmetric) arrays; only
     the upper triangle is read. Not positive definite: DegenerateNodesError naming the
     row of the failed pivot."""
 
-    def __new__(cls, offsets: _Offsets, indices: _Indices, values: _F64) -> SparseCholesky: ...
+    def __new__(
+        cls,
+        offsets: _Offsets,
+        indices: _Indices,
+        values: _F64,
+        ordering: _Offsets | None = None,
+    ) -> SparseCholesky:
+        """``ordering``: the elimination order (row ordering[k] eliminated k-th), a
+        permutation of the n rows; None: approximate minimum degree."""
     @property
     def n(self) -> int: ...
     @property

@@ -10,6 +10,7 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltError as DenseLltError;
+use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
@@ -18,6 +19,30 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
 use crate::error::{check_finite, CoreError, Result};
+
+/// The inverse of the permutation `order` of 0..n, or an error naming what is wrong.
+fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>> {
+    if order.len() != n {
+        return Err(invalid(
+            "ordering",
+            format!(
+                "expected a permutation of {n} rows, got {} entries",
+                order.len()
+            ),
+        ));
+    }
+    let mut inverse = vec![usize::MAX; n];
+    for (k, &row) in order.iter().enumerate() {
+        if row >= n || inverse[row] != usize::MAX {
+            return Err(invalid(
+                "ordering",
+                format!("entry {k} ({row}) is out of range or repeated: not a permutation"),
+            ));
+        }
+        inverse[row] = k;
+    }
+    Ok(inverse)
+}
 
 /// The Cholesky factor of a sparse SPD matrix, ready to solve.
 pub struct Cholesky {
@@ -87,7 +112,28 @@ impl Cholesky {
     /// that is not numerically positive definite is an error naming the row of the first
     /// pivot ≤ 0 (in the order of A).
     pub fn factor(offsets: &[usize], indices: &[u32], values: &[f64]) -> Result<Self> {
+        Self::factor_ordered(offsets, indices, values, None)
+    }
+
+    /// [`Cholesky::factor`] with the elimination order `ordering` (row `ordering[k]` of A
+    /// is eliminated k-th; a permutation of 0..n) in place of AMD's.
+    pub fn factor_ordered(
+        offsets: &[usize],
+        indices: &[u32],
+        values: &[f64],
+        ordering: Option<&[usize]>,
+    ) -> Result<Self> {
         let n = check_pattern(offsets, indices, values)?;
+        let inverse = match ordering {
+            Some(order) => Some(inverse_permutation(order, n)?),
+            None => None,
+        };
+        let ordering = match (ordering, &inverse) {
+            (Some(order), Some(inverse)) => {
+                SymmetricOrdering::Custom(PermRef::new_checked(order, inverse, n))
+            }
+            _ => SymmetricOrdering::Amd,
+        };
         let rows: Vec<usize> = indices.iter().map(|&r| r as usize).collect();
         let pattern = SymbolicSparseColMatRef::new_unsorted_checked(n, n, offsets, None, &rows);
         let out_of_memory = |what: &str| {
@@ -99,7 +145,7 @@ impl Cholesky {
         let symbolic = factorize_symbolic_cholesky(
             pattern,
             Side::Upper,
-            SymmetricOrdering::Amd,
+            ordering,
             CholeskySymbolicParams::default(),
         )
         .map_err(|_| out_of_memory("symbolic analysis"))?;
@@ -249,6 +295,45 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "max error {err}");
+    }
+
+    /// A given elimination order (reversed, and the identity) solves the same system as
+    /// AMD's to rounding; an ordering that is not a permutation is refused.
+    #[test]
+    fn a_given_ordering_solves_the_same_system() {
+        let mut rng = Lcg::new(5);
+        let n = 200;
+        let (offsets, indices, values, _) = random_spd(n, &mut rng);
+        let rhs: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
+        let solve = |ordering: Option<&[usize]>| {
+            let chol = Cholesky::factor_ordered(&offsets, &indices, &values, ordering).unwrap();
+            let mut x = rhs.clone();
+            chol.solve(&mut x).unwrap();
+            x
+        };
+        let amd = solve(None);
+        let reversed: Vec<usize> = (0..n).rev().collect();
+        let identity: Vec<usize> = (0..n).collect();
+        for x in [solve(Some(&reversed)), solve(Some(&identity))] {
+            let err = x
+                .iter()
+                .zip(&amd)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(err < 1e-12, "max difference {err}");
+        }
+        let mut repeated = identity.clone();
+        repeated[3] = 2;
+        for bad in [&repeated[..], &identity[..n - 1]] {
+            let result = Cholesky::factor_ordered(&offsets, &indices, &values, Some(bad));
+            assert!(matches!(
+                result,
+                Err(CoreError::InvalidArgument {
+                    argument: "ordering",
+                    ..
+                })
+            ));
+        }
     }
 
     /// The row named when A is not positive definite: the negative diagonal entry of a

@@ -750,9 +750,10 @@ impl MovingState {
     }
 }
 
-/// SparseCholesky(offsets, indices, values): the supernodal Cholesky factor (faer, AMD
-/// ordering) of the symmetric positive definite matrix whose CSC (or CSR, A being
-/// symmetric) arrays these are; only the upper triangle is read. ``solve(rhs)`` solves
+/// SparseCholesky(offsets, indices, values, ordering=None): the supernodal Cholesky factor
+/// (faer; AMD ordering, or the elimination order ``ordering``, a permutation of the rows)
+/// of the symmetric positive definite matrix whose CSC (or CSR, A being symmetric) arrays
+/// these are; only the upper triangle is read. ``solve(rhs)`` solves
 /// A X = rhs for rhs of shape (n, k).
 #[pyclass(module = "compatcloud._core", frozen)]
 struct SparseCholesky {
@@ -762,17 +763,25 @@ struct SparseCholesky {
 #[pymethods]
 impl SparseCholesky {
     #[new]
+    #[pyo3(signature = (offsets, indices, values, ordering=None))]
     fn new<'py>(
         py: Python<'py>,
         offsets: PyReadonlyArray1<'py, usize>,
         indices: PyReadonlyArray1<'py, u32>,
         values: PyReadonlyArray1<'py, f64>,
+        ordering: Option<PyReadonlyArray1<'py, usize>>,
     ) -> PyResult<Self> {
         let offsets = slice(py, "offsets", &offsets)?;
         let indices = slice(py, "indices", &indices)?;
         let values = slice(py, "values", &values)?;
+        let ordering = match &ordering {
+            Some(order) => Some(slice(py, "ordering", order)?),
+            None => None,
+        };
         let inner = py
-            .off_gil(|| compatcloud_core::spd::Cholesky::factor(offsets, indices, values))
+            .off_gil(|| {
+                compatcloud_core::spd::Cholesky::factor_ordered(offsets, indices, values, ordering)
+            })
             .map_err(|e| to_py(py, e))?;
         Ok(Self { inner })
     }
