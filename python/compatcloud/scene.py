@@ -185,21 +185,31 @@ class OperatorSpec:
     volumes: str = setting("shepard", "str", "nodal volumes", choices=VOLUMES)
 
 
+def _case_setting():
+    """The ``case`` key of the tasks that solve the manufactured diffusion problem."""
+    return setting(
+        None,
+        "str",
+        "manufactured solution: a case name or a formula in x, y, z (default: talk "
+        "in 2D, cube in 3D)",
+    )
+
+
+def _stabilisation_setting():
+    """The ``stabilisation`` key of the tasks that solve the diffusion problem."""
+    return setting(
+        None, "float", "pair stabilisation α (default: 1 for adapted, 0 otherwise)", low=0.0
+    )
+
+
 @dataclass(frozen=True)
 class DiffusionSpec:
     """``[diffusion]``: the manufactured diffusion problem for each method and n (SPEC §5)."""
 
     methods: tuple = setting(("uncorrected",), "strs", "methods", choices=METHODS)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
-    case: str | None = setting(
-        None,
-        "str",
-        "manufactured solution: a case name or a formula in x, y, z (default: talk "
-        "in 2D, cube in 3D)",
-    )
-    stabilisation: float | None = setting(
-        None, "float", "pair stabilisation α (default: 1 for adapted, 0 otherwise)", low=0.0
-    )
+    case: str | None = _case_setting()
+    stabilisation: float | None = _stabilisation_setting()
 
 
 @dataclass(frozen=True)
@@ -276,15 +286,8 @@ class TradeoffSpec:
     methods: tuple = setting(METHODS, "strs", "methods", choices=METHODS)
     tolerances: tuple = setting(DEFAULT_TOLERANCES, "floats", "adaptation tolerances", low=0)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
-    case: str | None = setting(
-        None,
-        "str",
-        "manufactured solution: a case name or a formula in x, y, z (default: talk "
-        "in 2D, cube in 3D)",
-    )
-    stabilisation: float | None = setting(
-        None, "float", "pair stabilisation α (default: 1 for adapted, 0 otherwise)", low=0.0
-    )
+    case: str | None = _case_setting()
+    stabilisation: float | None = _stabilisation_setting()
 
 
 @dataclass(frozen=True)

@@ -410,21 +410,10 @@ pub fn apply<const D: usize>(
     let new_volumes: Vec<f64> = (0..n)
         .into_par_iter()
         .map(|i| {
-            let row = nbrs.row(i);
             let base = nbrs.offsets[i];
-            let mut sum = 0.0;
-            for (a, &j) in row.iter().enumerate() {
-                let k = index[j as usize];
-                if k == u32::MAX {
-                    continue;
-                }
-                let bj = dual_basis(&points[i], &points[j as usize], h);
-                let yj = &y[k as usize * c..][..c];
-                for d in 0..D {
-                    let t: f64 = (0..=D).map(|p| bj[p] * yj[d * (D + 1) + p]).sum();
-                    sum += blocks.stencils[(base + a) * D + d] * t;
-                }
-            }
+            let t = multiplier_terms(points, nbrs.row(i), i, index, y, h);
+            let stencil = &blocks.stencils[base * D..][..t.len()];
+            let mut sum: f64 = stencil.iter().zip(&t).map(|(g, t)| g * t).sum();
             let k = index[i];
             if k != u32::MAX {
                 let yi = &y[k as usize * c..][..c];
@@ -435,21 +424,9 @@ pub fn apply<const D: usize>(
         .collect();
     let mut coefficients = vec![0.0; nbrs.nnz() * D];
     Csr::par_rows_mut(nbrs.offsets, &mut coefficients, D, |i, out| {
-        let row = nbrs.row(i);
-        let m = row.len();
+        let m = nbrs.row(i).len();
         let base = nbrs.offsets[i];
-        let mut t = vec![0.0; m * D];
-        for (a, &j) in row.iter().enumerate() {
-            let k = index[j as usize];
-            if k == u32::MAX {
-                continue;
-            }
-            let bj = dual_basis(&points[i], &points[j as usize], h);
-            let yj = &y[k as usize * c..][..c];
-            for d in 0..D {
-                t[a * D + d] = (0..=D).map(|p| bj[p] * yj[d * (D + 1) + p]).sum();
-            }
-        }
+        let t = multiplier_terms(points, nbrs.row(i), i, index, y, h);
         let pi = blocks.projector(i);
         for a in 0..m {
             for d in 0..D {
@@ -462,6 +439,33 @@ pub fn apply<const D: usize>(
         }
     });
     (coefficients, new_volumes)
+}
+
+/// t_{a,d} = Σ_p p_j(x_i) y_{j,d,p} for the neighbours j = row[a] of node i that carry
+/// dual constraints (zero for the others): the multipliers' pull on row i's entries,
+/// (n_i × D, row-major).
+fn multiplier_terms<const D: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    index: &[u32],
+    y: &[f64],
+    h: f64,
+) -> Vec<f64> {
+    let c = D * (D + 1);
+    let mut t = vec![0.0; row.len() * D];
+    for (a, &j) in row.iter().enumerate() {
+        let k = index[j as usize];
+        if k == u32::MAX {
+            continue;
+        }
+        let bj = dual_basis(&points[i], &points[j as usize], h);
+        let yj = &y[k as usize * c..][..c];
+        for d in 0..D {
+            t[a * D + d] = (0..=D).map(|p| bj[p] * yj[d * (D + 1) + p]).sum();
+        }
+    }
+    t
 }
 
 /// The order-2 correction of one cloud: the local blocks, computed once, and the
