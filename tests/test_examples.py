@@ -115,6 +115,16 @@ def _check_cube_vortex(data):
     assert data["scene"]["advection"]["velocity"] == "taylor_green_3d"
 
 
+def _check_smooth(data):
+    runs = _by(data["runs"], "method")
+    finest = {method: group[-1]["error"] for method, group in runs.items()}
+    # on exp(x + y) the order-2 correction is second order and far below the others
+    assert data["orders"]["corrected2"] > 1.8
+    assert data["orders"]["corrected"] < 1.6
+    assert finest["corrected2"] < finest["corrected"] / 5
+    assert all(r["stabilisation"] == 1.0 for r in runs["adapted"])
+
+
 CHECKS = {name[len("_check_") :]: f for name, f in dict(globals()).items() if name[:7] == "_check_"}
 
 
@@ -142,7 +152,7 @@ def test_example_runs_reduced(name, tmp_path, capsys):
     assert [r["n"] for r in data["runs"]][: len(scene.ns)] == list(scene.ns)
     for run in data["runs"]:  # each run built exactly the operator stages planned
         if "computed" in run:
-            assert set(run["computed"]) == plan.run_stages()
+            assert set(run["computed"]) == plan.run_stages(run.get("method"))
     for key in ("plot", "cloud_plot"):
         if getattr(scene.outputs, key):
             assert scene.output_path(key).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

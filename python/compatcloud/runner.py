@@ -73,6 +73,8 @@ class Stage:
     builds: tuple[str, ...] = ()
     runs: str = "every run"
     lazy: bool = True
+    methods: tuple[str, ...] = ()
+    """The methods whose runs it applies to, where ``runs`` names some (empty: all)."""
 
 
 @dataclass(frozen=True)
@@ -95,14 +97,21 @@ class Plan:
         """Every block some stage builds."""
         return {block for stage in self.stages for block in stage.builds}
 
-    def run_stages(self) -> set[str]:
-        """The lazy operator stages the runs may compute (what ``computed`` may hold)."""
-        return {b for s in self.work if s.lazy for b in s.builds if b in LAZY}
+    def run_stages(self, method: str | None = None) -> set[str]:
+        """The lazy operator stages the runs may compute (what ``computed`` may hold): of
+        the runs of ``method``, or of any run (None)."""
+        return {
+            b
+            for s in self.work
+            if s.lazy and (method is None or not s.methods or method in s.methods)
+            for b in s.builds
+            if b in LAZY
+        }
 
     def check(self, runs: list[dict]) -> None:
         """RuntimeError if a run computed an operator stage the plan does not list."""
-        allowed = self.run_stages()
         for index, record in enumerate(runs):
+            allowed = self.run_stages(record.get("method"))
             extra = [stage for stage in record.get("computed", ()) if stage not in allowed]
             if extra:
                 raise RuntimeError(
@@ -161,15 +170,33 @@ def _renormalisation_text(gradient: str) -> str:
     return {"r1": ", B_i", "mls": ", MLS moment matrices"}.get(gradient, "")
 
 
-def _operator_stage(gradient: str, volumes: str, runs: str = "every run") -> Stage:
+def _operator_stage(
+    gradient: str, volumes: str, runs: str = "every run", coefficients: bool = True
+) -> Stage:
     extra = _renormalisation_text(gradient)
+    text = ", coefficients A_ij" if coefficients else ""
     return Stage(
         "operators",
         f"{gradient} gradient: neighbours within 2h, {volumes} volumes{extra}, ∇*1 "
-        "(matrix-free), coefficients A_ij",
-        ("neighbours", "volumes", *_renormalised(gradient), "defect", "coefficients"),
+        f"(matrix-free){text}",
+        ("neighbours", "volumes", *_renormalised(gradient), "defect")
+        + (("coefficients",) if coefficients else ()),
         runs,
     )
+
+
+def _coefficient_stage(gradient: str, methods) -> list[Stage]:
+    """The gradient's coefficients, built by every run but the order-2 correction's
+    (which starts from quadratic fits): a stage of their own when both kinds run."""
+    others = tuple(m for m in methods if m != "corrected2")
+    if not others:
+        return []
+    runs = ", ".join(others) + " runs"
+    return [
+        Stage(
+            "coefficients", f"{gradient} coefficients A_ij", ("coefficients",), runs, methods=others
+        )
+    ]
 
 
 def _cloud_stage(scene: Scene) -> Stage:
@@ -256,7 +283,11 @@ def _diffusion_work(scene: Scene, methods, solver: str, stabilisation=None) -> l
     work = [_cloud_stage(scene)]
     if "adapted" in methods:
         work.append(_adaptation_stage(scene, gradient, "adapted runs"))
-    work.append(_operator_stage(gradient, volumes))
+    if "corrected2" in methods:
+        work.append(_operator_stage(gradient, volumes, coefficients=False))
+        work += _coefficient_stage(gradient, methods)
+    else:
+        work.append(_operator_stage(gradient, volumes))
     if "corrected" in methods:
         work.append(_correction_stage("interior", runs="corrected runs"))
     if "corrected2" in methods:
