@@ -46,6 +46,30 @@ def test_one_factorisation_solves_many_right_hand_sides():
         np.testing.assert_allclose(k_ii @ together, rhs, atol=1e-9)
     with pytest.raises(cc.InputError, match="factorisation"):
         cc.linalg.factored(k_ii, "qr")
+    with pytest.raises(cc.InputError, match="ordering"):
+        cc.linalg.factored(k_ii, "cholesky", "rcm")
+    metis = cc.linalg.factored(k_ii, "cholesky", "metis")(rhs)
+    np.testing.assert_allclose(metis, cc.linalg.factored(k_ii)(rhs), atol=1e-12)
+
+
+def test_cholesky_orderings_solve_the_same_system():
+    """AMD, METIS's nested dissection and a given order factor the same K_II."""
+    from compatcloud import _core
+
+    ops = cc.operators(cc.unit_square(n=24), "r1")
+    interior = ops.cloud.interior
+    k_ii = cc.diffusion_matrix(ops)[interior][:, interior].tocsc()
+    k_ii.sort_indices()
+    arrays = (k_ii.indptr.astype(np.uint64), k_ii.indices.astype(np.uint32), k_ii.data)
+    rhs = np.random.default_rng(5).standard_normal((k_ii.shape[0], 1))
+    amd = _core.SparseCholesky(*arrays).solve(rhs)
+    reversed_order = np.arange(k_ii.shape[0], dtype=np.uint64)[::-1].copy()
+    for ordering in ("amd", "metis", reversed_order):
+        x = _core.SparseCholesky(*arrays, ordering).solve(rhs)
+        np.testing.assert_allclose(x, amd, rtol=0, atol=1e-12 * np.abs(amd).max())
+    for bad in ("colamd", reversed_order[1:]):
+        with pytest.raises(cc.InputError, match="ordering"):
+            _core.SparseCholesky(*arrays, bad)
 
 
 def test_diffusion_matrix_is_symmetric_positive_semidefinite():

@@ -195,10 +195,11 @@ class SparseCholesky:
         offsets: _Offsets,
         indices: _Indices,
         values: _F64,
-        ordering: _Offsets | None = None,
+        ordering: Literal["amd", "metis"] | _Offsets | None = None,
     ) -> SparseCholesky:
-        """``ordering``: the elimination order (row ordering[k] eliminated k-th), a
-        permutation of the n rows; None: approximate minimum degree."""
+        """``ordering``: "amd" (None: approximate minimum degree), "metis" (METIS's
+        nested dissection) or the elimination order itself (row ordering[k] eliminated
+        k-th), a permutation of the n rows."""
     @property
     def n(self) -> int: ...
     @property

@@ -1,9 +1,10 @@
 """Sparse symmetric positive definite factorisations: the one place the library factors
 a matrix (the diffusion solve K_II, the corrections' M Mᵀ and S).
 
-``cholesky``: the core's supernodal Cholesky (faer, approximate minimum degree
-ordering), L Lᵀ of the upper triangle; ``superlu``: SciPy's SuperLU in symmetric mode
-(minimum degree on AᵀA + A), the baseline.
+``cholesky``: the core's supernodal Cholesky (faer), L Lᵀ of the upper triangle, with
+an approximate-minimum-degree or nested-dissection (METIS) elimination order;
+``superlu``: SciPy's SuperLU in symmetric mode (minimum degree on AᵀA + A), the
+baseline.
 """
 
 from __future__ import annotations
@@ -17,14 +18,25 @@ import scipy.sparse.linalg as spla
 from . import _core
 from .errors import InputError
 
-__all__ = ["FACTORISATIONS", "factored"]
+__all__ = ["FACTORISATIONS", "METIS_FROM", "ORDERINGS", "factored"]
 
 FACTORISATIONS = ("cholesky", "superlu")
 
+ORDERINGS = ("auto", "amd", "metis")
+"""Elimination orders of the core's Cholesky: ``amd`` (approximate minimum degree),
+``metis`` (METIS's nested dissection: at 10⁶ 2D unknowns of the correction system a
+third fewer factor entries than AMD, 5.8 GB against 8.7 GB, in about the same time, its
+ordering taking 30 of the 75 s), ``auto``: metis from METIS_FROM unknowns, amd below."""
 
-def factored(matrix: sp.spmatrix, method: str = "cholesky") -> Callable[[np.ndarray], np.ndarray]:
+METIS_FROM = 200_000
+
+
+def factored(
+    matrix: sp.spmatrix, method: str = "cholesky", ordering: str = "auto"
+) -> Callable[[np.ndarray], np.ndarray]:
     """A function solving ``matrix @ X = B`` (B of shape (n,) or (n, k)) with one
     factorisation ``method`` of the SPD ``matrix``, made once and reused for every B.
+    ``ordering``: the Cholesky's elimination order (see ORDERINGS).
 
     A matrix that is not positive definite: DegenerateNodesError (cholesky, naming the
     row of the failed pivot) or RuntimeError (superlu, exactly singular).
@@ -34,6 +46,11 @@ def factored(matrix: sp.spmatrix, method: str = "cholesky") -> Callable[[np.ndar
             f"unknown factorisation {method!r}; expected one of {', '.join(FACTORISATIONS)}",
             argument="solver",
         )
+    if ordering not in ORDERINGS:
+        raise InputError(
+            f"unknown ordering {ordering!r}; expected one of {', '.join(ORDERINGS)}",
+            argument="ordering",
+        )
     system = sp.csc_matrix(matrix)
     if method == "superlu":
         lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
@@ -41,8 +58,10 @@ def factored(matrix: sp.spmatrix, method: str = "cholesky") -> Callable[[np.ndar
     # the core reads CSC columns (of which it uses the upper triangle): sorted, unique
     # rows, which sum_duplicates makes sure of (a no-op on canonical matrices)
     system.sum_duplicates()
+    if ordering == "auto":
+        ordering = "metis" if system.shape[0] >= METIS_FROM else "amd"
     factor = _core.SparseCholesky(
-        system.indptr.astype(np.uint64), system.indices.astype(np.uint32), system.data
+        system.indptr.astype(np.uint64), system.indices.astype(np.uint32), system.data, ordering
     )
 
     def solve(rhs: np.ndarray) -> np.ndarray:

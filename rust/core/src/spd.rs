@@ -44,6 +44,95 @@ fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>> {
     Ok(inverse)
 }
 
+/// The elimination order of a nested dissection of A's graph by METIS (`METIS_NodeND`,
+/// default options): `order[k]` is the row eliminated k-th. The graph is the pattern of A
+/// made symmetric, without the diagonal; `offsets`/`indices` as in [`Cholesky::factor`].
+pub fn metis_order(offsets: &[usize], indices: &[u32]) -> Result<Vec<usize>> {
+    let n = offsets.len().saturating_sub(1);
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let too_large = || {
+        invalid(
+            "matrix",
+            "too many entries for METIS's 32-bit indices".into(),
+        )
+    };
+    // both directions of every off-diagonal entry, by counting, then sorted and deduplicated
+    // row by row (a full symmetric pattern gives every edge twice)
+    let mut degree = vec![0usize; n + 1];
+    for column in 0..n {
+        for &row in &indices[offsets[column]..offsets[column + 1]] {
+            if row as usize != column {
+                degree[column + 1] += 1;
+                degree[row as usize + 1] += 1;
+            }
+        }
+    }
+    for v in 0..n {
+        degree[v + 1] += degree[v];
+    }
+    let mut fill = degree.clone();
+    let mut edges: Vec<metis_sys::idx_t> = vec![0; degree[n]];
+    for column in 0..n {
+        for &row in &indices[offsets[column]..offsets[column + 1]] {
+            let row = row as usize;
+            if row != column {
+                edges[fill[column]] = row as metis_sys::idx_t;
+                fill[column] += 1;
+                edges[fill[row]] = column as metis_sys::idx_t;
+                fill[row] += 1;
+            }
+        }
+    }
+    drop(fill);
+    let mut xadj: Vec<metis_sys::idx_t> = Vec::with_capacity(n + 1);
+    xadj.push(0);
+    let mut kept = 0usize;
+    for v in 0..n {
+        let (lo, hi) = (degree[v], degree[v + 1]);
+        edges[lo..hi].sort_unstable();
+        let mut last = -1;
+        for k in lo..hi {
+            let e = edges[k];
+            if e != last {
+                edges[kept] = e;
+                kept += 1;
+                last = e;
+            }
+        }
+        xadj.push(metis_sys::idx_t::try_from(kept).map_err(|_| too_large())?);
+    }
+    edges.truncate(kept);
+    let mut adjncy = edges;
+    let mut nvtxs = metis_sys::idx_t::try_from(n).map_err(|_| too_large())?;
+    let mut options = [0 as metis_sys::idx_t; metis_sys::METIS_NOPTIONS as usize];
+    let mut perm = vec![0 as metis_sys::idx_t; n];
+    let mut iperm = vec![0 as metis_sys::idx_t; n];
+    // SAFETY: every pointer is to a live buffer of the length METIS reads or writes (n + 1
+    // offsets, xadj[n] neighbours, METIS_NOPTIONS options, n entries of perm and iperm);
+    // vwgt may be null (unit weights)
+    let status = unsafe {
+        metis_sys::METIS_SetDefaultOptions(options.as_mut_ptr());
+        metis_sys::METIS_NodeND(
+            &mut nvtxs,
+            xadj.as_mut_ptr(),
+            adjncy.as_mut_ptr(),
+            std::ptr::null_mut(),
+            options.as_mut_ptr(),
+            perm.as_mut_ptr(),
+            iperm.as_mut_ptr(),
+        )
+    };
+    if status != metis_sys::rstatus_et_METIS_OK {
+        return Err(invalid(
+            "matrix",
+            format!("METIS could not order the matrix's graph (status {status})"),
+        ));
+    }
+    Ok(perm.into_iter().map(|k| k as usize).collect())
+}
+
 /// The Cholesky factor of a sparse SPD matrix, ready to solve.
 pub struct Cholesky {
     symbolic: SymbolicCholesky<usize>,
@@ -334,6 +423,49 @@ mod tests {
                 })
             ));
         }
+    }
+
+    /// METIS's order is a permutation and solves the same system; on a 2D grid Laplacian
+    /// it fills less than AMD.
+    #[test]
+    fn metis_orders_solve_the_same_system_with_less_fill_on_a_grid() {
+        let side = 60;
+        let n = side * side;
+        let mut offsets = vec![0usize];
+        let mut indices = Vec::new();
+        let mut values = Vec::new();
+        for r in 0..side {
+            for c in 0..side {
+                let mut row: Vec<(u32, f64)> = vec![((r * side + c) as u32, 4.5)];
+                for (dr, dc) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                    let (rr, cc) = (r as i64 + dr, c as i64 + dc);
+                    if (0..side as i64).contains(&rr) && (0..side as i64).contains(&cc) {
+                        row.push(((rr as usize * side + cc as usize) as u32, -1.0));
+                    }
+                }
+                row.sort_by_key(|e| e.0);
+                indices.extend(row.iter().map(|e| e.0));
+                values.extend(row.iter().map(|e| e.1));
+                offsets.push(indices.len());
+            }
+        }
+        let order = metis_order(&offsets, &indices).unwrap();
+        let mut seen = vec![false; n];
+        order.iter().for_each(|&k| seen[k] = true);
+        assert!(seen.iter().all(|&s| s));
+        let amd = Cholesky::factor(&offsets, &indices, &values).unwrap();
+        let nd = Cholesky::factor_ordered(&offsets, &indices, &values, Some(&order)).unwrap();
+        assert!(nd.factor_entries() < amd.factor_entries());
+        let rhs: Vec<f64> = (0..n).map(|i| (i % 7) as f64 - 3.0).collect();
+        let (mut x, mut y) = (rhs.clone(), rhs.clone());
+        amd.solve(&mut x).unwrap();
+        nd.solve(&mut y).unwrap();
+        let err = x
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-10, "max difference {err}");
     }
 
     /// The row named when A is not positive definite: the negative diagonal entry of a

@@ -751,7 +751,8 @@ impl MovingState {
 }
 
 /// SparseCholesky(offsets, indices, values, ordering=None): the supernodal Cholesky factor
-/// (faer; AMD ordering, or the elimination order ``ordering``, a permutation of the rows)
+/// (faer) with the elimination order ``ordering``: "amd" (None, approximate minimum
+/// degree), "metis" (METIS's nested dissection) or a permutation of the rows,
 /// of the symmetric positive definite matrix whose CSC (or CSR, A being symmetric) arrays
 /// these are; only the upper triangle is read. ``solve(rhs)`` solves
 /// A X = rhs for rhs of shape (n, k).
@@ -769,17 +770,47 @@ impl SparseCholesky {
         offsets: PyReadonlyArray1<'py, usize>,
         indices: PyReadonlyArray1<'py, u32>,
         values: PyReadonlyArray1<'py, f64>,
-        ordering: Option<PyReadonlyArray1<'py, usize>>,
+        ordering: Option<Bound<'py, PyAny>>,
     ) -> PyResult<Self> {
         let offsets = slice(py, "offsets", &offsets)?;
         let indices = slice(py, "indices", &indices)?;
         let values = slice(py, "values", &values)?;
-        let ordering = match &ordering {
+        let given: Option<PyReadonlyArray1<'py, usize>>;
+        let mut metis = false;
+        match &ordering {
+            None => given = None,
+            Some(o) => match o.extract::<String>() {
+                Ok(name) if name == "amd" => given = None,
+                Ok(name) if name == "metis" => {
+                    metis = true;
+                    given = None;
+                }
+                Ok(name) => {
+                    return Err(to_py(
+                        py,
+                        CoreError::InvalidArgument {
+                            argument: "ordering",
+                            message: format!(
+                                "unknown ordering {name:?}; expected \"amd\", \"metis\" or a permutation"
+                            ),
+                        },
+                    ))
+                }
+                Err(_) => given = Some(o.extract()?),
+            },
+        }
+        let given = match &given {
             Some(order) => Some(slice(py, "ordering", order)?),
             None => None,
         };
         let inner = py
             .off_gil(|| {
+                let order = if metis {
+                    Some(compatcloud_core::spd::metis_order(offsets, indices)?)
+                } else {
+                    None
+                };
+                let ordering = order.as_deref().or(given);
                 compatcloud_core::spd::Cholesky::factor_ordered(offsets, indices, values, ordering)
             })
             .map_err(|e| to_py(py, e))?;
