@@ -55,8 +55,9 @@ REACH_BANDS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf)
 :func:`correction_reach`."""
 
 SOLVERS = FACTORISATIONS
-"""``cholesky``: supernodal LLᵀ with an approximate-minimum-degree ordering, in the Rust
-core (faer); at N = 10⁶ 2D nodes about 10 GB and 90 s on two cores. ``superlu``: SciPy's
+"""``cholesky``: supernodal LLᵀ in the Rust core (faer; AMD or METIS ordering, see
+:data:`compatcloud.linalg.ORDERINGS`); at N = 10⁶ 2D nodes the
+factor holds 7.2·10⁸ entries (5.8 GB) and takes 76 s on two cores. ``superlu``: SciPy's
 SuperLU (LU of the symmetric matrix, MMD ordering); its factors grow faster, an estimated
 20 GB or more at N = 10⁶."""
 

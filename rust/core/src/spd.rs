@@ -2,11 +2,13 @@
 //! correction system M Mᵀ y = r (SPEC §6) and any other SPD matrix the Python side hands
 //! over.
 //!
-//! A = P⁻¹ L Lᵀ P⁻ᵀ with P the approximate-minimum-degree ordering, L lower triangular;
-//! the factorisation reads the upper triangle of A only. Supernodal Cholesky keeps the
-//! dense fronts of the nested fill in BLAS-3 blocks: at N = 10⁶ 2D nodes (M Mᵀ with 71
-//! entries a row) it takes about 10 GB and 90 s on two cores, where SuperLU's LU factors
-//! would not fit in 24 GB (see benchmarks/README.md).
+//! A = P⁻¹ L Lᵀ P⁻ᵀ with P an approximate-minimum-degree ordering (faer's), a nested
+//! dissection by METIS ([`metis_order`]) or a given one; L lower triangular; the
+//! factorisation reads the upper triangle of A only. Supernodal Cholesky keeps the dense
+//! fronts of the nested fill in BLAS-3 blocks: at N = 10⁶ 2D nodes (M Mᵀ with 71 entries
+//! a row) the METIS-ordered factor holds 7.2·10⁸ entries (AMD's 1.1·10⁹) and takes 76 s
+//! with its ordering on two cores, where SuperLU's LU factors would not fit in 24 GB (see
+//! benchmarks/README.md).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltError as DenseLltError;
