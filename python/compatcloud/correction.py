@@ -285,7 +285,10 @@ def correct(
         keep = np.setdiff1d(np.arange(cloud.n_nodes), pinned)
         target = target[keep]
     keep, target = _grounded(ops, keep, target)
-    system = normal[keep][:, keep].tocsc()
+    # CSR of the symmetric M Mᵀ restricted to the kept nodes (its CSC as well); the whole
+    # M Mᵀ is not needed beyond this
+    system = normal[keep][:, keep]
+    del normal
     start = time.perf_counter()
     if keep.size:
         try:

@@ -51,12 +51,16 @@ def factored(
             f"unknown ordering {ordering!r}; expected one of {', '.join(ORDERINGS)}",
             argument="ordering",
         )
-    system = sp.csc_matrix(matrix)
     if method == "superlu":
+        system = sp.csc_matrix(matrix)
         lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
         return lu.solve
     # the core reads CSC columns (of which it uses the upper triangle): sorted, unique
-    # rows, which sum_duplicates makes sure of (a no-op on canonical matrices)
+    # rows, which sum_duplicates makes sure of (a no-op on canonical matrices). The
+    # matrix being symmetric, the arrays of its CSR are those of its CSC: no conversion
+    system = matrix if sp.issparse(matrix) and matrix.format in ("csr", "csc") else None
+    if system is None:
+        system = sp.csc_matrix(matrix)
     system.sum_duplicates()
     if ordering == "auto":
         ordering = "metis" if system.shape[0] >= METIS_FROM else "amd"
