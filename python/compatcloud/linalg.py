@@ -58,9 +58,8 @@ def factored(
     # the core reads CSC columns (of which it uses the upper triangle): sorted, unique
     # rows, which sum_duplicates makes sure of (a no-op on canonical matrices). The
     # matrix being symmetric, the arrays of its CSR are those of its CSC: no conversion
-    system = matrix if sp.issparse(matrix) and matrix.format in ("csr", "csc") else None
-    if system is None:
-        system = sp.csc_matrix(matrix)
+    compressed = sp.issparse(matrix) and matrix.format in ("csr", "csc")
+    system = matrix if compressed else sp.csc_matrix(matrix)
     system.sum_duplicates()
     if ordering == "auto":
         ordering = "metis" if system.shape[0] >= METIS_FROM else "amd"

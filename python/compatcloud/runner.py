@@ -27,7 +27,6 @@ import numpy as np
 from . import study as studies
 from .diffusion import manufactured_case
 from .scene import PLOTS, Scene
-from .stabilisation import ADAPTED_STABILISATION
 
 __all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run_plan"]
 
@@ -262,20 +261,19 @@ def _correction2_stage() -> Stage:
 
 
 def _stabilisation_stage(methods, stabilisation: float | None) -> list[Stage]:
-    """The stabilisation stage of the runs whose solves have α > 0 (none if no run has)."""
-    if stabilisation is None:
-        runs = "adapted runs" if "adapted" in methods else None
-        alpha = f"α = {ADAPTED_STABILISATION:g}"
-    else:
-        runs = "every run" if stabilisation > 0 else None
-        alpha = f"α = {stabilisation:g}"
-    if runs is None:
+    """The stabilisation stage of the runs whose solves have α > 0 (none if no run has),
+    α as :func:`compatcloud.study.method_stabilisation` gives it."""
+    alphas = {m: studies.method_stabilisation(m, stabilisation) for m in methods}
+    stabilised = tuple(m for m in methods if alphas[m] > 0.0)
+    if not stabilised:
         return []
+    runs = "every run" if len(stabilised) == len(methods) else ", ".join(stabilised) + " runs"
+    alpha = ", ".join(sorted({f"α = {alphas[m]:g}" for m in stabilised}))
     detail = (
         "pair stabilisation H (quadratic MLS gradients over the pairs of each support), "
         f"solved with K + αH, {alpha}"
     )
-    return [Stage("stabilisation", detail, ("stabilisation",), runs)]
+    return [Stage("stabilisation", detail, ("stabilisation",), runs, methods=stabilised)]
 
 
 def _diffusion_work(scene: Scene, methods, solver: str, stabilisation=None) -> list[Stage]:

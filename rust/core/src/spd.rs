@@ -22,6 +22,17 @@ use faer::{Conj, MatMut, Par, Side};
 
 use crate::error::{check_finite, CoreError, Result};
 
+/// The elimination order of a factorisation.
+#[derive(Clone, Copy, Debug)]
+pub enum Ordering<'a> {
+    /// faer's approximate minimum degree.
+    Amd,
+    /// A nested dissection of A's graph by METIS ([`metis_order`]).
+    Metis,
+    /// Row `order[k]` of A eliminated k-th (a permutation of 0..n).
+    Given(&'a [usize]),
+}
+
 /// The inverse of the permutation `order` of 0..n, or an error naming what is wrong.
 fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>> {
     if order.len() != n {
@@ -203,23 +214,31 @@ impl Cholesky {
     /// that is not numerically positive definite is an error naming the row of the first
     /// pivot ≤ 0 (in the order of A).
     pub fn factor(offsets: &[usize], indices: &[u32], values: &[f64]) -> Result<Self> {
-        Self::factor_ordered(offsets, indices, values, None)
+        Self::factor_ordered(offsets, indices, values, Ordering::Amd)
     }
 
-    /// [`Cholesky::factor`] with the elimination order `ordering` (row `ordering[k]` of A
-    /// is eliminated k-th; a permutation of 0..n) in place of AMD's.
+    /// [`Cholesky::factor`] with the elimination order `ordering` in place of AMD's.
     pub fn factor_ordered(
         offsets: &[usize],
         indices: &[u32],
         values: &[f64],
-        ordering: Option<&[usize]>,
+        ordering: Ordering<'_>,
     ) -> Result<Self> {
         let n = check_pattern(offsets, indices, values)?;
-        let inverse = match ordering {
+        let nested;
+        let order = match ordering {
+            Ordering::Amd => None,
+            Ordering::Metis => {
+                nested = metis_order(offsets, indices)?;
+                Some(&nested[..])
+            }
+            Ordering::Given(order) => Some(order),
+        };
+        let inverse = match order {
             Some(order) => Some(inverse_permutation(order, n)?),
             None => None,
         };
-        let ordering = match (ordering, &inverse) {
+        let ordering = match (order, &inverse) {
             (Some(order), Some(inverse)) => {
                 SymmetricOrdering::Custom(PermRef::new_checked(order, inverse, n))
             }
@@ -396,16 +415,19 @@ mod tests {
         let n = 200;
         let (offsets, indices, values, _) = random_spd(n, &mut rng);
         let rhs: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
-        let solve = |ordering: Option<&[usize]>| {
+        let solve = |ordering: Ordering<'_>| {
             let chol = Cholesky::factor_ordered(&offsets, &indices, &values, ordering).unwrap();
             let mut x = rhs.clone();
             chol.solve(&mut x).unwrap();
             x
         };
-        let amd = solve(None);
+        let amd = solve(Ordering::Amd);
         let reversed: Vec<usize> = (0..n).rev().collect();
         let identity: Vec<usize> = (0..n).collect();
-        for x in [solve(Some(&reversed)), solve(Some(&identity))] {
+        for x in [
+            solve(Ordering::Given(&reversed)),
+            solve(Ordering::Given(&identity)),
+        ] {
             let err = x
                 .iter()
                 .zip(&amd)
@@ -416,7 +438,8 @@ mod tests {
         let mut repeated = identity.clone();
         repeated[3] = 2;
         for bad in [&repeated[..], &identity[..n - 1]] {
-            let result = Cholesky::factor_ordered(&offsets, &indices, &values, Some(bad));
+            let result =
+                Cholesky::factor_ordered(&offsets, &indices, &values, Ordering::Given(bad));
             assert!(matches!(
                 result,
                 Err(CoreError::InvalidArgument {
@@ -456,7 +479,7 @@ mod tests {
         order.iter().for_each(|&k| seen[k] = true);
         assert!(seen.iter().all(|&s| s));
         let amd = Cholesky::factor(&offsets, &indices, &values).unwrap();
-        let nd = Cholesky::factor_ordered(&offsets, &indices, &values, Some(&order)).unwrap();
+        let nd = Cholesky::factor_ordered(&offsets, &indices, &values, Ordering::Metis).unwrap();
         assert!(nd.factor_entries() < amd.factor_entries());
         let rhs: Vec<f64> = (0..n).map(|i| (i % 7) as f64 - 3.0).collect();
         let (mut x, mut y) = (rhs.clone(), rhs.clone());

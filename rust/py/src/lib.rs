@@ -15,6 +15,7 @@ static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use compatcloud_core::moving::Offset;
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
+use compatcloud_core::spd::Ordering;
 use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -775,43 +776,28 @@ impl SparseCholesky {
         let offsets = slice(py, "offsets", &offsets)?;
         let indices = slice(py, "indices", &indices)?;
         let values = slice(py, "values", &values)?;
-        let given: Option<PyReadonlyArray1<'py, usize>>;
-        let mut metis = false;
-        match &ordering {
-            None => given = None,
-            Some(o) => match o.extract::<String>() {
-                Ok(name) if name == "amd" => given = None,
-                Ok(name) if name == "metis" => {
-                    metis = true;
-                    given = None;
-                }
-                Ok(name) => {
-                    return Err(to_py(
-                        py,
-                        CoreError::InvalidArgument {
-                            argument: "ordering",
-                            message: format!(
-                                "unknown ordering {name:?}; expected \"amd\", \"metis\" or a permutation"
-                            ),
-                        },
-                    ))
-                }
-                Err(_) => given = Some(o.extract()?),
-            },
-        }
-        let given = match &given {
-            Some(order) => Some(slice(py, "ordering", order)?),
-            None => None,
+        let name = ordering.as_ref().and_then(|o| o.extract::<String>().ok());
+        let given: Option<PyReadonlyArray1<'py, usize>> = match (&ordering, &name) {
+            (Some(o), None) => Some(o.extract()?),
+            _ => None,
+        };
+        let choice = match (name.as_deref(), &given) {
+            (None | Some("amd"), None) => Ordering::Amd,
+            (Some("metis"), _) => Ordering::Metis,
+            (None, Some(order)) => Ordering::Given(slice(py, "ordering", order)?),
+            (Some(other), _) => return Err(to_py(
+                py,
+                CoreError::InvalidArgument {
+                    argument: "ordering",
+                    message: format!(
+                        "unknown ordering {other:?}; expected \"amd\", \"metis\" or a permutation"
+                    ),
+                },
+            )),
         };
         let inner = py
             .off_gil(|| {
-                let order = if metis {
-                    Some(compatcloud_core::spd::metis_order(offsets, indices)?)
-                } else {
-                    None
-                };
-                let ordering = order.as_deref().or(given);
-                compatcloud_core::spd::Cholesky::factor_ordered(offsets, indices, values, ordering)
+                compatcloud_core::spd::Cholesky::factor_ordered(offsets, indices, values, choice)
             })
             .map_err(|e| to_py(py, e))?;
         Ok(Self { inner })
