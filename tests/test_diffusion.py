@@ -33,6 +33,27 @@ def test_solvers_agree_and_dirichlet_values_are_kept():
     np.testing.assert_array_equal(direct[cloud.boundary], exact[cloud.boundary])
 
 
+def test_auto_solver_factors_up_to_the_limit_of_the_dimension(monkeypatch):
+    """auto is the Cholesky up to AUTO_DIRECT_LIMITS[d] unknowns and CG beyond, by the
+    dimension of the cloud (the same bits as the solver it picks)."""
+    from compatcloud import diffusion
+
+    def solve(ops, solver):
+        case = diffusion.manufactured_case(None, ops.cloud.dim)
+        return cc.solve_diffusion(ops, case.source, case.exact, solver=solver)
+
+    for cloud in (cc.unit_square(n=14), cc.unit_cube(n=6)):
+        ops = cc.operators(cloud, "r1")
+        interior = int(cloud.interior.sum())
+        assert interior <= diffusion.AUTO_DIRECT_LIMITS[cloud.dim]
+        np.testing.assert_array_equal(solve(ops, "auto"), solve(ops, "cholesky"))
+        limits = {**diffusion.AUTO_DIRECT_LIMITS, cloud.dim: interior - 1}
+        monkeypatch.setattr(diffusion, "AUTO_DIRECT_LIMITS", limits)
+        np.testing.assert_array_equal(solve(ops, "auto"), solve(ops, "cg"))
+        monkeypatch.undo()
+    assert diffusion.AUTO_DIRECT_LIMITS[2] > diffusion.AUTO_DIRECT_LIMITS[3]
+
+
 def test_one_factorisation_solves_many_right_hand_sides():
     ops = cc.operators(cc.unit_square(n=16), "r1")
     interior = ops.cloud.interior

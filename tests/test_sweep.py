@@ -28,7 +28,14 @@ from compatcloud.sweep import BLAS_VARIABLES, connect, local_cluster_shape, run_
 
 distributed = pytest.importorskip("distributed")
 
-TIMING_KEYS = ("seconds", "total_seconds", "diffusion_seconds", "worker")
+TIMING_KEYS = (
+    "seconds",
+    "total_seconds",
+    "diffusion_seconds",
+    "peak_memory",
+    "peak_memory_bytes",
+    "worker",
+)
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

@@ -46,12 +46,18 @@ __all__ = [
 
 SOLVERS = ("auto", "cholesky", "superlu", "direct", "cg")
 """``cholesky``: the core's supernodal Cholesky of K_II (approximate minimum degree
-ordering); ``superlu``: SciPy's sparse LU in symmetric mode; ``direct``: the default
-direct solver, cholesky; ``cg``: conjugate gradients preconditioned by smoothed-
-aggregation algebraic multigrid (pyamg); ``auto``: cholesky up to AUTO_DIRECT_LIMIT
-unknowns, cg beyond."""
+ordering, nested dissection from METIS_FROM unknowns: :mod:`compatcloud.linalg`);
+``superlu``: SciPy's sparse LU in symmetric mode; ``direct``: the default direct
+solver, cholesky; ``cg``: conjugate gradients preconditioned by smoothed-aggregation
+algebraic multigrid (pyamg); ``auto``: cholesky up to AUTO_DIRECT_LIMITS[d] unknowns
+for a cloud of dimension d, cg beyond."""
 
-AUTO_DIRECT_LIMIT = 5_000
+AUTO_DIRECT_LIMITS = {2: 300_000, 3: 30_000}
+"""Up to how many unknowns ``auto`` factors K_II, by space dimension. Measured on 2 cores
+(R1, h = 1.3 dx, Halton; Cholesky against multigrid CG to 1e-10): in 2D 1.0 s against
+2.3 s at 4·10⁴ unknowns, 6.9 s against 7.9 s at 1.6·10⁵, 31.7 s against 29.1 s (and
+5.0 GB against 2.7 GB) at 4.9·10⁵; on the cube at 2·10⁴ CG takes half the time on K
+but 1.7 times as long on the stabilised K + H of adapted clouds, where the factor wins."""
 
 
 class ManufacturedCase(NamedTuple):
@@ -234,11 +240,14 @@ def solve_spd(
     solver: str = "auto",
     rtol: float = 1e-10,
     maxiter: int | None = None,
+    dim: int = 2,
 ) -> np.ndarray:
     """Solves the symmetric positive definite system ``matrix @ x = rhs``.
 
-    ``solver``: see SOLVERS. ``rtol`` and ``maxiter`` apply to cg, which raises
-    ConvergenceError (with the relative residual reached) when it stops short.
+    ``solver``: see SOLVERS; ``dim``: the space dimension of the cloud the matrix comes
+    from, which sets where ``auto`` changes from cholesky to cg (AUTO_DIRECT_LIMITS).
+    ``rtol`` and ``maxiter`` apply to cg, which raises ConvergenceError (with the
+    relative residual reached) when it stops short.
     """
     if solver not in SOLVERS:
         raise InputError(
@@ -248,7 +257,7 @@ def solve_spd(
     if n == 0:
         return np.zeros(0)
     if solver == "auto":
-        solver = "cholesky" if n <= AUTO_DIRECT_LIMIT else "cg"
+        solver = "cholesky" if n <= AUTO_DIRECT_LIMITS.get(dim, AUTO_DIRECT_LIMITS[3]) else "cg"
     if solver == "cg":
         solution = _amg_cg(sp.csr_matrix(matrix), rhs, rtol, maxiter)
     else:
@@ -329,7 +338,7 @@ def solve_diffusion(
     k_ib = k[interior][:, boundary]
     rhs = ops.volumes[interior] * s[interior] - k_ib @ u0[boundary]
     u = u0.copy()
-    u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol)
+    u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
     return u
 
 

@@ -22,6 +22,7 @@ Methods (how the operators are made compatible before the solve):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -44,6 +45,7 @@ from .diffusion import (
 )
 from .errors import DegenerateNodesError, InputError
 from .kernels import DEFAULT_KERNEL
+from .memory import PeakResident
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, Operators
 from .stabilisation import ADAPTED_STABILISATION, check_stabilisation
@@ -208,6 +210,7 @@ def diffusion_run(
     tol: float = 1.0,
     adapt_options: dict | None = None,
     stabilisation: float | None = None,
+    progress: bool | None = False,
 ) -> dict:
     """One resolution of the manufactured case on ``domain``; returns the run record.
 
@@ -217,22 +220,25 @@ def diffusion_run(
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
     defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
-    built (see :func:`computed_stages`). For ``adapted``, ``tol`` is the target ‖∇*1‖
-    and ``adapt_options`` go to :func:`compatcloud.adapt`. ``stabilisation``: α of the
+    built (see :func:`computed_stages`). ``peak_memory`` holds the peak resident set of
+    the process (bytes, :class:`~compatcloud.memory.PeakResident`; None where it cannot
+    be measured) during each of the stages cloud, adaptation, defect (the operators up
+    to ∇*1), correction and solve, ``peak_memory_bytes`` the largest. For ``adapted``,
+    ``tol`` is the target ‖∇*1‖, ``adapt_options`` go to :func:`compatcloud.adapt` and
+    ``progress`` is its progress bar (None: on a terminal). ``stabilisation``: α of the
     solve's pair stabilisation (:func:`~compatcloud.diffusion.diffusion_matrix`); None:
     :data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
     others.
     """
     check_methods([method])
     alpha = method_stabilisation(method, stabilisation)
-    start = time.perf_counter()
-    cloud = _cloud_of(domain, n, interior, seed)
+    stage = _Stages()
+    with stage("cloud"):
+        cloud = _cloud_of(domain, n, interior, seed)
     case = manufactured_case(case, cloud.dim)
-    seconds = {"cloud": time.perf_counter() - start}
     record = {}
     if method == "adapted":
-        start = time.perf_counter()
-        with warnings.catch_warnings():
+        with stage("adaptation"), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the reason is recorded instead
             result = adapt(
                 cloud,
@@ -241,10 +247,9 @@ def diffusion_run(
                 hfac=hfac,
                 volumes=volumes,
                 tol=tol,
-                progress=False,
+                progress=progress,
                 **(adapt_options or {}),
             )
-        seconds["adaptation"] = time.perf_counter() - start
         record.update(
             tol=tol,
             adapt_reason=result.reason,
@@ -252,23 +257,23 @@ def diffusion_run(
             defect_before=result.initial_norm,
         )
         cloud = result.cloud
-    ops = base = Operators(cloud, gradient, kernel, hfac, volumes)
-    defect_norm = ops.defect_norm()
+    with stage("defect", timed=False):
+        ops = base = Operators(cloud, gradient, kernel, hfac, volumes)
+        defect_norm = ops.defect_norm()
+    seconds = stage.seconds
     seconds["neighbours"] = ops.timings["neighbours"]
     seconds["defect"] = ops.timings["defect"]
     if method in CORRECTION_ORDERS:
-        start = time.perf_counter()
-        ops, report = correct(base, order=CORRECTION_ORDERS[method], return_report=True)
-        seconds["correction"] = time.perf_counter() - start
+        with stage("correction"):
+            ops, report = correct(base, order=CORRECTION_ORDERS[method], return_report=True)
         record.update(defect_before=defect_norm, correction_residual=report.residual)
         defect_norm = report.defect_after
     elif method == "uncorrected":
         record.update(defect_before=defect_norm)
-    start = time.perf_counter()
-    u = solve_diffusion(ops, case.source, case.exact, solver=solver, stabilisation=alpha)
-    seconds["solve"] = time.perf_counter() - start
-    stages = [base.timings] if ops is base else [base.timings, ops.timings]
-    seconds["operators"] = _operator_seconds(*stages)
+    with stage("solve"):
+        u = solve_diffusion(ops, case.source, case.exact, solver=solver, stabilisation=alpha)
+    timings = [base.timings] if ops is base else [base.timings, ops.timings]
+    seconds["operators"] = _operator_seconds(*timings)
     error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
     return {
         "method": method,
@@ -288,8 +293,35 @@ def diffusion_run(
         "seconds": seconds,
         "total_seconds": sum(seconds.values()),
         "computed": computed_stages(base, ops),
+        "peak_memory": stage.memory,
+        "peak_memory_bytes": _largest(stage.memory.values()),
         **record,
     }
+
+
+class _Stages:
+    """``with stage(name): ...`` records the block's wall time in ``seconds[name]``
+    (unless ``timed=False``: the caller takes its stages' times from elsewhere) and its
+    peak resident set in ``memory[name]`` (:class:`~compatcloud.memory.PeakResident`)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self.memory: dict[str, int | None] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str, timed: bool = True):
+        start = time.perf_counter()
+        with PeakResident() as memory:
+            yield
+        if timed:
+            self.seconds[name] = time.perf_counter() - start
+        self.memory[name] = memory.peak
+
+
+def _largest(values) -> int | None:
+    """The largest of byte counts, None if any is unknown."""
+    values = list(values)
+    return None if any(v is None for v in values) else max(values, default=None)
 
 
 def method_stabilisation(method: str, stabilisation: float | None) -> float:

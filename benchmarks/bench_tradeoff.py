@@ -1,0 +1,295 @@
+"""The speed/accuracy trade at scale: static solves up to N ≈ 10⁶ and k steps of a moving
+cloud, for every method.
+
+(a) Static: one run of ``compatcloud.study.diffusion_run`` (the unit square, the talk's
+    case, R1, Wendland C2, h = 1.3 dx, Shepard volumes, Halton interior, the default
+    solver) per method, adaptation tolerance and n, each in a fresh interpreter so that
+    its peak resident set is its own: seconds per stage, peak memory per stage, error.
+(b) Moving: a cloud that moves must have its correction redone every step, while an
+    adapted cloud keeps ‖∇*1‖ bounded by the ALE term γ∇*1 of its motion (no global
+    system). At each n the benchmark adapts a cloud to the smallest tolerance, measures
+    one advection step of it with the ALE term (``compatcloud.advect``, Taylor–Green,
+    RK2, the R1 residual, γ = 0.1·√h, over ``--steps`` steps; ‖∇*1‖ at the start and
+    the end tells whether the term keeps the adapted quality) and composes, from the
+    measured stages, the cost of k steps with one solve each:
+
+    - uncorrected: k · (operators + solve);
+    - corrected, corrected2: k · (operators + correction + solve);
+    - adapted: adaptation + k · (ALE step + operators + solve).
+
+    It prints the k beyond which adapted costs less than each correction, and for a few
+    target errors the fastest method for one static solve and for k = 10, 100, 1000.
+
+Run (after ``pip install .``; about an hour and 10 GB at the defaults):
+    python benchmarks/bench_tradeoff.py [--n 100,200,400,700,1000] [--json FILE]
+        [--plot FILE] [--tolerances 3,1] [--corrected2-max 200] [--timeout 2400]
+A run that takes longer than ``--timeout`` seconds is reported as such.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+
+from tqdm.auto import tqdm
+
+STATIC = r"""
+import json, sys
+from compatcloud.study import as_json_ready, diffusion_run
+job = json.loads(sys.argv[1])
+print(json.dumps(as_json_ready(diffusion_run(**job))))
+"""
+
+MOVING = r"""
+import json, sys
+import compatcloud as cc
+from compatcloud.advect import ScaledGamma, taylor_green
+n, steps, tol = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+cloud = cc.adapt(cc.unit_square(n=n, interior="halton"), gradient="r1", tol=tol,
+                 progress=False).cloud
+cfl = 0.25
+result = cc.advect(cloud, taylor_green, t_end=steps * cfl * cloud.dx, cfl=cfl,
+                   gamma=ScaledGamma(0.1, 0.5), residual="r1", samples=2, progress=False)
+print(json.dumps({"n": n, "N": cloud.n_nodes, "tol": tol, "steps": result.steps, "dt": result.dt,
+                  "gamma": result.gamma, "seconds": result.seconds,
+                  "step_seconds": result.seconds / result.steps,
+                  "defect_start": float(result.defect_norms[0]),
+                  "defect_end": float(result.defect_norms[-1])}))
+"""
+
+K_STEPS = (1, 10, 100, 1000)
+
+
+def in_child(script: str, arguments: list[str], timeout: float) -> dict:
+    """``script`` in a fresh interpreter: its last JSON line, or the reason it has none."""
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", script, *arguments],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        return {"failed": f"longer than {timeout:g} s"}
+    if done.returncode != 0:
+        lines = done.stderr.strip().splitlines()
+        return {"failed": lines[-1] if lines else f"exit status {done.returncode}"}
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def static_jobs(ns, tolerances, corrected2_max) -> list[dict]:
+    """The static runs, smallest n first."""
+    jobs = []
+    for n in ns:
+        jobs += [{"n": n, "method": "uncorrected"}, {"n": n, "method": "corrected"}]
+        if n <= corrected2_max:
+            jobs.append({"n": n, "method": "corrected2"})
+        jobs += [{"n": n, "method": "adapted", "tol": tol} for tol in tolerances]
+    return jobs
+
+
+def label(run: dict) -> str:
+    return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
+
+
+def per_step_seconds(run: dict, ale_step: float | None) -> float | None:
+    """One step of a moving cloud with one solve: the run's stages that must be redone."""
+    s = run["seconds"]
+    rebuilt = s["neighbours"] + s["defect"] + s["operators"] + s["solve"]
+    if run["method"] == "adapted":
+        return None if ale_step is None else rebuilt + ale_step
+    return rebuilt + s.get("correction", 0.0)
+
+
+def setup_seconds(run: dict) -> float:
+    """What is paid once: the cloud, and the adaptation of an adapted run."""
+    return run["seconds"]["cloud"] + run["seconds"].get("adaptation", 0.0)
+
+
+def k_step_seconds(run: dict, ale_step: float | None, k: int) -> float | None:
+    step = per_step_seconds(run, ale_step)
+    return None if step is None else setup_seconds(run) + k * step
+
+
+def crossover(adapted: dict, corrected: dict, ale_step: float | None) -> float | None:
+    """The k from which ``adapted`` costs less than ``corrected`` over k steps (0: from
+    the first; None: never)."""
+    a_step, c_step = per_step_seconds(adapted, ale_step), per_step_seconds(corrected, None)
+    if a_step is None:
+        return None
+    a_setup, c_setup = setup_seconds(adapted), setup_seconds(corrected)
+    if a_step >= c_step:
+        return 0.0 if a_setup <= c_setup and a_step == c_step else None
+    return max((a_setup - c_setup) / (c_step - a_step), 0.0)
+
+
+def fastest(runs: list[dict], moving: dict, target: float, k: int | None):
+    """The run reaching ``target`` at the least cost (one static run: k None)."""
+    best = None
+    for run in runs:
+        if run["error"] > target:
+            continue
+        cost = (
+            run["total_seconds"]
+            if k is None
+            else k_step_seconds(run, moving.get(run["n"], {}).get("step_seconds"), k)
+        )
+        if cost is not None and (best is None or cost < best[1]):
+            best = (run, cost)
+    return best
+
+
+def print_static(runs: list[dict], failures: list[dict]) -> None:
+    print(
+        f"{'method':<16} {'n':>5} {'N':>8} {'error':>9} {'adapt/corr':>10} {'solve':>7} "
+        f"{'rest':>6} {'total':>7} {'peak GB':>8}"
+    )
+    for r in runs:
+        s = r["seconds"]
+        middle = s.get("adaptation", s.get("correction", 0.0))
+        rest = r["total_seconds"] - middle - s["solve"]
+        peak = r["peak_memory_bytes"]
+        print(
+            f"{label(r):<16} {r['n']:>5} {r['N']:>8} {r['error']:>9.2e} {middle:>10.1f} "
+            f"{s['solve']:>7.1f} {rest:>6.1f} {r['total_seconds']:>7.1f} "
+            f"{'—' if peak is None else f'{peak / 1e9:.2f}':>8}"
+        )
+    for f in failures:
+        print(f"{label(f):<16} {f['n']:>5}  {f['failed']}")
+
+
+def print_moving(runs: list[dict], moving: dict) -> None:
+    print("\nmoving cloud: per step (operators + correction or ALE step + solve), and the k")
+    print("beyond which adapted (tol) costs less than the correction over k steps")
+    for n, m in moving.items():
+        if "failed" in m:
+            print(f"n={n}: ALE step {m['failed']}")
+            continue
+        print(
+            f"n={n} N={m['N']}, adapted to {m['tol']:g}: ALE step {m['step_seconds'] * 1e3:.1f} ms "
+            f"(dt {m['dt']:.2e}, ‖∇*1‖ {m['defect_start']:.1f} → {m['defect_end']:.1f} "
+            f"over {m['steps']} steps)"
+        )
+        mine = [r for r in runs if r["n"] == n]
+        for c in (r for r in mine if r["method"] in ("corrected", "corrected2")):
+            line = [f"  {c['method']}: {per_step_seconds(c, None):.2f} s/step;"]
+            for a in (r for r in mine if r["method"] == "adapted"):
+                k = crossover(a, c, m["step_seconds"])
+                where = "never" if k is None else f"k > {k:.1f}"
+                line.append(
+                    f"tol={a['tol']:g} {per_step_seconds(a, m['step_seconds']):.2f} s/step, {where}"
+                )
+            print(" ".join(line))
+
+
+def print_verdict(runs: list[dict], moving: dict) -> list[dict]:
+    verdicts = []
+    targets = sorted({10.0**e for e in range(-3, 1)}, reverse=True)
+    print("\nfastest to each target error: one static solve, and k steps of a moving cloud")
+    for target in targets:
+        line, entry = [f"error ≤ {target:g}:"], {"target": target}
+        for k in (None, *K_STEPS[1:]):
+            best = fastest(runs, moving, target, k)
+            key = "static" if k is None else f"k={k}"
+            if best is None:
+                line.append(f"{key} none;")
+                entry[key] = None
+                continue
+            run, cost = best
+            line.append(f"{key} {label(run)} n={run['n']} ({cost:.3g} s);")
+            entry[key] = {"label": label(run), "n": run["n"], "seconds": cost}
+        print(" ".join(line))
+        verdicts.append(entry)
+    return verdicts
+
+
+def plot(runs: list[dict], moving: dict, path: str) -> None:
+    """Left: error against the seconds of one static run; right: the seconds of k steps
+    of a moving cloud at the largest n every method reached, against k."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    markers = {"uncorrected": "s", "corrected": "D", "corrected2": "^", "adapted": "o"}
+    for name in dict.fromkeys(label(r) for r in runs):
+        mine = [r for r in runs if label(r) == name]
+        left.loglog(
+            [r["total_seconds"] for r in mine],
+            [r["error"] for r in mine],
+            markers[mine[0]["method"]] + "-",
+            label=name,
+            alpha=0.85,
+        )
+        for r in mine[-1:]:
+            left.annotate(f"N={r['N']:,}", (r["total_seconds"], r["error"]), fontsize=7)
+    left.set_xlabel("wall time of one static run [s]")
+    left.set_ylabel("diffusion error (interior RMS)")
+    left.set_title("one static solve")
+    left.grid(True, which="both", alpha=0.3)
+    left.legend(fontsize=8)
+    ks = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000]
+    n = max((n for n, m in moving.items() if "failed" not in m), default=None)
+    if n is not None:
+        for r in (r for r in runs if r["n"] == n):
+            costs = [k_step_seconds(r, moving[n]["step_seconds"], k) for k in ks]
+            right.loglog(
+                ks, costs, markers[r["method"]] + "-", label=f"{label(r)}, {r['error']:.1e}"
+            )
+        right.set_title(f"k steps of a moving cloud, N = {moving[n]['N']:,} (legend: error)")
+    right.set_xlabel("time steps k (one solve each)")
+    right.set_ylabel("wall time [s]")
+    right.grid(True, which="both", alpha=0.3)
+    right.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--n", default="100,200,400,700,1000", help="comma-separated n (N ≈ n²)")
+    parser.add_argument("--tolerances", default="3,1", help="adaptation targets ‖∇*1‖")
+    parser.add_argument("--corrected2-max", type=int, default=200, help="largest n of corrected2")
+    parser.add_argument("--steps", type=int, default=20, help="ALE steps measured per n")
+    parser.add_argument("--timeout", type=float, default=2400.0, help="seconds per run")
+    parser.add_argument("--json", help="write the runs and the verdict here")
+    parser.add_argument("--plot", help="write the figure here (PNG)")
+    args = parser.parse_args()
+    ns = [int(v) for v in args.n.split(",")]
+    tolerances = [float(v) for v in args.tolerances.split(",")]
+    print(f"# bench_tradeoff {datetime.date.today()}  cpus={os.cpu_count()}")
+    jobs = static_jobs(ns, tolerances, args.corrected2_max)
+    runs, failures, moving = [], [], {}
+    for job in tqdm(jobs, desc="static runs", unit="run"):
+        record = in_child(STATIC, [json.dumps(job)], args.timeout)
+        (failures if "failed" in record else runs).append({**job, **record})
+    for n in tqdm(ns, desc="ALE steps", unit="n"):
+        moving[n] = in_child(MOVING, [str(n), str(args.steps), str(min(tolerances))], args.timeout)
+    print_static(runs, failures)
+    print_moving(runs, moving)
+    verdicts = print_verdict(runs, moving)
+    if args.json:
+        with open(args.json, "w") as out:
+            json.dump(
+                {
+                    "runs": runs,
+                    "failures": failures,
+                    "moving": moving,
+                    "verdict": verdicts,
+                    "options": vars(args),
+                },
+                out,
+                indent=1,
+            )
+    if args.plot:
+        plot(runs, moving, args.plot)
+
+
+if __name__ == "__main__":
+    main()
