@@ -336,7 +336,9 @@ def test_neither_or_both_resolutions_name_n_and_dx():
 def test_from_arrays_infers_dx_and_measure():
     reference = unit_square(16, interior="grid")
     cloud = from_arrays(reference.points, reference.boundary, reference.surface)
-    assert cloud.dx == pytest.approx(1.0 / 16, rel=1e-12)
+    # (|Ω| / (N_interior + N_boundary / 2))^(1/d): 15² interior and 64 boundary nodes
+    assert cloud.dx == pytest.approx((15**2 + 32) ** -0.5, rel=1e-12)
+    assert cloud.dx == pytest.approx(1.0 / 16, rel=0.003)
     assert cloud.measure == pytest.approx(1.0, rel=1e-12)
     assert cloud.name == "user"
     given = from_arrays(reference.points, reference.boundary, reference.surface, 0.1, 2.0, "mine")
@@ -345,12 +347,15 @@ def test_from_arrays_infers_dx_and_measure():
 
 def test_from_arrays_rejects_bad_arrays():
     reference = unit_square(8)
-    with pytest.raises(InputError) as caught:
-        from_arrays(reference.points, reference.boundary.astype(int), reference.surface)
-    assert caught.value.argument == "boundary"
+    as_numbers = from_arrays(reference.points, reference.boundary.astype(int), reference.surface)
+    np.testing.assert_array_equal(as_numbers.boundary, reference.boundary)
+    flags = np.where(reference.boundary, 2, 0)
+    with pytest.raises(InputError, match="must be 0 or 1") as caught:
+        from_arrays(reference.points, flags, reference.surface)
+    assert caught.value.argument == "boundary" and caught.value.node == 0
     with pytest.raises(InputError) as caught:
         from_arrays(np.zeros((1, 2)), [True], np.ones((1, 2)))
-    assert caught.value.argument == "dx"
+    assert caught.value.argument == "measure"  # Σ Γ·x / d = 0: neither |Ω| nor dx
     with pytest.raises(InputError) as caught:
         from_arrays(reference.points, reference.boundary, np.zeros_like(reference.surface))
     assert caught.value.argument == "surface"

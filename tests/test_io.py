@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -232,8 +233,10 @@ def test_load_numpy_plain_structured_and_npz(square, tmp_path):
     np.save(tmp_path / "records.npy", records)
     loaded = cc.load_cloud(tmp_path / "records.npy")
     _assert_same_cloud(loaded, square, exact_dx=False)
-    spacing = np.sort(np.linalg.norm(square.points[:, None] - square.points[None], axis=2))[:, 1]
-    assert loaded.dx == pytest.approx(np.median(spacing))  # dx defaults as in from_arrays
+    # dx defaults as in from_arrays: (|Ω| / (N_interior + N_boundary / 2))^(1/d)
+    share = square.interior.sum() + 0.5 * square.boundary.sum()
+    assert loaded.dx == pytest.approx((square.measure / share) ** 0.5, rel=1e-14)
+    assert loaded.dx == pytest.approx(square.dx, rel=0.02)
     np.savez(
         tmp_path / "cloud.npz",
         points=square.points,
@@ -270,18 +273,51 @@ def test_written_vtk_and_saved_clouds_load_back(square, cube, tmp_path):
         loaded = cc.load_cloud(vtu, dx=cloud.dx)
         _assert_same_cloud(loaded, cloud)
         np.testing.assert_array_equal(loaded.facets, cloud.facets)
-        for suffix in (".csv", ".npy", ".npz"):
+        for suffix in (".csv", ".npz"):
             path = cc.save_cloud(tmp_path / f"{cloud.dim}d{suffix}", cloud)
-            loaded = cc.load_cloud(path, dx=cloud.dx)
-            _assert_same_cloud(loaded, cloud)
+            _assert_same_cloud(cc.load_cloud(path, dx=cloud.dx), cloud)
     npz = cc.load_cloud(tmp_path / "2d.npz")
     assert (npz.name, npz.measure) == (square.name, square.measure)
     np.testing.assert_array_equal(npz.facets, square.facets)
     assert cc.adapt(npz, tol=1e9, progress=False).reason == "tolerance"  # has facets
-    with pytest.raises(cc.InputError, match="no boundary facets"):
-        cc.adapt(cc.load_cloud(tmp_path / "2d.csv"), tol=1e9, progress=False)
-    with pytest.raises(cc.InputError, match="writes .csv, .npy or .npz"):
+    with pytest.raises(cc.InputError, match="writes .csv or .npz"):
         cc.save_cloud(tmp_path / "cloud.vtu", square)
+    with pytest.raises(cc.InputError, match="would lose dx.*save as .npz"):
+        cc.save_cloud(tmp_path / "cloud.npy", square)
+
+
+@pytest.mark.parametrize("which", ["square", "cube", "disc"])
+@pytest.mark.parametrize("suffix", [".csv", ".npz", ".vtu"])
+def test_every_written_format_loads_back_with_the_same_numbers(which, suffix, request, tmp_path):
+    """dx, |Ω|, the name and the facets survive every format save_cloud and write_vtk
+    write, so the loaded cloud gives the same ‖∇*1‖ to 1e-12 without being told dx."""
+    cloud = request.getfixturevalue(which) if which != "disc" else cc.disc(n=13, seed=4)
+    cloud = dataclasses.replace(cloud, name=f"{cloud.name} — ünïcode, = sign")
+    path = tmp_path / f"cloud{suffix}"
+    if suffix == ".vtu":
+        cc.write_vtk(path, cloud)
+    else:
+        cc.save_cloud(path, cloud)
+    loaded = cc.load_cloud(path)
+    _assert_same_cloud(loaded, cloud)
+    assert loaded.name == cloud.name and loaded.measure == cloud.measure
+    np.testing.assert_array_equal(loaded.facets, cloud.facets)
+    before = cc.operators(cloud, "r1").defect_norm()
+    assert cc.operators(loaded, "r1").defect_norm() == pytest.approx(before, rel=1e-12)
+
+
+def test_csv_comments_give_the_spacing_and_bad_ones_name_the_line(square, tmp_path):
+    path = cc.save_cloud(tmp_path / "square.csv", square)
+    text = path.read_text()
+    assert text.startswith("# compatcloud cloud\n# dx = ")
+    (tmp_path / "edited.csv").write_text(text.replace(f"# dx = {square.dx!r}", "# dx = 0.05"))
+    assert cc.load_cloud(tmp_path / "edited.csv").dx == 0.05
+    assert cc.load_cloud(tmp_path / "edited.csv", dx=0.07).dx == 0.07  # the argument wins
+    (tmp_path / "bad.csv").write_text(text.replace(f"# dx = {square.dx!r}", "# dx = fast"))
+    message = _message(tmp_path / "bad.csv")
+    assert "line 2" in message and "dx must be numbers" in message
+    (tmp_path / "facet.csv").write_text(text.replace("# facet = 0 ", "# facet = -1 ", 1))
+    assert "a facet is 2 (2D) or 3 (3D) node rows" in _message(tmp_path / "facet.csv")
 
 
 def _message(path, **kwargs) -> str:

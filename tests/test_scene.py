@@ -361,7 +361,7 @@ def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     generated = studies.correction_run(14)
     assert from_file["defect_before"] == pytest.approx(generated["defect_before"], rel=1e-12)
     assert from_file["N"] == cloud.n_nodes
-    # without dx in the file, dx is the median spacing: CSV and VTK give the same runs
+    # the CSV and VTK files carry dx as well: the same runs as the generated cloud's
     runs = [
         run_plan(
             plan_scene(load_scene(_write(tmp_path, text.replace("pts.npz", name)))), progress=False
@@ -370,13 +370,21 @@ def test_a_cloud_from_a_points_file_gives_the_generated_cloud_result(tmp_path):
     ]
     (csv_run,), (vtk_run,) = (r["runs"] for r in runs)
     assert csv_run["defect_before"] == vtk_run["defect_before"] and csv_run["N"] == cloud.n_nodes
+    assert csv_run["defect_before"] == pytest.approx(generated["defect_before"], rel=1e-12)
+    assert csv_run["n"] == vtk_run["n"] == 14
+    given = text.replace('file = "pts.npz"', 'file = "pts.csv"\ndx = 0.05')
+    assert load_scene(_write(tmp_path, given)).cloud.dx == 0.05
+    error = _error(tmp_path, 'task = "correction"\n[cloud]\nn = [8]\ndx = 0.1\n')
+    assert error.key == "cloud.dx" and "1/n" in str(error)
+    lines = (tmp_path / "pts.csv").read_text().splitlines(keepends=True)
+    (tmp_path / "bare.csv").write_text("".join(x for x in lines if not x.startswith("# facet")))
     error = _error(tmp_path, text.replace('file = "pts.npz"', 'file = "pts.npz"\nn = [3]'))
     assert error.key == "cloud.n" and error.line == 4
     error = _error(tmp_path, text.replace("pts.npz", "nothing.npz"))
     assert error.key == "cloud.file" and error.line == 3 and "no such file" in str(error)
-    moved = text.replace("correction", "adaptation").replace("pts.npz", "pts.csv")
+    moved = text.replace("correction", "adaptation").replace("pts.npz", "bare.csv")
     assert "facets" in str(_error(tmp_path, moved))
-    adapted = text.replace("correction", "diffusion").replace("pts.npz", "pts.csv")
+    adapted = text.replace("correction", "diffusion").replace("pts.npz", "bare.csv")
     adapted += '[diffusion]\nmethods = ["uncorrected", "adapted"]\n'
     error = _error(tmp_path, adapted)
     assert error.key == "cloud.file" and "facets" in str(error)

@@ -329,6 +329,7 @@ def adapt(
         desc="adapt",
         unit="it",
         disable=None if progress is None else not progress,
+        leave=None,  # under a sweep's bar (position > 0) it goes when done
     )
     iteration = 0
     for iteration in range(1, int(max_iter) + 1):

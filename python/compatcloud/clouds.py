@@ -25,6 +25,7 @@ the edges and exactly (n − 1)² Halton interior nodes at least dx/2 from the b
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -271,16 +272,60 @@ def from_arrays(
     name: str = "user",
     facets=None,
 ) -> Cloud:
-    """A cloud from the user's own arrays: points (N, d), boundary (N,) bool, Γ (N, d).
+    """A cloud from the user's own arrays: points (N, d), boundary (N,) (booleans or the
+    numbers 0 and 1), Γ (N, d).
 
-    ``dx`` defaults to the median over the nodes of the distance to the nearest other
-    node; ``measure`` defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`);
-    ``facets`` (F, d) int, the boundary facets, are needed only to move nodes.
+    ``measure`` |Ω| defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`).
+    ``dx`` defaults to the spacing of nodes that fill Ω evenly, boundary nodes counting
+    half (they own half a cell): dx = (|Ω| / (N_interior + N_boundary / 2))^(1/d), which
+    is 1/n on an n × n grid of the unit square and the mean spacing of random points
+    (the nearest-neighbour distance of random points is about half of it); where |Ω| is
+    not positive, the median distance to the nearest other node. Pass the dx your cloud
+    was made with when you know it: the support radius is h = hfac · dx. ``facets`` (F,
+    d) int, the boundary facets, are needed only to move nodes.
     """
-    if dx is None:
-        dx = _median_spacing(points)
+    boundary = boundary_flags(boundary, "boundary")
     measure = float("nan") if measure is None else measure
-    return Cloud(points, boundary, surface, dx, measure, name, facets)
+    cloud = Cloud(points, boundary, surface, 1.0 if dx is None else dx, measure, name, facets)
+    if dx is None:
+        cloud = dataclasses.replace(cloud, dx=filling_spacing(cloud))
+    return cloud
+
+
+def filling_spacing(cloud: Cloud) -> float:
+    """dx = (|Ω| / (N_interior + N_boundary / 2))^(1/d), the spacing of nodes filling
+    |Ω| evenly, boundary nodes counting half; the median distance to the nearest other
+    node where |Ω| is not positive."""
+    share = np.count_nonzero(cloud.interior) + 0.5 * np.count_nonzero(cloud.boundary)
+    if np.isfinite(cloud.measure) and cloud.measure > 0.0 and share > 0.0:
+        return float((cloud.measure / share) ** (1.0 / cloud.dim))
+    return _median_spacing(cloud.points)
+
+
+def boundary_flags(values, what: str) -> np.ndarray:
+    """A boolean mask from booleans or the numbers 0 and 1, or InputError naming ``what``
+    and the first node that is neither."""
+    values = np.asarray(values)
+    if values.ndim == 2 and values.shape[1] == 1:
+        values = values[:, 0]
+    if values.dtype == np.bool_:
+        return values
+    if values.ndim != 1:
+        raise InputError(
+            f"{what} must hold one flag per node, got shape {values.shape}", argument="boundary"
+        )
+    try:
+        numbers = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must hold booleans or 0/1", argument="boundary") from None
+    bad = np.flatnonzero((numbers != 0.0) & (numbers != 1.0))
+    if bad.size:
+        raise InputError(
+            f"{what} must be 0 or 1 (or booleans), node {bad[0]} has {values[bad[0]]!r}",
+            argument="boundary",
+            node=int(bad[0]),
+        )
+    return numbers == 1.0
 
 
 def _generate(

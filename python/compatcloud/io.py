@@ -25,12 +25,18 @@ writer uses): each ``<DataSet timestep="t" file="NAME/NAME_0000.vtu"/>`` names o
 snapshot, its path relative to the ``.pvd``. Opening the ``.pvd`` in ParaView loads the
 run as an animation over t.
 
+The cloud's own numbers go with it: the ``.vtu`` carries dx, |Ω| and the name as VTK
+field data (``FieldData`` arrays ``dx``, ``measure`` and ``name``, the last as the
+UTF-8 bytes of the name), the facets as cells; :func:`load_cloud` reads them back.
+
 Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
 
 * ``.csv``: a header row naming the columns ``x, y[, z], boundary, surface_x,
   surface_y[, surface_z]`` (any order, extra columns ignored, ``#`` comment lines
   skipped); ``boundary`` is 0 or 1, ``surface_*`` the components of Γ_i (zero on
-  interior nodes);
+  interior nodes). Comment lines ``# dx = …``, ``# measure = …``, ``# name = …`` and
+  ``# facet = i j[ k]`` (one per facet: the node rows of its corners, counted from 0)
+  before the header give dx, |Ω|, the name and the facets;
 * ``.npy``: a structured array with the CSV's field names, or a plain (N, 2d + 1) array
   whose columns are in the CSV's order ``x, y[, z], boundary, surface_x, …``;
 * ``.npz``: arrays named like the :class:`~compatcloud.cloud.Cloud` attributes,
@@ -40,9 +46,10 @@ Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
   data ``boundary`` and ``surface`` (as :func:`write_vtk` writes them), the ``line``
   (2D) or ``triangle`` (3D) cells as facets. d = 2 when every z is 0.
 
-What a format does not carry defaults as in :func:`~compatcloud.clouds.from_arrays`: dx
-is the median nearest-neighbour distance, |Ω| = Σ Γ_i·x_i / d. :func:`save_cloud` writes
-the ``.csv``, ``.npy`` and ``.npz`` formats (a template for your own files).
+What a file does not carry defaults as in :func:`~compatcloud.clouds.from_arrays`.
+:func:`save_cloud` writes ``.csv`` and ``.npz``, both with dx, |Ω|, the name and the
+facets, so that a saved cloud loads back with the same numbers; it refuses ``.npy``,
+which holds one array and would lose them.
 """
 
 from __future__ import annotations
@@ -56,7 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from .cloud import Cloud
-from .clouds import from_arrays
+from .clouds import boundary_flags, from_arrays
 from .errors import InputError
 from .kernels import DEFAULT_KERNEL
 from .operators import DEFAULT_HFAC, Operators
@@ -120,7 +127,33 @@ def write_vtk(
     mesh = _meshio().Mesh(_as_vtk_vector(cloud.points, cloud.dim), cells, point_data=data)
     path.parent.mkdir(parents=True, exist_ok=True)
     _meshio().write(path, mesh, file_format="vtu")
+    _add_field_data(path, cloud)
     return path
+
+
+def _add_field_data(path: Path, cloud: Cloud) -> None:
+    """dx, |Ω| and the name of ``cloud`` as the FieldData of the ``.vtu`` at ``path``
+    (meshio writes none): Float64 in 17 digits, the name as UInt8 UTF-8 bytes."""
+    tree = ElementTree.parse(path)
+    grid = tree.getroot().find("UnstructuredGrid")
+    fields = ElementTree.Element("FieldData")
+    name = " ".join(str(b) for b in cloud.name.encode("utf-8")) or ""
+    for key, kind, text, count in (
+        ("dx", "Float64", repr(float(cloud.dx)), 1),
+        ("measure", "Float64", repr(float(cloud.measure)), 1),
+        ("name", "UInt8", name, len(cloud.name.encode("utf-8"))),
+    ):
+        array = ElementTree.SubElement(
+            fields,
+            "DataArray",
+            type=kind,
+            Name=key,
+            NumberOfTuples=str(count),
+            format="ascii",
+        )
+        array.text = text
+    grid.insert(0, fields)
+    tree.write(path, encoding="utf-8", xml_declaration=True)
 
 
 def write_vtk_series(
@@ -332,7 +365,8 @@ def load_cloud(
         raise InputError(f"dim must be 2 or 3, got {dim!r}", argument="dim")
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        arrays = _arrays_from_table(_read_csv(path), path)
+        table, found = _read_csv(path)
+        arrays = {**_arrays_from_table(table, path), **found}
     elif suffix == ".npy":
         arrays = _arrays_from_table(_read_npy(path), path)
     elif suffix == ".npz":
@@ -361,14 +395,21 @@ def load_cloud(
 
 
 def save_cloud(path, cloud: Cloud) -> Path:
-    """Writes ``cloud`` as ``.csv``, ``.npy`` (structured) or ``.npz`` in the formats
-    :func:`load_cloud` reads (the CSV with 17 significant digits, so it reads back
-    exactly); dx, |Ω|, the name and the facets are kept by ``.npz`` only."""
+    """Writes ``cloud`` as ``.csv`` or ``.npz`` in the formats :func:`load_cloud` reads,
+    with dx, |Ω|, the name and the facets (the CSV's numbers in 17 significant digits),
+    so that it loads back with the same numbers. ``.npy`` is refused: one array cannot
+    hold them (use ``.npz``)."""
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix not in (*TABLE_FORMATS, ".npz"):
+    if suffix == ".npy":
         raise InputError(
-            f"{path}: save_cloud writes .csv, .npy or .npz (use write_vtk for VTK)",
+            f"{path}: a .npy file holds one array and would lose dx, |Ω|, the name and the "
+            "facets; save as .npz (or .csv)",
+            argument="path",
+        )
+    if suffix not in (".csv", ".npz"):
+        raise InputError(
+            f"{path}: save_cloud writes .csv or .npz (use write_vtk for VTK)",
             argument="path",
         )
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -387,23 +428,73 @@ def save_cloud(path, cloud: Cloud) -> Path:
         return path
     columns = _columns(cloud.dim)
     table = np.column_stack([cloud.points, cloud.boundary, cloud.surface])
-    if suffix == ".csv":
-        formats = ["%.17g"] * cloud.dim + ["%d"] + ["%.17g"] * cloud.dim
-        np.savetxt(path, table, fmt=formats, delimiter=",", header=",".join(columns), comments="")
-    else:
-        records = np.empty(cloud.n_nodes, dtype=[(c, np.float64) for c in columns])
-        for k, column in enumerate(columns):
-            records[column] = table[:, k]
-        np.save(path, records)
+    formats = ["%.17g"] * cloud.dim + ["%d"] + ["%.17g"] * cloud.dim
+    with open(path, "w", encoding="utf-8", newline="") as stream:
+        stream.write("\n".join(_csv_metadata(cloud)) + "\n")
+        np.savetxt(stream, table, fmt=formats, delimiter=",", header=",".join(columns), comments="")
     return path
 
 
-def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    """The columns of a CSV file with a header row, by lower-case name."""
+CSV_KEYS = ("dx", "measure", "name", "facet")
+"""The keys of the ``# key = value`` comment lines of a cloud's CSV file."""
+
+
+def _csv_metadata(cloud: Cloud) -> list[str]:
+    """The comment lines of a cloud's CSV file before its header."""
+    if "\n" in cloud.name or "\r" in cloud.name:
+        raise InputError(
+            f"the cloud's name {cloud.name!r} has a line break, which a CSV comment cannot "
+            "hold; save as .npz",
+            argument="cloud",
+        )
+    lines = [
+        "# compatcloud cloud",
+        f"# dx = {float(cloud.dx)!r}",
+        f"# measure = {float(cloud.measure)!r}",
+        f"# name = {cloud.name}",
+    ]
+    if cloud.facets is not None:
+        lines += ["# facet = " + " ".join(map(str, facet)) for facet in np.asarray(cloud.facets)]
+    return lines
+
+
+def _csv_comment(line: str, path: Path, number: int, found: dict) -> None:
+    """Reads a ``# key = value`` comment line into ``found`` (other comments are ignored)."""
+    key, equals, value = line.lstrip()[1:].partition("=")
+    key, value = key.strip().lower(), value.strip()
+    if not equals or key not in CSV_KEYS:
+        return
+    where = f"{path}, line {number}: '# {key} = {value}'"
+    if key == "name":
+        found["name"] = value
+        return
+    try:
+        numbers = [float(v) for v in value.split()]
+    except ValueError:
+        raise InputError(f"{where}: {key} must be numbers", argument="path") from None
+    if key == "facet":
+        if len(numbers) not in (2, 3) or any(v != int(v) or v < 0 for v in numbers):
+            raise InputError(
+                f"{where}: a facet is 2 (2D) or 3 (3D) node rows counted from 0",
+                argument="path",
+            )
+        found.setdefault("facets", []).append([int(v) for v in numbers])
+    elif len(numbers) != 1:
+        raise InputError(f"{where}: {key} must be one number", argument="path")
+    else:
+        found[key] = numbers[0]
+
+
+def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The columns of a CSV file with a header row, by lower-case name, and what its
+    comment lines before the header give (dx, measure, name, facets)."""
+    found: dict = {}
     with open(path, encoding="utf-8", newline="") as stream:
         header = None
-        for line in stream:
-            if line.strip() and not line.lstrip().startswith("#"):
+        for number, line in enumerate(stream, start=1):
+            if line.lstrip().startswith("#"):
+                _csv_comment(line.rstrip("\r\n"), path, number, found)
+            elif line.strip():
                 header = next(csv.reader([line]))
                 break
         if header is None:
@@ -428,7 +519,9 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
             f"{path}: the header names {len(names)} columns, the rows have {values.shape[1]}",
             argument="path",
         )
-    return _named_columns(names, values.reshape(-1, len(names)), path)
+    if "facets" in found:
+        found["facets"] = np.array(found["facets"], dtype=np.int64)
+    return _named_columns(names, values.reshape(-1, len(names)), path), found
 
 
 def _read_npy(path: Path) -> dict[str, np.ndarray]:
@@ -549,7 +642,25 @@ def _read_mesh(path: Path, dim: int | None) -> dict:
             "point data 'surface'",
         ),
         "facets": _facets_of(mesh, dim),
+        **_mesh_field_data(mesh, path),
     }
+
+
+def _mesh_field_data(mesh, path: Path) -> dict:
+    """dx, measure and name from a mesh's field data (as :func:`write_vtk` writes them)."""
+    found = {}
+    for key in ("dx", "measure"):
+        if key in mesh.field_data:
+            found[key] = _scalar(mesh.field_data[key], path, f"field data {key}")
+    if "name" in mesh.field_data:
+        raw = np.asarray(mesh.field_data["name"]).ravel()
+        try:
+            found["name"] = bytes(raw.astype(np.uint8)).decode("utf-8")
+        except (ValueError, UnicodeDecodeError):
+            raise InputError(
+                f"{path}: field data 'name' must be the UTF-8 bytes of a name", argument="path"
+            ) from None
+    return found
 
 
 def _facets_of(mesh, dim: int) -> np.ndarray | None:
@@ -605,22 +716,4 @@ def _scalar(value, path: Path, what: str) -> float:
 
 def _boundary_mask(values, path: Path, what: str) -> np.ndarray:
     """A boolean mask from booleans or the numbers 0 and 1."""
-    values = np.asarray(values)
-    if values.ndim == 2 and values.shape[1] == 1:
-        values = values[:, 0]
-    if values.ndim != 1:
-        raise InputError(
-            f"{path}: {what} must hold one flag per node, got shape {values.shape}",
-            argument="path",
-        )
-    if values.dtype == np.bool_:
-        return values
-    numbers = _numbers(values, path, what)
-    bad = np.flatnonzero((numbers != 0.0) & (numbers != 1.0))
-    if bad.size:
-        raise InputError(
-            f"{path}: {what} must be 0 or 1, node {bad[0]} has {values[bad[0]]!r}",
-            argument="path",
-            node=int(bad[0]),
-        )
-    return numbers == 1.0
+    return boundary_flags(values, f"{path}: {what}")

@@ -173,6 +173,13 @@ class CloudSpec:
     file: str | None = setting(
         None, "str", "points file (.csv, .npy, .npz or a mesh file: compatcloud.io.load_cloud)"
     )
+    dx: float | None = setting(
+        None,
+        "float",
+        "node spacing of cloud.file (default: the file's, else estimated from the nodes)",
+        low=0.0,
+        strict=True,
+    )
 
 
 @dataclass(frozen=True)
@@ -326,13 +333,15 @@ class CloudRecipe:
     """How to build the cloud of a run: ``recipe(n, interior=..., seed=...) -> Cloud``.
 
     Plain data (picklable, written to JSON): the domain, jitter and margin, or the file
-    the points come from (then n, interior and seed are ignored).
+    the points come from, with the spacing ``dx`` that overrides the file's (then n,
+    interior and seed are ignored).
     """
 
     domain: DomainSpec | None
     jitter: float = 0.25
     margin: float = 0.5
     file: str | None = None
+    dx: float | None = None
 
     @property
     def name(self) -> str:
@@ -346,7 +355,7 @@ class CloudRecipe:
 
     def __call__(self, n: int, *, interior: str = "halton", seed: int | None = None) -> Cloud:
         if self.file is not None:
-            return load_cloud(self.file)
+            return load_cloud(self.file, dx=self.dx)
         return domain_cloud(
             self.domain.shape,
             n,
@@ -401,7 +410,7 @@ class Scene:
         """The :class:`CloudRecipe` of the scene's clouds."""
         c = self.cloud
         if c.file is not None:
-            return CloudRecipe(None, file=c.file)
+            return CloudRecipe(None, file=c.file, dx=c.dx)
         return CloudRecipe(self.domain, c.jitter, c.margin)
 
     def output_path(self, key: str) -> Path | None:
@@ -848,6 +857,10 @@ def _check_domain(scene: Scene, where: _Locator) -> None:
 def _check_cloud(scene: Scene, where: _Locator) -> Scene:
     cloud = scene.cloud
     if cloud.file is None:
+        if cloud.dx is not None:
+            raise where.error(
+                ("cloud", "dx"), "sets the spacing of cloud.file; a generated cloud's is 1/n"
+            )
         return scene
     if "domain" in scene.given:
         raise where.error(("domain",), "a cloud read from cloud.file brings its own boundary")
@@ -857,7 +870,7 @@ def _check_cloud(scene: Scene, where: _Locator) -> Scene:
     if scene.task == "advection":
         raise where.error(("cloud", "file"), "an advection runs on a generated cloud")
     try:
-        points = load_cloud(cloud.file)
+        points = load_cloud(cloud.file, dx=cloud.dx)
     except InputError as error:
         raise where.error(("cloud", "file"), str(error)) from None
     if points.facets is None and "adaptation" in scene.used_tables():  # nodes are moved

@@ -350,6 +350,12 @@ def _sweep(run, jobs: list[dict], desc: str, progress, scheduler, **describe):
     return sweep.records, {"failures": sweep.failures, "scheduler": sweep.scheduler}
 
 
+def _inner_bars(jobs: list[dict], progress, scheduler) -> list[dict]:
+    """The jobs of a sweep run in this process show their adaptation's progress under
+    the sweep's bar (a worker's would go to its own log)."""
+    return [{**job, "progress": progress} for job in jobs] if scheduler is None else jobs
+
+
 def _orders(runs: list[dict], key: str, group) -> dict:
     orders = {}
     for label in dict.fromkeys(group(r) for r in runs):
@@ -380,7 +386,9 @@ def diffusion_study(
     ns = _resolutions(ns, options, "diffusion")
     methods = check_methods(methods)
     jobs = [{"n": n, "method": method, **options} for method in methods for n in ns]
-    runs, swept = _sweep(diffusion_run, jobs, "diffusion", progress, scheduler)
+    runs, swept = _sweep(
+        diffusion_run, _inner_bars(jobs, progress, scheduler), "diffusion", progress, scheduler
+    )
     by_method = lambda r: r["method"]  # noqa: E731
     return {
         "runs": runs,
@@ -466,7 +474,9 @@ def tradeoff_study(
                 if tol is not None:
                     job["tol"] = tol
                 jobs.append(job)
-    runs, swept = _sweep(diffusion_run, jobs, "tradeoff", progress, scheduler)
+    runs, swept = _sweep(
+        diffusion_run, _inner_bars(jobs, progress, scheduler), "tradeoff", progress, scheduler
+    )
     for r in runs:
         r["label"] = _label(r)
     return {
@@ -485,14 +495,16 @@ def format_table(study: dict) -> str:
     title = f"{first.get('domain', 'unit_square')}: −Δu = s with u = {first.get('case', '')}"
     header = (
         f"{'method':<18} {'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>9} "
-        f"{'error':>10} {'seconds':>8}"
+        f"{'error':>10} {'seconds':>8} {'peak MB':>8}"
     )
     lines = [title, header, "-" * len(header)]
     for r in study["runs"]:
+        peak = r.get("peak_memory_bytes")
         lines.append(
             f"{_label(r):<18} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
             f"{r.get('defect_before', r['defect_norm']):>13.3f} {r['defect_norm']:>9.2e} "
-            f"{r['error']:>10.3e} {r['total_seconds']:>8.2f}"
+            f"{r['error']:>10.3e} {r['total_seconds']:>8.2f} "
+            f"{'—' if peak is None else f'{peak / 1e6:.0f}':>8}"
         )
     for label, order in study["orders"].items():
         defect = study.get("defect_orders", {}).get(label)

@@ -33,7 +33,12 @@ pub enum CoreError {
     /// Nodes whose operator cannot be built: too few neighbours or a singular /
     /// badly conditioned renormalisation or moment matrix. `nodes` lists every
     /// offending node in increasing order; `detail` describes node `first`, one of them.
-    #[error("{operator}: {count} node(s) cannot be treated; node {first}: {detail}", count = nodes.len())]
+    #[error(
+        "{operator}: {count} node(s) cannot be treated; node {first}: {detail} (where the \
+         support h = hfac·dx holds too few neighbours, a larger hfac, or the dx the cloud \
+         was made with, helps)",
+        count = nodes.len()
+    )]
     DegenerateNodes {
         operator: &'static str,
         nodes: Vec<usize>,

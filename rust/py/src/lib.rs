@@ -785,15 +785,17 @@ impl SparseCholesky {
             (None | Some("amd"), None) => Ordering::Amd,
             (Some("metis"), _) => Ordering::Metis,
             (None, Some(order)) => Ordering::Given(slice(py, "ordering", order)?),
-            (Some(other), _) => return Err(to_py(
-                py,
-                CoreError::InvalidArgument {
-                    argument: "ordering",
-                    message: format!(
+            (Some(other), _) => {
+                return Err(to_py(
+                    py,
+                    CoreError::InvalidArgument {
+                        argument: "ordering",
+                        message: format!(
                         "unknown ordering {other:?}; expected \"amd\", \"metis\" or a permutation"
                     ),
-                },
-            )),
+                    },
+                ))
+            }
         };
         let inner = py
             .off_gil(|| {
