@@ -498,3 +498,59 @@ def test_sampler_bad_input(call, argument):
     with pytest.raises(InputError) as caught:
         call()
     assert caught.value.argument == argument
+
+
+SQUARE = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
+HOLES = (
+    ((0.2, 0.2), (0.45, 0.2), (0.45, 0.45), (0.2, 0.45)),  # counterclockwise
+    ((0.6, 0.55), (0.7, 0.85), (0.85, 0.6)),  # clockwise
+)
+
+
+def test_polygon_with_holes_has_an_exact_quadrature_and_no_node_in_a_hole():
+    cloud = polygon(SQUARE, 24, holes=HOLES, seed=3)
+    shape = Polygon(SQUARE, HOLES)
+    area = 1.0 - 0.25**2 - abs(_signed_area(HOLES[1]))
+    assert cloud.measure == pytest.approx(area, rel=1e-14) and shape.area == cloud.measure
+    # Σ Γ = 0 and Σ Γ ⊗ x = |Ω| I: the normals point out of Ω, into the holes
+    np.testing.assert_allclose(cloud.surface.sum(axis=0), 0.0, atol=1e-14)
+    np.testing.assert_allclose(cloud.surface.T @ cloud.points, area * np.eye(2), atol=1e-14)
+    inner = cloud.points[cloud.interior]
+    for hole in HOLES:
+        inside_hole = Polygon(hole).contains(inner)
+        assert not inside_hole.any()
+    assert np.all(shape.distance_to_boundary(inner) > 0.0)
+    # every boundary node sits on a ring, and the facets chain each ring
+    assert np.all(np.abs(shape.distance_to_boundary(cloud.points[cloud.boundary])) < 1e-15)
+    facets = cloud.facets
+    assert len(facets) == cloud.boundary.sum()
+    lengths = np.linalg.norm(cloud.points[facets[:, 1]] - cloud.points[facets[:, 0]], axis=1)
+    assert lengths.max() < 1.5 / 24
+    # the orientation given does not matter
+    flipped = polygon(SQUARE[::-1], 24, holes=[h[::-1] for h in HOLES], seed=3)
+    np.testing.assert_allclose(np.sort(flipped.points, axis=0), np.sort(cloud.points, axis=0))
+
+
+def _signed_area(ring) -> float:
+    ring = np.asarray(ring)
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+@pytest.mark.parametrize(
+    ("holes", "words"),
+    [
+        ([((0.9, 0.9), (1.2, 0.9), (1.2, 1.2))], "the outer ring and hole 0 touch"),
+        ([((2.0, 2.0), (3.0, 2.0), (3.0, 3.0))], "hole 0 lies outside the outer ring"),
+        ([HOLES[0], ((0.25, 0.25), (0.3, 0.25), (0.3, 0.3))], "hole 1 lies inside hole 0"),
+        ([HOLES[0], ((0.45, 0.3), (0.55, 0.3), (0.55, 0.4))], "hole 0 and hole 1 touch"),
+        (
+            [((0.2, 0.2), (0.5, 0.5), (0.5, 0.2), (0.2, 0.3))],
+            r"holes\[0\]: the polygon is not simple",
+        ),
+    ],
+)
+def test_holes_that_are_not_holes_are_input_errors(holes, words):
+    with pytest.raises(InputError, match=words) as caught:
+        polygon(SQUARE, 16, holes=holes)
+    assert caught.value.argument == "holes"

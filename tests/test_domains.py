@@ -372,3 +372,28 @@ def test_a_3d_advection_scene_runs_its_vortex_and_a_parametrised_domain_its_reci
     expected = cc.disc(center=(0.0, 0.0), radius=2.0, n=4)
     assert run["domain"] == "disc" and run["N"] == expected.n_nodes
     assert run["defect_norm"] < 1e-10 * run["defect_before"]
+
+
+HOLED = {
+    "shape": "polygon",
+    "vertices": [[0.0, 0.0], [1.0, 0.0], [1.0, 0.6], [0.0, 0.6]],
+    "holes": [[[0.2, 0.2], [0.4, 0.2], [0.3, 0.4]], [[0.6, 0.15], [0.8, 0.15], [0.8, 0.45]]],
+}
+"""A channel with two triangular obstacles."""
+
+
+def test_a_polygon_with_holes_corrects_adapts_and_keeps_its_nodes_out_of_the_holes():
+    scene = scene_from_dict({"task": "correction", "domain": HOLED, "cloud": {"n": [30]}})
+    assert scene.domain.holes == tuple(tuple(map(tuple, h)) for h in HOLED["holes"])
+    cloud = scene.recipe()(30, interior="halton", seed=None)
+    corrected, report = cc.correct(cc.operators(cloud, "r1"), return_report=True)
+    assert report.defect_after < 1e-10 * report.defect_before
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cc.adapt(cloud, tol=1.0, max_iter=60, progress=False)
+    assert result.defect_norm < 0.5 * result.initial_norm
+    inner = result.cloud.points[cloud.interior]
+    assert Path(HOLED["vertices"]).contains_points(inner).all()
+    for hole in HOLED["holes"]:
+        assert not Path(hole).contains_points(inner, radius=1e-9).any()
+    np.testing.assert_array_equal(result.cloud.points[cloud.boundary], cloud.points[cloud.boundary])

@@ -121,18 +121,21 @@ def polygon(
     vertices,
     n: float | None = None,
     *,
+    holes=(),
     dx: float | None = None,
     interior: str = "halton",
     seed: int | None = None,
     jitter: float = 0.25,
     margin: float = 0.5,
 ) -> Cloud:
-    """A simple polygon with ``vertices`` (V, 2), convex or not, clockwise or not.
+    """A polygon with the outer ring ``vertices`` (V, 2) and the rings ``holes`` (a list
+    of (V_k, 2) arrays), convex or not, each ring in either orientation.
 
-    Each edge of length ℓ gets max(1, round(ℓ/dx)) segments; boundary nodes run
-    counterclockwise from the first vertex.
+    Each edge of length ℓ gets max(1, round(ℓ/dx)) segments; the boundary nodes run
+    along the outer ring (counterclockwise from its first vertex), then along each hole
+    (clockwise), with Γ pointing out of Ω (:class:`~compatcloud.domains.Polygon`).
     """
-    domain = Polygon(vertices)
+    domain = Polygon(vertices, tuple(holes))
     return _generate(domain, "polygon", n, dx, interior, seed, jitter, margin)
 
 
@@ -218,7 +221,7 @@ SHAPES: dict[str, Shape] = {
     "unit_square": Shape(unit_square, 2),
     "rectangle": Shape(rectangle, 2, ("lower", "upper")),
     "disc": Shape(disc, 2, ("center", "radius")),
-    "polygon": Shape(polygon, 2, ("vertices",), needs=("vertices",)),
+    "polygon": Shape(polygon, 2, ("vertices", "holes"), needs=("vertices",)),
     "l_shape": Shape(l_shape, 2),
     "unit_cube": Shape(unit_cube, 3),
     "box": Shape(box, 3, ("lower", "upper")),

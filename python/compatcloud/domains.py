@@ -10,13 +10,13 @@ hat functions on the boundary segments (triangles, faces) of Ω_h, so that the q
 
     Σ_i Γ_i = 0   and   Σ_i Γ_i ⊗ x_i = |Ω_h| I.
 
-===========================  ====================================================
-``Rectangle(lower, upper)``  axis-aligned rectangle (2D)
-``Polygon(vertices)``        simple polygon, convex or not, CW or CCW (2D)
-``Disc(center, radius)``     disc, discretised as an inscribed regular polygon (2D)
-``Box(lower, upper)``        axis-aligned box, structured surface lattice (3D)
-``Ball(center, radius)``     ball, discretised as a Fibonacci-point polyhedron (3D)
-===========================  ====================================================
+============================  ====================================================
+``Rectangle(lower, upper)``   axis-aligned rectangle (2D)
+``Polygon(vertices, holes)``  polygon, convex or not, with holes, any orientation (2D)
+``Disc(center, radius)``      disc, discretised as an inscribed regular polygon (2D)
+``Box(lower, upper)``         axis-aligned box, structured surface lattice (3D)
+``Ball(center, radius)``      ball, discretised as a Fibonacci-point polyhedron (3D)
+============================  ====================================================
 
 Every domain has ``dim``, ``bounds()``, ``distance_to_boundary(points, dx=None)``,
 ``contains(points, dx=None)`` and ``boundary_nodes(dx)`` (see :class:`Domain`). Lengths
@@ -25,6 +25,7 @@ are in the units of the coordinates.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple, Protocol
 
@@ -77,35 +78,59 @@ class Domain(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class Polygon:
-    """A simple polygon, convex or not; ``vertices`` (V, 2) are stored counterclockwise.
+    """A polygon, convex or not, with holes or not: the outer ring ``vertices`` (V, 2),
+    stored counterclockwise, and the rings ``holes`` (each (V_k, 2)), stored clockwise,
+    so that every ring runs with Ω on its left.
 
-    Clockwise input is reversed (keeping the first vertex first); a repeated closing
-    vertex is dropped. Each edge of length ℓ is split into max(1, round(ℓ/dx)) equal
-    segments; the boundary nodes are the segment ends, in counterclockwise order from
-    the first vertex. The node between segments a and b gets Γ = (ℓ_a n_a + ℓ_b n_b)/2,
-    i.e. Γ_i = R(x_{i+1} − x_{i−1})/2 with R(t) = (t_y, −t_x). Ω_h = Ω.
+    Rings are given in either orientation (a repeated closing vertex is dropped; a
+    reversed ring keeps its first vertex first). Each must be simple, every hole must
+    lie inside the outer ring, and no two rings may touch: otherwise InputError naming
+    the ring and the edge. Each edge of length ℓ is split into max(1, round(ℓ/dx)) equal
+    segments; the boundary nodes are the segment ends, ring after ring (the outer ring
+    first), each from its first vertex. The node between segments a and b gets
+    Γ = (ℓ_a n_a + ℓ_b n_b)/2, i.e. Γ_i = R(x_{i+1} − x_{i−1})/2 with R(t) = (t_y, −t_x)
+    and x_{i±1} its neighbours on its ring; the normals n point out of Ω (into the
+    holes). |Ω| is the outer ring's area less the holes'. Ω_h = Ω.
     """
 
     vertices: np.ndarray
+    holes: tuple = ()
     dim: ClassVar[int] = 2
 
     def __post_init__(self) -> None:
         vertices = _counterclockwise(_polygon_vertices(self.vertices))
-        vertices.setflags(write=False)
+        holes = tuple(
+            _clockwise(_polygon_vertices(ring, f"holes[{k}]")) for k, ring in enumerate(self.holes)
+        )
+        _check_rings_apart((vertices, *holes))
+        for ring in (vertices, *holes):
+            ring.setflags(write=False)
         object.__setattr__(self, "vertices", vertices)
+        object.__setattr__(self, "holes", holes)
+
+    @property
+    def rings(self) -> tuple[np.ndarray, ...]:
+        """The outer ring (counterclockwise), then the holes (clockwise)."""
+        return (self.vertices, *self.holes)
 
     @property
     def area(self) -> float:
-        """|Ω|, by the shoelace formula."""
-        return _shoelace_area(self.vertices)
+        """|Ω|, by the shoelace formula on every ring (the holes' areas are negative)."""
+        return float(sum(_shoelace_area(ring) for ring in self.rings))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
+    def _edges(self) -> tuple[np.ndarray, np.ndarray]:
+        start = np.concatenate(self.rings)
+        end = np.concatenate([np.roll(ring, -1, axis=0) for ring in self.rings])
+        return start, end
+
     def distance_to_boundary(self, points, dx: float | None = None) -> np.ndarray:
-        """Signed distance to the edges: + inside, − outside (crossing-number test)."""
+        """Signed distance to the edges: + inside, − outside (crossing-number test over
+        every ring: a point in a hole crosses two rings' edges)."""
         points = _points(points, self.dim)
-        start, end = self.vertices, np.roll(self.vertices, -1, axis=0)
+        start, end = self._edges()
         unsigned = _distance_to_segments(points, start, end)
         return np.where(_crossing_parity(points, start, end), unsigned, -unsigned)
 
@@ -113,12 +138,21 @@ class Polygon:
         return self.distance_to_boundary(points, dx) > 0.0
 
     def boundary_nodes(self, dx: float) -> BoundaryNodes:
-        positions = _edge_nodes(self.vertices, _positive(dx, "dx"))
-        return BoundaryNodes(positions, _hat_quadrature_2d(positions), self.area)
+        dx = _positive(dx, "dx")
+        rings = [_edge_nodes(ring, dx) for ring in self.rings]
+        surface = np.concatenate([_hat_quadrature_2d(nodes) for nodes in rings])
+        return BoundaryNodes(np.concatenate(rings), surface, self.area)
 
     def boundary_facets(self, dx: float) -> np.ndarray:
-        """(B, 2) the segments between consecutive boundary nodes (indices into them)."""
-        return _closed_chain(len(self.boundary_nodes(dx).positions))
+        """(B, 2) the segments between consecutive boundary nodes of each ring (indices
+        into the boundary nodes)."""
+        dx = _positive(dx, "dx")
+        chains, first = [], 0
+        for ring in self.rings:
+            count = len(_edge_nodes(ring, dx))
+            chains.append(_closed_chain(count) + first)
+            first += count
+        return np.concatenate(chains)
 
 
 @dataclass(frozen=True, eq=False)
@@ -501,46 +535,76 @@ def _box_distance(points: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> n
 # --- validation ------------------------------------------------------------------------
 
 
-def _polygon_vertices(vertices) -> np.ndarray:
-    """(V, 2) float64 vertices of a simple polygon, a repeated closing vertex dropped."""
-    vertices = _float_array(vertices, "vertices")
+def _polygon_vertices(vertices, what: str = "vertices") -> np.ndarray:
+    """(V, 2) float64 vertices of a simple ring, a repeated closing vertex dropped;
+    ``what`` names the ring in errors (``vertices``, ``holes[k]``)."""
+    argument = what.split("[")[0]
+    vertices = _float_array(vertices, argument)
     if vertices.ndim != 2 or vertices.shape[1] != 2:
-        raise InputError(
-            f"vertices must have shape (V, 2), got {vertices.shape}", argument="vertices"
-        )
+        raise InputError(f"{what} must have shape (V, 2), got {vertices.shape}", argument=argument)
     if len(vertices) > 1 and np.array_equal(vertices[0], vertices[-1]):
         vertices = vertices[:-1]
     if len(vertices) < 3:
         raise InputError(
-            f"a polygon needs at least 3 distinct vertices, got {len(vertices)}",
-            argument="vertices",
+            f"{what}: a polygon needs at least 3 distinct vertices, got {len(vertices)}",
+            argument=argument,
         )
     if not np.all(np.isfinite(vertices)):
-        raise InputError("vertices must be finite", argument="vertices")
+        raise InputError(f"{what} must be finite", argument=argument)
     edges = np.roll(vertices, -1, axis=0) - vertices
     repeated = np.flatnonzero(~edges.any(axis=1))
     if repeated.size:
         raise InputError(
-            f"vertex {repeated[0]} repeats the next one: edges must have a positive length",
-            argument="vertices",
+            f"{what}: vertex {repeated[0]} repeats the next one: edges must have a positive length",
+            argument=argument,
         )
-    _check_simple(vertices)
+    _check_simple(vertices, what)
     return vertices
 
 
-def _check_simple(vertices: np.ndarray) -> None:
-    """Raise unless the polygon has a nonzero area and its edges meet only at shared ends."""
+def _check_simple(vertices: np.ndarray, what: str = "vertices") -> None:
+    """Raise unless the ring has a nonzero area and its edges meet only at shared ends."""
+    argument = what.split("[")[0]
     if _shoelace_area(vertices) == 0.0:
-        raise InputError("the polygon has zero area", argument="vertices")
+        raise InputError(f"{what}: the polygon has zero area", argument=argument)
     pair = _meeting_edges(vertices)
     if pair is not None:
         count = len(vertices)
         first, second = pair
         raise InputError(
-            f"the polygon is not simple: edge {first} (vertices {first}, {(first + 1) % count}) "
-            f"meets edge {second} (vertices {second}, {(second + 1) % count})",
-            argument="vertices",
+            f"{what}: the polygon is not simple: edge {first} (vertices {first}, "
+            f"{(first + 1) % count}) meets edge {second} (vertices {second}, "
+            f"{(second + 1) % count})",
+            argument=argument,
         )
+
+
+def _ring_name(k: int) -> str:
+    return "the outer ring" if k == 0 else f"hole {k - 1}"
+
+
+def _check_rings_apart(rings: Sequence[np.ndarray]) -> None:
+    """Raise unless every hole lies inside the outer ring, outside the other holes, and
+    no two rings touch (naming the rings and the edges that meet)."""
+    for k in range(len(rings)):
+        a, b = rings[k], np.roll(rings[k], -1, axis=0)
+        for m in range(k + 1, len(rings)):
+            c, e = rings[m], np.roll(rings[m], -1, axis=0)
+            meet = _segments_meet(a[:, None], b[:, None], c[None, :], e[None, :])
+            if meet.any():
+                i, j = np.argwhere(meet)[0]
+                raise InputError(
+                    f"{_ring_name(k)} and {_ring_name(m)} touch: edge {i} of the one meets "
+                    f"edge {j} of the other",
+                    argument="holes",
+                )
+    outer = rings[0]
+    for k, hole in enumerate(rings[1:]):
+        if not _crossing_parity(hole[:1], outer, np.roll(outer, -1, axis=0))[0]:
+            raise InputError(f"hole {k} lies outside the outer ring", argument="holes")
+        for m, other in enumerate(rings[1:]):
+            if m != k and _crossing_parity(hole[:1], other, np.roll(other, -1, axis=0))[0]:
+                raise InputError(f"hole {k} lies inside hole {m}", argument="holes")
 
 
 def _meeting_edges(vertices: np.ndarray) -> tuple[int, int] | None:
@@ -595,6 +659,13 @@ def _cross(u, v) -> np.ndarray:
 def _counterclockwise(vertices: np.ndarray) -> np.ndarray:
     """The vertices in counterclockwise order, the first vertex kept first."""
     if _shoelace_area(vertices) > 0.0:
+        return vertices
+    return np.roll(vertices[::-1], 1, axis=0).copy()
+
+
+def _clockwise(vertices: np.ndarray) -> np.ndarray:
+    """The vertices in clockwise order, the first vertex kept first."""
+    if _shoelace_area(vertices) < 0.0:
         return vertices
     return np.roll(vertices[::-1], 1, axis=0).copy()
 

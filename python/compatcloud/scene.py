@@ -146,6 +146,7 @@ class DomainSpec:
     center: tuple | None = setting(None, "point", "centre (disc, ball)")
     radius: float | None = setting(None, "float", "radius (disc, ball)", low=0.0, strict=True)
     vertices: tuple | None = setting(None, "points", "the polygon's vertices")
+    holes: tuple | None = setting(None, "rings", "the polygon's holes: a list of vertex lists")
 
     @property
     def dim(self) -> int:
@@ -587,6 +588,13 @@ def _point(value) -> tuple[float, ...]:
     return tuple(float(_number(v, Rule("float", ""))) for v in value)
 
 
+def _ring(value, rule: Rule) -> tuple:
+    points = tuple(_point(v) for v in _items(value, rule, scalar_ok=False))
+    if len(points) < 3 or any(len(p) != 2 for p in points):
+        raise _RuleError("must be a list of at least 3 points [x, y]")
+    return points
+
+
 def _coerce(value, rule: Rule):
     """``value`` checked against ``rule`` and converted (lists to tuples, ints to float)."""
     kind = rule.kind
@@ -611,10 +619,9 @@ def _coerce(value, rule: Rule):
     if kind == "point":
         return _point(value)
     if kind == "points":
-        points = tuple(_point(v) for v in _items(value, rule, scalar_ok=False))
-        if len(points) < 3 or any(len(p) != 2 for p in points):
-            raise _RuleError("must be a list of at least 3 points [x, y]")
-        return points
+        return _ring(value, rule)
+    if kind == "rings":
+        return tuple(_ring(ring, rule) for ring in _items(value, rule, scalar_ok=False))
     raise AssertionError(kind)  # pragma: no cover - a schema typo
 
 
