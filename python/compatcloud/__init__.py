@@ -67,6 +67,7 @@ from .errors import (
     SceneError,
     SweepError,
 )
+from .facets import boundary_quadrature
 from .io import load_cloud, save_cloud, write_advect_vtk, write_vtk, write_vtk_series
 from .kernels import KERNELS, kernel
 from .neighbours import Neighbours, neighbours
@@ -138,6 +139,7 @@ __all__ = [
     "disc",
     "fitted_order",
     "from_arrays",
+    "boundary_quadrature",
     "interior_rms",
     "kernel",
     "l_shape",

@@ -36,6 +36,7 @@ from . import sampling
 from .cloud import Cloud
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
 from .errors import InputError
+from .facets import boundary_quadrature, oriented_facets
 from .sampling import _float_array, _fraction, _positive
 
 __all__ = [
@@ -269,14 +270,18 @@ def domain_cloud(
 def from_arrays(
     points,
     boundary,
-    surface,
+    surface=None,
     dx: float | None = None,
     measure: float | None = None,
     name: str = "user",
     facets=None,
 ) -> Cloud:
     """A cloud from the user's own arrays: points (N, d), boundary (N,) (booleans or the
-    numbers 0 and 1), Γ (N, d).
+    numbers 0 and 1), Γ (N, d), or instead of Γ the boundary ``facets``.
+
+    Without ``surface``, Γ is :func:`~compatcloud.facets.boundary_quadrature` of the
+    ``facets`` (segments in 2D, triangles in 3D, between boundary nodes, in any
+    orientation: they are oriented outwards), exact for linear fields.
 
     ``measure`` |Ω| defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`).
     ``dx`` defaults to the spacing of nodes that fill Ω evenly, boundary nodes counting
@@ -288,11 +293,41 @@ def from_arrays(
     d) int, the boundary facets, are needed only to move nodes.
     """
     boundary = boundary_flags(boundary, "boundary")
+    if surface is None:
+        surface, facets = _quadrature_of_facets(points, boundary, facets)
     measure = float("nan") if measure is None else measure
     cloud = Cloud(points, boundary, surface, 1.0 if dx is None else dx, measure, name, facets)
     if dx is None:
         cloud = dataclasses.replace(cloud, dx=filling_spacing(cloud))
     return cloud
+
+
+def _quadrature_of_facets(points, boundary: np.ndarray, facets) -> tuple[np.ndarray, np.ndarray]:
+    """Γ and the outward-oriented facets, which must join boundary nodes only."""
+    if facets is None:
+        raise InputError(
+            "give the boundary quadrature surface (Γ, (N, d)) or the boundary facets",
+            argument="surface",
+        )
+    points = _float_array(points, "points")
+    if points.ndim != 2 or boundary.shape != (len(points),):
+        raise InputError(
+            f"boundary must have one flag per point: points {points.shape}, boundary "
+            f"{boundary.shape}",
+            argument="boundary",
+        )
+    oriented = oriented_facets(points, facets)
+    inside = np.flatnonzero(~boundary[oriented].all(axis=1))
+    if inside.size:
+        facet = oriented[inside[0]]
+        node = int(facet[~boundary[facet]][0])
+        raise InputError(
+            f"facet {int(inside[0])} {facet.tolist()} joins node {node}, which is not a "
+            "boundary node",
+            argument="facets",
+            node=node,
+        )
+    return boundary_quadrature(points, oriented), oriented
 
 
 def filling_spacing(cloud: Cloud) -> float:

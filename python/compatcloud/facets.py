@@ -1,0 +1,182 @@
+"""Boundary facets and the quadrature they give: segments in 2D, triangles in 3D.
+
+A closed boundary ∂Ω_h made of facets f (segments (a, b) in 2D, triangles (a, b, c) in
+3D, indices into the nodes) has the area vectors s_f = |f| n_f with n_f the outward
+unit normal: s_f = R(x_b − x_a) with R(t) = (t_y, −t_x) for a segment running with Ω on
+its left, s_f = ½ (x_b − x_a) × (x_c − x_a) for a triangle counterclockwise seen from
+outside. Hat functions on the facets give every vertex the share 1/d of the facets it
+touches:
+
+    Γ_i = (1/d) Σ_{f ∋ i} s_f,
+
+exact for linear fields on Ω_h (∫_f p = |f| · mean of p over the d vertices for linear
+p): Σ_i Γ_i = 0 and Σ_i Γ_i ⊗ x_i = |Ω_h| I, with |Ω_h| = Σ_i Γ_i · x_i / d.
+
+:func:`oriented_facets` checks that the facets close up (every 2D vertex in exactly two
+segments, every 3D edge in exactly two triangles, one from each side) and orients them
+outwards: consistently across each connected piece of the boundary, then each piece so
+that Ω is inside the piece of largest enclosed measure and outside every other piece
+(holes in 2D, cavities in 3D). Several disjoint bodies are not one domain here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+from .errors import InputError
+
+__all__ = ["boundary_quadrature", "facet_vectors", "oriented_facets"]
+
+
+def _facet_array(points: np.ndarray, facets) -> np.ndarray:
+    """(F, d) int64 facets of the (N, d) ``points``, or InputError naming the facet."""
+    d = points.shape[1]
+    try:
+        array = np.asarray(facets)
+    except (TypeError, ValueError):
+        raise InputError(
+            "facets must be an (F, d) array of node indices", argument="facets"
+        ) from None
+    if array.ndim != 2 or array.shape[1] != d or len(array) == 0:
+        raise InputError(
+            f"facets must have shape (F, {d}) ({'segments' if d == 2 else 'triangles'} of "
+            f"node indices) with F ≥ 1, got {array.shape}",
+            argument="facets",
+        )
+    if not np.issubdtype(array.dtype, np.integer):
+        rounded = np.asarray(array, dtype=np.float64)
+        if not np.all(np.isfinite(rounded) & (rounded == np.round(rounded))):
+            raise InputError("facets must hold integer node indices", argument="facets")
+        array = rounded
+    array = array.astype(np.int64)
+    bad = np.flatnonzero(((array < 0) | (array >= len(points))).any(axis=1))
+    if bad.size:
+        raise InputError(
+            f"facet {bad[0]} {array[bad[0]].tolist()} names a node outside 0 … {len(points) - 1}",
+            argument="facets",
+        )
+    repeated = np.flatnonzero(np.array([len(set(row)) < d for row in array.tolist()], dtype=bool))
+    if repeated.size:
+        raise InputError(
+            f"facet {repeated[0]} {array[repeated[0]].tolist()} repeats a node",
+            argument="facets",
+        )
+    return array
+
+
+def facet_vectors(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """(F, d) s_f = |f| n_f of each facet, n_f on the side its vertex order gives (module
+    docstring): R(x_b − x_a) in 2D, ½ (x_b − x_a) × (x_c − x_a) in 3D."""
+    corner = points[facets]
+    if points.shape[1] == 2:
+        chord = corner[:, 1] - corner[:, 0]
+        return np.stack([chord[:, 1], -chord[:, 0]], axis=1)
+    return 0.5 * np.cross(corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0])
+
+
+def _edges(facets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The directed "edges" of the facets — the vertices of 2D segments (a: −1 for the
+    start, +1 for the end, so a consistently oriented chain meets each vertex once with
+    each sign), the directed edges of 3D triangles — as (keys (E, 2), sign (E,)) with
+    key = (smaller, larger) node and sign +1 when the facet runs from smaller to larger."""
+    if facets.shape[1] == 2:
+        nodes = facets.reshape(-1)
+        keys = np.stack([nodes, nodes], axis=1)
+        sign = np.tile([-1, 1], len(facets))
+        return keys, sign
+    a = facets
+    b = np.roll(facets, -1, axis=1)
+    start, end = a.reshape(-1), b.reshape(-1)
+    keys = np.stack([np.minimum(start, end), np.maximum(start, end)], axis=1)
+    return keys, np.where(start < end, 1, -1)
+
+
+def _check_closed(facets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every 2D vertex in exactly two segments, every 3D edge in exactly two triangles,
+    or InputError naming it. Returns the two facets of each shared vertex/edge and
+    whether they run the same way (an inconsistent orientation)."""
+    keys, sign = _edges(facets)
+    owner = np.repeat(np.arange(len(facets)), facets.shape[1])
+    unique, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    if np.any(counts != 2):
+        k = int(np.flatnonzero(counts != 2)[0])
+        users = owner[inverse == k].tolist()
+        what = f"node {unique[k, 0]}" if facets.shape[1] == 2 else f"edge {unique[k].tolist()}"
+        kind = "segment(s)" if facets.shape[1] == 2 else "triangle(s)"
+        problem = "the boundary is open there" if counts[k] < 2 else "the boundary is not manifold"
+        raise InputError(
+            f"{what} belongs to {counts[k]} {kind} ({users}); {problem} (every "
+            f"{'vertex' if facets.shape[1] == 2 else 'edge'} of a closed boundary belongs to two)",
+            argument="facets",
+        )
+    order = np.argsort(inverse, kind="stable")
+    first, second = owner[order[0::2]], owner[order[1::2]]
+    same_way = sign[order[0::2]] == sign[order[1::2]]
+    return first, second, same_way
+
+
+def oriented_facets(points, facets) -> np.ndarray:
+    """The facets of a closed boundary, each reordered (if need be) so that its s_f points
+    out of Ω (module docstring). InputError naming the vertex, edge or facet when the
+    facets do not close up, repeat a node or name a missing one."""
+    points = np.asarray(points, dtype=np.float64)
+    facets = _facet_array(points, facets).copy()
+    first, second, same_way = _check_closed(facets)
+    count = len(facets)
+    # flip[f] relative to the first facet of its piece: a breadth-first walk over the
+    # facet adjacency, flipping a neighbour that runs the same way as its parent
+    graph = coo_matrix((np.ones(len(first)), (first, second)), shape=(count, count)).tocsr()
+    pieces, label = connected_components(graph, directed=False)
+    runs_the_same_way = dict(zip(zip(first.tolist(), second.tolist()), same_way.tolist()))
+    runs_the_same_way.update({(b, a): v for (a, b), v in list(runs_the_same_way.items())})
+    flip = np.zeros(count, dtype=bool)
+    for piece in range(pieces):
+        root = int(np.flatnonzero(label == piece)[0])
+        visit, parent = breadth_first_order(graph, root, directed=False)
+        for f in visit[1:].tolist():
+            up = int(parent[f])
+            flip[f] = flip[up] ^ runs_the_same_way[(up, f)]
+    _reverse(facets, flip)
+    first, second, same_way = _check_closed(facets)
+    if same_way.any():  # a Möbius-like surface: no consistent side
+        k = int(np.flatnonzero(same_way)[0])
+        raise InputError(
+            f"facets {first[k]} and {second[k]} cannot be oriented consistently (the "
+            "boundary has no inside)",
+            argument="facets",
+        )
+    # each piece's enclosed measure, signed by its orientation: Σ_f s_f · x̄_f / d
+    vectors = facet_vectors(points, facets)
+    centroid = points[facets].mean(axis=1)
+    measure = np.bincount(label, np.einsum("fk,fk->f", vectors, centroid), pieces)
+    measure /= points.shape[1]
+    outer = int(np.argmax(np.abs(measure)))
+    wanted = np.where(np.arange(pieces) == outer, 1.0, -1.0)
+    _reverse(facets, (np.sign(measure) != wanted)[label])
+    return facets
+
+
+def _reverse(facets: np.ndarray, which: np.ndarray) -> None:
+    """Reverses the vertex order of the facets ``which`` in place (swaps two vertices)."""
+    facets[which, 0], facets[which, 1] = facets[which, 1], facets[which, 0].copy()
+
+
+def boundary_quadrature(points, facets) -> np.ndarray:
+    """Γ (N, d) of the closed boundary made of ``facets`` (F, d) over the nodes
+    ``points`` (N, d): Γ_i = (1/d) Σ_{f ∋ i} s_f with s_f the outward area vector of
+    facet f (the facets are oriented first, :func:`oriented_facets`); zero on nodes no
+    facet touches. Exact for linear fields: Σ Γ = 0, Σ Γ ⊗ x = |Ω_h| I."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] not in (2, 3):
+        raise InputError(
+            f"points must have shape (N, 2) or (N, 3), got {points.shape}", argument="points"
+        )
+    facets = oriented_facets(points, facets)
+    share = facet_vectors(points, facets) / points.shape[1]
+    surface = np.zeros_like(points)
+    for corner in range(points.shape[1]):
+        np.add.at(surface, facets[:, corner], share)
+    return surface
