@@ -84,6 +84,7 @@ from .operators import (
 from .runner import Plan, plan_scene, run_plan
 from .scene import Scene, load_scene
 from .stabilisation import stabilisation_matrix
+from .surfaces import surface_cloud
 
 try:
     # the installed distribution's metadata, whose version maturin takes from Cargo.toml
@@ -140,6 +141,7 @@ __all__ = [
     "fitted_order",
     "from_arrays",
     "boundary_quadrature",
+    "surface_cloud",
     "interior_rms",
     "kernel",
     "l_shape",

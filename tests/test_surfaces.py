@@ -1,0 +1,169 @@
+"""Clouds inside geometry the project did not make: trimesh's primitives and booleans
+(manifold3d), STL files, a NACA airfoil in a channel; closed, exact, nodes inside."""
+
+from __future__ import annotations
+
+import warnings
+
+import meshio
+import numpy as np
+import pytest
+from matplotlib.path import Path
+
+import compatcloud as cc
+from compatcloud.diffusion import manufactured_case
+from compatcloud.surfaces import Surface, surface_cloud
+
+trimesh = pytest.importorskip("trimesh")
+
+
+def _exact_for_linear_fields(cloud: cc.Cloud) -> None:
+    np.testing.assert_allclose(cloud.surface.sum(axis=0), 0.0, atol=1e-13)
+    np.testing.assert_allclose(
+        cloud.surface.T @ cloud.points, cloud.measure * np.eye(cloud.dim), atol=1e-13
+    )
+
+
+@pytest.fixture(scope="module")
+def part():
+    """A block with a cylindrical hole through it (a boolean by manifold3d)."""
+    pytest.importorskip("manifold3d")
+    block = trimesh.creation.box(extents=(1.0, 0.6, 0.4))
+    return block.difference(trimesh.creation.cylinder(radius=0.12, height=1.0))
+
+
+def test_a_torus_cloud_is_closed_exact_and_inside():
+    torus = trimesh.creation.torus(major_radius=0.5, minor_radius=0.2)
+    cloud = surface_cloud((torus.vertices, torus.faces), 16, seed=1)
+    _exact_for_linear_fields(cloud)
+    assert cloud.measure == pytest.approx(torus.volume, rel=1e-12)  # the input's own volume
+    boundary = cloud.points[cloud.boundary]
+    refined = trimesh.Trimesh(boundary, cloud.facets, process=False)
+    assert refined.is_watertight and refined.is_winding_consistent
+    assert refined.volume == pytest.approx(torus.volume, rel=1e-12)  # refining keeps Ω_h
+    lengths = refined.edges_unique_length
+    assert lengths.max() <= 1.5 / 16 + 1e-12
+    # the polyhedron is inscribed in the analytic torus: interior nodes lie in the latter
+    x, y, z = cloud.points[cloud.interior].T
+    assert np.all((np.hypot(x, y) - 0.5) ** 2 + z**2 < 0.2**2)
+    assert cloud.interior.sum() > 0.5 * torus.volume * 16**3
+
+
+def test_a_part_with_a_hole_keeps_its_nodes_out_and_converges(part):
+    errors = []
+    case = manufactured_case("exp", 3)
+    for n in (12, 18):
+        cloud = surface_cloud((part.vertices, part.faces), n)
+        _exact_for_linear_fields(cloud)
+        inner = cloud.points[cloud.interior]
+        assert not np.any(np.hypot(inner[:, 0], inner[:, 1]) < 0.12)
+        assert np.all(np.abs(inner) < [0.5, 0.3, 0.2])
+        ops = cc.correct(cc.operators(cloud, "r1"))
+        u = cc.solve_diffusion(ops, case.source, case.exact)
+        errors.append(cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior))
+    assert errors[1] < 0.6 * errors[0], errors
+
+
+def test_an_stl_file_gives_the_cloud_of_its_arrays(part, tmp_path):
+    part.export(tmp_path / "part.stl")
+    from_file = surface_cloud(tmp_path / "part.stl", 12)
+    from_arrays = surface_cloud((part.vertices, part.faces), 12)
+    assert from_file.n_nodes == from_arrays.n_nodes
+    assert from_file.measure == pytest.approx(from_arrays.measure, rel=1e-12)
+    assert from_file.name.startswith("part.stl")
+
+
+def test_adapting_a_surface_cloud_keeps_it_inside_its_facets(part):
+    cloud = surface_cloud((part.vertices, part.faces), 12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cc.adapt(cloud, tol=1.0, max_iter=30, progress=False)
+    assert result.defect_norm < result.initial_norm
+    moved = result.cloud.points[cloud.interior]
+    assert Surface(part.vertices, part.faces).contains(moved).all()
+    assert not np.any(np.hypot(moved[:, 0], moved[:, 1]) < 0.12)
+
+
+def _naca0012(count: int = 60, chord: float = 0.4, lead=(0.3, 0.2)) -> np.ndarray:
+    """The closed NACA 0012 section (cosine spacing, closed trailing edge)."""
+    beta = np.linspace(0.0, np.pi, count)
+    x = 0.5 * (1.0 - np.cos(beta))
+    t = 0.6 * (0.2969 * np.sqrt(x) - 0.1260 * x - 0.3516 * x**2 + 0.2843 * x**3 - 0.1036 * x**4)
+    upper = np.stack([x, t], axis=1)[::-1]
+    lower = np.stack([x, -t], axis=1)[1:-1]
+    return np.asarray(lead) + chord * np.vstack([upper, lower])
+
+
+def _rings_as_lines(*rings) -> tuple[np.ndarray, np.ndarray]:
+    vertices, lines, first = [], [], 0
+    for ring in rings:
+        k = np.arange(len(ring))
+        lines.append(np.stack([k, (k + 1) % len(ring)], axis=1) + first)
+        vertices.append(ring)
+        first += len(ring)
+    return np.vstack(vertices), np.vstack(lines)
+
+
+def test_an_airfoil_in_a_channel_from_a_line_mesh(tmp_path):
+    channel = np.array([[0.0, 0.0], [1.2, 0.0], [1.2, 0.4], [0.0, 0.4]])
+    airfoil = _naca0012()
+    vertices, lines = _rings_as_lines(channel, airfoil)
+    cloud = surface_cloud((vertices, lines), 40)
+    _exact_for_linear_fields(cloud)
+    area = 1.2 * 0.4 - abs(cc.domains._shoelace_area(airfoil))
+    assert cloud.measure == pytest.approx(area, rel=1e-12)
+    inner = cloud.points[cloud.interior]
+    assert not Path(airfoil).contains_points(inner).any()
+    assert Path(channel).contains_points(inner).all()
+    # the same line mesh from a file meshio reads
+    mesh = meshio.Mesh(np.column_stack([vertices, np.zeros(len(vertices))]), [("line", lines)])
+    mesh.write(tmp_path / "channel.vtu")
+    from_file = surface_cloud(tmp_path / "channel.vtu", 40)
+    assert from_file.dim == 2 and from_file.n_nodes == cloud.n_nodes
+    corrected = cc.correct(cc.operators(cloud, "r1"), return_report=True)[1]
+    assert corrected.defect_after < 1e-10 * corrected.defect_before
+
+
+def _box_faces(lower=(0.0, 0.0, 0.0), size=1.0):
+    box = trimesh.creation.box(extents=(size,) * 3)
+    return box.vertices + np.asarray(lower) + size / 2, box.faces
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda: (_box_faces()[0], _box_faces()[1][1:]), "open there"),
+        (
+            lambda: (
+                np.vstack([_box_faces()[0], _box_faces((0.5, 0.5, 0.5))[0]]),
+                np.vstack([_box_faces()[1], _box_faces((0.5, 0.5, 0.5))[1] + 8]),
+            ),
+            "crosses itself",
+        ),
+        (
+            lambda: (
+                np.vstack([_box_faces()[0], _box_faces((1.0, 1.0, 0.0))[0]]),
+                np.vstack([_box_faces()[1], _box_faces((1.0, 1.0, 0.0))[1] + 8]),
+            ),
+            "crosses itself|not manifold",
+        ),
+    ],
+)
+def test_surfaces_that_are_not_closed_solids_are_input_errors(make, words):
+    with pytest.raises(cc.InputError, match=words) as caught:
+        surface_cloud(make(), 8)
+    assert caught.value.argument == "facets"
+
+
+def test_files_that_are_not_surfaces_say_so(tmp_path):
+    (tmp_path / "junk.stl").write_text("not a mesh")
+    with pytest.raises(cc.InputError, match="junk.stl"):
+        surface_cloud(tmp_path / "junk.stl", 8)
+    with pytest.raises(cc.InputError, match="no such file"):
+        surface_cloud(tmp_path / "missing.obj", 8)
+    points = meshio.Mesh(
+        np.random.default_rng(0).random((5, 3)), [("vertex", np.arange(5)[:, None])]
+    )
+    points.write(tmp_path / "points.vtu")
+    with pytest.raises(cc.InputError, match="no triangle cells"):
+        surface_cloud(tmp_path / "points.vtu", 8)
