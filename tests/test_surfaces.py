@@ -167,3 +167,29 @@ def test_files_that_are_not_surfaces_say_so(tmp_path):
     points.write(tmp_path / "points.vtu")
     with pytest.raises(cc.InputError, match="no triangle cells"):
         surface_cloud(tmp_path / "points.vtu", 8)
+
+
+def test_a_scene_runs_on_an_stl_file_beside_it(part, tmp_path):
+    from compatcloud.errors import SceneError
+    from compatcloud.runner import plan_scene, run_plan
+    from compatcloud.scene import load_scene
+
+    part.export(tmp_path / "part.stl")
+    text = (
+        'task = "diffusion"\n[domain]\nshape = "surface"\nfile = "part.stl"\n'
+        '[cloud]\nn = [10, 14]\n[diffusion]\nmethods = ["corrected"]\ncase = "exp"\n'
+        "[outputs]\ntable = false\n"
+    )
+    (tmp_path / "part.toml").write_text(text)
+    scene = load_scene(tmp_path / "part.toml")
+    assert scene.domain.dim == 3 and scene.recipe().name == "part.stl"
+    runs = run_plan(plan_scene(scene), progress=False)["runs"]
+    assert runs[1]["error"] < 0.7 * runs[0]["error"]
+    assert runs[0]["domain"] == "part.stl"
+    (tmp_path / "missing.toml").write_text(text.replace("part.stl", "nothing.stl"))
+    with pytest.raises(SceneError) as caught:
+        load_scene(tmp_path / "missing.toml")
+    assert caught.value.key == "domain.file" and "no such file" in str(caught.value)
+    (tmp_path / "disc.toml").write_text(text.replace('"surface"', '"disc"'))
+    with pytest.raises(SceneError, match="takes no file") as caught:
+        load_scene(tmp_path / "disc.toml")

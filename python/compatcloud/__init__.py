@@ -43,6 +43,7 @@ from .clouds import (
     l_shape,
     polygon,
     rectangle,
+    surface,
     unit_cube,
     unit_square,
 )
@@ -141,6 +142,7 @@ __all__ = [
     "fitted_order",
     "from_arrays",
     "boundary_quadrature",
+    "surface",
     "surface_cloud",
     "interior_rms",
     "kernel",

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import inspect
 import math
 import re
@@ -147,10 +148,14 @@ class DomainSpec:
     radius: float | None = setting(None, "float", "radius (disc, ball)", low=0.0, strict=True)
     vertices: tuple | None = setting(None, "points", "the polygon's vertices")
     holes: tuple | None = setting(None, "rings", "the polygon's holes: a list of vertex lists")
+    file: str | None = setting(
+        None, "str", "the closed surface of shape 'surface' (STL, OBJ, PLY, OFF, meshio formats)"
+    )
 
     @property
     def dim(self) -> int:
-        return SHAPES[self.shape].dim
+        known = SHAPES[self.shape].dim
+        return known if known is not None else _surface_dim(self.file)
 
     def parameters(self) -> dict:
         """The keyword arguments of the generator of ``shape`` (the ones given)."""
@@ -347,7 +352,11 @@ class CloudRecipe:
     @property
     def name(self) -> str:
         """The label of the runs: the domain's shape, or the file's name."""
-        return Path(self.file).name if self.file is not None else self.domain.shape
+        if self.file is not None:
+            return Path(self.file).name
+        if self.domain.file is not None:
+            return Path(self.domain.file).name
+        return self.domain.shape
 
     @property
     def dim(self) -> int | None:
@@ -787,6 +796,9 @@ def _build(data: dict, where: _Locator, base_dir: Path, out_dir) -> Scene:
     if cloud.file is not None:
         cloud = dataclasses.replace(cloud, file=str(base_dir / cloud.file))
         sections["cloud"] = cloud
+    if sections["domain"].file is not None:
+        resolved = str(base_dir / sections["domain"].file)
+        sections["domain"] = dataclasses.replace(sections["domain"], file=resolved)
     scene = Scene(
         task=data["task"],
         name=data.get("name", data["task"]),
@@ -836,7 +848,7 @@ def _check_tables(scene: Scene, where: _Locator) -> None:
 def _check_domain(scene: Scene, where: _Locator) -> None:
     domain = scene.domain
     shape = SHAPES[domain.shape]
-    for key in ("lower", "upper", "center", "radius", "vertices"):
+    for key in ("lower", "upper", "center", "radius", "vertices", "holes", "file"):
         value = getattr(domain, key)
         if value is None:
             continue
@@ -853,6 +865,11 @@ def _check_domain(scene: Scene, where: _Locator) -> None:
     for key in shape.needs:
         if getattr(domain, key) is None:
             raise where.error(("domain", key), f"a {domain.shape} needs its {key}")
+    if domain.file is not None:
+        try:
+            _surface_dim(domain.file)
+        except InputError as error:
+            raise where.error(("domain", "file"), str(error)) from None
     if domain.lower is not None or domain.upper is not None:
         lower = domain.lower or (0.0,) * shape.dim
         upper = domain.upper or (1.0,) * shape.dim
@@ -936,6 +953,16 @@ def _checked_velocity(scene: Scene, where: _Locator) -> AdvectionSpec:
             f"only ({_defaults_text(shape)})",
         )
     return dataclasses.replace(scene.advection, velocity=velocity)
+
+
+@functools.lru_cache(maxsize=8)
+def _surface_dim(file: str | None) -> int:
+    """The dimension of the surface in ``file`` (3 when none is given yet)."""
+    if file is None:
+        return 3
+    from .surfaces import read_surface
+
+    return read_surface(file)[0].shape[1]
 
 
 def _generator_defaults(shape: str) -> dict:
