@@ -154,3 +154,77 @@ def test_node_in_a_hole_is_named_in_input_order():
         cc.defect(cloud, "r1")
     assert info.value.nodes == [lonely]
     assert np.all(np.isfinite(cc.defect(cloud, "sph")))
+
+
+# --- a user's cloud, checked on the way in -------------------------------------------
+
+
+def _square_with(node_position):
+    square = cc.unit_square(n=10)
+    points = square.points.copy()
+    node = int(np.flatnonzero(square.interior)[0])
+    points[node] = node_position(square)
+    return square, points, node
+
+
+@pytest.mark.parametrize(
+    ("position", "words"),
+    [
+        (lambda s: [1.5, 0.5], "lies outside the boundary facets"),
+        (lambda s: [0.55, 0.0], "lies on the boundary facets"),
+        (lambda s: s.points[3], "coincides with boundary node 3"),
+    ],
+)
+def test_interior_nodes_outside_on_the_wall_or_on_a_boundary_node_are_refused(position, words):
+    square, points, node = _square_with(position)
+    with pytest.raises(cc.InputError, match=words) as caught:
+        cc.from_arrays(points, square.boundary, square.surface, dx=square.dx, facets=square.facets)
+    assert caught.value.node == node
+    cloud = cc.Cloud(points, square.boundary, square.surface, square.dx, facets=square.facets)
+    with pytest.raises(cc.InputError, match=words):
+        cc.adapt(cloud, progress=False)
+
+
+def test_fields_with_nan_name_the_node():
+    ops = cc.operators(cc.unit_square(n=8), "r1")
+    values = np.ones(ops.cloud.n_nodes)
+    values[7] = np.nan
+    with pytest.raises(cc.InputError, match="at node 7") as caught:
+        ops.gradient_of(values)
+    assert caught.value.node == 7
+    vectors = np.ones((ops.cloud.n_nodes, 2))
+    vectors[3, 1] = np.inf
+    with pytest.raises(cc.InputError, match="at node 3"):
+        ops.divergence(vectors)
+
+
+def test_supports_too_small_or_too_large_say_which_option():
+    cloud = cc.unit_square(n=12)
+    with pytest.raises(cc.InputError, match="larger than the cloud") as caught:
+        cc.operators(cloud, "r1", hfac=50)
+    assert caught.value.argument == "hfac"
+    ops = cc.operators(cloud, "sph", hfac=0.3)
+    case = cc.talk_case()
+    for solver in ("auto", "superlu", "cg"):
+        with pytest.raises(cc.DegenerateNodesError, match="coupled to no other node") as caught:
+            cc.solve_diffusion(ops, case.source, case.exact, solver=solver)
+        assert caught.value.argument == "hfac" and cloud.interior[caught.value.node]
+
+
+def test_a_stiff_ale_term_warns_how_many_steps_it_takes(monkeypatch):
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("compatcloud.advect"), "MANY_STEPS", 50)
+    with pytest.warns(UserWarning, match=r"advect takes [\d,]+ steps.*diffusive"):
+        cc.advect(cc.unit_square(n=10), t_end=0.05, gamma=10.0, progress=False)
+
+
+def test_an_unreachable_scheduler_is_an_input_error_not_a_traceback(monkeypatch):
+    pytest.importorskip("distributed")
+    from compatcloud import sweep
+
+    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", 1.0)
+    with pytest.raises(cc.InputError, match="cannot reach a Dask scheduler") as caught:
+        with sweep.connect("tcp://127.0.0.1:1", 2):
+            pass
+    assert caught.value.argument == "scheduler"

@@ -32,6 +32,7 @@ from tqdm.auto import tqdm
 from . import _core
 from .cloud import Cloud
 from .errors import InputError
+from .facets import check_nodes_inside
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .norms import interior_rms
 from .operators import (
@@ -187,6 +188,7 @@ def _facet_vertices(cloud: Cloud) -> np.ndarray:
             "build it with a generator or pass facets= to Cloud",
             argument="cloud",
         )
+    check_nodes_inside(cloud.points, cloud.interior, cloud.facets, cloud.dx)
     return np.ascontiguousarray(cloud.points[cloud.facets])
 
 

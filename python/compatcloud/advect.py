@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
@@ -47,6 +48,9 @@ from .errors import InputError
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, check_gradient, check_hfac
+
+MANY_STEPS = 100_000
+"""advect warns when a run needs more steps than this (a stiff ALE term, γρ large)."""
 
 __all__ = [
     "INTEGRATORS",
@@ -458,6 +462,15 @@ def advect(
                 )
         steps = max(1, math.ceil(t_end / dt - 1e-9))
     step = t_end / steps
+    if steps > MANY_STEPS:
+        binding = min(limits, key=limits.get) if dt is None else "given"
+        warnings.warn(
+            f"advect takes {steps:,} steps of dt = {step:.3g} to t_end = {t_end:g} (the "
+            f"{binding} limit: advective {limits['advective']:.3g}, diffusive {rule} = "
+            f"{limits['diffusive']:.3g}); a smaller gamma or a larger diffusion_number "
+            "takes fewer",
+            stacklevel=2,
+        )
 
     # with no ALE term (γ = 0) the stages need the velocity only; ∇*1 is evaluated at
     # the sample times, for the history

@@ -36,7 +36,7 @@ from . import sampling
 from .cloud import Cloud
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
 from .errors import InputError
-from .facets import boundary_quadrature, oriented_facets
+from .facets import boundary_quadrature, check_nodes_inside, oriented_facets
 from .sampling import _float_array, _fraction, _positive
 
 __all__ = [
@@ -309,6 +309,9 @@ def from_arrays(
     not positive, the median distance to the nearest other node. Pass the dx your cloud
     was made with when you know it: the support radius is h = hfac · dx. ``facets`` (F,
     d) int, the boundary facets, are needed only to move nodes.
+
+    An interior node on a boundary node, or (with facets) outside the facets or on them,
+    is an InputError naming the node.
     """
     boundary = boundary_flags(boundary, "boundary")
     if surface is None:
@@ -317,6 +320,7 @@ def from_arrays(
     cloud = Cloud(points, boundary, surface, 1.0 if dx is None else dx, measure, name, facets)
     if dx is None:
         cloud = dataclasses.replace(cloud, dx=filling_spacing(cloud))
+    check_nodes_inside(cloud.points, cloud.interior, cloud.facets, cloud.dx, "points")
     return cloud
 
 

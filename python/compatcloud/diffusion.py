@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ConvergenceError, InputError
+from .errors import ConvergenceError, DegenerateNodesError, InputError
 from .linalg import factored
 from .operators import Operators
 from .stabilisation import check_stabilisation, stabilisation_matrix
@@ -337,9 +337,36 @@ def solve_diffusion(
     k_ii = k[interior][:, interior]
     k_ib = k[interior][:, boundary]
     rhs = ops.volumes[interior] * s[interior] - k_ib @ u0[boundary]
+    _check_coupled(k_ii, interior, ops)
     u = u0.copy()
-    u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
+    try:
+        u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
+    except DegenerateNodesError as error:  # rows of K_II: the cloud's nodes instead
+        nodes = interior[np.asarray(error.nodes, dtype=np.int64)]
+        raise DegenerateNodesError(
+            f"K_II is not numerically positive definite (Cholesky pivot ≤ 0 at node "
+            f"{int(nodes[0])}); are its supports too small (hfac = {ops.hfac:g}, "
+            f"h = {ops.h:.3g}) or its nodes crowded?",
+            nodes=nodes,
+            argument="hfac",
+        ) from None
     return u
+
+
+def _check_coupled(k_ii: sp.spmatrix, interior: np.ndarray, ops: Operators) -> None:
+    """DegenerateNodesError naming the interior nodes whose row of K_II is zero (no
+    neighbour within the support): K_II is then singular."""
+    empty = np.flatnonzero(np.asarray(abs(k_ii).sum(axis=1)).ravel() == 0.0)
+    if empty.size:
+        nodes = interior[empty]
+        raise DegenerateNodesError(
+            f"{nodes.size} interior node(s) are coupled to no other node: their row of "
+            f"K_II is zero (node {int(nodes[0])} has "
+            f"{int(ops.neighbours.counts()[nodes[0]]) - 1} neighbour(s) within the "
+            f"support 2h = {2 * ops.h:.3g}); raise hfac (now {ops.hfac:g})",
+            nodes=nodes,
+            argument="hfac",
+        )
 
 
 def fitted_order(h, values) -> float:

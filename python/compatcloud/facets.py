@@ -27,7 +27,13 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .errors import InputError
 
-__all__ = ["boundary_quadrature", "facet_vectors", "oriented_facets"]
+__all__ = [
+    "boundary_quadrature",
+    "check_nodes_inside",
+    "facet_vectors",
+    "inside_facets",
+    "oriented_facets",
+]
 
 
 def _facet_array(points: np.ndarray, facets) -> np.ndarray:
@@ -180,3 +186,103 @@ def boundary_quadrature(points, facets) -> np.ndarray:
     for corner in range(points.shape[1]):
         np.add.at(surface, facets[:, corner], share)
     return surface
+
+
+def inside_facets(points, corners) -> np.ndarray:
+    """(M,) whether each point lies inside the closed boundary whose facets have the
+    corner coordinates ``corners`` (F, d, d): in 2D the parity of the crossings of a ray
+    to +x with the segments (edges bucketed by y, so each point meets a few), in 3D the
+    generalised winding number > ½ (libigl's fast winding number)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    corners = np.asarray(corners, dtype=np.float64)
+    if points.shape[1] == 3:
+        import igl
+
+        vertices = np.ascontiguousarray(corners.reshape(-1, 3))
+        triangles = np.arange(len(vertices), dtype=np.int64).reshape(-1, 3)
+        return igl.fast_winding_number(vertices, triangles, points) > 0.5
+    return _crossing_parity_bucketed(points, corners[:, 0], corners[:, 1])
+
+
+def _crossing_parity_bucketed(points, start, end) -> np.ndarray:
+    """Crossing parity of rays to +x, the edges sorted into horizontal bands."""
+    y = points[:, 1]
+    low, high = np.minimum(start[:, 1], end[:, 1]), np.maximum(start[:, 1], end[:, 1])
+    bottom, top = float(low.min()), float(high.max())
+    bands = max(1, min(len(start), 4096))
+    width = (top - bottom) / bands or 1.0
+    first = np.clip(((low - bottom) // width).astype(np.int64), 0, bands - 1)
+    last = np.clip(((high - bottom) // width).astype(np.int64), 0, bands - 1)
+    spans = last - first + 1
+    edge_of = np.repeat(np.arange(len(start)), spans)
+    within = np.arange(spans.sum()) - np.repeat(np.cumsum(spans) - spans, spans)
+    band_of = np.repeat(first, spans) + within
+    order = np.argsort(band_of, kind="stable")
+    edge_of, band_of = edge_of[order], band_of[order]
+    band_start = np.searchsorted(band_of, np.arange(bands + 1))
+    inside = np.zeros(len(points), dtype=bool)
+    candidates = np.flatnonzero((y >= bottom) & (y <= top))
+    band = np.clip(((y[candidates] - bottom) // width).astype(np.int64), 0, bands - 1)
+    counts = band_start[band + 1] - band_start[band]
+    for chunk in np.array_split(np.arange(len(candidates)), max(1, len(candidates) >> 16)):
+        point = np.repeat(candidates[chunk], counts[chunk])
+        offset = np.arange(counts[chunk].sum()) - np.repeat(
+            np.cumsum(counts[chunk]) - counts[chunk], counts[chunk]
+        )
+        edge = edge_of[np.repeat(band_start[band[chunk]], counts[chunk]) + offset]
+        a, b = start[edge], end[edge]
+        py = y[point]
+        straddles = (a[:, 1] > py) != (b[:, 1] > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cross_x = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+        hits = straddles & (points[point, 0] < cross_x)
+        inside ^= np.bincount(point[hits], minlength=len(points)) % 2 == 1
+    return inside
+
+
+def check_nodes_inside(points, interior, facets, dx: float, what: str = "cloud") -> None:
+    """InputError naming the first interior node that lies on a boundary node, outside
+    the boundary facets or on them (closer than 10⁻⁹ dx). (Coincident interior nodes
+    are left to ``adapt``, which separates them.)"""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    interior = np.asarray(interior, dtype=bool)
+    _, inverse, counts = np.unique(points, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    shared = counts[inverse] > 1
+    on_wall_node = np.zeros(len(counts), dtype=bool)
+    np.logical_or.at(on_wall_node, inverse[shared & ~interior], True)
+    clash = np.flatnonzero(interior & on_wall_node[inverse])
+    if clash.size:
+        node = int(clash[0])
+        twin = int(np.flatnonzero((inverse == inverse[node]) & ~interior)[0])
+        raise InputError(
+            f"interior node {node} coincides with boundary node {twin} at "
+            f"{points[node].tolist()}: every node needs its own position",
+            argument=what,
+            node=node,
+        )
+    inner = np.flatnonzero(interior)
+    if inner.size == 0 or facets is None:
+        return
+    from . import _core
+
+    corners = np.ascontiguousarray(points[facets])
+    outside = inner[~inside_facets(points[inner], corners)]
+    if outside.size:
+        node = int(outside[0])
+        raise InputError(
+            f"interior node {node} at {points[node].tolist()} lies outside the boundary "
+            f"facets ({outside.size} interior node(s) do)",
+            argument=what,
+            node=node,
+        )
+    distance = _core.wall_distances(np.ascontiguousarray(points[inner]), corners, dx)
+    touching = inner[distance <= 1e-9 * dx]
+    if touching.size:
+        node = int(touching[0])
+        raise InputError(
+            f"interior node {node} at {points[node].tolist()} lies on the boundary facets: "
+            "mark it as a boundary node (with its Γ) or move it inside",
+            argument=what,
+            node=node,
+        )

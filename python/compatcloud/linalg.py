@@ -16,7 +16,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _core
-from .errors import InputError
+from .errors import ConvergenceError, InputError
 
 __all__ = ["FACTORISATIONS", "METIS_FROM", "ORDERINGS", "factored"]
 
@@ -39,7 +39,7 @@ def factored(
     ``ordering``: the Cholesky's elimination order (see ORDERINGS).
 
     A matrix that is not positive definite: DegenerateNodesError (cholesky, naming the
-    row of the failed pivot) or RuntimeError (superlu, exactly singular).
+    row of the failed pivot) or ConvergenceError (superlu, exactly singular).
     """
     if method not in FACTORISATIONS:
         raise InputError(
@@ -53,7 +53,13 @@ def factored(
         )
     if method == "superlu":
         system = sp.csc_matrix(matrix)
-        lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        try:
+            lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        except RuntimeError as error:  # SuperLU: "Factor is exactly singular"
+            raise ConvergenceError(
+                f"SuperLU cannot factor the {system.shape[0]} × {system.shape[0]} matrix "
+                f"({error}): it is singular"
+            ) from None
         return lu.solve
     # the core reads CSC columns (of which it uses the upper triangle): sorted, unique
     # rows, which sum_duplicates makes sure of (a no-op on canonical matrices). The

@@ -76,6 +76,32 @@ def check_hfac(hfac: float) -> float:
     return value
 
 
+def _check_support_fits(cloud: Cloud, hfac: float, h: float) -> None:
+    """InputError when the support radius 2h exceeds the cloud's diameter: every node
+    would then neighbour every other, and the operators stop being local."""
+    diameter = float(np.linalg.norm(cloud.points.max(axis=0) - cloud.points.min(axis=0)))
+    if cloud.n_nodes > 1 and 2.0 * h > diameter:
+        raise InputError(
+            f"hfac = {hfac:g} makes the support radius 2h = {2.0 * h:.3g} larger than the "
+            f"cloud (diameter {diameter:.3g}, dx = {cloud.dx:.3g}): every node would "
+            "neighbour every other; hfac is h/dx, typically 1–2",
+            argument="hfac",
+        )
+
+
+def _finite(values: np.ndarray, argument: str) -> np.ndarray:
+    """``values`` unchanged, or InputError naming the first node with a NaN or an ∞."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        node = int(np.flatnonzero(bad.reshape(len(values), -1).any(axis=1))[0])
+        raise InputError(
+            f"{argument} at node {node} is {values[node].tolist()}: values must be finite",
+            argument=argument,
+            node=node,
+        )
+    return values
+
+
 def uniform_volumes(cloud: Cloud) -> np.ndarray:
     """V_i = |Ω| w_i / Σ_k w_k with w = 1 on interior and 1/2 on boundary nodes.
 
@@ -191,6 +217,7 @@ class Operators:
         self.kernel = check_kernel(kernel)
         self.hfac = check_hfac(hfac)
         self.h = self.hfac * cloud.dx
+        _check_support_fits(cloud, self.hfac, self.h)
         self.max_condition = float(max_condition)
         if isinstance(volumes, str):
             if volumes not in VOLUMES:
@@ -392,7 +419,7 @@ class Operators:
                 f"{argument} must have shape ({self.cloud.n_nodes},), got {f.shape}",
                 argument=argument,
             )
-        return f
+        return _finite(f, argument)
 
     def _vector_field(self, v, argument: str) -> np.ndarray:
         v = np.asarray(v, dtype=np.float64)
@@ -401,7 +428,7 @@ class Operators:
             raise InputError(
                 f"{argument} must have shape {shape}, got {v.shape}", argument=argument
             )
-        return v
+        return _finite(v, argument)
 
     def __repr__(self) -> str:
         return (

@@ -156,10 +156,31 @@ def connect(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
             yield client, _describe(client, "local", threads)
         return
     if isinstance(scheduler, str):
-        with Client(scheduler) as client:
+        with _client_at(scheduler) as client:
             yield client, _describe(client, "address", None)
         return
     yield scheduler, _describe(scheduler, "client", None)
+
+
+CONNECT_TIMEOUT = 10.0
+"""Seconds a sweep waits for the scheduler at an address before it gives up."""
+
+
+def _client_at(address: str):
+    """A Dask client of the scheduler at ``address``, or InputError saying it cannot be
+    reached (instead of Dask's traceback)."""
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as error:
+        raise InputError(
+            f"cannot reach a Dask scheduler at {address!r} within {CONNECT_TIMEOUT:g} s "
+            f"({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}); "
+            "is it running? (`dask scheduler` starts one, `--scheduler local` runs a "
+            "cluster on this machine)",
+            argument="scheduler",
+        ) from None
 
 
 BLAS_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
