@@ -237,6 +237,7 @@ def _parser() -> argparse.ArgumentParser:
         "(ParaView opens it as an animation)",
     )
     _add_run_flags(adv)
+    _add_pack(commands)
     return parser
 
 
@@ -335,6 +336,60 @@ def _vtk_prefix(directory: str | None) -> str | None:
     return None if directory is None else str(Path(directory) / "advect")
 
 
+def _add_pack(commands) -> None:
+    pack = commands.add_parser(
+        "pack",
+        help="a packed cloud for your geometry: generate, adapt, write, report",
+        description="Generate the cloud of GEOMETRY at spacing DX, move its interior nodes "
+        "until ‖∇*1‖ ≤ TOL (the SPH or R1 dual), write it and print its quality: ‖∇*1‖, "
+        "the spread of the Shepard volumes, the nearest-neighbour distances, the boundary "
+        "nodes' distance to the surface, the seconds.",
+    )
+    pack.add_argument(
+        "geometry",
+        metavar="GEOMETRY",
+        help="a closed surface or line mesh file (STL, OBJ, PLY, OFF, VTU, ...) or a shape: "
+        + ", ".join(DOMAINS),
+    )
+    pack.add_argument("--dx", type=float, required=True, help="node spacing")
+    pack.add_argument(
+        "--gradient", choices=("sph", "r1"), default="sph", help="whose dual defect (default sph)"
+    )
+    pack.add_argument("--tol", type=float, default=1.0, help="target ‖∇*1‖ (default 1)")
+    pack.add_argument(
+        "--interior", choices=INTERIOR_KINDS, default="halton", help="start nodes (default halton)"
+    )
+    pack.add_argument("--seed", type=int, default=None, help="seed of the start nodes")
+    pack.add_argument("--max-iter", type=int, default=500, help="iterations at most (default 500)")
+    pack.add_argument(
+        "-o", "--output", required=True, metavar="FILE", help="cloud.vtu, cloud.csv or cloud.npz"
+    )
+    pack.add_argument("--json", metavar="FILE", help="write the report as JSON too")
+    pack.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _pack(args: argparse.Namespace) -> int:
+    import json
+
+    from .packing import format_report, pack
+
+    _, report = pack(
+        args.geometry,
+        args.output,
+        dx=args.dx,
+        gradient=args.gradient,
+        tol=args.tol,
+        interior=args.interior,
+        seed=args.seed,
+        max_iter=args.max_iter,
+        progress=False if args.quiet else None,
+    )
+    print(format_report(report))
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
+    return 0
+
+
 _SHORTCUTS = {"diffusion": _diffusion_scene, "tradeoff": _tradeoff_scene, "advect": _advect_scene}
 """The subcommands that are shortcuts: each builds the scene its options describe."""
 
@@ -362,6 +417,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``compatcloud`` console script."""
     args = _parser().parse_args(argv)
     try:
+        if args.command == "pack":
+            return _pack(args)
         return _run(args) if args.command == "run" else _shortcut(args)
     except CompatCloudError as error:
         print(f"compatcloud: error: {error}", file=sys.stderr)
