@@ -193,3 +193,32 @@ def test_a_scene_runs_on_an_stl_file_beside_it(part, tmp_path):
     (tmp_path / "disc.toml").write_text(text.replace('"surface"', '"disc"'))
     with pytest.raises(SceneError, match="takes no file") as caught:
         load_scene(tmp_path / "disc.toml")
+
+
+def test_a_gmsh_part_with_a_hole_and_a_cavity(tmp_path):
+    """OpenCASCADE booleans meshed by gmsh: the STL's cavity comes oriented into the
+    solid, which the outward orientation corrects (|Ω| is the block's less both holes)."""
+    gmsh = pytest.importorskip("gmsh")
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("part")
+        block = gmsh.model.occ.addBox(0, 0, 0, 1, 0.6, 0.4)
+        hole = gmsh.model.occ.addCylinder(0.5, 0.3, -0.1, 0, 0, 0.6, 0.12)
+        cavity = gmsh.model.occ.addSphere(0.2, 0.3, 0.2, 0.08)
+        gmsh.model.occ.cut([(3, block)], [(3, hole), (3, cavity)])
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.05)
+        gmsh.model.mesh.generate(2)
+        gmsh.write(str(tmp_path / "part.stl"))
+    finally:
+        gmsh.finalize()
+    cloud = surface_cloud(tmp_path / "part.stl", 25)
+    _exact_for_linear_fields(cloud)
+    exact = 0.24 - np.pi * 0.12**2 * 0.4 - 4 / 3 * np.pi * 0.08**3
+    assert cloud.measure == pytest.approx(exact, rel=0.01)  # inscribed facets: a bit more
+    inner = cloud.points[cloud.interior]
+    assert not np.any(np.hypot(inner[:, 0] - 0.5, inner[:, 1] - 0.3) < 0.12)
+    assert not np.any(np.linalg.norm(inner - [0.2, 0.3, 0.2], axis=1) < 0.08)
+    report = cc.correct(cc.operators(cloud, "r1"), return_report=True)[1]
+    assert report.defect_after < 1e-10 * report.defect_before
