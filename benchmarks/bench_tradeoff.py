@@ -17,12 +17,15 @@ cloud, for every method.
     - corrected, corrected2: k · (operators + correction + solve);
     - adapted: adaptation + k · (ALE step + operators + solve).
 
-    It prints the k beyond which adapted costs less than each correction, and for a few
-    target errors the fastest method for one static solve and for k = 10, 100, 1000.
+    and the same without the solve (an explicit step: the operators only, e.g. for the
+    gradients of the dynamics). It prints the k beyond which adapted costs less than
+    each correction, and for a few target errors the fastest method for one static
+    solve and for k = 10, 100, 1000 steps of each kind.
 
 Run (after ``pip install .``; about an hour and 10 GB at the defaults):
     python benchmarks/bench_tradeoff.py [--n 100,200,400,700,1000] [--json FILE]
         [--plot FILE] [--tolerances 3,1] [--corrected2-max 200] [--timeout 2400]
+    python benchmarks/bench_tradeoff.py --from-json FILE [--plot FILE]   # report again
 A run that takes longer than ``--timeout`` seconds is reported as such.
 """
 
@@ -97,10 +100,18 @@ def label(run: dict) -> str:
     return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
 
 
-def per_step_seconds(run: dict, ale_step: float | None) -> float | None:
-    """One step of a moving cloud with one solve: the run's stages that must be redone."""
+STEP_KINDS = ("solve", "explicit")
+"""A moving cloud's step: with one diffusion solve (an implicit step), or without (an
+explicit step that needs the operators only, e.g. gradients for the dynamics)."""
+
+
+def per_step_seconds(run: dict, ale_step: float | None, kind: str = "solve") -> float | None:
+    """One step of a moving cloud: the run's stages that must be redone (the solve only
+    for kind "solve"), and for an adapted run the ALE step that keeps it adapted."""
     s = run["seconds"]
-    rebuilt = s["neighbours"] + s["defect"] + s["operators"] + s["solve"]
+    rebuilt = s["neighbours"] + s["defect"] + s["operators"]
+    if kind == "solve":
+        rebuilt += s["solve"]
     if run["method"] == "adapted":
         return None if ale_step is None else rebuilt + ale_step
     return rebuilt + s.get("correction", 0.0)
@@ -111,15 +122,16 @@ def setup_seconds(run: dict) -> float:
     return run["seconds"]["cloud"] + run["seconds"].get("adaptation", 0.0)
 
 
-def k_step_seconds(run: dict, ale_step: float | None, k: int) -> float | None:
-    step = per_step_seconds(run, ale_step)
+def k_step_seconds(run: dict, ale_step: float | None, k: int, kind: str = "solve"):
+    step = per_step_seconds(run, ale_step, kind)
     return None if step is None else setup_seconds(run) + k * step
 
 
-def crossover(adapted: dict, corrected: dict, ale_step: float | None) -> float | None:
+def crossover(adapted: dict, corrected: dict, ale_step, kind: str = "solve"):
     """The k from which ``adapted`` costs less than ``corrected`` over k steps (0: from
     the first; None: never)."""
-    a_step, c_step = per_step_seconds(adapted, ale_step), per_step_seconds(corrected, None)
+    a_step = per_step_seconds(adapted, ale_step, kind)
+    c_step = per_step_seconds(corrected, None, kind)
     if a_step is None:
         return None
     a_setup, c_setup = setup_seconds(adapted), setup_seconds(corrected)
@@ -128,7 +140,12 @@ def crossover(adapted: dict, corrected: dict, ale_step: float | None) -> float |
     return max((a_setup - c_setup) / (c_step - a_step), 0.0)
 
 
-def fastest(runs: list[dict], moving: dict, target: float, k: int | None):
+def _step_of(moving: dict, n) -> float | None:
+    entry = moving.get(n) or moving.get(str(n)) or {}
+    return entry.get("step_seconds")
+
+
+def fastest(runs: list[dict], moving: dict, target: float, k: int | None, kind: str = "solve"):
     """The run reaching ``target`` at the least cost (one static run: k None)."""
     best = None
     for run in runs:
@@ -137,7 +154,7 @@ def fastest(runs: list[dict], moving: dict, target: float, k: int | None):
         cost = (
             run["total_seconds"]
             if k is None
-            else k_step_seconds(run, moving.get(run["n"], {}).get("step_seconds"), k)
+            else k_step_seconds(run, _step_of(moving, run["n"]), k, kind)
         )
         if cost is not None and (best is None or cost < best[1]):
             best = (run, cost)
@@ -163,67 +180,88 @@ def print_static(runs: list[dict], failures: list[dict]) -> None:
         print(f"{label(f):<16} {f['n']:>5}  {f['failed']}")
 
 
-def print_moving(runs: list[dict], moving: dict) -> None:
-    print("\nmoving cloud: per step (operators + correction or ALE step + solve), and the k")
-    print("beyond which adapted (tol) costs less than the correction over k steps")
+def print_moving(runs: list[dict], moving: dict) -> list[dict]:
+    """Per n: the ALE step, each method's seconds per step of each kind and the k beyond
+    which each adapted run costs less than each correction over k steps."""
+    print("\nmoving cloud: seconds per step (with one solve | explicit, operators only), and")
+    print("the k beyond which adapted (tol) costs less than the correction over k steps")
+    rows = []
     for n, m in moving.items():
         if "failed" in m:
             print(f"n={n}: ALE step {m['failed']}")
             continue
         print(
             f"n={n} N={m['N']}, adapted to {m['tol']:g}: ALE step {m['step_seconds'] * 1e3:.1f} ms "
-            f"(dt {m['dt']:.2e}, ‖∇*1‖ {m['defect_start']:.1f} → {m['defect_end']:.1f} "
+            f"(dt {m['dt']:.2e}, ‖∇*1‖ {m['defect_start']:.2f} → {m['defect_end']:.2f} "
             f"over {m['steps']} steps)"
         )
-        mine = [r for r in runs if r["n"] == n]
-        for c in (r for r in mine if r["method"] in ("corrected", "corrected2")):
-            line = [f"  {c['method']}: {per_step_seconds(c, None):.2f} s/step;"]
-            for a in (r for r in mine if r["method"] == "adapted"):
-                k = crossover(a, c, m["step_seconds"])
-                where = "never" if k is None else f"k > {k:.1f}"
-                line.append(
-                    f"tol={a['tol']:g} {per_step_seconds(a, m['step_seconds']):.2f} s/step, {where}"
-                )
-            print(" ".join(line))
+        mine = [r for r in runs if r["n"] == int(n)]
+        for r in mine:
+            steps = {kind: per_step_seconds(r, m["step_seconds"], kind) for kind in STEP_KINDS}
+            line = f"  {label(r):<16} {steps['solve']:8.2f} | {steps['explicit']:8.3f} s/step"
+            entry = {
+                "n": int(n),
+                "label": label(r),
+                "error": r["error"],
+                **{f"{kind}_step": steps[kind] for kind in STEP_KINDS},
+            }
+            if r["method"] == "adapted":
+                for c in (c for c in mine if c["method"] in ("corrected", "corrected2")):
+                    for kind in STEP_KINDS:
+                        k = crossover(r, c, m["step_seconds"], kind)
+                        entry[f"crossover_{c['method']}_{kind}"] = k
+                    ks = [entry[f"crossover_{c['method']}_{kind}"] for kind in STEP_KINDS]
+                    text = " | ".join("never" if k is None else f"k > {k:.1f}" for k in ks)
+                    line += f"; beats {c['method']}: {text}"
+            print(line)
+            rows.append(entry)
+    return rows
 
 
 def print_verdict(runs: list[dict], moving: dict) -> list[dict]:
     verdicts = []
     targets = sorted({10.0**e for e in range(-3, 1)}, reverse=True)
-    print("\nfastest to each target error: one static solve, and k steps of a moving cloud")
-    for target in targets:
-        line, entry = [f"error ≤ {target:g}:"], {"target": target}
-        for k in (None, *K_STEPS[1:]):
-            best = fastest(runs, moving, target, k)
-            key = "static" if k is None else f"k={k}"
-            if best is None:
-                line.append(f"{key} none;")
-                entry[key] = None
-                continue
-            run, cost = best
-            line.append(f"{key} {label(run)} n={run['n']} ({cost:.3g} s);")
-            entry[key] = {"label": label(run), "n": run["n"], "seconds": cost}
-        print(" ".join(line))
-        verdicts.append(entry)
+    for kind in STEP_KINDS:
+        what = "with one solve each" if kind == "solve" else "explicit (operators only)"
+        print(f"\nfastest to each target error: one static solve, and k steps {what}")
+        for target in targets:
+            line, entry = [f"error ≤ {target:g}:"], {"target": target, "steps": kind}
+            for k in (None, *K_STEPS[1:]):
+                best = fastest(runs, moving, target, k, kind)
+                key = "static" if k is None else f"k={k}"
+                if best is None:
+                    line.append(f"{key} none;")
+                    entry[key] = None
+                    continue
+                run, cost = best
+                line.append(f"{key} {label(run)} n={run['n']} ({cost:.3g} s);")
+                entry[key] = {"label": label(run), "n": run["n"], "seconds": cost}
+            print(" ".join(line))
+            verdicts.append(entry)
     return verdicts
 
 
 def plot(runs: list[dict], moving: dict, path: str) -> None:
-    """Left: error against the seconds of one static run; right: the seconds of k steps
-    of a moving cloud at the largest n every method reached, against k."""
+    """Left: error against the seconds of one static run; middle and right: the seconds
+    of k steps of a moving cloud (with one solve each; explicit) at the largest n every
+    method reached, against k."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), constrained_layout=True)
     markers = {"uncorrected": "s", "corrected": "D", "corrected2": "^", "adapted": "o"}
-    for name in dict.fromkeys(label(r) for r in runs):
+    left = axes[0]
+    names = list(dict.fromkeys(label(r) for r in runs))
+    colour = {name: f"C{k}" for k, name in enumerate(names)}
+    for name in names:
         mine = [r for r in runs if label(r) == name]
         left.loglog(
             [r["total_seconds"] for r in mine],
             [r["error"] for r in mine],
             markers[mine[0]["method"]] + "-",
+            color=colour[name],
             label=name,
             alpha=0.85,
         )
@@ -235,20 +273,43 @@ def plot(runs: list[dict], moving: dict, path: str) -> None:
     left.grid(True, which="both", alpha=0.3)
     left.legend(fontsize=8)
     ks = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000]
-    n = max((n for n, m in moving.items() if "failed" not in m), default=None)
-    if n is not None:
+    measured = [int(n) for n, m in moving.items() if "failed" not in m]
+    n = max(measured, default=None)
+    for axis, kind in zip(axes[1:], STEP_KINDS):
+        if n is None:
+            continue
         for r in (r for r in runs if r["n"] == n):
-            costs = [k_step_seconds(r, moving[n]["step_seconds"], k) for k in ks]
-            right.loglog(
-                ks, costs, markers[r["method"]] + "-", label=f"{label(r)}, {r['error']:.1e}"
+            costs = [k_step_seconds(r, _step_of(moving, n), k, kind) for k in ks]
+            style = markers[r["method"]] + "-"
+            axis.loglog(
+                ks,
+                costs,
+                style,
+                color=colour[label(r)],
+                label=f"{label(r)}, error {r['error']:.1e}",
             )
-        right.set_title(f"k steps of a moving cloud, N = {moving[n]['N']:,} (legend: error)")
-    right.set_xlabel("time steps k (one solve each)")
-    right.set_ylabel("wall time [s]")
-    right.grid(True, which="both", alpha=0.3)
-    right.legend(fontsize=8)
-    fig.savefig(path, dpi=120)
+        what = "one solve per step" if kind == "solve" else "explicit steps (no solve)"
+        axis.set_title(f"k steps of a moving cloud, N = {_n_nodes(runs, n):,}\n{what}")
+        axis.set_xlabel("time steps k")
+        axis.set_ylabel("wall time [s]")
+        axis.grid(True, which="both", alpha=0.3)
+        axis.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _n_nodes(runs: list[dict], n: int) -> int:
+    return next(r["N"] for r in runs if r["n"] == n)
+
+
+def report(data: dict, plot_path: str | None) -> dict:
+    """Prints the tables of a run (fresh or read back) and draws its figure."""
+    print_static(data["runs"], data["failures"])
+    data["per_step"] = print_moving(data["runs"], data["moving"])
+    data["verdict"] = print_verdict(data["runs"], data["moving"])
+    if plot_path:
+        plot(data["runs"], data["moving"], plot_path)
+    return data
 
 
 def main() -> None:
@@ -260,35 +321,29 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=2400.0, help="seconds per run")
     parser.add_argument("--json", help="write the runs and the verdict here")
     parser.add_argument("--plot", help="write the figure here (PNG)")
+    parser.add_argument("--from-json", help="report a saved run (its --json) without running")
     args = parser.parse_args()
-    ns = [int(v) for v in args.n.split(",")]
-    tolerances = [float(v) for v in args.tolerances.split(",")]
-    print(f"# bench_tradeoff {datetime.date.today()}  cpus={os.cpu_count()}")
-    jobs = static_jobs(ns, tolerances, args.corrected2_max)
-    runs, failures, moving = [], [], {}
-    for job in tqdm(jobs, desc="static runs", unit="run"):
-        record = in_child(STATIC, [json.dumps(job)], args.timeout)
-        (failures if "failed" in record else runs).append({**job, **record})
-    for n in tqdm(ns, desc="ALE steps", unit="n"):
-        moving[n] = in_child(MOVING, [str(n), str(args.steps), str(min(tolerances))], args.timeout)
-    print_static(runs, failures)
-    print_moving(runs, moving)
-    verdicts = print_verdict(runs, moving)
+    if args.from_json:
+        with open(args.from_json) as saved:
+            data = json.load(saved)
+        data["moving"] = {int(n): m for n, m in data["moving"].items()}
+    else:
+        print(f"# bench_tradeoff {datetime.date.today()}  cpus={os.cpu_count()}")
+        ns = [int(v) for v in args.n.split(",")]
+        tolerances = [float(v) for v in args.tolerances.split(",")]
+        jobs = static_jobs(ns, tolerances, args.corrected2_max)
+        runs, failures, moving = [], [], {}
+        for job in tqdm(jobs, desc="static runs", unit="run"):
+            record = in_child(STATIC, [json.dumps(job)], args.timeout)
+            (failures if "failed" in record else runs).append({**job, **record})
+        for n in tqdm(ns, desc="ALE steps", unit="n"):
+            arguments = [str(n), str(args.steps), str(min(tolerances))]
+            moving[n] = in_child(MOVING, arguments, args.timeout)
+        data = {"runs": runs, "failures": failures, "moving": moving, "options": vars(args)}
+    data = report(data, args.plot)
     if args.json:
         with open(args.json, "w") as out:
-            json.dump(
-                {
-                    "runs": runs,
-                    "failures": failures,
-                    "moving": moving,
-                    "verdict": verdicts,
-                    "options": vars(args),
-                },
-                out,
-                indent=1,
-            )
-    if args.plot:
-        plot(runs, moving, args.plot)
+            json.dump(data, out, indent=1)
 
 
 if __name__ == "__main__":
