@@ -190,7 +190,8 @@ def boundary_quadrature(points, facets) -> np.ndarray:
 
 def inside_facets(points, corners) -> np.ndarray:
     """(M,) whether each point lies inside the closed boundary whose facets have the
-    corner coordinates ``corners`` (F, d, d): in 2D the parity of the crossings of a ray
+    corner coordinates ``corners`` (F, d, d), in 3D oriented outwards (or all inwards):
+    in 2D the parity of the crossings of a ray
     to +x with the segments (edges bucketed by y, so each point meets a few), in 3D the
     generalised winding number > ½ (libigl's fast winding number)."""
     points = np.ascontiguousarray(points, dtype=np.float64)
@@ -266,6 +267,8 @@ def check_nodes_inside(points, interior, facets, dx: float, what: str = "cloud")
         return
     from . import _core
 
+    # the winding number needs the facets oriented (the crossing parity of 2D does not)
+    facets = oriented_facets(points, facets) if points.shape[1] == 3 else np.asarray(facets)
     corners = np.ascontiguousarray(points[facets])
     outside = inner[~inside_facets(points[inner], corners)]
     if outside.size:

@@ -25,6 +25,7 @@ integration by parts ∮ f ∇·v + v·∇*f = ∮_∂ f v holds exactly; its va
 from __future__ import annotations
 
 import time
+import warnings
 from functools import cached_property
 
 import numpy as np
@@ -77,15 +78,18 @@ def check_hfac(hfac: float) -> float:
 
 
 def _check_support_fits(cloud: Cloud, hfac: float, h: float) -> None:
-    """InputError when the support radius 2h exceeds the cloud's diameter: every node
-    would then neighbour every other, and the operators stop being local."""
+    """A warning when h exceeds the cloud's diameter (the support radius 2h twice it):
+    every node then neighbours every other and the operators are not local at all,
+    which is what a mistyped hfac (or dx) gives. (A cloud of coincident nodes, of
+    diameter 0, is left to the degenerate-node checks.)"""
     diameter = float(np.linalg.norm(cloud.points.max(axis=0) - cloud.points.min(axis=0)))
-    if cloud.n_nodes > 1 and 2.0 * h > diameter:
-        raise InputError(
-            f"hfac = {hfac:g} makes the support radius 2h = {2.0 * h:.3g} larger than the "
-            f"cloud (diameter {diameter:.3g}, dx = {cloud.dx:.3g}): every node would "
-            "neighbour every other; hfac is h/dx, typically 1–2",
-            argument="hfac",
+    if 0.0 < diameter < h:
+        warnings.warn(
+            f"hfac = {hfac:g} makes the support radius 2h = {2.0 * h:.3g} more than twice "
+            f"the cloud's diameter ({diameter:.3g}; dx = {cloud.dx:.3g}): every node "
+            "neighbours every other and the operators are not local; hfac is h/dx, "
+            "typically 1–2",
+            stacklevel=3,
         )
 
 
