@@ -200,7 +200,7 @@ def test_fields_with_nan_name_the_node():
 
 def test_supports_too_small_or_too_large_say_which_option():
     cloud = cc.unit_square(n=12)
-    with pytest.warns(UserWarning, match="more than twice the cloud's diameter"):
+    with pytest.warns(UserWarning, match="larger than half the cloud's diameter"):
         cc.operators(cloud, "r1", hfac=50)
     ops = cc.operators(cloud, "sph", hfac=0.3)
     case = cc.talk_case()

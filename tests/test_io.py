@@ -12,6 +12,8 @@ import xml.etree.ElementTree as ElementTree
 import meshio
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import compatcloud as cc
 from compatcloud.cli import main
@@ -390,3 +392,30 @@ def test_cloud_errors_from_a_file_name_the_file_and_node(square, cube, tmp_path)
     )
     meshio.write(tmp_path / "lifted.vtu", lifted)
     assert "nonzero component beyond the 2D" in _message(tmp_path / "lifted.vtu", dim=2)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    shape=st.sampled_from(["unit_square", "disc", "l_shape", "unit_cube", "ball"]),
+    n=st.integers(4, 12),
+    interior=st.sampled_from(["halton", "grid", "jittered", "random"]),
+    seed=st.integers(0, 2**16),
+    suffix=st.sampled_from([".csv", ".npz", ".vtu"]),
+)
+def test_any_cloud_survives_any_format(tmp_path_factory, shape, n, interior, seed, suffix):
+    """Points, flags, Γ, dx, |Ω|, the name and the facets come back from every format."""
+    from compatcloud.clouds import domain_cloud
+
+    try:
+        cloud = domain_cloud(shape, n, interior=interior, seed=seed)
+    except cc.InputError:  # too coarse an n for the shape
+        return
+    path = tmp_path_factory.mktemp("round") / f"cloud{suffix}"
+    if suffix == ".vtu":
+        cc.write_vtk(path, cloud, compatibility=False)
+    else:
+        cc.save_cloud(path, cloud)
+    loaded = cc.load_cloud(path)
+    _assert_same_cloud(loaded, cloud)
+    assert (loaded.name, loaded.measure) == (cloud.name, cloud.measure)
+    np.testing.assert_array_equal(loaded.facets, cloud.facets)

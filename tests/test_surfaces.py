@@ -81,7 +81,10 @@ def test_adapting_a_surface_cloud_keeps_it_inside_its_facets(part):
     assert result.defect_norm < result.initial_norm
     moved = result.cloud.points[cloud.interior]
     assert Surface(part.vertices, part.faces).contains(moved).all()
-    assert not np.any(np.hypot(moved[:, 0], moved[:, 1]) < 0.12)
+    # and by the analytic shape, independently: inside the block, outside the hole
+    # (its facets are inscribed in the cylinder, so the hole's facets stand 0.12·cos(π/32) off)
+    assert np.all(np.abs(moved) < [0.5, 0.3, 0.2])
+    assert not np.any(np.hypot(moved[:, 0], moved[:, 1]) < 0.12 * np.cos(np.pi / 32))
 
 
 def _naca0012(count: int = 60, chord: float = 0.4, lead=(0.3, 0.2)) -> np.ndarray:

@@ -78,16 +78,17 @@ def check_hfac(hfac: float) -> float:
 
 
 def _check_support_fits(cloud: Cloud, hfac: float, h: float) -> None:
-    """A warning when h exceeds the cloud's diameter (the support radius 2h twice it):
-    every node then neighbours every other and the operators are not local at all,
-    which is what a mistyped hfac (or dx) gives. (A cloud of coincident nodes, of
-    diameter 0, is left to the degenerate-node checks.)"""
+    """A warning, before any work, when the support radius 2h exceeds half the cloud's
+    diameter: a node's support then holds a large part of the cloud (all of it from the
+    middle) and the operators are hardly local, which is what a mistyped hfac (or dx)
+    gives. (A cloud of coincident nodes, of diameter 0, is left to the degenerate-node
+    checks.)"""
     diameter = float(np.linalg.norm(cloud.points.max(axis=0) - cloud.points.min(axis=0)))
-    if 0.0 < diameter < h:
+    if 0.0 < diameter < 4.0 * h:
         warnings.warn(
-            f"hfac = {hfac:g} makes the support radius 2h = {2.0 * h:.3g} more than twice "
-            f"the cloud's diameter ({diameter:.3g}; dx = {cloud.dx:.3g}): every node "
-            "neighbours every other and the operators are not local; hfac is h/dx, "
+            f"hfac = {hfac:g} makes the support radius 2h = {2.0 * h:.3g} larger than half "
+            f"the cloud's diameter ({diameter:.3g}; dx = {cloud.dx:.3g}): a support holds "
+            "most of the cloud and the operators are hardly local; hfac is h/dx, "
             "typically 1–2",
             stacklevel=3,
         )
