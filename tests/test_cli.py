@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from compatcloud.cli import main
 
@@ -136,3 +137,46 @@ def test_diffusion_methods_and_tradeoff_command(tmp_path, capsys):
             for o in trade["runs"]
         )
     assert trade["verdict"] and trade_png.stat().st_size > 10_000
+
+
+def test_the_table_says_what_it_cannot_fit_and_prints_on_an_ascii_terminal(tmp_path):
+    """One resolution has no order (not h^nan); the uncorrected row has no "after"; the
+    command prints on a terminal that cannot encode ‖∇*1‖."""
+    import os
+
+    import compatcloud
+
+    # the compatcloud under test, wherever the suite imports it from
+    package_root = str(Path(compatcloud.__file__).resolve().parent.parent)
+    environment = dict(os.environ, PYTHONIOENCODING="ascii", PYTHONPATH=package_root)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "compatcloud",
+            "diffusion",
+            "--n",
+            "10",
+            "--quiet",
+            "--scheduler",
+            "none",
+        ],
+        capture_output=True,
+        text=True,
+        env=environment,
+        check=False,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "needs two resolutions or more" in done.stdout and "nan" not in done.stdout
+    assert "\\u2016\\u2207*1\\u2016" in done.stdout  # escaped, not a crash
+    row = next(line for line in done.stdout.splitlines() if line.startswith("uncorrected"))
+    assert "\\u2013" in row.split()[5]
+
+
+def test_an_adapt_result_prints_in_a_line():
+    import compatcloud as cc
+
+    result = cc.adapt(cc.unit_square(n=10), tol=3.0, progress=False)
+    text = repr(result)
+    assert len(text) < 400 and "history=[" in text and result.reason in text

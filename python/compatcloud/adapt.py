@@ -68,6 +68,14 @@ class AdaptResult(NamedTuple):
     iterations: int
     seconds: float
 
+    def __repr__(self) -> str:
+        return (
+            f"AdaptResult(reason={self.reason!r}, ‖∇*1‖ {self.initial_norm:.4g} → "
+            f"{self.defect_norm:.4g}, iterations={self.iterations}, "
+            f"seconds={self.seconds:.3g}, cloud={self.cloud!r}, "
+            f"history=[{len(self.history)} entries])"
+        )
+
 
 class _State(NamedTuple):
     points: np.ndarray

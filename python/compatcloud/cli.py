@@ -413,8 +413,17 @@ def _shortcut(args: argparse.Namespace) -> int:
     return _run_scene(scene_from_dict(data, source=f"compatcloud {args.command}"), args)
 
 
+def _printable_streams() -> None:
+    """Standard output and error that print ‖∇*1‖ and the like on any terminal: what the
+    stream's encoding (``PYTHONIOENCODING=ascii``, say) cannot encode is escaped."""
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``compatcloud`` console script."""
+    _printable_streams()
     args = _parser().parse_args(argv)
     try:
         if args.command == "pack":

@@ -500,13 +500,18 @@ def format_table(study: dict) -> str:
     lines = [title, header, "-" * len(header)]
     for r in study["runs"]:
         peak = r.get("peak_memory_bytes")
+        # "after" is what the method made of ‖∇*1‖; the uncorrected operators keep theirs
+        after = "–" if r["method"] == "uncorrected" else f"{r['defect_norm']:.2e}"
         lines.append(
             f"{_label(r):<18} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
-            f"{r.get('defect_before', r['defect_norm']):>13.3f} {r['defect_norm']:>9.2e} "
+            f"{r.get('defect_before', r['defect_norm']):>13.3f} {after:>9} "
             f"{r['error']:>10.3e} {r['total_seconds']:>8.2f} "
             f"{'—' if peak is None else f'{peak / 1e6:.0f}':>8}"
         )
     for label, order in study["orders"].items():
+        if not np.isfinite(order):
+            lines.append(f"fitted order ({label}): needs two resolutions or more")
+            continue
         defect = study.get("defect_orders", {}).get(label)
         tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
         lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
