@@ -34,7 +34,7 @@ import numpy as np
 import compatcloud as cc
 from compatcloud.packing import pack, quality
 
-TOLERANCES = (1.0, 0.5, 0.2, 0.1)
+TOLERANCES = (1.0, 0.5, 0.2, 0.13, 0.1)
 """The tolerances compatcloud packs to besides PySPH's ‖∇^SPH*1‖."""
 
 
@@ -80,11 +80,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--dx", type=float, default=0.02)
     parser.add_argument("--radius", type=float, default=0.25)
+    parser.add_argument(
+        "--skip-warmup",
+        action="store_true",
+        help="no first PySPH run (its equations are already compiled in ~/.pysph)",
+    )
     args = parser.parse_args()
     frame = cc.disc(center=(0.0, 0.0), radius=args.radius, dx=args.dx)
     ring = frame.points[frame.boundary]
     with tempfile.TemporaryDirectory() as workdir:
-        pysph_pack(ring, args.dx, workdir)  # compiles the equations
+        if not args.skip_warmup:
+            pysph_pack(ring, args.dx, workdir)  # compiles the equations
         inner, pysph_seconds = pysph_pack(ring, args.dx, workdir)
     theirs = quality(cloud_from(inner, frame), "sph")
     rows = [("PySPH", "lattice", None, pysph_seconds, theirs)]
@@ -117,7 +123,7 @@ def main() -> None:
         print(
             f"| {name} | {start} | {'–' if tol is None else f'{tol:.3g}'} | {q['N']:,} | "
             f"{seconds:.2f} | {q['defect_after']:.3g} | {q['volume_cv']:.3f} | "
-            f"{q['spacing_min']:.3f} | {q['spacing_cv']:.3f} |"
+            f"{q['spacing_min']:.3f} | {q['spacing_cv']:.4f} |"
         )
     as_good = [
         r
@@ -132,7 +138,7 @@ def main() -> None:
     print(
         f"compatcloud ({best[1]} start, tol {best[2]:.3g}) reaches ‖∇^SPH*1‖ "
         f"{best[4]['defect_after']:.3g} ≤ {theirs['defect_after']:.3g} and spacing CV "
-        f"{best[4]['spacing_cv']:.3f} ≤ {theirs['spacing_cv']:.3f} "
+        f"{best[4]['spacing_cv']:.4f} ≤ {theirs['spacing_cv']:.4f} "
         f"{pysph_seconds / best[3]:.0f}× faster ({best[3]:.2f} s against {pysph_seconds:.1f} s)"
     )
 

@@ -354,9 +354,11 @@ def _add_pack(commands) -> None:
     pack.add_argument(
         "--gradient", choices=("sph", "r1"), default="sph", help="whose dual defect (default sph)"
     )
-    pack.add_argument("--tol", type=float, default=1.0, help="target ‖∇*1‖ (default 1)")
     pack.add_argument(
-        "--interior", choices=INTERIOR_KINDS, default="halton", help="start nodes (default halton)"
+        "--tol", type=float, default=0.2, help="target ‖∇*1‖ (default 0.2: the most even spacing)"
+    )
+    pack.add_argument(
+        "--interior", choices=INTERIOR_KINDS, default="grid", help="start nodes (default grid)"
     )
     pack.add_argument("--seed", type=int, default=None, help="seed of the start nodes")
     pack.add_argument("--max-iter", type=int, default=500, help="iterations at most (default 500)")

@@ -32,7 +32,13 @@ from .errors import InputError
 from .io import save_cloud, write_vtk
 from .operators import Operators
 
-__all__ = ["OUTPUT_FORMATS", "format_report", "pack", "quality"]
+__all__ = ["DEFAULT_TOL", "OUTPUT_FORMATS", "format_report", "pack", "quality"]
+
+DEFAULT_TOL = 0.2
+"""The default target ‖∇*1‖ of pack. Measured on a disc from a grid start (dx = 0.02 and
+0.01, benchmarks/bench_pack.py): the nearest-neighbour spacing is most even near
+‖∇^{SPH*}1‖ ≈ 0.1–0.2 (CV 0.025–0.03); beyond, the start's irregularity remains, and
+below, compatibility pulls the spacing near the walls apart (CV 0.04 at 0.05)."""
 
 OUTPUT_FORMATS = (".vtu", ".csv", ".npz")
 """What ``pack`` writes (each keeps dx, |Ω|, the name and the facets)."""
@@ -95,16 +101,17 @@ def pack(
     *,
     dx: float,
     gradient: str = "sph",
-    tol: float = 1.0,
-    interior: str = "halton",
+    tol: float = DEFAULT_TOL,
+    interior: str = "grid",
     seed: int | None = None,
     max_iter: int = 500,
     progress: bool | None = None,
 ) -> tuple[Cloud, dict]:
     """Generates the cloud of ``geometry`` (a shape name of :data:`compatcloud.SHAPES`
     that needs no parameter, or a surface file :func:`compatcloud.surface_cloud`
-    reads) at spacing ``dx``, adapts it until the ``gradient``'s ‖∇*1‖ ≤ ``tol``
-    (:func:`compatcloud.adapt`), writes it to ``output`` (.vtu, .csv or .npz) and
+    reads) at spacing ``dx`` from the start nodes ``interior`` (a grid by default, as
+    packers start from a lattice), adapts it until the ``gradient``'s ‖∇*1‖ ≤ ``tol``
+    (:func:`compatcloud.adapt`; DEFAULT_TOL), writes it to ``output`` (.vtu, .csv or .npz) and
     returns the packed cloud and its report (module docstring; ``reason`` and
     ``iterations`` of the adaptation too)."""
     output = Path(output)
