@@ -225,3 +225,11 @@ def test_a_gmsh_part_with_a_hole_and_a_cavity(tmp_path):
     assert not np.any(np.linalg.norm(inner - [0.2, 0.3, 0.2], axis=1) < 0.08)
     report = cc.correct(cc.operators(cloud, "r1"), return_report=True)[1]
     assert report.defect_after < 1e-10 * report.defect_before
+
+
+def test_a_part_in_millimetres_at_n_per_unit_length_is_refused_before_the_work():
+    box = trimesh.creation.box(extents=(800.0, 600.0, 400.0))  # millimetres
+    with pytest.raises(cc.InputError, match="about .* nodes; pass a larger dx") as caught:
+        surface_cloud((box.vertices, box.faces), 25)
+    assert caught.value.argument == "n"
+    assert surface_cloud((box.vertices, box.faces), dx=100.0).n_nodes > 0

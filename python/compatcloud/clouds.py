@@ -400,6 +400,7 @@ def _generate(
 ) -> Cloud:
     """Boundary nodes of ``domain``, then its interior nodes, as a Cloud named ``label``."""
     spacing, resolution = _spacing(n, dx)
+    _check_node_count(domain, spacing, resolution, "n" if n is not None else "dx")
     kind = _interior_kind(interior)
     jitter = _fraction(jitter)
     margin = _margin(margin)
@@ -417,6 +418,25 @@ def _generate(
     name = _name(label, kind, resolution, seed, jitter, margin)
     facets = domain.boundary_facets(spacing)
     return Cloud(points, boundary, surface, spacing, measure, name, facets)
+
+
+MAX_CANDIDATES = 2e8
+"""The most interior candidates a generator draws (the bounding box's volume over dx^d):
+beyond, the spacing is taken for a mistake of units (n per unit length on a part
+measured in millimetres, say) and refused before any memory is spent."""
+
+
+def _check_node_count(domain: Domain, spacing: float, resolution: str, argument: str) -> None:
+    lower, upper = domain.bounds()
+    count = float(np.prod((upper - lower) / spacing))
+    if count > MAX_CANDIDATES:
+        extent = ", ".join(f"{e:.4g}" for e in upper - lower)
+        raise InputError(
+            f"{resolution} gives a spacing {spacing:.3g} that would fill the domain's "
+            f"bounding box (extent {extent}) with about {count:.2g} nodes; pass a larger "
+            "dx (n is nodes per unit length, in the units of the coordinates)",
+            argument=argument,
+        )
 
 
 def _interior_nodes(
