@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
 from .errors import InputError
+from .facets import crossing_parity
 from .sampling import _float_array, _positive
 
 __all__ = ["Ball", "BoundaryNodes", "Box", "Disc", "Domain", "Polygon", "Rectangle"]
@@ -132,7 +133,7 @@ class Polygon:
         points = _points(points, self.dim)
         start, end = self._edges()
         unsigned = _distance_to_segments(points, start, end)
-        return np.where(_crossing_parity(points, start, end), unsigned, -unsigned)
+        return np.where(crossing_parity(points, start, end), unsigned, -unsigned)
 
     def contains(self, points, dx: float | None = None) -> np.ndarray:
         return self.distance_to_boundary(points, dx) > 0.0
@@ -428,19 +429,6 @@ def _distance_to_segments(points: np.ndarray, start: np.ndarray, end: np.ndarray
     return nearest
 
 
-def _crossing_parity(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """(M,) bool, True where a ray to +x crosses the edges an odd number of times."""
-    x, y = points[:, 0], points[:, 1]
-    inside = np.zeros(len(points), dtype=bool)
-    for (ax, ay), (bx, by) in zip(start, end):
-        if ay == by:
-            continue
-        straddles = (ay > y) != (by > y)
-        crossing_x = ax + (y - ay) * (bx - ax) / (by - ay)
-        inside ^= straddles & (x < crossing_x)
-    return inside
-
-
 # --- 3D boundary: lattice faces, Fibonacci polyhedron ----------------------------------
 
 
@@ -600,10 +588,10 @@ def _check_rings_apart(rings: Sequence[np.ndarray]) -> None:
                 )
     outer = rings[0]
     for k, hole in enumerate(rings[1:]):
-        if not _crossing_parity(hole[:1], outer, np.roll(outer, -1, axis=0))[0]:
+        if not crossing_parity(hole[:1], outer, np.roll(outer, -1, axis=0))[0]:
             raise InputError(f"hole {k} lies outside the outer ring", argument="holes")
         for m, other in enumerate(rings[1:]):
-            if m != k and _crossing_parity(hole[:1], other, np.roll(other, -1, axis=0))[0]:
+            if m != k and crossing_parity(hole[:1], other, np.roll(other, -1, axis=0))[0]:
                 raise InputError(f"hole {k} lies inside hole {m}", argument="holes")
 
 

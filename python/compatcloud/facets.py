@@ -30,6 +30,7 @@ from .errors import InputError
 __all__ = [
     "boundary_quadrature",
     "check_nodes_inside",
+    "crossing_parity",
     "facet_vectors",
     "inside_facets",
     "oriented_facets",
@@ -202,11 +203,14 @@ def inside_facets(points, corners) -> np.ndarray:
         vertices = np.ascontiguousarray(corners.reshape(-1, 3))
         triangles = np.arange(len(vertices), dtype=np.int64).reshape(-1, 3)
         return igl.fast_winding_number(vertices, triangles, points) > 0.5
-    return _crossing_parity_bucketed(points, corners[:, 0], corners[:, 1])
+    return crossing_parity(points, corners[:, 0], corners[:, 1])
 
 
-def _crossing_parity_bucketed(points, start, end) -> np.ndarray:
-    """Crossing parity of rays to +x, the edges sorted into horizontal bands."""
+def crossing_parity(points, start, end) -> np.ndarray:
+    """(M,) bool, True where a ray to +x from each 2D point crosses the segments
+    [start_k, end_k] an odd number of times (a segment counts when its ends straddle the
+    point's y, the lower end included); the segments are sorted into horizontal bands,
+    so each point meets a few."""
     y = points[:, 1]
     low, high = np.minimum(start[:, 1], end[:, 1]), np.maximum(start[:, 1], end[:, 1])
     bottom, top = float(low.min()), float(high.max())

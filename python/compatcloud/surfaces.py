@@ -17,8 +17,9 @@
   (the walls ``adapt`` and ``advect`` keep nodes inside) and Γ is their quadrature
   (:func:`~compatcloud.facets.boundary_quadrature`), exact for linear fields;
 * inside test: the generalised winding number of the facets (Jacobson et al. 2013), > ½
-  inside, computed by libigl's fast winding number in 3D and exactly (the sum of the
-  angles the segments subtend) in 2D; distance to the facets by the core.
+  inside, by libigl's fast winding number in 3D, and the crossing parity of the
+  segments in 2D (:func:`~compatcloud.facets.inside_facets`); distance to the facets by
+  the core.
 
 :func:`surface_cloud` reads STL, OBJ, PLY, OFF, GLB (trimesh) and every mesh format
 meshio reads (its ``triangle`` cells, or ``line`` cells for a 2D boundary), or takes
@@ -38,7 +39,7 @@ from scipy.spatial import cKDTree
 from . import _core
 from .cloud import Cloud
 from .errors import InputError
-from .facets import boundary_quadrature, oriented_facets
+from .facets import boundary_quadrature, inside_facets, oriented_facets
 from .sampling import _positive
 
 __all__ = ["LONGEST_EDGE", "TRIMESH_FORMATS", "Surface", "read_surface", "surface_cloud"]
@@ -113,18 +114,11 @@ class Surface:
     def boundary_facets(self, dx: float) -> np.ndarray:
         return self.refined(dx)[1].copy()
 
-    def winding_numbers(self, points) -> np.ndarray:
-        """(M,) the generalised winding number of the facets at each point: 1 inside, 0
-        outside (½ on the surface)."""
-        points = np.ascontiguousarray(points, dtype=np.float64)
-        if self.dim == 2:
-            return _winding_2d(self.vertices, self.facets, points)
-        import igl
-
-        return igl.fast_winding_number(self.vertices, self.facets.astype(np.int64), points)
-
     def contains(self, points, dx: float | None = None) -> np.ndarray:
-        return self.winding_numbers(points) > 0.5
+        """Inside the facets (:func:`~compatcloud.facets.inside_facets`: the winding
+        number in 3D, the crossing parity in 2D)."""
+        corners = np.ascontiguousarray(self.vertices[self.facets])
+        return inside_facets(np.ascontiguousarray(points, dtype=np.float64), corners)
 
     def distance_to_boundary(self, points, dx: float | None = None) -> np.ndarray:
         """Signed distance to the facets (of the surface refined to dx when given): +
@@ -208,18 +202,6 @@ def _bisect_triangles(vertices, triangles, dx: float) -> tuple[np.ndarray, np.nd
 
 def _key(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a < b else (b, a)
-
-
-def _winding_2d(vertices, segments, points) -> np.ndarray:
-    """Σ_f (signed angle the segment f subtends at the point) / 2π."""
-    total = np.zeros(len(points))
-    for chunk in np.array_split(np.arange(len(segments)), max(1, len(segments) // 256)):
-        a = vertices[segments[chunk, 0]][None] - points[:, None]
-        b = vertices[segments[chunk, 1]][None] - points[:, None]
-        cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-        dot = np.einsum("pfk,pfk->pf", a, b)
-        total += np.arctan2(cross, dot).sum(axis=1)
-    return total / (2.0 * np.pi)
 
 
 def _check_no_crossing(vertices: np.ndarray, facets: np.ndarray) -> None:
