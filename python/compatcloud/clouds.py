@@ -36,7 +36,7 @@ from . import sampling
 from .cloud import Cloud
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
 from .errors import InputError
-from .facets import boundary_quadrature, check_nodes_inside, oriented_facets
+from .facets import check_nodes_inside, oriented_facets, quadrature_of_oriented
 from .sampling import _float_array, _fraction, _positive
 
 __all__ = [
@@ -349,7 +349,7 @@ def _quadrature_of_facets(points, boundary: np.ndarray, facets) -> tuple[np.ndar
             argument="facets",
             node=node,
         )
-    return boundary_quadrature(points, oriented), oriented
+    return quadrature_of_oriented(points, oriented), oriented
 
 
 def filling_spacing(cloud: Cloud) -> float:

@@ -34,6 +34,7 @@ __all__ = [
     "facet_vectors",
     "inside_facets",
     "oriented_facets",
+    "quadrature_of_oriented",
 ]
 
 
@@ -181,7 +182,12 @@ def boundary_quadrature(points, facets) -> np.ndarray:
         raise InputError(
             f"points must have shape (N, 2) or (N, 3), got {points.shape}", argument="points"
         )
-    facets = oriented_facets(points, facets)
+    return quadrature_of_oriented(points, oriented_facets(points, facets))
+
+
+def quadrature_of_oriented(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """Γ_i = (1/d) Σ_{f ∋ i} s_f of facets already oriented outwards (what
+    :func:`oriented_facets` returns, or a refinement of it)."""
     share = facet_vectors(points, facets) / points.shape[1]
     surface = np.zeros_like(points)
     for corner in range(points.shape[1]):

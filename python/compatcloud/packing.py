@@ -56,11 +56,11 @@ def _generate(geometry, dx: float, interior: str, seed: int | None):
         raise InputError(
             f"{geometry}: neither a surface file nor a shape ({known})", argument="geometry"
         )
-    from .surfaces import Surface, read_surface, surface_cloud
+    from .surfaces import Surface, cloud_inside, read_surface
 
     vertices, facets, _ = read_surface(path)
-    surface = Surface(vertices, facets, path.name)
-    cloud = surface_cloud((surface.vertices, surface.facets), dx=dx, interior=interior, seed=seed)
+    surface = Surface(vertices, facets)  # read and checked once
+    cloud = cloud_inside(surface, dx=dx, interior=interior, seed=seed)
     return cloud, np.ascontiguousarray(surface.vertices[surface.facets])
 
 

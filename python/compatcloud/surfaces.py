@@ -39,10 +39,17 @@ from scipy.spatial import cKDTree
 from . import _core
 from .cloud import Cloud
 from .errors import InputError
-from .facets import boundary_quadrature, inside_facets, oriented_facets
+from .facets import inside_facets, oriented_facets, quadrature_of_oriented
 from .sampling import _positive
 
-__all__ = ["LONGEST_EDGE", "TRIMESH_FORMATS", "Surface", "read_surface", "surface_cloud"]
+__all__ = [
+    "LONGEST_EDGE",
+    "TRIMESH_FORMATS",
+    "Surface",
+    "cloud_inside",
+    "read_surface",
+    "surface_cloud",
+]
 
 TRIMESH_FORMATS = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
 """The suffixes read by trimesh; the others go to meshio."""
@@ -89,12 +96,6 @@ class Surface:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
-    @property
-    def measure(self) -> float:
-        """|Ω| enclosed by the facets, Σ Γ_i · x_i / d."""
-        surface = boundary_quadrature(self.vertices, self.facets)
-        return float(np.einsum("ij,ij->", surface, self.vertices) / self.dim)
-
     @functools.lru_cache(maxsize=4)  # noqa: B019 - a handful of spacings per surface
     def refined(self, dx: float) -> tuple[np.ndarray, np.ndarray]:
         """(nodes, facets) of the surface refined to the spacing ``dx`` (module docstring)."""
@@ -106,8 +107,8 @@ class Surface:
     def boundary_nodes(self, dx: float):
         from .domains import BoundaryNodes
 
-        nodes, facets = self.refined(dx)
-        surface = boundary_quadrature(nodes, facets)
+        nodes, facets = self.refined(dx)  # refining keeps the outward orientation
+        surface = quadrature_of_oriented(nodes, facets)
         measure = float(np.einsum("ij,ij->", surface, nodes) / self.dim)
         return BoundaryNodes(nodes.copy(), surface, measure)
 
@@ -341,6 +342,24 @@ def surface_cloud(
     cloud's facets are the refined surface's. An open, non-manifold or self-crossing
     surface raises InputError naming the edge or the facets.
     """
+    vertices, facets, name = read_surface(source, dim)
+    domain = Surface(vertices, facets, name)
+    return cloud_inside(
+        domain, n, dx=dx, interior=interior, seed=seed, jitter=jitter, margin=margin
+    )
+
+
+def cloud_inside(
+    surface: Surface,
+    n: float | None = None,
+    *,
+    dx: float | None = None,
+    interior: str = "halton",
+    seed: int | None = None,
+    jitter: float = 0.25,
+    margin: float = 0.5,
+) -> Cloud:
+    """:func:`surface_cloud` of a :class:`Surface` already read and checked."""
     from .clouds import _generate, _margin
 
     if _margin(margin) > DISTANCE_REACH / 2:
@@ -348,6 +367,4 @@ def surface_cloud(
             f"margin must be ≤ {DISTANCE_REACH / 2:g} for a surface, got {margin}",
             argument="margin",
         )
-    vertices, facets, name = read_surface(source, dim)
-    domain = Surface(vertices, facets, name)
-    return _generate(domain, name, n, dx, interior, seed, jitter, margin)
+    return _generate(surface, surface.name, n, dx, interior, seed, jitter, margin)
