@@ -19,10 +19,9 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
-import subprocess
-import sys
+
+from timing import in_fresh_process
 
 CASES = ("defect", "operators", "adaptation", "correction")
 
@@ -52,19 +51,7 @@ print(json.dumps({"N": cloud.n_nodes, "base_kib": base, "peak_kib": peak, "secon
 
 def run_case(case: str, n: int, timeout: float) -> dict:
     """One case in a fresh interpreter: its JSON line, or the reason it has none."""
-    try:
-        done = subprocess.run(
-            [sys.executable, "-c", CHILD, case, str(n)],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        return {"error": f"longer than {timeout:g} s"}
-    if done.returncode != 0:
-        return {"error": done.stderr.strip().splitlines()[-1] if done.stderr else "failed"}
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return in_fresh_process(CHILD, [case, str(n)], timeout)
 
 
 def main() -> None:
@@ -78,8 +65,8 @@ def main() -> None:
     for n in (int(v) for v in args.n.split(",")):
         for case in args.cases.split(","):
             result = run_case(case, n, args.timeout)
-            if "error" in result:
-                print(f"{case:<11} {'n=' + str(n):>9}  {result['error']}")
+            if "failed" in result:
+                print(f"{case:<11} {'n=' + str(n):>9}  {result['failed']}")
                 continue
             base, peak = result["base_kib"] / 1024, result["peak_kib"] / 1024
             per_node = (peak - base) * 2**20 / result["N"]

@@ -35,9 +35,8 @@ import argparse
 import datetime
 import json
 import os
-import subprocess
-import sys
 
+from timing import in_fresh_process
 from tqdm.auto import tqdm
 
 STATIC = r"""
@@ -65,24 +64,6 @@ print(json.dumps({"n": n, "N": cloud.n_nodes, "tol": tol, "steps": result.steps,
 """
 
 K_STEPS = (1, 10, 100, 1000)
-
-
-def in_child(script: str, arguments: list[str], timeout: float) -> dict:
-    """``script`` in a fresh interpreter: its last JSON line, or the reason it has none."""
-    try:
-        done = subprocess.run(
-            [sys.executable, "-c", script, *arguments],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        return {"failed": f"longer than {timeout:g} s"}
-    if done.returncode != 0:
-        lines = done.stderr.strip().splitlines()
-        return {"failed": lines[-1] if lines else f"exit status {done.returncode}"}
-    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def static_jobs(ns, tolerances, corrected2_max) -> list[dict]:
@@ -334,11 +315,11 @@ def main() -> None:
         jobs = static_jobs(ns, tolerances, args.corrected2_max)
         runs, failures, moving = [], [], {}
         for job in tqdm(jobs, desc="static runs", unit="run"):
-            record = in_child(STATIC, [json.dumps(job)], args.timeout)
+            record = in_fresh_process(STATIC, [json.dumps(job)], args.timeout)
             (failures if "failed" in record else runs).append({**job, **record})
         for n in tqdm(ns, desc="ALE steps", unit="n"):
             arguments = [str(n), str(args.steps), str(min(tolerances))]
-            moving[n] = in_child(MOVING, arguments, args.timeout)
+            moving[n] = in_fresh_process(MOVING, arguments, args.timeout)
         data = {"runs": runs, "failures": failures, "moving": moving, "options": vars(args)}
     data = report(data, args.plot)
     if args.json:

@@ -1,7 +1,10 @@
-"""Timing helper shared by the benchmark scripts of this folder."""
+"""Timing helpers shared by the benchmark scripts of this folder."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from typing import TypeVar
@@ -35,3 +38,23 @@ def best_of_alternating(
             values[k] = function()
             times[k].append(time.perf_counter() - start)
     return [min(t) for t in times], times, values
+
+
+def in_fresh_process(script: str, arguments: list[str], timeout: float) -> dict:
+    """``python -c script *arguments`` in a fresh interpreter (so that its peak memory is
+    its own): the dict of its last line of JSON, or ``{"failed": reason}`` (the last line
+    of its error output, or the timeout)."""
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", script, *arguments],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        return {"failed": f"longer than {timeout:g} s"}
+    if done.returncode != 0:
+        lines = done.stderr.strip().splitlines()
+        return {"failed": lines[-1] if lines else f"exit status {done.returncode}"}
+    return json.loads(done.stdout.strip().splitlines()[-1])

@@ -571,7 +571,7 @@ def _arrays_from_table(table: dict[str, np.ndarray], path: Path) -> dict:
         raise InputError(f"{path}: the table has no rows", argument="path")
     return {
         "points": points,
-        "boundary": _boundary_mask(table["boundary"], path, "column 'boundary'"),
+        "boundary": boundary_flags(table["boundary"], f"{path}: column 'boundary'"),
         "surface": surface,
     }
 
@@ -591,7 +591,7 @@ def _read_npz(path: Path) -> dict:
             )
         arrays = {
             "points": _numbers(archive["points"], path, "array 'points'"),
-            "boundary": _boundary_mask(archive["boundary"], path, "array 'boundary'"),
+            "boundary": boundary_flags(archive["boundary"], f"{path}: array 'boundary'"),
             "surface": _numbers(archive["surface"], path, "array 'surface'"),
         }
         for key in ("dx", "measure"):
@@ -634,7 +634,7 @@ def _read_mesh(path: Path, dim: int | None) -> dict:
         dim = 2 if points.shape[1] == 2 or not np.any(points[:, 2:]) else 3
     return {
         "points": _first_columns(points, dim, path, "points"),
-        "boundary": _boundary_mask(mesh.point_data["boundary"], path, "point data 'boundary'"),
+        "boundary": boundary_flags(mesh.point_data["boundary"], f"{path}: point data 'boundary'"),
         "surface": _first_columns(
             _numbers(mesh.point_data["surface"], path, "point data 'surface'"),
             dim,
@@ -712,8 +712,3 @@ def _scalar(value, path: Path, what: str) -> float:
             argument="path",
         )
     return float(array.reshape(()))
-
-
-def _boundary_mask(values, path: Path, what: str) -> np.ndarray:
-    """A boolean mask from booleans or the numbers 0 and 1."""
-    return boundary_flags(values, f"{path}: {what}")
