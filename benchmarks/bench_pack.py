@@ -7,7 +7,7 @@ Negi & Ramachandran 2022, shipped with PySPH 1.0b2, its defaults: tolerance 10�
 h = 1.2 dx), the whole run timed (its Cython equations compiled beforehand by a first
 run); its particles inside the curve, at least dx/2 from it, become the interior nodes
 of a cloud whose boundary nodes and Γ are compatcloud's on the same curve. compatcloud:
-``compatcloud.packing.pack`` (generate + adapt with the SPH residual) from a grid and
+``compatcloud.workflow.packing.pack`` (generate + adapt with the SPH residual) from a grid and
 from a Halton start, to PySPH's ‖∇^{SPH*}1‖ and to TOLERANCES, timed; the verdict is the
 fastest run at least as good as PySPH's in both ‖∇^{SPH*}1‖ and spacing CV. Quality of
 both: ‖∇^{SPH*}1‖ (interior RMS, Wendland C2, h = 1.3 dx, Shepard volumes), the spread
@@ -32,7 +32,7 @@ import meshio
 import numpy as np
 
 import compatcloud as cc
-from compatcloud.packing import pack, quality
+from compatcloud.workflow.packing import pack, quality
 
 TOLERANCES = (1.0, 0.5, 0.2, 0.13, 0.1)
 """The tolerances compatcloud packs to besides PySPH's ‖∇^SPH*1‖."""

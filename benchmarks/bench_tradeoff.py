@@ -1,7 +1,7 @@
 """The speed/accuracy trade at scale: static solves up to N ≈ 10⁶ and k steps of a moving
 cloud, for every method.
 
-(a) Static: one run of ``compatcloud.study.diffusion_run`` (the unit square, the talk's
+(a) Static: one run of ``compatcloud.workflow.study.diffusion_run`` (the unit square, the talk's
     case, R1, Wendland C2, h = 1.3 dx, Shepard volumes, Halton interior, the default
     solver) per method, adaptation tolerance and n, each in a fresh interpreter so that
     its peak resident set is its own: seconds per stage, peak memory per stage, error.
@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 
 STATIC = r"""
 import json, sys
-from compatcloud.study import as_json_ready, diffusion_run
+from compatcloud.workflow.study import as_json_ready, diffusion_run
 job = json.loads(sys.argv[1])
 print(json.dumps(as_json_ready(diffusion_run(**job))))
 """

@@ -1,9 +1,9 @@
 """Convergence orders of the diffusion solve on every domain, for every method.
 
-For each domain of ``DOMAINS`` (the distinct domains of ``compatcloud.study.DOMAINS``)
+For each domain of ``DOMAINS`` (the distinct domains of ``compatcloud.workflow.study.DOMAINS``)
 this runs the same study as
 ``compatcloud diffusion --domain DOMAIN --hfac HFAC --method uncorrected,corrected,adapted``
-(one :func:`compatcloud.study.diffusion_study` per domain and smoothing length) and
+(one :func:`compatcloud.workflow.study.diffusion_study` per domain and smoothing length) and
 prints a markdown table of the fitted orders p (error ∝ h^p, least squares over the
 resolutions) and, in brackets, the local order between the two finest resolutions, with
 the resolutions and node counts used; ``--json`` writes every run. The 2D domains run
@@ -26,7 +26,7 @@ import time
 
 from compatcloud.clouds import SHAPES
 from compatcloud.diffusion import fitted_order
-from compatcloud.study import DEFAULT_NS_3D, as_json_ready, diffusion_study
+from compatcloud.workflow.study import DEFAULT_NS_3D, as_json_ready, diffusion_study
 
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 """The rows' domains (the rectangle and the box default to the square and the cube)."""

@@ -31,7 +31,7 @@ import compatcloud as cc
 from compatcloud.clouds import SHAPES, domain_cloud
 from compatcloud.correction import REACH_BANDS
 from compatcloud.diffusion import fitted_order, manufactured_case
-from compatcloud.study import method_stabilisation
+from compatcloud.workflow.study import method_stabilisation
 
 CASES = ("exp", "cosh", "quartic", "expsin")
 METHODS = ("uncorrected", "corrected", "corrected2", "adapted")

@@ -18,7 +18,7 @@ from compatcloud.advect import (
     taylor_green_3d,
 )
 from compatcloud.errors import InputError
-from compatcloud.study import advect_study
+from compatcloud.workflow.study import advect_study
 
 
 @pytest.mark.parametrize("cells", [1, 2, 3])

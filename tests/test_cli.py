@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from compatcloud.cli import main
+from compatcloud.workflow.cli import main
 
 
 def test_diffusion_command_writes_table_json_and_plot(tmp_path, capsys):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud.study import diffusion_study
+from compatcloud.workflow.study import diffusion_study
 
 
 def test_uncorrected_r1_converges_at_the_talks_order_on_halton_clouds():

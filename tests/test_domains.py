@@ -15,7 +15,7 @@ from matplotlib.path import Path
 from scipy.integrate import solve_ivp
 
 import compatcloud as cc
-from compatcloud import _core, cli
+from compatcloud import _core
 from compatcloud.advect import (
     TANGENT_SHAPES,
     VELOCITIES,
@@ -26,13 +26,14 @@ from compatcloud.advect import (
     taylor_green,
     taylor_green_3d,
 )
-from compatcloud.cli import main
 from compatcloud.clouds import SHAPES
 from compatcloud.diffusion import cube_case, default_case, sine_case
 from compatcloud.errors import SceneError
-from compatcloud.runner import plan_scene
-from compatcloud.scene import scene_from_dict
-from compatcloud.study import DOMAINS, diffusion_study, domain_cloud
+from compatcloud.workflow import cli
+from compatcloud.workflow.cli import main
+from compatcloud.workflow.runner import plan_scene
+from compatcloud.workflow.scene import scene_from_dict
+from compatcloud.workflow.study import DOMAINS, diffusion_study, domain_cloud
 
 SIZES = {"unit_square": 16, "disc": 16, "l_shape": 16, "unit_cube": 7, "ball": 8}
 """Reduced resolutions n per domain (a few hundred nodes each)."""

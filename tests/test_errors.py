@@ -220,7 +220,7 @@ def test_a_stiff_ale_term_warns_how_many_steps_it_takes(monkeypatch):
 
 def test_an_unreachable_scheduler_is_an_input_error_not_a_traceback(monkeypatch):
     pytest.importorskip("distributed")
-    from compatcloud import sweep
+    from compatcloud.workflow import sweep
 
     monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", 1.0)
     with pytest.raises(cc.InputError, match="cannot reach a Dask scheduler") as caught:

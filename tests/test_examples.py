@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compatcloud.cli import main
-from compatcloud.runner import plan_scene
-from compatcloud.scene import load_scene
+from compatcloud.workflow.cli import main
+from compatcloud.workflow.runner import plan_scene
+from compatcloud.workflow.scene import load_scene
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SCENES = sorted(p.stem for p in EXAMPLES.glob("*.toml"))

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import compatcloud as cc
-from compatcloud.cli import main
+from compatcloud.workflow.cli import main
 
 
 @pytest.fixture(scope="module")

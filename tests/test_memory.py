@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compatcloud.memory import PeakResident, peak_resident_bytes
-from compatcloud.study import diffusion_run
+from compatcloud.workflow.memory import PeakResident, peak_resident_bytes
+from compatcloud.workflow.study import diffusion_run
 
 MB = 2**20
 
@@ -45,7 +45,7 @@ def test_a_run_records_the_peak_of_every_stage():
 
 
 def test_without_the_kernel_interface_the_peak_is_unknown(monkeypatch, tmp_path):
-    from compatcloud import memory
+    from compatcloud.workflow import memory
 
     monkeypatch.setattr(memory, "_CLEAR_REFS", tmp_path / "missing" / "clear_refs")
     with PeakResident() as block:

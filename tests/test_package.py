@@ -58,3 +58,31 @@ def test_installed_metadata_is_filled():
     files = metadata.files("compatcloud")
     assert any(f.name == "LICENSE" for f in files)
     assert any(f.name.startswith("_core") and f.suffix == ".so" for f in files)
+
+
+def test_import_loads_the_numerics_only():
+    """``import compatcloud`` loads no scene, study, sweep, plot or Dask code (a fresh
+    interpreter: this one has imported everything)."""
+    import subprocess
+    import sys
+
+    heavy = ("compatcloud.workflow", "dask", "distributed", "matplotlib", "scipy.stats")
+    code = (
+        "import sys, compatcloud\n"
+        f"print(','.join(m for m in {heavy!r} if any(k == m or k.startswith(m + '.') "
+        "for k in sys.modules)))"
+    )
+    loaded = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert loaded == ""
+
+
+def test_orchestration_names_load_on_first_use():
+    from compatcloud.workflow import plots, runner, scene
+
+    assert cc.plots is plots
+    assert cc.load_scene is scene.load_scene and cc.run_plan is runner.run_plan
+    assert {"plots", "load_scene", "Plan"} <= set(dir(cc))
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        _ = cc.nonexistent

@@ -9,8 +9,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 import compatcloud as cc
-from compatcloud.cli import main
-from compatcloud.packing import pack, quality
+from compatcloud.workflow.cli import main
+from compatcloud.workflow.packing import pack, quality
 
 
 def test_the_report_is_what_an_independent_computation_gives(tmp_path):

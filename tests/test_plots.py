@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud import plots
+from compatcloud.workflow import plots
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

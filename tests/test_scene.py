@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud import _core, cli
-from compatcloud import study as studies
+from compatcloud import _core
 from compatcloud.errors import SceneError
 from compatcloud.operators import Operators
-from compatcloud.runner import plan_scene, run_plan
-from compatcloud.scene import KeyLines, load_scene, parse_override, scene_from_dict
+from compatcloud.workflow import cli
+from compatcloud.workflow import study as studies
+from compatcloud.workflow.runner import plan_scene, run_plan
+from compatcloud.workflow.scene import KeyLines, load_scene, parse_override, scene_from_dict
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

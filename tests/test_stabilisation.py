@@ -11,6 +11,7 @@ import compatcloud as cc
 from compatcloud.diffusion import fitted_order, manufactured_case
 from compatcloud.kernels import kernel as kernel_values
 from compatcloud.stabilisation import pair_gradients
+from compatcloud.workflow import study
 
 
 def adapted(cloud):
@@ -128,9 +129,9 @@ def test_stabilisation_is_checked():
 
 
 def test_the_adapted_method_is_stabilised_by_default_and_others_are_not():
-    adapted_run = cc.study.diffusion_run(8, method="adapted")
-    plain_run = cc.study.diffusion_run(8, method="adapted", stabilisation=0.0)
-    corrected_run = cc.study.diffusion_run(8, method="corrected")
+    adapted_run = study.diffusion_run(8, method="adapted")
+    plain_run = study.diffusion_run(8, method="adapted", stabilisation=0.0)
+    corrected_run = study.diffusion_run(8, method="corrected")
     assert adapted_run["stabilisation"] == 1.0
     assert plain_run["stabilisation"] == 0.0 and corrected_run["stabilisation"] == 0.0
     assert adapted_run["error"] != plain_run["error"]

@@ -174,8 +174,8 @@ def test_files_that_are_not_surfaces_say_so(tmp_path):
 
 def test_a_scene_runs_on_an_stl_file_beside_it(part, tmp_path):
     from compatcloud.errors import SceneError
-    from compatcloud.runner import plan_scene, run_plan
-    from compatcloud.scene import load_scene
+    from compatcloud.workflow.runner import plan_scene, run_plan
+    from compatcloud.workflow.scene import load_scene
 
     part.export(tmp_path / "part.stl")
     text = (

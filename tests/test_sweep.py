@@ -14,17 +14,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compatcloud.cli import main
 from compatcloud.errors import InputError, SweepError
-from compatcloud.runner import plan_scene, run_plan
-from compatcloud.scene import load_scene
-from compatcloud.study import (
+from compatcloud.workflow.cli import main
+from compatcloud.workflow.runner import plan_scene, run_plan
+from compatcloud.workflow.scene import load_scene
+from compatcloud.workflow.study import (
     advect_study,
     as_json_ready,
     diffusion_run,
     diffusion_study,
 )
-from compatcloud.sweep import BLAS_VARIABLES, connect, local_cluster_shape, run_sweep
+from compatcloud.workflow.sweep import BLAS_VARIABLES, connect, local_cluster_shape, run_sweep
 
 distributed = pytest.importorskip("distributed")
 

@@ -18,6 +18,7 @@ A whole diffusion study in a few lines (SPEC.md fixes the notation)::
 
 from __future__ import annotations
 
+import importlib
 from importlib import metadata as _metadata
 
 from .adapt import ADAPT_METHODS, AdaptResult, adapt
@@ -82,10 +83,36 @@ from .operators import (
     uniform_volumes,
     voronoi_volumes,
 )
-from .runner import Plan, plan_scene, run_plan
-from .scene import Scene, load_scene
 from .stabilisation import stabilisation_matrix
 from .surfaces import surface_cloud
+
+_LAZY = {
+    "Plan": ("workflow.runner", "Plan"),
+    "plan_scene": ("workflow.runner", "plan_scene"),
+    "run_plan": ("workflow.runner", "run_plan"),
+    "Scene": ("workflow.scene", "Scene"),
+    "load_scene": ("workflow.scene", "load_scene"),
+    "plots": ("workflow.plots", None),
+    "workflow": ("workflow", None),
+}
+"""Names of the orchestration layer (:mod:`compatcloud.workflow`), imported on first use
+so that ``import compatcloud`` loads no scene, study, sweep or plotting code."""
+
+
+def __getattr__(name: str):
+    """The lazily imported names of :data:`_LAZY`: ``module.attribute`` (or the module)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module 'compatcloud' has no attribute {name!r}")
+    module_name, attribute = _LAZY[name]
+    module = importlib.import_module(f"{__name__}.{module_name}")
+    value = module if attribute is None else getattr(module, attribute)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 try:
     # the installed distribution's metadata, whose version maturin takes from Cargo.toml

@@ -77,7 +77,7 @@ class SceneError(InputError):
 
 
 class SweepError(CompatCloudError, RuntimeError):
-    """Every run of a sweep failed (:func:`compatcloud.sweep.run_sweep`).
+    """Every run of a sweep failed (:func:`compatcloud.workflow.sweep.run_sweep`).
 
     ``failures`` holds one dict per run: its parameters, the error and where it ran.
     """

@@ -21,7 +21,6 @@ import inspect
 import numbers
 
 import numpy as np
-from scipy.stats import qmc
 
 from .errors import InputError
 
@@ -85,12 +84,14 @@ def random(count: int, lower, upper, seed: int = 0) -> np.ndarray:
     return rng.uniform(lower, upper, size=(count, lower.size))
 
 
-def _halton_engine(dim: int, seed: int | None) -> qmc.Halton:
+def _halton_engine(dim: int, seed: int | None):
     """A Halton engine, scrambled with ``default_rng(seed)`` unless seed is None.
 
     SciPy ≥ 1.15 names the generator argument ``rng``, older releases ``seed``; both take
     a Generator and give the same stream.
     """
+    from scipy.stats import qmc  # imported here: scipy.stats takes 0.4 s to import
+
     if seed is None:
         return qmc.Halton(dim, scramble=False)
     rng = np.random.default_rng(_seed(seed))

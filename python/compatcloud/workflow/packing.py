@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import _core
-from .adapt import adapt
-from .cloud import Cloud
-from .clouds import SHAPES, domain_cloud
-from .errors import InputError
-from .io import save_cloud, write_vtk
-from .operators import Operators
+from .. import _core
+from ..adapt import adapt
+from ..cloud import Cloud
+from ..clouds import SHAPES, domain_cloud
+from ..errors import InputError
+from ..io import save_cloud, write_vtk
+from ..operators import Operators
 
 __all__ = ["DEFAULT_TOL", "OUTPUT_FORMATS", "format_report", "pack", "quality"]
 
@@ -56,7 +56,7 @@ def _generate(geometry, dx: float, interior: str, seed: int | None):
         raise InputError(
             f"{geometry}: neither a surface file nor a shape ({known})", argument="geometry"
         )
-    from .surfaces import Surface, cloud_inside, read_surface
+    from ..surfaces import Surface, cloud_inside, read_surface
 
     vertices, facets, _ = read_surface(path)
     surface = Surface(vertices, facets)  # read and checked once

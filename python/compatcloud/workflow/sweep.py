@@ -58,7 +58,7 @@ from dataclasses import dataclass, field
 
 from tqdm.auto import tqdm
 
-from .errors import InputError, SweepError
+from ..errors import InputError, SweepError
 
 __all__ = [
     "SERIAL",

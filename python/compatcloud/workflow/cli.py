@@ -1,6 +1,6 @@
 """The command line (also ``python -m compatcloud``): ``compatcloud run SCENE.toml`` runs
 a scene file; ``diffusion``, ``tradeoff`` and ``advect`` are shortcuts that build the
-scene their options describe and run it the same way (see :mod:`compatcloud.scene`)."""
+scene their options describe and run it the same way (see :mod:`compatcloud.workflow.scene`)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .advect import VELOCITIES
-from .clouds import INTERIOR_KINDS
-from .diffusion import CASE_NAMES, SOLVERS
-from .errors import CompatCloudError
-from .kernels import DEFAULT_KERNEL, KERNELS
-from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from ..advect import VELOCITIES
+from ..clouds import INTERIOR_KINDS
+from ..diffusion import CASE_NAMES, SOLVERS
+from ..errors import CompatCloudError
+from ..kernels import DEFAULT_KERNEL, KERNELS
+from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .runner import plan_scene, run_plan
 from .scene import load_scene, scene_from_dict
 from .study import DEFAULT_GAMMAS, DEFAULT_RESOLUTIONS, DEFAULT_TOLERANCES, DOMAINS, METHODS
@@ -64,7 +64,7 @@ def _add_scheduler(command: argparse.ArgumentParser) -> None:
 
 def _add_resolutions(command: argparse.ArgumentParser, task: str) -> None:
     """``--n`` and ``--domain``: the resolutions (default: the task's for the domain's
-    dimension, :data:`compatcloud.study.DEFAULT_RESOLUTIONS`) and the domain."""
+    dimension, :data:`compatcloud.workflow.study.DEFAULT_RESOLUTIONS`) and the domain."""
     defaults = DEFAULT_RESOLUTIONS[task]
     command.add_argument(
         "--n",

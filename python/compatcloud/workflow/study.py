@@ -33,22 +33,22 @@ from typing import Union
 
 import numpy as np
 
-from .adapt import adapt
-from .cloud import Cloud
-from .clouds import SHAPES, domain_cloud
-from .correction import correct
-from .diffusion import (
+from ..adapt import adapt
+from ..cloud import Cloud
+from ..clouds import SHAPES, domain_cloud
+from ..correction import correct
+from ..diffusion import (
     default_case,
     fitted_order,
     manufactured_case,
     solve_diffusion,
 )
-from .errors import DegenerateNodesError, InputError
-from .kernels import DEFAULT_KERNEL
+from ..errors import DegenerateNodesError, InputError
+from ..kernels import DEFAULT_KERNEL
+from ..norms import interior_rms
+from ..operators import DEFAULT_HFAC, Operators
+from ..stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .memory import PeakResident
-from .norms import interior_rms
-from .operators import DEFAULT_HFAC, Operators
-from .stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .sweep import describe_failures, run_sweep
 
 __all__ = [
@@ -69,7 +69,7 @@ __all__ = [
 
 CloudMaker = Callable[..., Cloud]
 """``recipe(n, *, interior, seed) -> Cloud``: the cloud of a run at resolution n (a
-scene's :class:`~compatcloud.scene.CloudRecipe`, whose ``name`` labels the runs and
+scene's :class:`~compatcloud.workflow.scene.CloudRecipe`, whose ``name`` labels the runs and
 ``dim`` is the dimension, None when unknown)."""
 
 Domain = Union[str, CloudMaker]
@@ -221,7 +221,7 @@ def diffusion_run(
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
     defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
     built (see :func:`computed_stages`). ``peak_memory`` holds the peak resident set of
-    the process (bytes, :class:`~compatcloud.memory.PeakResident`; None where it cannot
+    the process (bytes, :class:`~compatcloud.workflow.memory.PeakResident`; None where it cannot
     be measured) during each of the stages cloud, adaptation, defect (the operators up
     to ∇*1), correction and solve, ``peak_memory_bytes`` the largest. For ``adapted``,
     ``tol`` is the target ‖∇*1‖, ``adapt_options`` go to :func:`compatcloud.adapt` and
@@ -302,7 +302,7 @@ def diffusion_run(
 class _Stages:
     """``with stage(name): ...`` records the block's wall time in ``seconds[name]``
     (unless ``timed=False``: the caller takes its stages' times from elsewhere) and its
-    peak resident set in ``memory[name]`` (:class:`~compatcloud.memory.PeakResident`)."""
+    peak resident set in ``memory[name]`` (:class:`~compatcloud.workflow.memory.PeakResident`)."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
@@ -342,7 +342,7 @@ def _check_ns(ns: Sequence[int]) -> list[int]:
 
 
 def _sweep(run, jobs: list[dict], desc: str, progress, scheduler, **describe):
-    """``run(**job)`` for every job on ``scheduler`` (:func:`compatcloud.sweep.run_sweep`):
+    """``run(**job)`` for every job on ``scheduler`` (:func:`compatcloud.workflow.sweep.run_sweep`):
     the records of the runs that succeeded, in the order of the jobs, and the keys every
     study adds, ``failures`` (the runs that raised, with their parameters) and
     ``scheduler`` (where the runs went)."""
@@ -378,7 +378,7 @@ def diffusion_study(
     :func:`diffusion_run` (domain, case, gradient, kernel, hfac, volumes, interior, seed,
     solver, tol, adapt_options). ``progress``: a progress bar on stderr (None: only on a
     terminal). ``scheduler``: where the runs go (None: this process; ``"local"``, an
-    address or a Dask client: :mod:`compatcloud.sweep`). Returns ``{"runs": [...],
+    address or a Dask client: :mod:`compatcloud.workflow.sweep`). Returns ``{"runs": [...],
     "orders": {method: fitted error order}, "defect_orders": {method: fitted ‖∇*1‖
     order}, "failures": [...], "scheduler": {...}, "options": {...}}``; every run records
     the ``worker`` it ran on, the failed runs are in ``failures`` with their parameters.
@@ -586,7 +586,7 @@ def advect_run(
     final cloud; the snapshots with ``snapshots=True``), which :func:`advect_study` takes
     off the record.
     """
-    from .advect import VELOCITIES, advect, default_velocity
+    from ..advect import VELOCITIES, advect, default_velocity
 
     cloud = _cloud_of(domain, n, interior, seed)
     velocity = default_velocity(domain_name(domain)) if velocity is None else velocity
@@ -658,7 +658,7 @@ def advect_study(
     "failures": [...], "scheduler": {...}, "options": {...}}``. ``scheduler`` as for
     :func:`diffusion_study`.
     """
-    from .advect import ScaledGamma
+    from ..advect import ScaledGamma
 
     ns = _resolutions(ns, options, "advection")
     snapshots = {} if vtk is None else {"snapshots": True}  # what the VTK series show
@@ -733,7 +733,7 @@ def advect_study(
 def _write_advect_series(prefix, runs: list[dict], results: list) -> None:
     """The snapshots of every run as a VTK series ``DIR/NAME_n{n}_gamma{γ}.pvd``
     (``prefix`` = DIR/NAME), recorded as the run's ``"vtk"``."""
-    from .io import write_advect_vtk
+    from ..io import write_advect_vtk
 
     prefix = Path(prefix)
     for run, result in zip(runs, results):

@@ -6,9 +6,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .adapt import AdaptResult
-from .cloud import Cloud
-from .diffusion import fitted_order
+from ..adapt import AdaptResult
+from ..cloud import Cloud
+from ..diffusion import fitted_order
 
 
 def _pyplot():
@@ -143,7 +143,7 @@ def defect_clouds_plot(
     """
     from matplotlib.colors import LogNorm
 
-    from .operators import defect
+    from ..operators import defect
 
     plt = _pyplot()
     three_d = any(c.dim == 3 for c in clouds.values())

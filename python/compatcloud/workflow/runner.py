@@ -1,6 +1,6 @@
 """The plan of a scene and the runner that follows it.
 
-:func:`plan_scene` turns a validated :class:`~compatcloud.scene.Scene` into a
+:func:`plan_scene` turns a validated :class:`~compatcloud.workflow.scene.Scene` into a
 :class:`Plan`: the study function to call with its arguments, and the ordered stages it
 computes — derived from the task and the outputs asked for, so that nothing else is
 built. An adaptation builds no operator at all (its iterations evaluate ∇*1 in the core),
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..diffusion import manufactured_case
 from . import study as studies
-from .diffusion import manufactured_case
 from .scene import PLOTS, Scene
 
 __all__ = ["BLOCKS", "Plan", "Stage", "plan_scene", "run_plan"]
@@ -262,7 +262,7 @@ def _correction2_stage() -> Stage:
 
 def _stabilisation_stage(methods, stabilisation: float | None) -> list[Stage]:
     """The stabilisation stage of the runs whose solves have α > 0 (none if no run has),
-    α as :func:`compatcloud.study.method_stabilisation` gives it."""
+    α as :func:`compatcloud.workflow.study.method_stabilisation` gives it."""
     alphas = {m: studies.method_stabilisation(m, stabilisation) for m in methods}
     stabilised = tuple(m for m in methods if alphas[m] > 0.0)
     if not stabilised:
@@ -481,7 +481,7 @@ def run_plan(plan: Plan, *, progress: bool | None = None, scheduler=None, echo=p
     """Runs ``plan``: the study, the check of what the runs computed, then the outputs.
 
     ``scheduler``: where the study's runs go (None: one after the other in this process;
-    ``"local"``, a scheduler address or a Dask client: :mod:`compatcloud.sweep`). Returns
+    ``"local"``, a scheduler address or a Dask client: :mod:`compatcloud.workflow.sweep`). Returns
     the study as plain data (what the JSON holds): the study's own keys (with
     ``failures`` and ``scheduler``) plus ``scene`` (the validated scene) and ``plan``
     (the stages). ``echo`` prints the table.
@@ -548,7 +548,7 @@ def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> None:
     """The finest cloud of an adaptation (before and after) or of a correction (with the
     corrected ∇^c*1) as a VTK series ``PREFIX.pvd`` (:func:`compatcloud.io.write_vtk_series`
     measures ∇*1 and V_i of the scene's operators on each cloud)."""
-    from .io import write_vtk_series
+    from ..io import write_vtk_series
 
     prefix = scene.output_path("vtk")
     options = {"name": prefix.name, **_operator_options(scene)}

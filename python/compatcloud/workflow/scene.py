@@ -52,18 +52,18 @@ from typing import Any
 
 import numpy as np
 
-from . import clouds
-from .adapt import ADAPT_METHODS, adapt
-from .advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
-from .cloud import Cloud
-from .clouds import SHAPES, domain_cloud
-from .correction import CONSTRAINTS
-from .correction import SOLVERS as CORRECTION_SOLVERS
-from .diffusion import CASES, DEFAULT_CASES, SOLVERS, manufactured_case
-from .errors import InputError, SceneError
-from .io import load_cloud
-from .kernels import DEFAULT_KERNEL, KERNELS
-from .operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from .. import clouds
+from ..adapt import ADAPT_METHODS, adapt
+from ..advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
+from ..cloud import Cloud
+from ..clouds import SHAPES, domain_cloud
+from ..correction import CONSTRAINTS
+from ..correction import SOLVERS as CORRECTION_SOLVERS
+from ..diffusion import CASES, DEFAULT_CASES, SOLVERS, manufactured_case
+from ..errors import InputError, SceneError
+from ..io import load_cloud
+from ..kernels import DEFAULT_KERNEL, KERNELS
+from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .study import DEFAULT_GAMMAS, DEFAULT_TOLERANCES, METHODS, default_ns
 
 if sys.version_info >= (3, 11):
@@ -407,7 +407,7 @@ class Scene:
     @property
     def ns(self) -> tuple[int, ...]:
         """The resolutions of the runs: ``cloud.n``, or the task's defaults for the
-        domain's dimension (:func:`compatcloud.study.default_ns`; for a file cloud, the
+        domain's dimension (:func:`compatcloud.workflow.study.default_ns`; for a file cloud, the
         one of its dx)."""
         return self.cloud.n or default_ns(self.domain.shape, self.task)
 
@@ -960,7 +960,7 @@ def _surface_dim(file: str | None) -> int:
     """The dimension of the surface in ``file`` (3 when none is given yet)."""
     if file is None:
         return 3
-    from .surfaces import read_surface
+    from ..surfaces import read_surface
 
     return read_surface(file)[0].shape[1]
 
