@@ -180,3 +180,35 @@ def test_an_adapt_result_prints_in_a_line():
     result = cc.adapt(cc.unit_square(n=10), tol=3.0, progress=False)
     text = repr(result)
     assert len(text) < 400 and "history=[" in text and result.reason in text
+
+
+def test_version_help_defaults_and_errors_in_the_flags_typed(tmp_path, capsys):
+    import pytest
+
+    import compatcloud as cc
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert (
+        done.value.code == 0 and capsys.readouterr().out.strip() == f"compatcloud {cc.__version__}"
+    )
+    with pytest.raises(SystemExit):
+        main(["diffusion", "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # the help, unwrapped
+    for default in ("(default r1)", "(default wendland_c2)", "(default 1.3)", "(default shepard)"):
+        assert default in text
+    with pytest.raises(SystemExit):
+        main(["advect", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--hfac" not in text and "final time (default 1.0)" in text
+    # an error about a scene key names the option typed
+    assert main(["diffusion", "--n", "2", "--quiet", "--scheduler", "none"]) == 2
+    assert "--n: must be ≥ 3" in capsys.readouterr().err
+    assert main(["advect", "--gamma", "-1", "--n", "8", "--quiet", "--scheduler", "none"]) == 2
+    assert "--gamma: must be ≥ 0" in capsys.readouterr().err
+    # every file written is said, and so is a directory made for it
+    out = tmp_path / "new" / "runs.json"
+    argv = ["diffusion", "--n", "8,10", "--json", str(out), "--quiet", "--scheduler", "none"]
+    assert main(argv) == 0
+    said = capsys.readouterr().out
+    assert f"created the directory {out.parent}" in said and f"wrote {out}" in said

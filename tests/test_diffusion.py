@@ -180,7 +180,13 @@ def test_a_formula_is_a_case_and_a_bad_one_says_why():
     assert np.allclose(case.exact(points), points[:, 0] * np.exp(points[:, 1]) - 3)
     assert np.allclose(case.source(points), -points[:, 0] * np.exp(points[:, 1]))
     assert np.allclose(cc.diffusion.manufactured_case("2", 3).exact(points), 2.0)
-    for bad, words in [("exp(x", "cannot read"), ("a*x", "names a"), ("x < 1", "not a formula")]:
+    bad_cases = [
+        ("exp(x", "cannot read"),
+        ("a*x", "names a"),
+        ("x < 1", "not a formula"),
+        ("foo(x) + bar(y)", "calls bar, foo"),
+    ]
+    for bad, words in bad_cases:
         with pytest.raises(cc.InputError, match=words):
             cc.diffusion.manufactured_case(bad, 2)
     with pytest.raises(cc.InputError, match="names z, the cloud is 2D"):

@@ -297,7 +297,7 @@ def test_cli_diffusion_on_the_ball_and_unknown_domains(tmp_path, capsys):
 
 
 def _shortcut(argv: list[str]):
-    args = cli._parser().parse_args(argv)
+    args = cli.build_parser().parse_args(argv)
     return scene_from_dict(cli._SHORTCUTS[args.command](args))
 
 

@@ -288,7 +288,7 @@ def test_the_runner_refuses_runs_that_computed_more_than_planned(tmp_path):
 
 
 def test_shortcuts_build_the_scene_of_the_same_file(tmp_path):
-    args = cli._parser().parse_args(
+    args = cli.build_parser().parse_args(
         ["diffusion", "--n", "12,16", "--method", "corrected,adapted", "--tol", "2", "--json", "x"]
     )
     shortcut = scene_from_dict(cli._SHORTCUTS["diffusion"](args))
@@ -314,7 +314,9 @@ def test_shortcuts_build_the_scene_of_the_same_file(tmp_path):
     from_file = load_scene(_write(tmp_path, text))
     assert shortcut.as_dict() == from_file.as_dict()
     assert plan_scene(shortcut).arguments == plan_scene(from_file).arguments
-    args = cli._parser().parse_args(["advect", "--n", "12,16", "--gamma", "0,0.1", "--scaled", ""])
+    args = cli.build_parser().parse_args(
+        ["advect", "--n", "12,16", "--gamma", "0,0.1", "--scaled", ""]
+    )
     scene = scene_from_dict(cli._SHORTCUTS["advect"](args))
     assert scene.task == "advection" and scene.advection.scaled == ()
 

@@ -155,7 +155,7 @@ def expression_case(expression: str, dim: int | None = None) -> ManufacturedCase
 
     ``dim``: the dimension it is meant for (None: 3 if it names z, else any). InputError
     for a formula SymPy cannot read, one with other variables, or one that names z for
-    a 2D cloud.
+    a 2D cloud, or one that calls a function SymPy does not define.
     """
     import sympy
 
@@ -175,6 +175,13 @@ def expression_case(expression: str, dim: int | None = None) -> ManufacturedCase
         raise InputError(
             f"the case {expression!r} names {', '.join(unknown)}; a solution is a "
             "function of x, y (and z)",
+            argument="case",
+        )
+    undefined = sorted({str(f.func) for f in u.atoms(sympy.core.function.AppliedUndef)})
+    if undefined:
+        raise InputError(
+            f"the case {expression!r} calls {', '.join(undefined)}, which is not a function "
+            "SymPy knows (exp, sin, cos, tan, sinh, cosh, tanh, log, sqrt, ...)",
             argument="case",
         )
     needs = 3 if symbols[2] in u.free_symbols else None

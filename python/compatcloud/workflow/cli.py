@@ -5,11 +5,12 @@ scene their options describe and run it the same way (see :mod:`compatcloud.work
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..advect import VELOCITIES
+from ..advect import INTEGRATORS, SHIFTS, VELOCITIES
 from ..clouds import INTERIOR_KINDS
 from ..diffusion import CASE_NAMES, SOLVERS
 from ..errors import CompatCloudError
@@ -94,15 +95,25 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
         default=list(methods),
         help=f"comma-separated subset of {', '.join(METHODS)} (default {','.join(methods)})",
     )
-    command.add_argument("--gradient", choices=GRADIENTS, default="r1", type=str.lower)
-    command.add_argument("--kernel", choices=KERNELS, default=DEFAULT_KERNEL)
+    command.add_argument(
+        "--gradient", choices=GRADIENTS, default="r1", type=str.lower, help="gradient family"
+    )
+    command.add_argument(
+        "--kernel", choices=KERNELS, default=DEFAULT_KERNEL, help="smoothing kernel, support 2h"
+    )
     command.add_argument("--hfac", type=float, default=DEFAULT_HFAC, help="h = hfac·dx")
-    command.add_argument("--volumes", choices=VOLUMES, default="shepard")
+    command.add_argument("--volumes", choices=VOLUMES, default="shepard", help="nodal volumes")
     command.add_argument(
         "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
     )
     command.add_argument("--seed", type=int, default=None, help="seed of random generators")
-    command.add_argument("--solver", choices=SOLVERS, default="auto")
+    command.add_argument(
+        "--solver",
+        choices=SOLVERS,
+        default="auto",
+        help="linear solver: auto is cholesky up to 300,000 unknowns in 2D (30,000 in 3D), "
+        "multigrid cg beyond",
+    )
     command.add_argument(
         "--case",
         default=None,
@@ -132,14 +143,34 @@ def _add_run_flags(command: argparse.ArgumentParser) -> None:
     _add_scheduler(command)
 
 
-def _parser() -> argparse.ArgumentParser:
+class _HelpWithDefaults(argparse.HelpFormatter):
+    """Help that ends every option's line with its default, unless the text states it or
+    there is none (a flag, or a default computed later)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if "default" in text or default in (None, False, argparse.SUPPRESS) or default == []:
+            return text
+        if isinstance(default, list):
+            default = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in default)
+        return f"{text} (default {default})" if text else f"default {default}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``compatcloud`` command line: its subcommands and their options."""
+    from .. import __version__
+
     parser = argparse.ArgumentParser(
         prog="compatcloud",
         description="Meshless operators with compatible differentiation and integration.",
+        formatter_class=_HelpWithDefaults,
     )
+    parser.add_argument("--version", action="version", version=f"compatcloud {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     scene = commands.add_parser(
         "run",
+        formatter_class=_HelpWithDefaults,
         help="run a scene file (TOML): one experiment, its outputs",
         description="Read and check the scene, then compute only what its outputs need and "
         "write them. See examples/*.toml and the README's Scenes section.",
@@ -161,6 +192,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_flags(scene)
     diffusion = commands.add_parser(
         "diffusion",
+        formatter_class=_HelpWithDefaults,
         help="the talk's diffusion convergence study",
         description="Solve -Δu = 20π² sin(2πx) sin(4πy) on the unit square (or the domain's "
         "manufactured case, --domain) for each method and n; report ‖∇*1‖ before and after, "
@@ -170,6 +202,7 @@ def _parser() -> argparse.ArgumentParser:
     diffusion.add_argument("--tol", type=float, default=1.0, help="adaptation target ‖∇*1‖")
     tradeoff = commands.add_parser(
         "tradeoff",
+        formatter_class=_HelpWithDefaults,
         help="speed against accuracy: method × resolution × adaptation tolerance",
         description="Sweep the methods over resolutions and adaptation tolerances, record "
         "error, ‖∇*1‖ and wall time, plot the Pareto front and say which method reaches "
@@ -186,6 +219,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     adv = commands.add_parser(
         "advect",
+        formatter_class=_HelpWithDefaults,
         help="Taylor–Green advection with the ALE correction γ∇*1 and its γ(h) scaling",
         description="Advect unit-square clouds in the Taylor–Green field (or --domain's vortex: "
         "Taylor–Green with 2 × 2 cells on the L-shape, a swirl in the disc, a 3D Taylor–Green "
@@ -211,12 +245,28 @@ def _parser() -> argparse.ArgumentParser:
         default=[0.1],
         help="comma-separated C of the runs with γ = C·√h (default 0.1)",
     )
-    adv.add_argument("--t-end", type=float, default=1.0)
-    adv.add_argument("--integrator", choices=("rk2", "rk4"), default="rk2")
-    adv.add_argument("--shift", choices=("ale", "fickian", "transport"), default="ale")
-    adv.add_argument("--residual", choices=GRADIENTS, default="sph", type=str.lower)
-    adv.add_argument("--cloud", choices=INTERIOR_KINDS, default="halton")
-    adv.add_argument("--seed", type=int, default=None)
+    adv.add_argument("--t-end", type=float, default=1.0, help="final time")
+    adv.add_argument(
+        "--integrator", choices=INTEGRATORS, default="rk2", help="explicit Runge–Kutta"
+    )
+    adv.add_argument(
+        "--shift",
+        choices=SHIFTS,
+        default="ale",
+        help="the node shift: ale (γ∇*1), fickian (Lind et al. 2012) or transport "
+        "(Adami et al. 2013)",
+    )
+    adv.add_argument(
+        "--residual",
+        choices=GRADIENTS,
+        default="sph",
+        type=str.lower,
+        help="whose dual ∇*1 the shift uses",
+    )
+    adv.add_argument(
+        "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
+    )
+    adv.add_argument("--seed", type=int, default=None, help="seed of random generators")
     adv.add_argument(
         "--diffusion",
         action="store_true",
@@ -338,6 +388,7 @@ def _vtk_prefix(directory: str | None) -> str | None:
 def _add_pack(commands) -> None:
     pack = commands.add_parser(
         "pack",
+        formatter_class=_HelpWithDefaults,
         help="a packed cloud for your geometry: generate, adapt, write, report",
         description="Generate the cloud of GEOMETRY at spacing DX, move its interior nodes "
         "until ‖∇*1‖ ≤ TOL (the SPH or R1 dual), write it and print its quality: ‖∇*1‖, "
@@ -391,6 +442,48 @@ def _pack(args: argparse.Namespace) -> int:
     return 0
 
 
+_FLAGS = {
+    "cloud.n": "--n",
+    "cloud.seed": "--seed",
+    "cloud.generator": "--cloud",
+    "domain.shape": "--domain",
+    "operators.gradient": "--gradient",
+    "operators.kernel": "--kernel",
+    "operators.hfac": "--hfac",
+    "operators.volumes": "--volumes",
+    "adaptation.tol": "--tol",
+    "tradeoff.tolerances": "--tol",
+    "advection.gammas": "--gamma",
+    "advection.scaled": "--scaled",
+    "advection.t_end": "--t-end",
+    "advection.velocity": "--velocity",
+    "advection.integrator": "--integrator",
+    "advection.shift": "--shift",
+    "advection.residual": "--residual",
+    "outputs.json": "--json",
+    "outputs.plot": "--plot",
+    "outputs.cloud_plot": "--cloud-plot",
+    "outputs.vtk": "--vtk",
+    **{
+        f"{task}.{key}": flag
+        for task in ("diffusion", "tradeoff")
+        for key, flag in (
+            ("methods", "--method"),
+            ("solver", "--solver"),
+            ("case", "--case"),
+            ("stabilisation", "--stabilisation"),
+        )
+    },
+}
+"""The scene key each shortcut option fills: an error about the key names the option."""
+
+
+def _in_flags(message: str) -> str:
+    """``message`` with the scene keys of :data:`_FLAGS` replaced by the options typed."""
+    pattern = "|".join(re.escape(key) for key in sorted(_FLAGS, key=len, reverse=True))
+    return re.sub(rf"(?<![\w.])({pattern})(?![\w])", lambda m: _FLAGS[m.group(1)], message)
+
+
 _SHORTCUTS = {"diffusion": _diffusion_scene, "tradeoff": _tradeoff_scene, "advect": _advect_scene}
 """The subcommands that are shortcuts: each builds the scene its options describe."""
 
@@ -425,13 +518,14 @@ def _printable_streams() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``compatcloud`` console script."""
     _printable_streams()
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         if args.command == "pack":
             return _pack(args)
         return _run(args) if args.command == "run" else _shortcut(args)
     except CompatCloudError as error:
-        print(f"compatcloud: error: {error}", file=sys.stderr)
+        message = _in_flags(str(error)) if args.command in _SHORTCUTS else str(error)
+        print(f"compatcloud: error: {message}", file=sys.stderr)
         return 2
 
 

@@ -492,12 +492,17 @@ def run_plan(plan: Plan, *, progress: bool | None = None, scheduler=None, echo=p
     result["scene"] = plan.scene.as_dict()
     result["plan"] = plan.as_list()
     for stage in plan.outputs:
-        _OUTPUTS[stage.name](plan.scene, result, kept, echo)
+        written = _OUTPUTS[stage.name](plan.scene, result, kept, echo)
+        if written is not None:
+            echo(f"wrote {written}")
     return result
 
 
-def _prepared(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _prepared(path: Path, echo) -> Path:
+    """``path``, its directory created (and said) if it did not exist."""
+    if not path.parent.is_dir():
+        path.parent.mkdir(parents=True)
+        echo(f"created the directory {path.parent}")
     return path
 
 
@@ -512,15 +517,17 @@ def _write_table(scene: Scene, result: dict, kept: dict, echo) -> None:
             echo(studies.format_verdict(result))
 
 
-def _write_json(scene: Scene, result: dict, kept: dict, echo) -> None:
-    with open(_prepared(scene.output_path("json")), "w", encoding="utf-8") as out:
+def _write_json(scene: Scene, result: dict, kept: dict, echo) -> Path:
+    path = _prepared(scene.output_path("json"), echo)
+    with open(path, "w", encoding="utf-8") as out:
         json.dump(studies.as_json_ready(result), out, indent=2)
+    return path
 
 
-def _write_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
+def _write_plot(scene: Scene, result: dict, kept: dict, echo) -> str:
     from . import plots
 
-    path = str(_prepared(scene.output_path("plot")))
+    path = str(_prepared(scene.output_path("plot"), echo))
     if scene.task == "diffusion":
         plots.convergence_plot(result, path)
     elif scene.task == "tradeoff":
@@ -529,6 +536,7 @@ def _write_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
         plots.advect_plot(result, path)
     else:
         plots.defect_clouds_plot(kept["clouds"], path, **_operator_options(scene))
+    return path
 
 
 def _operator_options(scene: Scene) -> dict:
@@ -537,14 +545,15 @@ def _operator_options(scene: Scene) -> dict:
     return {"gradient": o.gradient, "kernel": o.kernel, "hfac": o.hfac, "volumes": o.volumes}
 
 
-def _write_cloud_plot(scene: Scene, result: dict, kept: dict, echo) -> None:
+def _write_cloud_plot(scene: Scene, result: dict, kept: dict, echo) -> str:
     from .plots import advect_clouds_plot
 
-    path = str(_prepared(scene.output_path("cloud_plot")))
+    path = str(_prepared(scene.output_path("cloud_plot"), echo))
     advect_clouds_plot(kept["clouds"], path, residual=_advection_residual(scene))
+    return path
 
 
-def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> None:
+def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> Path:
     """The finest cloud of an adaptation (before and after) or of a correction (with the
     corrected ∇^c*1) as a VTK series ``PREFIX.pvd`` (:func:`compatcloud.io.write_vtk_series`
     measures ∇*1 and V_i of the scene's operators on each cloud)."""
@@ -557,14 +566,14 @@ def _write_vtk(scene: Scene, result: dict, kept: dict, echo) -> None:
         # the time axis counts iterations (0 and 1 when the cloud already met tol)
         times = [0.0, float(max(1, finest["iterations"]))]
         snapshots = [kept["clouds"]["before"], kept["clouds"]["after"]]
-        write_vtk_series(prefix.parent, snapshots, times, **options)
+        return write_vtk_series(prefix.parent, snapshots, times, **options)
     else:
         f = kept["fields"]
         corrected = {
             "defect_corrected": f["defect_after"],
             "defect_corrected_norm": np.linalg.norm(f["defect_after"], axis=1),
         }
-        write_vtk_series(prefix.parent, [f["cloud"]], [0.0], [corrected], **options)
+        return write_vtk_series(prefix.parent, [f["cloud"]], [0.0], [corrected], **options)
 
 
 _OUTPUTS = {
