@@ -157,3 +157,46 @@ def test_example_runs_reduced(name, tmp_path, capsys):
         if getattr(scene.outputs, key):
             assert scene.output_path(key).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     CHECKS[name](data)
+
+
+GALLERY = sorted(EXAMPLES.glob("plot_*.py"))
+
+
+def _gallery_check(name: str, run: dict) -> None:
+    """What each gallery script shows, asserted on the names it leaves behind."""
+    if name == "plot_defect":
+        assert run["result"].reason == "tolerance"
+        assert run["adapted"].defect_norm() <= 1.0 and run["ops"].defect_norm() > 10.0
+    elif name == "plot_convergence":
+        orders = {m: run["cc"].fitted_order(run["h"], v) for m, v in run["errors"].items()}
+        assert orders["uncorrected"] < 1.0 < 1.7 < orders["corrected"]
+        assert orders["adapted"] > 1.5
+    elif name == "plot_own_points":
+        rms = {
+            label: run["cc"].interior_rms(e, run["ops"].volumes, run["cloud"].interior)
+            for label, e in run["errors"].items()
+        }
+        assert rms["order 2"] < rms["order 1"] / 10 < rms["uncorrected"] / 100
+        assert abs(run["cloud"].surface.sum(axis=0)).max() < 1e-12
+    elif name == "plot_advection":
+        pure, ale = run["runs"].values()
+        assert ale.defect_norms[-1] < pure.defect_norms[-1] / 2
+    else:
+        raise AssertionError(f"{name}: add what this gallery script should show")
+
+
+@pytest.mark.parametrize("script", GALLERY, ids=[p.stem for p in GALLERY])
+def test_gallery_scripts_run_and_show_what_they_say(script, monkeypatch):
+    import runpy
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(plt, "show", lambda *a, **k: None)
+    try:
+        run = runpy.run_path(str(script), run_name="__main__")
+    finally:
+        plt.close("all")
+    _gallery_check(script.stem, run)
