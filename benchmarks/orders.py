@@ -7,7 +7,7 @@ this runs the same study as
 prints a markdown table of the fitted orders p (error ∝ h^p, least squares over the
 resolutions) and, in brackets, the local order between the two finest resolutions, with
 the resolutions and node counts used; ``--json`` writes every run. The 2D domains run
-at h = 1.3 dx (the SPEC's default, about 21 neighbours), the 3D ones at h = 1.0 dx
+at h = 1.3 dx (the default, about 21 neighbours), the 3D ones at h = 1.0 dx
 (about 33 neighbours) and at 1.3 dx (about 70): see docs/orders.md for why.
 
 Run (2 cores: about 15 min on the defaults, most of it the 3D correction and adaptation):

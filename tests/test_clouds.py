@@ -1,4 +1,4 @@
-"""Cloud generators, domains and samplers (SPEC §1), without the Rust extension."""
+"""Cloud generators, domains and samplers (theory §1), without the Rust extension."""
 
 from __future__ import annotations
 

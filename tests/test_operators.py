@@ -51,24 +51,58 @@ def test_r0_differentiates_constants_exactly_sph_does_not(cloud):
     assert np.abs(cc.operators(cloud, "sph").gradient_of(ones)).max() > 1e-1
 
 
+def _perturbed(cloud, seed=5):
+    """The cloud with its interior nodes moved by up to 0.2 dx in each coordinate (they
+    start at least dx/2 inside, so they stay inside)."""
+    import dataclasses
+
+    rng = np.random.default_rng(seed)
+    points = cloud.points.copy()
+    move = rng.uniform(-0.2, 0.2, size=points.shape) * cloud.dx
+    points[cloud.interior] += move[cloud.interior]
+    return dataclasses.replace(cloud, points=points)
+
+
 @pytest.mark.parametrize("gradient", ["r0", "r1", "mls"])
-def test_volume_weighted_defect_sums_to_the_boundary_sum(cloud, gradient):
-    """Σ_i V_i ∇*_i 1 = Σ_i Γ_i over all nodes, for gradients with zero row sums."""
-    ops = cc.operators(cloud, gradient)
-    total = (ops.volumes[:, None] * ops.defect()).sum(axis=0)
-    scale = np.abs(ops.volumes[:, None] * ops.defect()).sum()
-    np.testing.assert_allclose(total, cloud.surface.sum(axis=0), atol=1e-12 * scale)
+def test_volume_weighted_matrix_free_defect_sums_to_the_boundary_sum(cloud, gradient):
+    """Σ_i V_i ∇*_i 1 = Σ_i Γ_i over all nodes for gradients whose rows sum to zero, with
+    ∇*1 from the core's matrix-free kernel (which never forms A or its row sums), on a
+    perturbed cloud; and that kernel equals the dual of 1 of the assembled matrices."""
+    ops = cc.operators(_perturbed(cloud), gradient)
+    free = ops.defect()
+    total = (ops.volumes[:, None] * free).sum(axis=0)
+    scale = np.abs(ops.volumes[:, None] * free).sum()
+    np.testing.assert_allclose(total, ops.cloud.surface.sum(axis=0), atol=1e-12 * scale)
+    assembled = ops.dual(np.ones(ops.cloud.n_nodes))
+    np.testing.assert_allclose(free, assembled, atol=1e-11 * np.abs(free).max())
 
 
 @pytest.mark.parametrize("gradient", cc.GRADIENTS)
-def test_discrete_integration_by_parts_holds(cloud, gradient, rng):
-    """∮ f ∇·v + v·∇*f = ∮_∂ f v, for arbitrary nodal f and v: the dual's definition."""
-    ops = cc.operators(cloud, gradient)
-    f = rng.standard_normal(cloud.n_nodes)
-    v = rng.standard_normal((cloud.n_nodes, cloud.dim))
-    lhs = np.dot(ops.volumes, f * ops.divergence(v) + np.einsum("ij,ij->i", v, ops.dual(f)))
-    rhs = np.einsum("i,ij,ij->", f, cloud.surface, v)
-    assert abs(lhs - rhs) <= 1e-10 * (1 + abs(rhs))
+def test_the_core_divergence_and_the_reference_dual_integrate_by_parts(cloud, gradient, rng):
+    """∮ f ∇·v + v·∇*f = ∮_∂ f v for arbitrary nodal f and v on a perturbed cloud, with
+    ∇· the core's and ∇*f computed independently from the NumPy reference's own pair
+    loop, (Γ_j f_j − Σ_i A^ref_ij f_i) / V_j: it fails unless the core's coefficients are
+    the reference's and the core's dual is their transpose."""
+    ops = cc.operators(_perturbed(cloud), gradient)
+    c = ops.cloud
+    nb = ops.neighbours
+    a_ref = reference.gradient_matrices(
+        c.points,
+        nb.offsets.astype(np.int64),
+        nb.indices.astype(np.int64),
+        ops.kernel,
+        ops.h,
+        ops.volumes,
+        gradient,
+    )
+    f = rng.standard_normal(c.n_nodes)
+    v = rng.standard_normal((c.n_nodes, c.dim))
+    dual_ref = np.stack([c.surface[:, k] * f - a.T @ f for k, a in enumerate(a_ref)], axis=1)
+    dual_ref /= ops.volumes[:, None]
+    np.testing.assert_allclose(ops.dual(f), dual_ref, atol=1e-11 * np.abs(dual_ref).max())
+    lhs = np.dot(ops.volumes, f * ops.divergence(v) + np.einsum("ij,ij->i", v, dual_ref))
+    rhs = np.einsum("i,ij,ij->", f, c.surface, v)
+    assert abs(lhs - rhs) <= 1e-10 * (1 + np.abs(ops.volumes * f * ops.divergence(v)).sum())
 
 
 @pytest.mark.parametrize("gradient", cc.GRADIENTS)

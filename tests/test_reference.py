@@ -158,7 +158,7 @@ def test_r0_and_r1_rows_sum_to_zero(random_cloud) -> None:
 
 
 def test_sph_defect_identity_and_r0_twice(random_cloud) -> None:
-    """SPEC §4: SPH ∇*_i 1 = Σ_j V_j ∇W_ij (no Γ), R0 twice that; Adami via its matrices."""
+    """theory §4: SPH ∇*_i 1 = Σ_j V_j ∇W_ij (no Γ), R0 twice that; Adami via its matrices."""
     points, offsets, indices, h, volumes = random_cloud
     surface = np.zeros_like(points)
     defects = {
@@ -217,7 +217,7 @@ def test_shepard_volumes_of_a_lattice() -> None:
 
 
 def test_adami_defect_is_minus_the_gradient_of_the_total_volume() -> None:
-    """SPEC §4: with Shepard volumes Σ_j (V_i² + V_j²) ∇W_ij = −∂(Σ_k V_k)/∂x_i."""
+    """theory §4: with Shepard volumes Σ_j (V_i² + V_j²) ∇W_ij = −∂(Σ_k V_k)/∂x_i."""
     points = _random_cloud(200, 2, seed=3)
     h = 1.3 / math.sqrt(200)
 
@@ -237,3 +237,31 @@ def test_adami_defect_is_minus_the_gradient_of_the_total_volume() -> None:
             minus[node, k] -= eps
             derivative = (total_volume(plus) - total_volume(minus)) / (2 * eps)
             assert abs(force[node, k] + derivative) < 1e-6 * np.max(np.abs(force))
+
+
+def test_uniform_sph_defect_is_half_the_gradient_of_the_total_volume() -> None:
+    """Theory §4: with uniform V, 2 V_i ∇^{SPH*}_i 1 = ∂V_tot/∂x_i,
+    V_tot = Σ_k V_k Σ_j V_j W_kj, checked against central differences of V_tot."""
+    points = _random_cloud(200, 2, seed=8)
+    h = 1.3 / math.sqrt(200)
+    volume = 1.0 / len(points)
+    kernel_name = "wendland_c2"
+
+    def total(x: np.ndarray) -> float:
+        o, i = ref.pairs(x, 2 * h)
+        rows = np.repeat(np.arange(len(x)), np.diff(o))
+        r = np.linalg.norm(x[rows] - x[i], axis=1)
+        return float(volume**2 * ref.kernel(kernel_name, r, h, 2)[0].sum())
+
+    offsets, indices = ref.pairs(points, 2 * h)
+    V = np.full(len(points), volume)
+    A = ref.gradient_matrices(points, offsets, indices, kernel_name, h, V, "sph")
+    twice = 2.0 * V[:, None] * ref.defect(A, V, np.zeros_like(points))
+    eps = 1e-7
+    for node in (0, 41, 150):
+        for k in range(2):
+            plus, minus = points.copy(), points.copy()
+            plus[node, k] += eps
+            minus[node, k] -= eps
+            derivative = (total(plus) - total(minus)) / (2 * eps)
+            assert abs(twice[node, k] - derivative) < 1e-6 * np.max(np.abs(twice))

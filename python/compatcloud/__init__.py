@@ -1,7 +1,7 @@
 """compatcloud: meshless operators on point clouds whose differentiation and integration
 are compatible.
 
-A whole diffusion study in a few lines (SPEC.md fixes the notation)::
+A whole diffusion study in a few lines (docs/theory.md sets out the notation)::
 
     >>> import compatcloud as cc
     >>> cloud = cc.unit_square(n=32, interior="halton")

@@ -1,4 +1,4 @@
-"""Approximate compatibility by moving the nodes (SPEC §7): no global system.
+"""Approximate compatibility by moving the nodes (theory §7): no global system.
 
 The interior nodes follow the defect of a gradient's dual until ‖∇*1‖ ≤ tol:
 
@@ -270,7 +270,7 @@ def adapt(
     progress: bool | None = None,
     max_condition: float = DEFAULT_MAX_CONDITION,
 ) -> AdaptResult:
-    """Moves the interior nodes of ``cloud`` until ‖∇*1‖ ≤ ``tol`` (SPEC §7).
+    """Moves the interior nodes of ``cloud`` until ‖∇*1‖ ≤ ``tol`` (theory §7).
 
     ``gradient``, ``kernel``, ``hfac``, ``volumes`` ("shepard" or "uniform"): the
     operator whose dual defect is driven to zero. ``method``: "flow" or "damped".

@@ -1,4 +1,4 @@
-"""Dynamics: advecting a cloud with an ALE compatibility source term (SPEC §8).
+"""Dynamics: advecting a cloud with an ALE compatibility source term (theory §8).
 
 Interior nodes follow dx_i/dt = v(x_i, t) − c_i, boundary nodes stay fixed, with the
 ALE velocity

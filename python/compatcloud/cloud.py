@@ -1,4 +1,4 @@
-"""The point cloud: nodes, boundary flags and the boundary quadrature Γ (SPEC §1)."""
+"""The point cloud: nodes, boundary flags and the boundary quadrature Γ (theory §1)."""
 
 from __future__ import annotations
 

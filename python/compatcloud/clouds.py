@@ -1,4 +1,4 @@
-"""Cloud generators (SPEC §1): boundary nodes with their quadrature, then interior nodes.
+"""Cloud generators (theory §1): boundary nodes with their quadrature, then interior nodes.
 
 Every generator returns a :class:`~compatcloud.cloud.Cloud` whose nodes come in two
 blocks: first the B boundary nodes (in the order of the domain's ``boundary_nodes``:

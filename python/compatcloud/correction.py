@@ -1,4 +1,4 @@
-"""Exact compatibility by a global least-norm correction of the gradient (SPEC §6).
+"""Exact compatibility by a global least-norm correction of the gradient (theory §6).
 
     ∇^c_i u = ∇_i u + Σ_{j∈N(i)} μ_ij (u_j − u_i − ∇_i u · (x_j − x_i)),   μ_ij ∈ R^d.
 
@@ -164,7 +164,7 @@ def _linear_defect(ops: Operators) -> np.ndarray:
 
 
 def _check_exactness_kept(ops: Operators, corrected: Operators) -> None:
-    """R1 and MLS: ∇^c x = I, which any μ keeps in exact arithmetic (SPEC §6).
+    """R1 and MLS: ∇^c x = I, which any μ keeps in exact arithmetic (theory §6).
 
     It is lost when M Mᵀ is numerically singular: a constraint that no μ can meet, e.g.
     a node all of whose neighbours have only d + 1 neighbours themselves (their rows of

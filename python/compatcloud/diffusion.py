@@ -1,4 +1,4 @@
-"""The diffusion (Poisson) problem in nodal integration (SPEC §5).
+"""The diffusion (Poisson) problem in nodal integration (theory §5).
 
 Find u with u_i = u0_i on ∂C and, for every interior node i,
 

@@ -1,4 +1,4 @@
-"""The geometry of the domains Ω and their boundary quadratures (SPEC §1).
+"""The geometry of the domains Ω and their boundary quadratures (theory §1).
 
 Each domain knows its bounding box, the distance of points to its boundary and how to
 discretise the boundary at a spacing dx into nodes x_i with quadrature vectors Γ_i

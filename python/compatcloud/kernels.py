@@ -1,4 +1,4 @@
-"""Smoothing kernels W(r; h) with support radius 2h, normalised to ∫W = 1 (SPEC §2).
+"""Smoothing kernels W(r; h) with support radius 2h, normalised to ∫W = 1 (theory §2).
 
 The formulas (Wendland C2, the default; Wendland C4; cubic spline; quintic spline) and
 their constants are documented in the Rust core (``rust/core/src/kernel.rs``); this

@@ -1,4 +1,4 @@
-"""The volume-weighted RMS over interior nodes, the one norm of the project (SPEC §4, §5)."""
+"""The volume-weighted RMS over interior nodes, the one norm of the project (theory §4, §5)."""
 
 from __future__ import annotations
 

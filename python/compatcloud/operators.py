@@ -1,4 +1,4 @@
-"""Meshless gradient operators, their duals and the compatibility defect (SPEC §3, §4).
+"""Meshless gradient operators, their duals and the compatibility defect (theory §3, §4).
 
 ``operators(cloud, gradient="r1")`` returns an :class:`Operators` object that computes
 what is asked of it, when it is asked, once: the neighbour lists, the nodal volumes, the
@@ -311,7 +311,7 @@ class Operators:
         )
 
     @property
-    def B(self) -> np.ndarray:  # noqa: N802 (the SPEC's name)
+    def B(self) -> np.ndarray:  # noqa: N802 (the name in docs/theory.md)
         """The R1 renormalisation matrices B_i (N, d, d) (R1 only)."""
         if self.gradient != "r1":
             raise InputError(f"B_i exists for the r1 gradient only, not {self.gradient}")
@@ -336,7 +336,7 @@ class Operators:
         )
 
     @cached_property
-    def A(self) -> tuple[sp.csr_matrix, ...]:  # noqa: N802 (the SPEC's name)
+    def A(self) -> tuple[sp.csr_matrix, ...]:  # noqa: N802 (the name in docs/theory.md)
         """The d sparse matrices A^k (CSR, N×N) of V_i ∂_k f(x_i) = Σ_j A^k_ij f_j."""
         data = self.coefficients
         nbrs = self.neighbours
@@ -412,7 +412,7 @@ class Operators:
         return self._defect
 
     def defect_norm(self) -> float:
-        """‖∇*1‖ = sqrt(Σ_{i∉∂C} V_i |∇*_i 1|² / Σ_{i∉∂C} V_i) (SPEC §4), in 1/length."""
+        """‖∇*1‖ = sqrt(Σ_{i∉∂C} V_i |∇*_i 1|² / Σ_{i∉∂C} V_i) (theory §4), in 1/length."""
         return interior_rms(self.defect(), self.volumes, self.cloud.interior)
 
     # --- helpers ------------------------------------------------------------------

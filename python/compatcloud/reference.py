@@ -1,8 +1,8 @@
-"""Pure NumPy/SciPy reference implementation of SPEC §2–4: the oracle of the tests and the
+"""Pure NumPy/SciPy reference implementation of theory §2–4: the oracle of the tests and the
 baseline of the benchmarks.
 
 Everything is vectorised over nodes and pairs (no Python loop over either); the only loops
-run over the d (or d + 1) coordinate components. Conventions (SPEC §2–3):
+run over the d (or d + 1) coordinate components. Conventions (theory §2–3):
 
 * pairs are directed, ``|x_i − x_j| < radius`` (strict), self pairs ``(i, i)`` included,
   stored as CSR ``(offsets, indices)`` with each row sorted ascending;
@@ -139,7 +139,7 @@ def _pair_rows(offsets: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np
 
 
 # --------------------------------------------------------------------------------------
-# Kernels (SPEC §2): support 2h, q = r/h ∈ [0, 2], ∫W = 1 in dimension d
+# Kernels (theory §2): support 2h, q = r/h ∈ [0, 2], ∫W = 1 in dimension d
 # --------------------------------------------------------------------------------------
 
 
@@ -239,7 +239,7 @@ def _pair_kernel(
 
 
 # --------------------------------------------------------------------------------------
-# Volumes, renormalisation, gradient matrices, dual gradient (SPEC §1, §3, §4)
+# Volumes, renormalisation, gradient matrices, dual gradient (theory §1, §3, §4)
 # --------------------------------------------------------------------------------------
 
 
@@ -324,7 +324,7 @@ def gradient_matrices(
     volumes: np.ndarray,
     gradient: str,
 ) -> list[sp.csr_matrix]:
-    """The d sparse N×N matrices A^k of V_i ∇_i f = Σ_j A_ij f_j (SPEC §3), CSR with the
+    """The d sparse N×N matrices A^k of V_i ∇_i f = Σ_j A_ij f_j (theory §3), CSR with the
     pattern of (offsets, indices) (diagonal stored explicitly):
 
     * ``sph``:   A_ij = V_i V_j ∇W_ij

@@ -1,4 +1,4 @@
-"""Interior point samplers in an axis-aligned box (SPEC §1), pure NumPy/SciPy.
+"""Interior point samplers in an axis-aligned box (theory §1), pure NumPy/SciPy.
 
 Each sampler returns an ``(M, d)`` float64 array of points of the box
 ``[lower, upper]`` and does nothing else: the cloud generators of

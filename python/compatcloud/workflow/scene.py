@@ -139,7 +139,7 @@ def _default(function, name: str):
 
 @dataclass(frozen=True)
 class DomainSpec:
-    """``[domain]``: the region Ω (SPEC §1)."""
+    """``[domain]``: the region Ω (theory §1)."""
 
     shape: str = setting("unit_square", "str", "the domain", choices=tuple(SHAPES))
     lower: tuple | None = setting(None, "point", "lower corner (rectangle, box)")
@@ -190,7 +190,7 @@ class CloudSpec:
 
 @dataclass(frozen=True)
 class OperatorSpec:
-    """``[operators]``: the gradient family and its quadrature (SPEC §2-§3)."""
+    """``[operators]``: the gradient family and its quadrature (theory §2–§3)."""
 
     gradient: str = setting("r1", "str", "gradient family", choices=GRADIENTS, lower=True)
     kernel: str = setting(DEFAULT_KERNEL, "str", "smoothing kernel", choices=KERNELS)
@@ -217,7 +217,7 @@ def _stabilisation_setting():
 
 @dataclass(frozen=True)
 class DiffusionSpec:
-    """``[diffusion]``: the manufactured diffusion problem for each method and n (SPEC §5)."""
+    """``[diffusion]``: the manufactured diffusion problem for each method and n (theory §5)."""
 
     methods: tuple = setting(("uncorrected",), "strs", "methods", choices=METHODS)
     solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
@@ -227,7 +227,7 @@ class DiffusionSpec:
 
 @dataclass(frozen=True)
 class AdaptationSpec:
-    """``[adaptation]``: moving the nodes until ‖∇*1‖ ≤ tol (SPEC §7;
+    """``[adaptation]``: moving the nodes until ‖∇*1‖ ≤ tol (theory §7;
     :func:`compatcloud.adapt`)."""
 
     tol: float = setting(_default(adapt, "tol"), "float", "target ‖∇*1‖", low=0.0)
@@ -255,7 +255,7 @@ class AdaptationSpec:
 
 @dataclass(frozen=True)
 class CorrectionSpec:
-    """``[correction]``: the global least-norm correction (SPEC §6)."""
+    """``[correction]``: the global least-norm correction (theory §6)."""
 
     constrain: str = setting("interior", "str", "constrained nodes", choices=CONSTRAINTS)
     solver: str = setting("cholesky", "str", "factorisation of M Mᵀ", choices=CORRECTION_SOLVERS)
@@ -263,7 +263,7 @@ class CorrectionSpec:
 
 @dataclass(frozen=True)
 class AdvectionSpec:
-    """``[advection]``: advection with the ALE term γ∇*1 for each n × γ (SPEC §8)."""
+    """``[advection]``: advection with the ALE term γ∇*1 for each n × γ (theory §8)."""
 
     velocity: str | None = setting(
         None, "str", "velocity field (default: the domain's vortex)", choices=tuple(VELOCITIES)

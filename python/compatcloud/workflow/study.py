@@ -819,7 +819,7 @@ def adaptation_run(
     domain: Domain = "unit_square",
     **adapt_options,
 ) -> dict:
-    """One static adaptation (SPEC §7) of the cloud of ``domain`` at resolution n; the
+    """One static adaptation (theory §7) of the cloud of ``domain`` at resolution n; the
     run record.
 
     No operator is built: :func:`compatcloud.adapt` evaluates ∇*1 in the core at every
@@ -893,7 +893,7 @@ def correction_run(
     solver: str = "cholesky",
     domain: Domain = "unit_square",
 ) -> dict:
-    """The global least-norm correction (SPEC §6) on the cloud of ``domain`` at
+    """The global least-norm correction (theory §6) on the cloud of ``domain`` at
     resolution n, M Mᵀ factored by ``solver`` (:data:`compatcloud.correction.SOLVERS`);
     the run record.
 

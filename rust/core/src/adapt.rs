@@ -1,4 +1,4 @@
-//! Moving the nodes (SPEC §7): the capped, wall-respecting displacement of one step.
+//! Moving the nodes (theory §7): the capped, wall-respecting displacement of one step.
 //!
 //! A proposed displacement δ_i (for the first-order ALE flow δ_i = −τ V_i ∇*_i 1) is
 //! applied to the movable nodes under three rules:

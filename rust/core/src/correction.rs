@@ -1,4 +1,4 @@
-//! The global least-norm correction of a gradient (SPEC §6), assembled node by node.
+//! The global least-norm correction of a gradient (theory §6), assembled node by node.
 //!
 //! ∇^c_i u = ∇_i u + Σ_{k∈N(i), k≠i} μ_ik (u_k − u_i − ∇_i u · (x_k − x_i)).
 //! For node i with neighbour list N(i) (n_i entries, i itself included) let

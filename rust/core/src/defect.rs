@@ -1,4 +1,4 @@
-//! The compatibility defect ∇*1, matrix-free (SPEC §4).
+//! The compatibility defect ∇*1, matrix-free (theory §4).
 //!
 //! With V_i ∇*_i f = Σ_j (−A_ji + δ_ij Γ_i) f_j, the dual gradient of the constant is
 //! ∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i. The column sums are gathered row by row from the

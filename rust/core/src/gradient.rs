@@ -1,4 +1,4 @@
-//! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (SPEC §3), as per-pair coefficients
+//! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (theory §3), as per-pair coefficients
 //! aligned with the neighbour CSR. With W_ij = W(x_i − x_j), ∇W_ij = ∇W(x_i − x_j):
 //!
 //! - SPH:   A_ij = V_i V_j ∇W_ij

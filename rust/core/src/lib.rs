@@ -12,7 +12,7 @@
 //! - [`api::defect`]: ∇*1 matrix-free; [`api::defect_from_positions`]: the same from
 //!   positions alone, computed in kd-tree order for locality.
 //!
-//! Sign conventions follow SPEC.md: ∇W_ij = ∇W(x_i − x_j).
+//! Sign conventions follow docs/theory.md: ∇W_ij = ∇W(x_i − x_j).
 
 // Index loops over the D coordinates of fixed-size arrays read like the formulas.
 #![allow(clippy::needless_range_loop)]

@@ -1,5 +1,5 @@
 //! Sparse symmetric positive definite systems by supernodal Cholesky (faer): the
-//! correction system M Mᵀ y = r (SPEC §6) and any other SPD matrix the Python side hands
+//! correction system M Mᵀ y = r (theory §6) and any other SPD matrix the Python side hands
 //! over.
 //!
 //! A = P⁻¹ L Lᵀ P⁻ᵀ with P an approximate-minimum-degree ordering (faer's), a nested
