@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -34,6 +35,8 @@ suppress_warnings = ["myst.header"]
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+autodoc_typehints_description_target = "documented"
+autodoc_class_signature = "separated"
 autodoc_default_options = {"members": True, "show-inheritance": False}
 autosummary_generate = False
 
@@ -51,5 +54,23 @@ sphinx_gallery_conf = {
 
 html_theme = "furo"
 html_title = f"compatcloud {release}"
-html_static_path = ["_static"]
 html_show_sourcelink = False
+
+
+_LITERAL = re.compile(r"(``.*?``|:\w+:`[^`]*`)", re.S)
+
+
+def _plain_maths(text: str) -> str:
+    """Docstrings write maths in plain Unicode (|Ω|, ‖∇*1‖, |x − c|): escape the bars,
+    which reStructuredText would read as substitutions, outside inline literals and roles."""
+    parts = _LITERAL.split(text)
+    return "".join(p if i % 2 else p.replace("|", r"\|") for i, p in enumerate(parts))
+
+
+def _escape_docstring(app, what, name, obj, options, lines) -> None:
+    escaped = _plain_maths("\n".join(lines)).split("\n")
+    lines[:] = escaped
+
+
+def setup(app) -> None:
+    app.connect("autodoc-process-docstring", _escape_docstring)

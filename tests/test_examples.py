@@ -164,21 +164,21 @@ GALLERY = sorted(EXAMPLES.glob("plot_*.py"))
 
 def _gallery_check(name: str, run: dict) -> None:
     """What each gallery script shows, asserted on the names it leaves behind."""
-    if name == "plot_defect":
+    if name == "plot_1_defect":
         assert run["result"].reason == "tolerance"
         assert run["adapted"].defect_norm() <= 1.0 and run["ops"].defect_norm() > 10.0
-    elif name == "plot_convergence":
+    elif name == "plot_2_convergence":
         orders = {m: run["cc"].fitted_order(run["h"], v) for m, v in run["errors"].items()}
         assert orders["uncorrected"] < 1.0 < 1.7 < orders["corrected"]
         assert orders["adapted"] > 1.5
-    elif name == "plot_own_points":
+    elif name == "plot_3_own_points":
         rms = {
             label: run["cc"].interior_rms(e, run["ops"].volumes, run["cloud"].interior)
             for label, e in run["errors"].items()
         }
         assert rms["order 2"] < rms["order 1"] / 10 < rms["uncorrected"] / 100
         assert abs(run["cloud"].surface.sum(axis=0)).max() < 1e-12
-    elif name == "plot_advection":
+    elif name == "plot_4_advection":
         pure, ale = run["runs"].values()
         assert ale.defect_norms[-1] < pure.defect_norms[-1] / 2
     else:

@@ -86,3 +86,12 @@ def test_orchestration_names_load_on_first_use():
     assert {"plots", "load_scene", "Plan"} <= set(dir(cc))
     with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
         _ = cc.nonexistent
+
+
+def test_every_public_name_is_in_the_api_reference():
+    """docs/api.rst documents each name of ``compatcloud.__all__`` (as ``name`` or, for
+    the name lists, the module attribute it is)."""
+    api = (Path(__file__).resolve().parent.parent / "docs" / "api.rst").read_text()
+    documented = set(re.findall(r"^\.\. auto\w+:: (?:compatcloud\.)?(?:\w+\.)*?(\w+)$", api, re.M))
+    missing = sorted(set(cc.__all__) - documented)
+    assert missing == []

@@ -46,6 +46,8 @@ from .operators import (
 __all__ = ["ADAPT_METHODS", "AdaptResult", "adapt"]
 
 ADAPT_METHODS = ("fire", "flow", "damped")
+"""The ways of moving the nodes: FIRE (the default), the first-order flow, the damped
+second-order flow (theory §7)."""
 
 SKIN = 0.4
 """Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""

@@ -173,7 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_HelpWithDefaults,
         help="run a scene file (TOML): one experiment, its outputs",
         description="Read and check the scene, then compute only what its outputs need and "
-        "write them. See examples/*.toml and the README's Scenes section.",
+        "write them. The keys and their defaults: the Scenes page of the documentation; "
+        "the repository's examples directory holds a scene for each study.",
     )
     scene.add_argument("scene", metavar="SCENE.toml", help="the scene file")
     scene.add_argument(
@@ -277,12 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
     adv.add_argument(
         "--cloud-plot",
         metavar="FILE.png",
-        help="the final clouds of the extreme runs coloured by |∇*_i 1|",
+        help="the final clouds of the extreme runs coloured by the length of ∇*_i 1",
     )
     adv.add_argument(
         "--vtk",
         metavar="DIR",
-        help="write each run's snapshots as a VTK time series DIR/advect_n*_gamma*.pvd "
+        help="write each run's snapshots as a VTK time series DIR/advect_nN_gammaG.pvd per run "
         "(ParaView opens it as an animation)",
     )
     _add_run_flags(adv)

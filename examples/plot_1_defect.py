@@ -23,7 +23,7 @@ adapted = cc.operators(result.cloud, gradient="r1")
 print(result)
 
 # %%
-# The nodes coloured by |∇*_i 1|, before and after (same colour scale).
+# The nodes coloured by the length of ∇*_i 1, before and after (same colour scale).
 fig, axes = plt.subplots(1, 2, figsize=(9, 4.4), constrained_layout=True)
 before = np.linalg.norm(ops.defect(), axis=1)
 after = np.linalg.norm(adapted.defect(), axis=1)
