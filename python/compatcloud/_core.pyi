@@ -19,6 +19,9 @@ _Bool = npt.NDArray[np.bool_]
 
 __all__ = [
     "DEFAULT_MAX_CONDITION",
+    "FAMILIES",
+    "GRADIENTS",
+    "KERNELS",
     "MovingState",
     "QuadraticCorrection",
     "SparseCholesky",
@@ -41,6 +44,13 @@ __all__ = [
 ]
 
 DEFAULT_MAX_CONDITION: float
+FAMILIES: dict[str, dict[str, int | str | None]]
+"""Each gradient family's traits: ``exact_degree`` (1: linear fields, 0: constants,
+None) and ``node_matrices`` (what it computes per node first, or None)."""
+GRADIENTS: tuple[str, ...]
+"""The gradient families the core defines, by name."""
+KERNELS: tuple[str, ...]
+"""The kernels the core defines, by name."""
 __version__: str
 
 def neighbours(points: _F64, radius: float, sort: bool = True) -> tuple[_Offsets, _Indices]:

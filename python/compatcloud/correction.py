@@ -30,7 +30,7 @@ from . import _core
 from .errors import DegenerateNodesError, InputError
 from .linalg import FACTORISATIONS, factored
 from .norms import interior_rms
-from .operators import Operators
+from .operators import LINEARLY_EXACT, Operators
 
 __all__ = [
     "CONSTRAINTS",
@@ -171,7 +171,7 @@ def _check_exactness_kept(ops: Operators, corrected: Operators) -> None:
     A are fixed by linear exactness), gets a huge μ that amplifies rounding errors.
     That is a DegenerateNodesError naming the nodes, not a silently wrong operator.
     """
-    if ops.gradient not in ("r1", "mls"):
+    if ops.gradient not in LINEARLY_EXACT:
         return
     before, after = _linear_defect(ops), _linear_defect(corrected)
     lost = np.flatnonzero(after > np.maximum(1e-6, 1e3 * before))

@@ -14,8 +14,9 @@ from .errors import InputError
 
 __all__ = ["KERNELS", "DEFAULT_KERNEL", "kernel", "check_kernel"]
 
-KERNELS = ("wendland_c2", "wendland_c4", "cubic_spline", "quintic_spline")
-"""The kernel names."""
+KERNELS: tuple[str, ...] = tuple(_core.KERNELS)
+"""The kernel names, as the core defines them: wendland_c2, wendland_c4, cubic_spline,
+quintic_spline."""
 
 DEFAULT_KERNEL = "wendland_c2"
 

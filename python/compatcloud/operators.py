@@ -48,8 +48,22 @@ __all__ = [
     "defect",
 ]
 
-GRADIENTS = ("sph", "r0", "r1", "mls", "adami")
-"""The gradient families, by name (case-insensitive)."""
+GRADIENTS: tuple[str, ...] = tuple(_core.GRADIENTS)
+"""The gradient families, by name (case-insensitive): sph, r0, r1, mls, adami, as the
+core defines them."""
+
+LINEARLY_EXACT: tuple[str, ...] = tuple(
+    name for name, traits in _core.FAMILIES.items() if traits["exact_degree"] == 1
+)
+"""The families with ∇x = I (R1, MLS), from the core's definitions."""
+
+NODE_MATRICES: dict[str, str] = {
+    name: traits["node_matrices"]
+    for name, traits in _core.FAMILIES.items()
+    if traits["node_matrices"] is not None
+}
+"""What each family that needs one computes at every node first (R1: B_i, MLS: the
+moment matrices), from the core's definitions."""
 
 VOLUMES = ("shepard", "uniform")
 """The nodal volume quadratures, by name (or pass an array)."""
@@ -293,7 +307,7 @@ class Operators:
 
         Raises DegenerateNodesError naming the nodes where they do not exist.
         """
-        if self.gradient not in ("r1", "mls"):
+        if self.gradient not in NODE_MATRICES:
             return None
         nbrs, volumes = self.neighbours, self.volumes
         return self._timed(

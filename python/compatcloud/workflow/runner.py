@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..diffusion import manufactured_case
+from ..operators import NODE_MATRICES
 from . import study as studies
 from .scene import PLOTS, Scene
 
@@ -145,8 +146,9 @@ class Plan:
         return "\n".join(lines)
 
     def _label(self, block: str) -> str:
-        if block == "node_matrices" and self._gradients() == {"mls"}:
-            return "MLS moment matrices"
+        matrices = {NODE_MATRICES.get(g) for g in self._gradients()}
+        if block == "node_matrices" and len(matrices) == 1 and not matrices <= {None, "B_i"}:
+            return matrices.pop()  # one family whose node matrices are not R1's B_i
         return BLOCKS[block]
 
     def _gradients(self) -> set[str]:
@@ -161,12 +163,12 @@ class Plan:
 
 def _renormalised(gradient: str) -> tuple[str, ...]:
     """("node_matrices",) for the families that need B_i (R1) or moments (MLS)."""
-    return ("node_matrices",) if gradient in ("r1", "mls") else ()
+    return ("node_matrices",) if gradient in NODE_MATRICES else ()
 
 
 def _renormalisation_text(gradient: str) -> str:
     """ ", B_i" or ", MLS moment matrices" where the family needs them, else ""."""
-    return {"r1": ", B_i", "mls": ", MLS moment matrices"}.get(gradient, "")
+    return f", {NODE_MATRICES[gradient]}" if gradient in NODE_MATRICES else ""
 
 
 def _operator_stage(

@@ -21,6 +21,7 @@ use crate::kernel::{Kernel, PairKernel};
 use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
+use crate::simd::{builds, Simd};
 
 /// ∇*_i 1 for every node with the node matrices `family` needs computed first (B_i for
 /// R1, G_i for MLS; degenerate nodes an error naming them, in the order of `points`).
@@ -46,7 +47,7 @@ pub fn defect_of_family<const D: usize, const P: usize>(
     ))
 }
 
-/// ∇*_i 1 for every node, `D` values per node.
+/// ∇*_i 1 for every node, `D` values per node, in the widest build the CPU runs.
 pub fn defect<const D: usize, const P: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
@@ -56,12 +57,38 @@ pub fn defect<const D: usize, const P: usize>(
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Vec<[f64; D]> {
+    defect_in(
+        Simd::detect(),
+        points,
+        nbrs,
+        kernel,
+        volumes,
+        surface,
+        family,
+        mats,
+    )
+}
+
+/// [`defect`] in the build `simd` names (one the CPU runs: [`Simd::available`]).
+#[allow(clippy::too_many_arguments)]
+pub fn defect_in<const D: usize, const P: usize>(
+    simd: Simd,
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    surface: &[[f64; D]],
+    family: Family,
+    mats: &NodeMatrices<D, P>,
+) -> Vec<[f64; D]> {
     crate::with_fixed_kernel!(kernel, |k| defect_with(
-        points, nbrs, &k, volumes, surface, family, mats
+        simd, points, nbrs, &k, volumes, surface, family, mats
     ))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn defect_with<const D: usize, const P: usize, K: PairKernel>(
+    simd: Simd,
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &K,
@@ -70,19 +97,12 @@ fn defect_with<const D: usize, const P: usize, K: PairKernel>(
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Vec<[f64; D]> {
-    let avx2 = crate::lanes::avx2();
     (0..points.len())
         .into_par_iter()
         .map(|i| {
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU runs AVX2 code (checked above).
-                return unsafe {
-                    defect_row_avx2(points, nbrs, i, kernel, volumes, surface, family, mats)
-                };
-            }
-            let _ = avx2;
-            defect_row(points, nbrs, i, kernel, volumes, surface, family, mats)
+            defect_row_in(
+                simd, points, nbrs, i, kernel, volumes, surface, family, mats,
+            )
         })
         .collect()
 }
@@ -177,19 +197,16 @@ fn defect_row<const D: usize, const P: usize, K: PairKernel>(
     out
 }
 
-/// [`defect_row`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn defect_row_avx2<const D: usize, const P: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    i: usize,
-    kernel: &K,
-    volumes: &[f64],
-    surface: &[[f64; D]],
-    family: Family,
-    mats: &NodeMatrices<D, P>,
-) -> [f64; D] {
-    defect_row(points, nbrs, i, kernel, volumes, surface, family, mats)
+builds! {
+    /// [`defect_row`] in the build `simd` names.
+    [avx2] fn defect_row_in[const D: usize, const P: usize, K: PairKernel][D, P, K](
+        points: &[[f64; D]],
+        nbrs: CsrRef<'_>,
+        i: usize,
+        kernel: &K,
+        volumes: &[f64],
+        surface: &[[f64; D]],
+        family: Family,
+        mats: &NodeMatrices<D, P>,
+    ) -> [f64; D] = defect_row;
 }

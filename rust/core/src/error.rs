@@ -23,11 +23,11 @@ pub enum CoreError {
     },
 
     /// An unknown name (kernel, gradient family, volumes) was given.
-    #[error("unknown {what} {given:?}; expected one of {expected}")]
+    #[error("unknown {what} {given:?}; expected one of {}", expected.join(", "))]
     UnknownName {
         what: &'static str,
         given: String,
-        expected: &'static str,
+        expected: &'static [&'static str],
     },
 
     /// Nodes whose operator cannot be built: too few neighbours or a singular /

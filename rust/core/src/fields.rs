@@ -7,6 +7,7 @@
 
 use rayon::prelude::*;
 
+use crate::simd::{builds, Simd};
 use crate::{cast_dim, cast_dim_mut};
 
 /// Nodes per parallel task.
@@ -37,42 +38,19 @@ impl Field {
     }
 }
 
-/// [`fill_taylor_green`] in the widest build the CPU runs.
+/// [`fill_taylor_green`] in the widest build the CPU runs (eight lanes of sin_cos with
+/// AVX-512, four with AVX2).
 fn fill_dispatch<const D: usize>(k: f64, points: &[[f64; D]], out: &mut [[f64; D]]) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::lanes::Simd::detect() == crate::lanes::Simd::Avx512 {
-        // SAFETY: the CPU runs AVX-512 F/VL/DQ and FMA (detected)
-        return unsafe { fill_taylor_green_avx512(k, points, out) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::lanes::avx2() {
-        // SAFETY: the CPU runs AVX2 (detected)
-        return unsafe { fill_taylor_green_avx2(k, points, out) };
-    }
-    fill_taylor_green(k, points, out)
+    fill_taylor_green_in(Simd::detect(), k, points, out)
 }
 
-/// [`fill_taylor_green`] compiled for AVX2: four lanes of sin_cos.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn fill_taylor_green_avx2<const D: usize>(
-    k: f64,
-    points: &[[f64; D]],
-    out: &mut [[f64; D]],
-) {
-    fill_taylor_green(k, points, out)
-}
-
-/// [`fill_taylor_green`] compiled for AVX-512 (F, VL, DQ) and FMA: eight lanes of
-/// sin_cos.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq")]
-unsafe fn fill_taylor_green_avx512<const D: usize>(
-    k: f64,
-    points: &[[f64; D]],
-    out: &mut [[f64; D]],
-) {
-    fill_taylor_green(k, points, out)
+builds! {
+    /// [`fill_taylor_green`] in the build `simd` names.
+    [avx512, avx2] fn fill_taylor_green_in[const D: usize][D](
+        k: f64,
+        points: &[[f64; D]],
+        out: &mut [[f64; D]],
+    ) -> () = fill_taylor_green;
 }
 
 /// The Taylor–Green field of wavenumber k at `points` (D = 2 or 3), branch-free so that
@@ -276,12 +254,10 @@ mod tests {
         let mut best = vec![[0.0; D]; points.len()];
         fill_dispatch(k, &points, &mut best);
         assert_eq!(portable, best, "{D}D");
-        #[cfg(target_arch = "x86_64")]
-        if crate::lanes::avx2() {
-            let mut avx2 = vec![[0.0; D]; points.len()];
-            // SAFETY: the CPU runs AVX2 (detected)
-            unsafe { fill_taylor_green_avx2(k, &points, &mut avx2) };
-            assert_eq!(portable, avx2, "{D}D");
+        for simd in Simd::available() {
+            let mut built = vec![[0.0; D]; points.len()];
+            fill_taylor_green_in(simd, k, &points, &mut built);
+            assert_eq!(portable, built, "{D}D, {simd:?}");
         }
     }
 

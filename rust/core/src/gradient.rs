@@ -20,6 +20,7 @@ use crate::kernel::{Kernel, PairKernel};
 use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
+use crate::simd::{builds, Simd};
 
 /// The gradient families.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,22 +32,48 @@ pub enum Family {
     Adami,
 }
 
-/// The names accepted by [`Family::from_name`].
-pub const FAMILY_NAMES: &str = "sph, r0, r1, mls, adami";
-
 impl Family {
-    /// Parses `sph`, `r0`, `r1`, `mls`, `adami` (any case).
+    /// Every family, named by the entry of [`Family::NAMES`] at the same place.
+    pub const ALL: [Family; 5] = [Self::Sph, Self::R0, Self::R1, Self::Mls, Self::Adami];
+
+    /// The names of [`Family::ALL`]: what [`Family::from_name`] accepts (in any case) and
+    /// what `compatcloud._core.GRADIENTS` lists.
+    pub const NAMES: [&'static str; 5] = ["sph", "r0", "r1", "mls", "adami"];
+
+    /// This family's entry of [`Family::NAMES`].
+    pub fn name(self) -> &'static str {
+        Self::NAMES[Self::ALL.iter().position(|&f| f == self).expect("every family is listed")]
+    }
+
+    /// The degree of the polynomials the gradient differentiates exactly: 1 for R1 and
+    /// MLS (∇x = I), 0 for R0 (∇1 = 0), none for SPH and Adami's form.
+    pub fn exact_degree(self) -> Option<usize> {
+        match self {
+            Self::R1 | Self::Mls => Some(1),
+            Self::R0 => Some(0),
+            Self::Sph | Self::Adami => None,
+        }
+    }
+
+    /// What the family computes at each node before its coefficients, if anything: B_i
+    /// for R1, the MLS moment matrices G_i for MLS.
+    pub fn node_matrices(self) -> Option<&'static str> {
+        match self {
+            Self::R1 => Some("B_i"),
+            Self::Mls => Some("MLS moment matrices"),
+            Self::Sph | Self::R0 | Self::Adami => None,
+        }
+    }
+
+    /// Parses one of [`Family::NAMES`], in any case.
     pub fn from_name(name: &str) -> Result<Self> {
-        match name.to_ascii_lowercase().as_str() {
-            "sph" => Ok(Self::Sph),
-            "r0" => Ok(Self::R0),
-            "r1" => Ok(Self::R1),
-            "mls" => Ok(Self::Mls),
-            "adami" => Ok(Self::Adami),
-            _ => Err(CoreError::UnknownName {
+        let lower = name.to_ascii_lowercase();
+        match Self::NAMES.iter().position(|&known| known == lower) {
+            Some(k) => Ok(Self::ALL[k]),
+            None => Err(CoreError::UnknownName {
                 what: "gradient",
                 given: name.to_string(),
-                expected: FAMILY_NAMES,
+                expected: &Self::NAMES,
             }),
         }
     }
@@ -151,24 +178,18 @@ pub(crate) fn r1_moment<const D: usize, K: PairKernel>(
     kernel: &K,
     volumes: &[f64],
 ) -> (SMatrix<f64, D, D>, usize) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::lanes::avx2() {
-        // SAFETY: the CPU runs AVX2 code (just checked).
-        return unsafe { r1_moment_avx2(points, row, i, kernel, volumes) };
-    }
-    r1_moment_lanes(points, row, i, kernel, volumes)
+    r1_moment_in(Simd::detect(), points, row, i, kernel, volumes)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn r1_moment_avx2<const D: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    row: &[u32],
-    i: usize,
-    kernel: &K,
-    volumes: &[f64],
-) -> (SMatrix<f64, D, D>, usize) {
-    r1_moment_lanes(points, row, i, kernel, volumes)
+builds! {
+    /// [`r1_moment_lanes`] in the build `simd` names.
+    [avx2] pub(crate) fn r1_moment_in[const D: usize, K: PairKernel][D, K](
+        points: &[[f64; D]],
+        row: &[u32],
+        i: usize,
+        kernel: &K,
+        volumes: &[f64],
+    ) -> (SMatrix<f64, D, D>, usize) = r1_moment_lanes;
 }
 
 #[inline(always)]

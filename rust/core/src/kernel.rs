@@ -26,21 +26,32 @@ pub enum KernelKind {
     QuinticSpline,
 }
 
-/// The names accepted by [`KernelKind::from_name`].
-pub const KERNEL_NAMES: &str = "wendland_c2, wendland_c4, cubic_spline, quintic_spline";
-
 impl KernelKind {
-    /// Parses `wendland_c2`, `wendland_c4`, `cubic_spline`, `quintic_spline`.
+    /// Every kernel, named by the entry of [`KernelKind::NAMES`] at the same place.
+    pub const ALL: [KernelKind; 4] = [
+        Self::WendlandC2,
+        Self::WendlandC4,
+        Self::CubicSpline,
+        Self::QuinticSpline,
+    ];
+
+    /// The names of [`KernelKind::ALL`]: what [`KernelKind::from_name`] accepts and what
+    /// `compatcloud._core.KERNELS` lists.
+    pub const NAMES: [&'static str; 4] = [
+        "wendland_c2",
+        "wendland_c4",
+        "cubic_spline",
+        "quintic_spline",
+    ];
+
+    /// Parses one of [`KernelKind::NAMES`].
     pub fn from_name(name: &str) -> Result<Self> {
-        match name {
-            "wendland_c2" => Ok(Self::WendlandC2),
-            "wendland_c4" => Ok(Self::WendlandC4),
-            "cubic_spline" => Ok(Self::CubicSpline),
-            "quintic_spline" => Ok(Self::QuinticSpline),
-            _ => Err(CoreError::UnknownName {
+        match Self::NAMES.iter().position(|&known| known == name) {
+            Some(k) => Ok(Self::ALL[k]),
+            None => Err(CoreError::UnknownName {
                 what: "kernel",
                 given: name.to_string(),
-                expected: KERNEL_NAMES,
+                expected: &Self::NAMES,
             }),
         }
     }

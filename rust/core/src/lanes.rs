@@ -3,82 +3,16 @@
 //! evaluations of a chunk (square root, polynomial, select) compile to SIMD code, and
 //! sums are kept in LANES partial sums combined in a fixed order at the end of the row.
 //! The order of the floating-point operations is set by the lanes, not by the SIMD
-//! width, so the results are the same on every CPU; [`avx2`] tells the passes whether to
-//! call their AVX2 builds (`#[target_feature]` copies of the same code). [`within`]
+//! width, so the results are the same in every build ([`crate::simd`]). [`within`]
 //! filters a run of candidates by distance, with AVX2 and AVX-512 builds that keep exactly
 //! the candidates and r² bits of the scalar loop.
 
 #[cfg(target_arch = "x86_64")]
 use crate::neighbours::BYTE_BITS;
+use crate::simd::Simd;
 
 /// Pairs per chunk.
 pub const LANES: usize = 4;
-
-/// True when the CPU runs AVX2 code (checked once, then cached by std).
-#[inline]
-pub fn avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// True when the CPU runs the AVX-512 code of the pair passes and fields (F, VL and
-/// DQ, with POPCNT, BMI1, BMI2 and FMA; checked once, then cached by std). Their AVX-512
-/// builds are the same source compiled with those features: the same operations in the
-/// same order as the AVX2 builds, only the instructions chosen differ (no contraction:
-/// Rust emits no fused multiply-add it is not asked for).
-#[inline]
-pub fn avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("avx512vl")
-            && std::is_x86_feature_detected!("avx512dq")
-            && std::is_x86_feature_detected!("popcnt")
-            && std::is_x86_feature_detected!("bmi1")
-            && std::is_x86_feature_detected!("bmi2")
-            && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// The builds of the pair passes ([`crate::pairs`]) a CPU can run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Simd {
-    Portable,
-    Avx2,
-    Avx512,
-}
-
-impl Simd {
-    /// The widest build this CPU runs.
-    pub fn detect() -> Self {
-        if avx512() {
-            Simd::Avx512
-        } else if avx2() {
-            Simd::Avx2
-        } else {
-            Simd::Portable
-        }
-    }
-
-    /// Every build this CPU runs (for tests: they must agree bit for bit).
-    pub fn available() -> Vec<Self> {
-        let best = Self::detect();
-        [Simd::Portable, Simd::Avx2, Simd::Avx512]
-            .into_iter()
-            .filter(|&s| s as u8 <= best as u8)
-            .collect()
-    }
-}
 
 /// Calls `chunk(js, r, r2)` for the neighbours `row` of the node at `xi`, LANES at a
 /// time: `js` their indices, `r[k][l]` = (x_i − x_j)_k and `r2[l]` = |r|² (evaluated as

@@ -33,6 +33,7 @@ pub mod moving;
 pub mod neighbours;
 pub mod pairs;
 pub mod renormalisation;
+pub mod simd;
 pub mod spd;
 pub mod tree;
 pub mod volumes;

@@ -31,6 +31,7 @@ use rayon::prelude::*;
 use crate::csr::Csr;
 use crate::error::{CoreError, Result};
 use crate::grid::CellGrid;
+use crate::simd::Simd;
 use crate::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
 
 /// Validates a search radius.
@@ -95,7 +96,7 @@ impl<const D: usize> TreeNeighbours<D> {
         Ok(Self::by_tree(
             KdTree::build(points),
             radius_sq,
-            Simd::detect(),
+            search_build(),
         ))
     }
 
@@ -106,7 +107,7 @@ impl<const D: usize> TreeNeighbours<D> {
         Ok(Self::by_tree(
             KdTree::build(points),
             radius_sq,
-            Simd::detect(),
+            search_build(),
         ))
     }
 
@@ -144,7 +145,7 @@ impl<const D: usize> TreeNeighbours<D> {
     ///
     /// Panics if `tree.perm` is not a permutation of 0..N or `csr` does not have N rows.
     pub fn into_input_order(self) -> Csr {
-        self.input_order_with(Simd::detect())
+        self.input_order_with(search_build())
     }
 
     fn input_order_with(self, simd: Simd) -> Csr {
@@ -408,22 +409,10 @@ impl RankScratch {
     }
 }
 
-/// Which kernels the search runs.
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Simd {
-    Portable,
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-}
-
-impl Simd {
-    fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt") {
-            return Simd::Avx2;
-        }
-        Simd::Portable
-    }
+/// The widest build of the search this CPU runs: the search has a portable and an AVX2
+/// build (its hand-written kernels), which an AVX-512 CPU runs too.
+fn search_build() -> Simd {
+    Simd::detect().at_most(Simd::Avx2)
 }
 
 /// What pass 2 writes in a row.
@@ -1118,7 +1107,7 @@ pub fn neighbours(points: &[f64], dim: usize, radius: f64) -> Result<Csr> {
 /// deterministic function of the points: the same bit for bit on every run, on any CPU
 /// and on any number of threads.
 pub fn neighbours_ordered(points: &[f64], dim: usize, radius: f64, sort_rows: bool) -> Result<Csr> {
-    neighbours_with(points, dim, radius, sort_rows, Simd::detect())
+    neighbours_with(points, dim, radius, sort_rows, search_build())
 }
 
 fn neighbours_with(
@@ -1292,8 +1281,8 @@ mod tests {
     fn assert_variants_agree(points: &[f64], dim: usize, radius: f64) {
         let slow = brute_force_neighbours(points, dim, radius).unwrap();
         let mut kernels = vec![Simd::Portable];
-        if Simd::detect() != Simd::Portable {
-            kernels.push(Simd::detect());
+        if search_build() != Simd::Portable {
+            kernels.push(search_build());
         }
         let mut unsorted_rows = None;
         for threads in [1, 3] {

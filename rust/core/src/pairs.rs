@@ -29,9 +29,10 @@ use crate::error::Result;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
-use crate::lanes::{separations, total, within, Simd, LANES, WITHIN_SLACK};
+use crate::lanes::{separations, total, within, LANES, WITHIN_SLACK};
 use crate::neighbours::{scatter_runs, SCATTER_RUN};
 use crate::renormalisation::r1_inverses;
+use crate::simd::{builds, Simd};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
 pub struct Window<'a, T> {
@@ -118,15 +119,7 @@ impl HalfPairs {
     ) {
         let points = &grid.points;
         self.by_blocks(grid, acc, |block, window| {
-            // SAFETY (the AVX builds): `simd` is a build the CPU runs
-            // (Simd::detect / available)
-            match simd {
-                #[cfg(target_arch = "x86_64")]
-                Simd::Avx512 => unsafe { visit_avx512(block, points, sum, window) },
-                #[cfg(target_arch = "x86_64")]
-                Simd::Avx2 => unsafe { visit_avx2(block, points, sum, window) },
-                _ => visit(block, points, sum, window),
-            }
+            visit_in(simd, block, points, sum, window)
         })
     }
 
@@ -149,28 +142,38 @@ impl HalfPairs {
     }
 }
 
-/// [`visit`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn visit_avx2<const D: usize, S: PairSum<D>>(
-    block: &Block,
-    points: &[[f64; D]],
-    sum: &S,
-    window: &mut Window<'_, S::Acc>,
-) {
-    visit(block, points, sum, window)
+/// [`CellGrid::find_block`] as a free function, for [`builds!`].
+#[inline(always)]
+fn find_block_of<const D: usize, K: PairKernel>(
+    grid: &CellGrid<D>,
+    simd: Simd,
+    layers: std::ops::Range<usize>,
+    kernel: &K,
+    window: &mut Window<'_, f64>,
+) -> (Block, f64) {
+    grid.find_block(simd, layers, kernel, window)
 }
 
-/// [`visit`] compiled for AVX-512 (F, VL, DQ) with POPCNT, BMI1 and BMI2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
-unsafe fn visit_avx512<const D: usize, S: PairSum<D>>(
-    block: &Block,
-    points: &[[f64; D]],
-    sum: &S,
-    window: &mut Window<'_, S::Acc>,
-) {
-    visit(block, points, sum, window)
+builds! {
+    /// [`CellGrid::find_block`] in the build `build` names (the build the candidate
+    /// filter [`within`] runs is `build` too).
+    [avx512, avx2] fn find_block_in[const D: usize, K: PairKernel][D, K](
+        grid: &CellGrid<D>,
+        build: Simd,
+        layers: std::ops::Range<usize>,
+        kernel: &K,
+        window: &mut Window<'_, f64>,
+    ) -> (Block, f64) = find_block_of;
+}
+
+builds! {
+    /// [`visit`] in the build `simd` names.
+    [avx512, avx2] fn visit_in[const D: usize, S: PairSum<D>][D, S](
+        block: &Block,
+        points: &[[f64; D]],
+        sum: &S,
+        window: &mut Window<'_, S::Acc>,
+    ) -> () = visit;
 }
 
 /// The pairs of one block, LANES at a time: the separations recomputed from the
@@ -269,15 +272,7 @@ impl<const D: usize> CellGrid<D> {
                 .into_par_iter()
                 .map(|(k, mut window)| {
                     let own = k * b..((k + 1) * b).min(layers);
-                    // SAFETY (the AVX builds): `simd` is a build the CPU runs
-                    // (Simd::detect / available)
-                    let (block, c) = match simd {
-                        #[cfg(target_arch = "x86_64")]
-                        Simd::Avx512 => unsafe { self.find_block_avx512(own, kernel, &mut window) },
-                        #[cfg(target_arch = "x86_64")]
-                        Simd::Avx2 => unsafe { self.find_block_avx2(own, kernel, &mut window) },
-                        _ => self.find_block(Simd::Portable, own, kernel, &mut window),
-                    };
+                    let (block, c) = find_block_in(simd, self, simd, own, kernel, &mut window);
                     (k, block, c)
                 })
                 .collect();
@@ -292,30 +287,6 @@ impl<const D: usize> CellGrid<D> {
             .collect();
         let points = self.points.len();
         (HalfPairs { blocks, points }, shepard, closest)
-    }
-
-    /// [`Self::find_block`] compiled for AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn find_block_avx2<K: PairKernel>(
-        &self,
-        layers: std::ops::Range<usize>,
-        kernel: &K,
-        window: &mut Window<'_, f64>,
-    ) -> (Block, f64) {
-        self.find_block(Simd::Avx2, layers, kernel, window)
-    }
-
-    /// [`Self::find_block`] compiled for AVX-512 (F, VL, DQ) with POPCNT, BMI1 and BMI2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
-    unsafe fn find_block_avx512<K: PairKernel>(
-        &self,
-        layers: std::ops::Range<usize>,
-        kernel: &K,
-        window: &mut Window<'_, f64>,
-    ) -> (Block, f64) {
-        self.find_block(Simd::Avx512, layers, kernel, window)
     }
 
     /// The pairs whose first point lies in `layers`, a row of cells at a time (the
@@ -586,47 +557,19 @@ impl HalfPairs {
             // SAFETY: `simd` is a build the CPU runs (the AVX builds); every second point
             // of a pair is a point of the grid it was found on (asserted above: the
             // first pass writes positions of its points)
-            unsafe {
-                match simd {
-                    #[cfg(target_arch = "x86_64")]
-                    Simd::Avx512 => gradient_avx512::<D, ADAMI>(block, points, v, w),
-                    #[cfg(target_arch = "x86_64")]
-                    Simd::Avx2 => gradient_avx2::<D, ADAMI>(block, points, v, w),
-                    _ => gradient_block::<D, ADAMI>(block, points, v, w),
-                }
-            }
+            unsafe { gradient_block_in::<D, ADAMI>(simd, block, points, v, w) }
         })
     }
 }
 
-/// [`gradient_block`] compiled for AVX2.
-///
-/// # Safety
-/// The CPU runs AVX2; as [`gradient_block`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gradient_avx2<const D: usize, const ADAMI: bool>(
-    block: &Block,
-    points: &[[f64; D]],
-    volumes: &[f64],
-    window: &mut Window<'_, [f64; D]>,
-) {
-    unsafe { gradient_block::<D, ADAMI>(block, points, volumes, window) }
-}
-
-/// [`gradient_block`] compiled for AVX-512 (F, VL, DQ) with POPCNT, BMI1 and BMI2.
-///
-/// # Safety
-/// The CPU runs those; as [`gradient_block`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
-unsafe fn gradient_avx512<const D: usize, const ADAMI: bool>(
-    block: &Block,
-    points: &[[f64; D]],
-    volumes: &[f64],
-    window: &mut Window<'_, [f64; D]>,
-) {
-    unsafe { gradient_block::<D, ADAMI>(block, points, volumes, window) }
+builds! {
+    /// [`gradient_block`] in the build `simd` names.
+    [avx512, avx2] unsafe fn gradient_block_in[const D: usize, const ADAMI: bool][D, ADAMI](
+        block: &Block,
+        points: &[[f64; D]],
+        volumes: &[f64],
+        window: &mut Window<'_, [f64; D]>,
+    ) -> () = gradient_block::<D, ADAMI>;
 }
 
 /// The gradient sums of one block's pairs (see [`HalfPairs::gradient_sums`]).
@@ -910,37 +853,25 @@ impl<const D: usize> GridSums<D> {
             return;
         };
         let (v, sum) = (&self.volumes[first..first + len], &sum[first..first + len]);
-        match (Simd::detect(), *adami) {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: the CPU runs AVX-512 (detected)
-            (Simd::Avx512, true) => unsafe {
-                gradient_terms_avx512::<D, true>(gamma, v, sum, 1.0, out)
-            },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: as above
-            (Simd::Avx512, false) => unsafe {
-                gradient_terms_avx512::<D, false>(gamma, v, sum, *scale, out)
-            },
-            (_, true) => gradient_terms::<D, true>(gamma, v, sum, 1.0, out),
-            (_, false) => gradient_terms::<D, false>(gamma, v, sum, *scale, out),
+        let simd = Simd::detect();
+        if *adami {
+            gradient_terms_in::<D, true>(simd, gamma, v, sum, 1.0, out)
+        } else {
+            gradient_terms_in::<D, false>(simd, gamma, v, sum, *scale, out)
         }
     }
 }
 
-/// [`gradient_terms`] compiled for AVX-512 (F, VL, DQ): eight divisions at a time.
-///
-/// # Safety
-/// The CPU runs those.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
-unsafe fn gradient_terms_avx512<const D: usize, const ADAMI: bool>(
-    gamma: &[[f64; D]],
-    volumes: &[f64],
-    sum: &[[f64; D]],
-    scale: f64,
-    out: &mut [[f64; D]],
-) {
-    gradient_terms::<D, ADAMI>(gamma, volumes, sum, scale, out)
+builds! {
+    /// [`gradient_terms`] in the build `simd` names: eight divisions at a time with
+    /// AVX-512 (the AVX2 CPUs run the portable build, which measured as fast).
+    [avx512] fn gradient_terms_in[const D: usize, const ADAMI: bool][D, ADAMI](
+        gamma: &[[f64; D]],
+        volumes: &[f64],
+        sum: &[[f64; D]],
+        scale: f64,
+        out: &mut [[f64; D]],
+    ) -> () = gradient_terms::<D, ADAMI>;
 }
 
 /// out[l] = Γ_l/V_l + scale·Σ_l (SPH, R0), or (Γ_l + Σ_l)/V_l with ADAMI, per component.

@@ -8,13 +8,7 @@ use crate::kernel::{Kernel, KernelKind};
 use crate::renormalisation::DEFAULT_MAX_CONDITION;
 use crate::testing::Lcg;
 
-const FAMILIES: [Family; 5] = [
-    Family::Sph,
-    Family::R0,
-    Family::R1,
-    Family::Mls,
-    Family::Adami,
-];
+const FAMILIES: [Family; 5] = Family::ALL;
 
 /// A jittered lattice of m^dim points in the unit box, spacing 1/m.
 fn jittered(m: usize, dim: usize, seed: u64) -> Vec<f64> {
@@ -415,4 +409,93 @@ fn bad_arrays_are_errors_not_panics() {
         1e10
     )
     .is_err());
+}
+
+/// The points of `s` as `[f64; D]` rows.
+fn rows<const D: usize>(s: &Setup) -> Vec<[f64; D]> {
+    s.points
+        .chunks_exact(D)
+        .map(|c| std::array::from_fn(|k| c[k]))
+        .collect()
+}
+
+fn bits<const D: usize>(values: &[[f64; D]]) -> Vec<u64> {
+    values.iter().flatten().map(|v| v.to_bits()).collect()
+}
+
+/// Every accelerated build this CPU runs gives the portable build's bits: the defect
+/// of every family (with Γ on some nodes), the Shepard volumes and closest pair, and
+/// the R1 moments B_i⁻¹ of every row.
+fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize) {
+    use crate::simd::Simd;
+    let s = setup(m, D, 17);
+    let points = rows::<D>(&s);
+    let n = points.len();
+    let mut rng = Lcg::new(5);
+    let surface: Vec<[f64; D]> = (0..n)
+        .map(|i| std::array::from_fn(|_| if i % 7 == 0 { rng.uniform() - 0.5 } else { 0.0 }))
+        .collect();
+    let builds = Simd::available();
+    for family in Family::ALL {
+        let mats = crate::renormalisation::node_matrices::<D, P>(
+            &points,
+            s.nbrs.view(),
+            &s.kernel,
+            &s.volumes,
+            family,
+            DEFAULT_MAX_CONDITION,
+        )
+        .unwrap();
+        let defect_in = |simd| {
+            crate::defect::defect_in::<D, P>(
+                simd,
+                &points,
+                s.nbrs.view(),
+                &s.kernel,
+                &s.volumes,
+                &surface,
+                family,
+                &mats,
+            )
+        };
+        let portable = bits(&defect_in(Simd::Portable));
+        for &simd in &builds {
+            assert_eq!(bits(&defect_in(simd)), portable, "{D}D {family:?} {simd:?}");
+        }
+    }
+    let volumes_in = |simd| {
+        crate::volumes::shepard_and_closest_in(simd, &points, s.nbrs.view(), &s.kernel).unwrap()
+    };
+    let (portable, closest) = volumes_in(Simd::Portable);
+    for &simd in &builds {
+        let (v, c) = volumes_in(simd);
+        assert_eq!(
+            v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            portable.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "{D}D {simd:?}"
+        );
+        assert_eq!(c.to_bits(), closest.to_bits());
+    }
+    for i in 0..n {
+        let row = s.nbrs.view().row(i);
+        let moment =
+            |simd| crate::gradient::r1_moment_in(simd, &points, row, i, &s.kernel, &s.volumes);
+        let (portable, count) = moment(Simd::Portable);
+        for &simd in &builds {
+            let (b, c) = moment(simd);
+            assert_eq!(c, count);
+            assert!(
+                b.iter()
+                    .zip(portable.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{D}D row {i} {simd:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_accelerated_build_gives_the_portable_bits() {
+    every_build_gives_the_portable_bits::<2, 3>(23);
+    every_build_gives_the_portable_bits::<3, 4>(9);
 }

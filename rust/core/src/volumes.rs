@@ -7,6 +7,7 @@ use crate::error::{CoreError, Result};
 use crate::kernel::{Kernel, PairKernel};
 use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
+use crate::simd::{builds, Simd};
 
 /// Shepard volumes V_i = 1 / Σ_j W(x_i − x_j), j over all neighbours including i itself
 /// (units: length^d).
@@ -24,26 +25,28 @@ pub fn shepard_and_closest<const D: usize>(
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
 ) -> Result<(Vec<f64>, f64)> {
-    crate::with_fixed_kernel!(kernel, |k| shepard_with(points, nbrs, &k))
+    shepard_and_closest_in(Simd::detect(), points, nbrs, kernel)
+}
+
+/// [`shepard_and_closest`] in the build `simd` names (one the CPU runs).
+pub fn shepard_and_closest_in<const D: usize>(
+    simd: Simd,
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+) -> Result<(Vec<f64>, f64)> {
+    crate::with_fixed_kernel!(kernel, |k| shepard_with(simd, points, nbrs, &k))
 }
 
 fn shepard_with<const D: usize, K: PairKernel>(
+    simd: Simd,
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &K,
 ) -> Result<(Vec<f64>, f64)> {
-    let avx2 = crate::lanes::avx2();
     let (density, closest): (Vec<f64>, Vec<f64>) = (0..points.len())
         .into_par_iter()
-        .map(|i| {
-            #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU runs AVX2 code (checked above).
-                return unsafe { shepard_row_avx2(points, nbrs.row(i), i, kernel) };
-            }
-            let _ = avx2;
-            shepard_row(points, nbrs.row(i), i, kernel)
-        })
+        .map(|i| shepard_row_in(simd, points, nbrs.row(i), i, kernel))
         .unzip();
     if let Some(i) = density.iter().position(|&s| s.is_nan() || s <= 0.0) {
         return Err(CoreError::DegenerateNodes {
@@ -90,16 +93,14 @@ fn shepard_row<const D: usize, K: PairKernel>(
     )
 }
 
-/// [`shepard_row`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn shepard_row_avx2<const D: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    row: &[u32],
-    i: usize,
-    kernel: &K,
-) -> (f64, f64) {
-    shepard_row(points, row, i, kernel)
+builds! {
+    /// [`shepard_row`] in the build `simd` names.
+    [avx2] fn shepard_row_in[const D: usize, K: PairKernel][D, K](
+        points: &[[f64; D]],
+        row: &[u32],
+        i: usize,
+        kernel: &K,
+    ) -> (f64, f64) = shepard_row;
 }
 
 /// The smallest distance between two distinct nodes of the neighbour lists

@@ -23,7 +23,7 @@ use numpy::{
 };
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyDict, PyString, PyTuple};
 
 /// Heavy work off the GIL, run on a worker of rayon's pool.
 trait OffGil {
@@ -74,6 +74,18 @@ fn to_py(py: Python<'_>, error: CoreError) -> PyErr {
         .unwrap_or_else(|e| PyRuntimeError::new_err(format!("{message} (while raising it: {e})")))
 }
 
+/// `?` for the core's results: the one conversion of a [`CoreError`] into the exception of
+/// `compatcloud.errors` it stands for ([`to_py`]).
+trait OrPy<T> {
+    fn or_py(self) -> PyResult<T>;
+}
+
+impl<T> OrPy<T> for Result<T, CoreError> {
+    fn or_py(self) -> PyResult<T> {
+        self.map_err(|error| Python::attach(|py| to_py(py, error)))
+    }
+}
+
 fn slice<'a, T: numpy::Element>(
     py: Python<'_>,
     argument: &'static str,
@@ -98,14 +110,14 @@ fn points_of<'a>(
     Ok((slice(py, "points", points)?, dim))
 }
 
-fn kernel_of(py: Python<'_>, name: &str, h: f64, dim: usize) -> PyResult<Kernel> {
+fn kernel_of(name: &str, h: f64, dim: usize) -> PyResult<Kernel> {
     KernelKind::from_name(name)
         .and_then(|kind| Kernel::new(kind, h, dim))
-        .map_err(|e| to_py(py, e))
+        .or_py()
 }
 
-fn family_of(py: Python<'_>, name: &str) -> PyResult<Family> {
-    Family::from_name(name).map_err(|e| to_py(py, e))
+fn family_of(name: &str) -> PyResult<Family> {
+    Family::from_name(name).or_py()
 }
 
 fn csr_of<'a>(
@@ -155,7 +167,7 @@ fn neighbours<'py>(
     let (pts, dim) = points_of(py, &points)?;
     let csr = py
         .off_gil(|| compatcloud_core::neighbours::neighbours_ordered(pts, dim, radius, sort))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
         PyArray1::from_vec(py, csr.indices),
@@ -172,7 +184,7 @@ fn brute_force_neighbours<'py>(
     let (pts, dim) = points_of(py, &points)?;
     let csr = py
         .off_gil(|| api::brute_force_neighbours(pts, dim, radius))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
         PyArray1::from_vec(py, csr.indices),
@@ -188,9 +200,9 @@ fn kernel_values<'py>(
     h: f64,
     dim: usize,
 ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
-    let k = kernel_of(py, kernel, h, dim)?;
+    let k = kernel_of(kernel, h, dim)?;
     let r = slice(py, "r", &r)?;
-    let (w, dw) = api::kernel_values(&k, r).map_err(|e| to_py(py, e))?;
+    let (w, dw) = api::kernel_values(&k, r).or_py()?;
     Ok((PyArray1::from_vec(py, w), PyArray1::from_vec(py, dw)))
 }
 
@@ -205,11 +217,11 @@ fn shepard_volumes<'py>(
     h: f64,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(py, kernel, h, dim)?;
+    let k = kernel_of(kernel, h, dim)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
     let v = py
         .off_gil(|| api::shepard_volumes_ref(pts, dim, nbrs, &k))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok(PyArray1::from_vec(py, v))
 }
 
@@ -230,13 +242,13 @@ fn node_matrices<'py>(
     max_condition: f64,
 ) -> PyResult<Option<Bound<'py, PyAny>>> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(py, kernel, h, dim)?;
-    let family = family_of(py, gradient)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let family = family_of(gradient)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
     let v = slice(py, "volumes", &volumes)?;
     let values = py
         .off_gil(|| api::node_matrices(pts, dim, nbrs, &k, v, family, max_condition))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     let cols = match family {
         Family::R1 => dim,
         Family::Mls => dim + 1,
@@ -267,14 +279,14 @@ fn gradient_coefficients<'py>(
     node_matrices: Option<PyReadonlyArray3<'py, f64>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(py, kernel, h, dim)?;
-    let family = family_of(py, gradient)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let family = family_of(gradient)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
     let v = slice(py, "volumes", &volumes)?;
     let m = matrices_of(py, &node_matrices)?;
     let a = py
         .off_gil(|| api::gradient_coefficients(pts, dim, nbrs, &k, v, family, m))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     rows(py, a, dim)
 }
 
@@ -296,15 +308,15 @@ fn defect<'py>(
     node_matrices: Option<PyReadonlyArray3<'py, f64>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(py, kernel, h, dim)?;
-    let family = family_of(py, gradient)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let family = family_of(gradient)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
     let v = slice(py, "volumes", &volumes)?;
     let s = slice(py, "surface", &surface)?;
     let m = matrices_of(py, &node_matrices)?;
     let g = py
         .off_gil(|| api::defect(pts, dim, nbrs, &k, v, s, family, m))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     rows(py, g, dim)
 }
 
@@ -325,8 +337,8 @@ fn defect_from_positions<'py>(
     max_condition: f64,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(py, kernel, h, dim)?;
-    let family = family_of(py, gradient)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let family = family_of(gradient)?;
     let s = slice(py, "surface", &surface)?;
     let given = volumes_arg(py, &volumes)?;
     let vols = match &given {
@@ -335,7 +347,7 @@ fn defect_from_positions<'py>(
     };
     let g = py
         .off_gil(|| api::defect_from_positions(pts, dim, s, &k, family, vols, max_condition))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     rows(py, g, dim)
 }
 
@@ -361,7 +373,7 @@ fn correction_normal_matrix<'py>(
     let v = slice(py, "volumes", &volumes)?;
     let (csr, values) = py
         .off_gil(|| api::correction_normal_matrix(pts, dim, nbrs, a, v))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
         PyArray1::from_vec(py, csr.indices),
@@ -389,7 +401,7 @@ fn corrected_coefficients<'py>(
     let yv = slice(py, "y", &y)?;
     let out = py
         .off_gil(|| api::corrected_coefficients(pts, dim, nbrs, a, v, yv))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     rows(py, out, dim)
 }
 
@@ -407,7 +419,7 @@ fn volumes_arg<'py>(
                     CoreError::UnknownName {
                         what: "volumes",
                         given: name,
-                        expected: "shepard, or an array of volumes",
+                        expected: &["shepard", "an array of volumes"],
                     },
                 ));
             }
@@ -433,8 +445,8 @@ fn cloud_state<'py>(
     max_condition: f64,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(py, kernel, h, dim)?;
-    let family = family_of(py, gradient)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let family = family_of(gradient)?;
     let s = slice(py, "surface", &surface)?;
     let given = volumes_arg(py, &volumes)?;
     let vols = match &given {
@@ -443,7 +455,7 @@ fn cloud_state<'py>(
     };
     let state = py
         .off_gil(|| api::cloud_state(pts, dim, s, &k, family, vols, max_condition))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok((
         rows(py, state.defect, dim)?,
         PyArray1::from_vec(py, state.volumes),
@@ -463,7 +475,7 @@ fn wall_distances<'py>(
     let f = slice(py, "facets", &facets)?;
     let d = py
         .off_gil(|| api::wall_distances(pts, dim, f, probe))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok(PyArray1::from_vec(py, d))
 }
 
@@ -504,7 +516,7 @@ fn capped_move<'py>(
     };
     let (y, d, stats) = py
         .off_gil(|| api::capped_move(pts, dim, m, p, s, f, w, rules))
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok((
         rows(py, y, dim)?,
         PyArray1::from_vec(py, d),
@@ -575,10 +587,10 @@ impl MovingState {
         max_condition: f64,
     ) -> PyResult<Self> {
         let dim = surface.shape()[1];
-        let k = kernel_of(py, kernel, h, dim)?;
-        let family = family_of(py, gradient)?;
+        let k = kernel_of(kernel, h, dim)?;
+        let family = family_of(gradient)?;
         let s = slice(py, "surface", &surface)?;
-        compatcloud_core::error::check_finite("surface", s, dim).map_err(|e| to_py(py, e))?;
+        compatcloud_core::error::check_finite("surface", s, dim).or_py()?;
         let given = volumes_arg(py, &volumes)?;
         let vols = match &given {
             None => Volumes::Shepard,
@@ -604,7 +616,7 @@ impl MovingState {
             )
             .map(MovingByDim::Three),
         }
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
         Ok(Self {
             inner: std::sync::Mutex::new(inner),
         })
@@ -630,7 +642,7 @@ impl MovingState {
                     }),
                 }
             })
-            .map_err(|e| to_py(py, e))?;
+            .or_py()?;
         Ok((
             rows(py, state.defect, dim)?,
             PyArray1::from_vec(py, state.volumes),
@@ -726,7 +738,7 @@ impl MovingState {
                     }),
                 }
             })
-            .map_err(|e| to_py(py, e))?;
+            .or_py()?;
         let values = rows(py, rate.rate, dim)?.into_any();
         match rate.parts {
             None => Ok(values),
@@ -801,7 +813,7 @@ impl SparseCholesky {
             .off_gil(|| {
                 compatcloud_core::spd::Cholesky::factor_ordered(offsets, indices, values, choice)
             })
-            .map_err(|e| to_py(py, e))?;
+            .or_py()?;
         Ok(Self { inner })
     }
 
@@ -845,7 +857,7 @@ impl SparseCholesky {
                     .map(|e| columns[(e % k) * rows + e / k])
                     .collect::<Vec<f64>>())
             })
-            .map_err(|e| to_py(py, e))?;
+            .or_py()?;
         PyArray1::from_vec(py, solution).reshape([rows, k])
     }
 }
@@ -866,12 +878,12 @@ fn quadratic_stencils<'py>(
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
     let (pts, dim) = points_of(py, &points)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
-    let k = kernel_of(py, kernel, h, dim)?;
+    let k = kernel_of(kernel, h, dim)?;
     let (stencils, fitted) = py
         .off_gil(|| {
             compatcloud_core::correction2::stencils_where_fitted(pts, dim, nbrs, &k, max_condition)
         })
-        .map_err(|e| to_py(py, e))?;
+        .or_py()?;
     Ok((rows(py, stencils, dim)?, PyArray1::from_vec(py, fitted)))
 }
 
@@ -899,7 +911,7 @@ impl QuadraticCorrection {
     ) -> PyResult<Self> {
         let (pts, dim) = points_of(py, &points)?;
         let nbrs = csr_of(py, &offsets, &indices)?;
-        let k = kernel_of(py, kernel, h, dim)?;
+        let k = kernel_of(kernel, h, dim)?;
         let inner = py
             .off_gil(|| {
                 compatcloud_core::correction2::QuadraticCorrection::new(
@@ -910,7 +922,7 @@ impl QuadraticCorrection {
                     max_condition,
                 )
             })
-            .map_err(|e| to_py(py, e))?;
+            .or_py()?;
         Ok(Self { inner, dim })
     }
 
@@ -937,9 +949,7 @@ impl QuadraticCorrection {
     )> {
         let index = slice(py, "index", &index)?;
         let weights = slice(py, "weights", &weights)?;
-        let (csr, values) = py
-            .off_gil(|| self.inner.system(index, weights))
-            .map_err(|e| to_py(py, e))?;
+        let (csr, values) = py.off_gil(|| self.inner.system(index, weights)).or_py()?;
         Ok((
             PyArray1::from_vec(py, csr.offsets),
             PyArray1::from_vec(py, csr.indices),
@@ -962,7 +972,7 @@ impl QuadraticCorrection {
         let y = slice(py, "y", &y)?;
         let (coefficients, new_volumes) = py
             .off_gil(|| self.inner.apply(index, weights, volumes, y))
-            .map_err(|e| to_py(py, e))?;
+            .or_py()?;
         Ok((
             rows(py, coefficients, self.dim)?,
             PyArray1::from_vec(py, new_volumes),
@@ -1001,6 +1011,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         // SAFETY: called once, at import, before the extension's threads allocate
         unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_DELAY_MS) };
     }
+    m.add("GRADIENTS", PyTuple::new(m.py(), Family::NAMES)?)?;
+    let families = PyDict::new(m.py());
+    for family in Family::ALL {
+        let traits = PyDict::new(m.py());
+        traits.set_item("exact_degree", family.exact_degree())?;
+        traits.set_item("node_matrices", family.node_matrices())?;
+        families.set_item(family.name(), traits)?;
+    }
+    m.add("FAMILIES", families)?;
+    m.add("KERNELS", PyTuple::new(m.py(), KernelKind::NAMES)?)?;
     m.add_function(wrap_pyfunction!(neighbours, m)?)?;
     m.add_function(wrap_pyfunction!(brute_force_neighbours, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_values, m)?)?;
