@@ -309,10 +309,10 @@ def test_the_fused_taylor_green_stages_give_the_bits_of_the_numpy_stages(options
     assert np.abs(fused.cloud.points - cloud.points).max() > 0.05
 
 
-def test_the_fused_stages_take_the_3d_field_and_a_partial_with_cells():
+def test_the_fused_stages_take_the_taylor_green_field_objects_only():
     from functools import partial
 
-    from compatcloud.advect import _core_field
+    from compatcloud.advect import TaylorGreen, _core_field
 
     cube = cc.unit_cube(n=7)
     kwargs = dict(gamma=0.01, samples=2, progress=False)
@@ -320,16 +320,21 @@ def test_the_fused_stages_take_the_3d_field_and_a_partial_with_cells():
     numpy = advect(cube, lambda p, t: taylor_green_3d(p), 0.1, **kwargs)
     np.testing.assert_array_equal(fused.cloud.points, numpy.cloud.points)
     np.testing.assert_array_equal(fused.c_norms, numpy.c_norms)
-    two = partial(taylor_green, cells=2)
+    two = TaylorGreen(cells=2)
     square = cc.unit_square(n=12)
     fused = advect(square, two, 0.1, gamma=0.01, progress=False)
     numpy = advect(square, lambda p, t: two(p), 0.1, gamma=0.01, progress=False)
     np.testing.assert_array_equal(fused.cloud.points, numpy.cloud.points)
-    # which callables go to the core: the field of the cloud's dimension, cells only
+    np.testing.assert_array_equal(two(square.points), taylor_green(square.points, cells=2))
+    # which callables go to the core: a TaylorGreen object of the cloud's dimension
     assert _core_field(taylor_green, 2) == 1 and _core_field(two, 2) == 2
     assert _core_field(taylor_green, 3) is None and _core_field(taylor_green_3d, 2) is None
-    assert _core_field(partial(taylor_green, t=1.0), 2) is None
+    assert _core_field(partial(taylor_green, cells=2), 2) is None  # a callable like any
     assert _core_field(rigid_rotation(), 2) is None
+    with pytest.raises(cc.InputError, match="cells must be a positive integer"):
+        TaylorGreen(cells=0)
+    with pytest.raises(cc.InputError, match="dim must be 2 or 3"):
+        TaylorGreen(dim=4)
 
 
 def test_the_core_rate_checks_its_arguments():

@@ -227,3 +227,24 @@ def test_an_unreachable_scheduler_is_an_input_error_not_a_traceback(monkeypatch)
         with sweep.connect("tcp://127.0.0.1:1", 2):
             pass
     assert caught.value.argument == "scheduler"
+
+
+def test_one_check_for_a_name_among_choices():
+    from compatcloud.errors import check_choice
+
+    assert check_choice("b", ("a", "b"), "mode") == "b"
+    with pytest.raises(cc.InputError, match=r"unknown mode 'c'; expected one of a, b$") as e:
+        check_choice("c", ("a", "b"), "mode")
+    assert e.value.argument == "mode"
+    with pytest.raises(cc.InputError, match="unknown solver 'x'; expected one of 1, 2 or more"):
+        check_choice("x", (1, 2), "method", what="solver", also=" or more")
+    with pytest.raises(cc.InputError, match="unknown mode"):
+        check_choice(["a"], {"a": 1}, "mode")  # unhashable: not a name
+    for call, words in [
+        (lambda: cc.operators(cc.unit_square(n=8), "foo"), "unknown gradient 'foo'"),
+        (lambda: cc.kernel("foo", [0.1], 0.1, 2), "unknown kernel 'foo'"),
+        (lambda: cc.adapt(cc.unit_square(n=8), method="foo"), "unknown method 'foo'"),
+        (lambda: cc.advect(cc.unit_square(n=8), shift="foo"), "unknown shift 'foo'"),
+    ]:
+        with pytest.raises(cc.InputError, match=words):
+            call()

@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 
 from . import _core
 from .cloud import Cloud
-from .errors import InputError
+from .errors import InputError, check_choice
 from .facets import check_nodes_inside
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .norms import interior_rms
@@ -286,56 +286,25 @@ def adapt(
     which includes a step that shrank to nothing); the last two warn.
     ``progress``: a progress bar on stderr (None: only on a terminal).
     """
-    if not isinstance(cloud, Cloud):
-        raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
-    gradient = check_gradient(gradient)
-    kernel = check_kernel(kernel)
-    h = check_hfac(hfac) * cloud.dx
-    if method not in ADAPT_METHODS:
-        raise InputError(
-            f"unknown method {method!r}; expected one of {', '.join(ADAPT_METHODS)}",
-            argument="method",
-        )
-    if volumes not in ("shepard", "uniform"):
-        raise InputError(
-            f"volumes must be 'shepard' or 'uniform', got {volumes!r}", argument="volumes"
-        )
-    tol = float(tol)
-    if not tol >= 0.0:
-        raise InputError(f"tol must be non-negative, got {tol}", argument="tol")
-    gamma = _positive(gamma, "gamma")
-    for name, value in (("max_move", max_move), ("min_gap", min_gap), ("pair_gap", pair_gap)):
-        _positive(value, name)
-    if int(max_iter) < 0 or int(patience) < 1:
-        raise InputError("max_iter must be ≥ 0 and patience ≥ 1", argument="max_iter")
-
+    gradient, kernel, h, tol, gamma = _checked(
+        cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_iter, patience,
+        (("max_move", max_move), ("min_gap", min_gap), ("pair_gap", pair_gap)),
+    )  # fmt: skip
     start = time.perf_counter()
-    movable = np.ascontiguousarray(cloud.interior)
-    facets = _facet_vertices(cloud)
-    given = uniform_volumes(cloud) if volumes == "uniform" else "shepard"
     points = np.array(cloud.points)
-    nudged = _separate_duplicates(points, movable, cloud.dx)
-    probe = (min_gap + 4.0 * max_move) * cloud.dx * 2.0
-    wall = _core.wall_distances(points, facets, probe)
-
+    nudged = _separate_duplicates(points, np.ascontiguousarray(cloud.interior), cloud.dx)
+    given = uniform_volumes(cloud) if volumes == "uniform" else "shepard"
     lists = _core.MovingState(
         cloud.surface, kernel, h, gradient, given, skin=SKIN * h, max_condition=max_condition
     )
-
-    def evaluate(x: np.ndarray) -> _State:
-        g, v, closest = lists.evaluate(x)
-        return _State(x, g, v, interior_rms(g, v, cloud.interior), closest)
-
-    state = evaluate(points)
+    mover = _Mover(cloud, lists, points, max_move, min_gap, pair_gap, reach)
+    state = mover.evaluate(points)
     initial = state.norm
     dt0 = 0.1 * h**2 / (gamma * float(np.mean(state.volumes)))
     first_step = dt0 if dt is None else _positive(dt, "dt")
     stepper = _STEPPERS[method](
-        first_step, None if alpha is None else _positive(alpha, "alpha"), movable
+        first_step, None if alpha is None else _positive(alpha, "alpha"), mover.movable
     )
-    history, best, since_best = [], state.norm, 0
-    best_state = state
-    reason = "iterations"
     bar = tqdm(
         total=int(max_iter),
         desc="adapt",
@@ -343,71 +312,10 @@ def adapt(
         disable=None if progress is None else not progress,
         leave=None,  # under a sweep's bar (position > 0) it goes when done
     )
-    iteration = 0
-    for iteration in range(1, int(max_iter) + 1):
-        if state.norm <= tol:
-            iteration -= 1
-            reason = "tolerance"
-            break
-        push = -gamma * state.volumes[:, None] * state.defect
-        step = stepper.step
-        proposed = stepper.propose(push)
-        spacing = state.volumes ** (1.0 / cloud.dim)
-        moved, moved_wall, (largest, _, _) = _core.capped_move(
-            state.points,
-            movable,
-            np.ascontiguousarray(proposed),
-            spacing,
-            facets,
-            wall,
-            max_move,
-            min_gap * cloud.dx,
-            probe,
-        )
-        if reach is not None:
-            _hold_beyond_reach(points, state.points, moved, wall, moved_wall, reach * cloud.dx)
-        pair_floor = min(pair_gap * cloud.dx, state.min_pair)
-        trial = evaluate(moved)
-        # the evaluation gives the closest pair: only a move that squeezed two nodes
-        # closer than the floor needs the search for them (and a second evaluation)
-        if trial.min_pair < pair_floor:
-            _hold_close_pairs(state.points, moved, wall, moved_wall, pair_floor)
-            trial = evaluate(moved)
-        accepted = bool(
-            np.isfinite(trial.norm)
-            and trial.norm <= state.norm * (1.0 + stepper.slack)
-            and trial.min_pair >= pair_floor
-        )
-        history.append(
-            {
-                "iteration": iteration,
-                "defect_norm": trial.norm if accepted else state.norm,
-                "max_move": largest / cloud.dx,
-                "dt": step,
-                "accepted": accepted,
-            }
-        )
-        if accepted:
-            stepper.accepted((moved - state.points) / step, trial.norm <= state.norm)
-            state, wall = trial, moved_wall
-            if state.norm < best_state.norm:
-                best_state = state
-        else:
-            stepper.rejected()
-        if state.norm < best * (1.0 - 1e-3):
-            best, since_best = state.norm, 0
-        else:
-            since_best += 1
-        bar.update(1)
-        bar.set_postfix_str(f"‖∇*1‖={state.norm:.3g}")
-        if since_best >= patience or stepper.step < 1e-12 * dt0:
-            reason = "stagnation"
-            break
-    else:
-        if state.norm <= tol:
-            reason = "tolerance"
+    state, history, reason, iteration = _iterate(
+        mover, stepper, state, gamma, tol, int(max_iter), patience, 1e-12 * dt0, bar
+    )
     bar.close()
-    state = best_state  # the flow is not monotone: keep the best cloud seen
     if reason != "tolerance":
         warnings.warn(
             f"adaptation stopped ({reason}) after {iteration} iterations at ‖∇*1‖ = "
@@ -435,3 +343,130 @@ def adapt(
         iterations=iteration,
         seconds=time.perf_counter() - start,
     )
+
+
+def _checked(cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_iter, patience, gaps):
+    """The checked settings of :func:`adapt`: (gradient, kernel, h, tol, γ), or
+    InputError naming the argument."""
+    if not isinstance(cloud, Cloud):
+        raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
+    gradient = check_gradient(gradient)
+    kernel = check_kernel(kernel)
+    h = check_hfac(hfac) * cloud.dx
+    check_choice(method, ADAPT_METHODS, "method")
+    if volumes not in ("shepard", "uniform"):
+        raise InputError(
+            f"volumes must be 'shepard' or 'uniform', got {volumes!r}", argument="volumes"
+        )
+    tol = float(tol)
+    if not tol >= 0.0:
+        raise InputError(f"tol must be non-negative, got {tol}", argument="tol")
+    gamma = _positive(gamma, "gamma")
+    for name, value in gaps:
+        _positive(value, name)
+    if int(max_iter) < 0 or int(patience) < 1:
+        raise InputError("max_iter must be ≥ 0 and patience ≥ 1", argument="max_iter")
+    return gradient, kernel, h, tol, gamma
+
+
+class _Mover:
+    """One trial move of the interior nodes and its evaluation: the proposed
+    displacement capped at ``max_move`` local spacings and kept ``min_gap``·dx off the
+    walls (the core's capped move), held within ``reach``·dx of the start, the pairs a
+    move would bring closer than ``pair_gap``·dx held; ∇*1 and ‖∇*1‖ of the result."""
+
+    def __init__(self, cloud, lists, start, max_move, min_gap, pair_gap, reach):
+        self.cloud, self.lists, self.start = cloud, lists, start
+        self.movable = np.ascontiguousarray(cloud.interior)
+        self.facets = _facet_vertices(cloud)
+        self.max_move, self.gap = max_move, min_gap * cloud.dx
+        self.pair_gap, self.reach = pair_gap * cloud.dx, reach
+        self.probe = (min_gap + 4.0 * max_move) * cloud.dx * 2.0
+        self.wall = _core.wall_distances(start, self.facets, self.probe)
+
+    def evaluate(self, x: np.ndarray) -> _State:
+        g, v, closest = self.lists.evaluate(x)
+        return _State(x, g, v, interior_rms(g, v, self.cloud.interior), closest)
+
+    def trial(self, state: _State, proposed: np.ndarray):
+        """(the trial state, its wall distances, the largest displacement, the closest
+        pair allowed) for the displacement ``proposed`` from ``state``."""
+        spacing = state.volumes ** (1.0 / self.cloud.dim)
+        moved, moved_wall, (largest, _, _) = _core.capped_move(
+            state.points,
+            self.movable,
+            np.ascontiguousarray(proposed),
+            spacing,
+            self.facets,
+            self.wall,
+            self.max_move,
+            self.gap,
+            self.probe,
+        )
+        if self.reach is not None:
+            reach = self.reach * self.cloud.dx
+            _hold_beyond_reach(self.start, state.points, moved, self.wall, moved_wall, reach)
+        pair_floor = min(self.pair_gap, state.min_pair)
+        trial = self.evaluate(moved)
+        # the evaluation gives the closest pair: only a move that squeezed two nodes
+        # closer than the floor needs the search for them (and a second evaluation)
+        if trial.min_pair < pair_floor:
+            _hold_close_pairs(state.points, moved, self.wall, moved_wall, pair_floor)
+            trial = self.evaluate(moved)
+        return trial, moved_wall, largest, pair_floor
+
+
+def _iterate(mover, stepper, state, gamma, tol, max_iter, patience, smallest_step, bar):
+    """The loop of :func:`adapt`: steps along −γ V ∇*1, each accepted when it does not
+    raise ‖∇*1‖ (beyond the stepper's slack) nor squeeze a pair; stops at ``tol``, after
+    ``max_iter`` iterations or ``patience`` iterations without a new best, or when the
+    step falls below ``smallest_step``. Returns (the best state seen, the history, the
+    reason, the iterations)."""
+    dx = mover.cloud.dx
+    history, best, since_best = [], state.norm, 0
+    best_state = state
+    reason = "iterations"
+    iteration = 0
+    for iteration in range(1, max_iter + 1):
+        if state.norm <= tol:
+            iteration -= 1
+            reason = "tolerance"
+            break
+        push = -gamma * state.volumes[:, None] * state.defect
+        step = stepper.step
+        trial, moved_wall, largest, pair_floor = mover.trial(state, stepper.propose(push))
+        accepted = bool(
+            np.isfinite(trial.norm)
+            and trial.norm <= state.norm * (1.0 + stepper.slack)
+            and trial.min_pair >= pair_floor
+        )
+        history.append(
+            {
+                "iteration": iteration,
+                "defect_norm": trial.norm if accepted else state.norm,
+                "max_move": largest / dx,
+                "dt": step,
+                "accepted": accepted,
+            }
+        )
+        if accepted:
+            stepper.accepted((trial.points - state.points) / step, trial.norm <= state.norm)
+            state, mover.wall = trial, moved_wall
+            if state.norm < best_state.norm:
+                best_state = state
+        else:
+            stepper.rejected()
+        if state.norm < best * (1.0 - 1e-3):
+            best, since_best = state.norm, 0
+        else:
+            since_best += 1
+        bar.update(1)
+        bar.set_postfix_str(f"‖∇*1‖={state.norm:.3g}")
+        if since_best >= patience or stepper.step < smallest_step:
+            reason = "stagnation"
+            break
+    else:
+        if state.norm <= tol:
+            reason = "tolerance"
+    # the flow is not monotone: keep the best cloud seen
+    return best_state, history, reason, iteration

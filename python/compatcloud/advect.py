@@ -23,9 +23,9 @@ limit); "above" means by more than 10⁻⁶ relative, the accuracy of the estima
 (its finite-difference products amplify rounding: the same cloud in another node order
 gives ρ to about 10⁻⁹). RK2 (Heun) and
 RK4; the velocity callable is evaluated once per stage for all nodes, everything else
-(neighbours, ∇*1, the wall-respecting update) runs in the Rust core. For the built-in
-Taylor–Green fields (:func:`taylor_green`, :func:`taylor_green_3d`, also as a
-``functools.partial`` fixing ``cells``) a whole stage is one call of the core
+(neighbours, ∇*1, the wall-respecting update) runs in the Rust core. For a
+:class:`TaylorGreen` field object (``taylor_green``, ``taylor_green_3d``,
+``TaylorGreen(cells=2)``) a whole stage is one call of the core
 (``MovingState.rate``: the stage's positions, the field, ∇*1 and the rate), with the
 same bits as the NumPy stages any other callable goes through.
 """
@@ -36,7 +36,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable
-from functools import partial
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -44,7 +44,7 @@ from tqdm.auto import tqdm
 
 from . import _core
 from .cloud import Cloud
-from .errors import InputError
+from .errors import InputError, check_choice
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .norms import interior_rms
 from .operators import DEFAULT_HFAC, check_gradient, check_hfac
@@ -81,30 +81,42 @@ LIMIT_TOLERANCE = 1e-6
 Velocity = Callable[[np.ndarray, float], np.ndarray]
 
 
-def taylor_green(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.ndarray:
-    """The Taylor–Green field v = (sin kx cos ky, −cos kx sin ky), k = cells·π.
+@dataclass(frozen=True)
+class TaylorGreen:
+    """The Taylor–Green field, k = cells·π, as a field object: ``field(points, t)``
+    evaluates it, and :func:`advect` recognises it and evaluates it inside the core's
+    fused stages (one call of the core per stage instead of a call of the field, the
+    same bits).
 
-    Divergence-free, |v| ≤ 1; v·n = 0 on every line x = m/cells, y = m/cells, hence on
-    the walls of [0, 1]² (``cells=1``, the talk's field) and, with ``cells=2``, of the
-    L-shape [0, 1]² ∖ [1/2, 1]². Steady (``t`` is ignored). Lengths in domain units,
-    v in lengths per unit time. Evaluated by the core, in parallel and vectorised: its
-    sines and cosines are within 1 ulp of libm's for |kx| ≤ 100 (2 ulp to 10⁵, libm's
-    beyond), so v is within a few ulp of the NumPy expression.
+    In 2D (``dim=2``): v = (sin kx cos ky, −cos kx sin ky). Divergence-free, |v| ≤ 1;
+    v·n = 0 on every line x = m/cells, y = m/cells, hence on the walls of [0, 1]²
+    (``cells=1``, the talk's field) and, with ``cells=2``, of the L-shape
+    [0, 1]² ∖ [1/2, 1]².
+
+    In 3D (``dim=3``): v = (sin kx cos ky cos kz, cos kx sin ky cos kz,
+    −2 cos kx cos ky sin kz). ∇·v = k cos kx cos ky cos kz (1 + 1 − 2) = 0, and each
+    component vanishes on the walls normal to it, so v·n = 0 on the walls of [0, 1]³;
+    |v| ≤ 2.
+
+    Steady (``t`` is ignored). Lengths in domain units, v in lengths per unit time.
+    Evaluated by the core, in parallel and vectorised: its sines and cosines are within
+    1 ulp of libm's for |kx| ≤ 100 (2 ulp to 10⁵, libm's beyond), so v is within a few
+    ulp of the NumPy expression. ``cells=`` in a call evaluates the field of that many
+    cells instead.
     """
-    return _core.taylor_green(_field_points(points, 2, "taylor_green"), _cells(cells))
 
+    cells: int = 1
+    dim: int = 2
 
-def taylor_green_3d(points: np.ndarray, t: float = 0.0, *, cells: int = 1) -> np.ndarray:
-    """A 3D Taylor–Green field on the unit cube, k = cells·π:
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cells", _cells(self.cells))
+        if self.dim not in (2, 3):
+            raise InputError(f"dim must be 2 or 3, got {self.dim!r}", argument="dim")
 
-        v = (sin kx cos ky cos kz, cos kx sin ky cos kz, −2 cos kx cos ky sin kz).
-
-    ∇·v = k cos kx cos ky cos kz (1 + 1 − 2) = 0, and each component vanishes on the
-    walls normal to it (sin kx = 0 at x = 0, 1/cells, …), so v·n = 0 on the walls of
-    [0, 1]³. |v| ≤ 2, reached in z on the cell edges x, y ∈ {0, 1/cells, …}, z = 1/(2
-    cells). Steady; units as :func:`taylor_green`.
-    """
-    return _core.taylor_green(_field_points(points, 3, "taylor_green_3d"), _cells(cells))
+    def __call__(self, points: np.ndarray, t: float = 0.0, *, cells: int | None = None):
+        name = "taylor_green" if self.dim == 2 else "taylor_green_3d"
+        cells = self.cells if cells is None else _cells(cells)
+        return _core.taylor_green(_field_points(points, self.dim, name), cells)
 
 
 def _field_points(points, dim: int, field: str) -> np.ndarray:
@@ -126,6 +138,13 @@ def _cells(cells) -> int:
     if not (whole and 0 < cells < 2**31):
         raise InputError(f"cells must be a positive integer, got {cells!r}", argument="cells")
     return int(cells)
+
+
+taylor_green = TaylorGreen(cells=1, dim=2)
+"""The talk's Taylor–Green field on the unit square (one cell): :class:`TaylorGreen`."""
+
+taylor_green_3d = TaylorGreen(cells=1, dim=3)
+"""The 3D Taylor–Green field on the unit cube (one cell): :class:`TaylorGreen`."""
 
 
 def rigid_rotation(center=(0.5, 0.5), omega: float = 2 * np.pi) -> Velocity:
@@ -183,7 +202,7 @@ def hill_vortex(center=(0.5, 0.5, 0.5), radius: float = 0.5, speed: float = 1.0)
 
 VELOCITIES: dict[str, Velocity] = {
     "taylor_green": taylor_green,
-    "taylor_green_2x2": partial(taylor_green, cells=2),
+    "taylor_green_2x2": TaylorGreen(cells=2),
     "swirl": swirl(),
     "rigid_rotation": rigid_rotation(),
     "taylor_green_3d": taylor_green_3d,
@@ -259,18 +278,13 @@ class AdvectResult(NamedTuple):
 
 
 def _core_field(velocity, dim: int) -> int | None:
-    """The number of cells when ``velocity`` is the Taylor–Green field of the cloud's
-    dimension (:func:`taylor_green` in 2D, :func:`taylor_green_3d` in 3D, or a
-    ``functools.partial`` of it that fixes ``cells`` only), which the core then evaluates
-    inside its fused stages (:meth:`compatcloud._core.MovingState.rate`, the same bits);
-    None for any other callable, which is called once per stage."""
-    func, keywords = velocity, {}
-    if isinstance(velocity, partial) and not velocity.args:
-        func, keywords = velocity.func, velocity.keywords
-    fits = (func is taylor_green and dim == 2) or (func is taylor_green_3d and dim == 3)
-    if not fits or set(keywords) - {"cells"}:
-        return None
-    return _cells(keywords.get("cells", 1))
+    """The number of cells when ``velocity`` is a :class:`TaylorGreen` field of the
+    cloud's dimension, which the core then evaluates inside its fused stages
+    (:meth:`compatcloud._core.MovingState.rate`, the same bits); None for any other
+    callable, which is called once per stage."""
+    if isinstance(velocity, TaylorGreen) and velocity.dim == dim:
+        return velocity.cells
+    return None
 
 
 def _velocity_of(velocity, points, t, n, d, order=None) -> np.ndarray:
@@ -367,7 +381,7 @@ def advect(
     """Advects the interior nodes of ``cloud`` with ``velocity`` until ``t_end``.
 
     ``velocity(points (N, d), t) -> (N, d)``: any vectorised callable of the positions
-    (see :func:`taylor_green`, :func:`rigid_rotation`); it is called with the nodes in
+    (see :class:`TaylorGreen`, :func:`rigid_rotation`); it is called with the nodes in
     an internal, spatially sorted order, and the result comes back in the cloud's order.
     ``gamma``: a float or a :class:`ScaledGamma`. ``shift``: "ale", "fickian" or
     "transport" (module docstring); ``residual``: the gradient whose dual drives "ale".
@@ -377,6 +391,39 @@ def advect(
     ``min_gap``: interior nodes never come closer than min_gap·dx to the boundary facets
     (nor closer than they are). Returns :class:`AdvectResult`.
     """
+    residual, kernel, h, g_value = _checked(
+        cloud, velocity, t_end, gamma, shift, residual, kernel, hfac, integrator
+    )
+    t_end = float(t_end)
+    start = time.perf_counter()
+    stages = _Stages(cloud, velocity, shift, residual, kernel, h, g_value, fickian_a, min_gap)
+    steps, step = _step_count(stages, t_end, dt, cfl, diffusion_number)
+    history = _History(stages, steps, samples, snapshots)
+    bar = tqdm(
+        total=steps, desc="advect", unit="step", disable=None if progress is None else not progress
+    )
+    x = _integrate(stages, history, integrator, steps, step, bar)
+    bar.close()
+    return AdvectResult(
+        cloud=cloud.with_points(x[stages.restore]),
+        times=np.array(history.times),
+        defect_norms=np.array(history.defects),
+        c_norms=np.array(history.c_norms),
+        snapshots=history.snaps,
+        steps=steps,
+        dt=step,
+        gamma=g_value,
+        seconds=time.perf_counter() - start,
+        shift=shift,
+        residual=residual,
+        kernel=kernel,
+        hfac=float(hfac),
+    )
+
+
+def _checked(cloud, velocity, t_end, gamma, shift, residual, kernel, hfac, integrator):
+    """The checked settings of :func:`advect`: (the residual's gradient, the kernel, h,
+    γ), or InputError naming the argument."""
     if not isinstance(cloud, Cloud):
         raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
     if not callable(velocity):
@@ -384,15 +431,8 @@ def advect(
     t_end = float(t_end)
     if not (np.isfinite(t_end) and t_end > 0.0):
         raise InputError(f"t_end must be positive and finite, got {t_end}", argument="t_end")
-    if shift not in SHIFTS:
-        raise InputError(
-            f"unknown shift {shift!r}; expected one of {', '.join(SHIFTS)}", argument="shift"
-        )
-    if integrator not in INTEGRATORS:
-        raise InputError(
-            f"unknown integrator {integrator!r}; expected one of {', '.join(INTEGRATORS)}",
-            argument="integrator",
-        )
+    check_choice(shift, SHIFTS, "shift")
+    check_choice(integrator, INTEGRATORS, "integrator")
     residual = (
         "adami"
         if shift == "transport"
@@ -407,32 +447,121 @@ def advect(
         raise InputError(
             "the cloud has no boundary facets: pass facets= to Cloud", argument="cloud"
         )
-    start = time.perf_counter()
-    n, d = cloud.points.shape
-    # the loop runs in cell order (see _cell_order); `order[k]` is the node of row k
-    order = _cell_order(cloud.points, h)
-    restore = np.empty_like(order)
-    restore[order] = np.arange(n)
-    movable = cloud.interior[order]  # (fancy indexing: fresh, contiguous copies)
-    facets = np.ascontiguousarray(cloud.points[cloud.facets])
-    probe = 2.0 * cloud.dx
-    wall = _core.wall_distances(cloud.points, facets, probe)[order]
+    return residual, kernel, h, g_value
 
-    x = cloud.points[order]
-    v0 = _velocity_of(velocity, x, 0.0, n, d, order)
-    vmax = float(np.sqrt(np.einsum("ij,ij->i", v0, v0)[movable].max(initial=0.0)))
-    strength = fickian_a * h * vmax if shift == "fickian" else g_value
-    lists = _core.MovingState(cloud.surface[order], kernel, h, residual, "shepard", skin=SKIN * h)
-    if strength == 0.0:
-        diffusive, rule = math.inf, "none (γ = 0)"
-    elif diffusion_number is None:
-        # (in the cloud's order, so that ρ does not depend on the loop's)
-        rho = ale_stiffness(
-            lambda y: lists.evaluate(y[order])[0][restore],
+
+class _Stages:
+    """The stage function of the integrator, dx/dt = v − c at the interior nodes (0 at
+    the others), on the nodes in cell order (:func:`_cell_order`: ``order[k]`` is the
+    node of row k, ``restore`` its inverse), with c = γ∇*1, or A h |v| ∇*1 for the
+    Fickian shift, or nothing at γ = 0."""
+
+    def __init__(self, cloud, velocity, shift, residual, kernel, h, g_value, fickian_a, gap):
+        n, d = cloud.points.shape
+        self.cloud, self.velocity, self.shift, self.h = cloud, velocity, shift, h
+        self.g_value, self.fickian_a, self.n, self.d = g_value, fickian_a, n, d
+        self.order = _cell_order(cloud.points, h)
+        self.restore = np.empty_like(self.order)
+        self.restore[self.order] = np.arange(n)
+        self.movable = cloud.interior[self.order]  # (fancy indexing: fresh, contiguous)
+        self.fixed = ~self.movable
+        self.facets = np.ascontiguousarray(cloud.points[cloud.facets])
+        self.probe = 2.0 * cloud.dx
+        self.gap = gap * cloud.dx
+        self.wall = _core.wall_distances(cloud.points, self.facets, self.probe)[self.order]
+        self.x0 = cloud.points[self.order]
+        v0 = _velocity_of(velocity, self.x0, 0.0, n, d, self.order)
+        speeds = np.einsum("ij,ij->i", v0, v0)[self.movable]
+        self.vmax = float(np.sqrt(speeds.max(initial=0.0)))
+        self.strength = fickian_a * h * self.vmax if shift == "fickian" else g_value
+        self.lists = _core.MovingState(
+            cloud.surface[self.order], kernel, h, residual, "shepard", skin=SKIN * h
+        )
+        # with no ALE term (γ = 0) the stages need the velocity only; ∇*1 is evaluated
+        # at the sample times, for the history
+        self.needs_defect = self.strength > 0.0
+        # the Taylor–Green field: each stage is one call of the core (y = x + dt·k, v(y),
+        # ∇*1(y), k = v − c), with c = scale·∇*1, or scale·|v|·∇*1 for the Fickian shift
+        self.cells = _core_field(velocity, d)
+        fickian_scale = fickian_a * h if shift == "fickian" else g_value
+        self.scale = fickian_scale if self.needs_defect else 0.0
+
+    def stiffness(self) -> float:
+        """ρ of ∇*1 at the start (:func:`ale_stiffness`), in the cloud's order, so that ρ
+        does not depend on the loop's."""
+        cloud, order, restore = self.cloud, self.order, self.restore
+        return ale_stiffness(
+            lambda y: self.lists.evaluate(y[order])[0][restore],
             cloud.points,
             cloud.interior,
             cloud.dx,
         )
+
+    def state(self, x: np.ndarray, v: np.ndarray):
+        """(∇*1 (N, d), volumes, c (N, d)) at positions x with velocities v."""
+        g, vol, _ = self.lists.evaluate(x)
+        if self.shift == "fickian":
+            speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+            c = (self.fickian_a * self.h * speed)[:, None] * g
+        else:
+            c = self.g_value * g
+        return g, vol, c
+
+    def rate(self, x, t, sampled=False, offset=None, dt=0.0, heun=None):
+        """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at
+        y = x + dt·offset (y = x without offset), time t; with ``heun`` = w the increment
+        w·(offset + dx/dt) in place of dx/dt."""
+        if self.cells is not None:
+            out = self.lists.rate(
+                x,
+                self.movable,
+                "taylor_green",
+                self.cells,
+                self.scale,
+                self.shift == "fickian",
+                offset,
+                dt,
+                sampled,
+                heun,
+            )
+            return (out[0], out[1:]) if sampled else (out, None)
+        if offset is not None:
+            x = x + dt * offset
+        v = _velocity_of(self.velocity, x, t, self.n, self.d, self.order)
+        extra = self.state(x, v) if self.needs_defect or sampled else None
+        k = v - extra[2] if self.needs_defect else v.copy()
+        k[self.fixed] = 0.0
+        if heun is not None:
+            k = heun * (offset + k)
+        return k, extra
+
+    def move(self, x: np.ndarray, increment: np.ndarray, spacing: np.ndarray) -> np.ndarray:
+        """x + increment at the interior nodes, kept off the walls (the core's capped,
+        wall-respecting move, no cap on the length)."""
+        x, self.wall, _ = _core.capped_move(
+            x,
+            self.movable,
+            np.ascontiguousarray(increment),
+            spacing,
+            self.facets,
+            self.wall,
+            1e300,
+            self.gap,
+            self.probe,
+            True,
+        )
+        return x
+
+
+def _step_count(stages: _Stages, t_end, dt, cfl, diffusion_number) -> tuple[int, float]:
+    """(steps, step) to t_end: the given ``dt`` if both limits allow it (else
+    InputError), or the largest step both allow, the advective cfl·dx/max|v| and the
+    diffusive 1/(γρ) (or diffusion_number·h²/γ); a warning above MANY_STEPS steps."""
+    h, strength = stages.h, stages.strength
+    if strength == 0.0:
+        diffusive, rule = math.inf, "none (γ = 0)"
+    elif diffusion_number is None:
+        rho = stages.stiffness()
         diffusive, rule = 1.0 / (strength * rho), f"1/(γρ), ρh² = {rho * h * h:.3g}"
     else:
         if not (np.isfinite(diffusion_number) and diffusion_number > 0):
@@ -441,10 +570,8 @@ def advect(
                 argument="diffusion_number",
             )
         diffusive, rule = diffusion_number * h**2 / strength, f"{diffusion_number:g}·h²/γ"
-    limits = {
-        "advective": cfl * cloud.dx / vmax if vmax > 0 else math.inf,
-        "diffusive": diffusive,
-    }
+    vmax, dx = stages.vmax, stages.cloud.dx
+    limits = {"advective": cfl * dx / vmax if vmax > 0 else math.inf, "diffusive": diffusive}
     allowed = min(limits.values())
     if dt is None:
         if not math.isfinite(allowed):
@@ -469,122 +596,56 @@ def advect(
             f"{binding} limit: advective {limits['advective']:.3g}, diffusive {rule} = "
             f"{limits['diffusive']:.3g}); a smaller gamma or a larger diffusion_number "
             "takes fewer",
-            stacklevel=2,
+            stacklevel=3,
         )
+    return steps, step
 
-    # with no ALE term (γ = 0) the stages need the velocity only; ∇*1 is evaluated at
-    # the sample times, for the history
-    needs_defect = strength > 0.0
-    # the Taylor–Green field: each stage is one call of the core (y = x + dt·k, v(y),
-    # ∇*1(y), k = v − c), with c = scale·∇*1, or scale·|v|·∇*1 for the Fickian shift
-    cells = _core_field(velocity, d)
-    scale = (fickian_a * h if shift == "fickian" else g_value) if needs_defect else 0.0
 
-    def state(x: np.ndarray, v: np.ndarray):
-        """(∇*1 (N, d), volumes, c (N, d)) at positions x with velocities v."""
-        g, vol, _ = lists.evaluate(x)
-        if shift == "fickian":
-            speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-            c = (fickian_a * h * speed)[:, None] * g
-        else:
-            c = g_value * g
-        return g, vol, c
+class _History:
+    """The sampled history of a run: times, ‖∇*1‖, ‖c‖ and (if kept) the positions, in
+    the cloud's order, every ``every`` steps and at the last."""
 
-    def rate(
-        x: np.ndarray,
-        t: float,
-        sampled: bool = False,
-        offset=None,
-        dt: float = 0.0,
-        heun: float | None = None,
-    ):
-        """(dx/dt (N, d), and (∇*1, volumes, c) when computed or ``sampled``) at
-        y = x + dt·offset (y = x without offset), time t; with ``heun`` = w the increment
-        w·(offset + dx/dt) in place of dx/dt."""
-        if cells is not None:
-            out = lists.rate(
-                x,
-                movable,
-                "taylor_green",
-                cells,
-                scale,
-                shift == "fickian",
-                offset,
-                dt,
-                sampled,
-                heun,
-            )
-            return (out[0], out[1:]) if sampled else (out, None)
-        if offset is not None:
-            x = x + dt * offset
-        v = _velocity_of(velocity, x, t, n, d, order)
-        extra = state(x, v) if needs_defect or sampled else None
-        k = v - extra[2] if needs_defect else v.copy()
-        k[fixed] = 0.0
-        if heun is not None:
-            k = heun * (offset + k)
-        return k, extra
+    def __init__(self, stages: _Stages, steps: int, samples: int, snapshots: bool):
+        self.stages, self.steps = stages, steps
+        self.every = max(1, steps // max(1, samples))
+        self.times, self.defects, self.c_norms = [], [], []
+        self.snaps = [] if snapshots else None
 
-    sample_every = max(1, steps // max(1, samples))
-    times, defects, c_norms, snaps = [], [], [], [] if snapshots else None
+    def wants(self, index: int) -> bool:
+        return index % self.every == 0 or index == self.steps
 
-    def record(t, extra, x):
+    def record(self, t: float, extra, x: np.ndarray) -> None:
         g, vol, c = extra
-        times.append(t)
-        defects.append(interior_rms(g, vol, movable))
-        c_norms.append(interior_rms(c, vol, movable))
-        if snaps is not None:
-            snaps.append(x[restore])
+        movable = self.stages.movable
+        self.times.append(t)
+        self.defects.append(interior_rms(g, vol, movable))
+        self.c_norms.append(interior_rms(c, vol, movable))
+        if self.snaps is not None:
+            self.snaps.append(x[self.stages.restore])
 
-    t = 0.0
-    fixed = ~movable
-    spacing = np.full(n, cloud.dx)
-    bar = tqdm(
-        total=steps, desc="advect", unit="step", disable=None if progress is None else not progress
-    )
-    k1, extra = rate(x, t, sampled=True)
-    record(t, extra, x)
+
+def _integrate(stages: _Stages, history: _History, integrator, steps, step, bar) -> np.ndarray:
+    """The loop: ``steps`` steps of RK2 (Heun) or RK4 from the start positions, each
+    ending with the wall-respecting move; returns the positions in cell order."""
+    x, t = stages.x0, 0.0
+    spacing = np.full(stages.n, stages.cloud.dx)
+    k1, extra = stages.rate(x, t, sampled=True)
+    history.record(t, extra, x)
     for index in range(1, steps + 1):
         if integrator == "rk2":
             # (step/2)·(k1 + k2), with the second stage
-            increment = rate(x, t + step, offset=k1, dt=step, heun=0.5 * step)[0]
+            increment = stages.rate(x, t + step, offset=k1, dt=step, heun=0.5 * step)[0]
         else:
             half = 0.5 * step
-            k2 = rate(x, t + half, offset=k1, dt=half)[0]
-            k3 = rate(x, t + half, offset=k2, dt=half)[0]
-            k4 = rate(x, t + step, offset=k3, dt=step)[0]
+            k2 = stages.rate(x, t + half, offset=k1, dt=half)[0]
+            k3 = stages.rate(x, t + half, offset=k2, dt=half)[0]
+            k4 = stages.rate(x, t + step, offset=k3, dt=step)[0]
             increment = step / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x, wall, _ = _core.capped_move(
-            x,
-            movable,
-            np.ascontiguousarray(increment),
-            spacing,
-            facets,
-            wall,
-            1e300,
-            min_gap * cloud.dx,
-            probe,
-            True,
-        )
+        x = stages.move(x, increment, spacing)
         t = index * step
-        sampled = index % sample_every == 0 or index == steps
-        k1, extra = rate(x, t, sampled)
+        sampled = history.wants(index)
+        k1, extra = stages.rate(x, t, sampled)
         if sampled:
-            record(t, extra, x)
+            history.record(t, extra, x)
         bar.update(1)
-    bar.close()
-    return AdvectResult(
-        cloud=cloud.with_points(x[restore]),
-        times=np.array(times),
-        defect_norms=np.array(defects),
-        c_norms=np.array(c_norms),
-        snapshots=snaps,
-        steps=steps,
-        dt=step,
-        gamma=g_value,
-        seconds=time.perf_counter() - start,
-        shift=shift,
-        residual=residual,
-        kernel=kernel,
-        hfac=float(hfac),
-    )
+    return x

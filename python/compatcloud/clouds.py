@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 from . import sampling
 from .cloud import Cloud
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
-from .errors import InputError
+from .errors import InputError, check_choice
 from .facets import check_nodes_inside, oriented_facets, quadrature_of_oriented
 from .sampling import _float_array, _fraction, _positive
 
@@ -268,10 +268,7 @@ def domain_cloud(
 
     InputError for an unknown shape, a parameter the shape does not take or one it needs.
     """
-    if shape not in SHAPES:
-        raise InputError(
-            f"unknown domain {shape!r}; expected one of {', '.join(SHAPES)}", argument="domain"
-        )
+    check_choice(shape, SHAPES, "domain")
     keys, needs = SHAPES[shape].keys, SHAPES[shape].needs
     for key in parameters:
         if key not in keys:

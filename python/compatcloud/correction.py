@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import _core
-from .errors import DegenerateNodesError, InputError
+from .errors import DegenerateNodesError, InputError, check_choice
 from .linalg import FACTORISATIONS, factored
 from .norms import interior_rms
 from .operators import LINEARLY_EXACT, Operators
@@ -241,20 +241,12 @@ def correct(
     :class:`~compatcloud.operators.Operators` (its matrices A^c have the sparsity of A),
     and with ``return_report=True`` a ``(ops_c, CorrectionReport)`` pair.
     """
-    if order not in ORDERS:
-        raise InputError(
-            f"unknown order {order!r}; expected one of {', '.join(map(str, ORDERS))}",
-            argument="order",
-        )
+    check_choice(order, ORDERS, "order")
     if order == 2:
         return _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes)
     if volume_weight is not None:
         raise InputError("volume_weight applies to order=2 only", argument="volume_weight")
-    if constrain not in CONSTRAINTS:
-        raise InputError(
-            f"unknown constrain {constrain!r}; expected one of {', '.join(CONSTRAINTS)}",
-            argument="constrain",
-        )
+    check_choice(constrain, CONSTRAINTS, "constrain")
     _check_solver(solver)
     cloud = ops.cloud
     seconds = {}
@@ -338,11 +330,7 @@ def correct(
 
 
 def _check_solver(solver: str) -> None:
-    if solver not in SOLVERS:
-        raise InputError(
-            f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}",
-            argument="solver",
-        )
+    check_choice(solver, SOLVERS, "solver")
 
 
 def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes):

@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import _core
-from .errors import DegenerateNodesError, InputError
+from .errors import DegenerateNodesError, InputError, check_choice
 from .linalg import factored
 from .norms import interior_rms
 from .operators import Operators, uniform_volumes, voronoi_volumes
@@ -127,12 +127,9 @@ def _constraint_index(cloud) -> np.ndarray:
 
 def _start_volumes(ops: Operators, start_volumes) -> np.ndarray:
     if isinstance(start_volumes, str):
-        if start_volumes not in START_VOLUMES:
-            raise InputError(
-                f"unknown start_volumes {start_volumes!r}; expected one of "
-                f"{', '.join(START_VOLUMES)} or an array of N volumes",
-                argument="start_volumes",
-            )
+        check_choice(
+            start_volumes, START_VOLUMES, "start_volumes", also=" or an array of N volumes"
+        )
         return {
             "voronoi": voronoi_volumes,
             "uniform": uniform_volumes,

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ConvergenceError, DegenerateNodesError, InputError
+from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
 from .linalg import factored
 from .operators import Operators
 from .stabilisation import check_stabilisation, stabilisation_matrix
@@ -256,10 +256,7 @@ def solve_spd(
     ``rtol`` and ``maxiter`` apply to cg, which raises ConvergenceError (with the
     relative residual reached) when it stops short.
     """
-    if solver not in SOLVERS:
-        raise InputError(
-            f"unknown solver {solver!r}; expected one of {', '.join(SOLVERS)}", argument="solver"
-        )
+    check_choice(solver, SOLVERS, "solver")
     n = matrix.shape[0]
     if n == 0:
         return np.zeros(0)

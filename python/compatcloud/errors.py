@@ -92,3 +92,19 @@ def _rebuild(cls, message: str, required: dict, state: dict) -> Exception:
     error = cls(message, **required)
     error.__dict__.update(state)
     return error
+
+
+def check_choice(value, choices, argument: str, *, what: str | None = None, also: str = ""):
+    """``value`` if it is one of ``choices``, else an InputError naming ``argument``:
+    "unknown WHAT 'value'; expected one of a, b, c" (WHAT: the argument's name unless
+    given; ``also``: what else is accepted, e.g. " or an array of N volumes")."""
+    try:
+        known = value in choices
+    except TypeError:  # an unhashable value is not a name
+        known = False
+    if known:
+        return value
+    listed = ", ".join(map(str, choices))
+    raise InputError(
+        f"unknown {what or argument} {value!r}; expected one of {listed}{also}", argument=argument
+    )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from .errors import InputError
+from .errors import check_choice
 
 __all__ = ["KERNELS", "DEFAULT_KERNEL", "kernel", "check_kernel"]
 
@@ -23,10 +23,7 @@ DEFAULT_KERNEL = "wendland_c2"
 
 def check_kernel(name: str) -> str:
     """Returns the kernel name, or raises InputError listing the valid ones."""
-    if name not in KERNELS:
-        raise InputError(
-            f"unknown kernel {name!r}; expected one of {', '.join(KERNELS)}", argument="kernel"
-        )
+    check_choice(name, KERNELS, "kernel")
     return name
 
 

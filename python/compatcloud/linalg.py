@@ -16,7 +16,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _core
-from .errors import ConvergenceError, InputError
+from .errors import ConvergenceError, check_choice
 
 __all__ = ["FACTORISATIONS", "METIS_FROM", "ORDERINGS", "factored"]
 
@@ -41,16 +41,8 @@ def factored(
     A matrix that is not positive definite: DegenerateNodesError (cholesky, naming the
     row of the failed pivot) or ConvergenceError (superlu, exactly singular).
     """
-    if method not in FACTORISATIONS:
-        raise InputError(
-            f"unknown factorisation {method!r}; expected one of {', '.join(FACTORISATIONS)}",
-            argument="solver",
-        )
-    if ordering not in ORDERINGS:
-        raise InputError(
-            f"unknown ordering {ordering!r}; expected one of {', '.join(ORDERINGS)}",
-            argument="ordering",
-        )
+    check_choice(method, FACTORISATIONS, "solver", what="factorisation")
+    check_choice(ordering, ORDERINGS, "ordering")
     if method == "superlu":
         system = sp.csc_matrix(matrix)
         try:

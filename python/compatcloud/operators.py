@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from . import _core
 from .cloud import Cloud
-from .errors import InputError
+from .errors import InputError, check_choice
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .neighbours import Neighbours
 from .norms import interior_rms
@@ -76,10 +76,7 @@ def check_gradient(name: str) -> str:
     """The lower-case gradient name, or InputError listing the valid ones."""
     lowered = str(name).lower()
     if lowered not in GRADIENTS:
-        raise InputError(
-            f"unknown gradient {name!r}; expected one of {', '.join(GRADIENTS)}",
-            argument="gradient",
-        )
+        check_choice(name, GRADIENTS, "gradient")
     return lowered
 
 
@@ -239,12 +236,7 @@ class Operators:
         _check_support_fits(cloud, self.hfac, self.h)
         self.max_condition = float(max_condition)
         if isinstance(volumes, str):
-            if volumes not in VOLUMES:
-                raise InputError(
-                    f"unknown volumes {volumes!r}; expected one of {', '.join(VOLUMES)} "
-                    "or an array of N volumes",
-                    argument="volumes",
-                )
+            check_choice(volumes, VOLUMES, "volumes", also=" or an array of N volumes")
             self.volume_kind = volumes
             self._given_volumes = None
         else:

@@ -43,7 +43,7 @@ from ..diffusion import (
     manufactured_case,
     solve_diffusion,
 )
-from ..errors import DegenerateNodesError, InputError
+from ..errors import DegenerateNodesError, InputError, check_choice
 from ..kernels import DEFAULT_KERNEL
 from ..norms import interior_rms
 from ..operators import DEFAULT_HFAC, Operators
@@ -134,13 +134,10 @@ def computed_stages(*ops: Operators) -> list[str]:
 def check_domain(domain: Domain) -> Domain:
     """``domain`` if a study can run on it (a name of :data:`DOMAINS` or a cloud
     recipe), else InputError listing the names."""
-    if callable(domain) or domain in DOMAINS:
+    if callable(domain):
         return domain
     hint = " (a polygon needs its vertices: a scene's [domain] table)" * (domain == "polygon")
-    raise InputError(
-        f"unknown domain {domain!r}{hint}; expected one of {', '.join(DOMAINS)} or a cloud recipe",
-        argument="domain",
-    )
+    return check_choice(domain, DOMAINS, "domain", also=f" or a cloud recipe{hint}")
 
 
 def domain_name(domain: Domain) -> str:
@@ -184,11 +181,7 @@ def check_methods(methods: Sequence[str]) -> list[str]:
     """The methods as a list, or InputError naming the unknown one."""
     methods = list(methods)
     for method in methods:
-        if method not in METHODS:
-            raise InputError(
-                f"unknown method {method!r}; expected one of {', '.join(METHODS)}",
-                argument="method",
-            )
+        check_choice(method, METHODS, "method")
     if not methods:
         raise InputError("at least one method is needed", argument="method")
     return methods
@@ -590,11 +583,7 @@ def advect_run(
 
     cloud = _cloud_of(domain, n, interior, seed)
     velocity = default_velocity(domain_name(domain)) if velocity is None else velocity
-    if velocity not in VELOCITIES:
-        raise InputError(
-            f"unknown velocity {velocity!r}; expected one of {', '.join(VELOCITIES)}",
-            argument="velocity",
-        )
+    check_choice(velocity, VELOCITIES, "velocity")
     result = advect(cloud, VELOCITIES[velocity], t_end, gamma=gamma, progress=False, **options)
     record = {
         "result": result,
