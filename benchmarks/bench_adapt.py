@@ -123,7 +123,7 @@ def main() -> None:
         print(f"{'rust (SPH, Shepard)':<32} {t_rust:>9.3f} {t_numpy / t_rust:>8.1f}")
     print(f"{'rust (R1, Shepard)':<32} {t_r1:>9.3f} {t_numpy / t_r1:>8.1f}")
     if t_pysph is not None and agree:
-        print(f"rust (SPH) against pysph: {t_pysph / t_rust:.2f}x faster (issue 3 asks >= 2x)")
+        print(f"rust (SPH) against pysph: {t_pysph / t_rust:.2f}x faster (target: >= 2x)")
 
 
 def bench_pysph(cloud, h, tau, v_np, g_np, x_np, repeat: int) -> float | None:

@@ -41,7 +41,8 @@ from tqdm.auto import tqdm
 
 STATIC = r"""
 import json, sys
-from compatcloud.workflow.study import as_json_ready, diffusion_run
+from compatcloud.workflow.report import as_json_ready
+from compatcloud.workflow.study import diffusion_run
 job = json.loads(sys.argv[1])
 print(json.dumps(as_json_ready(diffusion_run(**job))))
 """

@@ -26,7 +26,8 @@ import time
 
 from compatcloud.clouds import SHAPES
 from compatcloud.diffusion import fitted_order
-from compatcloud.workflow.study import DEFAULT_NS_3D, as_json_ready, diffusion_study
+from compatcloud.workflow.report import as_json_ready
+from compatcloud.workflow.study import DEFAULT_NS_3D, diffusion_study
 
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 """The rows' domains (the rectangle and the box default to the square and the cube)."""

@@ -174,12 +174,23 @@ def test_the_table_says_what_it_cannot_fit_and_prints_on_an_ascii_terminal(tmp_p
     assert "\\u2013" in row.split()[5]
 
 
-def test_an_adapt_result_prints_in_a_line():
+def test_the_results_print_in_a_line_and_have_a_summary():
+    import dataclasses
+
     import compatcloud as cc
 
-    result = cc.adapt(cc.unit_square(n=10), tol=3.0, progress=False)
+    cloud = cc.unit_square(n=10)
+    result = cc.adapt(cloud, tol=3.0, progress=False)
     text = repr(result)
     assert len(text) < 400 and "history=[" in text and result.reason in text
+    assert result.summary().startswith(f"{result.reason}: ‖∇*1‖ {result.initial_norm:.4g} → ")
+    moved = cc.advect(cloud, t_end=0.05, gamma=0.01, snapshots=True, progress=False)
+    text = repr(moved)
+    assert len(text) < 400 and "\n" not in text and f"{moved.steps} steps" in text
+    assert f"{len(moved.snapshots)} snapshots" in text
+    # results are records, not sequences: no count() or index() on them
+    for value in (result, moved):
+        assert dataclasses.is_dataclass(value) and not hasattr(value, "count")
 
 
 def test_version_help_defaults_and_errors_in_the_flags_typed(tmp_path, capsys):

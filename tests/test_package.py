@@ -93,5 +93,6 @@ def test_every_public_name_is_in_the_api_reference():
     the name lists, the module attribute it is)."""
     api = (Path(__file__).resolve().parent.parent / "docs" / "api.rst").read_text()
     documented = set(re.findall(r"^\.\. auto\w+:: (?:compatcloud\.)?(?:\w+\.)*?(\w+)$", api, re.M))
-    missing = sorted(set(cc.__all__) - documented)
+    lazy = {name for name in cc._LAZY if name not in ("plots", "workflow")}  # modules
+    missing = sorted((set(cc.__all__) | lazy) - documented)
     assert missing == []

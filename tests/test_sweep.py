@@ -16,14 +16,10 @@ import pytest
 
 from compatcloud.errors import InputError, SweepError
 from compatcloud.workflow.cli import main
+from compatcloud.workflow.report import as_json_ready
 from compatcloud.workflow.runner import plan_scene, run_plan
 from compatcloud.workflow.scene import load_scene
-from compatcloud.workflow.study import (
-    advect_study,
-    as_json_ready,
-    diffusion_run,
-    diffusion_study,
-)
+from compatcloud.workflow.study import advect_study, diffusion_run, diffusion_study
 from compatcloud.workflow.sweep import BLAS_VARIABLES, connect, local_cluster_shape, run_sweep
 
 distributed = pytest.importorskip("distributed")

@@ -97,7 +97,9 @@ _LAZY = {
     "workflow": ("workflow", None),
 }
 """Names of the orchestration layer (:mod:`compatcloud.workflow`), imported on first use
-so that ``import compatcloud`` loads no scene, study, sweep or plotting code."""
+so that ``import compatcloud`` loads no scene, study, sweep or plotting code (they are
+left out of ``__all__``, so that ``from compatcloud import *`` does not load them
+either)."""
 
 
 def __getattr__(name: str):
@@ -157,8 +159,6 @@ __all__ = [
     "ManufacturedCase",
     "Neighbours",
     "Operators",
-    "Plan",
-    "Scene",
     "SceneError",
     "SweepError",
     "ball",
@@ -176,13 +176,10 @@ __all__ = [
     "interior_rms",
     "kernel",
     "l_shape",
-    "load_scene",
     "neighbours",
     "operators",
-    "plan_scene",
     "polygon",
     "rectangle",
-    "run_plan",
     "sine_case",
     "solve_diffusion",
     "stabilisation_matrix",

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -53,7 +54,8 @@ SKIN = 0.4
 """Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
 
 
-class AdaptResult(NamedTuple):
+@dataclass(frozen=True, repr=False)
+class AdaptResult:
     """The adapted cloud and how it got there.
 
     ``history``: one dict per iteration with ``iteration``, ``defect_norm`` (after the
@@ -69,6 +71,13 @@ class AdaptResult(NamedTuple):
     defect_norm: float
     iterations: int
     seconds: float
+
+    def summary(self) -> str:
+        """One line: why it stopped, ‖∇*1‖ before → after, iterations, seconds."""
+        return (
+            f"{self.reason}: ‖∇*1‖ {self.initial_norm:.4g} → {self.defect_norm:.4g} in "
+            f"{self.iterations} iterations, {self.seconds:.3g} s"
+        )
 
     def __repr__(self) -> str:
         return (

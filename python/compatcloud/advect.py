@@ -252,7 +252,8 @@ class ScaledGamma(NamedTuple):
         return self.coefficient * h**self.power
 
 
-class AdvectResult(NamedTuple):
+@dataclass(frozen=True, repr=False)
+class AdvectResult:
     """The advected cloud and its history.
 
     ``times``, ``defect_norms`` (‖∇*1‖ of the residual), ``c_norms`` (‖c‖): sampled
@@ -275,6 +276,21 @@ class AdvectResult(NamedTuple):
     residual: str = "sph"
     kernel: str = DEFAULT_KERNEL
     hfac: float = DEFAULT_HFAC
+
+    def summary(self) -> str:
+        """One line: the time reached, the steps, ‖∇*1‖ first → last, ‖c‖ last, seconds."""
+        return (
+            f"t = {self.times[-1]:.4g} in {self.steps} steps of {self.dt:.3g}: "
+            f"‖∇*1‖ {self.defect_norms[0]:.4g} → {self.defect_norms[-1]:.4g}, "
+            f"‖c‖ {self.c_norms[-1]:.3g}, {self.seconds:.3g} s"
+        )
+
+    def __repr__(self) -> str:
+        kept = "no snapshots" if self.snapshots is None else f"{len(self.snapshots)} snapshots"
+        return (
+            f"AdvectResult({self.summary()}, γ={self.gamma:.3g}, shift={self.shift!r}, "
+            f"residual={self.residual!r}, cloud={self.cloud!r}, {kept})"
+        )
 
 
 def _core_field(velocity, dim: int) -> int | None:
@@ -311,7 +327,7 @@ def _cell_order(points: np.ndarray, cell: float) -> np.ndarray:
     stage loop keeps its arrays in this order, so that the pair passes' gathers from the
     caller's order and scatters back to it run through memory almost in sequence (at
     10⁵ Halton nodes an evaluation of ∇*1 took 11.5 ms in the cloud's order, 8.8 ms in
-    this one; see benchmarks/README.md, fifth round)."""
+    this one)."""
     cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
     return np.lexsort(cells.T)
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..diffusion import manufactured_case
 from ..operators import NODE_MATRICES
+from . import report
 from . import study as studies
 from .scene import PLOTS, Scene
 
@@ -493,6 +494,9 @@ def run_plan(plan: Plan, *, progress: bool | None = None, scheduler=None, echo=p
     kept = {key: result.pop(key) for key in _KEPT if key in result}
     result["scene"] = plan.scene.as_dict()
     result["plan"] = plan.as_list()
+    for run in result["runs"]:  # the series an advection study wrote itself
+        if "vtk" in run:
+            echo(f"wrote {run['vtk']}")
     for stage in plan.outputs:
         written = _OUTPUTS[stage.name](plan.scene, result, kept, echo)
         if written is not None:
@@ -503,26 +507,26 @@ def run_plan(plan: Plan, *, progress: bool | None = None, scheduler=None, echo=p
 def _prepared(path: Path, echo) -> Path:
     """``path``, its directory created (and said) if it did not exist."""
     if not path.parent.is_dir():
-        path.parent.mkdir(parents=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
         echo(f"created the directory {path.parent}")
     return path
 
 
 def _write_table(scene: Scene, result: dict, kept: dict, echo) -> None:
     if scene.task == "advection":
-        echo(studies.format_advect(result))
+        echo(report.format_advect(result))
     elif scene.task in ("adaptation", "correction"):
-        echo(studies.format_defects(result))
+        echo(report.format_defects(result))
     else:
-        echo(studies.format_table(result))
+        echo(report.format_table(result))
         if scene.task == "tradeoff":
-            echo(studies.format_verdict(result))
+            echo(report.format_verdict(result))
 
 
 def _write_json(scene: Scene, result: dict, kept: dict, echo) -> Path:
     path = _prepared(scene.output_path("json"), echo)
     with open(path, "w", encoding="utf-8") as out:
-        json.dump(studies.as_json_ready(result), out, indent=2)
+        json.dump(report.as_json_ready(result), out, indent=2)
     return path
 
 

@@ -23,8 +23,6 @@ Methods (how the operators are made compatible before the solve):
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -49,7 +47,7 @@ from ..norms import interior_rms
 from ..operators import DEFAULT_HFAC, Operators
 from ..stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .memory import PeakResident
-from .sweep import describe_failures, run_sweep
+from .sweep import run_sweep
 
 __all__ = [
     "DEFAULT_NS",
@@ -392,7 +390,8 @@ def diffusion_study(
     }
 
 
-def _label(run: dict) -> str:
+def label_of(run: dict) -> str:
+    """The run's method as the tables name it: ``adapted tol=3`` for an adaptation."""
     return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
 
 
@@ -428,7 +427,7 @@ def verdict(runs: list[dict], targets: Sequence[float] | None = None) -> list[di
         answers.append(
             {
                 "target": target,
-                "label": _label(best),
+                "label": label_of(best),
                 "n": best["n"],
                 "error": best["error"],
                 "seconds": best["total_seconds"],
@@ -471,71 +470,15 @@ def tradeoff_study(
         diffusion_run, _inner_bars(jobs, progress, scheduler), "tradeoff", progress, scheduler
     )
     for r in runs:
-        r["label"] = _label(r)
+        r["label"] = label_of(r)
     return {
         "runs": runs,
         "front": pareto_front(runs),
         "verdict": verdict(runs),
-        "orders": _orders(runs, "error", _label),
+        "orders": _orders(runs, "error", label_of),
         **swept,
         "options": {"ns": ns, "methods": methods, "tolerances": tolerances, **options},
     }
-
-
-def format_table(study: dict) -> str:
-    """The study as a fixed-width text table, one line per run, then the fitted orders."""
-    first = study["runs"][0] if study["runs"] else {}
-    title = f"{first.get('domain', 'unit_square')}: −Δu = s with u = {first.get('case', '')}"
-    header = (
-        f"{'method':<18} {'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>9} "
-        f"{'error':>10} {'seconds':>8} {'peak MB':>8}"
-    )
-    lines = [title, header, "-" * len(header)]
-    for r in study["runs"]:
-        peak = r.get("peak_memory_bytes")
-        # "after" is what the method made of ‖∇*1‖; the uncorrected operators keep theirs
-        after = "–" if r["method"] == "uncorrected" else f"{r['defect_norm']:.2e}"
-        lines.append(
-            f"{_label(r):<18} {r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} "
-            f"{r.get('defect_before', r['defect_norm']):>13.3f} {after:>9} "
-            f"{r['error']:>10.3e} {r['total_seconds']:>8.2f} "
-            f"{'—' if peak is None else f'{peak / 1e6:.0f}':>8}"
-        )
-    for label, order in study["orders"].items():
-        if not np.isfinite(order):
-            lines.append(f"fitted order ({label}): needs two resolutions or more")
-            continue
-        defect = study.get("defect_orders", {}).get(label)
-        tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
-        lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
-    return "\n".join(lines + describe_failures(study.get("failures", [])))
-
-
-def format_verdict(study: dict) -> str:
-    """The trade-off verdict: the fastest way to each target error."""
-    lines = ["fastest way to reach a given error:"]
-    for answer in study["verdict"]:
-        if answer["label"] is None:
-            lines.append(f"  error ≤ {answer['target']:g}: not reached by any run")
-        else:
-            lines.append(
-                f"  error ≤ {answer['target']:g}: {answer['label']} at n = {answer['n']} "
-                f"({answer['seconds']:.2f} s, error {answer['error']:.2e})"
-            )
-    return "\n".join(lines)
-
-
-def as_json_ready(value):
-    """Converts NumPy scalars and tuples inside ``value`` to plain Python for json."""
-    if isinstance(value, dict):
-        return {str(k): as_json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [as_json_ready(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return as_json_ready(dataclasses.asdict(value))
-    return value
 
 
 DEFAULT_GAMMAS = (0.0, 0.003, 0.01, 0.03, 0.1)
@@ -732,45 +675,6 @@ def _write_advect_series(prefix, runs: list[dict], results: list) -> None:
         run["vtk"] = str(write_advect_vtk(prefix.parent, result, name=name))
 
 
-def format_advect(study: dict) -> str:
-    """The advection study as a table, then the fitted exponents."""
-    header = (
-        f"{'n':>5} {'N':>7} {'h':>9} {'γ':>10} {'‖∇*1‖':>9} {'‖c‖':>10} {'steps':>7} {'seconds':>8}"
-    )
-    diffusion = any("diffusion_error" in r for r in study["runs"])
-    if diffusion:
-        header += f" {'R1 error':>10}"
-    lines = [header, "-" * len(header)]
-    for r in study["runs"]:
-        line = (
-            f"{r['n']:>5d} {r['N']:>7d} {r['h']:>9.3e} {r['gamma']:>10.3e} "
-            f"{r['defect_norm']:>9.3f} {r['c_norm']:>10.3e} {r['steps']:>7d} "
-            f"{r['seconds']:>8.2f}"
-        )
-        if diffusion:
-            line += f" {r['diffusion_error']:>10.3e}"
-        lines.append(line)
-    f = study["fit"]
-    lines.append(
-        f"fit ‖∇*1‖ ∝ h^{f['defect']['a']:.2f} γ^{f['defect']['b']:.2f}   (talk: h^0.35 γ^-0.65)"
-    )
-    lines.append(f"fit ‖c‖    ∝ h^{f['c']['a']:.2f} γ^{f['c']['b']:.2f}   (talk: h^0.35 γ^0.35)")
-    lines.append(f"γ = 0: ‖∇*1‖ ∝ h^{study['pure']['defect_order']:.2f}")
-    for c, s in study["scaled"].items():
-        lines.append(
-            f"γ = {c}·√h: ‖∇*1‖ spread {s['defect_spread']:.2f}× over the n "
-            f"(∝ h^{s['defect_order']:.2f}), ‖c‖ ∝ h^{s['c_order']:.2f}"
-        )
-    for label, order in study.get("diffusion_orders", {}).items():
-        fitted = (
-            f"error ∝ h^{order:.2f}"
-            if math.isfinite(order)
-            else "no order (fewer than two runs with an error: see diffusion_failure)"
-        )
-        lines.append(f"diffusion on the advected cloud ({label}): {fitted}")
-    return "\n".join(lines + describe_failures(study.get("failures", [])))
-
-
 def _defect_study(run, key: str, ns, progress, scheduler, options: dict) -> dict:
     """``run`` (:func:`adaptation_run` or :func:`correction_run`) for each n (default:
     :func:`default_ns` of the domain): the runs, the fitted ‖∇*1‖ orders before and
@@ -943,22 +847,3 @@ def correction_study(
     {"before", "after"}, "fields": {...} of the finest n, "failures": [...], "scheduler":
     {...}, "options": {...}}``; ``scheduler`` as for :func:`diffusion_study`."""
     return _defect_study(correction_run, "fields", ns, progress, scheduler, options)
-
-
-def format_defects(study: dict) -> str:
-    """An adaptation or correction study as a table: ‖∇*1‖ before and after, per n."""
-    adaptation = "iterations" in study["runs"][0]
-    extra = f"{'iterations':>10} {'reason':>11}" if adaptation else f"{'residual':>10}"
-    header = f"{'n':>5} {'N':>8} {'h':>9} {'‖∇*1‖ before':>13} {'after':>10} {extra} {'seconds':>8}"
-    lines = [header, "-" * len(header)]
-    for r in study["runs"]:
-        tail = (
-            f"{r['iterations']:>10d} {r['reason']:>11}" if adaptation else f"{r['residual']:>10.2e}"
-        )
-        lines.append(
-            f"{r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} {r['defect_before']:>13.3f} "
-            f"{r['defect_norm']:>10.3e} {tail} {r['total_seconds']:>8.2f}"
-        )
-    orders = study["defect_orders"]
-    lines.append(f"fitted ‖∇*1‖ ∝ h^{orders['before']:.2f} before, h^{orders['after']:.2f} after")
-    return "\n".join(lines + describe_failures(study.get("failures", [])))

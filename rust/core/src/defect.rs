@@ -69,7 +69,7 @@ pub fn defect<const D: usize, const P: usize>(
     )
 }
 
-/// [`defect`] in the build `simd` names (one the CPU runs: [`Simd::available`]).
+/// [`defect`] in the build `simd` names.
 #[allow(clippy::too_many_arguments)]
 pub fn defect_in<const D: usize, const P: usize>(
     simd: Simd,

@@ -42,7 +42,10 @@ impl Family {
 
     /// This family's entry of [`Family::NAMES`].
     pub fn name(self) -> &'static str {
-        Self::NAMES[Self::ALL.iter().position(|&f| f == self).expect("every family is listed")]
+        Self::NAMES[Self::ALL
+            .iter()
+            .position(|&f| f == self)
+            .expect("every family is listed")]
     }
 
     /// The degree of the polynomials the gradient differentiates exactly: 1 for R1 and

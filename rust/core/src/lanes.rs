@@ -9,7 +9,7 @@
 
 #[cfg(target_arch = "x86_64")]
 use crate::neighbours::BYTE_BITS;
-use crate::simd::Simd;
+use crate::simd::{Level, Simd};
 
 /// Pairs per chunk.
 pub const LANES: usize = 4;
@@ -92,12 +92,12 @@ pub(crate) fn within<const D: usize>(
     assert!(hi <= points.len() && later.len() >= hi - lo + WITHIN_SLACK);
     assert!(r2s.len() >= hi - lo + WITHIN_SLACK);
     #[cfg(target_arch = "x86_64")]
-    if matches!(simd, Simd::Avx512 | Simd::Avx2) && (D == 2 || D == 3) {
+    if simd.level() != Level::Portable && (D == 2 || D == 3) {
         let (later, r2s) = (later.as_mut_ptr().cast(), r2s.as_mut_ptr().cast());
         let run = (lo, hi);
         // SAFETY: `simd` is a build the CPU runs; the bounds are checked above
         return unsafe {
-            if simd == Simd::Avx512 {
+            if simd.level() == Level::Avx512 {
                 within_avx512(p, points, run, support_sq, later, r2s)
             } else {
                 within_avx2(p, points, run, support_sq, later, r2s)
@@ -375,7 +375,7 @@ mod tests {
                     .filter(|&t| crate::neighbours::dist_sq(&centre, &points[t]) < support_sq)
                     .map(|t| t as u32)
                     .collect();
-                let portable = run(Simd::Portable, lo, hi);
+                let portable = run(Simd::PORTABLE, lo, hi);
                 assert_eq!(portable.0, want, "{D}D run {lo}..{hi}");
                 for (&t, &bits) in portable.0.iter().zip(&portable.1) {
                     let r2 = crate::neighbours::dist_sq(&centre, &points[t as usize]);

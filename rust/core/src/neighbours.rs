@@ -31,7 +31,7 @@ use rayon::prelude::*;
 use crate::csr::Csr;
 use crate::error::{CoreError, Result};
 use crate::grid::CellGrid;
-use crate::simd::Simd;
+use crate::simd::{Level, Simd};
 use crate::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
 
 /// Validates a search radius.
@@ -168,8 +168,8 @@ impl<const D: usize> TreeNeighbours<D> {
         (0..n.div_ceil(chunk)).into_par_iter().for_each(|c| {
             let rows = c * chunk..((c + 1) * chunk).min(n);
             #[cfg(target_arch = "x86_64")]
-            if simd == Simd::Avx2 {
-                // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2.
+            if simd.level() == Level::Avx2 {
+                // SAFETY: a Simd names a build the CPU runs.
                 return unsafe { x86::map_sort_rows(csr, perm, rows, &dest) };
             }
             let _ = simd;
@@ -412,7 +412,7 @@ impl RankScratch {
 /// The widest build of the search this CPU runs: the search has a portable and an AVX2
 /// build (its hand-written kernels), which an AVX-512 CPU runs too.
 fn search_build() -> Simd {
-    Simd::detect().at_most(Simd::Avx2)
+    Simd::detect().at_most(Level::Avx2)
 }
 
 /// What pass 2 writes in a row.
@@ -488,8 +488,8 @@ fn find_pairs_in<const D: usize, const CAP: usize>(
     simd: Simd,
 ) -> Pairs {
     #[cfg(target_arch = "x86_64")]
-    if simd == Simd::Avx2 {
-        // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2 and POPCNT.
+    if simd.level() == Level::Avx2 {
+        // SAFETY: a Simd names a build the CPU runs (AVX2 includes POPCNT).
         return unsafe { x86::find_pairs::<D, CAP>(tree, q, radius_sq) };
     }
     let _ = simd;
@@ -715,8 +715,8 @@ fn write_rows_in<'d, const D: usize>(
     macro_rules! with_cap {
         ($cap:literal) => {{
             #[cfg(target_arch = "x86_64")]
-            if simd == Simd::Avx2 {
-                // SAFETY: Simd::Avx2 is only chosen when the CPU supports AVX2 and POPCNT.
+            if simd.level() == Level::Avx2 {
+                // SAFETY: a Simd names a build the CPU runs (AVX2 includes POPCNT).
                 return unsafe { x86::write_rows::<D, $cap>(tree, pairs, output, dest) };
             }
             write_rows::<D, $cap, _, _, _>(
@@ -1280,8 +1280,8 @@ mod tests {
     /// thread counts) gives the brute-force rows, bit for bit.
     fn assert_variants_agree(points: &[f64], dim: usize, radius: f64) {
         let slow = brute_force_neighbours(points, dim, radius).unwrap();
-        let mut kernels = vec![Simd::Portable];
-        if search_build() != Simd::Portable {
+        let mut kernels = vec![Simd::PORTABLE];
+        if search_build() != Simd::PORTABLE {
             kernels.push(search_build());
         }
         let mut unsorted_rows = None;

@@ -1194,7 +1194,7 @@ mod tests {
             )
         };
         let builds = Simd::available();
-        let portable = run(Simd::Portable);
+        let portable = run(Simd::PORTABLE);
         for &simd in &builds[1..] {
             let other = run(simd);
             assert!(

@@ -5,12 +5,12 @@
 //! order (Rust contracts nothing into fused multiply-adds it is not asked for), so their
 //! results are the same bits: the tests compare every build the CPU runs with the
 //! portable one ([`Simd::available`]). Hand-written intrinsics remain only where they
-//! measured a gain: the neighbour search's candidate filters and pair collection
-//! ([`crate::lanes::within`], `neighbours.rs`).
+//! measured a gain: the pair passes' candidate filter ([`crate::lanes::within`]) and
+//! the neighbour search's distance and row kernels (`neighbours.rs`).
 
-/// A build of the passes: the portable one, or one compiled for an x86-64 extension.
+/// The builds of the passes: the portable one, or one compiled for an x86-64 extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Simd {
+pub enum Level {
     Portable,
     /// AVX2 (with POPCNT, which every AVX2 CPU has).
     Avx2,
@@ -18,11 +18,20 @@ pub enum Simd {
     Avx512,
 }
 
+/// A build this CPU runs. The only ways to make one are [`Simd::detect`],
+/// [`Simd::widest`], [`Simd::available`], [`Simd::PORTABLE`] and [`Simd::at_most`], so
+/// a safe function that takes a `Simd` can run the build it names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Simd(Level);
+
 /// The environment variable that caps the build the passes run: `portable` or `avx2`
 /// (to measure what each build gains; the results are the same bits in every build).
 pub const SIMD_VARIABLE: &str = "COMPATCLOUD_SIMD";
 
 impl Simd {
+    /// The portable build, which every CPU runs.
+    pub const PORTABLE: Simd = Simd(Level::Portable);
+
     /// The build the passes run: the widest this CPU runs, capped by
     /// [`SIMD_VARIABLE`] when it is set (read once).
     pub fn detect() -> Self {
@@ -30,8 +39,8 @@ impl Simd {
         *BUILD.get_or_init(|| {
             let cpu = Self::widest();
             match std::env::var(SIMD_VARIABLE).as_deref() {
-                Ok("portable") => Simd::Portable,
-                Ok("avx2") => cpu.at_most(Simd::Avx2),
+                Ok("portable") => Simd::PORTABLE,
+                Ok("avx2") => cpu.at_most(Level::Avx2),
                 _ => cpu,
             }
         })
@@ -50,28 +59,35 @@ impl Simd {
                 && has!("bmi1")
                 && has!("bmi2");
             if avx2 && avx512 {
-                return Simd::Avx512;
+                return Simd(Level::Avx512);
             }
             if avx2 {
-                return Simd::Avx2;
+                return Simd(Level::Avx2);
             }
         }
-        Simd::Portable
+        Simd::PORTABLE
     }
 
     /// Every build this CPU runs, the portable one first (for the tests: they must agree
     /// bit for bit).
     pub fn available() -> Vec<Self> {
         let best = Self::widest();
-        [Simd::Portable, Simd::Avx2, Simd::Avx512]
+        [Level::Portable, Level::Avx2, Level::Avx512]
             .into_iter()
-            .filter(|&s| s <= best)
+            .filter(|&level| level <= best.0)
+            .map(Simd)
             .collect()
     }
 
-    /// This build, or `widest` if it is wider (for passes with no wider build).
-    pub fn at_most(self, widest: Simd) -> Self {
-        self.min(widest)
+    /// This build, or the one `widest` names if it is narrower (for passes with no wider
+    /// build); every CPU that runs a build runs the narrower ones.
+    pub fn at_most(self, widest: Level) -> Self {
+        Simd(self.0.min(widest))
+    }
+
+    /// Which build this is.
+    pub fn level(self) -> Level {
+        self.0
     }
 }
 
@@ -91,8 +107,7 @@ impl Simd {
 /// }
 /// ```
 ///
-/// `simd` must be a build the CPU runs, which [`Simd::detect`] and [`Simd::available`]
-/// guarantee.
+/// A [`Simd`] always names a build the CPU runs, so the dispatch is sound.
 macro_rules! builds {
     ($(#[$doc:meta])* [avx512, avx2] $($rest:tt)*) => {
         $crate::simd::builds!(@with true true $(#[$doc])* $($rest)*);
@@ -109,7 +124,7 @@ macro_rules! builds {
         #[inline(always)]
         #[allow(clippy::too_many_arguments, clippy::unused_unit)]
         $vis fn $name<$($gen)*>(simd: $crate::simd::Simd, $($arg: $ty),*) -> $ret {
-            // SAFETY: `simd` is a build the CPU runs (Simd::detect, Simd::available)
+            // SAFETY: a Simd names a build the CPU runs (it can only be made so)
             $crate::simd::builds!(@dispatch $wide $narrow simd [$($gen)*] [$($param),*]
                 ($($arg: $ty),*) -> $ret = $body);
             let _ = simd;
@@ -149,11 +164,11 @@ macro_rules! builds {
                 // SAFETY: as above
                 unsafe { $body($($arg),*) }
             }
-            if $wide && $simd == $crate::simd::Simd::Avx512 {
+            if $wide && $simd.level() == $crate::simd::Level::Avx512 {
                 // SAFETY: the CPU runs AVX-512 (the Simd says so)
                 return unsafe { avx512::<$($param),*>($($arg),*) };
             }
-            if $narrow && $simd != $crate::simd::Simd::Portable {
+            if $narrow && $simd.level() != $crate::simd::Level::Portable {
                 // SAFETY: the CPU runs AVX2 (every Simd but Portable implies it)
                 return unsafe { avx2::<$($param),*>($($arg),*) };
             }
@@ -170,10 +185,14 @@ mod tests {
     #[test]
     fn the_builds_run_widest_first_and_portable_is_always_there() {
         let available = Simd::available();
-        assert_eq!(available[0], Simd::Portable);
+        assert_eq!(available[0], Simd::PORTABLE);
         assert_eq!(*available.last().unwrap(), Simd::widest());
         assert!(Simd::detect() <= Simd::widest());
-        assert_eq!(Simd::Avx512.at_most(Simd::Avx2), Simd::Avx2);
-        assert_eq!(Simd::Portable.at_most(Simd::Avx2), Simd::Portable);
+        let widest = Simd::widest();
+        assert_eq!(
+            widest.at_most(Level::Avx2).level(),
+            widest.level().min(Level::Avx2)
+        );
+        assert_eq!(Simd::PORTABLE.at_most(Level::Avx2), Simd::PORTABLE);
     }
 }

@@ -458,7 +458,7 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
                 &mats,
             )
         };
-        let portable = bits(&defect_in(Simd::Portable));
+        let portable = bits(&defect_in(Simd::PORTABLE));
         for &simd in &builds {
             assert_eq!(bits(&defect_in(simd)), portable, "{D}D {family:?} {simd:?}");
         }
@@ -466,7 +466,7 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
     let volumes_in = |simd| {
         crate::volumes::shepard_and_closest_in(simd, &points, s.nbrs.view(), &s.kernel).unwrap()
     };
-    let (portable, closest) = volumes_in(Simd::Portable);
+    let (portable, closest) = volumes_in(Simd::PORTABLE);
     for &simd in &builds {
         let (v, c) = volumes_in(simd);
         assert_eq!(
@@ -480,7 +480,7 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
         let row = s.nbrs.view().row(i);
         let moment =
             |simd| crate::gradient::r1_moment_in(simd, &points, row, i, &s.kernel, &s.volumes);
-        let (portable, count) = moment(Simd::Portable);
+        let (portable, count) = moment(Simd::PORTABLE);
         for &simd in &builds {
             let (b, c) = moment(simd);
             assert_eq!(c, count);
