@@ -51,6 +51,20 @@ def test_r0_differentiates_constants_exactly_sph_does_not(cloud):
     assert np.abs(cc.operators(cloud, "sph").gradient_of(ones)).max() > 1e-1
 
 
+def _reference_matrices(ops):
+    """The NumPy reference's A^k of ``ops``'s cloud, neighbours, kernel and volumes."""
+    nb = ops.neighbours
+    return reference.gradient_matrices(
+        ops.cloud.points,
+        nb.offsets.astype(np.int64),
+        nb.indices.astype(np.int64),
+        ops.kernel,
+        ops.h,
+        ops.volumes,
+        ops.gradient,
+    )
+
+
 def _perturbed(cloud, seed=5):
     """The cloud with its interior nodes moved by up to 0.2 dx in each coordinate (they
     start at least dx/2 inside, so they stay inside)."""
@@ -85,16 +99,7 @@ def test_the_core_divergence_and_the_reference_dual_integrate_by_parts(cloud, gr
     the reference's and the core's dual is their transpose."""
     ops = cc.operators(_perturbed(cloud), gradient)
     c = ops.cloud
-    nb = ops.neighbours
-    a_ref = reference.gradient_matrices(
-        c.points,
-        nb.offsets.astype(np.int64),
-        nb.indices.astype(np.int64),
-        ops.kernel,
-        ops.h,
-        ops.volumes,
-        gradient,
-    )
+    a_ref = _reference_matrices(ops)
     f = rng.standard_normal(c.n_nodes)
     v = rng.standard_normal((c.n_nodes, c.dim))
     dual_ref = np.stack([c.surface[:, k] * f - a.T @ f for k, a in enumerate(a_ref)], axis=1)
@@ -115,16 +120,7 @@ def test_matrix_free_defect_equals_the_dual_of_one_and_the_reference(cloud, grad
     np.testing.assert_allclose(ops.dual(ones), free, atol=1e-11 * scale)
     from_positions = cc.defect(cloud, gradient)
     np.testing.assert_allclose(from_positions, free, atol=1e-11 * scale)
-    nb = ops.neighbours
-    a_ref = reference.gradient_matrices(
-        cloud.points,
-        nb.offsets.astype(np.int64),
-        nb.indices.astype(np.int64),
-        ops.kernel,
-        ops.h,
-        ops.volumes,
-        gradient,
-    )
+    a_ref = _reference_matrices(ops)
     for a, b in zip(ops.A, a_ref):
         assert abs(a - b).max() <= 1e-11 * abs(b).max()
     np.testing.assert_allclose(

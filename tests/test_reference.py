@@ -216,6 +216,14 @@ def test_shepard_volumes_of_a_lattice() -> None:
     np.testing.assert_allclose(V[inner], dx**2, rtol=2e-2)
 
 
+def _central_difference(function, points: np.ndarray, node: int, k: int, eps=1e-7) -> float:
+    """∂function/∂(points[node, k]) by central differences of step ``eps``."""
+    plus, minus = points.copy(), points.copy()
+    plus[node, k] += eps
+    minus[node, k] -= eps
+    return (function(plus) - function(minus)) / (2 * eps)
+
+
 def test_adami_defect_is_minus_the_gradient_of_the_total_volume() -> None:
     """theory §4: with Shepard volumes Σ_j (V_i² + V_j²) ∇W_ij = −∂(Σ_k V_k)/∂x_i."""
     points = _random_cloud(200, 2, seed=3)
@@ -229,13 +237,9 @@ def test_adami_defect_is_minus_the_gradient_of_the_total_volume() -> None:
     V = ref.shepard_volumes(points, offsets, indices, "wendland_c2", h)
     A = ref.gradient_matrices(points, offsets, indices, "wendland_c2", h, V, "adami")
     force = V[:, None] * ref.defect(A, V, np.zeros_like(points))
-    eps = 1e-7
     for node in (0, 17, 123):
         for k in range(2):
-            plus, minus = points.copy(), points.copy()
-            plus[node, k] += eps
-            minus[node, k] -= eps
-            derivative = (total_volume(plus) - total_volume(minus)) / (2 * eps)
+            derivative = _central_difference(total_volume, points, node, k)
             assert abs(force[node, k] + derivative) < 1e-6 * np.max(np.abs(force))
 
 
@@ -257,11 +261,7 @@ def test_uniform_sph_defect_is_half_the_gradient_of_the_total_volume() -> None:
     V = np.full(len(points), volume)
     A = ref.gradient_matrices(points, offsets, indices, kernel_name, h, V, "sph")
     twice = 2.0 * V[:, None] * ref.defect(A, V, np.zeros_like(points))
-    eps = 1e-7
     for node in (0, 41, 150):
         for k in range(2):
-            plus, minus = points.copy(), points.copy()
-            plus[node, k] += eps
-            minus[node, k] -= eps
-            derivative = (total(plus) - total(minus)) / (2 * eps)
+            derivative = _central_difference(total, points, node, k)
             assert abs(twice[node, k] - derivative) < 1e-6 * np.max(np.abs(twice))
