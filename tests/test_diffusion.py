@@ -191,3 +191,13 @@ def test_a_formula_is_a_case_and_a_bad_one_says_why():
             cc.diffusion.manufactured_case(bad, 2)
     with pytest.raises(cc.InputError, match="names z, the cloud is 2D"):
         cc.diffusion.manufactured_case("x*z", 2)
+
+
+def test_no_defect_order_is_fitted_to_a_defect_zero_to_rounding():
+    study = diffusion_study([10, 14], methods=["uncorrected", "corrected"], scheduler=None)
+    assert set(study["defect_orders"]) == {"uncorrected"}
+    from compatcloud.workflow.report import format_table
+
+    table = format_table(study)
+    assert "fitted order (corrected): error ∝ h^" in table
+    assert "‖∇*1‖ ∝" not in table.split("fitted order (corrected)")[1]

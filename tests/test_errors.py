@@ -248,3 +248,16 @@ def test_one_check_for_a_name_among_choices():
     ]:
         with pytest.raises(cc.InputError, match=words):
             call()
+
+
+def test_from_arrays_says_the_points_shape_first():
+    facets = np.array([[0, 1], [1, 2], [2, 0]])
+    boundary = np.ones(50)
+    for shape in [(50,), (50, 4), (50, 1), (2, 50)]:
+        with pytest.raises(cc.InputError, match=r"points must have shape \(N, 2\) or \(N, 3\)"):
+            cc.from_arrays(np.zeros(shape), boundary, facets=facets)
+
+
+def test_the_support_warning_gives_half_the_diameter():
+    with pytest.warns(UserWarning, match=r"half the cloud's diameter \(0\.707"):
+        cc.operators(cc.unit_square(n=2))

@@ -130,7 +130,8 @@ def polygon(
     margin: float = 0.5,
 ) -> Cloud:
     """A polygon with the outer ring ``vertices`` (V, 2) and the rings ``holes`` (a list
-    of (V_k, 2) arrays), convex or not, each ring in either orientation.
+    of (V_k, 2) arrays), convex or not, each ring in either orientation; ``n`` nodes per
+    unit length (dx = 1/n) or ``dx``.
 
     Each edge of length ℓ gets max(1, round(ℓ/dx)) segments; the boundary nodes run
     along the outer ring (counterclockwise from its first vertex), then along each hole
@@ -310,6 +311,7 @@ def from_arrays(
     An interior node on a boundary node, or (with facets) outside the facets or on them,
     is an InputError naming the node.
     """
+    points = _points_array(points)
     boundary = boundary_flags(boundary, "boundary")
     if surface is None:
         surface, facets = _quadrature_of_facets(points, boundary, facets)
@@ -319,6 +321,17 @@ def from_arrays(
         cloud = dataclasses.replace(cloud, dx=filling_spacing(cloud))
     check_nodes_inside(cloud.points, cloud.interior, cloud.facets, cloud.dx, "points")
     return cloud
+
+
+def _points_array(points) -> np.ndarray:
+    """``points`` as a float64 (N, d) array, d = 2 or 3, or InputError saying its shape."""
+    array = np.asarray(points, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] not in (2, 3):
+        raise InputError(
+            f"points must have shape (N, 2) or (N, 3), one row per node, got {array.shape}",
+            argument="points",
+        )
+    return array
 
 
 def _quadrature_of_facets(points, boundary: np.ndarray, facets) -> tuple[np.ndarray, np.ndarray]:

@@ -98,7 +98,7 @@ def _check_support_fits(cloud: Cloud, hfac: float, h: float) -> None:
     if 0.0 < diameter < 4.0 * h:
         warnings.warn(
             f"hfac = {hfac:g} makes the support radius 2h = {2.0 * h:.3g} larger than half "
-            f"the cloud's diameter ({diameter:.3g}; dx = {cloud.dx:.3g}): a support holds "
+            f"the cloud's diameter ({diameter / 2:.3g}; dx = {cloud.dx:.3g}): a support holds "
             "most of the cloud and the operators are hardly local; hfac is h/dx, "
             "typically 1–2",
             stacklevel=3,

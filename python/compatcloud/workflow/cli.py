@@ -106,7 +106,12 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
     command.add_argument(
         "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
     )
-    command.add_argument("--seed", type=int, default=None, help="seed of random generators")
+    command.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the interior generator (default: Halton unscrambled, the others 0)",
+    )
     command.add_argument(
         "--solver",
         choices=SOLVERS,
@@ -267,7 +272,12 @@ def build_parser() -> argparse.ArgumentParser:
     adv.add_argument(
         "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
     )
-    adv.add_argument("--seed", type=int, default=None, help="seed of random generators")
+    adv.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the interior generator (default: Halton unscrambled, the others 0)",
+    )
     adv.add_argument(
         "--diffusion",
         action="store_true",

@@ -9,6 +9,7 @@ import numpy as np
 from ..adapt import AdaptResult
 from ..cloud import Cloud
 from ..diffusion import fitted_order
+from .study import defect_vanishes
 
 
 def _pyplot():
@@ -33,6 +34,9 @@ def convergence_plot(study: dict, path: str) -> None:
         h = np.array([r["h"] for r in runs])
         for ax, key, label in ((ax_err, "error", "error"), (ax_def, "defect_norm", "‖∇*1‖")):
             values = np.array([r[key] for r in runs])
+            if key == "defect_norm" and defect_vanishes(runs):  # a correction: no slope
+                ax.loglog(h, values, "o", label=f"{method}: 0 to rounding")
+                continue
             order = fitted_order(h, values)
             (line,) = ax.loglog(h, values, "o", label=f"{method}: ∝ h^{order:.2f}")
             fit = np.exp(np.polyval(np.polyfit(np.log(h), np.log(values), 1), np.log(h)))

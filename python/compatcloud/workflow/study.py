@@ -355,6 +355,18 @@ def _orders(runs: list[dict], key: str, group) -> dict:
     return orders
 
 
+DEFECT_ROUNDING = 1e-8
+"""‖∇*1‖ after at most this fraction of ‖∇*1‖ before is zero to rounding (a correction):
+no order is fitted to it."""
+
+
+def defect_vanishes(runs: list[dict]) -> bool:
+    """True when every run's ‖∇*1‖ is zero to rounding (:data:`DEFECT_ROUNDING`)."""
+    return bool(runs) and all(
+        r["defect_norm"] <= DEFECT_ROUNDING * r.get("defect_before", r["defect_norm"]) for r in runs
+    )
+
+
 def diffusion_study(
     ns: Sequence[int] | None = None,
     *,
@@ -381,10 +393,15 @@ def diffusion_study(
         diffusion_run, _inner_bars(jobs, progress, scheduler), "diffusion", progress, scheduler
     )
     by_method = lambda r: r["method"]  # noqa: E731
+    defect_orders = _orders(runs, "defect_norm", by_method)
     return {
         "runs": runs,
         "orders": _orders(runs, "error", by_method),
-        "defect_orders": _orders(runs, "defect_norm", by_method),
+        "defect_orders": {
+            method: order
+            for method, order in defect_orders.items()
+            if not defect_vanishes([r for r in runs if r["method"] == method])
+        },
         **swept,
         "options": {"ns": ns, "methods": methods, **options},
     }
