@@ -72,5 +72,46 @@ def _escape_docstring(app, what, name, obj, options, lines) -> None:
     lines[:] = escaped
 
 
+_CODE = re.compile(r"(`[^`]*`)")
+_NOTATION = (
+    (re.compile(r"∇\*"), r"∇\*"),  # the dual: ∇*1, ∇*_i
+    (re.compile(r"(\^\{[A-Za-z0-9]*)\*\}"), r"\1\*}"),  # ∇^{R1*}, ∇^{c*}
+    (re.compile(r"∮_"), r"∮\_"),  # ∮_∂Ω
+)
+
+
+def _markdown_maths(text: str) -> str:
+    """The pages write maths in plain Unicode; escape the stars and underscores of the
+    notation (∇*1, ∇^{SPH*}, ∮_∂Ω) that Markdown would read as emphasis, outside code:
+    fenced blocks, indented blocks (four spaces after a blank line) and inline code."""
+    lines, fenced, indented, previous_blank = [], False, False, True
+    for line in text.split("\n"):
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+        elif not fenced:
+            indented = line.startswith("    ") and (previous_blank or indented)
+            if not indented:
+                parts = _CODE.split(line)
+                for i in range(0, len(parts), 2):
+                    for pattern, replacement in _NOTATION:
+                        parts[i] = pattern.sub(replacement, parts[i])
+                line = "".join(parts)
+        previous_blank = not line.strip()
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _escape_source(app, docname, source) -> None:
+    if app.env.doc2path(docname).suffix == ".md":
+        source[0] = _markdown_maths(source[0])
+
+
+def _escape_include(app, relative_path, parent_docname, content) -> None:
+    if str(relative_path).endswith(".md"):
+        content[0] = _markdown_maths(content[0])
+
+
 def setup(app) -> None:
     app.connect("autodoc-process-docstring", _escape_docstring)
+    app.connect("source-read", _escape_source)
+    app.connect("include-read", _escape_include)
