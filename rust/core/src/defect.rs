@@ -12,14 +12,12 @@
 //!
 //! Units: 1/length.
 
-use nalgebra::SVector;
 use rayon::prelude::*;
 
 use crate::csr::CsrRef;
-use crate::gradient::{diff, Family};
+use crate::families::{with_family, GradientFamily, Row};
+use crate::gradient::Family;
 use crate::kernel::{Kernel, PairKernel};
-use crate::lanes::{for_chunks, total, LANES};
-use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 use crate::simd::{builds, Simd};
 
@@ -120,76 +118,16 @@ fn defect_row<const D: usize, const P: usize, K: PairKernel>(
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> [f64; D] {
-    let xi = &points[i];
     let vi = volumes[i];
-    let row = nbrs.row(i);
-    let mut sum = SVector::<f64, D>::zeros();
-    match (family, mats) {
-        (Family::Sph, _) | (Family::R0, _) => {
-            let mut lanes = [[0.0; LANES]; D];
-            for_chunks(xi, points, row, i, |js, r, r2| {
-                for l in 0..LANES {
-                    let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
-                    for k in 0..D {
-                        lanes[k][l] += r[k][l] * w;
-                    }
-                }
-            });
-            sum = SVector::from_fn(|k, _| total(&lanes[k]));
-            if family == Family::R0 {
-                sum *= 2.0;
-            }
-        }
-        (Family::R1, NodeMatrices::R1(b)) => {
-            // Σ_j V_j (B_i + B_j) F_ij r_ij = B_i Σ_j V_j F_ij r_ij + Σ_j V_j F_ij B_j r_ij
-            let mut own = [[0.0; LANES]; D];
-            let mut theirs = [[0.0; LANES]; D];
-            for_chunks(xi, points, row, i, |js, r, r2| {
-                for l in 0..LANES {
-                    let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
-                    let bj = &b[js[l]];
-                    for k in 0..D {
-                        own[k][l] += r[k][l] * w;
-                        let mut br = 0.0;
-                        for m in 0..D {
-                            br += bj[(k, m)] * r[m][l];
-                        }
-                        theirs[k][l] += br * w;
-                    }
-                }
-            });
-            let own = SVector::<f64, D>::from_fn(|k, _| total(&own[k]));
-            sum = b[i] * own + SVector::<f64, D>::from_fn(|k, _| total(&theirs[k]));
-        }
-        (Family::Adami, _) => {
-            for &j in row {
-                let j = j as usize;
-                let r = diff(xi, &points[j]);
-                sum += r
-                    * ((vi * vi + volumes[j] * volumes[j])
-                        * kernel.grad_factor_r2(r.norm_squared()));
-            }
-            sum /= vi;
-        }
-        (Family::Mls, NodeMatrices::Mls(g)) => {
-            let inv_h = 1.0 / kernel.h();
-            for &j in row {
-                let j = j as usize;
-                let xj = &points[j];
-                let w = kernel.value_r2(dist_sq(xi, xj));
-                let p = SVector::<f64, P>::from_fn(|k, _| {
-                    if k == 0 {
-                        1.0
-                    } else {
-                        (xi[k - 1] - xj[k - 1]) * inv_h
-                    }
-                });
-                sum -= g[j] * p * (volumes[j] * w);
-            }
-            sum /= vi;
-        }
-        _ => unreachable!("node matrices are checked by the caller"),
-    }
+    let row = Row {
+        points,
+        row: nbrs.row(i),
+        i,
+        kernel,
+        volumes,
+        mats,
+    };
+    let sum = with_family!(family, |F| F::defect_sum(&row));
     let mut out = [0.0; D];
     for k in 0..D {
         out[k] = surface[i][k] / vi + sum[k];

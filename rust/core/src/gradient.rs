@@ -1,86 +1,19 @@
-//! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (theory §3), as per-pair coefficients
-//! aligned with the neighbour CSR. With W_ij = W(x_i − x_j), ∇W_ij = ∇W(x_i − x_j):
-//!
-//! - SPH:   A_ij = V_i V_j ∇W_ij
-//! - R0:    A_ij = V_i V_j ∇W_ij (j ≠ i), A_ii = −Σ_{j≠i} A_ij
-//! - R1:    A_ij = V_i V_j B_i ∇W_ij (j ≠ i), A_ii = −Σ_{j≠i} A_ij,
-//!   B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i)
-//! - MLS:   A_ij = V_i W_ij G_i P_j, the gradient of the linear moving-least-squares fit
-//!   at x_i with weights W_ij (the "diffuse" derivative), P_j = [1, (x_j − x_i)/h],
-//!   G_i = rows 1..d of M_i⁻¹ divided by h, M_i = Σ_j W_ij P_j P_jᵀ
-//! - Adami: A_ij = (V_i² + V_j²) ∇W_ij (Adami et al. 2013 pressure gradient)
-//!
-//! R1 and MLS are exact for linear fields (∇x = I); SPH and R0 are not.
+//! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (theory §3) as per-pair coefficients
+//! aligned with the neighbour CSR, and the node moments of R1 and MLS. The families and
+//! their formulas are defined in [`crate::families`]; this pass walks the rows.
 
 use nalgebra::{SMatrix, SVector};
 
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
+use crate::families::{with_family, GradientFamily, Pair};
 use crate::kernel::{Kernel, PairKernel};
 use crate::lanes::{for_chunks, total, LANES};
 use crate::neighbours::dist_sq;
 use crate::renormalisation::NodeMatrices;
 use crate::simd::{builds, Simd};
 
-/// The gradient families.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Family {
-    Sph,
-    R0,
-    R1,
-    Mls,
-    Adami,
-}
-
-impl Family {
-    /// Every family, named by the entry of [`Family::NAMES`] at the same place.
-    pub const ALL: [Family; 5] = [Self::Sph, Self::R0, Self::R1, Self::Mls, Self::Adami];
-
-    /// The names of [`Family::ALL`]: what [`Family::from_name`] accepts (in any case) and
-    /// what `compatcloud._core.GRADIENTS` lists.
-    pub const NAMES: [&'static str; 5] = ["sph", "r0", "r1", "mls", "adami"];
-
-    /// This family's entry of [`Family::NAMES`].
-    pub fn name(self) -> &'static str {
-        Self::NAMES[Self::ALL
-            .iter()
-            .position(|&f| f == self)
-            .expect("every family is listed")]
-    }
-
-    /// The degree of the polynomials the gradient differentiates exactly: 1 for R1 and
-    /// MLS (∇x = I), 0 for R0 (∇1 = 0), none for SPH and Adami's form.
-    pub fn exact_degree(self) -> Option<usize> {
-        match self {
-            Self::R1 | Self::Mls => Some(1),
-            Self::R0 => Some(0),
-            Self::Sph | Self::Adami => None,
-        }
-    }
-
-    /// What the family computes at each node before its coefficients, if anything: B_i
-    /// for R1, the MLS moment matrices G_i for MLS.
-    pub fn node_matrices(self) -> Option<&'static str> {
-        match self {
-            Self::R1 => Some("B_i"),
-            Self::Mls => Some("MLS moment matrices"),
-            Self::Sph | Self::R0 | Self::Adami => None,
-        }
-    }
-
-    /// Parses one of [`Family::NAMES`], in any case.
-    pub fn from_name(name: &str) -> Result<Self> {
-        let lower = name.to_ascii_lowercase();
-        match Self::NAMES.iter().position(|&known| known == lower) {
-            Some(k) => Ok(Self::ALL[k]),
-            None => Err(CoreError::UnknownName {
-                what: "gradient",
-                given: name.to_string(),
-                expected: &Self::NAMES,
-            }),
-        }
-    }
-}
+pub use crate::families::Family;
 
 /// r = x_i − x_j as a vector.
 #[inline(always)]
@@ -122,10 +55,23 @@ fn gradient_coefficients_with<const D: usize, const P: usize, K: PairKernel>(
     mats: &NodeMatrices<D, P>,
 ) -> Result<Vec<f64>> {
     check_self_pairs(nbrs)?;
+    Ok(with_family!(family, |F| coefficients_of::<F, D, P, K>(
+        points, nbrs, kernel, volumes, mats
+    )))
+}
+
+/// The coefficients of the family `F` ([`GradientFamily::coefficient`]), its diagonal
+/// replaced by −Σ_{j≠i} A_ij where its rows sum to zero.
+fn coefficients_of<F: GradientFamily, const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &K,
+    volumes: &[f64],
+    mats: &NodeMatrices<D, P>,
+) -> Vec<f64> {
     let mut data = vec![0.0; nbrs.nnz() * D];
     Csr::par_rows_mut(nbrs.offsets, &mut data, D, |i, out| {
         let xi = &points[i];
-        let vi = volumes[i];
         let row = nbrs.row(i);
         let mut diagonal = SVector::<f64, D>::zeros();
         let mut self_slot = 0;
@@ -135,40 +81,26 @@ fn gradient_coefficients_with<const D: usize, const P: usize, K: PairKernel>(
                 self_slot = slot;
             }
             let r = diff(xi, &points[j]);
-            let a: SVector<f64, D> = match (family, mats) {
-                (Family::Sph, _) | (Family::R0, _) => {
-                    r * (vi * volumes[j] * kernel.grad_factor_r2(r.norm_squared()))
-                }
-                (Family::Adami, _) => {
-                    r * ((vi * vi + volumes[j] * volumes[j])
-                        * kernel.grad_factor_r2(r.norm_squared()))
-                }
-                (Family::R1, NodeMatrices::R1(b)) => {
-                    b[i] * r * (vi * volumes[j] * kernel.grad_factor_r2(r.norm_squared()))
-                }
-                (Family::Mls, NodeMatrices::Mls(g)) => {
-                    let w = kernel.value_r2(dist_sq(xi, &points[j]));
-                    let p = SVector::<f64, P>::from_fn(|k, _| {
-                        if k == 0 {
-                            1.0
-                        } else {
-                            -r[k - 1] / kernel.h()
-                        }
-                    });
-                    g[i] * p * (vi * w)
-                }
-                _ => unreachable!("node matrices are checked by the caller"),
+            let pair = Pair {
+                points,
+                i,
+                j,
+                r,
+                kernel,
+                volumes,
+                mats,
             };
+            let a: SVector<f64, D> = F::coefficient(&pair);
             if j != i {
                 diagonal -= a;
             }
             out[slot * D..(slot + 1) * D].copy_from_slice(a.as_slice());
         }
-        if matches!(family, Family::R0 | Family::R1) {
+        if F::ZERO_ROW_SUM {
             out[self_slot * D..(self_slot + 1) * D].copy_from_slice(diagonal.as_slice());
         }
     });
-    Ok(data)
+    data
 }
 
 /// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ,

@@ -24,6 +24,7 @@ pub mod correction2;
 pub mod csr;
 pub mod defect;
 pub mod error;
+pub mod families;
 pub mod fields;
 pub mod gradient;
 pub mod grid;

@@ -26,6 +26,7 @@ use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
 use crate::error::Result;
+use crate::families::FastPath;
 use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
@@ -759,10 +760,7 @@ pub struct GridState<const D: usize> {
 /// volumes. MLS (a (d + 1)-moment with W, and G_j in the sum) goes through the
 /// neighbour lists.
 pub fn supports(family: Family) -> bool {
-    matches!(
-        family,
-        Family::Sph | Family::R0 | Family::R1 | Family::Adami
-    )
+    family.fast_path().is_some()
 }
 
 /// The pair sums of ∇*1 on a grid (grid order), before its last per-node pass
@@ -908,7 +906,9 @@ pub fn grid_sums<const D: usize, K: PairKernel>(
     volumes: Option<Vec<f64>>,
     max_condition: f64,
 ) -> Result<GridSums<D>> {
-    assert!(supports(family), "{family:?} is not a pair-pass family");
+    let Some(form) = family.fast_path() else {
+        panic!("{family:?} is not a pair-pass family")
+    };
     let n = grid.points.len();
     let (pairs, shepard, closest) = grid.half_pairs(kernel);
     let volumes = volumes.unwrap_or_else(|| {
@@ -919,8 +919,8 @@ pub fn grid_sums<const D: usize, K: PairKernel>(
         v
     });
     let v = &volumes;
-    let terms = match family {
-        Family::R1 => {
+    let terms = match form {
+        FastPath::R1 => {
             let zero = Moments {
                 moment: [[0.0; D]; D],
                 gradient: [0.0; D],
@@ -945,15 +945,13 @@ pub fn grid_sums<const D: usize, K: PairKernel>(
             pairs.for_each(grid, &mut theirs, &TheirSum { volumes: v, b: &b });
             Terms::R1 { sums, b, theirs }
         }
-        _ => {
-            let adami = family == Family::Adami;
+        FastPath::Gradient { scale, adami } => {
             let mut sum = filled(n, [0.0; D]);
             if adami {
                 pairs.gradient_sums::<D, true>(grid, v, &mut sum);
             } else {
                 pairs.gradient_sums::<D, false>(grid, v, &mut sum);
             }
-            let scale = if family == Family::R0 { 2.0 } else { 1.0 };
             Terms::Gradient { sum, scale, adami }
         }
     };

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
+use crate::families::NodeKind;
 use crate::gradient::{mls_moment, r1_moment, Family};
 use crate::kernel::{Kernel, PairKernel};
 
@@ -40,10 +41,10 @@ impl<const D: usize, const P: usize> NodeMatrices<D, P> {
 
     /// Rebuilds from row-major values as produced by [`Self::to_row_major`], checking the length.
     pub fn from_row_major(family: Family, values: &[f64], n: usize) -> Result<Self> {
-        let expect = match family {
-            Family::R1 => D * D,
-            Family::Mls => D * P,
-            _ => 0,
+        let expect = match family.node_kind() {
+            NodeKind::R1 => D * D,
+            NodeKind::Mls => D * P,
+            NodeKind::None => 0,
         };
         if values.len() != n * expect {
             return Err(CoreError::InvalidArgument {
@@ -56,20 +57,20 @@ impl<const D: usize, const P: usize> NodeMatrices<D, P> {
             });
         }
         crate::error::check_finite("node_matrices", values, expect.max(1))?;
-        Ok(match family {
-            Family::R1 => Self::R1(
+        Ok(match family.node_kind() {
+            NodeKind::R1 => Self::R1(
                 values
                     .par_chunks(expect)
                     .map(SMatrix::<f64, D, D>::from_row_slice)
                     .collect(),
             ),
-            Family::Mls => Self::Mls(
+            NodeKind::Mls => Self::Mls(
                 values
                     .par_chunks(expect)
                     .map(SMatrix::<f64, D, P>::from_row_slice)
                     .collect(),
             ),
-            _ => Self::None,
+            NodeKind::None => Self::None,
         })
     }
 }
@@ -139,11 +140,11 @@ fn node_matrices_with<const D: usize, const P: usize, K: PairKernel>(
 ) -> Result<NodeMatrices<D, P>> {
     debug_assert_eq!(P, D + 1);
     let n = points.len();
-    match family {
-        Family::R1 => Ok(NodeMatrices::R1(r1_inverses(n, max_condition, |i| {
+    match family.node_kind() {
+        NodeKind::R1 => Ok(NodeMatrices::R1(r1_inverses(n, max_condition, |i| {
             r1_moment(points, nbrs.row(i), i, kernel, volumes)
         })?)),
-        Family::Mls => {
+        NodeKind::Mls => {
             let inv_h = 1.0 / kernel.h();
             let g = compute_or_report(
                 n,
@@ -160,7 +161,7 @@ fn node_matrices_with<const D: usize, const P: usize, K: PairKernel>(
             )?;
             Ok(NodeMatrices::Mls(g))
         }
-        Family::Sph | Family::R0 | Family::Adami => Ok(NodeMatrices::None),
+        NodeKind::None => Ok(NodeMatrices::None),
     }
 }
 

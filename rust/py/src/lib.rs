@@ -13,6 +13,7 @@ use compatcloud_core::api::{self, Volumes};
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+use compatcloud_core::families::NodeKind;
 use compatcloud_core::moving::Offset;
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::spd::Ordering;
@@ -249,10 +250,10 @@ fn node_matrices<'py>(
     let values = py
         .off_gil(|| api::node_matrices(pts, dim, nbrs, &k, v, family, max_condition))
         .or_py()?;
-    let cols = match family {
-        Family::R1 => dim,
-        Family::Mls => dim + 1,
-        _ => return Ok(None),
+    let cols = match family.node_kind() {
+        NodeKind::R1 => dim,
+        NodeKind::Mls => dim + 1,
+        NodeKind::None => return Ok(None),
     };
     let n = pts.len() / dim;
     Ok(Some(
