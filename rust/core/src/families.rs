@@ -424,3 +424,28 @@ impl Family {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `ALL`, `NAMES`, `name` and `from_name` agree (the arrays are kept by hand), and the
+    /// traits are consistent: node matrices go with the linearly exact families.
+    #[test]
+    fn the_family_table_is_consistent() {
+        for (k, family) in Family::ALL.into_iter().enumerate() {
+            assert_eq!(Family::NAMES[k], family.name());
+            assert_eq!(Family::from_name(family.name()).unwrap(), family);
+            assert_eq!(
+                Family::from_name(&family.name().to_uppercase()).unwrap(),
+                family
+            );
+            if family.node_kind() != NodeKind::None {
+                assert_eq!(family.exact_degree(), Some(1), "{family:?}");
+            }
+        }
+        let unique: std::collections::HashSet<_> = Family::NAMES.iter().collect();
+        assert_eq!(unique.len(), Family::ALL.len());
+        assert!(Family::from_name("r2").is_err());
+    }
+}

@@ -1017,7 +1017,7 @@ mod tests {
         let csr = grid.neighbours(kernel.support() * kernel.support());
         let nb = csr.view();
         let pts = &grid.points;
-        for family in [Family::Sph, Family::R0, Family::R1, Family::Adami] {
+        for family in Family::ALL.into_iter().filter(|&f| supports(f)) {
             for given in [false, true] {
                 let lists_v = if given {
                     vec![1.0 / points.len() as f64; points.len()]
@@ -1215,7 +1215,7 @@ mod tests {
         let surface: Vec<[f64; 2]> = (0..n)
             .map(|_| [rng.uniform() - 0.5, rng.uniform() - 0.5])
             .collect();
-        for family in [Family::Sph, Family::R0, Family::R1, Family::Adami] {
+        for family in Family::ALL.into_iter().filter(|&f| supports(f)) {
             let sums = crate::with_fixed_kernel!(&kernel, |k| grid_sums(
                 &grid,
                 &k,

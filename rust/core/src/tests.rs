@@ -101,8 +101,8 @@ fn r1_and_mls_are_exact_for_linear_fields_and_sph_r0_are_not() {
                 .map(|c| (grad[c] - g[c % dim]).abs())
                 .fold(0.0, f64::max)
                 / 2.1;
-            match family {
-                Family::R1 | Family::Mls => assert!(
+            match family.exact_degree() {
+                Some(1) => assert!(
                     worst < 1e-12,
                     "{family:?} {dim}D: linear field error {worst:e}"
                 ),
