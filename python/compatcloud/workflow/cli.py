@@ -87,6 +87,19 @@ def _add_resolutions(command: argparse.ArgumentParser, task: str) -> None:
     )
 
 
+def _add_cloud(command: argparse.ArgumentParser) -> None:
+    """``--cloud`` and ``--seed``: the interior generator and its seed."""
+    command.add_argument(
+        "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
+    )
+    command.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the interior generator (default: Halton unscrambled, the others 0)",
+    )
+
+
 def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[str]):
     _add_resolutions(command, task)
     command.add_argument(
@@ -103,15 +116,7 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
     )
     command.add_argument("--hfac", type=float, default=DEFAULT_HFAC, help="h = hfac·dx")
     command.add_argument("--volumes", choices=VOLUMES, default="shepard", help="nodal volumes")
-    command.add_argument(
-        "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
-    )
-    command.add_argument(
-        "--seed",
-        type=int,
-        default=None,
-        help="seed of the interior generator (default: Halton unscrambled, the others 0)",
-    )
+    _add_cloud(command)
     command.add_argument(
         "--solver",
         choices=SOLVERS,
@@ -269,15 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=str.lower,
         help="whose dual ∇*1 the shift uses",
     )
-    adv.add_argument(
-        "--cloud", choices=INTERIOR_KINDS, default="halton", help="interior node generator"
-    )
-    adv.add_argument(
-        "--seed",
-        type=int,
-        default=None,
-        help="seed of the interior generator (default: Halton unscrambled, the others 0)",
-    )
+    _add_cloud(adv)
     adv.add_argument(
         "--diffusion",
         action="store_true",
