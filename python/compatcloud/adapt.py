@@ -39,6 +39,7 @@ from .norms import interior_rms
 from .operators import (
     DEFAULT_HFAC,
     DEFAULT_MAX_CONDITION,
+    VOLUMES,
     check_gradient,
     check_hfac,
     uniform_volumes,
@@ -363,10 +364,7 @@ def _checked(cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_ite
     kernel = check_kernel(kernel)
     h = check_hfac(hfac) * cloud.dx
     check_choice(method, ADAPT_METHODS, "method")
-    if volumes not in ("shepard", "uniform"):
-        raise InputError(
-            f"volumes must be 'shepard' or 'uniform', got {volumes!r}", argument="volumes"
-        )
+    check_choice(volumes, VOLUMES, "volumes")
     tol = float(tol)
     if not tol >= 0.0:
         raise InputError(f"tol must be non-negative, got {tol}", argument="tol")

@@ -11,6 +11,19 @@ from .errors import InputError
 __all__ = ["Cloud"]
 
 
+def node_points(points, argument: str = "points") -> np.ndarray:
+    """``points`` as a C-contiguous float64 (N, d) array, one row per node, d = 2 or 3;
+    InputError naming ``argument`` and the shape it got otherwise."""
+    array = np.ascontiguousarray(points, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] not in (2, 3):
+        raise InputError(
+            f"{argument} must have shape (N, 2) or (N, 3), one row per node, got "
+            f"{np.shape(points)}",
+            argument=argument,
+        )
+    return array
+
+
 @dataclass(frozen=True, eq=False)
 class Cloud:
     """A cloud C of N nodes in d = 2 or 3 dimensions.
@@ -48,12 +61,7 @@ class Cloud:
     facets: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        points = np.ascontiguousarray(self.points, dtype=np.float64)
-        if points.ndim != 2 or points.shape[1] not in (2, 3):
-            raise InputError(
-                f"points must have shape (N, 2) or (N, 3), got {np.shape(self.points)}",
-                argument="points",
-            )
+        points = node_points(self.points)
         n, d = points.shape
         if n == 0:
             raise InputError("points is empty: a cloud needs at least one node", argument="points")

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import sampling
-from .cloud import Cloud
+from .cloud import Cloud, node_points
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
 from .errors import InputError, check_choice
 from .facets import check_nodes_inside, oriented_facets, quadrature_of_oriented
@@ -311,7 +311,7 @@ def from_arrays(
     An interior node on a boundary node, or (with facets) outside the facets or on them,
     is an InputError naming the node.
     """
-    points = _points_array(points)
+    points = node_points(points)
     boundary = boundary_flags(boundary, "boundary")
     if surface is None:
         surface, facets = _quadrature_of_facets(points, boundary, facets)
@@ -321,17 +321,6 @@ def from_arrays(
         cloud = dataclasses.replace(cloud, dx=filling_spacing(cloud))
     check_nodes_inside(cloud.points, cloud.interior, cloud.facets, cloud.dx, "points")
     return cloud
-
-
-def _points_array(points) -> np.ndarray:
-    """``points`` as a float64 (N, d) array, d = 2 or 3, or InputError saying its shape."""
-    array = np.asarray(points, dtype=np.float64)
-    if array.ndim != 2 or array.shape[1] not in (2, 3):
-        raise InputError(
-            f"points must have shape (N, 2) or (N, 3), one row per node, got {array.shape}",
-            argument="points",
-        )
-    return array
 
 
 def _quadrature_of_facets(points, boundary: np.ndarray, facets) -> tuple[np.ndarray, np.ndarray]:

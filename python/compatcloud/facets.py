@@ -25,6 +25,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
+from .cloud import node_points
 from .errors import InputError
 
 __all__ = [
@@ -177,11 +178,7 @@ def boundary_quadrature(points, facets) -> np.ndarray:
     ``points`` (N, d): Γ_i = (1/d) Σ_{f ∋ i} s_f with s_f the outward area vector of
     facet f (the facets are oriented first, :func:`oriented_facets`); zero on nodes no
     facet touches. Exact for linear fields: Σ Γ = 0, Σ Γ ⊗ x = |Ω_h| I."""
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] not in (2, 3):
-        raise InputError(
-            f"points must have shape (N, 2) or (N, 3), got {points.shape}", argument="points"
-        )
+    points = node_points(points)
     return quadrature_of_oriented(points, oriented_facets(points, facets))
 
 
