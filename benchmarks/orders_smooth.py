@@ -36,7 +36,7 @@ from compatcloud.workflow.study import method_stabilisation
 CASES = ("exp", "cosh", "quartic", "expsin")
 METHODS = ("uncorrected", "corrected", "corrected2", "adapted")
 ORDER = {"corrected": 1, "corrected2": 2}
-NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14)}
+NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14, 17, 20, 24)}
 QUICK = {2: (12, 16, 20), 3: (5, 6, 7)}
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 REACH_COLUMNS = tuple(zip(REACH_BANDS[:-1], REACH_BANDS[1:]))

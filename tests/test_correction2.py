@@ -7,9 +7,12 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
+from compatcloud import correction2
 from compatcloud.correction import ORDERS
 from compatcloud.correction2 import QuadraticCorrection
 from compatcloud.diffusion import manufactured_case
+
+SOLVERS = ("cholesky", "pcg")
 
 PATCH_CLOUDS = {
     "square/halton": lambda: cc.unit_square(n=16),
@@ -23,11 +26,13 @@ PATCH_CLOUDS = {
 }
 
 
-@pytest.fixture(scope="module", params=sorted(PATCH_CLOUDS))
+@pytest.fixture(scope="module", params=[(c, s) for c in sorted(PATCH_CLOUDS) for s in SOLVERS])
 def corrected(request):
-    cloud = PATCH_CLOUDS[request.param]()
-    ops = cc.operators(cloud, "r1")
-    return cc.correct(ops, order=2, return_report=True)
+    """Every patch cloud corrected by both ways of solving S y = r: its factorisation
+    and conjugate gradients preconditioned by one component's row block."""
+    name, solver = request.param
+    ops = cc.operators(PATCH_CLOUDS[name](), "r1")
+    return cc.correct(ops, order=2, solver=solver, return_report=True)
 
 
 def _monomials(points: np.ndarray):
@@ -192,6 +197,8 @@ def test_bad_orders_and_options_are_refused():
         cc.correct(ops, order=2, start_volumes="delaunay")
     with pytest.raises(cc.InputError, match="solver"):
         cc.correct(ops, order=2, solver="qr")
+    with pytest.raises(cc.InputError, match="pcg.*order=2 only"):
+        cc.correct(ops, solver="pcg")
 
 
 def test_too_few_neighbours_name_the_nodes():
@@ -240,3 +247,65 @@ def test_volume_weight_is_raised_until_the_volumes_stay_positive():
     exact = manufactured_case("quadratic", 2)
     u = cc.solve_diffusion(corrected, exact.source, exact.exact, solver="direct")
     assert np.abs(u - exact.exact(ops.cloud.points)).max() <= 1e-8
+
+
+# ---- the two solvers ----------------------------------------------------------------------
+
+
+def _system_parts(cloud):
+    ops = cc.operators(cloud, "r1")
+    local = QuadraticCorrection(ops)
+    index = correction2._constraint_index(cloud)
+    size = int(np.count_nonzero(cloud.interior)) * cloud.dim * (cloud.dim + 1)
+    rows_only = correction2._csr(local.blocks.system(index, np.full(cloud.n_nodes, 1e300)), size)
+    block = correction2._csr(local.blocks.row_system(index), size // cloud.dim)
+    return rows_only.toarray(), block.toarray(), cloud.dim
+
+
+@pytest.mark.parametrize("cloud", [lambda: cc.disc(n=10), lambda: cc.ball(n=5)])
+def test_the_row_block_is_every_components_block_of_the_rows_part(cloud):
+    """Without the volumes' term (ω → ∞) S is I_d ⊗ T: T on the diagonal for every
+    component, nothing between two components."""
+    rows_only, block, d = _system_parts(cloud())
+    m = block.shape[0] // (d + 1)
+    component = (np.arange(rows_only.shape[0]) // (d + 1)) % d
+    scale = np.abs(block).max()
+    for a in range(d):
+        for b in range(d):
+            part = rows_only[np.ix_(component == a, component == b)]
+            expected = block if a == b else np.zeros_like(block)
+            assert np.abs(part - expected).max() <= 1e-13 * scale
+    assert block.shape == (m * (d + 1),) * 2
+    assert np.abs(block - block.T).max() <= 1e-14 * scale
+
+
+@pytest.mark.parametrize(
+    "cloud", [lambda: cc.disc(n=14), lambda: cc.unit_cube(n=6), lambda: cc.ball(n=7)]
+)
+def test_conjugate_gradients_give_the_factorisations_correction(cloud):
+    """Both solvers find the same (A, V): the least change is unique (S's null space,
+    the rotations of a disc or a ball, changes neither)."""
+    ops = cc.operators(cloud(), "r1")
+    direct, by_factor = cc.correct(ops, order=2, solver="cholesky", return_report=True)
+    iterative, by_cg = cc.correct(ops, order=2, solver="pcg", return_report=True)
+    scale = np.abs(direct.coefficients).max()
+    assert np.abs(iterative.coefficients - direct.coefficients).max() <= 1e-9 * scale
+    assert np.abs(iterative.volumes - direct.volumes).max() <= 1e-9 * direct.volumes.max()
+    assert by_cg.solver == "pcg" and 0 < by_cg.iterations < correction2.PCG_MAXITER
+    assert by_cg.residual <= 1e3 * correction2.PCG_RTOL
+    d = ops.cloud.dim
+    assert by_cg.nnz < by_factor.nnz / d  # T, not S: d² times fewer entries, fewer coupled
+
+
+def test_auto_factors_in_2d_and_iterates_in_3d():
+    _, flat = cc.correct(cc.operators(cc.unit_square(n=10), "r1"), order=2, return_report=True)
+    _, solid = cc.correct(cc.operators(cc.unit_cube(n=5), "r1"), order=2, return_report=True)
+    _, first = cc.correct(cc.operators(cc.unit_cube(n=5), "r1"), return_report=True)
+    assert (flat.solver, solid.solver, first.solver) == ("cholesky", "pcg", "cholesky")
+
+
+def test_conjugate_gradients_that_do_not_converge_say_so(monkeypatch):
+    monkeypatch.setattr(correction2, "PCG_MAXITER", 1)
+    ops = cc.operators(cc.unit_cube(n=6), "r1")
+    with pytest.raises(cc.ConvergenceError, match="conjugate gradients stopped.*cholesky"):
+        cc.correct(ops, order=2, solver="pcg")

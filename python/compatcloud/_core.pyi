@@ -190,6 +190,9 @@ class QuadraticCorrection:
         """‖g_i‖² in the kernel metric (N,)."""
     def system(self, index: _Indices, weights: _F64) -> tuple[_Offsets, _Indices, _F64]:
         """S of the dual constraints on the nodes with index < u32 max (CSR arrays)."""
+    def row_system(self, index: _Indices) -> tuple[_Offsets, _Indices, _F64]:
+        """T, one component's block of S without the volumes' term (CSR arrays, d + 1
+        unknowns per constrained node)."""
     def apply(self, index: _Indices, weights: _F64, volumes: _F64, y: _F64) -> tuple[_F64, _F64]:
         """(corrected coefficients (nnz, d), corrected volumes (N,)) for the multipliers y."""
 

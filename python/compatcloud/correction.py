@@ -34,6 +34,7 @@ from .operators import LINEARLY_EXACT, Operators
 
 __all__ = [
     "CONSTRAINTS",
+    "ORDER1_SOLVERS",
     "ORDERS",
     "SOLVERS",
     "CorrectionReport",
@@ -54,12 +55,30 @@ REACH_BANDS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf)
 """The depth bands (distance to the nearest boundary node, in dx) of
 :func:`correction_reach`."""
 
-SOLVERS = FACTORISATIONS
-"""``cholesky``: supernodal LLᵀ in the Rust core (faer; AMD or METIS ordering, see
-:data:`compatcloud.linalg.ORDERINGS`); at N = 10⁶ 2D nodes the
-factor holds 7.2·10⁸ entries (5.8 GB) and takes 76 s on two cores. ``superlu``: SciPy's
-SuperLU (LU of the symmetric matrix, MMD ordering); its factors grow faster, an estimated
-20 GB or more at N = 10⁶."""
+SOLVERS = ("auto", *FACTORISATIONS, "pcg")
+"""How the global system is solved. ``cholesky``: supernodal LLᵀ in the Rust core
+(faer; AMD or METIS ordering, see :data:`compatcloud.linalg.ORDERINGS`); at N = 10⁶ 2D
+nodes the factor of the order-1 system holds 7.2·10⁸ entries (5.8 GB) and takes 76 s on
+two cores. ``superlu``: SciPy's SuperLU (LU of the symmetric matrix, MMD ordering); its
+factors grow faster, an estimated 20 GB or more at N = 10⁶. ``pcg`` (order 2 only):
+conjugate gradients on the order-2 system, never assembled, preconditioned by the
+factor of one component's row block (:mod:`compatcloud.correction2`); the 3D clouds whose
+order-2 system would not fit in memory. ``auto`` (the default): ``cholesky``, except for
+order 2 in 3D, where it is ``pcg``."""
+
+
+ORDER1_SOLVERS = tuple(s for s in SOLVERS if s != "pcg")
+"""The solvers of the order-1 system M Mᵀ y = r (see SOLVERS)."""
+
+
+def _resolved_solver(solver: str, order: int, dim: int) -> str:
+    """The solver ``auto`` stands for (see SOLVERS); any other choice, checked."""
+    check_choice(solver, SOLVERS, "solver")
+    if solver not in ORDER1_SOLVERS and order != 2:
+        raise InputError(f"solver={solver!r} applies to order=2 only", argument="solver")
+    if solver != "auto":
+        return solver
+    return "pcg" if order == 2 and dim == 3 else "cholesky"
 
 
 class CorrectionReport(NamedTuple):
@@ -68,8 +87,10 @@ class CorrectionReport(NamedTuple):
     ``defect_before``/``defect_after``: ‖∇*1‖ (interior norm) of the gradient and of the
     corrected gradient; ``residual``: the relative residual of the global system (order
     1: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖); ``constrained``: number of constrained nodes;
-    ``nnz``: nonzeros of the global system; ``seconds``: per stage (assembly,
-    factorisation, solve, apply); ``solver``: which factorisation solved (see SOLVERS);
+    ``nnz``: nonzeros of the matrix factored (the global system; for ``pcg`` its row
+    block T); ``seconds``: per stage (assembly, factorisation, solve, apply); ``solver``:
+    which solver solved (see SOLVERS, ``auto`` resolved); ``iterations``: the
+    conjugate-gradient steps of order 2;
     ``order``: see ORDERS; ``reach``: how far into the interior the rows changed
     (:func:`correction_reach`, against the uncorrected rows for order 1 and the
     quadratic MLS start for order 2); ``volume_change`` (order 2): the corrected volumes
@@ -87,6 +108,7 @@ class CorrectionReport(NamedTuple):
     order: int = 1
     reach: tuple = ()
     volume_change: dict | None = None
+    iterations: int = 0
 
 
 def correction_system(ops: Operators) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -222,7 +244,7 @@ def correct(
     *,
     order: int = 1,
     constrain: str = "interior",
-    solver: str = "cholesky",
+    solver: str = "auto",
     return_report: bool = False,
     volume_weight: float | None = None,
     start_volumes="voronoi",
@@ -233,8 +255,9 @@ def correct(
     exact for quadratic fields, duals exact for linear fields, the volumes corrected too:
     :mod:`compatcloud.correction2`). ``constrain``: "interior" (the dual constraints on
     interior nodes, default) or "all" (order 1 only: the discrete Stokes formula, least
-    squares). ``solver``: the factorisation of the global system (see SOLVERS;
-    "cholesky" by default). Order 2 only: ``volume_weight`` κ (default
+    squares). ``solver``: how the global system is solved (see SOLVERS; ``auto`` by
+    default: a Cholesky factorisation, conjugate gradients for order 2 in 3D). Order 2
+    only: ``volume_weight`` κ (default
     :data:`~compatcloud.correction2.DEFAULT_VOLUME_WEIGHT`; larger keeps the volumes
     closer to their start) and ``start_volumes``
     (:data:`~compatcloud.correction2.START_VOLUMES` or an array). Returns the corrected
@@ -247,7 +270,7 @@ def correct(
     if volume_weight is not None:
         raise InputError("volume_weight applies to order=2 only", argument="volume_weight")
     check_choice(constrain, CONSTRAINTS, "constrain")
-    _check_solver(solver)
+    solver = _resolved_solver(solver, 1, ops.cloud.dim)
     cloud = ops.cloud
     seconds = {}
     start = time.perf_counter()
@@ -329,10 +352,6 @@ def correct(
     return (corrected, report) if return_report else corrected
 
 
-def _check_solver(solver: str) -> None:
-    check_choice(solver, SOLVERS, "solver")
-
-
 def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes):
     from .correction2 import DEFAULT_VOLUME_WEIGHT, quadratic_correction
 
@@ -341,7 +360,7 @@ def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_
             f"order=2 constrains the interior nodes only, got constrain={constrain!r}",
             argument="constrain",
         )
-    _check_solver(solver)
+    solver = _resolved_solver(solver, 2, ops.cloud.dim)
     weight = DEFAULT_VOLUME_WEIGHT if volume_weight is None else volume_weight
     corrected, fields = quadratic_correction(
         ops, solver=solver, volume_weight=weight, start_volumes=start_volumes

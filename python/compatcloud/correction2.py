@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import _core
-from .errors import DegenerateNodesError, InputError, check_choice
+from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
 from .linalg import factored
 from .norms import interior_rms
 from .operators import Operators, uniform_volumes, voronoi_volumes
@@ -176,11 +176,11 @@ def quadratic_correction(
     a0 = local.start(v0)
     target = local.residual(a0, v0, index)
     seconds["assembly"] += time.perf_counter() - start
-    tried = []
+    tried, factors = [], {}
     while True:
         tried.append(kappa)
-        solution = _solve_with(local, index, v0, target, kappa, solver, seconds)
-        coefficients, volumes, system, residual = solution
+        solution = _solve_with(local, index, v0, target, kappa, solver, seconds, factors)
+        coefficients, volumes, account = solution
         ratio = volumes / v0
         if ratio.min() >= MIN_VOLUME_RATIO or kappa * 10.0 > MAX_VOLUME_WEIGHT:
             break
@@ -192,9 +192,10 @@ def quadratic_correction(
     seconds["apply"] += time.perf_counter() - start
     fields = {
         "constrained": int(np.count_nonzero(cloud.interior)),
-        "nnz": int(system.nnz),
+        "nnz": account["nnz"],
+        "iterations": account["iterations"],
         "defect_after": interior_rms(after, volumes, cloud.interior),
-        "residual": residual,
+        "residual": account["residual"],
         "seconds": seconds,
         "volume_change": {
             "start": start_volumes if isinstance(start_volumes, str) else "given",
@@ -208,39 +209,96 @@ def quadratic_correction(
     return corrected, fields
 
 
-def _solve_with(local, index, v0, target, kappa: float, solver: str, seconds: dict):
-    """(coefficients, volumes scaled to Σ V = |Ω|, S, relative residual) of the
-    correction with volume weight κ; adds its stages to ``seconds``."""
+def _solve_with(local, index, v0, target, kappa: float, solver: str, seconds: dict, factors):
+    """(coefficients, volumes scaled to Σ V = |Ω|, the solve's account) of the correction
+    with volume weight κ; adds its stages to ``seconds``. The account: the relative
+    residual, the nonzeros of the matrix factored and the conjugate-gradient steps.
+    ``factors``: a dict keeping what does not depend on κ (T's factor) between calls."""
     cloud = local.ops.cloud
-    start = time.perf_counter()
     weights = (1.0 + kappa) * local.blocks.stencil_norms()
-    indptr, columns, values = local.blocks.system(index, weights)
-    size = target.size
-    system = sp.csr_matrix(
-        (values, columns.astype(np.int64), indptr.astype(np.int64)), shape=(size, size)
-    )
-    seconds["assembly"] += time.perf_counter() - start
-    start = time.perf_counter()
-    y, residual, factorisation = _solve_consistent(system, target, solver, index, cloud)
-    seconds["factorisation"] += factorisation
-    seconds["solve"] += time.perf_counter() - start - factorisation
+    if solver == "pcg":
+        y, account = _solve_iteratively(local, index, weights, target, seconds, factors)
+    else:
+        start = time.perf_counter()
+        system = _csr(local.blocks.system(index, weights), target.size)
+        seconds["assembly"] += time.perf_counter() - start
+        start = time.perf_counter()
+        y, account, factorisation = _solve_consistent(system, target, solver, index, cloud)
+        seconds["factorisation"] += factorisation
+        seconds["solve"] += time.perf_counter() - start - factorisation
     start = time.perf_counter()
     coefficients, volumes = local.blocks.apply(index, weights, v0, y)
     scale = cloud.measure / volumes.sum()
     seconds["apply"] += time.perf_counter() - start
-    return coefficients * scale, volumes * scale, system, residual
+    return coefficients * scale, volumes * scale, account
+
+
+def _csr(arrays, size: int) -> sp.csr_matrix:
+    indptr, columns, values = arrays
+    return sp.csr_matrix(
+        (values, columns.astype(np.int64), indptr.astype(np.int64)), shape=(size, size)
+    )
 
 
 SHIFT = 1e-12
-"""The diagonal shift of S, relative to its largest diagonal entry, in the factorisation
-that preconditions conjugate gradients on S y = r (see :func:`_solve_consistent`)."""
+"""The diagonal shift of a factored matrix, relative to its largest diagonal entry: the
+factor of S + σI (or of T + σI) preconditions conjugate gradients on the semi-definite
+S y = r (see :func:`_solve_consistent` and :func:`_solve_iteratively`)."""
 
 REFINEMENT_RTOL = 1e-13
 REFINEMENT_MAXITER = 30
 
+PCG_RTOL = 1e-12
+"""The relative residual ‖S y − r‖ / ‖r‖ at which ``solver="pcg"`` stops."""
+
+PCG_MAXITER = 2000
+"""The most conjugate-gradient steps of ``solver="pcg"`` (the unit cube takes 22 at
+n = 12, 43 at n = 16 and about 120 at n = 28)."""
+
+
+DEFLATE = 1e-8
+"""The preconditioner of ``solver="pcg"`` treats T's eigenvectors of eigenvalue below
+DEFLATE · max T_kk exactly (through S itself): T's null space, and the nearly null
+directions whose amplification by (T + σI)⁻¹ would drown the iteration in rounding."""
+
+PCG_PATIENCE = 50
+"""``solver="pcg"`` stops when this many steps in a row have not lowered the residual."""
+
+
+def _factor_shifted(system: sp.csr_matrix, solver: str, index, cloud, per_node: int):
+    """(solve, σ) of the factor of ``system`` + σI, σ = SHIFT · its largest diagonal
+    entry, raised a hundredfold (three times at most) while a pivot fails;
+    ``per_node`` unknowns per constrained node name the node of a failed pivot."""
+    shift = SHIFT * system.diagonal().max()
+    identity = sp.identity(system.shape[0], format="csr")
+    for attempt in range(4):
+        try:
+            return factored((system + shift * identity).tocsc(), solver), shift
+        except DegenerateNodesError as error:
+            if attempt == 3:
+                row = int(error.nodes[0]) if error.nodes else 0
+                node = int(np.flatnonzero(index == row // per_node)[0])
+                raise DegenerateNodesError(
+                    "order-2 correction: the system of the dual constraints is not "
+                    f"positive semi-definite (Cholesky pivot ≤ 0 near node {node}, shift "
+                    f"{shift:.1e}); is hfac too small, or a node isolated?",
+                    nodes=[node],
+                    argument="cloud",
+                ) from error
+            shift *= 100.0
+    raise AssertionError("unreachable")
+
+
+def _as_solver(solve, size: int):
+    def apply_factor(v):
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        return solve(v.reshape(size, -1)).reshape(v.shape)
+
+    return apply_factor
+
 
 def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, index, cloud):
-    """(y, relative residual, seconds of the factorisation) of S y = r.
+    """(y, account, seconds of the factorisation) of S y = r by a factorisation of S.
 
     S is only semi-definite when the dual constraints are dependent: with the boundary
     nodes on a circle (sphere) every rotation about its centre makes one combination of
@@ -253,60 +311,138 @@ def _solve_consistent(system: sp.csr_matrix, target: np.ndarray, solver: str, in
 
     size = target.size
     if size == 0:
-        return target, 0.0, 0.0
+        return target, _account(0.0, system.nnz, 0), 0.0
     start = time.perf_counter()
-    diagonal = system.diagonal()
-    shift = SHIFT * diagonal.max()
-    for attempt in range(4):
-        try:
-            shifted = (system + sp.diags(np.full(size, shift))).tocsc()
-            solve = factored(shifted, solver)
-            break
-        except DegenerateNodesError as error:
-            if attempt == 3:
-                row = int(error.nodes[0]) if error.nodes else 0
-                node = int(np.flatnonzero(index == row // (cloud.dim * (cloud.dim + 1)))[0])
-                raise DegenerateNodesError(
-                    "order-2 correction: the system of the dual constraints is not "
-                    f"positive semi-definite (Cholesky pivot ≤ 0 near node {node}, shift "
-                    f"{shift:.1e}); is hfac too small, or a node isolated?",
-                    nodes=[node],
-                    argument="cloud",
-                ) from error
-            shift *= 100.0
+    dim = cloud.dim
+    solve, shift = _factor_shifted(system, solver, index, cloud, dim * (dim + 1))
     seconds = time.perf_counter() - start
-
-    def apply_factor(v):
-        v = np.ascontiguousarray(v, dtype=np.float64)
-        return solve(v.reshape(size, -1)).reshape(v.shape)
-
-    null = _null_space(system, apply_factor, shift, cloud.dim)
+    apply_factor = _as_solver(solve, size)
+    null = _null_space(system, apply_factor, shift, NULL_PROBES[dim])
     project = (lambda v: v - null @ (null.T @ v)) if null.shape[1] else (lambda v: v)
     target = project(target)
-    y = _pcg(system, target, lambda v: project(apply_factor(v)))
+    y, steps = _pcg(
+        system.__matmul__,
+        target,
+        lambda v: project(apply_factor(v)),
+        REFINEMENT_RTOL,
+        REFINEMENT_MAXITER,
+    )
     residual = float(np.linalg.norm(system @ y - target) / max(np.linalg.norm(target), 1e-300))
-    return y, residual, seconds
+    return y, _account(residual, system.nnz, steps), seconds
 
 
-def _pcg(system, target: np.ndarray, precondition) -> np.ndarray:
-    """Conjugate gradients on system @ y = target preconditioned by ``precondition``,
-    from y = precondition(target); stops at REFINEMENT_RTOL, after REFINEMENT_MAXITER
-    steps, or when three steps in a row have not lowered the residual (rounding), and
-    returns the iterate of least residual."""
+def _account(residual: float, nnz: int, steps: int) -> dict:
+    return {"residual": residual, "nnz": int(nnz), "iterations": int(steps)}
+
+
+def _solve_iteratively(local, index, weights, target: np.ndarray, seconds: dict, factors):
+    """(y, account) of S y = r by preconditioned conjugate gradients, S never assembled.
+
+    S y is the change of the dual constraints that the multipliers' change of (A, V)
+    makes: J (ΔA(y), ΔV(y)), with ``apply`` giving the change and ``residual`` mapping it.
+    Structure: S = I_d ⊗ T + J_V ω⁻¹ J_Vᵀ, where T (d + 1 unknowns per node, the rows'
+    part of one component) is the same for every component and J_V ω⁻¹ J_Vᵀ, the
+    volumes' part, is small against it (ω carries the factor 1 + κ) except on T's null
+    space. The preconditioner is therefore M = (T + σI)⁻¹ for each component on the
+    complement of T's numerical null space Z (the dual combinations only the volumes
+    can meet: d + 1 per component on a disc or a ball, none on a square or a cube),
+    plus Z (Zᵀ S Z)⁺ Zᵀ on Z. T's factor has d² times fewer entries than S's would
+    (3 unknowns per node in 2D, 4 in 3D, instead of 6 and 12), and no S is stored:
+    this is the order-2 correction at the 3D sizes whose S does not fit in memory.
+    """
+    cloud = local.ops.cloud
+    dim, size = cloud.dim, target.size
+    if size == 0:
+        return target, _account(0.0, 0, 0)
+    if not factors:
+        start = time.perf_counter()
+        factors["rows"] = _csr(local.blocks.row_system(index), size // dim)
+        seconds["assembly"] += time.perf_counter() - start
+        start = time.perf_counter()
+        factors["solve"] = _factor_shifted(factors["rows"], "cholesky", index, cloud, dim + 1)
+        seconds["factorisation"] += time.perf_counter() - start
+    rows, (solve, shift) = factors["rows"], factors["solve"]
+    start = time.perf_counter()
+    zero_coefficients = np.zeros((local.ops.neighbours.nnz, dim))
+    zero_volumes = np.zeros(cloud.n_nodes)
+    offset = local.residual(zero_coefficients, zero_volumes, index)
+
+    def apply(y):
+        change = local.blocks.apply(index, weights, zero_volumes, np.ascontiguousarray(y))
+        return offset - local.residual(*change, index)
+
+    apply_rows = _as_solver(solve, rows.shape[0])
+    precondition, null = _component_preconditioner(rows, apply_rows, shift, apply, dim)
+    target = target - null @ (null.T @ target)
+    y, steps = _pcg(apply, target, precondition, PCG_RTOL, PCG_MAXITER, PCG_PATIENCE)
+    residual = float(np.linalg.norm(apply(y) - target) / max(np.linalg.norm(target), 1e-300))
+    seconds["solve"] += time.perf_counter() - start
+    if residual > 1e3 * PCG_RTOL:
+        raise ConvergenceError(
+            f"order-2 correction: conjugate gradients stopped at relative residual "
+            f"{residual:.1e} after {steps} steps (PCG_MAXITER = {PCG_MAXITER}); "
+            "solver='cholesky' factors S directly where it fits in memory"
+        )
+    return y, _account(residual, rows.nnz, steps)
+
+
+def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int):
+    """(M, null): the preconditioner of :func:`_solve_iteratively` and an orthonormal
+    basis of S's null space (inside span Z: S z = 0 needs T z = 0 and J_Vᵀ z = 0)."""
+    per = dim + 1
+    m = rows.shape[0] // per
+
+    def columns(v):  # (m (d + 1), d): one column per component, in T's order
+        return v.reshape(m, dim, per).transpose(1, 0, 2).reshape(dim, -1).T
+
+    def vector(c):
+        return c.T.reshape(dim, m, per).transpose(1, 0, 2).reshape(-1)
+
+    z = _null_space(rows, solve_rows, shift, 2 * per, DEFLATE * shift / SHIFT)
+    k = z.shape[1]
+    lifted = np.zeros((rows.shape[0] * dim, k * dim))  # Z: z_j in component c, column c k + j
+    for c in range(dim):
+        for j in range(k):
+            block = np.zeros((rows.shape[0], dim))
+            block[:, c] = z[:, j]
+            lifted[:, c * k + j] = vector(block)
+    products = np.column_stack([apply(column) for column in lifted.T]) if k else lifted
+    values, vectors = np.linalg.eigh(lifted.T @ products)
+    keep = values > 1e-10 * max(values.max(initial=0.0), 1e-300)
+    pseudo = (vectors[:, keep] / values[keep]) @ vectors[:, keep].T
+    null = lifted @ vectors[:, ~keep]
+
+    def precondition(r):
+        c = columns(r)
+        c = c - z @ (z.T @ c)
+        s = solve_rows(c)
+        s = s - z @ (z.T @ s)
+        return vector(s) + lifted @ (pseudo @ (lifted.T @ r))
+
+    return precondition, null
+
+
+def _pcg(apply, target: np.ndarray, precondition, rtol: float, maxiter: int, patience: int = 3):
+    """(the iterate of least residual, steps) of conjugate gradients on
+    apply(y) = target preconditioned by ``precondition``, from y = precondition(target);
+    stops at relative residual ``rtol`` (recomputed from y at every step), after
+    ``maxiter`` steps, or when ``patience`` steps in a row have not lowered it (rounding;
+    conjugate gradients lower the energy norm of the error at every step, the residual
+    not always)."""
     scale = max(np.linalg.norm(target), 1e-300)
     y = precondition(target)
-    r = target - system @ y
+    r = target - apply(y)
     best, best_norm, stalled = y, np.linalg.norm(r) / scale, 0
     z = precondition(r)
     p, rz = z, r @ z
-    for _ in range(REFINEMENT_MAXITER):
-        if best_norm <= REFINEMENT_RTOL or stalled >= 3 or rz <= 0:
-            break
-        q = system @ p
+    steps = 0
+    while steps < maxiter and best_norm > rtol and stalled < patience and rz > 0:
+        steps += 1
+        q = apply(p)
         alpha = rz / (p @ q)
         y = y + alpha * p
         r = r - alpha * q
-        norm = np.linalg.norm(target - system @ y) / scale
+        norm = np.linalg.norm(target - apply(y)) / scale
         if norm < best_norm:
             best, best_norm, stalled = y, norm, 0
         else:
@@ -314,7 +450,7 @@ def _pcg(system, target: np.ndarray, precondition) -> np.ndarray:
         z = precondition(r)
         rz, rz_old = r @ z, rz
         p = z + (rz / rz_old) * p
-    return best
+    return best, steps
 
 
 NULL_PROBES = {2: 3, 3: 6}
@@ -322,17 +458,26 @@ NULL_PROBES = {2: 3, 3: 6}
 in 2D and three in 3D make a combination of the dual constraints vanish)."""
 
 
-def _null_space(system, apply_factor, shift: float, dim: int) -> np.ndarray:
-    """An orthonormal basis (size, k) of the numerical null space of the semi-definite S:
-    the Ritz vectors of three steps of block inverse iteration with (S + σI)⁻¹ whose Ritz
-    values lie below 10⁻³ σ (an eigenvalue of S that small is lost to rounding anyway)."""
+def _null_space(
+    system, apply_factor, shift: float, probes: int, below: float | None = None
+) -> np.ndarray:
+    """An orthonormal basis (size, k) of the numerical null space of the semi-definite
+    ``system``: the Ritz vectors of three steps of block inverse iteration with
+    (system + σI)⁻¹ whose Ritz values lie below ``below`` (10⁻³ σ by default: an
+    eigenvalue that small is lost to rounding anyway). ``probes`` directions are tried,
+    doubled while all of them fall below."""
+    below = 1e-3 * shift if below is None else below
     size = system.shape[0]
-    probes = min(NULL_PROBES[dim], size)
-    block = np.random.default_rng(0).standard_normal((size, probes))
-    for _ in range(3):
-        block, _ = np.linalg.qr(apply_factor(block))
-    values, vectors = np.linalg.eigh(block.T @ (system @ block))
-    return block @ vectors[:, values < 1e-3 * shift]
+    while True:
+        probes = min(probes, size)
+        block = np.random.default_rng(0).standard_normal((size, probes))
+        for _ in range(3):
+            block, _ = np.linalg.qr(apply_factor(block))
+        values, vectors = np.linalg.eigh(block.T @ (system @ block))
+        null = values < below
+        if not null.all() or probes == size:
+            return block @ vectors[:, null]
+        probes *= 2
 
 
 def _check_positive(volumes: np.ndarray, kappa: float) -> None:

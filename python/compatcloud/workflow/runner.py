@@ -241,8 +241,8 @@ def _solve_stages(scene: Scene, solver: str, runs: str = "every run") -> tuple[S
     )
 
 
-def _correction_stage(constrain: str, solver: str = "cholesky", runs: str = "every run") -> Stage:
-    method = {"cholesky": "supernodal Cholesky", "superlu": "SuperLU"}[solver]
+def _correction_stage(constrain: str, solver: str = "auto", runs: str = "every run") -> Stage:
+    method = "SuperLU" if solver == "superlu" else "supernodal Cholesky"
     return Stage(
         "correction",
         f"least-norm μ with ∇^c*1 = 0 on {constrain} nodes: M Mᵀ y = r ({method}, "
@@ -256,8 +256,9 @@ def _correction2_stage() -> Stage:
     return Stage(
         "correction2",
         "order-2 correction: quadratic MLS rows, the row constraints eliminated node by node, "
-        "S y = r of the dual constraints and volumes (supernodal Cholesky), the corrected A "
-        "and V",
+        "S y = r of the dual constraints and volumes (supernodal Cholesky in 2D; in 3D "
+        "conjugate gradients preconditioned by one component's row block), the corrected "
+        "A and V",
         ("correction2_system", "assembly", "defect"),
         "corrected2 runs",
     )

@@ -57,8 +57,7 @@ from ..adapt import ADAPT_METHODS, adapt
 from ..advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
 from ..cloud import Cloud
 from ..clouds import SHAPES, domain_cloud
-from ..correction import CONSTRAINTS
-from ..correction import SOLVERS as CORRECTION_SOLVERS
+from ..correction import CONSTRAINTS, ORDER1_SOLVERS
 from ..diffusion import CASES, DEFAULT_CASES, SOLVERS, manufactured_case
 from ..errors import InputError, SceneError
 from ..io import load_cloud
@@ -258,7 +257,7 @@ class CorrectionSpec:
     """``[correction]``: the global least-norm correction (theory §6)."""
 
     constrain: str = setting("interior", "str", "constrained nodes", choices=CONSTRAINTS)
-    solver: str = setting("cholesky", "str", "factorisation of M Mᵀ", choices=CORRECTION_SOLVERS)
+    solver: str = setting("auto", "str", "solver of the global system", choices=ORDER1_SOLVERS)
 
 
 @dataclass(frozen=True)

@@ -800,7 +800,7 @@ def correction_run(
     interior: str = "halton",
     seed: int | None = None,
     constrain: str = "interior",
-    solver: str = "cholesky",
+    solver: str = "auto",
     domain: Domain = "unit_square",
 ) -> dict:
     """The global least-norm correction (theory §6) on the cloud of ``domain`` at

@@ -300,7 +300,71 @@ pub fn system<const D: usize>(
     h: f64,
 ) -> (Csr, Vec<f64>) {
     let c = D * (D + 1);
-    let n = points.len();
+    let pair = |i: usize, (s, j): (usize, usize), (t, k): (usize, usize), block: &mut [f64]| {
+        let base = nbrs.offsets[i];
+        let ni = nbrs.row(i).len();
+        let bj = dual_basis(&points[i], &points[j], h);
+        let bk = dual_basis(&points[i], &points[k], h);
+        let mut vj = [0.0; 12];
+        let mut vk = [0.0; 12];
+        let gj = &blocks.stencils[(base + s) * D..(base + s + 1) * D];
+        let gk = &blocks.stencils[(base + t) * D..(base + t + 1) * D];
+        volume_column::<D>(&bj, gj, i == j, h, &mut vj[..c]);
+        volume_column::<D>(&bk, gk, i == k, h, &mut vk[..c]);
+        let wi = 1.0 / volume_weights[i];
+        for a in 0..c {
+            let va = vj[a] * wi;
+            for b in 0..c {
+                block[a * c + b] += va * vk[b];
+            }
+        }
+        let pij = blocks.projector(i)[s * ni + t];
+        for d in 0..D {
+            for p in 0..=D {
+                let row = (d * (D + 1) + p) * c + d * (D + 1);
+                for q in 0..=D {
+                    block[row + q] += pij * bj[p] * bk[q];
+                }
+            }
+        }
+    };
+    assemble(nbrs, index, c, pair)
+}
+
+/// T = the block of J_A Π J_Aᵀ of one component (every component's is the same, and
+/// J_A Π J_Aᵀ couples no two): T_{(j,p),(k,q)} = Σ_i Π_i[j, k] p_j(x_i) q_k(x_i), of order
+/// (constrained nodes) × (D + 1), as [`system`] orders one component's unknowns. S is
+/// I_D ⊗ T plus the volumes' term J_V ω⁻¹ J_Vᵀ, so T's factor preconditions S.
+pub fn row_system<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    blocks: &QuadraticBlocks,
+    index: &[u32],
+    h: f64,
+) -> (Csr, Vec<f64>) {
+    let c = D + 1;
+    let pair = |i: usize, (s, j): (usize, usize), (t, k): (usize, usize), block: &mut [f64]| {
+        let ni = nbrs.row(i).len();
+        let bj = dual_basis(&points[i], &points[j], h);
+        let bk = dual_basis(&points[i], &points[k], h);
+        let pij = blocks.projector(i)[s * ni + t];
+        for p in 0..c {
+            for q in 0..c {
+                block[p * c + q] += pij * bj[p] * bk[q];
+            }
+        }
+    };
+    assemble(nbrs, index, c, pair)
+}
+
+/// The symmetric CSR of a system of `c` unknowns per constrained node whose
+/// (j, k) block sums `pair(i, (slot of j in row i, j), (slot of k, k), block)` over the
+/// rows i holding both j and k; columns sorted.
+fn assemble<F>(nbrs: CsrRef<'_>, index: &[u32], c: usize, pair: F) -> (Csr, Vec<f64>)
+where
+    F: Fn(usize, (usize, usize), (usize, usize), &mut [f64]) + Sync,
+{
+    let n = index.len();
     let nodes: Vec<usize> = (0..n).filter(|&j| index[j] != u32::MAX).collect();
     let chunk = (nodes.len() / (rayon::current_num_threads() * 32)).max(16);
     let parts: Vec<(Vec<usize>, Vec<u32>, Vec<f64>)> = nodes
@@ -309,21 +373,12 @@ pub fn system<const D: usize>(
             let mut local = vec![u32::MAX; n];
             let mut touched: Vec<u32> = Vec::new();
             let mut acc: Vec<f64> = Vec::new();
-            let mut vj = vec![0.0; c];
-            let mut vk = vec![0.0; c];
             let (mut counts, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
             for &j in chunk_nodes {
                 for &i in nbrs.row(j) {
                     let i = i as usize;
                     let row_i = nbrs.row(i);
-                    let ni = row_i.len();
-                    let base = nbrs.offsets[i];
                     let s = slot(row_i, j as u32);
-                    let pi = &blocks.projector(i)[s * ni..(s + 1) * ni];
-                    let bj = dual_basis(&points[i], &points[j], h);
-                    let gj = &blocks.stencils[(base + s) * D..(base + s + 1) * D];
-                    volume_column::<D>(&bj, gj, i == j, h, &mut vj);
-                    let wi = 1.0 / volume_weights[i];
                     for (t, &k) in row_i.iter().enumerate() {
                         let k_us = k as usize;
                         if index[k_us] == u32::MAX {
@@ -335,24 +390,7 @@ pub fn system<const D: usize>(
                             acc.resize(acc.len() + c * c, 0.0);
                         }
                         let block = &mut acc[local[k_us] as usize * c * c..][..c * c];
-                        let bk = dual_basis(&points[i], &points[k_us], h);
-                        let gk = &blocks.stencils[(base + t) * D..(base + t + 1) * D];
-                        volume_column::<D>(&bk, gk, i == k_us, h, &mut vk);
-                        for a in 0..c {
-                            let va = vj[a] * wi;
-                            for b in 0..c {
-                                block[a * c + b] += va * vk[b];
-                            }
-                        }
-                        let pij = pi[t];
-                        for d in 0..D {
-                            for p in 0..=D {
-                                let row = (d * (D + 1) + p) * c + d * (D + 1);
-                                for q in 0..=D {
-                                    block[row + q] += pij * bj[p] * bk[q];
-                                }
-                            }
-                        }
+                        pair(i, (s, j), (t, k_us), block);
                     }
                 }
                 let mut order: Vec<(u32, usize)> = touched
@@ -609,6 +647,19 @@ impl QuadraticCorrection {
         )))
     }
 
+    /// T of [`row_system`] as a CSR with sorted columns.
+    pub fn row_system(&self, index: &[u32]) -> Result<(Csr, Vec<f64>)> {
+        self.check(index, &vec![1.0; self.n()])?;
+        let (nbrs, blocks, h) = (self.nbrs(), &self.blocks, self.h);
+        crate::by_dim!(self.dim, |D, P| Ok(row_system::<D>(
+            crate::as_points::<D>(&self.points)?,
+            nbrs,
+            blocks,
+            index,
+            h
+        )))
+    }
+
     /// The corrected (coefficients, volumes) of [`apply`].
     pub fn apply(
         &self,
@@ -763,6 +814,52 @@ mod tests {
         assert!(!fitted[0] && fitted[1..].iter().all(|&f| f));
         assert!(stencils[..4].iter().all(|&g| g == 0.0));
         assert_eq!(stencils[4..], qc.blocks.stencils[2 * nbrs.row(0).len()..]);
+    }
+
+    /// Without the volumes' term (ω → ∞) S is I_D ⊗ T: T on the diagonal block of every
+    /// component and nothing between two components.
+    #[test]
+    fn the_row_system_is_every_components_block_of_the_rows_part() {
+        let (points, boundary, _, _, qc) = setup(8);
+        let mut index = vec![u32::MAX; boundary.len()];
+        let mut k = 0;
+        for (j, &on_boundary) in boundary.iter().enumerate() {
+            if !on_boundary {
+                index[j] = k;
+                k += 1;
+            }
+        }
+        let (full, full_values) = qc.system(&index, &vec![1e300; points.len() / 2]).unwrap();
+        let (rows, row_values) = qc.row_system(&index).unwrap();
+        let dense = |csr: &Csr, values: &[f64], size: usize| {
+            let mut out = vec![0.0; size * size];
+            for r in 0..size {
+                for e in csr.offsets[r]..csr.offsets[r + 1] {
+                    out[r * size + csr.indices[e] as usize] = values[e];
+                }
+            }
+            out
+        };
+        let m = k as usize;
+        let (s, t) = (
+            dense(&full, &full_values, m * 6),
+            dense(&rows, &row_values, m * 3),
+        );
+        let scale = t.iter().fold(0.0f64, |a, &v| a.max(v.abs()));
+        for a in 0..m * 6 {
+            for b in 0..m * 6 {
+                let (ca, cb) = ((a / 3) % 2, (b / 3) % 2);
+                let expected = if ca == cb {
+                    t[((a / 6) * 3 + a % 3) * m * 3 + (b / 6) * 3 + b % 3]
+                } else {
+                    0.0
+                };
+                assert!(
+                    (s[a * m * 6 + b] - expected).abs() <= 1e-13 * scale,
+                    "{a} {b}"
+                );
+            }
+        }
     }
 
     /// The whole correction on a jittered square: S is symmetric, and the corrected

@@ -958,6 +958,26 @@ impl QuadraticCorrection {
         ))
     }
 
+    /// (row_offsets uint64, columns uint32, values float64) of T, one component's block
+    /// of the rows' part of S.
+    fn row_system<'py>(
+        &self,
+        py: Python<'py>,
+        index: PyReadonlyArray1<'py, u32>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<usize>>,
+        Bound<'py, PyArray1<u32>>,
+        Bound<'py, PyArray1<f64>>,
+    )> {
+        let index = slice(py, "index", &index)?;
+        let (csr, values) = py.off_gil(|| self.inner.row_system(index)).or_py()?;
+        Ok((
+            PyArray1::from_vec(py, csr.offsets),
+            PyArray1::from_vec(py, csr.indices),
+            PyArray1::from_vec(py, values),
+        ))
+    }
+
     /// (coefficients (nnz, d), volumes (N,)) for the multipliers y.
     fn apply<'py>(
         &self,
