@@ -10,8 +10,11 @@ the same uniform volumes and κ, so they compute the same correction (the ratio 
 is baseline seconds / library seconds, and "agree" their largest relative coefficient
 difference). The baseline runs up to ``--baseline-n``.
 
+The peak memory column is the process's peak so far (it only grows down the table).
+
 Run (after ``pip install .``; about 3 min on 2 cores with the defaults):
     python benchmarks/bench_correction2.py [--domain unit_square] [--n 17,24,34,48,68,96]
+    python benchmarks/bench_correction2.py --domain unit_cube --n 8,12,16,20,24 --baseline-n 8
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
+import resource
 import time
 
 import numpy as np
@@ -63,6 +67,11 @@ def baseline(ops) -> tuple[float, np.ndarray]:
     return time.perf_counter() - start, coefficients
 
 
+def peak_gb() -> float:
+    """The process's peak resident memory so far, in GB (Linux reports kB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--domain", default="unit_square", help="a name of cc.SHAPES")
@@ -71,10 +80,10 @@ def main() -> None:
     args = parser.parse_args()
     print(f"# bench_correction2 {args.domain} {datetime.date.today()}  cpus={os.cpu_count()}")
     print(
-        "| n | N | nnz(S) | assembly s | factorisation s | solve s | apply s | total s "
-        "| κ | min V/V⁰ | baseline s | ratio | agree |"
+        "| domain | n | N | solver | nnz factored | CG steps | assembly s | factorisation s "
+        "| solve s | apply s | total s | peak GB | κ | min V/V⁰ | baseline s | ratio | agree |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in (int(v) for v in args.n.split(",")):
         ops = cc.operators(domain_cloud(args.domain, n), "r1")
         _ = ops.coefficients  # the operator itself is not part of the correction
@@ -87,8 +96,9 @@ def main() -> None:
             agree = difference / np.abs(base_coefficients).max()
             cells = [f"{base_seconds:.2f}", f"{base_seconds / seconds:.1f}×", f"{agree:.0e}"]
         print(
-            f"| {n} | {ops.cloud.n_nodes:,} | {report.nnz:,} | {s['assembly']:.2f} "
-            f"| {s['factorisation']:.2f} | {s['solve']:.2f} | {s['apply']:.2f} | {seconds:.2f} "
+            f"| {args.domain} | {n} | {ops.cloud.n_nodes:,} | {report.solver} | {report.nnz:,} "
+            f"| {report.iterations} | {s['assembly']:.2f} | {s['factorisation']:.2f} "
+            f"| {s['solve']:.2f} | {s['apply']:.2f} | {seconds:.2f} | {peak_gb():.1f} "
             f"| {volumes['volume_weights'][-1]:g} | {volumes['min_ratio']:.2f} | "
             + " | ".join(cells)
             + " |",

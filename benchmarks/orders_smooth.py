@@ -12,7 +12,8 @@ finest n, how far into the interior each correction changed the rows of A (media
 relative row change by depth band, ``correction_reach``) and, for order 2, the volume
 change.
 
-Run (2 cores: about 10 min, most of it the order-2 correction of the cube at n = 14):
+Run (2 cores: about 45 min and 15 GB at peak, most of it the order-2 correction of the
+cube and the ball at n = 20 … 28):
 
     PYTHONPATH=python python benchmarks/orders_smooth.py --json docs/figures/orders_smooth.json
 
@@ -36,7 +37,7 @@ from compatcloud.workflow.study import method_stabilisation
 CASES = ("exp", "cosh", "quartic", "expsin")
 METHODS = ("uncorrected", "corrected", "corrected2", "adapted")
 ORDER = {"corrected": 1, "corrected2": 2}
-NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14, 17, 20, 24)}
+NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14, 17, 20, 24, 28)}
 QUICK = {2: (12, 16, 20), 3: (5, 6, 7)}
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 REACH_COLUMNS = tuple(zip(REACH_BANDS[:-1], REACH_BANDS[1:]))

@@ -252,8 +252,9 @@ PCG_RTOL = 1e-12
 """The relative residual ‖S y − r‖ / ‖r‖ at which ``solver="pcg"`` stops."""
 
 PCG_MAXITER = 2000
-"""The most conjugate-gradient steps of ``solver="pcg"`` (the unit cube takes 22 at
-n = 12, 43 at n = 16 and about 120 at n = 28)."""
+"""The most conjugate-gradient steps of ``solver="pcg"`` (measured, h = 1.3 dx, Halton
+interior: the unit cube takes 15 at n = 10, 41 at n = 16, 88 at n = 20 and 137 at
+n = 24; the ball 175 at n = 24)."""
 
 
 DEFLATE = 1e-8
@@ -344,9 +345,10 @@ def _solve_iteratively(local, index, weights, target: np.ndarray, seconds: dict,
     part of one component) is the same for every component and J_V ω⁻¹ J_Vᵀ, the
     volumes' part, is small against it (ω carries the factor 1 + κ) except on T's null
     space. The preconditioner is therefore M = (T + σI)⁻¹ for each component on the
-    complement of T's numerical null space Z (the dual combinations only the volumes
-    can meet: d + 1 per component on a disc or a ball, none on a square or a cube),
-    plus Z (Zᵀ S Z)⁺ Zᵀ on Z. T's factor has d² times fewer entries than S's would
+    complement of T's near-null space Z (eigenvalues below DEFLATE · max T_kk: the dual
+    combinations only the volumes can meet, d + 1 per component on a disc or a ball and
+    none on a square or a cube, and on irregular clouds a few nearly null ones), plus
+    Z (Zᵀ S Z)⁺ Zᵀ on Z. T's factor has d² times fewer entries than S's would
     (3 unknowns per node in 2D, 4 in 3D, instead of 6 and 12), and no S is stored:
     this is the order-2 correction at the 3D sizes whose S does not fit in memory.
     """
@@ -398,7 +400,7 @@ def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int):
     def vector(c):
         return c.T.reshape(dim, m, per).transpose(1, 0, 2).reshape(-1)
 
-    z = _null_space(rows, solve_rows, shift, 2 * per, DEFLATE * shift / SHIFT)
+    z = _null_space(rows, solve_rows, shift, 2 * per, DEFLATE * rows.diagonal().max())
     k = z.shape[1]
     lifted = np.zeros((rows.shape[0] * dim, k * dim))  # Z: z_j in component c, column c k + j
     for c in range(dim):
