@@ -132,13 +132,14 @@ def test_the_quadratic_stencils_reproduce_quadratic_gradients():
 ORDER_NS = {2: (17, 24, 34, 48), 3: (8, 10, 12, 14)}
 ORDER_CASES = ("exp", "cosh", "quartic", "expsin")
 ORDER_BANDS = {
-    # fitted order over ORDER_NS (measured, 2D: 0.48–0.89, 1.09–1.98, 1.83–3.02; 3D:
-    # 0.8–1.6, 1.5–2.5, 1.8–2.3; the order-1 correction is still pre-asymptotic at these
-    # sizes, first order beyond n ≈ 100 in 2D)
-    "uncorrected": (-0.5, 2.0),
-    "corrected": (0.8, 2.8),
-    "corrected2": (1.7, 3.6),
+    # fitted order over ORDER_NS (measured, 2D: 0.48–0.89, 1.09–1.98, 1.83–3.02; the
+    # order-1 correction is still pre-asymptotic at these sizes, first order beyond
+    # n ≈ 100; 3D: 0.8–1.6, 1.5–2.5, 1.8–2.3)
+    2: {"uncorrected": (-0.5, 1.2), "corrected": (0.8, 2.3), "corrected2": (1.7, 3.6)},
+    3: {"uncorrected": (-0.5, 2.0), "corrected": (1.0, 2.8), "corrected2": (1.7, 3.0)},
 }
+BELOW_ORDER1 = {2: 0.1, 3: 0.2}
+"""The order-2 error at the finest n is below this fraction of the order-1 error."""
 
 
 @pytest.fixture(scope="module", params=["unit_square", "disc", "l_shape", "unit_cube", "ball"])
@@ -174,13 +175,13 @@ def errors_by_method(request):
 def test_order_bands_on_non_oscillating_solutions(errors_by_method, case):
     domain, dim, errors = errors_by_method
     ns = np.array(ORDER_NS[dim])
-    for method, (low, high) in ORDER_BANDS.items():
+    for method, (low, high) in ORDER_BANDS[dim].items():
         order = cc.fitted_order(1.0 / ns, errors[(method, case)])
         assert low <= order <= high, (domain, method, order)
     second = errors[("corrected2", case)]
     if dim == 2:  # in 3D the local orders of these sizes scatter (0.6–3.7)
         assert np.log(second[-2] / second[-1]) / np.log(ns[-1] / ns[-2]) >= 2.0
-    assert second[-1] < 0.2 * errors[("corrected", case)][-1]
+    assert second[-1] < BELOW_ORDER1[dim] * errors[("corrected", case)][-1]
 
 
 # ---- errors -------------------------------------------------------------------------------
@@ -296,9 +297,9 @@ def test_conjugate_gradients_give_the_factorisations_correction(cloud):
     assert np.abs(iterative.coefficients - direct.coefficients).max() <= 1e-9 * scale
     assert np.abs(iterative.volumes - direct.volumes).max() <= 1e-9 * direct.volumes.max()
     assert by_cg.solver == "pcg" and 0 < by_cg.iterations < correction2.PCG_MAXITER
-    assert by_cg.residual <= 1e3 * correction2.PCG_RTOL
+    assert by_cg.residual <= correction2.PCG_ACCEPT
     d = ops.cloud.dim
-    assert by_cg.nnz < by_factor.nnz / d  # T, not S: d² times fewer entries, fewer coupled
+    assert by_cg.nnz * d * d == by_factor.nnz  # T, not S: d times fewer unknowns a node
 
 
 def test_auto_factors_in_2d_and_iterates_in_3d():

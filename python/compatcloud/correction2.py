@@ -153,7 +153,7 @@ def _check_volume_weight(volume_weight: float) -> float:
 def quadratic_correction(
     ops: Operators,
     *,
-    solver: str = "cholesky",
+    solver: str = "auto",
     volume_weight: float = DEFAULT_VOLUME_WEIGHT,
     start_volumes="voronoi",
 ):
@@ -164,6 +164,9 @@ def quadratic_correction(
     carry the corrected volumes (``volume_kind`` "given"). Called by
     :func:`compatcloud.correct` with ``order=2``, which builds the report.
     """
+    from .correction import _resolved_solver  # correction imports this module lazily
+
+    solver = _resolved_solver(solver, 2, ops.cloud.dim)
     kappa = _check_volume_weight(volume_weight)
     cloud = ops.cloud
     seconds = dict.fromkeys(("volumes", "assembly", "factorisation", "solve", "apply"), 0.0)
@@ -250,6 +253,18 @@ REFINEMENT_MAXITER = 30
 
 PCG_RTOL = 1e-12
 """The relative residual ‖S y − r‖ / ‖r‖ at which ``solver="pcg"`` stops."""
+
+PCG_ACCEPT = 1e-9
+"""The largest relative residual ``solver="pcg"`` accepts when rounding stops it before
+PCG_RTOL (measured: 10⁻¹² … 10⁻¹¹); above it, a ConvergenceError."""
+
+PCG_CHECK_EVERY = 10
+"""``solver="pcg"`` recomputes the residual S y − r from y every this many steps (and
+whenever the recurrence says it has converged); between, it follows the recurrence."""
+
+NULL_BELOW = 1e-13
+"""An eigenvalue of Zᵀ S Z below NULL_BELOW · max T_kk is S's null space (rounding: the
+null directions come out near 10⁻¹⁶ of T, the others above 10⁻⁸ at κ = 10⁵)."""
 
 PCG_MAXITER = 2000
 """The most conjugate-gradient steps of ``solver="pcg"`` (measured, h = 1.3 dx, Halton
@@ -374,12 +389,14 @@ def _solve_iteratively(local, index, weights, target: np.ndarray, seconds: dict,
         return offset - local.residual(*change, index)
 
     apply_rows = _as_solver(solve, rows.shape[0])
-    precondition, null = _component_preconditioner(rows, apply_rows, shift, apply, dim)
+    precondition, null = _component_preconditioner(rows, apply_rows, shift, apply, dim, factors)
     target = target - null @ (null.T @ target)
-    y, steps = _pcg(apply, target, precondition, PCG_RTOL, PCG_MAXITER, PCG_PATIENCE)
+    y, steps = _pcg(
+        apply, target, precondition, PCG_RTOL, PCG_MAXITER, PCG_PATIENCE, PCG_CHECK_EVERY
+    )
     residual = float(np.linalg.norm(apply(y) - target) / max(np.linalg.norm(target), 1e-300))
     seconds["solve"] += time.perf_counter() - start
-    if residual > 1e3 * PCG_RTOL:
+    if residual > PCG_ACCEPT:
         raise ConvergenceError(
             f"order-2 correction: conjugate gradients stopped at relative residual "
             f"{residual:.1e} after {steps} steps (PCG_MAXITER = {PCG_MAXITER}); "
@@ -388,9 +405,10 @@ def _solve_iteratively(local, index, weights, target: np.ndarray, seconds: dict,
     return y, _account(residual, rows.nnz, steps)
 
 
-def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int):
+def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int, factors):
     """(M, null): the preconditioner of :func:`_solve_iteratively` and an orthonormal
-    basis of S's null space (inside span Z: S z = 0 needs T z = 0 and J_Vᵀ z = 0)."""
+    basis of S's null space (inside span Z: S z = 0 needs T z = 0 and J_Vᵀ z = 0).
+    T's near-null space is kept in ``factors`` for the next κ."""
     per = dim + 1
     m = rows.shape[0] // per
 
@@ -400,17 +418,23 @@ def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int):
     def vector(c):
         return c.T.reshape(dim, m, per).transpose(1, 0, 2).reshape(-1)
 
-    z = _null_space(rows, solve_rows, shift, 2 * per, DEFLATE * rows.diagonal().max())
+    largest = rows.diagonal().max()
+    if "deflated" not in factors:
+        factors["deflated"] = _null_space(rows, solve_rows, shift, 2 * per, DEFLATE * largest)
+    z = factors["deflated"]
     k = z.shape[1]
-    lifted = np.zeros((rows.shape[0] * dim, k * dim))  # Z: z_j in component c, column c k + j
-    for c in range(dim):
-        for j in range(k):
-            block = np.zeros((rows.shape[0], dim))
-            block[:, c] = z[:, j]
-            lifted[:, c * k + j] = vector(block)
+    # Z: z_j in component c is column c k + j
+    blocks = np.zeros((z.shape[0], dim, dim, k))
+    blocks[:, np.arange(dim), np.arange(dim), :] = z[:, None, :]
+    lifted = np.zeros((z.shape[0] * dim, dim * k))
+    for a in range(dim * k):
+        lifted[:, a] = vector(blocks[..., a // k, a % k])
     products = np.column_stack([apply(column) for column in lifted.T]) if k else lifted
-    values, vectors = np.linalg.eigh(lifted.T @ products)
-    keep = values > 1e-10 * max(values.max(initial=0.0), 1e-300)
+    coarse = lifted.T @ products
+    values, vectors = np.linalg.eigh(0.5 * (coarse + coarse.T))
+    # S's null directions are T's too, at rounding (10⁻¹⁶ of T); the kept ones carry at
+    # least the volumes' part, which shrinks only as 1/(1 + κ)
+    keep = values > NULL_BELOW * largest
     pseudo = (vectors[:, keep] / values[keep]) @ vectors[:, keep].T
     null = lifted @ vectors[:, ~keep]
 
@@ -424,13 +448,23 @@ def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int):
     return precondition, null
 
 
-def _pcg(apply, target: np.ndarray, precondition, rtol: float, maxiter: int, patience: int = 3):
+def _pcg(
+    apply,
+    target: np.ndarray,
+    precondition,
+    rtol: float,
+    maxiter: int,
+    patience: int = 3,
+    check_every: int = 1,
+):
     """(the iterate of least residual, steps) of conjugate gradients on
-    apply(y) = target preconditioned by ``precondition``, from y = precondition(target);
-    stops at relative residual ``rtol`` (recomputed from y at every step), after
-    ``maxiter`` steps, or when ``patience`` steps in a row have not lowered it (rounding;
-    conjugate gradients lower the energy norm of the error at every step, the residual
-    not always)."""
+    apply(y) = target preconditioned by ``precondition``, from y = precondition(target).
+
+    The residual's norm is recomputed from y every ``check_every`` steps and whenever
+    the recurrence's falls below ``rtol``; between, the recurrence's is used. Stops at
+    relative residual ``rtol``, after ``maxiter`` steps, or when ``patience`` steps in a
+    row have not lowered it (rounding; conjugate gradients lower the energy norm of the
+    error at every step, the residual not always)."""
     scale = max(np.linalg.norm(target), 1e-300)
     y = precondition(target)
     r = target - apply(y)
@@ -444,7 +478,9 @@ def _pcg(apply, target: np.ndarray, precondition, rtol: float, maxiter: int, pat
         alpha = rz / (p @ q)
         y = y + alpha * p
         r = r - alpha * q
-        norm = np.linalg.norm(target - apply(y)) / scale
+        norm = np.linalg.norm(r) / scale
+        if steps % check_every == 0 or norm <= rtol:
+            norm = np.linalg.norm(target - apply(y)) / scale
         if norm < best_norm:
             best, best_norm, stalled = y, norm, 0
         else:
