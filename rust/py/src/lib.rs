@@ -17,7 +17,7 @@ use compatcloud_core::families::NodeKind;
 use compatcloud_core::moving::Offset;
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::spd::Ordering;
-use compatcloud_core::{CoreError, CsrRef, Family, Kernel, KernelKind};
+use compatcloud_core::{CoreError, Csr, CsrRef, Family, Kernel, KernelKind};
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
@@ -130,6 +130,21 @@ fn csr_of<'a>(
         offsets: slice(py, "offsets", offsets)?,
         indices: slice(py, "indices", indices)?,
     })
+}
+
+/// A sparse matrix for Python: the (row offsets, columns, values) of its CSR.
+type MatrixArrays<'py> = (
+    Bound<'py, PyArray1<usize>>,
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray1<f64>>,
+);
+
+fn matrix_arrays<'py>(py: Python<'py>, (csr, values): (Csr, Vec<f64>)) -> MatrixArrays<'py> {
+    (
+        PyArray1::from_vec(py, csr.offsets),
+        PyArray1::from_vec(py, csr.indices),
+        PyArray1::from_vec(py, values),
+    )
 }
 
 fn matrices_of<'a>(
@@ -363,23 +378,15 @@ fn correction_normal_matrix<'py>(
     indices: PyReadonlyArray1<'py, u32>,
     coefficients: PyReadonlyArray2<'py, f64>,
     volumes: PyReadonlyArray1<'py, f64>,
-) -> PyResult<(
-    Bound<'py, PyArray1<usize>>,
-    Bound<'py, PyArray1<u32>>,
-    Bound<'py, PyArray1<f64>>,
-)> {
+) -> PyResult<MatrixArrays<'py>> {
     let (pts, dim) = points_of(py, &points)?;
     let nbrs = csr_of(py, &offsets, &indices)?;
     let a = slice(py, "coefficients", &coefficients)?;
     let v = slice(py, "volumes", &volumes)?;
-    let (csr, values) = py
+    let matrix = py
         .off_gil(|| api::correction_normal_matrix(pts, dim, nbrs, a, v))
         .or_py()?;
-    Ok((
-        PyArray1::from_vec(py, csr.offsets),
-        PyArray1::from_vec(py, csr.indices),
-        PyArray1::from_vec(py, values),
-    ))
+    Ok(matrix_arrays(py, matrix))
 }
 
 /// corrected_coefficients(points, offsets, indices, coefficients, volumes, y)
@@ -943,19 +950,11 @@ impl QuadraticCorrection {
         py: Python<'py>,
         index: PyReadonlyArray1<'py, u32>,
         weights: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<usize>>,
-        Bound<'py, PyArray1<u32>>,
-        Bound<'py, PyArray1<f64>>,
-    )> {
+    ) -> PyResult<MatrixArrays<'py>> {
         let index = slice(py, "index", &index)?;
         let weights = slice(py, "weights", &weights)?;
-        let (csr, values) = py.off_gil(|| self.inner.system(index, weights)).or_py()?;
-        Ok((
-            PyArray1::from_vec(py, csr.offsets),
-            PyArray1::from_vec(py, csr.indices),
-            PyArray1::from_vec(py, values),
-        ))
+        let matrix = py.off_gil(|| self.inner.system(index, weights)).or_py()?;
+        Ok(matrix_arrays(py, matrix))
     }
 
     /// (row_offsets uint64, columns uint32, values float64) of T, one component's block
@@ -964,18 +963,10 @@ impl QuadraticCorrection {
         &self,
         py: Python<'py>,
         index: PyReadonlyArray1<'py, u32>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<usize>>,
-        Bound<'py, PyArray1<u32>>,
-        Bound<'py, PyArray1<f64>>,
-    )> {
+    ) -> PyResult<MatrixArrays<'py>> {
         let index = slice(py, "index", &index)?;
-        let (csr, values) = py.off_gil(|| self.inner.row_system(index)).or_py()?;
-        Ok((
-            PyArray1::from_vec(py, csr.offsets),
-            PyArray1::from_vec(py, csr.indices),
-            PyArray1::from_vec(py, values),
-        ))
+        let matrix = py.off_gil(|| self.inner.row_system(index)).or_py()?;
+        Ok(matrix_arrays(py, matrix))
     }
 
     /// (coefficients (nnz, d), volumes (N,)) for the multipliers y.
