@@ -360,7 +360,6 @@ def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_
             f"order=2 constrains the interior nodes only, got constrain={constrain!r}",
             argument="constrain",
         )
-    solver = _resolved_solver(solver, 2, ops.cloud.dim)
     weight = DEFAULT_VOLUME_WEIGHT if volume_weight is None else volume_weight
     corrected, fields = quadratic_correction(
         ops, solver=solver, volume_weight=weight, start_volumes=start_volumes
@@ -369,7 +368,6 @@ def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_
     report = CorrectionReport(
         constrain=constrain,
         defect_before=ops.defect_norm(),
-        solver=solver,
         order=2,
         reach=correction_reach(ops, start, corrected.coefficients),
         **fields,

@@ -194,6 +194,7 @@ def quadratic_correction(
     after = corrected.defect()
     seconds["apply"] += time.perf_counter() - start
     fields = {
+        "solver": solver,
         "constrained": int(np.count_nonzero(cloud.interior)),
         "nnz": account["nnz"],
         "iterations": account["iterations"],
@@ -423,12 +424,12 @@ def _component_preconditioner(rows, solve_rows, shift: float, apply, dim: int, f
         factors["deflated"] = _null_space(rows, solve_rows, shift, 2 * per, DEFLATE * largest)
     z = factors["deflated"]
     k = z.shape[1]
-    # Z: z_j in component c is column c k + j
-    blocks = np.zeros((z.shape[0], dim, dim, k))
-    blocks[:, np.arange(dim), np.arange(dim), :] = z[:, None, :]
-    lifted = np.zeros((z.shape[0] * dim, dim * k))
-    for a in range(dim * k):
-        lifted[:, a] = vector(blocks[..., a // k, a % k])
+    lifted = np.zeros((z.shape[0] * dim, dim * k))  # Z: z_j in component c, column c k + j
+    for c in range(dim):
+        for j in range(k):
+            block = np.zeros((z.shape[0], dim))
+            block[:, c] = z[:, j]
+            lifted[:, c * k + j] = vector(block)
     products = np.column_stack([apply(column) for column in lifted.T]) if k else lifted
     coarse = lifted.T @ products
     values, vectors = np.linalg.eigh(0.5 * (coarse + coarse.T))

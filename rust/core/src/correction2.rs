@@ -300,17 +300,19 @@ pub fn system<const D: usize>(
     h: f64,
 ) -> (Csr, Vec<f64>) {
     let c = D * (D + 1);
-    let pair = |i: usize, (s, j): (usize, usize), (t, k): (usize, usize), block: &mut [f64]| {
+    // one side of a pair in row i: node j at slot s, its P1 basis values p_j(x_i) and its
+    // column of J_V
+    let side = |i: usize, s: usize, j: usize| {
         let base = nbrs.offsets[i];
+        let basis = dual_basis(&points[i], &points[j], h);
+        let mut volume = [0.0; 12];
+        let stencil = &blocks.stencils[(base + s) * D..(base + s + 1) * D];
+        volume_column::<D>(&basis, stencil, i == j, h, &mut volume[..c]);
+        (basis, volume)
+    };
+    type Side<'a> = (usize, &'a ([f64; 4], [f64; 12]));
+    let pair = |i: usize, (s, (bj, vj)): Side<'_>, (t, (bk, vk)): Side<'_>, block: &mut [f64]| {
         let ni = nbrs.row(i).len();
-        let bj = dual_basis(&points[i], &points[j], h);
-        let bk = dual_basis(&points[i], &points[k], h);
-        let mut vj = [0.0; 12];
-        let mut vk = [0.0; 12];
-        let gj = &blocks.stencils[(base + s) * D..(base + s + 1) * D];
-        let gk = &blocks.stencils[(base + t) * D..(base + t + 1) * D];
-        volume_column::<D>(&bj, gj, i == j, h, &mut vj[..c]);
-        volume_column::<D>(&bk, gk, i == k, h, &mut vk[..c]);
         let wi = 1.0 / volume_weights[i];
         for a in 0..c {
             let va = vj[a] * wi;
@@ -328,7 +330,7 @@ pub fn system<const D: usize>(
             }
         }
     };
-    assemble(nbrs, index, c, pair)
+    assemble(nbrs, index, c, side, pair)
 }
 
 /// T = the block of J_A Π J_Aᵀ of one component (every component's is the same, and
@@ -343,26 +345,28 @@ pub fn row_system<const D: usize>(
     h: f64,
 ) -> (Csr, Vec<f64>) {
     let c = D + 1;
-    let pair = |i: usize, (s, j): (usize, usize), (t, k): (usize, usize), block: &mut [f64]| {
-        let ni = nbrs.row(i).len();
-        let bj = dual_basis(&points[i], &points[j], h);
-        let bk = dual_basis(&points[i], &points[k], h);
-        let pij = blocks.projector(i)[s * ni + t];
-        for p in 0..c {
-            for q in 0..c {
-                block[p * c + q] += pij * bj[p] * bk[q];
+    let side = |i: usize, _: usize, j: usize| dual_basis(&points[i], &points[j], h);
+    let pair =
+        |i: usize, (s, bj): (usize, &[f64; 4]), (t, bk): (usize, &[f64; 4]), block: &mut [f64]| {
+            let ni = nbrs.row(i).len();
+            let pij = blocks.projector(i)[s * ni + t];
+            for p in 0..c {
+                for q in 0..c {
+                    block[p * c + q] += pij * bj[p] * bk[q];
+                }
             }
-        }
-    };
-    assemble(nbrs, index, c, pair)
+        };
+    assemble(nbrs, index, c, side, pair)
 }
 
-/// The symmetric CSR of a system of `c` unknowns per constrained node whose
-/// (j, k) block sums `pair(i, (slot of j in row i, j), (slot of k, k), block)` over the
-/// rows i holding both j and k; columns sorted.
-fn assemble<F>(nbrs: CsrRef<'_>, index: &[u32], c: usize, pair: F) -> (Csr, Vec<f64>)
+/// The symmetric CSR of a system of `c` unknowns per constrained node whose (j, k)
+/// block sums `pair(i, (s, &side(i, s, j)), (t, &side(i, t, k)), block)` over the rows i
+/// holding both j and k (at slots s and t); `side` is computed once per row and node of
+/// the pair. Columns sorted.
+fn assemble<S, F, G>(nbrs: CsrRef<'_>, index: &[u32], c: usize, side: F, pair: G) -> (Csr, Vec<f64>)
 where
-    F: Fn(usize, (usize, usize), (usize, usize), &mut [f64]) + Sync,
+    F: Fn(usize, usize, usize) -> S + Sync,
+    G: Fn(usize, (usize, &S), (usize, &S), &mut [f64]) + Sync,
 {
     let n = index.len();
     let nodes: Vec<usize> = (0..n).filter(|&j| index[j] != u32::MAX).collect();
@@ -379,6 +383,7 @@ where
                     let i = i as usize;
                     let row_i = nbrs.row(i);
                     let s = slot(row_i, j as u32);
+                    let own = side(i, s, j);
                     for (t, &k) in row_i.iter().enumerate() {
                         let k_us = k as usize;
                         if index[k_us] == u32::MAX {
@@ -390,7 +395,7 @@ where
                             acc.resize(acc.len() + c * c, 0.0);
                         }
                         let block = &mut acc[local[k_us] as usize * c * c..][..c * c];
-                        pair(i, (s, j), (t, k_us), block);
+                        pair(i, (s, &own), (t, &side(i, t, k_us)), block);
                     }
                 }
                 let mut order: Vec<(u32, usize)> = touched
