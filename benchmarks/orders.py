@@ -44,13 +44,14 @@ HFAC_3D = (1.0, 1.3)
 
 QUICK = {2: (12, 16, 20), 3: (6, 8, 10)}
 
-METHODS = ("uncorrected", "corrected", "adapted")
-"""The methods of the table: the talk's three (the order-2 correction is tabulated on the
-non-oscillating solutions by ``benchmarks/orders_smooth.py``)."""
+METHODS = ("uncorrected", "corrected", "local1", "local2", "adapted")
+"""The methods of the table: the talk's three and the local corrections (the order-2
+global correction is tabulated on the non-oscillating solutions by
+``benchmarks/orders_smooth.py``)."""
 
 
 def run(domains, ns_2d, ns_3d, hfacs_3d, tol: float, progress: bool) -> list[dict]:
-    """One diffusion study of the three methods per domain and h/dx, with its seconds."""
+    """One diffusion study of the methods per domain and h/dx, with its seconds."""
     studies = []
     for domain in domains:
         three = SHAPES[domain].dim == 3
@@ -92,9 +93,12 @@ def _span(values) -> str:
 def markdown(studies: list[dict], tol: float) -> str:
     """The orders table: one row per domain and h/dx, one column per method."""
     lines = [
-        "| domain | case u | h/dx | n | N | uncorrected | corrected | adapted (tol "
-        f"{tol:g}) | error at the finest n: unc. / corr. / adapt. |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| domain | case u | h/dx | n | N | "
+        + " | ".join(f"adapted (tol {tol:g})" if m == "adapted" else m for m in METHODS)
+        + " | error at the finest n: "
+        + " / ".join(METHODS)
+        + " |",
+        "|---|---|---|---|---|" + "---|" * (len(METHODS) + 1),
     ]
     for study in studies:
         runs = study["runs"]

@@ -32,12 +32,12 @@ import compatcloud as cc
 from compatcloud.clouds import SHAPES, domain_cloud
 from compatcloud.correction import REACH_BANDS
 from compatcloud.diffusion import fitted_order, manufactured_case
-from compatcloud.workflow.study import method_stabilisation
+from compatcloud.workflow.study import CORRECTIONS, METHODS, method_stabilisation
 
 CASES = ("exp", "cosh", "quartic", "expsin")
-METHODS = ("uncorrected", "corrected", "corrected2", "adapted")
-ORDER = {"corrected": 1, "corrected2": 2}
 NS = {2: (34, 48, 68, 96, 136), 3: (8, 10, 12, 14, 17, 20, 24, 28)}
+CORRECTED2_MAX = {2: 10**9, 3: 10**9}
+"""The largest n of the order-2 correction's runs (``--corrected2-max``)."""
 QUICK = {2: (12, 16, 20), 3: (5, 6, 7)}
 DOMAINS = ("unit_square", "disc", "l_shape", "unit_cube", "ball")
 REACH_COLUMNS = tuple(zip(REACH_BANDS[:-1], REACH_BANDS[1:]))
@@ -54,18 +54,21 @@ def method_operators(base, method: str):
             warnings.simplefilter("ignore")  # stagnation is seen in the errors
             moved = cc.adapt(base.cloud, tol=1.0, progress=False).cloud
         return cc.operators(moved, "r1"), None, method_stabilisation(method, None)
-    ops, report = cc.correct(base, order=ORDER[method], return_report=True)
-    return ops, report, 0.0
+    order, local = CORRECTIONS[method]
+    ops, report = cc.correct(base, order=order, local=local, return_report=True)
+    return ops, report, method_stabilisation(method, None)
 
 
-def errors_of(domain: str, ns, progress: bool) -> dict:
+def errors_of(domain: str, ns, progress: bool, methods=METHODS) -> dict:
     """{"runs": [...], "reports": [...]}: one run per (n, method, case) with its error, N
     and seconds, one report per (n, corrected method) with the reach and volume change."""
     runs, reports = [], []
     for n in ns:
         cloud = domain_cloud(domain, n)
         base = cc.operators(cloud, "r1")
-        for method in METHODS:
+        for method in methods:
+            if method == "corrected2" and n > CORRECTED2_MAX[cloud.dim]:
+                continue
             start = time.perf_counter()
             ops, report, alpha = method_operators(base, method)
             seconds = time.perf_counter() - start
@@ -105,9 +108,10 @@ def errors_of(domain: str, ns, progress: bool) -> dict:
 def rows(study: dict) -> list[str]:
     """Markdown rows: one per case, the fitted (local) order and finest error per method."""
     out = []
+    methods = list(dict.fromkeys(r["method"] for r in study["runs"]))
     for name in dict.fromkeys(r["case"] for r in study["runs"]):
         cells = []
-        for method in METHODS:
+        for method in methods:
             mine = sorted(
                 (r for r in study["runs"] if r["case"] == name and r["method"] == method),
                 key=lambda r: r["n"],
@@ -151,14 +155,22 @@ def main(argv=None) -> int:
     parser.add_argument("--domains", default=",".join(DOMAINS))
     parser.add_argument("--quick", action="store_true", help="reduced sizes")
     parser.add_argument("--json", metavar="FILE", help="write every run")
+    parser.add_argument("--methods", default=",".join(METHODS), help="the methods run")
+    parser.add_argument("--ns", help="the resolutions (default: by dimension)")
+    parser.add_argument(
+        "--corrected2-max", type=int, help="the largest n of corrected2 (default: all)"
+    )
     args = parser.parse_args(argv)
     sizes = QUICK if args.quick else NS
-    studies = [
-        errors_of(domain, sizes[SHAPES[domain].dim], progress=True)
-        for domain in args.domains.split(",")
-    ]
-    print("| domain | case u | n | " + " | ".join(METHODS) + " |")
-    print("|---|---|---|" + "---|" * len(METHODS))
+    methods = args.methods.split(",")
+    if args.corrected2_max is not None:
+        CORRECTED2_MAX.update({2: args.corrected2_max, 3: args.corrected2_max})
+    studies = []
+    for domain in args.domains.split(","):
+        ns = [int(n) for n in args.ns.split(",")] if args.ns else sizes[SHAPES[domain].dim]
+        studies.append(errors_of(domain, ns, progress=True, methods=methods))
+    print("| domain | case u | n | " + " | ".join(methods) + " |")
+    print("|---|---|---|" + "---|" * len(methods))
     for study in studies:
         print("\n".join(rows(study)))
     print()

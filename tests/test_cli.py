@@ -127,8 +127,16 @@ def test_diffusion_methods_and_tradeoff_command(tmp_path, capsys):
     assert "fastest way to reach a given error" in printed
     trade = json.loads(trade_json.read_text())
     labels = {r["label"] for r in trade["runs"]}
-    assert labels == {"uncorrected", "corrected", "corrected2", "adapted tol=3", "adapted tol=1"}
-    assert len(trade["runs"]) == 2 * 5
+    assert labels == {
+        "uncorrected",
+        "corrected",
+        "corrected2",
+        "local1",
+        "local2",
+        "adapted tol=3",
+        "adapted tol=1",
+    }
+    assert len(trade["runs"]) == 2 * 7
     assert all("total_seconds" in r and "error" in r and "defect_norm" in r for r in trade["runs"])
     front = [trade["runs"][i] for i in trade["front"]]
     for r in front:  # nobody beats a front run on both axes

@@ -25,6 +25,7 @@ __all__ = [
     "MovingState",
     "QuadraticCorrection",
     "SparseCholesky",
+    "SparseLu",
     "__version__",
     "brute_force_neighbours",
     "capped_move",
@@ -35,7 +36,9 @@ __all__ = [
     "defect_from_positions",
     "gradient_coefficients",
     "kernel_values",
+    "local_correction",
     "neighbours",
+    "nodal_diffusion_matrix",
     "node_matrices",
     "quadratic_stencils",
     "shepard_volumes",
@@ -125,6 +128,38 @@ def corrected_coefficients(
 ) -> _F64:
     """A + ΔA (nnz, d) for the multipliers y (N, d)."""
 
+def local_correction(
+    points: _F64,
+    offsets: _Offsets,
+    indices: _Indices,
+    kernel: str,
+    h: float,
+    volumes: _F64,
+    surface: _F64,
+    constrained: _Bool,
+    coefficients: _F64,
+    degrees: tuple[int, int],
+    max_condition: float,
+) -> tuple[_F64, _F64]:
+    """(trial, test) coefficients (nnz, d): the trial rows exact on P_degrees[0], the
+    test columns of the constrained nodes dual-exact on P_degrees[1], each changed
+    alone."""
+
+def nodal_diffusion_matrix(
+    points: _F64,
+    offsets: _Offsets,
+    indices: _Indices,
+    kernel: str,
+    h: float,
+    volumes: _F64,
+    trial: _F64,
+    test: _F64,
+    stabilisation: float,
+    max_condition: float,
+) -> tuple[_Offsets, _Indices, _F64]:
+    """The CSR (offsets, columns, values) of K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows
+    sorted), H_s the quadratic-fit stabilisation."""
+
 def cloud_state(
     points: _F64,
     surface: _F64,
@@ -195,6 +230,15 @@ class QuadraticCorrection:
         unknowns per constrained node)."""
     def apply(self, index: _Indices, weights: _F64, volumes: _F64, y: _F64) -> tuple[_F64, _F64]:
         """(corrected coefficients (nnz, d), corrected volumes (N,)) for the multipliers y."""
+
+@final
+class SparseLu:
+    """The supernodal LU factors (faer; COLAMD column order, partial pivoting) of the
+    square matrix whose CSC arrays these are."""
+
+    def __new__(cls, offsets: _Offsets, indices: _Indices, values: _F64) -> SparseLu: ...
+    def solve(self, rhs: _F64) -> _F64:
+        """X (n, k) with A X = rhs (n, k)."""
 
 @final
 class SparseCholesky:

@@ -93,8 +93,10 @@ class CorrectionReport(NamedTuple):
     conjugate-gradient steps of order 2;
     ``order``: see ORDERS; ``reach``: how far into the interior the rows changed
     (:func:`correction_reach`, against the uncorrected rows for order 1 and the
-    quadratic MLS start for order 2); ``volume_change`` (order 2): the corrected volumes
-    against their start (``min_ratio``, ``max_ratio``, ``rms_relative_change``).
+    quadratic MLS start for order 2; for the local corrections, the test gradient
+    against the uncorrected rows on the corrected volumes); ``volume_change`` (order 2):
+    the corrected volumes against their start (``min_ratio``, ``max_ratio``,
+    ``rms_relative_change``).
     """
 
     constrain: str
@@ -243,32 +245,58 @@ def correct(
     ops: Operators,
     *,
     order: int = 1,
+    local: bool = False,
     constrain: str = "interior",
     solver: str = "auto",
     return_report: bool = False,
     volume_weight: float | None = None,
-    start_volumes="voronoi",
+    start_volumes=None,
+    stabilisation: float | None = None,
 ):
-    """The operators of the least-norm corrected gradient ∇^c of ``ops``.
+    """The operators of the corrected gradient of ``ops``.
 
     ``order``: 1 (∇^{c*}1 = 0, the correction of the gradient by μ; default) or 2 (rows
     exact for quadratic fields, duals exact for linear fields, the volumes corrected too:
-    :mod:`compatcloud.correction2`). ``constrain``: "interior" (the dual constraints on
-    interior nodes, default) or "all" (order 1 only: the discrete Stokes formula, least
-    squares). ``solver``: how the global system is solved (see SOLVERS; ``auto`` by
-    default: a Cholesky factorisation, conjugate gradients for order 2 in 3D). Order 2
-    only: ``volume_weight`` κ (default
-    :data:`~compatcloud.correction2.DEFAULT_VOLUME_WEIGHT`; larger keeps the volumes
-    closer to their start) and ``start_volumes``
-    (:data:`~compatcloud.correction2.START_VOLUMES` or an array). Returns the corrected
-    :class:`~compatcloud.operators.Operators` (its matrices A^c have the sparsity of A),
-    and with ``return_report=True`` a ``(ops_c, CorrectionReport)`` pair.
+    :mod:`compatcloud.correction2`). ``local``: False (default) for the global least-norm
+    corrections, one sparse system; True for the local corrections of the same order
+    (:mod:`compatcloud.local`): a trial gradient whose rows and a test gradient whose
+    columns are each changed alone, no global system; the returned operators then carry
+    the test gradient and the stabilisation their solves use (``stabilisation``, None:
+    :data:`~compatcloud.local.LOCAL_STABILISATION`), and their diffusion matrix is not
+    symmetric. ``constrain``: "interior" (the dual constraints on interior nodes,
+    default) or "all" (global order 1 only: the discrete Stokes formula, least squares).
+    ``solver``: how the global system is solved (see SOLVERS; ``auto`` by default: a
+    Cholesky factorisation, conjugate gradients for order 2 in 3D). Global order 2 only:
+    ``volume_weight`` κ (default :data:`~compatcloud.correction2.DEFAULT_VOLUME_WEIGHT`;
+    larger keeps the volumes closer to their start). ``start_volumes``: the volumes the
+    order-2 and local corrections start from (:data:`~compatcloud.correction2.START_VOLUMES`
+    or an array; None: ``voronoi``, and for the local order 1 the operators' own).
+    Returns the corrected :class:`~compatcloud.operators.Operators` (its matrices have
+    the sparsity of A), and with ``return_report=True`` a ``(ops_c, CorrectionReport)``
+    pair.
     """
     check_choice(order, ORDERS, "order")
+    if local:
+        return _correct_locally(
+            ops,
+            order,
+            constrain,
+            solver,
+            return_report,
+            volume_weight,
+            start_volumes,
+            stabilisation,
+        )
+    if stabilisation is not None:
+        raise InputError("stabilisation applies to local=True only", argument="stabilisation")
     if order == 2:
         return _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes)
     if volume_weight is not None:
         raise InputError("volume_weight applies to order=2 only", argument="volume_weight")
+    if start_volumes is not None:
+        raise InputError(
+            "start_volumes applies to order=2 and local=True only", argument="start_volumes"
+        )
     check_choice(constrain, CONSTRAINTS, "constrain")
     solver = _resolved_solver(solver, 1, ops.cloud.dim)
     cloud = ops.cloud
@@ -362,14 +390,50 @@ def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_
         )
     weight = DEFAULT_VOLUME_WEIGHT if volume_weight is None else volume_weight
     corrected, fields = quadratic_correction(
-        ops, solver=solver, volume_weight=weight, start_volumes=start_volumes
+        ops,
+        solver=solver,
+        volume_weight=weight,
+        start_volumes="voronoi" if start_volumes is None else start_volumes,
     )
+    return _reported(ops, corrected, fields, 2, constrain, return_report, corrected.coefficients)
+
+
+def _reported(ops, corrected, fields, order, constrain, return_report, changed):
+    """``corrected``, or with ``return_report`` the pair (corrected, CorrectionReport) of
+    the fields of an order-2 or local correction; ``changed``: the coefficients whose
+    reach (against the start's) is reported."""
+    if not return_report:
+        return corrected
     start = fields.pop("start_coefficients")
     report = CorrectionReport(
         constrain=constrain,
         defect_before=ops.defect_norm(),
-        order=2,
-        reach=correction_reach(ops, start, corrected.coefficients),
+        order=order,
+        reach=correction_reach(ops, start, changed),
         **fields,
     )
-    return (corrected, report) if return_report else corrected
+    return corrected, report
+
+
+def _correct_locally(
+    ops, order, constrain, solver, return_report, volume_weight, start_volumes, stabilisation
+):
+    from .local import local_correction
+
+    if constrain != "interior":
+        raise InputError(
+            f"local=True constrains the interior nodes only, got constrain={constrain!r}",
+            argument="constrain",
+        )
+    if solver != "auto":
+        raise InputError(
+            f"local=True solves no global system, got solver={solver!r}", argument="solver"
+        )
+    if volume_weight is not None:
+        raise InputError("volume_weight applies to order=2 only", argument="volume_weight")
+    corrected, fields = local_correction(
+        ops, order, start_volumes=start_volumes, stabilisation=stabilisation
+    )
+    return _reported(
+        ops, corrected, fields, order, constrain, return_report, corrected.test_coefficients
+    )

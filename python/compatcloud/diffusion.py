@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import _core
 from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
 from .linalg import factored
 from .operators import Operators
@@ -40,17 +41,32 @@ __all__ = [
     "sine_case",
     "talk_case",
     "diffusion_matrix",
+    "fit_stabilisation_matrix",
+    "solve_general",
     "solve_spd",
     "solve_diffusion",
 ]
 
-SOLVERS = ("auto", "cholesky", "superlu", "direct", "cg")
+SOLVERS = ("auto", "cholesky", "superlu", "direct", "cg", "gmres")
 """``cholesky``: the core's supernodal Cholesky of K_II (approximate minimum degree
 ordering, nested dissection from METIS_FROM unknowns: :mod:`compatcloud.linalg`);
-``superlu``: SciPy's sparse LU in symmetric mode; ``direct``: the default direct
-solver, cholesky; ``cg``: conjugate gradients preconditioned by smoothed-aggregation
-algebraic multigrid (pyamg); ``auto``: cholesky up to AUTO_DIRECT_LIMITS[d] unknowns
-for a cloud of dimension d, cg beyond."""
+``superlu``: SciPy's sparse LU (in symmetric mode when K is symmetric); ``direct``: the
+default direct solver, cholesky (superlu when K is not symmetric); ``cg``: conjugate
+gradients preconditioned by smoothed-aggregation algebraic multigrid (pyamg); ``gmres``:
+GMRES preconditioned by classical (Ruge–Stüben) multigrid of K_II; ``auto``:
+cholesky up to AUTO_DIRECT_LIMITS[d] unknowns for a cloud of dimension d, cg beyond.
+When K is not symmetric (operators with a test gradient, :mod:`compatcloud.local`),
+cholesky and cg do not apply and ``auto`` is superlu up to GENERAL_DIRECT_LIMITS[d]
+unknowns, gmres beyond."""
+
+GENERAL_DIRECT_LIMITS = {2: 300_000, 3: 5_000}
+"""Up to how many unknowns ``auto`` factors a non-symmetric K_II (SuperLU), by space
+dimension; GMRES beyond. Measured on local2's K_II (2 cores, loaded): in 2D SuperLU
+2.7 s against 10 s for GMRES at 4·10⁴ unknowns; on the cube at n = 20 (6,859 unknowns)
+SuperLU 7.7 s against 1.7 s."""
+
+SYMMETRIC_ONLY = ("cholesky", "cg")
+"""The solvers of SOLVERS that need a symmetric K."""
 
 AUTO_DIRECT_LIMITS = {2: 300_000, 3: 30_000}
 """Up to how many unknowns ``auto`` factors K_II, by space dimension. Measured on 2 cores
@@ -226,19 +242,71 @@ def manufactured_case(name: str | None, dim: int) -> ManufacturedCase:
     return case
 
 
-def diffusion_matrix(ops: Operators, stabilisation: float = 0.0) -> sp.csr_matrix:
-    """K = Σ_d (A^d)ᵀ diag(1/V) A^d + α H (N×N CSR, symmetric positive semi-definite).
+def diffusion_matrix(ops: Operators, stabilisation: float | None = None) -> sp.csr_matrix:
+    """K = Σ_d (Â^d)ᵀ diag(1/V) A^d + α H (N×N CSR).
 
-    ``stabilisation`` α ≥ 0: the weight of the pair stabilisation H
-    (:func:`compatcloud.stabilisation.stabilisation_matrix`); 0 (default) is the plain
-    nodal Laplacian.
+    Â = A unless the operators carry a test gradient (the local corrections,
+    :mod:`compatcloud.local`): then K is not symmetric, is assembled in the core node by
+    node, and H is the quadratic-fit stabilisation (:func:`fit_stabilisation_matrix`),
+    which has K's pattern; otherwise K is symmetric positive semi-definite and H is the
+    pair stabilisation (:func:`compatcloud.stabilisation.stabilisation_matrix`).
+    ``stabilisation`` α ≥ 0; None (default): the operators' own (``ops.stabilisation``:
+    0 for plain operators, the local corrections' for theirs); 0 is the plain nodal
+    Laplacian.
     """
-    alpha = check_stabilisation(stabilisation)
+    alpha = check_stabilisation(ops.stabilisation if stabilisation is None else stabilisation)
+    if ops.petrov_galerkin:
+        return _nodal_matrix(ops, ops.test_coefficients, alpha)
     inverse_volumes = sp.diags(1.0 / ops.volumes)
     k = sum(a.T @ (inverse_volumes @ a) for a in ops.A)
     if alpha > 0.0:
         k = k + alpha * stabilisation_matrix(ops)
     return sp.csr_matrix(k)
+
+
+FIT_CONDITION = 1e12
+"""The largest condition number of a node's quadratic moment matrix in the fit
+stabilisation."""
+
+
+def _nodal_matrix(ops: Operators, test: np.ndarray, alpha: float) -> sp.csr_matrix:
+    nb, cloud = ops.neighbours, ops.cloud
+    try:
+        offsets, columns, values = _core.nodal_diffusion_matrix(
+            cloud.points,
+            nb.offsets,
+            nb.indices,
+            ops.kernel,
+            ops.h,
+            ops.volumes,
+            ops.coefficients,
+            test,
+            alpha,
+            FIT_CONDITION,
+        )
+    except DegenerateNodesError as error:
+        raise DegenerateNodesError(
+            f"{error} — raise hfac (now {ops.hfac:g}) or solve without stabilisation",
+            nodes=error.nodes,
+            argument="hfac",
+        ) from None
+    n = cloud.n_nodes
+    return sp.csr_matrix((values, columns.astype(np.int64), offsets.astype(np.int64)), shape=(n, n))
+
+
+def fit_stabilisation_matrix(ops: Operators) -> sp.csr_matrix:
+    """H_s = ∇²E_s (N×N CSR, symmetric positive semi-definite), the quadratic-fit
+    stabilisation of the local corrections' solves:
+
+        E_s(u) = ½ Σ_i c_i Σ_j ω_ij (u_j − q_i(x_j))²,   c_i = V_i / (h² Σ_j ω_ij),
+
+    with q_i the kernel-weighted (ω_ij = W_ij / W(0)) quadratic least-squares fit of u
+    over the support of node i. E_s vanishes on quadratics, so K + α H_s passes every
+    patch test K passes; on a node-scale oscillation it is of the order of the Dirichlet
+    energy, which lifts the spurious low modes of a non-symmetric K. Its pattern is that
+    of the nodal Laplacian (two nodes of one support)."""
+    zero = np.zeros_like(ops.coefficients)
+    return _nodal_matrix(ops, zero, 1.0)
 
 
 def solve_spd(
@@ -257,6 +325,8 @@ def solve_spd(
     relative residual reached) when it stops short.
     """
     check_choice(solver, SOLVERS, "solver")
+    if solver == "gmres":
+        raise InputError("gmres is for non-symmetric matrices: solve_general", argument="solver")
     n = matrix.shape[0]
     if n == 0:
         return np.zeros(0)
@@ -266,8 +336,85 @@ def solve_spd(
         solution = _amg_cg(sp.csr_matrix(matrix), rhs, rtol, maxiter)
     else:
         solution = factored(matrix, "cholesky" if solver == "direct" else solver)(rhs)
+    return _finite_solution(solution)
+
+
+def _finite_solution(solution: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(solution)):
         raise ConvergenceError("the linear solve produced non-finite values (singular K_II?)")
+    return solution
+
+
+def solve_general(
+    matrix: sp.spmatrix,
+    rhs: np.ndarray,
+    solver: str = "auto",
+    rtol: float = 1e-10,
+    maxiter: int | None = None,
+    dim: int = 2,
+) -> np.ndarray:
+    """Solves the non-symmetric system ``matrix @ x = rhs`` (the K_II of operators with a
+    test gradient).
+
+    ``solver``: ``superlu`` (SciPy's sparse LU, minimum degree on AᵀA + A), ``direct``
+    (the same), ``gmres`` (restarted GMRES preconditioned by classical multigrid of the
+    matrix, pyamg's Ruge–Stüben) or ``auto`` (superlu up to
+    GENERAL_DIRECT_LIMITS[dim] unknowns, gmres beyond); cholesky and cg need a symmetric
+    matrix (InputError). ``rtol`` and ``maxiter`` apply to gmres, which raises
+    ConvergenceError (with the relative residual reached) when it stops short.
+    """
+    check_choice(solver, SOLVERS, "solver")
+    if solver in SYMMETRIC_ONLY:
+        raise InputError(
+            f"solver={solver!r} needs a symmetric K, and the operators' test gradient makes "
+            "it non-symmetric: use superlu, gmres or auto",
+            argument="solver",
+        )
+    n = matrix.shape[0]
+    if n == 0:
+        return np.zeros(0)
+    if solver == "auto":
+        limit = GENERAL_DIRECT_LIMITS.get(dim, GENERAL_DIRECT_LIMITS[3])
+        solver = "superlu" if n <= limit else "gmres"
+    if solver == "gmres":
+        return _finite_solution(_amg_gmres(sp.csr_matrix(matrix), rhs, rtol, maxiter))
+    system = sp.csc_matrix(matrix)
+    try:
+        # K_II is structurally symmetric with a dominant diagonal: the symmetric mode
+        # keeps the fill-reducing order of AᵀA + A and pivots on the diagonal unless an
+        # entry is ten times larger (SuperLU's default threshold 1 pivots off it and,
+        # at 4·10⁴ unknowns, took minutes instead of seconds)
+        lu = spla.splu(
+            system,
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.1,
+            options={"SymmetricMode": True},
+        )
+    except RuntimeError as error:  # SuperLU: "Factor is exactly singular"
+        raise ConvergenceError(
+            f"SuperLU cannot factor the {n} × {n} matrix ({error}): it is singular"
+        ) from None
+    return _finite_solution(lu.solve(rhs))
+
+
+def _amg_gmres(matrix: sp.csr_matrix, rhs: np.ndarray, rtol: float, maxiter: int | None):
+    import pyamg
+
+    # classical (Ruge–Stüben) multigrid of K_II itself: on local2's K_II at 10⁴–4·10⁴
+    # unknowns 20–55 GMRES steps, against 28–52 with smoothed aggregation of K_II and
+    # 54 or more with that of its symmetric part, and the cheapest setup of the three
+    hierarchy = pyamg.ruge_stuben_solver(matrix)
+    preconditioner = hierarchy.aspreconditioner(cycle="V")
+    solution, info = spla.gmres(
+        matrix, rhs, rtol=rtol, restart=50, maxiter=maxiter or 40, M=preconditioner
+    )
+    residual = float(np.linalg.norm(rhs - matrix @ solution) / max(np.linalg.norm(rhs), 1e-300))
+    if info != 0:
+        raise ConvergenceError(
+            f"gmres stopped after {info} iterations at relative residual {residual:.3e} "
+            f"(rtol {rtol:g})",
+            residual=residual,
+        )
     return solution
 
 
@@ -319,18 +466,21 @@ def solve_diffusion(
     solver: str = "auto",
     rtol: float = 1e-10,
     matrix: sp.spmatrix | None = None,
-    stabilisation: float = 0.0,
+    stabilisation: float | None = None,
 ) -> np.ndarray:
     """The nodal solution u (N,) of the diffusion problem with the operators ``ops``.
 
     ``source`` s and ``dirichlet`` u0: arrays of N nodal values or callables of the
     (N, d) points; only the boundary values of u0 are used. ``stabilisation`` α: solve
-    with K + α H (see :func:`diffusion_matrix`). ``matrix``: that matrix if already
-    assembled (then ``stabilisation`` must be left at 0). Returns u with u = u0 on ∂C.
+    with K + α H (see :func:`diffusion_matrix`; None: the operators' own α, which the
+    local corrections set). ``matrix``: that matrix if already assembled (then
+    ``stabilisation`` must be left out). ``solver``: see SOLVERS; operators with a test
+    gradient (a non-symmetric K) are solved by :func:`solve_general`. Returns u with
+    u = u0 on ∂C.
     """
     s = _nodal(source, ops, "source")
     u0 = _nodal(dirichlet, ops, "dirichlet")
-    if matrix is not None and check_stabilisation(stabilisation) > 0.0:
+    if matrix is not None and stabilisation is not None and check_stabilisation(stabilisation):
         raise InputError(
             "give either matrix (already stabilised if need be) or stabilisation, not both",
             argument="stabilisation",
@@ -343,8 +493,9 @@ def solve_diffusion(
     rhs = ops.volumes[interior] * s[interior] - k_ib @ u0[boundary]
     _check_coupled(k_ii, interior, ops)
     u = u0.copy()
+    solve = solve_general if ops.petrov_galerkin else solve_spd
     try:
-        u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
+        u[interior] = solve(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
     except DegenerateNodesError as error:  # rows of K_II: the cloud's nodes instead
         nodes = interior[np.asarray(error.nodes, dtype=np.int64)]
         raise DegenerateNodesError(

@@ -20,6 +20,12 @@ Gradient families, with ∇W_ij = ∇W(x_i − x_j):
 The dual gradient is V_i ∇*_i f = Σ_j (−A_ji + δ_ij Γ_i) f_j, so that the discrete
 integration by parts ∮ f ∇·v + v·∇*f = ∮_∂ f v holds exactly; its value on the constant,
 ∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i, is the compatibility defect.
+
+Operators may carry a second, test gradient Â (the local corrections,
+:func:`compatcloud.correct` with ``local=True``; theory §10): the weak form then tests
+with Â and differentiates with A, its diffusion matrix is K = Σ_d (Â^d)ᵀ V⁻¹ A^d, and
+the dual, the dual divergence and the defect are those of Â, the divergence that the
+weak form integrates by parts against.
 """
 
 from __future__ import annotations
@@ -138,8 +144,12 @@ def voronoi_volumes(cloud: Cloud) -> np.ndarray:
     interior node on the convex hull of the cloud) gets the mean of the bounded ones.
     InputError when the interior cells cover more than |Ω| (interior nodes outside the
     boundary). Units: length^d.
+
+    A bounded cell is the union of the pyramids from x_i over its faces: the face shared
+    with x_j lies in the bisecting plane, at |x_j − x_i|/2 from x_i, so
+    |cell_i| = Σ_faces |face| |x_j − x_i| / (2d), summed over all faces at once.
     """
-    from scipy.spatial import ConvexHull, QhullError, Voronoi
+    from scipy.spatial import QhullError, Voronoi
 
     interior = np.flatnonzero(cloud.interior)
     volumes = np.full(cloud.n_nodes, np.nan)
@@ -151,10 +161,8 @@ def voronoi_volumes(cloud: Cloud) -> np.ndarray:
                 f"no Voronoi diagram of the points ({str(error).splitlines()[0]})",
                 argument="points",
             ) from None
-        for i in interior:
-            region = diagram.regions[diagram.point_region[i]]
-            if region and -1 not in region:
-                volumes[i] = ConvexHull(diagram.vertices[region]).volume
+        cells = _voronoi_cells(diagram, cloud.points)
+        volumes[interior] = cells[interior]
         unbounded = interior[np.isnan(volumes[interior])]
         if unbounded.size == interior.size:
             volumes[interior] = cloud.measure / cloud.n_nodes
@@ -173,6 +181,61 @@ def voronoi_volumes(cloud: Cloud) -> np.ndarray:
     share = np.linalg.norm(cloud.surface[boundary], axis=1)
     volumes[boundary] = rest * share / share.sum()
     return volumes
+
+
+def _voronoi_cells(diagram, points: np.ndarray) -> np.ndarray:
+    """The volume of every bounded Voronoi cell (N,), NaN for the unbounded ones, from
+    the faces (ridges) of the diagram: Σ_faces |face| |x_j − x_i| / (2d)."""
+    n, dim = points.shape
+    pairs = np.asarray(diagram.ridge_points, dtype=np.int64)
+    lengths = np.fromiter((len(r) for r in diagram.ridge_vertices), np.int64, len(pairs))
+    flat = np.fromiter((v for r in diagram.ridge_vertices for v in r), np.int64, int(lengths.sum()))
+    ridge = np.repeat(np.arange(len(pairs)), lengths)
+    open_ridge = np.zeros(len(pairs), dtype=bool)
+    open_ridge[ridge[flat < 0]] = True
+    corners = diagram.vertices[np.where(flat < 0, 0, flat)]
+    if dim == 2:
+        starts = np.r_[0, np.cumsum(lengths)[:-1]]
+        area = np.linalg.norm(corners[starts + 1] - corners[starts], axis=1)
+    else:
+        area = _polygon_areas(corners, ridge, pairs, points, len(pairs))
+    height = np.linalg.norm(points[pairs[:, 1]] - points[pairs[:, 0]], axis=1) / 2.0
+    pyramid = np.where(open_ridge, 0.0, area * height / dim)
+    cells = np.bincount(pairs.ravel(), np.repeat(pyramid, 2), minlength=n)
+    # a cell is unbounded exactly when one of its faces is (reaches a vertex at infinity);
+    # a point with no face (a duplicate, which Qhull merges) has no cell
+    unbounded = np.bincount(pairs.ravel(), minlength=n) == 0
+    unbounded[pairs[open_ridge].ravel()] = True
+    cells[unbounded] = np.nan
+    return cells
+
+
+def _polygon_areas(corners, ridge, pairs, points, count: int) -> np.ndarray:
+    """The areas of the planar convex polygons of 3D Voronoi faces: ``corners`` (M, 3)
+    grouped by ``ridge`` (M,), in any order; sorted by angle about the centroid in the
+    face's plane (normal x_j − x_i), then fanned from the centroid."""
+    sizes = np.bincount(ridge, minlength=count)
+    centroid = (
+        np.stack([np.bincount(ridge, corners[:, k], minlength=count) for k in range(3)], axis=1)
+        / np.maximum(sizes, 1)[:, None]
+    )
+    normal = points[pairs[:, 1]] - points[pairs[:, 0]]
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    offset = corners - centroid[ridge]
+    first = np.r_[0, np.cumsum(sizes)[:-1]]
+    e1 = offset[first]
+    e1 /= np.maximum(np.linalg.norm(e1, axis=1), 1e-300)[:, None]
+    e2 = np.cross(normal, e1)
+    angle = np.arctan2(
+        np.einsum("ij,ij->i", offset, e2[ridge]), np.einsum("ij,ij->i", offset, e1[ridge])
+    )
+    order = np.lexsort((angle, ridge))
+    ordered = offset[order]
+    following = np.roll(np.arange(len(order)), -1)
+    last = np.cumsum(sizes) - 1
+    following[last] = first
+    triangles = np.linalg.norm(np.cross(ordered, ordered[following]), axis=1) / 2.0
+    return np.bincount(ridge[order], triangles, minlength=count)
 
 
 def _check_volumes_array(volumes, n: int) -> np.ndarray:
@@ -245,13 +308,26 @@ class Operators:
         self.timings: dict[str, float] = {}
         self.label = self.gradient
         self._matrix_only = False
+        self.test_coefficients: np.ndarray | None = None
+        self.stabilisation = 0.0
 
     def with_coefficients(
-        self, coefficients: np.ndarray, label: str, volumes: np.ndarray | None = None
+        self,
+        coefficients: np.ndarray,
+        label: str,
+        volumes: np.ndarray | None = None,
+        *,
+        test_coefficients: np.ndarray | None = None,
+        stabilisation: float = 0.0,
     ) -> Operators:
         """The same cloud and neighbours with other coefficients A_ij (nnz, d), e.g. a
         corrected gradient, and the same volumes unless ``volumes`` (N,) are given; its
-        defect is computed from the matrices."""
+        defect is computed from the matrices.
+
+        ``test_coefficients`` (nnz, d): a test gradient Â for the weak form (see the
+        module docstring; None: Â = A). ``stabilisation``: the α of the pair
+        stabilisation that the diffusion solves of these operators use by default.
+        """
         derived = Operators.__new__(Operators)
         derived.__dict__.update({k: v for k, v in self.__dict__.items() if k in _SHARED_STATE})
         if volumes is not None:
@@ -261,7 +337,18 @@ class Operators:
         derived.label = label
         derived._matrix_only = True
         derived.__dict__["coefficients"] = np.ascontiguousarray(coefficients, dtype=np.float64)
+        derived.test_coefficients = (
+            None
+            if test_coefficients is None
+            else np.ascontiguousarray(test_coefficients, dtype=np.float64)
+        )
+        derived.stabilisation = float(stabilisation)
         return derived
+
+    @property
+    def petrov_galerkin(self) -> bool:
+        """Whether the weak form tests with a gradient Â other than A (K not symmetric)."""
+        return self.test_coefficients is not None
 
     def _timed(self, stage: str, compute):
         start = time.perf_counter()
@@ -341,27 +428,34 @@ class Operators:
             ),
         )
 
+    def _matrices(self, data: np.ndarray) -> tuple[sp.csr_matrix, ...]:
+        indptr, indices = self.neighbours.scipy_index_arrays()
+        n = self.cloud.n_nodes
+        return tuple(
+            sp.csr_matrix((np.ascontiguousarray(data[:, k]), indices, indptr), shape=(n, n))
+            for k in range(self.cloud.dim)
+        )
+
     @cached_property
     def A(self) -> tuple[sp.csr_matrix, ...]:  # noqa: N802 (the name in docs/theory.md)
         """The d sparse matrices A^k (CSR, N×N) of V_i ∂_k f(x_i) = Σ_j A^k_ij f_j."""
         data = self.coefficients
-        nbrs = self.neighbours
+        return self._timed("assembly", lambda: self._matrices(data))
 
-        def assemble():
-            indptr, indices = nbrs.scipy_index_arrays()
-            n = self.cloud.n_nodes
-            return tuple(
-                sp.csr_matrix((np.ascontiguousarray(data[:, k]), indices, indptr), shape=(n, n))
-                for k in range(self.cloud.dim)
-            )
-
-        return self._timed("assembly", assemble)
+    @cached_property
+    def test_A(self) -> tuple[sp.csr_matrix, ...]:  # noqa: N802 (the name in docs/theory.md)
+        """The d matrices Â^k (CSR, N×N) of the test gradient; A itself unless the
+        operators carry a test gradient (:attr:`petrov_galerkin`)."""
+        if self.test_coefficients is None:
+            return self.A
+        return self._matrices(self.test_coefficients)
 
     @cached_property
     def dual_matrices(self) -> tuple[sp.csr_matrix, ...]:
-        """The d matrices D^k = −(A^k)ᵀ + diag(Γ^k) of V_i ∇*_i f = Σ_j D^k_ij f_j."""
+        """The d matrices D^k = −(Â^k)ᵀ + diag(Γ^k) of V_i ∇*_i f = Σ_j D^k_ij f_j (Â = A
+        unless the operators carry a test gradient)."""
         surface = self.cloud.surface
-        return tuple((sp.diags(surface[:, k]) - a.T).tocsr() for k, a in enumerate(self.A))
+        return tuple((sp.diags(surface[:, k]) - a.T).tocsr() for k, a in enumerate(self.test_A))
 
     # --- fields -------------------------------------------------------------------
 
@@ -376,19 +470,20 @@ class Operators:
         return sum(a @ v[:, k] for k, a in enumerate(self.A)) / self.volumes
 
     def dual(self, f) -> np.ndarray:
-        """∇*_i f (N, d) = (Γ_i f_i − Σ_j A_ji f_j) / V_i of a nodal scalar field f."""
+        """∇*_i f (N, d) = (Γ_i f_i − Σ_j Â_ji f_j) / V_i of a nodal scalar field f (Â = A
+        unless the operators carry a test gradient)."""
         f = self._field(f, "f")
         surface = self.cloud.surface
         return (
-            np.stack([surface[:, k] * f - a.T @ f for k, a in enumerate(self.A)], axis=1)
+            np.stack([surface[:, k] * f - a.T @ f for k, a in enumerate(self.test_A)], axis=1)
             / self.volumes[:, None]
         )
 
     def dual_divergence(self, v) -> np.ndarray:
-        """∇*·v (N,): the dual of the divergence, Σ_k ∇*_k v^k."""
+        """∇*·v (N,): the dual of the divergence, Σ_k ∇*_k v^k (of Â, as :meth:`dual`)."""
         v = self._vector_field(v, "v")
         surface = self.cloud.surface
-        total = sum(surface[:, k] * v[:, k] - a.T @ v[:, k] for k, a in enumerate(self.A))
+        total = sum(surface[:, k] * v[:, k] - a.T @ v[:, k] for k, a in enumerate(self.test_A))
         return total / self.volumes
 
     @cached_property
@@ -414,7 +509,8 @@ class Operators:
         )
 
     def defect(self) -> np.ndarray:
-        """∇*_i 1 (N, d) in 1/length; computed once, matrix-free unless A exists."""
+        """∇*_i 1 (N, d) in 1/length (of Â, as :meth:`dual`); computed once, matrix-free
+        unless A exists."""
         return self._defect
 
     def defect_norm(self) -> float:

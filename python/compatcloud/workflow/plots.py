@@ -61,7 +61,14 @@ def tradeoff_plot(study: dict, path: str) -> None:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
     runs = study["runs"]
-    markers = {"uncorrected": "s", "corrected": "D", "corrected2": "^", "adapted": "o"}
+    markers = {
+        "uncorrected": "s",
+        "corrected": "D",
+        "corrected2": "^",
+        "local1": "v",
+        "local2": "P",
+        "adapted": "o",
+    }
     for label in dict.fromkeys(_label(r) for r in runs):
         mine = [r for r in runs if _label(r) == label]
         ax.loglog(

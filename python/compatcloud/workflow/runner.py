@@ -42,6 +42,7 @@ BLOCKS = {
     "boundary": "boundary quadrature Γ (the ∮_∂ term)",
     "correction_system": "correction system M Mᵀ",
     "correction2_system": "order-2 correction system S (dual constraints and volumes)",
+    "local_correction": "local trial rows and test columns (no global system)",
     "diffusion_matrix": "diffusion matrix K",
     "stabilisation": "pair stabilisation H of the nodal Laplacian",
 }
@@ -56,6 +57,7 @@ _NOTABLE = (
     "boundary",
     "correction_system",
     "correction2_system",
+    "local_correction",
     "diffusion_matrix",
     "stabilisation",
 )
@@ -233,7 +235,8 @@ def _solve_stages(scene: Scene, solver: str, runs: str = "every run") -> tuple[S
         Stage("matrices", "sparse A^k (CSR) of the gradient used", ("assembly",), runs),
         Stage(
             "solve",
-            f"K = Σ Aᵀ V⁻¹ A; K_II u_I = V_I s_I − K_IB u0_B ({solver}); error against the "
+            f"K = Σ Âᵀ V⁻¹ A (Â = A but for the local corrections' test gradient); "
+            f"K_II u_I = V_I s_I − K_IB u0_B ({solver}); error against the "
             f"exact u = {case.name}",
             ("diffusion_matrix",),
             runs,
@@ -264,6 +267,28 @@ def _correction2_stage() -> Stage:
     )
 
 
+_LOCAL_METHODS = tuple(m for m, (_, local) in studies.CORRECTIONS.items() if local)
+"""The methods of the local corrections (their own stage and stabilisation)."""
+
+
+def _local_stage(methods) -> list[Stage]:
+    local = tuple(m for m in methods if m in _LOCAL_METHODS)
+    if not local:
+        return []
+    return [
+        Stage(
+            "local",
+            "local corrections: every row of the trial gradient made exact on P_k and every "
+            "interior column of the test gradient dual-exact on P1 by its own least "
+            "change (k = 1 for local1, 2 for local2; Voronoi volumes for local2), no global "
+            "system",
+            ("local_correction", "defect"),
+            ", ".join(local) + " runs",
+            methods=local,
+        )
+    ]
+
+
 def _stabilisation_stage(methods, stabilisation: float | None) -> list[Stage]:
     """The stabilisation stage of the runs whose solves have α > 0 (none if no run has),
     α as :func:`compatcloud.workflow.study.method_stabilisation` gives it."""
@@ -273,10 +298,15 @@ def _stabilisation_stage(methods, stabilisation: float | None) -> list[Stage]:
         return []
     runs = "every run" if len(stabilised) == len(methods) else ", ".join(stabilised) + " runs"
     alpha = ", ".join(sorted({f"α = {alphas[m]:g}" for m in stabilised}))
-    detail = (
-        "pair stabilisation H (quadratic MLS gradients over the pairs of each support), "
-        f"solved with K + αH, {alpha}"
-    )
+    local = [m for m in stabilised if m in _LOCAL_METHODS]
+    kinds = []
+    if len(local) < len(stabilised):
+        kinds.append(
+            "pair stabilisation H (quadratic MLS gradients over the pairs of each support)"
+        )
+    if local:
+        kinds.append("quadratic-fit stabilisation H (the residual of each support's quadratic fit)")
+    detail = f"{' and '.join(kinds)}, solved with K + αH, {alpha}"
     return [Stage("stabilisation", detail, ("stabilisation",), runs, methods=stabilised)]
 
 
@@ -294,6 +324,7 @@ def _diffusion_work(scene: Scene, methods, solver: str, stabilisation=None) -> l
         work.append(_correction_stage("interior", runs="corrected runs"))
     if "corrected2" in methods:
         work.append(_correction2_stage())
+    work += _local_stage(methods)
     work += _stabilisation_stage(methods, stabilisation)
     work += _solve_stages(scene, solver)
     return work

@@ -15,6 +15,10 @@ Methods (how the operators are made compatible before the solve):
 * ``corrected2`` — the order-2 correction (rows exact for quadratics, duals exact for
   linear fields, volumes corrected: ``correct(ops, order=2)``): second order on every
   smooth solution;
+* ``local1``, ``local2`` — the local corrections of order 1 and 2 (a trial gradient
+  whose rows and a test gradient whose columns are changed node by node, no global
+  system: ``correct(ops, order=k, local=True)``); ``local2`` passes the quadratic patch
+  test and is solved with the quadratic-fit stabilisation;
 * ``adapted`` — the nodes moved until ‖∇*1‖ ≤ tol (no global system;
   :func:`compatcloud.adapt`), solved with the pair stabilisation
   (:mod:`compatcloud.stabilisation`) that the crowded supports of adapted clouds need.
@@ -43,6 +47,7 @@ from ..diffusion import (
 )
 from ..errors import DegenerateNodesError, InputError, check_choice
 from ..kernels import DEFAULT_KERNEL
+from ..local import LOCAL_STABILISATION
 from ..norms import interior_rms
 from ..operators import DEFAULT_HFAC, Operators
 from ..stabilisation import ADAPTED_STABILISATION, check_stabilisation
@@ -112,11 +117,16 @@ the ball of radius 1/2 about (1/2, 1/2, 1/2)."""
 DEFAULT_TOLERANCES = (10.0, 3.0, 1.0, 0.3)
 """Default adaptation targets of the trade-off sweep."""
 
-METHODS = ("uncorrected", "corrected", "corrected2", "adapted")
+METHODS = ("uncorrected", "corrected", "corrected2", "local1", "local2", "adapted")
 """The ways to treat the operators before the solve."""
 
-CORRECTION_ORDERS = {"corrected": 1, "corrected2": 2}
-"""The methods that correct the operators, and the order of their correction."""
+CORRECTIONS = {
+    "corrected": (1, False),
+    "corrected2": (2, False),
+    "local1": (1, True),
+    "local2": (2, True),
+}
+"""The methods that correct the operators: (the order of their correction, local)."""
 
 
 def _operator_seconds(*timings: dict[str, float]) -> float:
@@ -254,9 +264,10 @@ def diffusion_run(
     seconds = stage.seconds
     seconds["neighbours"] = ops.timings["neighbours"]
     seconds["defect"] = ops.timings["defect"]
-    if method in CORRECTION_ORDERS:
+    if method in CORRECTIONS:
+        order, local = CORRECTIONS[method]
         with stage("correction"):
-            ops, report = correct(base, order=CORRECTION_ORDERS[method], return_report=True)
+            ops, report = correct(base, order=order, local=local, return_report=True)
         record.update(defect_before=defect_norm, correction_residual=report.residual)
         defect_norm = report.defect_after
     elif method == "uncorrected":
@@ -317,10 +328,15 @@ def _largest(values) -> int | None:
 
 def method_stabilisation(method: str, stabilisation: float | None) -> float:
     """α of a method's solves: ``stabilisation`` if given, else the method's default
-    (:data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0)."""
+    (:data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``,
+    :data:`~compatcloud.local.LOCAL_STABILISATION` of their order for the local
+    corrections, 0)."""
     if stabilisation is not None:
         return check_stabilisation(stabilisation)
-    return ADAPTED_STABILISATION if method == "adapted" else 0.0
+    if method == "adapted":
+        return ADAPTED_STABILISATION
+    order, local = CORRECTIONS.get(method, (0, False))
+    return LOCAL_STABILISATION[order] if local else 0.0
 
 
 def _check_ns(ns: Sequence[int]) -> list[int]:

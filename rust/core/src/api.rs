@@ -418,6 +418,148 @@ pub fn corrected_coefficients(
     })
 }
 
+/// The stencil of the nodal operators: positions, symmetric neighbour lists (each row
+/// naming its node), the kernel and the nodal volumes.
+#[derive(Clone, Copy, Debug)]
+pub struct Stencil<'a> {
+    pub points: &'a [f64],
+    pub dim: usize,
+    pub nbrs: CsrRef<'a>,
+    pub kernel: &'a Kernel,
+    pub volumes: &'a [f64],
+}
+
+impl<'a> Stencil<'a> {
+    /// The number of nodes and the validated lists, after checking every array.
+    fn checked(&self) -> Result<(usize, CsrRef<'a>)> {
+        let n = check_points(self.points, self.dim, self.kernel)?;
+        let nbrs = CsrRef::new(self.nbrs.offsets, self.nbrs.indices, n)?;
+        crate::gradient::check_self_pairs(nbrs)?;
+        check_volumes(self.volumes, n)?;
+        Ok((n, nbrs))
+    }
+}
+
+/// The degrees of a local correction: the trial rows are made exact on P_rows (1 to 3;
+/// cubic rows at the constrained nodes only, quadratic at the others, where one-sided
+/// cubic fits make the scheme unstable), the test columns dual-exact on P_columns (0, 1
+/// or 2). The patch test of degree k needs (k, k − 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LocalDegrees {
+    pub rows: usize,
+    pub columns: usize,
+}
+
+/// The local correction of the coefficients A (nnz × d): (trial, test), the trial rows
+/// made exact on P_rows and the test columns of the constrained nodes made dual-exact on
+/// P_columns (see [`crate::local`]), both (nnz × d). Fits worse conditioned than
+/// `max_condition` are `DegenerateNodes` errors.
+pub fn local_correction(
+    stencil: &Stencil<'_>,
+    (surface, constrained): (&[f64], &[bool]),
+    coefficients: &[f64],
+    degrees: LocalDegrees,
+    max_condition: f64,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let (dim, kernel) = (stencil.dim, stencil.kernel);
+    let (n, nbrs) = stencil.checked()?;
+    check_per_node("surface", surface, n, dim)?;
+    check_coefficients(coefficients, nbrs, dim)?;
+    check_max_condition(max_condition)?;
+    if constrained.len() != n {
+        return Err(CoreError::InvalidArgument {
+            argument: "constrained",
+            message: format!("expected {n} flags, got {}", constrained.len()),
+        });
+    }
+    if !(1..=3).contains(&degrees.rows) || degrees.columns > 2 {
+        return Err(CoreError::InvalidArgument {
+            argument: "degrees",
+            message: format!(
+                "rows exact on P1 or P2 and columns on P0, P1 or P2, got P{} and P{}",
+                degrees.rows, degrees.columns
+            ),
+        });
+    }
+    by_dim!(dim, |D, P| {
+        let points = as_points::<D>(stencil.points)?;
+        let rows = degrees.rows;
+        let degree = |i: usize| {
+            if rows == 3 && !constrained[i] {
+                2
+            } else {
+                rows
+            }
+        };
+        let trial = crate::local::exact_rows::<D>(
+            points,
+            nbrs,
+            kernel,
+            stencil.volumes,
+            coefficients,
+            &degree,
+            max_condition,
+        )?;
+        let test = crate::local::exact_columns::<D>(
+            points,
+            nbrs,
+            kernel,
+            stencil.volumes,
+            as_points::<D>(surface)?,
+            constrained,
+            &trial,
+            degrees.columns,
+            max_condition,
+        )?;
+        Ok((trial, test))
+    })
+}
+
+/// The nodal diffusion matrix K = Σ_d (Â^d)ᵀ V⁻¹ A^d + α H_s (N × N CSR, rows sorted) of
+/// the trial coefficients A and test coefficients Â (both nnz × d), with the quadratic
+/// fit stabilisation H_s of [`crate::local::FitStabilisation`] when α > 0 (see
+/// [`crate::local::diffusion_matrix`]). A node without a quadratic fit better
+/// conditioned than `max_condition` is a `DegenerateNodes` error when α > 0.
+pub fn nodal_diffusion_matrix(
+    stencil: &Stencil<'_>,
+    trial: &[f64],
+    test: &[f64],
+    alpha: f64,
+    max_condition: f64,
+) -> Result<(Csr, Vec<f64>)> {
+    let dim = stencil.dim;
+    let (_, nbrs) = stencil.checked()?;
+    check_per_node("trial", trial, nbrs.nnz(), dim)?;
+    check_per_node("test", test, nbrs.nnz(), dim)?;
+    check_max_condition(max_condition)?;
+    if !(alpha.is_finite() && alpha >= 0.0) {
+        return Err(CoreError::InvalidArgument {
+            argument: "stabilisation",
+            message: format!("must be finite and ≥ 0, got {alpha}"),
+        });
+    }
+    by_dim!(dim, |D, P| {
+        let blocks = if alpha > 0.0 {
+            Some(crate::local::fit_stabilisation::<D>(
+                as_points::<D>(stencil.points)?,
+                nbrs,
+                stencil.kernel,
+                stencil.volumes,
+                max_condition,
+            )?)
+        } else {
+            None
+        };
+        crate::local::diffusion_matrix::<D>(
+            nbrs,
+            trial,
+            test,
+            stencil.volumes,
+            blocks.as_ref().map(|b| (b, alpha)),
+        )
+    })
+}
+
 /// The checks shared by the two correction entry points: (N, the validated lists).
 fn check_correction<'a>(
     points: &[f64],

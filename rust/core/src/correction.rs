@@ -134,15 +134,7 @@ pub fn normal_matrix(nbrs: CsrRef<'_>, blocks: &GramBlocks, volumes: &[f64]) -> 
             (counts, cols, vals)
         })
         .collect();
-    let counts: Vec<usize> = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
-    let offsets = Csr::offsets_from_counts(&counts);
-    let mut indices = Vec::with_capacity(offsets[n]);
-    let mut values = Vec::with_capacity(offsets[n]);
-    for (_, c, v) in parts {
-        indices.extend_from_slice(&c);
-        values.extend_from_slice(&v);
-    }
-    (Csr { offsets, indices }, values)
+    Csr::from_parts(parts)
 }
 
 /// A^c = A + ΔA with ΔA^m_{i,N(i)} = V_i² Q_i y^m_{N(i)}; `y` is (N × D), zero on the

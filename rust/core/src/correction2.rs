@@ -42,7 +42,8 @@ pub const fn quadratic_terms(d: usize) -> usize {
     1 + d + d * (d + 1) / 2
 }
 
-/// The monomials 1, y_a, y_a y_b (a ≤ b) of y.
+/// The monomials 1, y_a, y_a y_b (a ≤ b) of y, then y_a y_b y_c (a ≤ b ≤ c) if `out`
+/// has room for the cubic ones.
 fn monomials<const D: usize>(y: &[f64; D], out: &mut [f64]) {
     out[0] = 1.0;
     out[1..=D].copy_from_slice(y);
@@ -51,6 +52,17 @@ fn monomials<const D: usize>(y: &[f64; D], out: &mut [f64]) {
         for b in a..D {
             out[k] = y[a] * y[b];
             k += 1;
+        }
+    }
+    if out.len() < polynomial_terms(D, 3) {
+        return;
+    }
+    for a in 0..D {
+        for b in a..D {
+            for c in b..D {
+                out[k] = y[a] * y[b] * y[c];
+                k += 1;
+            }
         }
     }
 }
@@ -76,27 +88,50 @@ impl QuadraticBlocks {
 /// What one node's fit gives: its stencil (n_i × D), Π_i (n_i²) and ‖g_i‖².
 type NodeFit = (Vec<f64>, Vec<f64>, f64);
 
-/// The kernel-weighted quadratic fit at node i: the weighted monomials ΩP (n_i × m) and
-/// F = (Pᵀ Ω P)⁻¹ (m × m), or why it is degenerate.
-fn quadratic_fit<const D: usize>(
+/// The number of monomials of degree ≤ `degree` (0 to 3) in `d` dimensions.
+pub const fn polynomial_terms(d: usize, degree: usize) -> usize {
+    match degree {
+        0 => 1,
+        1 => 1 + d,
+        2 => quadratic_terms(d),
+        _ => quadratic_terms(d) + d * (d + 1) * (d + 2) / 6,
+    }
+}
+
+/// A kernel-weighted least-squares fit at a node over its neighbours: the monomials P
+/// (n × m) of y = (x_j − x_i)/h, ΩP and F = (Pᵀ Ω P)⁻¹ (m × m).
+pub(crate) struct Fit {
+    pub p: DMatrix<f64>,
+    pub op: DMatrix<f64>,
+    pub f: DMatrix<f64>,
+}
+
+const FIT_NAMES: [&str; 4] = ["constant", "linear", "quadratic", "cubic"];
+
+/// The kernel-weighted fit of degree `degree` (0 to 3) at node i over `row`, or why
+/// it is degenerate: fewer neighbours than monomials, or a moment matrix Pᵀ Ω P whose
+/// condition number exceeds `max_condition`.
+pub(crate) fn polynomial_fit<const D: usize>(
     points: &[[f64; D]],
     row: &[u32],
     i: usize,
     kernel: &Kernel,
+    degree: usize,
     max_condition: f64,
-) -> std::result::Result<(DMatrix<f64>, DMatrix<f64>), String> {
-    let m = quadratic_terms(D);
+) -> std::result::Result<Fit, String> {
+    let m = polynomial_terms(D, degree);
     let n = row.len();
+    let name = FIT_NAMES[degree.min(3)];
     if n < m {
         return Err(format!(
-            "{n} neighbour(s), a quadratic fit in {D}D needs at least {m}"
+            "{n} neighbour(s), a {name} fit in {D}D needs at least {m}"
         ));
     }
     let h = kernel.h();
     let w0 = kernel.value_r2(0.0);
     let mut p = DMatrix::<f64>::zeros(n, m);
     let mut omega = vec![0.0; n];
-    let mut mono = vec![0.0; m];
+    let mut mono = vec![0.0; polynomial_terms(D, degree.max(2))];
     for (a, &j) in row.iter().enumerate() {
         let xj = &points[j as usize];
         let mut y = [0.0; D];
@@ -127,9 +162,15 @@ fn quadratic_fit<const D: usize>(
             (lo.min(e), hi.max(e))
         });
     if low.is_nan() || low <= 0.0 || high > max_condition * low {
+        let cause = match degree {
+            0 => "its neighbours carry no weight",
+            1 => "its neighbours lie too close to a line or plane",
+            2 => "its neighbours lie too close to a conic",
+            _ => "its neighbours lie too close to a cubic curve or surface",
+        };
         return Err(format!(
-            "the moment matrix of the quadratic fit over its {n} neighbours has condition \
-             number {:.3e} (its neighbours lie too close to a conic)",
+            "the moment matrix of the {name} fit over its {n} neighbours has condition \
+             number {:.3e} ({cause})",
             high / low.max(f64::MIN_POSITIVE)
         ));
     }
@@ -137,7 +178,20 @@ fn quadratic_fit<const D: usize>(
     let f = &eigen.eigenvectors
         * DMatrix::from_diagonal(&inverse_eigen)
         * eigen.eigenvectors.transpose();
-    Ok((op, f))
+    Ok(Fit { p, op, f })
+}
+
+/// The kernel-weighted quadratic fit at node i: the weighted monomials ΩP (n_i × m) and
+/// F = (Pᵀ Ω P)⁻¹ (m × m), or why it is degenerate.
+fn quadratic_fit<const D: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &Kernel,
+    max_condition: f64,
+) -> std::result::Result<(DMatrix<f64>, DMatrix<f64>), String> {
+    let fit = polynomial_fit(points, row, i, kernel, 2, max_condition)?;
+    Ok((fit.op, fit.f))
 }
 
 /// The stencil g^d_ij = (ΩP F)_{j, 1+d} / h (n_i × D, row-major) of a fit.
@@ -423,15 +477,7 @@ where
             (counts, cols, vals)
         })
         .collect();
-    let counts: Vec<usize> = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
-    let offsets = Csr::offsets_from_counts(&counts);
-    let mut indices = Vec::with_capacity(offsets[counts.len()]);
-    let mut values = Vec::with_capacity(offsets[counts.len()]);
-    for (_, c, v) in parts {
-        indices.extend_from_slice(&c);
-        values.extend_from_slice(&v);
-    }
-    (Csr { offsets, indices }, values)
+    Csr::from_parts(parts)
 }
 
 /// The corrected coefficients (nnz × D) and volumes (N) for the multipliers `y`

@@ -31,6 +31,21 @@ impl Csr {
         offsets
     }
 
+    /// The matrix of rows built in consecutive chunks: each part holds its rows' lengths,
+    /// columns and values, in row order.
+    pub fn from_parts(parts: Vec<(Vec<usize>, Vec<u32>, Vec<f64>)>) -> (Self, Vec<f64>) {
+        let counts: Vec<usize> = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
+        let offsets = Self::offsets_from_counts(&counts);
+        let nnz = offsets[counts.len()];
+        let mut indices = Vec::with_capacity(nnz);
+        let mut values = Vec::with_capacity(nnz);
+        for (_, c, v) in parts {
+            indices.extend_from_slice(&c);
+            values.extend_from_slice(&v);
+        }
+        (Self { offsets, indices }, values)
+    }
+
     /// A CSR from explicit rows.
     pub fn from_rows(rows: &[Vec<u32>]) -> Self {
         let counts: Vec<usize> = rows.iter().map(Vec::len).collect();

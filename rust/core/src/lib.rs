@@ -30,6 +30,8 @@ pub mod gradient;
 pub mod grid;
 pub mod kernel;
 pub mod lanes;
+pub mod local;
+pub mod lu;
 pub mod moving;
 pub mod neighbours;
 pub mod pairs;

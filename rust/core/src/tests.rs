@@ -499,3 +499,110 @@ fn every_accelerated_build_gives_the_portable_bits() {
     every_build_gives_the_portable_bits::<2, 3>(23);
     every_build_gives_the_portable_bits::<3, 4>(9);
 }
+
+/// Σ_j a^d_ij (x_j − x_i)^p for the exponents p (|p| ≤ 2) at node i, over the stored
+/// pairs of row i (`mirror`: read column i instead, Σ_j a^d_ji (x_j − x_i)^p).
+fn moment(s: &Setup, a: &[f64], i: usize, d: usize, p: &[usize], mirror: Option<&[usize]>) -> f64 {
+    let dim = s.dim;
+    let x = |k: usize| &s.points[k * dim..(k + 1) * dim];
+    let mut sum = 0.0;
+    for (slot, &j) in (s.nbrs.offsets[i]..).zip(s.nbrs.row(i)) {
+        let j = j as usize;
+        let value = match mirror {
+            None => a[slot * dim + d],
+            Some(m) => a[m[slot] * dim + d],
+        };
+        let mono: f64 = (0..dim)
+            .map(|e| (x(j)[e] - x(i)[e]).powi(p[e] as i32))
+            .product();
+        sum += value * mono;
+    }
+    sum
+}
+
+#[test]
+fn local_correction_meets_every_row_and_column_condition() {
+    for (m, dim) in [(12, 2), (7, 3)] {
+        let s = setup(m, dim, 11);
+        let n = s.volumes.len();
+        let surface = vec![0.0; n * dim];
+        let constrained = vec![true; n];
+        let stencil = api::Stencil {
+            points: &s.points,
+            dim,
+            nbrs: s.nbrs.view(),
+            kernel: &s.kernel,
+            volumes: &s.volumes,
+        };
+        let mirror = crate::local::transpose_slots(s.nbrs.view()).unwrap();
+        let exponents: Vec<Vec<usize>> = (0..3usize.pow(dim as u32))
+            .map(|k| (0..dim).map(|e| (k / 3usize.pow(e as u32)) % 3).collect())
+            .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= 2)
+            .collect();
+        for family in [Family::Sph, Family::R1] {
+            let (a, _) = coefficients(&s, family);
+            let degrees = api::LocalDegrees {
+                rows: 2,
+                columns: 1,
+            };
+            let (trial, test) =
+                api::local_correction(&stencil, (&surface, &constrained), &a, degrees, 1e12)
+                    .unwrap();
+            for i in 0..n {
+                let scale = s.volumes[i] / s.kernel.h();
+                for d in 0..dim {
+                    for p in &exponents {
+                        let derivative = if p.iter().sum::<usize>() == 1 && p[d] == 1 {
+                            s.volumes[i]
+                        } else {
+                            0.0
+                        };
+                        let row = moment(&s, &trial, i, d, p, None);
+                        assert!(
+                            (row - derivative).abs() <= 1e-10 * scale,
+                            "{family:?} {dim}D row {i} d {d} p {p:?}: {row} vs {derivative}"
+                        );
+                        if p.iter().sum::<usize>() <= 1 {
+                            // column i: Σ_j Â_ji (x_j − x_i)^p = −V_i ∂_d (x − x_i)^p
+                            let column = moment(&s, &test, i, d, p, Some(&mirror));
+                            assert!(
+                                (column + derivative).abs() <= 1e-10 * scale,
+                                "{family:?} {dim}D column {i} d {d} p {p:?}: {column}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn local_correction_names_the_nodes_without_a_fit() {
+    let mut s = setup(10, 2, 5);
+    // a far node: its own row and column hold itself alone
+    s.points.extend_from_slice(&[5.0, 5.0]);
+    s.nbrs = api::neighbours(&s.points, 2, s.kernel.support()).unwrap();
+    s.volumes = api::shepard_volumes(&s.points, 2, &s.nbrs, &s.kernel).unwrap();
+    let n = s.volumes.len();
+    let (surface, constrained) = (vec![0.0; 2 * n], vec![true; n]);
+    let a = vec![0.0; s.nbrs.indices.len() * 2];
+    let stencil = api::Stencil {
+        points: &s.points,
+        dim: 2,
+        nbrs: s.nbrs.view(),
+        kernel: &s.kernel,
+        volumes: &s.volumes,
+    };
+    let degrees = api::LocalDegrees {
+        rows: 2,
+        columns: 1,
+    };
+    match api::local_correction(&stencil, (&surface, &constrained), &a, degrees, 1e12) {
+        Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
+            assert_eq!(first, n - 1);
+            assert_eq!(nodes, vec![n - 1]);
+        }
+        other => panic!("expected DegenerateNodes, got {other:?}"),
+    }
+}

@@ -413,6 +413,85 @@ fn corrected_coefficients<'py>(
     rows(py, out, dim)
 }
 
+/// local_correction(points, offsets, indices, kernel, h, volumes, surface, constrained,
+/// coefficients, degrees, max_condition) -> (trial (nnz, d), test (nnz, d)): the trial
+/// rows made exact on P_degrees[0], the test columns of the constrained nodes made
+/// dual-exact on P_degrees[1], each by its own least change (no global system).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn local_correction<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+    volumes: PyReadonlyArray1<'py, f64>,
+    surface: PyReadonlyArray2<'py, f64>,
+    constrained: PyReadonlyArray1<'py, bool>,
+    coefficients: PyReadonlyArray2<'py, f64>,
+    degrees: (usize, usize),
+    max_condition: f64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let stencil = api::Stencil {
+        points: pts,
+        dim,
+        nbrs: csr_of(py, &offsets, &indices)?,
+        kernel: &k,
+        volumes: slice(py, "volumes", &volumes)?,
+    };
+    let walls = (
+        slice(py, "surface", &surface)?,
+        slice(py, "constrained", &constrained)?,
+    );
+    let a = slice(py, "coefficients", &coefficients)?;
+    let degrees = api::LocalDegrees {
+        rows: degrees.0,
+        columns: degrees.1,
+    };
+    let (trial, test) = py
+        .off_gil(|| api::local_correction(&stencil, walls, a, degrees, max_condition))
+        .or_py()?;
+    Ok((rows(py, trial, dim)?, rows(py, test, dim)?))
+}
+
+/// nodal_diffusion_matrix(points, offsets, indices, kernel, h, volumes, trial, test,
+/// stabilisation, max_condition) -> (offsets, columns, values): the CSR of
+/// K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows sorted), H_s the quadratic-fit stabilisation.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn nodal_diffusion_matrix<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    offsets: PyReadonlyArray1<'py, usize>,
+    indices: PyReadonlyArray1<'py, u32>,
+    kernel: &str,
+    h: f64,
+    volumes: PyReadonlyArray1<'py, f64>,
+    trial: PyReadonlyArray2<'py, f64>,
+    test: PyReadonlyArray2<'py, f64>,
+    stabilisation: f64,
+    max_condition: f64,
+) -> PyResult<MatrixArrays<'py>> {
+    let (pts, dim) = points_of(py, &points)?;
+    let k = kernel_of(kernel, h, dim)?;
+    let stencil = api::Stencil {
+        points: pts,
+        dim,
+        nbrs: csr_of(py, &offsets, &indices)?,
+        kernel: &k,
+        volumes: slice(py, "volumes", &volumes)?,
+    };
+    let a = slice(py, "trial", &trial)?;
+    let t = slice(py, "test", &test)?;
+    let out = py
+        .off_gil(|| api::nodal_diffusion_matrix(&stencil, a, t, stabilisation, max_condition))
+        .or_py()?;
+    Ok(matrix_arrays(py, out))
+}
+
 fn volumes_arg<'py>(
     py: Python<'py>,
     volumes: &Option<Bound<'py, PyAny>>,
@@ -771,6 +850,39 @@ impl MovingState {
     }
 }
 
+/// X (n, k) of a factorisation's in-place `solve` of the k columns of `rhs` (n, k):
+/// the rows of NumPy made columns for faer and back, the GIL released.
+fn solve_columns<'py>(
+    py: Python<'py>,
+    rhs: &PyReadonlyArray2<'py, f64>,
+    n: usize,
+    solve: impl Fn(&mut [f64]) -> Result<(), CoreError> + Sync,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (rows, k) = (rhs.shape()[0], rhs.shape()[1]);
+    if rows != n {
+        return Err(to_py(
+            py,
+            CoreError::InvalidArgument {
+                argument: "rhs",
+                message: format!("expected {n} rows, got {rows}"),
+            },
+        ));
+    }
+    let values = slice(py, "rhs", rhs)?;
+    let solution = py
+        .off_gil(|| {
+            let mut columns: Vec<f64> = (0..k * rows)
+                .map(|c| values[(c % rows) * k + c / rows])
+                .collect();
+            solve(&mut columns)?;
+            Ok((0..k * rows)
+                .map(|e| columns[(e % k) * rows + e / k])
+                .collect::<Vec<f64>>())
+        })
+        .or_py()?;
+    PyArray1::from_vec(py, solution).reshape([rows, k])
+}
+
 /// SparseCholesky(offsets, indices, values, ordering=None): the supernodal Cholesky factor
 /// (faer) with the elimination order ``ordering``: "amd" (None, approximate minimum
 /// degree), "metis" (METIS's nested dissection) or a permutation of the rows,
@@ -843,30 +955,47 @@ impl SparseCholesky {
         py: Python<'py>,
         rhs: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (rows, k) = (rhs.shape()[0], rhs.shape()[1]);
-        if rows != self.inner.n() {
-            return Err(to_py(
-                py,
-                CoreError::InvalidArgument {
-                    argument: "rhs",
-                    message: format!("expected {} rows, got {rows}", self.inner.n()),
-                },
-            ));
-        }
-        let values = slice(py, "rhs", &rhs)?;
-        let solution = py
-            .off_gil(|| {
-                // column-major for faer, back to row-major for NumPy
-                let mut columns: Vec<f64> = (0..k * rows)
-                    .map(|c| values[(c % rows) * k + c / rows])
-                    .collect();
-                self.inner.solve(&mut columns)?;
-                Ok((0..k * rows)
-                    .map(|e| columns[(e % k) * rows + e / k])
-                    .collect::<Vec<f64>>())
-            })
+        solve_columns(py, &rhs, self.inner.n(), |columns| {
+            self.inner.solve(columns)
+        })
+    }
+}
+
+/// SparseLu(offsets, indices, values): the supernodal LU factors (faer; COLAMD column
+/// order, partial pivoting) of the square matrix whose CSC arrays these are.
+/// ``solve(rhs)`` solves A X = rhs for rhs of shape (n, k).
+#[pyclass(module = "compatcloud._core", frozen)]
+struct SparseLu {
+    inner: compatcloud_core::lu::SparseLu,
+}
+
+#[pymethods]
+impl SparseLu {
+    #[new]
+    fn new<'py>(
+        py: Python<'py>,
+        offsets: PyReadonlyArray1<'py, usize>,
+        indices: PyReadonlyArray1<'py, u32>,
+        values: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Self> {
+        let offsets = slice(py, "offsets", &offsets)?;
+        let indices = slice(py, "indices", &indices)?;
+        let values = slice(py, "values", &values)?;
+        let inner = py
+            .off_gil(|| compatcloud_core::lu::SparseLu::factor(offsets, indices, values))
             .or_py()?;
-        PyArray1::from_vec(py, solution).reshape([rows, k])
+        Ok(Self { inner })
+    }
+
+    /// X (n, k) with A X = rhs (n, k).
+    fn solve<'py>(
+        &self,
+        py: Python<'py>,
+        rhs: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        solve_columns(py, &rhs, self.inner.n(), |columns| {
+            self.inner.solve(columns)
+        })
     }
 }
 
@@ -1043,12 +1172,15 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(defect_from_positions, m)?)?;
     m.add_function(wrap_pyfunction!(correction_normal_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(corrected_coefficients, m)?)?;
+    m.add_function(wrap_pyfunction!(local_correction, m)?)?;
+    m.add_function(wrap_pyfunction!(nodal_diffusion_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(cloud_state, m)?)?;
     m.add_function(wrap_pyfunction!(wall_distances, m)?)?;
     m.add_function(wrap_pyfunction!(capped_move, m)?)?;
     m.add_function(wrap_pyfunction!(taylor_green, m)?)?;
     m.add_class::<MovingState>()?;
     m.add_class::<SparseCholesky>()?;
+    m.add_class::<SparseLu>()?;
     m.add_class::<QuadraticCorrection>()?;
     m.add_function(wrap_pyfunction!(quadratic_stencils, m)?)?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;

@@ -1,0 +1,269 @@
+"""The local corrections (a trial and a test gradient, no global system): the conditions
+they impose, checked in NumPy; the patch tests on every kind of domain; the spectrum of
+the non-symmetric K against the continuous one; convergence on reduced sizes; bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import compatcloud as cc
+from compatcloud.diffusion import diffusion_matrix, fitted_order, manufactured_case
+from compatcloud.errors import DegenerateNodesError, InputError
+from compatcloud.kernels import kernel
+from compatcloud.local import LOCAL_DEGREES, local_residuals
+
+trimesh = pytest.importorskip("trimesh")
+
+
+def _capsule_cloud(n: int):
+    mesh = trimesh.creation.capsule(height=0.6, radius=0.3, count=[16, 16])
+    return cc.surface_cloud((mesh.vertices, mesh.faces), n)
+
+
+CLOUDS = {
+    "square": lambda: cc.unit_square(n=20),
+    "disc": lambda: cc.disc(n=20),
+    "l_shape": lambda: cc.l_shape(n=20),
+    "polygon with holes": lambda: cc.polygon(
+        ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)),
+        24,
+        holes=(((0.2, 0.2), (0.45, 0.2), (0.45, 0.45), (0.2, 0.45)),),
+        seed=3,
+    ),
+    "cube": lambda: cc.unit_cube(n=8),
+    "ball": lambda: cc.ball(n=10),
+    "stl capsule": lambda: _capsule_cloud(10),
+}
+
+
+def _error(ops, case) -> float:
+    u = cc.solve_diffusion(ops, case.source, case.exact)
+    return float(np.abs(u - case.exact(ops.cloud.points)).max())
+
+
+@pytest.mark.parametrize("name", CLOUDS)
+def test_local2_reproduces_every_quadratic_solution(name):
+    cloud = CLOUDS[name]()
+    ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+    assert ops.petrov_galerkin and ops.stabilisation > 0.0
+    case = manufactured_case("quadratic", cloud.dim)
+    assert _error(ops, case) <= 1e-10
+    tilted = manufactured_case("x**2 - 3*x*y + 0.5*y**2 + 2*x - y", cloud.dim)
+    assert _error(ops, tilted) <= 1e-10
+
+
+@pytest.mark.parametrize("name", ["square", "disc", "cube"])
+@pytest.mark.parametrize("gradient", ["r1", "sph", "mls"])
+def test_local1_reproduces_linear_solutions_from_any_family(name, gradient):
+    cloud = CLOUDS[name]()
+    ops = cc.correct(cc.operators(cloud, gradient), local=True)
+    linear = manufactured_case("1 + 2*x - y" + (" + 0.5*z" if cloud.dim == 3 else ""), cloud.dim)
+    assert _error(ops, linear) <= 1e-10
+
+
+@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("name", ["disc", "ball"])
+def test_the_conditions_hold_when_checked_in_numpy(order, name):
+    cloud = CLOUDS[name]()
+    ops = cc.operators(cloud, "sph")  # the rows are not exact before: all must change
+    corrected, report = cc.correct(ops, order=order, local=True, return_report=True)
+    rows, columns = local_residuals(corrected, LOCAL_DEGREES[order])
+    assert rows <= 1e-10 and columns <= 1e-10
+    assert report.residual == max(rows, columns)
+    # ∇̂*1 = 0 at interior nodes, and the stored report agrees
+    assert np.abs(corrected.defect()[cloud.interior]).max() * cloud.dx <= 1e-10
+    assert report.defect_after <= 1e-10 / cloud.dx
+    assert report.nnz == 0 and report.solver == "local"
+
+
+def test_the_row_pass_is_the_least_change_of_each_row():
+    """An independent least-norm solve, node by node: min Σ_j ΔA_ij² / ω_ij subject to
+    the P2 conditions, ω the kernel weights."""
+    cloud = cc.disc(n=14)
+    ops = cc.operators(cloud, "r1")
+    corrected = cc.correct(ops, order=2, local=True)
+    nb, h = ops.neighbours, ops.h
+    scale = corrected.volumes / ops.volumes
+    for i in (0, 17, cloud.n_nodes // 2, cloud.n_nodes - 1):
+        row = slice(nb.offsets[i], nb.offsets[i + 1])
+        j = nb.indices[row]
+        y = (cloud.points[j] - cloud.points[i]) / h
+        basis = np.column_stack([np.ones(len(j)), y, y[:, 0] ** 2, y[:, 0] * y[:, 1], y[:, 1] ** 2])
+        weights, _ = kernel(ops.kernel, np.linalg.norm(y * h, axis=1), h, 2)
+        omega = np.diag(weights / kernel(ops.kernel, np.zeros(1), h, 2)[0][0])
+        for d in range(2):
+            start = ops.coefficients[row, d] * scale[i]
+            target = np.zeros(6)
+            target[1 + d] = corrected.volumes[i] / h
+            gram = basis.T @ omega @ basis
+            expected = start + omega @ basis @ np.linalg.solve(gram, target - basis.T @ start)
+            np.testing.assert_allclose(corrected.coefficients[row, d], expected, atol=1e-13)
+
+
+def _smallest_eigenvalues(ops, count: int = 2) -> np.ndarray:
+    k = diffusion_matrix(ops).toarray()
+    interior = np.flatnonzero(ops.cloud.interior)
+    k_ii = k[np.ix_(interior, interior)]
+    values = sla.eigvals(k_ii, np.diag(ops.volumes[interior]))
+    return values[np.argsort(values.real)][:count]
+
+
+@pytest.mark.heavy
+def test_the_stabilised_spectrum_follows_the_continuous_one():
+    """Disc of radius 1/2: the Dirichlet eigenvalues are 23.13 and 58.72 (j_{0,1}², j_{1,1}²
+    over r²); the lowest of K_II x = λ V x must be real-ish, positive and close."""
+    ops = cc.correct(cc.operators(cc.disc(n=24), "r1"), order=2, local=True)
+    values = _smallest_eigenvalues(ops, 3)
+    assert np.all(values.real > 0.0)
+    assert abs(values[0].imag) <= 1e-6 * values[0].real
+    assert values[0].real == pytest.approx(23.13, rel=0.03)
+    assert values[1].real == pytest.approx(58.72, rel=0.05)
+
+
+@pytest.mark.heavy
+@pytest.mark.parametrize("domain, expression", [("unit_square", "exp"), ("disc", "cosh")])
+def test_local2_is_second_order_on_non_oscillating_solutions(domain, expression):
+    ns = (16, 24, 34, 48)
+    errors, hs = [], []
+    for n in ns:
+        cloud = getattr(cc, domain)(n=n)
+        case = manufactured_case(expression, 2)
+        ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+        u = cc.solve_diffusion(ops, case.source, case.exact)
+        errors.append(cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior))
+        hs.append(ops.h)
+    assert fitted_order(hs, errors) >= 1.8, errors
+    assert np.all(np.diff(errors) < 0.0), errors
+
+
+def test_local1_converges_where_it_is_first_order_compatible():
+    errors, hs = [], []
+    case = manufactured_case("exp", 2)
+    for n in (16, 24, 34, 48):
+        cloud = cc.unit_square(n=n)
+        ops = cc.correct(cc.operators(cloud, "r1"), local=True)
+        u = cc.solve_diffusion(ops, case.source, case.exact)
+        errors.append(cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior))
+        hs.append(ops.h)
+    assert fitted_order(hs, errors) >= 1.2, errors
+
+
+def test_the_krylov_solve_agrees_with_the_lu():
+    cloud = cc.disc(n=30)
+    ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+    case = manufactured_case("exp", 2)
+    lu = cc.solve_diffusion(ops, case.source, case.exact, solver="superlu")
+    krylov = cc.solve_diffusion(ops, case.source, case.exact, solver="gmres", rtol=1e-12)
+    assert np.abs(lu - krylov).max() <= 1e-9
+
+
+def test_symmetric_solvers_are_refused_for_a_non_symmetric_k():
+    ops = cc.correct(cc.operators(cc.unit_square(n=12), "r1"), order=2, local=True)
+    case = manufactured_case("quadratic", 2)
+    for solver in ("cholesky", "cg"):
+        with pytest.raises(InputError, match="symmetric") as caught:
+            cc.solve_diffusion(ops, case.source, case.exact, solver=solver)
+        assert caught.value.argument == "solver"
+
+
+def test_the_operators_carry_the_test_gradient_and_its_dual():
+    cloud = cc.disc(n=16)
+    ops = cc.operators(cloud, "r1")
+    local = cc.correct(ops, order=2, local=True)
+    k = diffusion_matrix(local, stabilisation=0.0)
+    expected = sum(t.T @ (a / local.volumes[:, None]) for a, t in zip(local.A, local.test_A))
+    assert abs(k - expected).max() <= 1e-12 * abs(k).max()
+    assert abs(k - k.T).max() > 1e-6 * abs(k).max()  # genuinely non-symmetric
+    f = np.sin(cloud.points[:, 0])
+    dual = local.dual(f)
+    surface = cloud.surface
+    by_hand = (
+        np.stack([surface[:, d] * f - local.test_A[d].T @ f for d in range(2)], axis=1)
+        / local.volumes[:, None]
+    )
+    np.testing.assert_allclose(dual, by_hand, atol=1e-12)
+
+
+def test_a_node_without_a_fit_is_named_with_hfac():
+    # on a grid, supports of radius 1.2 dx hold a node and its 4 axis neighbours: too few
+    # for a quadratic fit (6 monomials), enough for R1
+    ops = cc.operators(cc.unit_square(n=10, interior="grid"), "r1", hfac=0.6)
+    with pytest.raises(DegenerateNodesError, match="hfac") as caught:
+        cc.correct(ops, order=2, local=True)
+    assert caught.value.argument == "hfac"
+    assert len(caught.value.nodes) > 0
+    assert f"node {caught.value.nodes[0]}" in str(caught.value)
+
+
+def test_bad_options_are_input_errors():
+    ops = cc.operators(cc.unit_square(n=10), "r1")
+    with pytest.raises(InputError) as caught:
+        cc.correct(ops, local=True, solver="cholesky")
+    assert caught.value.argument == "solver"
+    with pytest.raises(InputError) as caught:
+        cc.correct(ops, local=True, volume_weight=10.0)
+    assert caught.value.argument == "volume_weight"
+    with pytest.raises(InputError) as caught:
+        cc.correct(ops, local=True, start_volumes="shepard")
+    assert caught.value.argument == "start_volumes"
+    with pytest.raises(InputError) as caught:
+        cc.correct(ops, stabilisation=1.0)
+    assert caught.value.argument == "stabilisation"
+    with pytest.raises(InputError) as caught:
+        cc.correct(ops, local=True, stabilisation=-1.0)
+    assert caught.value.argument == "stabilisation"
+
+
+def test_the_study_runs_the_local_methods():
+    from compatcloud.workflow.study import diffusion_run
+
+    for method in ("local1", "local2"):
+        record = diffusion_run(12, method=method, case="quadratic")
+        assert record["method"] == method
+        assert record["stabilisation"] == (3.0 if method == "local2" else 0.0)
+        if method == "local2":
+            assert record["error"] <= 1e-10
+
+
+def test_the_fit_stabilisation_against_a_dense_construction():
+    """H_s = Σ_i c_i E_iᵀ (Ω − ΩP (PᵀΩP)⁻¹ PᵀΩ) E_i, built node by node in NumPy."""
+    from compatcloud.diffusion import fit_stabilisation_matrix
+
+    cloud = cc.disc(n=12)
+    ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+    nb, h, n = ops.neighbours, ops.h, cloud.n_nodes
+    w0 = kernel(ops.kernel, np.zeros(1), h, 2)[0][0]
+    expected = np.zeros((n, n))
+    for i in range(n):
+        j = nb.indices[nb.offsets[i] : nb.offsets[i + 1]]
+        y = (cloud.points[j] - cloud.points[i]) / h
+        basis = np.column_stack([np.ones(len(j)), y, y[:, 0] ** 2, y[:, 0] * y[:, 1], y[:, 1] ** 2])
+        w = kernel(ops.kernel, np.linalg.norm(y * h, axis=1), h, 2)[0] / w0
+        weighted = basis * w[:, None]
+        block = np.diag(w) - weighted @ np.linalg.solve(basis.T @ weighted, weighted.T)
+        expected[np.ix_(j, j)] += ops.volumes[i] / (h * h * w.sum()) * block
+    stabilisation = fit_stabilisation_matrix(ops).toarray()
+    np.testing.assert_allclose(stabilisation, expected, atol=1e-12 * np.abs(expected).max())
+    assert np.linalg.eigvalsh(0.5 * (stabilisation + stabilisation.T)).min() > -1e-12
+    quadratic = manufactured_case("x**2 - x*y + 2*y - 1", 2).exact(cloud.points)
+    assert np.abs(stabilisation @ quadratic).max() <= 1e-10 * np.abs(stabilisation).max()
+
+
+def test_cubic_rows_are_made_at_interior_nodes_only():
+    """degrees=(3, 2): interior rows exact on cubics, boundary rows (one-sided supports,
+    where cubic fits make the scheme unstable) on quadratics; the quadratic patch test
+    holds."""
+    from compatcloud.local import local_correction
+
+    cloud = cc.disc(n=20)
+    ops, _ = local_correction(cc.operators(cloud, "r1"), 2, degrees=(3, 2))
+    nb, h = ops.neighbours, ops.h
+    rows = np.repeat(np.arange(cloud.n_nodes), nb.counts())
+    y = (cloud.points[nb.indices] - cloud.points[rows]) / h
+    moment = np.bincount(rows, ops.coefficients[:, 0] * y[:, 0] ** 3, cloud.n_nodes)
+    scale = ops.volumes / h
+    assert np.abs(moment[cloud.interior] / scale[cloud.interior]).max() <= 1e-10
+    assert np.abs(moment[cloud.boundary] / scale[cloud.boundary]).max() > 1e-6
+    assert _error(ops, manufactured_case("quadratic", 2)) <= 1e-10
