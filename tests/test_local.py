@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sla
+import scipy.sparse as sp
 
 import compatcloud as cc
 from compatcloud.diffusion import diffusion_matrix, fitted_order, manufactured_case
@@ -157,6 +158,46 @@ def test_the_krylov_solve_agrees_with_the_lu():
     lu = cc.solve_diffusion(ops, case.source, case.exact, solver="superlu")
     krylov = cc.solve_diffusion(ops, case.source, case.exact, solver="gmres", rtol=1e-12)
     assert np.abs(lu - krylov).max() <= 1e-9
+
+
+@pytest.mark.parametrize("name", ["square", "disc", "cube", "ball"])
+def test_the_compact_laplacian_is_spectrally_close_to_k(name):
+    cloud = CLOUDS[name]()
+    ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+    lap = cc.compact_laplacian(ops)
+    assert abs(lap - lap.T).max() == 0.0
+    assert np.abs(lap @ np.ones(cloud.n_nodes)).max() <= 1e-12 * abs(lap).max()
+    off_diagonal = lap - sp.diags(lap.diagonal())
+    off_diagonal.eliminate_zeros()
+    assert off_diagonal.data.max() < 0.0  # L = Σ w_ij (e_i − e_j)(e_i − e_j)ᵀ, w_ij > 0
+    # the preconditioned spectrum: L_II⁻¹ K_II has eigenvalues of positive real part
+    # within a factor 12–50 of each other and nearly real (measured on these clouds)
+    interior = np.flatnonzero(cloud.interior)
+    k_ii = diffusion_matrix(ops)[interior][:, interior].toarray()
+    lap_ii = lap[interior][:, interior].toarray()
+    eigenvalues = sla.eigvals(k_ii, lap_ii)
+    assert eigenvalues.real.min() > 0.1
+    assert eigenvalues.real.max() / eigenvalues.real.min() <= 60.0
+    assert np.abs(eigenvalues.imag).max() <= 0.2
+
+
+def test_gmres_steps_do_not_grow_with_n_under_the_compact_laplacian():
+    """Preconditioned by the multigrid of L_II, GMRES on local2's K_II takes about as many
+    steps at N = 10⁴ as at 10³ (classical multigrid of K_II itself: 2–3 times more)."""
+    from compatcloud.diffusion import _amg_gmres
+
+    steps = []
+    for n in (34, 100):
+        cloud = cc.unit_square(n=n)
+        ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+        interior = np.flatnonzero(cloud.interior)
+        k_ii = diffusion_matrix(ops)[interior][:, interior]
+        lap_ii = cc.compact_laplacian(ops)[interior][:, interior]
+        rhs = np.random.default_rng(1).random(interior.size)
+        x, count = _amg_gmres(k_ii, rhs, 1e-10, None, lap_ii)
+        assert np.linalg.norm(k_ii @ x - rhs) <= 1e-10 * np.linalg.norm(rhs) * 1.01
+        steps.append(count)
+    assert steps[1] <= 1.4 * steps[0] + 5, steps
 
 
 def test_symmetric_solvers_are_refused_for_a_non_symmetric_k():

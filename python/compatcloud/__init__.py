@@ -53,6 +53,7 @@ from .correction import CorrectionReport, correct, correction_system
 from .diffusion import (
     SOLVERS,
     ManufacturedCase,
+    compact_laplacian,
     cube_case,
     default_case,
     diffusion_matrix,
@@ -169,6 +170,7 @@ __all__ = [
     "default_case",
     "defect",
     "diffusion_matrix",
+    "compact_laplacian",
     "fit_stabilisation_matrix",
     "disc",
     "fitted_order",

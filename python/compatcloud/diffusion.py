@@ -23,6 +23,7 @@ import scipy.sparse.linalg as spla
 
 from . import _core
 from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
+from .kernels import kernel as kernel_values
 from .linalg import factored
 from .operators import Operators
 from .stabilisation import check_stabilisation, stabilisation_matrix
@@ -40,6 +41,7 @@ __all__ = [
     "manufactured_case",
     "sine_case",
     "talk_case",
+    "compact_laplacian",
     "diffusion_matrix",
     "fit_stabilisation_matrix",
     "solve_general",
@@ -53,17 +55,19 @@ ordering, nested dissection from METIS_FROM unknowns: :mod:`compatcloud.linalg`)
 ``superlu``: SciPy's sparse LU (in symmetric mode when K is symmetric); ``direct``: the
 default direct solver, cholesky (superlu when K is not symmetric); ``cg``: conjugate
 gradients preconditioned by smoothed-aggregation algebraic multigrid (pyamg); ``gmres``:
-GMRES preconditioned by classical (Ruge–Stüben) multigrid of K_II; ``auto``:
+GMRES preconditioned by multigrid (of the compact Laplacian, :func:`solve_general`); ``auto``:
 cholesky up to AUTO_DIRECT_LIMITS[d] unknowns for a cloud of dimension d, cg beyond.
 When K is not symmetric (operators with a test gradient, :mod:`compatcloud.local`),
 cholesky and cg do not apply and ``auto`` is superlu up to GENERAL_DIRECT_LIMITS[d]
 unknowns, gmres beyond."""
 
-GENERAL_DIRECT_LIMITS = {2: 300_000, 3: 5_000}
+GENERAL_DIRECT_LIMITS = {2: 10_000, 3: 2_000}
 """Up to how many unknowns ``auto`` factors a non-symmetric K_II (SuperLU), by space
-dimension; GMRES beyond. Measured on local2's K_II (2 cores, loaded): in 2D SuperLU
-2.7 s against 10 s for GMRES at 4·10⁴ unknowns; on the cube at n = 20 (6,859 unknowns)
-SuperLU 7.7 s against 1.7 s."""
+dimension; GMRES preconditioned by the multigrid of the compact Laplacian beyond.
+Measured on local2's K_II (unit square and cube, 2 cores): in 2D SuperLU 0.28 s against
+0.20 s for GMRES at 10⁴ unknowns and 2.8 s against 0.75 s at 4·10⁴; on the cube 0.10 s
+against 0.06 s at 1,331 and 0.56 s against 0.11 s at 3,375. Below the limits the two
+cost about the same and the factor's residual is at rounding."""
 
 SYMMETRIC_ONLY = ("cholesky", "cg")
 """The solvers of SOLVERS that need a symmetric K."""
@@ -345,24 +349,35 @@ def _finite_solution(solution: np.ndarray) -> np.ndarray:
     return solution
 
 
-def solve_general(
-    matrix: sp.spmatrix,
-    rhs: np.ndarray,
-    solver: str = "auto",
-    rtol: float = 1e-10,
-    maxiter: int | None = None,
-    dim: int = 2,
-) -> np.ndarray:
-    """Solves the non-symmetric system ``matrix @ x = rhs`` (the K_II of operators with a
-    test gradient).
+def compact_laplacian(ops: Operators) -> sp.csr_matrix:
+    """L = Σ_{i<j} w_ij (e_i − e_j)(e_i − e_j)ᵀ with w_ij = V_i V_j |W′(r_ij)| / r_ij
+    (N×N CSR, symmetric positive semi-definite, L1 = 0): the pair (Brookshaw) Laplacian
+    of the operators' supports. It is not consistent on an irregular cloud, but its
+    pattern is the neighbour graph (a third of K's entries in 2D, a fifth in 3D) and it
+    is spectrally close to K: on the square, the disc, the cube and the ball the
+    eigenvalues of L_II⁻¹ K_II of the local corrections have real parts within a factor
+    12–50 of each other and imaginary parts below 0.1. Its multigrid preconditions the
+    Krylov solve of a non-symmetric K_II (:func:`solve_general`)."""
+    cloud, nb = ops.cloud, ops.neighbours
+    n = cloud.n_nodes
+    rows = np.repeat(np.arange(n), nb.counts())
+    columns = nb.indices.astype(np.int64)
+    upper = rows < columns
+    i, j = rows[upper], columns[upper]
+    distance = np.linalg.norm(cloud.points[j] - cloud.points[i], axis=1)
+    _, slope = kernel_values(ops.kernel, distance, ops.h, cloud.dim)
+    weight = ops.volumes[i] * ops.volumes[j] * np.abs(slope) / distance
+    off = sp.coo_matrix(
+        (np.concatenate([-weight, -weight]), (np.concatenate([i, j]), np.concatenate([j, i]))),
+        shape=(n, n),
+    ).tocsr()
+    return sp.csr_matrix(off - sp.diags(np.asarray(off.sum(axis=1)).ravel()))
 
-    ``solver``: ``superlu`` (SciPy's sparse LU, minimum degree on AᵀA + A), ``direct``
-    (the same), ``gmres`` (restarted GMRES preconditioned by classical multigrid of the
-    matrix, pyamg's Ruge–Stüben) or ``auto`` (superlu up to
-    GENERAL_DIRECT_LIMITS[dim] unknowns, gmres beyond); cholesky and cg need a symmetric
-    matrix (InputError). ``rtol`` and ``maxiter`` apply to gmres, which raises
-    ConvergenceError (with the relative residual reached) when it stops short.
-    """
+
+def general_solver(n: int, solver: str, dim: int) -> str:
+    """The solver that :func:`solve_general` runs on ``n`` unknowns for ``solver``
+    (``auto`` resolved by GENERAL_DIRECT_LIMITS, ``direct`` as superlu); InputError for a
+    solver that needs a symmetric matrix."""
     check_choice(solver, SOLVERS, "solver")
     if solver in SYMMETRIC_ONLY:
         raise InputError(
@@ -370,14 +385,43 @@ def solve_general(
             "it non-symmetric: use superlu, gmres or auto",
             argument="solver",
         )
-    n = matrix.shape[0]
-    if n == 0:
-        return np.zeros(0)
     if solver == "auto":
         limit = GENERAL_DIRECT_LIMITS.get(dim, GENERAL_DIRECT_LIMITS[3])
-        solver = "superlu" if n <= limit else "gmres"
+        return "superlu" if n <= limit else "gmres"
+    return "superlu" if solver == "direct" else solver
+
+
+def solve_general(
+    matrix: sp.spmatrix,
+    rhs: np.ndarray,
+    solver: str = "auto",
+    rtol: float = 1e-10,
+    maxiter: int | None = None,
+    dim: int = 2,
+    preconditioner: sp.spmatrix | None = None,
+) -> np.ndarray:
+    """Solves the non-symmetric system ``matrix @ x = rhs`` (the K_II of operators with a
+    test gradient).
+
+    ``solver``: ``superlu`` (SciPy's sparse LU, minimum degree on AᵀA + A, diagonal
+    pivots), ``direct`` (the same), ``gmres`` (restarted GMRES, right-preconditioned by
+    one multigrid V-cycle) or ``auto`` (superlu up to GENERAL_DIRECT_LIMITS[dim]
+    unknowns, gmres beyond); cholesky and cg need a symmetric matrix (InputError).
+    ``preconditioner``: a symmetric positive definite matrix spectrally close to
+    ``matrix`` whose smoothed-aggregation multigrid preconditions gmres (the
+    :func:`compact_laplacian` of the operators on the same unknowns, which
+    :func:`solve_diffusion` passes: GMRES steps independent of N); None: classical
+    (Ruge–Stüben) multigrid of ``matrix`` itself, whose steps grow with N. ``rtol`` and
+    ``maxiter`` (restart cycles of 50 steps) apply to gmres, which raises
+    ConvergenceError (with the relative residual reached) when it stops short.
+    """
+    n = matrix.shape[0]
+    solver = general_solver(n, solver, dim)
+    if n == 0:
+        return np.zeros(0)
     if solver == "gmres":
-        return _finite_solution(_amg_gmres(sp.csr_matrix(matrix), rhs, rtol, maxiter))
+        solution, _ = _amg_gmres(sp.csr_matrix(matrix), rhs, rtol, maxiter, preconditioner)
+        return _finite_solution(solution)
     system = sp.csc_matrix(matrix)
     try:
         # K_II is structurally symmetric with a dominant diagonal: the symmetric mode
@@ -397,16 +441,36 @@ def solve_general(
     return _finite_solution(lu.solve(rhs))
 
 
-def _amg_gmres(matrix: sp.csr_matrix, rhs: np.ndarray, rtol: float, maxiter: int | None):
+def _amg_gmres(
+    matrix: sp.csr_matrix,
+    rhs: np.ndarray,
+    rtol: float,
+    maxiter: int | None,
+    preconditioner: sp.spmatrix | None = None,
+) -> tuple[np.ndarray, int]:
+    """(x, GMRES steps taken) for matrix @ x = rhs (see :func:`solve_general`)."""
     import pyamg
 
-    # classical (Ruge–Stüben) multigrid of K_II itself: on local2's K_II at 10⁴–4·10⁴
-    # unknowns 20–55 GMRES steps, against 28–52 with smoothed aggregation of K_II and
-    # 54 or more with that of its symmetric part, and the cheapest setup of the three
-    hierarchy = pyamg.ruge_stuben_solver(matrix)
-    preconditioner = hierarchy.aspreconditioner(cycle="V")
+    if preconditioner is None:
+        hierarchy = pyamg.ruge_stuben_solver(matrix)
+    else:
+        hierarchy = pyamg.smoothed_aggregation_solver(
+            sp.csr_matrix(preconditioner), symmetry="symmetric", smooth=SA_SMOOTH
+        )
+    steps = [0]
+
+    def count(_residual) -> None:
+        steps[0] += 1
+
     solution, info = spla.gmres(
-        matrix, rhs, rtol=rtol, restart=50, maxiter=maxiter or 40, M=preconditioner
+        matrix,
+        rhs,
+        rtol=rtol,
+        restart=50,
+        maxiter=maxiter or 40,
+        M=hierarchy.aspreconditioner(cycle="V"),
+        callback=count,
+        callback_type="pr_norm",
     )
     residual = float(np.linalg.norm(rhs - matrix @ solution) / max(np.linalg.norm(rhs), 1e-300))
     if info != 0:
@@ -415,17 +479,19 @@ def _amg_gmres(matrix: sp.csr_matrix, rhs: np.ndarray, rtol: float, maxiter: int
             f"(rtol {rtol:g})",
             residual=residual,
         )
-    return solution
+    return solution, steps[0]
+
+
+# Jacobi-smoothed prolongation weighted row by row (Gershgorin): pyamg's default weight
+# divides by a spectral radius estimated from an unseeded np.random start vector, which
+# made the solution differ in its last bits from run to run
+SA_SMOOTH = ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})
 
 
 def _amg_cg(matrix: sp.csr_matrix, rhs: np.ndarray, rtol: float, maxiter: int | None):
     import pyamg
 
-    # Jacobi-smoothed prolongation weighted row by row (Gershgorin): pyamg's default
-    # weight divides by a spectral radius estimated from an unseeded np.random start
-    # vector, which made the solution differ in its last bits from run to run
-    smooth = ("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"})
-    hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", smooth=smooth)
+    hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", smooth=SA_SMOOTH)
     preconditioner = hierarchy.aspreconditioner(cycle="V")
     solution, info = spla.cg(matrix, rhs, rtol=rtol, maxiter=maxiter or 1000, M=preconditioner)
     residual = float(np.linalg.norm(rhs - matrix @ solution) / max(np.linalg.norm(rhs), 1e-300))
@@ -493,9 +559,11 @@ def solve_diffusion(
     rhs = ops.volumes[interior] * s[interior] - k_ib @ u0[boundary]
     _check_coupled(k_ii, interior, ops)
     u = u0.copy()
-    solve = solve_general if ops.petrov_galerkin else solve_spd
     try:
-        u[interior] = solve(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
+        if ops.petrov_galerkin:
+            u[interior] = _solve_petrov_galerkin(ops, k_ii, rhs, solver, rtol, interior)
+        else:
+            u[interior] = solve_spd(k_ii, rhs, solver=solver, rtol=rtol, dim=ops.cloud.dim)
     except DegenerateNodesError as error:  # rows of K_II: the cloud's nodes instead
         nodes = interior[np.asarray(error.nodes, dtype=np.int64)]
         raise DegenerateNodesError(
@@ -506,6 +574,17 @@ def solve_diffusion(
             argument="hfac",
         ) from None
     return u
+
+
+def _solve_petrov_galerkin(ops, k_ii, rhs, solver, rtol, interior) -> np.ndarray:
+    """solve_general on K_II, gmres preconditioned by the compact Laplacian's L_II."""
+    dim = ops.cloud.dim
+    preconditioner = None
+    if general_solver(interior.size, solver, dim) == "gmres":
+        preconditioner = compact_laplacian(ops)[interior][:, interior]
+    return solve_general(
+        k_ii, rhs, solver=solver, rtol=rtol, dim=dim, preconditioner=preconditioner
+    )
 
 
 def _check_coupled(k_ii: sp.spmatrix, interior: np.ndarray, ops: Operators) -> None:

@@ -32,8 +32,9 @@ workers of an existing cluster the same way, e.g. on a 16-core machine
 Same numbers. The core's parallel loops write one result per node and reduce only with
 max, so its results do not depend on the thread count, and every other stage is
 deterministic: a sweep gives the serial results to the last bit, with one exception.
-OpenBLAS splits the dot products of long vectors between its threads, so a multigrid-CG
-solve (``solver="cg"``, or ``"auto"`` above 5,000 unknowns) rounds by BLAS thread count:
+OpenBLAS splits the dot products of long vectors between its threads, so a multigrid
+Krylov solve (``solver="cg"`` or ``"gmres"``, or ``"auto"`` above the direct limits)
+rounds by BLAS thread count:
 at n = 200 (39,601 unknowns) the error differs in its last two units (10⁻¹⁵ relative)
 between a worker (1 BLAS thread) and a serial run on 2 cores. Run the serial sweep with
 ``OPENBLAS_NUM_THREADS=1`` for bit-identical solves. Letting the workers keep the
