@@ -13,7 +13,12 @@ import compatcloud as cc
 from compatcloud.diffusion import diffusion_matrix, fitted_order, manufactured_case
 from compatcloud.errors import DegenerateNodesError, InputError
 from compatcloud.kernels import kernel
-from compatcloud.local import LOCAL_DEGREES, local_residuals
+from compatcloud.local import (
+    LOCAL_EXACTNESS,
+    LOCAL_STABILISATION,
+    local_correction,
+    local_residuals,
+)
 
 trimesh = pytest.importorskip("trimesh")
 
@@ -70,9 +75,9 @@ def test_the_conditions_hold_when_checked_in_numpy(order, name):
     cloud = CLOUDS[name]()
     ops = cc.operators(cloud, "sph")  # the rows are not exact before: all must change
     corrected, report = cc.correct(ops, order=order, local=True, return_report=True)
-    rows, columns = local_residuals(corrected, LOCAL_DEGREES[order])
-    assert rows <= 1e-10 and columns <= 1e-10
-    assert report.residual == max(rows, columns)
+    assert report.residual <= 1e-10
+    if order == 1:
+        assert report.residual == local_residuals(corrected)
     # ∇̂*1 = 0 at interior nodes, and the stored report agrees
     assert np.abs(corrected.defect()[cloud.interior]).max() * cloud.dx <= 1e-10
     assert report.defect_after <= 1e-10 / cloud.dx
@@ -81,26 +86,58 @@ def test_the_conditions_hold_when_checked_in_numpy(order, name):
 
 def test_the_row_pass_is_the_least_change_of_each_row():
     """An independent least-norm solve, node by node: min Σ_j ΔA_ij² / ω_ij subject to
-    the P2 conditions, ω the kernel weights."""
+    the P1 conditions, ω the kernel weights (SPH rows, which are not exact before)."""
     cloud = cc.disc(n=14)
-    ops = cc.operators(cloud, "r1")
-    corrected = cc.correct(ops, order=2, local=True)
+    ops = cc.operators(cloud, "sph")
+    corrected = cc.correct(ops, order=1, local=True)
     nb, h = ops.neighbours, ops.h
     scale = corrected.volumes / ops.volumes
     for i in (0, 17, cloud.n_nodes // 2, cloud.n_nodes - 1):
         row = slice(nb.offsets[i], nb.offsets[i + 1])
         j = nb.indices[row]
         y = (cloud.points[j] - cloud.points[i]) / h
-        basis = np.column_stack([np.ones(len(j)), y, y[:, 0] ** 2, y[:, 0] * y[:, 1], y[:, 1] ** 2])
+        basis = np.column_stack([np.ones(len(j)), y])
         weights, _ = kernel(ops.kernel, np.linalg.norm(y * h, axis=1), h, 2)
         omega = np.diag(weights / kernel(ops.kernel, np.zeros(1), h, 2)[0][0])
         for d in range(2):
             start = ops.coefficients[row, d] * scale[i]
-            target = np.zeros(6)
+            target = np.zeros(3)
             target[1 + d] = corrected.volumes[i] / h
             gram = basis.T @ omega @ basis
             expected = start + omega @ basis @ np.linalg.solve(gram, target - basis.T @ start)
             np.testing.assert_allclose(corrected.coefficients[row, d], expected, atol=1e-13)
+
+
+def test_the_column_pass_is_the_least_change_of_each_column():
+    """An independent least-norm solve, column by column: min Σ_i Σ_d ΔÂ^d_ij² / ω_ij
+    subject to (K q)_j = −V_j Δq(x_j) for the monomials q of (x − x_j)/h up to the
+    column's degree, with the trial gradient of q computed densely."""
+    cloud = cc.disc(n=14)
+    ops, _ = local_correction(cc.operators(cloud, "r1"), 2)
+    nb, h, volumes = ops.neighbours, ops.h, ops.volumes
+    trial = [a.toarray() for a in ops.A]
+    test = [a.toarray() for a in ops.test_A]
+    w0 = kernel(ops.kernel, np.zeros(1), h, 2)[0][0]
+    rows = np.repeat(np.arange(cloud.n_nodes), nb.counts())
+    at_wall = np.bincount(rows, cloud.boundary[nb.indices], cloud.n_nodes) > 0
+    interior = np.flatnonzero(cloud.interior)
+    for j in (interior[0], interior[interior.size // 2], interior[-1]):
+        degree = LOCAL_EXACTNESS[1] if at_wall[j] else LOCAL_EXACTNESS[0]
+        i = nb.indices[nb.offsets[j] : nb.offsets[j + 1]]
+        y = (cloud.points - cloud.points[j]) / h
+        conditions, targets = [], []
+        for p in _powers(2, degree):
+            q = np.prod(y ** np.array(p), axis=1)
+            conditions.append(np.concatenate([(a @ q)[i] / volumes[i] for a in trial]))
+            square = sum(p) == 2 and max(p) == 2
+            targets.append(-2.0 * volumes[j] / h**2 if square else 0.0)
+        c = np.array(conditions)
+        weights, _ = kernel(ops.kernel, np.linalg.norm(y[i] * h, axis=1), h, 2)
+        omega = np.tile(weights / w0, 2)
+        start = np.concatenate([a[i, j] for a in trial])
+        change = omega * (c.T @ np.linalg.solve((c * omega) @ c.T, np.array(targets) - c @ start))
+        got = np.concatenate([a[i, j] for a in test])
+        np.testing.assert_allclose(got, start + change, atol=1e-11 * np.abs(start).max())
 
 
 def _smallest_eigenvalues(ops, count: int = 2) -> np.ndarray:
@@ -178,7 +215,7 @@ def test_the_compact_laplacian_is_spectrally_close_to_k(name):
     eigenvalues = sla.eigvals(k_ii, lap_ii)
     assert eigenvalues.real.min() > 0.1
     assert eigenvalues.real.max() / eigenvalues.real.min() <= 60.0
-    assert np.abs(eigenvalues.imag).max() <= 0.2
+    assert np.abs(eigenvalues.imag).max() <= 0.3
 
 
 def test_gmres_steps_do_not_grow_with_n_under_the_compact_laplacian():
@@ -231,8 +268,10 @@ def test_a_node_without_a_fit_is_named_with_hfac():
     # on a grid, supports of radius 1.2 dx hold a node and its 4 axis neighbours: too few
     # for a quadratic fit (6 monomials), enough for R1
     ops = cc.operators(cc.unit_square(n=10, interior="grid"), "r1", hfac=0.6)
+    case = manufactured_case("quadratic", 2)
     with pytest.raises(DegenerateNodesError, match="hfac") as caught:
-        cc.correct(ops, order=2, local=True)
+        local = cc.correct(ops, order=2, local=True)  # the columns' conditions hold
+        cc.solve_diffusion(local, case.source, case.exact)  # the stabilisation's fits not
     assert caught.value.argument == "hfac"
     assert len(caught.value.nodes) > 0
     assert f"node {caught.value.nodes[0]}" in str(caught.value)
@@ -263,7 +302,7 @@ def test_the_study_runs_the_local_methods():
     for method in ("local1", "local2"):
         record = diffusion_run(12, method=method, case="quadratic")
         assert record["method"] == method
-        assert record["stabilisation"] == (3.0 if method == "local2" else 0.0)
+        assert record["stabilisation"] == LOCAL_STABILISATION[int(method[-1])]
         if method == "local2":
             assert record["error"] <= 1e-10
 
@@ -292,19 +331,56 @@ def test_the_fit_stabilisation_against_a_dense_construction():
     assert np.abs(stabilisation @ quadratic).max() <= 1e-10 * np.abs(stabilisation).max()
 
 
-def test_cubic_rows_are_made_at_interior_nodes_only():
-    """degrees=(3, 2): interior rows exact on cubics, boundary rows (one-sided supports,
-    where cubic fits make the scheme unstable) on quadratics; the quadratic patch test
-    holds."""
-    from compatcloud.local import local_correction
+def _powers(dim: int, degree: int):
+    return [p for p in np.ndindex(*(degree + 1,) * dim) if 1 <= sum(p) <= degree]
 
-    cloud = cc.disc(n=20)
-    ops, _ = local_correction(cc.operators(cloud, "r1"), 2, degrees=(3, 2))
-    nb, h = ops.neighbours, ops.h
+
+@pytest.mark.parametrize("name", ["disc", "l_shape", "cube"])
+def test_the_rows_of_k_are_exact_where_the_columns_say(name):
+    """Order 2: K = Σ_d Â^dᵀ V⁻¹ A^d (assembled here by SciPy, not by the core) reproduces
+    −V_j Δq(x_j) at every interior j for every monomial q centred at x_j up to degree 4
+    where the support holds no boundary node and 3 where it does (LOCAL_EXACTNESS)."""
+    cloud = CLOUDS[name]()
+    ops, fields = local_correction(cc.operators(cloud, "r1"), 2)
+    assert fields["lowered"] == 0 and fields["residual"] <= 1e-10
+    inverse = sp.diags(1.0 / ops.volumes)
+    k = sum(t.T @ (inverse @ a) for t, a in zip(ops.test_A, ops.A)).tocsr()
+    nb, h, dim = ops.neighbours, ops.h, cloud.dim
     rows = np.repeat(np.arange(cloud.n_nodes), nb.counts())
-    y = (cloud.points[nb.indices] - cloud.points[rows]) / h
-    moment = np.bincount(rows, ops.coefficients[:, 0] * y[:, 0] ** 3, cloud.n_nodes)
-    scale = ops.volumes / h
-    assert np.abs(moment[cloud.interior] / scale[cloud.interior]).max() <= 1e-10
-    assert np.abs(moment[cloud.boundary] / scale[cloud.boundary]).max() > 1e-6
-    assert _error(ops, manufactured_case("quadratic", 2)) <= 1e-10
+    at_wall = np.bincount(rows, cloud.boundary[nb.indices], cloud.n_nodes) > 0
+    degree = np.where(at_wall, LOCAL_EXACTNESS[1], LOCAL_EXACTNESS[0])
+    assert np.count_nonzero(cloud.interior & ~at_wall) > 0
+    k = k.tocoo()
+    y = (cloud.points[k.col] - cloud.points[k.row]) / h
+    for p in _powers(dim, LOCAL_EXACTNESS[0]):
+        kq = np.bincount(k.row, k.data * np.prod(y ** np.array(p), axis=1), cloud.n_nodes)
+        target = -2.0 * ops.volumes / h**2 if sum(p) == 2 and max(p) == 2 else 0.0
+        due = cloud.interior & (degree >= sum(p))
+        miss = np.abs(kq - target)[due] / (ops.volumes[due] / h**2)
+        assert miss.max() <= 1e-9, (p, miss.max())
+        if sum(p) == LOCAL_EXACTNESS[0]:
+            # not asked at the wall band, and not met there by chance
+            assert np.abs(kq - target)[cloud.interior & at_wall].max() > 1e-6 * h**-2
+
+
+def test_a_cubic_laplacian_reproduces_cubic_solutions():
+    """exactness=(3, 3): without the stabilisation (which vanishes on quadratics only)
+    every cubic u is reproduced to rounding."""
+    cloud = cc.disc(n=20)
+    ops, _ = local_correction(cc.operators(cloud, "r1"), 2, exactness=(3, 3))
+    case = manufactured_case("x**3 - 2*x*y**2 + x**2 - y", 2)
+    u = cc.solve_diffusion(ops, case.source, case.exact, stabilisation=0.0)
+    assert np.abs(u - case.exact(cloud.points)).max() <= 1e-10
+    default, _ = local_correction(cc.operators(cloud, "r1"), 2, exactness=(2, 2))
+    u = cc.solve_diffusion(default, case.source, case.exact, stabilisation=0.0)
+    assert np.abs(u - case.exact(cloud.points)).max() > 1e-6
+
+
+def test_bad_exactness_is_an_input_error():
+    ops = cc.operators(cc.unit_square(n=12), "r1")
+    for exactness in ((5, 3), (3, 4), (3, 1), (2.5, 2)):
+        with pytest.raises(InputError) as caught:
+            local_correction(ops, 2, exactness=exactness)
+        assert caught.value.argument == "exactness"
+    with pytest.raises(InputError):
+        local_correction(ops, 1, exactness=(3, 3))

@@ -138,12 +138,16 @@ def local_correction(
     surface: _F64,
     constrained: _Bool,
     coefficients: _F64,
-    degrees: tuple[int, int],
+    row_degree: int,
+    columns: str,
+    column_degrees: tuple[int, int, int],
     max_condition: float,
-) -> tuple[_F64, _F64]:
-    """(trial, test) coefficients (nnz, d): the trial rows exact on P_degrees[0], the
-    test columns of the constrained nodes dual-exact on P_degrees[1], each changed
-    alone."""
+) -> tuple[_F64, _F64, npt.NDArray[np.uint8]]:
+    """(trial, test, degree per node): the trial rows exact on P_row_degree, the test
+    columns of the constrained nodes dual-exact on P_column_degrees[0] (columns="dual")
+    or making the rows of K = Σ_d Âᵀ V⁻¹ A exact on P_k (columns="laplacian",
+    column_degrees = (interior, wall, least)), each changed alone; the degree each
+    column reached (0 where not constrained)."""
 
 def nodal_diffusion_matrix(
     points: _F64,

@@ -96,7 +96,9 @@ class CorrectionReport(NamedTuple):
     quadratic MLS start for order 2; for the local corrections, the test gradient
     against the uncorrected rows on the corrected volumes); ``volume_change`` (order 2):
     the corrected volumes against their start (``min_ratio``, ``max_ratio``,
-    ``rms_relative_change``).
+    ``rms_relative_change``); ``lowered`` (local order 2): the interior nodes whose row
+    of K was made exact on fewer degrees than asked, their conditions being
+    ill-conditioned.
     """
 
     constrain: str
@@ -111,6 +113,7 @@ class CorrectionReport(NamedTuple):
     reach: tuple = ()
     volume_change: dict | None = None
     iterations: int = 0
+    lowered: int = 0
 
 
 def correction_system(ops: Operators) -> tuple[sp.csr_matrix, np.ndarray]:

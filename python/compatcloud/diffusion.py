@@ -356,7 +356,7 @@ def compact_laplacian(ops: Operators) -> sp.csr_matrix:
     pattern is the neighbour graph (a third of K's entries in 2D, a fifth in 3D) and it
     is spectrally close to K: on the square, the disc, the cube and the ball the
     eigenvalues of L_II⁻¹ K_II of the local corrections have real parts within a factor
-    12–50 of each other and imaginary parts below 0.1. Its multigrid preconditions the
+    12–50 of each other and imaginary parts below 0.3. Its multigrid preconditions the
     Krylov solve of a non-symmetric K_II (:func:`solve_general`)."""
     cloud, nb = ops.cloud, ops.neighbours
     n = cloud.n_nodes

@@ -440,27 +440,66 @@ impl<'a> Stencil<'a> {
     }
 }
 
+/// The conditions on the test columns of a local correction: their dual exact on P_k
+/// (`Dual(k)`, k = 0, 1 or 2), or the rows of the nodal Laplacian K they make exact on
+/// P_k (`Laplacian`, degrees 1 to 4; see [`crate::local::laplacian_columns`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Columns {
+    Dual(usize),
+    Laplacian(crate::local::LaplacianDegrees),
+}
+
 /// The degrees of a local correction: the trial rows are made exact on P_rows (1 to 3;
 /// cubic rows at the constrained nodes only, quadratic at the others, where one-sided
-/// cubic fits make the scheme unstable), the test columns dual-exact on P_columns (0, 1
-/// or 2). The patch test of degree k needs (k, k − 1).
+/// cubic fits make the scheme unstable), the test columns meet `columns`. The patch test
+/// of degree k needs rows k and `Dual(k − 1)`, or rows 1 and `Laplacian` of least
+/// degree k.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LocalDegrees {
     pub rows: usize,
-    pub columns: usize,
+    pub columns: Columns,
 }
 
-/// The local correction of the coefficients A (nnz × d): (trial, test), the trial rows
-/// made exact on P_rows and the test columns of the constrained nodes made dual-exact on
-/// P_columns (see [`crate::local`]), both (nnz × d). Fits worse conditioned than
-/// `max_condition` are `DegenerateNodes` errors.
+impl LocalDegrees {
+    fn check(&self) -> Result<()> {
+        let fine = (1..=3).contains(&self.rows)
+            && match self.columns {
+                Columns::Dual(k) => k <= 2,
+                Columns::Laplacian(d) => {
+                    (1..=d.wall).contains(&d.least)
+                        && d.wall <= d.interior
+                        && d.interior <= crate::local::MAX_LAPLACIAN_DEGREE
+                        && self.rows == 1
+                }
+            };
+        if fine {
+            return Ok(());
+        }
+        Err(CoreError::InvalidArgument {
+            argument: "degrees",
+            message: format!(
+                "rows exact on P1 to P3 with columns dual-exact on P0 to P2, or rows on P1 \
+                 with a Laplacian exact on P_least ≤ P_wall ≤ P_interior ≤ P4; got rows \
+                 P{} and columns {:?}",
+                self.rows, self.columns
+            ),
+        })
+    }
+}
+
+/// The local correction of the coefficients A (nnz × d): (trial, test, degree of each
+/// node's column), the trial rows made exact on P_rows and the test columns of the
+/// constrained nodes made to meet `degrees.columns` (see [`crate::local`]); the degrees
+/// are 0 at the nodes not constrained, and a Laplacian column lowered where its
+/// conditions are ill-conditioned is reported by its degree. Fits worse conditioned than
+/// `max_condition` (below the least degree) are `DegenerateNodes` errors.
 pub fn local_correction(
     stencil: &Stencil<'_>,
     (surface, constrained): (&[f64], &[bool]),
     coefficients: &[f64],
     degrees: LocalDegrees,
     max_condition: f64,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<(Vec<f64>, Vec<f64>, Vec<u8>)> {
     let (dim, kernel) = (stencil.dim, stencil.kernel);
     let (n, nbrs) = stencil.checked()?;
     check_per_node("surface", surface, n, dim)?;
@@ -472,15 +511,7 @@ pub fn local_correction(
             message: format!("expected {n} flags, got {}", constrained.len()),
         });
     }
-    if !(1..=3).contains(&degrees.rows) || degrees.columns > 2 {
-        return Err(CoreError::InvalidArgument {
-            argument: "degrees",
-            message: format!(
-                "rows exact on P1 or P2 and columns on P0, P1 or P2, got P{} and P{}",
-                degrees.rows, degrees.columns
-            ),
-        });
-    }
+    degrees.check()?;
     by_dim!(dim, |D, P| {
         let points = as_points::<D>(stencil.points)?;
         let rows = degrees.rows;
@@ -500,18 +531,39 @@ pub fn local_correction(
             &degree,
             max_condition,
         )?;
-        let test = crate::local::exact_columns::<D>(
-            points,
-            nbrs,
-            kernel,
-            stencil.volumes,
-            as_points::<D>(surface)?,
-            constrained,
-            &trial,
-            degrees.columns,
-            max_condition,
-        )?;
-        Ok((trial, test))
+        let (test, reached) = match degrees.columns {
+            Columns::Dual(k) => {
+                let test = crate::local::exact_columns::<D>(
+                    points,
+                    nbrs,
+                    kernel,
+                    stencil.volumes,
+                    as_points::<D>(surface)?,
+                    constrained,
+                    &trial,
+                    k,
+                    max_condition,
+                )?;
+                (
+                    test,
+                    constrained
+                        .iter()
+                        .map(|&c| if c { k as u8 } else { 0 })
+                        .collect(),
+                )
+            }
+            Columns::Laplacian(asked) => crate::local::laplacian_columns::<D>(
+                points,
+                nbrs,
+                kernel,
+                stencil.volumes,
+                constrained,
+                &trial,
+                asked,
+                max_condition,
+            )?,
+        };
+        Ok((trial, test, reached))
     })
 }
 

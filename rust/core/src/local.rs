@@ -20,7 +20,7 @@
 //! constrained node (the patch test of degree k). Both passes are parallel over the nodes,
 //! with d·m (rows) and d·(1 + d (k − 1)) (columns) conditions per node.
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rayon::prelude::*;
 use std::sync::Mutex;
 
@@ -375,4 +375,335 @@ pub fn diffusion_matrix<const D: usize>(
         })
         .collect();
     Ok(Csr::from_parts(parts))
+}
+
+/// The exponents β of the monomials y^β of degree 0 ..= `degree` in D dimensions,
+/// graded (degree 0 first).
+fn exponents<const D: usize>(degree: usize) -> Vec<[usize; D]> {
+    fn fill<const D: usize>(
+        axis: usize,
+        left: usize,
+        current: &mut [usize; D],
+        out: &mut Vec<[usize; D]>,
+    ) {
+        if axis == D - 1 {
+            current[axis] = left;
+            out.push(*current);
+            return;
+        }
+        for k in (0..=left).rev() {
+            current[axis] = k;
+            fill(axis + 1, left - k, current, out);
+        }
+    }
+    let mut out = Vec::new();
+    for total in 0..=degree {
+        fill(0, total, &mut [0; D], &mut out);
+    }
+    out
+}
+
+fn binomial(n: usize, k: usize) -> f64 {
+    (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
+}
+
+/// For every exponent p of `exponents`, the terms of the shift
+/// ((y + s))^p = Σ_{β ≤ p} C(p, β) s^(p − β) y^β: (index of β, C(p, β), p − β).
+fn shift_terms<const D: usize>(exponents: &[[usize; D]]) -> Vec<Vec<(usize, f64, [usize; D])>> {
+    exponents
+        .iter()
+        .map(|p| {
+            exponents
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| (0..D).all(|e| b[e] <= p[e]))
+                .map(|(index, b)| {
+                    let coefficient = (0..D).map(|e| binomial(p[e], b[e])).product();
+                    let mut rest = [0; D];
+                    for e in 0..D {
+                        rest[e] = p[e] - b[e];
+                    }
+                    (index, coefficient, rest)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// y^β for every exponent of `exponents`, from the powers y_e^t (t ≤ degree).
+fn monomial_values<const D: usize>(y: &[f64; D], exponents: &[[usize; D]], out: &mut [f64]) {
+    let degree = exponents.last().map_or(0, |b| b.iter().sum());
+    let mut powers = vec![[1.0; D]; degree + 1];
+    for t in 1..=degree {
+        for e in 0..D {
+            powers[t][e] = powers[t - 1][e] * y[e];
+        }
+    }
+    for (value, b) in out.iter_mut().zip(exponents) {
+        *value = (0..D).map(|e| powers[b[e]][e]).product();
+    }
+}
+
+/// The highest degree of the nodal Laplacian's rows [`laplacian_columns`] makes exact.
+pub const MAX_LAPLACIAN_DEGREE: usize = 4;
+
+/// The degrees of the nodal Laplacian's rows asked of [`laplacian_columns`]: `interior`
+/// at a node whose support holds no boundary node, `wall` at one whose support does, and
+/// `least`, the degree below which no row is lowered when its fit is ill-conditioned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LaplacianDegrees {
+    pub interior: usize,
+    pub wall: usize,
+    pub least: usize,
+}
+
+/// The test coefficients Â (nnz × D) whose column at every constrained node j makes the
+/// row j of the nodal Laplacian K = Σ_d (Â^d)ᵀ V⁻¹ A^d exact on P_k:
+///
+///   Σ_i Σ_d Â^d_ij g^d_i(q) = −V_j Δq(x_j)  for q = ((x − x_j)/h)^p, 1 ≤ |p| ≤ k,
+///
+/// with g^d_i(q) = V_i⁻¹ Σ_l A^d_il q(x_l) the trial gradient of q at i (computed from
+/// the moments V_i⁻¹ Σ_l A^d_il ((x_l − x_i)/h)^β of the trial rows and the shift to x_j).
+/// The trial rows must be exact on P1 (then q = 1 needs no condition). Each column is
+/// changed alone, by the least change in the kernel metric Ω⁻¹ over its D·n_j entries:
+/// Â_j ← Â_j + Ω C_jᵀ (C_j Ω C_jᵀ)⁻¹ (t_j − C_j Â_j). k is `degrees.interior`, or
+/// `degrees.wall` where the support of j holds a node that is not constrained; where the
+/// conditions' matrix C_j Ω C_jᵀ (scaled to a unit diagonal) is singular or worse
+/// conditioned than `max_condition`, k is lowered one degree at a time down to
+/// `degrees.least`, below which the node is a `DegenerateNodes` error. Returns Â and the
+/// degree k of every node (0 where not constrained).
+#[allow(clippy::too_many_arguments)]
+pub fn laplacian_columns<const D: usize>(
+    points: &[[f64; D]],
+    nbrs: CsrRef<'_>,
+    kernel: &Kernel,
+    volumes: &[f64],
+    constrained: &[bool],
+    trial: &[f64],
+    degrees: LaplacianDegrees,
+    max_condition: f64,
+) -> Result<(Vec<f64>, Vec<u8>)> {
+    let h = kernel.h();
+    let w0 = kernel.value_r2(0.0);
+    let top = degrees.interior.max(degrees.wall);
+    let all = exponents::<D>(top);
+    let shifts = shift_terms(&all);
+    let terms = all.len();
+    let n = nbrs.n_rows();
+    // moments[(i D + d) terms + β] = V_i⁻¹ Σ_l A^d_il ((x_l − x_i)/h)^β
+    let mut moments = vec![0.0; n * D * terms];
+    moments
+        .par_chunks_mut(D * terms)
+        .enumerate()
+        .for_each(|(i, out)| {
+            let mut mono = vec![0.0; terms];
+            for (slot, &l) in nbrs.row(i).iter().enumerate() {
+                let mut y = [0.0; D];
+                for e in 0..D {
+                    y[e] = (points[l as usize][e] - points[i][e]) / h;
+                }
+                monomial_values(&y, &all, &mut mono);
+                for d in 0..D {
+                    let a = trial[(nbrs.offsets[i] + slot) * D + d] / volumes[i];
+                    for (m, value) in mono.iter().enumerate() {
+                        out[d * terms + m] += a * value;
+                    }
+                }
+            }
+        });
+    let mirror = transpose_slots(nbrs)?;
+    let mut change = vec![0.0; trial.len()];
+    let failures = Mutex::new(Vec::new());
+    let lowered = Mutex::new(Vec::new());
+    let asked = |j: usize| {
+        if nbrs.row(j).iter().any(|&i| !constrained[i as usize]) {
+            degrees.wall
+        } else {
+            degrees.interior
+        }
+    };
+    Csr::par_rows_mut(nbrs.offsets, &mut change, D, |j, column| {
+        if !constrained[j] {
+            return;
+        }
+        let row = nbrs.row(j);
+        let base = nbrs.offsets[j];
+        let start: Vec<f64> = (0..row.len() * D)
+            .map(|a| trial[mirror[base + a / D] * D + a % D])
+            .collect();
+        let omega: Vec<f64> = row
+            .iter()
+            .map(|&i| {
+                let r2: f64 = (0..D)
+                    .map(|e| (points[i as usize][e] - points[j][e]).powi(2))
+                    .sum();
+                kernel.value_r2(r2) / w0
+            })
+            .collect();
+        let conditions = ColumnConditions {
+            points,
+            moments: &moments,
+            exponents: &all,
+            shifts: &shifts,
+            h,
+        };
+        let first = asked(j);
+        let mut degree = first;
+        loop {
+            match conditions.least_change(row, j, &start, &omega, volumes[j], degree, max_condition)
+            {
+                Ok(delta) => {
+                    column.copy_from_slice(&delta);
+                    if degree < first {
+                        lowered.lock().unwrap().push((j, degree as u8));
+                    }
+                    return;
+                }
+                Err(detail) if degree <= degrees.least => {
+                    failures.lock().unwrap().push((j, detail));
+                    return;
+                }
+                Err(_) => degree -= 1,
+            }
+        }
+    });
+    degenerate("the columns of the local correction", failures)?;
+    let mut reached: Vec<u8> = (0..n)
+        .map(|j| if constrained[j] { asked(j) as u8 } else { 0 })
+        .collect();
+    for (j, degree) in lowered.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        reached[j] = degree;
+    }
+    let mut out = trial.to_vec();
+    out.par_chunks_mut(D).enumerate().for_each(|(q, entry)| {
+        let back = mirror[q] * D;
+        for d in 0..D {
+            entry[d] += change[back + d];
+        }
+    });
+    Ok((out, reached))
+}
+
+/// What the column conditions of [`laplacian_columns`] are made of: the trial rows'
+/// moments (N·D × |exponents|), the exponents up to the highest degree and their shifts.
+struct ColumnConditions<'a, const D: usize> {
+    points: &'a [[f64; D]],
+    moments: &'a [f64],
+    exponents: &'a [[usize; D]],
+    shifts: &'a [Vec<(usize, f64, [usize; D])>],
+    h: f64,
+}
+
+impl<const D: usize> ColumnConditions<'_, D> {
+    /// C_j (m × D·n_j, layout a·D + d): entry (p, (a, d)) = g^d_i(((x − x_j)/h)^p) for the
+    /// neighbour i = row[a], by the shift of the moments of row i from x_i to x_j.
+    fn matrix(&self, row: &[u32], j: usize, conditions: &[usize]) -> DMatrix<f64> {
+        let terms = self.exponents.len();
+        let top = self.exponents.last().map_or(0, |b| b.iter().sum::<usize>());
+        let mut c = DMatrix::<f64>::zeros(conditions.len(), row.len() * D);
+        let mut powers = [[1.0; D]; MAX_LAPLACIAN_DEGREE + 1];
+        for (a, &i) in row.iter().enumerate() {
+            let i = i as usize;
+            for t in 1..=top {
+                for e in 0..D {
+                    powers[t][e] =
+                        powers[t - 1][e] * (self.points[i][e] - self.points[j][e]) / self.h;
+                }
+            }
+            for (q, &p) in conditions.iter().enumerate() {
+                let mut g = [0.0; D];
+                for &(b, coefficient, rest) in &self.shifts[p] {
+                    let mut shift = coefficient;
+                    for e in 0..D {
+                        shift *= powers[rest[e]][e];
+                    }
+                    for (d, value) in g.iter_mut().enumerate() {
+                        *value += shift * self.moments[(i * D + d) * terms + b];
+                    }
+                }
+                for (d, value) in g.into_iter().enumerate() {
+                    c[(q, a * D + d)] = value;
+                }
+            }
+        }
+        c
+    }
+
+    /// The least change (metric Ω⁻¹) of column j, `start` (D·n_j), after which
+    /// C_j Â_j = t_j on P_`degree`, t = −V_j Δq(x_j) (−2 V_j / h² for the pure squares):
+    /// the change (D·n_j), or why the conditions are degenerate.
+    #[allow(clippy::too_many_arguments)]
+    fn least_change(
+        &self,
+        row: &[u32],
+        j: usize,
+        start: &[f64],
+        omega: &[f64],
+        volume: f64,
+        degree: usize,
+        max_condition: f64,
+    ) -> std::result::Result<Vec<f64>, String> {
+        let conditions: Vec<usize> = (0..self.exponents.len())
+            .filter(|&p| (1..=degree).contains(&self.exponents[p].iter().sum::<usize>()))
+            .collect();
+        let m = conditions.len();
+        if row.len() * D < m {
+            return Err(format!(
+                "{} neighbour(s), too few for the {m} conditions of a Laplacian exact on                  P{degree} in {D}D",
+                row.len()
+            ));
+        }
+        let c = self.matrix(row, j, &conditions);
+        let weight = |col: usize| omega[col / D];
+        let mut target = DVector::<f64>::zeros(m);
+        for (q, &p) in conditions.iter().enumerate() {
+            let b = &self.exponents[p];
+            if b.iter().sum::<usize>() == 2 && b.contains(&2) {
+                target[q] = -2.0 * volume / (self.h * self.h);
+            }
+        }
+        let residual = target - &c * DVector::from_column_slice(start);
+        let mut weighted = c.clone();
+        for col in 0..weighted.ncols() {
+            let w = weight(col);
+            weighted.column_mut(col).scale_mut(w);
+        }
+        let gram = &weighted * c.transpose();
+        let scale: Vec<f64> = (0..m).map(|q| gram[(q, q)].max(0.0).sqrt()).collect();
+        if scale.iter().any(|&s| s.is_nan() || s <= 0.0) {
+            return Err(format!(
+                "a condition of the Laplacian exact on P{degree} is void over its {}                  neighbours",
+                row.len()
+            ));
+        }
+        let scaled = DMatrix::from_fn(m, m, |a, b| gram[(a, b)] / (scale[a] * scale[b]));
+        let eigen = SymmetricEigen::new(scaled);
+        let (low, high) = eigen
+            .eigenvalues
+            .iter()
+            .fold((f64::INFINITY, 0.0_f64), |(lo, hi), &e| {
+                (lo.min(e), hi.max(e))
+            });
+        if low.is_nan() || low <= 0.0 || high > max_condition * low {
+            return Err(format!(
+                "the conditions of a Laplacian exact on P{degree} over its {} neighbours \
+                 have condition number {:.3e} (its neighbours lie too close to a curve or \
+                 surface of that degree)",
+                row.len(),
+                high / low.max(f64::MIN_POSITIVE)
+            ));
+        }
+        // y = G⁻¹ r with G = Σ (Σ⁻¹ G Σ⁻¹) Σ: y = Σ⁻¹ E Λ⁻¹ Eᵀ Σ⁻¹ r
+        let mut rhs = residual;
+        for q in 0..m {
+            rhs[q] /= scale[q];
+        }
+        let mut y = &eigen.eigenvectors
+            * DMatrix::from_diagonal(&eigen.eigenvalues.map(|e| 1.0 / e))
+            * (eigen.eigenvectors.transpose() * rhs);
+        for q in 0..m {
+            y[q] /= scale[q];
+        }
+        Ok((weighted.transpose() * y).iter().copied().collect())
+    }
 }

@@ -543,9 +543,9 @@ fn local_correction_meets_every_row_and_column_condition() {
             let (a, _) = coefficients(&s, family);
             let degrees = api::LocalDegrees {
                 rows: 2,
-                columns: 1,
+                columns: api::Columns::Dual(1),
             };
-            let (trial, test) =
+            let (trial, test, _) =
                 api::local_correction(&stencil, (&surface, &constrained), &a, degrees, 1e12)
                     .unwrap();
             for i in 0..n {
@@ -577,6 +577,124 @@ fn local_correction_meets_every_row_and_column_condition() {
     }
 }
 
+/// x^p at `x` and its Laplacian.
+fn monomial_and_laplacian(x: &[f64], p: &[usize]) -> (f64, f64) {
+    let value = x.iter().zip(p).map(|(&v, &k)| v.powi(k as i32)).product();
+    let mut laplacian = 0.0;
+    for e in 0..p.len() {
+        if p[e] >= 2 {
+            let mut term = (p[e] * (p[e] - 1)) as f64;
+            for (f, (&v, &k)) in x.iter().zip(p).enumerate() {
+                term *= v.powi(if f == e { k as i32 - 2 } else { k as i32 });
+            }
+            laplacian += term;
+        }
+    }
+    (value, laplacian)
+}
+
+#[test]
+fn laplacian_columns_make_every_row_of_k_exact_at_the_degree_reached() {
+    for (m, dim) in [(12, 2), (10, 3)] {
+        let s = setup(m, dim, 11);
+        let n = s.volumes.len();
+        let surface = vec![0.0; n * dim];
+        // the nodes within one dx of the box's faces are the walls
+        let lo: Vec<f64> = (0..dim)
+            .map(|e| {
+                (0..n)
+                    .map(|i| s.points[i * dim + e])
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        let hi: Vec<f64> = (0..dim)
+            .map(|e| {
+                (0..n)
+                    .map(|i| s.points[i * dim + e])
+                    .fold(f64::NEG_INFINITY, f64::max)
+            })
+            .collect();
+        let dx = (hi[0] - lo[0]) / (m as f64 - 1.0);
+        let constrained: Vec<bool> = (0..n)
+            .map(|i| {
+                (0..dim).all(|e| {
+                    let x = s.points[i * dim + e];
+                    x - lo[e] > 0.6 * dx && hi[e] - x > 0.6 * dx
+                })
+            })
+            .collect();
+        let stencil = api::Stencil {
+            points: &s.points,
+            dim,
+            nbrs: s.nbrs.view(),
+            kernel: &s.kernel,
+            volumes: &s.volumes,
+        };
+        let asked = crate::local::LaplacianDegrees {
+            interior: 4,
+            wall: 3,
+            least: 2,
+        };
+        let degrees = api::LocalDegrees {
+            rows: 1,
+            columns: api::Columns::Laplacian(asked),
+        };
+        let (a, _) = coefficients(&s, Family::R1);
+        let (trial, test, reached) =
+            api::local_correction(&stencil, (&surface, &constrained), &a, degrees, 1e12).unwrap();
+        let mirror = crate::local::transpose_slots(s.nbrs.view()).unwrap();
+        let top: Vec<usize> = (0..n).filter(|&j| reached[j] == 4).collect();
+        assert!(!top.is_empty(), "{dim}D: no column reached P4");
+        let exponents: Vec<Vec<usize>> = (0..5usize.pow(dim as u32))
+            .map(|k| (0..dim).map(|e| (k / 5usize.pow(e as u32)) % 5).collect())
+            .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= 4)
+            .collect();
+        for p in &exponents {
+            // g^d_i = V_i⁻¹ Σ_l A^d_il q(x_l), then (K q)_j = Σ_i Σ_d Â^d_ij g^d_i
+            let q: Vec<f64> = (0..n)
+                .map(|i| monomial_and_laplacian(&s.points[i * dim..(i + 1) * dim], p).0)
+                .collect();
+            let mut g = vec![0.0; n * dim];
+            for i in 0..n {
+                for (slot, &l) in s.nbrs.view().row(i).iter().enumerate() {
+                    for d in 0..dim {
+                        g[i * dim + d] += trial[(s.nbrs.offsets[i] + slot) * dim + d]
+                            * q[l as usize]
+                            / s.volumes[i];
+                    }
+                }
+            }
+            let degree = p.iter().sum::<usize>();
+            for j in 0..n {
+                if !constrained[j] || degree > reached[j] as usize {
+                    continue;
+                }
+                let mut kq = 0.0;
+                let mut size = 0.0;
+                for (slot, &i) in s.nbrs.view().row(j).iter().enumerate() {
+                    let stored = mirror[s.nbrs.offsets[j] + slot];
+                    for d in 0..dim {
+                        let term = test[stored * dim + d] * g[i as usize * dim + d];
+                        kq += term;
+                        size += term.abs();
+                    }
+                }
+                let (_, laplacian) = monomial_and_laplacian(&s.points[j * dim..(j + 1) * dim], p);
+                let expected = -s.volumes[j] * laplacian;
+                let floor = 1e-12 * s.volumes[j] / (s.kernel.h() * s.kernel.h());
+                assert!(
+                    (kq - expected).abs() <= 1e-9 * (size + expected.abs()) + floor,
+                    "{dim}D column {j} (degree {}) p {p:?}: (Kq)_j = {kq}, −V Δq = {expected}",
+                    reached[j]
+                );
+            }
+        }
+        for j in 0..n {
+            assert_eq!(reached[j] == 0, !constrained[j], "{dim}D node {j}");
+        }
+    }
+}
+
 #[test]
 fn local_correction_names_the_nodes_without_a_fit() {
     let mut s = setup(10, 2, 5);
@@ -596,7 +714,7 @@ fn local_correction_names_the_nodes_without_a_fit() {
     };
     let degrees = api::LocalDegrees {
         rows: 2,
-        columns: 1,
+        columns: api::Columns::Dual(1),
     };
     match api::local_correction(&stencil, (&surface, &constrained), &a, degrees, 1e12) {
         Err(CoreError::DegenerateNodes { nodes, first, .. }) => {

@@ -414,9 +414,12 @@ fn corrected_coefficients<'py>(
 }
 
 /// local_correction(points, offsets, indices, kernel, h, volumes, surface, constrained,
-/// coefficients, degrees, max_condition) -> (trial (nnz, d), test (nnz, d)): the trial
-/// rows made exact on P_degrees[0], the test columns of the constrained nodes made
-/// dual-exact on P_degrees[1], each by its own least change (no global system).
+/// coefficients, rows, columns, column_degrees, max_condition) -> (trial (nnz, d),
+/// test (nnz, d), degree (N,) uint8): the trial rows made exact on P_rows, the test
+/// columns of the constrained nodes made dual-exact on P_column_degrees[0]
+/// (columns="dual") or to make the rows of K exact on P_k (columns="laplacian", k =
+/// column_degrees = (interior, wall, least)), each by its own least change (no global
+/// system); the degree each column reached.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn local_correction<'py>(
@@ -430,9 +433,11 @@ fn local_correction<'py>(
     surface: PyReadonlyArray2<'py, f64>,
     constrained: PyReadonlyArray1<'py, bool>,
     coefficients: PyReadonlyArray2<'py, f64>,
-    degrees: (usize, usize),
+    row_degree: usize,
+    columns: &str,
+    column_degrees: (usize, usize, usize),
     max_condition: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<LocalArrays<'py>> {
     let (pts, dim) = points_of(py, &points)?;
     let k = kernel_of(kernel, h, dim)?;
     let stencil = api::Stencil {
@@ -447,15 +452,40 @@ fn local_correction<'py>(
         slice(py, "constrained", &constrained)?,
     );
     let a = slice(py, "coefficients", &coefficients)?;
-    let degrees = api::LocalDegrees {
-        rows: degrees.0,
-        columns: degrees.1,
+    let columns = match columns {
+        "dual" => api::Columns::Dual(column_degrees.0),
+        "laplacian" => api::Columns::Laplacian(compatcloud_core::local::LaplacianDegrees {
+            interior: column_degrees.0,
+            wall: column_degrees.1,
+            least: column_degrees.2,
+        }),
+        other => {
+            return Err(compatcloud_core::error::CoreError::InvalidArgument {
+                argument: "columns",
+                message: format!("must be 'dual' or 'laplacian', got {other:?}"),
+            })
+            .or_py()
+        }
     };
-    let (trial, test) = py
+    let degrees = api::LocalDegrees {
+        rows: row_degree,
+        columns,
+    };
+    let (trial, test, reached) = py
         .off_gil(|| api::local_correction(&stencil, walls, a, degrees, max_condition))
         .or_py()?;
-    Ok((rows(py, trial, dim)?, rows(py, test, dim)?))
+    Ok((
+        rows(py, trial, dim)?,
+        rows(py, test, dim)?,
+        PyArray1::from_vec(py, reached),
+    ))
 }
+
+type LocalArrays<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<u8>>,
+);
 
 /// nodal_diffusion_matrix(points, offsets, indices, kernel, h, volumes, trial, test,
 /// stabilisation, max_condition) -> (offsets, columns, values): the CSR of
