@@ -59,11 +59,13 @@ dx) then have spurious eigenvalues of negative real part, which (4, 3) does not.
 node's conditions are worse conditioned than MAX_CONDITION its degree is lowered, not
 below 2 (the report counts those nodes)."""
 
-LOCAL_STABILISATION = {1: 1.0, 2: 3.0}
+LOCAL_STABILISATION = {1: 0.3, 2: 3.0}
 """α of the quadratic-fit stabilisation that the solves of each order use by default.
-Without it both orders have spurious low modes (the disc at n = 30: order 1 4.9 where
-the continuous eigenvalue is 23.1); from α = 1 the lowest eigenvalues are clean. At
-order 2 the errors fall by 5–10 % from α = 1 to 3."""
+Without it both orders have spurious low modes (the disc at n = 30: order 1's lowest
+eigenvalue 4.9 where the continuous one is 23.1, and GMRES needs 270 steps at n = 68).
+Order 1: α = 0.3 gives 22.8, 56.2 (continuous 23.1, 58.7) and 65 GMRES steps, for errors
+1.6–2.5 times those of α = 0 on the square at n = 68 … 136 (α = 1: 3.7 times). Order 2:
+the errors fall by 5–10 % from α = 1 to 3."""
 
 LOCAL_VOLUMES = ("voronoi", "uniform", "operators")
 """The volumes of the corrected operators: ``voronoi`` (the Voronoi cells clipped to the
