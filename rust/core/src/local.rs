@@ -1,5 +1,5 @@
 //! The local corrections: compatibility without a global system, by giving the weak form
-//! two gradients (Petrov–Galerkin, docs/theory.md §11).
+//! two gradients (Petrov–Galerkin, docs/theory.md §10).
 //!
 //! - The trial gradient A (applied to u) has rows exact on P_k: at every node i, for the
 //!   monomials P_i (n_i × m) of y = (x_j − x_i)/h of degree ≤ k over the neighbours of i,
@@ -15,10 +15,16 @@
 //!   symmetric), Q_jᵀ â^d_·j = Γ_jd e_0 − V_j c_d. Each column is changed alone, the same
 //!   way ([`exact_columns`]).
 //!
-//! For u ∈ P_k, V_i⁻¹ (A^d u)_i = ∂_d u(x_i), a polynomial of degree k − 1 that the test
-//! gradient's dual integrates exactly, so K = Σ_d Â_dᵀ V⁻¹ A_d reproduces u at every
-//! constrained node (the patch test of degree k). Both passes are parallel over the nodes,
-//! with d·m (rows) and d·(1 + d (k − 1)) (columns) conditions per node.
+//!   For u ∈ P_k, V_i⁻¹ (A^d u)_i = ∂_d u(x_i), a polynomial of degree k − 1 that the
+//!   test gradient's dual integrates exactly, so K = Σ_d Â_dᵀ V⁻¹ A_d reproduces u at
+//!   every constrained node (the patch test of degree k).
+//!
+//! - Or the test columns make the rows of K exact on P_k directly, whatever the trial
+//!   rows (exact on P1): (K q)_j = −V_j Δq(x_j) for the monomials q of degree ≤ k
+//!   centred at x_j ([`laplacian_columns`]); the order-2 local correction, with k = 4 away
+//!   from the walls and 3 at them.
+//!
+//! Every pass is parallel over the nodes, each node with its own small dense solve.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rayon::prelude::*;
