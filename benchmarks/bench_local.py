@@ -72,7 +72,6 @@ name, domain, n, path = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 with np.load(path) as stored:
     k_ii = sp.csr_matrix((stored["data"], stored["indices"], stored["indptr"]),
                          shape=tuple(stored["shape"]))
-laplacian = None
 if name == "gmres":  # its geometry: the cloud and the operators' neighbours, not timed
     cloud = domain_cloud(domain, n)
     ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)

@@ -26,7 +26,12 @@ from .errors import ConvergenceError, DegenerateNodesError, InputError, check_ch
 from .kernels import kernel as kernel_values
 from .linalg import factored
 from .operators import Operators
-from .stabilisation import check_stabilisation, stabilisation_matrix
+from .stabilisation import (
+    check_stabilisation,
+    pair_laplacian,
+    stabilisation_matrix,
+    unique_pairs,
+)
 
 __all__ = [
     "CASES",
@@ -358,20 +363,10 @@ def compact_laplacian(ops: Operators) -> sp.csr_matrix:
     eigenvalues of L_II⁻¹ K_II of the local corrections have real parts within a factor
     12–50 of each other and imaginary parts below 0.3. Its multigrid preconditions the
     Krylov solve of a non-symmetric K_II (:func:`solve_general`)."""
-    cloud, nb = ops.cloud, ops.neighbours
-    n = cloud.n_nodes
-    rows = np.repeat(np.arange(n), nb.counts())
-    columns = nb.indices.astype(np.int64)
-    upper = rows < columns
-    i, j = rows[upper], columns[upper]
-    distance = np.linalg.norm(cloud.points[j] - cloud.points[i], axis=1)
-    _, slope = kernel_values(ops.kernel, distance, ops.h, cloud.dim)
+    i, j, _, distance = unique_pairs(ops)
+    _, slope = kernel_values(ops.kernel, distance, ops.h, ops.cloud.dim)
     weight = ops.volumes[i] * ops.volumes[j] * np.abs(slope) / distance
-    off = sp.coo_matrix(
-        (np.concatenate([-weight, -weight]), (np.concatenate([i, j]), np.concatenate([j, i]))),
-        shape=(n, n),
-    ).tocsr()
-    return sp.csr_matrix(off - sp.diags(np.asarray(off.sum(axis=1)).ravel()))
+    return pair_laplacian(i, j, weight, ops.cloud.n_nodes)
 
 
 def general_solver(n: int, solver: str, dim: int) -> str:
@@ -579,8 +574,9 @@ def solve_diffusion(
 def _solve_petrov_galerkin(ops, k_ii, rhs, solver, rtol, interior) -> np.ndarray:
     """solve_general on K_II, gmres preconditioned by the compact Laplacian's L_II."""
     dim = ops.cloud.dim
+    solver = general_solver(interior.size, solver, dim)
     preconditioner = None
-    if general_solver(interior.size, solver, dim) == "gmres":
+    if solver == "gmres":
         preconditioner = compact_laplacian(ops)[interior][:, interior]
     return solve_general(
         k_ii, rhs, solver=solver, rtol=rtol, dim=dim, preconditioner=preconditioner

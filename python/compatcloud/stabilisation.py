@@ -108,23 +108,32 @@ def _matrix(entries, shape) -> sp.csr_matrix:
     return sp.csr_matrix((values, (rows, columns)), shape=shape)
 
 
-def stabilisation_matrix(ops: Operators) -> sp.csr_matrix:
-    """H = ∇²E_s (N×N CSR, symmetric positive semi-definite) of the module's formula, on
-    the cloud, kernel, h and volumes of ``ops``."""
-    cloud = ops.cloud
-    n, dim = cloud.n_nodes, cloud.dim
-    nb = ops.neighbours
-    rows = np.repeat(np.arange(n), nb.counts())
+def unique_pairs(ops: Operators):
+    """(i, j, x_j − x_i, |x_j − x_i|) of every neighbour pair i < j of ``ops``."""
+    nb, points = ops.neighbours, ops.cloud.points
+    rows = np.repeat(np.arange(ops.cloud.n_nodes), nb.counts())
     columns = nb.indices.astype(np.int64)
     upper = rows < columns
     i, j = rows[upper], columns[upper]
-    x = cloud.points[j] - cloud.points[i]
-    distance = np.sqrt(np.einsum("pd,pd->p", x, x))
+    x = points[j] - points[i]
+    return i, j, x, np.sqrt(np.einsum("pd,pd->p", x, x))
+
+
+def pair_laplacian(i, j, weight, n: int) -> sp.csr_matrix:
+    """Σ_p w_p (e_i − e_j)(e_i − e_j)ᵀ over the pairs (i_p, j_p) (N×N CSR)."""
+    return _matrix([_pair_entries(i, j, weight, -weight, -weight, weight)], (n, n))
+
+
+def stabilisation_matrix(ops: Operators) -> sp.csr_matrix:
+    """H = ∇²E_s (N×N CSR, symmetric positive semi-definite) of the module's formula, on
+    the cloud, kernel, h and volumes of ``ops``."""
+    n, dim = ops.cloud.n_nodes, ops.cloud.dim
+    i, j, x, distance = unique_pairs(ops)
     w, _ = kernel_values(ops.kernel, distance, ops.h, dim)
     weight = 2.0 * ops.volumes[i] * ops.volumes[j] * w / distance**2
     gradients, _ = pair_gradients(ops)
     stacked = sp.vstack(gradients, format="csr")
-    laplacian = _matrix([_pair_entries(i, j, weight, -weight, -weight, weight)], (n, n))
+    laplacian = pair_laplacian(i, j, weight, n)
     mixed = _matrix(
         [
             _pair_entries(i, j, -wx, -wx, wx, wx, column_shift=d * n)
