@@ -307,28 +307,62 @@ def test_the_study_runs_the_local_methods():
             assert record["error"] <= 1e-10
 
 
-def test_the_fit_stabilisation_against_a_dense_construction():
-    """H_s = Σ_i c_i E_iᵀ (Ω − ΩP (PᵀΩP)⁻¹ PᵀΩ) E_i, built node by node in NumPy."""
-    from compatcloud.diffusion import fit_stabilisation_matrix
+@pytest.mark.parametrize("name", ["disc", "cube"])
+def test_the_fit_stabilisation_against_a_dense_construction(name):
+    """H_s = Σ_i c_i E_iᵀ (Ω − ΩP (PᵀΩP)⁻¹ PᵀΩ) E_i, built node by node in NumPy, with
+    cubic fits at the interior nodes and quadratic ones at the boundary nodes: symmetric
+    positive semi-definite, zero on quadratics, and zero on cubics in every row that no
+    boundary node's support holds."""
+    from compatcloud.diffusion import fit_stabilisation_degrees, fit_stabilisation_matrix
 
-    cloud = cc.disc(n=12)
+    cloud = {"disc": lambda: cc.disc(n=12), "cube": lambda: cc.unit_cube(n=9)}[name]()
+    dim = cloud.dim
     ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
     nb, h, n = ops.neighbours, ops.h, cloud.n_nodes
-    w0 = kernel(ops.kernel, np.zeros(1), h, 2)[0][0]
+    w0 = kernel(ops.kernel, np.zeros(1), h, dim)[0][0]
     expected = np.zeros((n, n))
+    near_wall = np.zeros(n, dtype=bool)
     for i in range(n):
         j = nb.indices[nb.offsets[i] : nb.offsets[i + 1]]
+        degree = 2 if cloud.boundary[i] else 3
+        near_wall[j] |= cloud.boundary[i]
         y = (cloud.points[j] - cloud.points[i]) / h
-        basis = np.column_stack([np.ones(len(j)), y, y[:, 0] ** 2, y[:, 0] * y[:, 1], y[:, 1] ** 2])
-        w = kernel(ops.kernel, np.linalg.norm(y * h, axis=1), h, 2)[0] / w0
+        basis = np.column_stack(
+            [np.ones(len(j))] + [np.prod(y**p, axis=1) for p in _powers(dim, degree)]
+        )
+        w = kernel(ops.kernel, np.linalg.norm(y * h, axis=1), h, dim)[0] / w0
         weighted = basis * w[:, None]
         block = np.diag(w) - weighted @ np.linalg.solve(basis.T @ weighted, weighted.T)
         expected[np.ix_(j, j)] += ops.volumes[i] / (h * h * w.sum()) * block
+    np.testing.assert_array_equal(fit_stabilisation_degrees(ops), np.where(cloud.boundary, 2, 3))
     stabilisation = fit_stabilisation_matrix(ops).toarray()
     np.testing.assert_allclose(stabilisation, expected, atol=1e-12 * np.abs(expected).max())
     assert np.linalg.eigvalsh(0.5 * (stabilisation + stabilisation.T)).min() > -1e-12
-    quadratic = manufactured_case("x**2 - x*y + 2*y - 1", 2).exact(cloud.points)
-    assert np.abs(stabilisation @ quadratic).max() <= 1e-10 * np.abs(stabilisation).max()
+    scale = np.abs(stabilisation).max()
+    x = cloud.points
+    quadratic = 1.0 + x[:, 0] ** 2 - x[:, 0] * x[:, 1] + 2 * x[:, 1] - x[:, -1] ** 2
+    assert np.abs(stabilisation @ quadratic).max() <= 1e-10 * scale
+    cubic = x[:, 0] ** 3 - 2 * x[:, 0] * x[:, 1] ** 2 + x[:, -1] ** 3 + quadratic
+    assert near_wall.any() and not near_wall.all()
+    assert np.abs((stabilisation @ cubic)[~near_wall]).max() <= 1e-10 * scale
+    assert np.abs((stabilisation @ cubic)[near_wall]).max() > 1e-6 * scale
+
+
+def test_on_an_adapted_square_the_wall_nodes_without_a_fit_add_no_stabilisation_term():
+    """Adaptation leaves wall nodes whose supports lie in the wall (collinear): they add
+    no stabilisation term (degree 0), every other node does, and the solve still passes
+    the quadratic patch test with the default α."""
+    from compatcloud.diffusion import fit_stabilisation_degrees
+
+    cloud = cc.adapt(cc.unit_square(n=20), tol=1.0, progress=False).cloud
+    ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
+    degrees = fit_stabilisation_degrees(ops)
+    assert np.any(degrees == 0)
+    assert np.all(cloud.boundary[degrees == 0])
+    assert np.all(degrees[cloud.interior] == 3)
+    case = manufactured_case("quadratic", 2)
+    u = cc.solve_diffusion(ops, case.source, case.exact)
+    assert np.abs(u - case.exact(cloud.points)).max() <= 1e-10
 
 
 def _powers(dim: int, degree: int):

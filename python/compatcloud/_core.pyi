@@ -159,10 +159,13 @@ def nodal_diffusion_matrix(
     trial: _F64,
     test: _F64,
     stabilisation: float,
+    boundary: _Bool,
+    fit_degrees: tuple[int, int],
     max_condition: float,
-) -> tuple[_Offsets, _Indices, _F64]:
+) -> tuple[_Offsets, _Indices, _F64, npt.NDArray[np.uint8]]:
     """The CSR (offsets, columns, values) of K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows
-    sorted), H_s the quadratic-fit stabilisation."""
+    sorted), H_s the polynomial-fit stabilisation with fits of degree ``fit_degrees`` =
+    (interior, boundary node), and the degree of every node's fit (0: no term)."""
 
 def cloud_state(
     points: _F64,

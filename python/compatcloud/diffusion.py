@@ -48,6 +48,7 @@ __all__ = [
     "talk_case",
     "compact_laplacian",
     "diffusion_matrix",
+    "fit_stabilisation_degrees",
     "fit_stabilisation_matrix",
     "solve_general",
     "solve_spd",
@@ -265,7 +266,7 @@ def diffusion_matrix(ops: Operators, stabilisation: float | None = None) -> sp.c
     """
     alpha = check_stabilisation(ops.stabilisation if stabilisation is None else stabilisation)
     if ops.petrov_galerkin:
-        return _nodal_matrix(ops, ops.test_coefficients, alpha)
+        return _nodal_matrix(ops, ops.test_coefficients, alpha)[0]
     inverse_volumes = sp.diags(1.0 / ops.volumes)
     k = sum(a.T @ (inverse_volumes @ a) for a in ops.A)
     if alpha > 0.0:
@@ -274,14 +275,20 @@ def diffusion_matrix(ops: Operators, stabilisation: float | None = None) -> sp.c
 
 
 FIT_CONDITION = 1e12
-"""The largest condition number of a node's quadratic moment matrix in the fit
-stabilisation."""
+"""The largest condition number of a node's moment matrix in the fit stabilisation."""
+
+FIT_DEGREES = (3, 2)
+"""The degrees (interior node, boundary node) of the least-squares fits of the fit
+stabilisation. Cubic fits at the interior nodes make E_s vanish on cubics there, so that
+the stabilisation does not limit the order that the local order-2 correction's rows of K
+reach (exact on quartics away from the walls); quadratic fits at the boundary nodes,
+whose one-sided supports carry no well-conditioned cubic."""
 
 
-def _nodal_matrix(ops: Operators, test: np.ndarray, alpha: float) -> sp.csr_matrix:
+def _nodal_matrix(ops: Operators, test: np.ndarray, alpha: float):
     nb, cloud = ops.neighbours, ops.cloud
     try:
-        offsets, columns, values = _core.nodal_diffusion_matrix(
+        offsets, columns, values, degrees = _core.nodal_diffusion_matrix(
             cloud.points,
             nb.offsets,
             nb.indices,
@@ -291,6 +298,8 @@ def _nodal_matrix(ops: Operators, test: np.ndarray, alpha: float) -> sp.csr_matr
             ops.coefficients,
             test,
             alpha,
+            cloud.boundary,
+            FIT_DEGREES,
             FIT_CONDITION,
         )
     except DegenerateNodesError as error:
@@ -300,22 +309,38 @@ def _nodal_matrix(ops: Operators, test: np.ndarray, alpha: float) -> sp.csr_matr
             argument="hfac",
         ) from None
     n = cloud.n_nodes
-    return sp.csr_matrix((values, columns.astype(np.int64), offsets.astype(np.int64)), shape=(n, n))
+    matrix = sp.csr_matrix(
+        (values, columns.astype(np.int64), offsets.astype(np.int64)), shape=(n, n)
+    )
+    return matrix, degrees
 
 
 def fit_stabilisation_matrix(ops: Operators) -> sp.csr_matrix:
-    """H_s = ∇²E_s (N×N CSR, symmetric positive semi-definite), the quadratic-fit
+    """H_s = ∇²E_s (N×N CSR, symmetric positive semi-definite), the polynomial-fit
     stabilisation of the local corrections' solves:
 
         E_s(u) = ½ Σ_i c_i Σ_j ω_ij (u_j − q_i(x_j))²,   c_i = V_i / (h² Σ_j ω_ij),
 
-    with q_i the kernel-weighted (ω_ij = W_ij / W(0)) quadratic least-squares fit of u
-    over the support of node i. E_s vanishes on quadratics, so K + α H_s passes every
-    patch test K passes; on a node-scale oscillation it is of the order of the Dirichlet
-    energy, which lifts the spurious low modes of a non-symmetric K. Its pattern is that
-    of the nodal Laplacian (two nodes of one support)."""
+    with q_i the kernel-weighted (ω_ij = W_ij / W(0)) least-squares fit of u over the
+    support of node i, of degree 3 at an interior node and 2 at a boundary node
+    (FIT_DEGREES), lowered to 2 where the cubic moment matrix is worse conditioned than
+    FIT_CONDITION. E_s vanishes on quadratics, so K + α H_s passes every patch test K
+    passes, and on cubics but for the boundary nodes' terms; on a node-scale oscillation
+    it is of the order of the Dirichlet energy, which lifts the spurious low modes of a
+    non-symmetric K. A boundary node whose support carries no quadratic fit (a corner or
+    a support in one face of an adapted cloud) adds no term
+    (:func:`fit_stabilisation_degrees`); an interior node without one is a
+    DegenerateNodesError. Its pattern is that of the nodal Laplacian (two nodes of one
+    support)."""
     zero = np.zeros_like(ops.coefficients)
-    return _nodal_matrix(ops, zero, 1.0)
+    return _nodal_matrix(ops, zero, 1.0)[0]
+
+
+def fit_stabilisation_degrees(ops: Operators) -> np.ndarray:
+    """The degree of each node's fit in :func:`fit_stabilisation_matrix` (N, uint8): 3 or
+    2, and 0 at a boundary node that adds no term."""
+    zero = np.zeros_like(ops.coefficients)
+    return _nodal_matrix(ops, zero, 1.0)[1]
 
 
 def solve_spd(

@@ -568,27 +568,49 @@ pub fn local_correction(
 }
 
 /// The nodal diffusion matrix K = Σ_d (Â^d)ᵀ V⁻¹ A^d + α H_s (N × N CSR, rows sorted) of
-/// the trial coefficients A and test coefficients Â (both nnz × d), with the quadratic
-/// fit stabilisation H_s of [`crate::local::FitStabilisation`] when α > 0 (see
-/// [`crate::local::diffusion_matrix`]). A node without a quadratic fit better
-/// conditioned than `max_condition` is a `DegenerateNodes` error when α > 0.
+/// the trial coefficients A and test coefficients Â (both nnz × d), with the polynomial
+/// fit stabilisation H_s of [`crate::local::FitStabilisation`] when α > 0 (fits of degree
+/// `fit_degrees.interior` at the interior nodes, `fit_degrees.wall` at the `boundary`
+/// ones; see [`crate::local::fit_stabilisation`] and [`crate::local::diffusion_matrix`]).
+/// Returns K and the degree of every node's fit (0: no term, or α = 0). An interior node
+/// without a quadratic fit better conditioned than `max_condition` is a `DegenerateNodes`
+/// error when α > 0.
 pub fn nodal_diffusion_matrix(
     stencil: &Stencil<'_>,
     trial: &[f64],
     test: &[f64],
-    alpha: f64,
+    stabilisation: NodalStabilisation<'_>,
     max_condition: f64,
-) -> Result<(Csr, Vec<f64>)> {
+) -> Result<(Csr, Vec<f64>, Vec<u8>)> {
     let dim = stencil.dim;
-    let (_, nbrs) = stencil.checked()?;
+    let (n, nbrs) = stencil.checked()?;
     check_per_node("trial", trial, nbrs.nnz(), dim)?;
     check_per_node("test", test, nbrs.nnz(), dim)?;
     check_max_condition(max_condition)?;
+    let NodalStabilisation {
+        alpha,
+        boundary,
+        degrees,
+    } = stabilisation;
     if !(alpha.is_finite() && alpha >= 0.0) {
         return Err(CoreError::InvalidArgument {
             argument: "stabilisation",
             message: format!("must be finite and ≥ 0, got {alpha}"),
         });
+    }
+    if boundary.len() != n {
+        return Err(CoreError::InvalidArgument {
+            argument: "boundary",
+            message: format!("has {} entries for {n} nodes", boundary.len()),
+        });
+    }
+    for (name, k) in [("interior", degrees.interior), ("wall", degrees.wall)] {
+        if !(2..=3).contains(&k) {
+            return Err(CoreError::InvalidArgument {
+                argument: "fit_degrees",
+                message: format!("the {name} degree must be 2 or 3, got {k}"),
+            });
+        }
     }
     by_dim!(dim, |D, P| {
         let blocks = if alpha > 0.0 {
@@ -597,19 +619,32 @@ pub fn nodal_diffusion_matrix(
                 nbrs,
                 stencil.kernel,
                 stencil.volumes,
+                boundary,
+                degrees,
                 max_condition,
             )?)
         } else {
             None
         };
-        crate::local::diffusion_matrix::<D>(
+        let (pattern, values) = crate::local::diffusion_matrix::<D>(
             nbrs,
             trial,
             test,
             stencil.volumes,
             blocks.as_ref().map(|b| (b, alpha)),
-        )
+        )?;
+        let reached = blocks.map_or_else(|| vec![0; n], |b| b.degrees().to_vec());
+        Ok((pattern, values, reached))
     })
+}
+
+/// The stabilisation of [`nodal_diffusion_matrix`]: α, the boundary flags and the fit
+/// degrees asked.
+#[derive(Clone, Copy, Debug)]
+pub struct NodalStabilisation<'a> {
+    pub alpha: f64,
+    pub boundary: &'a [bool],
+    pub degrees: crate::local::FitDegrees,
 }
 
 /// The checks shared by the two correction entry points: (N, the validated lists).

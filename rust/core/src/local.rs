@@ -218,62 +218,122 @@ pub fn exact_columns<const D: usize>(
     Ok(out)
 }
 
-/// The quadratic-fit residual stabilisation of every node: G_i = Ω_i P_i L_i (n_i × m,
-/// row-major, F_i = L_i L_iᵀ), the kernel weights ω_i (n_i) and the weight
+/// The polynomial-fit residual stabilisation of every node: G_i = Ω_i^½ Q_i (n_i × m_i,
+/// row-major, Ω_i^½ P_i = Q_i R_i), the kernel weights ω_i (n_i) and the weight
 /// c_i = V_i / (h² Σ_j ω_ij), so that Π_i = Ω_i − G_i G_iᵀ and
 ///
 ///   E_s(u) = Σ_i c_i u_iᵀ Π_i u_i = Σ_i c_i Σ_j ω_ij (u_j − q_i(x_j))²,
 ///
-/// q_i the kernel-weighted quadratic least-squares fit of u over the support of i
-/// (u_i here: the values on the support). E_s vanishes on quadratics, is positive on
-/// whatever a quadratic does not fit, and couples no nodes that a support does not hold
+/// q_i the kernel-weighted least-squares fit of degree k_i of u over the support of i
+/// (u_i here: the values on the support). E_s vanishes on P_min(k_i), is positive on
+/// whatever the fits do not reproduce, and couples no nodes that a support does not hold
 /// together: its matrix has the pattern of the nodal Laplacian.
 pub struct FitStabilisation {
     offsets: Vec<usize>,
+    factor_offsets: Vec<usize>,
     factors: Vec<f64>,
     weights: Vec<f64>,
     scale: Vec<f64>,
-    terms: usize,
+    terms: Vec<usize>,
+    degrees: Vec<u8>,
 }
 
-/// [`FitStabilisation`] of every node; a node without a well-conditioned quadratic fit is
-/// a `DegenerateNodes` error naming all of them.
+/// The fit degrees asked of [`fit_stabilisation`]: `interior` at an interior node,
+/// `wall` at a boundary node (both at least 2, so that E_s vanishes on quadratics).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FitDegrees {
+    pub interior: usize,
+    pub wall: usize,
+}
+
+/// The lowest fit degree of a stabilisation term: below it E_s would not vanish on
+/// quadratics and the quadratic patch test would fail.
+const LEAST_FIT_DEGREE: usize = 2;
+
+/// [`FitStabilisation`] of every node, the fit of node i of degree `degrees.interior` or
+/// `degrees.wall` (`boundary[i]`), lowered one degree at a time down to 2 where the fit
+/// is singular, worse conditioned than `max_condition` or leaves no residual (n_i ≤ m).
+/// A boundary node without a quadratic fit (a corner, a support in one face) adds no
+/// term (degree 0); an interior node without one is a `DegenerateNodes` error naming all
+/// of them.
 pub fn fit_stabilisation<const D: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
     volumes: &[f64],
+    boundary: &[bool],
+    degrees: FitDegrees,
     max_condition: f64,
 ) -> Result<FitStabilisation> {
     let h = kernel.h();
-    let m = polynomial_terms(D, 2);
     let n = points.len();
+    let asked = |i: usize| {
+        if boundary[i] {
+            degrees.wall
+        } else {
+            degrees.interior
+        }
+    };
+    // two passes (the degrees, then the factors in place), so that the factors are held once
     let failures = Mutex::new(Vec::new());
-    let mut factors = vec![0.0; nbrs.nnz() * m];
-    let mut weights = vec![0.0; nbrs.nnz()];
-    Csr::par_rows_mut(nbrs.offsets, &mut factors, m, |i, out| {
-        let fit = polynomial_fit(points, nbrs.row(i), i, kernel, 2, max_condition);
-        let lower = fit
-            .as_ref()
-            .ok()
-            .and_then(|fit| fit.f.clone().cholesky().map(|c| c.l()));
-        match (fit, lower) {
-            (Ok(fit), Some(lower)) => {
-                let g = &fit.op * lower;
-                for a in 0..g.nrows() {
-                    for b in 0..m {
-                        out[a * m + b] = g[(a, b)];
+    let reached: Vec<u8> = (0..n)
+        .into_par_iter()
+        .map(
+            |i| match stabilisation_fit(points, nbrs.row(i), i, kernel, asked(i), max_condition) {
+                Ok((degree, _)) => degree as u8,
+                Err(reason) => {
+                    if !boundary[i] {
+                        failures.lock().unwrap().push((i, reason));
                     }
+                    0
                 }
+            },
+        )
+        .collect();
+    degenerate("the fit stabilisation", failures)?;
+    let terms: Vec<usize> = reached
+        .iter()
+        .map(|&k| {
+            if k == 0 {
+                0
+            } else {
+                polynomial_terms(D, k as usize)
             }
-            (Err(detail), _) => failures.lock().unwrap().push((i, detail)),
-            (Ok(_), None) => failures.lock().unwrap().push((
-                i,
-                "the inverse moment matrix is not positive definite".into(),
-            )),
+        })
+        .collect();
+    let mut factor_offsets = vec![0; n + 1];
+    for i in 0..n {
+        factor_offsets[i + 1] = factor_offsets[i] + nbrs.row(i).len() * terms[i];
+    }
+    let mut factors = vec![0.0; factor_offsets[n]];
+    let mut slices: Vec<&mut [f64]> = Vec::with_capacity(n);
+    let mut rest = factors.as_mut_slice();
+    for i in 0..n {
+        let (head, tail) = rest.split_at_mut(factor_offsets[i + 1] - factor_offsets[i]);
+        slices.push(head);
+        rest = tail;
+    }
+    slices.into_par_iter().enumerate().for_each(|(i, out)| {
+        if reached[i] == 0 {
+            return;
+        }
+        let fit = stabilisation_fit(
+            points,
+            nbrs.row(i),
+            i,
+            kernel,
+            reached[i] as usize,
+            max_condition,
+        );
+        let (_, g) = fit.expect("the degree reached in the first pass");
+        let m = g.ncols();
+        for a in 0..g.nrows() {
+            for b in 0..m {
+                out[a * m + b] = g[(a, b)];
+            }
         }
     });
-    degenerate("the fit stabilisation", failures)?;
+    let mut weights = vec![0.0; nbrs.nnz()];
     let w0 = kernel.value_r2(0.0);
     Csr::par_rows_mut(nbrs.offsets, &mut weights, 1, |i, out| {
         for (w, &j) in out.iter_mut().zip(nbrs.row(i)) {
@@ -286,29 +346,93 @@ pub fn fit_stabilisation<const D: usize>(
     let scale = (0..n)
         .into_par_iter()
         .map(|i| {
+            if terms[i] == 0 {
+                return 0.0;
+            }
             let total: f64 = weights[nbrs.offsets[i]..nbrs.offsets[i + 1]].iter().sum();
             volumes[i] / (h * h * total)
         })
         .collect();
     Ok(FitStabilisation {
         offsets: nbrs.offsets.to_vec(),
+        factor_offsets,
         factors,
         weights,
         scale,
-        terms: m,
+        terms,
+        degrees: reached,
     })
 }
 
+/// G = Ω^½ Q with Ω^½ P = Q R (thin QR, Q n × m): G Gᵀ = Ω P F Pᵀ Ω, F = (Pᵀ Ω P)⁻¹, so
+/// that Π = Ω − G Gᵀ. The QR keeps Π p = 0 for every p of the fit's degree to rounding
+/// even where the moment matrix is ill-conditioned (the Cholesky factor of F would lose
+/// cond(F)·ε).
+fn weighted_basis(fit: &Fit) -> DMatrix<f64> {
+    // p's first column is 1, so op's first column is ω
+    let root: Vec<f64> = (0..fit.p.nrows()).map(|a| fit.op[(a, 0)].sqrt()).collect();
+    let mut scaled = fit.p.clone();
+    for (a, r) in root.iter().enumerate() {
+        scaled.row_mut(a).scale_mut(*r);
+    }
+    let mut q = scaled.qr().q();
+    for (a, r) in root.iter().enumerate() {
+        q.row_mut(a).scale_mut(*r);
+    }
+    q
+}
+
+/// (k, G = Ω^½ Q of [`weighted_basis`]) of the fit of the highest degree k from `asked` down to
+/// [`LEAST_FIT_DEGREE`] that is well conditioned and leaves a residual (n_i > m), or why
+/// none is.
+fn stabilisation_fit<const D: usize>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &Kernel,
+    asked: usize,
+    max_condition: f64,
+) -> std::result::Result<(usize, DMatrix<f64>), String> {
+    let mut reason = String::new();
+    for degree in (LEAST_FIT_DEGREE..=asked.max(LEAST_FIT_DEGREE)).rev() {
+        if row.len() <= polynomial_terms(D, degree) {
+            reason = format!(
+                "{} neighbour(s) leave no residual to a degree-{degree} fit in {D}D",
+                row.len()
+            );
+            continue;
+        }
+        match polynomial_fit(points, row, i, kernel, degree, max_condition) {
+            Ok(fit) => return Ok((degree, weighted_basis(&fit))),
+            Err(detail) => reason = detail,
+        }
+    }
+    Err(reason)
+}
+
 impl FitStabilisation {
-    /// c_i Π_i[s, t] of node i at the slots s, t of its support.
+    /// c_i Π_i[s, t] of node i at the slots s, t of its support (0 where i adds no term).
     #[inline]
     fn entry(&self, i: usize, s: usize, t: usize) -> f64 {
-        let (m, base) = (self.terms, self.offsets[i]);
-        let gs = &self.factors[(base + s) * m..][..m];
-        let gt = &self.factors[(base + t) * m..][..m];
+        let m = self.terms[i];
+        if m == 0 {
+            return 0.0;
+        }
+        let base = self.factor_offsets[i];
+        let gs = &self.factors[base + s * m..][..m];
+        let gt = &self.factors[base + t * m..][..m];
         let dot: f64 = gs.iter().zip(gt).map(|(a, b)| a * b).sum();
-        let own = if s == t { self.weights[base + s] } else { 0.0 };
+        let own = if s == t {
+            self.weights[self.offsets[i] + s]
+        } else {
+            0.0
+        };
         self.scale[i] * (own - dot)
+    }
+
+    /// The degree of every node's fit (0: the node adds no term).
+    pub fn degrees(&self) -> &[u8] {
+        &self.degrees
     }
 }
 

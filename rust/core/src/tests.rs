@@ -724,3 +724,127 @@ fn local_correction_names_the_nodes_without_a_fit() {
         other => panic!("expected DegenerateNodes, got {other:?}"),
     }
 }
+
+/// H_s of `nodal_diffusion_matrix` (trial = test = 0, α = 1) on a setup whose nodes
+/// within `band` of the box's faces are its boundary: (dense H, degrees, boundary).
+fn fit_stabilisation_dense(s: &Setup, band: f64) -> (Vec<f64>, Vec<u8>, Vec<bool>) {
+    let (n, dim) = (s.volumes.len(), s.dim);
+    let boundary: Vec<bool> = (0..n)
+        .map(|i| {
+            (0..dim).any(|e| {
+                let x = s.points[i * dim + e];
+                x < band || x > 1.0 - band
+            })
+        })
+        .collect();
+    let stencil = api::Stencil {
+        points: &s.points,
+        dim,
+        nbrs: s.nbrs.view(),
+        kernel: &s.kernel,
+        volumes: &s.volumes,
+    };
+    let zero = vec![0.0; s.nbrs.indices.len() * dim];
+    let stabilisation = api::NodalStabilisation {
+        alpha: 1.0,
+        boundary: &boundary,
+        degrees: crate::local::FitDegrees {
+            interior: 3,
+            wall: 2,
+        },
+    };
+    let (pattern, values, degrees) =
+        api::nodal_diffusion_matrix(&stencil, &zero, &zero, stabilisation, 1e12).unwrap();
+    let mut dense = vec![0.0; n * n];
+    for k in 0..n {
+        for slot in pattern.offsets[k]..pattern.offsets[k + 1] {
+            dense[k * n + pattern.indices[slot] as usize] = values[slot];
+        }
+    }
+    (dense, degrees, boundary)
+}
+
+#[test]
+fn the_fit_stabilisation_vanishes_on_cubics_but_in_the_reach_of_the_walls() {
+    for (m, dim) in [(12, 2), (9, 3)] {
+        let s = setup(m, dim, 7);
+        let n = s.volumes.len();
+        let (h, degrees, boundary) = fit_stabilisation_dense(&s, 1.0 / m as f64);
+        let scale = h.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        for k in 0..n {
+            assert_eq!(
+                degrees[k],
+                if boundary[k] { 2 } else { 3 },
+                "{dim}D node {k}"
+            );
+            for l in 0..n {
+                assert!((h[k * n + l] - h[l * n + k]).abs() <= 1e-13 * scale);
+            }
+        }
+        // rows that a boundary node's support holds see its quadratic fit
+        let mut near_wall = vec![false; n];
+        for i in (0..n).filter(|&i| boundary[i]) {
+            for slot in s.nbrs.offsets[i]..s.nbrs.offsets[i + 1] {
+                near_wall[s.nbrs.indices[slot] as usize] = true;
+            }
+        }
+        assert!(
+            near_wall.iter().any(|&w| !w),
+            "{dim}D: no row away from the walls"
+        );
+        let exponents: Vec<Vec<usize>> = (0..4usize.pow(dim as u32))
+            .map(|k| (0..dim).map(|e| (k / 4usize.pow(e as u32)) % 4).collect())
+            .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= 3)
+            .collect();
+        for p in &exponents {
+            let q: Vec<f64> = (0..n)
+                .map(|i| monomial_and_laplacian(&s.points[i * dim..(i + 1) * dim], p).0)
+                .collect();
+            let cubic = p.iter().sum::<usize>() == 3;
+            for k in (0..n).filter(|&k| !cubic || !near_wall[k]) {
+                let hq: f64 = (0..n).map(|l| h[k * n + l] * q[l]).sum();
+                assert!(hq.abs() <= 1e-10 * scale, "{dim}D {p:?} row {k}: {hq:e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_wall_node_without_a_quadratic_fit_adds_no_stabilisation_term() {
+    let mut s = setup(10, 2, 5);
+    // a far node: its support holds itself alone
+    s.points.extend_from_slice(&[5.0, 5.0]);
+    s.nbrs = api::neighbours(&s.points, 2, s.kernel.support()).unwrap();
+    s.volumes = api::shepard_volumes(&s.points, 2, &s.nbrs, &s.kernel).unwrap();
+    let n = s.volumes.len();
+    // as a boundary node (x > 1 − band) it adds no term
+    let (h, degrees, boundary) = fit_stabilisation_dense(&s, 0.1);
+    assert!(boundary[n - 1]);
+    assert_eq!(degrees[n - 1], 0);
+    assert!((0..n).all(|l| h[(n - 1) * n + l] == 0.0));
+    assert!(degrees[..n - 1].iter().all(|&k| k >= 2));
+    // as an interior node it is an error naming it
+    let stencil = api::Stencil {
+        points: &s.points,
+        dim: 2,
+        nbrs: s.nbrs.view(),
+        kernel: &s.kernel,
+        volumes: &s.volumes,
+    };
+    let zero = vec![0.0; s.nbrs.indices.len() * 2];
+    let stabilisation = api::NodalStabilisation {
+        alpha: 1.0,
+        boundary: &vec![false; n],
+        degrees: crate::local::FitDegrees {
+            interior: 3,
+            wall: 2,
+        },
+    };
+    match api::nodal_diffusion_matrix(&stencil, &zero, &zero, stabilisation, 1e12) {
+        Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
+            assert_eq!(first, n - 1);
+            assert_eq!(nodes, vec![n - 1]);
+        }
+        other => panic!("expected DegenerateNodes, got {:?}", other.map(|_| ())),
+    }
+}

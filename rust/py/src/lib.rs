@@ -489,7 +489,8 @@ type LocalArrays<'py> = (
 
 /// nodal_diffusion_matrix(points, offsets, indices, kernel, h, volumes, trial, test,
 /// stabilisation, max_condition) -> (offsets, columns, values): the CSR of
-/// K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows sorted), H_s the quadratic-fit stabilisation.
+/// K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows sorted), H_s the polynomial-fit stabilisation
+/// (fits of degree `fit_degrees` = (interior, wall)), and the degree of every node's fit.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn nodal_diffusion_matrix<'py>(
@@ -503,8 +504,15 @@ fn nodal_diffusion_matrix<'py>(
     trial: PyReadonlyArray2<'py, f64>,
     test: PyReadonlyArray2<'py, f64>,
     stabilisation: f64,
+    boundary: PyReadonlyArray1<'py, bool>,
+    fit_degrees: (usize, usize),
     max_condition: f64,
-) -> PyResult<MatrixArrays<'py>> {
+) -> PyResult<(
+    Bound<'py, PyArray1<usize>>,
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<u8>>,
+)> {
     let (pts, dim) = points_of(py, &points)?;
     let k = kernel_of(kernel, h, dim)?;
     let stencil = api::Stencil {
@@ -516,10 +524,19 @@ fn nodal_diffusion_matrix<'py>(
     };
     let a = slice(py, "trial", &trial)?;
     let t = slice(py, "test", &test)?;
-    let out = py
+    let stabilisation = api::NodalStabilisation {
+        alpha: stabilisation,
+        boundary: slice(py, "boundary", &boundary)?,
+        degrees: compatcloud_core::local::FitDegrees {
+            interior: fit_degrees.0,
+            wall: fit_degrees.1,
+        },
+    };
+    let (pattern, values, degrees) = py
         .off_gil(|| api::nodal_diffusion_matrix(&stencil, a, t, stabilisation, max_condition))
         .or_py()?;
-    Ok(matrix_arrays(py, out))
+    let (offsets, columns, values) = matrix_arrays(py, (pattern, values));
+    Ok((offsets, columns, values, PyArray1::from_vec(py, degrees)))
 }
 
 fn volumes_arg<'py>(
