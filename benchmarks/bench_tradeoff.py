@@ -14,7 +14,7 @@ cloud, for every method.
     measured stages, the cost of k steps with one solve each:
 
     - uncorrected: k · (operators + solve);
-    - corrected, corrected2: k · (operators + correction + solve);
+    - corrected, corrected2, local1, local2: k · (operators + correction + solve);
     - adapted: adaptation + k · (ALE step + operators + solve).
 
     and the same without the solve (an explicit step: the operators only, e.g. for the
@@ -22,11 +22,15 @@ cloud, for every method.
     each correction, and for a few target errors the fastest method for one static
     solve and for k = 10, 100, 1000 steps of each kind.
 
-Run (after ``pip install .``; about an hour and 10 GB at the defaults):
+Run (after ``pip install .``; about 75 minutes and 16 GB at peak at the defaults):
     python benchmarks/bench_tradeoff.py [--n 100,200,400,700,1000] [--json FILE]
         [--plot FILE] [--tolerances 3,1] [--corrected2-max 200] [--timeout 2400]
+        [--methods uncorrected,corrected,corrected2,local1,local2,adapted]
     python benchmarks/bench_tradeoff.py --from-json FILE [--plot FILE]   # report again
-A run that takes longer than ``--timeout`` seconds is reported as such.
+    python benchmarks/bench_tradeoff.py --methods local1,local2 --merge FILE --json FILE
+``--merge`` reruns the static runs of ``--methods`` only and keeps the other runs and
+the ALE steps of the saved run FILE (each run records its date). A run that takes
+longer than ``--timeout`` seconds is reported as such.
 """
 
 from __future__ import annotations
@@ -67,20 +71,27 @@ print(json.dumps({"n": n, "N": cloud.n_nodes, "tol": tol, "steps": result.steps,
 K_STEPS = (1, 10, 100, 1000)
 
 
-def static_jobs(ns, tolerances, corrected2_max) -> list[dict]:
-    """The static runs, smallest n first."""
+METHODS = ("uncorrected", "corrected", "corrected2", "local1", "local2", "adapted")
+
+
+def static_jobs(ns, tolerances, corrected2_max, methods=METHODS) -> list[dict]:
+    """The static runs of ``methods``, smallest n first."""
     jobs = []
     for n in ns:
-        jobs += [{"n": n, "method": "uncorrected"}, {"n": n, "method": "corrected"}]
-        if n <= corrected2_max:
-            jobs.append({"n": n, "method": "corrected2"})
-        jobs += [{"n": n, "method": "adapted", "tol": tol} for tol in tolerances]
+        for method in methods:
+            if method == "adapted":
+                jobs += [{"n": n, "method": method, "tol": tol} for tol in tolerances]
+            elif method != "corrected2" or n <= corrected2_max:
+                jobs.append({"n": n, "method": method})
     return jobs
 
 
 def label(run: dict) -> str:
     return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
 
+
+CORRECTIONS = ("corrected", "corrected2", "local1", "local2")
+"""The methods whose correction is redone at every step of a moving cloud."""
 
 STEP_KINDS = ("solve", "explicit")
 """A moving cloud's step: with one diffusion solve (an implicit step), or without (an
@@ -188,7 +199,7 @@ def print_moving(runs: list[dict], moving: dict) -> list[dict]:
                 **{f"{kind}_step": steps[kind] for kind in STEP_KINDS},
             }
             if r["method"] == "adapted":
-                for c in (c for c in mine if c["method"] in ("corrected", "corrected2")):
+                for c in (c for c in mine if c["method"] in CORRECTIONS):
                     for kind in STEP_KINDS:
                         k = crossover(r, c, m["step_seconds"], kind)
                         entry[f"crossover_{c['method']}_{kind}"] = k
@@ -202,7 +213,7 @@ def print_moving(runs: list[dict], moving: dict) -> list[dict]:
 
 def print_verdict(runs: list[dict], moving: dict) -> list[dict]:
     verdicts = []
-    targets = sorted({10.0**e for e in range(-3, 1)}, reverse=True)
+    targets = sorted({10.0**e for e in range(-5, 1)}, reverse=True)
     for kind in STEP_KINDS:
         what = "with one solve each" if kind == "solve" else "explicit (operators only)"
         print(f"\nfastest to each target error: one static solve, and k steps {what}")
@@ -233,7 +244,14 @@ def plot(runs: list[dict], moving: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), constrained_layout=True)
-    markers = {"uncorrected": "s", "corrected": "D", "corrected2": "^", "adapted": "o"}
+    markers = {
+        "uncorrected": "s",
+        "corrected": "D",
+        "corrected2": "^",
+        "local1": "v",
+        "local2": "P",
+        "adapted": "o",
+    }
     left = axes[0]
     names = list(dict.fromkeys(label(r) for r in runs))
     colour = {name: f"C{k}" for k, name in enumerate(names)}
@@ -294,6 +312,14 @@ def report(data: dict, plot_path: str | None) -> dict:
     return data
 
 
+def load(path: str) -> dict:
+    """A saved run (its --json), the ALE steps keyed by n."""
+    with open(path) as saved:
+        data = json.load(saved)
+    data["moving"] = {int(n): m for n, m in data["moving"].items()}
+    return data
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", default="100,200,400,700,1000", help="comma-separated n (N ≈ n²)")
@@ -304,23 +330,35 @@ def main() -> None:
     parser.add_argument("--json", help="write the runs and the verdict here")
     parser.add_argument("--plot", help="write the figure here (PNG)")
     parser.add_argument("--from-json", help="report a saved run (its --json) without running")
+    parser.add_argument("--methods", default=",".join(METHODS), help="the static runs' methods")
+    parser.add_argument("--merge", help="keep the other methods' runs and the ALE steps of FILE")
     args = parser.parse_args()
+    methods = args.methods.split(",")
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        parser.error(f"--methods: unknown {', '.join(unknown)} (known: {', '.join(METHODS)})")
     if args.from_json:
-        with open(args.from_json) as saved:
-            data = json.load(saved)
-        data["moving"] = {int(n): m for n, m in data["moving"].items()}
+        data = load(args.from_json)
     else:
-        print(f"# bench_tradeoff {datetime.date.today()}  cpus={os.cpu_count()}")
+        today = str(datetime.date.today())
+        print(f"# bench_tradeoff {today}  cpus={os.cpu_count()}")
         ns = [int(v) for v in args.n.split(",")]
         tolerances = [float(v) for v in args.tolerances.split(",")]
-        jobs = static_jobs(ns, tolerances, args.corrected2_max)
+        jobs = static_jobs(ns, tolerances, args.corrected2_max, methods)
         runs, failures, moving = [], [], {}
         for job in tqdm(jobs, desc="static runs", unit="run"):
             record = in_fresh_process(STATIC, [json.dumps(job)], args.timeout)
-            (failures if "failed" in record else runs).append({**job, **record})
-        for n in tqdm(ns, desc="ALE steps", unit="n"):
-            arguments = [str(n), str(args.steps), str(min(tolerances))]
-            moving[n] = in_fresh_process(MOVING, arguments, args.timeout)
+            (failures if "failed" in record else runs).append({**job, **record, "date": today})
+        if args.merge:
+            saved = load(args.merge)
+            kept = [r for r in saved["runs"] if r["method"] not in methods]
+            runs = sorted(kept + runs, key=lambda r: (r["n"], METHODS.index(r["method"])))
+            failures += [f for f in saved["failures"] if f["method"] not in methods]
+            moving = saved["moving"]
+        else:
+            for n in tqdm(ns, desc="ALE steps", unit="n"):
+                arguments = [str(n), str(args.steps), str(min(tolerances))]
+                moving[n] = {**in_fresh_process(MOVING, arguments, args.timeout), "date": today}
         data = {"runs": runs, "failures": failures, "moving": moving, "options": vars(args)}
     data = report(data, args.plot)
     if args.json:

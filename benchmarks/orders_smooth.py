@@ -59,6 +59,16 @@ def method_operators(base, method: str):
     return ops, report, method_stabilisation(method, None)
 
 
+def case_solver(ops) -> tuple[str, float]:
+    """(solver, rtol) of the runs: the direct factor, except for a non-symmetric K in 3D,
+    where SuperLU's fill grows fastest and GMRES to a relative residual of 10⁻¹² is
+    100 times below the smallest error measured (its solutions agree with SuperLU's to
+    about 10⁻⁹ relative on the cube at n = 12 and 20)."""
+    if ops.petrov_galerkin and ops.cloud.dim == 3:
+        return "gmres", 1e-12
+    return "direct", 1e-10
+
+
 def errors_of(domain: str, ns, progress: bool, methods=METHODS) -> dict:
     """{"runs": [...], "reports": [...]}: one run per (n, method, case) with its error, N
     and seconds, one report per (n, corrected method) with the reach and volume change."""
@@ -82,10 +92,12 @@ def errors_of(domain: str, ns, progress: bool, methods=METHODS) -> dict:
                         "volume_change": report.volume_change,
                     }
                 )
+            matrix = cc.diffusion_matrix(ops, alpha)
+            solver, rtol = case_solver(ops)
             for name in CASES:
                 case = manufactured_case(name, cloud.dim)
                 u = cc.solve_diffusion(
-                    ops, case.source, case.exact, solver="direct", stabilisation=alpha
+                    ops, case.source, case.exact, solver=solver, rtol=rtol, matrix=matrix
                 )
                 error = cc.interior_rms(u - case.exact(points), ops.volumes, interior)
                 runs.append(

@@ -20,9 +20,10 @@ to the test functions), and the nodal equations at every interior node j
 Each row and each column is changed alone by the least change in the kernel metric
 (``rust/core/src/local.rs``), no global system. K is not symmetric: the solve is an LU
 factorisation or a Krylov method (:mod:`compatcloud.diffusion`), and its spectrum is
-checked against the continuous one in the tests. Both orders add the quadratic-fit
+checked against the continuous one in the tests. Both orders add the polynomial-fit
 stabilisation α H_s (:func:`compatcloud.diffusion.fit_stabilisation_matrix`), which
-vanishes on quadratics and so keeps the patch tests, and has the pattern of K; without it
+vanishes on quadratics and so keeps the patch tests (on cubics away from the walls), and
+has the pattern of K; without it
 the non-symmetric K has spurious low modes.
 """
 
@@ -60,7 +61,7 @@ node's conditions are worse conditioned than MAX_CONDITION its degree is lowered
 below 2 (the report counts those nodes)."""
 
 LOCAL_STABILISATION = {1: 0.3, 2: 3.0}
-"""α of the quadratic-fit stabilisation that the solves of each order use by default.
+"""α of the polynomial-fit stabilisation that the solves of each order use by default.
 Without it both orders have spurious low modes (the disc at n = 30: order 1's lowest
 eigenvalue 4.9 where the continuous one is 23.1, and GMRES needs 270 steps at n = 68).
 Order 1: α = 0.3 gives 22.8, 56.2 (continuous 23.1, 58.7) and 65 GMRES steps, for errors

@@ -441,7 +441,7 @@ impl<'a> Stencil<'a> {
 }
 
 /// The conditions on the test columns of a local correction: their dual exact on P_k
-/// (`Dual(k)`, k = 0, 1 or 2), or the rows of the nodal Laplacian K they make exact on
+/// (`Dual(k)`, k = 0 or 1), or the rows of the nodal Laplacian K they make exact on
 /// P_k (`Laplacian`, degrees 1 to 4; see [`crate::local::laplacian_columns`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Columns {
@@ -449,9 +449,8 @@ pub enum Columns {
     Laplacian(crate::local::LaplacianDegrees),
 }
 
-/// The degrees of a local correction: the trial rows are made exact on P_rows (1 to 3;
-/// cubic rows at the constrained nodes only, quadratic at the others, where one-sided
-/// cubic fits make the scheme unstable), the test columns meet `columns`. The patch test
+/// The degrees of a local correction: the trial rows are made exact on P_rows (1 or 2),
+/// the test columns meet `columns`. The patch test
 /// of degree k needs rows k and `Dual(k − 1)`, or rows 1 and `Laplacian` of least
 /// degree k.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -462,9 +461,9 @@ pub struct LocalDegrees {
 
 impl LocalDegrees {
     fn check(&self) -> Result<()> {
-        let fine = (1..=3).contains(&self.rows)
+        let fine = (1..=2).contains(&self.rows)
             && match self.columns {
-                Columns::Dual(k) => k <= 2,
+                Columns::Dual(k) => k <= 1,
                 Columns::Laplacian(d) => {
                     (1..=d.wall).contains(&d.least)
                         && d.wall <= d.interior
@@ -478,7 +477,7 @@ impl LocalDegrees {
         Err(CoreError::InvalidArgument {
             argument: "degrees",
             message: format!(
-                "rows exact on P1 to P3 with columns dual-exact on P0 to P2, or rows on P1 \
+                "rows exact on P1 or P2 with columns dual-exact on P0 or P1, or rows on P1 \
                  with a Laplacian exact on P_least ≤ P_wall ≤ P_interior ≤ P4; got rows \
                  P{} and columns {:?}",
                 self.rows, self.columns
@@ -514,21 +513,13 @@ pub fn local_correction(
     degrees.check()?;
     by_dim!(dim, |D, P| {
         let points = as_points::<D>(stencil.points)?;
-        let rows = degrees.rows;
-        let degree = |i: usize| {
-            if rows == 3 && !constrained[i] {
-                2
-            } else {
-                rows
-            }
-        };
         let trial = crate::local::exact_rows::<D>(
             points,
             nbrs,
             kernel,
             stencil.volumes,
             coefficients,
-            &degree,
+            degrees.rows,
             max_condition,
         )?;
         let (test, reached) = match degrees.columns {

@@ -6,8 +6,7 @@
 //!   P_iᵀ a^d_i = V_i c_d with c_d = ∂_d of those monomials at x_i (e_{1+d}/h). Each row
 //!   is changed alone, by the least change in the kernel metric Ω_i⁻¹
 //!   (Ω_i = diag(W_ij / W(0))): a^d_i ← a^d_i + Ω_i P_i F_i (V_i c_d − P_iᵀ a^d_i),
-//!   F_i = (P_iᵀ Ω_i P_i)⁻¹ ([`exact_rows`]). Where a cubic row is asked and the support
-//!   holds no well-conditioned cubic fit, the row is made exact on P2.
+//!   F_i = (P_iᵀ Ω_i P_i)⁻¹ ([`exact_rows`]).
 //!
 //! - The test gradient Â (applied to the test functions δ_j) has columns whose dual is
 //!   exact on P_{k−1} at the constrained nodes j: with Q_j the monomials of
@@ -73,33 +72,24 @@ fn degenerate(operator: &'static str, failures: Mutex<Vec<(usize, String)>>) -> 
     })
 }
 
-/// The coefficients (nnz × D) with every row i made exact on P_`degree(i)` (1 to 3) for
+/// The coefficients (nnz × D) with every row i made exact on P_`degree` (1 or 2) for
 /// the volumes `volumes`: Σ_j A^d_ij p(x_j) = V_i ∂_d p(x_i) for every p of degree ≤
-/// `degree(i)`; a cubic row whose fit is singular or worse conditioned than
-/// `max_condition` is made exact on P2. A node whose fit is degenerate otherwise is a
-/// `DegenerateNodes` error naming all of them.
+/// `degree`. A node whose fit is singular or worse conditioned than `max_condition` is
+/// a `DegenerateNodes` error naming all of them.
 pub fn exact_rows<const D: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     kernel: &Kernel,
     volumes: &[f64],
     coefficients: &[f64],
-    degree: &(dyn Fn(usize) -> usize + Sync),
+    degree: usize,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
     let h = kernel.h();
     let mut out = coefficients.to_vec();
     let failures = Mutex::new(Vec::new());
     Csr::par_rows_mut(nbrs.offsets, &mut out, D, |i, row| {
-        let degree = degree(i);
-        let fit = polynomial_fit(points, nbrs.row(i), i, kernel, degree, max_condition);
-        let fit = match fit {
-            Err(_) if degree == 3 => {
-                polynomial_fit(points, nbrs.row(i), i, kernel, 2, max_condition)
-            }
-            fit => fit,
-        };
-        match fit {
+        match polynomial_fit(points, nbrs.row(i), i, kernel, degree, max_condition) {
             Ok(fit) => {
                 let m = fit.p.ncols();
                 let mut target = vec![0.0; m];
@@ -560,15 +550,24 @@ fn shift_terms<const D: usize>(exponents: &[[usize; D]]) -> Vec<Vec<(usize, f64,
         .collect()
 }
 
-/// y^β for every exponent of `exponents`, from the powers y_e^t (t ≤ degree).
-fn monomial_values<const D: usize>(y: &[f64; D], exponents: &[[usize; D]], out: &mut [f64]) {
-    let degree = exponents.last().map_or(0, |b| b.iter().sum());
-    let mut powers = vec![[1.0; D]; degree + 1];
-    for t in 1..=degree {
+/// The powers y_e^t of every coordinate for t ≤ `top` (≤ MAX_LAPLACIAN_DEGREE): row t.
+fn coordinate_powers<const D: usize>(
+    y: &[f64; D],
+    top: usize,
+) -> [[f64; D]; MAX_LAPLACIAN_DEGREE + 1] {
+    let mut powers = [[1.0; D]; MAX_LAPLACIAN_DEGREE + 1];
+    for t in 1..=top {
         for e in 0..D {
             powers[t][e] = powers[t - 1][e] * y[e];
         }
     }
+    powers
+}
+
+/// y^β for every exponent of `exponents` (of degree ≤ MAX_LAPLACIAN_DEGREE).
+fn monomial_values<const D: usize>(y: &[f64; D], exponents: &[[usize; D]], out: &mut [f64]) {
+    let top = exponents.last().map_or(0, |b| b.iter().sum());
+    let powers = coordinate_powers(y, top);
     for (value, b) in out.iter_mut().zip(exponents) {
         *value = (0..D).map(|e| powers[b[e]][e]).product();
     }
@@ -731,15 +730,11 @@ impl<const D: usize> ColumnConditions<'_, D> {
         let terms = self.exponents.len();
         let top = self.exponents.last().map_or(0, |b| b.iter().sum::<usize>());
         let mut c = DMatrix::<f64>::zeros(conditions.len(), row.len() * D);
-        let mut powers = [[1.0; D]; MAX_LAPLACIAN_DEGREE + 1];
         for (a, &i) in row.iter().enumerate() {
             let i = i as usize;
-            for t in 1..=top {
-                for e in 0..D {
-                    powers[t][e] =
-                        powers[t - 1][e] * (self.points[i][e] - self.points[j][e]) / self.h;
-                }
-            }
+            let y: [f64; D] =
+                std::array::from_fn(|e| (self.points[i][e] - self.points[j][e]) / self.h);
+            let powers = coordinate_powers(&y, top);
             for (q, &p) in conditions.iter().enumerate() {
                 let mut g = [0.0; D];
                 for &(b, coefficient, rest) in &self.shifts[p] {
