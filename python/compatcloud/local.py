@@ -53,10 +53,12 @@ LOCAL_EXACTNESS = (4, 3)
 interior nodes whose support holds no boundary node, and at those whose support does.
 Measured on the disc, the square and the L-shape (Halton, h = 1.3 dx): with (2, 2), the
 least the quadratic patch test needs, the errors are about those of the global order-2
-correction; with (4, 3) they are 5–25 times smaller and the lowest eigenvalues of K_II
-those of the continuous problem to three digits; with (4, 4) another 10–100 times smaller
-on quasi-uniform clouds, but clouds whose wall band is irregular (adapted, or h = 1.15
-dx) then have spurious eigenvalues of negative real part, which (4, 3) does not. Where a
+correction; with (4, 3) they are 5–1,000 times smaller and the lowest eigenvalues of
+K_II those of the continuous problem to three digits; with (4, 4) smaller again on
+quasi-uniform clouds (20–100 times in 3D: the cube and the ball, Halton, jittered and
+random, h = 1.15 … 2 dx), but clouds whose wall band is irregular (adapted in 2D and 3D,
+or h = 1.15 dx in 2D) then have spurious eigenvalues of negative real part, which
+(4, 3) does not. Where a
 node's conditions are worse conditioned than MAX_CONDITION its degree is lowered, not
 below 2 (the report counts those nodes)."""
 
