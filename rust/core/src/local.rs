@@ -220,8 +220,7 @@ pub fn exact_columns<const D: usize>(
 /// together: its matrix has the pattern of the nodal Laplacian.
 pub struct FitStabilisation {
     offsets: Vec<usize>,
-    factor_offsets: Vec<usize>,
-    factors: Vec<f64>,
+    blocks: Vec<Vec<f64>>,
     weights: Vec<f64>,
     scale: Vec<f64>,
     terms: Vec<usize>,
@@ -264,65 +263,39 @@ pub fn fit_stabilisation<const D: usize>(
             degrees.interior
         }
     };
-    // two passes (the degrees, then the factors in place), so that the factors are held once
+    // one block per node, held as it is computed (no second copy of all of them)
     let failures = Mutex::new(Vec::new());
-    let reached: Vec<u8> = (0..n)
+    let fits: Vec<(u8, usize, Vec<f64>)> = (0..n)
         .into_par_iter()
         .map(
             |i| match stabilisation_fit(points, nbrs.row(i), i, kernel, asked(i), max_condition) {
-                Ok((degree, _)) => degree as u8,
+                Ok((degree, g)) => {
+                    let m = g.ncols();
+                    // G row-major: n_i × m
+                    let block = (0..g.nrows())
+                        .flat_map(|a| (0..m).map(move |b| (a, b)))
+                        .map(|(a, b)| g[(a, b)])
+                        .collect();
+                    (degree as u8, m, block)
+                }
                 Err(reason) => {
                     if !boundary[i] {
                         failures.lock().unwrap().push((i, reason));
                     }
-                    0
+                    (0, 0, Vec::new())
                 }
             },
         )
         .collect();
     degenerate("the fit stabilisation", failures)?;
-    let terms: Vec<usize> = reached
-        .iter()
-        .map(|&k| {
-            if k == 0 {
-                0
-            } else {
-                polynomial_terms(D, k as usize)
-            }
-        })
-        .collect();
-    let mut factor_offsets = vec![0; n + 1];
-    for i in 0..n {
-        factor_offsets[i + 1] = factor_offsets[i] + nbrs.row(i).len() * terms[i];
+    let mut reached = Vec::with_capacity(n);
+    let mut terms = Vec::with_capacity(n);
+    let mut blocks = Vec::with_capacity(n);
+    for (degree, m, block) in fits {
+        reached.push(degree);
+        terms.push(m);
+        blocks.push(block);
     }
-    let mut factors = vec![0.0; factor_offsets[n]];
-    let mut slices: Vec<&mut [f64]> = Vec::with_capacity(n);
-    let mut rest = factors.as_mut_slice();
-    for i in 0..n {
-        let (head, tail) = rest.split_at_mut(factor_offsets[i + 1] - factor_offsets[i]);
-        slices.push(head);
-        rest = tail;
-    }
-    slices.into_par_iter().enumerate().for_each(|(i, out)| {
-        if reached[i] == 0 {
-            return;
-        }
-        let fit = stabilisation_fit(
-            points,
-            nbrs.row(i),
-            i,
-            kernel,
-            reached[i] as usize,
-            max_condition,
-        );
-        let (_, g) = fit.expect("the degree reached in the first pass");
-        let m = g.ncols();
-        for a in 0..g.nrows() {
-            for b in 0..m {
-                out[a * m + b] = g[(a, b)];
-            }
-        }
-    });
     let mut weights = vec![0.0; nbrs.nnz()];
     let w0 = kernel.value_r2(0.0);
     Csr::par_rows_mut(nbrs.offsets, &mut weights, 1, |i, out| {
@@ -345,8 +318,7 @@ pub fn fit_stabilisation<const D: usize>(
         .collect();
     Ok(FitStabilisation {
         offsets: nbrs.offsets.to_vec(),
-        factor_offsets,
-        factors,
+        blocks,
         weights,
         scale,
         terms,
@@ -408,9 +380,9 @@ impl FitStabilisation {
         if m == 0 {
             return 0.0;
         }
-        let base = self.factor_offsets[i];
-        let gs = &self.factors[base + s * m..][..m];
-        let gt = &self.factors[base + t * m..][..m];
+        let block = &self.blocks[i];
+        let gs = &block[s * m..][..m];
+        let gt = &block[t * m..][..m];
         let dot: f64 = gs.iter().zip(gt).map(|(a, b)| a * b).sum();
         let own = if s == t {
             self.weights[self.offsets[i] + s]
