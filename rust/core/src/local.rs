@@ -215,7 +215,8 @@ pub fn exact_columns<const D: usize>(
 ///   E_s(u) = Σ_i c_i u_iᵀ Π_i u_i = Σ_i c_i Σ_j ω_ij (u_j − q_i(x_j))²,
 ///
 /// q_i the kernel-weighted least-squares fit of degree k_i of u over the support of i
-/// (u_i here: the values on the support). E_s vanishes on P_min(k_i), is positive on
+/// (u_i here: the values on the support). E_s vanishes on quadratics (every k_i ≥ 2),
+/// its rows vanish on cubics where only cubic fits reach them, it is positive on
 /// whatever the fits do not reproduce, and couples no nodes that a support does not hold
 /// together: its matrix has the pattern of the nodal Laplacian.
 pub struct FitStabilisation {
