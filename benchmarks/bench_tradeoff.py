@@ -213,7 +213,7 @@ def print_moving(runs: list[dict], moving: dict) -> list[dict]:
 
 def print_verdict(runs: list[dict], moving: dict) -> list[dict]:
     verdicts = []
-    targets = sorted({10.0**e for e in range(-5, 1)}, reverse=True)
+    targets = sorted({10.0**e for e in range(-8, 1)}, reverse=True)
     for kind in STEP_KINDS:
         what = "with one solve each" if kind == "solve" else "explicit (operators only)"
         print(f"\nfastest to each target error: one static solve, and k steps {what}")
