@@ -43,6 +43,8 @@ import os
 from timing import in_fresh_process
 from tqdm.auto import tqdm
 
+from compatcloud.workflow.plots import METHOD_MARKERS
+
 STATIC = r"""
 import json, sys
 from compatcloud.workflow.report import as_json_ready
@@ -244,14 +246,6 @@ def plot(runs: list[dict], moving: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8), constrained_layout=True)
-    markers = {
-        "uncorrected": "s",
-        "corrected": "D",
-        "corrected2": "^",
-        "local1": "v",
-        "local2": "P",
-        "adapted": "o",
-    }
     left = axes[0]
     names = list(dict.fromkeys(label(r) for r in runs))
     colour = {name: f"C{k}" for k, name in enumerate(names)}
@@ -260,7 +254,7 @@ def plot(runs: list[dict], moving: dict, path: str) -> None:
         left.loglog(
             [r["total_seconds"] for r in mine],
             [r["error"] for r in mine],
-            markers[mine[0]["method"]] + "-",
+            METHOD_MARKERS[mine[0]["method"]] + "-",
             color=colour[name],
             label=name,
             alpha=0.85,
@@ -280,7 +274,7 @@ def plot(runs: list[dict], moving: dict, path: str) -> None:
             continue
         for r in (r for r in runs if r["n"] == n):
             costs = [k_step_seconds(r, _step_of(moving, n), k, kind) for k in ks]
-            style = markers[r["method"]] + "-"
+            style = METHOD_MARKERS[r["method"]] + "-"
             axis.loglog(
                 ks,
                 costs,

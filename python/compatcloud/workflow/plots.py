@@ -11,6 +11,16 @@ from ..cloud import Cloud
 from ..diffusion import fitted_order
 from .study import defect_vanishes
 
+METHOD_MARKERS = {
+    "uncorrected": "s",
+    "corrected": "D",
+    "corrected2": "^",
+    "local1": "v",
+    "local2": "P",
+    "adapted": "o",
+}
+"""The matplotlib marker of each method in the trade-off figures."""
+
 
 def _pyplot():
     import matplotlib
@@ -61,20 +71,12 @@ def tradeoff_plot(study: dict, path: str) -> None:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
     runs = study["runs"]
-    markers = {
-        "uncorrected": "s",
-        "corrected": "D",
-        "corrected2": "^",
-        "local1": "v",
-        "local2": "P",
-        "adapted": "o",
-    }
     for label in dict.fromkeys(_label(r) for r in runs):
         mine = [r for r in runs if _label(r) == label]
         ax.loglog(
             [r["total_seconds"] for r in mine],
             [r["error"] for r in mine],
-            markers.get(mine[0]["method"], "o"),
+            METHOD_MARKERS.get(mine[0]["method"], "o"),
             label=label,
             alpha=0.85,
         )

@@ -624,7 +624,7 @@ pub fn nodal_diffusion_matrix(
             stencil.volumes,
             blocks.as_ref().map(|b| (b, alpha)),
         )?;
-        let reached = blocks.map_or_else(|| vec![0; n], |b| b.degrees().to_vec());
+        let reached = blocks.map_or_else(|| vec![0; n], |b| b.degrees());
         Ok((pattern, values, reached))
     })
 }

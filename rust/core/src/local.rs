@@ -220,12 +220,18 @@ pub fn exact_columns<const D: usize>(
 /// whatever the fits do not reproduce, and couples no nodes that a support does not hold
 /// together: its matrix has the pattern of the nodal Laplacian.
 pub struct FitStabilisation {
-    offsets: Vec<usize>,
-    blocks: Vec<Vec<f64>>,
+    nodes: Vec<NodeTerm>,
+}
+
+/// The term of one node in [`FitStabilisation`]: G (n_i × m row-major), ω (n_i), c_i and
+/// the fit's degree (0 and empty where the node adds no term).
+#[derive(Default)]
+struct NodeTerm {
+    degree: u8,
+    terms: usize,
+    block: Vec<f64>,
     weights: Vec<f64>,
-    scale: Vec<f64>,
-    terms: Vec<usize>,
-    degrees: Vec<u8>,
+    scale: f64,
 }
 
 /// The fit degrees asked of [`fit_stabilisation`]: `interior` at an interior node,
@@ -264,67 +270,45 @@ pub fn fit_stabilisation<const D: usize>(
             degrees.interior
         }
     };
-    // one block per node, held as it is computed (no second copy of all of them)
     let failures = Mutex::new(Vec::new());
-    let fits: Vec<(u8, usize, Vec<f64>)> = (0..n)
+    let nodes = (0..n)
         .into_par_iter()
-        .map(
-            |i| match stabilisation_fit(points, nbrs.row(i), i, kernel, asked(i), max_condition) {
-                Ok((degree, g)) => {
-                    let m = g.ncols();
-                    // G row-major: n_i × m
-                    let block = (0..g.nrows())
-                        .flat_map(|a| (0..m).map(move |b| (a, b)))
-                        .map(|(a, b)| g[(a, b)])
-                        .collect();
-                    (degree as u8, m, block)
-                }
+        .map(|i| {
+            let row = nbrs.row(i);
+            match stabilisation_fit(points, row, i, kernel, asked(i), max_condition) {
+                Ok((degree, fit)) => node_term(degree, &fit, volumes[i], h),
                 Err(reason) => {
                     if !boundary[i] {
                         failures.lock().unwrap().push((i, reason));
                     }
-                    (0, 0, Vec::new())
+                    NodeTerm::default()
                 }
-            },
-        )
-        .collect();
-    degenerate("the fit stabilisation", failures)?;
-    let mut reached = Vec::with_capacity(n);
-    let mut terms = Vec::with_capacity(n);
-    let mut blocks = Vec::with_capacity(n);
-    for (degree, m, block) in fits {
-        reached.push(degree);
-        terms.push(m);
-        blocks.push(block);
-    }
-    let mut weights = vec![0.0; nbrs.nnz()];
-    let w0 = kernel.value_r2(0.0);
-    Csr::par_rows_mut(nbrs.offsets, &mut weights, 1, |i, out| {
-        for (w, &j) in out.iter_mut().zip(nbrs.row(i)) {
-            let r2: f64 = (0..D)
-                .map(|d| (points[j as usize][d] - points[i][d]).powi(2))
-                .sum();
-            *w = kernel.value_r2(r2) / w0;
-        }
-    });
-    let scale = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            if terms[i] == 0 {
-                return 0.0;
             }
-            let total: f64 = weights[nbrs.offsets[i]..nbrs.offsets[i + 1]].iter().sum();
-            volumes[i] / (h * h * total)
         })
         .collect();
-    Ok(FitStabilisation {
-        offsets: nbrs.offsets.to_vec(),
-        blocks,
+    degenerate("the fit stabilisation", failures)?;
+    Ok(FitStabilisation { nodes })
+}
+
+/// The term of a node of volume `volume` from its fit of degree `degree`: G of
+/// [`weighted_basis`], the fit's kernel weights ω (the first column of ΩP, P's being 1)
+/// and c = V / (h² Σ_j ω_j).
+fn node_term(degree: usize, fit: &Fit, volume: f64, h: f64) -> NodeTerm {
+    let g = weighted_basis(fit);
+    let m = g.ncols();
+    let block = (0..g.nrows())
+        .flat_map(|a| (0..m).map(move |b| (a, b)))
+        .map(|(a, b)| g[(a, b)])
+        .collect();
+    let weights: Vec<f64> = (0..fit.op.nrows()).map(|a| fit.op[(a, 0)]).collect();
+    let total: f64 = weights.iter().sum();
+    NodeTerm {
+        degree: degree as u8,
+        terms: m,
+        block,
         weights,
-        scale,
-        terms,
-        degrees: reached,
-    })
+        scale: volume / (h * h * total),
+    }
 }
 
 /// G = Ω^½ Q with Ω^½ P = Q R (thin QR, Q n × m): G Gᵀ = Ω P F Pᵀ Ω, F = (Pᵀ Ω P)⁻¹, so
@@ -332,7 +316,7 @@ pub fn fit_stabilisation<const D: usize>(
 /// even where the moment matrix is ill-conditioned (the Cholesky factor of F would lose
 /// cond(F)·ε).
 fn weighted_basis(fit: &Fit) -> DMatrix<f64> {
-    // p's first column is 1, so op's first column is ω
+    // P's first column is 1, so ΩP's first column is ω
     let root: Vec<f64> = (0..fit.p.nrows()).map(|a| fit.op[(a, 0)].sqrt()).collect();
     let mut scaled = fit.p.clone();
     for (a, r) in root.iter().enumerate() {
@@ -345,9 +329,8 @@ fn weighted_basis(fit: &Fit) -> DMatrix<f64> {
     q
 }
 
-/// (k, G = Ω^½ Q of [`weighted_basis`]) of the fit of the highest degree k from `asked` down to
-/// [`LEAST_FIT_DEGREE`] that is well conditioned and leaves a residual (n_i > m), or why
-/// none is.
+/// (k, the fit) of the highest degree k from `asked` down to [`LEAST_FIT_DEGREE`] that
+/// is well conditioned and leaves a residual (n_i > m), or why none is.
 fn stabilisation_fit<const D: usize>(
     points: &[[f64; D]],
     row: &[u32],
@@ -355,7 +338,7 @@ fn stabilisation_fit<const D: usize>(
     kernel: &Kernel,
     asked: usize,
     max_condition: f64,
-) -> std::result::Result<(usize, DMatrix<f64>), String> {
+) -> std::result::Result<(usize, Fit), String> {
     let mut reason = String::new();
     for degree in (LEAST_FIT_DEGREE..=asked.max(LEAST_FIT_DEGREE)).rev() {
         if row.len() <= polynomial_terms(D, degree) {
@@ -366,7 +349,7 @@ fn stabilisation_fit<const D: usize>(
             continue;
         }
         match polynomial_fit(points, row, i, kernel, degree, max_condition) {
-            Ok(fit) => return Ok((degree, weighted_basis(&fit))),
+            Ok(fit) => return Ok((degree, fit)),
             Err(detail) => reason = detail,
         }
     }
@@ -377,25 +360,21 @@ impl FitStabilisation {
     /// c_i Π_i[s, t] of node i at the slots s, t of its support (0 where i adds no term).
     #[inline]
     fn entry(&self, i: usize, s: usize, t: usize) -> f64 {
-        let m = self.terms[i];
+        let node = &self.nodes[i];
+        let m = node.terms;
         if m == 0 {
             return 0.0;
         }
-        let block = &self.blocks[i];
-        let gs = &block[s * m..][..m];
-        let gt = &block[t * m..][..m];
+        let gs = &node.block[s * m..][..m];
+        let gt = &node.block[t * m..][..m];
         let dot: f64 = gs.iter().zip(gt).map(|(a, b)| a * b).sum();
-        let own = if s == t {
-            self.weights[self.offsets[i] + s]
-        } else {
-            0.0
-        };
-        self.scale[i] * (own - dot)
+        let own = if s == t { node.weights[s] } else { 0.0 };
+        node.scale * (own - dot)
     }
 
     /// The degree of every node's fit (0: the node adds no term).
-    pub fn degrees(&self) -> &[u8] {
-        &self.degrees
+    pub fn degrees(&self) -> Vec<u8> {
+        self.nodes.iter().map(|node| node.degree).collect()
     }
 }
 

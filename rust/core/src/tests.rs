@@ -577,6 +577,16 @@ fn local_correction_meets_every_row_and_column_condition() {
     }
 }
 
+/// The exponents p (one per axis) of the monomials of degree ≤ `degree` in `dim`
+/// dimensions.
+fn exponents_up_to(dim: usize, degree: usize) -> Vec<Vec<usize>> {
+    let base = degree + 1;
+    (0..base.pow(dim as u32))
+        .map(|k| (0..dim).map(|e| (k / base.pow(e as u32)) % base).collect())
+        .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= degree)
+        .collect()
+}
+
 /// x^p at `x` and its Laplacian.
 fn monomial_and_laplacian(x: &[f64], p: &[usize]) -> (f64, f64) {
     let value = x.iter().zip(p).map(|(&v, &k)| v.powi(k as i32)).product();
@@ -645,11 +655,7 @@ fn laplacian_columns_make_every_row_of_k_exact_at_the_degree_reached() {
         let mirror = crate::local::transpose_slots(s.nbrs.view()).unwrap();
         let top: Vec<usize> = (0..n).filter(|&j| reached[j] == 4).collect();
         assert!(!top.is_empty(), "{dim}D: no column reached P4");
-        let exponents: Vec<Vec<usize>> = (0..5usize.pow(dim as u32))
-            .map(|k| (0..dim).map(|e| (k / 5usize.pow(e as u32)) % 5).collect())
-            .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= 4)
-            .collect();
-        for p in &exponents {
+        for p in &exponents_up_to(dim, 4) {
             // g^d_i = V_i⁻¹ Σ_l A^d_il q(x_l), then (K q)_j = Σ_i Σ_d Â^d_ij g^d_i
             let q: Vec<f64> = (0..n)
                 .map(|i| monomial_and_laplacian(&s.points[i * dim..(i + 1) * dim], p).0)
@@ -725,8 +731,33 @@ fn local_correction_names_the_nodes_without_a_fit() {
     }
 }
 
-/// H_s of `nodal_diffusion_matrix` (trial = test = 0, α = 1) on a setup whose nodes
-/// within `band` of the box's faces are its boundary: (dense H, degrees, boundary).
+/// `nodal_diffusion_matrix` with trial = test = 0 and α = 1, i.e. H_s with fits of
+/// degree 3 at the interior nodes and 2 at the `boundary` ones: (pattern, values, degrees).
+fn fit_stabilisation_of(
+    s: &Setup,
+    boundary: &[bool],
+) -> crate::error::Result<(Csr, Vec<f64>, Vec<u8>)> {
+    let stencil = api::Stencil {
+        points: &s.points,
+        dim: s.dim,
+        nbrs: s.nbrs.view(),
+        kernel: &s.kernel,
+        volumes: &s.volumes,
+    };
+    let zero = vec![0.0; s.nbrs.indices.len() * s.dim];
+    let stabilisation = api::NodalStabilisation {
+        alpha: 1.0,
+        boundary,
+        degrees: crate::local::FitDegrees {
+            interior: 3,
+            wall: 2,
+        },
+    };
+    api::nodal_diffusion_matrix(&stencil, &zero, &zero, stabilisation, 1e12)
+}
+
+/// H_s of [`fit_stabilisation_of`] on a setup whose nodes within `band` of the box's
+/// faces are its boundary: (dense H, degrees, boundary).
 fn fit_stabilisation_dense(s: &Setup, band: f64) -> (Vec<f64>, Vec<u8>, Vec<bool>) {
     let (n, dim) = (s.volumes.len(), s.dim);
     let boundary: Vec<bool> = (0..n)
@@ -737,24 +768,7 @@ fn fit_stabilisation_dense(s: &Setup, band: f64) -> (Vec<f64>, Vec<u8>, Vec<bool
             })
         })
         .collect();
-    let stencil = api::Stencil {
-        points: &s.points,
-        dim,
-        nbrs: s.nbrs.view(),
-        kernel: &s.kernel,
-        volumes: &s.volumes,
-    };
-    let zero = vec![0.0; s.nbrs.indices.len() * dim];
-    let stabilisation = api::NodalStabilisation {
-        alpha: 1.0,
-        boundary: &boundary,
-        degrees: crate::local::FitDegrees {
-            interior: 3,
-            wall: 2,
-        },
-    };
-    let (pattern, values, degrees) =
-        api::nodal_diffusion_matrix(&stencil, &zero, &zero, stabilisation, 1e12).unwrap();
+    let (pattern, values, degrees) = fit_stabilisation_of(s, &boundary).unwrap();
     let mut dense = vec![0.0; n * n];
     for k in 0..n {
         for slot in pattern.offsets[k]..pattern.offsets[k + 1] {
@@ -792,11 +806,7 @@ fn the_fit_stabilisation_vanishes_on_cubics_but_in_the_reach_of_the_walls() {
             near_wall.iter().any(|&w| !w),
             "{dim}D: no row away from the walls"
         );
-        let exponents: Vec<Vec<usize>> = (0..4usize.pow(dim as u32))
-            .map(|k| (0..dim).map(|e| (k / 4usize.pow(e as u32)) % 4).collect())
-            .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= 3)
-            .collect();
-        for p in &exponents {
+        for p in &exponents_up_to(dim, 3) {
             let q: Vec<f64> = (0..n)
                 .map(|i| monomial_and_laplacian(&s.points[i * dim..(i + 1) * dim], p).0)
                 .collect();
@@ -824,23 +834,7 @@ fn a_wall_node_without_a_quadratic_fit_adds_no_stabilisation_term() {
     assert!((0..n).all(|l| h[(n - 1) * n + l] == 0.0));
     assert!(degrees[..n - 1].iter().all(|&k| k >= 2));
     // as an interior node it is an error naming it
-    let stencil = api::Stencil {
-        points: &s.points,
-        dim: 2,
-        nbrs: s.nbrs.view(),
-        kernel: &s.kernel,
-        volumes: &s.volumes,
-    };
-    let zero = vec![0.0; s.nbrs.indices.len() * 2];
-    let stabilisation = api::NodalStabilisation {
-        alpha: 1.0,
-        boundary: &vec![false; n],
-        degrees: crate::local::FitDegrees {
-            interior: 3,
-            wall: 2,
-        },
-    };
-    match api::nodal_diffusion_matrix(&stencil, &zero, &zero, stabilisation, 1e12) {
+    match fit_stabilisation_of(&s, &vec![false; n]) {
         Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
             assert_eq!(first, n - 1);
             assert_eq!(nodes, vec![n - 1]);
