@@ -17,11 +17,10 @@ case = cc.talk_case()
 ns = (20, 28, 40, 56)
 
 
-def error(ops, stabilisation=0.0):
-    """Volume-weighted RMS error over the interior nodes of the solve with K + αH."""
-    u = cc.solve_diffusion(
-        ops, source=case.source, dirichlet=case.exact, stabilisation=stabilisation
-    )
+def error(ops):
+    """Volume-weighted RMS error over the interior nodes of the solve (with K + αH, the
+    α the operators carry: 1 on an adapted cloud, 0 otherwise)."""
+    u = cc.solve_diffusion(ops, source=case.source, dirichlet=case.exact)
     points = ops.cloud.points
     return cc.interior_rms(u - case.exact(points), ops.volumes, ops.cloud.interior)
 
@@ -34,7 +33,7 @@ for n in ns:
     errors["uncorrected"].append(error(ops))
     errors["corrected"].append(error(cc.correct(ops)))
     adapted = cc.adapt(cloud, gradient="r1", tol=1.0, progress=False).cloud
-    errors["adapted"].append(error(cc.operators(adapted, gradient="r1"), stabilisation=1.0))
+    errors["adapted"].append(error(cc.operators(adapted, gradient="r1")))
 
 # %%
 # The fitted orders p of error ∝ h^p.

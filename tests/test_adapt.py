@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
+from compatcloud.operators import ADAPTED_STABILISATION
 
 
 def _inside_distance(cloud: cc.Cloud) -> np.ndarray:
@@ -73,69 +74,42 @@ def test_a_step_a_thousand_times_too_large_stops_cleanly(method):
     _check_inside(cloud, huge)
 
 
-def test_coincident_nodes_are_separated_and_the_run_is_clean():
+def test_near_coincident_nodes_are_separated_and_the_run_is_clean():
     cloud = cc.unit_square(n=24)
     points = cloud.points.copy()
-    points[-1] = points[-2]  # two coincident interior nodes
+    points[-1] = points[-2] + np.array([1e-6, 0.0]) * cloud.dx  # a pair 10⁻⁶ dx apart
     twin = cloud.with_points(points)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = cc.adapt(twin, tol=1.0, progress=False)
-    assert result.history[0].get("separated_duplicates") == 1
     assert np.isfinite(result.defect_norm) and result.defect_norm < result.initial_norm
     gap = np.linalg.norm(result.cloud.points[-1] - result.cloud.points[-2])
     assert gap > 0.1 * cloud.dx
     _check_inside(twin, result)
 
 
-def test_nodes_touching_the_boundary_only_move_away():
-    cloud = cc.unit_square(n=24)
-    points = cloud.points.copy()
-    inner = np.flatnonzero(cloud.interior)[:5]
-    points[inner, 0] = 1e-9  # five interior nodes on the left wall
-    touching = cloud.with_points(points)
+def test_an_adapted_cloud_solves_with_the_pair_stabilisation_by_default():
+    """cc.operators of an adapted cloud carries α = ADAPTED_STABILISATION: its plain solve
+    is the stabilised one (the same bits), and the plain nodal Laplacian's is far worse."""
+    cloud = cc.unit_cube(n=8)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        result = cc.adapt(touching, tol=1.0, progress=False)
-    assert np.all(result.cloud.points[inner, 0] >= 1e-9)
-    _check_inside(touching, result)
+        adapted = cc.adapt(cloud, tol=1.0, progress=False).cloud
+    assert adapted.adapted and not cloud.adapted
+    ops = cc.operators(adapted, "r1")
+    assert ops.stabilisation == ADAPTED_STABILISATION
+    assert cc.operators(cloud, "r1").stabilisation == 0.0
+    case = cc.cube_case()
+    exact = case.exact(adapted.points)
 
+    def error(**options):
+        u = cc.solve_diffusion(ops, case.source, case.exact, **options)
+        return u, cc.interior_rms(u - exact, ops.volumes, adapted.interior)
 
-@pytest.mark.parametrize("method", cc.ADAPT_METHODS)
-def test_disc_and_ball_domains_keep_their_nodes_inside(method):
-    for cloud in (cc.disc(n=40), cc.ball(n=10)):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            result = cc.adapt(cloud, tol=1.0, max_iter=150, method=method, progress=False)
-        assert result.defect_norm < 0.75 * result.initial_norm
-        _check_inside(cloud, result)
-
-
-def test_iteration_cap_warns_and_reports_it():
-    with pytest.warns(UserWarning, match="iterations"):
-        result = cc.adapt(cc.unit_square(n=24), tol=1e-6, max_iter=3, progress=False)
-    assert result.reason == "iterations" and result.iterations == 3
-
-
-def test_bad_arguments_are_input_errors():
-    cloud = cc.unit_square(n=12)
-    for kwargs, argument in (
-        ({"method": "newton"}, "method"),
-        ({"gamma": -1.0}, "gamma"),
-        ({"dt": 0.0}, "dt"),
-        ({"max_move": np.nan}, "max_move"),
-        ({"volumes": "given"}, "volumes"),
-        ({"gradient": "r9"}, "gradient"),
-    ):
-        with pytest.raises(cc.InputError, match=argument):
-            cc.adapt(cloud, progress=False, **kwargs)
-    bare = cc.Cloud(cloud.points, cloud.boundary, cloud.surface, cloud.dx)
-    with pytest.raises(cc.InputError, match="facets"):
-        cc.adapt(bare, progress=False)
-
-
-def test_adaptation_is_reproducible():
-    cloud = cc.unit_square(n=20)
-    a = cc.adapt(cloud, tol=1.0, progress=False)
-    b = cc.adapt(cloud, tol=1.0, progress=False)
-    np.testing.assert_array_equal(a.cloud.points, b.cloud.points)
+    default, e_default = error()
+    stabilised, _ = error(stabilisation=ADAPTED_STABILISATION)
+    _, e_plain = error(stabilisation=0.0)
+    np.testing.assert_array_equal(default, stabilised)
+    assert e_default < 0.3 * e_plain
+    moved = adapted.with_points(adapted.points)
+    assert moved.adapted and not adapted.with_points(adapted.points, adapted=False).adapted

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+import compatcloud as cc
 from compatcloud import sampling
 from compatcloud.cloud import Cloud
 from compatcloud.clouds import (
@@ -554,3 +555,19 @@ def test_holes_that_are_not_holes_are_input_errors(holes, words):
     with pytest.raises(InputError, match=words) as caught:
         polygon(SQUARE, 16, holes=holes)
     assert caught.value.argument == "holes"
+
+
+@pytest.mark.parametrize("make", [cc.unit_square, cc.unit_cube])
+def test_repeated_points_are_refused_naming_the_pair(make):
+    """Two nodes at one position are an InputError naming both, from Cloud and from
+    from_arrays (an order-1 run would go through and an order-2 one fail later)."""
+    cloud = make(n=6)
+    points = cloud.points.copy()
+    points[-1] = points[3]
+    with pytest.raises(cc.InputError, match=r"nodes 3 and \d+ are at the same position") as error:
+        cc.from_arrays(points, cloud.boundary, cloud.surface)
+    assert error.value.argument == "points" and error.value.node == cloud.n_nodes - 1
+    with pytest.raises(cc.InputError, match="same position"):
+        cloud.with_points(points)
+    points[-1] = np.nextafter(points[3], 2.0)  # one ulp apart: distinct
+    assert cloud.with_points(points).n_nodes == cloud.n_nodes

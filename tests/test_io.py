@@ -41,6 +41,7 @@ def _assert_same_cloud(loaded, cloud, *, exact_dx=True):
     np.testing.assert_array_equal(loaded.boundary, cloud.boundary)
     np.testing.assert_array_equal(loaded.surface, cloud.surface)
     np.testing.assert_allclose(loaded.measure, cloud.measure, rtol=1e-12)
+    assert loaded.adapted == cloud.adapted
     if exact_dx:
         assert loaded.dx == cloud.dx
 
@@ -290,11 +291,15 @@ def test_written_vtk_and_saved_clouds_load_back(square, cube, tmp_path):
 
 @pytest.mark.parametrize("which", ["square", "cube", "disc"])
 @pytest.mark.parametrize("suffix", [".csv", ".npz", ".vtu"])
-def test_every_written_format_loads_back_with_the_same_numbers(which, suffix, request, tmp_path):
-    """dx, |Ω|, the name and the facets survive every format save_cloud and write_vtk
-    write, so the loaded cloud gives the same ‖∇*1‖ to 1e-12 without being told dx."""
+@pytest.mark.parametrize("adapted", [False, True])
+def test_every_written_format_loads_back_with_the_same_numbers(
+    which, suffix, adapted, request, tmp_path
+):
+    """dx, |Ω|, the name, the adapted flag and the facets survive every format save_cloud
+    and write_vtk write, so the loaded cloud gives the same ‖∇*1‖ to 1e-12 without being
+    told dx, and solves with the same default stabilisation."""
     cloud = request.getfixturevalue(which) if which != "disc" else cc.disc(n=13, seed=4)
-    cloud = dataclasses.replace(cloud, name=f"{cloud.name} — ünïcode, = sign")
+    cloud = dataclasses.replace(cloud, name=f"{cloud.name} — ünïcode, = sign", adapted=adapted)
     path = tmp_path / f"cloud{suffix}"
     if suffix == ".vtu":
         cc.write_vtk(path, cloud)
@@ -306,6 +311,16 @@ def test_every_written_format_loads_back_with_the_same_numbers(which, suffix, re
     np.testing.assert_array_equal(loaded.facets, cloud.facets)
     before = cc.operators(cloud, "r1").defect_norm()
     assert cc.operators(loaded, "r1").defect_norm() == pytest.approx(before, rel=1e-12)
+    assert cc.operators(loaded, "r1").stabilisation == cc.operators(cloud, "r1").stabilisation
+
+
+def test_a_bad_adapted_flag_names_the_file_and_the_line(square, tmp_path):
+    path = cc.save_cloud(tmp_path / "square.csv", square)
+    text = path.read_text().replace("# adapted = false", "# adapted = maybe")
+    path.write_text(text)
+    line = text.splitlines().index("# adapted = maybe") + 1
+    with pytest.raises(cc.InputError, match=f"line {line}.*adapted must be true or false"):
+        cc.load_cloud(path)
 
 
 def test_csv_comments_give_the_spacing_and_bad_ones_name_the_line(square, tmp_path):
@@ -401,15 +416,18 @@ def test_cloud_errors_from_a_file_name_the_file_and_node(square, cube, tmp_path)
     interior=st.sampled_from(["halton", "grid", "jittered", "random"]),
     seed=st.integers(0, 2**16),
     suffix=st.sampled_from([".csv", ".npz", ".vtu"]),
+    adapted=st.booleans(),
 )
-def test_any_cloud_survives_any_format(tmp_path_factory, shape, n, interior, seed, suffix):
-    """Points, flags, Γ, dx, |Ω|, the name and the facets come back from every format."""
+def test_any_cloud_survives_any_format(tmp_path_factory, shape, n, interior, seed, suffix, adapted):
+    """Points, flags, Γ, dx, |Ω|, the name, the adapted flag and the facets come back
+    from every format."""
     from compatcloud.clouds import domain_cloud
 
     try:
         cloud = domain_cloud(shape, n, interior=interior, seed=seed)
     except cc.InputError:  # too coarse an n for the shape
         return
+    cloud = dataclasses.replace(cloud, adapted=adapted)
     path = tmp_path_factory.mktemp("round") / f"cloud{suffix}"
     if suffix == ".vtu":
         cc.write_vtk(path, cloud, compatibility=False)

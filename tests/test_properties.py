@@ -151,9 +151,20 @@ kernels = st.sampled_from(cc.KERNELS)
 volume_kinds = st.sampled_from(cc.VOLUMES)
 
 NEAR_DEGENERATE = [
-    Case("unit_square", 6, points=np.full((3, 2), 0.5), style="near duplicates", offset=1e-12),
+    Case(
+        "unit_square",
+        6,
+        points=np.array([[0.5, 0.5], [0.3, 0.6], [0.62, 0.35]]),
+        style="near duplicates",
+        offset=1e-12,
+    ),
     Case("unit_square", 5, points=np.linspace(0.1, 0.9, 8)[:, None] * [1, 1], style="collinear"),
-    Case("unit_cube", 3, points=np.full((4, 3), 0.4), style="coplanar"),
+    Case(
+        "unit_cube",
+        3,
+        points=np.array([[0.4, 0.4, 0.4], [0.6, 0.3, 0.4], [0.3, 0.7, 0.4], [0.55, 0.6, 0.4]]),
+        style="coplanar",
+    ),
     Case("unit_square", 8, "random", 3),
 ]
 """Always tried: twin nodes 10⁻¹² dx apart, collinear interior nodes, a coplanar 3D

@@ -212,19 +212,6 @@ def _facet_vertices(cloud: Cloud) -> np.ndarray:
     return np.ascontiguousarray(cloud.points[cloud.facets])
 
 
-def _separate_duplicates(points: np.ndarray, movable: np.ndarray, dx: float) -> int:
-    """Nudges interior nodes that coincide with another node by 10⁻³ dx (seeded)."""
-    _, first, counts = np.unique(points, axis=0, return_index=True, return_counts=True)
-    duplicate = np.ones(points.shape[0], bool)
-    duplicate[first] = False
-    moved = np.flatnonzero(duplicate & movable)
-    if moved.size:
-        direction = np.random.default_rng(0).standard_normal((moved.size, points.shape[1]))
-        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-        points[moved] += 1e-3 * dx * direction
-    return int(moved.size)
-
-
 def _hold_close_pairs(
     old: np.ndarray, new: np.ndarray, wall_old: np.ndarray, wall_new: np.ndarray, floor: float
 ) -> int:
@@ -295,6 +282,10 @@ def adapt(
     iterations, or after ``patience`` iterations without a new best ‖∇*1‖ (stagnation,
     which includes a step that shrank to nothing); the last two warn.
     ``progress``: a progress bar on stderr (None: only on a terminal).
+
+    The result's cloud is adapted (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`):
+    ``cc.operators(result.cloud)`` solves with the pair stabilisation that such clouds
+    need (:data:`~compatcloud.operators.ADAPTED_STABILISATION`).
     """
     gradient, kernel, h, tol, gamma = _checked(
         cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_iter, patience,
@@ -302,7 +293,6 @@ def adapt(
     )  # fmt: skip
     start = time.perf_counter()
     points = np.array(cloud.points)
-    nudged = _separate_duplicates(points, np.ascontiguousarray(cloud.interior), cloud.dx)
     given = uniform_volumes(cloud) if volumes == "uniform" else "shepard"
     lists = _core.MovingState(
         cloud.surface, kernel, h, gradient, given, skin=SKIN * h, max_condition=max_condition
@@ -332,20 +322,8 @@ def adapt(
             f"{state.norm:.4g} > tol = {tol:g} (from {initial:.4g})",
             stacklevel=2,
         )
-    if nudged:
-        history.insert(
-            0,
-            {
-                "iteration": 0,
-                "defect_norm": initial,
-                "max_move": 1e-3,
-                "dt": 0.0,
-                "accepted": True,
-                "separated_duplicates": nudged,
-            },
-        )
     return AdaptResult(
-        cloud=cloud.with_points(state.points),
+        cloud=cloud.with_points(state.points, adapted=True),
         history=history,
         reason=reason,
         initial_norm=initial,

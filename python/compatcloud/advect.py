@@ -405,7 +405,8 @@ def advect(
     allow, see ``cfl`` and ``diffusion_number``, and the module docstring). ``samples``:
     number of history samples; ``snapshots``: keep the positions at those times.
     ``min_gap``: interior nodes never come closer than min_gap·dx to the boundary facets
-    (nor closer than they are). Returns :class:`AdvectResult`.
+    (nor closer than they are). Returns :class:`AdvectResult`, whose cloud is adapted
+    (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) when a shift moved its nodes.
     """
     residual, kernel, h, g_value = _checked(
         cloud, velocity, t_end, gamma, shift, residual, kernel, hfac, integrator
@@ -421,7 +422,7 @@ def advect(
     x = _integrate(stages, history, integrator, steps, step, bar)
     bar.close()
     return AdvectResult(
-        cloud=cloud.with_points(x[stages.restore]),
+        cloud=cloud.with_points(x[stages.restore], adapted=stages.scale > 0.0),
         times=np.array(history.times),
         defect_norms=np.array(history.defects),
         c_norms=np.array(history.c_norms),

@@ -50,6 +50,13 @@ class Cloud:
         The discretised boundary ∂Ω_h as facets through boundary nodes (segments in
         2D, triangles in 3D), indices into ``points``. Needed by what moves nodes (the
         interior nodes must stay inside); the generators set it.
+    adapted : bool
+        True when the nodes were moved to reduce ∇*1 (:func:`~compatcloud.adapt`,
+        :func:`~compatcloud.advect` with γ > 0). The nodal Laplacian of such a cloud has
+        spurious low modes, so its operators solve with the pair stabilisation by
+        default (:data:`~compatcloud.operators.ADAPTED_STABILISATION`).
+
+    No two nodes may coincide: a repeated point is an InputError naming the pair.
     """
 
     points: np.ndarray
@@ -59,6 +66,7 @@ class Cloud:
     measure: float = field(default=float("nan"))
     name: str = "cloud"
     facets: np.ndarray | None = None
+    adapted: bool = False
 
     def __post_init__(self) -> None:
         points = node_points(self.points)
@@ -66,6 +74,7 @@ class Cloud:
         if n == 0:
             raise InputError("points is empty: a cloud needs at least one node", argument="points")
         _check_finite(points, "points")
+        _check_distinct(points)
         boundary = np.asarray(self.boundary)
         if boundary.shape != (n,):
             raise InputError(
@@ -123,6 +132,11 @@ class Cloud:
         object.__setattr__(self, "surface", surface)
         object.__setattr__(self, "dx", dx)
         object.__setattr__(self, "measure", measure)
+        if not isinstance(self.adapted, (bool, np.bool_)):
+            raise InputError(
+                f"adapted must be True or False, got {self.adapted!r}", argument="adapted"
+            )
+        object.__setattr__(self, "adapted", bool(self.adapted))
 
     @property
     def n_nodes(self) -> int:
@@ -139,16 +153,42 @@ class Cloud:
         """(N,) bool mask of the interior nodes C \\ ∂C."""
         return ~self.boundary
 
-    def with_points(self, points: np.ndarray) -> Cloud:
-        """The same cloud (boundary, Γ, dx, |Ω|) with new node positions."""
+    def with_points(self, points: np.ndarray, *, adapted: bool | None = None) -> Cloud:
+        """The same cloud (boundary, Γ, dx, |Ω|, facets) with new node positions, adapted
+        as ``adapted`` (None: as this one)."""
+        adapted = self.adapted if adapted is None else adapted
         return Cloud(
-            points, self.boundary, self.surface, self.dx, self.measure, self.name, self.facets
+            points,
+            self.boundary,
+            self.surface,
+            self.dx,
+            self.measure,
+            self.name,
+            self.facets,
+            adapted,
         )
 
     def __repr__(self) -> str:
         return (
             f"Cloud({self.name!r}, N={self.n_nodes}, d={self.dim}, "
-            f"boundary={int(self.boundary.sum())}, dx={self.dx:.4g}, |Ω|={self.measure:.6g})"
+            f"boundary={int(self.boundary.sum())}, dx={self.dx:.4g}, |Ω|={self.measure:.6g}"
+            f"{', adapted' if self.adapted else ''})"
+        )
+
+
+def _check_distinct(points: np.ndarray) -> None:
+    """InputError naming the first pair of nodes at the same position, if any."""
+    order = np.lexsort(points.T[::-1])
+    ordered = points[order]
+    same = np.flatnonzero(np.all(ordered[1:] == ordered[:-1], axis=1))
+    if same.size:
+        pairs = np.sort(np.column_stack([order[same], order[same + 1]]), axis=1)
+        first, second = pairs[np.lexsort(pairs.T[::-1])[0]]
+        raise InputError(
+            f"nodes {first} and {second} are at the same position {points[first].tolist()}: "
+            f"remove the repeated points ({same.size} in all)",
+            argument="points",
+            node=int(second),
         )
 
 

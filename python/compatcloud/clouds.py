@@ -291,6 +291,7 @@ def from_arrays(
     measure: float | None = None,
     name: str = "user",
     facets=None,
+    adapted: bool = False,
 ) -> Cloud:
     """A cloud from the user's own arrays: points (N, d), boundary (N,) (booleans or the
     numbers 0 and 1), Γ (N, d), or instead of Γ the boundary ``facets``.
@@ -306,7 +307,8 @@ def from_arrays(
     (the nearest-neighbour distance of random points is about half of it); where |Ω| is
     not positive, the median distance to the nearest other node. Pass the dx your cloud
     was made with when you know it: the support radius is h = hfac · dx. ``facets`` (F,
-    d) int, the boundary facets, are needed only to move nodes.
+    d) int, the boundary facets, are needed only to move nodes. ``adapted``: whether the
+    nodes were moved to reduce ∇*1 (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`).
 
     An interior node on a boundary node, or (with facets) outside the facets or on them,
     is an InputError naming the node.
@@ -316,7 +318,9 @@ def from_arrays(
     if surface is None:
         surface, facets = _quadrature_of_facets(points, boundary, facets)
     measure = float("nan") if measure is None else measure
-    cloud = Cloud(points, boundary, surface, 1.0 if dx is None else dx, measure, name, facets)
+    cloud = Cloud(
+        points, boundary, surface, 1.0 if dx is None else dx, measure, name, facets, adapted
+    )
     if dx is None:
         cloud = dataclasses.replace(cloud, dx=filling_spacing(cloud))
     check_nodes_inside(cloud.points, cloud.interior, cloud.facets, cloud.dx, "points")

@@ -25,31 +25,34 @@ writer uses): each ``<DataSet timestep="t" file="NAME/NAME_0000.vtu"/>`` names o
 snapshot, its path relative to the ``.pvd``. Opening the ``.pvd`` in ParaView loads the
 run as an animation over t.
 
-The cloud's own numbers go with it: the ``.vtu`` carries dx, |Ω| and the name as VTK
-field data (``FieldData`` arrays ``dx``, ``measure`` and ``name``, the last as the
-UTF-8 bytes of the name), the facets as cells; :func:`load_cloud` reads them back.
+The cloud's own numbers go with it: the ``.vtu`` carries dx, |Ω|, the name and the
+adapted flag as VTK field data (``FieldData`` arrays ``dx``, ``measure``, ``name``, the
+UTF-8 bytes of the name, and ``adapted``, 0 or 1), the facets as cells;
+:func:`load_cloud` reads them back.
 
 Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
 
 * ``.csv``: a header row naming the columns ``x, y[, z], boundary, surface_x,
   surface_y[, surface_z]`` (any order, extra columns ignored, ``#`` comment lines
   skipped); ``boundary`` is 0 or 1, ``surface_*`` the components of Γ_i (zero on
-  interior nodes). Comment lines ``# dx = …``, ``# measure = …``, ``# name = …`` and
-  ``# facet = i j[ k]`` (one per facet: the node rows of its corners, counted from 0)
-  before the header give dx, |Ω|, the name and the facets;
+  interior nodes). Comment lines ``# dx = …``, ``# measure = …``, ``# name = …``,
+  ``# adapted = true|false`` and ``# facet = i j[ k]`` (one per facet: the node rows of
+  its corners, counted from 0) before the header give dx, |Ω|, the name, the adapted
+  flag (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) and the facets;
 * ``.npy``: a structured array with the CSV's field names, or a plain (N, 2d + 1) array
   whose columns are in the CSV's order ``x, y[, z], boundary, surface_x, …``;
 * ``.npz``: arrays named like the :class:`~compatcloud.cloud.Cloud` attributes,
   ``points`` (N, d), ``boundary`` (N,) (bool or 0/1), ``surface`` (N, d), and optionally
-  ``facets`` (F, d) int, ``dx``, ``measure`` (scalars) and ``name`` (a string);
+  ``facets`` (F, d) int, ``dx``, ``measure`` (scalars), ``name`` (a string) and
+  ``adapted`` (a boolean);
 * any mesh format meshio reads (``.vtu``, ``.vtk``, ``.xdmf``, …): the points, point
   data ``boundary`` and ``surface`` (as :func:`write_vtk` writes them), the ``line``
   (2D) or ``triangle`` (3D) cells as facets. d = 2 when every z is 0.
 
 What a file does not carry defaults as in :func:`~compatcloud.clouds.from_arrays`.
-:func:`save_cloud` writes ``.csv`` and ``.npz``, both with dx, |Ω|, the name and the
-facets, so that a saved cloud loads back with the same numbers; it refuses ``.npy``,
-which holds one array and would lose them.
+:func:`save_cloud` writes ``.csv`` and ``.npz``, both with dx, |Ω|, the name, the
+adapted flag and the facets, so that a saved cloud loads back with the same numbers; it
+refuses ``.npy``, which holds one array and would lose them.
 """
 
 from __future__ import annotations
@@ -132,8 +135,9 @@ def write_vtk(
 
 
 def _add_field_data(path: Path, cloud: Cloud) -> None:
-    """dx, |Ω| and the name of ``cloud`` as the FieldData of the ``.vtu`` at ``path``
-    (meshio writes none): Float64 in 17 digits, the name as UInt8 UTF-8 bytes."""
+    """dx, |Ω|, the name and the adapted flag of ``cloud`` as the FieldData of the
+    ``.vtu`` at ``path`` (meshio writes none): Float64 in 17 digits, the name as UInt8
+    UTF-8 bytes."""
     tree = ElementTree.parse(path)
     grid = tree.getroot().find("UnstructuredGrid")
     fields = ElementTree.Element("FieldData")
@@ -142,6 +146,7 @@ def _add_field_data(path: Path, cloud: Cloud) -> None:
         ("dx", "Float64", repr(float(cloud.dx)), 1),
         ("measure", "Float64", repr(float(cloud.measure)), 1),
         ("name", "UInt8", name, len(cloud.name.encode("utf-8"))),
+        ("adapted", "UInt8", str(int(cloud.adapted)), 1),
     ):
         array = ElementTree.SubElement(
             fields,
@@ -389,6 +394,7 @@ def load_cloud(
             measure=arrays.get("measure"),
             name=arrays.get("name", path.name),
             facets=arrays.get("facets"),
+            adapted=arrays.get("adapted", False),
         )
     except InputError as error:
         raise InputError(f"{path}: {error}", argument=error.argument, node=error.node) from None
@@ -396,9 +402,9 @@ def load_cloud(
 
 def save_cloud(path, cloud: Cloud) -> Path:
     """Writes ``cloud`` as ``.csv`` or ``.npz`` in the formats :func:`load_cloud` reads,
-    with dx, |Ω|, the name and the facets (the CSV's numbers in 17 significant digits),
-    so that it loads back with the same numbers. ``.npy`` is refused: one array cannot
-    hold them (use ``.npz``)."""
+    with dx, |Ω|, the name, the adapted flag and the facets (the CSV's numbers in 17
+    significant digits), so that it loads back with the same numbers. ``.npy`` is
+    refused: one array cannot hold them (use ``.npz``)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npy":
@@ -423,6 +429,7 @@ def save_cloud(path, cloud: Cloud) -> Path:
             dx=cloud.dx,
             measure=cloud.measure,
             name=cloud.name,
+            adapted=cloud.adapted,
             **extra,
         )
         return path
@@ -435,7 +442,7 @@ def save_cloud(path, cloud: Cloud) -> Path:
     return path
 
 
-CSV_KEYS = ("dx", "measure", "name", "facet")
+CSV_KEYS = ("dx", "measure", "name", "adapted", "facet")
 """The keys of the ``# key = value`` comment lines of a cloud's CSV file."""
 
 
@@ -452,6 +459,7 @@ def _csv_metadata(cloud: Cloud) -> list[str]:
         f"# dx = {float(cloud.dx)!r}",
         f"# measure = {float(cloud.measure)!r}",
         f"# name = {cloud.name}",
+        f"# adapted = {str(cloud.adapted).lower()}",
     ]
     if cloud.facets is not None:
         lines += ["# facet = " + " ".join(map(str, facet)) for facet in np.asarray(cloud.facets)]
@@ -467,6 +475,9 @@ def _csv_comment(line: str, path: Path, number: int, found: dict) -> None:
     where = f"{path}, line {number}: '# {key} = {value}'"
     if key == "name":
         found["name"] = value
+        return
+    if key == "adapted":
+        found["adapted"] = _flag(value, f"{where}: adapted", path)
         return
     try:
         numbers = [float(v) for v in value.split()]
@@ -599,6 +610,8 @@ def _read_npz(path: Path) -> dict:
                 arrays[key] = _scalar(archive[key], path, key)
         if "name" in found:
             arrays["name"] = str(archive["name"])
+        if "adapted" in found:
+            arrays["adapted"] = _flag(archive["adapted"], "array 'adapted'", path)
         if "facets" in found:
             arrays["facets"] = archive["facets"]
     return arrays
@@ -652,6 +665,8 @@ def _mesh_field_data(mesh, path: Path) -> dict:
     for key in ("dx", "measure"):
         if key in mesh.field_data:
             found[key] = _scalar(mesh.field_data[key], path, f"field data {key}")
+    if "adapted" in mesh.field_data:
+        found["adapted"] = _flag(mesh.field_data["adapted"], "field data 'adapted'", path)
     if "name" in mesh.field_data:
         raw = np.asarray(mesh.field_data["name"]).ravel()
         try:
@@ -712,3 +727,16 @@ def _scalar(value, path: Path, what: str) -> float:
             argument="path",
         )
     return float(array.reshape(()))
+
+
+def _flag(value, what: str, path: Path) -> bool:
+    """A stored True/False: true/false (any case) or 1/0, as text or as an array of one."""
+    raw = np.asarray(value).ravel()
+    if raw.size == 1:
+        item = raw[0].item() if hasattr(raw[0], "item") else raw[0]
+        text = str(item).strip().lower()
+        if text in ("true", "1"):
+            return True
+        if text in ("false", "0"):
+            return False
+    raise InputError(f"{path}: {what} must be true or false, got {value!r}", argument="path")

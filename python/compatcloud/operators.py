@@ -45,6 +45,7 @@ from .neighbours import Neighbours
 from .norms import interior_rms
 
 __all__ = [
+    "ADAPTED_STABILISATION",
     "GRADIENTS",
     "VOLUMES",
     "Operators",
@@ -75,6 +76,11 @@ VOLUMES = ("shepard", "uniform")
 """The nodal volume quadratures, by name (or pass an array)."""
 
 DEFAULT_HFAC = 1.3
+
+ADAPTED_STABILISATION = 1.0
+"""α of the pair stabilisation with which the operators of an adapted cloud
+(:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) solve by default: adapted clouds need
+it (docs/orders.md); the error hardly changes between α = 0.5 and 2."""
 DEFAULT_MAX_CONDITION = _core.DEFAULT_MAX_CONDITION
 
 
@@ -309,7 +315,7 @@ class Operators:
         self.label = self.gradient
         self._matrix_only = False
         self.test_coefficients: np.ndarray | None = None
-        self.stabilisation = 0.0
+        self.stabilisation = ADAPTED_STABILISATION if cloud.adapted else 0.0
 
     def with_coefficients(
         self,
@@ -558,6 +564,8 @@ def operators(
     ``volumes``: "shepard" (V_i = 1/Σ_j W_ij), "uniform" (see :func:`uniform_volumes`)
     or an array of N positive volumes; ``max_condition``: the bound on the condition
     number of B_i⁻¹ (R1) or of the MLS moment matrix beyond which a node is degenerate.
+    The operators of an adapted cloud (``cloud.adapted``) solve with the pair
+    stabilisation α = :data:`ADAPTED_STABILISATION` by default (``ops.stabilisation``).
     """
     return Operators(cloud, gradient, kernel, hfac, volumes, max_condition)
 

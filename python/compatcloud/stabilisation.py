@@ -41,7 +41,7 @@ import scipy.sparse as sp
 from . import _core
 from .errors import InputError
 from .kernels import kernel as kernel_values
-from .operators import Operators
+from .operators import ADAPTED_STABILISATION, Operators
 
 __all__ = [
     "ADAPTED_STABILISATION",
@@ -50,9 +50,6 @@ __all__ = [
     "stabilisation_matrix",
 ]
 
-ADAPTED_STABILISATION = 1.0
-"""α of the adapted method's solves: adapted clouds need it (see docs/orders.md); the
-error hardly changes between α = 0.5 and 2."""
 
 QUADRATIC_FIT_CONDITION = 1e10
 """The largest condition number of a node's quadratic moment matrix (monomials of
