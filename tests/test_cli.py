@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from compatcloud.workflow.cli import main
+from compatcloud.workflow.cli import PARTIAL_EXIT, main
 
 
 def test_diffusion_command_writes_table_json_and_plot(tmp_path, capsys):
@@ -231,3 +231,19 @@ def test_version_help_defaults_and_errors_in_the_flags_typed(tmp_path, capsys):
     assert main(argv) == 0
     said = capsys.readouterr().out
     assert f"created the directory {out.parent}" in said and f"wrote {out}" in said
+
+
+def test_a_study_with_failed_runs_exits_non_zero_unless_partial_is_allowed(tmp_path, capsys):
+    """With h = dx this random cloud at n = 10 has nodes where R1 cannot be built: the
+    n = 12 runs are written, the failures listed, and the exit status says the study is
+    incomplete unless --allow-partial."""
+    out = tmp_path / "runs.json"
+    argv = ["diffusion", "--n", "10,12", "--cloud", "random", "--seed", "2", "--hfac", "1.0"]
+    argv += ["--json", str(out), "--quiet", "--scheduler", "none"]
+    assert main(argv) == PARTIAL_EXIT
+    captured = capsys.readouterr()
+    assert "failed run 0 (method=uncorrected n=10)" in captured.out
+    assert "compatcloud: error: 1 run failed (listed above)" in captured.err
+    assert [run["n"] for run in json.loads(out.read_text())["runs"]] == [12]
+    assert main([*argv, "--allow-partial"]) == 0
+    assert "compatcloud: warning: 1 run failed" in capsys.readouterr().err

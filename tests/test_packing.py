@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 import compatcloud as cc
-from compatcloud.workflow.cli import main
+from compatcloud.workflow.cli import PARTIAL_EXIT, main
 from compatcloud.workflow.packing import pack, quality
 
 
@@ -63,3 +63,18 @@ def test_pack_errors_name_the_argument(tmp_path, capsys):
     assert "neither a surface file nor a shape" in capsys.readouterr().err
     assert main(["pack", "disc", "--dx", "0.1", "-o", str(tmp_path / "a.txt")]) == 2
     assert "pack writes .vtu, .csv, .npz" in capsys.readouterr().err
+
+
+def test_a_pack_above_its_tolerance_says_so_and_exits_non_zero(tmp_path, capsys):
+    """Five iterations cannot reach ‖∇*1‖ ≤ 10⁻⁶: the cloud is written as it is, stderr
+    says what was not reached, and the exit status is PARTIAL_EXIT unless
+    --allow-partial."""
+    out = tmp_path / "disc.npz"
+    argv = ["pack", "disc", "--dx", "0.1", "--tol", "1e-6", "--max-iter", "5", "-o", str(out)]
+    assert main([*argv, "--quiet"]) == PARTIAL_EXIT
+    err = capsys.readouterr().err
+    assert "error: ‖∇*1‖ =" in err and "above --tol 1e-06 (iterations after 5" in err
+    assert cc.load_cloud(out).n_nodes > 0
+    out.unlink()
+    assert main([*argv, "--quiet", "--allow-partial"]) == 0
+    assert "warning: ‖∇*1‖ =" in capsys.readouterr().err and out.is_file()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from compatcloud.errors import InputError, SweepError
-from compatcloud.workflow.cli import main
+from compatcloud.workflow.cli import PARTIAL_EXIT, main
 from compatcloud.workflow.report import as_json_ready
 from compatcloud.workflow.runner import plan_scene, run_plan
 from compatcloud.workflow.scene import load_scene
@@ -177,8 +177,10 @@ def test_cli_on_an_existing_cluster_records_failures_and_workers(client, tmp_pat
     cloud = ["--cloud", "random", "--seed", "2", "--hfac", "1.0"]
     argv = ["diffusion", "--n", "10,12", "--method", "uncorrected,corrected", *cloud]
     argv += ["--scheduler", client.scheduler.address, "--json", str(out), "--quiet"]
-    assert main(argv) == 0
-    printed = capsys.readouterr().out
+    assert main(argv) == PARTIAL_EXIT
+    captured = capsys.readouterr()
+    assert "error: 2 runs failed (listed above)" in captured.err
+    printed = captured.out
     assert "failed run 0 (method=uncorrected n=10) on tcp://127.0.0.1:" in printed
     assert "DegenerateNodesError: R1 renormalisation B_i" in printed
     data = json.loads(out.read_text())

@@ -145,8 +145,20 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
     _add_run_flags(command)
 
 
+ALLOW_PARTIAL_HELP = "exit 0 even if {what} (it is still said on stderr)"
+
+PARTIAL_EXIT = 3
+"""The exit status of a command that ran but did not deliver everything asked: a study
+with failed runs, a pack above its tolerance (errors in the input: 2; Ctrl-C: 130)."""
+
+
 def _add_run_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument("--quiet", action="store_true", help="no progress bar")
+    command.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help=ALLOW_PARTIAL_HELP.format(what="some runs failed"),
+    )
     command.add_argument(
         "--dry-run", action="store_true", help="list the stages it would compute; compute nothing"
     )
@@ -426,6 +438,11 @@ def _add_pack(commands) -> None:
     )
     pack.add_argument("--json", metavar="FILE", help="write the report as JSON too")
     pack.add_argument("--quiet", action="store_true", help="no progress bar")
+    pack.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help=ALLOW_PARTIAL_HELP.format(what="‖∇*1‖ stays above --tol"),
+    )
 
 
 def _pack(args: argparse.Namespace) -> int:
@@ -447,7 +464,22 @@ def _pack(args: argparse.Namespace) -> int:
     print(format_report(report))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
-    return 0
+    if report["reason"] == "tolerance":
+        return 0
+    return _partial(
+        f"‖∇*1‖ = {report['defect_after']:.3g} is above --tol {report['tol']:g} "
+        f"({report['reason']} after {report['iterations']} iterations); the cloud was "
+        f"written to {report['output']} as it is",
+        args,
+    )
+
+
+def _partial(message: str, args: argparse.Namespace) -> int:
+    """Says on stderr what was not delivered; PARTIAL_EXIT unless --allow-partial."""
+    print(
+        f"compatcloud: {'warning' if args.allow_partial else 'error'}: {message}", file=sys.stderr
+    )
+    return 0 if args.allow_partial else PARTIAL_EXIT
 
 
 _FLAGS = {
@@ -501,8 +533,12 @@ def _run_scene(scene, args: argparse.Namespace) -> int:
     if args.dry_run:
         print(plan.describe())
         return 0
-    run_plan(plan, progress=False if args.quiet else None, scheduler=args.scheduler)
-    return 0
+    result = run_plan(plan, progress=False if args.quiet else None, scheduler=args.scheduler)
+    failures = result.get("failures") or []
+    if not failures:
+        return 0
+    count = f"{len(failures)} run{'s' if len(failures) > 1 else ''}"
+    return _partial(f"{count} failed (listed above); the outputs hold the others", args)
 
 
 def _run(args: argparse.Namespace) -> int:
