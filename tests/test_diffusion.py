@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -201,3 +203,33 @@ def test_no_defect_order_is_fitted_to_a_defect_zero_to_rounding():
     table = format_table(study)
     assert "fitted order (corrected): error ∝ h^" in table
     assert "‖∇*1‖ ∝" not in table.split("fitted order (corrected)")[1]
+
+
+def test_no_order_is_fitted_to_errors_at_rounding_level(tmp_path):
+    """corrected2 reproduces u = |x|²: its errors are rounding (≤ ERROR_ROUNDING × the
+    solution's RMS) and neither the table, the JSON orders nor the plot give them a
+    slope; corrected's errors on the same runs are fitted."""
+    from compatcloud.workflow.plots import convergence_plot
+    from compatcloud.workflow.report import format_table
+    from compatcloud.workflow.study import ERROR_ROUNDING, noise_floor
+
+    study = diffusion_study(
+        [10, 14, 18], methods=["corrected", "corrected2"], case="quadratic", scheduler=None
+    )
+    exact = [r for r in study["runs"] if r["method"] == "corrected2"]
+    assert all(0 < r["error"] <= noise_floor(r, "error") for r in exact)
+    assert all(r["solution_rms"] * ERROR_ROUNDING == noise_floor(r, "error") for r in exact)
+    assert math.isnan(study["orders"]["corrected2"]) and study["orders"]["corrected"] > 0.5
+    table = format_table(study)
+    assert "fitted order (corrected2): error at rounding level (no order)" in table
+    assert "fitted order (corrected): error ∝ h^" in table
+    convergence_plot(study, str(tmp_path / "orders.png"))  # draws the rounding as points
+
+
+def test_fitted_order_drops_the_values_below_their_floor():
+    h = np.array([0.1, 0.05, 0.025, 0.0125])
+    values = h**2
+    values[-1] = 1e-15  # rounding at the finest h
+    assert cc.fitted_order(h, values) > 5  # fitted through the rounding: nonsense
+    assert cc.fitted_order(h, values, floor=1e-12) == pytest.approx(2.0)
+    assert math.isnan(cc.fitted_order(h, values, floor=np.array([1, 1, 1, 0.0])))

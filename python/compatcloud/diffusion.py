@@ -624,11 +624,13 @@ def _check_coupled(k_ii: sp.spmatrix, interior: np.ndarray, ops: Operators) -> N
         )
 
 
-def fitted_order(h, values) -> float:
-    """The slope p of log(values) ≈ p log(h) + c (least squares), NaN with < 2 points."""
+def fitted_order(h, values, floor=0.0) -> float:
+    """The slope p of log(values) ≈ p log(h) + c (least squares) over the values above
+    ``floor`` (a number or one per value: their noise floor, below which a value is
+    rounding and has no slope), NaN with fewer than 2 such values."""
     h = np.asarray(h, dtype=np.float64)
     values = np.asarray(values, dtype=np.float64)
-    keep = (h > 0) & (values > 0) & np.isfinite(values)
+    keep = (h > 0) & (values > np.asarray(floor, dtype=np.float64)) & np.isfinite(values)
     if keep.sum() < 2:
         return math.nan
     return float(np.polyfit(np.log(h[keep]), np.log(values[keep]), 1)[0])

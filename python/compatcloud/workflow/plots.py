@@ -8,8 +8,7 @@ import numpy as np
 
 from ..adapt import AdaptResult
 from ..cloud import Cloud
-from ..diffusion import fitted_order
-from .study import defect_vanishes
+from .study import above_floor, order_text, run_order
 
 METHOD_MARKERS = {
     "uncorrected": "s",
@@ -44,13 +43,20 @@ def convergence_plot(study: dict, path: str) -> None:
         h = np.array([r["h"] for r in runs])
         for ax, key, label in ((ax_err, "error", "error"), (ax_def, "defect_norm", "‖∇*1‖")):
             values = np.array([r[key] for r in runs])
-            if key == "defect_norm" and defect_vanishes(runs):  # a correction: no slope
-                ax.loglog(h, values, "o", label=f"{method}: 0 to rounding")
+            order = run_order(runs, key)
+            if not np.isfinite(order):  # rounding (a correction's ‖∇*1‖): no slope
+                ax.loglog(h, values, "o", label=f"{method}: {order_text(order, runs, key)}")
                 continue
-            order = fitted_order(h, values)
             (line,) = ax.loglog(h, values, "o", label=f"{method}: ∝ h^{order:.2f}")
-            fit = np.exp(np.polyval(np.polyfit(np.log(h), np.log(values), 1), np.log(h)))
-            ax.loglog(h, fit, "-", color=line.get_color(), alpha=0.6)
+            kept = np.array(above_floor(runs, key))
+            slope = np.polyfit(np.log(h[kept]), np.log(values[kept]), 1)
+            ax.loglog(
+                h[kept],
+                np.exp(np.polyval(slope, np.log(h[kept]))),
+                "-",
+                color=line.get_color(),
+                alpha=0.6,
+            )
             ax.set_xlabel("h")
             ax.set_ylabel(label)
     options = study.get("options", {})

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .study import label_of
+from .study import label_of, order_text
 from .sweep import describe_failures
 
 
@@ -32,12 +32,10 @@ def format_table(study: dict) -> str:
             f"{'—' if peak is None else f'{peak / 1e6:.0f}':>8}"
         )
     for label, order in study["orders"].items():
-        if not np.isfinite(order):
-            lines.append(f"fitted order ({label}): needs two resolutions or more")
-            continue
+        mine = [r for r in study["runs"] if label in (label_of(r), r["method"])]
         defect = study.get("defect_orders", {}).get(label)
-        tail = f", ‖∇*1‖ ∝ h^{defect:.2f}" if defect is not None else ""
-        lines.append(f"fitted order ({label}): error ∝ h^{order:.2f}{tail}")
+        tail = "" if defect is None else f", ‖∇*1‖ {order_text(defect, mine, 'defect_norm')}"
+        lines.append(f"fitted order ({label}): error {order_text(order, mine, 'error')}{tail}")
     return "\n".join(lines + describe_failures(study.get("failures", [])))
 
 
@@ -91,11 +89,15 @@ def format_advect(study: dict) -> str:
         f"fit ‖∇*1‖ ∝ h^{f['defect']['a']:.2f} γ^{f['defect']['b']:.2f}   (talk: h^0.35 γ^-0.65)"
     )
     lines.append(f"fit ‖c‖    ∝ h^{f['c']['a']:.2f} γ^{f['c']['b']:.2f}   (talk: h^0.35 γ^0.35)")
-    lines.append(f"γ = 0: ‖∇*1‖ ∝ h^{study['pure']['defect_order']:.2f}")
+    fixed = [r for r in study["runs"] if r.get("gamma_rule") is None]
+    pure = [r for r in fixed if r["gamma"] == 0.0]
+    lines.append(f"γ = 0: ‖∇*1‖ {order_text(study['pure']['defect_order'], pure, 'defect_norm')}")
     for c, s in study["scaled"].items():
+        mine = [r for r in study["runs"] if r.get("gamma_rule") and f"{r['gamma_rule'][0]:g}" == c]
         lines.append(
             f"γ = {c}·√h: ‖∇*1‖ spread {s['defect_spread']:.2f}× over the n "
-            f"(∝ h^{s['defect_order']:.2f}), ‖c‖ ∝ h^{s['c_order']:.2f}"
+            f"({order_text(s['defect_order'], mine, 'defect_norm')}), "
+            f"‖c‖ {order_text(s['c_order'], mine, 'c_norm')}"
         )
     for label, order in study.get("diffusion_orders", {}).items():
         fitted = (
@@ -121,6 +123,8 @@ def format_defects(study: dict) -> str:
             f"{r['n']:>5d} {r['N']:>8d} {r['h']:>9.3e} {r['defect_before']:>13.3f} "
             f"{r['defect_norm']:>10.3e} {tail} {r['total_seconds']:>8.2f}"
         )
-    orders = study["defect_orders"]
-    lines.append(f"fitted ‖∇*1‖ ∝ h^{orders['before']:.2f} before, h^{orders['after']:.2f} after")
+    orders, runs = study["defect_orders"], study["runs"]
+    before = order_text(orders["before"], runs, "defect_before")
+    after = order_text(orders["after"], runs, "defect_norm")
+    lines.append(f"fitted ‖∇*1‖: {before} before, {after} after")
     return "\n".join(lines + describe_failures(study.get("failures", [])))

@@ -27,6 +27,7 @@ Methods (how the operators are made compatible before the solve):
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -276,7 +277,8 @@ def diffusion_run(
         u = solve_diffusion(ops, case.source, case.exact, solver=solver, stabilisation=alpha)
     timings = [base.timings] if ops is base else [base.timings, ops.timings]
     seconds["operators"] = _operator_seconds(*timings)
-    error = interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
+    exact = case.exact(cloud.points)
+    error = interior_rms(u - exact, ops.volumes, cloud.interior)
     return {
         "method": method,
         "domain": domain_name(domain),
@@ -292,6 +294,7 @@ def diffusion_run(
         "defect_norm": defect_norm,
         "stabilisation": alpha,
         "error": error,
+        "solution_rms": interior_rms(exact, ops.volumes, cloud.interior),
         "seconds": seconds,
         "total_seconds": sum(seconds.values()),
         "computed": computed_stages(base, ops),
@@ -366,8 +369,7 @@ def _inner_bars(jobs: list[dict], progress, scheduler) -> list[dict]:
 def _orders(runs: list[dict], key: str, group) -> dict:
     orders = {}
     for label in dict.fromkeys(group(r) for r in runs):
-        mine = [r for r in runs if group(r) == label]
-        orders[label] = fitted_order([r["h"] for r in mine], [r[key] for r in mine])
+        orders[label] = run_order([r for r in runs if group(r) == label], key)
     return orders
 
 
@@ -375,12 +377,48 @@ DEFECT_ROUNDING = 1e-8
 """‖∇*1‖ after at most this fraction of ‖∇*1‖ before is zero to rounding (a correction):
 no order is fitted to it."""
 
+ERROR_ROUNDING = 1e-10
+"""An error at most this fraction of the exact solution's interior RMS is rounding (a
+solution the method reproduces): no order is fitted to it."""
+
+
+def noise_floor(run: dict, key: str) -> float:
+    """The value of ``run[key]`` at or below which it is rounding: DEFECT_ROUNDING ×
+    ‖∇*1‖ before for ``defect_norm``, ERROR_ROUNDING × the solution's RMS for an error,
+    0 for what has no floor."""
+    if key == "defect_norm":
+        return DEFECT_ROUNDING * run.get("defect_before", 0.0)
+    if key in ("error", "diffusion_error"):
+        return ERROR_ROUNDING * run.get("solution_rms", 0.0)
+    return 0.0
+
+
+def run_order(runs: list[dict], key: str) -> float:
+    """The fitted order of ``run[key]`` against h over the runs whose value is above its
+    :func:`noise_floor` (NaN with fewer than two: see :func:`order_text`)."""
+    return fitted_order(
+        [r["h"] for r in runs], [r[key] for r in runs], [noise_floor(r, key) for r in runs]
+    )
+
+
+def above_floor(runs: list[dict], key: str) -> list[bool]:
+    """Whether each run's ``key`` is above its :func:`noise_floor` (what an order fits)."""
+    return [bool(r[key] > noise_floor(r, key)) for r in runs]
+
+
+def order_text(order: float, runs: list[dict], key: str) -> str:
+    """``∝ h^p`` of a fitted order, or why there is none: the values of ``key`` in
+    ``runs`` are rounding, or there are fewer than two resolutions."""
+    if math.isfinite(order):
+        return f"∝ h^{order:.2f}"
+    if len(runs) >= 2 and sum(above_floor(runs, key)) < 2:
+        return "at rounding level (no order)"
+    return "no order (needs two resolutions or more)"
+
 
 def defect_vanishes(runs: list[dict]) -> bool:
     """True when every run's ‖∇*1‖ is zero to rounding (:data:`DEFECT_ROUNDING`)."""
-    return bool(runs) and all(
-        r["defect_norm"] <= DEFECT_ROUNDING * r.get("defect_before", r["defect_norm"]) for r in runs
-    )
+    return bool(runs) and not any(above_floor(runs, "defect_norm"))
 
 
 def diffusion_study(
@@ -417,7 +455,7 @@ def diffusion_study(
             method: order
             for method, order in defect_orders.items()
             if not defect_vanishes([r for r in runs if r["method"] == method])
-        },
+        },  # a correction's ‖∇*1‖ after is rounding: no order
         **swept,
         "options": {"ns": ns, "methods": methods, **options},
     }
@@ -656,9 +694,7 @@ def advect_study(
     summary = {
         "runs": runs,
         "fit": fit,
-        "pure": {
-            "defect_order": fitted_order([r["h"] for r in pure], [r["defect_norm"] for r in pure])
-        },
+        "pure": {"defect_order": run_order(pure, "defect_norm")},
         "scaled": {},
         "clouds": kept,
         **swept,
@@ -677,20 +713,16 @@ def advect_study(
         values = [r["defect_norm"] for r in mine]
         summary["scaled"][f"{c:g}"] = {
             "defect_spread": max(values) / min(values),
-            "defect_order": fitted_order([r["h"] for r in mine], values),
-            "c_order": fitted_order([r["h"] for r in mine], [r["c_norm"] for r in mine]),
+            "defect_order": run_order(mine, "defect_norm"),
+            "c_order": run_order(mine, "c_norm"),
         }
     if options.get("diffusion"):
         orders = {}
         if pure:
-            orders["gamma=0"] = fitted_order(
-                [r["h"] for r in pure], [r["diffusion_error"] for r in pure]
-            )
+            orders["gamma=0"] = run_order(pure, "diffusion_error")
         for c in scaled:
             mine = [r for r in runs if r["gamma_rule"] is not None and r["gamma_rule"][0] == c]
-            orders[f"gamma={c:g}*sqrt(h)"] = fitted_order(
-                [r["h"] for r in mine], [r["diffusion_error"] for r in mine]
-            )
+            orders[f"gamma={c:g}*sqrt(h)"] = run_order(mine, "diffusion_error")
         summary["diffusion_orders"] = orders
     return summary
 
@@ -725,7 +757,7 @@ def _defect_study(run, key: str, ns, progress, scheduler, options: dict) -> dict
         "runs": runs,
         "defect_orders": {
             "before": fitted_order(h, [r["defect_before"] for r in runs]),
-            "after": fitted_order(h, [r["defect_norm"] for r in runs]),
+            "after": run_order(runs, "defect_norm"),
         },
         key: finest,
         **swept,
