@@ -113,3 +113,11 @@ def test_an_adapted_cloud_solves_with_the_pair_stabilisation_by_default():
     assert e_default < 0.3 * e_plain
     moved = adapted.with_points(adapted.points)
     assert moved.adapted and not adapted.with_points(adapted.points, adapted=False).adapted
+
+
+def test_the_progress_bar_ends_done_when_the_tolerance_is_reached_early(capsys):
+    result = cc.adapt(cc.unit_square(n=12), tol=1.0, max_iter=500, progress=True)
+    assert result.reason == "tolerance" and result.iterations < 500
+    last = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "100%" in last and f"{result.iterations}/{result.iterations}" in last
+    assert "(tolerance)" in last

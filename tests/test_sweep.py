@@ -249,3 +249,14 @@ def test_local_cluster_shape_shares_the_cores_out():
 def test_a_scheduler_that_is_not_one_is_an_input_error():
     with pytest.raises(InputError, match="scheduler"):
         run_sweep(diffusion_run, [{"n": 10}], scheduler="lcal")
+
+
+def test_a_serial_sweep_shows_each_run_and_its_stage(capsys):
+    """The bar names the run and the stage it is in (a long correction is not a frozen
+    bar), and the tolerance only of the adaptations, which use it."""
+    diffusion_study([8], methods=["corrected", "adapted"], tol=1.0, progress=True, scheduler=None)
+    err = capsys.readouterr().err
+    for stage in ("cloud", "defect", "correction", "solve"):
+        assert f"method=corrected n=8: {stage}" in err
+    assert "method=adapted n=8 tol=1.0: adaptation" in err
+    assert "method=corrected n=8 tol" not in err

@@ -315,6 +315,8 @@ def adapt(
     state, history, reason, iteration = _iterate(
         mover, stepper, state, gamma, tol, int(max_iter), patience, 1e-12 * dt0, bar
     )
+    bar.total = bar.n  # done, at whatever iteration it stopped
+    bar.set_postfix_str(f"‖∇*1‖={state.norm:.3g} ({reason})")
     bar.close()
     if reason != "tolerance":
         warnings.warn(

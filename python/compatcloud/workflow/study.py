@@ -53,7 +53,7 @@ from ..norms import interior_rms
 from ..operators import DEFAULT_HFAC, Operators
 from ..stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .memory import PeakResident
-from .sweep import run_sweep
+from .sweep import report_stage, run_sweep
 
 __all__ = [
     "DEFAULT_NS",
@@ -315,6 +315,7 @@ class _Stages:
 
     @contextlib.contextmanager
     def __call__(self, name: str, timed: bool = True):
+        report_stage(name)
         start = time.perf_counter()
         with PeakResident() as memory:
             yield

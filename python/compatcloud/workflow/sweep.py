@@ -49,6 +49,7 @@ the caller: a script that runs a sweep on ``"local"`` must do so under
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import logging
 import os
 import socket
@@ -67,8 +68,24 @@ __all__ = [
     "connect",
     "describe_failures",
     "local_cluster_shape",
+    "report_stage",
     "run_sweep",
 ]
+
+_SHOW_STAGE: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar(
+    "compatcloud_show_stage", default=None
+)
+"""What shows the stage of the run in progress (set by a serial sweep for each run)."""
+
+
+def report_stage(stage: str) -> None:
+    """Shows ``stage`` (what the run in progress computes now: "correction", "solve")
+    beside the run on the bar of the serial sweep that runs it; nothing elsewhere (a
+    worker's run, a run outside a sweep)."""
+    show = _SHOW_STAGE.get()
+    if show is not None:
+        show(stage)
+
 
 SERIAL = ("none", "serial")
 """The names of the in-process scheduler (``None`` means it too)."""
@@ -230,8 +247,13 @@ def _describe(client, kind: str, threads: int | None) -> dict:
 def _serial(function, jobs: list[dict], bar, describe) -> list[tuple]:
     outcomes = []
     for job in jobs:
-        bar.set_postfix_str(describe(job))
-        outcomes.append(run_job(function, job))
+        what = describe(job)
+        bar.set_postfix_str(what)
+        token = _SHOW_STAGE.set(lambda stage, what=what: bar.set_postfix_str(f"{what}: {stage}"))
+        try:
+            outcomes.append(run_job(function, job))
+        finally:
+            _SHOW_STAGE.reset(token)
         bar.update()
     return outcomes
 
@@ -260,7 +282,12 @@ def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple
 
 
 def _default_describe(job: dict) -> str:
-    return " ".join(f"{k}={job[k]}" for k in ("method", "n", "gamma", "tol") if k in job)
+    """``method=… n=…`` of a job, with its γ and its tolerance where it has them (the
+    tolerance only for the adaptations: the other methods do not use it)."""
+    shown = [k for k in ("method", "n", "gamma", "tol") if k in job]
+    if job.get("method", "adapted") != "adapted":
+        shown = [k for k in shown if k != "tol"]
+    return " ".join(f"{k}={job[k]}" for k in shown)
 
 
 def run_sweep(
