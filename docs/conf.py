@@ -52,6 +52,9 @@ sphinx_gallery_conf = {
     "show_signature": False,
 }
 
+smartquotes_action = "qe"
+"""Quotes and ellipses only: "--set" must stay two hyphens, as typed on a command line."""
+
 html_theme = "furo"
 html_title = f"compatcloud {release}"
 html_show_sourcelink = False
@@ -111,7 +114,18 @@ def _escape_include(app, relative_path, parent_docname, content) -> None:
         content[0] = _markdown_maths(content[0])
 
 
+def _unlink_addresses(app, doctree, docname) -> None:
+    """Scheduler addresses (tcp://10.0.0.5:8786) in the option help are examples to type,
+    not links: docutils links every bare URI, so they are turned back into text."""
+    from docutils import nodes
+
+    for reference in list(doctree.findall(nodes.reference)):
+        if reference.get("refuri", "").startswith("tcp://"):
+            reference.replace_self(nodes.literal(text=reference.astext()))
+
+
 def setup(app) -> None:
+    app.connect("doctree-resolved", _unlink_addresses)
     app.connect("autodoc-process-docstring", _escape_docstring)
     app.connect("source-read", _escape_source)
     app.connect("include-read", _escape_include)

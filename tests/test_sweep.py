@@ -203,15 +203,30 @@ def test_a_worker_that_dies_is_a_failure_and_the_cluster_goes_on(client):
     assert [r["n"] for r in after.records] == [10, 12] and not after.failures
 
 
+def test_a_short_local_sweep_stays_in_this_process():
+    """A cluster takes seconds to start: runs that end within LOCAL_AFTER_SECONDS never
+    wait for one."""
+    sweep = run_sweep(diffusion_run, [{"n": 10}, {"n": 12}], scheduler="local", progress=False)
+    assert sweep.scheduler["kind"] == "serial"
+    assert [r["worker"]["pid"] for r in sweep.records] == [os.getpid()] * 2
+
+
 def test_default_cli_runs_on_a_local_cluster_quietly(tmp_path):
     # the command as a user runs it: a cluster of processes spawned from a fresh
-    # interpreter, and nothing from Dask on stderr
+    # interpreter, and nothing from Dask on stderr; with LOCAL_AFTER_SECONDS = 0 the
+    # cluster starts at once and takes every run
     out = tmp_path / "runs.json"
-    argv = ["-m", "compatcloud", "diffusion", "--n", "10,12", "--json", str(out)]
-    result = subprocess.run([sys.executable, *argv], capture_output=True, text=True, check=True)
+    argv = ["diffusion", "--n", "10,12", "--json", str(out)]
+    code = (
+        "import sys; import compatcloud.workflow.sweep as sweep; sweep.LOCAL_AFTER_SECONDS = 0.0;"
+        "from compatcloud.workflow.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code, *argv], capture_output=True, text=True, check=True
+    )
     assert result.stderr == "" and "fitted order" in result.stdout
     data = json.loads(out.read_text())
-    assert data["scheduler"]["kind"] == "local"
+    assert data["scheduler"]["kind"] == "local" and data["scheduler"]["serial_runs"] == 0
     assert data["scheduler"]["workers"] == min(2, os.cpu_count())
     places = [r["worker"] for r in data["runs"]]
     assert all(p["address"].startswith("tcp://127.0.0.1:") for p in places)

@@ -75,7 +75,7 @@ SKIN = 0.4
 """Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
 SHIFTS = ("ale", "fickian", "transport")
 #: A user dt may exceed a step limit by this much (relative) before it is refused: the
-#: accuracy of the stiffness estimate ρ (see the module docstring).
+#: accuracy of the stiffness estimate ρ (see :mod:`compatcloud.advect`).
 LIMIT_TOLERANCE = 1e-6
 
 Velocity = Callable[[np.ndarray, float], np.ndarray]
@@ -400,9 +400,9 @@ def advect(
     (see :class:`TaylorGreen`, :func:`rigid_rotation`); it is called with the nodes in
     an internal, spatially sorted order, and the result comes back in the cloud's order.
     ``gamma``: a float or a :class:`ScaledGamma`. ``shift``: "ale", "fickian" or
-    "transport" (module docstring); ``residual``: the gradient whose dual drives "ale".
+    "transport" (:mod:`compatcloud.advect`); ``residual``: the gradient whose dual drives "ale".
     ``integrator``: "rk2" or "rk4". ``dt``: the step (default: the largest both limits
-    allow, see ``cfl`` and ``diffusion_number``, and the module docstring). ``samples``:
+    allow, see ``cfl`` and ``diffusion_number``, and :mod:`compatcloud.advect`). ``samples``:
     number of history samples; ``snapshots``: keep the positions at those times.
     ``min_gap``: interior nodes never come closer than min_gap·dx to the boundary facets
     (nor closer than they are). Returns :class:`AdvectResult`, whose cloud is adapted

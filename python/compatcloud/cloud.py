@@ -150,7 +150,7 @@ class Cloud:
 
     @property
     def interior(self) -> np.ndarray:
-        """(N,) bool mask of the interior nodes C \\ ∂C."""
+        """(N,) bool mask of the interior nodes C ∖ ∂C."""
         return ~self.boundary
 
     def with_points(self, points: np.ndarray, *, adapted: bool | None = None) -> Cloud:

@@ -75,7 +75,7 @@ def unit_square(
 ) -> Cloud:
     """The unit square [0, 1]²: 4n boundary nodes, (n−1)² interior nodes (halton, grid).
 
-    With the defaults this is the talk's reference cloud. See the module docstring for
+    With the defaults this is the talk's reference cloud. See :mod:`compatcloud.clouds` for
     the arguments.
     """
     domain = Rectangle((0.0, 0.0), (1.0, 1.0))
@@ -461,7 +461,7 @@ def _interior_nodes(
 def _candidates(
     domain: Domain, dx: float, kind: str, seed: int | None, jitter: float, margin: float
 ) -> np.ndarray:
-    """The sampler's points for the bounding box of ``domain`` (see the module docstring)."""
+    """The sampler's points for the bounding box of ``domain`` (see :mod:`compatcloud.clouds`)."""
     lower, upper = domain.bounds()
     if kind == "grid":
         return sampling.grid(lower, upper, dx)

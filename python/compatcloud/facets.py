@@ -129,7 +129,7 @@ def _check_closed(facets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def oriented_facets(points, facets) -> np.ndarray:
     """The facets of a closed boundary, each reordered (if need be) so that its s_f points
-    out of Ω (module docstring). InputError naming the vertex, edge or facet when the
+    out of Ω (:mod:`compatcloud.facets`). InputError naming the vertex, edge or facet when the
     facets do not close up, repeat a node or name a missing one."""
     points = np.asarray(points, dtype=np.float64)
     facets = _facet_array(points, facets).copy()

@@ -356,7 +356,7 @@ def load_cloud(
     facets=None,
 ) -> Cloud:
     """A :class:`~compatcloud.cloud.Cloud` from a ``.csv``, ``.npy``, ``.npz`` or mesh
-    file (VTK and every format meshio reads); the formats are in the module docstring.
+    file (VTK and every format meshio reads); the formats are in :mod:`compatcloud.io`.
 
     ``dim`` (2 or 3) checks the file's dimension (for meshio formats it also decides it:
     points with z ≠ 0 in a ``dim=2`` load are an error). ``dx``, ``measure``, ``name``,
@@ -618,7 +618,7 @@ def _read_npz(path: Path) -> dict:
 
 
 def _read_mesh(path: Path, dim: int | None) -> dict:
-    """points, boundary, Γ and facets of a mesh file meshio reads (module docstring)."""
+    """points, boundary, Γ and facets of a mesh file meshio reads (:mod:`compatcloud.io`)."""
     meshio = _meshio()
     try:
         mesh = meshio.read(path)

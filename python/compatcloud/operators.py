@@ -331,7 +331,7 @@ class Operators:
         defect is computed from the matrices.
 
         ``test_coefficients`` (nnz, d): a test gradient Â for the weak form (see the
-        module docstring; None: Â = A). ``stabilisation``: the α of the pair
+        :mod:`compatcloud.operators`; None: Â = A). ``stabilisation``: the α of the pair
         stabilisation that the diffusion solves of these operators use by default.
         """
         derived = Operators.__new__(Operators)

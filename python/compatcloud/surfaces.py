@@ -65,7 +65,7 @@ DISTANCE_REACH = 8.0
 @dataclass(frozen=True, eq=False)
 class Surface:
     """A closed boundary given by ``vertices`` (V, d) and ``facets`` (F, d): triangles in
-    3D, segments in 2D (module docstring). ``name`` labels the clouds."""
+    3D, segments in 2D (:mod:`compatcloud.surfaces`). ``name`` labels the clouds."""
 
     vertices: np.ndarray
     facets: np.ndarray
@@ -98,7 +98,8 @@ class Surface:
 
     @functools.lru_cache(maxsize=4)  # noqa: B019 - a handful of spacings per surface
     def refined(self, dx: float) -> tuple[np.ndarray, np.ndarray]:
-        """(nodes, facets) of the surface refined to the spacing ``dx`` (module docstring)."""
+        """(nodes, facets) of the surface refined to the spacing ``dx``
+        (:mod:`compatcloud.surfaces`)."""
         dx = _positive(dx, "dx")
         if self.dim == 2:
             return _split_segments(self.vertices, self.facets, dx)
@@ -266,7 +267,7 @@ def _segment_hits_triangle(p: np.ndarray, q: np.ndarray, tri: np.ndarray) -> np.
 
 
 def read_surface(source, dim: int | None = None) -> tuple[np.ndarray, np.ndarray, str]:
-    """(vertices, facets, name) of ``source``: a path (module docstring) or a pair of
+    """(vertices, facets, name) of ``source``: a path (:mod:`compatcloud.surfaces`) or a pair of
     arrays. ``dim`` 2 takes the line cells of a mesh file (z must be 0)."""
     if isinstance(source, (str, Path)):
         path = Path(source)
@@ -334,7 +335,7 @@ def surface_cloud(
     dim: int | None = None,
 ) -> Cloud:
     """A cloud inside the closed surface ``source`` (a path or ``(vertices, facets)``;
-    module docstring) at n nodes per unit length (dx = 1/n) or spacing ``dx``.
+    :mod:`compatcloud.surfaces`) at n nodes per unit length (dx = 1/n) or spacing ``dx``.
 
     Boundary nodes: the surface refined to dx, with Γ from its facets; interior nodes:
     the generator ``interior`` ("halton", "grid", "jittered", "random") over the bounding

@@ -82,8 +82,12 @@ def _add_resolutions(command: argparse.ArgumentParser, task: str) -> None:
         choices=DOMAINS,
         default="unit_square",
         help="the domain at its default geometry (default unit_square; another radius or "
-        "corners, a polygon, a surface file: a scene file's [domain] table); the case is "
-        "the talk's in 2D, sin(πx)sin(2πy)sin(πz) in 3D",
+        "corners, a polygon, a surface file: a scene file's [domain] table)"
+        + (
+            "; the case is the talk's in 2D, sin(πx)sin(2πy)sin(πz) in 3D"
+            if task != "advection"
+            else ""
+        ),
     )
 
 

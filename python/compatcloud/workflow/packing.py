@@ -65,7 +65,7 @@ def _generate(geometry, dx: float, interior: str, seed: int | None):
 
 
 def quality(cloud: Cloud, gradient: str = "sph", surface_corners: np.ndarray | None = None) -> dict:
-    """The quality of ``cloud`` (module docstring; ``defect_before`` excepted):
+    """The quality of ``cloud`` (:mod:`compatcloud.workflow.packing`; ``defect_before`` excepted):
     ``surface_corners`` (F, d, d) are the facets boundary_gap is measured to (None: the
     cloud's own facets)."""
     ops = Operators(cloud, gradient)
@@ -112,7 +112,7 @@ def pack(
     reads) at spacing ``dx`` from the start nodes ``interior`` (a grid by default, as
     packers start from a lattice), adapts it until the ``gradient``'s ‖∇*1‖ ≤ ``tol``
     (:func:`compatcloud.adapt`; DEFAULT_TOL), writes it to ``output`` (.vtu, .csv or .npz) and
-    returns the packed cloud and its report (module docstring; ``reason`` and
+    returns the packed cloud and its report (:mod:`compatcloud.workflow.packing`; ``reason`` and
     ``iterations`` of the adaptation too)."""
     output = Path(output)
     if output.suffix.lower() not in OUTPUT_FORMATS:

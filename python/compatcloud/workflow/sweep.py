@@ -10,11 +10,12 @@ Schedulers (the ``scheduler`` argument; ``--scheduler`` on the command line):
 
 * ``None``, ``"none"`` or ``"serial"``: a plain loop in this process (the library's
   default);
-* ``"local"``: a :class:`distributed.LocalCluster` on this machine, on loopback, started
-  for the sweep and closed after it (the command line's default). It has
-  ``min(cores, runs)`` worker processes of one thread each (see
-  :func:`local_cluster_shape`); a sweep of a single run stays in this process, where a
-  cluster would buy nothing;
+* ``"local"``: the runs go one after the other in this process until they have taken
+  :data:`LOCAL_AFTER_SECONDS` (a cluster takes seconds to start, longer than a short
+  study), then a :class:`distributed.LocalCluster` on this machine, on loopback, takes the
+  rest, and is closed after it (the command line's default). It has ``min(cores, runs
+  left)`` worker processes of one thread each (see :func:`local_cluster_shape`); the
+  last run left stays in this process, where a cluster would buy nothing;
 * a scheduler address such as ``"tcp://10.0.0.5:8786"``: an existing cluster, whose
   workers must be able to import compatcloud;
 * a :class:`distributed.Client`: used as it is and left open.
@@ -53,6 +54,7 @@ import contextvars
 import logging
 import os
 import socket
+import time
 import traceback
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -88,6 +90,14 @@ def report_stage(stage: str) -> None:
 
 
 SERIAL = ("none", "serial")
+
+SERIAL_DESCRIPTION = {"kind": "serial", "address": None, "workers": 1, "rayon_threads": None}
+"""Where the runs of a serial sweep go."""
+
+LOCAL_AFTER_SECONDS = 10.0
+"""A ``"local"`` sweep starts its cluster only once the runs done in this process have
+taken this long and two runs or more are left: a cluster starts in 2–6 s on 2 cores
+(a study of two runs at n = 12 took 7.7 s on a cluster, 1.8 s without one)."""
 """The names of the in-process scheduler (``None`` means it too)."""
 
 
@@ -163,7 +173,7 @@ def connect(scheduler, n_runs: int) -> Iterator[tuple[object | None, dict]]:
     ``address``, ``workers``, ``rayon_threads``). A local cluster or a client it opened
     is closed on exit; a client that was passed in is left open."""
     _check_scheduler(scheduler)
-    serial = {"kind": "serial", "address": None, "workers": 1, "rayon_threads": None}
+    serial = dict(SERIAL_DESCRIPTION)
     if scheduler is None or scheduler in SERIAL or (scheduler == "local" and n_runs <= 1):
         yield None, serial
         return
@@ -258,6 +268,23 @@ def _serial(function, jobs: list[dict], bar, describe) -> list[tuple]:
     return outcomes
 
 
+def _serial_then_local(function, jobs: list[dict], bar, describe) -> tuple[list[tuple], dict]:
+    """The outcomes of the jobs run in this process until LOCAL_AFTER_SECONDS have passed
+    with two or more left, then on a local cluster; and where the runs went (the
+    cluster's description if one started)."""
+    start, outcomes = time.perf_counter(), []
+    for job in jobs:
+        if len(jobs) - len(outcomes) >= 2 and time.perf_counter() - start > LOCAL_AFTER_SECONDS:
+            break
+        outcomes += _serial(function, [job], bar, describe)
+    rest = jobs[len(outcomes) :]
+    if not rest:
+        return outcomes, dict(SERIAL_DESCRIPTION)
+    with connect("local", len(rest)) as (client, description):
+        outcomes += _on_cluster(client, function, rest, bar, describe)
+    return outcomes, {**description, "serial_runs": len(jobs) - len(rest)}
+
+
 def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple]:
     from distributed import as_completed
 
@@ -299,7 +326,8 @@ def run_sweep(
     desc: str = "sweep",
     describe: Callable[[dict], str] = _default_describe,
 ) -> SweepResult:
-    """Runs ``function(**job)`` for every job on ``scheduler`` (see the module docstring).
+    """Runs ``function(**job)`` for every job on ``scheduler``
+    (:mod:`compatcloud.workflow.sweep`).
 
     ``function`` must return a dict and be importable by the workers (a module-level
     function of an installed package). ``progress``: a progress bar on stderr (None: only
@@ -308,13 +336,17 @@ def run_sweep(
     """
     jobs = [dict(job) for job in jobs]
     disable = None if progress is None else not progress
-    with connect(scheduler, len(jobs)) as (client, description):
-        bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=disable)
-        with bar:
-            if client is None:
-                outcomes = _serial(function, jobs, bar, describe)
-            else:
-                outcomes = _on_cluster(client, function, jobs, bar, describe)
+    _check_scheduler(scheduler)
+    bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=disable)
+    with bar:
+        if scheduler == "local":
+            outcomes, description = _serial_then_local(function, jobs, bar, describe)
+        else:
+            with connect(scheduler, len(jobs)) as (client, description):
+                if client is None:
+                    outcomes = _serial(function, jobs, bar, describe)
+                else:
+                    outcomes = _on_cluster(client, function, jobs, bar, describe)
     result = SweepResult(scheduler=description)
     for i, (job, (status, value, where)) in enumerate(zip(jobs, outcomes)):
         if status == "ok":
