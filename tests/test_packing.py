@@ -59,7 +59,30 @@ def test_pack_command_on_a_surface_file(tmp_path, capsys):
 
 
 def test_pack_errors_name_the_argument(tmp_path, capsys):
-    assert main(["pack", "nowhere.stl", "--dx", "0.1", "-o", str(tmp_path / "a.vtu")]) == 2
-    assert "neither a surface file nor a shape" in capsys.readouterr().err
+    """A missing file is said to be missing; a name that is no file and no shape says
+    both; a shape that needs parameters says which; a bad output suffix lists the
+    formats."""
+    out = ["--dx", "0.1", "-o", str(tmp_path / "a.vtu")]
+    assert main(["pack", str(tmp_path / "nowhere.stl"), *out]) == 2
+    assert capsys.readouterr().err.strip().endswith("nowhere.stl: no such file")
+    assert main(["pack", "dsic", *out]) == 2
+    assert "dsic: no such file, and no shape of that name (unit_square" in capsys.readouterr().err
+    assert main(["pack", "polygon", *out]) == 2
+    assert "a polygon needs its vertices" in capsys.readouterr().err
+    assert main(["pack", str(tmp_path), *out]) == 2
+    assert "a directory, not a surface file" in capsys.readouterr().err
     assert main(["pack", "disc", "--dx", "0.1", "-o", str(tmp_path / "a.txt")]) == 2
-    assert "pack writes .vtu, .csv, .npz" in capsys.readouterr().err
+    assert "--output" in (err := capsys.readouterr().err)
+    assert "a packed cloud is written as .vtu, .vtk, .csv, .npz" in err
+    with pytest.raises(cc.InputError, match="written as .vtu, .vtk, .csv, .npz") as caught:
+        pack("disc", tmp_path / "a.txt", dx=0.1)
+    assert caught.value.argument == "output"
+
+
+def test_pack_writes_legacy_vtk_that_loads_back(tmp_path, capsys):
+    out = tmp_path / "disc.vtk"
+    argv = ["pack", "disc", "--dx", "0.1", "--tol", "3", "-o", str(out), "--quiet"]
+    assert main(argv) == 0
+    loaded = cc.load_cloud(out)
+    assert loaded.facets is not None and loaded.name.startswith("disc")
+    assert f"written: {out}" in capsys.readouterr().out

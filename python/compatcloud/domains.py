@@ -551,19 +551,32 @@ def _polygon_vertices(vertices, what: str = "vertices") -> np.ndarray:
 
 
 def _check_simple(vertices: np.ndarray, what: str = "vertices") -> None:
-    """Raise unless the ring has a nonzero area and its edges meet only at shared ends."""
+    """Raise unless the ring has a nonzero area and its edges meet only at shared ends,
+    naming two edges that cross or touch (a ring that crosses itself, a bowtie, can have
+    zero signed area: the area alone is checked only where the vertices lie on a line)."""
     argument = what.split("[")[0]
-    if _shoelace_area(vertices) == 0.0:
-        raise InputError(f"{what}: the polygon has zero area", argument=argument)
+    if not np.any(_cross(vertices[1:] - vertices[0], vertices[1] - vertices[0])):
+        raise InputError(
+            f"{what}: the polygon has zero area (its vertices lie on a line)", argument=argument
+        )
     pair = _meeting_edges(vertices)
     if pair is not None:
         count = len(vertices)
         first, second = pair
+        a, b = vertices[first], vertices[(first + 1) % count]
+        c, e = vertices[second], vertices[(second + 1) % count]
+        proper = _cross(b - a, c - a) * _cross(b - a, e - a) < 0.0
+        proper &= _cross(e - c, a - c) * _cross(e - c, b - c) < 0.0
+        how = "crosses itself" if proper else "touches itself"
         raise InputError(
-            f"{what}: the polygon is not simple: edge {first} (vertices {first}, "
+            f"{what}: the polygon is not simple, it {how}: edge {first} (vertices {first}, "
             f"{(first + 1) % count}) meets edge {second} (vertices {second}, "
             f"{(second + 1) % count})",
             argument=argument,
+        )
+    if _shoelace_area(vertices) == 0.0:
+        raise InputError(
+            f"{what}: the polygon has zero area (its vertices lie on a line)", argument=argument
         )
 
 

@@ -1,8 +1,10 @@
 """Clouds to and from files: VTK snapshots with their fields, time series, your own cloud.
 
-Writing (:func:`write_vtk`, through meshio): one VTK XML unstructured grid (``.vtu``) per
-cloud, every node a ``vertex`` cell, the boundary facets (when the cloud has them) as
-``line`` (2D) or ``triangle`` (3D) cells, and these point data:
+Writing (:func:`write_vtk`, through meshio): one VTK unstructured grid per cloud, the
+format its suffix names (:data:`VTK_SUFFIXES`: ``.vtu``, VTK XML; ``.vtk``, legacy VTK
+4.2, binary; any other suffix is refused), every node a ``vertex`` cell, the boundary
+facets (when the cloud has them) as ``line`` (2D) or ``triangle`` (3D) cells, and these
+point data:
 
 ================== ========== ===============================================
 name               components what it holds
@@ -25,9 +27,9 @@ writer uses): each ``<DataSet timestep="t" file="NAME/NAME_0000.vtu"/>`` names o
 snapshot, its path relative to the ``.pvd``. Opening the ``.pvd`` in ParaView loads the
 run as an animation over t.
 
-The cloud's own numbers go with it: the ``.vtu`` carries dx, |Ω| and the name as VTK
-field data (``FieldData`` arrays ``dx``, ``measure`` and ``name``, the last as the
-UTF-8 bytes of the name), the facets as cells; :func:`load_cloud` reads them back.
+The cloud's own numbers go with it: the file carries dx, |Ω| and the name as VTK field
+data (``FieldData`` arrays ``dx``, ``measure`` and ``name``, the last as the UTF-8
+bytes of the name), the facets as cells; :func:`load_cloud` reads them back.
 
 Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
 
@@ -75,6 +77,10 @@ BUILTIN_FIELDS = ("boundary", "surface", "volume", "defect", "defect_norm")
 
 AXES = ("x", "y", "z")
 
+VTK_SUFFIXES = {".vtu": "vtu", ".vtk": "vtk42"}
+"""The suffixes :func:`write_vtk` writes and the meshio format of each (VTK XML, legacy
+VTK), both read back by :func:`load_cloud` with every number they carry."""
+
 FACET_CELLS = {2: "line", 3: "triangle"}
 """The meshio cell type of a boundary facet, by dimension."""
 
@@ -101,7 +107,10 @@ def write_vtk(
     volumes="shepard",
     compatibility: bool = True,
 ) -> Path:
-    """Writes ``cloud`` and its fields to the VTK file ``path`` (``.vtu``); returns the path.
+    """Writes ``cloud`` and its fields to the VTK file ``path``; returns the path.
+
+    The suffix names the format (:data:`VTK_SUFFIXES`): ``.vtu`` VTK XML, ``.vtk`` legacy
+    VTK 4.2 (binary); another suffix is an InputError, before anything is computed.
 
     The compatibility fields (``volume``, ``defect`` = ∇*1, ``defect_norm`` = |∇*_i 1|)
     are those of ``operators`` when given (its cloud must be ``cloud``), otherwise of
@@ -113,6 +122,7 @@ def write_vtk(
             f"cloud must be a compatcloud.Cloud, got {type(cloud).__name__}", argument="cloud"
         )
     path = Path(path)
+    file_format = _vtk_format(path)
     data = {
         "boundary": cloud.boundary.astype(np.uint8),
         "surface": _as_vtk_vector(cloud.surface, cloud.dim),
@@ -120,15 +130,66 @@ def write_vtk(
     if compatibility:
         ops = _operators_of(cloud, operators, gradient, kernel, hfac, volumes)
         data.update(_compatibility_fields(ops))
-    data.update(_extra_fields(fields, cloud))
+    data.update(_extra_fields(fields, cloud, legacy=file_format == "vtk42"))
     cells = [("vertex", np.arange(cloud.n_nodes, dtype=np.int64)[:, None])]
     if cloud.facets is not None and len(cloud.facets):
         cells.append((FACET_CELLS[cloud.dim], np.asarray(cloud.facets)))
     mesh = _meshio().Mesh(_as_vtk_vector(cloud.points, cloud.dim), cells, point_data=data)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _meshio().write(path, mesh, file_format="vtu")
-    _add_field_data(path, cloud)
+    if file_format == "vtu":
+        _meshio().write(path, mesh, file_format="vtu")
+        _add_field_data(path, cloud)
+    else:
+        _write_legacy_vtk(path, mesh, cloud)
     return path
+
+
+def _vtk_format(path: Path) -> str:
+    """The meshio format of the suffix of ``path`` (:data:`VTK_SUFFIXES`), or InputError."""
+    file_format = VTK_SUFFIXES.get(path.suffix.lower())
+    if file_format is None:
+        found = f"'{path.suffix}'" if path.suffix else "no suffix"
+        raise InputError(
+            f"{path}: write_vtk writes {' and '.join(VTK_SUFFIXES)} (VTK XML and legacy VTK), "
+            f"the path has {found}; save_cloud writes .csv and .npz",
+            argument="path",
+        )
+    return file_format
+
+
+def _field_data(cloud: Cloud) -> dict[str, np.ndarray]:
+    """dx, |Ω| and the name of ``cloud`` as VTK field data (the name as UTF-8 bytes)."""
+    return {
+        "dx": np.array([float(cloud.dx)]),
+        "measure": np.array([float(cloud.measure)]),
+        "name": np.frombuffer(cloud.name.encode("utf-8"), dtype=np.uint8),
+    }
+
+
+def _write_legacy_vtk(path: Path, mesh, cloud: Cloud) -> None:
+    """``mesh`` as a binary legacy VTK file (version 4.2, which VTK reads with its uint8
+    arrays; meshio's 5.1 files name them in a way VTK's reader refuses) with the field
+    data of ``cloud``.
+
+    meshio writes no field data to legacy files, so its bytes are taken apart: the
+    header, points and cells (written alone, the same bytes), then a dataset-level
+    ``FIELD FieldData`` block (where VTK's reader and meshio's take it as the dataset's
+    field data, before the point data), then the point data."""
+    meshio = _meshio()
+    bare = meshio.Mesh(mesh.points, mesh.cells)
+    meshio.write(path, bare, file_format="vtk42", binary=True)
+    head = path.read_bytes()
+    meshio.write(path, mesh, file_format="vtk42", binary=True)
+    whole = path.read_bytes()
+    if whole[: len(head)] != head:  # pragma: no cover - meshio changed its layout
+        raise RuntimeError(f"{path}: meshio's legacy VTK layout is not the expected one")
+    fields = _field_data(cloud)
+    block = [f"FIELD FieldData {len(fields)}\n".encode()]
+    for key, values in fields.items():
+        kind = "double" if values.dtype == np.float64 else "unsigned_char"
+        block.append(f"{key} 1 {len(values)} {kind}\n".encode())
+        block.append(values.astype(values.dtype.newbyteorder(">")).tobytes() + b"\n")
+    path.write_bytes(head + b"".join(block) + whole[len(head) :])
 
 
 def _add_field_data(path: Path, cloud: Cloud) -> None:
@@ -137,7 +198,8 @@ def _add_field_data(path: Path, cloud: Cloud) -> None:
     tree = ElementTree.parse(path)
     grid = tree.getroot().find("UnstructuredGrid")
     fields = ElementTree.Element("FieldData")
-    name = " ".join(str(b) for b in cloud.name.encode("utf-8")) or ""
+    # an empty name is a blank, not an empty element (whose text a reader takes for None)
+    name = " ".join(str(b) for b in cloud.name.encode("utf-8")) or " "
     for key, kind, text, count in (
         ("dx", "Float64", repr(float(cloud.dx)), 1),
         ("measure", "Float64", repr(float(cloud.measure)), 1),
@@ -252,8 +314,9 @@ def _compatibility_fields(ops: Operators) -> dict[str, np.ndarray]:
     }
 
 
-def _extra_fields(fields, cloud: Cloud) -> dict[str, np.ndarray]:
-    """The user's nodal fields, checked: a new name, N rows, numbers."""
+def _extra_fields(fields, cloud: Cloud, legacy: bool = False) -> dict[str, np.ndarray]:
+    """The user's nodal fields, checked: a new name (without white space in a legacy
+    VTK file, whose names end at a space), N rows, numbers."""
     if fields is None:
         return {}
     if not isinstance(fields, Mapping):
@@ -265,6 +328,12 @@ def _extra_fields(fields, cloud: Cloud) -> dict[str, np.ndarray]:
         if not isinstance(key, str) or not key or key in BUILTIN_FIELDS:
             raise InputError(
                 f"field name {key!r} is empty or taken (built-in: {', '.join(BUILTIN_FIELDS)})",
+                argument="fields",
+            )
+        if legacy and any(c.isspace() for c in key):
+            raise InputError(
+                f"field name {key!r} has white space, which a legacy .vtk file cannot hold; "
+                "rename it or write .vtu",
                 argument="fields",
             )
         array = np.asarray(values)

@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 from . import _core
 from .cloud import Cloud
 from .errors import InputError
-from .facets import inside_facets, oriented_facets, quadrature_of_oriented
+from .facets import facet_vectors, inside_facets, oriented_facets, quadrature_of_oriented
 from .sampling import _positive
 
 __all__ = [
@@ -84,6 +84,7 @@ class Surface:
             raise InputError(f"vertex {bad[0]} is not finite", argument="vertices")
         facets = oriented_facets(vertices, self.facets)
         _check_no_crossing(vertices, facets)
+        _check_encloses(vertices, facets)
         used = np.unique(facets)
         if used.size < len(vertices):  # drop the vertices no facet uses
             vertices, facets = vertices[used], np.searchsorted(used, facets)
@@ -205,6 +206,44 @@ def _key(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a < b else (b, a)
 
 
+EMPTY_MEASURE = 1e-10
+"""A closed piece of a boundary that encloses less than EMPTY_MEASURE · L^d (L the
+longest side of the boundary's bounding box) encloses nothing: it is flat (or
+degenerate)."""
+
+
+def _check_encloses(vertices: np.ndarray, facets: np.ndarray) -> None:
+    """InputError unless each closed piece of the oriented boundary (its facets connected
+    through shared vertices) encloses a volume (2D: an area), |Σ_f s_f · x̄_f| / d, of
+    more than EMPTY_MEASURE · L^d."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    dim = vertices.shape[1]
+    count = len(vertices)
+    rows = np.repeat(facets[:, 0], dim)
+    graph = coo_matrix((np.ones(rows.size), (rows, facets.ravel())), shape=(count, count))
+    pieces, label = connected_components(graph, directed=False)
+    share = np.einsum("fk,fk->f", facet_vectors(vertices, facets), vertices[facets].mean(axis=1))
+    measure = np.bincount(label[facets[:, 0]], share, pieces) / dim
+    used = vertices[np.unique(facets)]
+    extent = float(np.max(used.max(axis=0) - used.min(axis=0)))
+    empty = np.flatnonzero(np.abs(measure) <= EMPTY_MEASURE * extent**dim)
+    empty = empty[np.isin(empty, label[facets[:, 0]])]  # pieces of unused vertices: none
+    if empty.size:
+        what = "volume" if dim == 3 else "area"
+        shape = "surface" if dim == 3 else "line mesh"
+        piece = int(empty[0])
+        first = int(np.flatnonzero(label[facets[:, 0]] == piece)[0])
+        several = len(np.unique(label[facets[:, 0]])) > 1
+        where = f" (the piece of facet {first})" if several else ""
+        raise InputError(
+            f"the {shape} encloses no {what}{where}: |Ω| = {abs(measure[piece]):.3g} inside "
+            f"a bounding box {extent:.3g} across; it is flat or degenerate",
+            argument="facets",
+        )
+
+
 def _check_no_crossing(vertices: np.ndarray, facets: np.ndarray) -> None:
     """InputError naming two facets that share no vertex and intersect."""
     corner = vertices[facets]
@@ -290,13 +329,40 @@ def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     try:
-        # process=True merges the coincident vertices of STL's separate triangles
-        mesh = trimesh.load(path, force="mesh", process=True)
+        # unprocessed first: processing drops the triangles of non-finite vertices,
+        # which would leave a hole where the file has a bad number
+        mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as error:  # trimesh raises whatever its loaders raise
         raise InputError(f"{path}: trimesh cannot read it ({error})", argument="source") from None
     if len(mesh.faces) == 0:
         raise InputError(f"{path}: no triangles in the file", argument="source")
+    _check_finite(path, np.asarray(mesh.vertices), np.asarray(mesh.faces))
+    mesh.merge_vertices()  # the coincident vertices of STL's separate triangles
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def _check_finite(path: Path, vertices: np.ndarray, facets: np.ndarray) -> None:
+    """InputError naming the first facet of the file with a non-finite (NaN, infinite)
+    vertex, its corner and coordinates, or the first such vertex if no facet uses it."""
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if not bad.any():
+        return
+    kind = "triangle" if facets.shape[1] == 3 else "segment"
+    inside = ((facets >= 0) & (facets < len(vertices))).all(axis=1)  # others: checked later
+    used = np.flatnonzero(inside & bad[np.where(inside[:, None], facets, 0)].any(axis=1))
+    if used.size:
+        facet = int(used[0])
+        corner = int(np.flatnonzero(bad[facets[facet]])[0])
+        vertex = int(facets[facet, corner])
+        raise InputError(
+            f"{path}: {kind} {facet} has a non-finite vertex: its corner {corner} (vertex "
+            f"{vertex}) is {vertices[vertex].tolist()}",
+            argument="source",
+        )
+    vertex = int(np.flatnonzero(bad)[0])
+    raise InputError(
+        f"{path}: vertex {vertex} is not finite: {vertices[vertex].tolist()}", argument="source"
+    )
 
 
 def _read_meshio(path: Path, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
@@ -317,9 +383,11 @@ def _read_meshio(path: Path, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
             f"{path}: no {kind} cells (found: {found}); a {dim}D boundary is made of them",
             argument="source",
         )
+    facets = np.concatenate(blocks).astype(np.int64)
+    _check_finite(path, points, facets)
     if dim == 2 and np.any(points[:, 2:]):
         raise InputError(f"{path}: a 2D line mesh must have z = 0", argument="source")
-    return np.ascontiguousarray(points[:, :dim]), np.concatenate(blocks).astype(np.int64)
+    return np.ascontiguousarray(points[:, :dim]), facets
 
 
 def surface_cloud(

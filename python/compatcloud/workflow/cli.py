@@ -140,9 +140,51 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
         help="weight α of the pair stabilisation in every solve (default: 1 for adapted, "
         "0 for the other methods)",
     )
-    command.add_argument("--json", metavar="FILE", help="write the runs as JSON")
-    command.add_argument("--plot", metavar="FILE.png", help="write the figure")
+    _add_output(command, "--json", "file", metavar="FILE", help="write the runs as JSON")
+    _add_output(
+        command,
+        "--plot",
+        "plot",
+        metavar="FILE.png",
+        help="write the figure (.png, .pdf, .svg, ...)",
+    )
     _add_run_flags(command)
+
+
+_OUTPUT_OPTIONS: dict[str, tuple[str, str]] = {}
+"""The output options of every subcommand: their dest, the option and its kind, ``file``
+(any suffix), ``plot`` (a figure's), ``cloud`` (what pack writes) or ``directory``;
+:func:`_check_output_options` checks them before any work."""
+
+
+def _add_output(command: argparse.ArgumentParser, flag: str, kind: str, *names, **options):
+    """Adds the output option ``flag`` (and its short ``names``) of ``kind`` to ``command``
+    and records it in :data:`_OUTPUT_OPTIONS`."""
+    action = command.add_argument(*names, flag, **options)
+    known = _OUTPUT_OPTIONS.setdefault(action.dest, (flag, kind))
+    assert known == (flag, kind), f"{flag}: one dest, one kind of output"
+    return action
+
+
+def _check_output_options(args: argparse.Namespace) -> None:
+    """InputError naming the option unless every output option given can be written
+    (:func:`compatcloud.workflow.paths.check_output`): called before any work."""
+    from .paths import check_output, plot_suffixes
+
+    for dest, (flag, kind) in _OUTPUT_OPTIONS.items():
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if kind == "directory":
+            check_output(value, flag, directory=True)
+        elif kind == "plot":
+            check_output(value, flag, suffixes=plot_suffixes(), what="a figure")
+        elif kind == "cloud":
+            from .packing import OUTPUT_FORMATS
+
+            check_output(value, flag, suffixes=OUTPUT_FORMATS, what="a packed cloud")
+        else:
+            check_output(value, flag)
 
 
 def _add_run_flags(command: argparse.ArgumentParser) -> None:
@@ -197,8 +239,13 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument(
         "--reduced", action="store_true", help="apply the scene's [reduced] table (small sizes)"
     )
-    scene.add_argument(
-        "--out", metavar="DIR", default=None, help="directory of relative output paths (default .)"
+    _add_output(
+        scene,
+        "--out",
+        "directory",
+        metavar="DIR",
+        default=None,
+        help="directory of relative output paths (default .)",
     )
     _add_run_flags(scene)
     diffusion = commands.add_parser(
@@ -280,15 +327,19 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="solve the diffusion problem with R1 on each advected cloud",
     )
-    adv.add_argument("--json", metavar="FILE", help="write the runs and fits as JSON")
-    adv.add_argument("--plot", metavar="FILE.png", help="‖∇*1‖ against γ, one curve per h")
-    adv.add_argument(
+    _add_output(adv, "--json", "file", metavar="FILE", help="write the runs and fits as JSON")
+    _add_output(adv, "--plot", "plot", metavar="FILE.png", help="‖∇*1‖ against γ, one curve per h")
+    _add_output(
+        adv,
         "--cloud-plot",
+        "plot",
         metavar="FILE.png",
         help="the final clouds of the extreme runs coloured by the length of ∇*_i 1",
     )
-    adv.add_argument(
+    _add_output(
+        adv,
         "--vtk",
+        "directory",
         metavar="DIR",
         help="write each run's snapshots as a VTK time series DIR/advect_nN_gammaG.pvd per run "
         "(ParaView opens it as an animation)",
@@ -421,10 +472,16 @@ def _add_pack(commands) -> None:
     )
     pack.add_argument("--seed", type=int, default=None, help="seed of the start nodes")
     pack.add_argument("--max-iter", type=int, default=500, help="iterations at most (default 500)")
-    pack.add_argument(
-        "-o", "--output", required=True, metavar="FILE", help="cloud.vtu, cloud.csv or cloud.npz"
+    _add_output(
+        pack,
+        "--output",
+        "cloud",
+        "-o",
+        required=True,
+        metavar="FILE",
+        help="cloud.vtu, cloud.vtk, cloud.csv or cloud.npz",
     )
-    pack.add_argument("--json", metavar="FILE", help="write the report as JSON too")
+    _add_output(pack, "--json", "file", metavar="FILE", help="write the report as JSON too")
     pack.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -528,6 +585,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _printable_streams()
     args = build_parser().parse_args(argv)
     try:
+        _check_output_options(args)
         if args.command == "pack":
             return _pack(args)
         return _run(args) if args.command == "run" else _shortcut(args)

@@ -31,6 +31,7 @@ from ..clouds import SHAPES, domain_cloud
 from ..errors import InputError
 from ..io import save_cloud, write_vtk
 from ..operators import Operators
+from .paths import check_output
 
 __all__ = ["DEFAULT_TOL", "OUTPUT_FORMATS", "format_report", "pack", "quality"]
 
@@ -40,8 +41,11 @@ DEFAULT_TOL = 0.2
 ‖∇^{SPH*}1‖ ≈ 0.1–0.2 (CV 0.025–0.03); beyond, the start's irregularity remains, and
 below, compatibility pulls the spacing near the walls apart (CV 0.04 at 0.05)."""
 
-OUTPUT_FORMATS = (".vtu", ".csv", ".npz")
+OUTPUT_FORMATS = (".vtu", ".vtk", ".csv", ".npz")
 """What ``pack`` writes (each keeps dx, |Ω|, the name and the facets)."""
+
+VTK_FORMATS = (".vtu", ".vtk")
+"""The formats of :data:`OUTPUT_FORMATS` written by :func:`compatcloud.io.write_vtk`."""
 
 
 def _generate(geometry, dx: float, interior: str, seed: int | None):
@@ -50,18 +54,40 @@ def _generate(geometry, dx: float, interior: str, seed: int | None):
     if isinstance(geometry, str) and geometry in SHAPES and not SHAPES[geometry].needs:
         cloud = domain_cloud(geometry, dx=dx, interior=interior, seed=seed)
         return cloud, None
-    path = Path(geometry)
-    if not path.is_file():
-        known = ", ".join(name for name, shape in SHAPES.items() if not shape.needs)
-        raise InputError(
-            f"{geometry}: neither a surface file nor a shape ({known})", argument="geometry"
-        )
+    path = _surface_file(geometry)
     from ..surfaces import Surface, cloud_inside, read_surface
 
     vertices, facets, _ = read_surface(path)
-    surface = Surface(vertices, facets)  # read and checked once
+    try:
+        surface = Surface(vertices, facets)  # read and checked once
+    except InputError as error:
+        raise InputError(f"{path}: {error}", argument="geometry") from None
     cloud = cloud_inside(surface, dx=dx, interior=interior, seed=seed)
     return cloud, np.ascontiguousarray(surface.vertices[surface.facets])
+
+
+def _surface_file(geometry) -> Path:
+    """The path of the surface file ``geometry``, or InputError saying what it is not: a
+    file that does not exist, a directory, or a name that is no shape pack generates."""
+    path = Path(geometry)
+    if path.is_file():
+        return path
+    plain = [name for name, shape in SHAPES.items() if not shape.needs]
+    if path.is_dir():
+        raise InputError(f"{geometry}: a directory, not a surface file", argument="geometry")
+    if isinstance(geometry, str) and geometry in SHAPES:  # a shape that needs parameters
+        needs = " and ".join(SHAPES[geometry].needs)
+        raise InputError(
+            f"{geometry}: a {geometry} needs its {needs}, which pack cannot take; pack "
+            f"generates {', '.join(plain)} or reads a surface file",
+            argument="geometry",
+        )
+    if path.suffix or path.parent != Path():
+        raise InputError(f"{geometry}: no such file", argument="geometry")
+    raise InputError(
+        f"{geometry}: no such file, and no shape of that name ({', '.join(plain)})",
+        argument="geometry",
+    )
 
 
 def quality(cloud: Cloud, gradient: str = "sph", surface_corners: np.ndarray | None = None) -> dict:
@@ -111,12 +137,11 @@ def pack(
     that needs no parameter, or a surface file :func:`compatcloud.surface_cloud`
     reads) at spacing ``dx`` from the start nodes ``interior`` (a grid by default, as
     packers start from a lattice), adapts it until the ``gradient``'s ‖∇*1‖ ≤ ``tol``
-    (:func:`compatcloud.adapt`; DEFAULT_TOL), writes it to ``output`` (.vtu, .csv or .npz) and
+    (:func:`compatcloud.adapt`; DEFAULT_TOL), writes it to ``output`` (.vtu, .vtk, .csv or
+    .npz; checked before any work: :func:`compatcloud.workflow.paths.check_output`) and
     returns the packed cloud and its report (module docstring; ``reason`` and
     ``iterations`` of the adaptation too)."""
-    output = Path(output)
-    if output.suffix.lower() not in OUTPUT_FORMATS:
-        raise InputError(f"{output}: pack writes {', '.join(OUTPUT_FORMATS)}", argument="output")
+    output = check_output(output, "output", suffixes=OUTPUT_FORMATS, what="a packed cloud")
     seconds = {}
     start = time.perf_counter()
     cloud, surface_corners = _generate(geometry, dx, interior, seed)
@@ -127,7 +152,7 @@ def pack(
         result = adapt(cloud, gradient=gradient, tol=tol, max_iter=max_iter, progress=progress)
     seconds["pack"] = time.perf_counter() - start
     start = time.perf_counter()
-    if output.suffix.lower() == ".vtu":
+    if output.suffix.lower() in VTK_FORMATS:
         write_vtk(output, result.cloud, gradient=gradient)
     else:
         save_cloud(output, result.cloud)

@@ -28,10 +28,12 @@ the outputs wanted::
     cloud.n = [12, 16]
 
 :func:`load_scene` reads and checks everything before anything is computed or written:
-an unknown key, a wrong type, a value out of range or a setting the task does not use
-raises :class:`~compatcloud.errors.SceneError` naming the dotted key (``cloud.n``) and
-its line in the file (tomllib gives no positions, so :class:`KeyLines` finds the line by
-scanning the text for the key within its table). Overrides (``--set cloud.n=[12,16]``)
+an unknown key, a wrong type, a value out of range, a setting the task does not use,
+a domain that cannot be built (a polygon that crosses itself, a surface file that is
+missing, open or flat) or an output that cannot be written raises
+:class:`~compatcloud.errors.SceneError` naming the dotted key (``cloud.n``) and its line
+in the file (tomllib gives no positions, so :class:`KeyLines` finds the line by scanning
+the text for the key within its table). Overrides (``--set cloud.n=[12,16]``)
 are TOML values checked the same way. The schema is the dataclasses below: their fields
 are the keys, with their types, ranges and defaults.
 """
@@ -56,7 +58,7 @@ from .. import clouds
 from ..adapt import ADAPT_METHODS, adapt
 from ..advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
 from ..cloud import Cloud
-from ..clouds import SHAPES, domain_cloud
+from ..clouds import SHAPES, domain_cloud, shape_domain
 from ..correction import CONSTRAINTS, ORDER1_SOLVERS
 from ..diffusion import CASES, DEFAULT_CASES, SOLVERS, manufactured_case
 from ..errors import InputError, SceneError
@@ -864,17 +866,30 @@ def _check_domain(scene: Scene, where: _Locator) -> None:
     for key in shape.needs:
         if getattr(domain, key) is None:
             raise where.error(("domain", key), f"a {domain.shape} needs its {key}")
-    if domain.file is not None:
-        try:
-            _surface_dim(domain.file)
-        except InputError as error:
-            raise where.error(("domain", "file"), str(error)) from None
     if domain.lower is not None or domain.upper is not None:
         lower = domain.lower or (0.0,) * shape.dim
         upper = domain.upper or (1.0,) * shape.dim
         if any(lo >= up for lo, up in zip(lower, upper)):
             key = "upper" if domain.upper is not None else "lower"
             raise where.error(("domain", key), f"needs lower < upper, got {lower} and {upper}")
+    _check_geometry(domain, where)
+
+
+def _check_geometry(domain: DomainSpec, where: _Locator) -> None:
+    """SceneError unless the domain the clouds fill can be built
+    (:func:`compatcloud.clouds.shape_domain`: a polygon's rings simple and apart, a
+    surface file that exists, reads, is closed, encloses a volume and does not cross
+    itself), naming the key at fault: the parameter the error names, else the file
+    of a surface, else the shape."""
+    try:
+        shape_domain(domain.shape, **domain.parameters())
+    except InputError as error:
+        keys = SHAPES[domain.shape].keys
+        if error.argument in keys:
+            key = error.argument
+        else:
+            key = "file" if "file" in keys else "shape"
+        raise where.error(("domain", key), str(error)) from None
 
 
 def _check_cloud(scene: Scene, where: _Locator) -> Scene:
@@ -1006,8 +1021,24 @@ def _check_outputs(scene: Scene, where: _Locator) -> None:
         if value is None:
             continue
         target = scene.output_path(key)
-        if target.is_dir():
-            raise where.error(("outputs", key), f"{target} is a directory, not a file")
         if target in paths:
             raise where.error(("outputs", key), f"also the path of outputs.{paths[target]}")
         paths[target] = key
+        try:
+            _check_output_path(key, target)
+        except InputError as error:
+            raise where.error(("outputs", key), str(error)) from None
+
+
+def _check_output_path(key: str, target: Path) -> None:
+    """InputError unless ``outputs.<key>`` at ``target`` can be written: a figure's
+    suffix for the plots; for ``vtk``, a prefix, its directory (the series' ``.pvd``
+    files and their folders of snapshots go there)."""
+    from .paths import check_output, plot_suffixes
+
+    if key == "vtk":
+        check_output(target.parent, "outputs.vtk", directory=True, label="")
+    elif key in ("plot", "cloud_plot"):
+        check_output(target, f"outputs.{key}", suffixes=plot_suffixes(), what="a figure", label="")
+    else:
+        check_output(target, f"outputs.{key}", label="")
