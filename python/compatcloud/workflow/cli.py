@@ -580,19 +580,30 @@ def _printable_streams() -> None:
             stream.reconfigure(errors="backslashreplace")
 
 
+INTERRUPTED = 130
+"""The exit status after Ctrl-C (128 + SIGINT, as shells report it)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``compatcloud`` console script."""
+    """Entry point of the ``compatcloud`` console script: 0 when done, 2 for bad input
+    (one line on stderr), :data:`INTERRUPTED` after Ctrl-C (one line; a local cluster
+    is shut down first, :mod:`compatcloud.workflow.sweep`)."""
     _printable_streams()
-    args = build_parser().parse_args(argv)
     try:
-        _check_output_options(args)
-        if args.command == "pack":
-            return _pack(args)
-        return _run(args) if args.command == "run" else _shortcut(args)
-    except CompatCloudError as error:
-        message = _in_flags(str(error)) if args.command in _SHORTCUTS else str(error)
-        print(f"compatcloud: error: {message}", file=sys.stderr)
-        return 2
+        args = build_parser().parse_args(argv)
+        try:
+            _check_output_options(args)
+            if args.command == "pack":
+                return _pack(args)
+            return _run(args) if args.command == "run" else _shortcut(args)
+        except CompatCloudError as error:
+            message = _in_flags(str(error)) if args.command in _SHORTCUTS else str(error)
+            print(f"compatcloud: error: {message}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        after_bar = "\n" if sys.stderr.isatty() else ""  # off the line of ^C and the bar
+        print(f"{after_bar}compatcloud: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

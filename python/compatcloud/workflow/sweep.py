@@ -44,6 +44,14 @@ OpenBLAS threads spin beside rayon's).
 A local cluster's worker processes are spawned, and import the ``__main__`` module of
 the caller: a script that runs a sweep on ``"local"`` must do so under
 ``if __name__ == "__main__":``.
+
+Interrupting. Ctrl-C on a terminal sends SIGINT to every process of the foreground
+group, the cluster's workers too. A local cluster's workers start with SIGINT blocked
+(:func:`_sigint_blocked`; a Ctrl-C in the second or two the cluster takes to start
+takes effect once it has started), so that only this process sees it: the
+KeyboardInterrupt cancels the runs, and the cluster is shut down at once, quietly (its logs silenced, a second
+Ctrl-C ignored meanwhile; workers still busy after SHUTDOWN_TIMEOUT are killed)
+before the KeyboardInterrupt goes on to the caller.
 """
 
 from __future__ import annotations
@@ -51,7 +59,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import socket
+import threading
 import traceback
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -200,22 +210,89 @@ def _local_cluster(n_runs: int):
 
     workers, threads = local_cluster_shape(n_runs, CPU_COUNT)
     saved = dict(os.environ)
+    cluster, interrupted = None, False
     try:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",  # an HTTP server starts anyway: any port
-            silence_logs=logging.ERROR,
-            env={"RAYON_NUM_THREADS": str(threads)},
-        )
-        with cluster:
-            yield cluster, threads
+        with _sigint_blocked():  # the cluster's threads and workers inherit it
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",  # an HTTP server starts anyway: any port
+                silence_logs=logging.ERROR,
+                env={"RAYON_NUM_THREADS": str(threads)},
+            )
+        yield cluster, threads
+    except KeyboardInterrupt:  # also one that came while the cluster started
+        interrupted = True
+        if cluster is not None:
+            with _quiet_shutdown():
+                _shut_down_now(cluster)
+        raise
     finally:
+        if cluster is not None and not interrupted:
+            cluster.close()
         for key in set(os.environ) - set(saved):
             del os.environ[key]
         os.environ.update(saved)
+
+
+SHUTDOWN_TIMEOUT = 1.0
+"""Seconds an interrupted local cluster is given to close before its workers are killed."""
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread while the block runs (POSIX, main thread only;
+    elsewhere nothing changes): the threads started meanwhile inherit the mask, and so
+    do the processes they start (through fork and exec), which never see a SIGINT; a
+    Ctrl-C meanwhile stays pending and interrupts this thread when the block ends.
+
+    multiprocessing's resource tracker is started first: starting it unblocks SIGINT in
+    the thread that does so, which would be a thread of the cluster, the one that then
+    starts the workers."""
+    if not hasattr(signal, "pthread_sigmask") or (
+        threading.current_thread() is not threading.main_thread()
+    ):
+        yield
+        return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _shut_down_now(cluster) -> None:
+    """Ends ``cluster`` at once: its worker processes (busy in runs nobody waits for any
+    more) are killed, then the cluster is closed, given SHUTDOWN_TIMEOUT seconds."""
+    for nanny in list(cluster.workers.values()):
+        pid = getattr(nanny, "pid", None)
+        if pid:
+            with contextlib.suppress(OSError):  # gone already
+                os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(Exception):  # a timeout or a closed loop: nothing to add
+        cluster.close(timeout=SHUTDOWN_TIMEOUT)
+
+
+@contextlib.contextmanager
+def _quiet_shutdown():
+    """While an interrupted cluster shuts down: Dask's logs silenced and a second SIGINT
+    ignored (main thread only); both restored after."""
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    main = threading.current_thread() is threading.main_thread()
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+        if main:
+            signal.signal(signal.SIGINT, handler)
 
 
 def _describe(client, kind: str, threads: int | None) -> dict:
@@ -237,8 +314,6 @@ def _serial(function, jobs: list[dict], bar, describe) -> list[tuple]:
 
 
 def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple]:
-    from distributed import as_completed
-
     tag = uuid.uuid4().hex[:8]
     futures = [
         client.submit(run_job, function, job, True, key=f"compatcloud-{tag}-{i}", pure=False)
@@ -246,6 +321,18 @@ def _on_cluster(client, function, jobs: list[dict], bar, describe) -> list[tuple
     ]
     position = {future.key: i for i, future in enumerate(futures)}
     outcomes: dict[int, tuple] = {}
+    try:
+        return _gathered(futures, position, outcomes, jobs, bar, describe)
+    except KeyboardInterrupt:  # the runs not done are not wanted any more
+        with _quiet_shutdown():
+            client.cancel(futures, force=True)
+        raise
+
+
+def _gathered(futures, position, outcomes, jobs, bar, describe) -> list[tuple]:
+    """The outcomes of ``futures``, in the order of the jobs, as they complete."""
+    from distributed import as_completed
+
     for future in as_completed(futures):
         i = position[future.key]
         try:
