@@ -49,9 +49,9 @@ Interrupting. Ctrl-C on a terminal sends SIGINT to every process of the foregrou
 group, the cluster's workers too. A local cluster's workers start with SIGINT blocked
 (:func:`_sigint_blocked`; a Ctrl-C in the second or two the cluster takes to start
 takes effect once it has started), so that only this process sees it: the
-KeyboardInterrupt cancels the runs, and the cluster is shut down at once, quietly (its logs silenced, a second
-Ctrl-C ignored meanwhile; workers still busy after SHUTDOWN_TIMEOUT are killed)
-before the KeyboardInterrupt goes on to the caller.
+KeyboardInterrupt cancels the runs, the cluster's workers (busy in runs nobody waits
+for) are killed and the cluster closed, quietly (its logs silenced, a second Ctrl-C
+ignored meanwhile), before the KeyboardInterrupt goes on to the caller.
 """
 
 from __future__ import annotations
