@@ -37,3 +37,32 @@ def random_cube():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+def _can_create_in(folder: Path) -> bool:
+    try:
+        (folder / ".probe").write_text("")
+    except OSError:
+        return False
+    (folder / ".probe").unlink()
+    return True
+
+
+@pytest.fixture(params=["read-only directory", "under a file"])
+def unwritable(request, tmp_path):
+    """A directory path where no output can be written: a read-only directory (made so
+    with its permission bits, or, where those do not stop the tests' user, root, a
+    directory of a read-only or pseudo file system), or a path under a regular file."""
+    if request.param == "under a file":
+        (tmp_path / "a_file").write_text("")
+        return tmp_path / "a_file" / "out"
+    folder = tmp_path / "read_only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    request.addfinalizer(lambda: folder.chmod(0o755))
+    if not _can_create_in(folder):
+        return folder
+    for candidate in (Path("/sys"), Path("/proc")):
+        if candidate.is_dir() and not _can_create_in(candidate):
+            return candidate
+    pytest.skip("no read-only directory this user cannot write in")

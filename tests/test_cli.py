@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from compatcloud.workflow import cli
 from compatcloud.workflow.cli import main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _scheduler(argv: list[str]) -> list[str]:
+    """``--scheduler none`` for the subcommands that take it."""
+    return [] if argv[0] == "pack" else ["--scheduler", "none"]
 
 
 def test_diffusion_command_writes_table_json_and_plot(tmp_path, capsys):
@@ -231,3 +242,158 @@ def test_version_help_defaults_and_errors_in_the_flags_typed(tmp_path, capsys):
     assert main(argv) == 0
     said = capsys.readouterr().out
     assert f"created the directory {out.parent}" in said and f"wrote {out}" in said
+
+
+OUTPUT_RUNS = [
+    (["diffusion", "--n", "8,10"], "--json", "runs.json"),
+    (["diffusion", "--n", "8,10"], "--plot", "conv.png"),
+    (["tradeoff", "--n", "8,10"], "--json", "runs.json"),
+    (["tradeoff", "--n", "8,10"], "--plot", "front.png"),
+    (["advect", "--n", "8,10"], "--json", "runs.json"),
+    (["advect", "--n", "8,10"], "--plot", "gamma.png"),
+    (["advect", "--n", "8,10"], "--cloud-plot", "clouds.png"),
+    (["advect", "--n", "8,10"], "--vtk", "series"),
+    (["run", "examples/disc.toml", "--reduced"], "--out", "out"),
+    (["pack", "disc", "--dx", "0.1", "-o", "PLACEHOLDER"], "--output", "disc.vtu"),
+    (["pack", "disc", "--dx", "0.1", "-o", "PLACEHOLDER"], "--json", "report.json"),
+]
+"""Every output option of every subcommand, with a run that would write it."""
+
+
+def _without_work(monkeypatch) -> list:
+    """Replaces the work of the subcommands (the runner, pack) by a record of the call."""
+    from compatcloud.workflow import packing
+
+    called = []
+    monkeypatch.setattr(cli, "run_plan", lambda *a, **k: called.append("run_plan"))
+    monkeypatch.setattr(packing, "pack", lambda *a, **k: called.append("pack"))
+    return called
+
+
+@pytest.mark.parametrize(("argv", "flag", "name"), OUTPUT_RUNS)
+def test_an_output_that_cannot_be_written_fails_before_any_work(
+    argv, flag, name, unwritable, tmp_path, monkeypatch, capsys
+):
+    """An unwritable place for any output option is an error naming the option, before
+    the runs (or the packing) start, not an OSError after them."""
+    called = _without_work(monkeypatch)
+    argv = [str(EXAMPLES / a.split("/", 1)[1]) if a.startswith("examples/") else a for a in argv]
+    argv = [str(tmp_path / "ok.vtu") if a == "PLACEHOLDER" else a for a in argv]
+    if flag == "--output":
+        argv = argv[:-2]
+    target = unwritable / name
+    assert main([*argv, flag, str(target), "--quiet", *_scheduler(argv)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"compatcloud: error: {flag} {target}: cannot ")
+    assert len(err.splitlines()) == 1 and called == []
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["diffusion", "--n", "8,10"], "--plot"),
+        (["tradeoff", "--n", "8,10"], "--plot"),
+        (["advect", "--n", "8,10"], "--plot"),
+        (["advect", "--n", "8,10"], "--cloud-plot"),
+    ],
+)
+def test_a_figure_with_a_suffix_matplotlib_cannot_write_fails_before_any_work(
+    argv, flag, tmp_path, monkeypatch, capsys
+):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    supported = {f".{s}" for s in plt.figure().canvas.get_supported_filetypes()}
+    plt.close("all")
+    assert ".txt" not in supported and ".png" in supported
+    called = _without_work(monkeypatch)
+    for name in ("d.txt", "figure"):
+        assert main([*argv, flag, str(tmp_path / name), "--quiet", "--scheduler", "none"]) == 2
+        err = capsys.readouterr().err
+        assert f"{flag} {tmp_path / name}: a figure is written as" in err
+        assert all(suffix in err for suffix in supported)
+    assert called == [] and list(tmp_path.iterdir()) == []
+    # a supported suffix in a directory still to be made passes the check
+    good = str(tmp_path / "new" / "d.pdf")
+    assert main([*argv, flag, good, "--quiet", "--scheduler", "none"]) == 0
+    assert called == ["run_plan"]
+
+
+def test_every_file_or_directory_option_is_checked():
+    """Each option of the parser that names a file or a directory written is one of the
+    output options checked before any work."""
+    parser = cli.build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    found = set()
+    for name, command in commands.choices.items():
+        for action in command._actions:
+            metavar = str(action.metavar or "")
+            if any(word in metavar for word in ("FILE", "DIR")) and action.option_strings:
+                found.add((name, action.dest))
+                assert action.dest in cli._OUTPUT_OPTIONS, (name, action.option_strings)
+    assert ("pack", "output") in found and ("run", "out") in found and len(found) >= 9
+
+
+def _workers_of(parent) -> list:
+    """The Dask worker processes (spawned by multiprocessing) under ``parent``."""
+    import psutil
+
+    found = []
+    for child in parent.children(recursive=True):
+        try:
+            if "spawn_main" in " ".join(child.cmdline()):
+                found.append(child)
+        except psutil.Error:  # gone, or a zombie
+            continue
+    return found
+
+
+def test_ctrl_c_during_a_run_on_a_local_cluster_prints_one_line_and_exits_130(tmp_path):
+    """Ctrl-C at a terminal signals the whole process group, the cluster's workers too:
+    the command says it was interrupted in a line, shuts the cluster down and exits
+    with 130, quickly, and leaves no worker behind."""
+    import os
+    import signal
+    import time
+
+    import psutil
+
+    import compatcloud
+
+    package_root = str(Path(compatcloud.__file__).resolve().parent.parent)
+    environment = dict(os.environ, PYTHONPATH=package_root)
+    argv = [sys.executable, "-m", "compatcloud", "diffusion", "--n", "90,100,110,120"]
+    process = subprocess.Popen(
+        [*argv, "--method", "uncorrected,corrected", "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=environment,
+        cwd=tmp_path,
+        start_new_session=True,  # a process group of its own, as a terminal's job
+    )
+    try:
+        parent = psutil.Process(process.pid)
+        deadline = time.monotonic() + 60.0
+        workers = []
+        while len(workers) < 1 and time.monotonic() < deadline and process.poll() is None:
+            workers = _workers_of(parent)
+            time.sleep(0.2)
+        assert workers, "the local cluster did not start"
+        time.sleep(2.0)  # the runs are under way
+        assert process.poll() is None
+        os.killpg(process.pid, signal.SIGINT)
+        start = time.monotonic()
+        _, err = process.communicate(timeout=30)
+        seconds = time.monotonic() - start
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and len(err.splitlines()) <= 3, err
+    assert "compatcloud: interrupted" in err
+    assert seconds < 3.0
+    time.sleep(0.5)
+    assert not [p for p in workers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]

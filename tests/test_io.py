@@ -77,6 +77,43 @@ def test_vtk_round_trip_through_meshio(which, request, tmp_path):
     np.testing.assert_array_equal(cells["line" if d == 2 else "triangle"], cloud.facets)
 
 
+@pytest.mark.parametrize("which", ["square", "cube"])
+def test_legacy_vtk_holds_what_the_vtu_holds(which, request, tmp_path):
+    """A .vtk is legacy VTK (what the suffix names, not VTU XML under that name) with the
+    same points, cells, point data and field data as the .vtu of the same cloud."""
+    cloud = request.getfixturevalue(which)
+    fields = {"solution": np.sin(cloud.points[:, 0]), "velocity": cloud.points[:, ::-1].copy()}
+    vtu = meshio.read(cc.write_vtk(tmp_path / "cloud.vtu", cloud, fields))
+    path = cc.write_vtk(tmp_path / "cloud.vtk", cloud, fields)
+    assert path.read_bytes().startswith(b"# vtk DataFile Version ")
+    vtk = meshio.read(path, file_format="vtk")
+    np.testing.assert_array_equal(vtk.points, vtu.points)
+    assert set(vtk.point_data) == set(vtu.point_data)
+    for key, values in vtu.point_data.items():
+        np.testing.assert_array_equal(vtk.point_data[key], values)
+    assert [(b.type, b.data.tolist()) for b in vtk.cells] == [
+        (b.type, b.data.tolist()) for b in vtu.cells
+    ]
+    assert set(vtk.field_data) == {"dx", "measure", "name"}
+    for key in ("dx", "measure", "name"):
+        np.testing.assert_array_equal(
+            np.ravel(vtk.field_data[key]), np.ravel(vtu.field_data[key]).astype(float)
+        )
+
+
+def test_write_vtk_refuses_a_suffix_it_does_not_write(square, tmp_path):
+    """Another suffix (.xdmf, .txt, none) is an InputError before anything is computed or
+    written; so is a field name a legacy file cannot hold."""
+    for name in ("cloud.xdmf", "cloud.txt", "cloud"):
+        with pytest.raises(cc.InputError, match="write_vtk writes .vtu and .vtk") as caught:
+            cc.write_vtk(tmp_path / name, square, operators=object())  # not looked at
+        assert caught.value.argument == "path"
+    with pytest.raises(cc.InputError, match="white space"):
+        cc.write_vtk(tmp_path / "cloud.vtk", square, {"my field": square.points[:, 0]})
+    assert list(tmp_path.iterdir()) == []
+    cc.write_vtk(tmp_path / "cloud.vtu", square, {"my field": square.points[:, 0]})
+
+
 def test_vtk_fields_follow_the_given_operators(square, tmp_path):
     ops = cc.operators(square, gradient="sph", volumes="uniform")
     mesh = meshio.read(cc.write_vtk(tmp_path / "sph.vtu", square, operators=ops))
@@ -289,14 +326,18 @@ def test_written_vtk_and_saved_clouds_load_back(square, cube, tmp_path):
 
 
 @pytest.mark.parametrize("which", ["square", "cube", "disc"])
-@pytest.mark.parametrize("suffix", [".csv", ".npz", ".vtu"])
-def test_every_written_format_loads_back_with_the_same_numbers(which, suffix, request, tmp_path):
-    """dx, |Ω|, the name and the facets survive every format save_cloud and write_vtk
-    write, so the loaded cloud gives the same ‖∇*1‖ to 1e-12 without being told dx."""
+@pytest.mark.parametrize("suffix", [".csv", ".npz", ".vtu", ".vtk", ".VTK"])
+@pytest.mark.parametrize("name", ["{} — ünïcode, = sign", ""])
+def test_every_written_format_loads_back_with_the_same_numbers(
+    which, suffix, name, request, tmp_path
+):
+    """dx, |Ω|, the name (an empty one too) and the facets survive every format
+    save_cloud and write_vtk write, so the loaded cloud gives the same ‖∇*1‖ to 1e-12
+    without being told dx."""
     cloud = request.getfixturevalue(which) if which != "disc" else cc.disc(n=13, seed=4)
-    cloud = dataclasses.replace(cloud, name=f"{cloud.name} — ünïcode, = sign")
+    cloud = dataclasses.replace(cloud, name=name.format(cloud.name))
     path = tmp_path / f"cloud{suffix}"
-    if suffix == ".vtu":
+    if suffix.lower() in cc.io.VTK_SUFFIXES:
         cc.write_vtk(path, cloud)
     else:
         cc.save_cloud(path, cloud)
@@ -400,7 +441,7 @@ def test_cloud_errors_from_a_file_name_the_file_and_node(square, cube, tmp_path)
     n=st.integers(4, 12),
     interior=st.sampled_from(["halton", "grid", "jittered", "random"]),
     seed=st.integers(0, 2**16),
-    suffix=st.sampled_from([".csv", ".npz", ".vtu"]),
+    suffix=st.sampled_from([".csv", ".npz", ".vtu", ".vtk"]),
 )
 def test_any_cloud_survives_any_format(tmp_path_factory, shape, n, interior, seed, suffix):
     """Points, flags, Γ, dx, |Ω|, the name and the facets come back from every format."""
@@ -411,7 +452,7 @@ def test_any_cloud_survives_any_format(tmp_path_factory, shape, n, interior, see
     except cc.InputError:  # too coarse an n for the shape
         return
     path = tmp_path_factory.mktemp("round") / f"cloud{suffix}"
-    if suffix == ".vtu":
+    if suffix in (".vtu", ".vtk"):
         cc.write_vtk(path, cloud, compatibility=False)
     else:
         cc.save_cloud(path, cloud)

@@ -2,6 +2,10 @@
 
 import sys
 
-from .workflow.cli import main
+try:
+    from .workflow.cli import main
+except KeyboardInterrupt:  # Ctrl-C while the modules load: as after it, one line
+    print("compatcloud: interrupted", file=sys.stderr)
+    sys.exit(130)
 
 sys.exit(main())
