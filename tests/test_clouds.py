@@ -537,6 +537,22 @@ def _signed_area(ring) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
+def test_a_ring_that_crosses_itself_is_named_so_with_its_edges():
+    """A bowtie has zero signed area; what is wrong with it is that it crosses itself,
+    and which edges do; collinear vertices have zero area."""
+    with pytest.raises(InputError) as caught:
+        polygon([[0, 0], [1, 1], [1, 0], [0, 1]], 10)
+    assert str(caught.value) == (
+        "vertices: the polygon is not simple, it crosses itself: edge 0 (vertices 0, 1) "
+        "meets edge 2 (vertices 2, 3)"
+    )
+    assert caught.value.argument == "vertices"
+    with pytest.raises(InputError, match="touches itself: edge 0 .* meets edge 2"):
+        polygon([[0, 0], [2, 0], [2, 2], [1, 0], [0, 2]], 10)
+    with pytest.raises(InputError, match=r"zero area \(its vertices lie on a line\)"):
+        polygon([[0, 0], [1, 0], [2, 0]], 10)
+
+
 @pytest.mark.parametrize(
     ("holes", "words"),
     [

@@ -415,3 +415,88 @@ def test_an_advection_writes_one_vtk_series_per_run(tmp_path):
         boundary = first.point_data["boundary"] == 1
         np.testing.assert_array_equal(first.points[boundary], last.points[boundary])
         assert not np.array_equal(first.points, last.points)  # the interior moved
+
+
+def _stl(path: Path, vertices, faces) -> Path:
+    """An STL file of the triangles ``faces`` of ``vertices`` (written as they are)."""
+    trimesh = pytest.importorskip("trimesh")
+    trimesh.Trimesh(np.asarray(vertices, float), faces, process=False).export(path)
+    return path
+
+
+def _box():
+    trimesh = pytest.importorskip("trimesh")
+    box = trimesh.creation.box()
+    return box.vertices + 0.5, box.faces
+
+
+def _bad_geometries(tmp_path: Path) -> list[tuple[str, str, str]]:
+    """(the [domain] table, the key at fault, words of the message) of scenes whose
+    geometry cannot be built."""
+    vertices, faces = _box()
+    nan = vertices.copy()
+    nan[3] = np.nan
+    flat = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.3, 0.3, 0.0]])
+    files = {
+        "open.stl": _stl(tmp_path / "open.stl", vertices, faces[1:]),
+        "nan.stl": _stl(tmp_path / "nan.stl", nan, faces),
+        "flat.stl": _stl(tmp_path / "flat.stl", flat, [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]]),
+    }
+    (tmp_path / "junk.stl").write_text("not a mesh")
+    surface = 'shape = "surface"\nfile = "{}"'
+    return [
+        ('shape = "polygon"\nvertices = [[0, 0], [1, 1], [1, 0], [0, 1]]', "domain.vertices",
+         "crosses itself: edge 0 (vertices 0, 1) meets edge 2"),
+        ('shape = "polygon"\nvertices = [[0, 0], [1, 0], [1, 1], [0, 1]]\n'
+         "holes = [[[0.2, 0.2], [0.5, 0.5], [0.5, 0.2], [0.2, 0.5]]]", "domain.holes",
+         "crosses itself"),
+        (surface.format("missing.stl"), "domain.file", "missing.stl: no such file"),
+        (surface.format("junk.stl"), "domain.file", "junk.stl: no triangles in the file"),
+        (surface.format(files["open.stl"].name), "domain.file", "open there"),
+        (surface.format(files["nan.stl"].name), "domain.file", "has a non-finite vertex"),
+        (surface.format(files["flat.stl"].name), "domain.file", "encloses no volume"),
+    ]  # fmt: skip
+
+
+def test_a_scene_whose_geometry_cannot_be_built_fails_before_the_cluster_starts(
+    tmp_path, monkeypatch, capsys
+):
+    """A polygon that crosses itself, a surface file that is missing, unreadable, open,
+    has a NaN vertex or encloses nothing: SceneError naming the key and its line when
+    the scene is read, before any scheduler starts (not on a worker, after it)."""
+    from compatcloud.workflow import sweep
+
+    monkeypatch.setattr(sweep, "connect", _fail)
+    for domain, key, words in _bad_geometries(tmp_path):
+        text = f'task = "adaptation"\n\n[domain]\n{domain}\n\n[cloud]\nn = [6, 8]\n'
+        path = tmp_path / "scene.toml"
+        path.write_text(text)
+        with pytest.raises(SceneError) as caught:
+            load_scene(path)
+        error = caught.value
+        line = _line_of(text, key.split(".")[1] + " =")
+        assert error.key == key and error.line == line, (key, str(error))
+        assert words in str(error), str(error)
+        assert cli.main(["run", str(path), "--scheduler", "local"]) == 2
+        err = capsys.readouterr().err
+        assert f"{key}: " in err and words in err and len(err.splitlines()) == 1
+
+
+def test_scene_outputs_that_cannot_be_written_are_scene_errors(tmp_path, unwritable):
+    """outputs.* are checked where the run would write them (under --out): an unwritable
+    place, a figure suffix matplotlib cannot write; a vtk prefix names a directory,
+    which may exist from an earlier run."""
+    text = SMALL.replace('json = "out.json"', f'json = "{unwritable / "c.json"}"')
+    error = _error(tmp_path, text)
+    assert error.key == "outputs.json" and "cannot " in str(error)
+    assert error.line == _line_of(text, "json =")
+    path = _write(tmp_path, SMALL)
+    with pytest.raises(SceneError) as caught:
+        load_scene(path, out_dir=unwritable)
+    assert caught.value.key == "outputs.json" and str(unwritable) in str(caught.value)
+    adaptation = 'task = "adaptation"\n[cloud]\nn = [8]\n[outputs]\n'
+    error = _error(tmp_path, adaptation + 'plot = "a.txt"\n')
+    assert error.key == "outputs.plot" and "a figure is written as" in str(error)
+    (tmp_path / "series" / "adapt").mkdir(parents=True)  # the snapshots of a first run
+    scene = load_scene(_write(tmp_path, adaptation + 'vtk = "series/adapt"\n'), out_dir=tmp_path)
+    assert scene.output_path("vtk") == tmp_path / "series" / "adapt"

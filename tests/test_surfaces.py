@@ -233,3 +233,40 @@ def test_a_part_in_millimetres_at_n_per_unit_length_is_refused_before_the_work()
         surface_cloud((box.vertices, box.faces), 25)
     assert caught.value.argument == "n"
     assert surface_cloud((box.vertices, box.faces), dx=100.0).n_nodes > 0
+
+
+def test_a_non_finite_vertex_in_a_file_is_named_not_taken_for_a_hole(tmp_path):
+    """A NaN in an STL (trimesh) or mesh file (meshio) is reported as the vertex it is,
+    with its triangle and corner, not as the open edge its dropped triangle leaves."""
+    vertices, faces = _box_faces()
+    vertices = vertices.copy()
+    vertices[5] = [np.nan, 0.5, np.inf]
+    corner = int(np.flatnonzero(faces[(faces == 5).any(axis=1)][0] == 5)[0])
+    triangle = int(np.flatnonzero((faces == 5).any(axis=1))[0])
+    trimesh.Trimesh(vertices, faces, process=False).export(tmp_path / "nan.stl")
+    with pytest.raises(cc.InputError, match="non-finite vertex") as caught:
+        surface_cloud(tmp_path / "nan.stl", 8)
+    assert "open" not in str(caught.value) and "nan.stl: triangle " in str(caught.value)
+    assert "nan" in str(caught.value) and caught.value.argument == "source"
+    meshio.Mesh(vertices, [("triangle", faces)]).write(tmp_path / "nan.vtu")
+    with pytest.raises(cc.InputError) as caught:
+        surface_cloud(tmp_path / "nan.vtu", 8)
+    assert f"triangle {triangle} has a non-finite vertex: its corner {corner} (vertex 5)" in str(
+        caught.value
+    )
+
+
+def test_a_closed_surface_that_encloses_nothing_says_so():
+    """A flat tetrahedron (every vertex in a plane) or a flat line mesh is closed but
+    encloses no volume: said as such, not as a resolution too coarse."""
+    flat = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.3, 0.3, 0.0]])
+    faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+    with pytest.raises(cc.InputError, match="the surface encloses no volume") as caught:
+        surface_cloud((flat, faces), 10)
+    assert caught.value.argument == "facets" and "too coarse" not in str(caught.value)
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    with pytest.raises(cc.InputError, match="the line mesh encloses no area"):
+        Surface(line, np.array([[0, 1], [1, 2], [2, 0]]))
+    # a solid with a cavity still encloses the difference
+    outer, inner = _box_faces(size=1.0), _box_faces((0.3, 0.3, 0.3), size=0.4)
+    Surface(np.vstack([outer[0], inner[0]]), np.vstack([outer[1], inner[1] + len(outer[0])]))
