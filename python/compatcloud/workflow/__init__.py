@@ -1,5 +1,6 @@
 """The orchestration layer: scene files, the plan of a scene and its runner, the studies,
-the Dask sweeps, the command line, the plots and the packing job.
+the Dask sweeps, the command line, the plots, the packing job and the check of the
+output paths.
 
 Nothing here is imported by ``import compatcloud``; the numerics (clouds, operators,
 diffusion, the corrections, adaptation, advection) do not depend on it. The names most
