@@ -238,7 +238,7 @@ def _local_cluster(n_runs: int):
 
 
 SHUTDOWN_TIMEOUT = 1.0
-"""Seconds an interrupted local cluster is given to close before its workers are killed."""
+"""Seconds an interrupted local cluster is given to close, once its workers are killed."""
 
 
 @contextlib.contextmanager
