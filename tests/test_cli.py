@@ -281,7 +281,12 @@ def _without_work(monkeypatch) -> list:
     from compatcloud.workflow import packing
 
     called = []
-    monkeypatch.setattr(cli, "run_plan", lambda *a, **k: called.append("run_plan"))
+
+    def run_plan(*args, **options):
+        called.append("run_plan")
+        return {"runs": [], "failures": []}
+
+    monkeypatch.setattr(cli, "run_plan", run_plan)
     monkeypatch.setattr(packing, "pack", lambda *a, **k: called.append("pack"))
     return called
 

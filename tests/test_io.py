@@ -95,8 +95,8 @@ def test_legacy_vtk_holds_what_the_vtu_holds(which, request, tmp_path):
     assert [(b.type, b.data.tolist()) for b in vtk.cells] == [
         (b.type, b.data.tolist()) for b in vtu.cells
     ]
-    assert set(vtk.field_data) == {"dx", "measure", "name"}
-    for key in ("dx", "measure", "name"):
+    assert set(vtk.field_data) == {"dx", "measure", "name", "adapted"} == set(vtu.field_data)
+    for key in ("dx", "measure", "name", "adapted"):
         np.testing.assert_array_equal(
             np.ravel(vtk.field_data[key]), np.ravel(vtu.field_data[key]).astype(float)
         )
