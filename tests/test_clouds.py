@@ -578,12 +578,16 @@ def test_repeated_points_are_refused_naming_the_pair(make):
     """Two nodes at one position are an InputError naming both, from Cloud and from
     from_arrays (an order-1 run would go through and an order-2 one fail later)."""
     cloud = make(n=6)
+    last = cloud.n_nodes - 1
     points = cloud.points.copy()
-    points[-1] = points[3]
-    with pytest.raises(cc.InputError, match=r"nodes 3 and \d+ are at the same position") as error:
+    points[last] = points[3]  # an interior node on boundary node 3
+    with pytest.raises(cc.InputError, match=f"interior node {last} coincides with boundary node 3"):
         cc.from_arrays(points, cloud.boundary, cloud.surface)
-    assert error.value.argument == "points" and error.value.node == cloud.n_nodes - 1
-    with pytest.raises(cc.InputError, match="same position"):
+    points[last] = points[last - 1]  # two interior nodes
+    with pytest.raises(
+        cc.InputError, match=f"nodes {last - 1} and {last} are at the same"
+    ) as error:
         cloud.with_points(points)
+    assert error.value.argument == "points" and error.value.node == last
     points[-1] = np.nextafter(points[3], 2.0)  # one ulp apart: distinct
     assert cloud.with_points(points).n_nodes == cloud.n_nodes

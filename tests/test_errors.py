@@ -180,8 +180,8 @@ def test_interior_nodes_outside_on_the_wall_or_on_a_boundary_node_are_refused(po
     with pytest.raises(cc.InputError, match=words) as caught:
         cc.from_arrays(points, square.boundary, square.surface, dx=square.dx, facets=square.facets)
     assert caught.value.node == node
-    cloud = cc.Cloud(points, square.boundary, square.surface, square.dx, facets=square.facets)
-    with pytest.raises(cc.InputError, match=words):
+    with pytest.raises(cc.InputError, match=words):  # by Cloud itself, or before adapting
+        cloud = cc.Cloud(points, square.boundary, square.surface, square.dx, facets=square.facets)
         cc.adapt(cloud, progress=False)
 
 

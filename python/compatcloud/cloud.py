@@ -74,7 +74,6 @@ class Cloud:
         if n == 0:
             raise InputError("points is empty: a cloud needs at least one node", argument="points")
         _check_finite(points, "points")
-        _check_distinct(points)
         boundary = np.asarray(self.boundary)
         if boundary.shape != (n,):
             raise InputError(
@@ -85,6 +84,7 @@ class Cloud:
                 f"boundary must be a boolean mask, got dtype {boundary.dtype}",
                 argument="boundary",
             )
+        _check_distinct(points, boundary)
         surface = np.ascontiguousarray(self.surface, dtype=np.float64)
         if surface.shape != (n, d):
             raise InputError(
@@ -176,20 +176,28 @@ class Cloud:
         )
 
 
-def _check_distinct(points: np.ndarray) -> None:
-    """InputError naming the first pair of nodes at the same position, if any."""
+def _check_distinct(points: np.ndarray, boundary: np.ndarray) -> None:
+    """InputError naming the first pair of nodes at the same position, if any (an
+    interior node on a boundary node is named as such)."""
     order = np.lexsort(points.T[::-1])
     ordered = points[order]
     same = np.flatnonzero(np.all(ordered[1:] == ordered[:-1], axis=1))
-    if same.size:
-        pairs = np.sort(np.column_stack([order[same], order[same + 1]]), axis=1)
-        first, second = pairs[np.lexsort(pairs.T[::-1])[0]]
-        raise InputError(
-            f"nodes {first} and {second} are at the same position {points[first].tolist()}: "
-            f"remove the repeated points ({same.size} in all)",
-            argument="points",
-            node=int(second),
-        )
+    if not same.size:
+        return
+    pairs = np.sort(np.column_stack([order[same], order[same + 1]]), axis=1)
+    first, second = (int(i) for i in pairs[np.lexsort(pairs.T[::-1])[0]])
+    where = f"at the same position {points[first].tolist()}"
+    if boundary[first] != boundary[second]:
+        inner, wall = (second, first) if boundary[first] else (first, second)
+        what = f"interior node {inner} coincides with boundary node {wall} {where}"
+        blamed = inner
+    else:
+        what, blamed = f"nodes {first} and {second} are {where}", second
+    raise InputError(
+        f"{what}: remove the repeated points ({same.size} in all)",
+        argument="points",
+        node=blamed,
+    )
 
 
 def _check_facets(facets, boundary: np.ndarray, d: int) -> np.ndarray:
