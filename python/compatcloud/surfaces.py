@@ -8,11 +8,25 @@
   no vertex intersect); otherwise InputError naming the edge or the facets;
 * oriented outwards (:func:`~compatcloud.facets.oriented_facets`: several pieces are the
   outer boundary and its holes or cavities);
-* refined to the spacing dx: every segment of length ℓ split into max(1, round(ℓ/dx))
-  equal pieces; triangles by longest-edge bisection until no edge exceeds 1.5 dx (the
-  longest edge split at its midpoint in both its triangles, so the surface stays
-  closed; short edges are never split). A surface finer than dx keeps its own vertices
-  (decimate it first to get fewer boundary nodes). The
+* brought to the spacing dx (:meth:`Surface.refined`). A surface finer than dx (its
+  median edge shorter than COARSEN_BELOW · dx, as CAD exports and fine STL files are)
+  is first coarsened to edges of about dx: in 2D each chain of segments between two
+  corners (a turn sharper than CORNER_ANGLE) is resampled at equal arc length, the
+  corners kept; in 3D libigl's quadric decimation (``igl.qslim``, Garland and Heckbert
+  1997) collapses edges down to the face count of triangles of edge dx, then flat edges
+  are flipped (Delaunay flips that move the surface by at most FLIP_GAP · dx, none
+  across a crease). Then every segment of length ℓ is split into max(1, round(ℓ/dx))
+  equal pieces and triangles are refined by longest-edge bisection until no edge
+  exceeds 1.5 dx (the longest edge split at its midpoint in both its triangles, so the
+  surface stays closed; short edges are never split). A surface at about dx or coarser
+  is only refined, so it keeps its own vertices and exactly its own shape. Quadric
+  decimation is chosen because it keeps sharp edges and corners where they are (a
+  vertex moves to the point nearest the planes of its collapsed faces: a cube stays a
+  cube), its collapses keep the surface closed and manifold, and libigl is already a
+  dependency (a C++ library kept by its authors, MPL-2.0). The remeshed surface is
+  checked like the file (closed, oriented, not crossing itself); its sampled symmetric
+  Hausdorff distance to the file and its change of volume (area in 2D) are
+  :meth:`Surface.remesh_report`, and a distance above SHAPE_TOLERANCE · dx warns. The
   boundary nodes are the refined surface's vertices, its facets are the cloud's facets
   (the walls ``adapt`` and ``advect`` keep nodes inside) and Γ is their quadrature
   (:func:`~compatcloud.facets.boundary_quadrature`), exact for linear fields;
@@ -30,6 +44,8 @@ from __future__ import annotations
 
 import functools
 import heapq
+import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,12 +59,16 @@ from .facets import inside_facets, oriented_facets, quadrature_of_oriented
 from .sampling import _positive
 
 __all__ = [
+    "COARSEN_BELOW",
     "LONGEST_EDGE",
+    "SHAPE_TOLERANCE",
     "TRIMESH_FORMATS",
+    "RemeshReport",
     "Surface",
     "cloud_inside",
     "read_surface",
     "surface_cloud",
+    "surface_remesh_report",
 ]
 
 TRIMESH_FORMATS = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
@@ -57,6 +77,30 @@ TRIMESH_FORMATS = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
 LONGEST_EDGE = 1.5
 """Triangles are bisected until no edge exceeds LONGEST_EDGE · dx: the edges then lie
 between 0.75 dx and 1.5 dx (where the surface is not finer), their median about dx."""
+
+COARSEN_BELOW = 0.5
+"""A surface whose median edge (segment) is shorter than COARSEN_BELOW · dx is coarsened
+to edges of about dx before it is refined; a coarser one is only refined."""
+
+SHAPE_TOLERANCE = 0.25
+"""The coarsened surface stays within SHAPE_TOLERANCE · dx of the file's (the sampled
+symmetric Hausdorff distance); farther, :meth:`Surface.refined` warns."""
+
+CORNER_ANGLE = 30.0
+"""A 2D vertex where the boundary turns by more than CORNER_ANGLE degrees is a corner:
+coarsening keeps it where it is."""
+
+FLIP_GAP = 0.03
+"""An edge flip after the decimation moves the surface by at most FLIP_GAP · dx (the
+distance between the two diagonals of the flipped quadrilateral)."""
+
+COLLAPSE_BELOW = 0.5
+"""After the decimation and the bisection, edges shorter than COLLAPSE_BELOW · dx are
+collapsed where the surface is flat (within FLIP_GAP · dx)."""
+
+FLIP_CREASE = 20.0
+"""No edge flip across two facets whose normals differ by more than FLIP_CREASE degrees
+(creases and sharp edges stay as they are)."""
 
 DISTANCE_REACH = 8.0
 """distance_to_boundary is exact up to DISTANCE_REACH · dx (a lower bound beyond)."""
@@ -98,11 +142,68 @@ class Surface:
 
     @functools.lru_cache(maxsize=4)  # noqa: B019 - a handful of spacings per surface
     def refined(self, dx: float) -> tuple[np.ndarray, np.ndarray]:
-        """(nodes, facets) of the surface refined to the spacing ``dx`` (module docstring)."""
+        """(nodes, facets) of the surface brought to the spacing ``dx``: coarsened first
+        if it is finer than dx, then refined (module docstring). Warns when the
+        coarsened surface strays farther than SHAPE_TOLERANCE · dx from the file's."""
         dx = _positive(dx, "dx")
+        vertices, facets = self._remeshed(dx)[:2]
         if self.dim == 2:
-            return _split_segments(self.vertices, self.facets, dx)
-        return _bisect_triangles(self.vertices, self.facets, LONGEST_EDGE * dx)
+            return _split_segments(vertices, facets, dx)
+        return _bisect_triangles(vertices, facets, LONGEST_EDGE * dx)
+
+    def remesh_report(self, dx: float) -> RemeshReport:
+        """What bringing the surface to the spacing ``dx`` did to it (:class:`RemeshReport`)."""
+        dx = _positive(dx, "dx")
+        vertices, facets, coarsened, seconds, hausdorff = self._remeshed(dx)
+        nodes, refined = self.refined(dx)
+        change = 0.0  # refining splits facets in place: the same shape
+        if coarsened:
+            change = _enclosed(vertices, facets) / _enclosed(self.vertices, self.facets) - 1.0
+        return RemeshReport(
+            dx=dx,
+            coarsened=coarsened,
+            file_vertices=len(self.vertices),
+            file_median_edge=_median_edge(self.vertices, self.facets),
+            nodes=len(nodes),
+            facets=len(refined),
+            hausdorff=hausdorff,
+            tolerance=SHAPE_TOLERANCE * dx,
+            volume_change=float(change),
+            seconds=seconds,
+        )
+
+    @functools.lru_cache(maxsize=4)  # noqa: B019 - a handful of spacings per surface
+    def _remeshed(self, dx: float) -> tuple[np.ndarray, np.ndarray, bool, float, float]:
+        """(vertices, facets, coarsened, seconds, hausdorff): the surface coarsened to
+        about dx when its median edge is below COARSEN_BELOW · dx, else itself."""
+        if _median_edge(self.vertices, self.facets) >= COARSEN_BELOW * dx:
+            return self.vertices, self.facets, False, 0.0, 0.0
+        start = time.perf_counter()
+        coarsen = _coarsen_segments if self.dim == 2 else _coarsen_triangles
+        result = coarsen(self.vertices, self.facets, dx)
+        if result is None:
+            warnings.warn(
+                f"{self.name}: its edges are finer than dx = {dx:g} (median "
+                f"{_median_edge(self.vertices, self.facets):.3g}) but coarsening it gave no "
+                "closed surface that does not cross itself: its own vertices are the "
+                "boundary nodes",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+            return self.vertices, self.facets, False, time.perf_counter() - start, 0.0
+        vertices, facets = result
+        hausdorff = _hausdorff(self.vertices, self.facets, vertices, facets, dx)
+        seconds = time.perf_counter() - start
+        if hausdorff > SHAPE_TOLERANCE * dx:
+            warnings.warn(
+                f"{self.name}: coarsened to dx = {dx:g}, it lies up to {hausdorff:.3g} "
+                f"({hausdorff / dx:.2f} dx) from the file's surface, beyond the tolerance "
+                f"SHAPE_TOLERANCE · dx = {SHAPE_TOLERANCE * dx:.3g}: features smaller than dx "
+                "are lost; a smaller dx keeps them",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+        return vertices, facets, True, seconds, hausdorff
 
     def boundary_nodes(self, dx: float):
         from .domains import BoundaryNodes
@@ -117,8 +218,10 @@ class Surface:
 
     def contains(self, points, dx: float | None = None) -> np.ndarray:
         """Inside the facets (:func:`~compatcloud.facets.inside_facets`: the winding
-        number in 3D, the crossing parity in 2D)."""
-        corners = np.ascontiguousarray(self.vertices[self.facets])
+        number in 3D, the crossing parity in 2D): those of the surface brought to dx when
+        given (the cloud's facets), else the file's."""
+        vertices, facets = (self.vertices, self.facets) if dx is None else self._remeshed(dx)[:2]
+        corners = np.ascontiguousarray(vertices[facets])
         return inside_facets(np.ascontiguousarray(points, dtype=np.float64), corners)
 
     def distance_to_boundary(self, points, dx: float | None = None) -> np.ndarray:
@@ -130,12 +233,322 @@ class Surface:
         corners = np.ascontiguousarray(nodes[facets])
         reach = dx if dx is not None else _longest_edge(nodes, facets)
         distance = _core.wall_distances(points, corners, 0.5 * DISTANCE_REACH * reach)
-        return np.where(self.contains(points), distance, -distance)
+        return np.where(self.contains(points, dx), distance, -distance)
+
+
+@dataclass(frozen=True)
+class RemeshReport:
+    """What :meth:`Surface.refined` did to a surface at the spacing ``dx``.
+
+    ``coarsened``: whether the surface was finer than dx (median edge ``file_median_edge``
+    below COARSEN_BELOW · dx) and was coarsened before it was refined; ``file_vertices``
+    and ``nodes``: the vertices of the file and the boundary nodes at dx; ``facets``: the
+    cloud's facets; ``hausdorff``: the sampled symmetric Hausdorff distance between the
+    file's surface and the cloud's (0 when only refined: bisection keeps the shape);
+    ``tolerance``: SHAPE_TOLERANCE · dx, the bound it is held to; ``volume_change``:
+    the relative change of the enclosed volume (area in 2D); ``seconds``: the time the
+    coarsening took.
+    """
+
+    dx: float
+    coarsened: bool
+    file_vertices: int
+    file_median_edge: float
+    nodes: int
+    facets: int
+    hausdorff: float
+    tolerance: float
+    volume_change: float
+    seconds: float
+
+    @property
+    def within_tolerance(self) -> bool:
+        return self.hausdorff <= self.tolerance
 
 
 def _longest_edge(nodes: np.ndarray, facets: np.ndarray) -> float:
     corner = nodes[facets]
     return float(np.linalg.norm(corner - np.roll(corner, 1, axis=1), axis=2).max())
+
+
+def _median_edge(nodes: np.ndarray, facets: np.ndarray) -> float:
+    """The median length of the distinct edges (segments in 2D)."""
+    d = facets.shape[1]
+    edges = np.concatenate([facets[:, [k, (k + 1) % d]] for k in range(d if d == 3 else 1)])
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    return float(np.median(np.linalg.norm(nodes[edges[:, 0]] - nodes[edges[:, 1]], axis=1)))
+
+
+def _enclosed(nodes: np.ndarray, facets: np.ndarray) -> float:
+    """|Ω| enclosed by outward facets: Σ s_f · x_f / d."""
+    corner = nodes[facets]
+    if nodes.shape[1] == 2:
+        a, b = corner[:, 0], corner[:, 1]
+        return float(0.5 * np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+    return float(np.einsum("ij,ij->", corner[:, 0], np.cross(corner[:, 1], corner[:, 2])) / 6.0)
+
+
+def _surface_samples(nodes: np.ndarray, facets: np.ndarray, dx: float) -> np.ndarray:
+    """Points on the facets: their vertices, their centres and, on each facet with an
+    edge longer than dx/4, 8 more points of a fixed barycentric pattern (seeded, so the
+    same every call)."""
+    d = facets.shape[1]
+    corner = nodes[facets]
+    inner = corner.mean(axis=1)
+    large = np.linalg.norm(corner - np.roll(corner, 1, axis=1), axis=2).max(axis=1) > dx / 4
+    weights = np.random.default_rng(0).dirichlet(np.ones(d), size=8)
+    extra = np.einsum("sk,fkx->fsx", weights, corner[large]).reshape(-1, nodes.shape[1])
+    return np.ascontiguousarray(np.vstack([nodes[np.unique(facets)], inner, extra]))
+
+
+def _hausdorff(nodes, facets, other_nodes, other_facets, dx: float) -> float:
+    """The symmetric Hausdorff distance between two facet surfaces, sampled (each
+    surface's points of :func:`_surface_samples` to the other's facets); exact below
+    2 dx (the core's wall distances), 2 dx beyond."""
+    farthest = 0.0
+    first, second = (nodes, facets), (other_nodes, other_facets)
+    for one, other in ((first, second), (second, first)):
+        points = _surface_samples(*one, dx)
+        corners = np.ascontiguousarray(other[0][other[1]])
+        farthest = max(farthest, float(_core.wall_distances(points, corners, dx).max()))
+    return farthest
+
+
+def _coarsen_triangles(vertices, triangles, dx: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The closed surface decimated by quadric error (libigl's qslim) to the face count
+    of equilateral triangles of edge dx over its area, then its flat edges flipped
+    (:func:`_flip_flat_edges`); None when no valid surface comes of it (even with
+    libigl's blocking of self-intersections) or when it has no more faces than that."""
+    import igl
+
+    corner = vertices[triangles]
+    area = 0.5 * np.linalg.norm(
+        np.cross(corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]), axis=1
+    ).sum()
+    target = max(20, int(round(area / (np.sqrt(3.0) / 4.0 * dx**2))))
+    if target >= len(triangles):
+        return None
+    V = np.asfortranarray(vertices, dtype=np.float64)
+    F = np.asfortranarray(triangles, dtype=np.int32)
+    for block in (False, True):
+        nodes, faces = igl.qslim(V, F, target, block)[:2]
+        nodes = np.ascontiguousarray(nodes, dtype=np.float64)
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        try:
+            faces = oriented_facets(nodes, faces)
+            nodes, faces = _even_out(nodes, faces, dx)
+            _check_no_crossing(nodes, faces)
+        except InputError:
+            continue
+        return nodes, faces
+    return None
+
+
+def _even_out(nodes: np.ndarray, triangles: np.ndarray, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """A decimated surface brought to edges of about dx: flat edges flipped, long edges
+    bisected down to LONGEST_EDGE · dx in halving steps with flips between them (so the
+    long thin triangles decimation leaves on cylinders and planes are refined evenly),
+    then short edges collapsed where flat and flipped once more."""
+    gap = FLIP_GAP * dx
+    faces = _flip_flat_edges(nodes, triangles, gap)
+    limit = _longest_edge(nodes, faces)
+    while limit > LONGEST_EDGE * dx:
+        limit = max(LONGEST_EDGE * dx, limit / 2)
+        nodes, faces = _bisect_triangles(nodes, faces, limit)
+        faces = _flip_flat_edges(nodes, faces, gap)
+    nodes, faces = _collapse_short_edges(nodes, faces, dx, gap)
+    return nodes, _flip_flat_edges(nodes, faces, gap)
+
+
+def _flip_flat_edges(nodes: np.ndarray, triangles: np.ndarray, gap: float) -> np.ndarray:
+    """Delaunay edge flips on the flat parts of an oriented closed surface: the edge ab of
+    the triangles abc and bad becomes cd when the angles at c and d add up to more than
+    π, the two triangles' normals differ by at most FLIP_CREASE degrees, the diagonals
+    ab and cd lie within ``gap`` of each other (the flip moves the surface by that at
+    most), cd is not an edge yet and both new triangles face the old side. Decimation
+    leaves fans of long thin triangles on surfaces flat in one direction (cylinders,
+    planes); the flips give bisection triangles it refines evenly."""
+    points = [np.asarray(p) for p in nodes]
+    faces = [list(map(int, f)) for f in triangles]
+    owners: dict[tuple[int, int], list[int]] = {}
+    for f, face in enumerate(faces):
+        for k in range(3):
+            owners.setdefault(_key(face[k], face[(k + 1) % 3]), []).append(f)
+    crease = np.cos(np.radians(FLIP_CREASE))
+    queue = list(owners)
+    budget = 20 * len(faces)
+    while queue and budget > 0:
+        key = queue.pop()
+        if key not in owners:
+            continue
+        f, g = owners[key]
+        a, b = key
+        k = faces[f].index(a)
+        if faces[f][(k + 1) % 3] != b:  # f runs b → a: swap the names
+            f, g = g, f
+            k = faces[f].index(a)
+        c = faces[f][(k + 2) % 3]
+        d = next(v for v in faces[g] if v != a and v != b)
+        if c == d or _key(c, d) in owners:
+            continue
+        pa, pb, pc, pd = points[a], points[b], points[c], points[d]
+        if _angle(pa - pc, pb - pc) + _angle(pa - pd, pb - pd) <= np.pi + 1e-9:
+            continue
+        nf, ng = np.cross(pb - pa, pc - pa), np.cross(pa - pb, pd - pb)
+        if nf @ ng < crease * np.linalg.norm(nf) * np.linalg.norm(ng):
+            continue
+        across = np.cross(pb - pa, pd - pc)
+        if abs((pb - pa) @ np.cross(pc - pa, pd - pa)) > gap * np.linalg.norm(across):
+            continue
+        side = nf / np.linalg.norm(nf) + ng / np.linalg.norm(ng)
+        if np.cross(pd - pa, pc - pa) @ side <= 0 or np.cross(pb - pd, pc - pd) @ side <= 0:
+            continue
+        faces[f], faces[g] = [a, d, c], [d, b, c]
+        del owners[key]
+        owners[_key(c, d)] = [f, g]
+        for edge, old, new in ((_key(a, d), g, f), (_key(b, c), f, g)):
+            pair = owners[edge]
+            pair[pair.index(old)] = new
+        queue.extend([_key(a, d), _key(d, b), _key(b, c), _key(c, a)])
+        budget -= 1
+    return np.array(faces, dtype=np.int64)
+
+
+def _collapse_short_edges(nodes: np.ndarray, triangles: np.ndarray, dx: float, gap: float):
+    """Half-edge collapses of the edges shorter than COLLAPSE_BELOW · dx, shortest first:
+    a vertex v merges into its neighbour u when the two share no neighbour but the two
+    opposite vertices (the surface stays closed and manifold), no new edge exceeds
+    LONGEST_EDGE · dx, every triangle of v moved to u keeps its side, and v lies within
+    ``gap`` of the planes of those triangles (the surface moves by about that at most:
+    flat parts and straight creases only). Returns (nodes, triangles) without the
+    vertices merged away."""
+    points = np.asarray(nodes, dtype=np.float64)
+    faces = [list(map(int, f)) for f in triangles]
+    alive = [True] * len(faces)
+    around: list[set[int]] = [set() for _ in range(len(points))]
+    for f, face in enumerate(faces):
+        for v in face:
+            around[v].add(f)
+
+    def neighbours(v: int) -> set[int]:
+        return {w for f in around[v] for w in faces[f]} - {v}
+
+    def length(a: int, b: int) -> float:
+        return float(np.linalg.norm(points[a] - points[b]))
+
+    shortest = COLLAPSE_BELOW * dx
+    longest = LONGEST_EDGE * dx
+    edges = {_key(f[k], f[(k + 1) % 3]) for f in faces for k in range(3)}
+    queue = [(length(a, b), a, b) for a, b in edges if length(a, b) < shortest]
+    heapq.heapify(queue)
+    while queue:
+        ell, a, b = heapq.heappop(queue)
+        if not around[a] or not around[b] or b not in neighbours(a):
+            continue
+        for v, u in ((a, b), (b, a)):
+            if _try_collapse(points, faces, alive, around, v, u, longest, gap, neighbours):
+                for w in neighbours(u):
+                    if length(u, w) < shortest:
+                        heapq.heappush(queue, (length(u, w), *_key(u, w)))
+                break
+    kept = np.array([f for f, ok in zip(faces, alive) if ok], dtype=np.int64)
+    used = np.unique(kept)
+    return points[used], np.searchsorted(used, kept)
+
+
+def _try_collapse(points, faces, alive, around, v, u, longest, gap, neighbours) -> bool:
+    """Merge vertex v into u (:func:`_collapse_short_edges`) if that is allowed."""
+    shared = around[v] & around[u]
+    if len(shared) != 2:
+        return False
+    opposite = {w for f in shared for w in faces[f]} - {u, v}
+    if neighbours(v) & neighbours(u) != opposite:
+        return False
+    moved = around[v] - shared
+    pu, pv = points[u], points[v]
+    for f in moved:
+        corner = points[[u if w == v else w for w in faces[f]]]
+        before = np.cross(points[faces[f][1]] - points[faces[f][0]], points[faces[f][2]] - points[faces[f][0]])
+        after = np.cross(corner[1] - corner[0], corner[2] - corner[0])
+        size = np.linalg.norm(after)
+        if size == 0.0 or after @ before <= 0.5 * size * np.linalg.norm(before):
+            return False
+        if abs(after @ (pv - pu)) > gap * size:
+            return False
+        if max(np.linalg.norm(corner[k] - pu) for k in range(3)) > longest:
+            return False
+    for f in shared:
+        alive[f] = False
+        for w in faces[f]:
+            around[w].discard(f)
+    for f in moved:
+        faces[f] = [u if w == v else w for w in faces[f]]
+        around[u].add(f)
+    around[v] = set()
+    return True
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> float:
+    return float(np.arctan2(np.linalg.norm(np.cross(u, v)), u @ v))
+
+
+def _coarsen_segments(vertices, segments, dx: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Each closed chain of outward segments resampled at dx: between two corners (a
+    turn sharper than CORNER_ANGLE degrees, kept where it is) the chain of arc length L
+    becomes max(1, round(L/dx)) pieces of equal arc length along it, a loop without
+    corners max(3, round(L/dx)), and a chain that has no more segments than that stays
+    as it is; None when the result crosses itself."""
+    following = np.empty(len(vertices), dtype=np.int64)
+    following[segments[:, 0]] = np.arange(len(segments))
+    seen = np.zeros(len(segments), dtype=bool)
+    rings = []
+    for first in range(len(segments)):
+        ring = []
+        s = first
+        while not seen[s]:
+            seen[s] = True
+            ring.append(segments[s, 0])
+            s = following[segments[s, 1]]
+        if ring:
+            rings.append(vertices[ring])
+    new_vertices, new_segments, count = [], [], 0
+    for ring in rings:
+        kept = _resample_ring(ring, dx)
+        k = np.arange(len(kept))
+        new_vertices.append(kept)
+        new_segments.append(np.stack([k, (k + 1) % len(kept)], axis=1) + count)
+        count += len(kept)
+    nodes, lines = np.vstack(new_vertices), np.vstack(new_segments)
+    try:
+        _check_no_crossing(nodes, lines)
+    except InputError:
+        return None
+    return nodes, lines
+
+
+def _resample_ring(ring: np.ndarray, dx: float) -> np.ndarray:
+    """The points of one closed ring (K, 2) resampled at dx (:func:`_coarsen_segments`)."""
+    incoming = ring - np.roll(ring, 1, axis=0)
+    outgoing = np.roll(incoming, -1, axis=0)
+    sine = incoming[:, 0] * outgoing[:, 1] - incoming[:, 1] * outgoing[:, 0]
+    turn = np.degrees(np.arctan2(np.abs(sine), np.einsum("ij,ij->i", incoming, outgoing)))
+    corners = np.flatnonzero(turn > CORNER_ANGLE)
+    closed = corners.size == 0
+    if closed:
+        corners = np.array([0])
+    pieces = []
+    for j, start in enumerate(corners):
+        stop = corners[(j + 1) % len(corners)]
+        chain = np.arange(start, stop + (len(ring) if stop <= start else 0) + 1) % len(ring)
+        points = ring[chain]
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        count = max(3 if closed else 1, int(round(arc[-1] / dx)))
+        if count >= len(chain) - 1:
+            pieces.append(points[:-1])
+            continue
+        at = arc[-1] * np.arange(count) / count
+        pieces.append(np.stack([np.interp(at, arc, points[:, x]) for x in range(2)], axis=1))
+    return np.vstack(pieces)
 
 
 def _split_segments(vertices, segments, dx: float) -> tuple[np.ndarray, np.ndarray]:
@@ -368,3 +781,17 @@ def cloud_inside(
             argument="margin",
         )
     return _generate(surface, surface.name, n, dx, interior, seed, jitter, margin)
+
+
+def surface_remesh_report(
+    source, n: float | None = None, *, dx: float | None = None, dim: int | None = None
+) -> RemeshReport:
+    """What :func:`surface_cloud` does to the surface ``source`` at n nodes per unit
+    length (dx = 1/n) or spacing ``dx`` (:class:`RemeshReport`: whether it was coarsened,
+    the boundary nodes, the Hausdorff distance to the file's surface and the change of
+    volume), without the interior nodes."""
+    from .clouds import _spacing
+
+    spacing = _spacing(n, dx)[0]
+    vertices, facets, name = read_surface(source, dim)
+    return Surface(vertices, facets, name).remesh_report(spacing)
