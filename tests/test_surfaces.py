@@ -113,8 +113,14 @@ def test_an_airfoil_in_a_channel_from_a_line_mesh(tmp_path):
     vertices, lines = _rings_as_lines(channel, airfoil)
     cloud = surface_cloud((vertices, lines), 40)
     _exact_for_linear_fields(cloud)
+    # the airfoil's segments are finer than dx: coarsened, |Ω| is that of the cloud's
+    # facets, and within the reported change of the file's
+    assert cloud.measure == pytest.approx(_line_area(cloud), rel=1e-12)
     area = 1.2 * 0.4 - abs(cc.domains._shoelace_area(airfoil))
-    assert cloud.measure == pytest.approx(area, rel=1e-12)
+    report = Surface(vertices, lines).remesh_report(1 / 40)
+    assert report.coarsened and report.within_tolerance
+    assert cloud.measure == pytest.approx(area * (1 + report.volume_change), rel=1e-12)
+    assert abs(report.volume_change) < report.hausdorff * 3.2 / area  # perimeter · distance
     inner = cloud.points[cloud.interior]
     assert not Path(airfoil).contains_points(inner).any()
     assert Path(channel).contains_points(inner).all()
@@ -125,6 +131,12 @@ def test_an_airfoil_in_a_channel_from_a_line_mesh(tmp_path):
     assert from_file.dim == 2 and from_file.n_nodes == cloud.n_nodes
     corrected = cc.correct(cc.operators(cloud, "r1"), return_report=True)[1]
     assert corrected.defect_after < 1e-10 * corrected.defect_before
+
+
+def _line_area(cloud: cc.Cloud) -> float:
+    """The area the cloud's outward segments enclose (the shoelace formula)."""
+    a, b = cloud.points[cloud.facets[:, 0]], cloud.points[cloud.facets[:, 1]]
+    return float(0.5 * np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
 
 
 def _box_faces(lower=(0.0, 0.0, 0.0), size=1.0):
@@ -233,3 +245,122 @@ def test_a_part_in_millimetres_at_n_per_unit_length_is_refused_before_the_work()
         surface_cloud((box.vertices, box.faces), 25)
     assert caught.value.argument == "n"
     assert surface_cloud((box.vertices, box.faces), dx=100.0).n_nodes > 0
+
+
+def _capsule(radius: float, height: float, spacing: float):
+    """A closed capsule tessellated like a CAD export: rings along its profile at equal
+    arc length ``spacing``, each with the same count of vertices (2π radius / spacing,
+    so they crowd towards the poles), the poles single vertices; outward."""
+    arc = 0.5 * np.pi * radius
+    total = 2 * arc + height
+    s = np.linspace(0.0, total, max(3, round(total / spacing)) + 1)[1:-1]
+    cap = np.minimum(s, total - s)  # arc length from the nearer pole
+    rho = np.where(cap < arc, radius * np.sin(cap / radius), radius)
+    offset = np.where(cap < arc, 0.5 * height + radius * np.cos(cap / radius), 0.0)
+    z = np.where(cap < arc, np.where(s < arc, -offset, offset), s - arc - 0.5 * height)
+    m = max(6, round(2 * np.pi * radius / spacing))
+    t = 2 * np.pi * np.arange(m) / m
+    rings = np.stack(
+        [rho[:, None] * np.cos(t), rho[:, None] * np.sin(t), np.repeat(z[:, None], m, axis=1)],
+        axis=2,
+    ).reshape(-1, 3)
+    pole = 0.5 * height + radius
+    vertices = np.vstack([[0.0, 0.0, -pole], rings, [0.0, 0.0, pole]])
+    k = np.arange(m)
+    nxt = (k + 1) % m
+    faces = [np.stack([np.zeros(m, dtype=int), 1 + nxt, 1 + k], axis=1)]
+    for r in range(len(z) - 1):
+        a, b = 1 + r * m + k, 1 + r * m + nxt
+        faces += [np.stack([a, b, b + m], axis=1), np.stack([a, b + m, a + m], axis=1)]
+    last = 1 + (len(z) - 1) * m
+    faces.append(np.stack([np.full(m, len(vertices) - 1), last + k, last + nxt], axis=1))
+    return vertices, np.vstack(faces)
+
+
+def _check_remeshed(cloud: cc.Cloud, report, dx: float) -> None:
+    """Closed, oriented, exact for linear fields, edges about dx, within the tolerance."""
+    _exact_for_linear_fields(cloud)
+    assert report.coarsened and report.within_tolerance
+    assert report.hausdorff <= cc.surfaces.SHAPE_TOLERANCE * dx
+    assert report.nodes == cloud.boundary.sum()
+    if cloud.dim == 3:
+        mesh = trimesh.Trimesh(cloud.points[cloud.boundary], cloud.facets, process=False)
+        assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+        assert mesh.volume == pytest.approx(cloud.measure, rel=1e-12)
+        lengths = mesh.edges_unique_length / dx
+    else:
+        ends = cloud.points[cloud.facets]
+        lengths = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1) / dx
+        assert cloud.measure == pytest.approx(_line_area(cloud), rel=1e-12)
+    assert lengths.max() <= cc.surfaces.LONGEST_EDGE + 1e-12
+    assert 0.7 < np.median(lengths) < 1.3
+
+
+@pytest.mark.parametrize("n", [8, pytest.param(12, marks=pytest.mark.heavy)])
+def test_a_capsule_ten_times_finer_than_dx_gets_the_nodes_of_a_coarse_one(tmp_path, n):
+    dx = 1.0 / n
+    shape = dict(radius=0.5, height=0.5)
+    trimesh.Trimesh(*_capsule(**shape, spacing=dx / 10)).export(tmp_path / "fine.stl")
+    trimesh.Trimesh(*_capsule(**shape, spacing=dx)).export(tmp_path / "coarse.stl")
+    fine = surface_cloud(tmp_path / "fine.stl", n, seed=0)
+    coarse = surface_cloud(tmp_path / "coarse.stl", n, seed=0)
+    report = cc.surfaces.surface_remesh_report(tmp_path / "fine.stl", n)
+    assert report.file_median_edge < 0.15 * dx and report.file_vertices > 20 * report.nodes
+    _check_remeshed(fine, report, dx)
+    assert not cc.surfaces.surface_remesh_report(tmp_path / "coarse.stl", n).coarsened
+    assert 0.7 < fine.boundary.sum() / coarse.boundary.sum() < 1.3
+    assert abs(report.volume_change) < 0.01
+    # the inside and the distances follow the cloud's facets
+    inner = fine.points[fine.interior]
+    assert np.all(np.hypot(inner[:, 0], inner[:, 1]) < 0.5)
+    assert np.all(np.abs(inner[:, 2]) < 0.75)
+
+
+def test_a_fine_cube_stays_a_cube():
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    fine = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(box.vertices, box.faces, 0.02))
+    coarse = surface_cloud((box.vertices + 0.5, box.faces), 8)
+    cloud = surface_cloud((fine.vertices + 0.5, fine.faces), 8)
+    report = Surface(fine.vertices + 0.5, fine.faces).remesh_report(1 / 8)
+    _check_remeshed(cloud, report, 1 / 8)
+    assert cloud.measure == pytest.approx(1.0, rel=1e-6)  # the corners and edges kept
+    assert report.hausdorff < 1e-6
+    corners = np.array(np.meshgrid([0, 1], [0, 1], [0, 1])).reshape(3, -1).T
+    assert np.all(np.linalg.norm(cloud.points[:, None] - corners, axis=2).min(axis=0) < 1e-6)
+    assert 0.7 < cloud.boundary.sum() / coarse.boundary.sum() < 1.3
+
+
+def test_a_fine_polyline_gets_the_nodes_of_a_coarse_one():
+    n = 20
+    dx = 1.0 / n
+    t = np.linspace(0.0, 2 * np.pi, 2000, endpoint=False)  # a ring 10× finer than dx
+    ellipse = np.stack([0.5 + 0.4 * np.cos(t), 0.5 + 0.25 * np.sin(t)], axis=1)
+    k = np.arange(2000)
+    fine = (ellipse, np.stack([k, (k + 1) % 2000], axis=1))
+    coarse_t = np.linspace(0.0, 2 * np.pi, 42, endpoint=False)  # about dx
+    coarse = np.stack([0.5 + 0.4 * np.cos(coarse_t), 0.5 + 0.25 * np.sin(coarse_t)], axis=1)
+    j = np.arange(42)
+    fine_cloud = surface_cloud(fine, n, seed=0)
+    coarse_cloud = surface_cloud((coarse, np.stack([j, (j + 1) % 42], axis=1)), n, seed=0)
+    report = Surface(*fine).remesh_report(dx)
+    _check_remeshed(fine_cloud, report, dx)
+    assert 0.7 < fine_cloud.boundary.sum() / coarse_cloud.boundary.sum() < 1.3
+    # corners stay: a square of fine segments around a round hole of radius dx
+    side = np.linspace(0.0, 1.0, 200, endpoint=False)[:, None]
+    square = np.vstack(
+        [
+            np.hstack([side, 0 * side]),
+            np.hstack([1 + 0 * side, side]),
+            np.hstack([1 - side, 1 + 0 * side]),
+            np.hstack([0 * side, 1 - side]),
+        ]
+    )
+    hole = 0.4 + dx * np.stack([np.cos(t[::10]), np.sin(t[::10])], axis=1)
+    vertices, lines = _rings_as_lines(square, hole)
+    cloud = surface_cloud((vertices, lines), n, seed=0)
+    report = Surface(vertices, lines).remesh_report(dx)
+    _check_remeshed(cloud, report, dx)
+    corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    boundary = cloud.points[cloud.boundary]
+    assert np.all(np.linalg.norm(boundary[:, None] - corners, axis=2).min(axis=0) < 1e-12)
+    assert cloud.boundary.sum() == pytest.approx(4 * n + 2 * np.pi * dx * n, abs=4)

@@ -11,8 +11,9 @@
 * brought to the spacing dx (:meth:`Surface.refined`). A surface finer than dx (its
   median edge shorter than COARSEN_BELOW · dx, as CAD exports and fine STL files are)
   is first coarsened to edges of about dx: in 2D each chain of segments between two
-  corners (a turn sharper than CORNER_ANGLE) is resampled at equal arc length, the
-  corners kept; in 3D libigl's quadric decimation (``igl.qslim``, Garland and Heckbert
+  corners (a turn sharper than CORNER_ANGLE) keeps its vertices about dx of arc apart,
+  closer where a chord would stray more than SHAPE_TOLERANCE · dx / 2 from the file's
+  vertices, and the corners; in 3D libigl's quadric decimation (``igl.qslim``, Garland and Heckbert
   1997) collapses edges down to the face count of triangles of edge dx, then flat edges
   are flipped (Delaunay flips that move the surface by at most FLIP_GAP · dx, none
   across a crease). Then every segment of length ℓ is split into max(1, round(ℓ/dx))
@@ -322,9 +323,12 @@ def _coarsen_triangles(vertices, triangles, dx: float) -> tuple[np.ndarray, np.n
     import igl
 
     corner = vertices[triangles]
-    area = 0.5 * np.linalg.norm(
-        np.cross(corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]), axis=1
-    ).sum()
+    area = (
+        0.5
+        * np.linalg.norm(
+            np.cross(corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]), axis=1
+        ).sum()
+    )
     target = max(20, int(round(area / (np.sqrt(3.0) / 4.0 * dx**2))))
     if target >= len(triangles):
         return None
@@ -468,7 +472,9 @@ def _try_collapse(points, faces, alive, around, v, u, longest, gap, neighbours) 
     pu, pv = points[u], points[v]
     for f in moved:
         corner = points[[u if w == v else w for w in faces[f]]]
-        before = np.cross(points[faces[f][1]] - points[faces[f][0]], points[faces[f][2]] - points[faces[f][0]])
+        before = np.cross(
+            points[faces[f][1]] - points[faces[f][0]], points[faces[f][2]] - points[faces[f][0]]
+        )
         after = np.cross(corner[1] - corner[0], corner[2] - corner[0])
         size = np.linalg.norm(after)
         if size == 0.0 or after @ before <= 0.5 * size * np.linalg.norm(before):
@@ -494,10 +500,11 @@ def _angle(u: np.ndarray, v: np.ndarray) -> float:
 
 def _coarsen_segments(vertices, segments, dx: float) -> tuple[np.ndarray, np.ndarray] | None:
     """Each closed chain of outward segments resampled at dx: between two corners (a
-    turn sharper than CORNER_ANGLE degrees, kept where it is) the chain of arc length L
-    becomes max(1, round(L/dx)) pieces of equal arc length along it, a loop without
-    corners max(3, round(L/dx)), and a chain that has no more segments than that stays
-    as it is; None when the result crosses itself."""
+    turn sharper than CORNER_ANGLE degrees, kept where it is) a chain of arc length L
+    keeps its vertices at about L / max(1, round(L/dx)) of arc from each other (a loop
+    without corners at least 3), more where a chord would pass farther than
+    SHAPE_TOLERANCE · dx / 2 from the vertices it skips; a chain that has no more
+    segments than that stays as it is. None when the result crosses itself."""
     following = np.empty(len(vertices), dtype=np.int64)
     following[segments[:, 0]] = np.arange(len(segments))
     seen = np.zeros(len(segments), dtype=bool)
@@ -541,14 +548,43 @@ def _resample_ring(ring: np.ndarray, dx: float) -> np.ndarray:
         stop = corners[(j + 1) % len(corners)]
         chain = np.arange(start, stop + (len(ring) if stop <= start else 0) + 1) % len(ring)
         points = ring[chain]
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-        count = max(3 if closed else 1, int(round(arc[-1] / dx)))
+        count = max(3 if closed else 1, int(round(_arc(points)[-1] / dx)))
         if count >= len(chain) - 1:
             pieces.append(points[:-1])
             continue
-        at = arc[-1] * np.arange(count) / count
-        pieces.append(np.stack([np.interp(at, arc, points[:, x]) for x in range(2)], axis=1))
+        step = _arc(points)[-1] / count
+        pieces.append(points[_greedy_chords(points, step, 0.5 * SHAPE_TOLERANCE * dx)][:-1])
     return np.vstack(pieces)
+
+
+def _arc(points: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
+def _greedy_chords(points: np.ndarray, step: float, tolerance: float) -> np.ndarray:
+    """Indices of the points of a chain (its ends included) kept so that each chord spans
+    about ``step`` of arc and passes within ``tolerance`` of the points it skips."""
+    arc = _arc(points)
+    kept = [0]
+    while kept[-1] < len(points) - 1:
+        i = kept[-1]
+        j = int(np.argmin(np.abs(arc - (arc[i] + step))))
+        j = min(max(j, i + 1), len(points) - 1)
+        if len(points) - 1 - j < 0.5 * (j - i):  # a short last piece joins this one
+            j = len(points) - 1
+        while j > i + 1 and _chord_gap(points[i : j + 1]) > tolerance:
+            j -= 1
+        kept.append(j)
+    return np.array(kept)
+
+
+def _chord_gap(points: np.ndarray) -> float:
+    """The farthest distance of the points from the chord between the first and last."""
+    a, b = points[0], points[-1]
+    t = b - a
+    rel = points - a
+    along = np.clip(rel @ t / (t @ t), 0.0, 1.0)
+    return float(np.linalg.norm(rel - along[:, None] * t, axis=1).max())
 
 
 def _split_segments(vertices, segments, dx: float) -> tuple[np.ndarray, np.ndarray]:
