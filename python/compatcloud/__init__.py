@@ -89,7 +89,7 @@ from .operators import (
     voronoi_volumes,
 )
 from .stabilisation import stabilisation_matrix
-from .surfaces import surface_cloud
+from .surfaces import surface_cloud, surface_remesh_report
 
 _LAZY = {
     "Plan": ("workflow.runner", "Plan"),
@@ -180,6 +180,7 @@ __all__ = [
     "boundary_quadrature",
     "surface",
     "surface_cloud",
+    "surface_remesh_report",
     "interior_rms",
     "kernel",
     "l_shape",
