@@ -364,3 +364,27 @@ def test_a_fine_polyline_gets_the_nodes_of_a_coarse_one():
     boundary = cloud.points[cloud.boundary]
     assert np.all(np.linalg.norm(boundary[:, None] - corners, axis=2).min(axis=0) < 1e-12)
     assert cloud.boundary.sum() == pytest.approx(4 * n + 2 * np.pi * dx * n, abs=4)
+
+
+@pytest.mark.heavy
+def test_corrected2_converges_on_a_fine_file_as_on_a_coarse_one(tmp_path):
+    """The order of corrected2 on a capsule 10× finer than dx (coarsened) matches the
+    order on the same capsule from a file at dx (refined), over n = 6, 8, 10."""
+    ns = np.array([6, 8, 10])
+    shape = dict(radius=0.5, height=0.5)
+    trimesh.Trimesh(*_capsule(**shape, spacing=1.0 / ns[0])).export(tmp_path / "coarse.stl")
+    trimesh.Trimesh(*_capsule(**shape, spacing=0.1 / ns[-1])).export(tmp_path / "fine.stl")
+    case = manufactured_case("exp", 3)
+    orders = {}
+    for name in ("coarse", "fine"):
+        errors = []
+        for n in ns:
+            cloud = surface_cloud(tmp_path / f"{name}.stl", n, seed=0)
+            ops = cc.correct(cc.operators(cloud, "r1"), order=2)
+            u = cc.solve_diffusion(ops, case.source, case.exact, solver="direct")
+            errors.append(
+                cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)
+            )
+        orders[name] = cc.fitted_order(1.0 / ns, np.array(errors))
+    assert orders["coarse"] > 1.0, orders
+    assert abs(orders["fine"] - orders["coarse"]) <= 0.3, orders
