@@ -317,9 +317,9 @@ def _hausdorff(nodes, facets, other_nodes, other_facets, dx: float) -> float:
 
 def _coarsen_triangles(vertices, triangles, dx: float) -> tuple[np.ndarray, np.ndarray] | None:
     """The closed surface decimated by quadric error (libigl's qslim) to the face count
-    of equilateral triangles of edge dx over its area, then its flat edges flipped
-    (:func:`_flip_flat_edges`); None when no valid surface comes of it (even with
-    libigl's blocking of self-intersections) or when it has no more faces than that."""
+    of equilateral triangles of edge dx over its area, then evened out (:func:`_even_out`); the surface itself when it has no more faces
+    than that; None when no valid surface comes of it (even with libigl's blocking of
+    self-intersections)."""
     import igl
 
     corner = vertices[triangles]
@@ -330,8 +330,8 @@ def _coarsen_triangles(vertices, triangles, dx: float) -> tuple[np.ndarray, np.n
         ).sum()
     )
     target = max(20, int(round(area / (np.sqrt(3.0) / 4.0 * dx**2))))
-    if target >= len(triangles):
-        return None
+    if target >= len(triangles):  # short edges, yet no more faces than at dx: keep them
+        return np.asarray(vertices), np.asarray(triangles)
     V = np.asfortranarray(vertices, dtype=np.float64)
     F = np.asfortranarray(triangles, dtype=np.int32)
     for block in (False, True):
