@@ -21,10 +21,20 @@ Cases (N points, h = 1.3 dx, dx = N^(−1/d), support radius 2h):
 
 Each Rust result is checked against the reference before its time counts; every Rust
 measurement is skipped, with a message, when ``compatcloud._core`` (or the function) is
-missing. Times are the best of ``--repeat`` runs after one checked warm-up run.
+missing. After the checks, every variant of a case runs once per round, in turn, for
+``--repeat`` rounds (timing.best_of_alternating); each row gives its threads, its exact
+call and output, and the min and median of its rounds, and each baseline row its ratio
+(min and median) to the compatcloud row it is compared with: query_pairs and
+reference.pairs against the sorted CSR (reference.pairs produces the same output),
+PySPH's lists against ``sort=False``.
 
-Run (after `pip install .`):  python benchmarks/bench_core.py --n 1000000 --repeat 3
-(PySPH uses OMP_NUM_THREADS threads, or all usable CPUs when it is unset.)
+Threads: the core's rayon pool is sized once per process, so every thread count of
+``--threads`` (default ``all,1``) runs in a fresh interpreter with RAYON_NUM_THREADS,
+OMP_NUM_THREADS (PySPH) and OPENBLAS_NUM_THREADS set to it (``all``: the usable CPUs
+for rayon and OpenMP). cKDTree's ``query_pairs`` and the NumPy references run on one
+thread in both.
+
+Run (after `pip install .`):  python benchmarks/bench_core.py --n 1000000 --repeat 5
 """
 
 from __future__ import annotations
@@ -36,7 +46,6 @@ import os
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -45,37 +54,20 @@ import numpy as np
 import pysph_baseline  # the optional PySPH baseline (this folder); imports without pysph
 import scipy
 from scipy.spatial import cKDTree
+from timing import (
+    best_of_alternating,
+    for_each_thread_count,
+    parse_threads,
+    print_rows,
+    row,
+    threads_here,
+)
 
 from compatcloud import reference
 
 HFAC = 1.3
 PAIR_TOLERANCE = 1e-12  # pairs this close to the radius may differ between implementations
 DEFECT_TOLERANCE = 1e-10  # relative to the max norm
-
-
-@dataclass
-class Row:
-    """One line of the result table."""
-
-    case: str
-    implementation: str
-    seconds: float | None  # None: skipped or failed its check
-    note: str = ""
-
-
-# ------------------------------------------------------------------------------ helpers
-
-
-def best_time(function: Callable[[], Any], repeat: int) -> float:
-    """The best wall-clock time of ``repeat`` calls of ``function`` (results discarded)."""
-    best = float("inf")
-    for _ in range(repeat):
-        gc.collect()
-        start = time.perf_counter()
-        result = function()
-        best = min(best, time.perf_counter() - start)
-        del result
-    return best
 
 
 def load_core() -> tuple[ModuleType | None, str]:
@@ -112,12 +104,14 @@ def machine_info() -> str:
     except AttributeError:
         usable = os.cpu_count()
     threads = os.environ.get("RAYON_NUM_THREADS", "unset")
+    pools = threads_here()
     return "\n".join(
         [
             f"date      {datetime.datetime.now().isoformat(timespec='seconds')}",
             f"machine   {platform.platform()}; {cpu}",
             f"cpus      os.cpu_count() = {os.cpu_count()}, usable = {usable}, "
-            f"RAYON_NUM_THREADS = {threads}",
+            f"RAYON_NUM_THREADS = {threads}; threads: rayon {pools['rayon']}, OpenMP "
+            f"{pools['omp']}, BLAS {pools['blas']}",
             f"python    {platform.python_version()}, numpy {np.__version__}, "
             f"scipy {scipy.__version__}",
         ]
@@ -187,34 +181,47 @@ def check_neighbours(
 
 
 PYSPH_LONG_RUN = 5.0  # seconds: a PySPH variant slower than this is timed once (its check)
+RUST_SORTED = "_core.neighbours(points, r)"
+RUST_UNSORTED = "_core.neighbours(points, r, sort=False)"
+OUTPUT_SORTED = "directed CSR (offsets, indices), self included, rows sorted"
+OUTPUT_UNSORTED = "directed CSR, self included, rows in kd-tree order"
 PYSPH_LISTS = (  # the PySPH rows that produce every neighbour list: input order, reordered
-    "pysph LinkedListNNPS + find_all_neighbors",
-    "pysph spatial order + LinkedList + all",
+    "LinkedListNNPS(dim, [pa], radius_scale=2, cache=True) + cache[0].find_all_neighbors()",
+    "the same after nnps.spatially_order_particles(0) + nnps.update()",
 )
 
 
-def pysph_neighbour_rows(
-    case: str, points: np.ndarray, h: float, half: np.ndarray, repeat: int
-) -> list[Row]:
+def pysph_neighbour_entries(
+    points: np.ndarray, h: float, half: np.ndarray
+) -> tuple[list[tuple], list[dict]]:
     """PySPH's LinkedListNNPS (OpenMP), see pysph_baseline: the binning alone, then the
     build + every particle's neighbour list, in input order and after PySPH's spatial
-    reordering (timed). Each list variant is checked against scipy's pair set (its first,
-    timed run: the best of it and ``repeat`` more, or it alone when slower than
-    PYSPH_LONG_RUN); the ParticleArray (a copy of the coordinates) is built fresh for
-    each run, untimed."""
+    reordering (timed). Each list variant is checked against scipy's pair set (its first
+    run); one slower than PYSPH_LONG_RUN is a row of that run alone, the others are
+    entries (call, output, threads, function, setup) for the alternating rounds. The
+    ParticleArray (a copy of the coordinates) is built fresh for each run, untimed."""
     dim = points.shape[1]
     radius = 2.0 * h
-    rows: list[Row] = []
+    threads = f"{threads_here()['omp']} (OpenMP)"
+    entries: list[tuple] = []
+    single: list[dict] = []
 
     def fresh() -> Any:
         return pysph_baseline.particles(points, h)
 
     try:
-        seconds = pysph_baseline.timed(fresh, lambda a: pysph_baseline.binning(a, dim), repeat)
-        rows.append(Row(case, "pysph LinkedListNNPS build", seconds, "binning only, no lists"))
-        for ordered, label, note in (
-            (False, PYSPH_LISTS[0], "lists, input order"),
-            (True, PYSPH_LISTS[1], "reorder + re-bin + lists"),
+        entries.append(
+            (
+                "LinkedListNNPS(dim, [pa], radius_scale=2)",
+                "cell binning only, no lists",
+                threads,
+                lambda a: pysph_baseline.binning(a, dim),
+                fresh,
+            )
+        )
+        for ordered, call, output in (
+            (False, PYSPH_LISTS[0], "per-thread directed lists, self included, input order"),
+            (True, PYSPH_LISTS[1], "the same lists, particles reordered (timed)"),
         ):
             array = fresh()
             gc.collect()
@@ -225,79 +232,99 @@ def pysph_neighbour_rows(
             problem = check_neighbours(points, radius, half, csr, sorted_rows=False)
             del csr, nnps, array
             if problem:
-                print(f"  PySPH neighbours ({label}) DISAGREE with scipy: {problem}")
-                rows.append(Row(case, label, None, f"MISMATCH: {problem}"))
-                continue
-            if first > PYSPH_LONG_RUN:
-                rows.append(Row(case, label, first, f"{note}; 1 run"))
-                continue
-            seconds = pysph_baseline.timed(
-                fresh, lambda a, o=ordered: pysph_baseline.all_neighbours(a, dim, o), repeat
-            )
-            rows.append(Row(case, label, min(first, seconds), note))
-        print("  PySPH pair sets agree with scipy")
+                print(f"  PySPH neighbours ({call}) DISAGREE with scipy: {problem}")
+                single.append(row("", threads, call, output, None, note=f"MISMATCH: {problem}"))
+            elif first > PYSPH_LONG_RUN:
+                single.append(row("", threads, call, output, [first], RUST_UNSORTED, "1 run"))
+            else:
+                entries.append(
+                    (
+                        call,
+                        output,
+                        threads,
+                        lambda a, o=ordered: pysph_baseline.all_neighbours(a, dim, o),
+                        fresh,
+                    )
+                )
+        print("  PySPH pair sets checked against scipy")
     except Exception as error:  # optional comparison: report and go on
         print(f"  pysph failed: {error!r}")
-    return rows
-
-
-def against_pysph(rows: list[Row]) -> None:
-    """One line: the unsorted Rust search against PySPH's fastest list variant."""
-    lists = [r for r in rows if r.implementation in PYSPH_LISTS]
-    rust = [r for r in rows if r.implementation == "rust _core.neighbours(sort=False)"]
-    timed_lists = [r.seconds for r in lists if r.seconds is not None]
-    if timed_lists and rust and rust[0].seconds is not None:
-        best = min(timed_lists)
-        print(
-            f"  rust sort=False {rust[0].seconds:.3f} s against PySPH's fastest lists "
-            f"{best:.3f} s: {best / rust[0].seconds:.2f}x"
-        )
+    return entries, single
 
 
 def bench_neighbours(
     n: int, dim: int, repeat: int, core: ModuleType | None, pysph: bool
-) -> list[Row]:
-    """Case (a) in dimension ``dim``; the PySPH rows when ``pysph``."""
+) -> list[dict]:
+    """Case (a) in dimension ``dim``; the PySPH rows when ``pysph``. Every variant is
+    checked first, then all alternate round by round."""
     case = f"neighbours {dim}D N={n:,}"
-    print(f"\n[{case}] uniform random points, h = {HFAC} dx, radius 2h")
+    print(f"\n[{case}] uniform random points, h = {HFAC} dx, r = 2h")
     points = np.random.default_rng(2024 + dim).random((n, dim))
     h = HFAC * n ** (-1.0 / dim)
     radius = 2.0 * h
-    rows: list[Row] = []
-
+    here = threads_here()
     half = scipy_half_pairs(points, radius)
-    print(f"  {len(half):,} undirected pairs (scipy, <= radius)")
-    seconds = best_time(lambda: scipy_half_pairs(points, radius), repeat)
-    rows.append(Row(case, "scipy cKDTree + query_pairs", seconds, "baseline, i<j pairs"))
-    seconds = best_time(lambda: reference.pairs(points, radius), repeat)
-    rows.append(Row(case, "reference.pairs (directed CSR)", seconds, "query_pairs + sort"))
-
-    if pysph:
-        rows += pysph_neighbour_rows(case, points, h, half, repeat)
-
+    print(f"  {len(half):,} undirected pairs (scipy, <= r)")
+    # (call, output, threads, function, setup, against)
+    entries: list[tuple] = [
+        (
+            'cKDTree(points).query_pairs(r, output_type="ndarray")',
+            "(m, 2) pairs i < j, unordered; no self pairs",
+            "1",
+            lambda: scipy_half_pairs(points, radius),
+            None,
+            RUST_SORTED,
+        ),
+        (
+            "reference.pairs(points, r)",
+            f"{OUTPUT_SORTED} (query_pairs + sort)",
+            "1",
+            lambda: reference.pairs(points, radius),
+            None,
+            RUST_SORTED,
+        ),
+    ]
+    rows: list[dict] = []
     neighbours = core_function(core, "neighbours")
     if neighbours is not None:
-        csr = neighbours(points, radius)
-        problem = check_neighbours(points, radius, half, csr)
-        del csr
-        if problem:
-            print(f"  Rust neighbours DISAGREE with scipy: {problem}")
-            rows.append(Row(case, "rust _core.neighbours", None, f"MISMATCH: {problem}"))
-        else:
-            print("  Rust pair set agrees with scipy")
-            seconds = best_time(lambda: neighbours(points, radius), repeat)
-            rows.append(Row(case, "rust _core.neighbours", seconds, "directed CSR, rows sorted"))
-            # the same pair set with the rows in kd-tree order, as unordered as query_pairs'
-            csr = neighbours(points, radius, sort=False)
-            problem = check_neighbours(points, radius, half, csr, sorted_rows=False)
+        rust_threads = f"{here['rayon']} (rayon)"
+        for call, output, sort in (
+            (RUST_SORTED, OUTPUT_SORTED, True),
+            (RUST_UNSORTED, OUTPUT_UNSORTED, False),
+        ):
+            csr = neighbours(points, radius, sort=sort)
+            problem = check_neighbours(points, radius, half, csr, sorted_rows=sort)
             del csr
             if problem:
-                rows.append(Row(case, "rust _core.neighbours(sort=False)", None, problem))
+                print(f"  Rust neighbours ({call}) DISAGREE with scipy: {problem}")
+                rows.append(
+                    row(case, rust_threads, call, output, None, note=f"MISMATCH: {problem}")
+                )
             else:
-                seconds = best_time(lambda: neighbours(points, radius, sort=False), repeat)
-                rows.append(Row(case, "rust _core.neighbours(sort=False)", seconds, "directed CSR"))
-    against_pysph(rows)
+                entries.append(
+                    (
+                        call,
+                        output,
+                        rust_threads,
+                        lambda s=sort: neighbours(points, radius, sort=s),
+                        None,
+                        None,
+                    )
+                )
+        print("  Rust pair sets agree with scipy")
+    if pysph:
+        more, single = pysph_neighbour_entries(points, h, half)
+        entries += [(*e, RUST_UNSORTED) for e in more]
+        rows += [{**r, "case": case} for r in single]
     del half
+    print(f"  {repeat} alternating rounds of {len(entries)} variants")
+    rounds = best_of_alternating(
+        [e[3] for e in entries], repeat, setups=[e[4] for e in entries], keep_values=False
+    )
+    for (call, output, threads, _, _, against), times in zip(entries, rounds.times):
+        if call.startswith("LinkedListNNPS(dim, [pa], radius_scale=2)"):
+            against = None  # binning alone: no output to compare
+        rows.append(row(case, threads, call, output, times, against))
     return rows
 
 
@@ -325,8 +352,9 @@ def jittered_square(n: int) -> tuple[np.ndarray, np.ndarray, float, str]:
 
 def bench_defect(
     n: int, gradient: str, repeat: int, core: ModuleType | None, cloud: tuple
-) -> list[Row]:
-    """Case (b) (gradient = "r1") or (c) (gradient = "sph") on the 2D jittered cloud."""
+) -> list[dict]:
+    """Case (b) (gradient = "r1") or (c) (gradient = "sph") on the 2D jittered cloud: the
+    Rust result checked first, then both alternate round by round."""
     points, surface, dx, description = cloud
     h = HFAC * dx
     case = f"defect {gradient.upper()}/shepard 2D N={len(points):,}"
@@ -335,11 +363,18 @@ def bench_defect(
         "r1": reference.defect_r1_from_positions,
         "sph": reference.defect_sph_shepard_from_positions,
     }[gradient]
+    numpy_call = f"reference.{numpy_function.__name__}(points, surface, h)"
+    output = "∇*1 (N, 2)"
     expected = numpy_function(points, surface, h)
-    seconds = best_time(lambda: numpy_function(points, surface, h), repeat)
-    rows = [Row(case, f"numpy {numpy_function.__name__}", seconds, "baseline")]
-
+    functions = [lambda: numpy_function(points, surface, h)]
     rust = core_function(core, "defect_from_positions")
+    call = (
+        f'_core.defect_from_positions(points, surface, kernel="wendland_c2", h=h, '
+        f'gradient="{gradient}", volumes="shepard")'
+    )
+    threads = f"{threads_here()['rayon']} (rayon)"
+    rows: list[dict] = []
+    note = ""
     if rust is not None:
 
         def run() -> np.ndarray:
@@ -347,71 +382,45 @@ def bench_defect(
                 points, surface, kernel="wendland_c2", h=h, gradient=gradient, volumes="shepard"
             )
 
-        label = f"rust _core.defect_from_positions({gradient})"
         try:
             got = np.asarray(run())
         except Exception as error:  # report the Rust error instead of aborting the table
             print(f"  Rust defect_from_positions failed: {error!r}")
-            return [*rows, Row(case, label, None, f"FAILED: {type(error).__name__}")]
-        scale = float(np.max(np.abs(expected)))
-        error = (
-            float(np.max(np.abs(got - expected))) / scale if got.shape == expected.shape else 1.0
-        )
-        if not error <= DEFECT_TOLERANCE:
-            print(f"  Rust defect DISAGREES: shape {got.shape}, relative max error {error:.3e}")
-            rows.append(Row(case, label, None, f"MISMATCH {error:.1e}"))
-        else:
-            print(
-                f"  Rust agrees with NumPy: relative max error {error:.2e} (max |∇*1| {scale:.4g})"
+            got = None
+            rows.append(row(case, threads, call, output, None, note=f"FAILED: {error!r}"))
+        if got is not None:
+            scale = float(np.max(np.abs(expected)))
+            error = (
+                float(np.max(np.abs(got - expected))) / scale
+                if got.shape == expected.shape
+                else 1.0
             )
-            rows.append(Row(case, label, best_time(run, repeat), f"max rel err {error:.1e}"))
+            if not error <= DEFECT_TOLERANCE:
+                print(f"  Rust defect DISAGREES: shape {got.shape}, relative max error {error:.3e}")
+                rows.append(row(case, threads, call, output, None, note=f"MISMATCH {error:.1e}"))
+            else:
+                print(f"  Rust agrees with NumPy: relative max error {error:.2e}")
+                functions.append(run)
+                note = f"max rel err {error:.1e}"
+    rounds = best_of_alternating(functions, repeat, keep_values=False)
+    against = call if len(functions) == 2 else None
+    rows.insert(0, row(case, "1 (NumPy)", numpy_call, output, rounds.times[0], against))
+    if len(functions) == 2:
+        rows.append(row(case, threads, call, output, rounds.times[1], note=note))
     return rows
 
 
-# -------------------------------------------------------------------------------- table
+# -------------------------------------------------------------------------------- main
 
 
-def print_table(rows: list[Row]) -> None:
-    """Times and speed-ups relative to the first row of each case."""
-    print(f"\n{'case':<34} {'implementation':<44} {'best [s]':>9} {'speed-up':>9}  note")
-    print("-" * 122)
-    baseline: dict[str, float] = {}
-    for row in rows:
-        if row.seconds is None:
-            print(f"{row.case:<34} {row.implementation:<44} {'-':>9} {'-':>9}  {row.note}")
-            continue
-        base = baseline.setdefault(row.case, row.seconds)
-        ratio = base / row.seconds
-        print(
-            f"{row.case:<34} {row.implementation:<44} {row.seconds:>9.3f} {ratio:>8.2f}x  "
-            f"{row.note}"
-        )
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=1_000_000, help="number of points")
-    parser.add_argument("--repeat", type=int, default=3, help="runs per measurement (best)")
-    parser.add_argument(
-        "--cases",
-        default="neighbours,defect",
-        help="comma-separated subset of neighbours,defect (default both)",
-    )
-    args = parser.parse_args(argv)
-    cases = set(args.cases.split(","))
-    if not cases or cases - {"neighbours", "defect"}:
-        parser.error(f"--cases takes neighbours and/or defect, got {args.cases!r}")
-    if args.n < 16 or args.repeat < 1:
-        parser.error("--n must be at least 16 and --repeat at least 1")
-
+def run_all(args: argparse.Namespace, cases: set[str]) -> list[dict]:
+    """Every case of ``cases`` in this process (its thread pools as they are)."""
     print(machine_info())
     core, reason = load_core()
     print(f"rust      {reason or 'compatcloud._core loaded from ' + str(core.__file__)}")
-
     pysph_reason = pysph_baseline.load()
     print(f"pysph     {pysph_reason or pysph_baseline.describe()}")
-
-    rows: list[Row] = []
+    rows: list[dict] = []
     if "neighbours" in cases:
         for dim in (2, 3):
             rows += bench_neighbours(args.n, dim, args.repeat, core, not pysph_reason)
@@ -419,7 +428,38 @@ def main(argv: list[str] | None = None) -> None:
         cloud = jittered_square(args.n)
         for gradient in ("r1", "sph"):
             rows += bench_defect(args.n, gradient, args.repeat, core, cloud)
-    print_table(rows)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=1_000_000, help="number of points")
+    parser.add_argument("--repeat", type=int, default=5, help="alternating rounds")
+    parser.add_argument(
+        "--cases",
+        default="neighbours,defect",
+        help="comma-separated subset of neighbours,defect (default both)",
+    )
+    parser.add_argument(
+        "--threads",
+        default="all,1",
+        help="comma-separated thread counts, 'all' or integers, each run in a fresh "
+        "interpreter with rayon, OpenMP and BLAS sized alike (default all,1)",
+    )
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    args = parser.parse_args(argv)
+    cases = set(args.cases.split(","))
+    if not cases or cases - {"neighbours", "defect"}:
+        parser.error(f"--cases takes neighbours and/or defect, got {args.cases!r}")
+    if args.n < 16 or args.repeat < 1:
+        parser.error("--n must be at least 16 and --repeat at least 1")
+    try:
+        parse_threads(args.threads)
+    except ValueError as error:
+        parser.error(str(error))
+    rows = for_each_thread_count(args.threads, lambda: run_all(args, cases), args.json)
+    if not args.json:
+        print_rows(rows)
 
 
 if __name__ == "__main__":
