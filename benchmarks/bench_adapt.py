@@ -19,7 +19,13 @@ threads (all usable CPUs when unset); then the same capped move in NumPy (no wal
 clamp, like the NumPy side). Its V and g are checked against the NumPy ones to 1e-10
 before its time counts; building the ParticleArray and compiling are set-up, untimed.
 
-Run (after ``pip install .``):  python benchmarks/bench_adapt.py [--n 1000000] [--repeat 3]
+Every iteration is checked first; then all run once per round, in turn, for ``--repeat``
+rounds (timing.best_of_alternating: min and median of each). ``--threads`` (default
+``all,1``) runs each thread count in a fresh interpreter (RAYON_NUM_THREADS,
+OMP_NUM_THREADS and OPENBLAS_NUM_THREADS set to it): the NumPy side runs on one thread
+in both.
+
+Run (after ``pip install .``):  python benchmarks/bench_adapt.py [--n 1000000] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -32,7 +38,14 @@ import time
 
 import numpy as np
 import pysph_baseline  # the optional PySPH baseline (this folder); imports without pysph
-from timing import best_of
+from timing import (
+    best_of_alternating,
+    for_each_thread_count,
+    parse_threads,
+    print_rows,
+    row,
+    threads_here,
+)
 
 import compatcloud as cc
 from compatcloud import _core, reference
@@ -85,68 +98,131 @@ def rust_iteration(cloud, h, tau, facets, wall, gradient="sph"):
     return moved, v, g
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--n", type=int, default=1_000_000, help="number of nodes")
-    parser.add_argument("--repeat", type=int, default=3)
-    args = parser.parse_args()
+NUMPY_CALL = "reference.sph_shepard_state(points, surface, h) + numpy_move(...)"
+RUST_CALL = (
+    '_core.cloud_state(points, surface, "wendland_c2", h, "{gradient}") + _core.capped_move(...)'
+)
+PYSPH_CALL = (
+    "SPHEvaluator.update() + evaluate() [SummationDensity, ShepardGradient; WendlandQuintic]"
+    " + numpy_move(...)"
+)
+OUTPUT = "moved points (N, 2), V (N,), g (N, 2)"
+
+
+def agreement(v, g, v_np, g_np) -> tuple[float, float]:
+    """Relative max differences of V and g to NumPy's."""
+    return (
+        float(np.abs(v - v_np).max() / np.abs(v_np).max()),
+        float(np.abs(g - g_np).max() / np.abs(g_np).max()),
+    )
+
+
+def run_all(args: argparse.Namespace) -> list[dict]:
+    """Every iteration checked against NumPy's, then all alternating round by round."""
     side = int(round(np.sqrt(args.n)))
     cloud = cc.unit_square(dx=1.0 / side, interior="jittered", seed=0)
     h = HFAC * cloud.dx
     tau = 0.1 * h**2 / cloud.dx**2
     facets = np.ascontiguousarray(cloud.points[cloud.facets])
     wall = _core.wall_distances(cloud.points, facets, 2.0 * cloud.dx)
+    pools = threads_here()
     print(
         f"# bench_adapt {datetime.date.today()}  {platform.processor() or platform.machine()}"
-        f"  cpus={os.cpu_count()}  N={cloud.n_nodes}"
+        f"  cpus={os.cpu_count()}  N={cloud.n_nodes}  threads: rayon {pools['rayon']}, "
+        f"OpenMP {pools['omp']}, BLAS {pools['blas']}"
     )
-
-    t_numpy, (x_np, v_np, g_np) = best_of(lambda: numpy_iteration(cloud, h, tau), args.repeat)
-    t_rust, (x_rs, v_rs, g_rs) = best_of(
-        lambda: rust_iteration(cloud, h, tau, facets, wall), args.repeat
-    )
-    err_v = np.abs(v_rs - v_np).max() / np.abs(v_np).max()
-    err_g = np.abs(g_rs - g_np).max() / np.abs(g_np).max()
+    case = f"adaptation iteration N={cloud.n_nodes:,}"
+    rust_threads = f"{pools['rayon']} (rayon)"
+    sph_call = RUST_CALL.format(gradient="sph")
+    x_np, v_np, g_np = numpy_iteration(cloud, h, tau)
+    _, v_rs, g_rs = rust_iteration(cloud, h, tau, facets, wall)
+    err_v, err_g = agreement(v_rs, g_rs, v_np, g_np)
     agree = err_v < TOLERANCE and err_g < TOLERANCE
     print(f"agreement: V {err_v:.1e}, g {err_g:.1e} -> {'ok' if agree else 'MISMATCH'}")
-    inner = cloud.interior
-    moved_np = np.abs(x_np - cloud.points)[inner].max() / cloud.dx
-    moved_rs = np.abs(x_rs - cloud.points)[inner].max() / cloud.dx
-    print(f"largest move: numpy {moved_np:.3f} dx, rust {moved_rs:.3f} dx")
-    t_r1, _ = best_of(lambda: rust_iteration(cloud, h, tau, facets, wall, "r1"), args.repeat)
-    t_pysph = bench_pysph(cloud, h, tau, v_np, g_np, x_np, args.repeat)
-    print(f"{'iteration':<32} {'seconds':>9} {'ratio':>8}")
-    print(f"{'numpy/scipy (SPH, Shepard)':<32} {t_numpy:>9.3f} {1.0:>8.1f}")
-    if t_pysph is not None:
-        print(f"{'pysph OpenMP (SPH, Shepard)':<32} {t_pysph:>9.3f} {t_numpy / t_pysph:>8.1f}")
+    # (call, threads, function, against, note)
+    entries = [
+        (NUMPY_CALL, "1 (NumPy)", lambda: numpy_iteration(cloud, h, tau), sph_call, "SPH"),
+        (
+            RUST_CALL.format(gradient="r1"),
+            rust_threads,
+            lambda: rust_iteration(cloud, h, tau, facets, wall, "r1"),
+            None,
+            "R1 residual (B_i included): no baseline",
+        ),
+    ]
+    rows: list[dict] = []
     if agree:
-        print(f"{'rust (SPH, Shepard)':<32} {t_rust:>9.3f} {t_numpy / t_rust:>8.1f}")
-    print(f"{'rust (R1, Shepard)':<32} {t_r1:>9.3f} {t_numpy / t_r1:>8.1f}")
-    if t_pysph is not None and agree:
-        print(f"rust (SPH) against pysph: {t_pysph / t_rust:.2f}x faster (target: >= 2x)")
+        entries.insert(
+            1,
+            (
+                sph_call,
+                rust_threads,
+                lambda: rust_iteration(cloud, h, tau, facets, wall),
+                None,
+                f"SPH; V {err_v:.0e}, g {err_g:.0e} from NumPy's",
+            ),
+        )
+    else:
+        rows.append(row(case, rust_threads, sph_call, OUTPUT, None, note="MISMATCH"))
+    entries += pysph_entries(cloud, h, tau, v_np, g_np, x_np, pools, sph_call)
+    rounds = best_of_alternating([e[2] for e in entries], args.repeat, keep_values=False)
+    for (call, threads, _, against, note), times in zip(entries, rounds.times):
+        rows.append(row(case, threads, call, OUTPUT, times, against, note))
+    return rows
 
 
-def bench_pysph(cloud, h, tau, v_np, g_np, x_np, repeat: int) -> float | None:
-    """The PySPH iteration's best time once its V and g agree with NumPy's, else None."""
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--n", type=int, default=1_000_000, help="number of nodes")
+    parser.add_argument("--repeat", type=int, default=5, help="alternating rounds")
+    parser.add_argument(
+        "--threads",
+        default="all,1",
+        help="comma-separated thread counts ('all' or integers), each run in a fresh "
+        "interpreter with rayon, OpenMP and BLAS sized alike (default all,1)",
+    )
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
+    try:
+        parse_threads(args.threads)
+    except ValueError as error:
+        parser.error(str(error))
+    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
+    if not args.json:
+        print_rows(rows)
+
+
+def pysph_entries(cloud, h, tau, v_np, g_np, x_np, pools, against) -> list[tuple]:
+    """The PySPH iteration as an entry of the rounds once its V and g agree with NumPy's
+    (its set-up untimed), else none."""
     reason = pysph_baseline.load()
     if reason:
         print(reason)
-        return None
+        return []
     start = time.perf_counter()
     array, evaluator = pysph_baseline.shepard_evaluator(cloud.points, cloud.surface, h)
     print(f"{pysph_baseline.describe()}; set-up {time.perf_counter() - start:.1f} s (untimed)")
-    t_pysph, (x_ps, v_ps, g_ps) = best_of(
-        lambda: pysph_iteration(array, evaluator, cloud.boundary, tau), repeat
-    )
-    err_v = np.abs(v_ps - v_np).max() / np.abs(v_np).max()
-    err_g = np.abs(g_ps - g_np).max() / np.abs(g_np).max()
+    x_ps, v_ps, g_ps = pysph_iteration(array, evaluator, cloud.boundary, tau)
+    err_v, err_g = agreement(v_ps, g_ps, v_np, g_np)
     err_x = np.abs(x_ps - x_np).max() / cloud.dx
     agree = err_v < TOLERANCE and err_g < TOLERANCE
     print(
         f"pysph agreement: V {err_v:.1e}, g {err_g:.1e}, moved positions {err_x:.1e} dx"
         f" -> {'ok' if agree else 'MISMATCH'}"
     )
-    return t_pysph if agree else None
+    if not agree:
+        return []
+    return [
+        (
+            PYSPH_CALL,
+            f"{pools['omp']} (OpenMP)",
+            lambda: pysph_iteration(array, evaluator, cloud.boundary, tau),
+            against,
+            f"SPH; V {err_v:.0e}, g {err_g:.0e} from NumPy's",
+        )
+    ]
 
 
 if __name__ == "__main__":
