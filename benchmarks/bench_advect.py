@@ -9,12 +9,14 @@ a NumPy/SciPy implementation of the same step, side by side in one process.
     k = v − γ∇*1 in one call each, + the Heun combination) and by NumPy/SciPy (two
     ``reference.sph_shepard_state`` and two NumPy Taylor–Green fields + the same
     arithmetic), both on the nodes in the cell order advect's loop keeps them in, the
-    two alternating round by round (the best of each, and the median of the rounds'
-    ratios); the new positions must agree to 1e-12 before the times count;
+    two alternating round by round (timing.best_of_alternating: the min and the median
+    of each); the new positions must agree to 1e-12 before the times count;
 (c) with ``--full``, the whole run with the talk's γ = 0.1·√h at N ≈ 10^5 to t_end = 1.
 
 Run (after ``pip install .``):  python benchmarks/bench_advect.py [--full]
-(``--sides ''`` for the one-step comparison alone, ``--step-repeats K`` its repeats)
+(``--sides ''`` for the one-step comparison alone, ``--step-repeats K`` its rounds;
+``--threads`` (default ``all,1``) runs each thread count in a fresh interpreter with
+RAYON_NUM_THREADS and OPENBLAS_NUM_THREADS set to it; the NumPy step runs on one thread)
 """
 
 from __future__ import annotations
@@ -26,7 +28,15 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-from timing import best_of, best_of_alternating
+from timing import (
+    best_of,
+    best_of_alternating,
+    for_each_thread_count,
+    parse_threads,
+    print_rows,
+    row,
+    threads_here,
+)
 
 import compatcloud as cc
 from compatcloud import _core, reference
@@ -117,7 +127,7 @@ def _steps_per_second(cloud: cc.Cloud, gamma: float, dt: float, steps: int) -> f
     return 3 * steps / long
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--full", action="store_true", help="also the whole run at 10^5")
     parser.add_argument(
@@ -130,13 +140,35 @@ def main() -> None:
         "--step-repeats",
         type=int,
         default=STEP_REPEATS,
-        help=f"repeats of the one-step measurement, the best counts (default {STEP_REPEATS})",
+        help=f"alternating rounds of the one-step comparison (default {STEP_REPEATS})",
     )
-    args = parser.parse_args()
+    parser.add_argument(
+        "--threads",
+        default="all,1",
+        help="comma-separated thread counts ('all' or integers), each run in a fresh "
+        "interpreter (default all,1)",
+    )
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    args = parser.parse_args(argv)
     if args.step_repeats < 1:
         parser.error(f"--step-repeats must be at least 1, got {args.step_repeats}")
+    try:
+        parse_threads(args.threads)
+    except ValueError as error:
+        parser.error(str(error))
+    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
+    if not args.json:
+        print_rows(rows)
+
+
+def run_all(args: argparse.Namespace) -> list[dict]:
+    """The steps-per-second runs, then the one-step comparison (its rows returned)."""
     sides = [int(n) for n in args.sides.split(",") if n.strip()]
-    print(f"# bench_advect {datetime.date.today()}  cpus={os.cpu_count()}")
+    pools = threads_here()
+    print(
+        f"# bench_advect {datetime.date.today()}  cpus={os.cpu_count()}  threads: rayon "
+        f"{pools['rayon']}, BLAS {pools['blas']}"
+    )
     if sides:
         print(
             f"{'N':>9} {'gamma':>12} {'steps/s':>9} {'dt':>10} {'steps to t=1':>13} "
@@ -165,22 +197,41 @@ def main() -> None:
     movable = ~nodes.boundary
     repeats = args.step_repeats
     # the two steps alternate, round by round, so that both meet the host's slow phases
-    (t_core, t_numpy), (core_times, numpy_times), (ours, theirs) = best_of_alternating(
+    rounds = best_of_alternating(
         [
             lambda: _core_rk2_step(lists, movable, x, gamma, dt),
             lambda: _numpy_rk2_step(nodes, x, gamma, h, dt),
         ],
         repeats,
     )
+    (t_core, t_numpy), (m_core, m_numpy), (ours, theirs) = (
+        rounds.mins,
+        rounds.medians,
+        rounds.values,
+    )
     gap = np.abs(ours - theirs).max()
     if not gap <= 1e-12:
         raise SystemExit(f"the two steps disagree: positions differ by {gap:.3e} (> 1e-12)")
-    per_round = np.median(np.asarray(numpy_times) / np.asarray(core_times))
     print(
-        f"one RK2 step at N={cloud.n_nodes} (best of {repeats}): core {t_core:.4f} s, "
-        f"numpy/scipy {t_numpy:.3f} s, ratio {t_numpy / t_core:.1f}; median ratio of a round "
-        f"{per_round:.1f} (positions agree to {gap:.1e})"
+        f"one RK2 step at N={cloud.n_nodes} ({repeats} alternating rounds): core min "
+        f"{t_core:.4f} s / median {m_core:.4f} s, numpy/scipy {t_numpy:.3f} / {m_numpy:.3f} s "
+        f"(positions agree to {gap:.1e})"
     )
+    case = f"one RK2 step (Taylor–Green, γ = 0.1√h) N={cloud.n_nodes:,}"
+    core_call = '2 × MovingState.rate(x, movable, "taylor_green", 1, γ, ...) + x'
+    output = "new positions (N, 2)"
+    rows = [
+        row(
+            case,
+            "1 (NumPy)",
+            "2 × (reference.sph_shepard_state + NumPy Taylor–Green) + Heun",
+            output,
+            rounds.times[1],
+            core_call,
+            f"agree {gap:.0e}",
+        ),
+        row(case, f"{pools['rayon']} (rayon)", core_call, output, rounds.times[0]),
+    ]
     if args.full:
         start = time.perf_counter()
         result = advect(cloud, taylor_green, 1.0, gamma=ScaledGamma(0.1), progress=False)
@@ -188,6 +239,7 @@ def main() -> None:
             f"full run N={cloud.n_nodes} to t_end=1: {result.steps} steps in "
             f"{time.perf_counter() - start:.1f} s, ‖∇*1‖ = {result.defect_norms[-1]:.3f}"
         )
+    return rows
 
 
 if __name__ == "__main__":
