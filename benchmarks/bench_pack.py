@@ -1,22 +1,49 @@
 """compatcloud pack against PySPH's particle packer on the same geometry and dx: the time
-each takes to a packed cloud, and the quality of both.
+each takes to a packed cloud, and the quality of both, measured two ways.
 
-The geometry is a disc of radius ``--radius`` (its boundary polygon at spacing dx, the
-curve both pack against). PySPH: ``pysph.tools.packer.Packer`` (the hybrid packing of
-Negi & Ramachandran 2022, shipped with PySPH 1.0b2, its defaults: tolerance 10⁻²,
-h = 1.2 dx), the whole run timed (its Cython equations compiled beforehand by a first
-run); its particles inside the curve, at least dx/2 from it, become the interior nodes
-of a cloud whose boundary nodes and Γ are compatcloud's on the same curve. compatcloud:
-``compatcloud.workflow.packing.pack`` (generate + adapt with the SPH residual) from a grid and
-from a Halton start, to PySPH's ‖∇^{SPH*}1‖ and to TOLERANCES, timed; the verdict is the
-fastest run at least as good as PySPH's in both ‖∇^{SPH*}1‖ and spacing CV. Quality of
-both: ‖∇^{SPH*}1‖ (interior RMS, Wendland C2, h = 1.3 dx, Shepard volumes), the spread
-of the Shepard volumes and of the nearest-neighbour distances. PySPH packs the whole
-box around the body (inside and outside, about four times the particles inside).
+Geometries (``--geometries``): in 2D a disc of radius ``--radius`` and a square of side
+1 with a circular hole of radius 0.25 (``--dx``); in 3D a ball of radius ``--radius``
+and a torus (radii 0.3 and 0.15), both as STL surfaces (``--dx3``). Each is written to
+a surface file (2D: a VTU line mesh of its rings at spacing dx; 3D: an STL of
+trimesh's), which both packers read.
+
+PySPH: ``pysph.tools.packer.Packer`` (the hybrid packing of Negi & Ramachandran 2022,
+PySPH 1.0b2: h = 1.2 dx, its quintic spline, support 3h = 3.6 dx), run twice: with its
+default ``tol=1e-2`` and with ``tol=0.1``. Its tolerance is a velocity criterion
+(max |v| dt / h, in %) checked only after its boundary-projection phase: with 0.1 it
+stops at the end of that phase, which is the matched tolerance. Two workarounds, kept
+here and nowhere else (:class:`BenchPacker`): ``Packer._get_bound`` takes the min and
+max of the (n, 3) arrays numpy-stl gives for an STL with Python's ``max`` and fails, so
+the subclass computes the bounding box from the file's vertices; and the packer builds
+its boundary nodes from one closed curve, so for the square with a hole the subclass
+builds them ring by ring (the hole clockwise: its normals point out of the domain) and
+joins them. The whole run (``app.run`` + ``post_process``) is timed, its Cython
+equations compiled beforehand by a first run (``--skip-warmup``: already compiled).
+Its particles inside the surface, at least dx/2 from it, become the interior nodes of a
+cloud whose boundary nodes and Γ are compatcloud's on the same surface.
+
+compatcloud: ``compatcloud.workflow.packing.pack(file, dx=dx, gradient="sph", tol=...)``
+(generate + adapt with the SPH residual) from a grid and from a Halton start, to each
+PySPH run's ‖∇^{SPH*}1‖ and to TOLERANCES, timed (generate + pack, not the write).
+
+Quality of every cloud: ‖∇^{SPH*}1‖ (interior RMS, Shepard volumes) with compatcloud's
+kernel and support (Wendland C2, h = 1.3 dx: support 2.6 dx) and with PySPH's (quintic
+spline, support 3.6 dx: compatcloud's ``quintic_spline`` at h = 1.8 dx), the spread
+(CV) and minimum over the mean of the Shepard volumes, and the nearest-neighbour
+spacing's minimum (in dx) and CV. The verdict for each PySPH run is the fastest
+compatcloud run at least as good in both ‖∇^{SPH*}1‖, spacing CV, minimum spacing and
+volume CV; when none is, the fastest at least as good in both ‖∇^{SPH*}1‖ and spacing
+CV, with what it loses.
+
+Timing: every run of a geometry goes once per round, in turn, for ``--repeat`` rounds
+(the first measures the quality as well; the others are timing.best_of_alternating's):
+min and median of each. ``--threads`` (default ``all``;
+``all,1`` for thread-for-thread rows) runs each thread count in a fresh interpreter
+(RAYON_NUM_THREADS and OMP_NUM_THREADS set to it).
 
 Run in the environment that has PySPH (benchmarks/README.md, "PySPH baseline"):
-    OMP_NUM_THREADS=2 PYTHONPATH=python /work/venv-pysph/bin/python benchmarks/bench_pack.py \\
-        [--dx 0.02] [--radius 0.25]
+    OMP_NUM_THREADS=2 PYTHONPATH=python .venv-pysph/bin/python benchmarks/bench_pack.py \\
+        [--dx 0.02] [--dx3 0.05] [--geometries disc,square_hole,ball,torus] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -30,117 +57,429 @@ import time
 
 import meshio
 import numpy as np
+from timing import (
+    best_of_alternating,
+    for_each_thread_count,
+    parse_threads,
+    print_rows,
+    row,
+    threads_here,
+)
 
 import compatcloud as cc
+from compatcloud.operators import Operators
+from compatcloud.surfaces import Surface, read_surface
+from compatcloud.workflow import packing
 from compatcloud.workflow.packing import pack, quality
 
 TOLERANCES = (1.0, 0.5, 0.2, 0.13, 0.1)
 """The tolerances compatcloud packs to besides PySPH's ‖∇^SPH*1‖."""
 
+PYSPH_TOLERANCES = (1e-2, 0.1)
+"""PySPH's default tolerance, and the matched one (the end of its projection phase)."""
 
-def pysph_pack(boundary: np.ndarray, dx: float, workdir: str) -> tuple[np.ndarray, float]:
-    """PySPH's packed particles inside the closed curve ``boundary`` (V, 2), and the
-    seconds of the packing run."""
-    from pysph.tools.packer import Packer
+PYSPH_HFAC = 1.8
+"""compatcloud's quintic spline (support 2h) at h = 1.8 dx: PySPH's support 3 · 1.2 dx."""
 
-    out, result = os.path.join(workdir, "packed"), os.path.join(workdir, "result.npz")
-    app = Packer(
-        "packer",
-        out,
-        None,
-        lambda group: None,  # no extra options
-        dx,
-        result,
-        x=boundary[:, 0].copy(),
-        y=boundary[:, 1].copy(),
+GEOMETRIES = ("disc", "square_hole", "ball", "torus")
+
+
+# ------------------------------------------------------------------------- geometry
+
+
+def _ring(center, radius: float, dx: float, clockwise: bool = False) -> np.ndarray:
+    """A circle's vertices at spacing about dx (counterclockwise unless ``clockwise``)."""
+    count = max(int(np.ceil(2 * np.pi * radius / dx)), 8)
+    angle = 2 * np.pi * np.arange(count) / count
+    if clockwise:
+        angle = -angle
+    return np.column_stack([center[0] + radius * np.cos(angle), center[1] + radius * np.sin(angle)])
+
+
+def _square(side: float, dx: float) -> np.ndarray:
+    """The square [−side/2, side/2]² counterclockwise, vertices at spacing about dx."""
+    count = max(int(np.ceil(side / dx)), 1)
+    t = np.arange(count) / count * side - side / 2
+    half = side / 2
+    return np.concatenate(
+        [
+            np.column_stack([t, np.full(count, -half)]),
+            np.column_stack([np.full(count, half), t]),
+            np.column_stack([-t, np.full(count, half)]),
+            np.column_stack([np.full(count, -half), -t]),
+        ]
     )
-    start = time.perf_counter()
+
+
+def geometry_file(name: str, dx: float, radius: float, folder: str) -> tuple[str, list]:
+    """The surface file of ``name`` in ``folder``, and (2D) its rings for PySPH."""
+    if name in ("disc", "square_hole"):
+        rings = (
+            [_ring((0.0, 0.0), radius, dx)]
+            if name == "disc"
+            else [_square(1.0, dx), _ring((0.0, 0.0), 0.25, dx, clockwise=True)]
+        )
+        points, segments, first = [], [], 0
+        for ring in rings:
+            k = np.arange(len(ring))
+            segments.append(np.column_stack([first + k, first + np.roll(k, -1)]))
+            points.append(ring)
+            first += len(ring)
+        flat = np.column_stack([np.concatenate(points), np.zeros(first)])
+        path = os.path.join(folder, f"{name}.vtu")
+        meshio.Mesh(flat, [("line", np.concatenate(segments))]).write(path)
+        return path, rings
+    import trimesh
+
+    if name == "ball":
+        mesh = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    else:
+        mesh = trimesh.creation.torus(
+            major_radius=0.3, minor_radius=0.15, major_sections=64, minor_sections=32
+        )
+    path = os.path.join(folder, f"{name}.stl")
+    mesh.export(path)
+    return path, []
+
+
+# --------------------------------------------------------------------------- PySPH
+
+
+def bench_packer_class():
+    """PySPH's Packer with the two workarounds of this benchmark (see the module doc)."""
+    from pysph.base.utils import get_particle_array
+    from pysph.tools.packer import Packer
+    from pysph.tools.particle_packing import get_bounding_box
+
+    class BenchPacker(Packer):
+        def __init__(self, *args, rings=None, **kwargs):
+            self.rings = rings or []
+            super().__init__(*args, **kwargs)
+
+        def _get_bound(self):
+            if self.filename is not None and self.filename.endswith(".stl"):
+                # Packer's own code takes max() of numpy-stl's (n, 3) arrays and fails
+                vertices = meshio.read(self.filename, file_format="stl").points * self.scale
+                self.dim = 3
+                self.x, self.y, self.z = (vertices[:, k].copy() for k in range(3))
+                return get_bounding_box(self.dx, self.x, self.y, self.z, self.L, self.B, self.H)
+            return super()._get_bound()
+
+        def create_particles(self):
+            if len(self.rings) < 2:
+                return super().create_particles()
+            s = self.scheme
+            free = s.create_free_particles(self.bound, name="free")
+            frozen = s.create_frozen_container(self.bound, name="frozen")
+            nodes, count = None, 0.0
+            for ring in self.rings:  # one closed curve each, joined
+                part = s.create_boundary_node(
+                    None,
+                    [ring[:, 0].copy(), ring[:, 1].copy()],
+                    scale=self.scale,
+                    shift=self.shift,
+                    invert=self.invert_normal,
+                    name="nodes",
+                )
+                count += float(part.n_pnts[0])
+                if nodes is None:
+                    nodes = part
+                else:
+                    nodes.append_parray(part)
+            nodes.n_pnts[0] = count
+            particles = [free, frozen, get_particle_array(name="boundary"), nodes]
+            s.setup_properties(particles)
+            for pa in particles:
+                pa.dt_adapt[:] = 1e20
+            return particles
+
+    return BenchPacker
+
+
+def pysph_pack(path: str, rings: list, dx: float, tol: float, workdir: str) -> np.ndarray:
+    """PySPH's packed body particles (inside the surface and its boundary layer) for the
+    surface file ``path`` (2D: from ``rings``; 3D: the STL), tolerance ``tol``."""
+    packer = bench_packer_class()
+    out, result = os.path.join(workdir, "packed"), os.path.join(workdir, "result.npz")
+    if rings:
+        ring = np.concatenate(rings)
+        geometry = {"x": ring[:, 0].copy(), "y": ring[:, 1].copy(), "rings": rings}
+    else:
+        geometry = {"filename": path}
     with contextlib.redirect_stdout(io.StringIO()):
+        app = packer("packer", out, None, lambda group: None, dx, result, tol=tol, **geometry)
         app.run(["-d", out, "--openmp"])
         app.post_process(app.info_filename)
-    seconds = time.perf_counter() - start
     data = np.load(result)
-    return np.column_stack([data["xs"], data["ys"]]), seconds
+    columns = [data["xs"], data["ys"]] + ([data["zs"]] if not rings else [])
+    return np.column_stack(columns)
 
 
-def cloud_from(inner: np.ndarray, frame: cc.Cloud) -> cc.Cloud:
+def cloud_from(inner: np.ndarray, frame: cc.Cloud, surface: Surface) -> cc.Cloud:
     """``frame``'s boundary nodes and Γ with the points ``inner`` that lie at least dx/2
-    inside its facets as interior nodes."""
-    from compatcloud.domains import Polygon
-
+    inside ``surface`` as interior nodes."""
     ring = frame.points[frame.boundary]
-    keep = Polygon(ring).distance_to_boundary(inner) >= 0.5 * frame.dx
+    keep = surface.distance_to_boundary(inner) >= 0.5 * frame.dx
     points = np.vstack([ring, inner[keep]])
     boundary = np.arange(len(points)) < len(ring)
-    surface = np.vstack([frame.surface[frame.boundary], np.zeros((keep.sum(), 2))])
-    return cc.Cloud(points, boundary, surface, frame.dx, frame.measure, "pysph", frame.facets)
+    surface_vectors = np.vstack(
+        [frame.surface[frame.boundary], np.zeros((int(keep.sum()), frame.dim))]
+    )
+    return cc.Cloud(
+        points, boundary, surface_vectors, frame.dx, frame.measure, "pysph", frame.facets
+    )
 
 
-def main() -> None:
+def both_qualities(cloud: cc.Cloud) -> dict:
+    """compatcloud's quality report, plus ‖∇^SPH*1‖ with PySPH's kernel and support."""
+    q = quality(cloud, "sph")
+    q["defect_pysph_kernel"] = Operators(
+        cloud, "sph", kernel="quintic_spline", hfac=PYSPH_HFAC
+    ).defect_norm()
+    return q
+
+
+# ---------------------------------------------------------------------------- runs
+
+
+def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
+    """Every run on one geometry: checked first (quality), then alternating rounds."""
+    pools = threads_here()
+    radius = args.radius
+    path, rings = geometry_file(name, dx, radius, workdir)
+    vertices, facets, _ = read_surface(path, dim=2 if rings else None)
+    surface = Surface(vertices, facets)
+    frame, _ = packing._generate(path, dx, "grid", None)  # compatcloud's boundary nodes
+    case = f"{name} dx={dx:g}"
+    print(f"\n[{case}] {path}", flush=True)
+    if not args.skip_warmup:
+        start = time.perf_counter()
+        pysph_pack(path, rings, dx, PYSPH_TOLERANCES[0], workdir)  # compiles its equations
+        print(f"  PySPH warm-up (compiling) {time.perf_counter() - start:.1f} s", flush=True)
+    entries = []  # (call, output, threads, function, against, quality, what)
+    pysph_threads = f"{pools['omp']} (OpenMP)"
+    pysph_defects = []
+    first = []  # the first pass, entry by entry in the rounds' order: round 1
+    for tol in PYSPH_TOLERANCES:
+        start = time.perf_counter()
+        inner = pysph_pack(path, rings, dx, tol, workdir)
+        first.append(time.perf_counter() - start)
+        q = both_qualities(cloud_from(inner, frame, surface))
+        print(f"  PySPH tol={tol:g}: {first[-1]:.1f} s, N={q['N']:,}")
+        pysph_defects.append(q["defect_after"])
+        entries.append(
+            (
+                f"BenchPacker(..., dx, tol={tol:g}).run(['--openmp']) + post_process",
+                "packed body particles (box around it packed too)",
+                pysph_threads,
+                lambda t=tol: pysph_pack(path, rings, dx, t, workdir),
+                None,
+                q,
+                {"packer": "PySPH", "start": "lattice", "tol": tol},
+            )
+        )
+    for interior in ("grid", "halton"):
+        for tol in (*pysph_defects, *TOLERANCES):
+
+            def run(t=tol, start=interior):
+                return pack(
+                    path,
+                    os.path.join(workdir, "packed.npz"),
+                    dx=dx,
+                    gradient="sph",
+                    tol=t,
+                    interior=start,
+                    max_iter=5000,
+                    progress=False,
+                )
+
+            start = time.perf_counter()
+            packed, report = run()
+            first.append(time.perf_counter() - start)
+            q = both_qualities(packed)
+            seconds = report["seconds"]["generate"] + report["seconds"]["pack"]
+            print(
+                f"  compatcloud {interior} tol={tol:.3g}: {seconds:.2f} s, N={q['N']:,}, "
+                f"{report['reason']}",
+                flush=True,
+            )
+            entries.append(
+                (
+                    f'pack(file, dx=dx, gradient="sph", tol={tol:.3g}, interior="{interior}")',
+                    "packed cloud (written to .npz)",
+                    f"{pools['rayon']} (rayon)",
+                    run,
+                    None,
+                    q,
+                    {"packer": "compatcloud", "start": interior, "tol": tol},
+                )
+            )
+    more = [[] for _ in entries]
+    if args.repeat > 1:
+        functions = [e[3] for e in entries]
+        more = best_of_alternating(functions, args.repeat - 1, keep_values=False).times
+    rows = []
+    for (call, output, threads, _, _, q, what), once, times in zip(entries, first, more):
+        r = row(case, threads, call, output, [once, *times])
+        r.update(quality=q, **what)
+        rows.append(r)
+    return rows
+
+
+def verdicts(rows: list[dict]) -> list[str]:
+    """For each PySPH run: the fastest compatcloud run at least as good (see the module
+    doc), by the minimum of its rounds; the same ratio of the medians beside it."""
+    lines = []
+    for case in dict.fromkeys(r["case"] for r in rows):
+        for pool in dict.fromkeys(r.get("pool") for r in rows if r["case"] == case):
+            here = [r for r in rows if r["case"] == case and r.get("pool") == pool]
+            ours = [r for r in here if r.get("packer") == "compatcloud" and r["min"]]
+            for theirs in (r for r in here if r.get("packer") == "PySPH" and r["min"]):
+                t = theirs["quality"]
+
+                def defects_and_cv(r, t=t):
+                    q = r["quality"]
+                    return (
+                        q["defect_after"] <= t["defect_after"]
+                        and q["defect_pysph_kernel"] <= t["defect_pysph_kernel"]
+                        and q["spacing_cv"] <= t["spacing_cv"]
+                    )
+
+                def everything(r, t=t):
+                    q = r["quality"]
+                    return (
+                        defects_and_cv(r)
+                        and q["spacing_min"] >= t["spacing_min"]
+                        and q["volume_cv"] <= t["volume_cv"]
+                    )
+
+                head = f"{case}, threads {pool}, PySPH tol={theirs['tol']:g}"
+                full = [r for r in ours if everything(r)]
+                part = [r for r in ours if defects_and_cv(r)]
+                if full:
+                    best, losing = min(full, key=lambda r: r["min"]), ""
+                elif part:
+                    best = min(part, key=lambda r: r["min"])
+                    q = best["quality"]
+                    losing = "; but " + ", ".join(
+                        text
+                        for text, worse in (
+                            (
+                                f"minimum spacing {q['spacing_min']:.3f} < "
+                                f"{t['spacing_min']:.3f} dx",
+                                q["spacing_min"] < t["spacing_min"],
+                            ),
+                            (
+                                f"volume CV {q['volume_cv']:.3f} > {t['volume_cv']:.3f}",
+                                q["volume_cv"] > t["volume_cv"],
+                            ),
+                        )
+                        if worse
+                    )
+                else:
+                    lines.append(
+                        f"{head}: no compatcloud run reached its two ‖∇^SPH*1‖ and spacing "
+                        "CV together"
+                    )
+                    continue
+                q = best["quality"]
+                lines.append(
+                    f"{head}: compatcloud ({best['start']} start, tol {best['tol']:.3g}) "
+                    f"‖∇^SPH*1‖ {q['defect_after']:.3g} ≤ {t['defect_after']:.3g} "
+                    f"(PySPH's kernel: {q['defect_pysph_kernel']:.3g} ≤ "
+                    f"{t['defect_pysph_kernel']:.3g}), spacing CV {q['spacing_cv']:.4f} ≤ "
+                    f"{t['spacing_cv']:.4f}, minimum spacing {q['spacing_min']:.3f} "
+                    f"(PySPH {t['spacing_min']:.3f}) dx, volume CV {q['volume_cv']:.3f} "
+                    f"(PySPH {t['volume_cv']:.3f}); {theirs['min'] / best['min']:.0f}× "
+                    f"faster by the min ({best['min']:.2f} s against {theirs['min']:.1f} s), "
+                    f"{theirs['median'] / best['median']:.0f}× by the median{losing}"
+                )
+    return lines
+
+
+def print_quality(rows: list[dict]) -> None:
+    """The quality table: every run with its time (min / median) and both metrics."""
+    print()
+    print(
+        "| geometry | run | threads | packer | start | tol | nodes | min s | median s | "
+        "‖∇^SPH*1‖ (W C2, 2.6 dx) | ‖∇^SPH*1‖ (quintic, 3.6 dx) | volume CV | "
+        "spacing min/dx | spacing CV |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        if "quality" not in r:
+            print(
+                f"| {r['case']} | {r.get('pool', '')} | – | – | – | – | – | – | – | {r['note']} |"
+            )
+            continue
+        q = r["quality"]
+        print(
+            f"| {r['case']} | {r.get('pool', '')} | {r['threads']} | {r['packer']} | "
+            f"{r['start']} | {r['tol']:.3g} | {q['N']:,} | {r['min']:.2f} | "
+            f"{r['median']:.2f} | {q['defect_after']:.3g} | {q['defect_pysph_kernel']:.3g} | "
+            f"{q['volume_cv']:.3f} | {q['spacing_min']:.3f} | {q['spacing_cv']:.4f} |"
+        )
+
+
+def run_all(args) -> list[dict]:
+    from timing import usable_cpus
+
+    print(
+        f"# bench_pack {time.strftime('%Y-%m-%d')}  cpus={usable_cpus()}  dx={args.dx} "
+        f"dx3={args.dx3}  threads {threads_here()}",
+        flush=True,
+    )
+    try:
+        import pysph
+        import stl  # noqa: F401  (numpy-stl: PySPH's packer imports it)
+    except ImportError as error:
+        message = f"PySPH's packer is not importable ({error}): pip install '.[bench]'"
+        raise SystemExit(message) from None
+    print(f"pysph {pysph.__version__}")
+    rows = []
+    for name in args.geometries.split(","):
+        dx = args.dx3 if name in ("ball", "torus") else args.dx
+        with tempfile.TemporaryDirectory() as workdir:
+            rows += bench_geometry(name, dx, args, workdir)
+    return rows
+
+
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--dx", type=float, default=0.02)
-    parser.add_argument("--radius", type=float, default=0.25)
+    parser.add_argument("--dx", type=float, default=0.02, help="spacing in 2D")
+    parser.add_argument("--dx3", type=float, default=0.05, help="spacing in 3D")
+    parser.add_argument("--radius", type=float, default=0.25, help="of the disc and ball")
+    parser.add_argument(
+        "--geometries", default=",".join(GEOMETRIES), help=f"of {', '.join(GEOMETRIES)}"
+    )
+    parser.add_argument("--repeat", type=int, default=3, help="alternating rounds")
     parser.add_argument(
         "--skip-warmup",
         action="store_true",
         help="no first PySPH run (its equations are already compiled in ~/.pysph)",
     )
-    args = parser.parse_args()
-    frame = cc.disc(center=(0.0, 0.0), radius=args.radius, dx=args.dx)
-    ring = frame.points[frame.boundary]
-    with tempfile.TemporaryDirectory() as workdir:
-        if not args.skip_warmup:
-            pysph_pack(ring, args.dx, workdir)  # compiles the equations
-        inner, pysph_seconds = pysph_pack(ring, args.dx, workdir)
-    theirs = quality(cloud_from(inner, frame), "sph")
-    rows = [("PySPH", "lattice", None, pysph_seconds, theirs)]
-    with tempfile.TemporaryDirectory() as workdir:
-        curve = os.path.join(workdir, "disc.vtu")  # the same polygon, as a line mesh
-        segments = np.stack([np.arange(len(ring)), np.roll(np.arange(len(ring)), -1)], 1)
-        flat = np.column_stack([ring, np.zeros(len(ring))])
-        meshio.Mesh(flat, [("line", segments)]).write(curve)
-        for interior in ("grid", "halton"):
-            for tol in (theirs["defect_after"], *TOLERANCES):
-                _, ours = pack(
-                    curve,
-                    os.path.join(workdir, "disc.npz"),
-                    dx=args.dx,
-                    gradient="sph",
-                    tol=tol,
-                    interior=interior,
-                    max_iter=5000,
-                    progress=False,
-                )
-                seconds = ours["seconds"]["generate"] + ours["seconds"]["pack"]
-                rows.append(("compatcloud", interior, tol, seconds, ours))
-    print(f"# bench_pack {time.strftime('%Y-%m-%d')}  cpus={os.cpu_count()}  dx={args.dx}")
-    print(
-        "| packer | start | tol | nodes | seconds | ‖∇^SPH*1‖ | volume CV | "
-        "spacing min/dx | spacing CV |"
+    parser.add_argument(
+        "--threads",
+        default="all",
+        help="comma-separated thread counts ('all' or integers), each run in a fresh "
+        "interpreter (default all; all,1 adds the thread-for-thread rows)",
     )
-    print("|---|---|---|---|---|---|---|---|---|")
-    for name, start, tol, seconds, q in rows:
-        print(
-            f"| {name} | {start} | {'–' if tol is None else f'{tol:.3g}'} | {q['N']:,} | "
-            f"{seconds:.2f} | {q['defect_after']:.3g} | {q['volume_cv']:.3f} | "
-            f"{q['spacing_min']:.3f} | {q['spacing_cv']:.4f} |"
-        )
-    as_good = [
-        r
-        for r in rows[1:]
-        if r[4]["defect_after"] <= theirs["defect_after"]
-        and r[4]["spacing_cv"] <= theirs["spacing_cv"]
-    ]
-    if not as_good:
-        print("no compatcloud run reached PySPH's ‖∇^SPH*1‖ and spacing CV together")
-        return
-    best = min(as_good, key=lambda r: r[3])
-    print(
-        f"compatcloud ({best[1]} start, tol {best[2]:.3g}) reaches ‖∇^SPH*1‖ "
-        f"{best[4]['defect_after']:.3g} ≤ {theirs['defect_after']:.3g} and spacing CV "
-        f"{best[4]['spacing_cv']:.4f} ≤ {theirs['spacing_cv']:.4f} "
-        f"{pysph_seconds / best[3]:.0f}× faster ({best[3]:.2f} s against {pysph_seconds:.1f} s)"
-    )
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    args = parser.parse_args(argv)
+    unknown = set(args.geometries.split(",")) - set(GEOMETRIES)
+    if unknown or args.repeat < 1:
+        parser.error(f"unknown geometries {sorted(unknown)} or --repeat < 1")
+    try:
+        parse_threads(args.threads)
+    except ValueError as error:
+        parser.error(str(error))
+    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
+    if not args.json:
+        print_rows(rows)
+        print_quality(rows)
+        print()
+        for line in verdicts(rows):
+            print(line)
 
 
 if __name__ == "__main__":
