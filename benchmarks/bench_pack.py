@@ -196,9 +196,12 @@ def bench_packer_class():
     return BenchPacker
 
 
-def pysph_pack(path: str, rings: list, dx: float, tol: float, workdir: str) -> np.ndarray:
+def pysph_pack(
+    path: str, rings: list, dx: float, tol: float, workdir: str
+) -> tuple[np.ndarray, int]:
     """PySPH's packed body particles (inside the surface and its boundary layer) for the
-    surface file ``path`` (2D: from ``rings``; 3D: the STL), tolerance ``tol``."""
+    surface file ``path`` (2D: from ``rings``; 3D: the STL), tolerance ``tol``, and the
+    number of its time steps."""
     packer = bench_packer_class()
     out, result = os.path.join(workdir, "packed"), os.path.join(workdir, "result.npz")
     if rings:
@@ -212,7 +215,7 @@ def pysph_pack(path: str, rings: list, dx: float, tol: float, workdir: str) -> n
         app.post_process(app.info_filename)
     data = np.load(result)
     columns = [data["xs"], data["ys"]] + ([data["zs"]] if not rings else [])
-    return np.column_stack(columns)
+    return np.column_stack(columns), int(app.solver.count)
 
 
 def cloud_from(inner: np.ndarray, frame: cc.Cloud, surface: Surface) -> cc.Cloud:
@@ -256,16 +259,16 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
         start = time.perf_counter()
         pysph_pack(path, rings, dx, PYSPH_TOLERANCES[0], workdir)  # compiles its equations
         print(f"  PySPH warm-up (compiling) {time.perf_counter() - start:.1f} s", flush=True)
-    entries = []  # (call, output, threads, function, against, quality, what)
+    entries = []  # (call, output, threads, function, note, quality, what)
     pysph_threads = f"{pools['omp']} (OpenMP)"
     pysph_defects = []
     first = []  # the first pass, entry by entry in the rounds' order: round 1
     for tol in PYSPH_TOLERANCES:
         start = time.perf_counter()
-        inner = pysph_pack(path, rings, dx, tol, workdir)
+        inner, steps = pysph_pack(path, rings, dx, tol, workdir)
         first.append(time.perf_counter() - start)
         q = both_qualities(cloud_from(inner, frame, surface))
-        print(f"  PySPH tol={tol:g}: {first[-1]:.1f} s, N={q['N']:,}")
+        print(f"  PySPH tol={tol:g}: {first[-1]:.1f} s, {steps} steps, N={q['N']:,}")
         pysph_defects.append(q["defect_after"])
         entries.append(
             (
@@ -273,13 +276,13 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
                 "packed body particles (box around it packed too)",
                 pysph_threads,
                 lambda t=tol: pysph_pack(path, rings, dx, t, workdir),
-                None,
+                f"{steps} time steps",
                 q,
                 {"packer": "PySPH", "start": "lattice", "tol": tol},
             )
         )
     for interior in ("grid", "halton"):
-        for tol in (*pysph_defects, *TOLERANCES):
+        for tol in dict.fromkeys((*pysph_defects, *TOLERANCES)):  # each once
 
             def run(t=tol, start=interior):
                 return pack(
@@ -309,7 +312,7 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
                     "packed cloud (written to .npz)",
                     f"{pools['rayon']} (rayon)",
                     run,
-                    None,
+                    f"{report['iterations']} iterations ({report['reason']})",
                     q,
                     {"packer": "compatcloud", "start": interior, "tol": tol},
                 )
@@ -319,8 +322,8 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
         functions = [e[3] for e in entries]
         more = best_of_alternating(functions, args.repeat - 1, keep_values=False).times
     rows = []
-    for (call, output, threads, _, _, q, what), once, times in zip(entries, first, more):
-        r = row(case, threads, call, output, [once, *times])
+    for (call, output, threads, _, note, q, what), once, times in zip(entries, first, more):
+        r = row(case, threads, call, output, [once, *times], note=note)
         r.update(quality=q, **what)
         rows.append(r)
     return rows
