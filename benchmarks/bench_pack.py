@@ -17,8 +17,10 @@ max of the (n, 3) arrays numpy-stl gives for an STL with Python's ``max`` and fa
 the subclass computes the bounding box from the file's vertices; and the packer builds
 its boundary nodes from one closed curve, so for the square with a hole the subclass
 builds them ring by ring (the hole clockwise: its normals point out of the domain) and
-joins them. The whole run (``app.run`` + ``post_process``) is timed, its Cython
-equations compiled beforehand by a first run (``--skip-warmup``: already compiled).
+joins them. The STLs are written in ASCII: PySPH reads them through meshio (5.3), whose
+binary STL reader keeps no facet normals, which the packer needs. The whole run
+(``app.run`` + ``post_process``) is timed, its Cython equations compiled beforehand by
+a first run (``--skip-warmup``: already compiled).
 Its particles inside the surface, at least dx/2 from it, become the interior nodes of a
 cloud whose boundary nodes and Γ are compatcloud's on the same surface.
 
@@ -138,7 +140,9 @@ def geometry_file(name: str, dx: float, radius: float, folder: str) -> tuple[str
             major_radius=0.3, minor_radius=0.15, major_sections=64, minor_sections=32
         )
     path = os.path.join(folder, f"{name}.stl")
-    mesh.export(path)
+    # ASCII: PySPH reads the STL through meshio, whose binary reader keeps no normals
+    triangles = meshio.Mesh(np.asarray(mesh.vertices), [("triangle", np.asarray(mesh.faces))])
+    meshio.write(path, triangles, file_format="stl", binary=False)
     return path, []
 
 
