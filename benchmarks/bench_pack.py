@@ -133,11 +133,17 @@ def geometry_file(name: str, dx: float, radius: float, folder: str) -> tuple[str
         return path, rings
     import trimesh
 
+    # triangles of about dx² (PySPH's surface nodes are their centroids; compatcloud
+    # refines the edges to dx)
     if name == "ball":
-        mesh = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+        subdivisions = max(int(round(np.log2(1.05 * radius / dx))), 1)  # edge ≈ 1.05 r / 2^s
+        mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
     else:
         mesh = trimesh.creation.torus(
-            major_radius=0.3, minor_radius=0.15, major_sections=64, minor_sections=32
+            major_radius=0.3,
+            minor_radius=0.15,
+            major_sections=int(np.ceil(2 * np.pi * 0.3 / (np.sqrt(2) * dx))),
+            minor_sections=int(np.ceil(2 * np.pi * 0.15 / (np.sqrt(2) * dx))),
         )
     path = os.path.join(folder, f"{name}.stl")
     # ASCII: PySPH reads the STL through meshio, whose binary reader keeps no normals
