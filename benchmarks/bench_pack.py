@@ -54,6 +54,7 @@ import argparse
 import contextlib
 import io
 import os
+import shutil
 import tempfile
 import time
 
@@ -213,7 +214,10 @@ def pysph_pack(
     surface file ``path`` (2D: from ``rings``; 3D: the STL), tolerance ``tol``, and the
     number of its time steps."""
     packer = bench_packer_class()
-    out, result = os.path.join(workdir, "packed"), os.path.join(workdir, "result.npz")
+    # a fresh output folder: post_process reads the folder's last file, which would be
+    # an earlier run's had it taken more steps
+    out = tempfile.mkdtemp(prefix="packed", dir=workdir)
+    result = os.path.join(out, "result.npz")
     if rings:
         ring = np.concatenate(rings)
         geometry = {"x": ring[:, 0].copy(), "y": ring[:, 1].copy(), "rings": rings}
@@ -223,9 +227,11 @@ def pysph_pack(
         app = packer("packer", out, None, lambda group: None, dx, result, tol=tol, **geometry)
         app.run(["-d", out, "--openmp"])
         app.post_process(app.info_filename)
-    data = np.load(result)
-    columns = [data["xs"], data["ys"]] + ([data["zs"]] if not rings else [])
-    return np.column_stack(columns), int(app.solver.count)
+    with np.load(result) as data:
+        columns = [data["xs"], data["ys"]] + ([data["zs"]] if not rings else [])
+        packed = np.column_stack(columns)
+    shutil.rmtree(out)
+    return packed, int(app.solver.count)
 
 
 def cloud_from(inner: np.ndarray, frame: cc.Cloud, surface: Surface) -> cc.Cloud:
