@@ -29,12 +29,12 @@ from types import SimpleNamespace
 
 import numpy as np
 from timing import (
+    add_thread_options,
     best_of,
     best_of_alternating,
-    for_each_thread_count,
-    parse_threads,
     print_rows,
     row,
+    rows_per_thread_count,
     threads_here,
 )
 
@@ -142,22 +142,12 @@ def main(argv: list[str] | None = None) -> None:
         default=STEP_REPEATS,
         help=f"alternating rounds of the one-step comparison (default {STEP_REPEATS})",
     )
-    parser.add_argument(
-        "--threads",
-        default="all,1",
-        help="comma-separated thread counts ('all' or integers), each run in a fresh "
-        "interpreter (default all,1)",
-    )
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    add_thread_options(parser)
     args = parser.parse_args(argv)
     if args.step_repeats < 1:
         parser.error(f"--step-repeats must be at least 1, got {args.step_repeats}")
-    try:
-        parse_threads(args.threads)
-    except ValueError as error:
-        parser.error(str(error))
-    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
-    if not args.json:
+    rows = rows_per_thread_count(parser, args, lambda: run_all(args))
+    if rows is not None:
         print_rows(rows)
 
 

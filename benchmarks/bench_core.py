@@ -55,11 +55,11 @@ import pysph_baseline  # the optional PySPH baseline (this folder); imports with
 import scipy
 from scipy.spatial import cKDTree
 from timing import (
+    add_thread_options,
     best_of_alternating,
-    for_each_thread_count,
-    parse_threads,
     print_rows,
     row,
+    rows_per_thread_count,
     threads_here,
 )
 
@@ -440,25 +440,15 @@ def main(argv: list[str] | None = None) -> None:
         default="neighbours,defect",
         help="comma-separated subset of neighbours,defect (default both)",
     )
-    parser.add_argument(
-        "--threads",
-        default="all,1",
-        help="comma-separated thread counts, 'all' or integers, each run in a fresh "
-        "interpreter with rayon, OpenMP and BLAS sized alike (default all,1)",
-    )
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    add_thread_options(parser)
     args = parser.parse_args(argv)
     cases = set(args.cases.split(","))
     if not cases or cases - {"neighbours", "defect"}:
         parser.error(f"--cases takes neighbours and/or defect, got {args.cases!r}")
     if args.n < 16 or args.repeat < 1:
         parser.error("--n must be at least 16 and --repeat at least 1")
-    try:
-        parse_threads(args.threads)
-    except ValueError as error:
-        parser.error(str(error))
-    rows = for_each_thread_count(args.threads, lambda: run_all(args, cases), args.json)
-    if not args.json:
+    rows = rows_per_thread_count(parser, args, lambda: run_all(args, cases))
+    if rows is not None:
         print_rows(rows)
 
 

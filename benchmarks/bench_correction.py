@@ -28,11 +28,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from timing import (
+    add_thread_options,
     best_of_alternating,
-    for_each_thread_count,
-    parse_threads,
     print_rows,
     row,
+    rows_per_thread_count,
     threads_here,
 )
 
@@ -116,22 +116,12 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", default="100,178,316", help="comma-separated n (N ≈ n²)")
     parser.add_argument("--repeat", type=int, default=3, help="alternating rounds")
-    parser.add_argument(
-        "--threads",
-        default="all,1",
-        help="comma-separated thread counts ('all' or integers), each run in a fresh "
-        "interpreter (default all,1)",
-    )
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    add_thread_options(parser)
     args = parser.parse_args(argv)
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
-    try:
-        parse_threads(args.threads)
-    except ValueError as error:
-        parser.error(str(error))
-    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
-    if not args.json:
+    rows = rows_per_thread_count(parser, args, lambda: run_all(args))
+    if rows is not None:
         print_rows(rows)
 
 

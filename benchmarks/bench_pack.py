@@ -61,11 +61,11 @@ import time
 import meshio
 import numpy as np
 from timing import (
+    add_thread_options,
     best_of_alternating,
-    for_each_thread_count,
-    parse_threads,
     print_rows,
     row,
+    rows_per_thread_count,
     threads_here,
 )
 
@@ -477,23 +477,13 @@ def main(argv=None) -> None:
         action="store_true",
         help="no first PySPH run (its equations are already compiled in ~/.pysph)",
     )
-    parser.add_argument(
-        "--threads",
-        default="all",
-        help="comma-separated thread counts ('all' or integers), each run in a fresh "
-        "interpreter (default all; all,1 adds the thread-for-thread rows)",
-    )
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    add_thread_options(parser, default="all")
     args = parser.parse_args(argv)
     unknown = set(args.geometries.split(",")) - set(GEOMETRIES)
     if unknown or args.repeat < 1:
         parser.error(f"unknown geometries {sorted(unknown)} or --repeat < 1")
-    try:
-        parse_threads(args.threads)
-    except ValueError as error:
-        parser.error(str(error))
-    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
-    if not args.json:
+    rows = rows_per_thread_count(parser, args, lambda: run_all(args))
+    if rows is not None:
         print_rows(rows)
         print_quality(rows)
         print()

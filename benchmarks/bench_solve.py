@@ -38,11 +38,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from timing import (
+    add_thread_options,
     best_of_alternating,
-    for_each_thread_count,
-    parse_threads,
     print_rows,
     row,
+    rows_per_thread_count,
     threads_here,
 )
 
@@ -198,22 +198,12 @@ def main(argv=None) -> int:
     parser.add_argument("--n", default="100,200", help="comma-separated resolutions")
     parser.add_argument("--repeat", type=int, default=5, help="alternating rounds")
     parser.add_argument("--cg", action="store_true", help="time multigrid-CG too")
-    parser.add_argument(
-        "--threads",
-        default="all,1",
-        help="comma-separated thread counts ('all' or integers), each run in a fresh "
-        "interpreter (default all,1)",
-    )
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+    add_thread_options(parser)
     args = parser.parse_args(argv)
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
-    try:
-        parse_threads(args.threads)
-    except ValueError as error:
-        parser.error(str(error))
-    rows = for_each_thread_count(args.threads, lambda: run_all(args), args.json)
-    if not args.json:
+    rows = rows_per_thread_count(parser, args, lambda: run_all(args))
+    if rows is not None:
         print_rows(rows)
     return 0
 

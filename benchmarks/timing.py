@@ -18,6 +18,7 @@ project row it is compared with (``against``) and carries the ratio of both stat
 
 from __future__ import annotations
 
+import argparse
 import gc
 import json
 import os
@@ -223,6 +224,31 @@ def for_each_thread_count(
                     {**row("threads " + label, label, "-", "-", None, note=failed), "pool": label}
                 )
     return rows
+
+
+def add_thread_options(parser: argparse.ArgumentParser, default: str = "all,1") -> None:
+    """``--threads`` (the counts :func:`for_each_thread_count` runs) and the hidden
+    ``--json`` through which a child interpreter reports its rows."""
+    parser.add_argument(
+        "--threads",
+        default=default,
+        help="comma-separated thread counts ('all' or integers), each run in a fresh "
+        f"interpreter with rayon, OpenMP and BLAS sized alike (default {default})",
+    )
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # a child's rows
+
+
+def rows_per_thread_count(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, run: Callable[[], list[dict]]
+) -> list[dict] | None:
+    """The rows of ``run`` for every count of ``args.threads`` (a bad count is the
+    parser's error), or None in a child interpreter, whose rows go to ``args.json``."""
+    try:
+        parse_threads(args.threads)
+    except ValueError as error:
+        parser.error(str(error))
+    rows = for_each_thread_count(args.threads, run, args.json)
+    return None if args.json else rows
 
 
 # ------------------------------------------------------------------------------- rows
