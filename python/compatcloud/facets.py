@@ -249,26 +249,11 @@ def crossing_parity(points, start, end) -> np.ndarray:
 
 
 def check_nodes_inside(points, interior, facets, dx: float, what: str = "cloud") -> None:
-    """InputError naming the first interior node that lies on a boundary node, outside
-    the boundary facets or on them (closer than 10⁻⁹ dx). (Coincident interior nodes
-    are left to ``adapt``, which separates them.)"""
+    """InputError naming the first interior node that lies outside the boundary facets
+    or on them (closer than 10⁻⁹ dx). (A node on another node is refused by
+    :class:`~compatcloud.cloud.Cloud` itself.)"""
     points = np.ascontiguousarray(points, dtype=np.float64)
     interior = np.asarray(interior, dtype=bool)
-    _, inverse, counts = np.unique(points, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    shared = counts[inverse] > 1
-    on_wall_node = np.zeros(len(counts), dtype=bool)
-    np.logical_or.at(on_wall_node, inverse[shared & ~interior], True)
-    clash = np.flatnonzero(interior & on_wall_node[inverse])
-    if clash.size:
-        node = int(clash[0])
-        twin = int(np.flatnonzero((inverse == inverse[node]) & ~interior)[0])
-        raise InputError(
-            f"interior node {node} coincides with boundary node {twin} at "
-            f"{points[node].tolist()}: every node needs its own position",
-            argument=what,
-            node=node,
-        )
     inner = np.flatnonzero(interior)
     if inner.size == 0 or facets is None:
         return
