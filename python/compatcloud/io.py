@@ -198,29 +198,23 @@ def _write_legacy_vtk(path: Path, mesh, cloud: Cloud) -> None:
 
 
 def _add_field_data(path: Path, cloud: Cloud) -> None:
-    """dx, |Ω|, the name and the adapted flag of ``cloud`` as the FieldData of the
-    ``.vtu`` at ``path`` (meshio writes none): Float64 in 17 digits, the name as UInt8
-    UTF-8 bytes."""
+    """The field data of ``cloud`` (:func:`_field_data`) as the FieldData of the
+    ``.vtu`` at ``path`` (meshio writes none): Float64 in 17 digits, UInt8 as integers."""
     tree = ElementTree.parse(path)
     grid = tree.getroot().find("UnstructuredGrid")
     fields = ElementTree.Element("FieldData")
-    # an empty name is a blank, not an empty element (whose text a reader takes for None)
-    name = " ".join(str(b) for b in cloud.name.encode("utf-8")) or " "
-    for key, kind, text, count in (
-        ("dx", "Float64", repr(float(cloud.dx)), 1),
-        ("measure", "Float64", repr(float(cloud.measure)), 1),
-        ("name", "UInt8", name, len(cloud.name.encode("utf-8"))),
-        ("adapted", "UInt8", str(int(cloud.adapted)), 1),
-    ):
+    for key, values in _field_data(cloud).items():
+        floats = values.dtype == np.float64
         array = ElementTree.SubElement(
             fields,
             "DataArray",
-            type=kind,
+            type="Float64" if floats else "UInt8",
             Name=key,
-            NumberOfTuples=str(count),
+            NumberOfTuples=str(len(values)),
             format="ascii",
         )
-        array.text = text
+        # an empty name is a blank, not an empty element (whose text a reader takes for None)
+        array.text = " ".join(repr(float(v)) if floats else str(int(v)) for v in values) or " "
     grid.insert(0, fields)
     tree.write(path, encoding="utf-8", xml_declaration=True)
 
