@@ -121,3 +121,48 @@ def test_the_progress_bar_ends_done_when_the_tolerance_is_reached_early(capsys):
     last = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
     assert "100%" in last and f"{result.iterations}/{result.iterations}" in last
     assert "(tolerance)" in last
+
+
+def test_several_kernels_are_driven_together_and_the_norm_is_the_largest():
+    """With ``also``, ‖∇*1‖ is the largest of the kernels' (each computed afresh by
+    Operators) and both fall well below the start's."""
+    cloud = cc.clouds.domain_cloud("disc", dx=0.04, interior="grid", margin=1.0)
+    kernels = [("wendland_c2", 1.3), ("quintic_spline", 1.8)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cc.adapt(cloud, gradient="sph", also=kernels[1:], tol=0.0, patience=30,
+                          progress=False)  # fmt: skip
+    before = [cc.operators(cloud, "sph", kernel=k, hfac=f).defect_norm() for k, f in kernels]
+    after = [cc.operators(result.cloud, "sph", kernel=k, hfac=f).defect_norm() for k, f in kernels]
+    assert result.initial_norm == pytest.approx(max(before), rel=1e-12)
+    assert result.defect_norm == pytest.approx(max(after), rel=1e-12)
+    assert all(a < 0.3 * b for a, b in zip(after, before))
+    _check_inside(cloud, result)
+
+
+@pytest.mark.parametrize("also", [["quintic_spline"], [("quintic", 1.8)], [("cubic_spline", -1)]])
+def test_a_bad_companion_kernel_is_named(also):
+    with pytest.raises(cc.InputError, match=r"also\[0\]") as caught:
+        cc.adapt(cc.unit_square(n=8), also=also)
+    assert caught.value.argument == "also"
+
+
+def test_the_pair_floor_gives_way_to_boundary_nodes_closer_than_it():
+    """Boundary nodes 0.6 dx apart: no pair with an interior node comes closer than the
+    closest two boundary nodes (below pair_gap·dx), and the defect still falls to tol."""
+    dx = 0.05
+    count = 33  # 1/33 = 0.606 dx along each side
+    t = np.arange(count) / count
+    square = np.concatenate(
+        [np.c_[t, 0 * t], np.c_[1 + 0 * t, t], np.c_[1 - t, 1 + 0 * t], np.c_[0 * t, 1 - t]]
+    )
+    cloud = cc.polygon(square, dx=dx, interior="grid", margin=1.0)
+    ring = cloud.points[cloud.boundary]
+    fixed = np.linalg.norm(ring[:, None] - ring[None], axis=2)
+    closest_fixed = fixed[fixed > 0].min()
+    assert closest_fixed < 0.85 * dx
+    result = cc.adapt(cloud, gradient="sph", tol=0.3, pair_gap=0.85, progress=False)
+    assert result.reason == "tolerance"
+    points = result.cloud.points
+    gaps = np.linalg.norm(points[cloud.interior][:, None] - points[None], axis=2)
+    assert np.sort(gaps, axis=1)[:, 1].min() >= closest_fixed * (1 - 1e-12)

@@ -11,9 +11,9 @@ The interior nodes follow the defect of a gradient's dual until ‖∇*1‖ ≤ 
 The explicit flow is diffusion-like and blows up when its step is too large, so the
 step is controlled: every displacement is capped at ``max_move`` times the local
 spacing s_i = V_i^(1/d); the two nodes of a pair that the step would bring closer than
-``pair_gap``·dx (and closer than the closest pair already is) are held in place for
-that step; a step that increases ‖∇*1‖ is rejected and dt halved, an accepted one lets
-dt grow.
+the pair floor — ``pair_gap``·dx, or the closest two boundary nodes if they are closer,
+or the closest pair already if it is closer — are held in place for that step; a step
+that increases ‖∇*1‖ is rejected and dt halved, an accepted one lets dt grow.
 Boundary nodes stay fixed; interior nodes never leave the domain and never come closer
 than ``min_gap``·dx to its boundary facets (see ``rust/core/src/adapt.rs``).
 All per-iteration work — neighbours, volumes, B_i, ∇*1, the move — runs in the Rust core.
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -42,6 +43,7 @@ from .operators import (
     VOLUMES,
     check_gradient,
     check_hfac,
+    check_kernel_pair,
     uniform_volumes,
 )
 
@@ -254,6 +256,7 @@ def adapt(
     gradient: str = "r1",
     kernel: str = DEFAULT_KERNEL,
     hfac: float = DEFAULT_HFAC,
+    also: Sequence[tuple[str, float]] = (),
     volumes: str = "shepard",
     method: str = "fire",
     tol: float = 1.0,
@@ -272,31 +275,40 @@ def adapt(
     """Moves the interior nodes of ``cloud`` until ‖∇*1‖ ≤ ``tol`` (theory §7).
 
     ``gradient``, ``kernel``, ``hfac``, ``volumes`` ("shepard" or "uniform"): the
-    operator whose dual defect is driven to zero. ``method``: "flow" or "damped".
-    ``gamma``: the rate γ; ``dt``: the first step (default 0.1 h²/(γ V̄), the explicit
-    limit of the flow); ``alpha``: damping of "damped" (default 1/(4 dt)).
+    operator whose dual defect is driven to zero. ``also``: more (kernel, hfac) of the
+    same gradient whose defects are driven down with it — a cloud compatible for one
+    kernel is not for another — the nodes then follow the mean of the kernels'
+    V_i ∇*_i 1, and ‖∇*1‖ (what ``tol`` bounds) is the largest of the kernels'.
+    ``method``: "fire", "flow" or "damped". ``gamma``: the rate γ; ``dt``: the first
+    step (default 0.1 h²/(γ V̄), the explicit limit of the flow); ``alpha``: damping of
+    "damped" (default 1/(4 dt)).
     ``max_move``: cap of a displacement per iteration, as a fraction of the local
     spacing; ``min_gap``: smallest distance to the boundary facets, in dx; ``pair_gap``:
-    smallest distance between two nodes, in dx (the nodes of a pair a step would bring
-    closer are held for that step). Stops at ``tol``, after ``max_iter``
-    iterations, or after ``patience`` iterations without a new best ‖∇*1‖ (stagnation,
-    which includes a step that shrank to nothing); the last two warn.
+    smallest distance between two nodes, in dx, unless two boundary nodes are closer
+    (then theirs) or the start's closest pair is (then it, until they part): the nodes
+    of a pair a step would bring closer are held for that step. Stops at ``tol``, after
+    ``max_iter`` iterations, or after ``patience`` iterations without a new best ‖∇*1‖
+    (stagnation, which includes a step that shrank to nothing); the last two warn.
     ``progress``: a progress bar on stderr (None: only on a terminal).
 
     The result's cloud is adapted (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`):
     ``cc.operators(result.cloud)`` solves with the pair stabilisation that such clouds
     need (:data:`~compatcloud.operators.ADAPTED_STABILISATION`).
     """
-    gradient, kernel, h, tol, gamma = _checked(
-        cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_iter, patience,
-        (("max_move", max_move), ("min_gap", min_gap), ("pair_gap", pair_gap)),
+    gradient, kernels, tol, gamma = _checked(
+        cloud, gradient, ((kernel, hfac), *also), method, volumes, tol, gamma, max_iter,
+        patience, (("max_move", max_move), ("min_gap", min_gap), ("pair_gap", pair_gap)),
     )  # fmt: skip
     start = time.perf_counter()
     points = np.array(cloud.points)
     given = uniform_volumes(cloud) if volumes == "uniform" else "shepard"
-    lists = _core.MovingState(
-        cloud.surface, kernel, h, gradient, given, skin=SKIN * h, max_condition=max_condition
-    )
+    lists = [
+        _core.MovingState(
+            cloud.surface, name, h, gradient, given, skin=SKIN * h, max_condition=max_condition
+        )
+        for name, h in kernels
+    ]
+    h = kernels[0][1]
     mover = _Mover(cloud, lists, points, max_move, min_gap, pair_gap, reach)
     state = mover.evaluate(points)
     initial = state.norm
@@ -335,14 +347,16 @@ def adapt(
     )
 
 
-def _checked(cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_iter, patience, gaps):
-    """The checked settings of :func:`adapt`: (gradient, kernel, h, tol, γ), or
+def _checked(cloud, gradient, kernels, method, volumes, tol, gamma, max_iter, patience, gaps):
+    """The checked settings of :func:`adapt`: (gradient, [(kernel, h), ...], tol, γ), or
     InputError naming the argument."""
     if not isinstance(cloud, Cloud):
         raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
     gradient = check_gradient(gradient)
-    kernel = check_kernel(kernel)
-    h = check_hfac(hfac) * cloud.dx
+    (kernel, hfac), *also = kernels
+    pairs = [(check_kernel(kernel), check_hfac(hfac))]
+    pairs += [check_kernel_pair(entry, f"also[{k}]", "also") for k, entry in enumerate(also)]
+    kernels = [(name, hfac * cloud.dx) for name, hfac in pairs]
     check_choice(method, ADAPT_METHODS, "method")
     check_choice(volumes, VOLUMES, "volumes")
     tol = float(tol)
@@ -353,7 +367,7 @@ def _checked(cloud, gradient, kernel, hfac, method, volumes, tol, gamma, max_ite
         _positive(value, name)
     if int(max_iter) < 0 or int(patience) < 1:
         raise InputError("max_iter must be ≥ 0 and patience ≥ 1", argument="max_iter")
-    return gradient, kernel, h, tol, gamma
+    return gradient, kernels, tol, gamma
 
 
 class _Mover:
@@ -367,13 +381,25 @@ class _Mover:
         self.movable = np.ascontiguousarray(cloud.interior)
         self.facets = _facet_vertices(cloud)
         self.max_move, self.gap = max_move, min_gap * cloud.dx
+        # the floor min(pair_gap·dx, closest pair) never exceeds the closest pair of two
+        # boundary nodes, which no move changes
         self.pair_gap, self.reach = pair_gap * cloud.dx, reach
         self.probe = (min_gap + 4.0 * max_move) * cloud.dx * 2.0
         self.wall = _core.wall_distances(start, self.facets, self.probe)
 
     def evaluate(self, x: np.ndarray) -> _State:
-        g, v, closest = self.lists.evaluate(x)
-        return _State(x, g, v, interior_rms(g, v, self.cloud.interior), closest)
+        """∇*1, the volumes and ‖∇*1‖ at ``x``; with several kernels, the ∇*1 whose push
+        V ∇*1 is the mean of theirs, the first kernel's volumes and the largest ‖∇*1‖."""
+        g, v, closest = self.lists[0].evaluate(x)
+        norm = interior_rms(g, v, self.cloud.interior)
+        if len(self.lists) > 1:
+            push = v[:, None] * g
+            for other in self.lists[1:]:
+                g_k, v_k, _ = other.evaluate(x)
+                push += v_k[:, None] * g_k
+                norm = max(norm, interior_rms(g_k, v_k, self.cloud.interior))
+            g = push / (len(self.lists) * v[:, None])
+        return _State(x, g, v, norm, closest)
 
     def trial(self, state: _State, proposed: np.ndarray):
         """(the trial state, its wall distances, the largest displacement, the closest

@@ -100,6 +100,17 @@ def check_hfac(hfac: float) -> float:
     return value
 
 
+def check_kernel_pair(entry, label: str, argument: str) -> tuple[str, float]:
+    """A (kernel, hfac) pair as (checked kernel name, checked hfac), or InputError naming
+    it as ``label`` (e.g. "kernels[1]") for ``argument``."""
+    try:
+        name, hfac = entry
+        return check_kernel(name), check_hfac(hfac)
+    except (TypeError, ValueError, InputError) as error:
+        detail = error if isinstance(error, InputError) else "not a (kernel, hfac) pair"
+        raise InputError(f"{label} = {entry!r}: {detail}", argument=argument) from None
+
+
 def _check_support_fits(cloud: Cloud, hfac: float, h: float) -> None:
     """A warning, before any work, when the support radius 2h exceeds half the cloud's
     diameter: a node's support then holds a large part of the cloud (all of it from the
