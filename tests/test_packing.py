@@ -10,23 +10,93 @@ from scipy.spatial import cKDTree
 
 import compatcloud as cc
 from compatcloud.workflow.cli import PARTIAL_EXIT, main
-from compatcloud.workflow.packing import pack, quality
+from compatcloud.workflow.packing import (
+    FAR_FROM_WALL,
+    PACK_KERNELS,
+    PAIR_GAP,
+    pack,
+    packed_cloud,
+    quality,
+)
+
+
+def _distance_to_segments(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Brute force: the distance of each point (N, 2) to the nearest segment (F, 2, 2)."""
+    a, b = corners[None, :, 0], corners[None, :, 1]
+    ab = b - a
+    t = np.clip(
+        np.einsum("nfk,nfk->nf", points[:, None] - a, ab) / np.einsum("nfk,nfk->nf", ab, ab), 0, 1
+    )
+    nearest = a + t[..., None] * ab
+    return np.linalg.norm(points[:, None] - nearest, axis=2).min(axis=1)
 
 
 def test_the_report_is_what_an_independent_computation_gives(tmp_path):
-    cloud, report = pack("disc", tmp_path / "disc.npz", dx=0.05, gradient="r1", tol=2.0)
-    assert report["defect_after"] <= 2.0 < report["defect_before"]
-    assert report["reason"] == "tolerance"
+    cloud, report = pack("disc", tmp_path / "disc.npz", dx=0.05)
+    assert report["reached"] and report["reason"] == "stagnation" and report["tol"] is None
     loaded = cc.load_cloud(tmp_path / "disc.npz")
     np.testing.assert_array_equal(loaded.points, cloud.points)
     assert loaded.dx == cloud.dx
-    volumes = cc.operators(loaded, "r1").volumes[loaded.interior]
-    assert report["volume_cv"] == pytest.approx(volumes.std() / volumes.mean(), rel=1e-12)
-    nearest = cKDTree(loaded.points).query(loaded.points, k=2)[0][loaded.interior, 1]
-    assert report["spacing_min"] == pytest.approx(nearest.min() / loaded.dx, rel=1e-12)
-    assert report["spacing_cv"] == pytest.approx(nearest.std() / nearest.mean(), rel=1e-12)
-    assert report["defect_after"] == pytest.approx(cc.operators(loaded, "r1").defect_norm())
+    # one ‖∇*1‖ per kernel of PACK_KERNELS; the report's is the largest, below the start's
+    defects = [
+        cc.operators(loaded, "sph", kernel=k, hfac=hfac).defect_norm() for k, hfac in PACK_KERNELS
+    ]
+    assert list(report["defects"].values()) == pytest.approx(defects, rel=1e-12)
+    assert report["defect_after"] == max(report["defects"].values()) < report["defect_before"]
+    # volumes and spacings, in the wall layers (closer than 2 dx to the facets) and beyond
+    inner = loaded.interior
+    volumes = cc.operators(loaded, "sph").volumes[inner]
+    corners = loaded.points[loaded.facets]
+    far = _distance_to_segments(loaded.points[inner], corners) >= FAR_FROM_WALL * loaded.dx
+    assert 0 < far.sum() == report["far_nodes"] < inner.sum()
+    for key, values in (("volume_cv", volumes), ("volume_cv_wall", volumes[~far]),
+                        ("volume_cv_far", volumes[far])):  # fmt: skip
+        assert report[key] == pytest.approx(values.std() / values.mean(), rel=1e-12)
+    nearest = cKDTree(loaded.points).query(loaded.points, k=2)[0][:, 1] / loaded.dx
+    assert report["spacing_min"] == pytest.approx(nearest.min(), rel=1e-12)
+    assert report["spacing_min_interior"] == pytest.approx(nearest[inner].min(), rel=1e-12)
+    spacing = nearest[inner]
+    assert report["spacing_cv"] == pytest.approx(spacing.std() / spacing.mean(), rel=1e-12)
+    far_spacing = spacing[far]
+    assert report["spacing_cv_far"] == pytest.approx(
+        far_spacing.std() / far_spacing.mean(), rel=1e-12
+    )
     assert report["boundary_gap"] == 0.0
+
+
+@pytest.mark.parametrize(("shape", "dx"), [("disc", 0.025), ("ball", 0.1)])
+def test_the_default_pack_is_compatible_for_both_kernels_and_keeps_its_pairs_apart(shape, dx):
+    """A cloud packed for one kernel keeps a defect of about 1 for the other; the default
+    pack drives both below either one-kernel pack's other defect, and no two nodes come
+    closer than PAIR_GAP·dx (the shapes' boundary nodes are farther apart than that)."""
+    both = packed_cloud(shape, dx=dx).result.cloud
+    assert cKDTree(both.points).query(both.points, k=2)[0][:, 1].min() >= PAIR_GAP * dx * (
+        1 - 1e-12
+    )
+    both_defects = quality(both)["defects"]
+    for k in range(2):
+        alone = packed_cloud(shape, dx=dx, kernels=PACK_KERNELS[k : k + 1], tol=0.2)
+        own, other = np.roll(list(quality(alone.result.cloud)["defects"].values()), -k)
+        assert own < 0.3 and max(both_defects.values()) < 0.8 * other
+
+
+def test_pack_kernels_are_checked_and_named(tmp_path, capsys):
+    with pytest.raises(cc.InputError, match=r"kernels\[1\] = \('quintic', 1.8\): unknown kernel"):
+        packed_cloud("disc", dx=0.1, kernels=[("wendland_c2", 1.3), ("quintic", 1.8)])
+    with pytest.raises(cc.InputError, match="not a \\(kernel, hfac\\) pair"):
+        packed_cloud("disc", dx=0.1, kernels=["wendland_c2"])
+    with pytest.raises(cc.InputError, match="at least one"):
+        packed_cloud("disc", dx=0.1, kernels=[])
+    out = ["-o", str(tmp_path / "a.npz"), "--quiet"]
+    for kernels, said in (("wendland:1.3", "'wendland:1.3' is not KERNEL:HFAC"),
+                          ("cubic_spline:x", "HFAC 'x' is not a number")):  # fmt: skip
+        with pytest.raises(SystemExit) as stopped:
+            main(["pack", "disc", "--dx", "0.1", "--kernels", kernels, *out])
+        assert stopped.value.code == 2 and said in capsys.readouterr().err
+    assert main(["pack", "disc", "--dx", "0.1", "--kernels", "cubic_spline:2", *out, "--json",
+                 str(tmp_path / "r.json")]) == 0  # fmt: skip
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert list(report["defects"]) == ["cubic_spline h=2dx"]
 
 
 def test_pack_command_on_a_surface_file(tmp_path, capsys):

@@ -16,6 +16,9 @@ from ..diffusion import CASE_NAMES, SOLVERS
 from ..errors import CompatCloudError
 from ..kernels import DEFAULT_KERNEL, KERNELS
 from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from .packing import DEFAULT_TOL as PACK_TOL
+from .packing import PACK_KERNELS, PACK_PATIENCE
+from .packing import PAIR_GAP as PACK_PAIR_GAP
 from .runner import plan_scene, run_plan
 from .scene import load_scene, scene_from_dict
 from .study import DEFAULT_GAMMAS, DEFAULT_RESOLUTIONS, DEFAULT_TOLERANCES, DOMAINS, METHODS
@@ -479,12 +482,32 @@ def _add_pack(commands) -> None:
         "--gradient", choices=("sph", "r1"), default="sph", help="whose dual defect (default sph)"
     )
     pack.add_argument(
-        "--tol", type=float, default=0.2, help="target ‖∇*1‖ (default 0.2: the most even spacing)"
+        "--kernels",
+        type=_kernel_pairs,
+        default=PACK_KERNELS,
+        metavar="KERNEL:HFAC,...",
+        help="the kernels (with h = HFAC·dx) the cloud is made compatible for (default "
+        + ",".join(f"{k}:{hfac:g}" for k, hfac in PACK_KERNELS)
+        + f"); kernels: {', '.join(KERNELS)}",
+    )
+    pack.add_argument(
+        "--tol",
+        type=float,
+        default=PACK_TOL,
+        help="target ‖∇*1‖, the largest of the kernels' (default: none, until "
+        f"{PACK_PATIENCE} iterations bring no gain)",
     )
     pack.add_argument(
         "--interior", choices=INTERIOR_KINDS, default="grid", help="start nodes (default grid)"
     )
     pack.add_argument("--seed", type=int, default=None, help="seed of the start nodes")
+    pack.add_argument(
+        "--pair-gap",
+        type=float,
+        default=PACK_PAIR_GAP,
+        help="no two nodes closer than this many dx, unless two boundary nodes are "
+        "(the R1 dual needs close pairs: 0.1 lets it fall further, at the price of the spacing)",
+    )
     pack.add_argument("--max-iter", type=int, default=500, help="iterations at most (default 500)")
     _add_output(
         pack,
@@ -504,6 +527,22 @@ def _add_pack(commands) -> None:
     )
 
 
+def _kernel_pairs(text: str) -> tuple[tuple[str, float], ...]:
+    """``--kernels``' "kernel:hfac,kernel:hfac" as (kernel, hfac) pairs."""
+    pairs = []
+    for item in text.split(","):
+        name, colon, hfac = item.strip().partition(":")
+        if name not in KERNELS or not colon:
+            raise argparse.ArgumentTypeError(
+                f"{item!r} is not KERNEL:HFAC with KERNEL one of {', '.join(KERNELS)}"
+            )
+        try:
+            pairs.append((name, float(hfac)))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r}: HFAC {hfac!r} is not a number") from None
+    return tuple(pairs)
+
+
 def _pack(args: argparse.Namespace) -> int:
     import json
 
@@ -514,21 +553,28 @@ def _pack(args: argparse.Namespace) -> int:
         args.output,
         dx=args.dx,
         gradient=args.gradient,
+        kernels=args.kernels,
         tol=args.tol,
         interior=args.interior,
         seed=args.seed,
+        pair_gap=args.pair_gap,
         max_iter=args.max_iter,
         progress=False if args.quiet else None,
     )
     print(format_report(report))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
-    if report["reason"] == "tolerance":
+    if report["reached"]:
         return 0
+    missed = (
+        f"is still falling after --max-iter {args.max_iter}"
+        if report["tol"] is None
+        else f"is above --tol {report['tol']:g}"
+    )
     return _partial(
-        f"‖∇*1‖ = {report['defect_after']:.3g} is above --tol {report['tol']:g} "
-        f"({report['reason']} after {report['iterations']} iterations); the cloud was "
-        f"written to {report['output']} as it is",
+        f"‖∇*1‖ = {report['defect_after']:.3g} {missed} ({report['reason']} after "
+        f"{report['iterations']} iterations); the cloud was written to {report['output']} "
+        "as it is",
         args,
     )
 
