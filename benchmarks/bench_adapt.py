@@ -39,6 +39,7 @@ import time
 import numpy as np
 import pysph_baseline  # the optional PySPH baseline (this folder); imports without pysph
 from timing import (
+    add_repeat_option,
     add_thread_options,
     best_of_alternating,
     print_rows,
@@ -174,11 +175,9 @@ def run_all(args: argparse.Namespace) -> list[dict]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", type=int, default=1_000_000, help="number of nodes")
-    parser.add_argument("--repeat", type=int, default=5, help="alternating rounds")
+    add_repeat_option(parser, 5)
     add_thread_options(parser)
     args = parser.parse_args(argv)
-    if args.repeat < 1:
-        parser.error("--repeat must be at least 1")
     rows = rows_per_thread_count(parser, args, lambda: run_all(args))
     if rows is not None:
         print_rows(rows)

@@ -55,6 +55,7 @@ import pysph_baseline  # the optional PySPH baseline (this folder); imports with
 import scipy
 from scipy.spatial import cKDTree
 from timing import (
+    add_repeat_option,
     add_thread_options,
     best_of_alternating,
     print_rows,
@@ -434,7 +435,7 @@ def run_all(args: argparse.Namespace, cases: set[str]) -> list[dict]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000, help="number of points")
-    parser.add_argument("--repeat", type=int, default=5, help="alternating rounds")
+    add_repeat_option(parser, 5)
     parser.add_argument(
         "--cases",
         default="neighbours,defect",
@@ -445,8 +446,8 @@ def main(argv: list[str] | None = None) -> None:
     cases = set(args.cases.split(","))
     if not cases or cases - {"neighbours", "defect"}:
         parser.error(f"--cases takes neighbours and/or defect, got {args.cases!r}")
-    if args.n < 16 or args.repeat < 1:
-        parser.error("--n must be at least 16 and --repeat at least 1")
+    if args.n < 16:
+        parser.error("--n must be at least 16")
     rows = rows_per_thread_count(parser, args, lambda: run_all(args, cases))
     if rows is not None:
         print_rows(rows)

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from timing import (
+    add_repeat_option,
     add_thread_options,
     best_of_alternating,
     print_rows,
@@ -115,11 +116,9 @@ def run_all(args: argparse.Namespace) -> list[dict]:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", default="100,178,316", help="comma-separated n (N ≈ n²)")
-    parser.add_argument("--repeat", type=int, default=3, help="alternating rounds")
+    add_repeat_option(parser, 3)
     add_thread_options(parser)
     args = parser.parse_args(argv)
-    if args.repeat < 1:
-        parser.error("--repeat must be at least 1")
     rows = rows_per_thread_count(parser, args, lambda: run_all(args))
     if rows is not None:
         print_rows(rows)

@@ -24,18 +24,19 @@ a first run (``--skip-warmup``: already compiled).
 Its particles inside the surface, at least dx/2 from it, become the interior nodes of a
 cloud whose boundary nodes and Γ are compatcloud's on the same surface.
 
-compatcloud: ``compatcloud.workflow.packing.pack(file, dx=dx, gradient="sph", tol=...)``
-(generate + adapt with the SPH residual) from a grid and from a Halton start, to each
-PySPH run's ‖∇^{SPH*}1‖ and to TOLERANCES, timed (generate + pack, not the write).
+compatcloud: ``compatcloud.workflow.packing.pack(file, dx=dx, gradient="sph", ...)``
+(generate + adapt; timed without the write) at its defaults (grid start, both
+PACK_KERNELS, tol DEFAULT_TOL) and the variants of RUNS.
 
-Quality of every cloud: ‖∇^{SPH*}1‖ (interior RMS, Shepard volumes) with compatcloud's
-kernel and support (Wendland C2, h = 1.3 dx: support 2.6 dx) and with PySPH's (quintic
-spline, support 3.6 dx: compatcloud's ``quintic_spline`` at h = 1.8 dx), the spread
-(CV) and minimum over the mean of the Shepard volumes, and the nearest-neighbour
-spacing's minimum (in dx) and CV. The verdict for each PySPH run is the fastest
-compatcloud run at least as good in both ‖∇^{SPH*}1‖, spacing CV, minimum spacing and
-volume CV; when none is, the fastest at least as good in both ‖∇^{SPH*}1‖ and spacing
-CV, with what it loses.
+Quality of every cloud (``packing.quality``): ‖∇^{SPH*}1‖ (interior RMS, Shepard
+volumes) with compatcloud's kernel and support (Wendland C2, h = 1.3 dx: support 2.6 dx)
+and with PySPH's (quintic spline, support 3.6 dx: compatcloud's ``quintic_spline`` at
+h = 1.8 dx), the spread (CV) of the Shepard volumes in the wall layers (interior nodes
+closer than 2 dx to the facets) and beyond, the smallest distance between two nodes
+(boundary nodes included; and from an interior node) and the nearest-neighbour
+spacing's CV over the interior and beyond the wall layers. The verdict for each PySPH
+run sets pack at its defaults against it, criterion by criterion (CRITERIA), with the
+ratio of the times.
 
 Timing: every run of a geometry goes once per round, in turn, for ``--repeat`` rounds
 (the first measures the quality as well; the others are timing.best_of_alternating's):
@@ -61,6 +62,7 @@ import time
 import meshio
 import numpy as np
 from timing import (
+    add_repeat_option,
     add_thread_options,
     best_of_alternating,
     print_rows,
@@ -70,19 +72,27 @@ from timing import (
 )
 
 import compatcloud as cc
-from compatcloud.operators import Operators
 from compatcloud.surfaces import Surface, read_surface
 from compatcloud.workflow import packing
 from compatcloud.workflow.packing import pack, quality
-
-TOLERANCES = (1.0, 0.5, 0.2, 0.13, 0.1)
-"""The tolerances compatcloud packs to besides PySPH's ‖∇^SPH*1‖."""
 
 PYSPH_TOLERANCES = (1e-2, 0.1)
 """PySPH's default tolerance, and the matched one (the end of its projection phase)."""
 
 PYSPH_HFAC = 1.8
 """compatcloud's quintic spline (support 2h) at h = 1.8 dx: PySPH's support 3 · 1.2 dx."""
+
+WENDLAND = (packing.PACK_KERNELS[0],)
+"""compatcloud's kernel alone (Wendland C2, h = 1.3 dx)."""
+
+RUNS = (
+    ("defaults", {}),
+    ("Halton start", {"interior": "halton"}),
+    ("tol 1", {"tol": 1.0}),
+    ("Wendland C2 only, tol 0.2", {"kernels": WENDLAND, "tol": 0.2}),
+)
+"""compatcloud's runs: pack at its defaults (grid start, both PACK_KERNELS, tol
+DEFAULT_TOL), and beside it a Halton start, a looser tolerance, and the one-kernel pack."""
 
 GEOMETRIES = ("disc", "square_hole", "ball", "torus")
 
@@ -114,6 +124,18 @@ def _square(side: float, dx: float) -> np.ndarray:
     )
 
 
+def write_rings(rings: list[np.ndarray], path: str) -> None:
+    """Closed 2D rings (each (M, 2), in order) as a VTU line mesh."""
+    points, segments, first = [], [], 0
+    for ring in rings:
+        k = np.arange(len(ring))
+        segments.append(np.column_stack([first + k, first + np.roll(k, -1)]))
+        points.append(ring)
+        first += len(ring)
+    flat = np.column_stack([np.concatenate(points), np.zeros(first)])
+    meshio.Mesh(flat, [("line", np.concatenate(segments))]).write(path)
+
+
 def geometry_file(name: str, dx: float, radius: float, folder: str) -> tuple[str, list]:
     """The surface file of ``name`` in ``folder``, and (2D) its rings for PySPH."""
     if name in ("disc", "square_hole"):
@@ -122,15 +144,8 @@ def geometry_file(name: str, dx: float, radius: float, folder: str) -> tuple[str
             if name == "disc"
             else [_square(1.0, dx), _ring((0.0, 0.0), 0.25, dx, clockwise=True)]
         )
-        points, segments, first = [], [], 0
-        for ring in rings:
-            k = np.arange(len(ring))
-            segments.append(np.column_stack([first + k, first + np.roll(k, -1)]))
-            points.append(ring)
-            first += len(ring)
-        flat = np.column_stack([np.concatenate(points), np.zeros(first)])
         path = os.path.join(folder, f"{name}.vtu")
-        meshio.Mesh(flat, [("line", np.concatenate(segments))]).write(path)
+        write_rings(rings, path)
         return path, rings
     import trimesh
 
@@ -250,11 +265,11 @@ def cloud_from(inner: np.ndarray, frame: cc.Cloud, surface: Surface) -> cc.Cloud
 
 
 def both_qualities(cloud: cc.Cloud) -> dict:
-    """compatcloud's quality report, plus ‖∇^SPH*1‖ with PySPH's kernel and support."""
-    q = quality(cloud, "sph")
-    q["defect_pysph_kernel"] = Operators(
-        cloud, "sph", kernel="quintic_spline", hfac=PYSPH_HFAC
-    ).defect_norm()
+    """compatcloud's quality report (both PACK_KERNELS), with ‖∇^SPH*1‖ under compatcloud's
+    kernel as ``defect_wendland`` and under PySPH's as ``defect_pysph_kernel``."""
+    q = quality(cloud, "sph", kernels=packing.PACK_KERNELS)
+    labels = [packing.kernel_label(k, hfac) for k, hfac in packing.PACK_KERNELS]
+    q["defect_wendland"], q["defect_pysph_kernel"] = (q["defects"][label] for label in labels)
     return q
 
 
@@ -265,6 +280,7 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
     """Every run on one geometry: checked first (quality), then alternating rounds."""
     pools = threads_here()
     radius = args.radius
+    tolerances = [float(t) for t in args.pysph_tolerances.split(",")]
     path, rings = geometry_file(name, dx, radius, workdir)
     vertices, facets, _ = read_surface(path, dim=2 if rings else None)
     surface = Surface(vertices, facets)
@@ -273,19 +289,17 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
     print(f"\n[{case}] {path}", flush=True)
     if not args.skip_warmup:
         start = time.perf_counter()
-        pysph_pack(path, rings, dx, PYSPH_TOLERANCES[0], workdir)  # compiles its equations
+        pysph_pack(path, rings, dx, tolerances[-1], workdir)  # compiles its equations
         print(f"  PySPH warm-up (compiling) {time.perf_counter() - start:.1f} s", flush=True)
     entries = []  # (call, output, threads, function, note, quality, what)
     pysph_threads = f"{pools['omp']} (OpenMP)"
-    pysph_defects = []
     first = []  # the first pass, entry by entry in the rounds' order: round 1
-    for tol in PYSPH_TOLERANCES:
+    for tol in tolerances:
         start = time.perf_counter()
         inner, steps = pysph_pack(path, rings, dx, tol, workdir)
         first.append(time.perf_counter() - start)
         q = both_qualities(cloud_from(inner, frame, surface))
         print(f"  PySPH tol={tol:g}: {first[-1]:.1f} s, {steps} steps, N={q['N']:,}")
-        pysph_defects.append(q["defect_after"])
         entries.append(
             (
                 f"BenchPacker(..., dx, tol={tol:g}).run(['--openmp']) + post_process",
@@ -294,45 +308,51 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
                 lambda t=tol: pysph_pack(path, rings, dx, t, workdir),
                 f"{steps} time steps",
                 q,
-                {"packer": "PySPH", "start": "lattice", "tol": tol},
+                {"packer": "PySPH", "run": f"tol {tol:g}", "start": "lattice", "tol": tol},
             )
         )
-    for interior in ("grid", "halton"):
-        for tol in dict.fromkeys((*pysph_defects, *TOLERANCES)):  # each once
+    matched = [
+        (f"to PySPH tol {e[-1]['tol']:g}'s ‖∇*1‖", {"tol": _pysph_level(e[5])}) for e in entries
+    ]
+    for label, options in (*RUNS, *matched):
 
-            def run(t=tol, start=interior):
-                return pack(
-                    path,
-                    os.path.join(workdir, "packed.npz"),
-                    dx=dx,
-                    gradient="sph",
-                    tol=t,
-                    interior=start,
-                    max_iter=5000,
-                    progress=False,
-                )
+        def run(options=options):
+            return pack(
+                path,
+                os.path.join(workdir, "packed.npz"),
+                dx=dx,
+                gradient="sph",
+                max_iter=5000,
+                progress=False,
+                **options,
+            )
 
-            start = time.perf_counter()
-            packed, report = run()
-            first.append(time.perf_counter() - start)
-            q = both_qualities(packed)
-            seconds = report["seconds"]["generate"] + report["seconds"]["pack"]
-            print(
-                f"  compatcloud {interior} tol={tol:.3g}: {seconds:.2f} s, N={q['N']:,}, "
-                f"{report['reason']}",
-                flush=True,
+        start = time.perf_counter()
+        packed, report = run()
+        first.append(time.perf_counter() - start)
+        q = both_qualities(packed)
+        seconds = report["seconds"]["generate"] + report["seconds"]["pack"]
+        print(
+            f"  compatcloud {label}: {seconds:.2f} s, N={q['N']:,}, {report['reason']}",
+            flush=True,
+        )
+        call = ", ".join(f"{key}={value!r}" for key, value in options.items())
+        entries.append(
+            (
+                f'pack(file, dx=dx, gradient="sph"{", " + call if call else ""})',
+                "packed cloud (written to .npz)",
+                f"{pools['rayon']} (rayon)",
+                run,
+                f"{report['iterations']} iterations ({report['reason']})",
+                q,
+                {
+                    "packer": "compatcloud",
+                    "run": label,
+                    "start": options.get("interior", "grid"),
+                    "tol": report["tol"],
+                },
             )
-            entries.append(
-                (
-                    f'pack(file, dx=dx, gradient="sph", tol={tol:.3g}, interior="{interior}")',
-                    "packed cloud (written to .npz)",
-                    f"{pools['rayon']} (rayon)",
-                    run,
-                    f"{report['iterations']} iterations ({report['reason']})",
-                    q,
-                    {"packer": "compatcloud", "start": interior, "tol": tol},
-                )
-            )
+        )
     more = [[] for _ in entries]
     if args.repeat > 1:
         functions = [e[3] for e in entries]
@@ -345,73 +365,65 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
     return rows
 
 
+CRITERIA = (
+    ("‖∇^SPH*1‖ (Wendland C2)", "defect_wendland", "≤", None),
+    ("‖∇^SPH*1‖ (quintic, PySPH's support)", "defect_pysph_kernel", "≤", None),
+    ("spacing CV beyond the wall layers", "spacing_cv_far", "≤", None),
+    ("minimum spacing / dx", "spacing_min", "≥", packing.PAIR_GAP),
+)
+"""What the verdict compares: (name, quality key, how compatcloud's must compare, with
+what: None for PySPH's figure, else that bound — PySPH's figure is printed beside it)."""
+
+
+def _tol(tol: float | None) -> str:
+    return "none" if tol is None else f"{tol:.3g}"
+
+
+def _faster(theirs: dict, ours: dict) -> str:
+    """ "a× / b×": their time over ours, by the minimum and by the median of the rounds."""
+    return f"{theirs['min'] / ours['min']:.0f}× / {theirs['median'] / ours['median']:.0f}×"
+
+
+def _pysph_level(q: dict) -> float:
+    """The tolerance that matches a PySPH cloud of quality ``q``: the smaller of its two
+    ‖∇^SPH*1‖ (pack's tol bounds the largest of its kernels', so both of pack's come out
+    at or below PySPH's own)."""
+    return float(f"{min(q['defect_wendland'], q['defect_pysph_kernel']):.3g}")
+
+
 def verdicts(rows: list[dict]) -> list[str]:
-    """For each PySPH run: the fastest compatcloud run at least as good (see the module
-    doc), by the minimum of its rounds; the same ratio of the medians beside it."""
+    """For each PySPH run: compatcloud's pack at its defaults against it, criterion by
+    criterion (CRITERIA; the volume CV beside them, in the wall layers and beyond), and
+    how many times faster, by the minimum and by the median of the rounds."""
     lines = []
     for case in dict.fromkeys(r["case"] for r in rows):
         for pool in dict.fromkeys(r.get("pool") for r in rows if r["case"] == case):
             here = [r for r in rows if r["case"] == case and r.get("pool") == pool]
-            ours = [r for r in here if r.get("packer") == "compatcloud" and r["min"]]
+            ours = next(r for r in here if r.get("run") == "defaults")
+            q = ours["quality"]
             for theirs in (r for r in here if r.get("packer") == "PySPH" and r["min"]):
                 t = theirs["quality"]
-
-                def defects_and_cv(r, t=t):
-                    q = r["quality"]
-                    return (
-                        q["defect_after"] <= t["defect_after"]
-                        and q["defect_pysph_kernel"] <= t["defect_pysph_kernel"]
-                        and q["spacing_cv"] <= t["spacing_cv"]
-                    )
-
-                def everything(r, t=t):
-                    q = r["quality"]
-                    return (
-                        defects_and_cv(r)
-                        and q["spacing_min"] >= t["spacing_min"]
-                        and q["volume_cv"] <= t["volume_cv"]
-                    )
-
-                head = f"{case}, threads {pool}, PySPH tol={theirs['tol']:g}"
-                full = [r for r in ours if everything(r)]
-                part = [r for r in ours if defects_and_cv(r)]
-                if full:
-                    best, losing = min(full, key=lambda r: r["min"]), ""
-                elif part:
-                    best = min(part, key=lambda r: r["min"])
-                    q = best["quality"]
-                    losing = "; but " + ", ".join(
-                        text
-                        for text, worse in (
-                            (
-                                f"minimum spacing {q['spacing_min']:.3f} < "
-                                f"{t['spacing_min']:.3f} dx",
-                                q["spacing_min"] < t["spacing_min"],
-                            ),
-                            (
-                                f"volume CV {q['volume_cv']:.3f} > {t['volume_cv']:.3f}",
-                                q["volume_cv"] > t["volume_cv"],
-                            ),
-                        )
-                        if worse
-                    )
-                else:
-                    lines.append(
-                        f"{head}: no compatcloud run reached its two ‖∇^SPH*1‖ and spacing "
-                        "CV together"
-                    )
-                    continue
-                q = best["quality"]
+                parts = []
+                for name, key, sense, bound in CRITERIA:
+                    limit = t[key] if bound is None else bound
+                    holds = q[key] <= limit if sense == "≤" else q[key] >= limit
+                    mark = sense if holds else {"≤": ">", "≥": "<"}[sense]
+                    beside = "" if bound is None else f" (PySPH {t[key]:.3g})"
+                    parts.append(f"{name} {q[key]:.3g} {mark} {limit:.3g}{beside}")
+                parts.append(
+                    f"volume CV wall layers {q['volume_cv_wall']:.3f} (PySPH "
+                    f"{t['volume_cv_wall']:.3f}), beyond {q['volume_cv_far']:.3f} (PySPH "
+                    f"{t['volume_cv_far']:.3f})"
+                )
+                same = next(
+                    r for r in here if r.get("run") == f"to PySPH tol {theirs['tol']:g}'s ‖∇*1‖"
+                )
                 lines.append(
-                    f"{head}: compatcloud ({best['start']} start, tol {best['tol']:.3g}) "
-                    f"‖∇^SPH*1‖ {q['defect_after']:.3g} ≤ {t['defect_after']:.3g} "
-                    f"(PySPH's kernel: {q['defect_pysph_kernel']:.3g} ≤ "
-                    f"{t['defect_pysph_kernel']:.3g}), spacing CV {q['spacing_cv']:.4f} ≤ "
-                    f"{t['spacing_cv']:.4f}, minimum spacing {q['spacing_min']:.3f} "
-                    f"(PySPH {t['spacing_min']:.3f}) dx, volume CV {q['volume_cv']:.3f} "
-                    f"(PySPH {t['volume_cv']:.3f}); {theirs['min'] / best['min']:.0f}× "
-                    f"faster by the min ({best['min']:.2f} s against {theirs['min']:.1f} s), "
-                    f"{theirs['median'] / best['median']:.0f}× by the median{losing}"
+                    f"{case}, threads {pool}, pack at its defaults against PySPH "
+                    f"tol={theirs['tol']:g}: " + "; ".join(parts) + "; "
+                    f"{_faster(theirs, ours)} faster (min / median: {ours['min']:.2f} s "
+                    f"against {theirs['min']:.1f} s); to PySPH's ‖∇*1‖ (tol {same['tol']:g}, "
+                    f"{same['note']}): {_faster(theirs, same)} ({same['min']:.3f} s)"
                 )
     return lines
 
@@ -420,9 +432,9 @@ def print_quality(rows: list[dict]) -> None:
     """The quality table: every run with its time (min / median) and both metrics."""
     print()
     print(
-        "| geometry | run | threads | packer | start | tol | nodes | min s | median s | "
-        "‖∇^SPH*1‖ (W C2, 2.6 dx) | ‖∇^SPH*1‖ (quintic, 3.6 dx) | volume CV | "
-        "spacing min/dx | spacing CV |"
+        "| geometry | thread run | threads | packer | run | tol | nodes | min s | median s | "
+        "‖∇^SPH*1‖ (W C2, 2.6 dx) | ‖∇^SPH*1‖ (quintic, 3.6 dx) | volume CV (wall / "
+        "beyond) | spacing min/dx (all / interior) | spacing CV (all / beyond) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -434,9 +446,11 @@ def print_quality(rows: list[dict]) -> None:
         q = r["quality"]
         print(
             f"| {r['case']} | {r.get('pool', '')} | {r['threads']} | {r['packer']} | "
-            f"{r['start']} | {r['tol']:.3g} | {q['N']:,} | {r['min']:.2f} | "
-            f"{r['median']:.2f} | {q['defect_after']:.3g} | {q['defect_pysph_kernel']:.3g} | "
-            f"{q['volume_cv']:.3f} | {q['spacing_min']:.3f} | {q['spacing_cv']:.4f} |"
+            f"{r['run']} | {_tol(r['tol'])} | {q['N']:,} | {r['min']:.2f} | "
+            f"{r['median']:.2f} | {q['defect_wendland']:.3g} | {q['defect_pysph_kernel']:.3g} | "
+            f"{q['volume_cv']:.3f} ({q['volume_cv_wall']:.3f} / {q['volume_cv_far']:.3f}) | "
+            f"{q['spacing_min']:.3f} / {q['spacing_min_interior']:.3f} | "
+            f"{q['spacing_cv']:.4f} / {q['spacing_cv_far']:.4f} |"
         )
 
 
@@ -471,7 +485,12 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--geometries", default=",".join(GEOMETRIES), help=f"of {', '.join(GEOMETRIES)}"
     )
-    parser.add_argument("--repeat", type=int, default=3, help="alternating rounds")
+    add_repeat_option(parser, 3)
+    parser.add_argument(
+        "--pysph-tolerances",
+        default=",".join(f"{t:g}" for t in PYSPH_TOLERANCES),
+        help="PySPH's runs (its default 0.01; 0.1: the matched one)",
+    )
     parser.add_argument(
         "--skip-warmup",
         action="store_true",
@@ -480,8 +499,8 @@ def main(argv=None) -> None:
     add_thread_options(parser, default="all")
     args = parser.parse_args(argv)
     unknown = set(args.geometries.split(",")) - set(GEOMETRIES)
-    if unknown or args.repeat < 1:
-        parser.error(f"unknown geometries {sorted(unknown)} or --repeat < 1")
+    if unknown:
+        parser.error(f"unknown geometries {sorted(unknown)}")
     rows = rows_per_thread_count(parser, args, lambda: run_all(args))
     if rows is not None:
         print_rows(rows)

@@ -38,6 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from timing import (
+    add_repeat_option,
     add_thread_options,
     best_of_alternating,
     print_rows,
@@ -196,12 +197,10 @@ def cloud_rows(label: str, cloud, alpha: float, args, pools: dict) -> list[dict]
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", default="100,200", help="comma-separated resolutions")
-    parser.add_argument("--repeat", type=int, default=5, help="alternating rounds")
+    add_repeat_option(parser, 5)
     parser.add_argument("--cg", action="store_true", help="time multigrid-CG too")
     add_thread_options(parser)
     args = parser.parse_args(argv)
-    if args.repeat < 1:
-        parser.error("--repeat must be at least 1")
     rows = rows_per_thread_count(parser, args, lambda: run_all(args))
     if rows is not None:
         print_rows(rows)

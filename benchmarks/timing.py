@@ -226,6 +226,18 @@ def for_each_thread_count(
     return rows
 
 
+def add_repeat_option(parser: argparse.ArgumentParser, default: int) -> None:
+    """``--repeat``: the alternating rounds, at least one."""
+    parser.add_argument("--repeat", type=_rounds, default=default, help="alternating rounds")
+
+
+def _rounds(text: str) -> int:
+    count = int(text)
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {count}")
+    return count
+
+
 def add_thread_options(parser: argparse.ArgumentParser, default: str = "all,1") -> None:
     """``--threads`` (the counts :func:`for_each_thread_count` runs) and the hidden
     ``--json`` through which a child interpreter reports its rows."""

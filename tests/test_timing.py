@@ -132,3 +132,14 @@ def test_print_rows_shows_threads_calls_and_both_statistics(capsys):
     assert "min s" in lines[0] and "median s" in lines[0] and "threads" in lines[0]
     assert "| c | 1 | 1 | `base()` | pairs | 4.000 | 6.000 | 2 | 4.00× / 4.00× |" in lines[2]
     assert "`ours()`" in lines[2] and "1 (rayon)" in lines[3]
+
+
+def test_the_repeat_option_takes_one_round_or_more(capsys):
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    timing.add_repeat_option(parser, 3)
+    assert parser.parse_args([]).repeat == 3 and parser.parse_args(["--repeat", "1"]).repeat == 1
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--repeat", "0"])
+    assert "must be at least 1, got 0" in capsys.readouterr().err
