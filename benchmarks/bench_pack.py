@@ -283,8 +283,10 @@ def bench_geometry(name: str, dx: float, args, workdir: str) -> list[dict]:
     tolerances = [float(t) for t in args.pysph_tolerances.split(",")]
     path, rings = geometry_file(name, dx, radius, workdir)
     vertices, facets, _ = read_surface(path, dim=2 if rings else None)
-    surface = Surface(vertices, facets)
-    frame, _ = packing._generate(path, dx, "grid", None)  # compatcloud's boundary nodes
+    surface = Surface(vertices, facets, refine_floor=packing.PAIR_GAP)
+    frame, _ = packing._generate(
+        path, dx, "grid", None, packing.MARGIN, packing.PAIR_GAP
+    )  # compatcloud's boundary nodes
     case = f"{name} dx={dx:g}"
     print(f"\n[{case}] {path}", flush=True)
     if not args.skip_warmup:

@@ -80,6 +80,22 @@ def test_the_default_pack_is_compatible_for_both_kernels_and_keeps_its_pairs_apa
         assert own < 0.3 and max(both_defects.values()) < 0.8 * other
 
 
+def test_a_packed_surface_file_keeps_its_boundary_pairs_at_the_pair_floor(tmp_path):
+    """A sphere whose edges are 1.38–1.62 dx: refined for a plain cloud (edges bisected
+    above 1.5 dx), two boundary nodes are 0.78 dx apart; pack refines it with
+    refine_floor = PAIR_GAP (only edges above 1.7 dx split), so no two nodes of the
+    packed cloud come closer than PAIR_GAP·dx."""
+    trimesh = pytest.importorskip("trimesh")
+    dx = 0.05
+    trimesh.creation.icosphere(subdivisions=2, radius=0.25).export(tmp_path / "ball.stl")
+    plain = cc.surface_cloud(tmp_path / "ball.stl", dx=dx, interior="grid")
+    assert quality(plain)["spacing_min"] < PAIR_GAP
+    packed = packed_cloud(tmp_path / "ball.stl", dx=dx)
+    report = quality(packed.result.cloud, "sph", packed.surface_corners)
+    assert report["spacing_min"] >= PAIR_GAP * (1 - 1e-12)
+    assert report["boundary_gap"] < 1e-9
+
+
 def test_pack_kernels_are_checked_and_named(tmp_path, capsys):
     with pytest.raises(cc.InputError, match=r"kernels\[1\] = \('quintic', 1.8\): unknown kernel"):
         packed_cloud("disc", dx=0.1, kernels=[("wendland_c2", 1.3), ("quintic", 1.8)])

@@ -12,6 +12,7 @@ from matplotlib.path import Path
 
 import compatcloud as cc
 from compatcloud.diffusion import manufactured_case
+from compatcloud.facets import quadrature_of_oriented as quadrature
 from compatcloud.surfaces import Surface, surface_cloud
 
 trimesh = pytest.importorskip("trimesh")
@@ -428,3 +429,64 @@ def test_corrected2_converges_on_a_fine_file_as_on_a_coarse_one(tmp_path):
     assert np.all((0.6 < ratio) & (ratio < 1.4)), ratio
     assert min(orders.values()) > 1.5, orders
     assert abs(orders["fine"] - orders["coarse"]) <= 0.7, orders
+
+
+def _pieces_along(nodes: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """The lengths of the pieces the refined ``nodes`` cut the segment start–end into."""
+    direction = end - start
+    t = (nodes - start) @ direction / (direction @ direction)
+    off = np.linalg.norm(nodes - start - t[:, None] * direction, axis=1)
+    on = np.sort(t[(off < 1e-12) & (t > -1e-12) & (t < 1 + 1e-12)])
+    return np.diff(on) * np.linalg.norm(direction)
+
+
+@pytest.mark.parametrize("floor", [0.6, 0.85, 1.0])
+def test_a_refine_floor_splits_no_edge_into_pieces_shorter_than_it(floor):
+    """With a floor, the refinement splits only the edges longer than 2·floor·dx (into
+    pieces no shorter than floor·dx), still leaves no edge longer than
+    max(1.5, 2·floor)·dx, keeps the file's vertices and refines the same surface."""
+    dx = 0.05
+    for subdivisions, radius in ((1, 0.25), (2, 0.3), (2, 0.55)):  # edges 1.6–3.6 dx
+        ball = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+        plain = Surface(ball.vertices, ball.faces).refined(dx)
+        floored = Surface(ball.vertices, ball.faces, refine_floor=floor)
+        nodes, facets = floored.refined(dx)
+        edges = np.linalg.norm(nodes[facets] - nodes[np.roll(facets, 1, axis=1)], axis=2)
+        assert edges.max() <= max(1.5, 2 * floor) * dx * (1 + 1e-12)
+        for a, b in {tuple(sorted(e)) for e in ball.edges}:
+            pieces = _pieces_along(nodes, ball.vertices[a], ball.vertices[b])
+            if len(pieces) > 1:
+                assert pieces.min() >= floor * dx * (1 - 1e-12)
+        np.testing.assert_array_equal(nodes[: len(floored.vertices)], floored.vertices)
+        volume = np.einsum("ij,ij->", nodes, quadrature(nodes, facets)) / 3
+        assert volume == pytest.approx(
+            np.einsum("ij,ij->", plain[0], quadrature(*plain)) / 3, rel=1e-12
+        )
+
+
+def test_a_refine_floor_splits_segments_into_pieces_no_shorter_than_it():
+    dx = 0.1
+    lengths = np.array([0.05, 0.09, 0.16, 0.17, 0.26, 0.34, 1.0])  # 0.5–10 dx
+    for floor in (0.85, 1.0):
+        ends = np.concatenate([[0.0], np.cumsum(lengths)])
+        bottom = np.stack([ends, np.zeros_like(ends)], axis=1)
+        ring = np.vstack([bottom, [[ends[-1], 1.0], [0.0, 1.0]]])  # a box, its bottom split
+        k = np.arange(len(ring))
+        lines = np.stack([k, (k + 1) % len(ring)], axis=1)
+        segments = Surface(ring, lines).refined(dx)[1]
+        nodes_f, segments_f = Surface(ring, lines, refine_floor=floor).refined(dx)
+        pieces = np.linalg.norm(np.diff(nodes_f[segments_f], axis=1)[:, 0], axis=1)
+        own = np.linalg.norm(np.diff(ring[lines], axis=1)[:, 0], axis=1)
+        assert pieces.min() >= min(floor * dx, own.min()) * (1 - 1e-12)
+        # a segment is split into fewer pieces than without the floor only to keep them long
+        assert len(segments_f) <= len(segments)
+        shorter = pieces < floor * dx * (1 - 1e-12)
+        np.testing.assert_allclose(np.sort(pieces[shorter]), np.sort(own[own < floor * dx]))
+
+
+@pytest.mark.parametrize("floor", [0.0, -1.0, 1.5, "x", float("nan")])
+def test_a_refine_floor_out_of_range_is_named(floor):
+    ball = trimesh.creation.icosphere(subdivisions=1)
+    with pytest.raises(cc.InputError, match="refine_floor") as error:
+        Surface(ball.vertices, ball.faces, refine_floor=floor)
+    assert error.value.argument == "refine_floor"

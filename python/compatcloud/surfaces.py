@@ -19,7 +19,10 @@
   across a crease). Then every segment of length ℓ is split into max(1, round(ℓ/dx))
   equal pieces and triangles are refined by longest-edge bisection until no edge
   exceeds 1.5 dx (the longest edge split at its midpoint in both its triangles, so the
-  surface stays closed; short edges are never split). A surface at about dx or coarser
+  surface stays closed; short edges are never split); a ``refine_floor`` f keeps every
+  piece of a split at least f·dx long (edges split only above max(1.5, 2f) dx, segments
+  into at most ⌊ℓ / (f·dx)⌋ pieces), which ``compatcloud pack`` uses to keep boundary
+  nodes at its pair floor. A surface at about dx or coarser
   is only refined, so it keeps its own vertices and exactly its own shape. Quadric
   decimation is chosen because it keeps sharp edges and corners where they are (a
   vertex moves to the point nearest the planes of its collapsed faces: a cube stays a
@@ -110,11 +113,17 @@ DISTANCE_REACH = 8.0
 @dataclass(frozen=True, eq=False)
 class Surface:
     """A closed boundary given by ``vertices`` (V, d) and ``facets`` (F, d): triangles in
-    3D, segments in 2D (:mod:`compatcloud.surfaces`). ``name`` labels the clouds."""
+    3D, segments in 2D (:mod:`compatcloud.surfaces`). ``name`` labels the clouds.
+    ``refine_floor``: when given (a fraction of dx in (0, 1]), refining to dx makes no
+    piece shorter than refine_floor · dx — triangles are bisected down to
+    max(LONGEST_EDGE, 2 · refine_floor) · dx and a segment of length ℓ is split into at
+    most ⌊ℓ / (refine_floor · dx)⌋ pieces — so that the refinement puts no two boundary
+    nodes closer than that (the file's own vertices stay where they are)."""
 
     vertices: np.ndarray
     facets: np.ndarray
     name: str = "surface"
+    refine_floor: float | None = None
     dim: int = field(init=False)
 
     def __post_init__(self) -> None:
@@ -127,6 +136,14 @@ class Surface:
         bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
         if bad.size:
             raise InputError(f"vertex {bad[0]} is not finite", argument="vertices")
+        if self.refine_floor is not None:
+            floor = _positive(self.refine_floor, "refine_floor")
+            if floor > 1.0:
+                raise InputError(
+                    f"refine_floor must be at most 1 (a fraction of dx), got {floor:g}",
+                    argument="refine_floor",
+                )
+            object.__setattr__(self, "refine_floor", floor)
         facets = oriented_facets(vertices, self.facets)
         _check_no_crossing(vertices, facets)
         _check_encloses(vertices, facets)
@@ -150,8 +167,11 @@ class Surface:
         dx = _positive(dx, "dx")
         vertices, facets = self._remeshed(dx)[:2]
         if self.dim == 2:
-            return _split_segments(vertices, facets, dx)
-        return _bisect_triangles(vertices, facets, LONGEST_EDGE * dx)
+            return _split_segments(vertices, facets, dx, self.refine_floor)
+        longest = (
+            LONGEST_EDGE if self.refine_floor is None else max(LONGEST_EDGE, 2 * self.refine_floor)
+        )
+        return _bisect_triangles(vertices, facets, longest * dx)
 
     def remesh_report(self, dx: float) -> RemeshReport:
         """What bringing the surface to the spacing ``dx`` did to it (:class:`RemeshReport`)."""
@@ -589,10 +609,16 @@ def _chord_gap(points: np.ndarray) -> float:
     return float(np.linalg.norm(rel - along[:, None] * t, axis=1).max())
 
 
-def _split_segments(vertices, segments, dx: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each segment of length ℓ into max(1, round(ℓ/dx)) equal pieces; the ends shared."""
+def _split_segments(
+    vertices, segments, dx: float, floor: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each segment of length ℓ into max(1, round(ℓ/dx)) equal pieces, at most
+    ⌊ℓ / (floor · dx)⌋ when ``floor`` is given; the ends shared."""
     start, end = vertices[segments[:, 0]], vertices[segments[:, 1]]
-    pieces = np.maximum(1, np.rint(np.linalg.norm(end - start, axis=1) / dx).astype(np.int64))
+    length = np.linalg.norm(end - start, axis=1)
+    pieces = np.maximum(1, np.rint(length / dx).astype(np.int64))
+    if floor is not None:
+        pieces = np.minimum(pieces, np.maximum(1, np.floor(length / (floor * dx)).astype(np.int64)))
     inner = pieces - 1
     first_new = len(vertices) + np.concatenate([[0], np.cumsum(inner)[:-1]])
     owner = np.repeat(np.arange(len(segments)), inner)

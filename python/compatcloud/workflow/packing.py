@@ -42,6 +42,7 @@ from ..errors import InputError
 from ..io import save_cloud, write_vtk
 from ..kernels import DEFAULT_KERNEL
 from ..operators import DEFAULT_HFAC, Operators, check_kernel_pair
+from ..sampling import _positive
 from .paths import check_output
 
 __all__ = [
@@ -96,10 +97,13 @@ VTK_FORMATS = (".vtu", ".vtk")
 """The formats of :data:`OUTPUT_FORMATS` written by :func:`compatcloud.io.write_vtk`."""
 
 
-def _generate(geometry, dx: float, interior: str, seed: int | None, margin: float = MARGIN):
+def _generate(geometry, dx: float, interior: str, seed: int | None, margin: float, pair_gap: float):
     """The cloud of ``geometry`` (a shape name or a surface file) at spacing dx, its
     interior nodes at least margin·dx from the facets, and the facets of the file
-    (F, d, d; None for a shape, whose facets are the cloud's)."""
+    (F, d, d; None for a shape, whose facets are the cloud's). A file's surface is
+    refined with no piece shorter than min(pair_gap, 1)·dx
+    (:class:`~compatcloud.surfaces.Surface`'s ``refine_floor``): its refinement puts no
+    two boundary nodes closer than the pair floor."""
     if isinstance(geometry, str) and geometry in SHAPES and not SHAPES[geometry].needs:
         cloud = domain_cloud(geometry, dx=dx, interior=interior, seed=seed, margin=margin)
         return cloud, None
@@ -108,7 +112,7 @@ def _generate(geometry, dx: float, interior: str, seed: int | None, margin: floa
 
     vertices, facets, _ = read_surface(path)
     try:
-        surface = Surface(vertices, facets)  # read and checked once
+        surface = Surface(vertices, facets, refine_floor=min(pair_gap, 1.0))  # read once
     except InputError as error:
         raise InputError(f"{path}: {error}", argument="geometry") from None
     cloud = cloud_inside(surface, dx=dx, interior=interior, seed=seed, margin=margin)
@@ -256,10 +260,11 @@ def packed_cloud(
     PACK_PATIENCE iterations bring no new best, with no pair of an interior node closer
     than ``pair_gap``·dx (PAIR_GAP) unless two boundary nodes are."""
     kernels = _checked_kernels(kernels)
+    pair_gap = _positive(pair_gap, "pair_gap")
     (kernel, hfac), *also = kernels
     seconds = {}
     start = time.perf_counter()
-    cloud, surface_corners = _generate(geometry, dx, interior, seed, margin)
+    cloud, surface_corners = _generate(geometry, dx, interior, seed, margin, pair_gap)
     seconds["generate"] = time.perf_counter() - start
     start = time.perf_counter()
     with warnings.catch_warnings():
