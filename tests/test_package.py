@@ -88,6 +88,27 @@ def test_orchestration_names_load_on_first_use():
         _ = cc.nonexistent
 
 
+def test_the_public_names_are_all_and_nothing_else():
+    """Every attribute of ``compatcloud`` not starting with _ is a name of ``__all__``, a
+    lazily imported orchestration name or one of its own modules (no module imported
+    from elsewhere); ``__all__`` has no repeats and ``dir`` lists exactly these."""
+    import types
+
+    public = {name for name in vars(cc) if not name.startswith("_")}
+    modules = {
+        name
+        for name in public
+        if isinstance(getattr(cc, name), types.ModuleType)
+        and getattr(cc, name).__name__ == f"compatcloud.{name}"
+    }
+    assert public - modules - set(cc._LAZY) == set(cc.__all__)
+    assert len(cc.__all__) == len(set(cc.__all__))
+    assert set(dir(cc)) >= set(cc.__all__) | set(cc._LAZY) | modules
+    assert not {name for name in dir(cc) if not name.startswith("_")} - (
+        set(cc.__all__) | set(cc._LAZY) | modules
+    )
+
+
 def test_every_public_name_is_in_the_api_reference():
     """docs/api.rst documents each name of ``compatcloud.__all__`` (as ``name`` or, for
     the name lists, the module attribute it is)."""

@@ -16,10 +16,9 @@ A whole diffusion study in a few lines (docs/theory.md sets out the notation)::
     True
 """
 
-from __future__ import annotations
-
-import importlib
+import importlib as _importlib
 from importlib import metadata as _metadata
+from types import ModuleType as _ModuleType
 
 from .adapt import ADAPT_METHODS, AdaptResult, adapt
 from .advect import (
@@ -111,14 +110,16 @@ def __getattr__(name: str):
     if name not in _LAZY:
         raise AttributeError(f"module 'compatcloud' has no attribute {name!r}")
     module_name, attribute = _LAZY[name]
-    module = importlib.import_module(f"{__name__}.{module_name}")
+    module = _importlib.import_module(f"{__name__}.{module_name}")
     value = module if attribute is None else getattr(module, attribute)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    """The public names (:data:`__all__` and the orchestration layer's) and the modules."""
+    modules = {name for name, value in globals().items() if isinstance(value, _ModuleType)}
+    return sorted(set(__all__) | set(_LAZY) | {m for m in modules if not m.startswith("_")})
 
 
 try:
@@ -128,74 +129,83 @@ except _metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
 __all__ = [
-    "ADAPT_METHODS",
-    "AdaptResult",
-    "AdvectResult",
-    "ScaledGamma",
-    "TaylorGreen",
-    "VELOCITIES",
-    "advect",
-    "hill_vortex",
-    "load_cloud",
-    "rigid_rotation",
-    "save_cloud",
-    "swirl",
-    "taylor_green",
-    "taylor_green_3d",
-    "write_advect_vtk",
-    "write_vtk",
-    "write_vtk_series",
-    "CorrectionReport",
-    "adapt",
-    "correct",
-    "correction_system",
-    "GRADIENTS",
-    "INTERIOR_KINDS",
-    "KERNELS",
-    "SHAPES",
-    "SOLVERS",
-    "VOLUMES",
+    # clouds and domains
     "Cloud",
-    "CompatCloudError",
-    "ConvergenceError",
-    "DegenerateNodesError",
-    "InputError",
-    "ManufacturedCase",
-    "Neighbours",
-    "Operators",
-    "SceneError",
-    "SweepError",
-    "ball",
-    "box",
-    "cube_case",
-    "default_case",
-    "defect",
-    "diffusion_matrix",
-    "compact_laplacian",
-    "fit_stabilisation_degrees",
-    "fit_stabilisation_matrix",
+    "unit_square",
+    "rectangle",
     "disc",
-    "fitted_order",
+    "polygon",
+    "l_shape",
+    "box",
+    "unit_cube",
+    "ball",
     "from_arrays",
-    "boundary_quadrature",
     "surface",
     "surface_cloud",
     "surface_remesh_report",
-    "interior_rms",
-    "kernel",
-    "l_shape",
+    "boundary_quadrature",
+    "SHAPES",
+    "INTERIOR_KINDS",
+    # neighbours, kernels, volumes
     "neighbours",
-    "operators",
-    "polygon",
-    "rectangle",
-    "sine_case",
-    "solve_diffusion",
-    "stabilisation_matrix",
-    "solve_general",
-    "solve_spd",
-    "talk_case",
-    "unit_cube",
-    "unit_square",
+    "Neighbours",
+    "kernel",
+    "KERNELS",
     "uniform_volumes",
     "voronoi_volumes",
+    "VOLUMES",
+    # operators and the defect
+    "operators",
+    "Operators",
+    "defect",
+    "interior_rms",
+    "GRADIENTS",
+    # diffusion
+    "solve_diffusion",
+    "diffusion_matrix",
+    "solve_spd",
+    "solve_general",
+    "stabilisation_matrix",
+    "fit_stabilisation_matrix",
+    "fit_stabilisation_degrees",
+    "compact_laplacian",
+    "SOLVERS",
+    "ManufacturedCase",
+    "talk_case",
+    "cube_case",
+    "sine_case",
+    "default_case",
+    "fitted_order",
+    # corrections
+    "correct",
+    "CorrectionReport",
+    "correction_system",
+    # adaptation
+    "adapt",
+    "AdaptResult",
+    "ADAPT_METHODS",
+    # dynamics
+    "advect",
+    "AdvectResult",
+    "ScaledGamma",
+    "TaylorGreen",
+    "taylor_green",
+    "taylor_green_3d",
+    "swirl",
+    "rigid_rotation",
+    "hill_vortex",
+    "VELOCITIES",
+    # files
+    "save_cloud",
+    "load_cloud",
+    "write_vtk",
+    "write_vtk_series",
+    "write_advect_vtk",
+    # errors
+    "CompatCloudError",
+    "InputError",
+    "DegenerateNodesError",
+    "ConvergenceError",
+    "SceneError",
+    "SweepError",
 ]
