@@ -38,7 +38,7 @@ def test_solvers_agree_and_dirichlet_values_are_kept():
 def test_auto_solver_factors_up_to_the_limit_of_the_dimension(monkeypatch):
     """auto is the Cholesky up to AUTO_DIRECT_LIMITS[d] unknowns and CG beyond, by the
     dimension of the cloud (the same bits as the solver it picks)."""
-    from compatcloud import diffusion
+    from compatcloud import diffusion, solvers
 
     def solve(ops, solver):
         case = diffusion.manufactured_case(None, ops.cloud.dim)
@@ -47,13 +47,13 @@ def test_auto_solver_factors_up_to_the_limit_of_the_dimension(monkeypatch):
     for cloud in (cc.unit_square(n=14), cc.unit_cube(n=6)):
         ops = cc.operators(cloud, "r1")
         interior = int(cloud.interior.sum())
-        assert interior <= diffusion.AUTO_DIRECT_LIMITS[cloud.dim]
+        assert interior <= solvers.AUTO_DIRECT_LIMITS[cloud.dim]
         np.testing.assert_array_equal(solve(ops, "auto"), solve(ops, "cholesky"))
-        limits = {**diffusion.AUTO_DIRECT_LIMITS, cloud.dim: interior - 1}
-        monkeypatch.setattr(diffusion, "AUTO_DIRECT_LIMITS", limits)
+        limits = {**solvers.AUTO_DIRECT_LIMITS, cloud.dim: interior - 1}
+        monkeypatch.setattr(solvers, "AUTO_DIRECT_LIMITS", limits)
         np.testing.assert_array_equal(solve(ops, "auto"), solve(ops, "cg"))
         monkeypatch.undo()
-    assert diffusion.AUTO_DIRECT_LIMITS[2] > diffusion.AUTO_DIRECT_LIMITS[3]
+    assert solvers.AUTO_DIRECT_LIMITS[2] > solvers.AUTO_DIRECT_LIMITS[3]
 
 
 def test_one_factorisation_solves_many_right_hand_sides():

@@ -50,7 +50,6 @@ from .clouds import (
 )
 from .correction import CorrectionReport, correct, correction_system
 from .diffusion import (
-    SOLVERS,
     ManufacturedCase,
     compact_laplacian,
     cube_case,
@@ -87,6 +86,7 @@ from .operators import (
     uniform_volumes,
     voronoi_volumes,
 )
+from .solvers import SOLVERS
 from .stabilisation import stabilisation_matrix
 from .surfaces import surface_cloud, surface_remesh_report
 

@@ -28,15 +28,14 @@ from scipy.sparse.csgraph import connected_components
 
 from . import _core
 from .errors import DegenerateNodesError, InputError, check_choice
-from .linalg import FACTORISATIONS, factored
+from .linalg import factored
 from .norms import interior_rms
 from .operators import LINEARLY_EXACT, Operators
+from .solvers import resolve
 
 __all__ = [
     "CONSTRAINTS",
-    "ORDER1_SOLVERS",
     "ORDERS",
-    "SOLVERS",
     "CorrectionReport",
     "correct",
     "correction_reach",
@@ -55,31 +54,6 @@ REACH_BANDS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf)
 """The depth bands (distance to the nearest boundary node, in dx) of
 :func:`correction_reach`."""
 
-SOLVERS = ("auto", *FACTORISATIONS, "pcg")
-"""How the global system is solved. ``cholesky``: supernodal LLᵀ in the Rust core
-(faer; AMD or METIS ordering, see :data:`compatcloud.linalg.ORDERINGS`); at N = 10⁶ 2D
-nodes the factor of the order-1 system holds 7.2·10⁸ entries (5.8 GB) and takes 76 s on
-two cores. ``superlu``: SciPy's SuperLU (LU of the symmetric matrix, MMD ordering); its
-factors grow faster, an estimated 20 GB or more at N = 10⁶. ``pcg`` (order 2 only):
-conjugate gradients on the order-2 system, never assembled, preconditioned by the
-factor of one component's row block (:mod:`compatcloud.correction2`); the 3D clouds whose
-order-2 system would not fit in memory. ``auto`` (the default): ``cholesky``, except for
-order 2 in 3D, where it is ``pcg``."""
-
-
-ORDER1_SOLVERS = tuple(s for s in SOLVERS if s != "pcg")
-"""The solvers of the order-1 system M Mᵀ y = r (see SOLVERS)."""
-
-
-def _resolved_solver(solver: str, order: int, dim: int) -> str:
-    """The solver ``auto`` stands for (see SOLVERS); any other choice, checked."""
-    check_choice(solver, SOLVERS, "solver")
-    if solver not in ORDER1_SOLVERS and order != 2:
-        raise InputError(f"solver={solver!r} applies to order=2 only", argument="solver")
-    if solver != "auto":
-        return solver
-    return "pcg" if order == 2 and dim == 3 else "cholesky"
-
 
 class CorrectionReport(NamedTuple):
     """What the correction did.
@@ -89,7 +63,8 @@ class CorrectionReport(NamedTuple):
     1: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖); ``constrained``: number of constrained nodes;
     ``nnz``: nonzeros of the matrix factored (the global system; for ``pcg`` its row
     block T); ``seconds``: per stage (assembly, factorisation, solve, apply); ``solver``:
-    which solver solved (see SOLVERS, ``auto`` resolved); ``iterations``: the
+    which solver solved (:data:`~compatcloud.solvers.CORRECTION_SOLVERS`, ``auto``
+    resolved); ``iterations``: the
     conjugate-gradient steps of order 2;
     ``order``: see ORDERS; ``reach``: how far into the interior the rows changed
     (:func:`correction_reach`, against the uncorrected rows for order 1 and the
@@ -268,8 +243,9 @@ def correct(
     :data:`~compatcloud.local.LOCAL_STABILISATION`), and their diffusion matrix is not
     symmetric. ``constrain``: "interior" (the dual constraints on interior nodes,
     default) or "all" (global order 1 only: the discrete Stokes formula, least squares).
-    ``solver``: how the global system is solved (see SOLVERS; ``auto`` by default: a
-    Cholesky factorisation, conjugate gradients for order 2 in 3D). Global order 2 only:
+    ``solver``: how the global system is solved
+    (:data:`~compatcloud.solvers.CORRECTION_SOLVERS`; ``auto`` by default: a Cholesky
+    factorisation, conjugate gradients for order 2 in 3D). Global order 2 only:
     ``volume_weight`` κ (default :data:`~compatcloud.correction2.DEFAULT_VOLUME_WEIGHT`;
     larger keeps the volumes closer to their start). ``start_volumes``: the volumes the
     order-2 and local corrections start from (:data:`~compatcloud.correction2.START_VOLUMES`
@@ -301,7 +277,7 @@ def correct(
             "start_volumes applies to order=2 and local=True only", argument="start_volumes"
         )
     check_choice(constrain, CONSTRAINTS, "constrain")
-    solver = _resolved_solver(solver, 1, ops.cloud.dim)
+    solver = resolve(solver, "correction1", dim=ops.cloud.dim)
     cloud = ops.cloud
     seconds = {}
     start = time.perf_counter()

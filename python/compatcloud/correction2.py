@@ -37,6 +37,7 @@ from .errors import ConvergenceError, DegenerateNodesError, InputError, check_ch
 from .linalg import factored
 from .norms import interior_rms
 from .operators import Operators, uniform_volumes, voronoi_volumes
+from .solvers import resolve
 
 __all__ = [
     "DEFAULT_VOLUME_WEIGHT",
@@ -164,9 +165,7 @@ def quadratic_correction(
     carry the corrected volumes (``volume_kind`` "given"). Called by
     :func:`compatcloud.correct` with ``order=2``, which builds the report.
     """
-    from .correction import _resolved_solver  # correction imports this module lazily
-
-    solver = _resolved_solver(solver, 2, ops.cloud.dim)
+    solver = resolve(solver, "correction2", dim=ops.cloud.dim)
     kappa = _check_volume_weight(volume_weight)
     cloud = ops.cloud
     seconds = dict.fromkeys(("volumes", "assembly", "factorisation", "solve", "apply"), 0.0)

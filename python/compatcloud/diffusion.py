@@ -22,10 +22,11 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _core
-from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
+from .errors import ConvergenceError, DegenerateNodesError, InputError
 from .kernels import kernel as kernel_values
 from .linalg import factored
 from .operators import Operators
+from .solvers import SOLVERS, resolve
 from .stabilisation import (
     check_stabilisation,
     pair_laplacian,
@@ -54,36 +55,6 @@ __all__ = [
     "solve_spd",
     "solve_diffusion",
 ]
-
-SOLVERS = ("auto", "cholesky", "superlu", "direct", "cg", "gmres")
-"""``cholesky``: the core's supernodal Cholesky of K_II (approximate minimum degree
-ordering, nested dissection from METIS_FROM unknowns: :mod:`compatcloud.linalg`);
-``superlu``: SciPy's sparse LU (in symmetric mode when K is symmetric); ``direct``: the
-default direct solver, cholesky (superlu when K is not symmetric); ``cg``: conjugate
-gradients preconditioned by smoothed-aggregation algebraic multigrid (pyamg); ``gmres``:
-GMRES preconditioned by multigrid (of the compact Laplacian, :func:`solve_general`); ``auto``:
-cholesky up to AUTO_DIRECT_LIMITS[d] unknowns for a cloud of dimension d, cg beyond.
-When K is not symmetric (operators with a test gradient, :mod:`compatcloud.local`),
-cholesky and cg do not apply and ``auto`` is superlu up to GENERAL_DIRECT_LIMITS[d]
-unknowns, gmres beyond."""
-
-GENERAL_DIRECT_LIMITS = {2: 10_000, 3: 2_000}
-"""Up to how many unknowns ``auto`` factors a non-symmetric K_II (SuperLU), by space
-dimension; GMRES preconditioned by the multigrid of the compact Laplacian beyond.
-Measured on local2's K_II (unit square and cube, 2 cores): in 2D SuperLU 0.28 s against
-0.20 s for GMRES at 10⁴ unknowns and 2.8 s against 0.75 s at 4·10⁴; on the cube 0.10 s
-against 0.06 s at 1,331 and 0.56 s against 0.11 s at 3,375. Below the limits the two
-cost about the same and the factor's residual is at rounding."""
-
-SYMMETRIC_ONLY = ("cholesky", "cg")
-"""The solvers of SOLVERS that need a symmetric K."""
-
-AUTO_DIRECT_LIMITS = {2: 300_000, 3: 30_000}
-"""Up to how many unknowns ``auto`` factors K_II, by space dimension. Measured on 2 cores
-(R1, h = 1.3 dx, Halton; Cholesky against multigrid CG to 1e-10): in 2D 1.0 s against
-2.3 s at 4·10⁴ unknowns, 6.9 s against 7.9 s at 1.6·10⁵, 31.7 s against 29.1 s (and
-5.0 GB against 2.7 GB) at 4.9·10⁵; on the cube at 2·10⁴ CG takes half the time on K
-but 1.7 times as long on the stabilised K + H of adapted clouds, where the factor wins."""
 
 
 class ManufacturedCase(NamedTuple):
@@ -353,23 +324,20 @@ def solve_spd(
 ) -> np.ndarray:
     """Solves the symmetric positive definite system ``matrix @ x = rhs``.
 
-    ``solver``: see SOLVERS; ``dim``: the space dimension of the cloud the matrix comes
-    from, which sets where ``auto`` changes from cholesky to cg (AUTO_DIRECT_LIMITS).
-    ``rtol`` and ``maxiter`` apply to cg, which raises ConvergenceError (with the
-    relative residual reached) when it stops short.
+    ``solver``: a solver of the system "spd" (:mod:`compatcloud.solvers`); ``dim``: the
+    space dimension of the cloud the matrix comes from, which sets where ``auto`` changes
+    from cholesky to cg (:data:`~compatcloud.solvers.AUTO_DIRECT_LIMITS`). ``rtol`` and
+    ``maxiter`` apply to cg, which raises ConvergenceError (with the relative residual
+    reached) when it stops short.
     """
-    check_choice(solver, SOLVERS, "solver")
-    if solver == "gmres":
-        raise InputError("gmres is for non-symmetric matrices: solve_general", argument="solver")
     n = matrix.shape[0]
+    solver = resolve(solver, "spd", n, dim)
     if n == 0:
         return np.zeros(0)
-    if solver == "auto":
-        solver = "cholesky" if n <= AUTO_DIRECT_LIMITS.get(dim, AUTO_DIRECT_LIMITS[3]) else "cg"
     if solver == "cg":
         solution = _amg_cg(sp.csr_matrix(matrix), rhs, rtol, maxiter)
     else:
-        solution = factored(matrix, "cholesky" if solver == "direct" else solver)(rhs)
+        solution = factored(matrix, solver)(rhs)
     return _finite_solution(solution)
 
 
@@ -394,23 +362,6 @@ def compact_laplacian(ops: Operators) -> sp.csr_matrix:
     return pair_laplacian(i, j, weight, ops.cloud.n_nodes)
 
 
-def general_solver(n: int, solver: str, dim: int) -> str:
-    """The solver that :func:`solve_general` runs on ``n`` unknowns for ``solver``
-    (``auto`` resolved by GENERAL_DIRECT_LIMITS, ``direct`` as superlu); InputError for a
-    solver that needs a symmetric matrix."""
-    check_choice(solver, SOLVERS, "solver")
-    if solver in SYMMETRIC_ONLY:
-        raise InputError(
-            f"solver={solver!r} needs a symmetric K, and the operators' test gradient makes "
-            "it non-symmetric: use superlu, gmres or auto",
-            argument="solver",
-        )
-    if solver == "auto":
-        limit = GENERAL_DIRECT_LIMITS.get(dim, GENERAL_DIRECT_LIMITS[3])
-        return "superlu" if n <= limit else "gmres"
-    return "superlu" if solver == "direct" else solver
-
-
 def solve_general(
     matrix: sp.spmatrix,
     rhs: np.ndarray,
@@ -425,8 +376,9 @@ def solve_general(
 
     ``solver``: ``superlu`` (SciPy's sparse LU, minimum degree on AᵀA + A, diagonal
     pivots), ``direct`` (the same), ``gmres`` (restarted GMRES, right-preconditioned by
-    one multigrid V-cycle) or ``auto`` (superlu up to GENERAL_DIRECT_LIMITS[dim]
-    unknowns, gmres beyond); cholesky and cg need a symmetric matrix (InputError).
+    one multigrid V-cycle) or ``auto`` (superlu up to
+    :data:`~compatcloud.solvers.GENERAL_DIRECT_LIMITS` of dim unknowns, gmres beyond);
+    cholesky and cg need a symmetric matrix (InputError).
     ``preconditioner``: a symmetric positive definite matrix spectrally close to
     ``matrix`` whose smoothed-aggregation multigrid preconditions gmres (the
     :func:`compact_laplacian` of the operators on the same unknowns, which
@@ -436,7 +388,7 @@ def solve_general(
     ConvergenceError (with the relative residual reached) when it stops short.
     """
     n = matrix.shape[0]
-    solver = general_solver(n, solver, dim)
+    solver = resolve(solver, "general", n, dim)
     if n == 0:
         return np.zeros(0)
     if solver == "gmres":
@@ -560,10 +512,11 @@ def solve_diffusion(
     (N, d) points; only the boundary values of u0 are used. ``stabilisation`` α: solve
     with K + α H (see :func:`diffusion_matrix`; None: the operators' own α, which the
     local corrections set). ``matrix``: that matrix if already assembled (then
-    ``stabilisation`` must be left out). ``solver``: see SOLVERS; operators with a test
-    gradient (a non-symmetric K) are solved by :func:`solve_general`. Returns u with
-    u = u0 on ∂C.
+    ``stabilisation`` must be left out). ``solver``: one of
+    :data:`~compatcloud.solvers.SOLVERS`; operators with a test gradient (a non-symmetric
+    K) are solved by :func:`solve_general`. Returns u with u = u0 on ∂C.
     """
+    resolve(solver, "general" if ops.petrov_galerkin else "spd", 0, ops.cloud.dim)  # checked
     s = _nodal(source, ops, "source")
     u0 = _nodal(dirichlet, ops, "dirichlet")
     if matrix is not None and stabilisation is not None and check_stabilisation(stabilisation):
@@ -599,7 +552,7 @@ def solve_diffusion(
 def _solve_petrov_galerkin(ops, k_ii, rhs, solver, rtol, interior) -> np.ndarray:
     """solve_general on K_II, gmres preconditioned by the compact Laplacian's L_II."""
     dim = ops.cloud.dim
-    solver = general_solver(interior.size, solver, dim)
+    solver = resolve(solver, "general", interior.size, dim)
     preconditioner = None
     if solver == "gmres":
         preconditioner = compact_laplacian(ops)[interior][:, interior]

@@ -17,16 +17,19 @@ import scipy.sparse.linalg as spla
 
 from . import _core
 from .errors import ConvergenceError, check_choice
+from .solvers import REGISTRY
 
 __all__ = ["FACTORISATIONS", "METIS_FROM", "ORDERINGS", "factored"]
 
-FACTORISATIONS = ("cholesky", "superlu")
+FACTORISATIONS = tuple(name for name, s in REGISTRY.items() if s.direct and name != "direct")
+"""The factorisations :func:`factored` makes: the direct solvers of
+:data:`compatcloud.solvers.REGISTRY` (cholesky, superlu)."""
 
 ORDERINGS = ("auto", "amd", "metis")
 """Elimination orders of the core's Cholesky: ``amd`` (approximate minimum degree),
-``metis`` (METIS's nested dissection: at 10⁶ 2D unknowns of the correction system a
-third fewer factor entries than AMD, 5.8 GB against 8.7 GB, in about the same time, its
-ordering taking 30 of the 75 s), ``auto``: metis from METIS_FROM unknowns, amd below."""
+``metis`` (METIS's nested dissection: fewer factor entries than AMD on large systems,
+for an ordering that takes longer; the figures are in the benchmarks' README),
+``auto``: metis from METIS_FROM unknowns, amd below."""
 
 METIS_FROM = 200_000
 

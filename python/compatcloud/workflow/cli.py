@@ -12,10 +12,11 @@ from pathlib import Path
 
 from ..advect import INTEGRATORS, SHIFTS, VELOCITIES
 from ..clouds import INTERIOR_KINDS
-from ..diffusion import CASE_NAMES, SOLVERS
+from ..diffusion import CASE_NAMES
 from ..errors import CompatCloudError
 from ..kernels import DEFAULT_KERNEL, KERNELS
 from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from ..solvers import SOLVERS, auto_rule
 from .packing import DEFAULT_TOL as PACK_TOL
 from .packing import PACK_KERNELS, PACK_PATIENCE
 from .packing import PAIR_GAP as PACK_PAIR_GAP
@@ -128,8 +129,8 @@ def _add_common(command: argparse.ArgumentParser, task: str, methods: Sequence[s
         "--solver",
         choices=SOLVERS,
         default="auto",
-        help="linear solver: auto is cholesky up to 300,000 unknowns in 2D (30,000 in 3D), "
-        "multigrid cg beyond",
+        help=f"linear solver: auto is {auto_rule('spd')}; with a local correction "
+        f"(a non-symmetric K) {auto_rule('general')}",
     )
     command.add_argument(
         "--case",

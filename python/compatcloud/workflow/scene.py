@@ -59,12 +59,13 @@ from ..adapt import ADAPT_METHODS, adapt
 from ..advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
 from ..cloud import Cloud
 from ..clouds import SHAPES, domain_cloud, shape_domain
-from ..correction import CONSTRAINTS, ORDER1_SOLVERS
-from ..diffusion import CASES, DEFAULT_CASES, SOLVERS, manufactured_case
+from ..correction import CONSTRAINTS
+from ..diffusion import CASES, DEFAULT_CASES, manufactured_case
 from ..errors import InputError, SceneError
 from ..io import load_cloud
 from ..kernels import DEFAULT_KERNEL, KERNELS
 from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from ..solvers import ORDER1_SOLVERS, SOLVERS
 from .study import DEFAULT_GAMMAS, DEFAULT_TOLERANCES, METHODS, default_ns
 
 if sys.version_info >= (3, 11):

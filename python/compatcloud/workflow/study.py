@@ -853,7 +853,7 @@ def correction_run(
     domain: Domain = "unit_square",
 ) -> dict:
     """The global least-norm correction (theory §6) on the cloud of ``domain`` at
-    resolution n, M Mᵀ factored by ``solver`` (:data:`compatcloud.correction.SOLVERS`);
+    resolution n, M Mᵀ factored by ``solver`` (:data:`compatcloud.solvers.ORDER1_SOLVERS`);
     the run record.
 
     Holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), the relative
