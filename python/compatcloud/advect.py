@@ -325,9 +325,8 @@ def _cell_order(points: np.ndarray, cell: float) -> np.ndarray:
     """The nodes sorted by the cells of side ``cell`` (a length) they lie in, row-major
     with x fastest (the order of the core's cell grid, stable in the node index): the
     stage loop keeps its arrays in this order, so that the pair passes' gathers from the
-    caller's order and scatters back to it run through memory almost in sequence (at
-    10⁵ Halton nodes an evaluation of ∇*1 took 11.5 ms in the cloud's order, 8.8 ms in
-    this one)."""
+    caller's order and scatters back to it run through memory almost in sequence (an
+    evaluation of ∇*1 on a Halton cloud is faster in this order than in the cloud's)."""
     cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
     return np.lexsort(cells.T)
 

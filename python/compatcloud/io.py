@@ -89,7 +89,7 @@ FACET_CELLS = {2: "line", 3: "triangle"}
 
 
 def _meshio():
-    """meshio, imported on first use (it costs 0.3 s at ``import compatcloud``)."""
+    """meshio, imported on first use (it is slow to import)."""
     import meshio
 
     return meshio

@@ -90,7 +90,7 @@ def _halton_engine(dim: int, seed: int | None):
     SciPy ≥ 1.15 names the generator argument ``rng``, older releases ``seed``; both take
     a Generator and give the same stream.
     """
-    from scipy.stats import qmc  # imported here: scipy.stats takes 0.4 s to import
+    from scipy.stats import qmc  # imported here: scipy.stats is slow to import
 
     if seed is None:
         return qmc.Halton(dim, scramble=False)

@@ -106,8 +106,8 @@ SERIAL_DESCRIPTION = {"kind": "serial", "address": None, "workers": 1, "rayon_th
 
 LOCAL_AFTER_SECONDS = 10.0
 """A ``"local"`` sweep starts its cluster only once the runs done in this process have
-taken this long and two runs or more are left: a cluster starts in 2–6 s on 2 cores
-(a study of two runs at n = 12 took 7.7 s on a cluster, 1.8 s without one)."""
+taken this long and two runs or more are left: starting a cluster takes seconds, more
+than a study of a few small runs takes without one."""
 """The names of the in-process scheduler (``None`` means it too)."""
 
 
