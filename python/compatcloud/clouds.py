@@ -32,12 +32,11 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import sampling
 from .cloud import Cloud, node_points
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
-from .errors import InputError, check_choice
+from .errors import InputError, check_choice, float_array
 from .facets import check_nodes_inside, oriented_facets, quadrature_of_oriented
-from .sampling import _float_array, _fraction, _positive
+from .sampling import INTERIOR_KINDS, generate_cloud
 
 __all__ = [
     "INTERIOR_KINDS",
@@ -56,13 +55,8 @@ __all__ = [
     "unit_square",
 ]
 
-INTERIOR_KINDS = ("halton", "grid", "jittered", "random")
-"""The interior samplers, by name."""
-
 L_SHAPE_VERTICES = ((0.0, 0.0), (1.0, 0.0), (1.0, 0.5), (0.5, 0.5), (0.5, 1.0), (0.0, 1.0))
 """[0, 1]² minus [0.5, 1] × [0.5, 1], counterclockwise."""
-
-_ROUNDING = 32.0 * np.finfo(np.float64).eps
 
 
 def unit_square(
@@ -80,7 +74,7 @@ def unit_square(
     the arguments.
     """
     domain = Rectangle((0.0, 0.0), (1.0, 1.0))
-    return _generate(domain, "unit_square", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "unit_square", n, dx, interior, seed, jitter, margin)
 
 
 def rectangle(
@@ -96,7 +90,7 @@ def rectangle(
 ) -> Cloud:
     """The rectangle [lower, upper]; each edge of length L gets max(1, round(L/dx)) segments."""
     domain = _DOMAINS["rectangle"](lower, upper)
-    return _generate(domain, "rectangle", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "rectangle", n, dx, interior, seed, jitter, margin)
 
 
 def disc(
@@ -116,7 +110,7 @@ def disc(
     area (M/2)·radius²·sin(2π/M), and interior nodes keep margin·dx from its edges.
     """
     domain = _DOMAINS["disc"](center, radius)
-    return _generate(domain, "disc", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "disc", n, dx, interior, seed, jitter, margin)
 
 
 def polygon(
@@ -139,7 +133,7 @@ def polygon(
     (clockwise), with Γ pointing out of Ω (:class:`~compatcloud.domains.Polygon`).
     """
     domain = _DOMAINS["polygon"](vertices, holes)
-    return _generate(domain, "polygon", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "polygon", n, dx, interior, seed, jitter, margin)
 
 
 def l_shape(
@@ -153,7 +147,7 @@ def l_shape(
 ) -> Cloud:
     """The L-shaped polygon [0, 1]² minus [0.5, 1] × [0.5, 1] (|Ω| = 3/4)."""
     domain = Polygon(L_SHAPE_VERTICES)
-    return _generate(domain, "l_shape", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "l_shape", n, dx, interior, seed, jitter, margin)
 
 
 def box(
@@ -172,7 +166,7 @@ def box(
     Axis k gets max(1, round(L_k/dx)) segments; Γ is the trapezoidal rule on each face.
     """
     domain = _DOMAINS["box"](lower, upper)
-    return _generate(domain, "box", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "box", n, dx, interior, seed, jitter, margin)
 
 
 def unit_cube(
@@ -186,7 +180,7 @@ def unit_cube(
 ) -> Cloud:
     """The unit cube [0, 1]³: 6n² + 2 boundary nodes, (n−1)³ interior (halton, grid)."""
     domain = Box((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
-    return _generate(domain, "unit_cube", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "unit_cube", n, dx, interior, seed, jitter, margin)
 
 
 def ball(
@@ -206,7 +200,7 @@ def ball(
     polyhedron's volume, and interior nodes keep margin·dx from its faces.
     """
     domain = _DOMAINS["ball"](center, radius)
-    return _generate(domain, "ball", n, dx, interior, seed, jitter, margin)
+    return generate_cloud(domain, "ball", n, dx, interior, seed, jitter, margin)
 
 
 def surface(
@@ -382,7 +376,7 @@ def _quadrature_of_facets(points, boundary: np.ndarray, facets) -> tuple[np.ndar
             "give the boundary quadrature surface (Γ, (N, d)) or the boundary facets",
             argument="surface",
         )
-    points = _float_array(points, "points")
+    points = float_array(points, "points")
     if points.ndim != 2 or boundary.shape != (len(points),):
         raise InputError(
             f"boundary must have one flag per point: points {points.shape}, boundary "
@@ -439,91 +433,6 @@ def boundary_flags(values, what: str) -> np.ndarray:
     return numbers == 1.0
 
 
-def _generate(
-    domain: Domain,
-    label: str,
-    n: float | None,
-    dx: float | None,
-    interior: str,
-    seed: int | None,
-    jitter: float,
-    margin: float,
-) -> Cloud:
-    """Boundary nodes of ``domain``, then its interior nodes, as a Cloud named ``label``."""
-    spacing, resolution = _spacing(n, dx)
-    _check_node_count(domain, spacing, resolution, "n" if n is not None else "dx")
-    kind = _interior_kind(interior)
-    jitter = _fraction(jitter)
-    margin = _margin(margin)
-    positions, surface, measure = domain.boundary_nodes(spacing)
-    inner = _interior_nodes(domain, spacing, kind, seed, jitter, margin)
-    if len(inner) == 0:
-        raise InputError(
-            f"no interior node of {label} lies at distance ≥ margin·dx = {margin * spacing:g} "
-            f"from the boundary: {resolution} is too coarse (or margin = {margin:g} too wide)",
-            argument="n" if n is not None else "dx",
-        )
-    points = np.concatenate([positions, inner])
-    boundary = np.arange(len(points)) < len(positions)
-    surface = np.concatenate([surface, np.zeros_like(inner)])
-    name = _name(label, kind, resolution, seed, jitter, margin)
-    facets = domain.boundary_facets(spacing)
-    return Cloud(points, boundary, surface, spacing, measure, name, facets)
-
-
-MAX_CANDIDATES = 2e8
-"""The most interior candidates a generator draws (the bounding box's volume over dx^d):
-beyond, the spacing is taken for a mistake of units (n per unit length on a part
-measured in millimetres, say) and refused before any memory is spent."""
-
-
-def _check_node_count(domain: Domain, spacing: float, resolution: str, argument: str) -> None:
-    lower, upper = domain.bounds()
-    count = float(np.prod((upper - lower) / spacing))
-    if count > MAX_CANDIDATES:
-        extent = ", ".join(f"{e:.4g}" for e in upper - lower)
-        raise InputError(
-            f"{resolution} gives a spacing {spacing:.3g} that would fill the domain's "
-            f"bounding box (extent {extent}) with about {count:.2g} nodes; pass a larger "
-            "dx (n is nodes per unit length, in the units of the coordinates)",
-            argument=argument,
-        )
-
-
-def _interior_nodes(
-    domain: Domain, dx: float, kind: str, seed: int | None, jitter: float, margin: float
-) -> np.ndarray:
-    """The candidates of ``kind`` at distance ≥ margin·dx from ∂Ω_h (and > 0).
-
-    A slack of 32 ulp of the domain's largest coordinate absorbs the rounding of the
-    samplers' affine maps, so that a point drawn on the face of the shrunk box is kept.
-    """
-    candidates = _candidates(domain, dx, kind, seed, jitter, margin)
-    lower, upper = domain.bounds()
-    slack = _ROUNDING * max(np.abs(lower).max(), np.abs(upper).max(), dx)
-    distance = domain.distance_to_boundary(candidates, dx)
-    keep = (distance >= margin * dx - slack) & (distance > slack)
-    return candidates[keep]
-
-
-def _candidates(
-    domain: Domain, dx: float, kind: str, seed: int | None, jitter: float, margin: float
-) -> np.ndarray:
-    """The sampler's points for the bounding box of ``domain`` (see :mod:`compatcloud.clouds`)."""
-    lower, upper = domain.bounds()
-    if kind == "grid":
-        return sampling.grid(lower, upper, dx)
-    if kind == "jittered":
-        return sampling.jittered(lower, upper, dx, jitter, _seed_or_zero(seed))
-    inner_lower, inner_upper = lower + margin * dx, upper - margin * dx
-    if np.any(inner_upper <= inner_lower):
-        return np.empty((0, domain.dim))
-    count = int(np.rint(np.prod(inner_upper - inner_lower) / dx**domain.dim))
-    if kind == "halton":
-        return sampling.halton(count, inner_lower, inner_upper, seed)
-    return sampling.random(count, inner_lower, inner_upper, _seed_or_zero(seed))
-
-
 def _point(value, argument: str):
     """``value`` unchanged, unless it is a number where a point is expected.
 
@@ -538,64 +447,9 @@ def _point(value, argument: str):
     return value
 
 
-def _spacing(n: float | None, dx: float | None) -> tuple[float, str]:
-    """dx from exactly one of n (dx = 1/n) and dx, and the resolution as text."""
-    if (n is None) == (dx is None):
-        given = "both" if n is not None else "neither"
-        raise InputError(
-            f"give exactly one of n (nodes per unit length) and dx (node spacing); got {given}",
-            argument="n",
-        )
-    if n is not None:
-        return 1.0 / _positive(n, "n"), f"n={n:g}"
-    return _positive(dx, "dx"), f"dx={dx:g}"
-
-
-def _interior_kind(interior: str) -> str:
-    """``interior`` if it names a sampler of INTERIOR_KINDS."""
-    if interior not in INTERIOR_KINDS:
-        raise InputError(
-            f"unknown interior sampler {interior!r}; valid names: {', '.join(INTERIOR_KINDS)}",
-            argument="interior",
-        )
-    return interior
-
-
-def _margin(margin: float) -> float:
-    """``margin`` as a finite float ≥ 0."""
-    try:
-        number = float(margin)
-    except (TypeError, ValueError):
-        raise InputError(f"margin must be a number, got {margin!r}", argument="margin") from None
-    if not np.isfinite(number) or number < 0.0:
-        raise InputError(
-            f"margin must be finite and ≥ 0 (a fraction of dx), got {margin!r}", argument="margin"
-        )
-    return number
-
-
-def _seed_or_zero(seed: int | None) -> int:
-    """The seed of the jittered and random samplers: 0 unless given."""
-    return 0 if seed is None else seed
-
-
-def _name(
-    label: str, kind: str, resolution: str, seed: int | None, jitter: float, margin: float
-) -> str:
-    """A readable name, e.g. ``"unit_square/halton n=64"``, with non-default settings."""
-    parts = [f"{label}/{kind}", resolution]
-    if kind in ("jittered", "random") or (kind == "halton" and seed is not None):
-        parts.append(f"seed={_seed_or_zero(seed)}")
-    if kind == "jittered" and jitter != 0.25:
-        parts.append(f"jitter={jitter:g}")
-    if margin != 0.5:
-        parts.append(f"margin={margin:g}")
-    return " ".join(parts)
-
-
 def _median_spacing(points) -> float:
     """The median over the nodes of the distance to the nearest other node."""
-    points = _float_array(points, "points")
+    points = float_array(points, "points")
     if points.ndim != 2 or len(points) < 2 or not np.all(np.isfinite(points)):
         raise InputError(
             "dx cannot be inferred: points must be a finite (N, d) array with N ≥ 2 "

@@ -36,7 +36,7 @@ from . import _core
 from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
 from .linalg import factored
 from .norms import interior_rms
-from .operators import Operators, uniform_volumes, voronoi_volumes
+from .operators import Operators, check_volumes, uniform_volumes, voronoi_volumes
 from .solvers import resolve
 
 __all__ = [
@@ -136,9 +136,7 @@ def _start_volumes(ops: Operators, start_volumes) -> np.ndarray:
             "uniform": uniform_volumes,
             "operators": lambda cloud: ops.volumes,
         }[start_volumes](ops.cloud)
-    from .operators import _check_volumes_array
-
-    return _check_volumes_array(start_volumes, ops.cloud.n_nodes)
+    return check_volumes(start_volumes, ops.cloud.n_nodes)
 
 
 def _check_volume_weight(volume_weight: float) -> float:

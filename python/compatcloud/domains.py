@@ -32,9 +32,8 @@ from typing import ClassVar, NamedTuple, Protocol
 import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
-from .errors import InputError
+from .errors import InputError, check_positive, float_array
 from .facets import crossing_parity
-from .sampling import _float_array, _positive
 
 __all__ = ["Ball", "BoundaryNodes", "Box", "Disc", "Domain", "Polygon", "Rectangle"]
 
@@ -139,7 +138,7 @@ class Polygon:
         return self.distance_to_boundary(points, dx) > 0.0
 
     def boundary_nodes(self, dx: float) -> BoundaryNodes:
-        dx = _positive(dx, "dx")
+        dx = check_positive(dx, "dx")
         rings = [_edge_nodes(ring, dx) for ring in self.rings]
         surface = np.concatenate([_hat_quadrature_2d(nodes) for nodes in rings])
         return BoundaryNodes(np.concatenate(rings), surface, self.area)
@@ -147,7 +146,7 @@ class Polygon:
     def boundary_facets(self, dx: float) -> np.ndarray:
         """(B, 2) the segments between consecutive boundary nodes of each ring (indices
         into the boundary nodes)."""
-        dx = _positive(dx, "dx")
+        dx = check_positive(dx, "dx")
         chains, first = [], 0
         for ring in self.rings:
             count = len(_edge_nodes(ring, dx))
@@ -217,7 +216,7 @@ class Disc:
 
     def vertex_count(self, dx: float) -> int:
         """M = max(8, round(2πR/dx)), the number of boundary nodes at spacing dx."""
-        return max(8, int(np.rint(2.0 * np.pi * self.radius / _positive(dx, "dx"))))
+        return max(8, int(np.rint(2.0 * np.pi * self.radius / check_positive(dx, "dx"))))
 
     def distance_to_boundary(self, points, dx: float | None = None) -> np.ndarray:
         """R − |x − c| for the circle; for the M-gon, a cos(π/M) − max_k n_k·(x − c).
@@ -281,7 +280,7 @@ class Box:
 
     def boundary_nodes(self, dx: float) -> BoundaryNodes:
         extent = self.upper - self.lower
-        segments = np.maximum(1, np.rint(extent / _positive(dx, "dx")).astype(np.int64))
+        segments = np.maximum(1, np.rint(extent / check_positive(dx, "dx")).astype(np.int64))
         index = np.argwhere(_lattice_surface(segments))
         at_low, at_high = index == 0, index == segments
         spacing = extent / segments
@@ -293,7 +292,7 @@ class Box:
     def boundary_facets(self, dx: float) -> np.ndarray:
         """(F, 3) triangles covering the six faces, two per lattice cell of a face."""
         extent = self.upper - self.lower
-        segments = np.maximum(1, np.rint(extent / _positive(dx, "dx")).astype(np.int64))
+        segments = np.maximum(1, np.rint(extent / check_positive(dx, "dx")).astype(np.int64))
         mask = _lattice_surface(segments)
         lookup = np.full(mask.shape, -1, dtype=np.int64)
         lookup[mask] = np.arange(int(mask.sum()))  # C order, as boundary_nodes lists them
@@ -331,7 +330,7 @@ class Ball:
 
     def node_count(self, dx: float) -> int:
         """M = max(12, round(4πR²/dx²)), the number of boundary nodes at spacing dx."""
-        return max(12, int(np.rint(4.0 * np.pi * (self.radius / _positive(dx, "dx")) ** 2)))
+        return max(12, int(np.rint(4.0 * np.pi * (self.radius / check_positive(dx, "dx")) ** 2)))
 
     def distance_to_boundary(self, points, dx: float | None = None) -> np.ndarray:
         """R − |x − c| for the sphere; min_t (h_t − n_t·(x − c)) for the polyhedron.
@@ -527,7 +526,7 @@ def _polygon_vertices(vertices, what: str = "vertices") -> np.ndarray:
     """(V, 2) float64 vertices of a simple ring, a repeated closing vertex dropped;
     ``what`` names the ring in errors (``vertices``, ``holes[k]``)."""
     argument = what.split("[")[0]
-    vertices = _float_array(vertices, argument)
+    vertices = float_array(vertices, argument)
     if vertices.ndim != 2 or vertices.shape[1] != 2:
         raise InputError(f"{what} must have shape (V, 2), got {vertices.shape}", argument=argument)
     if len(vertices) > 1 and np.array_equal(vertices[0], vertices[-1]):
@@ -591,7 +590,7 @@ def _check_rings_apart(rings: Sequence[np.ndarray]) -> None:
         a, b = rings[k], np.roll(rings[k], -1, axis=0)
         for m in range(k + 1, len(rings)):
             c, e = rings[m], np.roll(rings[m], -1, axis=0)
-            meet = _segments_meet(a[:, None], b[:, None], c[None, :], e[None, :])
+            meet = segments_meet(a[:, None], b[:, None], c[None, :], e[None, :])
             if meet.any():
                 i, j = np.argwhere(meet)[0]
                 raise InputError(
@@ -619,7 +618,7 @@ def _meeting_edges(vertices: np.ndarray) -> tuple[int, int] | None:
     index = np.arange(count)
     separation = np.abs(index[:, None] - index[None, :])
     apart = (separation > 1) & (separation < count - 1)
-    meet = apart & _segments_meet(a[:, None], b[:, None], a[None, :], b[None, :])
+    meet = apart & segments_meet(a[:, None], b[:, None], a[None, :], b[None, :])
     if meet.any():
         first, second = np.argwhere(meet)[0]
         return int(first), int(second)
@@ -632,7 +631,7 @@ def _meeting_edges(vertices: np.ndarray) -> tuple[int, int] | None:
     return None
 
 
-def _segments_meet(a, b, c, e) -> np.ndarray:
+def segments_meet(a, b, c, e) -> np.ndarray:
     """Whether the closed segments [a, b] and [c, e] share a point (broadcasting)."""
     side_c, side_e = _cross(b - a, c - a), _cross(b - a, e - a)
     side_a, side_b = _cross(e - c, a - c), _cross(e - c, b - c)
@@ -688,12 +687,12 @@ def _set_box(domain, dim: int) -> None:
 def _set_round(domain, dim: int) -> None:
     """Validate and freeze ``domain.center`` (length dim) and ``domain.radius`` > 0."""
     object.__setattr__(domain, "center", _vector(domain.center, dim, "center"))
-    object.__setattr__(domain, "radius", _positive(domain.radius, "radius"))
+    object.__setattr__(domain, "radius", check_positive(domain.radius, "radius"))
 
 
 def _vector(value, dim: int, argument: str) -> np.ndarray:
     """``value`` as a finite read-only float64 vector of length dim."""
-    vector = _float_array(value, argument)
+    vector = float_array(value, argument)
     if vector.shape != (dim,):
         raise InputError(
             f"{argument} must be a vector of length {dim}, got {np.shape(value)}",
@@ -707,7 +706,7 @@ def _vector(value, dim: int, argument: str) -> np.ndarray:
 
 def _points(points, dim: int) -> np.ndarray:
     """``points`` as a float64 (M, dim) array."""
-    points = _float_array(points, "points")
+    points = float_array(points, "points")
     if points.ndim != 2 or points.shape[1] != dim:
         raise InputError(
             f"points must have shape (M, {dim}), got {points.shape}", argument="points"

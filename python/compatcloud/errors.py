@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 
 class CompatCloudError(Exception):
     """Base class of every error raised by compatcloud."""
@@ -108,3 +110,26 @@ def check_choice(value, choices, argument: str, *, what: str | None = None, also
     raise InputError(
         f"unknown {what or argument} {value!r}; expected one of {listed}{also}", argument=argument
     )
+
+
+def float_array(value, argument: str) -> np.ndarray:
+    """``value`` as a new float64 array, or InputError naming ``argument``."""
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{argument} must be an array of numbers, got {value!r}", argument=argument
+        ) from None
+
+
+def check_positive(value, argument: str) -> float:
+    """``value`` as a positive finite float."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{argument} must be a number, got {value!r}", argument=argument) from None
+    if not np.isfinite(number) or number <= 0.0:
+        raise InputError(
+            f"{argument} must be positive and finite, got {value!r}", argument=argument
+        )
+    return number

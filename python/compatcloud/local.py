@@ -37,7 +37,7 @@ import numpy as np
 from . import _core
 from .errors import DegenerateNodesError, InputError, check_choice
 from .norms import interior_rms
-from .operators import Operators, _check_volumes_array, uniform_volumes, voronoi_volumes
+from .operators import Operators, check_volumes, uniform_volumes, voronoi_volumes
 from .stabilisation import check_stabilisation
 
 __all__ = [
@@ -89,7 +89,7 @@ def _volumes(ops: Operators, choice) -> np.ndarray:
         if choice == "operators":
             return ops.volumes
         return {"voronoi": voronoi_volumes, "uniform": uniform_volumes}[choice](ops.cloud)
-    return _check_volumes_array(choice, ops.cloud.n_nodes)
+    return check_volumes(choice, ops.cloud.n_nodes)
 
 
 def local_correction(

@@ -255,7 +255,7 @@ def _polygon_areas(corners, ridge, pairs, points, count: int) -> np.ndarray:
     return np.bincount(ridge[order], triangles, minlength=count)
 
 
-def _check_volumes_array(volumes, n: int) -> np.ndarray:
+def check_volumes(volumes, n: int) -> np.ndarray:
     values = np.ascontiguousarray(volumes, dtype=np.float64)
     if values.shape != (n,):
         raise InputError(f"volumes must have shape ({n},), got {values.shape}", argument="volumes")
@@ -321,7 +321,7 @@ class Operators:
             self._given_volumes = None
         else:
             self.volume_kind = "given"
-            self._given_volumes = _check_volumes_array(volumes, cloud.n_nodes)
+            self._given_volumes = check_volumes(volumes, cloud.n_nodes)
         self.timings: dict[str, float] = {}
         self.label = self.gradient
         self._matrix_only = False
@@ -348,7 +348,7 @@ class Operators:
         derived = Operators.__new__(Operators)
         derived.__dict__.update({k: v for k, v in self.__dict__.items() if k in _SHARED_STATE})
         if volumes is not None:
-            given = _check_volumes_array(volumes, self.cloud.n_nodes)
+            given = check_volumes(volumes, self.cloud.n_nodes)
             derived.__dict__.update(volume_kind="given", _given_volumes=given, volumes=given)
         derived.timings = {}
         derived.label = label

@@ -58,9 +58,10 @@ from scipy.spatial import cKDTree
 
 from . import _core
 from .cloud import Cloud
-from .errors import InputError
+from .domains import BoundaryNodes, segments_meet
+from .errors import InputError, check_positive
 from .facets import facet_vectors, inside_facets, oriented_facets, quadrature_of_oriented
-from .sampling import _positive
+from .sampling import check_margin, generate_cloud, spacing_from
 
 __all__ = [
     "COARSEN_BELOW",
@@ -137,7 +138,7 @@ class Surface:
         if bad.size:
             raise InputError(f"vertex {bad[0]} is not finite", argument="vertices")
         if self.refine_floor is not None:
-            floor = _positive(self.refine_floor, "refine_floor")
+            floor = check_positive(self.refine_floor, "refine_floor")
             if floor > 1.0:
                 raise InputError(
                     f"refine_floor must be at most 1 (a fraction of dx), got {floor:g}",
@@ -164,7 +165,7 @@ class Surface:
         """(nodes, facets) of the surface brought to the spacing ``dx``: coarsened first
         if it is finer than dx, then refined (:mod:`compatcloud.surfaces`). Warns when the
         coarsened surface strays farther than SHAPE_TOLERANCE · dx from the file's."""
-        dx = _positive(dx, "dx")
+        dx = check_positive(dx, "dx")
         vertices, facets = self._remeshed(dx)[:2]
         if self.dim == 2:
             return _split_segments(vertices, facets, dx, self.refine_floor)
@@ -175,7 +176,7 @@ class Surface:
 
     def remesh_report(self, dx: float) -> RemeshReport:
         """What bringing the surface to the spacing ``dx`` did to it (:class:`RemeshReport`)."""
-        dx = _positive(dx, "dx")
+        dx = check_positive(dx, "dx")
         vertices, facets, coarsened, seconds, hausdorff = self._remeshed(dx)
         nodes, refined = self.refined(dx)
         change = 0.0  # refining splits facets in place: the same shape
@@ -228,8 +229,6 @@ class Surface:
         return vertices, facets, True, seconds, hausdorff
 
     def boundary_nodes(self, dx: float):
-        from .domains import BoundaryNodes
-
         nodes, facets = self.refined(dx)  # refining keeps the outward orientation
         surface = quadrature_of_oriented(nodes, facets)
         measure = float(np.einsum("ij,ij->", surface, nodes) / self.dim)
@@ -735,11 +734,9 @@ def _check_no_crossing(vertices: np.ndarray, facets: np.ndarray) -> None:
     if len(pairs) == 0:
         return
     if vertices.shape[1] == 2:
-        from .domains import _segments_meet
-
         a, b = corner[pairs[:, 0], 0], corner[pairs[:, 0], 1]
         c, e = corner[pairs[:, 1], 0], corner[pairs[:, 1], 1]
-        hit = _segments_meet(a, b, c, e)
+        hit = segments_meet(a, b, c, e)
     else:
         hit = _triangles_cross(corner[pairs[:, 0]], corner[pairs[:, 1]])
     if hit.any():
@@ -904,14 +901,12 @@ def cloud_inside(
     margin: float = 0.5,
 ) -> Cloud:
     """:func:`surface_cloud` of a :class:`Surface` already read and checked."""
-    from .clouds import _generate, _margin
-
-    if _margin(margin) > DISTANCE_REACH / 2:
+    if check_margin(margin) > DISTANCE_REACH / 2:
         raise InputError(
             f"margin must be ≤ {DISTANCE_REACH / 2:g} for a surface, got {margin}",
             argument="margin",
         )
-    return _generate(surface, surface.name, n, dx, interior, seed, jitter, margin)
+    return generate_cloud(surface, surface.name, n, dx, interior, seed, jitter, margin)
 
 
 def surface_remesh_report(
@@ -921,8 +916,6 @@ def surface_remesh_report(
     length (dx = 1/n) or spacing ``dx`` (:class:`RemeshReport`: whether it was coarsened,
     the boundary nodes, the Hausdorff distance to the file's surface and the change of
     volume), without the interior nodes."""
-    from .clouds import _spacing
-
-    spacing = _spacing(n, dx)[0]
+    spacing = spacing_from(n, dx)[0]
     vertices, facets, name = read_surface(source, dim)
     return Surface(vertices, facets, name).remesh_report(spacing)

@@ -38,11 +38,10 @@ from .. import _core
 from ..adapt import AdaptResult, adapt
 from ..cloud import Cloud
 from ..clouds import SHAPES, domain_cloud
-from ..errors import InputError
+from ..errors import InputError, check_positive
 from ..io import save_cloud, write_vtk
 from ..kernels import DEFAULT_KERNEL
 from ..operators import DEFAULT_HFAC, Operators, check_kernel_pair
-from ..sampling import _positive
 from .paths import check_output
 
 __all__ = [
@@ -260,7 +259,7 @@ def packed_cloud(
     PACK_PATIENCE iterations bring no new best, with no pair of an interior node closer
     than ``pair_gap``·dx (PAIR_GAP) unless two boundary nodes are."""
     kernels = _checked_kernels(kernels)
-    pair_gap = _positive(pair_gap, "pair_gap")
+    pair_gap = check_positive(pair_gap, "pair_gap")
     (kernel, hfac), *also = kernels
     seconds = {}
     start = time.perf_counter()
