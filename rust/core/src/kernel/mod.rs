@@ -12,38 +12,124 @@
 //! s = |r|/h'). The gradient with respect to the argument is
 //! ∇W(r) = W'(|r|) r/|r| = F(|r|²) r, and `grad_factor` returns F, which is finite at
 //! r = 0 (so ∇W(0) = 0 exactly).
+//!
+//! Each kernel is one type implementing [`Shape`], in a file of its own; the list in
+//! [`for_each_kernel!`] names them once, and [`KernelKind`] (the name a user gives, the
+//! family chosen at run time) and [`with_fixed_kernel!`] (the family fixed at compile
+//! time) are generated from it.
 
-use std::f64::consts::PI;
+use std::marker::PhantomData;
 
 use crate::error::{CoreError, Result};
 
-/// The kernel families.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum KernelKind {
-    WendlandC2,
-    WendlandC4,
-    CubicSpline,
-    QuinticSpline,
+mod cubic_spline;
+mod quintic_spline;
+mod wendland_c2;
+mod wendland_c4;
+
+pub use cubic_spline::CubicSpline;
+pub use quintic_spline::QuinticSpline;
+pub use wendland_c2::WendlandC2;
+pub use wendland_c4::WendlandC4;
+
+/// A kernel family: its name, its normalisation and its shape function f(q), with
+/// W(r) = σ_d f(|r|/ℓ) / ℓ^d and ℓ = [`Shape::scaling_length`]. The support is 2h for
+/// every family: f must vanish from q = 2h/ℓ on.
+pub trait Shape: Copy + Send + Sync + std::fmt::Debug + 'static {
+    /// The name a user gives (`compatcloud.KERNELS`).
+    const NAME: &'static str;
+    /// The normalisation constant σ_d of f in dimension `dim` (2 or 3), for ∫ W = 1.
+    fn sigma(dim: usize) -> f64;
+    /// The length ℓ that q = |r|/ℓ is measured in, for the smoothing length h.
+    fn scaling_length(h: f64) -> f64 {
+        h
+    }
+    /// f(q).
+    fn value(q: f64) -> f64;
+    /// f'(q)/q, written so that it is finite (and exact) at q = 0.
+    fn slope_over_q(q: f64) -> f64;
 }
 
+/// The [`KernelKind`] of a [`Shape`] (implemented for every type of the list).
+pub trait Family: Shape {
+    /// Its variant.
+    const KIND: KernelKind;
+}
+
+/// The kernels, listed once, in the order of `compatcloud.KERNELS`:
+/// `for_each_kernel!(m { args })` expands to `$crate::m! { args ; WendlandC2, … }`.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! for_each_kernel {
+    ($callback:ident { $($args:tt)* }) => {
+        $crate::$callback! { $($args)* ; WendlandC2, WendlandC4, CubicSpline, QuinticSpline }
+    };
+}
+
+/// Defines [`KernelKind`] and its dispatch from the list of [`for_each_kernel!`].
+#[doc(hidden)]
+#[macro_export]
+macro_rules! define_kernel_kind {
+    ( ; $($variant:ident),* ) => {
+        /// The kernel families, one variant per type of [`for_each_kernel!`].
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub enum KernelKind {
+            $(
+                #[doc = concat!("[`", stringify!($variant), "`]")]
+                $variant,
+            )*
+        }
+
+        $(impl Family for $variant {
+            const KIND: KernelKind = KernelKind::$variant;
+        })*
+
+        const KERNEL_COUNT: usize = [$(stringify!($variant)),*].len();
+
+        impl KernelKind {
+            /// Every kernel, named by the entry of [`KernelKind::NAMES`] at the same place.
+            pub const ALL: [KernelKind; KERNEL_COUNT] = [$(Self::$variant),*];
+
+            /// The names of [`KernelKind::ALL`]: what [`KernelKind::from_name`] accepts and
+            /// what `compatcloud._core.KERNELS` lists.
+            pub const NAMES: [&'static str; KERNEL_COUNT] = [$(<$variant as Shape>::NAME),*];
+
+            /// σ_d of the family's shape function (before dividing by ℓ^d).
+            fn sigma(self, dim: usize) -> f64 {
+                match self {
+                    $(Self::$variant => <$variant as Shape>::sigma(dim),)*
+                }
+            }
+
+            /// The family's scaling length ℓ for the smoothing length h.
+            fn scaling_length(self, h: f64) -> f64 {
+                match self {
+                    $(Self::$variant => <$variant as Shape>::scaling_length(h),)*
+                }
+            }
+
+            /// The family's f(q).
+            #[inline(always)]
+            fn shape(self, q: f64) -> f64 {
+                match self {
+                    $(Self::$variant => <$variant as Shape>::value(q),)*
+                }
+            }
+
+            /// The family's f'(q)/q.
+            #[inline(always)]
+            fn slope_over_q(self, q: f64) -> f64 {
+                match self {
+                    $(Self::$variant => <$variant as Shape>::slope_over_q(q),)*
+                }
+            }
+        }
+    };
+}
+
+for_each_kernel!(define_kernel_kind {});
+
 impl KernelKind {
-    /// Every kernel, named by the entry of [`KernelKind::NAMES`] at the same place.
-    pub const ALL: [KernelKind; 4] = [
-        Self::WendlandC2,
-        Self::WendlandC4,
-        Self::CubicSpline,
-        Self::QuinticSpline,
-    ];
-
-    /// The names of [`KernelKind::ALL`]: what [`KernelKind::from_name`] accepts and what
-    /// `compatcloud._core.KERNELS` lists.
-    pub const NAMES: [&'static str; 4] = [
-        "wendland_c2",
-        "wendland_c4",
-        "cubic_spline",
-        "quintic_spline",
-    ];
-
     /// Parses one of [`KernelKind::NAMES`].
     pub fn from_name(name: &str) -> Result<Self> {
         match Self::NAMES.iter().position(|&known| known == name) {
@@ -55,20 +141,6 @@ impl KernelKind {
             }),
         }
     }
-
-    /// The normalisation constant σ_d of the shape function (before dividing by h^d).
-    fn sigma(self, dim: usize) -> f64 {
-        match (self, dim) {
-            (Self::WendlandC2, 2) => 7.0 / (4.0 * PI),
-            (Self::WendlandC2, _) => 21.0 / (16.0 * PI),
-            (Self::WendlandC4, 2) => 9.0 / (4.0 * PI),
-            (Self::WendlandC4, _) => 495.0 / (256.0 * PI),
-            (Self::CubicSpline, 2) => 10.0 / (7.0 * PI),
-            (Self::CubicSpline, _) => 1.0 / PI,
-            (Self::QuinticSpline, 2) => 7.0 / (478.0 * PI),
-            (Self::QuinticSpline, _) => 1.0 / (120.0 * PI),
-        }
-    }
 }
 
 /// A kernel of a given family, smoothing length and dimension.
@@ -77,7 +149,7 @@ pub struct Kernel {
     kind: KernelKind,
     h: f64,
     dim: usize,
-    /// 1/ℓ with ℓ the length the shape function is scaled by (h, or 2h/3 for the quintic).
+    /// 1/ℓ with ℓ the length the shape function is scaled by ([`Shape::scaling_length`]).
     inv_len: f64,
     /// σ_d / ℓ^d: W = value_scale · f.
     value_scale: f64,
@@ -103,11 +175,7 @@ impl Kernel {
                 message: format!("the dimension must be 2 or 3, got {dim}"),
             });
         }
-        let len = if kind == KernelKind::QuinticSpline {
-            2.0 * h / 3.0
-        } else {
-            h
-        };
+        let len = kind.scaling_length(h);
         let sigma = kind.sigma(dim);
         let value_scale = sigma / len.powi(dim as i32);
         let grad_scale = value_scale / (len * len);
@@ -157,7 +225,7 @@ impl Kernel {
             return 0.0;
         }
         let q = r2.sqrt() * self.inv_len;
-        self.value_scale * shape(self.kind, q)
+        self.value_scale * self.kind.shape(q)
     }
 
     /// F(r²) such that ∇W(r) = F r (units: 1/length^(d+2)); finite at r = 0.
@@ -167,7 +235,7 @@ impl Kernel {
             return 0.0;
         }
         let q = r2.sqrt() * self.inv_len;
-        self.grad_scale * shape_slope_over_q(self.kind, q)
+        self.grad_scale * self.kind.slope_over_q(q)
     }
 
     /// (W, F) together, sharing the square root.
@@ -178,8 +246,8 @@ impl Kernel {
         }
         let q = r2.sqrt() * self.inv_len;
         (
-            self.value_scale * shape(self.kind, q),
-            self.grad_scale * shape_slope_over_q(self.kind, q),
+            self.value_scale * self.kind.shape(q),
+            self.grad_scale * self.kind.slope_over_q(q),
         )
     }
 
@@ -228,23 +296,15 @@ impl PairKernel for Kernel {
     }
 }
 
-/// A [`Kernel`] whose family is the constant `K` (0 Wendland C2, 1 Wendland C4, 2 cubic
-/// spline, 3 quintic spline).
+/// A [`Kernel`] whose family is the type `S` (one of [`for_each_kernel!`]).
 #[derive(Clone, Copy, Debug)]
-pub struct FixedKernel<const K: u8>(Kernel);
+pub struct FixedKernel<S: Family>(Kernel, PhantomData<S>);
 
-impl<const K: u8> FixedKernel<K> {
-    const KIND: KernelKind = match K {
-        0 => KernelKind::WendlandC2,
-        1 => KernelKind::WendlandC4,
-        2 => KernelKind::CubicSpline,
-        _ => KernelKind::QuinticSpline,
-    };
-
-    /// Fixes the family of `kernel`, which must be `K`'s.
+impl<S: Family> FixedKernel<S> {
+    /// Fixes the family of `kernel`, which must be `S`'s.
     pub fn new(kernel: &Kernel) -> Self {
-        assert_eq!(kernel.kind, Self::KIND, "FixedKernel of another family");
-        Self(*kernel)
+        assert_eq!(kernel.kind, S::KIND, "FixedKernel of another family");
+        Self(*kernel, PhantomData)
     }
 }
 
@@ -252,11 +312,11 @@ impl<const K: u8> FixedKernel<K> {
 /// outside the support replaced by 0 with a select, so that loops over candidates that
 /// may lie outside pay no mispredicted branch; inside, the same expressions as
 /// [`Kernel`].
-impl<const K: u8> PairKernel for FixedKernel<K> {
+impl<S: Family> PairKernel for FixedKernel<S> {
     #[inline(always)]
     fn value_r2(&self, r2: f64) -> f64 {
         let k = &self.0;
-        let w = k.value_scale * shape(Self::KIND, (r2.sqrt() * k.inv_len).min(k.q_max));
+        let w = k.value_scale * S::value((r2.sqrt() * k.inv_len).min(k.q_max));
         if r2 < k.support_sq {
             w
         } else {
@@ -266,7 +326,7 @@ impl<const K: u8> PairKernel for FixedKernel<K> {
     #[inline(always)]
     fn grad_factor_r2(&self, r2: f64) -> f64 {
         let k = &self.0;
-        let f = k.grad_scale * shape_slope_over_q(Self::KIND, (r2.sqrt() * k.inv_len).min(k.q_max));
+        let f = k.grad_scale * S::slope_over_q((r2.sqrt() * k.inv_len).min(k.q_max));
         if r2 < k.support_sq {
             f
         } else {
@@ -289,113 +349,31 @@ impl<const K: u8> PairKernel for FixedKernel<K> {
 macro_rules! with_fixed_kernel {
     ($kernel:expr, |$k:ident| $body:expr) => {{
         let kernel: &$crate::kernel::Kernel = $kernel;
-        match kernel.kind() {
-            $crate::kernel::KernelKind::WendlandC2 => {
-                let $k = $crate::kernel::FixedKernel::<0>::new(kernel);
-                $body
-            }
-            $crate::kernel::KernelKind::WendlandC4 => {
-                let $k = $crate::kernel::FixedKernel::<1>::new(kernel);
-                $body
-            }
-            $crate::kernel::KernelKind::CubicSpline => {
-                let $k = $crate::kernel::FixedKernel::<2>::new(kernel);
-                $body
-            }
-            $crate::kernel::KernelKind::QuinticSpline => {
-                let $k = $crate::kernel::FixedKernel::<3>::new(kernel);
-                $body
-            }
-        }
+        $crate::for_each_kernel!(fixed_kernel_match { kernel, $k, $body })
     }};
 }
 
-/// The shape function f(q) (q in units of the scaling length).
-#[inline(always)]
-fn shape(kind: KernelKind, q: f64) -> f64 {
-    match kind {
-        KernelKind::WendlandC2 => {
-            let t = 1.0 - 0.5 * q;
-            let t2 = t * t;
-            t2 * t2 * (2.0 * q + 1.0)
+/// The match of [`with_fixed_kernel!`] over the list of [`for_each_kernel!`].
+#[doc(hidden)]
+#[macro_export]
+macro_rules! fixed_kernel_match {
+    ($kernel:ident, $k:ident, $body:expr ; $($variant:ident),*) => {
+        match $kernel.kind() {
+            $($crate::kernel::KernelKind::$variant => {
+                let $k = $crate::kernel::FixedKernel::<$crate::kernel::$variant>::new($kernel);
+                $body
+            })*
         }
-        KernelKind::WendlandC4 => {
-            let t = 1.0 - 0.5 * q;
-            let t2 = t * t;
-            t2 * t2 * t2 * ((35.0 / 12.0) * q * q + 3.0 * q + 1.0)
-        }
-        KernelKind::CubicSpline => {
-            if q < 1.0 {
-                1.0 - 1.5 * q * q + 0.75 * q * q * q
-            } else {
-                let t = 2.0 - q;
-                0.25 * t * t * t
-            }
-        }
-        KernelKind::QuinticSpline => {
-            let p5 = |t: f64| {
-                if t > 0.0 {
-                    let t2 = t * t;
-                    t2 * t2 * t
-                } else {
-                    0.0
-                }
-            };
-            p5(3.0 - q) - 6.0 * p5(2.0 - q) + 15.0 * p5(1.0 - q)
-        }
-    }
-}
-
-/// f'(q)/q, written so that it is finite (and exact) at q = 0.
-#[inline(always)]
-fn shape_slope_over_q(kind: KernelKind, q: f64) -> f64 {
-    match kind {
-        KernelKind::WendlandC2 => {
-            let t = 1.0 - 0.5 * q;
-            -5.0 * t * t * t
-        }
-        KernelKind::WendlandC4 => {
-            let t = 1.0 - 0.5 * q;
-            let t2 = t * t;
-            -(14.0 / 3.0) * t2 * t2 * t * (1.0 + 2.5 * q)
-        }
-        KernelKind::CubicSpline => {
-            if q < 1.0 {
-                -3.0 + 2.25 * q
-            } else {
-                let t = 2.0 - q;
-                -0.75 * t * t / q
-            }
-        }
-        KernelKind::QuinticSpline => {
-            if q < 1.0 {
-                // f'(s) = −5 (24 s − 24 s³ + 10 s⁴) on [0, 1): divide by s exactly.
-                -5.0 * (24.0 - 24.0 * q * q + 10.0 * q * q * q)
-            } else {
-                let p4 = |t: f64| {
-                    if t > 0.0 {
-                        let t2 = t * t;
-                        t2 * t2
-                    } else {
-                        0.0
-                    }
-                };
-                -5.0 * (p4(3.0 - q) - 6.0 * p4(2.0 - q)) / q
-            }
-        }
-    }
+    };
 }
 
 #[cfg(test)]
 mod tests {
+    use std::f64::consts::PI;
+
     use super::*;
 
-    const KINDS: [KernelKind; 4] = [
-        KernelKind::WendlandC2,
-        KernelKind::WendlandC4,
-        KernelKind::CubicSpline,
-        KernelKind::QuinticSpline,
-    ];
+    const KINDS: [KernelKind; KERNEL_COUNT] = KernelKind::ALL;
 
     /// ∫ W over R^d by the radial integral ∫_0^{2h} W(r) |S^{d−1}| r^{d−1} dr (Simpson).
     fn radial_integral(k: &Kernel) -> f64 {
