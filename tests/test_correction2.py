@@ -284,6 +284,16 @@ def test_the_row_block_is_every_components_block_of_the_rows_part(cloud):
     assert np.abs(block - block.T).max() <= 1e-14 * scale
 
 
+def _single_precision_sphere():
+    """A sphere's cloud from vertices rounded to float32, as an STL file stores them:
+    S's rotations are null only nearly (a residual of 10⁻⁹ stays along them, where the
+    range's converges to 10⁻¹³), so the least change is not unique to rounding."""
+    trimesh = pytest.importorskip("trimesh")
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    vertices = (sphere.vertices + 0.5).astype(np.float32).astype(np.float64)
+    return cc.surface_cloud((vertices, sphere.faces), 10, seed=0)
+
+
 @pytest.mark.parametrize(
     "cloud", [lambda: cc.disc(n=14), lambda: cc.unit_cube(n=6), lambda: cc.ball(n=7)]
 )
@@ -300,6 +310,23 @@ def test_conjugate_gradients_give_the_factorisations_correction(cloud):
     assert by_cg.residual <= correction2.PCG_ACCEPT
     d = ops.cloud.dim
     assert by_cg.nnz * d * d == by_factor.nnz  # T, not S: d times fewer unknowns a node
+
+
+def test_conjugate_gradients_converge_where_the_rotations_are_nearly_null():
+    """On the single-precision sphere both solvers give a correction that is compatible
+    and exact for quadratic fields (they differ along the nearly null rotations)."""
+    cloud = _single_precision_sphere()
+    ops = cc.operators(cloud, "r1")
+    x = cloud.points
+    quadratic = x[:, 0] ** 2 + x[:, 1] * x[:, 2]
+    gradient = np.stack([2 * x[:, 0], x[:, 2], x[:, 1]], axis=1)
+    for solver in ("pcg", "cholesky"):
+        corrected, report = cc.correct(ops, order=2, solver=solver, return_report=True)
+        assert report.residual <= correction2.PCG_ACCEPT
+        assert corrected.defect_norm() < 1e-6 * ops.defect_norm()
+        rows = corrected.gradient_of(quadratic)[cloud.interior] - gradient[cloud.interior]
+        assert np.abs(rows).max() < 1e-7
+        assert corrected.volumes.min() > 0.0
 
 
 def test_auto_factors_in_2d_and_iterates_in_3d():

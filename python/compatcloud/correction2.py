@@ -392,7 +392,11 @@ def _solve_iteratively(local, index, weights, target: np.ndarray, seconds: dict,
     y, steps = _pcg(
         apply, target, precondition, PCG_RTOL, PCG_MAXITER, PCG_PATIENCE, PCG_CHECK_EVERY
     )
-    residual = float(np.linalg.norm(apply(y) - target) / max(np.linalg.norm(target), 1e-300))
+    # the residual in S's range: S's null directions (the rotations, found at rounding)
+    # change no coefficient, and what S y holds along them is the rounding of that basis
+    left = apply(y) - target
+    left = left - null @ (null.T @ left)
+    residual = float(np.linalg.norm(left) / max(np.linalg.norm(target), 1e-300))
     seconds["solve"] += time.perf_counter() - start
     if residual > PCG_ACCEPT:
         raise ConvergenceError(
