@@ -21,6 +21,8 @@ version = release
 
 extensions = [
     "myst_parser",
+    "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinxarg.ext",
@@ -31,6 +33,9 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "auto_examples/*.ipynb", "auto_examples/*.py", "**.zip"]
 myst_heading_anchors = 3
 myst_enable_extensions = ["dollarmath"]
+mathjax_path = "mathjax/tex-chtml.js"
+"""MathJax 3 ships with the site: sphinx-mathjax-offline copies it into _static/mathjax,
+so the pages load no script from elsewhere."""
 suppress_warnings = ["myst.header"]
 
 autodoc_member_order = "bysource"
@@ -75,7 +80,8 @@ def _escape_docstring(app, what, name, obj, options, lines) -> None:
     lines[:] = escaped
 
 
-_CODE = re.compile(r"(`[^`]*`)")
+_CODE = re.compile(r"(`[^`]*`|\$\$.*?\$\$|\$[^$]+\$)")
+"""Inline code and inline maths ($...$, $$...$$ on one line), left as they are."""
 _NOTATION = (
     (re.compile(r"∇\*"), r"∇\*"),  # the dual: ∇*1, ∇*_i
     (re.compile(r"(\^\{[A-Za-z0-9]*)\*\}"), r"\1\*}"),  # ∇^{R1*}, ∇^{c*}
@@ -84,14 +90,17 @@ _NOTATION = (
 
 
 def _markdown_maths(text: str) -> str:
-    """The pages write maths in plain Unicode; escape the stars and underscores of the
-    notation (∇*1, ∇^{SPH*}, ∮_∂Ω) that Markdown would read as emphasis, outside code:
-    fenced blocks, indented blocks (four spaces after a blank line) and inline code."""
-    lines, fenced, indented, previous_blank = [], False, False, True
+    """Pages that write maths in plain Unicode: escape the stars and underscores of the
+    notation (∇*1, ∇^{SPH*}, ∮_∂Ω) that Markdown would read as emphasis, outside code and
+    outside LaTeX maths: fenced blocks, indented blocks (four spaces after a blank line),
+    $$ blocks, inline code and $...$."""
+    lines, fenced, displayed, indented, previous_blank = [], False, False, False, True
     for line in text.split("\n"):
         if line.lstrip().startswith("```"):
             fenced = not fenced
-        elif not fenced:
+        elif not fenced and line.lstrip().startswith("$$") and line.count("$$") == 1:
+            displayed = not displayed
+        elif not fenced and not displayed:
             indented = line.startswith("    ") and (previous_blank or indented)
             if not indented:
                 parts = _CODE.split(line)

@@ -1,5 +1,6 @@
 """The documentation's own preprocessing: maths in plain Unicode survives Markdown and
-reStructuredText (the site itself is built by .ci/docs with warnings as errors)."""
+reStructuredText, and LaTeX maths ($...$, $$ blocks) is left as written (the site itself
+is built by .ci/docs with warnings as errors)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ def conf():
     return module
 
 
-def test_the_notation_is_escaped_in_prose_and_left_alone_in_code(conf):
+def test_the_notation_is_escaped_in_prose_and_left_alone_in_code_and_latex(conf):
     text = "\n".join(
         [
             "the dual ∇*_i 1 and ‖∇^{SPH*}1‖, ∮_∂Ω f, and `∇*1` in code",
@@ -30,6 +31,10 @@ def test_the_notation_is_escaped_in_prose_and_left_alone_in_code(conf):
             "∇*1 fenced",
             "```",
             "**bold** and *Proof.* stay",
+            r"LaTeX is maths: $\nabla^{c*}_j 1 = 0$ and $$\|\nabla^*1\|$$ but ∇*1",
+            "$$",
+            r"V_j \nabla^*_j u = \Gamma_j u_j - \sum_i A_{ij} u_i, \quad \nabla^{c*}",
+            "$$",
         ]
     )
     lines = conf._markdown_maths(text).split("\n")
@@ -37,6 +42,8 @@ def test_the_notation_is_escaped_in_prose_and_left_alone_in_code(conf):
     assert lines[2] == "    V_j ∇*_j u = Γ_j u_j"
     assert lines[5] == "∇*1 fenced"
     assert lines[7] == "**bold** and *Proof.* stay"
+    assert lines[8] == r"LaTeX is maths: $\nabla^{c*}_j 1 = 0$ and $$\|\nabla^*1\|$$ but ∇\*1"
+    assert lines[9:] == text.split("\n")[9:]
 
 
 def test_docstring_bars_are_escaped_outside_literals(conf):
