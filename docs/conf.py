@@ -55,6 +55,7 @@ sphinx_gallery_conf = {
     "matplotlib_animations": False,
     "within_subsection_order": "FileNameSortKey",
     "show_signature": False,
+    "write_computation_times": False,  # its pages load jQuery and DataTables from CDNs
 }
 
 smartquotes_action = "qe"
