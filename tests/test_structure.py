@@ -1,5 +1,6 @@
 """The structure of the package: no module imports, directly or through others, a
-module that imports it back (the imports inside functions count too), so that the
+module that imports it back (the imports inside functions count too; the imports for
+type hints only, under ``if TYPE_CHECKING:``, do not: they never run), so that the
 modules form layers a newcomer can read from the bottom up."""
 
 from __future__ import annotations
@@ -15,6 +16,22 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def _imports(tree: ast.AST):
+    """The Import and ImportFrom nodes of ``tree`` outside ``if TYPE_CHECKING:`` blocks."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test).endswith("TYPE_CHECKING"):
+            yield from (n for child in node.orelse for n in _imports_of(child))
+            continue
+        yield from _imports_of(node)
+
+
+def _imports_of(node: ast.AST):
+    if isinstance(node, (ast.Import, ast.ImportFrom)):
+        yield node
+    else:
+        yield from _imports(node)
+
+
 def import_graph() -> dict[str, set[str]]:
     """Each module of compatcloud → the modules of compatcloud it imports (the compiled
     ``_core`` left out: it imports nothing of Python's)."""
@@ -23,7 +40,7 @@ def import_graph() -> dict[str, set[str]]:
     for name, path in modules.items():
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         imported = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in _imports(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom):
                 if node.level:
                     base = package.split(".")[: len(package.split(".")) - node.level + 1]
@@ -76,6 +93,8 @@ def test_the_graph_sees_the_imports():
     assert "compatcloud.solvers" in graph["compatcloud.diffusion"]
     assert "compatcloud.surfaces" in graph["compatcloud.clouds"]  # inside a function
     assert "compatcloud.workflow.packing" in graph["compatcloud.workflow.cli"]
+    assert "compatcloud.workflow.tasks" in graph["compatcloud.workflow.scene"]
+    assert "compatcloud.workflow.scene" not in graph["compatcloud.workflow.stages"]  # hints
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 

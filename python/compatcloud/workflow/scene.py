@@ -43,30 +43,25 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import functools
-import inspect
 import math
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .. import clouds
-from ..adapt import ADAPT_METHODS, adapt
-from ..advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
 from ..cloud import Cloud
 from ..clouds import SHAPES, domain_cloud, shape_domain
-from ..correction import CONSTRAINTS
-from ..diffusion import CASES, DEFAULT_CASES, manufactured_case
 from ..errors import InputError, SceneError
 from ..io import load_cloud
 from ..kernels import DEFAULT_KERNEL, KERNELS
 from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
-from ..solvers import ORDER1_SOLVERS, SOLVERS
-from .study import DEFAULT_GAMMAS, DEFAULT_TOLERANCES, METHODS, default_ns
+from .schema import Rule, setting
+from .study import default_ns
+from .tasks import TASKS as REGISTRY
+from .tasks import Task
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -84,59 +79,21 @@ __all__ = [
     "scene_from_dict",
 ]
 
-TASKS = ("diffusion", "correction", "adaptation", "advection", "tradeoff")
-"""What a scene can do."""
+TASKS = tuple(REGISTRY)
+"""What a scene can do: the tasks of :data:`compatcloud.workflow.tasks.TASKS`."""
 
-TASK_TABLES = {
-    "diffusion": ("diffusion", "adaptation"),
-    "tradeoff": ("tradeoff", "adaptation"),
-    "correction": ("correction",),
-    "adaptation": ("adaptation",),
-    "advection": ("advection",),
-}
+TASK_TABLES = {name: task.tables() for name, task in REGISTRY.items()}
 """The parameter tables each task reads (``adaptation`` in a diffusion or trade-off
 scene: the options of the ``adapted`` method)."""
 
-PLOTS = {
-    "diffusion": "error and ‖∇*1‖ against h with fitted slopes",
-    "tradeoff": "error against wall time with the Pareto front",
-    "advection": "‖∇*1‖ and ‖c‖ at t_end against γ",
-    "adaptation": "the finest cloud before and after, coloured by |∇*_i 1|",
-}
-"""What ``outputs.plot`` draws, per task (a correction has no plot)."""
+PLOTS = {name: task.plot for name, task in REGISTRY.items() if task.plot}
+"""What ``outputs.plot`` draws, per task (a task without a plot is not listed)."""
 
-VTK_TASKS = ("adaptation", "correction", "advection")
+VTK_TASKS = tuple(name for name, task in REGISTRY.items() if task.vtk)
 """Tasks whose clouds and fields ``outputs.vtk`` can write."""
 
 
 # --- the schema -----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Rule:
-    """The type and range of one key. ``kind``: int, float, bool, str, ints, floats, strs,
-    point, points, output (a path or false; ``ints`` also takes one int); ``low``/``high``:
-    bounds (strict when ``strict``); ``choices``: the allowed names; ``lower``: compared in
-    lower case; ``nonempty``: a list needs an item."""
-
-    kind: str
-    doc: str
-    low: float | None = None
-    high: float | None = None
-    strict: bool = False
-    choices: tuple[str, ...] | None = None
-    lower: bool = False
-    nonempty: bool = True
-
-
-def setting(default, kind: str, doc: str, **rule):
-    """A schema field: the default and the :class:`Rule` of the key."""
-    return field(default=default, metadata={"rule": Rule(kind, doc, **rule)})
-
-
-def _default(function, name: str):
-    """The default of ``function``'s argument ``name`` (one source for the defaults)."""
-    return inspect.signature(function).parameters[name].default
 
 
 @dataclass(frozen=True)
@@ -200,111 +157,6 @@ class OperatorSpec:
     volumes: str = setting("shepard", "str", "nodal volumes", choices=VOLUMES)
 
 
-def _case_setting():
-    """The ``case`` key of the tasks that solve the manufactured diffusion problem."""
-    return setting(
-        None,
-        "str",
-        "manufactured solution: a case name or a formula in x, y, z (default: talk "
-        "in 2D, cube in 3D)",
-    )
-
-
-def _stabilisation_setting():
-    """The ``stabilisation`` key of the tasks that solve the diffusion problem."""
-    return setting(
-        None, "float", "pair stabilisation α (default: 1 for adapted, 0 otherwise)", low=0.0
-    )
-
-
-@dataclass(frozen=True)
-class DiffusionSpec:
-    """``[diffusion]``: the manufactured diffusion problem for each method and n (theory §5)."""
-
-    methods: tuple = setting(("uncorrected",), "strs", "methods", choices=METHODS)
-    solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
-    case: str | None = _case_setting()
-    stabilisation: float | None = _stabilisation_setting()
-
-
-@dataclass(frozen=True)
-class AdaptationSpec:
-    """``[adaptation]``: moving the nodes until ‖∇*1‖ ≤ tol (theory §7;
-    :func:`compatcloud.adapt`)."""
-
-    tol: float = setting(_default(adapt, "tol"), "float", "target ‖∇*1‖", low=0.0)
-    method: str = setting(_default(adapt, "method"), "str", "mover", choices=ADAPT_METHODS)
-    max_iter: int = setting(_default(adapt, "max_iter"), "int", "iteration cap", low=0)
-    gamma: float = setting(_default(adapt, "gamma"), "float", "rate γ", low=0.0, strict=True)
-    dt: float | None = setting(None, "float", "first step", low=0.0, strict=True)
-    alpha: float | None = setting(None, "float", "damping of 'damped'", low=0.0, strict=True)
-    max_move: float = setting(
-        _default(adapt, "max_move"), "float", "cap per step, local spacings", low=0, strict=True
-    )
-    min_gap: float = setting(
-        _default(adapt, "min_gap"), "float", "distance to ∂Ω, in dx", low=0.0, strict=True
-    )
-    pair_gap: float = setting(
-        _default(adapt, "pair_gap"), "float", "distance between nodes, in dx", low=0, strict=True
-    )
-    patience: int = setting(
-        _default(adapt, "patience"), "int", "iterations without progress", low=1
-    )
-    reach: float | None = setting(
-        _default(adapt, "reach"), "float", "farthest a node moves from its start, in dx", low=0
-    )
-
-
-@dataclass(frozen=True)
-class CorrectionSpec:
-    """``[correction]``: the global least-norm correction (theory §6)."""
-
-    constrain: str = setting("interior", "str", "constrained nodes", choices=CONSTRAINTS)
-    solver: str = setting("auto", "str", "solver of the global system", choices=ORDER1_SOLVERS)
-
-
-@dataclass(frozen=True)
-class AdvectionSpec:
-    """``[advection]``: advection with the ALE term γ∇*1 for each n × γ (theory §8)."""
-
-    velocity: str | None = setting(
-        None, "str", "velocity field (default: the domain's vortex)", choices=tuple(VELOCITIES)
-    )
-    t_end: float = setting(_default(advect, "t_end"), "float", "final time", low=0.0, strict=True)
-    gammas: tuple = setting(DEFAULT_GAMMAS, "floats", "γ of the fixed-γ runs", low=0.0)
-    scaled: tuple = setting((0.1,), "floats", "C of the runs γ = C√h", low=0.0, nonempty=False)
-    integrator: str = setting(
-        _default(advect, "integrator"), "str", "time integrator", choices=INTEGRATORS
-    )
-    shift: str = setting(_default(advect, "shift"), "str", "ALE velocity", choices=SHIFTS)
-    residual: str = setting(
-        _default(advect, "residual"), "str", "gradient of c = γ∇*1", choices=GRADIENTS, lower=True
-    )
-    diffusion: bool = setting(False, "bool", "R1 diffusion solve on each advected cloud")
-    solver: str = setting("auto", "str", "solver of that solve", choices=SOLVERS)
-    cfl: float = setting(
-        _default(advect, "cfl"), "float", "advective step limit", low=0.0, strict=True
-    )
-    diffusion_number: float | None = setting(
-        _default(advect, "diffusion_number"),
-        "float",
-        "fixed diffusive limit ν (dt ≤ νh²/γ; default: from the measured stiffness)",
-        low=0,
-        strict=True,
-    )
-
-
-@dataclass(frozen=True)
-class TradeoffSpec:
-    """``[tradeoff]``: the sweep method × n × adaptation tolerance."""
-
-    methods: tuple = setting(METHODS, "strs", "methods", choices=METHODS)
-    tolerances: tuple = setting(DEFAULT_TOLERANCES, "floats", "adaptation tolerances", low=0)
-    solver: str = setting("auto", "str", "linear solver", choices=SOLVERS)
-    case: str | None = _case_setting()
-    stabilisation: float | None = _stabilisation_setting()
-
-
 @dataclass(frozen=True)
 class OutputSpec:
     """``[outputs]``: what the run writes (paths relative to the output directory)."""
@@ -316,18 +168,16 @@ class OutputSpec:
     vtk: str | None = setting(None, "output", "clouds and fields as a VTK series (prefix)")
 
 
+COMMON_SECTIONS = {"domain": DomainSpec, "cloud": CloudSpec, "operators": OperatorSpec}
+"""The tables every scene has (besides ``outputs``)."""
+
 SECTIONS = {
-    "domain": DomainSpec,
-    "cloud": CloudSpec,
-    "operators": OperatorSpec,
-    "diffusion": DiffusionSpec,
-    "adaptation": AdaptationSpec,
-    "correction": CorrectionSpec,
-    "advection": AdvectionSpec,
-    "tradeoff": TradeoffSpec,
+    **COMMON_SECTIONS,
+    **{name: task.spec for name, task in REGISTRY.items()},
     "outputs": OutputSpec,
 }
-"""The tables of a scene file and their schemas."""
+"""The tables of a scene file and their schemas: the common ones, one per task (its
+parameters) and the outputs."""
 
 TOP_LEVEL = {
     "task": Rule("str", "what the scene does", choices=TASKS),
@@ -391,15 +241,35 @@ class Scene:
     domain: DomainSpec
     cloud: CloudSpec
     operators: OperatorSpec
-    diffusion: DiffusionSpec
-    adaptation: AdaptationSpec
-    correction: CorrectionSpec
-    advection: AdvectionSpec
-    tradeoff: TradeoffSpec
     outputs: OutputSpec
+    task_tables: Mapping[str, Any] = field(default_factory=dict)
+    """The table of every task (``scene.<task>``: its defaults where not given)."""
     given: frozenset = frozenset()
     source: str | None = None
     out_dir: Path = Path()
+
+    def __getattr__(self, name: str):
+        """``scene.diffusion``, ``scene.adaptation``, …: the tables of the tasks."""
+        if name.startswith("__") or name == "task_tables":
+            raise AttributeError(name)
+        try:
+            return self.task_tables[name]
+        except KeyError:
+            raise AttributeError(f"a Scene has no attribute {name!r}") from None
+
+    def with_table(self, name: str, table) -> Scene:
+        """The scene with the table of task ``name`` replaced by ``table``."""
+        return dataclasses.replace(self, task_tables={**self.task_tables, name: table})
+
+    def operator_options(self) -> dict:
+        """The scene's gradient, kernel, hfac and volumes, as keyword arguments."""
+        o = self.operators
+        return {"gradient": o.gradient, "kernel": o.kernel, "hfac": o.hfac, "volumes": o.volumes}
+
+    @property
+    def task_record(self) -> Task:
+        """The :class:`~compatcloud.workflow.tasks.Task` of the scene's task."""
+        return REGISTRY[self.task]
 
     @property
     def dim(self) -> int:
@@ -440,10 +310,8 @@ class Scene:
     def used_tables(self) -> set[str]:
         """The task tables the scene reads (``adaptation`` when a method is adapted)."""
         used = {self.task}
-        if self.task in ("diffusion", "tradeoff"):
-            methods = getattr(self, self.task).methods
-            if "adapted" in methods:
-                used.add("adaptation")
+        if self.task_record.reads_adaptation and "adapted" in getattr(self, self.task).methods:
+            used.add("adaptation")
         return used
 
     def as_dict(self) -> dict:
@@ -805,10 +673,14 @@ def _build(data: dict, where: _Locator, base_dir: Path, out_dir) -> Scene:
         task=data["task"],
         name=data.get("name", data["task"]),
         description=data.get("description", ""),
+        domain=sections["domain"],
+        cloud=sections["cloud"],
+        operators=sections["operators"],
+        outputs=sections["outputs"],
+        task_tables={name: sections[name] for name in REGISTRY},
         given=_given(data),
         source=where.source,
         out_dir=Path(out_dir) if out_dir is not None else Path(),
-        **sections,
     )
     return _checked(scene, where)
 
@@ -828,23 +700,15 @@ def _checked(scene: Scene, where: _Locator) -> Scene:
 
 def _check_tables(scene: Scene, where: _Locator) -> None:
     used = scene.used_tables()
-    for table in ("diffusion", "adaptation", "correction", "advection", "tradeoff"):
+    for table in REGISTRY:
         if table in scene.given and table not in used:
             if table in TASK_TABLES[scene.task]:
                 reason = f"it configures the 'adapted' method, not in {scene.task}.methods"
             else:
                 reason = f"this scene's task is {scene.task!r}"
             raise where.error((table,), f"[{table}] is not used: {reason}")
-    if scene.task == "tradeoff" and "adaptation.tol" in scene.given:
-        raise where.error(("adaptation", "tol"), "a trade-off sweeps tradeoff.tolerances")
-    if scene.task == "advection":
-        for key in ("gradient", "volumes"):
-            if f"operators.{key}" in scene.given:
-                raise where.error(
-                    ("operators", key),
-                    "not used by an advection (its residual is advection.residual, with "
-                    "Shepard volumes)",
-                )
+    if scene.task_record.check is not None:
+        scene.task_record.check(scene, where)
 
 
 def _check_domain(scene: Scene, where: _Locator) -> None:
@@ -906,8 +770,6 @@ def _check_cloud(scene: Scene, where: _Locator) -> Scene:
     for key in ("generator", "n", "seed", "jitter", "margin"):
         if f"cloud.{key}" in scene.given:
             raise where.error(("cloud", key), "not used with cloud.file (the points are given)")
-    if scene.task == "advection":
-        raise where.error(("cloud", "file"), "an advection runs on a generated cloud")
     try:
         points = load_cloud(cloud.file, dx=cloud.dx)
     except InputError as error:
@@ -929,45 +791,9 @@ def _check_cloud(scene: Scene, where: _Locator) -> Scene:
 
 def _check_task(scene: Scene, where: _Locator) -> Scene:
     """``scene`` with the defaults that depend on the domain filled in (the advection's
-    velocity, the diffusion's case), after checking they fit it."""
-    if scene.task == "advection":
-        return dataclasses.replace(scene, advection=_checked_velocity(scene, where))
-    if scene.task in ("diffusion", "tradeoff"):
-        table = getattr(scene, scene.task)
-        case = table.case or DEFAULT_CASES[scene.dim]
-        try:
-            manufactured_case(case, scene.dim)
-        except InputError as error:
-            hint = f" (the {scene.dim}D case is {DEFAULT_CASES[scene.dim]!r})" * (case in CASES)
-            raise where.error((scene.task, "case"), f"{error}{hint}") from None
-        return dataclasses.replace(scene, **{scene.task: dataclasses.replace(table, case=case)})
-    return scene
-
-
-def _checked_velocity(scene: Scene, where: _Locator) -> AdvectionSpec:
-    """The ``[advection]`` table with its velocity: the one given or the domain's vortex
-    (:func:`compatcloud.advect.default_velocity`), which must be tangent to the walls of
-    the domain (:data:`compatcloud.advect.TANGENT_SHAPES`, at its default geometry)."""
-    shape, velocity = scene.domain.shape, scene.advection.velocity
-    if velocity is None:
-        try:
-            velocity = default_velocity(shape)
-        except InputError as error:
-            raise where.error(("domain", "shape"), str(error)) from None
-    shapes = TANGENT_SHAPES[velocity]
-    if shape not in shapes:
-        raise where.error(
-            ("advection", "velocity"),
-            f"{velocity} is tangent to the walls of {', '.join(shapes)} only, not of a {shape}",
-        )
-    moved = _off_default_geometry(scene.domain)
-    if moved:
-        raise where.error(
-            ("domain", moved),
-            f"{velocity} is tangent to the walls of the {shape} at its default geometry "
-            f"only ({_defaults_text(shape)})",
-        )
-    return dataclasses.replace(scene.advection, velocity=velocity)
+    velocity, the diffusion's case: the task's ``complete``), after checking they fit it."""
+    complete = scene.task_record.complete
+    return scene if complete is None else complete(scene, where)
 
 
 @functools.lru_cache(maxsize=8)
@@ -980,27 +806,6 @@ def _surface_dim(file: str | None) -> int:
     return read_surface(file)[0].shape[1]
 
 
-def _generator_defaults(shape: str) -> dict:
-    """The defaults of the domain parameters of ``shape``'s generator."""
-    parameters = inspect.signature(SHAPES[shape].generate).parameters
-    return {key: parameters[key].default for key in SHAPES[shape].keys}
-
-
-def _off_default_geometry(domain: DomainSpec) -> str | None:
-    """The first domain key given with a value other than the generator's default."""
-    for key, default in _generator_defaults(domain.shape).items():
-        value = getattr(domain, key)
-        if value is None:
-            continue
-        if not np.allclose(value, default, rtol=0.0, atol=1e-12):
-            return key
-    return None
-
-
-def _defaults_text(shape: str) -> str:
-    return ", ".join(f"{k} = {v}" for k, v in _generator_defaults(shape).items()) or "no keys"
-
-
 def _check_outputs(scene: Scene, where: _Locator) -> None:
     outputs = scene.outputs
     if outputs.plot is not None:
@@ -1008,8 +813,11 @@ def _check_outputs(scene: Scene, where: _Locator) -> None:
             raise where.error(
                 ("outputs", "plot"), f"a {scene.task} has no plot (plots: {', '.join(PLOTS)})"
             )
-    if outputs.cloud_plot is not None and scene.task != "advection":
-        raise where.error(("outputs", "cloud_plot"), "only an advection draws its final clouds")
+    if outputs.cloud_plot is not None and scene.task_record.draw_clouds is None:
+        drawing = [name for name, task in REGISTRY.items() if task.draw_clouds]
+        raise where.error(
+            ("outputs", "cloud_plot"), f"only {', '.join(drawing)} scenes draw their final clouds"
+        )
     if outputs.vtk is not None:
         if scene.task not in VTK_TASKS:
             raise where.error(
