@@ -44,6 +44,7 @@ from timing import in_fresh_process
 from tqdm.auto import tqdm
 
 from compatcloud.workflow.plots import METHOD_MARKERS
+from compatcloud.workflow.study import label_of as label
 
 STATIC = r"""
 import json, sys
@@ -86,10 +87,6 @@ def static_jobs(ns, tolerances, corrected2_max, methods=METHODS) -> list[dict]:
             elif method != "corrected2" or n <= corrected2_max:
                 jobs.append({"n": n, "method": method})
     return jobs
-
-
-def label(run: dict) -> str:
-    return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
 
 
 CORRECTIONS = ("corrected", "corrected2", "local1", "local2")

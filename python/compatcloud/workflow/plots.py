@@ -8,7 +8,7 @@ import numpy as np
 
 from ..adapt import AdaptResult
 from ..cloud import Cloud
-from .study import above_floor, order_text, run_order
+from .study import above_floor, label_of, order_text, run_order
 
 METHOD_MARKERS = {
     "uncorrected": "s",
@@ -30,16 +30,12 @@ def _pyplot():
     return plt
 
 
-def _label(run: dict) -> str:
-    return f"adapted tol={run['tol']:g}" if run["method"] == "adapted" else run["method"]
-
-
 def convergence_plot(study: dict, path: str) -> None:
     """Error and ‖∇*1‖ against h, log-log, one curve per method with its fitted slope."""
     plt = _pyplot()
     fig, (ax_err, ax_def) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
     for method in study["orders"]:
-        runs = [r for r in study["runs"] if _label(r) == method]
+        runs = [r for r in study["runs"] if label_of(r) == method]
         h = np.array([r["h"] for r in runs])
         for ax, key, label in ((ax_err, "error", "error"), (ax_def, "defect_norm", "‖∇*1‖")):
             values = np.array([r[key] for r in runs])
@@ -77,8 +73,8 @@ def tradeoff_plot(study: dict, path: str) -> None:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
     runs = study["runs"]
-    for label in dict.fromkeys(_label(r) for r in runs):
-        mine = [r for r in runs if _label(r) == label]
+    for label in dict.fromkeys(label_of(r) for r in runs):
+        mine = [r for r in runs if label_of(r) == label]
         ax.loglog(
             [r["total_seconds"] for r in mine],
             [r["error"] for r in mine],
