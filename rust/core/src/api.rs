@@ -2,6 +2,7 @@
 //! dispatched to the dimension-generic implementations. This is what the Python binding
 //! calls; each function states the formula it evaluates.
 
+use crate::by_dim;
 use crate::csr::{Csr, CsrRef};
 use crate::error::{check_finite, CoreError, Result};
 use crate::gradient::Family;
@@ -10,8 +11,8 @@ use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
 use crate::neighbours::{gather_by, scatter_by_permutation};
 use crate::pairs::GridSums;
+use crate::points::as_points;
 use crate::renormalisation::NodeMatrices;
-use crate::{as_points, by_dim};
 
 pub use crate::neighbours::{brute_force_neighbours, neighbours};
 
@@ -656,7 +657,7 @@ fn check_correction<'a>(
 
 fn points_only(points: &[f64], dim: usize) -> Result<usize> {
     if dim != 2 && dim != 3 {
-        return Err(crate::bad_dim(dim));
+        return Err(crate::points::bad_dim(dim));
     }
     if !points.len().is_multiple_of(dim) {
         return Err(CoreError::InvalidArgument {

@@ -582,13 +582,13 @@ pub fn stencils_where_fitted(
     max_condition: f64,
 ) -> Result<(Vec<f64>, Vec<bool>)> {
     if dim != 2 && dim != 3 {
-        return Err(crate::bad_dim(dim));
+        return Err(crate::points::bad_dim(dim));
     }
     crate::error::check_finite("points", points, dim)?;
     let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, points.len() / dim)?;
     crate::gradient::check_self_pairs(nbrs)?;
     crate::by_dim!(dim, |D, P| Ok(quadratic_stencils::<D>(
-        crate::as_points::<D>(points)?,
+        crate::points::as_points::<D>(points)?,
         nbrs,
         kernel,
         max_condition
@@ -605,14 +605,14 @@ impl QuadraticCorrection {
         max_condition: f64,
     ) -> Result<Self> {
         if dim != 2 && dim != 3 {
-            return Err(crate::bad_dim(dim));
+            return Err(crate::points::bad_dim(dim));
         }
         crate::error::check_finite("points", points, dim)?;
         let n = points.len() / dim;
         let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
         crate::gradient::check_self_pairs(nbrs)?;
         let blocks = crate::by_dim!(dim, |D, P| quadratic_blocks::<D>(
-            crate::as_points::<D>(points)?,
+            crate::points::as_points::<D>(points)?,
             nbrs,
             kernel,
             max_condition
@@ -689,7 +689,7 @@ impl QuadraticCorrection {
         self.check(index, weights)?;
         let (nbrs, blocks, h) = (self.nbrs(), &self.blocks, self.h);
         crate::by_dim!(self.dim, |D, P| Ok(system::<D>(
-            crate::as_points::<D>(&self.points)?,
+            crate::points::as_points::<D>(&self.points)?,
             nbrs,
             blocks,
             index,
@@ -703,7 +703,7 @@ impl QuadraticCorrection {
         self.check(index, &vec![1.0; self.n()])?;
         let (nbrs, blocks, h) = (self.nbrs(), &self.blocks, self.h);
         crate::by_dim!(self.dim, |D, P| Ok(row_system::<D>(
-            crate::as_points::<D>(&self.points)?,
+            crate::points::as_points::<D>(&self.points)?,
             nbrs,
             blocks,
             index,
@@ -742,7 +742,7 @@ impl QuadraticCorrection {
         crate::error::check_finite("y", y, c)?;
         let (nbrs, blocks, h) = (self.nbrs(), &self.blocks, self.h);
         crate::by_dim!(self.dim, |D, P| Ok(apply::<D>(
-            crate::as_points::<D>(&self.points)?,
+            crate::points::as_points::<D>(&self.points)?,
             nbrs,
             blocks,
             index,
@@ -804,7 +804,7 @@ mod tests {
     #[test]
     fn stencils_are_exact_on_quadratics_and_projectors_annihilate_them() {
         let (points, _, nbrs, _, qc) = setup(9);
-        let pts = crate::as_points::<2>(&points).unwrap();
+        let pts = crate::points::as_points::<2>(&points).unwrap();
         for i in 0..pts.len() {
             let row = nbrs.row(i);
             let base = nbrs.offsets[i];
@@ -920,7 +920,7 @@ mod tests {
     fn the_correction_meets_the_dual_constraints() {
         let n = 8;
         let (points, boundary, nbrs, kernel, qc) = setup(n);
-        let pts = crate::as_points::<2>(&points).unwrap();
+        let pts = crate::points::as_points::<2>(&points).unwrap();
         let count = pts.len();
         let mut index = vec![u32::MAX; count];
         let mut k = 0;

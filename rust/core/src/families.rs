@@ -24,7 +24,7 @@ use nalgebra::SVector;
 use crate::error::{CoreError, Result};
 use crate::kernel::PairKernel;
 use crate::lanes::{for_chunks, total, LANES};
-use crate::neighbours::dist_sq;
+use crate::points::{diff, dist_sq};
 use crate::renormalisation::NodeMatrices;
 
 /// The node matrices a family computes before its coefficients.
@@ -318,7 +318,7 @@ impl GradientFamily for Adami {
         let mut sum = SVector::<f64, D>::zeros();
         for &j in row.row {
             let j = j as usize;
-            let r = crate::gradient::diff(xi, &row.points[j]);
+            let r = diff(xi, &row.points[j]);
             let vj = row.volumes[j];
             sum += r * ((vi * vi + vj * vj) * row.kernel.grad_factor_r2(r.norm_squared()));
         }

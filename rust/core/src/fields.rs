@@ -7,8 +7,8 @@
 
 use rayon::prelude::*;
 
+use crate::points::{cast_dim, cast_dim_mut};
 use crate::simd::{builds, Simd};
-use crate::{cast_dim, cast_dim_mut};
 
 /// Nodes per parallel task.
 const CHUNK: usize = 4096;

@@ -9,17 +9,11 @@ use crate::error::{CoreError, Result};
 use crate::families::{with_family, GradientFamily, Pair};
 use crate::kernel::{Kernel, PairKernel};
 use crate::lanes::{for_chunks, total, LANES};
-use crate::neighbours::dist_sq;
+use crate::points::{diff, dist_sq};
 use crate::renormalisation::NodeMatrices;
 use crate::simd::{builds, Simd};
 
 pub use crate::families::Family;
-
-/// r = x_i − x_j as a vector.
-#[inline(always)]
-pub(crate) fn diff<const D: usize>(a: &[f64; D], b: &[f64; D]) -> SVector<f64, D> {
-    SVector::<f64, D>::from_fn(|k, _| a[k] - b[k])
-}
 
 /// Checks that every row lists its own node (R0 and R1 store their diagonal there).
 pub fn check_self_pairs(nbrs: CsrRef<'_>) -> Result<()> {

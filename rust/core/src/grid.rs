@@ -21,7 +21,8 @@
 use rayon::prelude::*;
 
 use crate::csr::Csr;
-use crate::neighbours::{dist_sq, DisjointSlots};
+use crate::neighbours::DisjointSlots;
+use crate::points::dist_sq;
 
 /// Cells per point above which the grid is not built (a sparse cloud in a large box).
 pub const MAX_CELLS_PER_POINT: usize = 8;

@@ -16,7 +16,7 @@ pub const LANES: usize = 4;
 
 /// Calls `chunk(js, r, r2)` for the neighbours `row` of the node at `xi`, LANES at a
 /// time: `js` their indices, `r[k][l]` = (x_i − x_j)_k and `r2[l]` = |r|² (evaluated as
-/// [`crate::neighbours::dist_sq`] does). The last chunk is padded with lanes that stand
+/// [`crate::points::dist_sq`] does). The last chunk is padded with lanes that stand
 /// for no pair: index `pad`, r = 0 and r² = +∞, where every kernel value is 0.
 #[inline(always)]
 pub fn for_chunks<const D: usize>(
@@ -75,7 +75,7 @@ pub fn total(lanes: &[f64; LANES]) -> f64 {
 pub(crate) const WITHIN_SLACK: usize = 8;
 
 /// The candidates t in `lo..hi` closer to `p` than the support (|x_t − p|² < `support_sq`,
-/// evaluated as [`crate::neighbours::dist_sq`] does), written in increasing order at the
+/// evaluated as [`crate::points::dist_sq`] does), written in increasing order at the
 /// front of `later` (t) and `r2s` (|x_t − p|²); returns how many. Both must have
 /// `hi − lo + WITHIN_SLACK` slots: the SIMD builds store whole vectors. Every build
 /// keeps the same candidates with the same bits.
@@ -121,7 +121,7 @@ fn within_scalar<const D: usize>(
 ) -> usize {
     let mut k = 0usize;
     for (t, q) in (lo..hi).zip(&points[lo..hi]) {
-        let r2 = crate::neighbours::dist_sq(p, q);
+        let r2 = crate::points::dist_sq(p, q);
         later[k].write(t as u32);
         r2s[k].write(r2);
         k += (r2 < support_sq) as usize;
@@ -334,7 +334,7 @@ mod tests {
 
     /// [`within`] in every build this CPU runs keeps exactly the candidates closer than
     /// the support (one on it excluded, duplicates of the centre kept), with the same r²
-    /// bits as [`crate::neighbours::dist_sq`], for every run `lo..hi` (every tail length).
+    /// bits as [`crate::points::dist_sq`], for every run `lo..hi` (every tail length).
     fn assert_within_is_exact<const D: usize>() {
         let mut rng = Lcg::new(11);
         let centre = [0.5; D];
@@ -372,13 +372,13 @@ mod tests {
         for lo in 0..points.len() {
             for hi in lo..=points.len() {
                 let want: Vec<u32> = (lo..hi)
-                    .filter(|&t| crate::neighbours::dist_sq(&centre, &points[t]) < support_sq)
+                    .filter(|&t| crate::points::dist_sq(&centre, &points[t]) < support_sq)
                     .map(|t| t as u32)
                     .collect();
                 let portable = run(Simd::PORTABLE, lo, hi);
                 assert_eq!(portable.0, want, "{D}D run {lo}..{hi}");
                 for (&t, &bits) in portable.0.iter().zip(&portable.1) {
-                    let r2 = crate::neighbours::dist_sq(&centre, &points[t as usize]);
+                    let r2 = crate::points::dist_sq(&centre, &points[t as usize]);
                     assert_eq!(bits, r2.to_bits());
                 }
                 for simd in Simd::available() {

@@ -13,16 +13,16 @@
 //! against 13 ms for ∇^{SPH*}1) and need no rebuilds.
 
 use crate::api::{in_input_order, CloudState, Volumes};
-use crate::cast_dim;
 use crate::error::{CoreError, Result};
 use crate::fields::Field;
 use crate::gradient::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::{
-    dist_sq, gather_by, scatter_by_permutation, scatter_runs, TreeNeighbours, SCATTER_RUN,
+    gather_by, scatter_by_permutation, scatter_runs, TreeNeighbours, SCATTER_RUN,
 };
 use crate::pairs::GridSums;
+use crate::points::{cast_dim, dist_sq};
 use rayon::prelude::*;
 
 /// Nodes per parallel task of the per-node passes of [`MovingCloud::rate`].

@@ -46,17 +46,6 @@ pub fn check_radius(radius: f64) -> Result<f64> {
     }
 }
 
-/// The squared distance as every search in this crate evaluates it.
-#[inline(always)]
-pub fn dist_sq<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
-    let mut s = 0.0;
-    for k in 0..D {
-        let t = a[k] - b[k];
-        s += t * t;
-    }
-    s
-}
-
 fn check_len(n: usize) -> Result<()> {
     if n > u32::MAX as usize {
         return Err(CoreError::InvalidArgument {
@@ -1128,14 +1117,14 @@ fn neighbours_with(
     check_len(points.len() / dim.max(1))?;
     match dim {
         2 => {
-            let tree = KdTree::build_with(crate::as_points::<2>(points)?, false);
+            let tree = KdTree::build_with(crate::points::as_points::<2>(points)?, false);
             Ok(search_input_order(&tree, radius_sq, sort_rows, simd))
         }
         3 => {
-            let tree = KdTree::build_with(crate::as_points::<3>(points)?, false);
+            let tree = KdTree::build_with(crate::points::as_points::<3>(points)?, false);
             Ok(search_input_order(&tree, radius_sq, sort_rows, simd))
         }
-        _ => Err(crate::bad_dim(dim)),
+        _ => Err(crate::points::bad_dim(dim)),
     }
 }
 
@@ -1315,7 +1304,7 @@ mod tests {
 
     fn by_tree(points: &[f64], dim: usize, radius: f64, simd: Simd) -> Csr {
         fn go<const D: usize>(points: &[f64], radius: f64, simd: Simd) -> Csr {
-            let pts = crate::as_points::<D>(points).unwrap();
+            let pts = crate::points::as_points::<D>(points).unwrap();
             let tree = KdTree::build(pts);
             let csr = search_tree_order(&tree, radius * radius, simd);
             // tree-order rows: increasing tree positions, symmetric

@@ -22,10 +22,7 @@ impl<const D: usize> Walls<D> {
         let reach = facets
             .iter()
             .zip(&centroids)
-            .flat_map(|(f, c)| {
-                f.iter()
-                    .map(move |v| crate::neighbours::dist_sq(v, c).sqrt())
-            })
+            .flat_map(|(f, c)| f.iter().map(move |v| crate::points::dist_sq(v, c).sqrt()))
             .fold(0.0, f64::max);
         let tree = KdTree::build(&centroids);
         // facets in tree order, so that a leaf's range indexes them directly
