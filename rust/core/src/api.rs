@@ -9,8 +9,8 @@ use crate::gradient::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
-use crate::neighbours::{gather_by, scatter_by_permutation};
 use crate::pairs::GridSums;
+use crate::permutation::{gather_by, scatter_by_permutation};
 use crate::points::as_points;
 use crate::renormalisation::NodeMatrices;
 

@@ -164,3 +164,32 @@ impl<'a> CsrRef<'a> {
         self.indices.len()
     }
 }
+
+/// CSR offsets (length n + 1, from 0) of rows of lengths `count(0..n)`, in parallel.
+pub(crate) fn par_offsets(n: usize, count: impl Fn(usize) -> usize + Sync) -> Vec<usize> {
+    const CHUNK: usize = 1 << 14;
+    let sums: Vec<usize> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&count).sum())
+        .collect();
+    let mut offsets = vec![0usize; n + 1];
+    let mut total = 0;
+    let bases: Vec<usize> = sums
+        .iter()
+        .map(|&s| {
+            total += s;
+            total - s
+        })
+        .collect();
+    offsets[1..]
+        .par_chunks_mut(CHUNK)
+        .zip(bases)
+        .enumerate()
+        .for_each(|(c, (dst, mut acc))| {
+            for (i, d) in (c * CHUNK..).zip(dst) {
+                acc += count(i);
+                *d = acc;
+            }
+        });
+    offsets
+}

@@ -20,8 +20,8 @@
 
 use rayon::prelude::*;
 
-use crate::csr::Csr;
-use crate::neighbours::DisjointSlots;
+use crate::csr::{par_offsets, Csr};
+use crate::permutation::DisjointSlots;
 use crate::points::dist_sq;
 
 /// Cells per point above which the grid is not built (a sparse cloud in a large box).
@@ -272,7 +272,7 @@ impl<const D: usize> CellGrid<D> {
                     });
                 });
         }
-        let offsets = crate::neighbours::par_offsets(n, |s| counts[s] as usize);
+        let offsets = par_offsets(n, |s| counts[s] as usize);
         drop(counts);
         // pass 2: the rows
         let mut indices = vec![0u32; offsets[n]];

@@ -18,10 +18,9 @@ use crate::fields::Field;
 use crate::gradient::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
-use crate::neighbours::{
-    gather_by, scatter_by_permutation, scatter_runs, TreeNeighbours, SCATTER_RUN,
-};
+use crate::neighbours::TreeNeighbours;
 use crate::pairs::GridSums;
+use crate::permutation::{gather_by, scatter_by_permutation, scatter_runs, SCATTER_RUN};
 use crate::points::{cast_dim, dist_sq};
 use rayon::prelude::*;
 

@@ -28,9 +28,11 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
 
 use rayon::prelude::*;
 
-use crate::csr::Csr;
+use crate::csr::{par_offsets, Csr};
 use crate::error::{CoreError, Result};
 use crate::grid::CellGrid;
+use crate::masks::BYTE_BITS;
+use crate::permutation::{gather_by, inverse_of, scatter_by};
 use crate::simd::{Level, Simd};
 use crate::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
 
@@ -168,137 +170,6 @@ impl<const D: usize> TreeNeighbours<D> {
     }
 }
 
-/// `values` (input order, `width` values per node) in the order of `perm` (out[s] =
-/// values[perm[s]]).
-pub fn gather_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
-    let mut out: Vec<T> = Vec::with_capacity(perm.len() * width);
-    if width > 0 {
-        out.spare_capacity_mut()
-            .par_chunks_mut(width)
-            .zip(perm.par_iter())
-            .for_each(|(row, &o)| {
-                let from = &values[o as usize * width..(o as usize + 1) * width];
-                for (slot, &v) in row.iter_mut().zip(from) {
-                    slot.write(v);
-                }
-            });
-    }
-    // SAFETY: the perm.len() rows of `width` values were all written above
-    unsafe { out.set_len(perm.len() * width) };
-    out
-}
-
-/// The inverse of [`gather_by`]: out[perm[s]] = values[s], that is the gather by the
-/// inverse permutation (callers that keep `inverse_of(perm)` call [`gather_by`] with it).
-pub fn scatter_by<T: Copy + Send + Sync>(perm: &[u32], values: &[T], width: usize) -> Vec<T> {
-    gather_by(&inverse_of(perm), values, width)
-}
-
-/// The start of an output buffer that parallel workers write through, each to slots no
-/// other worker writes (the caller's proof of that makes each write sound).
-pub(crate) struct DisjointSlots<T>(pub(crate) *mut T);
-
-// (by hand: a derive would ask T: Copy, and the pointer is Copy whatever T is)
-impl<T> Clone for DisjointSlots<T> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<T> Copy for DisjointSlots<T> {}
-
-// SAFETY: the workers write disjoint slots, so sharing the pointer creates no data race.
-unsafe impl<T: Send> Send for DisjointSlots<T> {}
-unsafe impl<T: Send> Sync for DisjointSlots<T> {}
-
-impl<T> DisjointSlots<T> {
-    /// Slot `k` of the buffer.
-    ///
-    /// # Safety
-    /// `k` lies within the buffer's capacity, and no other worker touches slot `k`.
-    #[inline(always)]
-    pub(crate) unsafe fn at(self, k: usize) -> *mut T {
-        self.0.add(k)
-    }
-}
-
-/// [`scatter_by`] for a `perm` known to be a permutation of 0..n (a [`crate::grid::CellGrid`]'s
-/// or a tree's): out[perm[s]] = values[s], written in parallel without the inverse.
-pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
-    perm: &[u32],
-    values: &[T],
-    width: usize,
-) -> Vec<T> {
-    assert_eq!(
-        perm.len() * width,
-        values.len(),
-        "one row of values per node"
-    );
-    let mut out: Vec<T> = Vec::with_capacity(values.len());
-    let base = DisjointSlots(out.as_mut_ptr());
-    perm.par_iter()
-        .zip(values.par_chunks(width.max(1)))
-        .for_each(move |(&o, row)| {
-            debug_assert!((o as usize) < perm.len());
-            // SAFETY: o < n, and every o is written once (perm is a permutation), so
-            // the rows are disjoint and in bounds of the capacity n · width.
-            unsafe {
-                std::ptr::copy_nonoverlapping(row.as_ptr(), base.at(o as usize * width), width)
-            }
-        });
-    // SAFETY: every one of the n rows was written above
-    unsafe { out.set_len(values.len()) };
-    out
-}
-
-/// out[perm[s]] = the values `f(first, perm[first..first + len], values)` computes for
-/// the positions s of each run first..first + len (at most [`SCATTER_RUN`] long), for a
-/// `perm` known to be a permutation of 0..n, computed and written in parallel: a last
-/// per-node pass in grid order that writes its results in input order, without a
-/// grid-order array and a scatter after it, its per-node work in loops over a run that
-/// vectorise (`values`, filled with `zero` before the first run, receives the results
-/// in run order; `f` gets the input positions, for the inputs kept in input order).
-pub(crate) fn scatter_runs<T, F>(perm: &[u32], zero: T, f: F) -> Vec<T>
-where
-    T: Copy + Send + Sync,
-    F: Fn(usize, &[u32], &mut [T]) + Sync,
-{
-    let n = perm.len();
-    let mut out: Vec<T> = Vec::with_capacity(n);
-    let base = DisjointSlots(out.as_mut_ptr());
-    let f = &f;
-    const PER_TASK: usize = 4096;
-    perm.par_chunks(PER_TASK)
-        .enumerate()
-        .for_each(move |(c, part)| {
-            let mut values = [zero; SCATTER_RUN];
-            for (r, run) in part.chunks(SCATTER_RUN).enumerate() {
-                let values = &mut values[..run.len()];
-                f(c * PER_TASK + r * SCATTER_RUN, run, values);
-                for (&o, &value) in run.iter().zip(values.iter()) {
-                    assert!((o as usize) < n, "perm holds {o}, not below {n}");
-                    // SAFETY: o < n, and every o is written once (perm is a
-                    // permutation), so the slots are disjoint and within the capacity n.
-                    unsafe { base.at(o as usize).write(value) }
-                }
-            }
-        });
-    // SAFETY: every one of the n slots was written above
-    unsafe { out.set_len(n) };
-    out
-}
-
-/// The longest run of [`scatter_runs`] (its values stay on the stack).
-pub(crate) const SCATTER_RUN: usize = 256;
-
-/// `inverse[perm[s]] = s`.
-pub fn inverse_of(perm: &[u32]) -> Vec<u32> {
-    let mut inverse = vec![0u32; perm.len()];
-    for (s, &o) in perm.iter().enumerate() {
-        inverse[o as usize] = s as u32;
-    }
-    inverse
-}
-
 /// Tree rows `rows` of `csr`, mapped through `perm`, sorted and written to their rows of
 /// the input-order result.
 #[inline(always)]
@@ -423,25 +294,6 @@ struct Pairs {
     npairs: Vec<u32>,
     pairs: Vec<u64>,
 }
-
-/// `BYTE_BITS[b]` lists the set bits of the byte b, lowest first (padded with 0).
-pub(crate) static BYTE_BITS: [[u32; 8]; 256] = {
-    let mut t = [[0u32; 8]; 256];
-    let mut b = 0;
-    while b < 256 {
-        let mut k = 0;
-        let mut j = 0;
-        while j < 8 {
-            if b & (1 << j) != 0 {
-                t[b][k] = j as u32;
-                k += 1;
-            }
-            j += 1;
-        }
-        b += 1;
-    }
-    t
-};
 
 /// Depth of node k in the implicit layout (root 0).
 fn node_level(k: usize) -> u32 {
@@ -779,35 +631,6 @@ fn scatter_counts(perm: &[u32], parts: &[Pairs]) -> Vec<AtomicU32> {
     counts
 }
 
-/// CSR offsets (length n + 1, from 0) of rows of lengths `count(0..n)`, in parallel.
-pub(crate) fn par_offsets(n: usize, count: impl Fn(usize) -> usize + Sync) -> Vec<usize> {
-    const CHUNK: usize = 1 << 14;
-    let sums: Vec<usize> = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&count).sum())
-        .collect();
-    let mut offsets = vec![0usize; n + 1];
-    let mut total = 0;
-    let bases: Vec<usize> = sums
-        .iter()
-        .map(|&s| {
-            total += s;
-            total - s
-        })
-        .collect();
-    offsets[1..]
-        .par_chunks_mut(CHUNK)
-        .zip(bases)
-        .enumerate()
-        .for_each(|(c, (dst, mut acc))| {
-            for (i, d) in (c * CHUNK..).zip(dst) {
-                acc += count(i);
-                *d = acc;
-            }
-        });
-    offsets
-}
-
 /// Both passes, rows in input order.
 fn search_input_order<const D: usize>(
     tree: &KdTree<D>,
@@ -835,7 +658,8 @@ fn search_input_order<const D: usize>(
 
 /// Portable kernels (plain scalar code), the same expressions as the AVX2 ones.
 mod portable {
-    use super::{RankScratch, BYTE_BITS, SMALL_ROW};
+    use super::{RankScratch, SMALL_ROW};
+    use crate::masks::BYTE_BITS;
 
     /// Bit j set when box 4c + j (structure of arrays `lo`, `hi`, padded to a multiple of
     /// 4) is within reach of p, by the expression of `Bounds::point_gap_sq`.
@@ -930,8 +754,9 @@ mod portable {
 /// square and sum rounded (and `0 + t_0² = t_0²` exactly).
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Output, Pairs, RankScratch, ScatterRows, BYTE_BITS, SMALL_ROW};
+    use super::{Output, Pairs, RankScratch, ScatterRows, SMALL_ROW};
     use crate::csr::Csr;
+    use crate::masks::BYTE_BITS;
     use crate::tree::KdTree;
     use std::arch::x86_64::*;
 

@@ -31,7 +31,7 @@ use crate::gradient::Family;
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, within, LANES, WITHIN_SLACK};
-use crate::neighbours::{scatter_runs, SCATTER_RUN};
+use crate::permutation::{scatter_runs, SCATTER_RUN};
 use crate::renormalisation::r1_inverses;
 use crate::simd::{builds, Simd};
 
