@@ -1,10 +1,10 @@
 //! Times the passes of ∇*1 from positions at 10^6 2D nodes:
 //! `cargo run --release --example profile_defect [N]`; MODE=pairs (the pair-pass
 //! stages), MODE=r1 (∇^{R1*}1 from positions alone), REPS=k repeats (default 3).
-use compatcloud_core::gradient::Family;
 use compatcloud_core::kernel::{Kernel, KernelKind};
 use compatcloud_core::neighbours::TreeNeighbours;
 use compatcloud_core::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
+use compatcloud_core::Family;
 use std::time::Instant;
 
 mod common;

@@ -1,9 +1,9 @@
 //! The stages of ∇^{SPH*}1 from positions at 10^5 2D nodes, best of REPS (default 200):
 //! `cargo run --release --example profile_sph [N]` (CLOUD=halton: a Halton cloud, else
 //! a jittered lattice).
-use compatcloud_core::gradient::Family;
 use compatcloud_core::kernel::{Kernel, KernelKind};
 use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
+use compatcloud_core::Family;
 
 mod common;
 use common::best_ms as best;

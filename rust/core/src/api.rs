@@ -5,14 +5,14 @@
 use crate::by_dim;
 use crate::csr::{Csr, CsrRef};
 use crate::error::{check_finite, CoreError, Result};
-use crate::gradient::Family;
+use crate::families::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
+use crate::node_matrices::NodeMatrices;
 use crate::pairs::GridSums;
 use crate::permutation::{gather_by, scatter_by_permutation};
 use crate::points::as_points;
-use crate::renormalisation::NodeMatrices;
 
 pub use crate::neighbours::{brute_force_neighbours, neighbours};
 

@@ -15,10 +15,9 @@
 use rayon::prelude::*;
 
 use crate::csr::CsrRef;
-use crate::families::{with_family, GradientFamily, Row};
-use crate::gradient::Family;
+use crate::families::{with_family, Family, GradientFamily, Row};
 use crate::kernel::{Kernel, PairKernel};
-use crate::renormalisation::NodeMatrices;
+use crate::node_matrices::NodeMatrices;
 use crate::simd::{builds, Simd};
 
 /// ∇*_i 1 for every node with the node matrices `family` needs computed first (B_i for

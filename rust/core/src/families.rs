@@ -24,8 +24,8 @@ use nalgebra::SVector;
 use crate::error::{CoreError, Result};
 use crate::kernel::PairKernel;
 use crate::lanes::{for_chunks, total, LANES};
+use crate::node_matrices::NodeMatrices;
 use crate::points::{diff, dist_sq};
-use crate::renormalisation::NodeMatrices;
 
 /// The node matrices a family computes before its coefficients.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

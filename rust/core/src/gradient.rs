@@ -1,19 +1,15 @@
 //! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (theory §3) as per-pair coefficients
-//! aligned with the neighbour CSR, and the node moments of R1 and MLS. The families and
-//! their formulas are defined in [`crate::families`]; this pass walks the rows.
+//! aligned with the neighbour CSR. The families and their formulas are defined in
+//! [`crate::families`]; this pass walks the rows.
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
-use crate::families::{with_family, GradientFamily, Pair};
+use crate::families::{with_family, Family, GradientFamily, Pair};
 use crate::kernel::{Kernel, PairKernel};
-use crate::lanes::{for_chunks, total, LANES};
-use crate::points::{diff, dist_sq};
-use crate::renormalisation::NodeMatrices;
-use crate::simd::{builds, Simd};
-
-pub use crate::families::Family;
+use crate::node_matrices::NodeMatrices;
+use crate::points::diff;
 
 /// Checks that every row lists its own node (R0 and R1 store their diagonal there).
 pub fn check_self_pairs(nbrs: CsrRef<'_>) -> Result<()> {
@@ -95,85 +91,4 @@ fn coefficients_of<F: GradientFamily, const D: usize, const P: usize, K: PairKer
         }
     });
     data
-}
-
-/// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ,
-/// and the number of neighbours other than i (AVX2 code where the CPU runs it).
-#[inline]
-pub(crate) fn r1_moment<const D: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    row: &[u32],
-    i: usize,
-    kernel: &K,
-    volumes: &[f64],
-) -> (SMatrix<f64, D, D>, usize) {
-    r1_moment_in(Simd::detect(), points, row, i, kernel, volumes)
-}
-
-builds! {
-    /// [`r1_moment_lanes`] in the build `simd` names.
-    [avx2] pub(crate) fn r1_moment_in[const D: usize, K: PairKernel][D, K](
-        points: &[[f64; D]],
-        row: &[u32],
-        i: usize,
-        kernel: &K,
-        volumes: &[f64],
-    ) -> (SMatrix<f64, D, D>, usize) = r1_moment_lanes;
-}
-
-#[inline(always)]
-fn r1_moment_lanes<const D: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    row: &[u32],
-    i: usize,
-    kernel: &K,
-    volumes: &[f64],
-) -> (SMatrix<f64, D, D>, usize) {
-    let mut m = [[[0.0; LANES]; D]; D];
-    let mut others = [0usize; LANES];
-    for_chunks(&points[i], points, row, i, |js, r, r2| {
-        for l in 0..LANES {
-            // lists may hold pairs beyond the support (a skin): count the real neighbours
-            others[l] += (js[l] != i && kernel.in_support(r2[l])) as usize;
-            let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
-            for a in 0..D {
-                for b in 0..D {
-                    m[a][b][l] -= r[a][l] * r[b][l] * w;
-                }
-            }
-        }
-    });
-    (
-        SMatrix::<f64, D, D>::from_fn(|a, b| total(&m[a][b])),
-        others.iter().sum(),
-    )
-}
-
-/// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h], and
-/// the number of points with W_ij > 0 (i included).
-#[inline]
-pub(crate) fn mls_moment<const D: usize, const P: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    row: &[u32],
-    i: usize,
-    kernel: &K,
-) -> (SMatrix<f64, P, P>, usize) {
-    let xi = &points[i];
-    let mut m = SMatrix::<f64, P, P>::zeros();
-    let mut support = 0;
-    let inv_h = 1.0 / kernel.h();
-    for &j in row {
-        let xj = &points[j as usize];
-        let w = kernel.value_r2(dist_sq(xi, xj));
-        support += (w > 0.0) as usize;
-        let p = SVector::<f64, P>::from_fn(|k, _| {
-            if k == 0 {
-                1.0
-            } else {
-                (xj[k - 1] - xi[k - 1]) * inv_h
-            }
-        });
-        m += (p * p.transpose()) * w;
-    }
-    (m, support)
 }

@@ -35,6 +35,7 @@ pub mod lu;
 pub mod masks;
 pub mod moving;
 pub mod neighbours;
+pub mod node_matrices;
 pub mod pairs;
 pub mod permutation;
 pub mod points;
@@ -52,5 +53,5 @@ mod tests;
 
 pub use csr::{Csr, CsrRef};
 pub use error::{CoreError, Result};
-pub use gradient::Family;
+pub use families::Family;
 pub use kernel::{Kernel, KernelKind};

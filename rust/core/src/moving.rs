@@ -14,8 +14,8 @@
 
 use crate::api::{in_input_order, CloudState, Volumes};
 use crate::error::{CoreError, Result};
+use crate::families::Family;
 use crate::fields::Field;
-use crate::gradient::Family;
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;

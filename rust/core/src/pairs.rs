@@ -26,8 +26,7 @@ use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
 use crate::error::Result;
-use crate::families::FastPath;
-use crate::gradient::Family;
+use crate::families::{Family, FastPath};
 use crate::grid::{CellGrid, REACH};
 use crate::kernel::PairKernel;
 use crate::lanes::{separations, total, within, LANES, WITHIN_SLACK};

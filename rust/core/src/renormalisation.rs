@@ -1,44 +1,28 @@
-//! Per-node matrices of the linearly exact gradients: the R1 renormalisation B_i and the
-//! MLS inverse moments G_i, with the detection of nodes where they do not exist.
+//! Per-node matrices of the linearly exact gradients ([`NodeMatrices`]): the moments they
+//! invert (R1's B_i⁻¹, MLS's M_i), the R1 renormalisation B_i and the MLS inverse moments
+//! G_i computed from them, with the detection of nodes where they do not exist.
 //!
 //! A node is degenerate when it has too few neighbours (R1: fewer than d others; MLS:
 //! fewer than d + 1 points with W > 0, itself included) or when its matrix is singular
 //! or badly conditioned: cond₁ = ‖M‖₁ ‖M⁻¹‖₁ above `max_condition` (the matrices are
 //! dimensionless: B_i⁻¹ is, and the MLS moments are built on (x_j − x_i)/h).
 
-use nalgebra::SMatrix;
+use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
-use crate::families::NodeKind;
-use crate::gradient::{mls_moment, r1_moment, Family};
+use crate::families::{Family, NodeKind};
 use crate::kernel::{Kernel, PairKernel};
+use crate::lanes::{for_chunks, total, LANES};
+use crate::node_matrices::NodeMatrices;
+use crate::points::dist_sq;
+use crate::simd::{builds, Simd};
 
 /// Default bound on the condition number of B_i⁻¹ and of the MLS moment matrix.
 pub const DEFAULT_MAX_CONDITION: f64 = 1e10;
 
-/// The per-node matrices a gradient family needs.
-#[derive(Clone, Debug)]
-pub enum NodeMatrices<const D: usize, const P: usize> {
-    /// SPH, R0 and Adami need none.
-    None,
-    /// R1: B_i (d × d).
-    R1(Vec<SMatrix<f64, D, D>>),
-    /// MLS: G_i (d × (d + 1)), rows 1..d of M_i⁻¹ divided by h.
-    Mls(Vec<SMatrix<f64, D, P>>),
-}
-
 impl<const D: usize, const P: usize> NodeMatrices<D, P> {
-    /// Flattens to row-major values: (N, d, d) for R1, (N, d, d + 1) for MLS, empty otherwise.
-    pub fn to_row_major(&self) -> Vec<f64> {
-        match self {
-            Self::None => Vec::new(),
-            Self::R1(b) => b.par_iter().flat_map_iter(row_major).collect(),
-            Self::Mls(g) => g.par_iter().flat_map_iter(row_major).collect(),
-        }
-    }
-
     /// Rebuilds from row-major values as produced by [`Self::to_row_major`], checking the length.
     pub fn from_row_major(family: Family, values: &[f64], n: usize) -> Result<Self> {
         let expect = match family.node_kind() {
@@ -73,12 +57,6 @@ impl<const D: usize, const P: usize> NodeMatrices<D, P> {
             NodeKind::None => Self::None,
         })
     }
-}
-
-fn row_major<const R: usize, const C: usize>(
-    m: &SMatrix<f64, R, C>,
-) -> impl Iterator<Item = f64> + '_ {
-    (0..R).flat_map(move |a| (0..C).map(move |b| m[(a, b)]))
 }
 
 /// What went wrong at one node.
@@ -229,4 +207,85 @@ where
         nodes: failures.iter().map(|(i, _)| *i).collect(),
         detail,
     })
+}
+
+/// The R1 renormalisation B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i) = −Σ_j V_j F_ij r_ij r_ijᵀ,
+/// and the number of neighbours other than i (AVX2 code where the CPU runs it).
+#[inline]
+pub(crate) fn r1_moment<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+    volumes: &[f64],
+) -> (SMatrix<f64, D, D>, usize) {
+    r1_moment_in(Simd::detect(), points, row, i, kernel, volumes)
+}
+
+builds! {
+    /// [`r1_moment_lanes`] in the build `simd` names.
+    [avx2] pub(crate) fn r1_moment_in[const D: usize, K: PairKernel][D, K](
+        points: &[[f64; D]],
+        row: &[u32],
+        i: usize,
+        kernel: &K,
+        volumes: &[f64],
+    ) -> (SMatrix<f64, D, D>, usize) = r1_moment_lanes;
+}
+
+#[inline(always)]
+fn r1_moment_lanes<const D: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+    volumes: &[f64],
+) -> (SMatrix<f64, D, D>, usize) {
+    let mut m = [[[0.0; LANES]; D]; D];
+    let mut others = [0usize; LANES];
+    for_chunks(&points[i], points, row, i, |js, r, r2| {
+        for l in 0..LANES {
+            // lists may hold pairs beyond the support (a skin): count the real neighbours
+            others[l] += (js[l] != i && kernel.in_support(r2[l])) as usize;
+            let w = volumes[js[l]] * kernel.grad_factor_r2(r2[l]);
+            for a in 0..D {
+                for b in 0..D {
+                    m[a][b][l] -= r[a][l] * r[b][l] * w;
+                }
+            }
+        }
+    });
+    (
+        SMatrix::<f64, D, D>::from_fn(|a, b| total(&m[a][b])),
+        others.iter().sum(),
+    )
+}
+
+/// The scaled MLS moment matrix M_i = Σ_j W_ij P_j P_jᵀ, P_j = [1, (x_j − x_i)/h], and
+/// the number of points with W_ij > 0 (i included).
+#[inline]
+pub(crate) fn mls_moment<const D: usize, const P: usize, K: PairKernel>(
+    points: &[[f64; D]],
+    row: &[u32],
+    i: usize,
+    kernel: &K,
+) -> (SMatrix<f64, P, P>, usize) {
+    let xi = &points[i];
+    let mut m = SMatrix::<f64, P, P>::zeros();
+    let mut support = 0;
+    let inv_h = 1.0 / kernel.h();
+    for &j in row {
+        let xj = &points[j as usize];
+        let w = kernel.value_r2(dist_sq(xi, xj));
+        support += (w > 0.0) as usize;
+        let p = SVector::<f64, P>::from_fn(|k, _| {
+            if k == 0 {
+                1.0
+            } else {
+                (xj[k - 1] - xi[k - 1]) * inv_h
+            }
+        });
+        m += (p * p.transpose()) * w;
+    }
+    (m, support)
 }

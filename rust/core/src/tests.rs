@@ -3,7 +3,7 @@
 use crate::api::{self, Volumes};
 use crate::csr::Csr;
 use crate::error::CoreError;
-use crate::gradient::Family;
+use crate::families::Family;
 use crate::kernel::{Kernel, KernelKind};
 use crate::renormalisation::DEFAULT_MAX_CONDITION;
 use crate::testing::Lcg;
@@ -478,8 +478,9 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
     }
     for i in 0..n {
         let row = s.nbrs.view().row(i);
-        let moment =
-            |simd| crate::gradient::r1_moment_in(simd, &points, row, i, &s.kernel, &s.volumes);
+        let moment = |simd| {
+            crate::renormalisation::r1_moment_in(simd, &points, row, i, &s.kernel, &s.volumes)
+        };
         let (portable, count) = moment(Simd::PORTABLE);
         for &simd in &builds {
             let (b, c) = moment(simd);
