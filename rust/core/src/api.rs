@@ -6,24 +6,14 @@ use crate::by_dim;
 use crate::csr::{Csr, CsrRef};
 use crate::error::{check_finite, CoreError, Result};
 use crate::families::Family;
-use crate::grid::CellGrid;
+use crate::from_positions::{grid_pipeline, tree_pipeline};
 use crate::kernel::Kernel;
-use crate::neighbours::TreeNeighbours;
 use crate::node_matrices::NodeMatrices;
-use crate::pairs::GridSums;
-use crate::permutation::{gather_by, scatter_by_permutation};
+use crate::permutation::scatter_by_permutation;
 use crate::points::as_points;
 
+pub use crate::from_positions::{CloudState, Volumes};
 pub use crate::neighbours::{brute_force_neighbours, neighbours};
-
-/// Where the nodal volumes come from.
-#[derive(Clone, Copy, Debug)]
-pub enum Volumes<'a> {
-    /// V_i = 1/Σ_j W_ij, computed.
-    Shepard,
-    /// Given by the caller, one per node.
-    Given(&'a [f64]),
-}
 
 /// (W(r), dW/dr) at the distances `r` (all ≥ 0).
 pub fn kernel_values(kernel: &Kernel, r: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
@@ -206,7 +196,7 @@ pub fn defect(
 /// all computed in a spatial order (for memory locality) and returned in input order.
 /// SPH, R0 and Adami on clouds a cell grid suits go by symmetric pair passes with no
 /// neighbour lists ([`crate::pairs`]); the rest through neighbour lists (a cell-grid or
-/// kd-tree search, see [`TreeNeighbours`]).
+/// kd-tree search, see [`crate::neighbours::TreeNeighbours`]).
 pub fn defect_from_positions(
     points: &[f64],
     dim: usize,
@@ -229,67 +219,6 @@ pub fn defect_from_positions(
     Ok(state.defect)
 }
 
-/// The cell grid of `points` (input order) and its pair sums of ∇*1 ([`GridSums`]),
-/// when the family and the cloud allow the pair passes (see [`crate::pairs`]); errors
-/// name nodes in input order.
-pub(crate) fn grid_sums_of<const D: usize>(
-    points: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
-) -> Option<Result<(CellGrid<D>, GridSums<D>)>> {
-    if !crate::pairs::supports(family) {
-        return None;
-    }
-    let grid = CellGrid::<D>::build(as_points::<D>(points).ok()?, kernel.support())?;
-    let given = match volumes {
-        Volumes::Shepard => None,
-        Volumes::Given(v) => Some(gather_by(&grid.perm, v, 1)),
-    };
-    let sums = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_sums(
-        &grid,
-        &k,
-        family,
-        given,
-        max_condition
-    ));
-    Some(match sums {
-        Ok(sums) => Ok((grid, sums)),
-        Err(e) => Err(in_input_order(e, &grid.perm)),
-    })
-}
-
-/// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
-/// lists), when the family and the cloud allow it (see [`crate::pairs`]); the volumes
-/// are returned only when `want_volumes` (else empty).
-pub(crate) fn grid_pipeline<const D: usize>(
-    points: &[f64],
-    surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
-    want_volumes: bool,
-) -> Option<Result<CloudState>> {
-    let (grid, sums) = match grid_sums_of::<D>(points, kernel, family, volumes, max_condition)? {
-        Ok(found) => found,
-        Err(e) => return Some(Err(e)),
-    };
-    let surface = surface.as_chunks::<D>().0;
-    let perm = &grid.perm;
-    let defect = sums.defect_by_perm(perm, surface);
-    Some(Ok(CloudState {
-        defect: defect.into_flattened(),
-        volumes: if want_volumes {
-            scatter_by_permutation(perm, &sums.volumes, 1)
-        } else {
-            Vec::new()
-        },
-        min_pair_distance: sums.min_pair_distance,
-    }))
-}
-
 fn check_pipeline(
     points: &[f64],
     dim: usize,
@@ -304,66 +233,6 @@ fn check_pipeline(
         check_volumes(v, n)?;
     }
     check_max_condition(max_condition)
-}
-
-/// The lists, the volumes, ∇*1 and the smallest distance between two nodes (tree order).
-type TreeState<const D: usize> = (TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>, f64);
-
-/// The from-positions pipeline in tree order: the lists, the volumes, ∇*1 and the
-/// smallest distance between two nodes.
-fn tree_pipeline<const D: usize, const P: usize>(
-    points: &[f64],
-    surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
-) -> Result<TreeState<D>> {
-    let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
-    let pts = &tn.points;
-    let nbrs = tn.csr.view();
-    let (volumes, closest) = match volumes {
-        Volumes::Shepard => crate::volumes::shepard_and_closest::<D>(pts, nbrs, kernel)
-            .map_err(|e| in_input_order(e, &tn.perm))?,
-        Volumes::Given(v) => (
-            tn.to_tree_order(v, 1),
-            crate::volumes::min_pair_distance::<D>(pts, nbrs),
-        ),
-    };
-    let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
-    let g = crate::defect::defect_of_family::<D, P>(
-        pts,
-        nbrs,
-        kernel,
-        &volumes,
-        &surface,
-        family,
-        max_condition,
-    )
-    .map_err(|e| in_input_order(e, &tn.perm))?;
-    Ok((tn, volumes, g, closest))
-}
-
-/// Maps the node indices of an error from tree order back to input order.
-pub fn in_input_order(error: CoreError, perm: &[u32]) -> CoreError {
-    match error {
-        CoreError::DegenerateNodes {
-            operator,
-            nodes,
-            first,
-            detail,
-        } => {
-            let mut nodes: Vec<usize> = nodes.iter().map(|&s| perm[s] as usize).collect();
-            nodes.sort_unstable();
-            CoreError::DegenerateNodes {
-                operator,
-                nodes,
-                first: perm[first] as usize,
-                detail,
-            }
-        }
-        other => other,
-    }
 }
 
 fn check_coefficients(coefficients: &[f64], nbrs: CsrRef<'_>, dim: usize) -> Result<()> {
@@ -667,14 +536,6 @@ fn points_only(points: &[f64], dim: usize) -> Result<usize> {
     }
     check_finite("points", points, dim)?;
     Ok(points.len() / dim)
-}
-
-/// The state of a cloud for moving it: ∇*1 (N × d), the volumes (N) and the smallest
-/// distance between two distinct nodes, all from positions (computed in tree order).
-pub struct CloudState {
-    pub defect: Vec<f64>,
-    pub volumes: Vec<f64>,
-    pub min_pair_distance: f64,
 }
 
 /// [`defect_from_positions`] that also returns the volumes and the closest pair distance.

@@ -26,6 +26,7 @@ pub mod defect;
 pub mod error;
 pub mod families;
 pub mod fields;
+pub mod from_positions;
 pub mod gradient;
 pub mod grid;
 pub mod kernel;

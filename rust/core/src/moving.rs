@@ -12,10 +12,10 @@
 //! ([`crate::pairs`]): they measured as fast as the reused lists (10⁵ nodes: 11 ms
 //! against 13 ms for ∇^{SPH*}1) and need no rebuilds.
 
-use crate::api::{in_input_order, CloudState, Volumes};
 use crate::error::{CoreError, Result};
 use crate::families::Family;
 use crate::fields::Field;
+use crate::from_positions::{grid_pipeline, grid_sums_of, in_input_order, CloudState, Volumes};
 use crate::grid::CellGrid;
 use crate::kernel::Kernel;
 use crate::neighbours::TreeNeighbours;
@@ -173,7 +173,7 @@ impl<const D: usize> MovingCloud<D> {
         let needs_state = shift.scale != 0.0 || want_parts;
         let heun = offset.and_then(|o| o.heun.map(|w| (o.k, w)));
         if needs_state && self.pair_passes {
-            if let Some(found) = crate::api::grid_sums_of::<D>(
+            if let Some(found) = grid_sums_of::<D>(
                 at.as_flattened(),
                 &self.kernel,
                 self.family,
@@ -299,7 +299,7 @@ impl<const D: usize> MovingCloud<D> {
     fn state_of(&mut self, points: &[[f64; D]], want_volumes: bool) -> Result<CloudState> {
         check_count("points", points.len(), self.surface.len())?;
         if self.pair_passes {
-            if let Some(state) = crate::api::grid_pipeline::<D>(
+            if let Some(state) = grid_pipeline::<D>(
                 points.as_flattened(),
                 self.surface.as_flattened(),
                 &self.kernel,
