@@ -1,9 +1,9 @@
 //! Times the passes of ∇*1 from positions at 10^6 2D nodes:
 //! `cargo run --release --example profile_defect [N]`; MODE=pairs (the pair-pass
 //! stages), MODE=r1 (∇^{R1*}1 from positions alone), REPS=k repeats (default 3).
-use compatcloud_core::kernel::{Kernel, KernelKind};
-use compatcloud_core::neighbours::TreeNeighbours;
-use compatcloud_core::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
+use compatcloud_core::neighbours::search::TreeNeighbours;
+use compatcloud_core::operators::kernel::{Kernel, KernelKind};
+use compatcloud_core::operators::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
 use compatcloud_core::Family;
 use std::time::Instant;
 
@@ -33,14 +33,14 @@ fn main() {
             let p = &tn.points;
             let nb = tn.csr.view();
             let t = Instant::now();
-            let v = compatcloud_core::volumes::shepard_volumes(p, nb, &kernel).unwrap();
+            let v = compatcloud_core::operators::volumes::shepard_volumes(p, nb, &kernel).unwrap();
             let t_v = t.elapsed().as_secs_f64();
             let t = Instant::now();
             let b = node_matrices::<2, 3>(p, nb, &kernel, &v, Family::R1, DEFAULT_MAX_CONDITION)
                 .unwrap();
             let t_b = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let g = compatcloud_core::defect::defect::<2, 3>(
+            let g = compatcloud_core::operators::defect::defect::<2, 3>(
                 p,
                 nb,
                 &kernel,
@@ -78,7 +78,8 @@ fn main() {
         }
         // the stages of the pair pipeline
         let t = Instant::now();
-        let grid = compatcloud_core::grid::CellGrid::build(&pts, kernel.support()).unwrap();
+        let grid =
+            compatcloud_core::neighbours::grid::CellGrid::build(&pts, kernel.support()).unwrap();
         let t_grid = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let (pairs, _, _) = compatcloud_core::with_fixed_kernel!(&kernel, |k| grid.half_pairs(&k));
@@ -91,7 +92,7 @@ fn main() {
         for family in [Family::Sph, Family::R1] {
             let t = Instant::now();
             compatcloud_core::with_fixed_kernel!(&kernel, |k| {
-                compatcloud_core::pairs::grid_state(
+                compatcloud_core::operators::pairs::grid_state(
                     &grid,
                     &k,
                     &surface,

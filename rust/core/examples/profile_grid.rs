@@ -1,6 +1,6 @@
 //! The cell-grid search against the kd-tree search (both in tree order), alternately,
 //! best of 7: `cargo run --release --example profile_grid [N] [D]`.
-use compatcloud_core::grid::CellGrid;
+use compatcloud_core::neighbours::grid::CellGrid;
 use std::time::Instant;
 
 mod common;
@@ -20,7 +20,8 @@ fn run<const D: usize>(n: usize) {
         let a = g.neighbours(r * r);
         tg = tg.min(t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let tn = compatcloud_core::neighbours::TreeNeighbours::<D>::by_kd_tree(&pts, r).unwrap();
+        let tn =
+            compatcloud_core::neighbours::search::TreeNeighbours::<D>::by_kd_tree(&pts, r).unwrap();
         tt = tt.min(t.elapsed().as_secs_f64());
         assert_eq!(a.indices.len(), tn.csr.indices.len());
     }

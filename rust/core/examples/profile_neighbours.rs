@@ -5,10 +5,10 @@
 //!
 //! e.g. `-- 1000000 5 2,3 1,2`. Phases: `build` (KdTree::build), `tree` (build + search
 //! in tree order, TreeNeighbours::new), `to input` (TreeNeighbours::into_input_order),
-//! `sorted` / `unsorted` (neighbours::neighbours_ordered end to end, rows sorted or in
+//! `sorted` / `unsorted` (search::neighbours_ordered end to end, rows sorted or in
 //! tree order).
-use compatcloud_core::neighbours::{neighbours_ordered, TreeNeighbours};
-use compatcloud_core::tree::KdTree;
+use compatcloud_core::neighbours::search::{neighbours_ordered, TreeNeighbours};
+use compatcloud_core::neighbours::tree::KdTree;
 use std::time::Instant;
 
 mod common;

@@ -6,8 +6,8 @@
 //! `cargo run --release --example profile_passes` (CLOUD=lattice: a regular lattice,
 //! CLOUD=jittered: a jittered one, else Halton points in grid order, as advect keeps
 //! its nodes).
-use compatcloud_core::grid::CellGrid;
-use compatcloud_core::kernel::{Kernel, KernelKind};
+use compatcloud_core::neighbours::grid::CellGrid;
+use compatcloud_core::operators::kernel::{Kernel, KernelKind};
 
 mod common;
 use common::best_ms as best;

@@ -1,8 +1,8 @@
 //! The stages of ∇^{SPH*}1 from positions at 10^5 2D nodes, best of REPS (default 200):
 //! `cargo run --release --example profile_sph [N]` (CLOUD=halton: a Halton cloud, else
 //! a jittered lattice).
-use compatcloud_core::kernel::{Kernel, KernelKind};
-use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
+use compatcloud_core::operators::kernel::{Kernel, KernelKind};
+use compatcloud_core::operators::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::Family;
 
 mod common;
@@ -23,16 +23,16 @@ fn main() {
     let (pts, dx) = if std::env::var("CLOUD").as_deref() == Ok("halton") {
         let (pts, dx) = common::halton::<2>(n);
         // in grid order, as advect keeps its nodes (cell order)
-        let grid = compatcloud_core::grid::CellGrid::build(&pts, 2.6 * dx).unwrap();
+        let grid = compatcloud_core::neighbours::grid::CellGrid::build(&pts, 2.6 * dx).unwrap();
         (grid.points, dx)
     } else {
         common::jittered::<2>(n)
     };
     let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 * dx, 2).unwrap();
     let surface = vec![[0.0; 2]; pts.len()];
-    let grid = compatcloud_core::grid::CellGrid::build(&pts, kernel.support()).unwrap();
+    let grid = compatcloud_core::neighbours::grid::CellGrid::build(&pts, kernel.support()).unwrap();
     let t_grid = best(reps, || {
-        std::hint::black_box(compatcloud_core::grid::CellGrid::build(
+        std::hint::black_box(compatcloud_core::neighbours::grid::CellGrid::build(
             &pts,
             kernel.support(),
         ));
@@ -42,7 +42,7 @@ fn main() {
     });
     let t_state = best(reps, || {
         std::hint::black_box(compatcloud_core::with_fixed_kernel!(&kernel, |k| {
-            compatcloud_core::pairs::grid_state(
+            compatcloud_core::operators::pairs::grid_state(
                 &grid,
                 &k,
                 &surface,
@@ -67,7 +67,7 @@ fn main() {
         ))
         .unwrap();
     });
-    let mut moving = compatcloud_core::moving::MovingCloud::<2>::new(
+    let mut moving = compatcloud_core::motion::moving::MovingCloud::<2>::new(
         surface.clone(),
         kernel,
         Family::Sph,
@@ -77,11 +77,11 @@ fn main() {
     )
     .unwrap();
     let movable = vec![true; pts.len()];
-    let shift = compatcloud_core::moving::Shift {
+    let shift = compatcloud_core::motion::moving::Shift {
         scale: 1e-3,
         by_speed: false,
     };
-    let field = compatcloud_core::fields::Field::TaylorGreen { cells: 1.0 };
+    let field = compatcloud_core::motion::fields::Field::TaylorGreen { cells: 1.0 };
     let t_rate = best(reps, || {
         std::hint::black_box(moving.rate(&pts, None, field, shift, &movable, false)).unwrap();
     });

@@ -5,15 +5,15 @@
 use crate::by_dim;
 use crate::csr::{Csr, CsrRef};
 use crate::error::{check_finite, CoreError, Result};
-use crate::families::Family;
-use crate::from_positions::{grid_pipeline, tree_pipeline};
-use crate::kernel::Kernel;
-use crate::node_matrices::NodeMatrices;
-use crate::permutation::scatter_by_permutation;
+use crate::neighbours::permutation::scatter_by_permutation;
+use crate::operators::families::Family;
+use crate::operators::from_positions::{grid_pipeline, tree_pipeline};
+use crate::operators::kernel::Kernel;
+use crate::operators::node_matrices::NodeMatrices;
 use crate::points::as_points;
 
-pub use crate::from_positions::{CloudState, Volumes};
-pub use crate::neighbours::{brute_force_neighbours, neighbours};
+pub use crate::neighbours::search::{brute_force_neighbours, neighbours};
+pub use crate::operators::from_positions::{CloudState, Volumes};
 
 /// (W(r), dW/dr) at the distances `r` (all ≥ 0).
 pub fn kernel_values(kernel: &Kernel, r: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
@@ -90,7 +90,7 @@ pub fn shepard_volumes_ref(
 ) -> Result<Vec<f64>> {
     let n = check_points(points, dim, kernel)?;
     let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    by_dim!(dim, |D, P| crate::volumes::shepard_volumes::<D>(
+    by_dim!(dim, |D, P| crate::operators::volumes::shepard_volumes::<D>(
         as_points::<D>(points)?,
         nbrs,
         kernel
@@ -112,15 +112,17 @@ pub fn node_matrices(
     let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
     check_volumes(volumes, n)?;
     check_max_condition(max_condition)?;
-    by_dim!(dim, |D, P| crate::renormalisation::node_matrices::<D, P>(
-        as_points::<D>(points)?,
-        nbrs,
-        kernel,
-        volumes,
-        family,
-        max_condition
-    )
-    .map(|m| m.to_row_major()))
+    by_dim!(dim, |D, P| {
+        crate::operators::renormalisation::node_matrices::<D, P>(
+            as_points::<D>(points)?,
+            nbrs,
+            kernel,
+            volumes,
+            family,
+            max_condition,
+        )
+        .map(|m| m.to_row_major())
+    })
 }
 
 fn check_max_condition(max_condition: f64) -> Result<()> {
@@ -149,7 +151,7 @@ pub fn gradient_coefficients(
     check_volumes(volumes, n)?;
     by_dim!(dim, |D, P| {
         let mats = NodeMatrices::<D, P>::from_row_major(family, node_matrices, n)?;
-        crate::gradient::gradient_coefficients::<D, P>(
+        crate::operators::gradient::gradient_coefficients::<D, P>(
             as_points::<D>(points)?,
             nbrs,
             kernel,
@@ -179,7 +181,7 @@ pub fn defect(
     check_per_node("surface", surface, n, dim)?;
     by_dim!(dim, |D, P| {
         let mats = NodeMatrices::<D, P>::from_row_major(family, node_matrices, n)?;
-        let g = crate::defect::defect::<D, P>(
+        let g = crate::operators::defect::defect::<D, P>(
             as_points::<D>(points)?,
             nbrs,
             kernel,
@@ -195,8 +197,8 @@ pub fn defect(
 /// ∇*1 from positions alone: neighbours within 2h, volumes, node matrices and the defect,
 /// all computed in a spatial order (for memory locality) and returned in input order.
 /// SPH, R0 and Adami on clouds a cell grid suits go by symmetric pair passes with no
-/// neighbour lists ([`crate::pairs`]); the rest through neighbour lists (a cell-grid or
-/// kd-tree search, see [`crate::neighbours::TreeNeighbours`]).
+/// neighbour lists ([`crate::operators::pairs`]); the rest through neighbour lists (a cell-grid or
+/// kd-tree search, see [`crate::neighbours::search::TreeNeighbours`]).
 pub fn defect_from_positions(
     points: &[f64],
     dim: usize,
@@ -239,7 +241,7 @@ fn check_coefficients(coefficients: &[f64], nbrs: CsrRef<'_>, dim: usize) -> Res
     check_per_node("coefficients", coefficients, nbrs.nnz(), dim)
 }
 
-/// M Mᵀ of the least-norm correction (see [`crate::correction`]) as an N × N CSR
+/// M Mᵀ of the least-norm correction (see [`crate::corrections::order1`]) as an N × N CSR
 /// pattern and its values; `coefficients` are the A_ij (nnz × d) of the gradient.
 pub fn correction_normal_matrix(
     points: &[f64],
@@ -250,13 +252,15 @@ pub fn correction_normal_matrix(
 ) -> Result<(Csr, Vec<f64>)> {
     let (_, nbrs) = check_correction(points, dim, nbrs, coefficients, volumes)?;
     by_dim!(dim, |D, P| {
-        let blocks = crate::correction::gram_blocks::<D>(
+        let blocks = crate::corrections::order1::gram_blocks::<D>(
             as_points::<D>(points)?,
             nbrs,
             coefficients,
             volumes,
         );
-        Ok(crate::correction::normal_matrix(nbrs, &blocks, volumes))
+        Ok(crate::corrections::order1::normal_matrix(
+            nbrs, &blocks, volumes,
+        ))
     })
 }
 
@@ -272,13 +276,13 @@ pub fn corrected_coefficients(
     let (n, nbrs) = check_correction(points, dim, nbrs, coefficients, volumes)?;
     check_per_node("y", y, n, dim)?;
     by_dim!(dim, |D, P| {
-        let blocks = crate::correction::gram_blocks::<D>(
+        let blocks = crate::corrections::order1::gram_blocks::<D>(
             as_points::<D>(points)?,
             nbrs,
             coefficients,
             volumes,
         );
-        Ok(crate::correction::corrected_coefficients::<D>(
+        Ok(crate::corrections::order1::corrected_coefficients::<D>(
             nbrs,
             coefficients,
             &blocks,
@@ -304,7 +308,7 @@ impl<'a> Stencil<'a> {
     fn checked(&self) -> Result<(usize, CsrRef<'a>)> {
         let n = check_points(self.points, self.dim, self.kernel)?;
         let nbrs = CsrRef::new(self.nbrs.offsets, self.nbrs.indices, n)?;
-        crate::gradient::check_self_pairs(nbrs)?;
+        crate::operators::gradient::check_self_pairs(nbrs)?;
         check_volumes(self.volumes, n)?;
         Ok((n, nbrs))
     }
@@ -312,11 +316,11 @@ impl<'a> Stencil<'a> {
 
 /// The conditions on the test columns of a local correction: their dual exact on P_k
 /// (`Dual(k)`, k = 0 or 1), or the rows of the nodal Laplacian K they make exact on
-/// P_k (`Laplacian`, degrees 1 to 4; see [`crate::local::laplacian_columns`]).
+/// P_k (`Laplacian`, degrees 1 to 4; see [`crate::corrections::local::laplacian_columns`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Columns {
     Dual(usize),
-    Laplacian(crate::local::LaplacianDegrees),
+    Laplacian(crate::corrections::local::LaplacianDegrees),
 }
 
 /// The degrees of a local correction: the trial rows are made exact on P_rows (1 or 2),
@@ -337,7 +341,7 @@ impl LocalDegrees {
                 Columns::Laplacian(d) => {
                     (1..=d.wall).contains(&d.least)
                         && d.wall <= d.interior
-                        && d.interior <= crate::local::MAX_LAPLACIAN_DEGREE
+                        && d.interior <= crate::corrections::local::MAX_LAPLACIAN_DEGREE
                         && self.rows == 1
                 }
             };
@@ -358,7 +362,7 @@ impl LocalDegrees {
 
 /// The local correction of the coefficients A (nnz × d): (trial, test, degree of each
 /// node's column), the trial rows made exact on P_rows and the test columns of the
-/// constrained nodes made to meet `degrees.columns` (see [`crate::local`]); the degrees
+/// constrained nodes made to meet `degrees.columns` (see [`crate::corrections::local`]); the degrees
 /// are 0 at the nodes not constrained, and a Laplacian column lowered where its
 /// conditions are ill-conditioned is reported by its degree. Fits worse conditioned than
 /// `max_condition` (below the least degree) are `DegenerateNodes` errors.
@@ -383,7 +387,7 @@ pub fn local_correction(
     degrees.check()?;
     by_dim!(dim, |D, P| {
         let points = as_points::<D>(stencil.points)?;
-        let trial = crate::local::exact_rows::<D>(
+        let trial = crate::corrections::local::exact_rows::<D>(
             points,
             nbrs,
             kernel,
@@ -394,7 +398,7 @@ pub fn local_correction(
         )?;
         let (test, reached) = match degrees.columns {
             Columns::Dual(k) => {
-                let test = crate::local::exact_columns::<D>(
+                let test = crate::corrections::local::exact_columns::<D>(
                     points,
                     nbrs,
                     kernel,
@@ -413,7 +417,7 @@ pub fn local_correction(
                         .collect(),
                 )
             }
-            Columns::Laplacian(asked) => crate::local::laplacian_columns::<D>(
+            Columns::Laplacian(asked) => crate::corrections::local::laplacian_columns::<D>(
                 points,
                 nbrs,
                 kernel,
@@ -430,9 +434,9 @@ pub fn local_correction(
 
 /// The nodal diffusion matrix K = Σ_d (Â^d)ᵀ V⁻¹ A^d + α H_s (N × N CSR, rows sorted) of
 /// the trial coefficients A and test coefficients Â (both nnz × d), with the polynomial
-/// fit stabilisation H_s of [`crate::local::FitStabilisation`] when α > 0 (fits of degree
+/// fit stabilisation H_s of [`crate::corrections::local::FitStabilisation`] when α > 0 (fits of degree
 /// `fit_degrees.interior` at the interior nodes, `fit_degrees.wall` at the `boundary`
-/// ones; see [`crate::local::fit_stabilisation`] and [`crate::local::diffusion_matrix`]).
+/// ones; see [`crate::corrections::local::fit_stabilisation`] and [`crate::corrections::local::diffusion_matrix`]).
 /// Returns K and the degree of every node's fit (0: no term, or α = 0). An interior node
 /// without a quadratic fit better conditioned than `max_condition` is a `DegenerateNodes`
 /// error when α > 0.
@@ -475,7 +479,7 @@ pub fn nodal_diffusion_matrix(
     }
     by_dim!(dim, |D, P| {
         let blocks = if alpha > 0.0 {
-            Some(crate::local::fit_stabilisation::<D>(
+            Some(crate::corrections::local::fit_stabilisation::<D>(
                 as_points::<D>(stencil.points)?,
                 nbrs,
                 stencil.kernel,
@@ -487,7 +491,7 @@ pub fn nodal_diffusion_matrix(
         } else {
             None
         };
-        let (pattern, values) = crate::local::diffusion_matrix::<D>(
+        let (pattern, values) = crate::corrections::local::diffusion_matrix::<D>(
             nbrs,
             trial,
             test,
@@ -505,7 +509,7 @@ pub fn nodal_diffusion_matrix(
 pub struct NodalStabilisation<'a> {
     pub alpha: f64,
     pub boundary: &'a [bool],
-    pub degrees: crate::local::FitDegrees,
+    pub degrees: crate::corrections::local::FitDegrees,
 }
 
 /// The checks shared by the two correction entry points: (N, the validated lists).
@@ -520,7 +524,7 @@ fn check_correction<'a>(
     let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
     check_volumes(volumes, n)?;
     check_coefficients(coefficients, nbrs, dim)?;
-    crate::gradient::check_self_pairs(nbrs)?;
+    crate::operators::gradient::check_self_pairs(nbrs)?;
     Ok((n, nbrs))
 }
 
@@ -599,7 +603,7 @@ fn state_from_positions(
     })
 }
 
-fn walls_of<const D: usize>(facets: &[f64]) -> Result<crate::walls::Walls<D>> {
+fn walls_of<const D: usize>(facets: &[f64]) -> Result<crate::motion::walls::Walls<D>> {
     let (chunks, rest) = facets.as_chunks::<D>();
     if !rest.is_empty() || chunks.len() % D != 0 {
         return Err(CoreError::InvalidArgument {
@@ -612,7 +616,7 @@ fn walls_of<const D: usize>(facets: &[f64]) -> Result<crate::walls::Walls<D>> {
     }
     check_finite("facets", facets, D * D)?;
     let (faces, _) = chunks.as_chunks::<D>();
-    Ok(crate::walls::Walls::new(faces.to_vec()))
+    Ok(crate::motion::walls::Walls::new(faces.to_vec()))
 }
 
 /// Lower bounds (exact below `probe`) of the distances of the points to the facets
@@ -621,7 +625,7 @@ pub fn wall_distances(points: &[f64], dim: usize, facets: &[f64], probe: f64) ->
     points_only(points, dim)?;
     by_dim!(dim, |D, P| {
         let walls = walls_of::<D>(facets)?;
-        Ok(crate::adapt::wall_distances::<D>(
+        Ok(crate::motion::adapt::wall_distances::<D>(
             as_points::<D>(points)?,
             &walls,
             probe,
@@ -629,7 +633,7 @@ pub fn wall_distances(points: &[f64], dim: usize, facets: &[f64], probe: f64) ->
     })
 }
 
-/// One capped, wall-respecting move (see [`crate::adapt`]); `facets` may be empty (no
+/// One capped, wall-respecting move (see [`crate::motion::adapt`]); `facets` may be empty (no
 /// walls). Returns (new points, new wall-distance bounds, statistics).
 #[allow(clippy::too_many_arguments)]
 pub fn capped_move(
@@ -640,8 +644,8 @@ pub fn capped_move(
     spacing: &[f64],
     facets: &[f64],
     wall_distance: &[f64],
-    rules: crate::adapt::MoveRules,
-) -> Result<(Vec<f64>, Vec<f64>, crate::adapt::MoveStats)> {
+    rules: crate::motion::adapt::MoveRules,
+) -> Result<(Vec<f64>, Vec<f64>, crate::motion::adapt::MoveStats)> {
     let n = points_only(points, dim)?;
     if movable.len() != n {
         return Err(CoreError::InvalidArgument {
@@ -670,7 +674,7 @@ pub fn capped_move(
         } else {
             Some(walls_of::<D>(facets)?)
         };
-        let (y, d, stats) = crate::adapt::capped_move::<D>(
+        let (y, d, stats) = crate::motion::adapt::capped_move::<D>(
             as_points::<D>(points)?,
             movable,
             as_points::<D>(proposed)?,

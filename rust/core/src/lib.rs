@@ -13,39 +13,31 @@
 //!   positions alone, computed in kd-tree order for locality.
 //!
 //! Sign conventions follow docs/theory.md: ∇W_ij = ∇W(x_i − x_j).
+//!
+//! The modules, each using only those listed before it:
+//! - [`error`], [`points`] (points as `[f64; D]`, the dimension dispatch, the squared
+//!   distance), [`csr`] (the neighbour lists and the arrays aligned with them);
+//! - [`simd`]: the accelerated builds, their dispatch and the lanes the passes run on;
+//! - [`neighbours`]: the kd-tree, the cell grid, the search, the tree-order permutations;
+//! - [`operators`]: the kernels, the gradient families and their node matrices, the
+//!   coefficients, the volumes, ∇*1 by rows or by pair passes, and from positions;
+//! - [`corrections`]: the order-1, order-2 and local corrections and the sparse
+//!   factorisations they solve with;
+//! - [`motion`]: the moving cloud, the capped move, the walls, the velocity fields;
+//! - [`api`]: the flat entry points the binding calls.
 
 // Index loops over the D coordinates of fixed-size arrays read like the formulas.
 #![allow(clippy::needless_range_loop)]
 
-pub mod adapt;
 pub mod api;
-pub mod correction;
-pub mod correction2;
+pub mod corrections;
 pub mod csr;
-pub mod defect;
 pub mod error;
-pub mod families;
-pub mod fields;
-pub mod from_positions;
-pub mod gradient;
-pub mod grid;
-pub mod kernel;
-pub mod lanes;
-pub mod local;
-pub mod lu;
-pub mod masks;
-pub mod moving;
+pub mod motion;
 pub mod neighbours;
-pub mod node_matrices;
-pub mod pairs;
-pub mod permutation;
+pub mod operators;
 pub mod points;
-pub mod renormalisation;
 pub mod simd;
-pub mod spd;
-pub mod tree;
-pub mod volumes;
-pub mod walls;
 
 #[cfg(test)]
 mod testing;
@@ -54,5 +46,5 @@ mod tests;
 
 pub use csr::{Csr, CsrRef};
 pub use error::{CoreError, Result};
-pub use families::Family;
-pub use kernel::{Kernel, KernelKind};
+pub use operators::families::Family;
+pub use operators::kernel::{Kernel, KernelKind};

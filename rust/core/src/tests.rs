@@ -3,9 +3,9 @@
 use crate::api::{self, Volumes};
 use crate::csr::Csr;
 use crate::error::CoreError;
-use crate::families::Family;
-use crate::kernel::{Kernel, KernelKind};
-use crate::renormalisation::DEFAULT_MAX_CONDITION;
+use crate::operators::families::Family;
+use crate::operators::kernel::{Kernel, KernelKind};
+use crate::operators::renormalisation::DEFAULT_MAX_CONDITION;
 use crate::testing::Lcg;
 
 const FAMILIES: [Family; 5] = Family::ALL;
@@ -437,7 +437,7 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
         .collect();
     let builds = Simd::available();
     for family in Family::ALL {
-        let mats = crate::renormalisation::node_matrices::<D, P>(
+        let mats = crate::operators::renormalisation::node_matrices::<D, P>(
             &points,
             s.nbrs.view(),
             &s.kernel,
@@ -447,7 +447,7 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
         )
         .unwrap();
         let defect_in = |simd| {
-            crate::defect::defect_in::<D, P>(
+            crate::operators::defect::defect_in::<D, P>(
                 simd,
                 &points,
                 s.nbrs.view(),
@@ -464,7 +464,8 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
         }
     }
     let volumes_in = |simd| {
-        crate::volumes::shepard_and_closest_in(simd, &points, s.nbrs.view(), &s.kernel).unwrap()
+        crate::operators::volumes::shepard_and_closest_in(simd, &points, s.nbrs.view(), &s.kernel)
+            .unwrap()
     };
     let (portable, closest) = volumes_in(Simd::PORTABLE);
     for &simd in &builds {
@@ -479,7 +480,9 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
     for i in 0..n {
         let row = s.nbrs.view().row(i);
         let moment = |simd| {
-            crate::renormalisation::r1_moment_in(simd, &points, row, i, &s.kernel, &s.volumes)
+            crate::operators::renormalisation::r1_moment_in(
+                simd, &points, row, i, &s.kernel, &s.volumes,
+            )
         };
         let (portable, count) = moment(Simd::PORTABLE);
         for &simd in &builds {
@@ -535,7 +538,7 @@ fn local_correction_meets_every_row_and_column_condition() {
             kernel: &s.kernel,
             volumes: &s.volumes,
         };
-        let mirror = crate::local::transpose_slots(s.nbrs.view()).unwrap();
+        let mirror = crate::corrections::local::transpose_slots(s.nbrs.view()).unwrap();
         let exponents: Vec<Vec<usize>> = (0..3usize.pow(dim as u32))
             .map(|k| (0..dim).map(|e| (k / 3usize.pow(e as u32)) % 3).collect())
             .filter(|p: &Vec<usize>| p.iter().sum::<usize>() <= 2)
@@ -641,7 +644,7 @@ fn laplacian_columns_make_every_row_of_k_exact_at_the_degree_reached() {
             kernel: &s.kernel,
             volumes: &s.volumes,
         };
-        let asked = crate::local::LaplacianDegrees {
+        let asked = crate::corrections::local::LaplacianDegrees {
             interior: 4,
             wall: 3,
             least: 2,
@@ -653,7 +656,7 @@ fn laplacian_columns_make_every_row_of_k_exact_at_the_degree_reached() {
         let (a, _) = coefficients(&s, Family::R1);
         let (trial, test, reached) =
             api::local_correction(&stencil, (&surface, &constrained), &a, degrees, 1e12).unwrap();
-        let mirror = crate::local::transpose_slots(s.nbrs.view()).unwrap();
+        let mirror = crate::corrections::local::transpose_slots(s.nbrs.view()).unwrap();
         let top: Vec<usize> = (0..n).filter(|&j| reached[j] == 4).collect();
         assert!(!top.is_empty(), "{dim}D: no column reached P4");
         for p in &exponents_up_to(dim, 4) {
@@ -749,7 +752,7 @@ fn fit_stabilisation_of(
     let stabilisation = api::NodalStabilisation {
         alpha: 1.0,
         boundary,
-        degrees: crate::local::FitDegrees {
+        degrees: crate::corrections::local::FitDegrees {
             interior: 3,
             wall: 2,
         },

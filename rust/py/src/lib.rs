@@ -13,10 +13,13 @@ use compatcloud_core::api::{self, Volumes};
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-use compatcloud_core::families::NodeKind;
-use compatcloud_core::moving::Offset;
-use compatcloud_core::renormalisation::DEFAULT_MAX_CONDITION;
-use compatcloud_core::spd::Ordering;
+use compatcloud_core::corrections::spd::Ordering;
+use compatcloud_core::corrections::{local, lu, order2, spd};
+use compatcloud_core::motion::moving::Offset;
+use compatcloud_core::motion::{adapt, fields, moving};
+use compatcloud_core::neighbours::search::neighbours_ordered;
+use compatcloud_core::operators::families::NodeKind;
+use compatcloud_core::operators::renormalisation::DEFAULT_MAX_CONDITION;
 use compatcloud_core::{CoreError, Csr, CsrRef, Family, Kernel, KernelKind};
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -182,7 +185,7 @@ fn neighbours<'py>(
 ) -> PyResult<(Bound<'py, PyArray1<usize>>, Bound<'py, PyArray1<u32>>)> {
     let (pts, dim) = points_of(py, &points)?;
     let csr = py
-        .off_gil(|| compatcloud_core::neighbours::neighbours_ordered(pts, dim, radius, sort))
+        .off_gil(|| neighbours_ordered(pts, dim, radius, sort))
         .or_py()?;
     Ok((
         PyArray1::from_vec(py, csr.offsets),
@@ -454,7 +457,7 @@ fn local_correction<'py>(
     let a = slice(py, "coefficients", &coefficients)?;
     let columns = match columns {
         "dual" => api::Columns::Dual(column_degrees.0),
-        "laplacian" => api::Columns::Laplacian(compatcloud_core::local::LaplacianDegrees {
+        "laplacian" => api::Columns::Laplacian(local::LaplacianDegrees {
             interior: column_degrees.0,
             wall: column_degrees.1,
             least: column_degrees.2,
@@ -527,7 +530,7 @@ fn nodal_diffusion_matrix<'py>(
     let stabilisation = api::NodalStabilisation {
         alpha: stabilisation,
         boundary: slice(py, "boundary", &boundary)?,
-        degrees: compatcloud_core::local::FitDegrees {
+        degrees: local::FitDegrees {
             interior: fit_degrees.0,
             wall: fit_degrees.1,
         },
@@ -642,7 +645,7 @@ fn capped_move<'py>(
     let s = slice(py, "spacing", &spacing)?;
     let f = slice(py, "facets", &facets)?;
     let w = slice(py, "wall_distance", &wall_distance)?;
-    let rules = compatcloud_core::adapt::MoveRules {
+    let rules = adapt::MoveRules {
         max_move,
         min_gap,
         probe,
@@ -670,14 +673,8 @@ fn taylor_green<'py>(
     let (pts, dim) = points_of(py, &points)?;
     let cells = f64::from(cells);
     let v = match dim {
-        2 => py.off_gil(|| {
-            compatcloud_core::fields::taylor_green_2d(pts.as_chunks::<2>().0, cells)
-                .into_flattened()
-        }),
-        3 => py.off_gil(|| {
-            compatcloud_core::fields::taylor_green_3d(pts.as_chunks::<3>().0, cells)
-                .into_flattened()
-        }),
+        2 => py.off_gil(|| fields::taylor_green_2d(pts.as_chunks::<2>().0, cells).into_flattened()),
+        3 => py.off_gil(|| fields::taylor_green_3d(pts.as_chunks::<3>().0, cells).into_flattened()),
         _ => {
             return Err(to_py(
                 py,
@@ -692,8 +689,8 @@ fn taylor_green<'py>(
 }
 
 enum MovingByDim {
-    Two(compatcloud_core::moving::MovingCloud<2>),
-    Three(compatcloud_core::moving::MovingCloud<3>),
+    Two(moving::MovingCloud<2>),
+    Three(moving::MovingCloud<3>),
 }
 
 /// MovingState(surface, kernel, h, gradient, volumes="shepard", skin=0.0,
@@ -731,7 +728,7 @@ impl MovingState {
             Some(v) => Volumes::Given(slice(py, "volumes", v)?),
         };
         let inner = match dim {
-            2 => compatcloud_core::moving::MovingCloud::<2>::new(
+            2 => moving::MovingCloud::<2>::new(
                 s.as_chunks::<2>().0.to_vec(),
                 k,
                 family,
@@ -740,7 +737,7 @@ impl MovingState {
                 max_condition,
             )
             .map(MovingByDim::Two),
-            _ => compatcloud_core::moving::MovingCloud::<3>::new(
+            _ => moving::MovingCloud::<3>::new(
                 s.as_chunks::<3>().0.to_vec(),
                 k,
                 family,
@@ -812,7 +809,7 @@ impl MovingState {
             to_py(py, CoreError::InvalidArgument { argument, message })
         };
         let field = match field {
-            "taylor_green" => compatcloud_core::fields::Field::TaylorGreen {
+            "taylor_green" => fields::Field::TaylorGreen {
                 cells: f64::from(cells),
             },
             other => {
@@ -849,7 +846,7 @@ impl MovingState {
                 Some(slice(py, "offset", o)?)
             }
         };
-        let shift = compatcloud_core::moving::Shift { scale, by_speed };
+        let shift = moving::Shift { scale, by_speed };
         let rate = py
             .off_gil(|| {
                 compatcloud_core::error::check_finite("points", pts, dim)?;
@@ -938,7 +935,7 @@ fn solve_columns<'py>(
 /// A X = rhs for rhs of shape (n, k).
 #[pyclass(module = "compatcloud._core", frozen)]
 struct SparseCholesky {
-    inner: compatcloud_core::spd::Cholesky,
+    inner: spd::Cholesky,
 }
 
 #[pymethods]
@@ -977,9 +974,7 @@ impl SparseCholesky {
             }
         };
         let inner = py
-            .off_gil(|| {
-                compatcloud_core::spd::Cholesky::factor_ordered(offsets, indices, values, choice)
-            })
+            .off_gil(|| spd::Cholesky::factor_ordered(offsets, indices, values, choice))
             .or_py()?;
         Ok(Self { inner })
     }
@@ -1013,7 +1008,7 @@ impl SparseCholesky {
 /// ``solve(rhs)`` solves A X = rhs for rhs of shape (n, k).
 #[pyclass(module = "compatcloud._core", frozen)]
 struct SparseLu {
-    inner: compatcloud_core::lu::SparseLu,
+    inner: lu::SparseLu,
 }
 
 #[pymethods]
@@ -1029,7 +1024,7 @@ impl SparseLu {
         let indices = slice(py, "indices", &indices)?;
         let values = slice(py, "values", &values)?;
         let inner = py
-            .off_gil(|| compatcloud_core::lu::SparseLu::factor(offsets, indices, values))
+            .off_gil(|| lu::SparseLu::factor(offsets, indices, values))
             .or_py()?;
         Ok(Self { inner })
     }
@@ -1064,9 +1059,7 @@ fn quadratic_stencils<'py>(
     let nbrs = csr_of(py, &offsets, &indices)?;
     let k = kernel_of(kernel, h, dim)?;
     let (stencils, fitted) = py
-        .off_gil(|| {
-            compatcloud_core::correction2::stencils_where_fitted(pts, dim, nbrs, &k, max_condition)
-        })
+        .off_gil(|| order2::stencils_where_fitted(pts, dim, nbrs, &k, max_condition))
         .or_py()?;
     Ok((rows(py, stencils, dim)?, PyArray1::from_vec(py, fitted)))
 }
@@ -1077,7 +1070,7 @@ fn quadratic_stencils<'py>(
 /// the corrected coefficients (nnz, d) and volumes (N,).
 #[pyclass(module = "compatcloud._core", frozen)]
 struct QuadraticCorrection {
-    inner: compatcloud_core::correction2::QuadraticCorrection,
+    inner: order2::QuadraticCorrection,
     dim: usize,
 }
 
@@ -1097,15 +1090,7 @@ impl QuadraticCorrection {
         let nbrs = csr_of(py, &offsets, &indices)?;
         let k = kernel_of(kernel, h, dim)?;
         let inner = py
-            .off_gil(|| {
-                compatcloud_core::correction2::QuadraticCorrection::new(
-                    pts,
-                    dim,
-                    nbrs,
-                    &k,
-                    max_condition,
-                )
-            })
+            .off_gil(|| order2::QuadraticCorrection::new(pts, dim, nbrs, &k, max_condition))
             .or_py()?;
         Ok(Self { inner, dim })
     }

@@ -1,14 +1,14 @@
 //! The meshless gradients V_i ∇_i f = Σ_j A_ij f_j (theory §3) as per-pair coefficients
 //! aligned with the neighbour CSR. The families and their formulas are defined in
-//! [`crate::families`]; this pass walks the rows.
+//! [`crate::operators::families`]; this pass walks the rows.
 
 use nalgebra::SVector;
 
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
-use crate::families::{with_family, Family, GradientFamily, Pair};
-use crate::kernel::{Kernel, PairKernel};
-use crate::node_matrices::NodeMatrices;
+use crate::operators::families::{with_family, Family, GradientFamily, Pair};
+use crate::operators::kernel::{Kernel, PairKernel};
+use crate::operators::node_matrices::NodeMatrices;
 use crate::points::diff;
 
 /// Checks that every row lists its own node (R0 and R1 store their diagonal there).

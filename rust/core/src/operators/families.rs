@@ -14,7 +14,7 @@
 //! | Adami | (V_i² + V_j²) ∇W_ij | Σ_j (V_i² + V_j²) ∇W_ij / V_i |
 //!
 //! B_i⁻¹ = Σ_j V_j ∇W_ij ⊗ (x_j − x_i); G_i = rows 1..d of M_i⁻¹ divided by h,
-//! M_i = Σ_j W_ij P_j P_jᵀ ([`crate::renormalisation`]).
+//! M_i = Σ_j W_ij P_j P_jᵀ ([`crate::operators::renormalisation`]).
 //!
 //! A new family is a type here, its [`Family`] entry (in `ALL`, `NAMES` and
 //! [`with_family!`]), and, in the tests, its formula in the NumPy oracle.
@@ -22,10 +22,10 @@
 use nalgebra::SVector;
 
 use crate::error::{CoreError, Result};
-use crate::kernel::PairKernel;
-use crate::lanes::{for_chunks, total, LANES};
-use crate::node_matrices::NodeMatrices;
+use crate::operators::kernel::PairKernel;
+use crate::operators::node_matrices::NodeMatrices;
 use crate::points::{diff, dist_sq};
+use crate::simd::lanes::{for_chunks, total, LANES};
 
 /// The node matrices a family computes before its coefficients.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,7 +38,7 @@ pub enum NodeKind {
     Mls,
 }
 
-/// The form of a family's ∇*1 in the symmetric pair passes ([`crate::pairs`]).
+/// The form of a family's ∇*1 in the symmetric pair passes ([`crate::operators::pairs`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum FastPath {
     /// Γ_i/V_i + scale·Σ_j V_j ∇W_ij, or with `adami` (Γ_i + Σ_j (V_i² + V_j²) ∇W_ij)/V_i.
@@ -339,7 +339,7 @@ pub enum Family {
 /// `body` with the type `F` standing for `family`'s [`GradientFamily`].
 macro_rules! with_family {
     ($family:expr, |$f:ident| $body:expr) => {{
-        use $crate::families::{Adami, Family, Mls, Sph, R0, R1};
+        use $crate::operators::families::{Adami, Family, Mls, Sph, R0, R1};
         match $family {
             Family::Sph => {
                 type $f = Sph;

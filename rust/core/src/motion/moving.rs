@@ -9,18 +9,22 @@
 //!
 //! For the families the symmetric pair passes evaluate (SPH, R0, R1, Adami) on clouds a
 //! cell grid suits, every evaluation goes by the pair passes from the positions instead
-//! ([`crate::pairs`]): they measured as fast as the reused lists (10⁵ nodes: 11 ms
+//! ([`crate::operators::pairs`]): they measured as fast as the reused lists (10⁵ nodes: 11 ms
 //! against 13 ms for ∇^{SPH*}1) and need no rebuilds.
 
 use crate::error::{CoreError, Result};
-use crate::families::Family;
-use crate::fields::Field;
-use crate::from_positions::{grid_pipeline, grid_sums_of, in_input_order, CloudState, Volumes};
-use crate::grid::CellGrid;
-use crate::kernel::Kernel;
-use crate::neighbours::TreeNeighbours;
-use crate::pairs::GridSums;
-use crate::permutation::{gather_by, scatter_by_permutation, scatter_runs, SCATTER_RUN};
+use crate::motion::fields::Field;
+use crate::neighbours::grid::CellGrid;
+use crate::neighbours::permutation::{
+    gather_by, scatter_by_permutation, scatter_runs, SCATTER_RUN,
+};
+use crate::neighbours::search::TreeNeighbours;
+use crate::operators::families::Family;
+use crate::operators::from_positions::{
+    grid_pipeline, grid_sums_of, in_input_order, CloudState, Volumes,
+};
+use crate::operators::kernel::Kernel;
+use crate::operators::pairs::GridSums;
 use crate::points::{cast_dim, dist_sq};
 use rayon::prelude::*;
 
@@ -332,11 +336,13 @@ impl<const D: usize> MovingCloud<D> {
         let nbrs = built.lists.csr.view();
         let perm = &built.lists.perm;
         let (volumes, min_pair_distance) = match &built.volumes {
-            None => crate::volumes::shepard_and_closest::<D>(&current, nbrs, &self.kernel)
-                .map_err(|e| in_input_order(e, perm))?,
+            None => {
+                crate::operators::volumes::shepard_and_closest::<D>(&current, nbrs, &self.kernel)
+                    .map_err(|e| in_input_order(e, perm))?
+            }
             Some(v) => (
                 v.clone(),
-                crate::volumes::min_pair_distance::<D>(&current, nbrs),
+                crate::operators::volumes::min_pair_distance::<D>(&current, nbrs),
             ),
         };
         let g = by_family::<D>(
@@ -419,7 +425,7 @@ fn by_family<const D: usize>(
     match D {
         2 => {
             let (p, s) = (cast_dim::<D, 2>(points), cast_dim::<D, 2>(surface));
-            let g = crate::defect::defect_of_family::<2, 3>(
+            let g = crate::operators::defect::defect_of_family::<2, 3>(
                 p,
                 nbrs,
                 kernel,
@@ -432,7 +438,7 @@ fn by_family<const D: usize>(
         }
         _ => {
             let (p, s) = (cast_dim::<D, 3>(points), cast_dim::<D, 3>(surface));
-            let g = crate::defect::defect_of_family::<3, 4>(
+            let g = crate::operators::defect::defect_of_family::<3, 4>(
                 p,
                 nbrs,
                 kernel,
@@ -454,8 +460,8 @@ fn recast<const A: usize, const B: usize>(values: Vec<[f64; A]>) -> Vec<[f64; B]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernel::KernelKind;
-    use crate::renormalisation::DEFAULT_MAX_CONDITION;
+    use crate::operators::kernel::KernelKind;
+    use crate::operators::renormalisation::DEFAULT_MAX_CONDITION;
     use crate::testing::Lcg;
 
     fn stage(k: &[[f64; 2]], dt: f64) -> Offset<'_, 2> {
@@ -514,7 +520,7 @@ mod tests {
             assert_eq!(parts.defect, state.defect);
             assert_eq!(parts.volumes, state.volumes);
             for i in 0..points.len() {
-                let v = crate::fields::taylor_green_2d(&[y[i]], 2.0)[0];
+                let v = crate::motion::fields::taylor_green_2d(&[y[i]], 2.0)[0];
                 let s = if by_speed {
                     0.01 * (v[0] * v[0] + v[1] * v[1]).sqrt()
                 } else {
@@ -550,7 +556,7 @@ mod tests {
                 .rate(&points, None, field, still, &movable, false)
                 .unwrap();
             for i in 0..points.len() {
-                let v = crate::fields::taylor_green_2d(&[points[i]], 2.0)[0];
+                let v = crate::motion::fields::taylor_green_2d(&[points[i]], 2.0)[0];
                 let want = if movable[i] { v } else { [0.0; 2] };
                 assert_eq!(bare.rate[2 * i..2 * i + 2], want);
             }

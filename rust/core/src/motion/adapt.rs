@@ -17,7 +17,7 @@
 
 use rayon::prelude::*;
 
-use crate::walls::Walls;
+use crate::motion::walls::Walls;
 
 /// How many times a displacement is halved before the node is left in place.
 pub const HALVINGS: usize = 12;

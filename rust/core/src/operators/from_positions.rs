@@ -1,15 +1,15 @@
 //! ∇*1 from positions alone, with the volumes and the smallest distance between two
 //! nodes: by symmetric pair passes over a cell grid with no neighbour lists
-//! ([`crate::pairs`]) when the family and the cloud allow it, otherwise through neighbour
+//! ([`crate::operators::pairs`]) when the family and the cloud allow it, otherwise through neighbour
 //! lists in tree order ([`TreeNeighbours`]); the results and the errors in input order.
 
 use crate::error::{CoreError, Result};
-use crate::families::Family;
-use crate::grid::CellGrid;
-use crate::kernel::Kernel;
-use crate::neighbours::TreeNeighbours;
-use crate::pairs::GridSums;
-use crate::permutation::{gather_by, scatter_by_permutation};
+use crate::neighbours::grid::CellGrid;
+use crate::neighbours::permutation::{gather_by, scatter_by_permutation};
+use crate::neighbours::search::TreeNeighbours;
+use crate::operators::families::Family;
+use crate::operators::kernel::Kernel;
+use crate::operators::pairs::GridSums;
 use crate::points::as_points;
 
 /// Where the nodal volumes come from.
@@ -30,7 +30,7 @@ pub struct CloudState {
 }
 
 /// The cell grid of `points` (input order) and its pair sums of ∇*1 ([`GridSums`]),
-/// when the family and the cloud allow the pair passes (see [`crate::pairs`]); errors
+/// when the family and the cloud allow the pair passes (see [`crate::operators::pairs`]); errors
 /// name nodes in input order.
 pub(crate) fn grid_sums_of<const D: usize>(
     points: &[f64],
@@ -39,7 +39,7 @@ pub(crate) fn grid_sums_of<const D: usize>(
     volumes: Volumes<'_>,
     max_condition: f64,
 ) -> Option<Result<(CellGrid<D>, GridSums<D>)>> {
-    if !crate::pairs::supports(family) {
+    if !crate::operators::pairs::supports(family) {
         return None;
     }
     let grid = CellGrid::<D>::build(as_points::<D>(points).ok()?, kernel.support())?;
@@ -47,7 +47,7 @@ pub(crate) fn grid_sums_of<const D: usize>(
         Volumes::Shepard => None,
         Volumes::Given(v) => Some(gather_by(&grid.perm, v, 1)),
     };
-    let sums = crate::with_fixed_kernel!(kernel, |k| crate::pairs::grid_sums(
+    let sums = crate::with_fixed_kernel!(kernel, |k| crate::operators::pairs::grid_sums(
         &grid,
         &k,
         family,
@@ -61,7 +61,7 @@ pub(crate) fn grid_sums_of<const D: usize>(
 }
 
 /// The from-positions pipeline by symmetric pair passes over a cell grid (no neighbour
-/// lists), when the family and the cloud allow it (see [`crate::pairs`]); the volumes
+/// lists), when the family and the cloud allow it (see [`crate::operators::pairs`]); the volumes
 /// are returned only when `want_volumes` (else empty).
 pub(crate) fn grid_pipeline<const D: usize>(
     points: &[f64],
@@ -107,15 +107,15 @@ pub(crate) fn tree_pipeline<const D: usize, const P: usize>(
     let pts = &tn.points;
     let nbrs = tn.csr.view();
     let (volumes, closest) = match volumes {
-        Volumes::Shepard => crate::volumes::shepard_and_closest::<D>(pts, nbrs, kernel)
+        Volumes::Shepard => crate::operators::volumes::shepard_and_closest::<D>(pts, nbrs, kernel)
             .map_err(|e| in_input_order(e, &tn.perm))?,
         Volumes::Given(v) => (
             tn.to_tree_order(v, 1),
-            crate::volumes::min_pair_distance::<D>(pts, nbrs),
+            crate::operators::volumes::min_pair_distance::<D>(pts, nbrs),
         ),
     };
     let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
-    let g = crate::defect::defect_of_family::<D, P>(
+    let g = crate::operators::defect::defect_of_family::<D, P>(
         pts,
         nbrs,
         kernel,

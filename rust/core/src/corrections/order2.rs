@@ -35,7 +35,7 @@ use rayon::prelude::*;
 
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
-use crate::kernel::Kernel;
+use crate::operators::kernel::Kernel;
 
 /// The number of monomials of degree ≤ 2 in `d` dimensions.
 pub const fn quadratic_terms(d: usize) -> usize {
@@ -586,7 +586,7 @@ pub fn stencils_where_fitted(
     }
     crate::error::check_finite("points", points, dim)?;
     let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, points.len() / dim)?;
-    crate::gradient::check_self_pairs(nbrs)?;
+    crate::operators::gradient::check_self_pairs(nbrs)?;
     crate::by_dim!(dim, |D, P| Ok(quadratic_stencils::<D>(
         crate::points::as_points::<D>(points)?,
         nbrs,
@@ -610,7 +610,7 @@ impl QuadraticCorrection {
         crate::error::check_finite("points", points, dim)?;
         let n = points.len() / dim;
         let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-        crate::gradient::check_self_pairs(nbrs)?;
+        crate::operators::gradient::check_self_pairs(nbrs)?;
         let blocks = crate::by_dim!(dim, |D, P| quadratic_blocks::<D>(
             crate::points::as_points::<D>(points)?,
             nbrs,
@@ -757,7 +757,7 @@ impl QuadraticCorrection {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernel::KernelKind;
+    use crate::operators::kernel::KernelKind;
     use crate::testing::Lcg;
 
     /// A jittered lattice of the unit square, n spacings a side: (points, boundary flags).
@@ -786,7 +786,7 @@ mod tests {
     fn setup(n: usize) -> (Vec<f64>, Vec<bool>, Csr, Kernel, QuadraticCorrection) {
         let (points, boundary) = square(n, 7);
         let h = 1.3 / n as f64;
-        let nbrs = crate::neighbours::neighbours(&points, 2, 2.0 * h).unwrap();
+        let nbrs = crate::neighbours::search::neighbours(&points, 2, 2.0 * h).unwrap();
         let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
         let qc = QuadraticCorrection::new(&points, 2, nbrs.view(), &kernel, 1e12).unwrap();
         (points, boundary, nbrs, kernel, qc)
@@ -974,7 +974,8 @@ mod tests {
                 assert!((values[csr.offsets[r] + e] - other).abs() < 1e-14 * largest);
             }
         }
-        let factor = crate::spd::Cholesky::factor(&csr.offsets, &csr.indices, &values).unwrap();
+        let factor =
+            crate::corrections::spd::Cholesky::factor(&csr.offsets, &csr.indices, &values).unwrap();
         let mut y = target.clone();
         factor.solve(&mut y).unwrap();
         let (a, v) = qc.apply(&index, &weights, &volumes, &y).unwrap();

@@ -4,9 +4,9 @@ use rayon::prelude::*;
 
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
-use crate::kernel::{Kernel, PairKernel};
-use crate::lanes::{for_chunks, total, LANES};
+use crate::operators::kernel::{Kernel, PairKernel};
 use crate::points::dist_sq;
+use crate::simd::lanes::{for_chunks, total, LANES};
 use crate::simd::{builds, Simd};
 
 /// Shepard volumes V_i = 1 / Σ_j W(x_i − x_j), j over all neighbours including i itself

@@ -6,7 +6,7 @@
 //! centroid-to-vertex distance), and reports `cap` when none is closer: the returned
 //! value is min(distance, cap), a lower bound that is exact below the cap.
 
-use crate::tree::{Bounds, KdTree};
+use crate::neighbours::tree::{Bounds, KdTree};
 
 /// Facets with `D` vertices each, and the tree of their centroids.
 pub struct Walls<const D: usize> {

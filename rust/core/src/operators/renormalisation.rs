@@ -12,11 +12,11 @@ use rayon::prelude::*;
 
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
-use crate::families::{Family, NodeKind};
-use crate::kernel::{Kernel, PairKernel};
-use crate::lanes::{for_chunks, total, LANES};
-use crate::node_matrices::NodeMatrices;
+use crate::operators::families::{Family, NodeKind};
+use crate::operators::kernel::{Kernel, PairKernel};
+use crate::operators::node_matrices::NodeMatrices;
 use crate::points::dist_sq;
+use crate::simd::lanes::{for_chunks, total, LANES};
 use crate::simd::{builds, Simd};
 
 /// Default bound on the condition number of B_i⁻¹ and of the MLS moment matrix.

@@ -1,5 +1,5 @@
 //! The matrices a gradient family computes at each node before its coefficients (R1's
-//! B_i, MLS's G_i), one fixed-size matrix per node; [`crate::renormalisation`] computes
+//! B_i, MLS's G_i), one fixed-size matrix per node; [`crate::operators::renormalisation`] computes
 //! them.
 
 use nalgebra::SMatrix;

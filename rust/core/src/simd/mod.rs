@@ -1,12 +1,15 @@
 //! The accelerated builds and their one dispatch. A pass is written once, as portable
-//! Rust whose lanes ([`crate::lanes`]) the compiler vectorises; [`builds!`] compiles the
+//! Rust whose lanes ([`crate::simd::lanes`]) the compiler vectorises; [`builds!`] compiles the
 //! same source again with AVX2 (and, where asked, AVX-512) enabled and picks the build a
 //! [`Simd`] names. The builds perform the same floating-point operations in the same
 //! order (Rust contracts nothing into fused multiply-adds it is not asked for), so their
 //! results are the same bits: the tests compare every build the CPU runs with the
 //! portable one ([`Simd::available`]). Hand-written intrinsics remain only where they
-//! measured a gain: the pair passes' candidate filter ([`crate::lanes::within`]) and
-//! the neighbour search's distance and row kernels (`neighbours.rs`).
+//! measured a gain: the pair passes' candidate filter ([`crate::simd::lanes::within`]) and
+//! the neighbour search's distance and row kernels ([`crate::neighbours::search`]).
+
+pub mod lanes;
+pub mod masks;
 
 /// The builds of the passes: the portable one, or one compiled for an x86-64 extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]

@@ -348,7 +348,7 @@ impl<S: Family> PairKernel for FixedKernel<S> {
 #[macro_export]
 macro_rules! with_fixed_kernel {
     ($kernel:expr, |$k:ident| $body:expr) => {{
-        let kernel: &$crate::kernel::Kernel = $kernel;
+        let kernel: &$crate::operators::kernel::Kernel = $kernel;
         $crate::for_each_kernel!(fixed_kernel_match { kernel, $k, $body })
     }};
 }
@@ -359,8 +359,8 @@ macro_rules! with_fixed_kernel {
 macro_rules! fixed_kernel_match {
     ($kernel:ident, $k:ident, $body:expr ; $($variant:ident),*) => {
         match $kernel.kind() {
-            $($crate::kernel::KernelKind::$variant => {
-                let $k = $crate::kernel::FixedKernel::<$crate::kernel::$variant>::new($kernel);
+            $($crate::operators::kernel::KernelKind::$variant => {
+                let $k = $crate::operators::kernel::FixedKernel::<$crate::operators::kernel::$variant>::new($kernel);
                 $body
             })*
         }

@@ -8,7 +8,7 @@
 //! the candidates and r² bits of the scalar loop.
 
 #[cfg(target_arch = "x86_64")]
-use crate::masks::BYTE_BITS;
+use crate::simd::masks::BYTE_BITS;
 use crate::simd::{Level, Simd};
 
 /// Pairs per chunk.

@@ -14,7 +14,7 @@ use crate::simd::{builds, Simd};
 const CHUNK: usize = 4096;
 
 /// A built-in field the core evaluates: what the fused advection stages
-/// ([`crate::moving::MovingCloud::rate`]) fill per chunk of nodes.
+/// ([`crate::motion::moving::MovingCloud::rate`]) fill per chunk of nodes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Field {
     /// The Taylor–Green field of [`taylor_green_2d`] (D = 2) or [`taylor_green_3d`]

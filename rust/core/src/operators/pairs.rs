@@ -3,7 +3,7 @@
 //!
 //! The first pass walks the grid a row of cells at a time. Each pair (i, j) closer than
 //! the radius, i before j in grid order, is found once (the candidates filtered with
-//! their r² kept, eight at a time with AVX-512, see [`crate::lanes::within`]); the
+//! their r² kept, eight at a time with AVX-512, see [`crate::simd::lanes::within`]); the
 //! kernel terms of the row's pairs are then evaluated element by element (vectorised,
 //! the same bits at any width), and each pair adds W_ij to both Shepard sums (W_ij =
 //! W_ji). The candidates of a point are the points after it in its own cell and in the
@@ -26,12 +26,12 @@ use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
 use crate::error::Result;
-use crate::families::{Family, FastPath};
-use crate::grid::{CellGrid, REACH};
-use crate::kernel::PairKernel;
-use crate::lanes::{separations, total, within, LANES, WITHIN_SLACK};
-use crate::permutation::{scatter_runs, SCATTER_RUN};
-use crate::renormalisation::r1_inverses;
+use crate::neighbours::grid::{CellGrid, REACH};
+use crate::neighbours::permutation::{scatter_runs, SCATTER_RUN};
+use crate::operators::families::{Family, FastPath};
+use crate::operators::kernel::PairKernel;
+use crate::operators::renormalisation::r1_inverses;
+use crate::simd::lanes::{separations, total, within, LANES, WITHIN_SLACK};
 use crate::simd::{builds, Simd};
 
 /// The part of a per-node array a block may add to (grid positions `base..`).
@@ -764,7 +764,7 @@ pub fn supports(family: Family) -> bool {
 
 /// The pair sums of ∇*1 on a grid (grid order), before its last per-node pass
 /// ([`Self::defect_at`]): what [`grid_state`] scatters to input order, and what the
-/// fused advection stages ([`crate::moving::MovingCloud::rate`]) turn into a rate where
+/// fused advection stages ([`crate::motion::moving::MovingCloud::rate`]) turn into a rate where
 /// they write it.
 pub struct GridSums<const D: usize> {
     terms: Terms<D>,
@@ -792,7 +792,7 @@ enum Terms<const D: usize> {
 
 impl<const D: usize> GridSums<D> {
     /// ∇*_s 1 at grid position s, with Γ_s = `gamma` (units 1/length; see
-    /// [`crate::defect`] for the formulas).
+    /// [`crate::operators::defect`] for the formulas).
     #[inline(always)]
     pub fn defect_at(&self, s: usize, gamma: &[f64; D]) -> [f64; D] {
         let v = &self.volumes;
@@ -984,8 +984,8 @@ pub fn grid_state<const D: usize, K: PairKernel>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernel::{Kernel, KernelKind};
-    use crate::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
+    use crate::operators::kernel::{Kernel, KernelKind};
+    use crate::operators::renormalisation::{node_matrices, DEFAULT_MAX_CONDITION};
     use crate::testing::Lcg;
 
     fn jittered<const D: usize>(m: usize, rng: &mut Lcg) -> Vec<[f64; D]> {
@@ -1021,7 +1021,7 @@ mod tests {
                 let lists_v = if given {
                     vec![1.0 / points.len() as f64; points.len()]
                 } else {
-                    crate::volumes::shepard_volumes(pts, nb, &kernel).unwrap()
+                    crate::operators::volumes::shepard_volumes(pts, nb, &kernel).unwrap()
                 };
                 let mats = node_matrices::<D, P>(
                     pts,
@@ -1032,7 +1032,7 @@ mod tests {
                     DEFAULT_MAX_CONDITION,
                 )
                 .unwrap();
-                let want = crate::defect::defect::<D, P>(
+                let want = crate::operators::defect::defect::<D, P>(
                     pts,
                     nb,
                     &kernel,
@@ -1065,7 +1065,7 @@ mod tests {
                 for (a, b) in lists_v.iter().zip(&state.volumes) {
                     assert!((a - b).abs() <= 1e-14 * a, "volumes {a} vs {b}");
                 }
-                let closest = crate::volumes::min_pair_distance(pts, nb);
+                let closest = crate::operators::volumes::min_pair_distance(pts, nb);
                 assert_eq!(closest, state.min_pair_distance);
             }
         }

@@ -15,9 +15,9 @@
 use rayon::prelude::*;
 
 use crate::csr::CsrRef;
-use crate::families::{with_family, Family, GradientFamily, Row};
-use crate::kernel::{Kernel, PairKernel};
-use crate::node_matrices::NodeMatrices;
+use crate::operators::families::{with_family, Family, GradientFamily, Row};
+use crate::operators::kernel::{Kernel, PairKernel};
+use crate::operators::node_matrices::NodeMatrices;
 use crate::simd::{builds, Simd};
 
 /// ∇*_i 1 for every node with the node matrices `family` needs computed first (B_i for
@@ -31,7 +31,7 @@ pub fn defect_of_family<const D: usize, const P: usize>(
     family: Family,
     max_condition: f64,
 ) -> crate::error::Result<Vec<[f64; D]>> {
-    let mats = crate::renormalisation::node_matrices::<D, P>(
+    let mats = crate::operators::renormalisation::node_matrices::<D, P>(
         points,
         nbrs,
         kernel,

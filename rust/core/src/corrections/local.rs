@@ -29,10 +29,10 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rayon::prelude::*;
 use std::sync::Mutex;
 
-use crate::correction2::{polynomial_fit, polynomial_terms, Fit};
+use crate::corrections::order2::{polynomial_fit, polynomial_terms, Fit};
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
-use crate::kernel::Kernel;
+use crate::operators::kernel::Kernel;
 
 /// `values + ΩP F (target − Pᵀ values)`: the least change of `values` (n) in the metric
 /// Ω⁻¹ after which Pᵀ values = target (m), written back into `values` (stride `stride`,

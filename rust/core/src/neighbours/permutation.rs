@@ -57,7 +57,7 @@ impl<T> DisjointSlots<T> {
     }
 }
 
-/// [`scatter_by`] for a `perm` known to be a permutation of 0..n (a [`crate::grid::CellGrid`]'s
+/// [`scatter_by`] for a `perm` known to be a permutation of 0..n (a [`crate::neighbours::grid::CellGrid`]'s
 /// or a tree's): out[perm[s]] = values[s], written in parallel without the inverse.
 pub(crate) fn scatter_by_permutation<T: Copy + Send + Sync>(
     perm: &[u32],

@@ -30,11 +30,11 @@ use rayon::prelude::*;
 
 use crate::csr::{par_offsets, Csr};
 use crate::error::{CoreError, Result};
-use crate::grid::CellGrid;
-use crate::masks::BYTE_BITS;
-use crate::permutation::{gather_by, inverse_of, scatter_by};
+use crate::neighbours::grid::CellGrid;
+use crate::neighbours::permutation::{gather_by, inverse_of, scatter_by};
+use crate::neighbours::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
+use crate::simd::masks::BYTE_BITS;
 use crate::simd::{Level, Simd};
-use crate::tree::{near_level_gap, KdTree, MAX_LEAF_CAP};
 
 /// Validates a search radius.
 pub fn check_radius(radius: f64) -> Result<f64> {
@@ -659,7 +659,7 @@ fn search_input_order<const D: usize>(
 /// Portable kernels (plain scalar code), the same expressions as the AVX2 ones.
 mod portable {
     use super::{RankScratch, SMALL_ROW};
-    use crate::masks::BYTE_BITS;
+    use crate::simd::masks::BYTE_BITS;
 
     /// Bit j set when box 4c + j (structure of arrays `lo`, `hi`, padded to a multiple of
     /// 4) is within reach of p, by the expression of `Bounds::point_gap_sq`.
@@ -756,8 +756,8 @@ mod portable {
 mod x86 {
     use super::{Output, Pairs, RankScratch, ScatterRows, SMALL_ROW};
     use crate::csr::Csr;
-    use crate::masks::BYTE_BITS;
-    use crate::tree::KdTree;
+    use crate::neighbours::tree::KdTree;
+    use crate::simd::masks::BYTE_BITS;
     use std::arch::x86_64::*;
 
     #[inline]

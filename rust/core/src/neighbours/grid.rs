@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 
 use crate::csr::{par_offsets, Csr};
-use crate::permutation::DisjointSlots;
+use crate::neighbours::permutation::DisjointSlots;
 use crate::points::dist_sq;
 
 /// Cells per point above which the grid is not built (a sparse cloud in a large box).
@@ -50,7 +50,7 @@ pub struct CellGrid<const D: usize> {
     /// Cells along each axis.
     pub(crate) dims: [usize; D],
     /// The cell of the point at each grid position (the first pass's candidate runs
-    /// come from it point by point, see [`crate::pairs`]).
+    /// come from it point by point, see [`crate::operators::pairs`]).
     pub(crate) cells: Vec<u32>,
 }
 
@@ -428,7 +428,7 @@ mod tests {
         }
         let csr = grid.neighbours(radius * radius);
         let flat: Vec<f64> = points.iter().flatten().copied().collect();
-        let brute = crate::neighbours::brute_force_neighbours(&flat, D, radius).unwrap();
+        let brute = crate::neighbours::search::brute_force_neighbours(&flat, D, radius).unwrap();
         let n = points.len();
         for s in 0..n {
             let row = csr.row(s);
