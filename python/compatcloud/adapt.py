@@ -15,7 +15,7 @@ the pair floor — ``pair_gap``·dx, or the closest two boundary nodes if they a
 or the closest pair already if it is closer — are held in place for that step; a step
 that increases ‖∇*1‖ is rejected and dt halved, an accepted one lets dt grow.
 Boundary nodes stay fixed; interior nodes never leave the domain and never come closer
-than ``min_gap``·dx to its boundary facets (see ``rust/core/src/adapt.rs``).
+than ``min_gap``·dx to its boundary facets (see ``rust/core/src/motion/adapt.rs``).
 All per-iteration work — neighbours, volumes, B_i, ∇*1, the move — runs in the Rust core.
 """
 

@@ -6,9 +6,9 @@ Any μ keeps linear consistency. The μ of least norm with ∇^{c*}_j 1 = 0 on t
 constrained nodes j solves M μ^d = r^d, r^d_j = Γ^d_j − Σ_i A^d_ij, hence
 μ^d = Mᵀ y^d with (M Mᵀ) y^d = r^d: one sparse symmetric positive definite system,
 factored once for the d right-hand sides. The Rust core assembles M Mᵀ node by node
-(Σ_i V_i² L_iᵀ L_i, see ``rust/core/src/correction.rs``), factors it (supernodal
-Cholesky, ``rust/core/src/spd.rs``; SciPy's SuperLU on request) and applies the
-correction.
+(Σ_i V_i² L_iᵀ L_i, see ``rust/core/src/corrections/order1.rs``), factors it
+(supernodal Cholesky, ``rust/core/src/corrections/spd.rs``; SciPy's SuperLU on request)
+and applies the correction.
 
 Constraining every node (``constrain="all"``) is the discrete Stokes formula
 ∮ ∇u = ∮_∂ u. Then M Mᵀ is singular (its kernel holds the linear fields) and the system

@@ -17,8 +17,8 @@ eliminated node by node (A_i = V_i g_i + Π_i t_i, Π_i the local projector onto
 space in the kernel metric), and the least change of (A, V) in the norm
 Σ_i ‖ΔA_i‖²_{Ω⁻¹} + κ ‖g_i‖²_{Ω⁻¹} ΔV_i² that meets the dual constraints solves one
 sparse symmetric positive definite system S y = r of d (d + 1) unknowns per interior
-node (``rust/core/src/correction2.rs``). κ (``volume_weight``) weighs a relative change
-of a volume against a relative change of its row.
+node (``rust/core/src/corrections/order2.rs``). κ (``volume_weight``) weighs a relative
+change of a volume against a relative change of its row.
 
 The constraints are homogeneous in (A, V) at interior nodes, so (A, V) can be scaled by
 any factor without changing a diffusion solution: the corrected pair is scaled so that

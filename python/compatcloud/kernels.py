@@ -1,8 +1,9 @@
 """Smoothing kernels W(r; h) with support radius 2h, normalised to ∫W = 1 (theory §2).
 
 The formulas (Wendland C2, the default; Wendland C4; cubic spline; quintic spline) and
-their constants are documented in the Rust core (``rust/core/src/kernel/``, one file per kernel); this
-module names them and evaluates them for inspection and tests.
+their constants are documented in the Rust core (``rust/core/src/operators/kernel/``,
+one file per kernel); this module names them and evaluates them for inspection and
+tests.
 """
 
 from __future__ import annotations

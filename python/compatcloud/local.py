@@ -18,13 +18,12 @@ to the test functions), and the nodal equations at every interior node j
   never below 2, the quadratic patch test.
 
 Each row and each column is changed alone by the least change in the kernel metric
-(``rust/core/src/local.rs``), no global system. K is not symmetric: the solve is an LU
-factorisation or a Krylov method (:mod:`compatcloud.diffusion`), and its spectrum is
-checked against the continuous one in the tests. Both orders add the polynomial-fit
-stabilisation α H_s (:func:`compatcloud.diffusion.fit_stabilisation_matrix`), which
-vanishes on quadratics and so keeps the patch tests (on cubics away from the walls), and
-has the pattern of K; without it
-the non-symmetric K has spurious low modes.
+(``rust/core/src/corrections/local.rs``), no global system. K is not symmetric: the
+solve is an LU factorisation or a Krylov method (:mod:`compatcloud.diffusion`), and its
+spectrum is checked against the continuous one in the tests. Both orders add the
+polynomial-fit stabilisation α H_s (:func:`compatcloud.diffusion.fit_stabilisation_matrix`),
+which vanishes on quadratics and so keeps the patch tests (on cubics away from the walls),
+and has the pattern of K; without it the non-symmetric K has spurious low modes.
 """
 
 from __future__ import annotations
