@@ -6,7 +6,7 @@
 //! centroid-to-vertex distance), and reports `cap` when none is closer: the returned
 //! value is min(distance, cap), a lower bound that is exact below the cap.
 
-use crate::tree::{Bounds, KdTree};
+use crate::neighbours::tree::{Bounds, KdTree};
 
 /// Facets with `D` vertices each, and the tree of their centroids.
 pub struct Walls<const D: usize> {
@@ -22,10 +22,7 @@ impl<const D: usize> Walls<D> {
         let reach = facets
             .iter()
             .zip(&centroids)
-            .flat_map(|(f, c)| {
-                f.iter()
-                    .map(move |v| crate::neighbours::dist_sq(v, c).sqrt())
-            })
+            .flat_map(|(f, c)| f.iter().map(move |v| crate::points::dist_sq(v, c).sqrt()))
             .fold(0.0, f64::max);
         let tree = KdTree::build(&centroids);
         // facets in tree order, so that a leaf's range indexes them directly

@@ -20,8 +20,9 @@
 
 use rayon::prelude::*;
 
-use crate::csr::Csr;
-use crate::neighbours::{dist_sq, DisjointSlots};
+use crate::csr::{par_offsets, Csr};
+use crate::neighbours::permutation::DisjointSlots;
+use crate::points::dist_sq;
 
 /// Cells per point above which the grid is not built (a sparse cloud in a large box).
 pub const MAX_CELLS_PER_POINT: usize = 8;
@@ -49,7 +50,7 @@ pub struct CellGrid<const D: usize> {
     /// Cells along each axis.
     pub(crate) dims: [usize; D],
     /// The cell of the point at each grid position (the first pass's candidate runs
-    /// come from it point by point, see [`crate::pairs`]).
+    /// come from it point by point, see [`crate::operators::pairs`]).
     pub(crate) cells: Vec<u32>,
 }
 
@@ -271,7 +272,7 @@ impl<const D: usize> CellGrid<D> {
                     });
                 });
         }
-        let offsets = crate::neighbours::par_offsets(n, |s| counts[s] as usize);
+        let offsets = par_offsets(n, |s| counts[s] as usize);
         drop(counts);
         // pass 2: the rows
         let mut indices = vec![0u32; offsets[n]];
@@ -427,7 +428,7 @@ mod tests {
         }
         let csr = grid.neighbours(radius * radius);
         let flat: Vec<f64> = points.iter().flatten().copied().collect();
-        let brute = crate::neighbours::brute_force_neighbours(&flat, D, radius).unwrap();
+        let brute = crate::neighbours::search::brute_force_neighbours(&flat, D, radius).unwrap();
         let n = points.len();
         for s in 0..n {
             let row = csr.row(s);
