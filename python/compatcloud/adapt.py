@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 
 from . import _core
 from .cloud import Cloud
-from .errors import InputError, check_choice
+from .errors import InputError, check_choice, check_positive
 from .facets import check_nodes_inside
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .norms import interior_rms
@@ -196,13 +196,6 @@ def _sum_sq(values: np.ndarray) -> float:
     return float(np.einsum("ij,ij->", values, values))
 
 
-def _positive(value, argument: str) -> float:
-    number = float(value)
-    if not np.isfinite(number) or number <= 0.0:
-        raise InputError(f"{argument} must be positive and finite, got {value}", argument=argument)
-    return number
-
-
 def _facet_vertices(cloud: Cloud) -> np.ndarray:
     if cloud.facets is None:
         raise InputError(
@@ -313,9 +306,9 @@ def adapt(
     state = mover.evaluate(points)
     initial = state.norm
     dt0 = 0.1 * h**2 / (gamma * float(np.mean(state.volumes)))
-    first_step = dt0 if dt is None else _positive(dt, "dt")
+    first_step = dt0 if dt is None else check_positive(dt, "dt")
     stepper = _STEPPERS[method](
-        first_step, None if alpha is None else _positive(alpha, "alpha"), mover.movable
+        first_step, None if alpha is None else check_positive(alpha, "alpha"), mover.movable
     )
     bar = tqdm(
         total=int(max_iter),
@@ -362,9 +355,9 @@ def _checked(cloud, gradient, kernels, method, volumes, tol, gamma, max_iter, pa
     tol = float(tol)
     if not tol >= 0.0:
         raise InputError(f"tol must be non-negative, got {tol}", argument="tol")
-    gamma = _positive(gamma, "gamma")
+    gamma = check_positive(gamma, "gamma")
     for name, value in gaps:
-        _positive(value, name)
+        check_positive(value, name)
     if int(max_iter) < 0 or int(patience) < 1:
         raise InputError("max_iter must be ≥ 0 and patience ≥ 1", argument="max_iter")
     return gradient, kernels, tol, gamma
