@@ -20,10 +20,13 @@ import importlib as _importlib
 from importlib import metadata as _metadata
 from types import ModuleType as _ModuleType
 
-from .adapt import ADAPT_METHODS, AdaptResult, adapt
+from .adapt import ADAPT_METHODS, AdaptResult, AdaptSteps, Gaps, Stopping, adapt
 from .advect import (
     VELOCITIES,
     AdvectResult,
+    AdvectSteps,
+    AleVelocity,
+    Output,
     ScaledGamma,
     TaylorGreen,
     advect,
@@ -86,6 +89,7 @@ from .operators import (
     uniform_volumes,
     voronoi_volumes,
 )
+from .options import Discretisation
 from .solvers import SOLVERS
 from .stabilisation import stabilisation_matrix
 from .surfaces import surface_cloud, surface_remesh_report
@@ -157,6 +161,7 @@ __all__ = [
     # operators and the defect
     "operators",
     "Operators",
+    "Discretisation",
     "defect",
     "interior_rms",
     "GRADIENTS",
@@ -183,10 +188,16 @@ __all__ = [
     # adaptation
     "adapt",
     "AdaptResult",
+    "Stopping",
+    "AdaptSteps",
+    "Gaps",
     "ADAPT_METHODS",
     # dynamics
     "advect",
     "AdvectResult",
+    "AleVelocity",
+    "AdvectSteps",
+    "Output",
     "ScaledGamma",
     "TaylorGreen",
     "taylor_green",

@@ -21,11 +21,12 @@ All per-iteration work — neighbours, volumes, B_i, ∇*1, the move — runs in
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, TypedDict
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -35,19 +36,33 @@ from . import _core
 from .cloud import Cloud
 from .errors import InputError, check_choice, check_positive
 from .facets import check_nodes_inside
-from .kernels import DEFAULT_KERNEL, check_kernel
+from .kernels import check_kernel
 from .norms import interior_rms
-from .operators import (
-    DEFAULT_HFAC,
-    DEFAULT_MAX_CONDITION,
-    VOLUMES,
-    check_gradient,
-    check_hfac,
-    check_kernel_pair,
-    uniform_volumes,
+from .operators import check_gradient, check_hfac, check_kernel_pair, uniform_volumes
+from .options import (
+    Discretisation,
+    OptionGroup,
+    check_count,
+    check_non_negative,
+    check_optional_positive,
+    gather,
+    settle,
 )
 
-__all__ = ["ADAPT_METHODS", "AdaptResult", "adapt"]
+if sys.version_info >= (3, 11):  # resolvable by typing.get_type_hints
+    from typing import Unpack
+elif TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+__all__ = [
+    "ADAPT_METHODS",
+    "AdaptFields",
+    "AdaptResult",
+    "AdaptSteps",
+    "Gaps",
+    "Stopping",
+    "adapt",
+]
 
 ADAPT_METHODS = ("fire", "flow", "damped")
 """The ways of moving the nodes: FIRE (the default), the first-order flow, the damped
@@ -55,6 +70,105 @@ second-order flow (theory §7)."""
 
 SKIN = 0.4
 """Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
+
+
+@dataclass(frozen=True)
+class Stopping(OptionGroup):
+    """When :func:`adapt` stops (theory §7).
+
+    ``tol``: the target ‖∇*1‖ (the interior volume-weighted RMS of ∇*_i 1, units
+    1/length), ≥ 0; it stops, "tolerance", as soon as ‖∇*1‖ ≤ tol. ``max_iter``: at most
+    this many iterations (an integer ≥ 0), then "iterations". ``patience``: after this
+    many iterations (≥ 1) without a new best ‖∇*1‖ (one 0.1 % below the best so far), or
+    when the step has shrunk below 10⁻¹² of its start, "stagnation".
+    """
+
+    tol: float = 1.0
+    max_iter: int = 500
+    patience: int = 200
+
+    def __post_init__(self) -> None:
+        settle(
+            self,
+            tol=check_non_negative(self.tol, "tol"),
+            max_iter=check_count(self.max_iter, "max_iter", 0),
+            patience=check_count(self.patience, "patience", 1),
+        )
+
+
+@dataclass(frozen=True)
+class AdaptSteps(OptionGroup):
+    """The steps of :func:`adapt`'s mover along the push F_i = −γ V_i ∇*_i 1.
+
+    ``gamma``: the rate γ > 0 (dx_i/dt = −γ V_i ∇*_i 1 for the flow). ``dt``: the first
+    step in the flow's pseudo-time (> 0; None: dt₀ = 0.1 h²/(γ V̄), V̄ the mean volume,
+    the explicit limit of the flow); the step then adapts (halved after a rejected step,
+    grown after an accepted one, FIRE's rules for "fire"). ``alpha``: the damping α > 0
+    of "damped", dv/dt = −α v + F, in 1/time (None: 1/(4 dt)). ``max_move``: the cap of
+    a node's displacement per iteration (> 0), as a fraction of its local spacing
+    s_i = V_i^(1/d).
+    """
+
+    gamma: float = 1.0
+    dt: float | None = None
+    alpha: float | None = None
+    max_move: float = 0.2
+
+    def __post_init__(self) -> None:
+        settle(
+            self,
+            gamma=check_positive(self.gamma, "gamma"),
+            dt=check_optional_positive(self.dt, "dt"),
+            alpha=check_optional_positive(self.alpha, "alpha"),
+            max_move=check_positive(self.max_move, "max_move"),
+        )
+
+
+@dataclass(frozen=True)
+class Gaps(OptionGroup):
+    """How close :func:`adapt` lets the interior nodes come to the walls and to each
+    other, and how far from their start, all in units of the cloud's spacing dx.
+
+    ``min_gap`` (> 0): an interior node never comes closer than min_gap·dx to the
+    boundary facets (nor leaves the domain). ``pair_gap`` (> 0): the floor of the
+    distance between two nodes, min(pair_gap·dx, the closest two boundary nodes, the
+    start's closest pair until its nodes part); the two nodes of a pair a step would
+    bring closer are held in place for that step. ``reach`` (≥ 0, or None: no bound): a
+    node is held where it is rather than moved farther than reach·dx from its start.
+    """
+
+    min_gap: float = 0.25
+    pair_gap: float = 0.1
+    reach: float | None = None
+
+    def __post_init__(self) -> None:
+        settle(
+            self,
+            min_gap=check_positive(self.min_gap, "min_gap"),
+            pair_gap=check_positive(self.pair_gap, "pair_gap"),
+            reach=None if self.reach is None else check_non_negative(self.reach, "reach"),
+        )
+
+
+class AdaptFields(TypedDict, total=False):
+    """The fields of :func:`adapt`'s groups, as loose keywords (the type of its
+    ``**fields``): ``adapt(cloud, tol=0.5)`` is ``adapt(cloud, stop=Stopping(tol=0.5))``."""
+
+    gradient: str
+    kernel: str
+    hfac: float
+    volumes: str
+    max_condition: float
+    tol: float
+    max_iter: int
+    patience: int
+    gamma: float
+    dt: float | None
+    alpha: float | None
+    max_move: float
+    min_gap: float
+    pair_gap: float
+    reach: float | None
 
 
 @dataclass(frozen=True, repr=False)
@@ -246,79 +360,86 @@ def _hold_beyond_reach(start, old, new, wall_old, wall_new, reach: float) -> Non
 def adapt(
     cloud: Cloud,
     *,
-    gradient: str = "r1",
-    kernel: str = DEFAULT_KERNEL,
-    hfac: float = DEFAULT_HFAC,
-    also: Sequence[tuple[str, float]] = (),
-    volumes: str = "shepard",
     method: str = "fire",
-    tol: float = 1.0,
-    max_iter: int = 500,
-    gamma: float = 1.0,
-    dt: float | None = None,
-    alpha: float | None = None,
-    max_move: float = 0.2,
-    min_gap: float = 0.25,
-    pair_gap: float = 0.1,
-    reach: float | None = None,
-    patience: int = 200,
+    discretisation: Discretisation = Discretisation(),
+    also: Sequence[tuple[str, float]] = (),
+    stop: Stopping = Stopping(),
+    steps: AdaptSteps = AdaptSteps(),
+    gaps: Gaps = Gaps(),
     progress: bool | None = None,
-    max_condition: float = DEFAULT_MAX_CONDITION,
+    **fields: Unpack[AdaptFields],
 ) -> AdaptResult:
-    """Moves the interior nodes of ``cloud`` until ‖∇*1‖ ≤ ``tol`` (theory §7).
+    """Moves the interior nodes of ``cloud`` until ‖∇*1‖ ≤ ``stop.tol`` (theory §7).
 
-    ``gradient``, ``kernel``, ``hfac``, ``volumes`` ("shepard" or "uniform"): the
-    operator whose dual defect is driven to zero. ``also``: more (kernel, hfac) of the
-    same gradient whose defects are driven down with it — a cloud compatible for one
-    kernel is not for another — the nodes then follow the mean of the kernels'
-    V_i ∇*_i 1, and ‖∇*1‖ (what ``tol`` bounds) is the largest of the kernels'.
-    ``method``: "fire", "flow" or "damped". ``gamma``: the rate γ; ``dt``: the first
-    step (default 0.1 h²/(γ V̄), the explicit limit of the flow); ``alpha``: damping of
-    "damped" (default 1/(4 dt)).
-    ``max_move``: cap of a displacement per iteration, as a fraction of the local
-    spacing; ``min_gap``: smallest distance to the boundary facets, in dx; ``pair_gap``:
-    smallest distance between two nodes, in dx, unless two boundary nodes are closer
-    (then theirs) or the start's closest pair is (then it, until they part): the nodes
-    of a pair a step would bring closer are held for that step. Stops at ``tol``, after
-    ``max_iter`` iterations, or after ``patience`` iterations without a new best ‖∇*1‖
-    (stagnation, which includes a step that shrank to nothing); the last two warn.
-    ``progress``: a progress bar on stderr (None: only on a terminal).
+    ``method``: "fire", "flow" or "damped" (:data:`ADAPT_METHODS`). ``discretisation``
+    (:class:`~compatcloud.options.Discretisation`): the operator whose dual defect is
+    driven to zero (gradient, kernel, hfac, volumes "shepard" or "uniform",
+    max_condition). ``also``: more (kernel, hfac) of the same gradient whose defects are
+    driven down with it — a cloud compatible for one kernel is not for another — the
+    nodes then follow the mean of the kernels' V_i ∇*_i 1, and ‖∇*1‖ (what ``tol``
+    bounds) is the largest of the kernels'. ``stop`` (:class:`Stopping`): it stops at
+    ``tol``, after ``max_iter`` iterations, or after ``patience`` iterations without a
+    new best ‖∇*1‖ (stagnation, which includes a step that shrank to nothing); the last
+    two warn. ``steps`` (:class:`AdaptSteps`): the rate γ, the first step ``dt``
+    (default 0.1 h²/(γ V̄), the explicit limit of the flow), the damping ``alpha`` of
+    "damped" (default 1/(4 dt)) and the cap ``max_move`` of a displacement per
+    iteration, in local spacings. ``gaps`` (:class:`Gaps`): ``min_gap``, the smallest
+    distance to the boundary facets, in dx; ``pair_gap``, the smallest distance between
+    two nodes, in dx, unless two boundary nodes are closer (then theirs) or the start's
+    closest pair is (then it, until they part): the nodes of a pair a step would bring
+    closer are held for that step; ``reach``, how far (in dx) a node may stray from its
+    start (None: any distance). ``progress``: a progress bar on stderr (None: only on a
+    terminal).
+
+    ``fields`` (:class:`AdaptFields`): each field of a group may be given as a keyword
+    of its own instead, as in earlier versions, with the same meaning and default —
+    ``adapt(cloud, gradient="sph", tol=0.5, max_iter=20)`` is
+    ``adapt(cloud, discretisation=Discretisation(gradient="sph"),
+    stop=Stopping(tol=0.5, max_iter=20))``: gradient, kernel, hfac, volumes,
+    max_condition (``discretisation``); tol, max_iter, patience (``stop``); gamma, dt,
+    alpha, max_move (``steps``); min_gap, pair_gap, reach (``gaps``). A group and one of
+    its fields together, or an unknown keyword, is an InputError.
 
     The result's cloud is adapted (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`):
     ``cc.operators(result.cloud)`` solves with the pair stabilisation that such clouds
     need (:data:`~compatcloud.operators.ADAPTED_STABILISATION`).
     """
-    gradient, kernels, tol, gamma = _checked(
-        cloud, gradient, ((kernel, hfac), *also), method, volumes, tol, gamma, max_iter,
-        patience, (("max_move", max_move), ("min_gap", min_gap), ("pair_gap", pair_gap)),
-    )  # fmt: skip
+    discretisation, stop, steps, gaps = gather(
+        adapt, fields, discretisation=discretisation, stop=stop, steps=steps, gaps=gaps
+    )
+    gradient, kernels = _checked(cloud, discretisation, also, method)
+    tol, gamma, max_iter = stop.tol, steps.gamma, stop.max_iter
     start = time.perf_counter()
     points = np.array(cloud.points)
-    given = uniform_volumes(cloud) if volumes == "uniform" else "shepard"
+    given = uniform_volumes(cloud) if discretisation.volumes == "uniform" else "shepard"
     lists = [
         _core.MovingState(
-            cloud.surface, name, h, gradient, given, skin=SKIN * h, max_condition=max_condition
+            cloud.surface,
+            name,
+            h,
+            gradient,
+            given,
+            skin=SKIN * h,
+            max_condition=discretisation.max_condition,
         )
         for name, h in kernels
     ]
     h = kernels[0][1]
-    mover = _Mover(cloud, lists, points, max_move, min_gap, pair_gap, reach)
+    mover = _Mover(cloud, lists, points, steps.max_move, gaps)
     state = mover.evaluate(points)
     initial = state.norm
     dt0 = 0.1 * h**2 / (gamma * float(np.mean(state.volumes)))
-    first_step = dt0 if dt is None else check_positive(dt, "dt")
-    stepper = _STEPPERS[method](
-        first_step, None if alpha is None else check_positive(alpha, "alpha"), mover.movable
-    )
+    first_step = dt0 if steps.dt is None else steps.dt
+    stepper = _STEPPERS[method](first_step, steps.alpha, mover.movable)
     bar = tqdm(
-        total=int(max_iter),
+        total=max_iter,
         desc="adapt",
         unit="it",
         disable=None if progress is None else not progress,
         leave=None,  # under a sweep's bar (position > 0) it goes when done
     )
     state, history, reason, iteration = _iterate(
-        mover, stepper, state, gamma, tol, int(max_iter), patience, 1e-12 * dt0, bar
+        mover, stepper, state, gamma, tol, max_iter, stop.patience, 1e-12 * dt0, bar
     )
     bar.total = bar.n  # done, at whatever iteration it stopped
     bar.set_postfix_str(f"‖∇*1‖={state.norm:.3g} ({reason})")
@@ -340,27 +461,17 @@ def adapt(
     )
 
 
-def _checked(cloud, gradient, kernels, method, volumes, tol, gamma, max_iter, patience, gaps):
-    """The checked settings of :func:`adapt`: (gradient, [(kernel, h), ...], tol, γ), or
-    InputError naming the argument."""
+def _checked(cloud, discretisation: Discretisation, also, method):
+    """The checked settings of :func:`adapt` its groups do not check: (gradient,
+    [(kernel, h), ...]), or InputError naming the argument."""
     if not isinstance(cloud, Cloud):
         raise InputError("cloud must be a compatcloud.Cloud", argument="cloud")
-    gradient = check_gradient(gradient)
-    (kernel, hfac), *also = kernels
-    pairs = [(check_kernel(kernel), check_hfac(hfac))]
+    gradient = check_gradient(discretisation.gradient)
+    pairs = [(check_kernel(discretisation.kernel), check_hfac(discretisation.hfac))]
     pairs += [check_kernel_pair(entry, f"also[{k}]", "also") for k, entry in enumerate(also)]
     kernels = [(name, hfac * cloud.dx) for name, hfac in pairs]
     check_choice(method, ADAPT_METHODS, "method")
-    check_choice(volumes, VOLUMES, "volumes")
-    tol = float(tol)
-    if not tol >= 0.0:
-        raise InputError(f"tol must be non-negative, got {tol}", argument="tol")
-    gamma = check_positive(gamma, "gamma")
-    for name, value in gaps:
-        check_positive(value, name)
-    if int(max_iter) < 0 or int(patience) < 1:
-        raise InputError("max_iter must be ≥ 0 and patience ≥ 1", argument="max_iter")
-    return gradient, kernels, tol, gamma
+    return gradient, kernels
 
 
 class _Mover:
@@ -369,15 +480,15 @@ class _Mover:
     walls (the core's capped move), held within ``reach``·dx of the start, the pairs a
     move would bring closer than ``pair_gap``·dx held; ∇*1 and ‖∇*1‖ of the result."""
 
-    def __init__(self, cloud, lists, start, max_move, min_gap, pair_gap, reach):
+    def __init__(self, cloud, lists, start, max_move: float, gaps: Gaps):
         self.cloud, self.lists, self.start = cloud, lists, start
         self.movable = np.ascontiguousarray(cloud.interior)
         self.facets = _facet_vertices(cloud)
-        self.max_move, self.gap = max_move, min_gap * cloud.dx
+        self.max_move, self.gap = max_move, gaps.min_gap * cloud.dx
         # the floor min(pair_gap·dx, closest pair) never exceeds the closest pair of two
         # boundary nodes, which no move changes
-        self.pair_gap, self.reach = pair_gap * cloud.dx, reach
-        self.probe = (min_gap + 4.0 * max_move) * cloud.dx * 2.0
+        self.pair_gap, self.reach = gaps.pair_gap * cloud.dx, gaps.reach
+        self.probe = (gaps.min_gap + 4.0 * max_move) * cloud.dx * 2.0
         self.wall = _core.wall_distances(start, self.facets, self.probe)
 
     def evaluate(self, x: np.ndarray) -> _State:

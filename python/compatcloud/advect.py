@@ -33,21 +33,35 @@ same bits as the NumPy stages any other callable goes through.
 from __future__ import annotations
 
 import math
+import sys
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, TypedDict
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from . import _core
 from .cloud import Cloud
-from .errors import InputError, check_choice
+from .errors import InputError, check_choice, check_positive
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .norms import interior_rms
-from .operators import DEFAULT_HFAC, check_gradient, check_hfac
+from .operators import DEFAULT_HFAC, GRADIENTS, check_gradient, check_hfac
+from .options import (
+    OptionGroup,
+    check_count,
+    check_non_negative,
+    check_optional_positive,
+    gather,
+    settle,
+)
+
+if sys.version_info >= (3, 11):  # resolvable by typing.get_type_hints
+    from typing import Unpack
+elif TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 MANY_STEPS = 100_000
 """advect warns when a run needs more steps than this (a stiff ALE term, γρ large)."""
@@ -58,7 +72,11 @@ __all__ = [
     "SHIFTS",
     "TANGENT_SHAPES",
     "VELOCITIES",
+    "AdvectFields",
     "AdvectResult",
+    "AdvectSteps",
+    "AleVelocity",
+    "Output",
     "ScaledGamma",
     "advect",
     "default_velocity",
@@ -252,6 +270,108 @@ class ScaledGamma(NamedTuple):
         return self.coefficient * h**self.power
 
 
+@dataclass(frozen=True)
+class AleVelocity(OptionGroup):
+    """The ALE velocity c_i of :func:`advect` but for its strength γ (theory §8; see
+    :mod:`compatcloud.advect`).
+
+    ``shift``: "ale" (c_i = γ ∇*_i 1), "fickian" (Lind et al.'s Fickian shifting,
+    c_i = A h |v_i| ∇C_i) or "transport" (Adami et al.'s background pressure,
+    c_i = γ ∇^{Adami*}_i 1) (:data:`SHIFTS`). ``residual``: the gradient whose dual ∇*1
+    drives "ale" and is measured (:data:`~compatcloud.operators.GRADIENTS`; "transport"
+    uses "adami", "fickian" "sph", whatever is given). ``kernel`` and ``hfac``: the
+    kernel W and the smoothing length h = hfac·dx of that dual, with Shepard volumes.
+    ``fickian_a``: Lind's dimensionless A ≥ 0 of "fickian".
+    """
+
+    shift: str = "ale"
+    residual: str = "sph"
+    kernel: str = DEFAULT_KERNEL
+    hfac: float = DEFAULT_HFAC
+    fickian_a: float = 2.0
+
+    def __post_init__(self) -> None:
+        check_choice(self.shift, SHIFTS, "shift")
+        if str(self.residual).lower() not in GRADIENTS:  # check_gradient, naming residual
+            check_choice(self.residual, GRADIENTS, "residual", what="residual gradient")
+        check_kernel(self.kernel)
+        settle(
+            self,
+            hfac=check_positive(self.hfac, "hfac"),
+            fickian_a=check_non_negative(self.fickian_a, "fickian_a"),
+        )
+
+
+@dataclass(frozen=True)
+class AdvectSteps(OptionGroup):
+    """The time steps of :func:`advect`.
+
+    ``integrator``: "rk2" (Heun) or "rk4" (:data:`INTEGRATORS`). ``dt``: the step, in
+    the velocity's time unit (> 0; None: the largest both limits allow; a given dt
+    above a limit is refused). ``cfl``: the advective limit dt ≤ cfl·dx/max|v| (> 0).
+    ``diffusion_number``: ν > 0 fixes the diffusive limit at dt ≤ ν h²/γ (None: dt ≤
+    1/(γρ), ρ the stiffness of ∇*1 measured at t = 0, :func:`ale_stiffness`).
+    """
+
+    integrator: str = "rk2"
+    dt: float | None = None
+    cfl: float = 0.25
+    diffusion_number: float | None = None
+
+    def __post_init__(self) -> None:
+        check_choice(self.integrator, INTEGRATORS, "integrator")
+        settle(
+            self,
+            dt=check_optional_positive(self.dt, "dt"),
+            cfl=check_positive(self.cfl, "cfl"),
+            diffusion_number=check_optional_positive(self.diffusion_number, "diffusion_number"),
+        )
+
+
+@dataclass(frozen=True)
+class Output(OptionGroup):
+    """What :func:`advect` records and shows.
+
+    ``samples``: about this many history samples (an integer ≥ 0; one every
+    max(1, steps // max(1, samples)) steps, and the last); ``snapshots``: keep the
+    positions at those times (:attr:`AdvectResult.snapshots`, for
+    :func:`compatcloud.write_advect_vtk`); ``progress``: a progress bar on stderr (None:
+    only on a terminal).
+    """
+
+    samples: int = 20
+    snapshots: bool = False
+    progress: bool | None = None
+
+    def __post_init__(self) -> None:
+        settle(self, samples=check_count(self.samples, "samples", 0))
+        for name in ("snapshots", "progress"):
+            value = getattr(self, name)
+            flag = isinstance(value, (bool, np.bool_, int)) and value in (0, 1)
+            if not (flag or (name == "progress" and value is None)):
+                allowed = "True or False" + " or None" * (name == "progress")
+                raise InputError(f"{name} must be {allowed}, got {value!r}", argument=name)
+
+
+class AdvectFields(TypedDict, total=False):
+    """The fields of :func:`advect`'s groups, as loose keywords (the type of its
+    ``**fields``): ``advect(cloud, shift="fickian")`` is
+    ``advect(cloud, ale=AleVelocity(shift="fickian"))``."""
+
+    shift: str
+    residual: str
+    kernel: str
+    hfac: float
+    fickian_a: float
+    integrator: str
+    dt: float | None
+    cfl: float
+    diffusion_number: float | None
+    samples: int
+    snapshots: bool
+    progress: bool | None
+
+
 @dataclass(frozen=True, repr=False)
 class AdvectResult:
     """The advected cloud and its history.
@@ -379,46 +499,53 @@ def advect(
     t_end: float = 1.0,
     *,
     gamma: float | ScaledGamma = 0.0,
-    shift: str = "ale",
-    residual: str = "sph",
-    fickian_a: float = 2.0,
-    kernel: str = DEFAULT_KERNEL,
-    hfac: float = DEFAULT_HFAC,
-    integrator: str = "rk2",
-    dt: float | None = None,
-    cfl: float = 0.25,
-    diffusion_number: float | None = None,
-    samples: int = 20,
-    snapshots: bool = False,
+    ale: AleVelocity = AleVelocity(),
+    steps: AdvectSteps = AdvectSteps(),
+    output: Output = Output(),
     min_gap: float = 1e-3,
-    progress: bool | None = None,
+    **fields: Unpack[AdvectFields],
 ) -> AdvectResult:
     """Advects the interior nodes of ``cloud`` with ``velocity`` until ``t_end``.
 
     ``velocity(points (N, d), t) -> (N, d)``: any vectorised callable of the positions
     (see :class:`TaylorGreen`, :func:`rigid_rotation`); it is called with the nodes in
     an internal, spatially sorted order, and the result comes back in the cloud's order.
-    ``gamma``: a float or a :class:`ScaledGamma`. ``shift``: "ale", "fickian" or
-    "transport" (:mod:`compatcloud.advect`); ``residual``: the gradient whose dual drives "ale".
-    ``integrator``: "rk2" or "rk4". ``dt``: the step (default: the largest both limits
-    allow, see ``cfl`` and ``diffusion_number``, and :mod:`compatcloud.advect`). ``samples``:
-    number of history samples; ``snapshots``: keep the positions at those times.
+    ``gamma``: the strength γ of the ALE term, a float or a :class:`ScaledGamma`.
+    ``ale`` (:class:`AleVelocity`): the ``shift`` ("ale", "fickian" or "transport",
+    :mod:`compatcloud.advect`), the ``residual`` gradient whose dual drives "ale", the
+    ``kernel`` and ``hfac`` of that dual, and ``fickian_a``. ``steps``
+    (:class:`AdvectSteps`): the ``integrator`` ("rk2" or "rk4") and the step ``dt``
+    (default: the largest both limits allow, see ``cfl`` and ``diffusion_number``, and
+    :mod:`compatcloud.advect`). ``output`` (:class:`Output`): the number of history
+    ``samples``, ``snapshots`` (keep the positions at those times) and ``progress``.
     ``min_gap``: interior nodes never come closer than min_gap·dx to the boundary facets
-    (nor closer than they are). Returns :class:`AdvectResult`, whose cloud is adapted
+    (nor closer than they are).
+
+    ``fields`` (:class:`AdvectFields`): each field of a group may be given as a keyword
+    of its own instead, as in earlier versions, with the same meaning and default —
+    ``advect(cloud, taylor_green, 1.0, gamma=0.01, shift="fickian", snapshots=True)``
+    is ``advect(cloud, taylor_green, 1.0, gamma=0.01,
+    ale=AleVelocity(shift="fickian"), output=Output(snapshots=True))``: shift,
+    residual, kernel, hfac, fickian_a (``ale``); integrator, dt, cfl, diffusion_number
+    (``steps``); samples, snapshots, progress (``output``). A group and one of its
+    fields together, or an unknown keyword, is an InputError.
+
+    Returns :class:`AdvectResult`, whose cloud is adapted
     (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) when a shift moved its nodes.
     """
-    residual, kernel, h, g_value = _checked(
-        cloud, velocity, t_end, gamma, shift, residual, kernel, hfac, integrator
-    )
+    ale, steps, output = gather(advect, fields, ale=ale, steps=steps, output=output)
+    shift, hfac = ale.shift, ale.hfac
+    residual, kernel, h, g_value = _checked(cloud, velocity, t_end, gamma, ale)
     t_end = float(t_end)
     start = time.perf_counter()
-    stages = _Stages(cloud, velocity, shift, residual, kernel, h, g_value, fickian_a, min_gap)
-    steps, step = _step_count(stages, t_end, dt, cfl, diffusion_number)
-    history = _History(stages, steps, samples, snapshots)
+    stages = _Stages(cloud, velocity, shift, residual, kernel, h, g_value, ale.fickian_a, min_gap)
+    count, step = _step_count(stages, t_end, steps.dt, steps.cfl, steps.diffusion_number)
+    history = _History(stages, count, output.samples, output.snapshots)
+    progress = output.progress
     bar = tqdm(
-        total=steps, desc="advect", unit="step", disable=None if progress is None else not progress
+        total=count, desc="advect", unit="step", disable=None if progress is None else not progress
     )
-    x = _integrate(stages, history, integrator, steps, step, bar)
+    x = _integrate(stages, history, steps.integrator, count, step, bar)
     bar.close()
     return AdvectResult(
         cloud=cloud.with_points(x[stages.restore], adapted=stages.scale > 0.0),
@@ -426,7 +553,7 @@ def advect(
         defect_norms=np.array(history.defects),
         c_norms=np.array(history.c_norms),
         snapshots=history.snaps,
-        steps=steps,
+        steps=count,
         dt=step,
         gamma=g_value,
         seconds=time.perf_counter() - start,
@@ -437,7 +564,7 @@ def advect(
     )
 
 
-def _checked(cloud, velocity, t_end, gamma, shift, residual, kernel, hfac, integrator):
+def _checked(cloud, velocity, t_end, gamma, ale: AleVelocity):
     """The checked settings of :func:`advect`: (the residual's gradient, the kernel, h,
     γ), or InputError naming the argument."""
     if not isinstance(cloud, Cloud):
@@ -447,15 +574,14 @@ def _checked(cloud, velocity, t_end, gamma, shift, residual, kernel, hfac, integ
     t_end = float(t_end)
     if not (np.isfinite(t_end) and t_end > 0.0):
         raise InputError(f"t_end must be positive and finite, got {t_end}", argument="t_end")
-    check_choice(shift, SHIFTS, "shift")
-    check_choice(integrator, INTEGRATORS, "integrator")
+    shift = ale.shift
     residual = (
         "adami"
         if shift == "transport"
-        else ("sph" if shift == "fickian" else check_gradient(residual))
+        else ("sph" if shift == "fickian" else check_gradient(ale.residual))
     )
-    kernel = check_kernel(kernel)
-    h = check_hfac(hfac) * cloud.dx
+    kernel = check_kernel(ale.kernel)
+    h = check_hfac(ale.hfac) * cloud.dx
     g_value = gamma.value(h) if isinstance(gamma, ScaledGamma) else float(gamma)
     if not (np.isfinite(g_value) and g_value >= 0.0):
         raise InputError(f"gamma must be finite and ≥ 0, got {g_value}", argument="gamma")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import inspect
 from dataclasses import dataclass, field
 
+from ..options import loose_defaults
+
 __all__ = ["Rule", "case_setting", "default_of", "setting", "stabilisation_setting"]
 
 
@@ -32,8 +34,14 @@ def setting(default, kind: str, doc: str, **rule):
 
 
 def default_of(function, name: str):
-    """The default of ``function``'s argument ``name`` (one source for the defaults)."""
-    return inspect.signature(function).parameters[name].default
+    """The default of ``function``'s argument ``name`` (one source for the defaults): of
+    its parameter ``name``, or of the field ``name`` of the default of one of its option
+    groups (:mod:`compatcloud.options`: ``default_of(adapt, "tol")`` is
+    ``Stopping().tol``); KeyError for a name it has neither of."""
+    parameters = inspect.signature(function).parameters
+    if name in parameters:
+        return parameters[name].default
+    return loose_defaults(function)[name]
 
 
 def case_setting():

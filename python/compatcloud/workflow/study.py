@@ -27,18 +27,21 @@ Methods (how the operators are made compatible before the solve):
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
+import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Union
+from typing import TYPE_CHECKING, TypedDict, Union
 
 import numpy as np
 
-from ..adapt import adapt
+from ..adapt import Stopping, adapt
 from ..cloud import Cloud
-from ..clouds import SHAPES, domain_cloud
+from ..clouds import INTERIOR_KINDS, SHAPES, domain_cloud
 from ..correction import correct
 from ..diffusion import (
     default_case,
@@ -51,9 +54,16 @@ from ..kernels import DEFAULT_KERNEL
 from ..local import LOCAL_STABILISATION
 from ..norms import interior_rms
 from ..operators import DEFAULT_HFAC, Operators
+from ..options import Discretisation, OptionGroup, gather, settle
+from ..solvers import SOLVERS
 from ..stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .memory import PeakResident
 from .sweep import report_stage, run_sweep
+
+if sys.version_info >= (3, 11):  # resolvable by typing.get_type_hints
+    from typing import Unpack
+elif TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = [
     "DEFAULT_NS",
@@ -62,6 +72,9 @@ __all__ = [
     "DOMAINS",
     "DEFAULT_TOLERANCES",
     "METHODS",
+    "DiffusionRunFields",
+    "Nodes",
+    "Problem",
     "adaptation_study",
     "correction_study",
     "default_ns",
@@ -196,29 +209,94 @@ def check_methods(methods: Sequence[str]) -> list[str]:
     return methods
 
 
+@dataclass(frozen=True)
+class Nodes(OptionGroup):
+    """How the nodes of a run's cloud are placed: ``interior``, the interior generator
+    (:data:`compatcloud.clouds.INTERIOR_KINDS`, or "file" for a recipe that reads its
+    cloud from a file and ignores it); ``seed``: the seed of the random generators (an
+    integer ≥ 0, or None: the generator's default)."""
+
+    interior: str = "halton"
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        check_choice(self.interior, (*INTERIOR_KINDS, "file"), "interior")
+        seed = self.seed
+        if seed is not None and not (
+            isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0
+        ):
+            raise InputError(f"seed must be an integer ≥ 0 or None, got {seed!r}", argument="seed")
+
+
+@dataclass(frozen=True)
+class Problem(OptionGroup):
+    """The diffusion problem of a run and its solve: ``case``, the manufactured solution
+    (a name of :data:`compatcloud.diffusion.CASE_NAMES` or a formula in x, y, z; None:
+    :func:`~compatcloud.diffusion.default_case` of the domain's dimension); ``solver``:
+    the linear solver (:data:`compatcloud.solvers.SOLVERS`); ``stabilisation``: α ≥ 0 of
+    the solve's K + α H (:func:`~compatcloud.diffusion.diffusion_matrix`; None: the
+    method's own, :func:`method_stabilisation`)."""
+
+    case: str | None = None
+    solver: str = "auto"
+    stabilisation: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.case is not None and not isinstance(self.case, str):
+            raise InputError(
+                f"case must be a case name or a formula, got {self.case!r}", argument="case"
+            )
+        check_choice(self.solver, SOLVERS, "solver")
+        if self.stabilisation is not None:
+            settle(self, stabilisation=check_stabilisation(self.stabilisation))
+
+
+class DiffusionRunFields(TypedDict, total=False):
+    """The fields of :func:`diffusion_run`'s groups, as loose keywords (the type of its
+    ``**fields``)."""
+
+    gradient: str
+    kernel: str
+    hfac: float
+    volumes: str
+    max_condition: float
+    interior: str
+    seed: int | None
+    case: str | None
+    solver: str
+    stabilisation: float | None
+    tol: float
+    max_iter: int
+    patience: int
+
+
+_STOPPING_FIELDS = tuple(f.name for f in dataclasses.fields(Stopping))
+
+
 def diffusion_run(
     n: int,
     *,
     method: str = "uncorrected",
     domain: Domain = "unit_square",
-    case: str | None = None,
-    gradient: str = "r1",
-    kernel: str = DEFAULT_KERNEL,
-    hfac: float = DEFAULT_HFAC,
-    volumes: str = "shepard",
-    interior: str = "halton",
-    seed: int | None = None,
-    solver: str = "auto",
-    tol: float = 1.0,
+    discretisation: Discretisation = Discretisation(),
+    nodes: Nodes = Nodes(),
+    problem: Problem = Problem(),
+    stop: Stopping = Stopping(),
     adapt_options: dict | None = None,
-    stabilisation: float | None = None,
     progress: bool | None = False,
+    **fields: Unpack[DiffusionRunFields],
 ) -> dict:
     """One resolution of the manufactured case on ``domain``; returns the run record.
 
-    ``case``: a name of :data:`compatcloud.diffusion.CASES`, by default
-    :func:`~compatcloud.diffusion.default_case` of the domain's dimension: the talk's
-    sin(2πx) sin(4πy) in 2D, sin(πx) sin(2πy) sin(πz) in 3D.
+    ``discretisation`` (:class:`~compatcloud.options.Discretisation`): the operators
+    (gradient, kernel, hfac, volumes, max_condition). ``nodes`` (:class:`Nodes`): the
+    interior generator and seed of the cloud. ``problem`` (:class:`Problem`): the
+    ``case``, by default :func:`~compatcloud.diffusion.default_case` of the domain's
+    dimension (the talk's sin(2πx) sin(4πy) in 2D, sin(πx) sin(2πy) sin(πz) in 3D), the
+    ``solver`` and the ``stabilisation`` α of the solve's pair stabilisation
+    (:func:`~compatcloud.diffusion.diffusion_matrix`; None:
+    :data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
+    others).
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
     defect, correction or adaptation, solve; ``computed`` lists the lazy operator stages
@@ -226,41 +304,73 @@ def diffusion_run(
     the process (bytes, :class:`~compatcloud.workflow.memory.PeakResident`; None where it cannot
     be measured) during each of the stages cloud, adaptation, defect (the operators up
     to ∇*1), correction and solve, ``peak_memory_bytes`` the largest. For ``adapted``,
-    ``tol`` is the target ‖∇*1‖, ``adapt_options`` go to :func:`compatcloud.adapt` and
-    ``progress`` is its progress bar (None: on a terminal). ``stabilisation``: α of the
-    solve's pair stabilisation (:func:`~compatcloud.diffusion.diffusion_matrix`); None:
-    :data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
-    others.
+    ``stop`` (:class:`~compatcloud.adapt.Stopping`) says when the adaptation stops (its
+    ``tol``, the target ‖∇*1‖, is recorded), ``adapt_options`` go to
+    :func:`compatcloud.adapt` (a Stopping field or ``stop`` among them is taken as
+    given here) and ``progress`` is its progress bar (None: on a terminal).
+
+    ``fields`` (:class:`DiffusionRunFields`): each field of a group may be given as a
+    keyword of its own instead, as in earlier versions, with the same meaning and
+    default — ``diffusion_run(20, method="adapted", gradient="sph", solver="cholesky",
+    tol=3.0)`` is ``diffusion_run(20, method="adapted",
+    discretisation=Discretisation(gradient="sph"), problem=Problem(solver="cholesky"),
+    stop=Stopping(tol=3.0))``: gradient, kernel, hfac, volumes, max_condition
+    (``discretisation``); interior, seed (``nodes``); case, solver, stabilisation
+    (``problem``); tol, max_iter, patience (``stop``). A group and one of its fields
+    together, or an unknown keyword, is an InputError.
     """
+    options = dict(adapt_options or {})
+    lifted = {key: options.pop(key) for key in _STOPPING_FIELDS if key in options}
+    clash = sorted(lifted.keys() & fields.keys())
+    if clash:
+        raise InputError(
+            f"diffusion_run() got both {clash[0]}= and adapt_options[{clash[0]!r}]: give one",
+            argument=clash[0],
+        )
+    if "stop" in options:
+        if stop is not diffusion_run.__kwdefaults__["stop"]:
+            raise InputError(
+                "diffusion_run() got both stop= and adapt_options['stop']: give one",
+                argument="stop",
+            )
+        stop = options.pop("stop")
+    discretisation, nodes, problem, stop = gather(
+        diffusion_run,
+        {**fields, **lifted},
+        discretisation=discretisation,
+        nodes=nodes,
+        problem=problem,
+        stop=stop,
+    )
+    gradient, kernel, hfac, volumes = (
+        discretisation.gradient,
+        discretisation.kernel,
+        discretisation.hfac,
+        discretisation.volumes,
+    )
+    interior, seed, solver = nodes.interior, nodes.seed, problem.solver
     check_methods([method])
-    alpha = method_stabilisation(method, stabilisation)
+    alpha = method_stabilisation(method, problem.stabilisation)
     stage = _Stages()
     with stage("cloud"):
         cloud = _cloud_of(domain, n, interior, seed)
-    case = manufactured_case(case, cloud.dim)
+    case = manufactured_case(problem.case, cloud.dim)
     record = {}
     if method == "adapted":
         with stage("adaptation"), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the reason is recorded instead
             result = adapt(
-                cloud,
-                gradient=gradient,
-                kernel=kernel,
-                hfac=hfac,
-                volumes=volumes,
-                tol=tol,
-                progress=progress,
-                **(adapt_options or {}),
+                cloud, discretisation=discretisation, stop=stop, progress=progress, **options
             )
         record.update(
-            tol=tol,
+            tol=stop.tol,
             adapt_reason=result.reason,
             adapt_iterations=result.iterations,
             defect_before=result.initial_norm,
         )
         cloud = result.cloud
     with stage("defect", timed=False):
-        ops = base = Operators(cloud, gradient, kernel, hfac, volumes)
+        ops = base = Operators(cloud, gradient, kernel, hfac, volumes, discretisation.max_condition)
         defect_norm = ops.defect_norm()
     seconds = stage.seconds
     seconds["neighbours"] = ops.timings["neighbours"]
@@ -599,14 +709,15 @@ def advect_run(
     cloud = _cloud_of(domain, n, interior, seed)
     velocity = default_velocity(domain_name(domain)) if velocity is None else velocity
     check_choice(velocity, VELOCITIES, "velocity")
-    result = advect(cloud, VELOCITIES[velocity], t_end, gamma=gamma, progress=False, **options)
+    options = {**options, **_output_fields(options, progress=False)}
+    result = advect(cloud, VELOCITIES[velocity], t_end, gamma=gamma, **options)
     record = {
         "result": result,
         "domain": domain_name(domain),
         "velocity": velocity,
         "n": int(n),
         "N": cloud.n_nodes,
-        "h": options.get("hfac", DEFAULT_HFAC) * cloud.dx,
+        "h": result.hfac * cloud.dx,
         "gamma": result.gamma,
         "gamma_rule": list(gamma) if isinstance(gamma, tuple) else None,
         "defect_norm": float(result.defect_norms[-1]),
@@ -637,6 +748,15 @@ def advect_run(
     return record
 
 
+def _output_fields(options: dict, **values) -> dict:
+    """The keywords that set the fields ``values`` of :func:`compatcloud.advect`'s
+    output: its ``output`` group with them replaced when ``options`` holds one, else the
+    loose keywords."""
+    if "output" in options:
+        return {"output": dataclasses.replace(options["output"], **values)}
+    return values
+
+
 def advect_study(
     ns: Sequence[int] | None = None,
     gammas: Sequence[float] = DEFAULT_GAMMAS,
@@ -665,7 +785,8 @@ def advect_study(
     from ..advect import ScaledGamma
 
     ns = _resolutions(ns, options, "advection")
-    snapshots = {} if vtk is None else {"snapshots": True}  # what the VTK series show
+    # what the VTK series show
+    snapshots = {} if vtk is None else _output_fields(options, snapshots=True)
     gammas_of_jobs = [float(g) for g in gammas] + [ScaledGamma(float(c), 0.5) for c in scaled]
     jobs = [
         {"n": n, "gamma": gamma, **options, **snapshots} for gamma in gammas_of_jobs for n in ns
