@@ -83,25 +83,22 @@ def pysph_iteration(array, evaluator, boundary, tau: float):
 
 def rust_iteration(cloud, h, tau, facets, wall, gradient="sph"):
     """The Rust iteration: state, then the capped, wall-respecting move."""
-    g, v, _ = _core.cloud_state(cloud.points, cloud.surface, "wendland_c2", h, gradient)
+    operator = _core.Operator("wendland_c2", h, gradient)
+    g, v, _ = _core.cloud_state(cloud.points, cloud.surface, operator)
     proposed = np.ascontiguousarray(-tau * v[:, None] * g)
     moved, _, _ = _core.capped_move(
         cloud.points,
-        np.ascontiguousarray(cloud.interior),
-        proposed,
-        np.sqrt(v),
-        facets,
-        wall,
-        MAX_MOVE,
-        0.25 * cloud.dx,
-        2.0 * cloud.dx,
+        (np.ascontiguousarray(cloud.interior), proposed, np.sqrt(v)),
+        (facets, wall),
+        (MAX_MOVE, 0.25 * cloud.dx, 2.0 * cloud.dx, False),
     )
     return moved, v, g
 
 
 NUMPY_CALL = "reference.sph_shepard_state(points, surface, h) + numpy_move(...)"
 RUST_CALL = (
-    '_core.cloud_state(points, surface, "wendland_c2", h, "{gradient}") + _core.capped_move(...)'
+    '_core.cloud_state(points, surface, _core.Operator("wendland_c2", h, "{gradient}"))'
+    " + _core.capped_move(...)"
 )
 PYSPH_CALL = (
     "SPHEvaluator.update() + evaluate() [SummationDensity, ShepardGradient; WendlandQuintic]"

@@ -89,9 +89,10 @@ def _numpy_rk2_step(cloud, x, gamma, h, dt):
 
 def _core_rk2_step(lists, movable, x, gamma, dt):
     """One Heun step by the core's fused stages, as advect's loop takes it."""
-    k1 = lists.rate(x, movable, "taylor_green", 1, gamma)
+    advection = (movable, ("taylor_green", 1), (gamma, False))
+    k1 = lists.rate(x, advection)
     # the second stage returns the Heun increment (dt/2)·(k1 + k2)
-    return x + lists.rate(x, movable, "taylor_green", 1, gamma, offset=k1, dt=dt, heun=0.5 * dt)
+    return x + lists.rate(x, advection, (k1, dt, 0.5 * dt))
 
 
 def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
@@ -101,7 +102,9 @@ def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
     v = taylor_green(cloud.points)[cloud.interior]
     limit = 0.25 * cloud.dx / float(np.sqrt((v * v).sum(axis=1).max()))
     if gamma > 0:
-        lists = _core.MovingState(cloud.surface, "wendland_c2", h, "sph", "shepard", skin=0.4 * h)
+        lists = _core.MovingState(
+            cloud.surface, _core.Operator("wendland_c2", h, "sph"), skin=0.4 * h
+        )
         rho = ale_stiffness(lambda x: lists.evaluate(x)[0], cloud.points, cloud.interior, cloud.dx)
         limit = min(limit, 1.0 / (gamma * rho))
     return limit
@@ -183,7 +186,7 @@ def run_all(args: argparse.Namespace) -> list[dict]:
     order = _cell_order(cloud.points, h)
     nodes = SimpleNamespace(boundary=cloud.boundary[order], surface=cloud.surface[order])
     x = np.ascontiguousarray(cloud.points[order])
-    lists = _core.MovingState(nodes.surface, "wendland_c2", h, "sph", "shepard", skin=SKIN * h)
+    lists = _core.MovingState(nodes.surface, _core.Operator("wendland_c2", h, "sph"), skin=SKIN * h)
     movable = ~nodes.boundary
     repeats = args.step_repeats
     # the two steps alternate, round by round, so that both meet the host's slow phases

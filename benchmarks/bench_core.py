@@ -370,18 +370,17 @@ def bench_defect(
     functions = [lambda: numpy_function(points, surface, h)]
     rust = core_function(core, "defect_from_positions")
     call = (
-        f'_core.defect_from_positions(points, surface, kernel="wendland_c2", h=h, '
-        f'gradient="{gradient}", volumes="shepard")'
+        f'_core.defect_from_positions(points, surface, _core.Operator("wendland_c2", h, '
+        f'"{gradient}", "shepard"))'
     )
     threads = f"{threads_here()['rayon']} (rayon)"
     rows: list[dict] = []
     note = ""
     if rust is not None:
+        operator = core.Operator("wendland_c2", h, gradient, "shepard")
 
         def run() -> np.ndarray:
-            return rust(
-                points, surface, kernel="wendland_c2", h=h, gradient=gradient, volumes="shepard"
-            )
+            return rust(points, surface, operator)
 
         try:
             got = np.asarray(run())

@@ -137,7 +137,9 @@ def test_the_measured_stiffness_is_the_spectral_radius(residual):
     """Power iteration against the eigenvalues of the Jacobian built column by column."""
     cloud = cc.unit_square(n=7, interior="halton")
     h = 1.3 * cloud.dx
-    lists = _core.MovingState(cloud.surface, "wendland_c2", h, residual, "shepard", skin=0.4 * h)
+    lists = _core.MovingState(
+        cloud.surface, _core.Operator("wendland_c2", h, residual, "shepard"), skin=0.4 * h
+    )
 
     def evaluate(x):
         return lists.evaluate(x)[0]
@@ -178,7 +180,9 @@ def test_a_user_dt_at_the_limit_estimated_in_another_node_order_is_taken():
     # agree to about 1e-9 only, which the refusal tolerates; 1e-5 above is refused
     cloud = cc.unit_square(n=30)
     h = 1.3 * cloud.dx
-    lists = _core.MovingState(cloud.surface, "wendland_c2", h, "sph", "shepard", skin=0.4 * h)
+    lists = _core.MovingState(
+        cloud.surface, _core.Operator("wendland_c2", h, "sph", "shepard"), skin=0.4 * h
+    )
     rho = ale_stiffness(lambda x: lists.evaluate(x)[0], cloud.points, cloud.interior, cloud.dx)
     limit = 1.0 / (1.0 * rho)
     assert limit < 0.25 * cloud.dx  # the diffusive limit binds
@@ -340,46 +344,61 @@ def test_the_fused_stages_take_the_taylor_green_field_objects_only():
 def test_the_core_rate_checks_its_arguments():
     cloud = cc.unit_square(n=8)
     h = 1.3 * cloud.dx
-    lists = _core.MovingState(cloud.surface, "wendland_c2", h, "sph")
+    lists = _core.MovingState(cloud.surface, _core.Operator("wendland_c2", h, "sph"))
     x, movable = cloud.points, cloud.interior
-    rate = lists.rate(x, movable, scale=0.01)
+
+    def rate_of(
+        x,
+        movable,
+        field="taylor_green",
+        cells=1,
+        scale=0.0,
+        offset=None,
+        dt=0.0,
+        heun=None,
+        parts=False,
+    ):
+        advection = (movable, (field, cells), (scale, False))
+        stage = None if offset is None else (offset, dt, heun)
+        return (lists.rate_parts if parts else lists.rate)(x, advection, stage)
+
+    rate = rate_of(x, movable, scale=0.01)
     g, _, _ = lists.evaluate(x)
     want = np.where(movable[:, None], taylor_green(x) - 0.01 * g, 0.0)
     np.testing.assert_array_equal(rate, want)
     # y = x + dt·offset
     offset = np.ones_like(x)
-    moved = lists.rate(x, movable, scale=0.01, offset=offset, dt=1e-3)
+    moved = rate_of(x, movable, scale=0.01, offset=offset, dt=1e-3)
     g, vol, _ = lists.evaluate(x + 1e-3 * offset)
     want = np.where(movable[:, None], taylor_green(x + 1e-3 * offset) - 0.01 * g, 0.0)
     np.testing.assert_array_equal(moved, want)
-    k, defect, volumes, c = lists.rate(x, movable, scale=0.01, offset=offset, dt=1e-3, parts=True)
+    k, defect, volumes, c = rate_of(x, movable, scale=0.01, offset=offset, dt=1e-3, parts=True)
     np.testing.assert_array_equal(k, want)
     np.testing.assert_array_equal(defect, g)
     np.testing.assert_array_equal(volumes, vol)
     np.testing.assert_array_equal(c, 0.01 * g)
     # the Heun increment w·(offset + rate), bit for bit as NumPy writes it
     w = 0.5e-3
-    increment = lists.rate(x, movable, scale=0.01, offset=offset, dt=1e-3, heun=w)
+    increment = rate_of(x, movable, scale=0.01, offset=offset, dt=1e-3, heun=w)
     np.testing.assert_array_equal(increment, w * (offset + want))
     for kwargs, argument in [
-        (dict(heun=0.1), "heun"),
         (dict(offset=offset, heun=np.nan), "heun"),
         (dict(field="swirl"), "field"),
         (dict(cells=0), "cells"),
         (dict(scale=np.nan), "scale"),
-        (dict(dt=np.inf), "dt"),
+        (dict(offset=offset, dt=np.inf), "dt"),
         (dict(offset=np.ones((3, 2))), "offset"),
         (dict(offset=np.full_like(x, np.nan), dt=0.1), "offset"),
     ]:
         with pytest.raises(InputError) as caught:
-            lists.rate(x, movable, **kwargs)
+            rate_of(x, movable, **kwargs)
         assert caught.value.argument == argument, kwargs
     with pytest.raises(InputError) as caught:
-        lists.rate(x, movable[:-1])
+        rate_of(x, movable[:-1])
     assert caught.value.argument == "movable"
     # (also without the ALE term, where no ∇*1 is evaluated)
     with pytest.raises(InputError) as caught:
-        lists.rate(x[:-1], movable)
+        rate_of(x[:-1], movable)
     assert caught.value.argument == "points"
     with pytest.raises(InputError, match="points") as caught:
-        lists.rate(x, movable, offset=np.full_like(x, 1e300), dt=1e300)
+        rate_of(x, movable, offset=np.full_like(x, 1e300), dt=1e300)

@@ -24,7 +24,7 @@ def test_non_finite_positions_name_the_node():
     with pytest.raises(cc.InputError, match=r"points\[17, 1\]"):
         _core.neighbours(points, 0.1)
     with pytest.raises(cc.InputError, match=r"points\[17, 1\]"):
-        _core.defect_from_positions(points, cloud.surface, "wendland_c2", 0.1, "r1")
+        _core.defect_from_positions(points, cloud.surface, _core.Operator("wendland_c2", 0.1, "r1"))
 
 
 def test_wrong_shapes_and_dimensions():
@@ -56,7 +56,7 @@ def test_unknown_names():
     with pytest.raises(cc.InputError, match="volumes"):
         cc.operators(_square(), "r1", volumes="voronoi")
     with pytest.raises(cc.InputError, match="gradient"):
-        _core.defect_from_positions(_square().points, _square().surface, "wendland_c2", 0.1, "xx")
+        _core.Operator("wendland_c2", 0.1, "xx")
 
 
 def test_bad_volumes_array_names_the_node():
@@ -119,21 +119,43 @@ def test_core_rejects_malformed_neighbour_lists():
     bad = nb.indices.copy()
     bad[10] = cloud.n_nodes + 3
     with pytest.raises(cc.InputError, match="names node"):
-        _core.shepard_volumes(cloud.points, nb.offsets, bad, "wendland_c2", ops.h)
+        _core.Stencil(cloud.points, nb.offsets, bad, "wendland_c2", ops.h)
     with pytest.raises(cc.InputError, match="offsets"):
-        _core.shepard_volumes(cloud.points, nb.offsets[:-1], nb.indices, "wendland_c2", ops.h)
+        _core.Stencil(cloud.points, nb.offsets[:-1], nb.indices, "wendland_c2", ops.h)
+    stencil = _core.Stencil(cloud.points, nb.offsets, nb.indices, "wendland_c2", ops.h)
+    with pytest.raises(cc.InputError, match="volumes"):
+        stencil.defect(cloud.surface, "sph")
+    with pytest.raises(cc.InputError, match=r"volumes\[4\]"):
+        stencil.with_volumes(np.where(np.arange(cloud.n_nodes) == 4, -1.0, ops.volumes))
     with pytest.raises(cc.InputError, match="node_matrices"):
-        _core.defect(
-            cloud.points,
-            nb.offsets,
-            nb.indices,
-            "wendland_c2",
-            ops.h,
-            ops.volumes,
-            cloud.surface,
-            "r1",
-            np.zeros((2, 2, 2)),
-        )
+        stencil.with_volumes(ops.volumes).defect(cloud.surface, "r1", np.zeros((2, 2, 2)))
+    # a row that does not name its own node: refused when the stencil is made
+    first = slice(nb.offsets[0], nb.offsets[1])
+    own = nb.offsets[0] + int(np.flatnonzero(nb.indices[first] == 0)[0])
+    no_self = nb.indices.copy()
+    no_self[own] = nb.indices[first][nb.indices[first] != 0][0]
+    with pytest.raises(cc.InputError, match="row 0 does not list node 0"):
+        _core.Stencil(cloud.points, nb.offsets, no_self, "wendland_c2", ops.h)
+    # arrays of the wrong length for the stencil, each named
+    full = stencil.with_volumes(ops.volumes)
+    with pytest.raises(cc.InputError, match="surface"):
+        full.defect(cloud.surface[:-1], "sph")
+    with pytest.raises(cc.InputError, match="coefficients"):
+        full.correction_normal_matrix(np.zeros((3, 2)))
+    with pytest.raises(cc.InputError, match="y"):
+        full.corrected_coefficients(ops.coefficients, np.zeros((3, 2)))
+
+
+def test_a_moving_state_refuses_points_of_another_dimension():
+    cloud = _square()
+    state = _core.MovingState(cloud.surface, _core.Operator("wendland_c2", 0.1, "sph"))
+    with pytest.raises(cc.InputError, match="dimension 3") as info:
+        state.evaluate(np.zeros((cloud.n_nodes, 3)))
+    assert info.value.argument == "points"
+    with pytest.raises(cc.InputError, match="surface"):
+        _core.MovingState(np.full((4, 2), np.nan), _core.Operator("wendland_c2", 0.1, "sph"))
+    with pytest.raises(cc.InputError, match="volumes"):
+        _core.Operator("wendland_c2", 0.1, "sph", "voronoi")
 
 
 def test_node_in_a_hole_is_named_in_input_order():

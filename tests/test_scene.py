@@ -212,6 +212,23 @@ def _fail(*args, **kwargs):
     raise AssertionError("work started")
 
 
+def _stencil_without(stencil_class, *refused: str):
+    """A stand-in for ``_core.Stencil`` whose stencils fail on the methods ``refused``."""
+
+    class Refusing:
+        def __init__(self, inner):
+            self._inner = inner
+
+        def __getattr__(self, name):
+            if name in refused:
+                return _fail
+            if name == "with_volumes":
+                return lambda volumes: Refusing(self._inner.with_volumes(volumes))
+            return getattr(self._inner, name)
+
+    return lambda *args, **kwargs: Refusing(stencil_class(*args, **kwargs))
+
+
 # --- the plan and the runner --------------------------------------------------------
 
 
@@ -237,8 +254,8 @@ def test_an_sph_adaptation_builds_no_operator_at_all(tmp_path, monkeypatch, caps
     assert plan.run_stages() == set()  # inside the core's moving state, no Operators
     assert not (tmp_path / "adapt.json").exists()  # the dry run wrote nothing
     # the run never assembles a matrix, never builds B_i, never makes an Operators
-    for name in ("gradient_coefficients", "node_matrices", "defect", "shepard_volumes"):
-        monkeypatch.setattr(_core, name, _fail)
+    # (every operator on neighbour lists goes through a _core.Stencil)
+    monkeypatch.setattr(_core, "Stencil", _fail)
     monkeypatch.setattr(Operators, "__init__", _fail)
     result = run_plan(plan, progress=False, echo=lambda text: None)
     assert all(r["reason"] == "tolerance" and r["computed"] == [] for r in result["runs"])
@@ -250,7 +267,7 @@ def test_b_i_only_for_r1_and_the_boundary_term_only_where_integrated(tmp_path, m
     r0 = plan_scene(load_scene(path, overrides=['operators.gradient="r0"'], out_dir=tmp_path))
     assert "node_matrices" not in r0.builds() and "boundary" not in r0.builds()
     assert "assembly" in r0.builds()  # the dual of the corrected gradient is a matrix one
-    monkeypatch.setattr(_core, "node_matrices", _fail)
+    monkeypatch.setattr(_core, "Stencil", _stencil_without(_core.Stencil, "node_matrices"))
     result = run_plan(r0, progress=False, echo=lambda text: None)
     assert all("node_matrices" not in r["computed"] for r in result["runs"])
     assert all(r["defect_norm"] < 1e-10 for r in result["runs"])

@@ -7,7 +7,7 @@ offsets (N + 1,) and uint32 indices (nnz,). Errors arrive as
 
 from __future__ import annotations
 
-from typing import Literal, final, overload
+from typing import Literal, final
 
 import numpy as np
 import numpy.typing as npt
@@ -23,25 +23,18 @@ __all__ = [
     "GRADIENTS",
     "KERNELS",
     "MovingState",
+    "Operator",
     "QuadraticCorrection",
     "SparseCholesky",
     "SparseLu",
+    "Stencil",
     "__version__",
     "brute_force_neighbours",
     "capped_move",
     "cloud_state",
-    "corrected_coefficients",
-    "correction_normal_matrix",
-    "defect",
     "defect_from_positions",
-    "gradient_coefficients",
     "kernel_values",
-    "local_correction",
     "neighbours",
-    "nodal_diffusion_matrix",
-    "node_matrices",
-    "quadratic_stencils",
-    "shepard_volumes",
     "taylor_green",
     "wall_distances",
 ]
@@ -65,117 +58,88 @@ def brute_force_neighbours(points: _F64, radius: float) -> tuple[_Offsets, _Indi
 def kernel_values(kernel: str, r: _F64, h: float, dim: int) -> tuple[_F64, _F64]:
     """(W(r), dW/dr)."""
 
-def shepard_volumes(
-    points: _F64, offsets: _Offsets, indices: _Indices, kernel: str, h: float
-) -> _F64:
-    """V_i = 1/Σ_j W_ij (N,)."""
+@final
+class Stencil:
+    """The stencil of the nodal operators of one cloud: positions (N, d), symmetric
+    neighbour lists (CSR, each row naming its node), the kernel of smoothing length h
+    and, for every operator but the Shepard volumes, the nodal volumes (N,). Checked
+    when made (InputError naming the argument, and the node where there is one); the
+    arrays are held, not copied."""
 
-def node_matrices(
-    points: _F64,
-    offsets: _Offsets,
-    indices: _Indices,
-    kernel: str,
-    h: float,
-    volumes: _F64,
-    gradient: str,
-    max_condition: float = ...,
-) -> _F64 | None:
-    """R1: B (N, d, d); MLS: G (N, d, d+1); None for sph, r0, adami."""
+    def __new__(
+        cls,
+        points: _F64,
+        offsets: _Offsets,
+        indices: _Indices,
+        kernel: str,
+        h: float,
+        volumes: _F64 | None = None,
+    ) -> Stencil: ...
+    @property
+    def n(self) -> int:
+        """The number of nodes N."""
+    def with_volumes(self, volumes: _F64) -> Stencil:
+        """The same stencil with the volumes ``volumes`` (N,)."""
+    def shepard_volumes(self) -> _F64:
+        """V_i = 1/Σ_j W_ij (N,)."""
+    def node_matrices(self, gradient: str, max_condition: float = ...) -> _F64 | None:
+        """R1: B (N, d, d); MLS: G (N, d, d+1); None for sph, r0, adami."""
+    def gradient_coefficients(self, gradient: str, node_matrices: _F64 | None = None) -> _F64:
+        """A_ij (nnz, d), aligned with the CSR: V_i ∇_i f = Σ_j A_ij f_j."""
+    def defect(self, surface: _F64, gradient: str, node_matrices: _F64 | None = None) -> _F64:
+        """∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i (N, d), matrix-free."""
+    def correction_normal_matrix(self, coefficients: _F64) -> tuple[_Offsets, _Indices, _F64]:
+        """M Mᵀ of the least-norm correction as N × N CSR (offsets, columns, values)."""
+    def corrected_coefficients(self, coefficients: _F64, y: _F64) -> _F64:
+        """A + ΔA (nnz, d) for the multipliers y (N, d)."""
+    def local_correction(
+        self,
+        walls: tuple[_F64, _Bool],
+        coefficients: _F64,
+        degrees: tuple[int, str, tuple[int, int, int]],
+        max_condition: float,
+    ) -> tuple[_F64, _F64, npt.NDArray[np.uint8]]:
+        """(trial, test, degree per node) for ``walls`` = (surface, constrained) and
+        ``degrees`` = (row_degree, columns, column_degrees): the trial rows exact on
+        P_row_degree, the test columns of the constrained nodes dual-exact on
+        P_column_degrees[0] (columns="dual") or making the rows of K = Σ_d Âᵀ V⁻¹ A exact
+        on P_k (columns="laplacian", column_degrees = (interior, wall, least)), each
+        changed alone; the degree each column reached (0 where not constrained)."""
+    def nodal_diffusion_matrix(
+        self,
+        trial: _F64,
+        test: _F64,
+        stabilisation: tuple[float, _Bool, tuple[int, int]],
+        max_condition: float,
+    ) -> tuple[_Offsets, _Indices, _F64, npt.NDArray[np.uint8]]:
+        """The CSR (offsets, columns, values) of K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows
+        sorted) for ``stabilisation`` = (α, boundary flags, fit_degrees), H_s the
+        polynomial-fit stabilisation with fits of degree fit_degrees = (interior,
+        boundary node), and the degree of every node's fit (0: no term)."""
+    def quadratic_stencils(self, max_condition: float) -> tuple[_F64, _Bool]:
+        """(g^d_ij (nnz, d), fitted (N,)): the quadratic MLS gradient stencils of the
+        nodes whose kernel-weighted quadratic fit has a moment condition number ≤
+        max_condition, zero rows elsewhere."""
 
-def gradient_coefficients(
-    points: _F64,
-    offsets: _Offsets,
-    indices: _Indices,
-    kernel: str,
-    h: float,
-    volumes: _F64,
-    gradient: str,
-    node_matrices: _F64 | None = None,
-) -> _F64:
-    """A_ij (nnz, d), aligned with the CSR: V_i ∇_i f = Σ_j A_ij f_j."""
+@final
+class Operator:
+    """The operator whose ∇*1 is computed from positions alone: the kernel of smoothing
+    length h, the gradient family, the volumes ("shepard", None: the same, or N
+    positive volumes) and the bound on the condition number of the node matrices."""
 
-def defect(
-    points: _F64,
-    offsets: _Offsets,
-    indices: _Indices,
-    kernel: str,
-    h: float,
-    volumes: _F64,
-    surface: _F64,
-    gradient: str,
-    node_matrices: _F64 | None = None,
-) -> _F64:
-    """∇*1 (N, d), matrix-free."""
+    def __new__(
+        cls,
+        kernel: str,
+        h: float,
+        gradient: str,
+        volumes: str | _F64 | None = None,
+        max_condition: float = ...,
+    ) -> Operator: ...
 
-def defect_from_positions(
-    points: _F64,
-    surface: _F64,
-    kernel: str,
-    h: float,
-    gradient: str,
-    volumes: str | _F64 | None = None,
-    max_condition: float = ...,
-) -> _F64:
+def defect_from_positions(points: _F64, surface: _F64, operator: Operator) -> _F64:
     """∇*1 (N, d) from positions: neighbours, volumes, node matrices, defect in one call."""
 
-def correction_normal_matrix(
-    points: _F64, offsets: _Offsets, indices: _Indices, coefficients: _F64, volumes: _F64
-) -> tuple[_Offsets, _Indices, _F64]:
-    """M Mᵀ of the least-norm correction as N × N CSR (offsets, columns, values)."""
-
-def corrected_coefficients(
-    points: _F64, offsets: _Offsets, indices: _Indices, coefficients: _F64, volumes: _F64, y: _F64
-) -> _F64:
-    """A + ΔA (nnz, d) for the multipliers y (N, d)."""
-
-def local_correction(
-    points: _F64,
-    offsets: _Offsets,
-    indices: _Indices,
-    kernel: str,
-    h: float,
-    volumes: _F64,
-    surface: _F64,
-    constrained: _Bool,
-    coefficients: _F64,
-    row_degree: int,
-    columns: str,
-    column_degrees: tuple[int, int, int],
-    max_condition: float,
-) -> tuple[_F64, _F64, npt.NDArray[np.uint8]]:
-    """(trial, test, degree per node): the trial rows exact on P_row_degree, the test
-    columns of the constrained nodes dual-exact on P_column_degrees[0] (columns="dual")
-    or making the rows of K = Σ_d Âᵀ V⁻¹ A exact on P_k (columns="laplacian",
-    column_degrees = (interior, wall, least)), each changed alone; the degree each
-    column reached (0 where not constrained)."""
-
-def nodal_diffusion_matrix(
-    points: _F64,
-    offsets: _Offsets,
-    indices: _Indices,
-    kernel: str,
-    h: float,
-    volumes: _F64,
-    trial: _F64,
-    test: _F64,
-    stabilisation: float,
-    boundary: _Bool,
-    fit_degrees: tuple[int, int],
-    max_condition: float,
-) -> tuple[_Offsets, _Indices, _F64, npt.NDArray[np.uint8]]:
-    """The CSR (offsets, columns, values) of K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows
-    sorted), H_s the polynomial-fit stabilisation with fits of degree ``fit_degrees`` =
-    (interior, boundary node), and the degree of every node's fit (0: no term)."""
-
-def cloud_state(
-    points: _F64,
-    surface: _F64,
-    kernel: str,
-    h: float,
-    gradient: str,
-    volumes: str | _F64 | None = None,
-    max_condition: float = ...,
-) -> tuple[_F64, _F64, float]:
+def cloud_state(points: _F64, surface: _F64, operator: Operator) -> tuple[_F64, _F64, float]:
     """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
 
 def wall_distances(points: _F64, facets: _F64, probe: float) -> _F64:
@@ -187,29 +151,14 @@ def taylor_green(points: _F64, cells: int = 1) -> _F64:
 
 def capped_move(
     points: _F64,
-    movable: npt.NDArray[np.bool_],
-    proposed: _F64,
-    spacing: _F64,
-    facets: _F64,
-    wall_distance: _F64,
-    max_move: float,
-    min_gap: float,
-    probe: float,
-    parity: bool = False,
+    proposal: tuple[_Bool, _F64, _F64],
+    walls: tuple[_F64, _F64],
+    rules: tuple[float, float, float, bool],
 ) -> tuple[_F64, _F64, tuple[float, int, int]]:
-    """(new points, new wall distances, (max displacement, capped, held back))."""
-
-def quadratic_stencils(
-    points: _F64,
-    offsets: _Offsets,
-    indices: _Indices,
-    kernel: str,
-    h: float,
-    max_condition: float,
-) -> tuple[_F64, _Bool]:
-    """(g^d_ij (nnz, d), fitted (N,)): the quadratic MLS gradient stencils of the nodes
-    whose kernel-weighted quadratic fit has a moment condition number ≤ max_condition,
-    zero rows elsewhere."""
+    """One capped, wall-respecting move for ``proposal`` = (movable, proposed
+    displacements (N, d), local spacing (N,)), ``walls`` = (facets (F, d, d), the current
+    wall-distance bounds (N,)) and ``rules`` = (max_move, min_gap, probe, parity): (new
+    points, new wall distances, (max displacement, capped, held back))."""
 
 @final
 class QuadraticCorrection:
@@ -217,15 +166,7 @@ class QuadraticCorrection:
     g_i, projectors Π_i onto the null space of the row constraints), computed once.
     A node whose quadratic fit is singular: DegenerateNodesError naming every one."""
 
-    def __new__(
-        cls,
-        points: _F64,
-        offsets: _Offsets,
-        indices: _Indices,
-        kernel: str,
-        h: float,
-        max_condition: float,
-    ) -> QuadraticCorrection: ...
+    def __new__(cls, stencil: Stencil, max_condition: float) -> QuadraticCorrection: ...
     def stencils(self) -> _F64:
         """g^d_ij (nnz, d): V_i g_i differentiates every quadratic exactly."""
     def stencil_norms(self) -> _F64:
@@ -275,52 +216,28 @@ class SparseCholesky:
 class MovingState:
     """Reusable neighbour lists (built at 2h + skin) for a cloud that moves a little."""
 
-    def __new__(
-        cls,
-        surface: _F64,
-        kernel: str,
-        h: float,
-        gradient: str,
-        volumes: str | _F64 | None = None,
-        skin: float = 0.0,
-        max_condition: float = ...,
-    ) -> MovingState: ...
+    def __new__(cls, surface: _F64, operator: Operator, skin: float = 0.0) -> MovingState: ...
     def evaluate(self, points: _F64) -> tuple[_F64, _F64, float]:
         """(∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes)."""
-    @overload
     def rate(
         self,
         points: _F64,
-        movable: _Bool,
-        field: str = "taylor_green",
-        cells: int = 1,
-        scale: float = 0.0,
-        by_speed: bool = False,
-        offset: _F64 | None = None,
-        dt: float = 0.0,
-        parts: Literal[False] = False,
-        heun: float | None = None,
-    ) -> _F64: ...
-    @overload
-    def rate(
+        advection: tuple[_Bool, tuple[str, int], tuple[float, bool]],
+        stage: tuple[_F64, float, float | None] | None = None,
+    ) -> _F64:
+        """dx/dt = v(y) − c on the movable nodes (0 elsewhere) for ``advection`` =
+        (movable, (field, cells), (scale, by_speed)) at y = points + dt·offset for
+        ``stage`` = (offset, dt, heun) (y = points without a stage), v the built-in field
+        ("taylor_green", ``cells`` per unit length), c = scale·∇*1 (``by_speed``:
+        scale·|v|·∇*1); with a heun weight w the increment w·(offset + dx/dt) in its
+        place, RK2's Heun step for w = dt/2."""
+    def rate_parts(
         self,
         points: _F64,
-        movable: _Bool,
-        field: str = "taylor_green",
-        cells: int = 1,
-        scale: float = 0.0,
-        by_speed: bool = False,
-        offset: _F64 | None = None,
-        dt: float = 0.0,
-        *,
-        parts: Literal[True],
-        heun: float | None = None,
+        advection: tuple[_Bool, tuple[str, int], tuple[float, bool]],
+        stage: tuple[_F64, float, float | None] | None = None,
     ) -> tuple[_F64, _F64, _F64, _F64]:
-        """dx/dt = v(y) − c on the movable nodes (0 elsewhere) at y = points + dt·offset,
-        v the built-in field (Taylor–Green, ``cells`` per unit length), c = scale·∇*1
-        (``by_speed``: scale·|v|·∇*1); with ``heun`` = w (needs ``offset``) the increment
-        w·(offset + dx/dt) in its place, RK2's Heun step for w = dt/2; with ``parts``,
-        (rate, ∇*1, volumes, c)."""
+        """(rate, ∇*1, volumes, c) at y: :meth:`rate` and what it is made of."""
     @property
     def builds(self) -> int:
         """How many times the neighbour lists were built."""

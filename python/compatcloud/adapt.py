@@ -415,12 +415,8 @@ def adapt(
     lists = [
         _core.MovingState(
             cloud.surface,
-            name,
-            h,
-            gradient,
-            given,
+            _core.Operator(name, h, gradient, given, discretisation.max_condition),
             skin=SKIN * h,
-            max_condition=discretisation.max_condition,
         )
         for name, h in kernels
     ]
@@ -511,14 +507,9 @@ class _Mover:
         spacing = state.volumes ** (1.0 / self.cloud.dim)
         moved, moved_wall, (largest, _, _) = _core.capped_move(
             state.points,
-            self.movable,
-            np.ascontiguousarray(proposed),
-            spacing,
-            self.facets,
-            self.wall,
-            self.max_move,
-            self.gap,
-            self.probe,
+            (self.movable, np.ascontiguousarray(proposed), spacing),
+            (self.facets, self.wall),
+            (self.max_move, self.gap, self.probe, False),
         )
         if self.reach is not None:
             reach = self.reach * self.cloud.dx

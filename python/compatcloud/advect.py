@@ -617,7 +617,7 @@ class _Stages:
         self.vmax = float(np.sqrt(speeds.max(initial=0.0)))
         self.strength = fickian_a * h * self.vmax if shift == "fickian" else g_value
         self.lists = _core.MovingState(
-            cloud.surface[self.order], kernel, h, residual, "shepard", skin=SKIN * h
+            cloud.surface[self.order], _core.Operator(kernel, h, residual), skin=SKIN * h
         )
         # with no ALE term (γ = 0) the stages need the velocity only; ∇*1 is evaluated
         # at the sample times, for the history
@@ -654,19 +654,16 @@ class _Stages:
         y = x + dt·offset (y = x without offset), time t; with ``heun`` = w the increment
         w·(offset + dx/dt) in place of dx/dt."""
         if self.cells is not None:
-            out = self.lists.rate(
-                x,
+            advection = (
                 self.movable,
-                "taylor_green",
-                self.cells,
-                self.scale,
-                self.shift == "fickian",
-                offset,
-                dt,
-                sampled,
-                heun,
+                ("taylor_green", self.cells),
+                (self.scale, self.shift == "fickian"),
             )
-            return (out[0], out[1:]) if sampled else (out, None)
+            stage = None if offset is None else (offset, dt, heun)
+            if sampled:
+                rate, *parts = self.lists.rate_parts(x, advection, stage)
+                return rate, tuple(parts)
+            return self.lists.rate(x, advection, stage), None
         if offset is not None:
             x = x + dt * offset
         v = _velocity_of(self.velocity, x, t, self.n, self.d, self.order)
@@ -682,15 +679,9 @@ class _Stages:
         wall-respecting move, no cap on the length)."""
         x, self.wall, _ = _core.capped_move(
             x,
-            self.movable,
-            np.ascontiguousarray(increment),
-            spacing,
-            self.facets,
-            self.wall,
-            1e300,
-            self.gap,
-            self.probe,
-            True,
+            (self.movable, np.ascontiguousarray(increment), spacing),
+            (self.facets, self.wall),
+            (1e300, self.gap, self.probe, True),
         )
         return x
 

@@ -26,7 +26,6 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from . import _core
 from .errors import DegenerateNodesError, InputError, check_choice
 from .linalg import factored
 from .norms import interior_rms
@@ -93,10 +92,7 @@ class CorrectionReport(NamedTuple):
 
 def correction_system(ops: Operators) -> tuple[sp.csr_matrix, np.ndarray]:
     """(M Mᵀ over all N nodes as CSR, r = V ∇*1 as (N, d)), before any restriction."""
-    nb = ops.neighbours
-    offsets, columns, values = _core.correction_normal_matrix(
-        ops.cloud.points, nb.offsets, nb.indices, ops.coefficients, ops.volumes
-    )
+    offsets, columns, values = ops.stencil.correction_normal_matrix(ops.coefficients)
     n = ops.cloud.n_nodes
     normal = sp.csr_matrix(
         (values, columns.astype(np.int64), offsets.astype(np.int64)), shape=(n, n)
@@ -337,10 +333,7 @@ def correct(
     y = np.zeros((cloud.n_nodes, cloud.dim))
     y[keep] = y_kept
     start = time.perf_counter()
-    nb = ops.neighbours
-    coefficients = _core.corrected_coefficients(
-        cloud.points, nb.offsets, nb.indices, ops.coefficients, ops.volumes, y
-    )
+    coefficients = ops.stencil.corrected_coefficients(ops.coefficients, y)
     corrected = ops.with_coefficients(coefficients, f"{ops.label}+corrected")
     after = corrected.defect()
     seconds["apply"] = time.perf_counter() - start

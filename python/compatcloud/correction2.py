@@ -82,9 +82,7 @@ class QuadraticCorrection:
         nb = ops.neighbours
         self.ops = ops
         try:
-            self.blocks = _core.QuadraticCorrection(
-                ops.cloud.points, nb.offsets, nb.indices, ops.kernel, ops.h, MAX_CONDITION
-            )
+            self.blocks = _core.QuadraticCorrection(ops.stencil, MAX_CONDITION)
         except DegenerateNodesError as error:
             raise DegenerateNodesError(
                 f"{error} — raise hfac (now {ops.hfac:g}) so that every support holds a "

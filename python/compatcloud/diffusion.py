@@ -21,7 +21,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core
 from .errors import ConvergenceError, DegenerateNodesError, InputError
 from .kernels import kernel as kernel_values
 from .linalg import factored
@@ -257,21 +256,10 @@ whose one-sided supports carry no well-conditioned cubic."""
 
 
 def _nodal_matrix(ops: Operators, test: np.ndarray, alpha: float):
-    nb, cloud = ops.neighbours, ops.cloud
+    cloud = ops.cloud
     try:
-        offsets, columns, values, degrees = _core.nodal_diffusion_matrix(
-            cloud.points,
-            nb.offsets,
-            nb.indices,
-            ops.kernel,
-            ops.h,
-            ops.volumes,
-            ops.coefficients,
-            test,
-            alpha,
-            cloud.boundary,
-            FIT_DEGREES,
-            FIT_CONDITION,
+        offsets, columns, values, degrees = ops.stencil.nodal_diffusion_matrix(
+            ops.coefficients, test, (alpha, cloud.boundary, FIT_DEGREES), FIT_CONDITION
         )
     except DegenerateNodesError as error:
         raise DegenerateNodesError(

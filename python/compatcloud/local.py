@@ -33,7 +33,6 @@ import time
 
 import numpy as np
 
-from . import _core
 from .errors import DegenerateNodesError, InputError, check_choice
 from .norms import interior_rms
 from .operators import Operators, check_volumes, uniform_volumes, voronoi_volumes
@@ -123,19 +122,10 @@ def local_correction(
     rows = np.repeat(np.arange(cloud.n_nodes), nb.counts())
     scaled = ops.coefficients * (volumes / ops.volumes)[rows, None]
     try:
-        trial, test, reached = _core.local_correction(
-            cloud.points,
-            nb.offsets,
-            nb.indices,
-            ops.kernel,
-            ops.h,
-            volumes,
-            np.ascontiguousarray(cloud.surface),
-            np.ascontiguousarray(cloud.interior),
+        trial, test, reached = ops.stencil.with_volumes(volumes).local_correction(
+            (np.ascontiguousarray(cloud.surface), np.ascontiguousarray(cloud.interior)),
             np.ascontiguousarray(scaled),
-            1,
-            columns,
-            degrees,
+            (1, columns, degrees),
             MAX_CONDITION,
         )
     except DegenerateNodesError as error:

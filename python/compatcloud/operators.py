@@ -279,7 +279,9 @@ _SHARED_STATE = (
     "volume_kind",
     "_given_volumes",
     "neighbours",
+    "_lists",
     "volumes",
+    "stencil",
     "node_matrices",
 )
 
@@ -350,6 +352,7 @@ class Operators:
         if volumes is not None:
             given = check_volumes(volumes, self.cloud.n_nodes)
             derived.__dict__.update(volume_kind="given", _given_volumes=given, volumes=given)
+            derived.__dict__.pop("stencil", None)
         derived.timings = {}
         derived.label = label
         derived._matrix_only = True
@@ -383,19 +386,27 @@ class Operators:
         return self._timed("neighbours", lambda: Neighbours(*_core.neighbours(points, radius)))
 
     @cached_property
+    def _lists(self) -> _core.Stencil:
+        """The core's stencil without volumes (positions, lists, kernel), checked once."""
+        nbrs = self.neighbours
+        return _core.Stencil(self.cloud.points, nbrs.offsets, nbrs.indices, self.kernel, self.h)
+
+    @cached_property
     def volumes(self) -> np.ndarray:
         """Nodal volumes V_i (N,), in length^d."""
         if self.volume_kind == "given":
             return self._given_volumes
         if self.volume_kind == "uniform":
             return self._timed("volumes", lambda: uniform_volumes(self.cloud))
-        nbrs = self.neighbours
-        return self._timed(
-            "volumes",
-            lambda: _core.shepard_volumes(
-                self.cloud.points, nbrs.offsets, nbrs.indices, self.kernel, self.h
-            ),
-        )
+        lists = self._lists
+        return self._timed("volumes", lists.shepard_volumes)
+
+    @cached_property
+    def stencil(self) -> _core.Stencil:
+        """The core's stencil of these operators: positions, neighbour lists, kernel and
+        volumes, checked once; every pass over the lists takes it
+        (``stencil.with_volumes(v)`` for other volumes)."""
+        return self._lists.with_volumes(self.volumes)
 
     @cached_property
     def node_matrices(self) -> np.ndarray | None:
@@ -405,19 +416,9 @@ class Operators:
         """
         if self.gradient not in NODE_MATRICES:
             return None
-        nbrs, volumes = self.neighbours, self.volumes
+        stencil = self.stencil
         return self._timed(
-            "node_matrices",
-            lambda: _core.node_matrices(
-                self.cloud.points,
-                nbrs.offsets,
-                nbrs.indices,
-                self.kernel,
-                self.h,
-                volumes,
-                self.gradient,
-                self.max_condition,
-            ),
+            "node_matrices", lambda: stencil.node_matrices(self.gradient, self.max_condition)
         )
 
     @property
@@ -430,19 +431,9 @@ class Operators:
     @cached_property
     def coefficients(self) -> np.ndarray:
         """A_ij (nnz, d), aligned with the neighbour lists."""
-        nbrs, volumes, mats = self.neighbours, self.volumes, self.node_matrices
+        stencil, mats = self.stencil, self.node_matrices
         return self._timed(
-            "coefficients",
-            lambda: _core.gradient_coefficients(
-                self.cloud.points,
-                nbrs.offsets,
-                nbrs.indices,
-                self.kernel,
-                self.h,
-                volumes,
-                self.gradient,
-                mats,
-            ),
+            "coefficients", lambda: stencil.gradient_coefficients(self.gradient, mats)
         )
 
     def _matrices(self, data: np.ndarray) -> tuple[sp.csr_matrix, ...]:
@@ -509,20 +500,9 @@ class Operators:
             # the matrices exist: the column sums cost one sparse product
             ones = np.ones(self.cloud.n_nodes)
             return self._timed("defect", lambda: self.dual(ones))
-        nbrs, volumes, mats = self.neighbours, self.volumes, self.node_matrices
+        stencil, mats = self.stencil, self.node_matrices
         return self._timed(
-            "defect",
-            lambda: _core.defect(
-                self.cloud.points,
-                nbrs.offsets,
-                nbrs.indices,
-                self.kernel,
-                self.h,
-                volumes,
-                self.cloud.surface,
-                self.gradient,
-                mats,
-            ),
+            "defect", lambda: stencil.defect(self.cloud.surface, self.gradient, mats)
         )
 
     def defect(self) -> np.ndarray:
@@ -592,7 +572,11 @@ def defect(
     """∇*1 (N, d) straight from the positions, in one call to the core (no matrix, no
     neighbour list kept): the fastest way to measure a cloud."""
     ops = Operators(cloud, gradient, kernel, hfac, volumes, max_condition)
-    vols = ops.volume_kind if ops.volume_kind == "shepard" else ops.volumes
-    return _core.defect_from_positions(
-        cloud.points, cloud.surface, ops.kernel, ops.h, ops.gradient, vols, ops.max_condition
-    )
+    return _core.defect_from_positions(cloud.points, cloud.surface, core_operator(ops))
+
+
+def core_operator(ops: Operators) -> _core.Operator:
+    """The core's description of the operator ``ops`` for ∇*1 from positions alone
+    (kernel, h, gradient family, volumes, condition bound)."""
+    volumes = ops.volume_kind if ops.volume_kind == "shepard" else ops.volumes
+    return _core.Operator(ops.kernel, ops.h, ops.gradient, volumes, ops.max_condition)

@@ -38,7 +38,6 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-from . import _core
 from .errors import InputError
 from .kernels import kernel as kernel_values
 from .operators import ADAPTED_STABILISATION, Operators
@@ -76,9 +75,7 @@ def pair_gradients(ops: Operators) -> tuple[list[sp.csr_matrix], np.ndarray]:
     """The gradient matrices G^d (N×N CSR, d of them) of the stabilisation and the nodes
     (N, bool) where they are the quadratic MLS gradient; elsewhere they are V⁻¹ A^d."""
     nb, cloud = ops.neighbours, ops.cloud
-    stencils, fitted = _core.quadratic_stencils(
-        cloud.points, nb.offsets, nb.indices, ops.kernel, ops.h, QUADRATIC_FIT_CONDITION
-    )
+    stencils, fitted = ops.stencil.quadratic_stencils(QUADRATIC_FIT_CONDITION)
     indptr, indices = nb.scipy_index_arrays()
     n = cloud.n_nodes
     rows = np.repeat(np.arange(n), nb.counts())

@@ -36,15 +36,26 @@ fn main() {
             let v = compatcloud_core::operators::volumes::shepard_volumes(p, nb, &kernel).unwrap();
             let t_v = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let b = node_matrices::<2, 3>(p, nb, &kernel, &v, Family::R1, DEFAULT_MAX_CONDITION)
-                .unwrap();
+            let b = node_matrices::<2, 3>(
+                &compatcloud_core::operators::Stencil {
+                    points: p,
+                    nbrs: nb,
+                    kernel: &kernel,
+                    volumes: &v,
+                },
+                Family::R1,
+                DEFAULT_MAX_CONDITION,
+            )
+            .unwrap();
             let t_b = t.elapsed().as_secs_f64();
             let t = Instant::now();
             let g = compatcloud_core::operators::defect::defect::<2, 3>(
-                p,
-                nb,
-                &kernel,
-                &v,
+                &compatcloud_core::operators::Stencil {
+                    points: p,
+                    nbrs: nb,
+                    kernel: &kernel,
+                    volumes: &v,
+                },
                 &surface,
                 Family::R1,
                 &b,
@@ -67,10 +78,12 @@ fn main() {
                 &flat,
                 2,
                 &zeros,
-                &kernel,
-                Family::R1,
-                compatcloud_core::api::Volumes::Shepard,
-                DEFAULT_MAX_CONDITION,
+                &compatcloud_core::api::Operator {
+                    kernel: &kernel,
+                    family: Family::R1,
+                    volumes: compatcloud_core::api::Volumes::Shepard,
+                    max_condition: DEFAULT_MAX_CONDITION,
+                },
             )
             .unwrap();
             println!("R1 {:.4} s ({})", t.elapsed().as_secs_f64(), g.len());
@@ -114,10 +127,12 @@ fn main() {
                 &flat,
                 2,
                 &zeros,
-                &kernel,
-                family,
-                compatcloud_core::api::Volumes::Shepard,
-                DEFAULT_MAX_CONDITION,
+                &compatcloud_core::api::Operator {
+                    kernel: &kernel,
+                    family,
+                    volumes: compatcloud_core::api::Volumes::Shepard,
+                    max_condition: DEFAULT_MAX_CONDITION,
+                },
             )
             .unwrap();
             println!(

@@ -60,20 +60,25 @@ fn main() {
             &flat,
             2,
             &zeros,
-            &kernel,
-            Family::Sph,
-            compatcloud_core::api::Volumes::Shepard,
-            DEFAULT_MAX_CONDITION,
+            &compatcloud_core::api::Operator {
+                kernel: &kernel,
+                family: Family::Sph,
+                volumes: compatcloud_core::api::Volumes::Shepard,
+                max_condition: DEFAULT_MAX_CONDITION,
+            },
         ))
         .unwrap();
     });
+    let operator = compatcloud_core::api::Operator {
+        kernel: &kernel,
+        family: Family::Sph,
+        volumes: compatcloud_core::api::Volumes::Shepard,
+        max_condition: DEFAULT_MAX_CONDITION,
+    };
     let mut moving = compatcloud_core::motion::moving::MovingCloud::<2>::new(
         surface.clone(),
-        kernel,
-        Family::Sph,
-        compatcloud_core::api::Volumes::Shepard,
+        &operator,
         0.4 * 1.3 * dx,
-        DEFAULT_MAX_CONDITION,
     )
     .unwrap();
     let movable = vec![true; pts.len()];
@@ -82,8 +87,13 @@ fn main() {
         by_speed: false,
     };
     let field = compatcloud_core::motion::fields::Field::TaylorGreen { cells: 1.0 };
+    let advection = compatcloud_core::motion::moving::Advection {
+        field,
+        shift,
+        movable: &movable,
+    };
     let t_rate = best(reps, || {
-        std::hint::black_box(moving.rate(&pts, None, field, shift, &movable, false)).unwrap();
+        std::hint::black_box(moving.rate(&pts, advection, None)).unwrap();
     });
     println!("N {n}: grid {t_grid:.3} ms  first pass {t_first:.3}  grid_state {t_state:.3} (after first {:.3})  defect_from_positions {t_all:.3} (beyond grid+state {:.3})  rate {t_rate:.3}",
         t_state - t_first, t_all - t_grid - t_state);

@@ -1,19 +1,23 @@
 //! The flat entry points: row-major `f64` arrays with `dim` values per node, validated,
 //! dispatched to the dimension-generic implementations. This is what the Python binding
-//! calls; each function states the formula it evaluates.
+//! calls; each function states the formula it evaluates. The operators on neighbour
+//! lists take one [`StencilArrays`] (points, lists, kernel, volumes: checked when it is
+//! made), the ones from positions alone one [`Operator`] (kernel, family, volumes,
+//! condition bound).
 
 use crate::by_dim;
-use crate::csr::{Csr, CsrRef};
-use crate::error::{check_finite, CoreError, Result};
+use crate::csr::Csr;
+use crate::error::{check_finite, check_max_condition, check_per_node, CoreError, Result};
 use crate::neighbours::permutation::scatter_by_permutation;
 use crate::operators::families::Family;
 use crate::operators::from_positions::{grid_pipeline, tree_pipeline};
 use crate::operators::kernel::Kernel;
 use crate::operators::node_matrices::NodeMatrices;
-use crate::points::as_points;
+use crate::points::{as_points, count_points};
 
 pub use crate::neighbours::search::{brute_force_neighbours, neighbours};
-pub use crate::operators::from_positions::{CloudState, Volumes};
+pub use crate::operators::from_positions::{CloudState, Operator, Volumes};
+pub use crate::operators::stencil::StencilArrays;
 
 /// (W(r), dW/dr) at the distances `r` (all ≥ 0).
 pub fn kernel_values(kernel: &Kernel, r: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
@@ -32,92 +36,28 @@ pub fn kernel_values(kernel: &Kernel, r: &[f64]) -> Result<(Vec<f64>, Vec<f64>)>
     ))
 }
 
-fn check_points(points: &[f64], dim: usize, kernel: &Kernel) -> Result<usize> {
-    let n = points_only(points, dim)?;
-    if kernel.dim() != dim {
-        return Err(CoreError::InvalidArgument {
-            argument: "kernel",
-            message: format!(
-                "the kernel is normalised in {}D but the points are {dim}D",
-                kernel.dim()
-            ),
-        });
-    }
-    Ok(n)
-}
-
-fn check_per_node(argument: &'static str, values: &[f64], n: usize, width: usize) -> Result<()> {
-    if values.len() != n * width {
-        return Err(CoreError::InvalidArgument {
-            argument,
-            message: format!(
-                "expected {} values ({n} nodes × {width}), got {}",
-                n * width,
-                values.len()
-            ),
-        });
-    }
-    check_finite(argument, values, width)
-}
-
-fn check_volumes(volumes: &[f64], n: usize) -> Result<()> {
-    check_per_node("volumes", volumes, n, 1)?;
-    match volumes.iter().position(|&v| v <= 0.0) {
-        None => Ok(()),
-        Some(i) => Err(CoreError::InvalidArgument {
-            argument: "volumes",
-            message: format!("volumes must be positive, volumes[{i}] = {}", volumes[i]),
-        }),
-    }
-}
-
 /// Shepard volumes V_i = 1/Σ_j W(x_i − x_j) over the neighbour lists (self included).
-pub fn shepard_volumes(
-    points: &[f64],
-    dim: usize,
-    nbrs: &Csr,
-    kernel: &Kernel,
-) -> Result<Vec<f64>> {
-    shepard_volumes_ref(points, dim, nbrs.view(), kernel)
-}
-
-/// [`shepard_volumes`] over a borrowed CSR (validated against N).
-pub fn shepard_volumes_ref(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-) -> Result<Vec<f64>> {
-    let n = check_points(points, dim, kernel)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    by_dim!(dim, |D, P| crate::operators::volumes::shepard_volumes::<D>(
-        as_points::<D>(points)?,
-        nbrs,
-        kernel
-    ))
+pub fn shepard_volumes(stencil: &StencilArrays<'_>) -> Result<Vec<f64>> {
+    by_dim!(stencil.dim(), |D, P| {
+        crate::operators::volumes::shepard_volumes::<D>(
+            stencil.points::<D>()?,
+            stencil.nbrs(),
+            stencil.kernel(),
+        )
+    })
 }
 
 /// The node matrices of `family`, row-major: R1 B_i as (N, d, d), MLS G_i as
 /// (N, d, d + 1), empty for SPH, R0 and Adami. Degenerate nodes are an error naming them.
 pub fn node_matrices(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &StencilArrays<'_>,
     family: Family,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
-    let n = check_points(points, dim, kernel)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    check_volumes(volumes, n)?;
     check_max_condition(max_condition)?;
-    by_dim!(dim, |D, P| {
+    by_dim!(stencil.dim(), |D, P| {
         crate::operators::renormalisation::node_matrices::<D, P>(
-            as_points::<D>(points)?,
-            nbrs,
-            kernel,
-            volumes,
+            &stencil.of_dim::<D>()?,
             family,
             max_condition,
         )
@@ -125,67 +65,39 @@ pub fn node_matrices(
     })
 }
 
-fn check_max_condition(max_condition: f64) -> Result<()> {
-    if max_condition.is_nan() || max_condition < 1.0 {
-        return Err(CoreError::InvalidArgument {
-            argument: "max_condition",
-            message: format!("must be at least 1, got {max_condition}"),
-        });
-    }
-    Ok(())
-}
-
 /// The gradient coefficients A_ij (row-major (nnz, d), aligned with the CSR) of
 /// V_i ∇_i f = Σ_j A_ij f_j. `node_matrices` as returned by [`node_matrices`].
 pub fn gradient_coefficients(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &StencilArrays<'_>,
     family: Family,
     node_matrices: &[f64],
 ) -> Result<Vec<f64>> {
-    let n = check_points(points, dim, kernel)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    check_volumes(volumes, n)?;
-    by_dim!(dim, |D, P| {
+    let n = stencil.n();
+    by_dim!(stencil.dim(), |D, P| {
         let mats = NodeMatrices::<D, P>::from_row_major(family, node_matrices, n)?;
         crate::operators::gradient::gradient_coefficients::<D, P>(
-            as_points::<D>(points)?,
-            nbrs,
-            kernel,
-            volumes,
+            &stencil.of_dim::<D>()?,
             family,
             &mats,
         )
     })
 }
 
-/// The defect ∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i, row-major (N, d), matrix-free. The
-/// neighbour relation must be symmetric (as [`neighbours`] returns it).
-#[allow(clippy::too_many_arguments)]
+/// The defect ∇*_i 1 = (Γ_i − Σ_j A_ji)/V_i, row-major (N, d), matrix-free, with the
+/// wall terms Γ (`surface`, N × d). The neighbour relation must be symmetric (as
+/// [`neighbours`] returns it).
 pub fn defect(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &StencilArrays<'_>,
     surface: &[f64],
     family: Family,
     node_matrices: &[f64],
 ) -> Result<Vec<f64>> {
-    let n = check_points(points, dim, kernel)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    check_volumes(volumes, n)?;
-    check_per_node("surface", surface, n, dim)?;
-    by_dim!(dim, |D, P| {
+    let n = stencil.n();
+    stencil.check_per_node("surface", surface, stencil.dim())?;
+    by_dim!(stencil.dim(), |D, P| {
         let mats = NodeMatrices::<D, P>::from_row_major(family, node_matrices, n)?;
         let g = crate::operators::defect::defect::<D, P>(
-            as_points::<D>(points)?,
-            nbrs,
-            kernel,
-            volumes,
+            &stencil.of_dim::<D>()?,
             as_points::<D>(surface)?,
             family,
             &mats,
@@ -203,115 +115,48 @@ pub fn defect_from_positions(
     points: &[f64],
     dim: usize,
     surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
+    operator: &Operator<'_>,
 ) -> Result<Vec<f64>> {
-    let state = state_from_positions(
-        points,
-        dim,
-        surface,
-        kernel,
-        family,
-        volumes,
-        max_condition,
-        false,
-    )?;
-    Ok(state.defect)
-}
-
-fn check_pipeline(
-    points: &[f64],
-    dim: usize,
-    surface: &[f64],
-    kernel: &Kernel,
-    volumes: Volumes<'_>,
-    max_condition: f64,
-) -> Result<()> {
-    let n = check_points(points, dim, kernel)?;
-    check_per_node("surface", surface, n, dim)?;
-    if let Volumes::Given(v) = volumes {
-        check_volumes(v, n)?;
-    }
-    check_max_condition(max_condition)
-}
-
-fn check_coefficients(coefficients: &[f64], nbrs: CsrRef<'_>, dim: usize) -> Result<()> {
-    check_per_node("coefficients", coefficients, nbrs.nnz(), dim)
+    Ok(state_from_positions(points, dim, surface, operator, false)?.defect)
 }
 
 /// M Mᵀ of the least-norm correction (see [`crate::corrections::order1`]) as an N × N CSR
 /// pattern and its values; `coefficients` are the A_ij (nnz × d) of the gradient.
 pub fn correction_normal_matrix(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
+    stencil: &StencilArrays<'_>,
     coefficients: &[f64],
-    volumes: &[f64],
 ) -> Result<(Csr, Vec<f64>)> {
-    let (_, nbrs) = check_correction(points, dim, nbrs, coefficients, volumes)?;
-    by_dim!(dim, |D, P| {
-        let blocks = crate::corrections::order1::gram_blocks::<D>(
-            as_points::<D>(points)?,
-            nbrs,
-            coefficients,
-            volumes,
-        );
+    stencil.check_per_pair("coefficients", coefficients, stencil.dim())?;
+    by_dim!(stencil.dim(), |D, P| {
+        let s = stencil.of_dim::<D>()?;
+        let blocks =
+            crate::corrections::order1::gram_blocks::<D>(s.points, s.nbrs, coefficients, s.volumes);
         Ok(crate::corrections::order1::normal_matrix(
-            nbrs, &blocks, volumes,
+            s.nbrs, &blocks, s.volumes,
         ))
     })
 }
 
 /// The corrected coefficients A + ΔA (nnz × d) for the multipliers `y` (N × d).
 pub fn corrected_coefficients(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
+    stencil: &StencilArrays<'_>,
     coefficients: &[f64],
-    volumes: &[f64],
     y: &[f64],
 ) -> Result<Vec<f64>> {
-    let (n, nbrs) = check_correction(points, dim, nbrs, coefficients, volumes)?;
-    check_per_node("y", y, n, dim)?;
-    by_dim!(dim, |D, P| {
-        let blocks = crate::corrections::order1::gram_blocks::<D>(
-            as_points::<D>(points)?,
-            nbrs,
-            coefficients,
-            volumes,
-        );
+    stencil.check_per_pair("coefficients", coefficients, stencil.dim())?;
+    stencil.check_per_node("y", y, stencil.dim())?;
+    by_dim!(stencil.dim(), |D, P| {
+        let s = stencil.of_dim::<D>()?;
+        let blocks =
+            crate::corrections::order1::gram_blocks::<D>(s.points, s.nbrs, coefficients, s.volumes);
         Ok(crate::corrections::order1::corrected_coefficients::<D>(
-            nbrs,
+            s.nbrs,
             coefficients,
             &blocks,
-            volumes,
+            s.volumes,
             as_points::<D>(y)?,
         ))
     })
-}
-
-/// The stencil of the nodal operators: positions, symmetric neighbour lists (each row
-/// naming its node), the kernel and the nodal volumes.
-#[derive(Clone, Copy, Debug)]
-pub struct Stencil<'a> {
-    pub points: &'a [f64],
-    pub dim: usize,
-    pub nbrs: CsrRef<'a>,
-    pub kernel: &'a Kernel,
-    pub volumes: &'a [f64],
-}
-
-impl<'a> Stencil<'a> {
-    /// The number of nodes and the validated lists, after checking every array.
-    fn checked(&self) -> Result<(usize, CsrRef<'a>)> {
-        let n = check_points(self.points, self.dim, self.kernel)?;
-        let nbrs = CsrRef::new(self.nbrs.offsets, self.nbrs.indices, n)?;
-        crate::operators::gradient::check_self_pairs(nbrs)?;
-        check_volumes(self.volumes, n)?;
-        Ok((n, nbrs))
-    }
 }
 
 /// The conditions on the test columns of a local correction: their dual exact on P_k
@@ -364,34 +209,26 @@ impl LocalDegrees {
 /// node's column), the trial rows made exact on P_rows and the test columns of the
 /// constrained nodes made to meet `degrees.columns` (see [`crate::corrections::local`]); the degrees
 /// are 0 at the nodes not constrained, and a Laplacian column lowered where its
-/// conditions are ill-conditioned is reported by its degree. Fits worse conditioned than
+/// conditions are ill-conditioned is reported by its degree. `walls`: the wall terms Γ
+/// (N × d) and which nodes are constrained. Fits worse conditioned than
 /// `max_condition` (below the least degree) are `DegenerateNodes` errors.
 pub fn local_correction(
-    stencil: &Stencil<'_>,
+    stencil: &StencilArrays<'_>,
     (surface, constrained): (&[f64], &[bool]),
     coefficients: &[f64],
     degrees: LocalDegrees,
     max_condition: f64,
 ) -> Result<(Vec<f64>, Vec<f64>, Vec<u8>)> {
-    let (dim, kernel) = (stencil.dim, stencil.kernel);
-    let (n, nbrs) = stencil.checked()?;
-    check_per_node("surface", surface, n, dim)?;
-    check_coefficients(coefficients, nbrs, dim)?;
+    let dim = stencil.dim();
+    stencil.check_per_node("surface", surface, dim)?;
+    stencil.check_per_pair("coefficients", coefficients, dim)?;
     check_max_condition(max_condition)?;
-    if constrained.len() != n {
-        return Err(CoreError::InvalidArgument {
-            argument: "constrained",
-            message: format!("expected {n} flags, got {}", constrained.len()),
-        });
-    }
+    stencil.check_flags("constrained", constrained)?;
     degrees.check()?;
     by_dim!(dim, |D, P| {
-        let points = as_points::<D>(stencil.points)?;
+        let s = stencil.of_dim::<D>()?;
         let trial = crate::corrections::local::exact_rows::<D>(
-            points,
-            nbrs,
-            kernel,
-            stencil.volumes,
+            &s,
             coefficients,
             degrees.rows,
             max_condition,
@@ -399,12 +236,8 @@ pub fn local_correction(
         let (test, reached) = match degrees.columns {
             Columns::Dual(k) => {
                 let test = crate::corrections::local::exact_columns::<D>(
-                    points,
-                    nbrs,
-                    kernel,
-                    stencil.volumes,
-                    as_points::<D>(surface)?,
-                    constrained,
+                    &s,
+                    (as_points::<D>(surface)?, constrained),
                     &trial,
                     k,
                     max_condition,
@@ -418,10 +251,7 @@ pub fn local_correction(
                 )
             }
             Columns::Laplacian(asked) => crate::corrections::local::laplacian_columns::<D>(
-                points,
-                nbrs,
-                kernel,
-                stencil.volumes,
+                &s,
                 constrained,
                 &trial,
                 asked,
@@ -441,16 +271,15 @@ pub fn local_correction(
 /// without a quadratic fit better conditioned than `max_condition` is a `DegenerateNodes`
 /// error when α > 0.
 pub fn nodal_diffusion_matrix(
-    stencil: &Stencil<'_>,
+    stencil: &StencilArrays<'_>,
     trial: &[f64],
     test: &[f64],
     stabilisation: NodalStabilisation<'_>,
     max_condition: f64,
 ) -> Result<(Csr, Vec<f64>, Vec<u8>)> {
-    let dim = stencil.dim;
-    let (n, nbrs) = stencil.checked()?;
-    check_per_node("trial", trial, nbrs.nnz(), dim)?;
-    check_per_node("test", test, nbrs.nnz(), dim)?;
+    let (dim, n) = (stencil.dim(), stencil.n());
+    stencil.check_per_pair("trial", trial, dim)?;
+    stencil.check_per_pair("test", test, dim)?;
     check_max_condition(max_condition)?;
     let NodalStabilisation {
         alpha,
@@ -478,12 +307,10 @@ pub fn nodal_diffusion_matrix(
         }
     }
     by_dim!(dim, |D, P| {
+        let s = stencil.of_dim::<D>()?;
         let blocks = if alpha > 0.0 {
             Some(crate::corrections::local::fit_stabilisation::<D>(
-                as_points::<D>(stencil.points)?,
-                nbrs,
-                stencil.kernel,
-                stencil.volumes,
+                &s,
                 boundary,
                 degrees,
                 max_condition,
@@ -492,10 +319,10 @@ pub fn nodal_diffusion_matrix(
             None
         };
         let (pattern, values) = crate::corrections::local::diffusion_matrix::<D>(
-            nbrs,
+            s.nbrs,
             trial,
             test,
-            stencil.volumes,
+            s.volumes,
             blocks.as_ref().map(|b| (b, alpha)),
         )?;
         let reached = blocks.map_or_else(|| vec![0; n], |b| b.degrees());
@@ -512,85 +339,32 @@ pub struct NodalStabilisation<'a> {
     pub degrees: crate::corrections::local::FitDegrees,
 }
 
-/// The checks shared by the two correction entry points: (N, the validated lists).
-fn check_correction<'a>(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'a>,
-    coefficients: &[f64],
-    volumes: &[f64],
-) -> Result<(usize, CsrRef<'a>)> {
-    let n = points_only(points, dim)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-    check_volumes(volumes, n)?;
-    check_coefficients(coefficients, nbrs, dim)?;
-    crate::operators::gradient::check_self_pairs(nbrs)?;
-    Ok((n, nbrs))
-}
-
-fn points_only(points: &[f64], dim: usize) -> Result<usize> {
-    if dim != 2 && dim != 3 {
-        return Err(crate::points::bad_dim(dim));
-    }
-    if !points.len().is_multiple_of(dim) {
-        return Err(CoreError::InvalidArgument {
-            argument: "points",
-            message: format!("{} values do not make whole {dim}D points", points.len()),
-        });
-    }
-    check_finite("points", points, dim)?;
-    Ok(points.len() / dim)
-}
-
 /// [`defect_from_positions`] that also returns the volumes and the closest pair distance.
 pub fn cloud_state(
     points: &[f64],
     dim: usize,
     surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
+    operator: &Operator<'_>,
 ) -> Result<CloudState> {
-    state_from_positions(
-        points,
-        dim,
-        surface,
-        kernel,
-        family,
-        volumes,
-        max_condition,
-        true,
-    )
+    state_from_positions(points, dim, surface, operator, true)
 }
 
 /// [`cloud_state`], the volumes left empty unless `want_volumes`.
-#[allow(clippy::too_many_arguments)]
 fn state_from_positions(
     points: &[f64],
     dim: usize,
     surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
+    operator: &Operator<'_>,
     want_volumes: bool,
 ) -> Result<CloudState> {
-    check_pipeline(points, dim, surface, kernel, volumes, max_condition)?;
+    let n = count_points(points, dim)?;
+    check_per_node("surface", surface, n, dim)?;
+    operator.check(n, dim)?;
     by_dim!(dim, |D, P| {
-        if let Some(state) = grid_pipeline::<D>(
-            points,
-            surface,
-            kernel,
-            family,
-            volumes,
-            max_condition,
-            want_volumes,
-        ) {
+        if let Some(state) = grid_pipeline::<D>(points, surface, operator, want_volumes) {
             return state;
         }
-        let (tn, vols, g, min_pair_distance) =
-            tree_pipeline::<D, P>(points, surface, kernel, family, volumes, max_condition)?;
+        let (tn, vols, g, min_pair_distance) = tree_pipeline::<D, P>(points, surface, operator)?;
         Ok(CloudState {
             defect: scatter_by_permutation(&tn.perm, g.as_flattened(), D),
             volumes: if want_volumes {
@@ -622,7 +396,7 @@ fn walls_of<const D: usize>(facets: &[f64]) -> Result<crate::motion::walls::Wall
 /// Lower bounds (exact below `probe`) of the distances of the points to the facets
 /// (`facets`: F × d vertices × d coordinates).
 pub fn wall_distances(points: &[f64], dim: usize, facets: &[f64], probe: f64) -> Result<Vec<f64>> {
-    points_only(points, dim)?;
+    count_points(points, dim)?;
     by_dim!(dim, |D, P| {
         let walls = walls_of::<D>(facets)?;
         Ok(crate::motion::adapt::wall_distances::<D>(
@@ -633,20 +407,42 @@ pub fn wall_distances(points: &[f64], dim: usize, facets: &[f64], probe: f64) ->
     })
 }
 
-/// One capped, wall-respecting move (see [`crate::motion::adapt`]); `facets` may be empty (no
-/// walls). Returns (new points, new wall-distance bounds, statistics).
-#[allow(clippy::too_many_arguments)]
+/// A proposed move of the nodes: which may move (`movable`, N flags), the displacement
+/// proposed for each (N × d) and the local spacing the caps are measured in (N).
+#[derive(Clone, Copy, Debug)]
+pub struct Proposal<'a> {
+    pub movable: &'a [bool],
+    pub proposed: &'a [f64],
+    pub spacing: &'a [f64],
+}
+
+/// The walls a move respects: the facets (F × d vertices × d coordinates; empty: no
+/// walls) and the current lower bounds of the nodes' distances to them (N).
+#[derive(Clone, Copy, Debug)]
+pub struct WallBounds<'a> {
+    pub facets: &'a [f64],
+    pub distance: &'a [f64],
+}
+
+/// One capped, wall-respecting move (see [`crate::motion::adapt`]). Returns (new points,
+/// new wall-distance bounds, statistics).
 pub fn capped_move(
     points: &[f64],
     dim: usize,
-    movable: &[bool],
-    proposed: &[f64],
-    spacing: &[f64],
-    facets: &[f64],
-    wall_distance: &[f64],
+    proposal: Proposal<'_>,
+    walls: WallBounds<'_>,
     rules: crate::motion::adapt::MoveRules,
 ) -> Result<(Vec<f64>, Vec<f64>, crate::motion::adapt::MoveStats)> {
-    let n = points_only(points, dim)?;
+    let Proposal {
+        movable,
+        proposed,
+        spacing,
+    } = proposal;
+    let WallBounds {
+        facets,
+        distance: wall_distance,
+    } = walls;
+    let n = count_points(points, dim)?;
     if movable.len() != n {
         return Err(CoreError::InvalidArgument {
             argument: "movable",

@@ -82,6 +82,37 @@ pub fn check_finite(argument: &'static str, values: &[f64], dim: usize) -> Resul
     }
 }
 
+/// Checks that `values` hold `width` finite values for each of `n` nodes (or pairs).
+pub fn check_per_node(
+    argument: &'static str,
+    values: &[f64],
+    n: usize,
+    width: usize,
+) -> Result<()> {
+    if values.len() != n * width {
+        return Err(CoreError::InvalidArgument {
+            argument,
+            message: format!(
+                "expected {} values ({n} nodes × {width}), got {}",
+                n * width,
+                values.len()
+            ),
+        });
+    }
+    check_finite(argument, values, width)
+}
+
+/// Checks the bound on the condition number of a node's fit or matrix (≥ 1).
+pub fn check_max_condition(max_condition: f64) -> Result<()> {
+    if max_condition.is_nan() || max_condition < 1.0 {
+        return Err(CoreError::InvalidArgument {
+            argument: "max_condition",
+            message: format!("must be at least 1, got {max_condition}"),
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -83,3 +83,19 @@ pub fn dist_sq<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
 pub(crate) fn diff<const D: usize>(a: &[f64; D], b: &[f64; D]) -> SVector<f64, D> {
     SVector::<f64, D>::from_fn(|k, _| a[k] - b[k])
 }
+
+/// The number of `dim`-D points (dim = 2 or 3) in the row-major `points`, after checking
+/// that they are whole and finite.
+pub fn count_points(points: &[f64], dim: usize) -> Result<usize> {
+    if dim != 2 && dim != 3 {
+        return Err(bad_dim(dim));
+    }
+    if !points.len().is_multiple_of(dim) {
+        return Err(CoreError::InvalidArgument {
+            argument: "points",
+            message: format!("{} values do not make whole {dim}D points", points.len()),
+        });
+    }
+    crate::error::check_finite("points", points, dim)?;
+    Ok(points.len() / dim)
+}

@@ -10,6 +10,27 @@ use crate::testing::Lcg;
 
 const FAMILIES: [Family; 5] = Family::ALL;
 
+/// The checked stencil of these arrays.
+fn flat<'a>(
+    points: &'a [f64],
+    dim: usize,
+    nbrs: crate::csr::CsrRef<'a>,
+    kernel: &'a Kernel,
+    volumes: &'a [f64],
+) -> crate::error::Result<api::StencilArrays<'a>> {
+    api::StencilArrays::new(points, dim, nbrs, kernel, Some(volumes))
+}
+
+/// The checked stencil of these arrays, without volumes.
+fn lists<'a>(
+    points: &'a [f64],
+    dim: usize,
+    nbrs: crate::csr::CsrRef<'a>,
+    kernel: &'a Kernel,
+) -> crate::error::Result<api::StencilArrays<'a>> {
+    api::StencilArrays::new(points, dim, nbrs, kernel, None)
+}
+
 /// A jittered lattice of m^dim points in the unit box, spacing 1/m.
 fn jittered(m: usize, dim: usize, seed: u64) -> Vec<f64> {
     let mut rng = Lcg::new(seed);
@@ -37,7 +58,9 @@ fn setup(m: usize, dim: usize, seed: u64) -> Setup {
     let points = jittered(m, dim, seed);
     let kernel = Kernel::new(KernelKind::WendlandC2, 1.3 / m as f64, dim).unwrap();
     let nbrs = api::neighbours(&points, dim, kernel.support()).unwrap();
-    let volumes = api::shepard_volumes(&points, dim, &nbrs, &kernel).unwrap();
+    let volumes = lists(&points, dim, nbrs.view(), &kernel)
+        .and_then(|st| api::shepard_volumes(&st))
+        .unwrap();
     Setup {
         points,
         dim,
@@ -48,26 +71,12 @@ fn setup(m: usize, dim: usize, seed: u64) -> Setup {
 }
 
 fn coefficients(s: &Setup, family: Family) -> (Vec<f64>, Vec<f64>) {
-    let mats = api::node_matrices(
-        &s.points,
-        s.dim,
-        s.nbrs.view(),
-        &s.kernel,
-        &s.volumes,
-        family,
-        DEFAULT_MAX_CONDITION,
-    )
-    .unwrap();
-    let a = api::gradient_coefficients(
-        &s.points,
-        s.dim,
-        s.nbrs.view(),
-        &s.kernel,
-        &s.volumes,
-        family,
-        &mats,
-    )
-    .unwrap();
+    let mats = flat(&s.points, s.dim, s.nbrs.view(), &s.kernel, &s.volumes)
+        .and_then(|st| api::node_matrices(&st, family, DEFAULT_MAX_CONDITION))
+        .unwrap();
+    let a = flat(&s.points, s.dim, s.nbrs.view(), &s.kernel, &s.volumes)
+        .and_then(|st| api::gradient_coefficients(&st, family, &mats))
+        .unwrap();
     (a, mats)
 }
 
@@ -132,17 +141,9 @@ fn matrix_free_defect_equals_column_sums() {
             .collect();
         for family in FAMILIES {
             let (a, mats) = coefficients(&s, family);
-            let g = api::defect(
-                &s.points,
-                dim,
-                s.nbrs.view(),
-                &s.kernel,
-                &s.volumes,
-                &surface,
-                family,
-                &mats,
-            )
-            .unwrap();
+            let g = flat(&s.points, dim, s.nbrs.view(), &s.kernel, &s.volumes)
+                .and_then(|st| api::defect(&st, &surface, family, &mats))
+                .unwrap();
             let mut column = surface.clone();
             for i in 0..n {
                 for (slot, &j) in (s.nbrs.offsets[i]..).zip(s.nbrs.row(i)) {
@@ -181,17 +182,9 @@ fn volume_weighted_defect_sums_to_the_boundary_sum_for_zero_row_sum_gradients() 
         .collect();
     for family in [Family::R0, Family::R1, Family::Mls] {
         let (_, mats) = coefficients(&s, family);
-        let g = api::defect(
-            &s.points,
-            2,
-            s.nbrs.view(),
-            &s.kernel,
-            &s.volumes,
-            &surface,
-            family,
-            &mats,
-        )
-        .unwrap();
+        let g = flat(&s.points, 2, s.nbrs.view(), &s.kernel, &s.volumes)
+            .and_then(|st| api::defect(&st, &surface, family, &mats))
+            .unwrap();
         for k in 0..2 {
             let lhs: f64 = (0..n).map(|i| s.volumes[i] * g[i * 2 + k]).sum();
             let rhs: f64 = (0..n).map(|i| surface[i * 2 + k]).sum();
@@ -212,35 +205,31 @@ fn defect_from_positions_matches_the_stepwise_computation_and_is_reproducible() 
         let surface = vec![0.0; n * dim];
         for family in FAMILIES {
             let (_, mats) = coefficients(&s, family);
-            let stepwise = api::defect(
-                &s.points,
-                dim,
-                s.nbrs.view(),
-                &s.kernel,
-                &s.volumes,
-                &surface,
-                family,
-                &mats,
-            )
-            .unwrap();
+            let stepwise = flat(&s.points, dim, s.nbrs.view(), &s.kernel, &s.volumes)
+                .and_then(|st| api::defect(&st, &surface, family, &mats))
+                .unwrap();
             let direct = api::defect_from_positions(
                 &s.points,
                 dim,
                 &surface,
-                &s.kernel,
-                family,
-                Volumes::Shepard,
-                DEFAULT_MAX_CONDITION,
+                &api::Operator {
+                    kernel: &s.kernel,
+                    family,
+                    volumes: Volumes::Shepard,
+                    max_condition: DEFAULT_MAX_CONDITION,
+                },
             )
             .unwrap();
             let again = api::defect_from_positions(
                 &s.points,
                 dim,
                 &surface,
-                &s.kernel,
-                family,
-                Volumes::Shepard,
-                DEFAULT_MAX_CONDITION,
+                &api::Operator {
+                    kernel: &s.kernel,
+                    family,
+                    volumes: Volumes::Shepard,
+                    max_condition: DEFAULT_MAX_CONDITION,
+                },
             )
             .unwrap();
             assert_eq!(direct, again, "{family:?}: not reproducible");
@@ -258,10 +247,12 @@ fn defect_from_positions_matches_the_stepwise_computation_and_is_reproducible() 
                 &s.points,
                 dim,
                 &surface,
-                &s.kernel,
-                family,
-                Volumes::Given(&s.volumes),
-                DEFAULT_MAX_CONDITION,
+                &api::Operator {
+                    kernel: &s.kernel,
+                    family,
+                    volumes: Volumes::Given(&s.volumes),
+                    max_condition: DEFAULT_MAX_CONDITION,
+                },
             )
             .unwrap();
             let worst = stepwise
@@ -282,17 +273,13 @@ fn isolated_and_collinear_nodes_are_reported_by_index() {
     let far = points.len() / 2 - 1;
     let kernel = Kernel::new(KernelKind::WendlandC2, 0.13, 2).unwrap();
     let nbrs = api::neighbours(&points, 2, kernel.support()).unwrap();
-    let volumes = api::shepard_volumes(&points, 2, &nbrs, &kernel).unwrap();
+    let volumes = lists(&points, 2, nbrs.view(), &kernel)
+        .and_then(|st| api::shepard_volumes(&st))
+        .unwrap();
     for family in [Family::R1, Family::Mls] {
-        match api::node_matrices(
-            &points,
-            2,
-            nbrs.view(),
-            &kernel,
-            &volumes,
-            family,
-            DEFAULT_MAX_CONDITION,
-        ) {
+        match flat(&points, 2, nbrs.view(), &kernel, &volumes)
+            .and_then(|st| api::node_matrices(&st, family, DEFAULT_MAX_CONDITION))
+        {
             Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
                 assert_eq!(nodes, vec![far]);
                 assert_eq!(first, far);
@@ -304,10 +291,12 @@ fn isolated_and_collinear_nodes_are_reported_by_index() {
             &points,
             2,
             &surface,
-            &kernel,
-            family,
-            Volumes::Shepard,
-            DEFAULT_MAX_CONDITION,
+            &api::Operator {
+                kernel: &kernel,
+                family,
+                volumes: Volumes::Shepard,
+                max_condition: DEFAULT_MAX_CONDITION,
+            },
         ) {
             Err(CoreError::DegenerateNodes { nodes, first, .. }) => {
                 assert_eq!((nodes, first), (vec![far], far))
@@ -318,17 +307,13 @@ fn isolated_and_collinear_nodes_are_reported_by_index() {
     // collinear: all nodes on a line
     let line: Vec<f64> = (0..20).flat_map(|i| [i as f64 * 0.1, 0.5]).collect();
     let nbrs = api::neighbours(&line, 2, kernel.support()).unwrap();
-    let volumes = api::shepard_volumes(&line, 2, &nbrs, &kernel).unwrap();
+    let volumes = lists(&line, 2, nbrs.view(), &kernel)
+        .and_then(|st| api::shepard_volumes(&st))
+        .unwrap();
     for family in [Family::R1, Family::Mls] {
-        match api::node_matrices(
-            &line,
-            2,
-            nbrs.view(),
-            &kernel,
-            &volumes,
-            family,
-            DEFAULT_MAX_CONDITION,
-        ) {
+        match flat(&line, 2, nbrs.view(), &kernel, &volumes)
+            .and_then(|st| api::node_matrices(&st, family, DEFAULT_MAX_CONDITION))
+        {
             Err(CoreError::DegenerateNodes { nodes, .. }) => assert_eq!(nodes.len(), 20),
             other => panic!("{family:?}: expected DegenerateNodes, got {other:?}"),
         }
@@ -341,72 +326,46 @@ fn bad_arrays_are_errors_not_panics() {
     let n = s.points.len() / 2;
     let surface = vec![0.0; n * 2];
     let short = &s.volumes[..n - 1];
-    assert!(api::defect(
-        &s.points,
-        2,
-        s.nbrs.view(),
-        &s.kernel,
-        short,
-        &surface,
-        Family::Sph,
-        &[]
-    )
-    .is_err());
+    assert!(flat(&s.points, 2, s.nbrs.view(), &s.kernel, short)
+        .and_then(|st| api::defect(&st, &surface, Family::Sph, &[]))
+        .is_err());
     let mut bad_v = s.volumes.clone();
     bad_v[3] = -1.0;
     assert!(matches!(
-        api::defect(
-            &s.points,
-            2,
-            s.nbrs.view(),
-            &s.kernel,
-            &bad_v,
+        flat(&s.points, 2, s.nbrs.view(), &s.kernel, &bad_v).and_then(|st| api::defect(
+            &st,
             &surface,
             Family::Sph,
             &[]
-        ),
+        )),
         Err(CoreError::InvalidArgument {
             argument: "volumes",
             ..
         })
     ));
-    assert!(api::defect(
-        &s.points,
-        2,
-        s.nbrs.view(),
-        &s.kernel,
-        &s.volumes,
-        &surface,
-        Family::R1,
-        &[]
-    )
-    .is_err());
+    assert!(flat(&s.points, 2, s.nbrs.view(), &s.kernel, &s.volumes)
+        .and_then(|st| api::defect(&st, &surface, Family::R1, &[]))
+        .is_err());
     let mut bad_idx = s.nbrs.indices.clone();
     bad_idx[0] = n as u32 + 5;
     let view = crate::csr::CsrRef {
         offsets: &s.nbrs.offsets,
         indices: &bad_idx,
     };
-    assert!(api::defect(
-        &s.points,
-        2,
-        view,
-        &s.kernel,
-        &s.volumes,
-        &surface,
-        Family::Sph,
-        &[]
-    )
-    .is_err());
+    assert!(flat(&s.points, 2, view, &s.kernel, &s.volumes)
+        .and_then(|st| api::defect(&st, &surface, Family::Sph, &[]))
+        .is_err());
     let k3 = Kernel::new(KernelKind::WendlandC2, 0.2, 3).unwrap();
     assert!(api::defect_from_positions(
         &s.points,
         2,
         &surface,
-        &k3,
-        Family::Sph,
-        Volumes::Shepard,
-        1e10
+        &api::Operator {
+            kernel: &k3,
+            family: Family::Sph,
+            volumes: Volumes::Shepard,
+            max_condition: 1e10
+        }
     )
     .is_err());
 }
@@ -438,10 +397,12 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
     let builds = Simd::available();
     for family in Family::ALL {
         let mats = crate::operators::renormalisation::node_matrices::<D, P>(
-            &points,
-            s.nbrs.view(),
-            &s.kernel,
-            &s.volumes,
+            &crate::operators::Stencil {
+                points: &points,
+                nbrs: s.nbrs.view(),
+                kernel: &s.kernel,
+                volumes: &s.volumes,
+            },
             family,
             DEFAULT_MAX_CONDITION,
         )
@@ -449,10 +410,12 @@ fn every_build_gives_the_portable_bits<const D: usize, const P: usize>(m: usize)
         let defect_in = |simd| {
             crate::operators::defect::defect_in::<D, P>(
                 simd,
-                &points,
-                s.nbrs.view(),
-                &s.kernel,
-                &s.volumes,
+                &crate::operators::Stencil {
+                    points: &points,
+                    nbrs: s.nbrs.view(),
+                    kernel: &s.kernel,
+                    volumes: &s.volumes,
+                },
                 &surface,
                 family,
                 &mats,
@@ -531,13 +494,7 @@ fn local_correction_meets_every_row_and_column_condition() {
         let n = s.volumes.len();
         let surface = vec![0.0; n * dim];
         let constrained = vec![true; n];
-        let stencil = api::Stencil {
-            points: &s.points,
-            dim,
-            nbrs: s.nbrs.view(),
-            kernel: &s.kernel,
-            volumes: &s.volumes,
-        };
+        let stencil = flat(&s.points, dim, s.nbrs.view(), &s.kernel, &s.volumes).unwrap();
         let mirror = crate::corrections::local::transpose_slots(s.nbrs.view()).unwrap();
         let exponents: Vec<Vec<usize>> = (0..3usize.pow(dim as u32))
             .map(|k| (0..dim).map(|e| (k / 3usize.pow(e as u32)) % 3).collect())
@@ -637,13 +594,7 @@ fn laplacian_columns_make_every_row_of_k_exact_at_the_degree_reached() {
                 })
             })
             .collect();
-        let stencil = api::Stencil {
-            points: &s.points,
-            dim,
-            nbrs: s.nbrs.view(),
-            kernel: &s.kernel,
-            volumes: &s.volumes,
-        };
+        let stencil = flat(&s.points, dim, s.nbrs.view(), &s.kernel, &s.volumes).unwrap();
         let asked = crate::corrections::local::LaplacianDegrees {
             interior: 4,
             wall: 3,
@@ -711,17 +662,13 @@ fn local_correction_names_the_nodes_without_a_fit() {
     // a far node: its own row and column hold itself alone
     s.points.extend_from_slice(&[5.0, 5.0]);
     s.nbrs = api::neighbours(&s.points, 2, s.kernel.support()).unwrap();
-    s.volumes = api::shepard_volumes(&s.points, 2, &s.nbrs, &s.kernel).unwrap();
+    s.volumes = lists(&s.points, 2, s.nbrs.view(), &s.kernel)
+        .and_then(|st| api::shepard_volumes(&st))
+        .unwrap();
     let n = s.volumes.len();
     let (surface, constrained) = (vec![0.0; 2 * n], vec![true; n]);
     let a = vec![0.0; s.nbrs.indices.len() * 2];
-    let stencil = api::Stencil {
-        points: &s.points,
-        dim: 2,
-        nbrs: s.nbrs.view(),
-        kernel: &s.kernel,
-        volumes: &s.volumes,
-    };
+    let stencil = flat(&s.points, 2, s.nbrs.view(), &s.kernel, &s.volumes).unwrap();
     let degrees = api::LocalDegrees {
         rows: 2,
         columns: api::Columns::Dual(1),
@@ -741,13 +688,7 @@ fn fit_stabilisation_of(
     s: &Setup,
     boundary: &[bool],
 ) -> crate::error::Result<(Csr, Vec<f64>, Vec<u8>)> {
-    let stencil = api::Stencil {
-        points: &s.points,
-        dim: s.dim,
-        nbrs: s.nbrs.view(),
-        kernel: &s.kernel,
-        volumes: &s.volumes,
-    };
+    let stencil = flat(&s.points, s.dim, s.nbrs.view(), &s.kernel, &s.volumes).unwrap();
     let zero = vec![0.0; s.nbrs.indices.len() * s.dim];
     let stabilisation = api::NodalStabilisation {
         alpha: 1.0,
@@ -829,7 +770,9 @@ fn a_wall_node_without_a_quadratic_fit_adds_no_stabilisation_term() {
     // a far node: its support holds itself alone
     s.points.extend_from_slice(&[5.0, 5.0]);
     s.nbrs = api::neighbours(&s.points, 2, s.kernel.support()).unwrap();
-    s.volumes = api::shepard_volumes(&s.points, 2, &s.nbrs, &s.kernel).unwrap();
+    s.volumes = lists(&s.points, 2, s.nbrs.view(), &s.kernel)
+        .and_then(|st| api::shepard_volumes(&st))
+        .unwrap();
     let n = s.volumes.len();
     // as a boundary node (x > 1 − band) it adds no term
     let (h, degrees, boundary) = fit_stabilisation_dense(&s, 0.1);

@@ -5,17 +5,15 @@
 // The return types are tuples of numpy arrays, as Python callers unpack them.
 #![allow(clippy::type_complexity)]
 
-use compatcloud_core::api::{self, Volumes};
+use compatcloud_core::api::{self, StencilArrays, Volumes};
 
-/// mimalloc keeps the pages of the large per-node and per-pair arrays for the next call:
-/// with the system allocator every call at 10⁶ nodes mapped a few hundred MB afresh, and
-/// its page faults took up to a third of the time of ∇*1 from positions.
+/// mimalloc keeps the pages of the large per-node and per-pair arrays for the next call,
+/// where the system allocator maps them afresh on every call and pays their page faults.
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use compatcloud_core::corrections::spd::Ordering;
 use compatcloud_core::corrections::{local, lu, order2, spd};
-use compatcloud_core::motion::moving::Offset;
 use compatcloud_core::motion::{adapt, fields, moving};
 use compatcloud_core::neighbours::search::neighbours_ordered;
 use compatcloud_core::operators::families::NodeKind;
@@ -225,263 +223,304 @@ fn kernel_values<'py>(
     Ok((PyArray1::from_vec(py, w), PyArray1::from_vec(py, dw)))
 }
 
-/// shepard_volumes(points, offsets, indices, kernel, h) -> V (N,)
-#[pyfunction]
-fn shepard_volumes<'py>(
-    py: Python<'py>,
+/// The arrays of a [`Stencil`], borrowed for one call.
+struct StencilBorrow<'py> {
     points: PyReadonlyArray2<'py, f64>,
     offsets: PyReadonlyArray1<'py, usize>,
     indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let v = py
-        .off_gil(|| api::shepard_volumes_ref(pts, dim, nbrs, &k))
-        .or_py()?;
-    Ok(PyArray1::from_vec(py, v))
+    volumes: Option<PyReadonlyArray1<'py, f64>>,
 }
 
-/// node_matrices(points, offsets, indices, kernel, h, volumes, gradient, max_condition)
-/// -> R1: B (N, d, d); MLS: G (N, d, d+1); None for sph, r0, adami.
-#[pyfunction]
-#[pyo3(signature = (points, offsets, indices, kernel, h, volumes, gradient, max_condition = DEFAULT_MAX_CONDITION))]
-#[allow(clippy::too_many_arguments)]
-fn node_matrices<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-    volumes: PyReadonlyArray1<'py, f64>,
-    gradient: &str,
-    max_condition: f64,
-) -> PyResult<Option<Bound<'py, PyAny>>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let family = family_of(gradient)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let v = slice(py, "volumes", &volumes)?;
-    let values = py
-        .off_gil(|| api::node_matrices(pts, dim, nbrs, &k, v, family, max_condition))
-        .or_py()?;
-    let cols = match family.node_kind() {
-        NodeKind::R1 => dim,
-        NodeKind::Mls => dim + 1,
-        NodeKind::None => return Ok(None),
-    };
-    let n = pts.len() / dim;
-    Ok(Some(
-        PyArray1::from_vec(py, values)
-            .reshape([n, dim, cols])?
-            .into_any(),
-    ))
+/// Stencil(points (N, d), offsets, indices, kernel, h, volumes=None): the stencil of
+/// the nodal operators of one cloud — positions, symmetric neighbour lists (CSR, each
+/// row naming its node), the kernel of smoothing length h and, for every operator but
+/// the Shepard volumes, the nodal volumes (N,). Checked once when made; the arrays are
+/// held, not copied. `with_volumes(v)` gives the stencil with other volumes.
+#[pyclass(module = "compatcloud._core", frozen)]
+struct Stencil {
+    points: Py<PyArray2<f64>>,
+    offsets: Py<PyArray1<usize>>,
+    indices: Py<PyArray1<u32>>,
+    volumes: Option<Py<PyArray1<f64>>>,
+    kernel: Kernel,
 }
 
-/// gradient_coefficients(points, offsets, indices, kernel, h, volumes, gradient,
-/// node_matrices=None) -> A (nnz, d), aligned with the CSR: V_i ∇_i f = Σ_j A_ij f_j.
-#[pyfunction]
-#[pyo3(signature = (points, offsets, indices, kernel, h, volumes, gradient, node_matrices = None))]
-#[allow(clippy::too_many_arguments)]
-fn gradient_coefficients<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-    volumes: PyReadonlyArray1<'py, f64>,
-    gradient: &str,
-    node_matrices: Option<PyReadonlyArray3<'py, f64>>,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let family = family_of(gradient)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let v = slice(py, "volumes", &volumes)?;
-    let m = matrices_of(py, &node_matrices)?;
-    let a = py
-        .off_gil(|| api::gradient_coefficients(pts, dim, nbrs, &k, v, family, m))
-        .or_py()?;
-    rows(py, a, dim)
-}
-
-/// defect(points, offsets, indices, kernel, h, volumes, surface, gradient,
-/// node_matrices=None) -> ∇*1 (N, d), matrix-free.
-#[pyfunction]
-#[pyo3(signature = (points, offsets, indices, kernel, h, volumes, surface, gradient, node_matrices = None))]
-#[allow(clippy::too_many_arguments)]
-fn defect<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-    volumes: PyReadonlyArray1<'py, f64>,
-    surface: PyReadonlyArray2<'py, f64>,
-    gradient: &str,
-    node_matrices: Option<PyReadonlyArray3<'py, f64>>,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let family = family_of(gradient)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let v = slice(py, "volumes", &volumes)?;
-    let s = slice(py, "surface", &surface)?;
-    let m = matrices_of(py, &node_matrices)?;
-    let g = py
-        .off_gil(|| api::defect(pts, dim, nbrs, &k, v, s, family, m))
-        .or_py()?;
-    rows(py, g, dim)
-}
-
-/// defect_from_positions(points, surface, kernel, h, gradient, volumes="shepard",
-/// max_condition) -> ∇*1 (N, d): neighbours, volumes, node matrices and defect in one call.
-/// `volumes` is "shepard" or an array of N positive volumes.
-#[pyfunction]
-#[pyo3(signature = (points, surface, kernel, h, gradient, volumes = None, max_condition = DEFAULT_MAX_CONDITION))]
-#[allow(clippy::too_many_arguments)]
-fn defect_from_positions<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    surface: PyReadonlyArray2<'py, f64>,
-    kernel: &str,
-    h: f64,
-    gradient: &str,
-    volumes: Option<Bound<'py, PyAny>>,
-    max_condition: f64,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let family = family_of(gradient)?;
-    let s = slice(py, "surface", &surface)?;
-    let given = volumes_arg(py, &volumes)?;
-    let vols = match &given {
-        None => Volumes::Shepard,
-        Some(v) => Volumes::Given(slice(py, "volumes", v)?),
-    };
-    let g = py
-        .off_gil(|| api::defect_from_positions(pts, dim, s, &k, family, vols, max_condition))
-        .or_py()?;
-    rows(py, g, dim)
-}
-
-/// correction_normal_matrix(points, offsets, indices, coefficients, volumes)
-/// -> (row_offsets uint64, columns uint32, values float64): M Mᵀ of the least-norm
-/// correction, N × N CSR with sorted columns.
-#[pyfunction]
-fn correction_normal_matrix<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    coefficients: PyReadonlyArray2<'py, f64>,
-    volumes: PyReadonlyArray1<'py, f64>,
-) -> PyResult<MatrixArrays<'py>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let a = slice(py, "coefficients", &coefficients)?;
-    let v = slice(py, "volumes", &volumes)?;
-    let matrix = py
-        .off_gil(|| api::correction_normal_matrix(pts, dim, nbrs, a, v))
-        .or_py()?;
-    Ok(matrix_arrays(py, matrix))
-}
-
-/// corrected_coefficients(points, offsets, indices, coefficients, volumes, y)
-/// -> A + ΔA (nnz, d) for the multipliers y (N, d) of the correction system.
-#[pyfunction]
-#[allow(clippy::too_many_arguments)]
-fn corrected_coefficients<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    coefficients: PyReadonlyArray2<'py, f64>,
-    volumes: PyReadonlyArray1<'py, f64>,
-    y: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let a = slice(py, "coefficients", &coefficients)?;
-    let v = slice(py, "volumes", &volumes)?;
-    let yv = slice(py, "y", &y)?;
-    let out = py
-        .off_gil(|| api::corrected_coefficients(pts, dim, nbrs, a, v, yv))
-        .or_py()?;
-    rows(py, out, dim)
-}
-
-/// local_correction(points, offsets, indices, kernel, h, volumes, surface, constrained,
-/// coefficients, rows, columns, column_degrees, max_condition) -> (trial (nnz, d),
-/// test (nnz, d), degree (N,) uint8): the trial rows made exact on P_rows, the test
-/// columns of the constrained nodes made dual-exact on P_column_degrees[0]
-/// (columns="dual") or to make the rows of K exact on P_k (columns="laplacian", k =
-/// column_degrees = (interior, wall, least)), each by its own least change (no global
-/// system); the degree each column reached.
-#[pyfunction]
-#[allow(clippy::too_many_arguments)]
-fn local_correction<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-    volumes: PyReadonlyArray1<'py, f64>,
-    surface: PyReadonlyArray2<'py, f64>,
-    constrained: PyReadonlyArray1<'py, bool>,
-    coefficients: PyReadonlyArray2<'py, f64>,
-    row_degree: usize,
-    columns: &str,
-    column_degrees: (usize, usize, usize),
-    max_condition: f64,
-) -> PyResult<LocalArrays<'py>> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let stencil = api::Stencil {
-        points: pts,
-        dim,
-        nbrs: csr_of(py, &offsets, &indices)?,
-        kernel: &k,
-        volumes: slice(py, "volumes", &volumes)?,
-    };
-    let walls = (
-        slice(py, "surface", &surface)?,
-        slice(py, "constrained", &constrained)?,
-    );
-    let a = slice(py, "coefficients", &coefficients)?;
-    let columns = match columns {
-        "dual" => api::Columns::Dual(column_degrees.0),
-        "laplacian" => api::Columns::Laplacian(local::LaplacianDegrees {
-            interior: column_degrees.0,
-            wall: column_degrees.1,
-            least: column_degrees.2,
-        }),
-        other => {
-            return Err(compatcloud_core::error::CoreError::InvalidArgument {
-                argument: "columns",
-                message: format!("must be 'dual' or 'laplacian', got {other:?}"),
-            })
-            .or_py()
+impl Stencil {
+    fn borrow<'py>(&self, py: Python<'py>) -> StencilBorrow<'py> {
+        StencilBorrow {
+            points: self.points.bind(py).readonly(),
+            offsets: self.offsets.bind(py).readonly(),
+            indices: self.indices.bind(py).readonly(),
+            volumes: self.volumes.as_ref().map(|v| v.bind(py).readonly()),
         }
-    };
-    let degrees = api::LocalDegrees {
-        rows: row_degree,
-        columns,
-    };
-    let (trial, test, reached) = py
-        .off_gil(|| api::local_correction(&stencil, walls, a, degrees, max_condition))
-        .or_py()?;
-    Ok((
-        rows(py, trial, dim)?,
-        rows(py, test, dim)?,
-        PyArray1::from_vec(py, reached),
-    ))
+    }
+
+    fn dim(&self) -> usize {
+        self.kernel.dim()
+    }
+
+    /// `work` on the checked stencil, the GIL released.
+    fn run<T: Send>(
+        &self,
+        py: Python<'_>,
+        work: impl FnOnce(&StencilArrays<'_>) -> Result<T, CoreError> + Send,
+    ) -> PyResult<T> {
+        let arrays = self.borrow(py);
+        let points = slice(py, "points", &arrays.points)?;
+        let nbrs = csr_of(py, &arrays.offsets, &arrays.indices)?;
+        let volumes = match &arrays.volumes {
+            Some(v) => Some(slice(py, "volumes", v)?),
+            None => None,
+        };
+        let kernel = &self.kernel;
+        let dim = self.dim();
+        py.off_gil(|| {
+            let stencil = StencilArrays::new(points, dim, nbrs, kernel, volumes)?;
+            work(&stencil)
+        })
+        .or_py()
+    }
+}
+
+#[pymethods]
+impl Stencil {
+    #[new]
+    #[pyo3(signature = (points, offsets, indices, kernel, h, volumes = None))]
+    fn new<'py>(
+        py: Python<'py>,
+        points: Bound<'py, PyArray2<f64>>,
+        offsets: Bound<'py, PyArray1<usize>>,
+        indices: Bound<'py, PyArray1<u32>>,
+        kernel: &str,
+        h: f64,
+        volumes: Option<Bound<'py, PyArray1<f64>>>,
+    ) -> PyResult<Self> {
+        let dim = points.shape()[1];
+        let stencil = Self {
+            points: points.unbind(),
+            offsets: offsets.unbind(),
+            indices: indices.unbind(),
+            volumes: volumes.map(Bound::unbind),
+            kernel: kernel_of(kernel, h, dim)?,
+        };
+        stencil.run(py, |_| Ok(()))?;
+        Ok(stencil)
+    }
+
+    /// The same stencil with the volumes `volumes` (N,).
+    fn with_volumes<'py>(
+        &self,
+        py: Python<'py>,
+        volumes: Bound<'py, PyArray1<f64>>,
+    ) -> PyResult<Self> {
+        let stencil = Self {
+            points: self.points.clone_ref(py),
+            offsets: self.offsets.clone_ref(py),
+            indices: self.indices.clone_ref(py),
+            volumes: Some(volumes.unbind()),
+            kernel: self.kernel,
+        };
+        stencil.run(py, |_| Ok(()))?;
+        Ok(stencil)
+    }
+
+    /// shepard_volumes() -> V (N,): V_i = 1/Σ_j W_ij.
+    fn shepard_volumes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = self.run(py, api::shepard_volumes)?;
+        Ok(PyArray1::from_vec(py, v))
+    }
+
+    /// node_matrices(gradient, max_condition) -> R1: B (N, d, d); MLS: G (N, d, d+1);
+    /// None for sph, r0, adami.
+    #[pyo3(signature = (gradient, max_condition = DEFAULT_MAX_CONDITION))]
+    fn node_matrices<'py>(
+        &self,
+        py: Python<'py>,
+        gradient: &str,
+        max_condition: f64,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let family = family_of(gradient)?;
+        let values = self.run(py, |s| api::node_matrices(s, family, max_condition))?;
+        let dim = self.dim();
+        let cols = match family.node_kind() {
+            NodeKind::R1 => dim,
+            NodeKind::Mls => dim + 1,
+            NodeKind::None => return Ok(None),
+        };
+        let n = values.len() / (dim * cols);
+        Ok(Some(
+            PyArray1::from_vec(py, values)
+                .reshape([n, dim, cols])?
+                .into_any(),
+        ))
+    }
+
+    /// gradient_coefficients(gradient, node_matrices=None) -> A (nnz, d), aligned with
+    /// the CSR: V_i ∇_i f = Σ_j A_ij f_j.
+    #[pyo3(signature = (gradient, node_matrices = None))]
+    fn gradient_coefficients<'py>(
+        &self,
+        py: Python<'py>,
+        gradient: &str,
+        node_matrices: Option<PyReadonlyArray3<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let family = family_of(gradient)?;
+        let m = matrices_of(py, &node_matrices)?;
+        let a = self.run(py, |s| api::gradient_coefficients(s, family, m))?;
+        rows(py, a, self.dim())
+    }
+
+    /// defect(surface, gradient, node_matrices=None) -> ∇*1 (N, d), matrix-free.
+    #[pyo3(signature = (surface, gradient, node_matrices = None))]
+    fn defect<'py>(
+        &self,
+        py: Python<'py>,
+        surface: PyReadonlyArray2<'py, f64>,
+        gradient: &str,
+        node_matrices: Option<PyReadonlyArray3<'py, f64>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let family = family_of(gradient)?;
+        let s = slice(py, "surface", &surface)?;
+        let m = matrices_of(py, &node_matrices)?;
+        let g = self.run(py, |st| api::defect(st, s, family, m))?;
+        rows(py, g, self.dim())
+    }
+
+    /// correction_normal_matrix(coefficients) -> (row_offsets uint64, columns uint32,
+    /// values float64): M Mᵀ of the least-norm correction, N × N CSR, sorted columns.
+    fn correction_normal_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        coefficients: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<MatrixArrays<'py>> {
+        let a = slice(py, "coefficients", &coefficients)?;
+        let matrix = self.run(py, |s| api::correction_normal_matrix(s, a))?;
+        Ok(matrix_arrays(py, matrix))
+    }
+
+    /// corrected_coefficients(coefficients, y) -> A + ΔA (nnz, d) for the multipliers y
+    /// (N, d) of the correction system.
+    fn corrected_coefficients<'py>(
+        &self,
+        py: Python<'py>,
+        coefficients: PyReadonlyArray2<'py, f64>,
+        y: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let a = slice(py, "coefficients", &coefficients)?;
+        let yv = slice(py, "y", &y)?;
+        let out = self.run(py, |s| api::corrected_coefficients(s, a, yv))?;
+        rows(py, out, self.dim())
+    }
+
+    /// local_correction(walls=(surface, constrained), coefficients, degrees=(rows,
+    /// columns, column_degrees), max_condition) -> (trial (nnz, d), test (nnz, d),
+    /// degree (N,) uint8): the trial rows made exact on P_rows, the test columns of the
+    /// constrained nodes made dual-exact on P_column_degrees[0] (columns="dual") or to
+    /// make the rows of K exact on P_k (columns="laplacian", k = column_degrees =
+    /// (interior, wall, least)), each by its own least change (no global system); the
+    /// degree each column reached.
+    fn local_correction<'py>(
+        &self,
+        py: Python<'py>,
+        walls: (PyReadonlyArray2<'py, f64>, PyReadonlyArray1<'py, bool>),
+        coefficients: PyReadonlyArray2<'py, f64>,
+        degrees: (usize, String, (usize, usize, usize)),
+        max_condition: f64,
+    ) -> PyResult<LocalArrays<'py>> {
+        let walls = (
+            slice(py, "surface", &walls.0)?,
+            slice(py, "constrained", &walls.1)?,
+        );
+        let a = slice(py, "coefficients", &coefficients)?;
+        let (row_degree, columns, column_degrees) = degrees;
+        let columns = match columns.as_str() {
+            "dual" => api::Columns::Dual(column_degrees.0),
+            "laplacian" => api::Columns::Laplacian(local::LaplacianDegrees {
+                interior: column_degrees.0,
+                wall: column_degrees.1,
+                least: column_degrees.2,
+            }),
+            other => {
+                return Err(CoreError::InvalidArgument {
+                    argument: "columns",
+                    message: format!("must be 'dual' or 'laplacian', got {other:?}"),
+                })
+                .or_py()
+            }
+        };
+        let degrees = api::LocalDegrees {
+            rows: row_degree,
+            columns,
+        };
+        let (trial, test, reached) = self.run(py, |s| {
+            api::local_correction(s, walls, a, degrees, max_condition)
+        })?;
+        let dim = self.dim();
+        Ok((
+            rows(py, trial, dim)?,
+            rows(py, test, dim)?,
+            PyArray1::from_vec(py, reached),
+        ))
+    }
+
+    /// nodal_diffusion_matrix(trial, test, stabilisation=(alpha, boundary, fit_degrees),
+    /// max_condition) -> (offsets, columns, values, degrees): the CSR of
+    /// K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows sorted), H_s the polynomial-fit
+    /// stabilisation (fits of degree `fit_degrees` = (interior, wall)), and the degree of
+    /// every node's fit.
+    fn nodal_diffusion_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        trial: PyReadonlyArray2<'py, f64>,
+        test: PyReadonlyArray2<'py, f64>,
+        stabilisation: (f64, PyReadonlyArray1<'py, bool>, (usize, usize)),
+        max_condition: f64,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<usize>>,
+        Bound<'py, PyArray1<u32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<u8>>,
+    )> {
+        let a = slice(py, "trial", &trial)?;
+        let t = slice(py, "test", &test)?;
+        let (alpha, boundary, fit_degrees) = &stabilisation;
+        let stabilisation = api::NodalStabilisation {
+            alpha: *alpha,
+            boundary: slice(py, "boundary", boundary)?,
+            degrees: local::FitDegrees {
+                interior: fit_degrees.0,
+                wall: fit_degrees.1,
+            },
+        };
+        let (pattern, values, degrees) = self.run(py, |s| {
+            api::nodal_diffusion_matrix(s, a, t, stabilisation, max_condition)
+        })?;
+        let (offsets, columns, values) = matrix_arrays(py, (pattern, values));
+        Ok((offsets, columns, values, PyArray1::from_vec(py, degrees)))
+    }
+
+    /// quadratic_stencils(max_condition) -> (g, fitted): the quadratic MLS gradient
+    /// stencils g^d_ij (nnz, d) of the nodes whose kernel-weighted quadratic fit exists
+    /// with a moment condition number ≤ max_condition, zero rows elsewhere, and which
+    /// nodes have one (N, bool).
+    fn quadratic_stencils<'py>(
+        &self,
+        py: Python<'py>,
+        max_condition: f64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
+        let (stencils, fitted) =
+            self.run(py, |s| order2::stencils_where_fitted(s, max_condition))?;
+        Ok((
+            rows(py, stencils, self.dim())?,
+            PyArray1::from_vec(py, fitted),
+        ))
+    }
+
+    /// The number of nodes N.
+    #[getter]
+    fn n(&self, py: Python<'_>) -> usize {
+        self.points.bind(py).shape()[0]
+    }
 }
 
 type LocalArrays<'py> = (
@@ -490,62 +529,106 @@ type LocalArrays<'py> = (
     Bound<'py, PyArray1<u8>>,
 );
 
-/// nodal_diffusion_matrix(points, offsets, indices, kernel, h, volumes, trial, test,
-/// stabilisation, max_condition) -> (offsets, columns, values): the CSR of
-/// K = Σ_d Âᵀ V⁻¹ A + α H_s (N × N, rows sorted), H_s the polynomial-fit stabilisation
-/// (fits of degree `fit_degrees` = (interior, wall)), and the degree of every node's fit.
+/// Operator(kernel, h, gradient, volumes="shepard", max_condition): the operator whose
+/// ∇*1 is computed from positions alone (`defect_from_positions`, `cloud_state`,
+/// `MovingState`): the kernel of smoothing length h, the gradient family, the volumes
+/// ("shepard" or N positive volumes) and the bound on the condition number of the node
+/// matrices.
+#[pyclass(module = "compatcloud._core", frozen)]
+struct Operator {
+    kernel: String,
+    h: f64,
+    family: Family,
+    volumes: Option<Py<PyArray1<f64>>>,
+    max_condition: f64,
+}
+
+#[pymethods]
+impl Operator {
+    #[new]
+    #[pyo3(signature = (kernel, h, gradient, volumes = None, max_condition = DEFAULT_MAX_CONDITION))]
+    fn new<'py>(
+        py: Python<'py>,
+        kernel: &str,
+        h: f64,
+        gradient: &str,
+        volumes: Option<Bound<'py, PyAny>>,
+        max_condition: f64,
+    ) -> PyResult<Self> {
+        KernelKind::from_name(kernel).or_py()?;
+        let volumes = volumes_arg(py, &volumes)?;
+        Ok(Self {
+            kernel: kernel.to_owned(),
+            h,
+            family: family_of(gradient)?,
+            volumes: volumes.map(Bound::unbind),
+            max_condition,
+        })
+    }
+}
+
+impl Operator {
+    /// `work` on the core's operator for `dim`-D points, the GIL released.
+    fn run<T: Send>(
+        &self,
+        py: Python<'_>,
+        dim: usize,
+        work: impl FnOnce(&api::Operator<'_>) -> Result<T, CoreError> + Send,
+    ) -> PyResult<T> {
+        let kernel = kernel_of(&self.kernel, self.h, dim)?;
+        let given = self.volumes.as_ref().map(|v| v.bind(py).readonly());
+        let volumes = match &given {
+            None => Volumes::Shepard,
+            Some(v) => Volumes::Given(slice(py, "volumes", v)?),
+        };
+        let operator = api::Operator {
+            kernel: &kernel,
+            family: self.family,
+            volumes,
+            max_condition: self.max_condition,
+        };
+        py.off_gil(|| work(&operator)).or_py()
+    }
+}
+
+/// defect_from_positions(points, surface, operator) -> ∇*1 (N, d): neighbours, volumes,
+/// node matrices and defect in one call.
 #[pyfunction]
-#[allow(clippy::too_many_arguments)]
-fn nodal_diffusion_matrix<'py>(
+fn defect_from_positions<'py>(
     py: Python<'py>,
     points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-    volumes: PyReadonlyArray1<'py, f64>,
-    trial: PyReadonlyArray2<'py, f64>,
-    test: PyReadonlyArray2<'py, f64>,
-    stabilisation: f64,
-    boundary: PyReadonlyArray1<'py, bool>,
-    fit_degrees: (usize, usize),
-    max_condition: f64,
-) -> PyResult<(
-    Bound<'py, PyArray1<usize>>,
-    Bound<'py, PyArray1<u32>>,
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<u8>>,
-)> {
+    surface: PyReadonlyArray2<'py, f64>,
+    operator: &Operator,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let stencil = api::Stencil {
-        points: pts,
-        dim,
-        nbrs: csr_of(py, &offsets, &indices)?,
-        kernel: &k,
-        volumes: slice(py, "volumes", &volumes)?,
-    };
-    let a = slice(py, "trial", &trial)?;
-    let t = slice(py, "test", &test)?;
-    let stabilisation = api::NodalStabilisation {
-        alpha: stabilisation,
-        boundary: slice(py, "boundary", &boundary)?,
-        degrees: local::FitDegrees {
-            interior: fit_degrees.0,
-            wall: fit_degrees.1,
-        },
-    };
-    let (pattern, values, degrees) = py
-        .off_gil(|| api::nodal_diffusion_matrix(&stencil, a, t, stabilisation, max_condition))
-        .or_py()?;
-    let (offsets, columns, values) = matrix_arrays(py, (pattern, values));
-    Ok((offsets, columns, values, PyArray1::from_vec(py, degrees)))
+    let s = slice(py, "surface", &surface)?;
+    let g = operator.run(py, dim, |op| api::defect_from_positions(pts, dim, s, op))?;
+    rows(py, g, dim)
+}
+
+/// cloud_state(points, surface, operator) -> (∇*1 (N, d), volumes (N,), smallest
+/// distance between two distinct nodes).
+#[pyfunction]
+fn cloud_state<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    surface: PyReadonlyArray2<'py, f64>,
+    operator: &Operator,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+    let (pts, dim) = points_of(py, &points)?;
+    let s = slice(py, "surface", &surface)?;
+    let state = operator.run(py, dim, |op| api::cloud_state(pts, dim, s, op))?;
+    Ok((
+        rows(py, state.defect, dim)?,
+        PyArray1::from_vec(py, state.volumes),
+        state.min_pair_distance,
+    ))
 }
 
 fn volumes_arg<'py>(
     py: Python<'py>,
     volumes: &Option<Bound<'py, PyAny>>,
-) -> PyResult<Option<PyReadonlyArray1<'py, f64>>> {
+) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
     match volumes {
         None => Ok(None),
         Some(obj) if obj.is_instance_of::<PyString>() => {
@@ -566,40 +649,6 @@ fn volumes_arg<'py>(
     }
 }
 
-/// cloud_state(points, surface, kernel, h, gradient, volumes="shepard", max_condition)
-/// -> (∇*1 (N, d), volumes (N,), smallest distance between two distinct nodes).
-#[pyfunction]
-#[pyo3(signature = (points, surface, kernel, h, gradient, volumes = None, max_condition = DEFAULT_MAX_CONDITION))]
-#[allow(clippy::too_many_arguments)]
-fn cloud_state<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    surface: PyReadonlyArray2<'py, f64>,
-    kernel: &str,
-    h: f64,
-    gradient: &str,
-    volumes: Option<Bound<'py, PyAny>>,
-    max_condition: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
-    let (pts, dim) = points_of(py, &points)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let family = family_of(gradient)?;
-    let s = slice(py, "surface", &surface)?;
-    let given = volumes_arg(py, &volumes)?;
-    let vols = match &given {
-        None => Volumes::Shepard,
-        Some(v) => Volumes::Given(slice(py, "volumes", v)?),
-    };
-    let state = py
-        .off_gil(|| api::cloud_state(pts, dim, s, &k, family, vols, max_condition))
-        .or_py()?;
-    Ok((
-        rows(py, state.defect, dim)?,
-        PyArray1::from_vec(py, state.volumes),
-        state.min_pair_distance,
-    ))
-}
-
 /// wall_distances(points, facets (F, d, d), probe) -> min(distance to the facets, 2·probe).
 #[pyfunction]
 fn wall_distances<'py>(
@@ -616,35 +665,36 @@ fn wall_distances<'py>(
     Ok(PyArray1::from_vec(py, d))
 }
 
-/// capped_move(points, movable, proposed, spacing, facets, wall_distance, max_move,
-/// min_gap, probe, parity=False) -> (new points, new wall distances,
-/// (max displacement, capped, held back)).
+/// capped_move(points, proposal=(movable, proposed, spacing), walls=(facets,
+/// wall_distance), rules=(max_move, min_gap, probe, parity)) -> (new points, new wall
+/// distances, (max displacement, capped, held back)).
 #[pyfunction]
-#[pyo3(signature = (points, movable, proposed, spacing, facets, wall_distance, max_move, min_gap, probe, parity = false))]
-#[allow(clippy::too_many_arguments)]
 fn capped_move<'py>(
     py: Python<'py>,
     points: PyReadonlyArray2<'py, f64>,
-    movable: PyReadonlyArray1<'py, bool>,
-    proposed: PyReadonlyArray2<'py, f64>,
-    spacing: PyReadonlyArray1<'py, f64>,
-    facets: PyReadonlyArray3<'py, f64>,
-    wall_distance: PyReadonlyArray1<'py, f64>,
-    max_move: f64,
-    min_gap: f64,
-    probe: f64,
-    parity: bool,
+    proposal: (
+        PyReadonlyArray1<'py, bool>,
+        PyReadonlyArray2<'py, f64>,
+        PyReadonlyArray1<'py, f64>,
+    ),
+    walls: (PyReadonlyArray3<'py, f64>, PyReadonlyArray1<'py, f64>),
+    rules: (f64, f64, f64, bool),
 ) -> PyResult<(
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray1<f64>>,
     (f64, usize, usize),
 )> {
     let (pts, dim) = points_of(py, &points)?;
-    let m = slice(py, "movable", &movable)?;
-    let p = slice(py, "proposed", &proposed)?;
-    let s = slice(py, "spacing", &spacing)?;
-    let f = slice(py, "facets", &facets)?;
-    let w = slice(py, "wall_distance", &wall_distance)?;
+    let proposal = api::Proposal {
+        movable: slice(py, "movable", &proposal.0)?,
+        proposed: slice(py, "proposed", &proposal.1)?,
+        spacing: slice(py, "spacing", &proposal.2)?,
+    };
+    let walls = api::WallBounds {
+        facets: slice(py, "facets", &walls.0)?,
+        distance: slice(py, "wall_distance", &walls.1)?,
+    };
+    let (max_move, min_gap, probe, parity) = rules;
     let rules = adapt::MoveRules {
         max_move,
         min_gap,
@@ -652,7 +702,7 @@ fn capped_move<'py>(
         parity,
     };
     let (y, d, stats) = py
-        .off_gil(|| api::capped_move(pts, dim, m, p, s, f, w, rules))
+        .off_gil(|| api::capped_move(pts, dim, proposal, walls, rules))
         .or_py()?;
     Ok((
         rows(py, y, dim)?,
@@ -688,68 +738,103 @@ fn taylor_green<'py>(
     rows(py, v, dim)
 }
 
-enum MovingByDim {
-    Two(moving::MovingCloud<2>),
-    Three(moving::MovingCloud<3>),
-}
-
-/// MovingState(surface, kernel, h, gradient, volumes="shepard", skin=0.0,
-/// max_condition): the state of a cloud whose nodes move a little between evaluations;
-/// neighbour lists are built at radius 2h + skin and reused while no node has moved by
-/// more than skin/2. `evaluate(points)` -> (∇*1 (N, d), volumes (N,), closest pair).
+/// MovingState(surface, operator, skin=0.0): the state of a cloud whose nodes move a
+/// little between evaluations, for the `Operator` `operator`; neighbour lists are built
+/// at radius 2h + skin and reused while no node has moved by more than skin/2.
+/// `evaluate(points)` -> (∇*1 (N, d), volumes (N,), closest pair).
 #[pyclass(module = "compatcloud._core")]
 struct MovingState {
-    inner: std::sync::Mutex<MovingByDim>,
+    inner: std::sync::Mutex<moving::MovingState>,
+    dim: usize,
+}
+
+/// The advection of a rate: the built-in field (name, cells), the shift (scale,
+/// by_speed) and the movable flags.
+type AdvectionArgs<'py> = (PyReadonlyArray1<'py, bool>, (String, u32), (f64, bool));
+
+/// The stage of a rate: (offset (N, d), dt, heun weight or None).
+type StageArgs<'py> = (PyReadonlyArray2<'py, f64>, f64, Option<f64>);
+
+impl MovingState {
+    /// `work` on the state with the arguments of a rate, the GIL released.
+    fn with_rate_args<'py, T: Send>(
+        &self,
+        py: Python<'py>,
+        points: &PyReadonlyArray2<'py, f64>,
+        advection: &AdvectionArgs<'py>,
+        stage: &Option<StageArgs<'py>>,
+        work: impl FnOnce(
+                &mut moving::MovingState,
+                &[f64],
+                moving::Advection<'_>,
+                Option<moving::FlatOffset<'_>>,
+            ) -> Result<T, CoreError>
+            + Send,
+    ) -> PyResult<T> {
+        let pts = self.points(py, points)?;
+        let (movable, (name, cells), (scale, by_speed)) = advection;
+        let advection = moving::Advection {
+            field: fields::Field::from_name(name, *cells).or_py()?,
+            shift: moving::Shift {
+                scale: *scale,
+                by_speed: *by_speed,
+            },
+            movable: slice(py, "movable", movable)?,
+        };
+        let offset = match stage {
+            None => None,
+            Some((k, dt, heun)) => Some(moving::FlatOffset {
+                k: slice(py, "offset", k)?,
+                dt: *dt,
+                heun: *heun,
+            }),
+        };
+        py.off_gil(|| {
+            let mut state = self.inner.lock().expect("a panic poisoned the state");
+            work(&mut state, pts, advection, offset)
+        })
+        .or_py()
+    }
+
+    /// The points (N, d) of an evaluation, of the state's dimension.
+    fn points<'a>(
+        &self,
+        py: Python<'_>,
+        points: &'a PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<&'a [f64]> {
+        let (pts, dim) = points_of(py, points)?;
+        if dim != self.dim {
+            return Err(to_py(
+                py,
+                CoreError::InvalidArgument {
+                    argument: "points",
+                    message: format!(
+                        "points of dimension {dim} do not match the state ({}D)",
+                        self.dim
+                    ),
+                },
+            ));
+        }
+        Ok(pts)
+    }
 }
 
 #[pymethods]
 impl MovingState {
     #[new]
-    #[pyo3(signature = (surface, kernel, h, gradient, volumes = None, skin = 0.0, max_condition = DEFAULT_MAX_CONDITION))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (surface, operator, skin = 0.0))]
     fn new<'py>(
         py: Python<'py>,
         surface: PyReadonlyArray2<'py, f64>,
-        kernel: &str,
-        h: f64,
-        gradient: &str,
-        volumes: Option<Bound<'py, PyAny>>,
+        operator: &Operator,
         skin: f64,
-        max_condition: f64,
     ) -> PyResult<Self> {
         let dim = surface.shape()[1];
-        let k = kernel_of(kernel, h, dim)?;
-        let family = family_of(gradient)?;
         let s = slice(py, "surface", &surface)?;
-        compatcloud_core::error::check_finite("surface", s, dim).or_py()?;
-        let given = volumes_arg(py, &volumes)?;
-        let vols = match &given {
-            None => Volumes::Shepard,
-            Some(v) => Volumes::Given(slice(py, "volumes", v)?),
-        };
-        let inner = match dim {
-            2 => moving::MovingCloud::<2>::new(
-                s.as_chunks::<2>().0.to_vec(),
-                k,
-                family,
-                vols,
-                skin,
-                max_condition,
-            )
-            .map(MovingByDim::Two),
-            _ => moving::MovingCloud::<3>::new(
-                s.as_chunks::<3>().0.to_vec(),
-                k,
-                family,
-                vols,
-                skin,
-                max_condition,
-            )
-            .map(MovingByDim::Three),
-        }
-        .or_py()?;
+        let inner = operator.run(py, dim, |op| moving::MovingState::new(s, dim, op, skin))?;
         Ok(Self {
             inner: std::sync::Mutex::new(inner),
+            dim,
         })
     }
 
@@ -759,138 +844,73 @@ impl MovingState {
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
-        let (pts, dim) = points_of(py, &points)?;
+        let pts = self.points(py, &points)?;
         let state = py
             .off_gil(|| {
-                compatcloud_core::error::check_finite("points", pts, dim)?;
                 let mut guard = self.inner.lock().expect("a panic poisoned the state");
-                match (&mut *guard, dim) {
-                    (MovingByDim::Two(m), 2) => m.state(pts.as_chunks::<2>().0),
-                    (MovingByDim::Three(m), 3) => m.state(pts.as_chunks::<3>().0),
-                    _ => Err(CoreError::InvalidArgument {
-                        argument: "points",
-                        message: format!("points of dimension {dim} do not match the state"),
-                    }),
-                }
+                guard.state(pts)
             })
             .or_py()?;
         Ok((
-            rows(py, state.defect, dim)?,
+            rows(py, state.defect, self.dim)?,
             PyArray1::from_vec(py, state.volumes),
             state.min_pair_distance,
         ))
     }
 
-    /// rate(points, movable, field="taylor_green", cells=1, scale=0.0, by_speed=False,
-    /// offset=None, dt=0.0, parts=False, heun=None): dx/dt of an advection with a
-    /// built-in field at y = points + dt·offset (y = points without offset): v(y) − c on
-    /// the movable nodes, 0 on the others, c = scale·∇*1 (by_speed: scale·|v|·∇*1).
-    /// Returns the rate (N, d); with heun=w (needs offset) the increment
-    /// w·(offset + rate) in its place (RK2's Heun step for w = dt/2); with parts=True
-    /// the tuple (rate, ∇*1, volumes, c).
-    #[pyo3(signature = (points, movable, field = "taylor_green", cells = 1, scale = 0.0, by_speed = false, offset = None, dt = 0.0, parts = false, heun = None))]
-    #[allow(clippy::too_many_arguments)]
+    /// rate(points, advection=(movable, (field, cells), (scale, by_speed)), stage=None)
+    /// -> dx/dt (N, d) of an advection with a built-in field ("taylor_green") at
+    /// y = points + dt·offset for stage = (offset, dt, heun) (y = points without a
+    /// stage): v(y) − c on the movable nodes, 0 on the others, c = scale·∇*1 (by_speed:
+    /// scale·|v|·∇*1). With a heun weight w the increment w·(offset + rate) in its
+    /// place (RK2's Heun step for w = dt/2).
+    #[pyo3(signature = (points, advection, stage = None))]
     fn rate<'py>(
         &self,
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f64>,
-        movable: PyReadonlyArray1<'py, bool>,
-        field: &str,
-        cells: u32,
-        scale: f64,
-        by_speed: bool,
-        offset: Option<PyReadonlyArray2<'py, f64>>,
-        dt: f64,
-        parts: bool,
-        heun: Option<f64>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        let (pts, dim) = points_of(py, &points)?;
-        let invalid = |argument: &'static str, message: String| {
-            to_py(py, CoreError::InvalidArgument { argument, message })
-        };
-        let field = match field {
-            "taylor_green" => fields::Field::TaylorGreen {
-                cells: f64::from(cells),
-            },
-            other => {
-                return Err(invalid(
-                    "field",
-                    format!("unknown field {other:?}; the core evaluates \"taylor_green\""),
-                ))
-            }
-        };
-        if cells == 0 {
-            return Err(invalid("cells", "must be a positive integer, got 0".into()));
-        }
-        for (argument, value) in [("scale", scale), ("dt", dt), ("heun", heun.unwrap_or(0.0))] {
-            if !value.is_finite() {
-                return Err(invalid(argument, format!("must be finite, got {value}")));
-            }
-        }
-        if heun.is_some() && offset.is_none() {
-            return Err(invalid(
-                "heun",
-                "the Heun increment w·(offset + rate) needs an offset".into(),
-            ));
-        }
-        let m = slice(py, "movable", &movable)?;
-        let k = match &offset {
-            None => None,
-            Some(o) => {
-                if o.shape() != points.shape() {
-                    return Err(invalid(
-                        "offset",
-                        format!("expected shape {:?}, got {:?}", points.shape(), o.shape()),
-                    ));
-                }
-                Some(slice(py, "offset", o)?)
-            }
-        };
-        let shift = moving::Shift { scale, by_speed };
-        let rate = py
-            .off_gil(|| {
-                compatcloud_core::error::check_finite("points", pts, dim)?;
-                if let Some(k) = k {
-                    compatcloud_core::error::check_finite("offset", k, dim)?;
-                }
-                let mut guard = self.inner.lock().expect("a panic poisoned the state");
-                match (&mut *guard, dim) {
-                    (MovingByDim::Two(c), 2) => {
-                        let offset = stage_offset(k, dt, heun);
-                        c.rate(pts.as_chunks().0, offset, field, shift, m, parts)
-                    }
-                    (MovingByDim::Three(c), 3) => {
-                        let offset = stage_offset(k, dt, heun);
-                        c.rate(pts.as_chunks().0, offset, field, shift, m, parts)
-                    }
-                    _ => Err(CoreError::InvalidArgument {
-                        argument: "points",
-                        message: format!("points of dimension {dim} do not match the state"),
-                    }),
-                }
-            })
-            .or_py()?;
-        let values = rows(py, rate.rate, dim)?.into_any();
-        match rate.parts {
-            None => Ok(values),
-            Some((state, c)) => Ok((
-                values,
-                rows(py, state.defect, dim)?,
-                PyArray1::from_vec(py, state.volumes),
-                rows(py, c, dim)?,
-            )
-                .into_pyobject(py)?
-                .into_any()),
-        }
+        advection: AdvectionArgs<'py>,
+        stage: Option<StageArgs<'py>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let rate = self.with_rate_args(py, &points, &advection, &stage, |s, x, a, o| {
+            s.rate(x, a, o)
+        })?;
+        rows(py, rate, self.dim)
+    }
+
+    /// rate_parts(points, advection, stage=None) -> (rate, ∇*1, volumes, c): `rate` and
+    /// what it is made of at y (c on every node).
+    #[pyo3(signature = (points, advection, stage = None))]
+    fn rate_parts<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        advection: AdvectionArgs<'py>,
+        stage: Option<StageArgs<'py>>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray2<f64>>,
+    )> {
+        let parts = self.with_rate_args(py, &points, &advection, &stage, |s, x, a, o| {
+            s.rate_with_parts(x, a, o)
+        })?;
+        Ok((
+            rows(py, parts.rate, self.dim)?,
+            rows(py, parts.state.defect, self.dim)?,
+            PyArray1::from_vec(py, parts.state.volumes),
+            rows(py, parts.shift, self.dim)?,
+        ))
     }
 
     /// How many times the neighbour lists were built.
     #[getter]
     fn builds(&self) -> usize {
-        match &*self.inner.lock().expect("a panic poisoned the state") {
-            MovingByDim::Two(m) => m.builds,
-            MovingByDim::Three(m) => m.builds,
-        }
+        self.inner
+            .lock()
+            .expect("a panic poisoned the state")
+            .builds()
     }
 }
 
@@ -1041,30 +1061,7 @@ impl SparseLu {
     }
 }
 
-/// quadratic_stencils(points, offsets, indices, kernel, h, max_condition) -> (g, fitted):
-/// the quadratic MLS gradient stencils g^d_ij (nnz, d) of the nodes whose kernel-weighted
-/// quadratic fit exists with a moment condition number ≤ max_condition, zero rows
-/// elsewhere, and which nodes have one (N, bool).
-#[pyfunction]
-fn quadratic_stencils<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    kernel: &str,
-    h: f64,
-    max_condition: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<bool>>)> {
-    let (pts, dim) = points_of(py, &points)?;
-    let nbrs = csr_of(py, &offsets, &indices)?;
-    let k = kernel_of(kernel, h, dim)?;
-    let (stencils, fitted) = py
-        .off_gil(|| order2::stencils_where_fitted(pts, dim, nbrs, &k, max_condition))
-        .or_py()?;
-    Ok((rows(py, stencils, dim)?, PyArray1::from_vec(py, fitted)))
-}
-
-/// QuadraticCorrection(points, offsets, indices, kernel, h, max_condition): the local
+/// QuadraticCorrection(stencil, max_condition): the local
 /// blocks of the order-2 correction (quadratic stencils g_i, blocks Π_i), computed once;
 /// ``system(index, weights)`` gives S as CSR arrays, ``apply(index, weights, volumes, y)``
 /// the corrected coefficients (nnz, d) and volumes (N,).
@@ -1077,22 +1074,12 @@ struct QuadraticCorrection {
 #[pymethods]
 impl QuadraticCorrection {
     #[new]
-    fn new<'py>(
-        py: Python<'py>,
-        points: PyReadonlyArray2<'py, f64>,
-        offsets: PyReadonlyArray1<'py, usize>,
-        indices: PyReadonlyArray1<'py, u32>,
-        kernel: &str,
-        h: f64,
-        max_condition: f64,
-    ) -> PyResult<Self> {
-        let (pts, dim) = points_of(py, &points)?;
-        let nbrs = csr_of(py, &offsets, &indices)?;
-        let k = kernel_of(kernel, h, dim)?;
-        let inner = py
-            .off_gil(|| order2::QuadraticCorrection::new(pts, dim, nbrs, &k, max_condition))
-            .or_py()?;
-        Ok(Self { inner, dim })
+    fn new(py: Python<'_>, stencil: &Stencil, max_condition: f64) -> PyResult<Self> {
+        let inner = stencil.run(py, |s| order2::QuadraticCorrection::new(s, max_condition))?;
+        Ok(Self {
+            inner,
+            dim: stencil.dim(),
+        })
     }
 
     /// The quadratic stencils g^d_ij (nnz, d): V_i g_i is exact for quadratic fields.
@@ -1153,28 +1140,14 @@ impl QuadraticCorrection {
     }
 }
 
-/// The offset of a stage (`MovingState.rate`), its rows of dimension D.
-fn stage_offset<const D: usize>(
-    k: Option<&[f64]>,
-    dt: f64,
-    heun: Option<f64>,
-) -> Option<Offset<'_, D>> {
-    k.map(|k| Offset {
-        k: k.as_chunks().0,
-        dt,
-        heun,
-    })
-}
-
 /// mimalloc's `purge_delay` option (mimalloc.h, v3): how long freed memory stays
 /// mapped before it is given back to the OS, in ms.
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
 /// The purge delay of the extension's heap, unless MIMALLOC_PURGE_DELAY says otherwise:
-/// 10 s. With mimalloc's 1 s the arrays of one stage of an advection at 10⁵ nodes (about
-/// 26 MB) were given back and faulted in again, as zeroed 2 MB pages, some 30 times per
-/// call; with 10 s a loop of calls reuses them, and 10 s after the last call the memory
-/// goes back to the OS.
+/// 10 s. With mimalloc's 1 s the arrays of the stages of an advection are given back and
+/// faulted in again, as zeroed pages, within one call; with 10 s a loop of calls reuses
+/// them, and 10 s after the last call the memory goes back to the OS.
 const PURGE_DELAY_MS: std::ffi::c_long = 10_000;
 
 /// The extension module.
@@ -1197,24 +1170,17 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(neighbours, m)?)?;
     m.add_function(wrap_pyfunction!(brute_force_neighbours, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_values, m)?)?;
-    m.add_function(wrap_pyfunction!(shepard_volumes, m)?)?;
-    m.add_function(wrap_pyfunction!(node_matrices, m)?)?;
-    m.add_function(wrap_pyfunction!(gradient_coefficients, m)?)?;
-    m.add_function(wrap_pyfunction!(defect, m)?)?;
     m.add_function(wrap_pyfunction!(defect_from_positions, m)?)?;
-    m.add_function(wrap_pyfunction!(correction_normal_matrix, m)?)?;
-    m.add_function(wrap_pyfunction!(corrected_coefficients, m)?)?;
-    m.add_function(wrap_pyfunction!(local_correction, m)?)?;
-    m.add_function(wrap_pyfunction!(nodal_diffusion_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(cloud_state, m)?)?;
     m.add_function(wrap_pyfunction!(wall_distances, m)?)?;
     m.add_function(wrap_pyfunction!(capped_move, m)?)?;
     m.add_function(wrap_pyfunction!(taylor_green, m)?)?;
+    m.add_class::<Stencil>()?;
+    m.add_class::<Operator>()?;
     m.add_class::<MovingState>()?;
     m.add_class::<SparseCholesky>()?;
     m.add_class::<SparseLu>()?;
     m.add_class::<QuadraticCorrection>()?;
-    m.add_function(wrap_pyfunction!(quadratic_stencils, m)?)?;
     m.add("DEFAULT_MAX_CONDITION", DEFAULT_MAX_CONDITION)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

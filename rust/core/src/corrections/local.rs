@@ -33,6 +33,7 @@ use crate::corrections::order2::{polynomial_fit, polynomial_terms, Fit};
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
 use crate::operators::kernel::Kernel;
+use crate::operators::stencil::Stencil;
 
 /// `values + ΩP F (target − Pᵀ values)`: the least change of `values` (n) in the metric
 /// Ω⁻¹ after which Pᵀ values = target (m), written back into `values` (stride `stride`,
@@ -77,14 +78,17 @@ fn degenerate(operator: &'static str, failures: Mutex<Vec<(usize, String)>>) -> 
 /// `degree`. A node whose fit is singular or worse conditioned than `max_condition` is
 /// a `DegenerateNodes` error naming all of them.
 pub fn exact_rows<const D: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     coefficients: &[f64],
     degree: usize,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     let h = kernel.h();
     let mut out = coefficients.to_vec();
     let failures = Mutex::new(Vec::new());
@@ -150,18 +154,19 @@ pub fn transpose_slots(nbrs: CsrRef<'_>) -> Result<Vec<usize>> {
 /// (for degree 0, Σ_i Â^d_ij = Γ_jd: ∇̂*1 = 0). The other columns are kept. A
 /// constrained node whose fit is singular or worse conditioned than `max_condition` is a
 /// `DegenerateNodes` error naming all of them.
-#[allow(clippy::too_many_arguments)]
 pub fn exact_columns<const D: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
-    surface: &[[f64; D]],
-    constrained: &[bool],
+    stencil: &Stencil<'_, D>,
+    (surface, constrained): (&[[f64; D]], &[bool]),
     coefficients: &[f64],
     degree: usize,
     max_condition: f64,
 ) -> Result<Vec<f64>> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     let h = kernel.h();
     let m = polynomial_terms(D, degree);
     let mirror = transpose_slots(nbrs)?;
@@ -253,14 +258,17 @@ const LEAST_FIT_DEGREE: usize = 2;
 /// term (degree 0); an interior node without one is a `DegenerateNodes` error naming all
 /// of them.
 pub fn fit_stabilisation<const D: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     boundary: &[bool],
     degrees: FitDegrees,
     max_condition: f64,
 ) -> Result<FitStabilisation> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     let h = kernel.h();
     let n = points.len();
     let asked = |i: usize| {
@@ -553,17 +561,19 @@ pub struct LaplacianDegrees {
 /// conditioned than `max_condition`, k is lowered one degree at a time down to
 /// `degrees.least`, below which the node is a `DegenerateNodes` error. Returns Â and the
 /// degree k of every node (0 where not constrained).
-#[allow(clippy::too_many_arguments)]
 pub fn laplacian_columns<const D: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     constrained: &[bool],
     trial: &[f64],
     degrees: LaplacianDegrees,
     max_condition: f64,
 ) -> Result<(Vec<f64>, Vec<u8>)> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     let h = kernel.h();
     let w0 = kernel.value_r2(0.0);
     let top = degrees.interior.max(degrees.wall);
@@ -631,8 +641,13 @@ pub fn laplacian_columns<const D: usize>(
         let first = asked(j);
         let mut degree = first;
         loop {
-            match conditions.least_change(row, j, &start, &omega, volumes[j], degree, max_condition)
-            {
+            match conditions.least_change(
+                (row, j),
+                (&start, &omega),
+                volumes[j],
+                degree,
+                max_condition,
+            ) {
                 Ok(delta) => {
                     column.copy_from_slice(&delta);
                     if degree < first {
@@ -709,13 +724,10 @@ impl<const D: usize> ColumnConditions<'_, D> {
     /// The least change (metric Ω⁻¹) of column j, `start` (D·n_j), after which
     /// C_j Â_j = t_j on P_`degree`, t = −V_j Δq(x_j) (−2 V_j / h² for the pure squares):
     /// the change (D·n_j), or why the conditions are degenerate.
-    #[allow(clippy::too_many_arguments)]
     fn least_change(
         &self,
-        row: &[u32],
-        j: usize,
-        start: &[f64],
-        omega: &[f64],
+        (row, j): (&[u32], usize),
+        (start, omega): (&[f64], &[f64]),
         volume: f64,
         degree: usize,
         max_condition: f64,

@@ -36,6 +36,7 @@ use rayon::prelude::*;
 use crate::csr::{Csr, CsrRef};
 use crate::error::{CoreError, Result};
 use crate::operators::kernel::Kernel;
+use crate::operators::stencil::StencilArrays;
 
 /// The number of monomials of degree ≤ 2 in `d` dimensions.
 pub const fn quadratic_terms(d: usize) -> usize {
@@ -341,18 +342,29 @@ fn slot(row: &[u32], j: u32) -> usize {
         .expect("neighbour lists must be symmetric")
 }
 
-/// S = J_A Π J_Aᵀ + J_V ω⁻¹ J_Vᵀ over the constrained nodes (`index[j]` is the position
-/// of node j among them, `u32::MAX` for a free node), as a CSR of order
+/// The constrained nodes of the order-2 correction and the weights of its volume term:
+/// `index[j]` is the position of node j among the constrained ones (`u32::MAX` for a
+/// free node), `weights` are the ω_i (N).
+#[derive(Clone, Copy, Debug)]
+pub struct Constrained<'a> {
+    pub index: &'a [u32],
+    pub weights: &'a [f64],
+}
+
+/// S = J_A Π J_Aᵀ + J_V ω⁻¹ J_Vᵀ over the `constrained` nodes, as a CSR of order
 /// (constrained nodes) × D (D + 1) with sorted columns (symmetric, positive
-/// semi-definite). `volume_weights` are the ω_i.
+/// semi-definite).
 pub fn system<const D: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     blocks: &QuadraticBlocks,
-    index: &[u32],
-    volume_weights: &[f64],
+    constrained: Constrained<'_>,
     h: f64,
 ) -> (Csr, Vec<f64>) {
+    let Constrained {
+        index,
+        weights: volume_weights,
+    } = constrained;
     let c = D * (D + 1);
     // one side of a pair in row i: node j at slot s, its P1 basis values p_j(x_i) and its
     // column of J_V
@@ -483,17 +495,18 @@ where
 /// The corrected coefficients (nnz × D) and volumes (N) for the multipliers `y`
 /// (constrained nodes × D (D + 1), zero-based as in [`system`]) from the volumes
 /// `volumes` of the start V g.
-#[allow(clippy::too_many_arguments)]
 pub fn apply<const D: usize>(
     points: &[[f64; D]],
     nbrs: CsrRef<'_>,
     blocks: &QuadraticBlocks,
-    index: &[u32],
-    volume_weights: &[f64],
-    volumes: &[f64],
-    y: &[f64],
+    constrained: Constrained<'_>,
+    (volumes, y): (&[f64], &[f64]),
     h: f64,
 ) -> (Vec<f64>, Vec<f64>) {
+    let Constrained {
+        index,
+        weights: volume_weights,
+    } = constrained;
     let c = D * (D + 1);
     let n = points.len();
     let new_volumes: Vec<f64> = (0..n)
@@ -575,50 +588,29 @@ fn invalid(argument: &'static str, message: String) -> CoreError {
 
 /// [`quadratic_stencils`] on flat points of dimension `dim` (2 or 3).
 pub fn stencils_where_fitted(
-    points: &[f64],
-    dim: usize,
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
+    stencil: &StencilArrays<'_>,
     max_condition: f64,
 ) -> Result<(Vec<f64>, Vec<bool>)> {
-    if dim != 2 && dim != 3 {
-        return Err(crate::points::bad_dim(dim));
-    }
-    crate::error::check_finite("points", points, dim)?;
-    let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, points.len() / dim)?;
-    crate::operators::gradient::check_self_pairs(nbrs)?;
-    crate::by_dim!(dim, |D, P| Ok(quadratic_stencils::<D>(
-        crate::points::as_points::<D>(points)?,
-        nbrs,
-        kernel,
+    crate::by_dim!(stencil.dim(), |D, P| Ok(quadratic_stencils::<D>(
+        stencil.points::<D>()?,
+        stencil.nbrs(),
+        stencil.kernel(),
         max_condition
     )))
 }
 
 impl QuadraticCorrection {
     /// The local blocks of every node (see [`quadratic_blocks`]).
-    pub fn new(
-        points: &[f64],
-        dim: usize,
-        nbrs: CsrRef<'_>,
-        kernel: &Kernel,
-        max_condition: f64,
-    ) -> Result<Self> {
-        if dim != 2 && dim != 3 {
-            return Err(crate::points::bad_dim(dim));
-        }
-        crate::error::check_finite("points", points, dim)?;
-        let n = points.len() / dim;
-        let nbrs = CsrRef::new(nbrs.offsets, nbrs.indices, n)?;
-        crate::operators::gradient::check_self_pairs(nbrs)?;
+    pub fn new(stencil: &StencilArrays<'_>, max_condition: f64) -> Result<Self> {
+        let (dim, nbrs, kernel) = (stencil.dim(), stencil.nbrs(), stencil.kernel());
         let blocks = crate::by_dim!(dim, |D, P| quadratic_blocks::<D>(
-            crate::points::as_points::<D>(points)?,
+            stencil.points::<D>()?,
             nbrs,
             kernel,
             max_condition
         ))?;
         Ok(Self {
-            points: points.to_vec(),
+            points: stencil.flat_points().to_vec(),
             dim,
             offsets: nbrs.offsets.to_vec(),
             indices: nbrs.indices.to_vec(),
@@ -692,8 +684,7 @@ impl QuadraticCorrection {
             crate::points::as_points::<D>(&self.points)?,
             nbrs,
             blocks,
-            index,
-            weights,
+            Constrained { index, weights },
             h
         )))
     }
@@ -745,10 +736,8 @@ impl QuadraticCorrection {
             crate::points::as_points::<D>(&self.points)?,
             nbrs,
             blocks,
-            index,
-            weights,
-            volumes,
-            y,
+            Constrained { index, weights },
+            (volumes, y),
             h
         )))
     }
@@ -757,6 +746,11 @@ impl QuadraticCorrection {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The checked 2D stencil of these arrays, without volumes.
+    fn lists<'a>(points: &'a [f64], nbrs: CsrRef<'a>, kernel: &'a Kernel) -> StencilArrays<'a> {
+        StencilArrays::new(points, 2, nbrs, kernel, None).unwrap()
+    }
     use crate::operators::kernel::KernelKind;
     use crate::testing::Lcg;
 
@@ -788,7 +782,7 @@ mod tests {
         let h = 1.3 / n as f64;
         let nbrs = crate::neighbours::search::neighbours(&points, 2, 2.0 * h).unwrap();
         let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
-        let qc = QuadraticCorrection::new(&points, 2, nbrs.view(), &kernel, 1e12).unwrap();
+        let qc = QuadraticCorrection::new(&lists(&points, nbrs.view(), &kernel), 1e12).unwrap();
         (points, boundary, nbrs, kernel, qc)
     }
 
@@ -845,7 +839,7 @@ mod tests {
     fn stencils_where_fitted_match_the_blocks_and_mark_the_degenerate_nodes() {
         let (points, _, nbrs, kernel, qc) = setup(9);
         let (stencils, fitted) =
-            stencils_where_fitted(&points, 2, nbrs.view(), &kernel, 1e12).unwrap();
+            stencils_where_fitted(&lists(&points, nbrs.view(), &kernel), 1e12).unwrap();
         assert!(fitted.iter().all(|&f| f));
         assert_eq!(stencils, qc.blocks.stencils);
         // node 0 keeps only itself and one neighbour: no quadratic fit there
@@ -861,7 +855,8 @@ mod tests {
             offsets: &offsets,
             indices: &indices,
         };
-        let (stencils, fitted) = stencils_where_fitted(&points, 2, cut, &kernel, 1e12).unwrap();
+        let (stencils, fitted) =
+            stencils_where_fitted(&lists(&points, cut, &kernel), 1e12).unwrap();
         assert!(!fitted[0] && fitted[1..].iter().all(|&f| f));
         assert!(stencils[..4].iter().all(|&g| g == 0.0));
         assert_eq!(stencils[4..], qc.blocks.stencils[2 * nbrs.row(0).len()..]);

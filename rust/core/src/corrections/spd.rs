@@ -5,9 +5,8 @@
 //! A = P⁻¹ L Lᵀ P⁻ᵀ with P an approximate-minimum-degree ordering (faer's), a nested
 //! dissection by METIS ([`metis_order`]) or a given one; L lower triangular; the
 //! factorisation reads the upper triangle of A only. Supernodal Cholesky keeps the dense
-//! fronts of the nested fill in BLAS-3 blocks: at N = 10⁶ 2D nodes (M Mᵀ with 71 entries
-//! a row) the METIS-ordered factor holds 7.2·10⁸ entries (AMD's 1.1·10⁹) and takes 76 s
-//! with its ordering on two cores, where SuperLU's LU factors would not fit in 24 GB (see
+//! fronts of the nested fill in BLAS-3 blocks; a nested dissection gives the larger
+//! systems far less fill than the minimum degree (the figures are in
 //! benchmarks/README.md).
 
 use faer::dyn_stack::{MemBuffer, MemStack};

@@ -1,8 +1,7 @@
 //! The built-in velocity fields of the advection studies, evaluated in parallel and
-//! vectorised: the stages of an advection step evaluate them once each, and at 10⁵
-//! nodes the NumPy form of the Taylor–Green field (four sines or cosines per node, one
-//! thread) took about a third of the time of a stage's ∇*1, std's sines and cosines on
-//! two threads a tenth. The formulas are those of `compatcloud.advect.taylor_green` and
+//! vectorised: the stages of an advection step evaluate them once each, in the core,
+//! where the NumPy form (four sines or cosines per node, one thread) would cost a good
+//! part of a stage. The formulas are those of `compatcloud.advect.taylor_green` and
 //! `taylor_green_3d`, with the branch-free [`sin_cos`] (within 1–2 ulp of libm's).
 
 use rayon::prelude::*;
@@ -23,6 +22,24 @@ pub enum Field {
 }
 
 impl Field {
+    /// The field called `name` ("taylor_green") with `cells` cells per unit length.
+    pub fn from_name(name: &str, cells: u32) -> crate::error::Result<Self> {
+        let invalid =
+            |argument, message| crate::error::CoreError::InvalidArgument { argument, message };
+        if name != "taylor_green" {
+            return Err(invalid(
+                "field",
+                format!("unknown field {name:?}; the core evaluates \"taylor_green\""),
+            ));
+        }
+        if cells == 0 {
+            return Err(invalid("cells", "must be a positive integer, got 0".into()));
+        }
+        Ok(Field::TaylorGreen {
+            cells: f64::from(cells),
+        })
+    }
+
     /// out[i] = v(points[i]) (lengths per unit time); D is 2 or 3. Serial: the callers
     /// run it on chunks in parallel.
     pub fn fill<const D: usize>(&self, points: &[[f64; D]], out: &mut [[f64; D]]) {

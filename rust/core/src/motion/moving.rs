@@ -9,8 +9,8 @@
 //!
 //! For the families the symmetric pair passes evaluate (SPH, R0, R1, Adami) on clouds a
 //! cell grid suits, every evaluation goes by the pair passes from the positions instead
-//! ([`crate::operators::pairs`]): they measured as fast as the reused lists (10⁵ nodes: 11 ms
-//! against 13 ms for ∇^{SPH*}1) and need no rebuilds.
+//! ([`crate::operators::pairs`]): they are as fast as the reused lists and need no
+//! rebuilds.
 
 use crate::error::{CoreError, Result};
 use crate::motion::fields::Field;
@@ -21,10 +21,11 @@ use crate::neighbours::permutation::{
 use crate::neighbours::search::TreeNeighbours;
 use crate::operators::families::Family;
 use crate::operators::from_positions::{
-    grid_pipeline, grid_sums_of, in_input_order, CloudState, Volumes,
+    grid_pipeline, grid_sums_of, in_input_order, CloudState, Operator, Volumes,
 };
 use crate::operators::kernel::Kernel;
 use crate::operators::pairs::GridSums;
+use crate::operators::stencil::Stencil;
 use crate::points::{cast_dim, dist_sq};
 use rayon::prelude::*;
 
@@ -54,12 +55,46 @@ pub struct Offset<'a, const D: usize> {
     pub heun: Option<f64>,
 }
 
-/// An advection rate, and what it was made of when asked for.
-pub struct Rate {
+/// The advection a rate is the velocity of: the built-in velocity field, the ALE shift
+/// and which nodes move (`movable`, one flag per node; the others have rate 0).
+#[derive(Clone, Copy, Debug)]
+pub struct Advection<'a> {
+    pub field: Field,
+    pub shift: Shift,
+    pub movable: &'a [bool],
+}
+
+impl Shift {
+    /// Checks that the scale is finite.
+    pub fn check(&self) -> Result<()> {
+        check_finite_value("scale", self.scale)
+    }
+}
+
+fn check_finite_value(argument: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() {
+        return Ok(());
+    }
+    Err(CoreError::InvalidArgument {
+        argument,
+        message: format!("must be finite, got {value}"),
+    })
+}
+
+/// An advection rate and what it was made of ([`MovingCloud::rate_with_parts`]).
+pub struct RateParts {
     /// dx/dt, row-major (N, D), input order (or the Heun increment, see [`Offset`]).
     pub rate: Vec<f64>,
-    /// ∇*1 with the volumes and the closest pair distance, and c (row-major (N, D)).
-    pub parts: Option<(CloudState, Vec<f64>)>,
+    /// ∇*1 with the volumes and the closest pair distance at y.
+    pub state: CloudState,
+    /// c, row-major (N, D).
+    pub shift: Vec<f64>,
+}
+
+/// A rate, with its parts when they were asked for.
+struct Rate {
+    rate: Vec<f64>,
+    parts: Option<(CloudState, Vec<f64>)>,
 }
 
 fn check_count(argument: &'static str, got: usize, n: usize) -> Result<()> {
@@ -98,14 +133,15 @@ pub struct MovingCloud<const D: usize> {
 
 impl<const D: usize> MovingCloud<D> {
     /// `surface` (Γ, input order), the operator and the skin (a length ≥ 0).
-    pub fn new(
-        surface: Vec<[f64; D]>,
-        kernel: Kernel,
-        family: Family,
-        volumes: Volumes<'_>,
-        skin: f64,
-        max_condition: f64,
-    ) -> Result<Self> {
+    pub fn new(surface: Vec<[f64; D]>, operator: &Operator<'_>, skin: f64) -> Result<Self> {
+        operator.check(surface.len(), D)?;
+        let Operator {
+            kernel,
+            family,
+            volumes,
+            max_condition,
+        } = *operator;
+        let kernel = *kernel;
         if !(skin.is_finite() && skin >= 0.0) {
             return Err(CoreError::InvalidArgument {
                 argument: "skin",
@@ -150,20 +186,53 @@ impl<const D: usize> MovingCloud<D> {
     pub fn rate(
         &mut self,
         points: &[[f64; D]],
+        advection: Advection<'_>,
         offset: Option<Offset<'_, D>>,
-        field: Field,
-        shift: Shift,
-        movable: &[bool],
+    ) -> Result<Vec<f64>> {
+        Ok(self.rate_of(points, advection, offset, false)?.rate)
+    }
+
+    /// [`Self::rate`] with what it is made of: ∇*1, the volumes and c at y (c on every
+    /// node, also where the scale is 0).
+    pub fn rate_with_parts(
+        &mut self,
+        points: &[[f64; D]],
+        advection: Advection<'_>,
+        offset: Option<Offset<'_, D>>,
+    ) -> Result<RateParts> {
+        let rate = self.rate_of(points, advection, offset, true)?;
+        let (state, shift) = rate.parts.expect("asked for");
+        Ok(RateParts {
+            rate: rate.rate,
+            state,
+            shift,
+        })
+    }
+
+    fn rate_of(
+        &mut self,
+        points: &[[f64; D]],
+        advection: Advection<'_>,
+        offset: Option<Offset<'_, D>>,
         want_parts: bool,
     ) -> Result<Rate> {
+        let Advection {
+            field,
+            shift,
+            movable,
+        } = advection;
+        shift.check()?;
         let n = self.surface.len();
         check_count("points", points.len(), n)?;
         check_count("movable", movable.len(), n)?;
         let moved: Vec<[f64; D]>;
         let at = match offset {
             None => points,
-            Some(Offset { k, dt, .. }) => {
+            Some(Offset { k, dt, heun }) => {
                 check_count("offset", k.len(), n)?;
+                check_finite_value("dt", dt)?;
+                check_finite_value("heun", heun.unwrap_or(0.0))?;
+                crate::error::check_finite("offset", k.as_flattened(), D)?;
                 moved = points
                     .par_iter()
                     .with_min_len(PER_TASK)
@@ -177,15 +246,9 @@ impl<const D: usize> MovingCloud<D> {
         let needs_state = shift.scale != 0.0 || want_parts;
         let heun = offset.and_then(|o| o.heun.map(|w| (o.k, w)));
         if needs_state && self.pair_passes {
-            if let Some(found) = grid_sums_of::<D>(
-                at.as_flattened(),
-                &self.kernel,
-                self.family,
-                self.volumes(),
-                self.max_condition,
-            ) {
+            if let Some(found) = grid_sums_of::<D>(at.as_flattened(), &self.operator()) {
                 let (grid, sums) = found?;
-                return Ok(self.fused_rate(&grid, &sums, field, shift, movable, heun, want_parts));
+                return Ok(self.fused_rate(&grid, &sums, advection, heun, want_parts));
             }
         }
         let state = if needs_state {
@@ -223,11 +286,17 @@ impl<const D: usize> MovingCloud<D> {
         })
     }
 
-    /// The volumes to evaluate with: Shepard's, or the given ones (input order).
-    fn volumes(&self) -> Volumes<'_> {
-        match &self.volumes {
-            None => Volumes::Shepard,
-            Some(v) => Volumes::Given(v),
+    /// The operator to evaluate with; the volumes Shepard's, or the given ones (input
+    /// order).
+    fn operator(&self) -> Operator<'_> {
+        Operator {
+            kernel: &self.kernel,
+            family: self.family,
+            volumes: match &self.volumes {
+                None => Volumes::Shepard,
+                Some(v) => Volumes::Given(v),
+            },
+            max_condition: self.max_condition,
         }
     }
 
@@ -236,17 +305,19 @@ impl<const D: usize> MovingCloud<D> {
     /// its row (input order) is written, the field evaluated on the run's points of the
     /// grid (the same bits as on the input's: they are copies). No ∇*1 array in between,
     /// unless `want_parts`.
-    #[allow(clippy::too_many_arguments)]
     fn fused_rate(
         &self,
         grid: &CellGrid<D>,
         sums: &GridSums<D>,
-        field: Field,
-        shift: Shift,
-        movable: &[bool],
+        advection: Advection<'_>,
         heun: Option<(&[[f64; D]], f64)>,
         want_parts: bool,
     ) -> Rate {
+        let Advection {
+            field,
+            shift,
+            movable,
+        } = advection;
         let perm = &grid.perm;
         let surface = &self.surface;
         // the rates (or increments) k, ∇*1 g and c of the run at grid positions
@@ -306,10 +377,7 @@ impl<const D: usize> MovingCloud<D> {
             if let Some(state) = grid_pipeline::<D>(
                 points.as_flattened(),
                 self.surface.as_flattened(),
-                &self.kernel,
-                self.family,
-                self.volumes(),
-                self.max_condition,
+                &self.operator(),
                 want_volumes,
             ) {
                 return state;
@@ -345,16 +413,14 @@ impl<const D: usize> MovingCloud<D> {
                 crate::operators::volumes::min_pair_distance::<D>(&current, nbrs),
             ),
         };
-        let g = by_family::<D>(
-            &current,
+        let stencil = Stencil {
+            points: &current,
             nbrs,
-            &self.kernel,
-            &volumes,
-            &built.surface,
-            self.family,
-            self.max_condition,
-        )
-        .map_err(|e| in_input_order(e, perm))?;
+            kernel: &self.kernel,
+            volumes: &volumes,
+        };
+        let g = by_family::<D>(&stencil, &built.surface, self.family, self.max_condition)
+            .map_err(|e| in_input_order(e, perm))?;
         Ok(CloudState {
             // (the results back in input order: gathered by the inverse permutation)
             defect: gather_by(&built.inverse, g.as_flattened(), D),
@@ -414,22 +480,28 @@ fn stage_rate<const D: usize>(
 
 /// The defect with the node matrices of `family` (P = D + 1 for MLS).
 fn by_family<const D: usize>(
-    points: &[[f64; D]],
-    nbrs: crate::csr::CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     surface: &[[f64; D]],
     family: Family,
     max_condition: f64,
 ) -> Result<Vec<[f64; D]>> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     match D {
         2 => {
-            let (p, s) = (cast_dim::<D, 2>(points), cast_dim::<D, 2>(surface));
-            let g = crate::operators::defect::defect_of_family::<2, 3>(
-                p,
+            let stencil = Stencil {
+                points: cast_dim::<D, 2>(points),
                 nbrs,
                 kernel,
                 volumes,
+            };
+            let s = cast_dim::<D, 2>(surface);
+            let g = crate::operators::defect::defect_of_family::<2, 3>(
+                &stencil,
                 s,
                 family,
                 max_condition,
@@ -437,12 +509,15 @@ fn by_family<const D: usize>(
             Ok(recast::<2, D>(g))
         }
         _ => {
-            let (p, s) = (cast_dim::<D, 3>(points), cast_dim::<D, 3>(surface));
-            let g = crate::operators::defect::defect_of_family::<3, 4>(
-                p,
+            let stencil = Stencil {
+                points: cast_dim::<D, 3>(points),
                 nbrs,
                 kernel,
                 volumes,
+            };
+            let s = cast_dim::<D, 3>(surface);
+            let g = crate::operators::defect::defect_of_family::<3, 4>(
+                &stencil,
                 s,
                 family,
                 max_condition,
@@ -457,12 +532,160 @@ fn recast<const A: usize, const B: usize>(values: Vec<[f64; A]>) -> Vec<[f64; B]
     values.as_flattened().as_chunks::<B>().0.to_vec()
 }
 
+/// A [`MovingCloud`] of either dimension, its arrays flat (row-major, d values per
+/// node): the state the binding holds.
+pub enum MovingState {
+    Two(MovingCloud<2>),
+    Three(MovingCloud<3>),
+}
+
+/// Where a stage of [`MovingState::rate`] is evaluated: [`Offset`] with the rows of k
+/// flat (N × d).
+#[derive(Clone, Copy, Debug)]
+pub struct FlatOffset<'a> {
+    pub k: &'a [f64],
+    pub dt: f64,
+    pub heun: Option<f64>,
+}
+
+impl<'a> FlatOffset<'a> {
+    fn of_dim<const D: usize>(self) -> Offset<'a, D> {
+        Offset {
+            k: self.k.as_chunks::<D>().0,
+            dt: self.dt,
+            heun: self.heun,
+        }
+    }
+}
+
+/// The points of a moving state: whole, finite and of its dimension.
+fn moving_points<'a, const D: usize>(
+    points: &'a [f64],
+    argument: &'static str,
+) -> Result<&'a [[f64; D]]> {
+    let (rows, rest) = points.as_chunks::<D>();
+    if !rest.is_empty() {
+        return Err(CoreError::InvalidArgument {
+            argument,
+            message: format!("{} values do not make whole {D}D points", points.len()),
+        });
+    }
+    crate::error::check_finite(argument, points, D)?;
+    Ok(rows)
+}
+
+impl MovingState {
+    /// The state of a cloud of `dim`-D nodes (2 or 3) with the wall terms `surface`
+    /// (Γ, N × d, input order), the operator and the skin (see [`MovingCloud::new`]).
+    pub fn new(surface: &[f64], dim: usize, operator: &Operator<'_>, skin: f64) -> Result<Self> {
+        match dim {
+            2 => Ok(Self::Two(MovingCloud::new(
+                moving_points::<2>(surface, "surface")?.to_vec(),
+                operator,
+                skin,
+            )?)),
+            3 => Ok(Self::Three(MovingCloud::new(
+                moving_points::<3>(surface, "surface")?.to_vec(),
+                operator,
+                skin,
+            )?)),
+            d => Err(crate::points::bad_dim(d)),
+        }
+    }
+
+    /// The dimension d.
+    pub fn dim(&self) -> usize {
+        match self {
+            Self::Two(_) => 2,
+            Self::Three(_) => 3,
+        }
+    }
+
+    /// How many times the neighbour lists were built.
+    pub fn builds(&self) -> usize {
+        match self {
+            Self::Two(m) => m.builds,
+            Self::Three(m) => m.builds,
+        }
+    }
+
+    /// [`MovingCloud::state`] at `points` (N × d).
+    pub fn state(&mut self, points: &[f64]) -> Result<CloudState> {
+        match self {
+            Self::Two(m) => m.state(moving_points::<2>(points, "points")?),
+            Self::Three(m) => m.state(moving_points::<3>(points, "points")?),
+        }
+    }
+
+    /// [`MovingCloud::rate`] at `points` (N × d), row-major.
+    pub fn rate(
+        &mut self,
+        points: &[f64],
+        advection: Advection<'_>,
+        offset: Option<FlatOffset<'_>>,
+    ) -> Result<Vec<f64>> {
+        match self {
+            Self::Two(m) => m.rate(
+                moving_points::<2>(points, "points")?,
+                advection,
+                offset_of::<2>(offset)?,
+            ),
+            Self::Three(m) => m.rate(
+                moving_points::<3>(points, "points")?,
+                advection,
+                offset_of::<3>(offset)?,
+            ),
+        }
+    }
+
+    /// [`MovingCloud::rate_with_parts`] at `points` (N × d), row-major.
+    pub fn rate_with_parts(
+        &mut self,
+        points: &[f64],
+        advection: Advection<'_>,
+        offset: Option<FlatOffset<'_>>,
+    ) -> Result<RateParts> {
+        match self {
+            Self::Two(m) => m.rate_with_parts(
+                moving_points::<2>(points, "points")?,
+                advection,
+                offset_of::<2>(offset)?,
+            ),
+            Self::Three(m) => m.rate_with_parts(
+                moving_points::<3>(points, "points")?,
+                advection,
+                offset_of::<3>(offset)?,
+            ),
+        }
+    }
+}
+
+/// The typed offset, after checking that k holds whole finite rows.
+fn offset_of<const D: usize>(offset: Option<FlatOffset<'_>>) -> Result<Option<Offset<'_, D>>> {
+    match offset {
+        None => Ok(None),
+        Some(o) => {
+            moving_points::<D>(o.k, "offset")?;
+            Ok(Some(o.of_dim::<D>()))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::operators::kernel::KernelKind;
     use crate::operators::renormalisation::DEFAULT_MAX_CONDITION;
     use crate::testing::Lcg;
+
+    fn operator(kernel: &Kernel, family: Family) -> Operator<'_> {
+        Operator {
+            kernel,
+            family,
+            volumes: Volumes::Shepard,
+            max_condition: DEFAULT_MAX_CONDITION,
+        }
+    }
 
     fn stage(k: &[[f64; 2]], dt: f64) -> Offset<'_, 2> {
         Offset { k, dt, heun: None }
@@ -492,31 +715,30 @@ mod tests {
         let field = Field::TaylorGreen { cells: 2.0 };
         let dt = 0.1 / m as f64;
         for (family, by_speed) in [(Family::Sph, false), (Family::R1, true)] {
-            let mut moving = MovingCloud::new(
-                surface.clone(),
-                kernel,
-                family,
-                Volumes::Shepard,
-                0.0,
-                DEFAULT_MAX_CONDITION,
-            )
-            .unwrap();
+            let mut moving =
+                MovingCloud::new(surface.clone(), &operator(&kernel, family), 0.0).unwrap();
             let shift = Shift {
                 scale: 0.01,
                 by_speed,
             };
-            let at = |m: &mut MovingCloud<2>, o: Offset<'_, 2>, parts: bool| {
-                m.rate(&points, Some(o), field, shift, &movable, parts)
-                    .unwrap()
+            let advection = Advection {
+                field,
+                shift,
+                movable: &movable,
             };
-            let rate = at(&mut moving, stage(&offset, dt), true);
+            let at = |m: &mut MovingCloud<2>, o: Offset<'_, 2>| {
+                m.rate(&points, advection, Some(o)).unwrap()
+            };
+            let rate = moving
+                .rate_with_parts(&points, advection, Some(stage(&offset, dt)))
+                .unwrap();
             let y: Vec<[f64; 2]> = points
                 .iter()
                 .zip(&offset)
                 .map(|(x, k)| [x[0] + dt * k[0], x[1] + dt * k[1]])
                 .collect();
             let state = moving.state(&y).unwrap();
-            let (parts, c) = rate.parts.as_ref().unwrap();
+            let (parts, c) = (&rate.state, &rate.shift);
             assert_eq!(parts.defect, state.defect);
             assert_eq!(parts.volumes, state.volumes);
             for i in 0..points.len() {
@@ -534,17 +756,16 @@ mod tests {
                 }
             }
             // without the parts, the same rate; with scale 0, the field alone
-            let plain = at(&mut moving, stage(&offset, dt), false);
-            assert_eq!(plain.rate, rate.rate);
-            assert!(plain.parts.is_none());
+            let plain = at(&mut moving, stage(&offset, dt));
+            assert_eq!(plain, rate.rate);
             // with the Heun weight w, w·(k + rate) bit for bit
             let w = 0.5 * dt;
             let heun = Offset {
                 heun: Some(w),
                 ..stage(&offset, dt)
             };
-            let increment = at(&mut moving, heun, false);
-            for (l, (&got, &k)) in increment.rate.iter().zip(&rate.rate).enumerate() {
+            let increment = at(&mut moving, heun);
+            for (l, (&got, &k)) in increment.iter().zip(&rate.rate).enumerate() {
                 let want = w * (offset[l / 2][l % 2] + k);
                 assert_eq!(got.to_bits(), want.to_bits(), "{l}");
             }
@@ -553,16 +774,25 @@ mod tests {
                 by_speed,
             };
             let bare = moving
-                .rate(&points, None, field, still, &movable, false)
+                .rate(
+                    &points,
+                    Advection {
+                        shift: still,
+                        ..advection
+                    },
+                    None,
+                )
                 .unwrap();
             for i in 0..points.len() {
                 let v = crate::motion::fields::taylor_green_2d(&[points[i]], 2.0)[0];
                 let want = if movable[i] { v } else { [0.0; 2] };
-                assert_eq!(bare.rate[2 * i..2 * i + 2], want);
+                assert_eq!(bare[2 * i..2 * i + 2], want);
             }
-            assert!(moving
-                .rate(&points, None, field, shift, &movable[1..], false)
-                .is_err());
+            let short = Advection {
+                movable: &movable[1..],
+                ..advection
+            };
+            assert!(moving.rate(&points, short, None).is_err());
         }
     }
 
@@ -582,15 +812,8 @@ mod tests {
         let kernel = Kernel::new(KernelKind::WendlandC2, h, 2).unwrap();
         let surface = vec![[0.0; 2]; points.len()];
         for family in [Family::Sph, Family::R1, Family::Mls] {
-            let mut moving = MovingCloud::new(
-                surface.clone(),
-                kernel,
-                family,
-                Volumes::Shepard,
-                0.3 * h,
-                DEFAULT_MAX_CONDITION,
-            )
-            .unwrap();
+            let mut moving =
+                MovingCloud::new(surface.clone(), &operator(&kernel, family), 0.3 * h).unwrap();
             // the lists themselves (by default SPH and R1 go by the pair passes)
             moving.pair_passes = false;
             for step in 0..12 {
@@ -600,10 +823,7 @@ mod tests {
                     &flat,
                     2,
                     &vec![0.0; flat.len()],
-                    &kernel,
-                    family,
-                    Volumes::Shepard,
-                    DEFAULT_MAX_CONDITION,
+                    &operator(&kernel, family),
                 )
                 .unwrap();
                 let scale = fresh.defect.iter().fold(0.0_f64, |a, v| a.max(v.abs()));

@@ -14,119 +14,89 @@
 
 use rayon::prelude::*;
 
-use crate::csr::CsrRef;
 use crate::operators::families::{with_family, Family, GradientFamily, Row};
-use crate::operators::kernel::{Kernel, PairKernel};
+use crate::operators::kernel::PairKernel;
 use crate::operators::node_matrices::NodeMatrices;
+use crate::operators::stencil::Stencil;
 use crate::simd::{builds, Simd};
 
 /// ∇*_i 1 for every node with the node matrices `family` needs computed first (B_i for
-/// R1, G_i for MLS; degenerate nodes an error naming them, in the order of `points`).
+/// R1, G_i for MLS; degenerate nodes an error naming them, in the order of the points).
 pub fn defect_of_family<const D: usize, const P: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     surface: &[[f64; D]],
     family: Family,
     max_condition: f64,
 ) -> crate::error::Result<Vec<[f64; D]>> {
-    let mats = crate::operators::renormalisation::node_matrices::<D, P>(
-        points,
-        nbrs,
-        kernel,
-        volumes,
-        family,
-        max_condition,
-    )?;
-    Ok(defect::<D, P>(
-        points, nbrs, kernel, volumes, surface, family, &mats,
-    ))
+    let mats =
+        crate::operators::renormalisation::node_matrices::<D, P>(stencil, family, max_condition)?;
+    Ok(defect::<D, P>(stencil, surface, family, &mats))
 }
 
 /// ∇*_i 1 for every node, `D` values per node, in the widest build the CPU runs.
 pub fn defect<const D: usize, const P: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     surface: &[[f64; D]],
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Vec<[f64; D]> {
-    defect_in(
-        Simd::detect(),
-        points,
-        nbrs,
-        kernel,
-        volumes,
-        surface,
-        family,
-        mats,
-    )
+    defect_in(Simd::detect(), stencil, surface, family, mats)
 }
 
 /// [`defect`] in the build `simd` names.
-#[allow(clippy::too_many_arguments)]
 pub fn defect_in<const D: usize, const P: usize>(
     simd: Simd,
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     surface: &[[f64; D]],
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Vec<[f64; D]> {
-    crate::with_fixed_kernel!(kernel, |k| defect_with(
-        simd, points, nbrs, &k, volumes, surface, family, mats
+    let gradient = Gradient { family, mats };
+    crate::with_fixed_kernel!(stencil.kernel, |k| defect_with(
+        simd, stencil, &k, surface, gradient
     ))
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The gradient a defect pass evaluates: its family and node matrices.
+#[derive(Clone, Copy)]
+struct Gradient<'a, const D: usize, const P: usize> {
+    family: Family,
+    mats: &'a NodeMatrices<D, P>,
+}
+
 fn defect_with<const D: usize, const P: usize, K: PairKernel>(
     simd: Simd,
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
+    stencil: &Stencil<'_, D>,
     kernel: &K,
-    volumes: &[f64],
     surface: &[[f64; D]],
-    family: Family,
-    mats: &NodeMatrices<D, P>,
+    gradient: Gradient<'_, D, P>,
 ) -> Vec<[f64; D]> {
-    (0..points.len())
+    (0..stencil.n())
         .into_par_iter()
-        .map(|i| {
-            defect_row_in(
-                simd, points, nbrs, i, kernel, volumes, surface, family, mats,
-            )
-        })
+        .map(|i| defect_row_in(simd, stencil, i, kernel, surface, gradient))
         .collect()
 }
 
-/// ∇*_i 1 at one node.
-#[allow(clippy::too_many_arguments)]
+/// ∇*_i 1 at one node (`kernel`: the stencil's, fixed at compile time).
 #[inline(always)]
 fn defect_row<const D: usize, const P: usize, K: PairKernel>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
+    stencil: &Stencil<'_, D>,
     i: usize,
     kernel: &K,
-    volumes: &[f64],
     surface: &[[f64; D]],
-    family: Family,
-    mats: &NodeMatrices<D, P>,
+    gradient: Gradient<'_, D, P>,
 ) -> [f64; D] {
+    let volumes = stencil.volumes;
     let vi = volumes[i];
     let row = Row {
-        points,
-        row: nbrs.row(i),
+        points: stencil.points,
+        row: stencil.nbrs.row(i),
         i,
         kernel,
         volumes,
-        mats,
+        mats: gradient.mats,
     };
-    let sum = with_family!(family, |F| F::defect_sum(&row));
+    let sum = with_family!(gradient.family, |F| F::defect_sum(&row));
     let mut out = [0.0; D];
     for k in 0..D {
         out[k] = surface[i][k] / vi + sum[k];
@@ -137,13 +107,10 @@ fn defect_row<const D: usize, const P: usize, K: PairKernel>(
 builds! {
     /// [`defect_row`] in the build `simd` names.
     [avx2] fn defect_row_in[const D: usize, const P: usize, K: PairKernel][D, P, K](
-        points: &[[f64; D]],
-        nbrs: CsrRef<'_>,
+        stencil: &Stencil<'_, D>,
         i: usize,
         kernel: &K,
-        volumes: &[f64],
         surface: &[[f64; D]],
-        family: Family,
-        mats: &NodeMatrices<D, P>,
+        gradient: Gradient<'_, D, P>,
     ) -> [f64; D] = defect_row;
 }

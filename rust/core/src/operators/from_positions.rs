@@ -10,6 +10,7 @@ use crate::neighbours::search::TreeNeighbours;
 use crate::operators::families::Family;
 use crate::operators::kernel::Kernel;
 use crate::operators::pairs::GridSums;
+use crate::operators::stencil::Stencil;
 use crate::points::as_points;
 
 /// Where the nodal volumes come from.
@@ -19,6 +20,28 @@ pub enum Volumes<'a> {
     Shepard,
     /// Given by the caller, one per node.
     Given(&'a [f64]),
+}
+
+/// The operator whose ∇*1 is computed from positions: the kernel, the gradient family,
+/// where the volumes come from and the bound on the condition number of the node
+/// matrices.
+#[derive(Clone, Copy, Debug)]
+pub struct Operator<'a> {
+    pub kernel: &'a Kernel,
+    pub family: Family,
+    pub volumes: Volumes<'a>,
+    pub max_condition: f64,
+}
+
+impl Operator<'_> {
+    /// Checks the operator for `n` nodes in `dim` dimensions.
+    pub fn check(&self, n: usize, dim: usize) -> Result<()> {
+        crate::operators::stencil::check_kernel_dim(self.kernel, dim)?;
+        if let Volumes::Given(v) = self.volumes {
+            crate::operators::stencil::check_volumes(v, n)?;
+        }
+        crate::error::check_max_condition(self.max_condition)
+    }
 }
 
 /// The state of a cloud for moving it: ∇*1 (N × d), the volumes (N) and the smallest
@@ -34,11 +57,14 @@ pub struct CloudState {
 /// name nodes in input order.
 pub(crate) fn grid_sums_of<const D: usize>(
     points: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
+    operator: &Operator<'_>,
 ) -> Option<Result<(CellGrid<D>, GridSums<D>)>> {
+    let Operator {
+        kernel,
+        family,
+        volumes,
+        max_condition,
+    } = *operator;
     if !crate::operators::pairs::supports(family) {
         return None;
     }
@@ -66,13 +92,10 @@ pub(crate) fn grid_sums_of<const D: usize>(
 pub(crate) fn grid_pipeline<const D: usize>(
     points: &[f64],
     surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
+    operator: &Operator<'_>,
     want_volumes: bool,
 ) -> Option<Result<CloudState>> {
-    let (grid, sums) = match grid_sums_of::<D>(points, kernel, family, volumes, max_condition)? {
+    let (grid, sums) = match grid_sums_of::<D>(points, operator)? {
         Ok(found) => found,
         Err(e) => return Some(Err(e)),
     };
@@ -98,11 +121,14 @@ type TreeState<const D: usize> = (TreeNeighbours<D>, Vec<f64>, Vec<[f64; D]>, f6
 pub(crate) fn tree_pipeline<const D: usize, const P: usize>(
     points: &[f64],
     surface: &[f64],
-    kernel: &Kernel,
-    family: Family,
-    volumes: Volumes<'_>,
-    max_condition: f64,
+    operator: &Operator<'_>,
 ) -> Result<TreeState<D>> {
+    let Operator {
+        kernel,
+        family,
+        volumes,
+        max_condition,
+    } = *operator;
     let tn = TreeNeighbours::<D>::new(as_points::<D>(points)?, kernel.support())?;
     let pts = &tn.points;
     let nbrs = tn.csr.view();
@@ -115,11 +141,14 @@ pub(crate) fn tree_pipeline<const D: usize, const P: usize>(
         ),
     };
     let surface = tn.to_tree_order(as_points::<D>(surface)?, 1);
-    let g = crate::operators::defect::defect_of_family::<D, P>(
-        pts,
+    let stencil = Stencil {
+        points: pts,
         nbrs,
         kernel,
-        &volumes,
+        volumes: &volumes,
+    };
+    let g = crate::operators::defect::defect_of_family::<D, P>(
+        &stencil,
         &surface,
         family,
         max_condition,

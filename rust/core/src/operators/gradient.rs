@@ -5,32 +5,25 @@
 use nalgebra::SVector;
 
 use crate::csr::{Csr, CsrRef};
-use crate::error::{CoreError, Result};
+use crate::error::Result;
 use crate::operators::families::{with_family, Family, GradientFamily, Pair};
-use crate::operators::kernel::{Kernel, PairKernel};
+use crate::operators::kernel::PairKernel;
 use crate::operators::node_matrices::NodeMatrices;
+use crate::operators::stencil::Stencil;
 use crate::points::diff;
-
-/// Checks that every row lists its own node (R0 and R1 store their diagonal there).
-pub fn check_self_pairs(nbrs: CsrRef<'_>) -> Result<()> {
-    match (0..nbrs.n_rows()).find(|&i| !nbrs.row(i).contains(&(i as u32))) {
-        None => Ok(()),
-        Some(i) => Err(CoreError::InvalidArgument {
-            argument: "neighbours",
-            message: format!("row {i} does not list node {i} itself"),
-        }),
-    }
-}
 
 /// The coefficients A_ij, `D` values per stored pair (row-major `(nnz, D)`).
 pub fn gradient_coefficients<const D: usize, const P: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Result<Vec<f64>> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     crate::with_fixed_kernel!(kernel, |k| gradient_coefficients_with(
         points, nbrs, &k, volumes, family, mats
     ))
@@ -44,7 +37,6 @@ fn gradient_coefficients_with<const D: usize, const P: usize, K: PairKernel>(
     family: Family,
     mats: &NodeMatrices<D, P>,
 ) -> Result<Vec<f64>> {
-    check_self_pairs(nbrs)?;
     Ok(with_family!(family, |F| coefficients_of::<F, D, P, K>(
         points, nbrs, kernel, volumes, mats
     )))

@@ -197,7 +197,17 @@ fn visit<const D: usize, S: PairSum<D>>(
             let js: [usize; LANES] = std::array::from_fn(|l| js[l] as usize);
             let f: [f64; LANES] = std::array::from_fn(|l| f[l]);
             let (r, _) = separations(p, points, &js, LANES);
-            sum.chunk(i, &js, LANES, &r, &f, &mut own, window);
+            sum.chunk(
+                i,
+                PairLanes {
+                    js: &js,
+                    live: LANES,
+                    r: &r,
+                    f: &f,
+                },
+                &mut own,
+                window,
+            );
         }
         let rest = later.len() % LANES;
         if rest > 0 {
@@ -206,7 +216,17 @@ fn visit<const D: usize, S: PairSum<D>>(
                 std::array::from_fn(|l| later.get(l).map_or(i, |&j| j as usize));
             let f: [f64; LANES] = std::array::from_fn(|l| slopes.get(l).copied().unwrap_or(0.0));
             let (r, _) = separations(p, points, &js, rest);
-            sum.chunk(i, &js, rest, &r, &f, &mut own, window);
+            sum.chunk(
+                i,
+                PairLanes {
+                    js: &js,
+                    live: rest,
+                    r: &r,
+                    f: &f,
+                },
+                &mut own,
+                window,
+            );
         }
         sum.finish(i, &own, window);
     }
@@ -472,6 +492,17 @@ fn lane_sum(w: &[f64]) -> f64 {
     rest.iter().fold(total(&own), |a, &w| a + w)
 }
 
+/// A chunk of the pairs (i, js[l]) of one node i, l < live: r[k][l] = (x_i − x_j)_k and
+/// f[l] = F_ij. Lanes ≥ live stand for no pair (j = i, r = 0, F = 0) and must add
+/// nothing.
+#[derive(Clone, Copy)]
+pub struct PairLanes<'a, const D: usize> {
+    pub js: &'a [usize; LANES],
+    pub live: usize,
+    pub r: &'a [[f64; LANES]; D],
+    pub f: &'a [f64; LANES],
+}
+
 /// A sum over the pairs of a [`HalfPairs`] list: what a chunk of pairs adds to its two ends.
 pub trait PairSum<const D: usize>: Sync {
     /// The per-node entry the sum fills.
@@ -480,17 +511,12 @@ pub trait PairSum<const D: usize>: Sync {
     type Own;
     /// Empty partial sums.
     const ZERO: Self::Own;
-    /// The pairs (i, js[l]), l < live: r[k][l] = (x_i − x_j)_k and f[l] = F_ij. Lanes
-    /// ≥ live stand for no pair (j = i, r = 0, F = 0) and must add nothing. Adds node i's
-    /// part to `own`, node j's to `acc`.
-    #[allow(clippy::too_many_arguments)]
+    /// The pairs (i, js[l]) of `lanes` ([`PairLanes`]). Adds node i's part to `own`,
+    /// node j's to `acc`.
     fn chunk(
         &self,
         i: usize,
-        js: &[usize; LANES],
-        live: usize,
-        r: &[[f64; LANES]; D],
-        f: &[f64; LANES],
+        lanes: PairLanes<'_, D>,
         own: &mut Self::Own,
         acc: &mut Window<'_, Self::Acc>,
     );
@@ -649,13 +675,11 @@ impl<const D: usize> PairSum<D> for MomentSum<'_> {
     fn chunk(
         &self,
         i: usize,
-        js: &[usize; LANES],
-        live: usize,
-        r: &[[f64; LANES]; D],
-        f: &[f64; LANES],
+        lanes: PairLanes<'_, D>,
         own: &mut Self::Own,
         acc: &mut Window<'_, Moments<D>>,
     ) {
+        let PairLanes { js, live, r, f } = lanes;
         let v = self.volumes;
         let (wi, wj) = volume_weights(v, i, js, f);
         for a in 0..D {
@@ -704,13 +728,11 @@ impl<const D: usize> PairSum<D> for TheirSum<'_, D> {
     fn chunk(
         &self,
         i: usize,
-        js: &[usize; LANES],
-        live: usize,
-        r: &[[f64; LANES]; D],
-        f: &[f64; LANES],
+        lanes: PairLanes<'_, D>,
         own: &mut Self::Own,
         acc: &mut Window<'_, [f64; D]>,
     ) {
+        let PairLanes { js, live, r, f } = lanes;
         let v = self.volumes;
         let bi = &self.b[i];
         let (wi, wj) = volume_weights(v, i, js, f);
@@ -1024,19 +1046,23 @@ mod tests {
                     crate::operators::volumes::shepard_volumes(pts, nb, &kernel).unwrap()
                 };
                 let mats = node_matrices::<D, P>(
-                    pts,
-                    nb,
-                    &kernel,
-                    &lists_v,
+                    &crate::operators::Stencil {
+                        points: pts,
+                        nbrs: nb,
+                        kernel: &kernel,
+                        volumes: &lists_v,
+                    },
                     family,
                     DEFAULT_MAX_CONDITION,
                 )
                 .unwrap();
                 let want = crate::operators::defect::defect::<D, P>(
-                    pts,
-                    nb,
-                    &kernel,
-                    &lists_v,
+                    &crate::operators::Stencil {
+                        points: pts,
+                        nbrs: nb,
+                        kernel: &kernel,
+                        volumes: &lists_v,
+                    },
                     &surface_grid,
                     family,
                     &mats,

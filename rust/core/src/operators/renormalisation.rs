@@ -13,8 +13,9 @@ use rayon::prelude::*;
 use crate::csr::CsrRef;
 use crate::error::{CoreError, Result};
 use crate::operators::families::{Family, NodeKind};
-use crate::operators::kernel::{Kernel, PairKernel};
+use crate::operators::kernel::PairKernel;
 use crate::operators::node_matrices::NodeMatrices;
+use crate::operators::stencil::Stencil;
 use crate::points::dist_sq;
 use crate::simd::lanes::{for_chunks, total, LANES};
 use crate::simd::{builds, Simd};
@@ -91,13 +92,16 @@ pub(crate) fn checked_inverse<const R: usize>(
 
 /// Computes the node matrices of `family` (nothing for SPH, R0, Adami).
 pub fn node_matrices<const D: usize, const P: usize>(
-    points: &[[f64; D]],
-    nbrs: CsrRef<'_>,
-    kernel: &Kernel,
-    volumes: &[f64],
+    stencil: &Stencil<'_, D>,
     family: Family,
     max_condition: f64,
 ) -> Result<NodeMatrices<D, P>> {
+    let Stencil {
+        points,
+        nbrs,
+        kernel,
+        volumes,
+    } = *stencil;
     crate::with_fixed_kernel!(kernel, |k| node_matrices_with(
         points,
         nbrs,

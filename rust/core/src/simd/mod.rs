@@ -125,7 +125,7 @@ macro_rules! builds {
         [$($gen:tt)*] [$($param:tt),*] ($($arg:ident : $ty:ty),* $(,)?) -> $ret:ty = $body:path;) => {
         $(#[$doc])*
         #[inline(always)]
-        #[allow(clippy::too_many_arguments, clippy::unused_unit)]
+        #[allow(clippy::unused_unit)]
         $vis fn $name<$($gen)*>(simd: $crate::simd::Simd, $($arg: $ty),*) -> $ret {
             // SAFETY: a Simd names a build the CPU runs (it can only be made so)
             $crate::simd::builds!(@dispatch $wide $narrow simd [$($gen)*] [$($param),*]
@@ -141,7 +141,7 @@ macro_rules! builds {
         /// # Safety
         /// `simd` is a build the CPU runs, and the contract of the body holds.
         #[inline(always)]
-        #[allow(clippy::too_many_arguments, clippy::unused_unit)]
+        #[allow(clippy::unused_unit)]
         $vis unsafe fn $name<$($gen)*>(simd: $crate::simd::Simd, $($arg: $ty),*) -> $ret {
             // SAFETY: the caller's promise (a build the CPU runs, the body's contract)
             $crate::simd::builds!(@dispatch $wide $narrow simd [$($gen)*] [$($param),*]
@@ -156,13 +156,13 @@ macro_rules! builds {
         #[cfg(target_arch = "x86_64")]
         {
             #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,popcnt,bmi1,bmi2")]
-            #[allow(clippy::too_many_arguments, clippy::unused_unit, unused_unsafe)]
+            #[allow(clippy::unused_unit, unused_unsafe)]
             unsafe fn avx512<$($gen)*>($($arg: $ty),*) -> $ret {
                 // SAFETY: the body's contract, for an unsafe body (held by the caller)
                 unsafe { $body($($arg),*) }
             }
             #[target_feature(enable = "avx2")]
-            #[allow(clippy::too_many_arguments, clippy::unused_unit, unused_unsafe)]
+            #[allow(clippy::unused_unit, unused_unsafe)]
             unsafe fn avx2<$($gen)*>($($arg: $ty),*) -> $ret {
                 // SAFETY: as above
                 unsafe { $body($($arg),*) }
