@@ -63,8 +63,9 @@ class Stencil:
     """The stencil of the nodal operators of one cloud: positions (N, d), symmetric
     neighbour lists (CSR, each row naming its node), the kernel of smoothing length h
     and, for every operator but the Shepard volumes, the nodal volumes (N,). Checked
-    when made (InputError naming the argument, and the node where there is one); the
-    arrays are held, not copied."""
+    once, when made (InputError naming the argument, and the node where there is one):
+    the positions and volumes are copied, the lists held and made read-only, and no
+    call checks them again."""
 
     def __new__(
         cls,

@@ -223,63 +223,52 @@ fn kernel_values<'py>(
     Ok((PyArray1::from_vec(py, w), PyArray1::from_vec(py, dw)))
 }
 
-/// The arrays of a [`Stencil`], borrowed for one call.
-struct StencilBorrow<'py> {
-    points: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray1<'py, usize>,
-    indices: PyReadonlyArray1<'py, u32>,
-    volumes: Option<PyReadonlyArray1<'py, f64>>,
-}
-
 /// Stencil(points (N, d), offsets, indices, kernel, h, volumes=None): the stencil of
 /// the nodal operators of one cloud — positions, symmetric neighbour lists (CSR, each
 /// row naming its node), the kernel of smoothing length h and, for every operator but
-/// the Shepard volumes, the nodal volumes (N,). Checked once when made; the arrays are
-/// held, not copied. `with_volumes(v)` gives the stencil with other volumes.
+/// the Shepard volumes, the nodal volumes (N,). Checked once, when it is made: the
+/// positions and volumes are copied, the lists held and made read-only, so that no call
+/// checks them again. `with_volumes(v)` gives the stencil with other volumes.
 #[pyclass(module = "compatcloud._core", frozen)]
 struct Stencil {
-    points: Py<PyArray2<f64>>,
+    points: std::sync::Arc<[f64]>,
     offsets: Py<PyArray1<usize>>,
     indices: Py<PyArray1<u32>>,
-    volumes: Option<Py<PyArray1<f64>>>,
+    volumes: Option<std::sync::Arc<[f64]>>,
     kernel: Kernel,
 }
 
 impl Stencil {
-    fn borrow<'py>(&self, py: Python<'py>) -> StencilBorrow<'py> {
-        StencilBorrow {
-            points: self.points.bind(py).readonly(),
-            offsets: self.offsets.bind(py).readonly(),
-            indices: self.indices.bind(py).readonly(),
-            volumes: self.volumes.as_ref().map(|v| v.bind(py).readonly()),
-        }
-    }
-
     fn dim(&self) -> usize {
         self.kernel.dim()
     }
 
-    /// `work` on the checked stencil, the GIL released.
+    /// `work` on the stencil (checked when it was made), the GIL released.
     fn run<T: Send>(
         &self,
         py: Python<'_>,
         work: impl FnOnce(&StencilArrays<'_>) -> Result<T, CoreError> + Send,
     ) -> PyResult<T> {
-        let arrays = self.borrow(py);
-        let points = slice(py, "points", &arrays.points)?;
-        let nbrs = csr_of(py, &arrays.offsets, &arrays.indices)?;
-        let volumes = match &arrays.volumes {
-            Some(v) => Some(slice(py, "volumes", v)?),
-            None => None,
-        };
-        let kernel = &self.kernel;
+        let (offsets, indices) = (
+            self.offsets.bind(py).readonly(),
+            self.indices.bind(py).readonly(),
+        );
+        let nbrs = csr_of(py, &offsets, &indices)?;
+        let (points, volumes, kernel) = (&*self.points, self.volumes.as_deref(), &self.kernel);
         let dim = self.dim();
-        py.off_gil(|| {
-            let stencil = StencilArrays::new(points, dim, nbrs, kernel, volumes)?;
-            work(&stencil)
-        })
-        .or_py()
+        py.off_gil(|| work(&StencilArrays::trusted(points, dim, nbrs, kernel, volumes)))
+            .or_py()
     }
+}
+
+/// `array` made read-only (what a [`Stencil`] holds must not change).
+fn frozen<'py, T: numpy::Element>(
+    array: Bound<'py, PyArray1<T>>,
+) -> PyResult<Bound<'py, PyArray1<T>>> {
+    let kwargs = PyDict::new(array.py());
+    kwargs.set_item("write", false)?;
+    array.call_method("setflags", (), Some(&kwargs))?;
+    Ok(array)
 }
 
 #[pymethods]
@@ -288,40 +277,50 @@ impl Stencil {
     #[pyo3(signature = (points, offsets, indices, kernel, h, volumes = None))]
     fn new<'py>(
         py: Python<'py>,
-        points: Bound<'py, PyArray2<f64>>,
+        points: PyReadonlyArray2<'py, f64>,
         offsets: Bound<'py, PyArray1<usize>>,
         indices: Bound<'py, PyArray1<u32>>,
         kernel: &str,
         h: f64,
-        volumes: Option<Bound<'py, PyArray1<f64>>>,
+        volumes: Option<PyReadonlyArray1<'py, f64>>,
     ) -> PyResult<Self> {
-        let dim = points.shape()[1];
-        let stencil = Self {
-            points: points.unbind(),
-            offsets: offsets.unbind(),
-            indices: indices.unbind(),
-            volumes: volumes.map(Bound::unbind),
-            kernel: kernel_of(kernel, h, dim)?,
+        let (pts, dim) = points_of(py, &points)?;
+        let kernel = kernel_of(kernel, h, dim)?;
+        let volumes = match &volumes {
+            Some(v) => Some(slice(py, "volumes", v)?),
+            None => None,
         };
-        stencil.run(py, |_| Ok(()))?;
-        Ok(stencil)
+        {
+            let (o, i) = (offsets.readonly(), indices.readonly());
+            let nbrs = csr_of(py, &o, &i)?;
+            py.off_gil(|| StencilArrays::new(pts, dim, nbrs, &kernel, volumes).map(|_| ()))
+                .or_py()?;
+        }
+        Ok(Self {
+            points: pts.into(),
+            offsets: frozen(offsets)?.unbind(),
+            indices: frozen(indices)?.unbind(),
+            volumes: volumes.map(Into::into),
+            kernel,
+        })
     }
 
-    /// The same stencil with the volumes `volumes` (N,).
+    /// The same stencil with the volumes `volumes` (N,), checked.
     fn with_volumes<'py>(
         &self,
         py: Python<'py>,
-        volumes: Bound<'py, PyArray1<f64>>,
+        volumes: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Self> {
-        let stencil = Self {
-            points: self.points.clone_ref(py),
+        let v = slice(py, "volumes", &volumes)?;
+        compatcloud_core::operators::stencil::check_volumes(v, self.points.len() / self.dim())
+            .or_py()?;
+        Ok(Self {
+            points: self.points.clone(),
             offsets: self.offsets.clone_ref(py),
             indices: self.indices.clone_ref(py),
-            volumes: Some(volumes.unbind()),
+            volumes: Some(v.into()),
             kernel: self.kernel,
-        };
-        stencil.run(py, |_| Ok(()))?;
-        Ok(stencil)
+        })
     }
 
     /// shepard_volumes() -> V (N,): V_i = 1/Σ_j W_ij.
@@ -518,8 +517,8 @@ impl Stencil {
 
     /// The number of nodes N.
     #[getter]
-    fn n(&self, py: Python<'_>) -> usize {
-        self.points.bind(py).shape()[0]
+    fn n(&self) -> usize {
+        self.points.len() / self.dim()
     }
 }
 

@@ -66,6 +66,26 @@ impl<'a> StencilArrays<'a> {
         })
     }
 
+    /// The stencil of arrays that [`Self::new`] checked and that have not changed since
+    /// (the binding holds them read-only): nothing is checked again. Arrays that break
+    /// the checks make the passes panic on an index, never read out of bounds.
+    pub fn trusted(
+        points: &'a [f64],
+        dim: usize,
+        nbrs: CsrRef<'a>,
+        kernel: &'a Kernel,
+        volumes: Option<&'a [f64]>,
+    ) -> Self {
+        Self {
+            points,
+            dim,
+            n: points.len() / dim,
+            nbrs,
+            kernel,
+            volumes,
+        }
+    }
+
     /// The same stencil with the volumes `volumes` (checked).
     pub fn with_volumes(self, volumes: &'a [f64]) -> Result<Self> {
         check_volumes(volumes, self.n)?;
