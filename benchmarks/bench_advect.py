@@ -40,7 +40,7 @@ from timing import (
 
 import compatcloud as cc
 from compatcloud import _core, reference
-from compatcloud.advect import (
+from compatcloud.motion.advect import (
     SKIN,
     ScaledGamma,
     _cell_order,
@@ -70,7 +70,7 @@ def _rk2_step(velocity, defect, cloud, x, gamma, dt):
 
 
 def _numpy_taylor_green(points):
-    """The Taylor–Green field in NumPy (what compatcloud.advect.taylor_green computes)."""
+    """The Taylor–Green field in NumPy (what compatcloud.motion.advect.taylor_green computes)."""
     k = np.pi
     x, y = points[:, 0], points[:, 1]
     return np.stack([np.sin(k * x) * np.cos(k * y), -np.cos(k * x) * np.sin(k * y)], axis=1)
@@ -97,7 +97,7 @@ def _core_rk2_step(lists, movable, x, gamma, dt):
 
 def _step_limit(cloud: cc.Cloud, gamma: float) -> float:
     """The step ``advect`` takes on its own: min(0.25 dx/max|v|, 1/(γρ)), ρ the measured
-    stiffness of the ALE term (see compatcloud.advect)."""
+    stiffness of the ALE term (see compatcloud.motion.advect)."""
     h = HFAC * cloud.dx
     v = taylor_green(cloud.points)[cloud.interior]
     limit = 0.25 * cloud.dx / float(np.sqrt((v * v).sum(axis=1).max()))

@@ -336,13 +336,16 @@ def jittered_square(n: int) -> tuple[np.ndarray, np.ndarray, float, str]:
     """About n nodes on the unit square: (points, surface Γ, dx, description)."""
     side = max(int(round(np.sqrt(n))), 3)
     try:
-        from compatcloud import clouds
+        from compatcloud.geometry import generators as clouds
 
         dx = 1.0 / (side - 1)  # 4m boundary + (m−1)² interior nodes, m = 1/dx
         cloud = clouds.unit_square(dx=dx, interior="jittered")
         return np.asarray(cloud.points), np.asarray(cloud.surface), cloud.dx, repr(cloud)
     except (ImportError, AttributeError, TypeError) as error:
-        print(f"  compatcloud.clouds.unit_square unavailable ({error!r}): plain jittered lattice")
+        print(
+            f"  compatcloud.geometry.generators.unit_square unavailable ({error!r}): "
+            "plain jittered lattice"
+        )
     dx = 1.0 / side
     rng = np.random.default_rng(7)
     ticks = np.arange(side, dtype=np.float64)

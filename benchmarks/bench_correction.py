@@ -38,7 +38,7 @@ from timing import (
 )
 
 import compatcloud as cc
-from compatcloud import correction
+from compatcloud.corrections import order1 as correction
 
 AGREE = 1e-8
 CHOLESKY = 'cc.correct(ops, solver="cholesky")'

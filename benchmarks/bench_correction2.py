@@ -42,7 +42,7 @@ from timing import (
 
 import compatcloud as cc
 from compatcloud import reference
-from compatcloud.clouds import domain_cloud
+from compatcloud.geometry.generators import domain_cloud
 
 VOLUME_WEIGHT = 1e3
 """κ of both (the library's default start value; the baseline takes it fixed)."""

@@ -51,7 +51,7 @@ print(json.dumps(as_json_ready(diffusion_run(**job))))
 WRITE = r"""
 import sys, numpy as np, scipy.sparse as sp
 import compatcloud as cc
-from compatcloud.clouds import domain_cloud
+from compatcloud.geometry.generators import domain_cloud
 domain, n, path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 cloud = domain_cloud(domain, n)
 ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)
@@ -66,8 +66,8 @@ import json, resource, sys, time
 import numpy as np, scipy.sparse as sp, scipy.sparse.linalg as spla
 import compatcloud as cc
 from compatcloud import _core
-from compatcloud.clouds import domain_cloud
-from compatcloud.diffusion import _amg_gmres
+from compatcloud.geometry.generators import domain_cloud
+from compatcloud.solves.diffusion import _amg_gmres
 name, domain, n, path = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 with np.load(path) as stored:
     k_ii = sp.csr_matrix((stored["data"], stored["indices"], stored["indptr"]),

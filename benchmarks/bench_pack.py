@@ -72,7 +72,7 @@ from timing import (
 )
 
 import compatcloud as cc
-from compatcloud.surfaces import Surface, read_surface
+from compatcloud.geometry.surfaces import Surface, read_surface
 from compatcloud.workflow import packing
 from compatcloud.workflow.packing import pack, quality
 

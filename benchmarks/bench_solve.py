@@ -48,8 +48,8 @@ from timing import (
 )
 
 import compatcloud as cc
-from compatcloud.diffusion import solve_spd
-from compatcloud.stabilisation import ADAPTED_STABILISATION
+from compatcloud.solves.diffusion import solve_spd
+from compatcloud.solves.stabilisation import ADAPTED_STABILISATION
 
 AGREE = 1e-8
 TUNED = (

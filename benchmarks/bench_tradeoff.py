@@ -8,7 +8,7 @@ cloud, for every method.
 (b) Moving: a cloud that moves must have its correction redone every step, while an
     adapted cloud keeps ‖∇*1‖ bounded by the ALE term γ∇*1 of its motion (no global
     system). At each n the benchmark adapts a cloud to the smallest tolerance, measures
-    one advection step of it with the ALE term (``compatcloud.advect``, Taylor–Green,
+    one advection step of it with the ALE term (``compatcloud.motion.advect``, Taylor–Green,
     RK2, the R1 residual, γ = 0.1·√h, over ``--steps`` steps; ‖∇*1‖ at the start and
     the end tells whether the term keeps the adapted quality) and composes, from the
     measured stages, the cost of k steps with one solve each:
@@ -57,7 +57,7 @@ print(json.dumps(as_json_ready(diffusion_run(**job))))
 MOVING = r"""
 import json, sys
 import compatcloud as cc
-from compatcloud.advect import ScaledGamma, taylor_green
+from compatcloud.motion.advect import ScaledGamma, taylor_green
 n, steps, tol = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 cloud = cc.adapt(cc.unit_square(n=n, interior="halton"), gradient="r1", tol=tol,
                  progress=False).cloud

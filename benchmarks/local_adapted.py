@@ -17,9 +17,9 @@ import sys
 import warnings
 
 import compatcloud as cc
-from compatcloud.clouds import SHAPES, domain_cloud
-from compatcloud.diffusion import diffusion_matrix, fitted_order, manufactured_case
-from compatcloud.stabilisation import stabilisation_matrix
+from compatcloud.geometry.generators import SHAPES, domain_cloud
+from compatcloud.solves.diffusion import diffusion_matrix, fitted_order, manufactured_case
+from compatcloud.solves.stabilisation import stabilisation_matrix
 
 NS = {2: (34, 48, 68), 3: (10, 14, 20)}
 

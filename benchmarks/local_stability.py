@@ -23,8 +23,8 @@ import numpy as np
 import scipy.linalg as sla
 
 import compatcloud as cc
-from compatcloud.diffusion import diffusion_matrix, manufactured_case
-from compatcloud.local import local_correction
+from compatcloud.corrections.local import local_correction
+from compatcloud.solves.diffusion import diffusion_matrix, manufactured_case
 
 
 def near_pair(n: int) -> cc.Cloud:

@@ -24,8 +24,8 @@ import json
 import sys
 import time
 
-from compatcloud.clouds import SHAPES
-from compatcloud.diffusion import fitted_order
+from compatcloud.geometry.generators import SHAPES
+from compatcloud.solves.diffusion import fitted_order
 from compatcloud.workflow.report import as_json_ready
 from compatcloud.workflow.study import DEFAULT_NS_3D, diffusion_study
 

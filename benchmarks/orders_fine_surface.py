@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 import compatcloud as cc
-from compatcloud.diffusion import fitted_order, manufactured_case
+from compatcloud.solves.diffusion import fitted_order, manufactured_case
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_surfaces import _capsule  # noqa: E402
@@ -38,7 +38,7 @@ def main(ns: list[int]) -> None:
             start = time.perf_counter()
             cloud = cc.surface_cloud(folder / f"{name}.stl", n, seed=0)
             made = time.perf_counter() - start
-            report = cc.surfaces.surface_remesh_report(folder / f"{name}.stl", n)
+            report = cc.geometry.surfaces.surface_remesh_report(folder / f"{name}.stl", n)
             ops = cc.correct(cc.operators(cloud, "r1"), order=2)
             u = cc.solve_diffusion(ops, case.source, case.exact, solver="direct")
             error = cc.interior_rms(u - case.exact(cloud.points), ops.volumes, cloud.interior)

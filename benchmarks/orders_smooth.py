@@ -29,9 +29,9 @@ import time
 import warnings
 
 import compatcloud as cc
-from compatcloud.clouds import SHAPES, domain_cloud
-from compatcloud.correction import REACH_BANDS
-from compatcloud.diffusion import fitted_order, manufactured_case
+from compatcloud.corrections.order1 import REACH_BANDS
+from compatcloud.geometry.generators import SHAPES, domain_cloud
+from compatcloud.solves.diffusion import fitted_order, manufactured_case
 from compatcloud.workflow.study import CORRECTIONS, METHODS, method_stabilisation
 
 CASES = ("exp", "cosh", "quartic", "expsin")

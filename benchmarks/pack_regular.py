@@ -11,7 +11,7 @@ smallest distance of two nodes and of an interior node to another, the volume CV
 the wall layers and beyond, the iterations, why it stopped and the seconds.
 
 Part 2 (``--part diffusion``): the diffusion error (interior RMS against the exact
-solution, manufactured cases of :func:`compatcloud.diffusion.manufactured_case`) of the
+solution, manufactured cases of :func:`compatcloud.solves.diffusion.manufactured_case`) of the
 corrected methods (``corrected``, ``corrected2``, ``local1``, ``local2``; R1 operators,
 each with the stabilisation its study uses) on the generator's cloud (Halton interior,
 margin 0.5 dx: what the studies run on) and on the packed cloud of the same domain and
@@ -35,8 +35,8 @@ import time
 import numpy as np
 
 import compatcloud as cc
-from compatcloud.clouds import domain_cloud
-from compatcloud.diffusion import fitted_order, manufactured_case
+from compatcloud.geometry.generators import domain_cloud
+from compatcloud.solves.diffusion import fitted_order, manufactured_case
 from compatcloud.workflow import packing
 from compatcloud.workflow.study import CORRECTIONS, method_stabilisation
 

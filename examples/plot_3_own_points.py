@@ -46,7 +46,7 @@ print(
 
 # %%
 # The same problem with both corrections: u = e^{x+y}, s = −Δu = −2 e^{x+y}.
-case = cc.diffusion.expression_case("exp(x + y)")
+case = cc.solves.diffusion.expression_case("exp(x + y)")
 ops = cc.operators(cloud, gradient="r1")
 errors = {}
 for label, corrected in [

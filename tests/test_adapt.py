@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud.operators import ADAPTED_STABILISATION
+from compatcloud.operators.nodal import ADAPTED_STABILISATION
 
 
 def _inside_distance(cloud: cc.Cloud) -> np.ndarray:
@@ -126,7 +126,7 @@ def test_the_progress_bar_ends_done_when_the_tolerance_is_reached_early(capsys):
 def test_several_kernels_are_driven_together_and_the_norm_is_the_largest():
     """With ``also``, ‖∇*1‖ is the largest of the kernels' (each computed afresh by
     Operators) and both fall well below the start's."""
-    cloud = cc.clouds.domain_cloud("disc", dx=0.04, interior="grid", margin=1.0)
+    cloud = cc.geometry.generators.domain_cloud("disc", dx=0.04, interior="grid", margin=1.0)
     kernels = [("wendland_c2", 1.3), ("quintic_spline", 1.8)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

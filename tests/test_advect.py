@@ -9,7 +9,8 @@ from scipy.spatial.distance import pdist
 
 import compatcloud as cc
 from compatcloud import _core
-from compatcloud.advect import (
+from compatcloud.errors import InputError
+from compatcloud.motion.advect import (
     ScaledGamma,
     advect,
     ale_stiffness,
@@ -17,7 +18,6 @@ from compatcloud.advect import (
     taylor_green,
     taylor_green_3d,
 )
-from compatcloud.errors import InputError
 from compatcloud.workflow.study import advect_study
 
 
@@ -316,7 +316,7 @@ def test_the_fused_taylor_green_stages_give_the_bits_of_the_numpy_stages(options
 def test_the_fused_stages_take_the_taylor_green_field_objects_only():
     from functools import partial
 
-    from compatcloud.advect import TaylorGreen, _core_field
+    from compatcloud.motion.advect import TaylorGreen, _core_field
 
     cube = cc.unit_cube(n=7)
     kwargs = dict(gamma=0.01, samples=2, progress=False)

@@ -7,9 +7,11 @@ import pytest
 from scipy.spatial import ConvexHull
 
 import compatcloud as cc
-from compatcloud import sampling
-from compatcloud.cloud import Cloud
-from compatcloud.clouds import (
+from compatcloud.errors import InputError
+from compatcloud.geometry import sampling
+from compatcloud.geometry.cloud import Cloud
+from compatcloud.geometry.domains import Ball, Box, Disc, Polygon, Rectangle
+from compatcloud.geometry.generators import (
     INTERIOR_KINDS,
     ball,
     box,
@@ -21,8 +23,6 @@ from compatcloud.clouds import (
     unit_cube,
     unit_square,
 )
-from compatcloud.domains import Ball, Box, Disc, Polygon, Rectangle
-from compatcloud.errors import InputError
 
 ARROW = ((0.0, 0.0), (1.0, 0.3), (0.4, 0.45), (0.9, 1.0), (0.1, 0.8))
 """A nonconvex pentagon, counterclockwise."""

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud import correction2
-from compatcloud.correction import ORDERS
-from compatcloud.correction2 import QuadraticCorrection
-from compatcloud.diffusion import manufactured_case
+from compatcloud.corrections import order2 as correction2
+from compatcloud.corrections.order1 import ORDERS
+from compatcloud.corrections.order2 import QuadraticCorrection
+from compatcloud.solves.diffusion import manufactured_case
 
 SOLVERS = ("cholesky", "pcg")
 
@@ -147,7 +147,7 @@ def errors_by_method(request):
     """{(method, case): [error at each n of ORDER_NS]} on one domain: the operators of
     each method are built once per n and serve every case (in 3D the order-2 system is
     solved by conjugate gradients, the default there)."""
-    from compatcloud.clouds import SHAPES, domain_cloud
+    from compatcloud.geometry.generators import SHAPES, domain_cloud
 
     dim = SHAPES[request.param].dim
     errors = {}

@@ -38,7 +38,7 @@ def test_solvers_agree_and_dirichlet_values_are_kept():
 def test_auto_solver_factors_up_to_the_limit_of_the_dimension(monkeypatch):
     """auto is the Cholesky up to AUTO_DIRECT_LIMITS[d] unknowns and CG beyond, by the
     dimension of the cloud (the same bits as the solver it picks)."""
-    from compatcloud import diffusion, solvers
+    from compatcloud.solves import diffusion, solvers
 
     def solve(ops, solver):
         case = diffusion.manufactured_case(None, ops.cloud.dim)
@@ -61,18 +61,18 @@ def test_one_factorisation_solves_many_right_hand_sides():
     interior = ops.cloud.interior
     k_ii = cc.diffusion_matrix(ops)[interior][:, interior]
     rhs = np.random.default_rng(3).standard_normal((k_ii.shape[0], 3))
-    for method in cc.linalg.FACTORISATIONS:
-        solve = cc.linalg.factored(k_ii, method)
+    for method in cc.solves.linalg.FACTORISATIONS:
+        solve = cc.solves.linalg.factored(k_ii, method)
         together = solve(rhs)
         for column in range(3):
             np.testing.assert_allclose(solve(rhs[:, column]), together[:, column], atol=1e-13)
         np.testing.assert_allclose(k_ii @ together, rhs, atol=1e-9)
     with pytest.raises(cc.InputError, match="factorisation"):
-        cc.linalg.factored(k_ii, "qr")
+        cc.solves.linalg.factored(k_ii, "qr")
     with pytest.raises(cc.InputError, match="ordering"):
-        cc.linalg.factored(k_ii, "cholesky", "rcm")
-    metis = cc.linalg.factored(k_ii, "cholesky", "metis")(rhs)
-    np.testing.assert_allclose(metis, cc.linalg.factored(k_ii)(rhs), atol=1e-12)
+        cc.solves.linalg.factored(k_ii, "cholesky", "rcm")
+    metis = cc.solves.linalg.factored(k_ii, "cholesky", "metis")(rhs)
+    np.testing.assert_allclose(metis, cc.solves.linalg.factored(k_ii)(rhs), atol=1e-12)
 
 
 def test_cholesky_orderings_solve_the_same_system():
@@ -137,7 +137,7 @@ def test_cg_that_cannot_converge_raises_convergence_error():
     k = cc.diffusion_matrix(ops)
     interior = np.flatnonzero(ops.cloud.interior)
     with pytest.raises(cc.ConvergenceError) as info:
-        from compatcloud.diffusion import _amg_cg
+        from compatcloud.solves.diffusion import _amg_cg
 
         _amg_cg(k[interior][:, interior], np.ones(interior.size), rtol=1e-30, maxiter=2)
     assert info.value.residual > 0
@@ -159,11 +159,11 @@ def test_corrected_and_adapted_recover_almost_second_order():
             assert "adaptation" in run["seconds"]
 
 
-@pytest.mark.parametrize("name", sorted(cc.diffusion.EXPRESSION_CASES))
+@pytest.mark.parametrize("name", sorted(cc.solves.diffusion.EXPRESSION_CASES))
 @pytest.mark.parametrize("dim", [2, 3])
 def test_expression_cases_have_the_source_minus_the_laplacian(name, dim):
     """s = −Δu, checked against a fourth-order central difference of u."""
-    case = cc.diffusion.manufactured_case(name, dim)
+    case = cc.solves.diffusion.manufactured_case(name, dim)
     points = np.random.default_rng(5).uniform(0.1, 0.9, (7, dim))
     step = 1e-3
     laplacian = np.zeros(len(points))
@@ -177,11 +177,11 @@ def test_expression_cases_have_the_source_minus_the_laplacian(name, dim):
 
 
 def test_a_formula_is_a_case_and_a_bad_one_says_why():
-    case = cc.diffusion.manufactured_case("x*exp(y) - 3", 2)
+    case = cc.solves.diffusion.manufactured_case("x*exp(y) - 3", 2)
     points = np.array([[0.5, 0.25], [1.0, 0.0]])
     assert np.allclose(case.exact(points), points[:, 0] * np.exp(points[:, 1]) - 3)
     assert np.allclose(case.source(points), -points[:, 0] * np.exp(points[:, 1]))
-    assert np.allclose(cc.diffusion.manufactured_case("2", 3).exact(points), 2.0)
+    assert np.allclose(cc.solves.diffusion.manufactured_case("2", 3).exact(points), 2.0)
     bad_cases = [
         ("exp(x", "cannot read"),
         ("a*x", "names a"),
@@ -190,9 +190,9 @@ def test_a_formula_is_a_case_and_a_bad_one_says_why():
     ]
     for bad, words in bad_cases:
         with pytest.raises(cc.InputError, match=words):
-            cc.diffusion.manufactured_case(bad, 2)
+            cc.solves.diffusion.manufactured_case(bad, 2)
     with pytest.raises(cc.InputError, match="names z, the cloud is 2D"):
-        cc.diffusion.manufactured_case("x*z", 2)
+        cc.solves.diffusion.manufactured_case("x*z", 2)
 
 
 def test_no_defect_order_is_fitted_to_a_defect_zero_to_rounding():

@@ -5,11 +5,11 @@ from __future__ import annotations
 import doctest
 
 import compatcloud
-import compatcloud.clouds
+import compatcloud.geometry.generators
 
 
 def test_docstrings_run():
-    for module in (compatcloud, compatcloud.clouds):
+    for module in (compatcloud, compatcloud.geometry.generators):
         failures, tried = doctest.testmod(module)
         assert failures == 0 and tried > 0
 

@@ -16,7 +16,9 @@ from scipy.integrate import solve_ivp
 
 import compatcloud as cc
 from compatcloud import _core
-from compatcloud.advect import (
+from compatcloud.errors import SceneError
+from compatcloud.geometry.generators import SHAPES
+from compatcloud.motion.advect import (
     TANGENT_SHAPES,
     VELOCITIES,
     advect,
@@ -26,9 +28,7 @@ from compatcloud.advect import (
     taylor_green,
     taylor_green_3d,
 )
-from compatcloud.clouds import SHAPES
-from compatcloud.diffusion import cube_case, default_case, sine_case
-from compatcloud.errors import SceneError
+from compatcloud.solves.diffusion import cube_case, default_case, sine_case
 from compatcloud.workflow import cli
 from compatcloud.workflow.cli import main
 from compatcloud.workflow.runner import plan_scene

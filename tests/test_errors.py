@@ -235,7 +235,7 @@ def test_supports_too_small_or_too_large_say_which_option():
 def test_a_stiff_ale_term_warns_how_many_steps_it_takes(monkeypatch):
     import importlib
 
-    monkeypatch.setattr(importlib.import_module("compatcloud.advect"), "MANY_STEPS", 50)
+    monkeypatch.setattr(importlib.import_module("compatcloud.motion.advect"), "MANY_STEPS", 50)
     with pytest.warns(UserWarning, match=r"advect takes [\d,]+ steps.*diffusive"):
         cc.advect(cc.unit_square(n=10), t_end=0.05, gamma=10.0, progress=False)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud.facets import oriented_facets
+from compatcloud.geometry.facets import oriented_facets
 
 
 def _scrambled(facets: np.ndarray, seed: int) -> np.ndarray:

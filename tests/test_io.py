@@ -459,7 +459,7 @@ def test_cloud_errors_from_a_file_name_the_file_and_node(square, cube, tmp_path)
 def test_any_cloud_survives_any_format(tmp_path_factory, shape, n, interior, seed, suffix, adapted):
     """Points, flags, Γ, dx, |Ω|, the name, the adapted flag and the facets come back
     from every format."""
-    from compatcloud.clouds import domain_cloud
+    from compatcloud.geometry.generators import domain_cloud
 
     try:
         cloud = domain_cloud(shape, n, interior=interior, seed=seed)

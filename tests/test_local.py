@@ -10,15 +10,15 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 import compatcloud as cc
-from compatcloud.diffusion import diffusion_matrix, fitted_order, manufactured_case
-from compatcloud.errors import DegenerateNodesError, InputError
-from compatcloud.kernels import kernel
-from compatcloud.local import (
+from compatcloud.corrections.local import (
     LOCAL_EXACTNESS,
     LOCAL_STABILISATION,
     local_correction,
     local_residuals,
 )
+from compatcloud.errors import DegenerateNodesError, InputError
+from compatcloud.operators.kernels import kernel
+from compatcloud.solves.diffusion import diffusion_matrix, fitted_order, manufactured_case
 
 trimesh = pytest.importorskip("trimesh")
 
@@ -221,7 +221,7 @@ def test_the_compact_laplacian_is_spectrally_close_to_k(name):
 def test_gmres_steps_do_not_grow_with_n_under_the_compact_laplacian():
     """Preconditioned by the multigrid of L_II, GMRES on local2's K_II takes about as many
     steps at N = 10⁴ as at 10³ (classical multigrid of K_II itself: 2–3 times more)."""
-    from compatcloud.diffusion import _amg_gmres
+    from compatcloud.solves.diffusion import _amg_gmres
 
     steps = []
     for n in (34, 100):
@@ -313,7 +313,7 @@ def test_the_fit_stabilisation_against_a_dense_construction(name):
     cubic fits at the interior nodes and quadratic ones at the boundary nodes: symmetric
     positive semi-definite, zero on quadratics, and zero on cubics in every row that no
     boundary node's support holds."""
-    from compatcloud.diffusion import fit_stabilisation_degrees, fit_stabilisation_matrix
+    from compatcloud.solves.diffusion import fit_stabilisation_degrees, fit_stabilisation_matrix
 
     cloud = {"disc": lambda: cc.disc(n=12), "cube": lambda: cc.unit_cube(n=9)}[name]()
     dim = cloud.dim
@@ -352,7 +352,7 @@ def test_on_an_adapted_square_the_wall_nodes_without_a_fit_add_no_stabilisation_
     """Adaptation leaves wall nodes whose supports lie in the wall (collinear): they add
     no stabilisation term (degree 0), every other node does, and the solve still passes
     the quadratic patch test with the default α."""
-    from compatcloud.diffusion import fit_stabilisation_degrees
+    from compatcloud.solves.diffusion import fit_stabilisation_degrees
 
     cloud = cc.adapt(cc.unit_square(n=20), tol=1.0, progress=False).cloud
     ops = cc.correct(cc.operators(cloud, "r1"), order=2, local=True)

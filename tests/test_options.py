@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud.adapt import AdaptFields
-from compatcloud.advect import AdvectFields
-from compatcloud.kernels import DEFAULT_KERNEL
-from compatcloud.operators import DEFAULT_HFAC, DEFAULT_MAX_CONDITION
+from compatcloud.motion.adapt import AdaptFields
+from compatcloud.motion.advect import AdvectFields
+from compatcloud.operators.kernels import DEFAULT_KERNEL
+from compatcloud.operators.nodal import DEFAULT_HFAC, DEFAULT_MAX_CONDITION
 from compatcloud.options import loose_defaults
 from compatcloud.workflow.schema import default_of
 from compatcloud.workflow.study import (

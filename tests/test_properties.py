@@ -26,8 +26,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import compatcloud as cc
-from compatcloud.clouds import L_SHAPE_VERTICES
-from compatcloud.domains import Ball, Box, Disc, Polygon, Rectangle
+from compatcloud.geometry.domains import Ball, Box, Disc, Polygon, Rectangle
+from compatcloud.geometry.generators import L_SHAPE_VERTICES
 
 settings.register_profile(
     "ci",

@@ -15,7 +15,7 @@ import pytest
 import compatcloud as cc
 from compatcloud import _core
 from compatcloud.errors import SceneError
-from compatcloud.operators import Operators
+from compatcloud.operators.nodal import Operators
 from compatcloud.workflow import cli
 from compatcloud.workflow import study as studies
 from compatcloud.workflow.runner import plan_scene, run_plan

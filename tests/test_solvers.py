@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import compatcloud as cc
-from compatcloud import solvers
-from compatcloud.diffusion import manufactured_case
+from compatcloud.solves import solvers
+from compatcloud.solves.diffusion import manufactured_case
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +72,6 @@ def test_the_choice_lists_come_from_the_registry():
     assert cc.SOLVERS == ("auto", "cholesky", "superlu", "direct", "cg", "gmres")
     assert solvers.CORRECTION_SOLVERS == ("auto", "cholesky", "superlu", "pcg")
     assert solvers.ORDER1_SOLVERS == ("auto", "cholesky", "superlu")
-    assert cc.linalg.FACTORISATIONS == ("cholesky", "superlu")
+    assert cc.solves.linalg.FACTORISATIONS == ("cholesky", "superlu")
     for solver in solvers.REGISTRY.values():
         assert solver.systems <= set(solvers.SYSTEMS) and solver.summary

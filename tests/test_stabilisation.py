@@ -8,9 +8,9 @@ import pytest
 import scipy.linalg as sl
 
 import compatcloud as cc
-from compatcloud.diffusion import fitted_order, manufactured_case
-from compatcloud.kernels import kernel as kernel_values
-from compatcloud.stabilisation import pair_gradients
+from compatcloud.operators.kernels import kernel as kernel_values
+from compatcloud.solves.diffusion import fitted_order, manufactured_case
+from compatcloud.solves.stabilisation import pair_gradients
 from compatcloud.workflow import study
 
 

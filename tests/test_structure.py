@@ -94,9 +94,11 @@ def test_the_graph_sees_the_imports():
     """The scan finds what is known to be there (so that an empty answer means no
     cycle, not a blind scan)."""
     graph = import_graph()
-    assert "compatcloud.operators" in graph["compatcloud.correction"]
-    assert "compatcloud.solvers" in graph["compatcloud.diffusion"]
-    assert "compatcloud.surfaces" in graph["compatcloud.clouds"]  # inside a function
+    assert "compatcloud.operators.nodal" in graph["compatcloud.corrections.order1"]
+    assert "compatcloud.solves.solvers" in graph["compatcloud.solves.diffusion"]
+    assert (
+        "compatcloud.geometry.surfaces" in graph["compatcloud.geometry.generators"]
+    )  # inside a function
     assert "compatcloud.workflow.packing" in graph["compatcloud.workflow.cli"]
     assert "compatcloud.workflow.tasks" in graph["compatcloud.workflow.scene"]
     assert "compatcloud.workflow.scene" not in graph["compatcloud.workflow.stages"]  # hints

@@ -11,9 +11,9 @@ import pytest
 from matplotlib.path import Path
 
 import compatcloud as cc
-from compatcloud.diffusion import manufactured_case
-from compatcloud.facets import quadrature_of_oriented as quadrature
-from compatcloud.surfaces import Surface, surface_cloud
+from compatcloud.geometry.facets import quadrature_of_oriented as quadrature
+from compatcloud.geometry.surfaces import Surface, surface_cloud
+from compatcloud.solves.diffusion import manufactured_case
 
 trimesh = pytest.importorskip("trimesh")
 
@@ -117,7 +117,7 @@ def test_an_airfoil_in_a_channel_from_a_line_mesh(tmp_path):
     # the airfoil's segments are finer than dx: coarsened, |Ω| is that of the cloud's
     # facets, and within the reported change of the file's
     assert cloud.measure == pytest.approx(_line_area(cloud), rel=1e-12)
-    area = 1.2 * 0.4 - abs(cc.domains._shoelace_area(airfoil))
+    area = 1.2 * 0.4 - abs(cc.geometry.domains._shoelace_area(airfoil))
     report = Surface(vertices, lines).remesh_report(1 / 40)
     assert report.coarsened and report.within_tolerance
     assert cloud.measure == pytest.approx(area * (1 + report.volume_change), rel=1e-12)
@@ -319,7 +319,7 @@ def _check_remeshed(cloud: cc.Cloud, report, dx: float) -> None:
     """Closed, oriented, exact for linear fields, edges about dx, within the tolerance."""
     _exact_for_linear_fields(cloud)
     assert report.coarsened and report.within_tolerance
-    assert report.hausdorff <= cc.surfaces.SHAPE_TOLERANCE * dx
+    assert report.hausdorff <= cc.geometry.surfaces.SHAPE_TOLERANCE * dx
     assert report.nodes == cloud.boundary.sum()
     if cloud.dim == 3:
         mesh = trimesh.Trimesh(cloud.points[cloud.boundary], cloud.facets, process=False)
@@ -330,7 +330,7 @@ def _check_remeshed(cloud: cc.Cloud, report, dx: float) -> None:
         ends = cloud.points[cloud.facets]
         lengths = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1) / dx
         assert cloud.measure == pytest.approx(_line_area(cloud), rel=1e-12)
-    assert lengths.max() <= cc.surfaces.LONGEST_EDGE + 1e-12
+    assert lengths.max() <= cc.geometry.surfaces.LONGEST_EDGE + 1e-12
     assert 0.7 < np.median(lengths) < 1.3
 
 
@@ -342,10 +342,10 @@ def test_a_capsule_ten_times_finer_than_dx_gets_the_nodes_of_a_coarse_one(tmp_pa
     trimesh.Trimesh(*_capsule(**shape, spacing=dx)).export(tmp_path / "coarse.stl")
     fine = surface_cloud(tmp_path / "fine.stl", n, seed=0)
     coarse = surface_cloud(tmp_path / "coarse.stl", n, seed=0)
-    report = cc.surfaces.surface_remesh_report(tmp_path / "fine.stl", n)
+    report = cc.geometry.surfaces.surface_remesh_report(tmp_path / "fine.stl", n)
     assert report.file_median_edge < 0.15 * dx and report.file_vertices > 20 * report.nodes
     _check_remeshed(fine, report, dx)
-    assert not cc.surfaces.surface_remesh_report(tmp_path / "coarse.stl", n).coarsened
+    assert not cc.geometry.surfaces.surface_remesh_report(tmp_path / "coarse.stl", n).coarsened
     assert 0.7 < fine.boundary.sum() / coarse.boundary.sum() < 1.3
     assert abs(report.volume_change) < 0.01
     # the inside and the distances follow the cloud's facets

@@ -20,8 +20,35 @@ import importlib as _importlib
 from importlib import metadata as _metadata
 from types import ModuleType as _ModuleType
 
-from .adapt import ADAPT_METHODS, AdaptResult, AdaptSteps, Gaps, Stopping, adapt
-from .advect import (
+from .corrections.order1 import CorrectionReport, correct, correction_system
+from .errors import (
+    CompatCloudError,
+    ConvergenceError,
+    DegenerateNodesError,
+    InputError,
+    SceneError,
+    SweepError,
+)
+from .geometry.cloud import Cloud
+from .geometry.facets import boundary_quadrature
+from .geometry.generators import (
+    INTERIOR_KINDS,
+    SHAPES,
+    ball,
+    box,
+    disc,
+    from_arrays,
+    l_shape,
+    polygon,
+    rectangle,
+    surface,
+    unit_cube,
+    unit_square,
+)
+from .geometry.surfaces import surface_cloud, surface_remesh_report
+from .io import load_cloud, save_cloud, write_advect_vtk, write_vtk, write_vtk_series
+from .motion.adapt import ADAPT_METHODS, AdaptResult, AdaptSteps, Gaps, Stopping, adapt
+from .motion.advect import (
     VELOCITIES,
     AdvectResult,
     AdvectSteps,
@@ -36,23 +63,20 @@ from .advect import (
     taylor_green,
     taylor_green_3d,
 )
-from .cloud import Cloud
-from .clouds import (
-    INTERIOR_KINDS,
-    SHAPES,
-    ball,
-    box,
-    disc,
-    from_arrays,
-    l_shape,
-    polygon,
-    rectangle,
-    surface,
-    unit_cube,
-    unit_square,
+from .operators.kernels import KERNELS, kernel
+from .operators.neighbours import Neighbours, neighbours
+from .operators.nodal import (
+    GRADIENTS,
+    VOLUMES,
+    Operators,
+    defect,
+    operators,
+    uniform_volumes,
+    voronoi_volumes,
 )
-from .correction import CorrectionReport, correct, correction_system
-from .diffusion import (
+from .operators.norms import interior_rms
+from .options import Discretisation
+from .solves.diffusion import (
     ManufacturedCase,
     compact_laplacian,
     cube_case,
@@ -67,32 +91,8 @@ from .diffusion import (
     solve_spd,
     talk_case,
 )
-from .errors import (
-    CompatCloudError,
-    ConvergenceError,
-    DegenerateNodesError,
-    InputError,
-    SceneError,
-    SweepError,
-)
-from .facets import boundary_quadrature
-from .io import load_cloud, save_cloud, write_advect_vtk, write_vtk, write_vtk_series
-from .kernels import KERNELS, kernel
-from .neighbours import Neighbours, neighbours
-from .norms import interior_rms
-from .operators import (
-    GRADIENTS,
-    VOLUMES,
-    Operators,
-    defect,
-    operators,
-    uniform_volumes,
-    voronoi_volumes,
-)
-from .options import Discretisation
-from .solvers import SOLVERS
-from .stabilisation import stabilisation_matrix
-from .surfaces import surface_cloud, surface_remesh_report
+from .solves.solvers import SOLVERS
+from .solves.stabilisation import stabilisation_matrix
 
 _LAZY = {
     "Plan": ("workflow.runner", "Plan"),

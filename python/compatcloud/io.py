@@ -40,10 +40,10 @@ Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
   interior nodes). Comment lines ``# dx = …``, ``# measure = …``, ``# name = …``,
   ``# adapted = true|false`` and ``# facet = i j[ k]`` (one per facet: the node rows of
   its corners, counted from 0) before the header give dx, |Ω|, the name, the adapted
-  flag (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) and the facets;
+  flag (:attr:`Cloud.adapted <compatcloud.geometry.cloud.Cloud>`) and the facets;
 * ``.npy``: a structured array with the CSV's field names, or a plain (N, 2d + 1) array
   whose columns are in the CSV's order ``x, y[, z], boundary, surface_x, …``;
-* ``.npz``: arrays named like the :class:`~compatcloud.cloud.Cloud` attributes,
+* ``.npz``: arrays named like the :class:`~compatcloud.geometry.cloud.Cloud` attributes,
   ``points`` (N, d), ``boundary`` (N,) (bool or 0/1), ``surface`` (N, d), and optionally
   ``facets`` (F, d) int, ``dx``, ``measure`` (scalars), ``name`` (a string) and
   ``adapted`` (a boolean);
@@ -51,7 +51,7 @@ Reading (:func:`load_cloud`) takes a user's cloud with its boundary from
   data ``boundary`` and ``surface`` (as :func:`write_vtk` writes them), the ``line``
   (2D) or ``triangle`` (3D) cells as facets. d = 2 when every z is 0.
 
-What a file does not carry defaults as in :func:`~compatcloud.clouds.from_arrays`.
+What a file does not carry defaults as in :func:`~compatcloud.geometry.generators.from_arrays`.
 :func:`save_cloud` writes ``.csv`` and ``.npz``, both with dx, |Ω|, the name, the
 adapted flag and the facets, so that a saved cloud loads back with the same numbers; it
 refuses ``.npy``, which holds one array and would lose them.
@@ -67,11 +67,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .cloud import Cloud
-from .clouds import boundary_flags, from_arrays
 from .errors import InputError
-from .kernels import DEFAULT_KERNEL
-from .operators import DEFAULT_HFAC, Operators
+from .geometry.cloud import Cloud
+from .geometry.generators import boundary_flags, from_arrays
+from .operators.kernels import DEFAULT_KERNEL
+from .operators.nodal import DEFAULT_HFAC, Operators
 
 __all__ = ["load_cloud", "save_cloud", "write_advect_vtk", "write_vtk", "write_vtk_series"]
 
@@ -420,7 +420,7 @@ def load_cloud(
     name: str | None = None,
     facets=None,
 ) -> Cloud:
-    """A :class:`~compatcloud.cloud.Cloud` from a ``.csv``, ``.npy``, ``.npz`` or mesh
+    """A :class:`~compatcloud.geometry.cloud.Cloud` from a ``.csv``, ``.npy``, ``.npz`` or mesh
     file (VTK and every format meshio reads); the formats are in :mod:`compatcloud.io`.
 
     ``dim`` (2 or 3) checks the file's dimension (for meshio formats it also decides it:

@@ -11,11 +11,11 @@ of its own fields as a loose keyword (naming both: no silent precedence).
 
 The groups two functions share live here (:class:`Discretisation`, the operator of
 :func:`~compatcloud.adapt` and :func:`~compatcloud.workflow.study.diffusion_run`); the
-others beside their function (:class:`~compatcloud.adapt.Stopping`,
-:class:`~compatcloud.adapt.AdaptSteps`, :class:`~compatcloud.adapt.Gaps` in
-:mod:`compatcloud.adapt`; :class:`~compatcloud.advect.AleVelocity`,
-:class:`~compatcloud.advect.AdvectSteps`, :class:`~compatcloud.advect.Output` in
-:mod:`compatcloud.advect`).
+others beside their function (:class:`~compatcloud.motion.adapt.Stopping`,
+:class:`~compatcloud.motion.adapt.AdaptSteps`, :class:`~compatcloud.motion.adapt.Gaps` in
+:mod:`compatcloud.motion.adapt`; :class:`~compatcloud.motion.advect.AleVelocity`,
+:class:`~compatcloud.motion.advect.AdvectSteps`, :class:`~compatcloud.motion.advect.Output` in
+:mod:`compatcloud.motion.advect`).
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 from functools import cache
 
 from .errors import InputError, check_choice, check_positive
-from .kernels import DEFAULT_KERNEL, check_kernel
-from .operators import DEFAULT_HFAC, DEFAULT_MAX_CONDITION, VOLUMES, check_gradient
+from .operators.kernels import DEFAULT_KERNEL, check_kernel
+from .operators.nodal import DEFAULT_HFAC, DEFAULT_MAX_CONDITION, VOLUMES, check_gradient
 
 __all__ = [
     "Discretisation",
@@ -80,9 +80,9 @@ def check_count(value, argument: str, low: int) -> int:
 class Discretisation(OptionGroup):
     """The operator: what :func:`compatcloud.operators` takes (theory §2–§4).
 
-    ``gradient``: the gradient family (:data:`~compatcloud.operators.GRADIENTS`; "r1",
+    ``gradient``: the gradient family (:data:`~compatcloud.operators.nodal.GRADIENTS`; "r1",
     the renormalised SPH gradient, by default); ``kernel``: the kernel W
-    (:data:`~compatcloud.kernels.KERNELS`); ``hfac``: the smoothing length in spacings,
+    (:data:`~compatcloud.operators.kernels.KERNELS`); ``hfac``: the smoothing length in spacings,
     h = hfac·dx (the support radius is 2h); ``volumes``: the nodal volumes V_i,
     "shepard" (V_i = 1/Σ_j W_ij) or "uniform" (the domain's measure / N);
     ``max_condition``: the largest condition number of a node's renormalisation matrix

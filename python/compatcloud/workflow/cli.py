@@ -10,13 +10,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..advect import INTEGRATORS, SHIFTS, VELOCITIES
-from ..clouds import INTERIOR_KINDS
-from ..diffusion import CASE_NAMES
 from ..errors import CompatCloudError
-from ..kernels import DEFAULT_KERNEL, KERNELS
-from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
-from ..solvers import SOLVERS, auto_rule
+from ..geometry.generators import INTERIOR_KINDS
+from ..motion.advect import INTEGRATORS, SHIFTS, VELOCITIES
+from ..operators.kernels import DEFAULT_KERNEL, KERNELS
+from ..operators.nodal import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from ..solves.diffusion import CASE_NAMES
+from ..solves.solvers import SOLVERS, auto_rule
 from .packing import DEFAULT_TOL as PACK_TOL
 from .packing import PACK_KERNELS, PACK_PATIENCE
 from .packing import PAIR_GAP as PACK_PAIR_GAP

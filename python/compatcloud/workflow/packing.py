@@ -35,13 +35,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import _core
-from ..adapt import AdaptResult, adapt
-from ..cloud import Cloud
-from ..clouds import SHAPES, domain_cloud
 from ..errors import InputError, check_positive
+from ..geometry.cloud import Cloud
+from ..geometry.generators import SHAPES, domain_cloud
 from ..io import save_cloud, write_vtk
-from ..kernels import DEFAULT_KERNEL
-from ..operators import DEFAULT_HFAC, Operators, check_kernel_pair
+from ..motion.adapt import AdaptResult, adapt
+from ..operators.kernels import DEFAULT_KERNEL
+from ..operators.nodal import DEFAULT_HFAC, Operators, check_kernel_pair
 from .paths import check_output
 
 __all__ = [
@@ -101,13 +101,13 @@ def _generate(geometry, dx: float, interior: str, seed: int | None, margin: floa
     interior nodes at least margin·dx from the facets, and the facets of the file
     (F, d, d; None for a shape, whose facets are the cloud's). A file's surface is
     refined with no piece shorter than min(pair_gap, 1)·dx
-    (:class:`~compatcloud.surfaces.Surface`'s ``refine_floor``): its refinement puts no
+    (:class:`~compatcloud.geometry.surfaces.Surface`'s ``refine_floor``): its refinement puts no
     two boundary nodes closer than the pair floor."""
     if isinstance(geometry, str) and geometry in SHAPES and not SHAPES[geometry].needs:
         cloud = domain_cloud(geometry, dx=dx, interior=interior, seed=seed, margin=margin)
         return cloud, None
     path = _surface_file(geometry)
-    from ..surfaces import Surface, cloud_inside, read_surface
+    from ..geometry.surfaces import Surface, cloud_inside, read_surface
 
     vertices, facets, _ = read_surface(path)
     try:

@@ -6,8 +6,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..adapt import AdaptResult
-from ..cloud import Cloud
+from ..geometry.cloud import Cloud
+from ..motion.adapt import AdaptResult
 from .study import above_floor, label_of, order_text, run_order
 
 METHOD_MARKERS = {
@@ -158,7 +158,7 @@ def defect_clouds_plot(
     """
     from matplotlib.colors import LogNorm
 
-    from ..operators import defect
+    from ..operators.nodal import defect
 
     plt = _pyplot()
     three_d = any(c.dim == 3 for c in clouds.values())

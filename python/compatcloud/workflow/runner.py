@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..operators import NODE_MATRICES
+from ..operators.nodal import NODE_MATRICES
 from . import report
 from .scene import Scene
 from .stages import Stage, renormalised
@@ -44,7 +44,7 @@ BLOCKS = {
     "stabilisation": "pair stabilisation H of the nodal Laplacian",
 }
 """What stages build, by name; the first six are the lazy stages of
-:class:`~compatcloud.operators.Operators` (its ``timings`` keys)."""
+:class:`~compatcloud.operators.nodal.Operators` (its ``timings`` keys)."""
 
 LAZY = ("neighbours", "volumes", "node_matrices", "coefficients", "assembly", "defect")
 

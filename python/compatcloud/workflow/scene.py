@@ -51,13 +51,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import clouds
-from ..cloud import Cloud
-from ..clouds import SHAPES, domain_cloud, shape_domain
 from ..errors import InputError, SceneError
+from ..geometry import generators
+from ..geometry.cloud import Cloud
+from ..geometry.generators import SHAPES, domain_cloud, shape_domain
 from ..io import load_cloud
-from ..kernels import DEFAULT_KERNEL, KERNELS
-from ..operators import DEFAULT_HFAC, GRADIENTS, VOLUMES
+from ..operators.kernels import DEFAULT_KERNEL, KERNELS
+from ..operators.nodal import DEFAULT_HFAC, GRADIENTS, VOLUMES
 from .schema import Rule, setting
 from .study import default_ns
 from .tasks import TASKS as REGISTRY
@@ -127,7 +127,7 @@ class CloudSpec:
     """``[cloud]``: the nodes, generated at each resolution n or read from a file."""
 
     generator: str = setting(
-        "halton", "str", "interior node generator", choices=clouds.INTERIOR_KINDS
+        "halton", "str", "interior node generator", choices=generators.INTERIOR_KINDS
     )
     n: tuple | None = setting(
         None, "ints", "resolutions, nodes per unit length (default: by task and dimension)", low=3
@@ -742,7 +742,7 @@ def _check_domain(scene: Scene, where: _Locator) -> None:
 
 def _check_geometry(domain: DomainSpec, where: _Locator) -> None:
     """SceneError unless the domain the clouds fill can be built
-    (:func:`compatcloud.clouds.shape_domain`: a polygon's rings simple and apart, a
+    (:func:`compatcloud.geometry.generators.shape_domain`: a polygon's rings simple and apart, a
     surface file that exists, reads, is closed, encloses a volume and does not cross
     itself), naming the key at fault: the parameter the error names, else the file
     of a surface, else the shape."""
@@ -801,7 +801,7 @@ def _surface_dim(file: str | None) -> int:
     """The dimension of the surface in ``file`` (3 when none is given yet)."""
     if file is None:
         return 3
-    from ..surfaces import read_surface
+    from ..geometry.surfaces import read_surface
 
     return read_surface(file)[0].shape[1]
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ..diffusion import manufactured_case
-from ..operators import NODE_MATRICES
+from ..operators.nodal import NODE_MATRICES
+from ..solves.diffusion import manufactured_case
 from . import study as studies
 
 if TYPE_CHECKING:
@@ -37,7 +37,7 @@ __all__ = [
 class Stage:
     """One stage of a plan: ``name``, what it does (``detail``), the blocks it builds
     (keys of :data:`BLOCKS`), for which runs (``runs``), and whether they are lazy
-    :class:`~compatcloud.operators.Operators` stages the runs record (``lazy``) or built
+    :class:`~compatcloud.operators.nodal.Operators` stages the runs record (``lazy``) or built
     inside the core's moving-node state (adaptation, advection)."""
 
     name: str

@@ -1,6 +1,6 @@
 """Convergence studies and the speed/accuracy trade-off on the manufactured diffusion
 cases, on the unit square or any domain (``domain=``: a shape of
-:data:`compatcloud.clouds.SHAPES` by name, or a scene's cloud recipe).
+:data:`compatcloud.geometry.generators.SHAPES` by name, or a scene's cloud recipe).
 
 :func:`diffusion_study` is what ``compatcloud diffusion`` runs and what the tests call;
 :func:`tradeoff_study` is ``compatcloud tradeoff``. Both return plain data (lists and
@@ -21,7 +21,7 @@ Methods (how the operators are made compatible before the solve):
   test and is solved with the quadratic-fit stabilisation;
 * ``adapted`` — the nodes moved until ‖∇*1‖ ≤ tol (no global system;
   :func:`compatcloud.adapt`), solved with the pair stabilisation
-  (:mod:`compatcloud.stabilisation`) that the crowded supports of adapted clouds need.
+  (:mod:`compatcloud.solves.stabilisation`) that the crowded supports of adapted clouds need.
 """
 
 from __future__ import annotations
@@ -39,24 +39,24 @@ from typing import TYPE_CHECKING, TypedDict, Union
 
 import numpy as np
 
-from ..adapt import Stopping, adapt
-from ..cloud import Cloud
-from ..clouds import INTERIOR_KINDS, SHAPES, domain_cloud
-from ..correction import correct
-from ..diffusion import (
+from ..corrections.local import LOCAL_STABILISATION
+from ..corrections.order1 import correct
+from ..errors import DegenerateNodesError, InputError, check_choice
+from ..geometry.cloud import Cloud
+from ..geometry.generators import INTERIOR_KINDS, SHAPES, domain_cloud
+from ..motion.adapt import Stopping, adapt
+from ..operators.kernels import DEFAULT_KERNEL
+from ..operators.nodal import DEFAULT_HFAC, Operators
+from ..operators.norms import interior_rms
+from ..options import Discretisation, OptionGroup, gather, settle
+from ..solves.diffusion import (
     default_case,
     fitted_order,
     manufactured_case,
     solve_diffusion,
 )
-from ..errors import DegenerateNodesError, InputError, check_choice
-from ..kernels import DEFAULT_KERNEL
-from ..local import LOCAL_STABILISATION
-from ..norms import interior_rms
-from ..operators import DEFAULT_HFAC, Operators
-from ..options import Discretisation, OptionGroup, gather, settle
-from ..solvers import SOLVERS
-from ..stabilisation import ADAPTED_STABILISATION, check_stabilisation
+from ..solves.solvers import SOLVERS
+from ..solves.stabilisation import ADAPTED_STABILISATION, check_stabilisation
 from .memory import PeakResident
 from .sweep import report_stage, run_sweep
 
@@ -122,7 +122,7 @@ DEFAULT_RESOLUTIONS = {
 
 DOMAINS = tuple(name for name, shape in SHAPES.items() if not shape.needs)
 """The domains a study runs on by name: the shapes of
-:data:`compatcloud.clouds.SHAPES` that need no parameter (all but the polygon, which
+:data:`compatcloud.geometry.generators.SHAPES` that need no parameter (all but the polygon, which
 needs its vertices: pass a recipe, e.g. a scene's), at their default geometry: the unit
 square [0, 1]², the rectangle and box (default: the unit square and cube), the disc of
 radius 1/2 about (1/2, 1/2), the L-shape [0, 1]² ∖ [1/2, 1]², the unit cube [0, 1]³ and
@@ -212,7 +212,7 @@ def check_methods(methods: Sequence[str]) -> list[str]:
 @dataclass(frozen=True)
 class Nodes(OptionGroup):
     """How the nodes of a run's cloud are placed: ``interior``, the interior generator
-    (:data:`compatcloud.clouds.INTERIOR_KINDS`, or "file" for a recipe that reads its
+    (:data:`compatcloud.geometry.generators.INTERIOR_KINDS`, or "file" for a recipe that reads its
     cloud from a file and ignores it); ``seed``: the seed of the random generators (an
     integer ≥ 0, or None: the generator's default)."""
 
@@ -231,10 +231,10 @@ class Nodes(OptionGroup):
 @dataclass(frozen=True)
 class Problem(OptionGroup):
     """The diffusion problem of a run and its solve: ``case``, the manufactured solution
-    (a name of :data:`compatcloud.diffusion.CASE_NAMES` or a formula in x, y, z; None:
-    :func:`~compatcloud.diffusion.default_case` of the domain's dimension); ``solver``:
-    the linear solver (:data:`compatcloud.solvers.SOLVERS`); ``stabilisation``: α ≥ 0 of
-    the solve's K + α H (:func:`~compatcloud.diffusion.diffusion_matrix`; None: the
+    (a name of :data:`compatcloud.solves.diffusion.CASE_NAMES` or a formula in x, y, z; None:
+    :func:`~compatcloud.solves.diffusion.default_case` of the domain's dimension); ``solver``:
+    the linear solver (:data:`compatcloud.solves.solvers.SOLVERS`); ``stabilisation``: α ≥ 0 of
+    the solve's K + α H (:func:`~compatcloud.solves.diffusion.diffusion_matrix`; None: the
     method's own, :func:`method_stabilisation`)."""
 
     case: str | None = None
@@ -291,11 +291,11 @@ def diffusion_run(
     ``discretisation`` (:class:`~compatcloud.options.Discretisation`): the operators
     (gradient, kernel, hfac, volumes, max_condition). ``nodes`` (:class:`Nodes`): the
     interior generator and seed of the cloud. ``problem`` (:class:`Problem`): the
-    ``case``, by default :func:`~compatcloud.diffusion.default_case` of the domain's
+    ``case``, by default :func:`~compatcloud.solves.diffusion.default_case` of the domain's
     dimension (the talk's sin(2πx) sin(4πy) in 2D, sin(πx) sin(2πy) sin(πz) in 3D), the
     ``solver`` and the ``stabilisation`` α of the solve's pair stabilisation
-    (:func:`~compatcloud.diffusion.diffusion_matrix`; None:
-    :data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
+    (:func:`~compatcloud.solves.diffusion.diffusion_matrix`; None:
+    :data:`~compatcloud.solves.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
     others).
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
@@ -304,7 +304,7 @@ def diffusion_run(
     the process (bytes, :class:`~compatcloud.workflow.memory.PeakResident`; None where it cannot
     be measured) during each of the stages cloud, adaptation, defect (the operators up
     to ∇*1), correction and solve, ``peak_memory_bytes`` the largest. For ``adapted``,
-    ``stop`` (:class:`~compatcloud.adapt.Stopping`) says when the adaptation stops (its
+    ``stop`` (:class:`~compatcloud.motion.adapt.Stopping`) says when the adaptation stops (its
     ``tol``, the target ‖∇*1‖, is recorded), ``adapt_options`` go to
     :func:`compatcloud.adapt` (a Stopping field or ``stop`` among them is taken as
     given here) and ``progress`` is its progress bar (None: on a terminal).
@@ -442,8 +442,8 @@ def _largest(values) -> int | None:
 
 def method_stabilisation(method: str, stabilisation: float | None) -> float:
     """α of a method's solves: ``stabilisation`` if given, else the method's default
-    (:data:`~compatcloud.stabilisation.ADAPTED_STABILISATION` for ``adapted``,
-    :data:`~compatcloud.local.LOCAL_STABILISATION` of their order for the local
+    (:data:`~compatcloud.solves.stabilisation.ADAPTED_STABILISATION` for ``adapted``,
+    :data:`~compatcloud.corrections.local.LOCAL_STABILISATION` of their order for the local
     corrections, 0)."""
     if stabilisation is not None:
         return check_stabilisation(stabilisation)
@@ -692,19 +692,19 @@ def advect_run(
     **options,
 ) -> dict:
     """One advection of the cloud of ``domain`` to ``t_end`` in the field ``velocity`` (a
-    name of :data:`compatcloud.advect.VELOCITIES`; default: the domain's vortex,
-    :func:`~compatcloud.advect.default_velocity`, the talk's Taylor–Green on the unit
+    name of :data:`compatcloud.motion.advect.VELOCITIES`; default: the domain's vortex,
+    :func:`~compatcloud.motion.advect.default_velocity`, the talk's Taylor–Green on the unit
     square); the run record.
 
-    ``gamma``: a float or a :class:`~compatcloud.advect.ScaledGamma`; ``options`` go to
+    ``gamma``: a float or a :class:`~compatcloud.motion.advect.ScaledGamma`; ``options`` go to
     :func:`compatcloud.advect`. With ``diffusion``, the domain's manufactured diffusion
-    problem (:func:`~compatcloud.diffusion.default_case`) is then solved with R1 on the
+    problem (:func:`~compatcloud.solves.diffusion.default_case`) is then solved with R1 on the
     advected cloud and its error recorded (``computed``: the lazy operator stages that
-    solve built). ``result`` holds the :class:`~compatcloud.advect.AdvectResult` (the
+    solve built). ``result`` holds the :class:`~compatcloud.motion.advect.AdvectResult` (the
     final cloud; the snapshots with ``snapshots=True``), which :func:`advect_study` takes
     off the record.
     """
-    from ..advect import VELOCITIES, advect, default_velocity
+    from ..motion.advect import VELOCITIES, advect, default_velocity
 
     cloud = _cloud_of(domain, n, interior, seed)
     velocity = default_velocity(domain_name(domain)) if velocity is None else velocity
@@ -782,7 +782,7 @@ def advect_study(
     "failures": [...], "scheduler": {...}, "options": {...}}``. ``scheduler`` as for
     :func:`diffusion_study`.
     """
-    from ..advect import ScaledGamma
+    from ..motion.advect import ScaledGamma
 
     ns = _resolutions(ns, options, "advection")
     # what the VTK series show
@@ -974,7 +974,7 @@ def correction_run(
     domain: Domain = "unit_square",
 ) -> dict:
     """The global least-norm correction (theory §6) on the cloud of ``domain`` at
-    resolution n, M Mᵀ factored by ``solver`` (:data:`compatcloud.solvers.ORDER1_SOLVERS`);
+    resolution n, M Mᵀ factored by ``solver`` (:data:`compatcloud.solves.solvers.ORDER1_SOLVERS`);
     the run record.
 
     Holds ‖∇*1‖ before (``defect_before``) and after (``defect_norm``), the relative

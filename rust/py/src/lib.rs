@@ -711,7 +711,7 @@ fn capped_move<'py>(
 }
 
 /// taylor_green(points (N, 2) or (N, 3), cells=1) -> v (N, d): the Taylor–Green field
-/// with k = cells·π (see compatcloud.advect.taylor_green and taylor_green_3d).
+/// with k = cells·π (see compatcloud.motion.advect.taylor_green and taylor_green_3d).
 #[pyfunction]
 #[pyo3(signature = (points, cells = 1))]
 fn taylor_green<'py>(

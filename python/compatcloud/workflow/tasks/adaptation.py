@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ...adapt import ADAPT_METHODS, adapt
+from ...motion.adapt import ADAPT_METHODS, adapt
 from .. import report
 from .. import study as studies
 from ..schema import default_of, setting

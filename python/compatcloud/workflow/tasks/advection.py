@@ -10,11 +10,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...advect import INTEGRATORS, SHIFTS, TANGENT_SHAPES, VELOCITIES, advect, default_velocity
-from ...clouds import SHAPES
 from ...errors import InputError
-from ...operators import GRADIENTS
-from ...solvers import SOLVERS
+from ...geometry.generators import SHAPES
+from ...motion.advect import (
+    INTEGRATORS,
+    SHIFTS,
+    TANGENT_SHAPES,
+    VELOCITIES,
+    advect,
+    default_velocity,
+)
+from ...operators.nodal import GRADIENTS
+from ...solves.solvers import SOLVERS
 from .. import report
 from .. import study as studies
 from ..schema import default_of, setting
@@ -133,8 +140,8 @@ def _check(scene: Scene, where) -> None:
 
 def _complete(scene: Scene, where) -> Scene:
     """``scene`` with its ``[advection]`` velocity: the one given or the domain's vortex
-    (:func:`compatcloud.advect.default_velocity`), which must be tangent to the walls of
-    the domain (:data:`compatcloud.advect.TANGENT_SHAPES`, at its default geometry)."""
+    (:func:`compatcloud.motion.advect.default_velocity`), which must be tangent to the walls of
+    the domain (:data:`compatcloud.motion.advect.TANGENT_SHAPES`, at its default geometry)."""
     shape, velocity = scene.domain.shape, scene.advection.velocity
     if velocity is None:
         try:

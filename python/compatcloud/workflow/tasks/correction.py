@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...correction import CONSTRAINTS
-from ...solvers import ORDER1_SOLVERS
+from ...corrections.order1 import CONSTRAINTS
+from ...solves.solvers import ORDER1_SOLVERS
 from .. import report
 from .. import study as studies
 from ..schema import setting

@@ -7,9 +7,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ...diffusion import CASES, DEFAULT_CASES, manufactured_case
 from ...errors import InputError
-from ...solvers import SOLVERS
+from ...solves.diffusion import CASES, DEFAULT_CASES, manufactured_case
+from ...solves.solvers import SOLVERS
 from .. import report
 from .. import study as studies
 from ..schema import case_setting, setting, stabilisation_setting

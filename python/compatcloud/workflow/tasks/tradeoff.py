@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ...solvers import SOLVERS
+from ...solves.solvers import SOLVERS
 from .. import report
 from .. import study as studies
 from ..schema import case_setting, setting, stabilisation_setting

@@ -1,7 +1,7 @@
 //! The built-in velocity fields of the advection studies, evaluated in parallel and
 //! vectorised: the stages of an advection step evaluate them once each, in the core,
 //! where the NumPy form (four sines or cosines per node, one thread) would cost a good
-//! part of a stage. The formulas are those of `compatcloud.advect.taylor_green` and
+//! part of a stage. The formulas are those of `compatcloud.motion.advect.taylor_green` and
 //! `taylor_green_3d`, with the branch-free [`sin_cos`] (within 1–2 ulp of libm's).
 
 use rayon::prelude::*;

@@ -181,7 +181,7 @@ impl<const D: usize> MovingCloud<D> {
     /// scale is 0: then k_i = v(y_i)). With `want_parts`, also ∇*1, the volumes and c at
     /// y (c on every node). With the offset's `heun` weight w, the increment w·(k + k_y)
     /// in place of the rate k_y. Each value is computed with the operations of
-    /// `compatcloud.advect`'s NumPy stages (y = x + dt·k, c = γ ∇*1 or (A h |v|) ∇*1,
+    /// `compatcloud.motion.advect`'s NumPy stages (y = x + dt·k, c = γ ∇*1 or (A h |v|) ∇*1,
     /// k = v − c, w·(k₁ + k₂)), so both give the same bits.
     pub fn rate(
         &mut self,

@@ -50,8 +50,9 @@ pub trait Shape: Copy + Send + Sync + std::fmt::Debug + 'static {
     fn slope_over_q(q: f64) -> f64;
 }
 
-/// The [`KernelKind`] of a [`Shape`] (implemented for every type of the list).
-pub trait Family: Shape {
+/// A [`Shape`] of the kernel list, with its [`KernelKind`] (implemented for every type of
+/// [`for_each_kernel!`]).
+pub trait Listed: Shape {
     /// Its variant.
     const KIND: KernelKind;
 }
@@ -80,7 +81,7 @@ macro_rules! define_kernel_kind {
             )*
         }
 
-        $(impl Family for $variant {
+        $(impl Listed for $variant {
             const KIND: KernelKind = KernelKind::$variant;
         })*
 
@@ -298,9 +299,9 @@ impl PairKernel for Kernel {
 
 /// A [`Kernel`] whose family is the type `S` (one of [`for_each_kernel!`]).
 #[derive(Clone, Copy, Debug)]
-pub struct FixedKernel<S: Family>(Kernel, PhantomData<S>);
+pub struct FixedKernel<S: Listed>(Kernel, PhantomData<S>);
 
-impl<S: Family> FixedKernel<S> {
+impl<S: Listed> FixedKernel<S> {
     /// Fixes the family of `kernel`, which must be `S`'s.
     pub fn new(kernel: &Kernel) -> Self {
         assert_eq!(kernel.kind, S::KIND, "FixedKernel of another family");
@@ -312,7 +313,7 @@ impl<S: Family> FixedKernel<S> {
 /// outside the support replaced by 0 with a select, so that loops over candidates that
 /// may lie outside pay no mispredicted branch; inside, the same expressions as
 /// [`Kernel`].
-impl<S: Family> PairKernel for FixedKernel<S> {
+impl<S: Listed> PairKernel for FixedKernel<S> {
     #[inline(always)]
     fn value_r2(&self, r2: f64) -> f64 {
         let k = &self.0;

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["Cloud"]
 
@@ -54,7 +54,7 @@ class Cloud:
         True when the nodes were moved to reduce ∇*1 (:func:`~compatcloud.adapt`,
         :func:`~compatcloud.advect` with γ > 0). The nodal Laplacian of such a cloud has
         spurious low modes, so its operators solve with the pair stabilisation by
-        default (:data:`~compatcloud.operators.ADAPTED_STABILISATION`).
+        default (:data:`~compatcloud.operators.nodal.ADAPTED_STABILISATION`).
 
     No two nodes may coincide: a repeated point is an InputError naming the pair.
     """

@@ -26,11 +26,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .errors import DegenerateNodesError, InputError, check_choice
-from .linalg import factored
-from .norms import interior_rms
-from .operators import LINEARLY_EXACT, Operators
-from .solvers import resolve
+from ..errors import DegenerateNodesError, InputError, check_choice
+from ..operators.nodal import LINEARLY_EXACT, Operators
+from ..operators.norms import interior_rms
+from ..solves.linalg import factored
+from ..solves.solvers import resolve
 
 __all__ = [
     "CONSTRAINTS",
@@ -46,7 +46,7 @@ CONSTRAINTS = ("interior", "all")
 ORDERS = (1, 2)
 """``1``: the least-norm μ above (∇^{c*}1 = 0; exact for linear fields). ``2``: rows exact
 for quadratic fields, duals exact for linear ones, volumes corrected too
-(:mod:`compatcloud.correction2`); the diffusion solve then reproduces every quadratic
+(:mod:`compatcloud.corrections.order2`); the diffusion solve then reproduces every quadratic
 solution."""
 
 REACH_BANDS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf)
@@ -62,7 +62,7 @@ class CorrectionReport(NamedTuple):
     1: max_d ‖M Mᵀ y^d − r^d‖ / ‖r^d‖); ``constrained``: number of constrained nodes;
     ``nnz``: nonzeros of the matrix factored (the global system; for ``pcg`` its row
     block T); ``seconds``: per stage (assembly, factorisation, solve, apply); ``solver``:
-    which solver solved (:data:`~compatcloud.solvers.CORRECTION_SOLVERS`, ``auto``
+    which solver solved (:data:`~compatcloud.solves.solvers.CORRECTION_SOLVERS`, ``auto``
     resolved); ``iterations``: the
     conjugate-gradient steps of order 2;
     ``order``: see ORDERS; ``reach``: how far into the interior the rows changed
@@ -231,22 +231,22 @@ def correct(
 
     ``order``: 1 (∇^{c*}1 = 0, the correction of the gradient by μ; default) or 2 (rows
     exact for quadratic fields, duals exact for linear fields, the volumes corrected too:
-    :mod:`compatcloud.correction2`). ``local``: False (default) for the global least-norm
+    :mod:`compatcloud.corrections.order2`). ``local``: False (default) for the global least-norm
     corrections, one sparse system; True for the local corrections of the same order
-    (:mod:`compatcloud.local`): a trial gradient whose rows and a test gradient whose
+    (:mod:`compatcloud.corrections.local`): a trial gradient whose rows and a test gradient whose
     columns are each changed alone, no global system; the returned operators then carry
     the test gradient and the stabilisation their solves use (``stabilisation``, None:
-    :data:`~compatcloud.local.LOCAL_STABILISATION`), and their diffusion matrix is not
+    :data:`~compatcloud.corrections.local.LOCAL_STABILISATION`), and their diffusion matrix is not
     symmetric. ``constrain``: "interior" (the dual constraints on interior nodes,
     default) or "all" (global order 1 only: the discrete Stokes formula, least squares).
     ``solver``: how the global system is solved
-    (:data:`~compatcloud.solvers.CORRECTION_SOLVERS`; ``auto`` by default: a Cholesky
+    (:data:`~compatcloud.solves.solvers.CORRECTION_SOLVERS`; ``auto`` by default: a Cholesky
     factorisation, conjugate gradients for order 2 in 3D). Global order 2 only:
-    ``volume_weight`` κ (default :data:`~compatcloud.correction2.DEFAULT_VOLUME_WEIGHT`;
+    ``volume_weight`` κ (default :data:`~compatcloud.corrections.order2.DEFAULT_VOLUME_WEIGHT`;
     larger keeps the volumes closer to their start). ``start_volumes``: the volumes the
-    order-2 and local corrections start from (:data:`~compatcloud.correction2.START_VOLUMES`
+    order-2 and local corrections start from (:data:`~compatcloud.corrections.order2.START_VOLUMES`
     or an array; None: ``voronoi``, and for the local order 1 the operators' own).
-    Returns the corrected :class:`~compatcloud.operators.Operators` (its matrices have
+    Returns the corrected :class:`~compatcloud.operators.nodal.Operators` (its matrices have
     the sparsity of A), and with ``return_report=True`` a ``(ops_c, CorrectionReport)``
     pair.
     """
@@ -353,7 +353,7 @@ def correct(
 
 
 def _correct_order2(ops, constrain, solver, return_report, volume_weight, start_volumes):
-    from .correction2 import DEFAULT_VOLUME_WEIGHT, quadratic_correction
+    from .order2 import DEFAULT_VOLUME_WEIGHT, quadratic_correction
 
     if constrain != "interior":
         raise InputError(

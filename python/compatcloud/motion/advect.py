@@ -43,13 +43,13 @@ from typing import TYPE_CHECKING, NamedTuple, TypedDict
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import _core
-from .cloud import Cloud
-from .errors import InputError, check_choice, check_positive
-from .kernels import DEFAULT_KERNEL, check_kernel
-from .norms import interior_rms
-from .operators import DEFAULT_HFAC, GRADIENTS, check_gradient, check_hfac
-from .options import (
+from .. import _core
+from ..errors import InputError, check_choice, check_positive
+from ..geometry.cloud import Cloud
+from ..operators.kernels import DEFAULT_KERNEL, check_kernel
+from ..operators.nodal import DEFAULT_HFAC, GRADIENTS, check_gradient, check_hfac
+from ..operators.norms import interior_rms
+from ..options import (
     OptionGroup,
     check_count,
     check_non_negative,
@@ -93,7 +93,7 @@ SKIN = 0.4
 """Neighbour lists are built at 2h + SKIN·h and reused until a node moved SKIN·h/2."""
 SHIFTS = ("ale", "fickian", "transport")
 #: A user dt may exceed a step limit by this much (relative) before it is refused: the
-#: accuracy of the stiffness estimate ρ (see :mod:`compatcloud.advect`).
+#: accuracy of the stiffness estimate ρ (see :mod:`compatcloud.motion.advect`).
 LIMIT_TOLERANCE = 1e-6
 
 Velocity = Callable[[np.ndarray, float], np.ndarray]
@@ -240,7 +240,7 @@ TANGENT_SHAPES: dict[str, tuple[str, ...]] = {
     "taylor_green_3d": ("unit_cube",),
     "hill_vortex": ("ball",),
 }
-"""The domain shapes (:data:`compatcloud.clouds.SHAPES`, at their default geometry)
+"""The domain shapes (:data:`compatcloud.geometry.generators.SHAPES`, at their default geometry)
 whose walls each field of :data:`VELOCITIES` is tangent to (v·n = 0)."""
 
 
@@ -273,12 +273,12 @@ class ScaledGamma(NamedTuple):
 @dataclass(frozen=True)
 class AleVelocity(OptionGroup):
     """The ALE velocity c_i of :func:`advect` but for its strength γ (theory §8; see
-    :mod:`compatcloud.advect`).
+    :mod:`compatcloud.motion.advect`).
 
     ``shift``: "ale" (c_i = γ ∇*_i 1), "fickian" (Lind et al.'s Fickian shifting,
     c_i = A h |v_i| ∇C_i) or "transport" (Adami et al.'s background pressure,
     c_i = γ ∇^{Adami*}_i 1) (:data:`SHIFTS`). ``residual``: the gradient whose dual ∇*1
-    drives "ale" and is measured (:data:`~compatcloud.operators.GRADIENTS`; "transport"
+    drives "ale" and is measured (:data:`~compatcloud.operators.nodal.GRADIENTS`; "transport"
     uses "adami", "fickian" "sph", whatever is given). ``kernel`` and ``hfac``: the
     kernel W and the smoothing length h = hfac·dx of that dual, with Shepard volumes.
     ``fickian_a``: Lind's dimensionless A ≥ 0 of "fickian".
@@ -512,11 +512,11 @@ def advect(
     an internal, spatially sorted order, and the result comes back in the cloud's order.
     ``gamma``: the strength γ of the ALE term, a float or a :class:`ScaledGamma`.
     ``ale`` (:class:`AleVelocity`): the ``shift`` ("ale", "fickian" or "transport",
-    :mod:`compatcloud.advect`), the ``residual`` gradient whose dual drives "ale", the
+    :mod:`compatcloud.motion.advect`), the ``residual`` gradient whose dual drives "ale", the
     ``kernel`` and ``hfac`` of that dual, and ``fickian_a``. ``steps``
     (:class:`AdvectSteps`): the ``integrator`` ("rk2" or "rk4") and the step ``dt``
     (default: the largest both limits allow, see ``cfl`` and ``diffusion_number``, and
-    :mod:`compatcloud.advect`). ``output`` (:class:`Output`): the number of history
+    :mod:`compatcloud.motion.advect`). ``output`` (:class:`Output`): the number of history
     ``samples``, ``snapshots`` (keep the positions at those times) and ``progress``.
     ``min_gap``: interior nodes never come closer than min_gap·dx to the boundary facets
     (nor closer than they are).
@@ -531,7 +531,7 @@ def advect(
     fields together, or an unknown keyword, is an InputError.
 
     Returns :class:`AdvectResult`, whose cloud is adapted
-    (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) when a shift moved its nodes.
+    (:attr:`Cloud.adapted <compatcloud.geometry.cloud.Cloud>`) when a shift moved its nodes.
     """
     ale, steps, output = gather(advect, fields, ale=ale, steps=steps, output=output)
     shift, hfac = ale.shift, ale.hfac

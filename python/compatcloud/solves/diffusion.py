@@ -21,10 +21,10 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ConvergenceError, DegenerateNodesError, InputError
-from .kernels import kernel as kernel_values
+from ..errors import ConvergenceError, DegenerateNodesError, InputError
+from ..operators.kernels import kernel as kernel_values
+from ..operators.nodal import Operators
 from .linalg import factored
-from .operators import Operators
 from .solvers import SOLVERS, resolve
 from .stabilisation import (
     check_stabilisation,
@@ -226,10 +226,10 @@ def diffusion_matrix(ops: Operators, stabilisation: float | None = None) -> sp.c
     """K = Σ_d (Â^d)ᵀ diag(1/V) A^d + α H (N×N CSR).
 
     Â = A unless the operators carry a test gradient (the local corrections,
-    :mod:`compatcloud.local`): then K is not symmetric, is assembled in the core node by
+    :mod:`compatcloud.corrections.local`): then K is not symmetric, is assembled in the core node by
     node, and H is the quadratic-fit stabilisation (:func:`fit_stabilisation_matrix`),
     which has K's pattern; otherwise K is symmetric positive semi-definite and H is the
-    pair stabilisation (:func:`compatcloud.stabilisation.stabilisation_matrix`).
+    pair stabilisation (:func:`compatcloud.solves.stabilisation.stabilisation_matrix`).
     ``stabilisation`` α ≥ 0; None (default): the operators' own (``ops.stabilisation``:
     0 for plain operators, the local corrections' for theirs); 0 is the plain nodal
     Laplacian.
@@ -312,9 +312,9 @@ def solve_spd(
 ) -> np.ndarray:
     """Solves the symmetric positive definite system ``matrix @ x = rhs``.
 
-    ``solver``: a solver of the system "spd" (:mod:`compatcloud.solvers`); ``dim``: the
+    ``solver``: a solver of the system "spd" (:mod:`compatcloud.solves.solvers`); ``dim``: the
     space dimension of the cloud the matrix comes from, which sets where ``auto`` changes
-    from cholesky to cg (:data:`~compatcloud.solvers.AUTO_DIRECT_LIMITS`). ``rtol`` and
+    from cholesky to cg (:data:`~compatcloud.solves.solvers.AUTO_DIRECT_LIMITS`). ``rtol`` and
     ``maxiter`` apply to cg, which raises ConvergenceError (with the relative residual
     reached) when it stops short.
     """
@@ -365,7 +365,7 @@ def solve_general(
     ``solver``: ``superlu`` (SciPy's sparse LU, minimum degree on AᵀA + A, diagonal
     pivots), ``direct`` (the same), ``gmres`` (restarted GMRES, right-preconditioned by
     one multigrid V-cycle) or ``auto`` (superlu up to
-    :data:`~compatcloud.solvers.GENERAL_DIRECT_LIMITS` of dim unknowns, gmres beyond);
+    :data:`~compatcloud.solves.solvers.GENERAL_DIRECT_LIMITS` of dim unknowns, gmres beyond);
     cholesky and cg need a symmetric matrix (InputError).
     ``preconditioner``: a symmetric positive definite matrix spectrally close to
     ``matrix`` whose smoothed-aggregation multigrid preconditions gmres (the
@@ -501,7 +501,7 @@ def solve_diffusion(
     with K + α H (see :func:`diffusion_matrix`; None: the operators' own α, which the
     local corrections set). ``matrix``: that matrix if already assembled (then
     ``stabilisation`` must be left out). ``solver``: one of
-    :data:`~compatcloud.solvers.SOLVERS`; operators with a test gradient (a non-symmetric
+    :data:`~compatcloud.solves.solvers.SOLVERS`; operators with a test gradient (a non-symmetric
     K) are solved by :func:`solve_general`. Returns u with u = u0 on ∂C.
     """
     resolve(solver, "general" if ops.petrov_galerkin else "spd", 0, ops.cloud.dim)  # checked

@@ -15,15 +15,15 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core
-from .errors import ConvergenceError, check_choice
+from .. import _core
+from ..errors import ConvergenceError, check_choice
 from .solvers import REGISTRY
 
 __all__ = ["FACTORISATIONS", "METIS_FROM", "ORDERINGS", "factored"]
 
 FACTORISATIONS = tuple(name for name, s in REGISTRY.items() if s.direct and name != "direct")
 """The factorisations :func:`factored` makes: the direct solvers of
-:data:`compatcloud.solvers.REGISTRY` (cholesky, superlu)."""
+:data:`compatcloud.solves.solvers.REGISTRY` (cholesky, superlu)."""
 
 ORDERINGS = ("auto", "amd", "metis")
 """Elimination orders of the core's Cholesky: ``amd`` (approximate minimum degree),

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _core
-from .errors import check_choice
+from .. import _core
+from ..errors import check_choice
 
 __all__ = ["KERNELS", "DEFAULT_KERNEL", "kernel", "check_kernel"]
 

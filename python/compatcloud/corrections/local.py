@@ -19,9 +19,9 @@ to the test functions), and the nodal equations at every interior node j
 
 Each row and each column is changed alone by the least change in the kernel metric
 (``rust/core/src/corrections/local.rs``), no global system. K is not symmetric: the
-solve is an LU factorisation or a Krylov method (:mod:`compatcloud.diffusion`), and its
+solve is an LU factorisation or a Krylov method (:mod:`compatcloud.solves.diffusion`), and its
 spectrum is checked against the continuous one in the tests. Both orders add the
-polynomial-fit stabilisation α H_s (:func:`compatcloud.diffusion.fit_stabilisation_matrix`),
+polynomial-fit stabilisation α H_s (:func:`compatcloud.solves.diffusion.fit_stabilisation_matrix`),
 which vanishes on quadratics and so keeps the patch tests (on cubics away from the walls),
 and has the pattern of K; without it the non-symmetric K has spurious low modes.
 """
@@ -33,10 +33,10 @@ import time
 
 import numpy as np
 
-from .errors import DegenerateNodesError, InputError, check_choice
-from .norms import interior_rms
-from .operators import Operators, check_volumes, uniform_volumes, voronoi_volumes
-from .stabilisation import check_stabilisation
+from ..errors import DegenerateNodesError, InputError, check_choice
+from ..operators.nodal import Operators, check_volumes, uniform_volumes, voronoi_volumes
+from ..operators.norms import interior_rms
+from ..solves.stabilisation import check_stabilisation
 
 __all__ = [
     "LOCAL_EXACTNESS",
@@ -70,7 +70,7 @@ the errors fall by 5–10 % from α = 1 to 3."""
 
 LOCAL_VOLUMES = ("voronoi", "uniform", "operators")
 """The volumes of the corrected operators: ``voronoi`` (the Voronoi cells clipped to the
-domain, :func:`~compatcloud.operators.voronoi_volumes`), ``uniform`` or ``operators``
+domain, :func:`~compatcloud.operators.nodal.voronoi_volumes`), ``uniform`` or ``operators``
 (those of the operators corrected), or an array. The gradient (A_i / V_i) of the start
 is kept; its rows are rescaled to the new volumes."""
 

@@ -32,12 +32,12 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from . import _core
-from .errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
-from .linalg import factored
-from .norms import interior_rms
-from .operators import Operators, check_volumes, uniform_volumes, voronoi_volumes
-from .solvers import resolve
+from .. import _core
+from ..errors import ConvergenceError, DegenerateNodesError, InputError, check_choice
+from ..operators.nodal import Operators, check_volumes, uniform_volumes, voronoi_volumes
+from ..operators.norms import interior_rms
+from ..solves.linalg import factored
+from ..solves.solvers import resolve
 
 __all__ = [
     "DEFAULT_VOLUME_WEIGHT",

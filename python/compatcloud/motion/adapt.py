@@ -32,14 +32,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
-from . import _core
-from .cloud import Cloud
-from .errors import InputError, check_choice, check_positive
-from .facets import check_nodes_inside
-from .kernels import check_kernel
-from .norms import interior_rms
-from .operators import check_gradient, check_hfac, check_kernel_pair, uniform_volumes
-from .options import (
+from .. import _core
+from ..errors import InputError, check_choice, check_positive
+from ..geometry.cloud import Cloud
+from ..geometry.facets import check_nodes_inside
+from ..operators.kernels import check_kernel
+from ..operators.nodal import check_gradient, check_hfac, check_kernel_pair, uniform_volumes
+from ..operators.norms import interior_rms
+from ..options import (
     Discretisation,
     OptionGroup,
     check_count,
@@ -400,9 +400,9 @@ def adapt(
     alpha, max_move (``steps``); min_gap, pair_gap, reach (``gaps``). A group and one of
     its fields together, or an unknown keyword, is an InputError.
 
-    The result's cloud is adapted (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`):
+    The result's cloud is adapted (:attr:`Cloud.adapted <compatcloud.geometry.cloud.Cloud>`):
     ``cc.operators(result.cloud)`` solves with the pair stabilisation that such clouds
-    need (:data:`~compatcloud.operators.ADAPTED_STABILISATION`).
+    need (:data:`~compatcloud.operators.nodal.ADAPTED_STABILISATION`).
     """
     discretisation, stop, steps, gaps = gather(
         adapt, fields, discretisation=discretisation, stop=stop, steps=steps, gaps=gaps

@@ -38,9 +38,9 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import InputError
-from .kernels import kernel as kernel_values
-from .operators import ADAPTED_STABILISATION, Operators
+from ..errors import InputError
+from ..operators.kernels import kernel as kernel_values
+from ..operators.nodal import ADAPTED_STABILISATION, Operators
 
 __all__ = [
     "ADAPTED_STABILISATION",

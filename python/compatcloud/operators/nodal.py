@@ -37,9 +37,9 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from . import _core
-from .cloud import Cloud
-from .errors import InputError, check_choice
+from .. import _core
+from ..errors import InputError, check_choice
+from ..geometry.cloud import Cloud
 from .kernels import DEFAULT_KERNEL, check_kernel
 from .neighbours import Neighbours
 from .norms import interior_rms
@@ -79,7 +79,7 @@ DEFAULT_HFAC = 1.3
 
 ADAPTED_STABILISATION = 1.0
 """α of the pair stabilisation with which the operators of an adapted cloud
-(:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`) solve by default: adapted clouds need
+(:attr:`Cloud.adapted <compatcloud.geometry.cloud.Cloud>`) solve by default: adapted clouds need
 it (docs/orders.md); the error hardly changes between α = 0.5 and 2."""
 DEFAULT_MAX_CONDITION = _core.DEFAULT_MAX_CONDITION
 
@@ -344,7 +344,7 @@ class Operators:
         defect is computed from the matrices.
 
         ``test_coefficients`` (nnz, d): a test gradient Â for the weak form (see the
-        :mod:`compatcloud.operators`; None: Â = A). ``stabilisation``: the α of the pair
+        :mod:`compatcloud.operators.nodal`; None: Â = A). ``stabilisation``: the α of the pair
         stabilisation that the diffusion solves of these operators use by default.
         """
         derived = Operators.__new__(Operators)

@@ -3,13 +3,13 @@
 The library solves four kinds of system (:data:`SYSTEMS`):
 
 * ``spd``: the diffusion matrix K_II of operators with one gradient, symmetric positive
-  definite (:func:`compatcloud.diffusion.solve_spd`);
+  definite (:func:`compatcloud.solves.diffusion.solve_spd`);
 * ``general``: K_II of operators with a test gradient (the local corrections), not
-  symmetric (:func:`compatcloud.diffusion.solve_general`);
+  symmetric (:func:`compatcloud.solves.diffusion.solve_general`);
 * ``correction1``: the order-1 correction's M Mᵀ y = r, symmetric positive definite
   on the constrained nodes (:func:`compatcloud.correct`);
 * ``correction2``: the order-2 correction's system S y = r, symmetric positive
-  semi-definite, consistent (:mod:`compatcloud.correction2`).
+  semi-definite, consistent (:mod:`compatcloud.corrections.order2`).
 
 :data:`REGISTRY` names each solver once with the systems it solves; :func:`resolve`
 turns a request (a name or ``auto``) into the solver that runs on a given system, or
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from .errors import InputError, check_choice
+from ..errors import InputError, check_choice
 
 __all__ = [
     "AUTO_DIRECT_LIMITS",
@@ -45,7 +45,7 @@ SYSTEMS = {
     "correction1": "the order-1 correction's M Mᵀ, symmetric positive definite",
     "correction2": "the order-2 correction's S, symmetric positive semi-definite",
 }
-"""The kinds of linear system the library solves (:mod:`compatcloud.solvers`)."""
+"""The kinds of linear system the library solves (:mod:`compatcloud.solves.solvers`)."""
 
 
 class Solver(NamedTuple):
@@ -72,7 +72,7 @@ REGISTRY = {
             frozenset({"spd", "correction1", "correction2"}),
             True,
             "the core's supernodal Cholesky L Lᵀ (faer; AMD or METIS ordering: "
-            ":mod:`compatcloud.linalg`)",
+            ":mod:`compatcloud.solves.linalg`)",
         ),
         Solver(
             "superlu",

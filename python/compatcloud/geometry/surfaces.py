@@ -1,12 +1,12 @@
 """Your own geometry: a cloud inside a closed surface (3D triangles) or a closed line mesh
 (2D segments), from a file or from arrays.
 
-:class:`Surface` is a domain (:class:`~compatcloud.domains.Domain`) made of the facets:
+:class:`Surface` is a domain (:class:`~compatcloud.geometry.domains.Domain`) made of the facets:
 
 * checked: closed and manifold (every edge of a triangle, every end of a segment, shared
   by exactly two facets), orientable, and not crossing itself (no two facets that share
   no vertex intersect); otherwise InputError naming the edge or the facets;
-* oriented outwards (:func:`~compatcloud.facets.oriented_facets`: several pieces are the
+* oriented outwards (:func:`~compatcloud.geometry.facets.oriented_facets`: several pieces are the
   outer boundary and its holes or cavities);
 * brought to the spacing dx (:meth:`Surface.refined`). A surface finer than dx (its
   median edge shorter than COARSEN_BELOW · dx, as CAD exports and fine STL files are)
@@ -33,10 +33,10 @@
   :meth:`Surface.remesh_report`, and a distance above SHAPE_TOLERANCE · dx warns. The
   boundary nodes are the refined surface's vertices, its facets are the cloud's facets
   (the walls ``adapt`` and ``advect`` keep nodes inside) and Γ is their quadrature
-  (:func:`~compatcloud.facets.boundary_quadrature`), exact for linear fields;
+  (:func:`~compatcloud.geometry.facets.boundary_quadrature`), exact for linear fields;
 * inside test: the generalised winding number of the facets (Jacobson et al. 2013), > ½
   inside, by libigl's fast winding number in 3D, and the crossing parity of the
-  segments in 2D (:func:`~compatcloud.facets.inside_facets`); distance to the facets by
+  segments in 2D (:func:`~compatcloud.geometry.facets.inside_facets`); distance to the facets by
   the core.
 
 :func:`surface_cloud` reads STL, OBJ, PLY, OFF, GLB (trimesh) and every mesh format
@@ -56,10 +56,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import _core
+from .. import _core
+from ..errors import InputError, check_positive
 from .cloud import Cloud
 from .domains import BoundaryNodes, segments_meet
-from .errors import InputError, check_positive
 from .facets import facet_vectors, inside_facets, oriented_facets, quadrature_of_oriented
 from .sampling import check_margin, generate_cloud, spacing_from
 
@@ -114,7 +114,7 @@ DISTANCE_REACH = 8.0
 @dataclass(frozen=True, eq=False)
 class Surface:
     """A closed boundary given by ``vertices`` (V, d) and ``facets`` (F, d): triangles in
-    3D, segments in 2D (:mod:`compatcloud.surfaces`). ``name`` labels the clouds.
+    3D, segments in 2D (:mod:`compatcloud.geometry.surfaces`). ``name`` labels the clouds.
     ``refine_floor``: when given (a fraction of dx in (0, 1]), refining to dx makes no
     piece shorter than refine_floor · dx — triangles are bisected down to
     max(LONGEST_EDGE, 2 · refine_floor) · dx and a segment of length ℓ is split into at
@@ -163,7 +163,7 @@ class Surface:
     @functools.lru_cache(maxsize=4)  # noqa: B019 - a handful of spacings per surface
     def refined(self, dx: float) -> tuple[np.ndarray, np.ndarray]:
         """(nodes, facets) of the surface brought to the spacing ``dx``: coarsened first
-        if it is finer than dx, then refined (:mod:`compatcloud.surfaces`). Warns when the
+        if it is finer than dx, then refined (:mod:`compatcloud.geometry.surfaces`). Warns when the
         coarsened surface strays farther than SHAPE_TOLERANCE · dx from the file's."""
         dx = check_positive(dx, "dx")
         vertices, facets = self._remeshed(dx)[:2]
@@ -238,7 +238,7 @@ class Surface:
         return self.refined(dx)[1].copy()
 
     def contains(self, points, dx: float | None = None) -> np.ndarray:
-        """Inside the facets (:func:`~compatcloud.facets.inside_facets`: the winding
+        """Inside the facets (:func:`~compatcloud.geometry.facets.inside_facets`: the winding
         number in 3D, the crossing parity in 2D): those of the surface brought to dx when
         given (the cloud's facets), else the file's."""
         vertices, facets = (self.vertices, self.facets) if dx is None else self._remeshed(dx)[:2]
@@ -778,8 +778,8 @@ def _segment_hits_triangle(p: np.ndarray, q: np.ndarray, tri: np.ndarray) -> np.
 
 
 def read_surface(source, dim: int | None = None) -> tuple[np.ndarray, np.ndarray, str]:
-    """(vertices, facets, name) of ``source``: a path (:mod:`compatcloud.surfaces`) or a pair of
-    arrays. ``dim`` 2 takes the line cells of a mesh file (z must be 0)."""
+    """(vertices, facets, name) of ``source``: a path (:mod:`compatcloud.geometry.surfaces`)
+    or a pair of arrays. ``dim`` 2 takes the line cells of a mesh file (z must be 0)."""
     if isinstance(source, (str, Path)):
         path = Path(source)
         if not path.is_file():
@@ -875,7 +875,7 @@ def surface_cloud(
     dim: int | None = None,
 ) -> Cloud:
     """A cloud inside the closed surface ``source`` (a path or ``(vertices, facets)``;
-    :mod:`compatcloud.surfaces`) at n nodes per unit length (dx = 1/n) or spacing ``dx``.
+    :mod:`compatcloud.geometry.surfaces`) at n nodes per unit length (dx = 1/n) or spacing ``dx``.
 
     Boundary nodes: the surface refined to dx, with Γ from its facets; interior nodes:
     the generator ``interior`` ("halton", "grid", "jittered", "random") over the bounding

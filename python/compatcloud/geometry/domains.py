@@ -32,7 +32,7 @@ from typing import ClassVar, NamedTuple, Protocol
 import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 
-from .errors import InputError, check_positive, float_array
+from ..errors import InputError, check_positive, float_array
 from .facets import crossing_parity
 
 __all__ = ["Ball", "BoundaryNodes", "Box", "Disc", "Domain", "Polygon", "Rectangle"]

@@ -1,6 +1,6 @@
 """Cloud generators (theory §1): boundary nodes with their quadrature, then interior nodes.
 
-Every generator returns a :class:`~compatcloud.cloud.Cloud` whose nodes come in two
+Every generator returns a :class:`~compatcloud.geometry.cloud.Cloud` whose nodes come in two
 blocks: first the B boundary nodes (in the order of the domain's ``boundary_nodes``:
 counterclockwise from the first vertex in 2D), then the interior nodes (in the order the
 sampler drew them). ``cloud.boundary`` is True exactly on the first B rows, and
@@ -32,9 +32,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..errors import InputError, check_choice, float_array
 from .cloud import Cloud, node_points
 from .domains import Ball, Box, Disc, Domain, Polygon, Rectangle
-from .errors import InputError, check_choice, float_array
 from .facets import check_nodes_inside, oriented_facets, quadrature_of_oriented
 from .sampling import INTERIOR_KINDS, generate_cloud
 
@@ -70,8 +70,8 @@ def unit_square(
 ) -> Cloud:
     """The unit square [0, 1]²: 4n boundary nodes, (n−1)² interior nodes (halton, grid).
 
-    With the defaults this is the talk's reference cloud. See :mod:`compatcloud.clouds` for
-    the arguments.
+    With the defaults this is the talk's reference cloud. See
+    :mod:`compatcloud.geometry.generators` for the arguments.
     """
     domain = Rectangle((0.0, 0.0), (1.0, 1.0))
     return generate_cloud(domain, "unit_square", n, dx, interior, seed, jitter, margin)
@@ -130,7 +130,7 @@ def polygon(
 
     Each edge of length ℓ gets max(1, round(ℓ/dx)) segments; the boundary nodes run
     along the outer ring (counterclockwise from its first vertex), then along each hole
-    (clockwise), with Γ pointing out of Ω (:class:`~compatcloud.domains.Polygon`).
+    (clockwise), with Γ pointing out of Ω (:class:`~compatcloud.geometry.domains.Polygon`).
     """
     domain = _DOMAINS["polygon"](vertices, holes)
     return generate_cloud(domain, "polygon", n, dx, interior, seed, jitter, margin)
@@ -214,7 +214,7 @@ def surface(
     margin: float = 0.5,
 ) -> Cloud:
     """The cloud inside the closed surface (3D) or line mesh (2D) in ``file``:
-    :func:`compatcloud.surfaces.surface_cloud` of a path, as scenes name it."""
+    :func:`compatcloud.geometry.surfaces.surface_cloud` of a path, as scenes name it."""
     from .surfaces import surface_cloud
 
     return surface_cloud(file, n, dx=dx, interior=interior, seed=seed, jitter=jitter, margin=margin)
@@ -338,11 +338,11 @@ def from_arrays(
     """A cloud from the user's own arrays: points (N, d), boundary (N,) (booleans or the
     numbers 0 and 1), Γ (N, d), or instead of Γ the boundary ``facets``.
 
-    Without ``surface``, Γ is :func:`~compatcloud.facets.boundary_quadrature` of the
+    Without ``surface``, Γ is :func:`~compatcloud.geometry.facets.boundary_quadrature` of the
     ``facets`` (segments in 2D, triangles in 3D, between boundary nodes, in any
     orientation: they are oriented outwards), exact for linear fields.
 
-    ``measure`` |Ω| defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.cloud.Cloud`).
+    ``measure`` |Ω| defaults to Σ Γ_i·x_i / d (see :class:`~compatcloud.geometry.cloud.Cloud`).
     ``dx`` defaults to the spacing of nodes that fill Ω evenly, boundary nodes counting
     half (they own half a cell): dx = (|Ω| / (N_interior + N_boundary / 2))^(1/d), which
     is 1/n on an n × n grid of the unit square and the mean spacing of random points
@@ -350,7 +350,7 @@ def from_arrays(
     not positive, the median distance to the nearest other node. Pass the dx your cloud
     was made with when you know it: the support radius is h = hfac · dx. ``facets`` (F,
     d) int, the boundary facets, are needed only to move nodes. ``adapted``: whether the
-    nodes were moved to reduce ∇*1 (:attr:`Cloud.adapted <compatcloud.cloud.Cloud>`).
+    nodes were moved to reduce ∇*1 (:attr:`Cloud.adapted <compatcloud.geometry.cloud.Cloud>`).
 
     An interior node on a boundary node, or (with facets) outside the facets or on them,
     is an InputError naming the node.

@@ -25,8 +25,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
+from ..errors import InputError
 from .cloud import node_points
-from .errors import InputError
 
 __all__ = [
     "boundary_quadrature",
@@ -129,8 +129,8 @@ def _check_closed(facets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def oriented_facets(points, facets) -> np.ndarray:
     """The facets of a closed boundary, each reordered (if need be) so that its s_f points
-    out of Ω (:mod:`compatcloud.facets`). InputError naming the vertex, edge or facet when the
-    facets do not close up, repeat a node or name a missing one."""
+    out of Ω (:mod:`compatcloud.geometry.facets`). InputError naming the vertex, edge or
+    facet when the facets do not close up, repeat a node or name a missing one."""
     points = np.asarray(points, dtype=np.float64)
     facets = _facet_array(points, facets).copy()
     first, second, same_way = _check_closed(facets)
@@ -251,13 +251,13 @@ def crossing_parity(points, start, end) -> np.ndarray:
 def check_nodes_inside(points, interior, facets, dx: float, what: str = "cloud") -> None:
     """InputError naming the first interior node that lies outside the boundary facets
     or on them (closer than 10⁻⁹ dx). (A node on another node is refused by
-    :class:`~compatcloud.cloud.Cloud` itself.)"""
+    :class:`~compatcloud.geometry.cloud.Cloud` itself.)"""
     points = np.ascontiguousarray(points, dtype=np.float64)
     interior = np.asarray(interior, dtype=bool)
     inner = np.flatnonzero(interior)
     if inner.size == 0 or facets is None:
         return
-    from . import _core
+    from .. import _core
 
     # the winding number needs the facets oriented (the crossing parity of 2D does not)
     facets = oriented_facets(points, facets) if points.shape[1] == 3 else np.asarray(facets)

@@ -12,8 +12,8 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from . import _core
-from .errors import InputError
+from .. import _core
+from ..errors import InputError
 
 __all__ = ["Neighbours", "neighbours"]
 

@@ -2,8 +2,9 @@
 
 Each sampler returns an ``(M, d)`` float64 array of points of the box
 ``[lower, upper]`` and does nothing else; :func:`generate_cloud`, which every cloud
-generator of :mod:`compatcloud.clouds` and :mod:`compatcloud.surfaces` calls, shrinks
-the box, filters the points by the domain and adds the boundary nodes.
+generator of :mod:`compatcloud.geometry.generators` and
+:mod:`compatcloud.geometry.surfaces` calls, shrinks the box, filters the points by the
+domain and adds the boundary nodes.
 
 =============================================  =============================================
 ``halton(count, lower, upper, seed=None)``      Halton sequence, bases 2, 3, 5
@@ -24,8 +25,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import InputError, check_positive, float_array
 from .cloud import Cloud
-from .errors import InputError, check_positive, float_array
 
 if TYPE_CHECKING:
     from .domains import Domain
@@ -188,7 +189,7 @@ def generate_cloud(
 ) -> Cloud:
     """Boundary nodes of ``domain``, then its interior nodes of the sampler ``interior``
     at distance ≥ margin·dx from the boundary, as a Cloud named ``label`` (the
-    generation of :mod:`compatcloud.clouds`)."""
+    generation of :mod:`compatcloud.geometry.generators`)."""
     spacing, resolution = spacing_from(n, dx)
     _check_node_count(domain, spacing, resolution, "n" if n is not None else "dx")
     kind = _interior_kind(interior)
@@ -248,7 +249,8 @@ def _interior_nodes(
 def _candidates(
     domain: Domain, dx: float, kind: str, seed: int | None, jitter: float, margin: float
 ) -> np.ndarray:
-    """The sampler's points for the bounding box of ``domain`` (see :mod:`compatcloud.clouds`)."""
+    """The sampler's points for the bounding box of ``domain`` (see
+    :mod:`compatcloud.geometry.generators`)."""
     lower, upper = domain.bounds()
     if kind == "grid":
         return grid(lower, upper, dx)
