@@ -346,3 +346,38 @@ def test_lib_rs_only_declares_and_reexports():
     code, _ = _without_tests(_rust_code((RUST_SRC / "lib.rs").read_text(encoding="utf-8")))
     items = re.sub(r"#!?\[[^\]]*\]|(?:pub\s+)?(?:mod\s+\w+|use\s+[^;]+);", "", code)
     assert items.split() == []
+
+
+def _map_rows(heading: str) -> str:
+    """The table of docs/architecture.md under the section whose title holds ``heading``."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    return "\n".join(line for line in section.splitlines() if line.startswith("| `"))
+
+
+def test_the_architecture_page_maps_every_folder_and_module():
+    """docs/architecture.md is the map of the tree: its tables name every top-level
+    module and folder of ``python/compatcloud`` and of ``rust/core/src``, and every
+    module of the Python folders."""
+    python_map = _map_rows("## `python/compatcloud`")
+    entries = [
+        p
+        for p in PACKAGE.iterdir()
+        if (p.suffix == ".py" and not p.name.startswith("_"))
+        or (p.is_dir() and (p / "__init__.py").exists() and p.name != "workflow")
+    ]
+    assert len(entries) > 5
+    for entry in entries:
+        name = entry.stem if entry.suffix == ".py" else f"{entry.name}/"
+        assert f"`{name}`" in python_map, f"{name} is not on the map"
+        if entry.is_dir():
+            row = next(line for line in python_map.splitlines() if f"`{name}`" in line)
+            for module in entry.glob("*.py"):
+                if module.name != "__init__.py":
+                    assert f"`{module.stem}`" in row, f"{name}{module.name} is not on the map"
+    rust_map = _map_rows("## `rust/core`")
+    for entry in RUST_SRC.iterdir():
+        if entry.name in ("lib.rs", "tests.rs", "testing.rs"):
+            continue
+        name = entry.name if entry.suffix == ".rs" else f"{entry.name}/"
+        assert f"`{name}" in rust_map, f"rust/core/src/{name} is not on the map"
