@@ -51,7 +51,7 @@ pub trait Shape: Copy + Send + Sync + std::fmt::Debug + 'static {
 }
 
 /// A [`Shape`] of the kernel list, with its [`KernelKind`] (implemented for every type of
-/// [`for_each_kernel!`]).
+/// [`for_each_kernel!`](crate::for_each_kernel)).
 pub trait Listed: Shape {
     /// Its variant.
     const KIND: KernelKind;
