@@ -68,6 +68,21 @@ def test_auto_picks_by_system_size_and_dimension():
     assert solvers.auto_rule("spd").startswith("cholesky up to 300,000 unknowns in 2D")
 
 
+def test_every_auto_choice_solves_its_system_and_its_words_name_it():
+    """The rules of ``auto`` (one table, :data:`solvers.AUTO`) pick, for every system, a
+    solver of the registry that solves it, and the help text names what they pick."""
+    assert set(solvers.AUTO) == set(solvers.SYSTEMS)
+    for system, rule in solvers.AUTO.items():
+        words = solvers.auto_rule(system)
+        for dim in (2, 3):
+            for unknowns in (1, 2_000, 30_001, 10**7):
+                picked = solvers.resolve("auto", system, unknowns, dim)
+                assert picked == rule.pick(unknowns, dim)
+                assert system in solvers.REGISTRY[picked].systems, (system, picked)
+                assert not solvers.REGISTRY[picked].name == "auto"
+                assert picked in words, (system, words)
+
+
 def test_the_choice_lists_come_from_the_registry():
     assert cc.SOLVERS == ("auto", "cholesky", "superlu", "direct", "cg", "gmres")
     assert solvers.CORRECTION_SOLVERS == ("auto", "cholesky", "superlu", "pcg")

@@ -21,11 +21,13 @@ corrections, the order-2 correction).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 from ..errors import InputError, check_choice
 
 __all__ = [
+    "AUTO",
     "AUTO_DIRECT_LIMITS",
     "CORRECTION_SOLVERS",
     "GENERAL_DIRECT_LIMITS",
@@ -33,6 +35,7 @@ __all__ = [
     "REGISTRY",
     "SOLVERS",
     "SYSTEMS",
+    "AutoRule",
     "Solver",
     "auto_rule",
     "resolve",
@@ -65,7 +68,7 @@ REGISTRY = {
             "auto",
             frozenset(SYSTEMS),
             False,
-            "the choice of :func:`auto_rule` for the system and its size",
+            "the choice of its rule in :data:`AUTO` for the system and its size",
         ),
         Solver(
             "cholesky",
@@ -136,21 +139,52 @@ ORDER1_SOLVERS = solvers_for("correction1")
 """The choices of the order-1 correction's solve: auto, cholesky, superlu."""
 
 
-def _limit(limits: dict[int, int], dim: int) -> int:
-    return limits.get(dim, limits[3])
+class AutoRule(NamedTuple):
+    """What ``auto`` picks for one system: ``small`` up to ``limits[dim]`` unknowns and
+    ``large`` beyond (a limit of ``math.inf``: always ``small``; ``-math.inf``: always
+    ``large``; no ``limits``: always ``small``). A dimension beyond 3 takes the 3D limit."""
+
+    small: str
+    large: str | None = None
+    limits: dict[int, float] | None = None
+
+    def pick(self, unknowns: int, dim: int) -> str:
+        """The solver for ``unknowns`` unknowns from a cloud of dimension ``dim``."""
+        if self.limits is None:
+            return self.small
+        return self.small if unknowns <= self.limits.get(dim, self.limits[3]) else self.large
+
+    def words(self) -> str:
+        """The rule in words (the command line's help)."""
+        if self.limits is None:
+            return self.small
+        two, three = self.limits[2], self.limits[3]
+        if not (math.isinf(two) or math.isinf(three)):
+            return (
+                f"{self.small} up to {two:,} unknowns in 2D ({three:,} in 3D), {self.large} beyond"
+            )
+
+        def in_dim(limit: float) -> str:
+            if math.isinf(limit):
+                return self.small if limit > 0 else self.large
+            return f"{self.small} up to {limit:,} unknowns, {self.large} beyond"
+
+        return f"{in_dim(two)} in 2D, {in_dim(three)} in 3D"
+
+
+AUTO = {
+    "spd": AutoRule("cholesky", "cg", AUTO_DIRECT_LIMITS),
+    "general": AutoRule("superlu", "gmres", GENERAL_DIRECT_LIMITS),
+    "correction1": AutoRule("cholesky"),
+    "correction2": AutoRule("cholesky", "pcg", {2: math.inf, 3: -math.inf}),
+}
+"""What ``auto`` picks for each system of :data:`SYSTEMS` (:class:`AutoRule`): the one
+place of these rules, which :func:`resolve` applies and :func:`auto_rule` states."""
 
 
 def auto_rule(system: str) -> str:
     """What ``auto`` picks for ``system``, in words (the command line's help)."""
-    if system == "spd":
-        two, three = AUTO_DIRECT_LIMITS[2], AUTO_DIRECT_LIMITS[3]
-        return f"cholesky up to {two:,} unknowns in 2D ({three:,} in 3D), multigrid cg beyond"
-    if system == "general":
-        two, three = GENERAL_DIRECT_LIMITS[2], GENERAL_DIRECT_LIMITS[3]
-        return f"superlu up to {two:,} unknowns in 2D ({three:,} in 3D), gmres beyond"
-    if system == "correction1":
-        return "cholesky"
-    return "cholesky in 2D, pcg in 3D"
+    return AUTO[system].words()
 
 
 def _why_not(solver: str, system: str) -> str:
@@ -172,18 +206,14 @@ def _why_not(solver: str, system: str) -> str:
 def resolve(solver: str, system: str, unknowns: int = 0, dim: int = 2) -> str:
     """The solver that runs on ``system`` (a key of :data:`SYSTEMS`) of ``unknowns``
     unknowns from a cloud of dimension ``dim`` when ``solver`` is asked for: ``auto``
-    by :func:`auto_rule`, ``direct`` as the system's factorisation, any other name as
+    by its rule in :data:`AUTO`, ``direct`` as the system's factorisation, any other name as
     itself; InputError (argument "solver") for an unknown name or one that does not
     solve the system."""
     check_choice(solver, tuple(REGISTRY), "solver")
     if system not in REGISTRY[solver].systems:
         raise InputError(_why_not(solver, system), argument="solver")
     if solver == "auto":
-        if system == "spd":
-            return "cholesky" if unknowns <= _limit(AUTO_DIRECT_LIMITS, dim) else "cg"
-        if system == "general":
-            return "superlu" if unknowns <= _limit(GENERAL_DIRECT_LIMITS, dim) else "gmres"
-        return "pcg" if system == "correction2" and dim == 3 else "cholesky"
+        return AUTO[system].pick(unknowns, dim)
     if solver == "direct":
         return "cholesky" if system == "spd" else "superlu"
     return solver
