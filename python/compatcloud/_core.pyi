@@ -148,7 +148,7 @@ def wall_distances(points: _F64, facets: _F64, probe: float) -> _F64:
 
 def taylor_green(points: _F64, cells: int = 1) -> _F64:
     """The Taylor–Green field at points (N, 2) or (N, 3), k = cells·π (parallel; the
-    formulas of compatcloud.advect.taylor_green and taylor_green_3d)."""
+    formulas of compatcloud.motion.advect.taylor_green and taylor_green_3d)."""
 
 def capped_move(
     points: _F64,

@@ -295,7 +295,7 @@ def diffusion_run(
     dimension (the talk's sin(2πx) sin(4πy) in 2D, sin(πx) sin(2πy) sin(πz) in 3D), the
     ``solver`` and the ``stabilisation`` α of the solve's pair stabilisation
     (:func:`~compatcloud.solves.diffusion.diffusion_matrix`; None:
-    :data:`~compatcloud.solves.stabilisation.ADAPTED_STABILISATION` for ``adapted``, 0 for the
+    :data:`~compatcloud.operators.nodal.ADAPTED_STABILISATION` for ``adapted``, 0 for the
     others).
 
     ``seconds`` holds the stages: cloud, neighbours, operators (volumes, B_i, matrices),
@@ -442,7 +442,7 @@ def _largest(values) -> int | None:
 
 def method_stabilisation(method: str, stabilisation: float | None) -> float:
     """α of a method's solves: ``stabilisation`` if given, else the method's default
-    (:data:`~compatcloud.solves.stabilisation.ADAPTED_STABILISATION` for ``adapted``,
+    (:data:`~compatcloud.operators.nodal.ADAPTED_STABILISATION` for ``adapted``,
     :data:`~compatcloud.corrections.local.LOCAL_STABILISATION` of their order for the local
     corrections, 0)."""
     if stabilisation is not None:
