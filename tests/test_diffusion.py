@@ -37,7 +37,8 @@ def test_solvers_agree_and_dirichlet_values_are_kept():
 
 def test_auto_solver_factors_up_to_the_limit_of_the_dimension(monkeypatch):
     """auto is the Cholesky up to AUTO_DIRECT_LIMITS[d] unknowns and CG beyond, by the
-    dimension of the cloud (the same bits as the solver it picks)."""
+    dimension of the cloud (the same bits as the solver it picks; the limit lowered in
+    its rule, solvers.AUTO)."""
     from compatcloud.solves import diffusion, solvers
 
     def solve(ops, solver):
@@ -50,7 +51,7 @@ def test_auto_solver_factors_up_to_the_limit_of_the_dimension(monkeypatch):
         assert interior <= solvers.AUTO_DIRECT_LIMITS[cloud.dim]
         np.testing.assert_array_equal(solve(ops, "auto"), solve(ops, "cholesky"))
         limits = {**solvers.AUTO_DIRECT_LIMITS, cloud.dim: interior - 1}
-        monkeypatch.setattr(solvers, "AUTO_DIRECT_LIMITS", limits)
+        monkeypatch.setitem(solvers.AUTO, "spd", solvers.AutoRule("cholesky", "cg", limits))
         np.testing.assert_array_equal(solve(ops, "auto"), solve(ops, "cg"))
         monkeypatch.undo()
     assert solvers.AUTO_DIRECT_LIMITS[2] > solvers.AUTO_DIRECT_LIMITS[3]
