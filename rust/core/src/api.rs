@@ -292,12 +292,7 @@ pub fn nodal_diffusion_matrix(
             message: format!("must be finite and ≥ 0, got {alpha}"),
         });
     }
-    if boundary.len() != n {
-        return Err(CoreError::InvalidArgument {
-            argument: "boundary",
-            message: format!("has {} entries for {n} nodes", boundary.len()),
-        });
-    }
+    stencil.check_flags("boundary", boundary)?;
     for (name, k) in [("interior", degrees.interior), ("wall", degrees.wall)] {
         if !(2..=3).contains(&k) {
             return Err(CoreError::InvalidArgument {

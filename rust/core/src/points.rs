@@ -8,12 +8,20 @@ use crate::error::{CoreError, Result};
 
 /// Views a flat row-major array as points of dimension D.
 pub fn as_points<const D: usize>(values: &[f64]) -> Result<&[[f64; D]]> {
-    let (points, rest) = values.as_chunks::<D>();
+    rows_of::<D>(values, "points")
+}
+
+/// Views the flat row-major array `argument` as rows of D values, or an error naming it.
+pub fn rows_of<'a, const D: usize>(
+    values: &'a [f64],
+    argument: &'static str,
+) -> Result<&'a [[f64; D]]> {
+    let (rows, rest) = values.as_chunks::<D>();
     if rest.is_empty() {
-        Ok(points)
+        Ok(rows)
     } else {
         Err(CoreError::InvalidArgument {
-            argument: "points",
+            argument,
             message: format!(
                 "{} values do not make whole points of dimension {D}",
                 values.len()

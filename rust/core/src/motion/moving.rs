@@ -26,7 +26,7 @@ use crate::operators::from_positions::{
 use crate::operators::kernel::Kernel;
 use crate::operators::pairs::GridSums;
 use crate::operators::stencil::Stencil;
-use crate::points::{cast_dim, dist_sq};
+use crate::points::{cast_dim, dist_sq, rows_of};
 use rayon::prelude::*;
 
 /// Nodes per parallel task of the per-node passes of [`MovingCloud::rate`].
@@ -563,13 +563,7 @@ fn moving_points<'a, const D: usize>(
     points: &'a [f64],
     argument: &'static str,
 ) -> Result<&'a [[f64; D]]> {
-    let (rows, rest) = points.as_chunks::<D>();
-    if !rest.is_empty() {
-        return Err(CoreError::InvalidArgument {
-            argument,
-            message: format!("{} values do not make whole {D}D points", points.len()),
-        });
-    }
+    let rows = rows_of::<D>(points, argument)?;
     crate::error::check_finite(argument, points, D)?;
     Ok(rows)
 }
@@ -660,12 +654,13 @@ impl MovingState {
     }
 }
 
-/// The typed offset, after checking that k holds whole finite rows.
+/// The typed offset, after checking that k holds whole rows (the rate checks that they
+/// are finite).
 fn offset_of<const D: usize>(offset: Option<FlatOffset<'_>>) -> Result<Option<Offset<'_, D>>> {
     match offset {
         None => Ok(None),
         Some(o) => {
-            moving_points::<D>(o.k, "offset")?;
+            rows_of::<D>(o.k, "offset")?;
             Ok(Some(o.of_dim::<D>()))
         }
     }
